@@ -1,0 +1,1 @@
+"""The shore operator dashboard (rerun)."""

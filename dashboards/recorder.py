@@ -1,0 +1,165 @@
+"""The shore operator dashboard: records what the swarm says on the bus into rerun.
+
+Subscribes (read-only) to the ground truth, camera frames, detections, tracks, docking state
+and events, speed commands, charge status and aMussel status, and logs them on a ``sim_time``
+timeline: the vehicle and aMussels on a map, the camera image, the filter's estimate against
+the detections, and an event log. Writes an ``.rrd`` file (``rerun FILE`` opens it) or serves it
+live over gRPC for a viewer on shore.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+import rerun as rr
+
+from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys, dock_from_key
+
+
+class SwarmRecorder:
+    def __init__(self, bus: Bus, keys: Keys, *, out: Path | None, serve: bool = False,
+                 frame_every: int = 5) -> None:
+        self.rec = rr.RecordingStream("swarmdock", recording_id=None)
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(out))
+        elif serve:
+            self.rec.serve_grpc()
+        self.frame_every = frame_every
+        sub = bus.subscribe
+        self.world = sub(m.SimWorldState, keys.sim_world(), latest_only=True)
+        self.frames = sub(m.FrameHeader, keys.frame("rgb"), latest_only=True, frames=True)
+        self.hue = sub(m.Detection, keys.detection("hue"), latest_only=False)
+        self.nn = sub(m.Detection, keys.detection("nn"), latest_only=False)
+        self.track = sub(m.Track, keys.track(), latest_only=False)
+        self.state = sub(m.DockingState, keys.docking_state(), latest_only=True)
+        self.events = sub(m.DockingEvent, keys.docking_event(), latest_only=False)
+        self.cmd = sub(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
+        self.charge = sub(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
+        self.mussels = sub(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
+        self._frame_n = 0
+        self._last_phase = ""
+        self._trail: list[tuple[float, float]] = []
+
+    def _t(self, stamp_ns: int) -> None:
+        self.rec.set_time("sim_time", duration=stamp_ns * 1e-9)
+
+    def pump(self) -> int:
+        """Log everything received since the last call; returns how many messages."""
+        n = 0
+        r = self.rec
+        w = self.world.latest()
+        if w is not None:
+            s = w.message
+            self._t(s.sim_time_ns)
+            a = s.apad
+            self._trail.append((a.east_m, a.north_m))
+            self._trail = self._trail[-3000:]
+            r.log("map/apad", rr.Points2D([[a.east_m, a.north_m]], radii=0.55, colors=[40, 90, 200]))
+            yaw_cam = a.yaw_rad + s.pan_angle_rad
+            r.log("map/camera", rr.LineStrips2D([[[a.east_m, a.north_m],
+                                                   [a.east_m + 2 * math.sin(yaw_cam), a.north_m + 2 * math.cos(yaw_cam)]]],
+                                                 colors=[250, 200, 40]))
+            r.log("map/trail", rr.LineStrips2D([self._trail], colors=[120, 120, 200]))
+            r.log("map/amussels", rr.Points2D([[x.pose.east_m, x.pose.north_m] for x in s.amussels],
+                                              radii=0.08, colors=[220, 30, 30],
+                                              labels=[x.amussel_id for x in s.amussels]))
+            n += 1
+        f = self.frames.latest()
+        if f is not None:
+            self._frame_n += 1
+            if self._frame_n % self.frame_every == 0:
+                self._t(f.message.capture_ns)
+                r.log("camera/raw", rr.EncodedImage(contents=f.payload, media_type="image/jpeg"))
+            n += 1
+        for name, inbox in (("hue", self.hue), ("nn", self.nn)):
+            for d in inbox.take():
+                self._t(d.message.capture_ns)
+                if d.message.detected:
+                    r.log(f"image_coords/{name}/ex", rr.Scalars(d.message.ex_norm))
+                    r.log(f"image_coords/{name}/ey", rr.Scalars(d.message.ey_norm))
+                n += 1
+        for t in self.track.take():
+            self._t(t.message.capture_ns)
+            if t.message.valid:
+                r.log("image_coords/track/ex", rr.Scalars(t.message.ex_norm))
+                r.log("image_coords/track/ey", rr.Scalars(t.message.ey_norm))
+            n += 1
+        st = self.state.latest()
+        if st is not None and st.message.phase.value != self._last_phase:
+            self._t(st.message.publish_ns)
+            self._last_phase = st.message.phase.value
+            r.log("docking/phase", rr.TextLog(f"{self._last_phase}: {st.message.reason}", level="INFO"))
+            n += 1
+        for e in self.events.take():
+            self._t(e.message.publish_ns)
+            level = "WARN" if e.message.kind in (m.DockingEventKind.GRASP_FAILED,
+                                                 m.DockingEventKind.SAFE_STOP,
+                                                 m.DockingEventKind.ATTEMPT_FAILED) else "INFO"
+            r.log("docking/events", rr.TextLog(f"{e.message.kind.value}: {e.message.message}",
+                                               level=level))
+            n += 1
+        for c in self.cmd.take():
+            self._t(c.message.publish_ns)
+            r.log("cmd/surge_mps", rr.Scalars(c.message.surge_mps))
+            r.log("cmd/sway_mps", rr.Scalars(c.message.sway_mps))
+            r.log("cmd/yaw_rate_radps", rr.Scalars(c.message.yaw_rate_radps))
+            n += 1
+        for ch in self.charge.take():
+            self._t(ch.message.capture_ns)
+            r.log(f"docks/{dock_from_key(ch.key)}/charging", rr.Scalars(float(ch.message.charging)))
+            n += 1
+        for ms in self.mussels.take():
+            self._t(ms.message.capture_ns)
+            r.log(f"amussels/{ms.message.amussel_id}/soc", rr.Scalars(ms.message.battery_soc))
+            n += 1
+        return n
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+class DashboardSettings(ServiceSettings):
+    out: Path | None = Path("swarmdock.rrd")
+    serve: bool = False
+    frame_every: int = 5
+
+
+def main(settings: DashboardSettings, rt: Runtime) -> None:
+    recorder = SwarmRecorder(rt.bus, rt.keys, out=settings.out, serve=settings.serve,
+                             frame_every=settings.frame_every)
+    try:
+        while not rt.stop.is_set():
+            rt.bus.wait(0.1)
+            rt.detail["logged"] = rt.detail.get("logged", 0) + recorder.pump()
+    finally:
+        recorder.close()
+
+
+def _flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", type=Path, help="recording file (.rrd)")
+    parser.add_argument("--serve", action="store_true", help="serve over gRPC instead of a file")
+
+
+def _apply(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if args.out:
+        out["out"] = str(args.out)
+    if args.serve:
+        out.update(serve=True, out=None)
+    return out
+
+
+def entry(argv: list[str]) -> int:
+    return service_entry("dashboard", DashboardSettings, main, argv=argv, add_flags=_flags,
+                         apply_flags=_apply,
+                         description="Shore operator dashboard: records one aPad's bus traffic "
+                                     "into a rerun recording (or serves it live).")

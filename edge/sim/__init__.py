@@ -1,0 +1,1 @@
+"""The simulated world (physics, docks, camera twin) and the simulated drivers."""

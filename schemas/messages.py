@@ -1,0 +1,477 @@
+"""Every message swarmdock exchanges over Zenoh, as strict pydantic v2 models.
+
+Conventions (the wire contract, also in the exported JSON Schemas under ``schemas/json``):
+
+* Every message carries ``schema_version``, ``sender_id`` (``<vehicle>/<service>``),
+  ``capture_ns`` (when the measured thing happened, on the swarm clock) and ``publish_ns``
+  (when this message was sent, on the swarm clock). Times are integer nanoseconds.
+* Unknown fields are rejected, numbers are range-checked, and NaN/inf are refused.
+* Normalised image coordinates: origin at the image centre, each axis in [-1, 1],
+  (-1, -1) bottom-left, (1, 1) top-right, in the world-upright orientation.
+* Body frame: x forward (bow), y starboard, z down; yaw rate positive clockwise seen from above.
+* Payload encoding: UTF-8 JSON of the model. Frames are the exception: the Zenoh payload is the
+  encoded image (JPEG by default) and the attachment is the JSON of :class:`FrameHeader`.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Any, ClassVar, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SCHEMA_VERSION = 1
+
+Norm = Annotated[float, Field(ge=-1.0, le=1.0)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+DockIndex = Annotated[int, Field(ge=0, le=3)]
+StampNs = Annotated[int, Field(ge=0)]
+Id = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
+SenderId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}(/[A-Za-z0-9_\-]{1,64})?$")]
+
+
+class Message(BaseModel):
+    """Base of every wire message: version, sender and the two timestamps."""
+
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, allow_inf_nan=False, strict=False, validate_default=True
+    )
+    schema_version: Literal[1] = SCHEMA_VERSION
+    sender_id: SenderId
+    capture_ns: StampNs
+    publish_ns: StampNs
+
+    #: key family in :mod:`swarmdock.schemas.keys` this model travels on (documentation only)
+    topic: ClassVar[str] = ""
+
+
+# ---------------------------------------------------------------------------------------------
+# Perception
+# ---------------------------------------------------------------------------------------------
+
+
+class ImageEncoding(StrEnum):
+    JPEG = "jpeg"
+    BGR8 = "bgr8"
+    MONO8 = "mono8"
+
+
+class Mounting(StrEnum):
+    """How the raw frame must be rotated to become world-upright."""
+
+    UPRIGHT = "upright"
+    CW90 = "cw90"  # rotate the raw frame 90 deg clockwise to get it upright (raw left = world up)
+    CCW90 = "ccw90"
+
+
+class FrameHeader(Message):
+    """Header of one camera frame; the image bytes travel as the Zenoh payload."""
+
+    camera_id: Id
+    seq: Annotated[int, Field(ge=0)]
+    channel: Literal["rgb", "ir"]
+    encoding: ImageEncoding
+    width_px: Annotated[int, Field(gt=0, le=8192)]
+    height_px: Annotated[int, Field(gt=0, le=8192)]
+    mounting: Mounting
+    pan_angle_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
+    pan_moving: bool
+    dock_index: DockIndex
+
+
+class BoxNorm(BaseModel):
+    """Axis-aligned box in normalised world-upright image coordinates."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    x_min: Norm
+    y_min: Norm
+    x_max: Norm
+    y_max: Norm
+
+
+class DetectionSource(StrEnum):
+    HUE = "hue"
+    NN = "nn"
+    IR = "ir"
+
+
+class Detection(Message):
+    """One detector's answer for one frame. ``capture_ns`` is the frame's capture time."""
+
+    source: DetectionSource
+    frame_seq: Annotated[int, Field(ge=0)]
+    detected: bool
+    ex_norm: Norm = 0.0
+    ey_norm: Norm = 0.0
+    box: BoxNorm | None = None
+    score: Unit = 0.0
+    pan_moving: bool = False
+    processing_s: Annotated[float, Field(ge=0.0, le=60.0)] = 0.0
+
+
+class Track(Message):
+    """Fused output of the tracking filter. ``valid`` false means: do not steer on it."""
+
+    valid: bool
+    ex_norm: Norm = 0.0
+    ey_norm: Norm = 0.0
+    vx_norm_per_s: Annotated[float, Field(ge=-100.0, le=100.0)] = 0.0
+    vy_norm_per_s: Annotated[float, Field(ge=-100.0, le=100.0)] = 0.0
+    var_x: Annotated[float, Field(ge=0.0, le=1e6)] = 0.0
+    var_y: Annotated[float, Field(ge=0.0, le=1e6)] = 0.0
+    sources: list[DetectionSource] = Field(default_factory=list, max_length=3)
+    consecutive_frames: Annotated[int, Field(ge=0)] = 0
+    since_measurement_s: Annotated[float, Field(ge=0.0)] = 0.0
+    reason: str = Field(default="", max_length=200)
+
+
+# ---------------------------------------------------------------------------------------------
+# Docking
+# ---------------------------------------------------------------------------------------------
+
+
+class DockingPhase(StrEnum):
+    IDLE = "idle"  # holding position, nothing to do or docked aMussels charging
+    PAN = "pan"  # turning / fine-aligning the camera to the chosen dock
+    SEARCH = "search"
+    APPROACH = "approach"
+    GRASP = "grasp"  # latch closing, waiting for the charging rising edge
+    BACKOFF = "backoff"  # failed grasp: open and back away before retrying
+    UNDOCK = "undock"
+    SAFE_STOP = "safe_stop"  # an input went stale: zero speed references until it returns
+
+
+class WaterCondition(StrEnum):
+    CALM = "calm"
+    TURBULENT = "turbulent"
+
+
+class DockingState(Message):
+    phase: DockingPhase
+    dock_index: DockIndex | None = None
+    target_amussel_id: Id | None = None
+    attempt: Annotated[int, Field(ge=0)] = 0
+    retries: Annotated[int, Field(ge=0)] = 0
+    condition: WaterCondition = WaterCondition.CALM
+    occupied_docks: dict[str, Id] = Field(default_factory=dict)
+    reason: str = Field(default="", max_length=300)
+
+
+class DockingEventKind(StrEnum):
+    PHASE_CHANGED = "phase_changed"
+    ATTEMPT_STARTED = "attempt_started"
+    TARGET_FOUND = "target_found"
+    TARGET_LOST = "target_lost"
+    LATCH_CLOSED = "latch_closed"
+    DOCKED = "docked"
+    GRASP_FAILED = "grasp_failed"
+    ATTEMPT_FAILED = "attempt_failed"
+    UNDOCKED = "undocked"
+    CONDITION_CHANGED = "condition_changed"
+    SAFE_STOP = "safe_stop"
+    ABORTED = "aborted"
+
+
+class DockingEvent(Message):
+    kind: DockingEventKind
+    phase: DockingPhase
+    dock_index: DockIndex | None = None
+    amussel_id: Id | None = None
+    attempt: Annotated[int, Field(ge=0)] = 0
+    message: str = Field(default="", max_length=500)
+    duration_s: Annotated[float, Field(ge=0.0)] | None = None
+
+
+class VelocityCommand(Message):
+    """Speed references for the aPad's low-level surge / sway / yaw-rate controllers."""
+
+    surge_mps: Annotated[float, Field(ge=-2.0, le=2.0)]
+    sway_mps: Annotated[float, Field(ge=-2.0, le=2.0)]
+    yaw_rate_radps: Annotated[float, Field(ge=-3.0, le=3.0)]
+    #: the frame that caused this command (for latency measurement); 0 when none
+    cause_capture_ns: StampNs = 0
+    reason: str = Field(default="", max_length=200)
+
+
+class LatchAction(StrEnum):
+    OPEN = "open"
+    CLOSE = "close"
+
+
+class LatchCommand(Message):
+    dock_index: DockIndex
+    action: LatchAction
+
+
+class PanCommand(Message):
+    """Turn the camera to look over ``dock_index``, plus a fine-alignment offset."""
+
+    dock_index: DockIndex
+    fine_offset_rad: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0
+
+
+class PanState(Message):
+    angle_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
+    target_angle_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
+    dock_index: DockIndex
+    moving: bool
+
+
+class LatchState(StrEnum):
+    OPEN = "open"
+    CLOSING = "closing"
+    CLOSED = "closed"
+    OPENING = "opening"
+    FAULT = "fault"
+
+
+class ChargeStatus(Message):
+    """State of one dock's latch and coils, from the dock board."""
+
+    dock_index: DockIndex
+    latch: LatchState
+    charging: bool
+    coil_voltage_v: Annotated[float, Field(ge=0.0, le=60.0)] = 0.0
+    coil_current_a: Annotated[float, Field(ge=0.0, le=20.0)] = 0.0
+    amussel_id: Id | None = None
+
+
+class ImuSample(Message):
+    roll_rad: Annotated[float, Field(ge=-3.2, le=3.2)]
+    pitch_rad: Annotated[float, Field(ge=-3.2, le=3.2)]
+    yaw_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
+    roll_rate_radps: Annotated[float, Field(ge=-50.0, le=50.0)]
+    pitch_rate_radps: Annotated[float, Field(ge=-50.0, le=50.0)]
+    yaw_rate_radps: Annotated[float, Field(ge=-50.0, le=50.0)]
+    accel_x_mps2: Annotated[float, Field(ge=-200.0, le=200.0)]
+    accel_y_mps2: Annotated[float, Field(ge=-200.0, le=200.0)]
+    accel_z_mps2: Annotated[float, Field(ge=-200.0, le=200.0)]
+
+
+class GpsFix(Message):
+    north_m: float
+    east_m: float
+    std_m: Annotated[float, Field(ge=0.0, le=1000.0)]
+    rtk: bool = False
+
+
+# ---------------------------------------------------------------------------------------------
+# aMussels and the swarm
+# ---------------------------------------------------------------------------------------------
+
+
+class AMusselMode(StrEnum):
+    SURFACE = "surface"
+    SINK = "sink"
+    HOVER = "hover"
+    DOCKED = "docked"
+
+
+class AMusselStatus(Message):
+    amussel_id: Id
+    mode: AMusselMode
+    battery_soc: Unit
+    battery_voltage_v: Annotated[float, Field(ge=0.0, le=30.0)]
+    north_m: float | None = None
+    east_m: float | None = None
+    docked_to: Id | None = None
+    charging: bool = False
+
+
+class DockingRequest(Message):
+    """An aMussel asks to be docked (to charge and/or upload its data)."""
+
+    request_id: Id
+    amussel_id: Id
+    battery_soc: Unit
+    north_m: float | None = None
+    east_m: float | None = None
+    data_backlog_bytes: Annotated[int, Field(ge=0)] = 0
+    reason: Literal["low_battery", "data_upload", "scheduled"] = "low_battery"
+
+
+class ClaimStatus(StrEnum):
+    CLAIMED = "claimed"  # an aPad offers to serve the request
+    ASSIGNED = "assigned"  # the broker / scheduler granted it
+    RELEASED = "released"
+    DONE = "done"
+    FAILED = "failed"
+
+
+class DockClaim(Message):
+    """Claim / assignment of one docking request to one aPad dock."""
+
+    request_id: Id
+    amussel_id: Id
+    apad_id: Id
+    dock_index: DockIndex | None = None
+    status: ClaimStatus
+    cost: Annotated[float, Field(ge=0.0)] = 0.0
+    reason: str = Field(default="", max_length=300)
+
+
+class DataLogChunk(Message):
+    amussel_id: Id
+    log_id: Id
+    chunk_index: Annotated[int, Field(ge=0)]
+    chunk_count: Annotated[int, Field(ge=1)]
+    data_b64: str = Field(max_length=1_400_000)
+    crc32: Annotated[int, Field(ge=0, le=0xFFFFFFFF)]
+
+
+class DataLogAck(Message):
+    amussel_id: Id
+    log_id: Id
+    chunk_index: Annotated[int, Field(ge=0)]
+    ok: bool
+    reason: str = Field(default="", max_length=300)
+
+
+# ---------------------------------------------------------------------------------------------
+# Service health and time
+# ---------------------------------------------------------------------------------------------
+
+
+class ServiceState(StrEnum):
+    STARTING = "starting"
+    RUNNING = "running"
+    DEGRADED = "degraded"
+    STOPPING = "stopping"
+
+
+class Heartbeat(Message):
+    service: Id
+    seq: Annotated[int, Field(ge=0)]
+    state: ServiceState
+
+
+class ServiceStatus(Message):
+    service: Id
+    vehicle_id: Id
+    state: ServiceState
+    uptime_s: Annotated[float, Field(ge=0.0)]
+    pid: Annotated[int, Field(ge=0)]
+    received: dict[str, int] = Field(default_factory=dict)
+    rejected: dict[str, int] = Field(default_factory=dict)
+    last_error: str = Field(default="", max_length=1000)
+    detail: dict[str, Any] = Field(default_factory=dict)
+
+
+class ClockTick(Message):
+    """The swarm clock, published by the simulator (or not at all, on wall time)."""
+
+    sim_time_ns: StampNs
+    speed: Annotated[float, Field(gt=0.0, le=1000.0)]
+    paused: bool = False
+
+
+# ---------------------------------------------------------------------------------------------
+# Request / reply: docking commands (the mission API)
+# ---------------------------------------------------------------------------------------------
+
+
+class DockingAction(StrEnum):
+    DOCK = "dock"
+    UNDOCK = "undock"
+    ABORT = "abort"
+    STATUS = "status"
+
+
+class DockingCommand(Message):
+    action: DockingAction
+    dock_index: DockIndex | None = None
+    amussel_id: Id | None = None
+
+
+class ReplyCode(StrEnum):
+    OK = "ok"
+    BUSY = "busy"
+    DOCK_OCCUPIED = "dock_occupied"
+    DOCK_EMPTY = "dock_empty"
+    BAD_REQUEST = "bad_request"
+    UNSAFE = "unsafe"
+    INTERNAL = "internal"
+
+
+class DockingReply(Message):
+    ok: bool
+    code: ReplyCode
+    message: str = Field(default="", max_length=500)
+    state: DockingState | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# Simulator: ground truth and the simulated hardware's own wire
+# ---------------------------------------------------------------------------------------------
+
+
+class BodyPose(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    north_m: float
+    east_m: float
+    down_m: float = 0.0
+    yaw_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+
+
+class SimAMussel(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    amussel_id: Id
+    pose: BodyPose
+    mode: AMusselMode
+    docked_dock: DockIndex | None = None
+    battery_soc: Unit
+
+
+class SimDistractor(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    kind: Literal["debris", "lily_pad"]
+    north_m: float
+    east_m: float
+    radius_m: Annotated[float, Field(gt=0.0, le=5.0)]
+    hue_deg: Annotated[float, Field(ge=0.0, le=360.0)]
+
+
+class SimWorldState(Message):
+    """Ground truth of the simulated world; what the simulated camera renders."""
+
+    apad_id: Id
+    apad: BodyPose
+    pan_angle_rad: float
+    pan_moving: bool
+    pan_dock_index: DockIndex
+    amussels: list[SimAMussel] = Field(max_length=256)
+    distractors: list[SimDistractor] = Field(default_factory=list, max_length=256)
+    wave_height_m: Annotated[float, Field(ge=0.0, le=10.0)]
+    wave_period_s: Annotated[float, Field(gt=0.0, le=60.0)]
+    sun_elevation_rad: Annotated[float, Field(ge=-0.5, le=1.6)]
+    seed: Annotated[int, Field(ge=0)]
+    sim_time_ns: StampNs
+
+
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    FrameHeader,
+    Detection,
+    Track,
+    DockingState,
+    DockingEvent,
+    VelocityCommand,
+    LatchCommand,
+    PanCommand,
+    PanState,
+    ChargeStatus,
+    ImuSample,
+    GpsFix,
+    AMusselStatus,
+    DockingRequest,
+    DockClaim,
+    DataLogChunk,
+    DataLogAck,
+    Heartbeat,
+    ServiceStatus,
+    ClockTick,
+    DockingCommand,
+    DockingReply,
+    SimWorldState,
+)

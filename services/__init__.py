@@ -1,0 +1,1 @@
+"""The vehicle services: one folder, one process each; they meet only on the bus."""

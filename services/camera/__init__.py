@@ -1,0 +1,1 @@
+"""The camera service: frames from the camera twin or a real camera, and the pan mechanism."""

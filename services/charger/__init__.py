@@ -1,0 +1,1 @@
+"""The charger monitor: dock boards' latches and charging status."""

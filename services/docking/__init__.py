@@ -1,0 +1,1 @@
+"""The docking service: state machine, visual-servoing guidance, pan alignment, safety."""

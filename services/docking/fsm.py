@@ -1,0 +1,371 @@
+"""The docking state machine: Search, Approach, Grasp, Idle, the undock manoeuvre, retries and a
+safe stop. Pure Python: inputs in, outputs out, time given by the caller; no Zenoh.
+
+One attempt: PAN (turn the camera to the chosen dock, then fine-align) -> SEARCH (rotate at
+r_search until the filter confirms a target) -> APPROACH (guidance laws 1-4) -> GRASP (the
+estimate fell below the height threshold: close the latch; docked on a *rising edge* of the
+dock's charging status) -> IDLE. Latch closed but no charging -> BACKOFF (open, reverse) and
+retry, a bounded number of times. UNDOCK opens the dock and reverses for 10 s.
+
+Safety: whenever an input the current phase needs is stale or missing (track, charge status,
+pan state, an upstream service's liveliness), the machine goes to SAFE_STOP and outputs zero
+speed references until the inputs have been fresh again for ``resume_after_s``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+from swarmdock.schemas.messages import (
+    ChargeStatus,
+    DockingAction,
+    DockingEventKind,
+    DockingPhase,
+    LatchAction,
+    LatchState,
+    PanState,
+    ReplyCode,
+    Track,
+    WaterCondition,
+)
+from swarmdock.services.docking.config import MachineParams
+from swarmdock.services.docking.guidance import (
+    RegulatorParams,
+    dock_velocity,
+    surge_ref_mps,
+    yaw_rate_ref_radps,
+)
+
+P = DockingPhase
+MOVING = {P.SEARCH, P.APPROACH, P.GRASP, P.BACKOFF, P.UNDOCK, P.PAN}
+
+
+@dataclass(frozen=True)
+class Inputs:
+    now_ns: int
+    track: Track | None = None
+    charge: dict[int, ChargeStatus] = field(default_factory=dict)
+    pan: PanState | None = None
+    alignment_rad: float | None = None  # a fresh fine-alignment measurement, if any
+    missing_upstream: tuple[str, ...] = ()
+    condition: WaterCondition = WaterCondition.CALM
+
+
+@dataclass(frozen=True)
+class Event:
+    kind: DockingEventKind
+    message: str = ""
+    duration_s: float | None = None
+
+
+@dataclass
+class Outputs:
+    surge_mps: float = 0.0
+    sway_mps: float = 0.0
+    yaw_rate_radps: float = 0.0
+    latch: list[tuple[int, LatchAction]] = field(default_factory=list)
+    pan: tuple[int, float] | None = None  # (dock, fine offset rad)
+    want_alignment: bool = False
+    events: list[Event] = field(default_factory=list)
+    reason: str = ""
+    cause_capture_ns: int = 0
+
+
+@dataclass(frozen=True)
+class Reply:
+    ok: bool
+    code: ReplyCode
+    message: str
+
+
+@dataclass
+class Attempt:
+    amussel_id: str
+    dock_index: int
+    started_s: float
+    retries: int = 0
+    attempt: int = 1
+
+
+class DockingMachine:
+    def __init__(self, params: MachineParams | None = None) -> None:
+        self.p = params or MachineParams()
+        self.phase = P.IDLE
+        self.attempt: Attempt | None = None
+        self.undock_dock: int | None = None
+        self.occupied: dict[int, str] = {}
+        self.pan_offset_rad = [0.0, 0.0, 0.0, 0.0]
+        self.condition = WaterCondition.CALM
+        self._phase_since_s = 0.0
+        self._resume_phase: DockingPhase | None = None
+        self._fresh_since_s: float | None = None
+        self._align_iter = 0
+        self._charging_at_grasp = False
+        self._latch_closed_at_s: float | None = None
+        self.reason = ""
+        self.history: deque[tuple[float, DockingPhase]] = deque(maxlen=200)
+        self._events: list[Event] = []
+
+    # --- commands ---------------------------------------------------------------------------
+    def command(self, action: DockingAction, *, dock_index: int | None, amussel_id: str | None,
+                now_s: float) -> Reply:
+        busy = self.phase not in (P.IDLE,) or self._resume_phase is not None
+        if action == DockingAction.STATUS:
+            return Reply(True, ReplyCode.OK, f"phase {self.phase.value}")
+        if action == DockingAction.ABORT:
+            was = self.phase
+            self.attempt, self.undock_dock, self._resume_phase = None, None, None
+            self._goto(P.IDLE, now_s, "aborted by command")
+            self._events.append(Event(DockingEventKind.ABORTED, f"aborted in {was.value}"))
+            return Reply(True, ReplyCode.OK, f"aborted ({was.value})")
+        if dock_index is None:
+            return Reply(False, ReplyCode.BAD_REQUEST, f"{action.value} needs dock_index (0..3)")
+        if busy:
+            return Reply(False, ReplyCode.BUSY, f"busy in phase {self.phase.value}; abort first")
+        if action == DockingAction.DOCK:
+            if not amussel_id:
+                return Reply(False, ReplyCode.BAD_REQUEST, "dock needs amussel_id")
+            if dock_index in self.occupied:
+                return Reply(False, ReplyCode.DOCK_OCCUPIED,
+                             f"dock {dock_index} holds {self.occupied[dock_index]}")
+            self.attempt = Attempt(amussel_id, dock_index, now_s)
+            self._align_iter = 0
+            self._events.append(Event(DockingEventKind.ATTEMPT_STARTED,
+                                      f"dock {amussel_id} at dock {dock_index}"))
+            self._goto(P.PAN, now_s, "turning the camera to the dock")
+            return Reply(True, ReplyCode.OK, f"docking {amussel_id} at dock {dock_index}")
+        if action == DockingAction.UNDOCK:
+            if dock_index not in self.occupied:
+                return Reply(False, ReplyCode.DOCK_EMPTY, f"dock {dock_index} is empty")
+            self.undock_dock = dock_index
+            self._goto(P.UNDOCK, now_s, f"releasing {self.occupied[dock_index]}")
+            return Reply(True, ReplyCode.OK, f"undocking dock {dock_index}")
+        return Reply(False, ReplyCode.BAD_REQUEST, f"unknown action {action}")
+
+    # --- the cycle --------------------------------------------------------------------------
+    def regulator(self) -> RegulatorParams:
+        return self.p.turbulent if self.condition == WaterCondition.TURBULENT else self.p.calm
+
+    def step(self, inp: Inputs) -> Outputs:
+        now_s = inp.now_ns * 1e-9
+        out = Outputs()
+        self._update_condition(inp, out)
+        self._learn_occupancy(inp)
+        stale = self._stale(inp, now_s)
+        if self.phase == P.SAFE_STOP:
+            if stale:
+                self._fresh_since_s = None
+                out.reason = stale
+            else:
+                self._fresh_since_s = self._fresh_since_s if self._fresh_since_s is not None else now_s
+                if now_s - self._fresh_since_s >= self.p.resume_after_s:
+                    resume = self._resume_phase or P.IDLE
+                    if resume == P.APPROACH:
+                        resume = P.SEARCH  # re-acquire before steering again
+                    self._resume_phase = None
+                    self._goto(resume, now_s, "inputs fresh again: resuming")
+            self._flush_events(out)
+            return out
+        if stale and self.phase in MOVING:
+            self._resume_phase = self.phase
+            self._fresh_since_s = None
+            self._events.append(Event(DockingEventKind.SAFE_STOP, stale))
+            self._goto(P.SAFE_STOP, now_s, stale)
+            out.reason = stale
+            self._flush_events(out)
+            return out
+        handler = {P.IDLE: self._idle, P.PAN: self._pan, P.SEARCH: self._search,
+                   P.APPROACH: self._approach, P.GRASP: self._grasp, P.BACKOFF: self._backoff,
+                   P.UNDOCK: self._undock}[self.phase]
+        handler(inp, now_s, out)
+        out.reason = out.reason or self.reason
+        self._flush_events(out)
+        return out
+
+    def fail_safe(self, now_s: float, why: str) -> Outputs:
+        """An error outside the machine's control: zero references, hold in SAFE_STOP."""
+        if self.phase != P.SAFE_STOP:
+            self._resume_phase = self.phase
+            self._events.append(Event(DockingEventKind.SAFE_STOP, why))
+            self._goto(P.SAFE_STOP, now_s, why)
+        out = Outputs(reason=why)
+        self._flush_events(out)
+        return out
+
+    # --- phases -----------------------------------------------------------------------------
+    def _idle(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        pass  # zero references: hold position while docked aMussels charge
+
+    def _pan(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.attempt is not None
+        dock = self.attempt.dock_index
+        if now_s - self._phase_since_s > self.p.pan_timeout_s:
+            self.reason = "pan alignment timed out: searching with the coarse preset"
+            self._goto(P.SEARCH, now_s, self.reason)
+            return
+        out.pan = (dock, self.pan_offset_rad[dock])
+        pan = inp.pan
+        if pan is None or pan.dock_index != dock or pan.moving or now_s - self._phase_since_s < 0.3:
+            return
+        out.want_alignment = True
+        if inp.alignment_rad is None:
+            return
+        if abs(inp.alignment_rad) <= self.p.align_tolerance_rad or \
+                self._align_iter >= self.p.align_max_iterations:
+            self._goto(P.SEARCH, now_s, f"camera on dock {dock} (offset "
+                                        f"{self.pan_offset_rad[dock]:+.3f} rad); searching")
+            return
+        self._align_iter += 1
+        self.pan_offset_rad[dock] = max(-0.5, min(0.5, self.pan_offset_rad[dock] + inp.alignment_rad))
+        out.pan = (dock, self.pan_offset_rad[dock])
+        self._phase_since_s = now_s  # wait for the pan to move again
+
+    def _search(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.attempt is not None
+        if inp.track is not None and inp.track.valid:
+            self._events.append(Event(DockingEventKind.TARGET_FOUND,
+                                      f"target at ex={inp.track.ex_norm:+.2f} ey={inp.track.ey_norm:+.2f}"))
+            self._goto(P.APPROACH, now_s, "approaching")
+            self._approach(inp, now_s, out)
+            return
+        if now_s - self._phase_since_s > self.p.search_timeout_s:
+            self._fail(now_s, f"no aMussel found in {self.p.search_timeout_s:.0f} s of search")
+            return
+        out.yaw_rate_radps = self.regulator().r_search_radps
+
+    def _approach(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.attempt is not None
+        t = inp.track
+        if t is None or not t.valid or t.since_measurement_s > self.p.lost_after_s:
+            self._events.append(Event(DockingEventKind.TARGET_LOST, t.reason if t else "no track"))
+            self._goto(P.SEARCH, now_s, "target lost: searching again")
+            out.yaw_rate_radps = self.regulator().r_search_radps
+            return
+        if now_s - self._phase_since_s > self.p.approach_timeout_s:
+            self._fail(now_s, "approach took too long")
+            return
+        reg = self.regulator()
+        u = surge_ref_mps(t.ex_norm, reg)
+        out.surge_mps, out.sway_mps = dock_velocity(u, self.attempt.dock_index)
+        out.yaw_rate_radps = yaw_rate_ref_radps(t.ex_norm, reg)
+        out.cause_capture_ns = t.capture_ns
+        if t.ey_norm < self.p.height_threshold_ey:
+            dock = self.attempt.dock_index
+            ch = inp.charge.get(dock)
+            self._charging_at_grasp = bool(ch and ch.charging)
+            self._latch_closed_at_s = None
+            out.latch.append((dock, LatchAction.CLOSE))
+            self._goto(P.GRASP, now_s, f"height threshold reached (ey={t.ey_norm:+.2f}): closing latch")
+
+    def _grasp(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.attempt is not None
+        dock = self.attempt.dock_index
+        if now_s - self._phase_since_s < self.p.grasp_push_s:
+            u = surge_ref_mps(0.0, self.regulator()) * 0.5
+            out.surge_mps, out.sway_mps = dock_velocity(u, dock)
+        ch = inp.charge.get(dock)
+        if ch is not None and ch.latch == LatchState.CLOSED and self._latch_closed_at_s is None:
+            self._latch_closed_at_s = now_s
+            self._events.append(Event(DockingEventKind.LATCH_CLOSED, f"dock {dock}"))
+        charging = bool(ch and ch.charging)
+        if charging and not self._charging_at_grasp:  # the rising edge: docked
+            self.occupied[dock] = self.attempt.amussel_id
+            dur = now_s - self.attempt.started_s
+            self._events.append(Event(DockingEventKind.DOCKED,
+                                      f"{self.attempt.amussel_id} charging at dock {dock}", dur))
+            self.attempt = None
+            self._goto(P.IDLE, now_s, f"docked at dock {dock}")
+            return
+        self._charging_at_grasp = charging
+        if now_s - self._phase_since_s > self.p.grasp_timeout_s:
+            self._events.append(Event(DockingEventKind.GRASP_FAILED,
+                                      f"dock {dock}: latch closed but no charging" if self._latch_closed_at_s
+                                      else f"dock {dock}: latch did not close"))
+            out.latch.append((dock, LatchAction.OPEN))
+            self._goto(P.BACKOFF, now_s, "grasp failed: backing off")
+
+    def _backoff(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.attempt is not None
+        dock = self.attempt.dock_index
+        if now_s - self._phase_since_s < self.p.backoff_s:
+            out.surge_mps, out.sway_mps = dock_velocity(-self.p.backoff_surge_mps, dock)
+            return
+        self.attempt.retries += 1
+        if self.attempt.retries > self.p.max_retries:
+            self._fail(now_s, f"gave up after {self.p.max_retries} retries at dock {dock}")
+            return
+        self.attempt.attempt += 1
+        self._goto(P.SEARCH, now_s, f"retry {self.attempt.retries}/{self.p.max_retries}")
+
+    def _undock(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        assert self.undock_dock is not None
+        dock = self.undock_dock
+        if now_s - self._phase_since_s < 0.05:
+            out.latch.append((dock, LatchAction.OPEN))
+        if now_s - self._phase_since_s < self.p.undock_s:
+            out.surge_mps, out.sway_mps = dock_velocity(-self.p.undock_surge_mps, dock)
+            return
+        released = self.occupied.pop(dock, None)
+        self.undock_dock = None
+        self._events.append(Event(DockingEventKind.UNDOCKED, f"{released} released from dock {dock}",
+                                  self.p.undock_s))
+        self._goto(P.IDLE, now_s, f"dock {dock} free")
+
+    # --- helpers ----------------------------------------------------------------------------
+    def _fail(self, now_s: float, why: str) -> None:
+        if self.attempt is not None:
+            self._events.append(Event(DockingEventKind.ATTEMPT_FAILED, why,
+                                      now_s - self.attempt.started_s))
+        self.attempt = None
+        self._goto(P.IDLE, now_s, why)
+
+    def _goto(self, phase: DockingPhase, now_s: float, why: str) -> None:
+        if phase != self.phase:
+            self._events.append(Event(DockingEventKind.PHASE_CHANGED, f"{self.phase.value} -> "
+                                      f"{phase.value}: {why}"))
+        self.phase = phase
+        self._phase_since_s = now_s
+        self.reason = why
+        self.history.append((now_s, phase))
+
+    def _flush_events(self, out: Outputs) -> None:
+        out.events.extend(self._events)
+        self._events.clear()
+
+    def _update_condition(self, inp: Inputs, out: Outputs) -> None:
+        want = (inp.condition if self.p.condition == "auto" else WaterCondition(self.p.condition))
+        if want != self.condition:
+            self.condition = want
+            self._events.append(Event(DockingEventKind.CONDITION_CHANGED, f"{want.value} parameters"))
+
+    def _learn_occupancy(self, inp: Inputs) -> None:
+        """Docks that charge an aMussel the machine did not dock itself (after a restart)."""
+        for dock, ch in inp.charge.items():
+            if ch.charging and dock not in self.occupied and not (
+                    self.attempt and self.attempt.dock_index == dock):
+                self.occupied[dock] = ch.amussel_id or "unknown"
+
+    def _stale(self, inp: Inputs, now_s: float) -> str:
+        """Why the inputs the current phase needs are not usable, or ""."""
+        if self.phase not in MOVING and self.phase != P.SAFE_STOP:
+            return ""
+        if inp.missing_upstream:
+            return f"upstream service(s) gone: {', '.join(inp.missing_upstream)}"
+        phase = self._resume_phase if self.phase == P.SAFE_STOP else self.phase
+        p = self.p
+
+        def age(stamp_ns: int) -> float:
+            return (inp.now_ns - stamp_ns) * 1e-9
+
+        if inp.pan is None or age(inp.pan.publish_ns) > p.pan_max_age_s:
+            return "pan state stale or missing"
+        dock = (self.attempt.dock_index if self.attempt else self.undock_dock)
+        if dock is not None:
+            ch = inp.charge.get(dock)
+            if ch is None or age(ch.publish_ns) > p.charge_max_age_s:
+                return f"charge status of dock {dock} stale or missing"
+        if phase in (P.SEARCH, P.APPROACH) and (inp.track is None or
+                                               age(inp.track.publish_ns) > p.track_max_age_s):
+            return "track stale or missing"
+        return ""

@@ -1,0 +1,1 @@
+"""The fusion service: the tracking filter fusing the hue and network detections."""

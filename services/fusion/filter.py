@@ -1,0 +1,226 @@
+"""The tracking filter: an EKF (filterpy) on [ex, ey, vx, vy] with a constant-velocity model,
+fusing the hue and network detections by inverse-variance weighting (SPEC equations 9-14).
+
+Late measurements (the network's answer for a frame arrives a frame or more after the hue
+detector's) are handled by **buffer and replay**: every cycle keeps its measurements and the
+state before it; a measurement whose capture time falls into an already processed cycle is
+added there and the filter re-runs from that cycle to now. Nothing stale is ever fused as if it
+were current; measurements older than the replay window are discarded (and counted).
+
+Heuristics: measurements taken while the pan moves are ignored; outputs outside [-1, 1] are not
+valid; the output becomes valid only after N consecutive cycles with a detection (N = 6 calm,
+3 turbulent); more than 3 s without any measurement flushes and re-initialises the filter.
+Pure numpy + filterpy, no Zenoh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+
+from swarmdock.services.fusion.config import FilterParams
+
+H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+
+
+def hue_variance(ey_norm: float, params: FilterParams) -> float:
+    """(10): 0.1 at the bottom of the image (close, trusted) to 1.1 at the top."""
+    return params.hue_var_slope * (ey_norm + 1.0) + params.hue_var_offset
+
+
+def fuse(hue: tuple[float, float], nn: tuple[float, float], zeta_hue: float,
+         zeta_nn: float) -> tuple[tuple[float, float], float]:
+    """(11)-(14): inverse-variance weighting of the two sources (same variance on x and y)."""
+    w = zeta_hue + zeta_nn
+    ex = (zeta_hue * nn[0] + zeta_nn * hue[0]) / w
+    ey = (zeta_hue * nn[1] + zeta_nn * hue[1]) / w
+    return (ex, ey), zeta_hue * zeta_nn / w
+
+
+@dataclass(frozen=True)
+class Measurement:
+    source: str  # hue | nn | ir
+    capture_ns: int
+    ex_norm: float
+    ey_norm: float
+
+
+@dataclass
+class _Cycle:
+    t_ns: int
+    measurements: list[Measurement] = field(default_factory=list)
+    x_before: NDArray[np.float64] | None = None
+    P_before: NDArray[np.float64] | None = None
+    initialised_before: bool = False
+    consecutive_before: int = 0
+    confirmed_before: bool = False
+    last_meas_before_ns: int | None = None
+    sources: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Estimate:
+    t_ns: int
+    valid: bool
+    ex_norm: float
+    ey_norm: float
+    vx: float
+    vy: float
+    var_x: float
+    var_y: float
+    sources: tuple[str, ...]
+    consecutive: int
+    since_measurement_s: float
+    reason: str
+
+
+class TrackingFilter:
+    def __init__(self, params: FilterParams | None = None, *, turbulent: bool = False) -> None:
+        self.params = params or FilterParams()
+        self.turbulent = turbulent
+        self.ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
+        self.history: list[_Cycle] = []
+        self.pending: list[Measurement] = []  # newer than the last cycle
+        self.counts = {"ignored_pan_moving": 0, "discarded_too_late": 0, "replays": 0,
+                       "flushes": 0}
+        self._reset_state()
+
+    # --- state ------------------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        self.initialised = False
+        self.consecutive = 0
+        self.confirmed = False
+        self.last_measurement_ns: int | None = None
+        self.ekf.x = np.zeros(4)
+        self.ekf.P = np.eye(4)
+
+    @property
+    def required_consecutive(self) -> int:
+        p = self.params
+        return p.consecutive_turbulent if self.turbulent else p.consecutive_calm
+
+    # --- input ------------------------------------------------------------------------------
+    def add(self, source: str, capture_ns: int, ex_norm: float, ey_norm: float, *,
+            pan_moving: bool = False) -> str:
+        """Offer a detection; returns "" when taken, else why it was not."""
+        if pan_moving:
+            self.counts["ignored_pan_moving"] += 1
+            return "taken while the pan was moving"
+        meas = Measurement(source, capture_ns, ex_norm, ey_norm)
+        if not self.history or capture_ns > self.history[-1].t_ns:
+            self.pending.append(meas)
+            return ""
+        # it belongs to a cycle already run: replay from there, if it is still in the window
+        oldest_ok = self.history[-1].t_ns - int(self.params.replay_window_s * 1e9)
+        if capture_ns <= oldest_ok or capture_ns <= self.history[0].t_ns - int(self.params.cycle_s * 1e9):
+            self.counts["discarded_too_late"] += 1
+            return "older than the replay window"
+        for idx, cyc in enumerate(self.history):
+            prev_t = self.history[idx - 1].t_ns if idx > 0 else cyc.t_ns - int(self.params.cycle_s * 1e9)
+            if prev_t < capture_ns <= cyc.t_ns:
+                cyc.measurements.append(meas)
+                self.counts["replays"] += 1
+                self._replay_from(idx)
+                return ""
+        self.counts["discarded_too_late"] += 1
+        return "no cycle for its capture time"
+
+    # --- cycles -----------------------------------------------------------------------------
+    def step(self, t_ns: int) -> Estimate:
+        """Run the cycle ending at ``t_ns`` (capture timeline) with the pending measurements."""
+        mine = [m for m in self.pending if m.capture_ns <= t_ns]
+        self.pending = [m for m in self.pending if m.capture_ns > t_ns]
+        cyc = _Cycle(t_ns, mine)
+        self.history.append(cyc)
+        window_ns = int((self.params.replay_window_s + self.params.cycle_s) * 1e9)
+        while len(self.history) > 1 and self.history[0].t_ns < t_ns - window_ns:
+            self.history.pop(0)
+        return self._run(cyc, self.history[-2].t_ns if len(self.history) > 1 else None)
+
+    def _replay_from(self, idx: int) -> None:
+        first = self.history[idx]
+        assert first.x_before is not None and first.P_before is not None
+        self.ekf.x, self.ekf.P = first.x_before.copy(), first.P_before.copy()
+        self.initialised = first.initialised_before
+        self.consecutive = first.consecutive_before
+        self.confirmed = first.confirmed_before
+        self.last_measurement_ns = first.last_meas_before_ns
+        for j in range(idx, len(self.history)):
+            self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
+
+    def latest(self) -> Estimate:
+        return self._estimate(self.history[-1]) if self.history else self._estimate(_Cycle(0))
+
+    def _run(self, cyc: _Cycle, prev_t_ns: int | None) -> Estimate:
+        p = self.params
+        cyc.x_before, cyc.P_before = self.ekf.x.copy(), self.ekf.P.copy()
+        cyc.initialised_before, cyc.consecutive_before = self.initialised, self.consecutive
+        cyc.confirmed_before, cyc.last_meas_before_ns = self.confirmed, self.last_measurement_ns
+        z, var, sources = self._combine(cyc.measurements)
+        cyc.sources = sources
+        if self.initialised:
+            dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
+            self._predict(dt)
+        if z is not None:
+            if not self.initialised:
+                self.ekf.x = np.array([z[0], z[1], 0.0, 0.0])
+                self.ekf.P = np.diag([var, var, p.init_velocity_var, p.init_velocity_var])
+                self.initialised = True
+            else:
+                self.ekf.update(np.array(z), HJacobian=lambda _x: H, Hx=lambda x: H @ x,
+                                R=np.eye(2) * var)
+            self.consecutive += 1
+            self.last_measurement_ns = cyc.t_ns
+            if self.consecutive >= self.required_consecutive:
+                self.confirmed = True
+        else:
+            self.consecutive = 0
+            if self.last_measurement_ns is not None and \
+                    (cyc.t_ns - self.last_measurement_ns) * 1e-9 > p.discontinuation_s:
+                self.counts["flushes"] += 1
+                self._reset_state()
+        return self._estimate(cyc)
+
+    def _predict(self, dt: float) -> None:
+        q = self.params.accel_noise
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        Q1 = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
+        Q = np.zeros((4, 4))
+        Q[np.ix_([0, 2], [0, 2])] = Q1
+        Q[np.ix_([1, 3], [1, 3])] = Q1
+        self.ekf.F, self.ekf.Q = F, Q
+        self.ekf.predict()
+
+    def _combine(self, ms: list[Measurement]) -> tuple[tuple[float, float] | None, float, tuple[str, ...]]:
+        """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both)."""
+        hue = max((m for m in ms if m.source in ("hue", "ir")), key=lambda m: m.capture_ns, default=None)
+        nn = max((m for m in ms if m.source == "nn"), key=lambda m: m.capture_ns, default=None)
+        p = self.params
+        if hue is not None and nn is not None:
+            z, var = fuse((hue.ex_norm, hue.ey_norm), (nn.ex_norm, nn.ey_norm),
+                          hue_variance(hue.ey_norm, p), p.zeta_nn)
+            return z, var, (hue.source, "nn")
+        if hue is not None:
+            return (hue.ex_norm, hue.ey_norm), hue_variance(hue.ey_norm, p), (hue.source,)
+        if nn is not None:
+            return (nn.ex_norm, nn.ey_norm), p.zeta_nn, ("nn",)
+        return None, 0.0, ()
+
+    def _estimate(self, cyc: _Cycle) -> Estimate:
+        x, P = self.ekf.x, self.ekf.P
+        since = ((cyc.t_ns - self.last_measurement_ns) * 1e-9
+                 if self.last_measurement_ns is not None else float("inf"))
+        reason = ""
+        if not self.initialised:
+            reason = "no target"
+        elif not self.confirmed:
+            reason = f"{self.consecutive}/{self.required_consecutive} consecutive detections"
+        elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
+            reason = "estimate outside the image"
+        return Estimate(cyc.t_ns, reason == "", float(np.clip(x[0], -1, 1)), float(np.clip(x[1], -1, 1)),
+                        float(x[2]), float(x[3]), float(P[0, 0]), float(P[1, 1]), cyc.sources,
+                        self.consecutive, min(since, 1e6), reason)

@@ -1,0 +1,1 @@
+"""The hue-thresholding (and legacy IR) aMussel detector service."""

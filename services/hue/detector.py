@@ -1,0 +1,166 @@
+"""The paper's hue-thresholding detector, on the raw (unrotated) frame.
+
+ROI crop (drop the upper 25 % of the upright image) -> HSV -> CLAHE on V -> two ``inRange`` for
+red around hue 0/180 -> connected components -> the largest blob that passes the heuristics
+(minimum size; no large blob high in the image; a plausible aspect). The legacy IR mode
+thresholds the IR intensity instead. Pure OpenCV, no Zenoh.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmdock.schemas import imaging
+from swarmdock.schemas.messages import Mounting
+from swarmdock.services.hue.config import HueParams
+
+
+@dataclass(frozen=True)
+class BlobDetection:
+    box_raw_px: tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
+    box_norm: tuple[float, float, float, float]
+    ex_norm: float
+    ey_norm: float
+    area_px: int
+    score: float
+
+
+class HueDetector:
+    def __init__(self, params: HueParams | None = None) -> None:
+        self.params = params or HueParams()
+        p = self.params
+        self._clahe = cv2.createCLAHE(clipLimit=p.clahe_clip, tileGridSize=(p.clahe_tiles, p.clahe_tiles))
+        self._lo1 = np.array([0, p.sat_min, p.val_min], np.uint8)
+        self._hi1 = np.array([p.hue_low_max, 255, 255], np.uint8)
+        self._lo2 = np.array([p.hue_high_min, p.sat_min, p.val_min], np.uint8)
+        self._hi2 = np.array([180, 255, 255], np.uint8)
+        self._last_shape: tuple[int, int] = (-1, -1)
+
+    def mask(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> tuple[NDArray[np.uint8], tuple[int, int, int, int]]:
+        h, w = frame_bgr.shape[:2]
+        roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
+        crop = frame_bgr[roi[1]:roi[3], roi[0]:roi[2]]
+        hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
+        hch, sch, vch = cv2.split(hsv)
+        self._value = vch  # before CLAHE: the neck check compares raw brightness
+        vch = self._clahe.apply(vch)
+        hsv = cv2.merge((hch, sch, vch))
+        m = cv2.bitwise_or(cv2.inRange(hsv, self._lo1, self._hi1), cv2.inRange(hsv, self._lo2, self._hi2))
+        return m, roi
+
+    def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
+        m, roi = self.mask(frame_bgr, mounting)
+        self._last_shape = m.shape[:2]
+        return self._best_blob(m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting)
+
+    def detect_ir(self, frame: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
+        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        h, w = grey.shape[:2]
+        roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
+        crop = grey[roi[1]:roi[3], roi[0]:roi[2]]
+        _, m = cv2.threshold(crop, self.params.ir_threshold, 255, cv2.THRESH_BINARY)
+        self._last_shape = (-1, -1)  # no neck check in IR
+        return self._best_blob(m, roi, w, h, mounting)
+
+    def expected_cap(self, ey_norm: float, up_height_px: int) -> tuple[float, float] | None:
+        """(width px, flat-disc aspect) of a cap whose centre is at ``ey_norm``, or None above
+        the horizon."""
+        p = self.params
+        y_from_centre_px = -ey_norm * up_height_px / 2
+        alpha = math.atan2(y_from_centre_px, p.focal_px)
+        phi = p.camera_tilt_rad + alpha  # depression below the horizon
+        if phi <= 0.01:
+            return None
+        slant_m = p.cap_above_camera_m / math.sin(phi)
+        depth_m = slant_m * math.cos(alpha)
+        return p.focal_px * p.cap_width_m / depth_m, math.sin(phi)
+
+    def _plausible(self, ey: float, width_px: float, aspect: float, up_height_px: int) -> bool:
+        p = self.params
+        expected = self.expected_cap(ey, up_height_px)
+        if expected is None:
+            # above the horizon of a level camera: only wave pitch can put a cap there
+            y_from_centre_px = -ey * up_height_px / 2
+            phi = p.camera_tilt_rad + math.atan2(y_from_centre_px, p.focal_px)
+            return phi > -p.horizon_margin_rad and width_px <= p.geometry_min_width_px
+        exp_width, flat_aspect = expected
+        if width_px > p.width_ratio_max * max(exp_width, p.geometry_min_width_px / 2):
+            return False  # far too big for a cap at this row
+        if exp_width < p.geometry_min_width_px:
+            return True  # too far for the finer checks (wave pitch blurs them)
+        if width_px < p.width_ratio_min * exp_width:
+            return False
+        return aspect >= flat_aspect + p.min_height_excess
+
+    def _dark_below(self, blob_roi: tuple[int, int, int, int], mounting: Mounting) -> bool:
+        """A cap stands on the aMussel's dark neck; flat debris lies on water. Compare the
+        brightness just below the blob (upright) with the water beside it."""
+        v = getattr(self, "_value", None)
+        if v is None or v.shape[:2] != self._last_shape:
+            return True  # IR mode or no value image: nothing to judge with
+        x, y, bw, bh = blob_roi
+        # upright "below" is +raw x for CW90, -raw x for CCW90, +raw y when upright
+        if mounting == Mounting.UPRIGHT:
+            size, thick = bw, max(2, bh // 2)
+            below = v[y + bh: y + bh + thick, x: x + bw]
+            side = np.concatenate([v[y: y + bh, max(0, x - size): x].ravel(),
+                                   v[y: y + bh, x + bw: x + bw + size].ravel()])
+        else:
+            size, thick = bh, max(2, bw // 2)
+            if mounting == Mounting.CW90:
+                below = v[y: y + bh, x + bw: x + bw + thick]
+            else:
+                below = v[y: y + bh, max(0, x - thick): x]
+            side = np.concatenate([v[max(0, y - size): y, x: x + bw].ravel(),
+                                   v[y + bh: y + bh + size, x: x + bw].ravel()])
+        if size < self.params.neck_min_width_px or below.size == 0 or side.size == 0:
+            return True
+        return float(np.median(below)) < self.params.neck_darkness * float(np.median(side))
+
+    def _best_blob(self, m: NDArray[np.uint8], roi: tuple[int, int, int, int], w: int, h: int,
+                   mounting: Mounting) -> BlobDetection | None:
+        p = self.params
+        n, _labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        if n <= 1:
+            return None
+        up_w, up_h = imaging.upright_size(w, h, mounting)
+        order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
+        passed: list[BlobDetection] = []
+        for k in order[:12]:  # the largest few; everything after is smaller still
+            x, y, bw, bh, area = (int(v) for v in stats[k, :5])
+            if area < p.min_area_px:
+                break
+            box = (float(x + roi[0]), float(y + roi[1]), float(x + roi[0] + bw), float(y + roi[1] + bh))
+            norm = imaging.raw_box_to_norm(box, w, h, mounting)
+            ex, ey = (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2
+            width_up = (norm[2] - norm[0]) * up_w / 2
+            height_up = (norm[3] - norm[1]) * up_h / 2
+            aspect = height_up / max(width_up, 1e-6)
+            if area > p.max_area_high_px and ey > p.high_ey:
+                continue  # a very large blob high in the image: not an aMussel
+            if width_up >= 4 and not p.min_aspect <= aspect <= p.max_aspect:
+                continue  # flat debris, or a long streak of glare
+            if p.geometry_checks and not self._plausible(ey, width_up, aspect, up_h):
+                continue
+            if p.neck_check and not self._dark_below((x, y, bw, bh), mounting):
+                continue
+            passed.append(BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh)))))
+        for cand in passed:
+            if not any(_reflection_of(cand, other) for other in passed if other is not cand):
+                return cand
+        return None
+
+
+def _reflection_of(cand: BlobDetection, other: BlobDetection) -> bool:
+    """True when ``cand`` sits right below ``other`` (upright), about as wide: its reflection."""
+    cx0, cy0, cx1, cy1 = cand.box_norm
+    ox0, oy0, ox1, oy1 = other.box_norm
+    o_w, o_h = ox1 - ox0, oy1 - oy0
+    centred = abs((cx0 + cx1) / 2 - (ox0 + ox1) / 2) < 0.6 * o_w
+    below = cy1 <= oy0 + 0.2 * o_h and oy0 - cy1 < 2.0 * o_h
+    return centred and below and other.area_px >= 0.25 * cand.area_px

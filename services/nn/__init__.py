@@ -1,0 +1,1 @@
+"""The neural-network aMussel detector service (onnxruntime, CPU)."""

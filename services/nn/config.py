@@ -1,0 +1,18 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from swarmdock.runtime.settings import ServiceSettings
+
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det.onnx"
+
+
+class NnSettings(ServiceSettings):
+    model_path: Path = SHIPPED_MODEL
+    threads: int = Field(default=1, ge=1, le=64)
+    score_threshold: float = Field(default=0.35, ge=0.0, le=1.0)
+    nms_iou: float = Field(default=0.45, gt=0.0, le=1.0)
+    #: ROI like the hue detector; the model's own metadata (roi_drop_top) wins when present
+    roi_drop_top: float = Field(default=0.25, ge=0.0, lt=1.0)

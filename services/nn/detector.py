@@ -1,0 +1,157 @@
+"""Run any single-class detector exported to ONNX, on the CPU, with onnxruntime.
+
+Output layouts understood (detected from the model's outputs, never assumed):
+
+* **Ultralytics YOLOv8 / YOLO11**: one output ``[1, 4 + classes, N]`` (or ``[1, N, 4 + classes]``)
+  with (cx, cy, w, h) in input pixels and per-class scores; NMS runs here.
+* **TensorFlow Object Detection API SSD**: ``detection_boxes`` ``[1, N, 4]`` (ymin, xmin, ymax,
+  xmax, normalised), ``detection_scores`` ``[1, N]``, ``detection_classes`` ``[1, N]``,
+  ``num_detections`` ``[1]`` (already suppressed).
+
+Input size, layout (NCHW / NHWC), dtype (float32 / uint8) come from the model's input; the
+colour order and scaling from its metadata (``channels``: rgb|bgr, ``scale``, ``mean``,
+``std``), with the Ultralytics defaults (RGB, 1/255) for float models without metadata.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+from numpy.typing import NDArray
+
+from swarmdock.schemas import imaging
+from swarmdock.schemas.messages import Mounting
+
+
+class ModelError(ValueError):
+    """A model file that cannot be loaded or whose layout is not understood."""
+
+
+@dataclass(frozen=True)
+class BoxDetection:
+    box_raw_px: tuple[float, float, float, float]
+    box_norm: tuple[float, float, float, float]
+    ex_norm: float
+    ey_norm: float
+    score: float
+
+
+class OnnxDetector:
+    def __init__(self, model_path: Path | str, *, threads: int = 1, score_threshold: float = 0.35,
+                 nms_iou: float = 0.45, roi_drop_top: float = 0.25) -> None:
+        path = Path(model_path)
+        if not path.is_file():
+            raise ModelError(f"model file {path} does not exist")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own untyped errors
+            raise ModelError(f"cannot load {path}: {exc}") from None
+        self.path = path
+        self.score_threshold = score_threshold
+        self.nms_iou = nms_iou
+        meta = self.session.get_modelmeta().custom_metadata_map
+        self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
+        inp = self.session.get_inputs()[0]
+        self.input_name = inp.name
+        shape = list(inp.shape)
+        if len(shape) != 4:
+            raise ModelError(f"{path}: input {inp.name} has shape {shape}, expected 4-D")
+        self.nhwc = shape[3] in (1, 3) and shape[1] not in (1, 3)
+        hw = shape[1:3] if self.nhwc else shape[2:4]
+        if not all(isinstance(d, int) for d in hw):
+            size = ast.literal_eval(meta.get("imgsz", "[320, 320]"))
+            hw = [int(size[0]), int(size[1])]
+        self.input_h, self.input_w = int(hw[0]), int(hw[1])
+        self.uint8_input = "uint8" in inp.type
+        self.rgb = meta.get("channels", "rgb").lower() == "rgb"
+        default_scale = 1.0 if self.uint8_input else 1.0 / 255.0
+        self.scale = float(meta.get("scale", default_scale))
+        self.mean = np.array(ast.literal_eval(meta.get("mean", "[0, 0, 0]")), np.float32)
+        self.std = np.array(ast.literal_eval(meta.get("std", "[1, 1, 1]")), np.float32)
+        names = [o.name for o in self.session.get_outputs()]
+        if {"detection_boxes", "detection_scores"} <= set(names):
+            self.layout = "ssd"
+        elif len(names) == 1:
+            self.layout = "yolov8"
+        else:
+            raise ModelError(f"{path}: outputs {names} are neither a YOLOv8 export nor a TF OD "
+                             f"API SSD (detection_boxes / detection_scores / ...)")
+        self.output_names = names
+
+    def preprocess(self, crop_bgr: NDArray[np.uint8]) -> NDArray[np.generic]:
+        img = cv2.resize(crop_bgr, (self.input_w, self.input_h), interpolation=cv2.INTER_AREA)
+        if self.rgb:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        if self.uint8_input:
+            tensor: NDArray[np.generic] = img
+        else:
+            f = img.astype(np.float32) * self.scale
+            tensor = (f - self.mean) / self.std
+        if not self.nhwc:
+            tensor = np.transpose(tensor, (2, 0, 1))
+        return np.ascontiguousarray(tensor[None])
+
+    def run(self, tensor: NDArray[np.generic]) -> list[tuple[float, float, float, float, float]]:
+        """Model input -> (x0, y0, x1, y1, score) in input pixels, after NMS."""
+        outs = self.session.run(None, {self.input_name: tensor})
+        if self.layout == "ssd":
+            return self._decode_ssd(dict(zip(self.output_names, outs, strict=True)))
+        return self._decode_yolo(outs[0])
+
+    def _decode_yolo(self, out: NDArray[np.float32]) -> list[tuple[float, float, float, float, float]]:
+        a = np.asarray(out)[0]
+        if a.ndim != 2:
+            raise ModelError(f"YOLO output has shape {np.asarray(out).shape}")
+        if a.shape[0] > a.shape[1]:  # [N, 4 + classes]
+            a = a.T
+        scores = a[4:].max(axis=0) if a.shape[0] > 5 else a[4]
+        keep = scores >= self.score_threshold
+        if not np.any(keep):
+            return []
+        cx, cy, w, h = a[0, keep], a[1, keep], a[2, keep], a[3, keep]
+        s = scores[keep]
+        boxes = np.stack([cx - w / 2, cy - h / 2, w, h], axis=1)
+        idx = cv2.dnn.NMSBoxes(boxes.tolist(), s.tolist(), self.score_threshold, self.nms_iou)
+        return [(float(boxes[i, 0]), float(boxes[i, 1]), float(boxes[i, 0] + boxes[i, 2]),
+                 float(boxes[i, 1] + boxes[i, 3]), float(s[i])) for i in np.array(idx).reshape(-1)]
+
+    def _decode_ssd(self, outs: dict[str, NDArray[np.float32]]) -> list[tuple[float, float, float, float, float]]:
+        boxes = np.asarray(outs["detection_boxes"])[0]
+        scores = np.asarray(outs["detection_scores"])[0]
+        n = int(np.asarray(outs.get("num_detections", [len(scores)])).reshape(-1)[0])
+        res = []
+        for i in range(min(n, len(scores))):
+            if scores[i] < self.score_threshold:
+                continue
+            y0, x0, y1, x1 = boxes[i]
+            res.append((float(x0 * self.input_w), float(y0 * self.input_h),
+                        float(x1 * self.input_w), float(y1 * self.input_h), float(scores[i])))
+        return res
+
+    def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
+        h, w = frame_bgr.shape[:2]
+        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top)
+        crop = frame_bgr[y0:y1, x0:x1]
+        sx, sy = (x1 - x0) / self.input_w, (y1 - y0) / self.input_h
+        out = []
+        for bx0, by0, bx1, by1, score in self.run(self.preprocess(crop)):
+            box = (x0 + bx0 * sx, y0 + by0 * sy, x0 + bx1 * sx, y0 + by1 * sy)
+            box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
+            norm = imaging.raw_box_to_norm(box, w, h, mounting)
+            out.append(BoxDetection(box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2,
+                                    score))
+        return sorted(out, key=lambda d: -d.score)
+
+    def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BoxDetection | None:
+        found = self.detect_all(frame_bgr, mounting)
+        return found[0] if found else None

@@ -1,0 +1,1 @@
+"""Swarm-level services: the docking-request broker and the scheduler."""

@@ -1,0 +1,220 @@
+"""The mission API: high-level missions for one aPad, spoken only over Zenoh.
+
+    with MissionClient.connect("tcp/127.0.0.1:7447", vehicle_id="apad1") as mission:
+        result = mission.dock("amussel1", dock_index=0, timeout_s=300)
+        mission.wait_for_charge("amussel1", soc=0.6, timeout_s=600)
+        mission.undock(0)
+
+Timeouts are in seconds of the swarm clock (simulated seconds when the simulator runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from types import TracebackType
+
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.clock import BusClock, Clock, WallClock
+from swarmdock.runtime.errors import BusError
+from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys
+
+
+class MissionError(Exception):
+    """A mission step was refused or did not finish; ``code`` is the docking service's reply."""
+
+    def __init__(self, message: str, code: m.ReplyCode | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass
+class AttemptResult:
+    amussel_id: str
+    dock_index: int
+    outcome: str  # docked | failed | timeout | refused
+    duration_s: float
+    retries: int
+    message: str
+
+
+class MissionClient:
+    def __init__(self, bus: Bus, keys: Keys, clock: Clock, *, owns_bus: bool = False) -> None:
+        self.bus, self.keys, self.clock = bus, keys, clock
+        self._owns_bus = owns_bus
+        self.events = bus.subscribe(m.DockingEvent, keys.docking_event(), latest_only=False)
+        self.state_in = bus.subscribe(m.DockingState, keys.docking_state(), latest_only=True)
+        self.mussels = bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
+        self.mussel_status: dict[str, m.AMusselStatus] = {}
+        self.last_state: m.DockingState | None = None
+        self.sender = f"{keys.vehicle_id}/mission"
+        self.log: list[m.DockingEvent] = []
+
+    @classmethod
+    def connect(cls, endpoint: str, *, vehicle_id: str = "apad1", namespace: str = "swarmdock",
+                sim_clock: bool = True) -> MissionClient:
+        bus = Bus(open_session(ZenohSettings(mode="client", connect=[endpoint])))
+        keys = Keys(namespace, vehicle_id)
+        clock: Clock = WallClock()
+        if sim_clock:
+            bc = BusClock()
+            bus.subscribe_raw(keys.clock(), bc.on_payload)
+            if bc.started.wait(3.0):
+                clock = bc
+        return cls(bus, keys, clock, owns_bus=True)
+
+    def close(self) -> None:
+        if self._owns_bus:
+            self.bus.close()
+
+    def __enter__(self) -> MissionClient:
+        return self
+
+    def __exit__(self, t: type[BaseException] | None, e: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # --- requests ---------------------------------------------------------------------------
+    def request(self, action: m.DockingAction, *, dock_index: int | None = None,
+                amussel_id: str | None = None) -> m.DockingReply:
+        now = self.clock.now_ns()
+        cmd = m.DockingCommand(sender_id=self.sender, capture_ns=now, publish_ns=now,
+                               action=action, dock_index=dock_index, amussel_id=amussel_id)
+        try:
+            return self.bus.request(self.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0)
+        except BusError as exc:
+            raise MissionError(str(exc)) from None
+
+    def status(self) -> m.DockingState:
+        reply = self.request(m.DockingAction.STATUS)
+        if reply.state is None:
+            raise MissionError("status reply without state")
+        return reply.state
+
+    def abort(self) -> m.DockingReply:
+        return self.request(m.DockingAction.ABORT)
+
+    # --- waiting ----------------------------------------------------------------------------
+    def _pump(self) -> list[m.DockingEvent]:
+        new = [e.message for e in self.events.take()]
+        self.log.extend(new)
+        for s in self.mussels.take():
+            self.mussel_status[s.message.amussel_id] = s.message
+        got = self.state_in.latest()
+        if got is not None:
+            self.last_state = got.message
+        return new
+
+    def wait_until(self, done: Callable[[list[m.DockingEvent]], bool], timeout_s: float) -> bool:
+        deadline = self.clock.now_ns() + int(timeout_s * 1e9)
+        wall_limit = time.monotonic() + timeout_s * 20 + 30  # never hang if the clock stops
+        while self.clock.now_ns() < deadline and time.monotonic() < wall_limit:
+            self.bus.wait(0.1)
+            if done(self._pump()):
+                return True
+        return False
+
+    # --- missions ---------------------------------------------------------------------------
+    def dock(self, amussel_id: str, dock_index: int, *, timeout_s: float = 300.0) -> AttemptResult:
+        """Dock one aMussel at one dock and wait for the outcome."""
+        self._pump()
+        t0 = self.clock.now_ns()
+        reply = self.request(m.DockingAction.DOCK, dock_index=dock_index, amussel_id=amussel_id)
+        if not reply.ok:
+            return AttemptResult(amussel_id, dock_index, "refused", 0.0, 0,
+                                 f"{reply.code.value}: {reply.message}")
+        outcome: list[m.DockingEvent] = []
+
+        def finished(new: list[m.DockingEvent]) -> bool:
+            for e in new:
+                if e.kind in (m.DockingEventKind.DOCKED, m.DockingEventKind.ATTEMPT_FAILED,
+                              m.DockingEventKind.ABORTED):
+                    outcome.append(e)
+                    return True
+            return False
+
+        done = self.wait_until(finished, timeout_s)
+        dur = (self.clock.now_ns() - t0) * 1e-9
+        retries = self.last_state.retries if self.last_state else 0
+        if not done:
+            self.abort()
+            return AttemptResult(amussel_id, dock_index, "timeout", dur, retries,
+                                 f"no outcome within {timeout_s} s")
+        e = outcome[0]
+        retries = sum(1 for x in self.log if x.kind == m.DockingEventKind.GRASP_FAILED
+                      and x.publish_ns >= t0)
+        kind = "docked" if e.kind == m.DockingEventKind.DOCKED else "failed"
+        return AttemptResult(amussel_id, dock_index, kind, e.duration_s or dur, retries, e.message)
+
+    def undock(self, dock_index: int, *, timeout_s: float = 60.0) -> AttemptResult:
+        self._pump()
+        t0 = self.clock.now_ns()
+        reply = self.request(m.DockingAction.UNDOCK, dock_index=dock_index)
+        if not reply.ok:
+            return AttemptResult("", dock_index, "refused", 0.0, 0,
+                                 f"{reply.code.value}: {reply.message}")
+        ok = self.wait_until(lambda new: any(e.kind == m.DockingEventKind.UNDOCKED for e in new),
+                             timeout_s)
+        return AttemptResult("", dock_index, "undocked" if ok else "timeout",
+                             (self.clock.now_ns() - t0) * 1e-9, 0, "")
+
+    def fill_all_docks(self, amussel_ids: Sequence[str], *, timeout_s: float = 300.0,
+                       progress: Callable[[AttemptResult], None] | None = None) -> list[AttemptResult]:
+        """Dock the given aMussels into docks 0, 1, 2, 3 in turn."""
+        results = []
+        for dock, mid in zip(range(4), amussel_ids, strict=False):
+            r = self.dock(mid, dock, timeout_s=timeout_s)
+            results.append(r)
+            if progress:
+                progress(r)
+        return results
+
+    def wait_for_charge(self, amussel_id: str, *, soc: float, timeout_s: float) -> bool:
+        def charged(_new: list[m.DockingEvent]) -> bool:
+            st = self.mussel_status.get(amussel_id)
+            return st is not None and st.battery_soc >= soc
+
+        return self.wait_until(charged, timeout_s)
+
+    def wait_s(self, duration_s: float) -> None:
+        self.wait_until(lambda _new: False, duration_s)
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="swarmdock mission",
+                                     description="Send a mission command to a running aPad and "
+                                                 "wait for the outcome.")
+    parser.add_argument("action", choices=["dock", "undock", "abort", "status"])
+    parser.add_argument("--dock", type=int, dest="dock_index", help="dock index 0..3")
+    parser.add_argument("--amussel", help="aMussel id (dock)")
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--vehicle", default="apad1")
+    parser.add_argument("--namespace", default="swarmdock")
+    parser.add_argument("--timeout", type=float, default=300.0, help="seconds of swarm time")
+    args = parser.parse_args(argv)
+    try:
+        with MissionClient.connect(args.connect, vehicle_id=args.vehicle,
+                                   namespace=args.namespace) as mc:
+            if args.action == "status":
+                print(mc.status().model_dump_json(indent=2))
+            elif args.action == "abort":
+                print(mc.abort().message)
+            elif args.action == "dock":
+                if args.dock_index is None or not args.amussel:
+                    parser.error("dock needs --dock and --amussel")
+                print(json.dumps(asdict(mc.dock(args.amussel, args.dock_index,
+                                                timeout_s=args.timeout))))
+            else:
+                if args.dock_index is None:
+                    parser.error("undock needs --dock")
+                print(json.dumps(asdict(mc.undock(args.dock_index, timeout_s=args.timeout))))
+    except MissionError as exc:
+        print(f"swarmdock mission: {exc}", file=sys.stderr)
+        return 2
+    return 0

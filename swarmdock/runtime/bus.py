@@ -1,0 +1,353 @@
+"""The bus: a thin typed layer over one ``zenoh.Session``.
+
+Back-pressure is chosen per stream, never implied:
+
+* ``latest_only=True``: the publisher uses DROP congestion control and the receiving
+  :class:`Inbox` keeps only the newest sample (frames, tracks, states). A slow subscriber never
+  accumulates lag.
+* ``latest_only=False``: the publisher uses BLOCK congestion control with reliable transport and
+  the inbox is an unbounded FIFO (requests, commands, events, data logs): nothing is lost.
+
+Zenoh callbacks only copy the sample's bytes into the inbox and wake the service's loop; decoding
+and validation happen on the service's own thread when it takes messages, so a malformed payload
+is logged (with its reason) and dropped there and can never kill a Zenoh thread or the service.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import zenoh
+
+from swarmdock.runtime.errors import BusError
+from swarmdock.runtime.log import kv
+from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.schemas.codec import decode, encode
+from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.messages import FrameHeader, Message
+
+M = TypeVar("M", bound=Message)
+R = TypeVar("R", bound=Message)
+
+_log = logging.getLogger("swarmdock.bus")
+
+
+def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
+    conf = zenoh.Config()
+    try:
+        conf.insert_json5("mode", f'"{settings.mode}"')
+        conf.insert_json5("scouting/multicast/enabled", "true" if settings.multicast_scouting else "false")
+        if settings.connect:
+            conf.insert_json5("connect/endpoints", _json_list(settings.connect))
+        if settings.listen:
+            conf.insert_json5("listen/endpoints", _json_list(settings.listen))
+        for path, value in settings.extra.items():
+            conf.insert_json5(path, value)
+    except zenoh.ZError as exc:
+        raise BusError(f"invalid Zenoh configuration: {exc}") from None
+    return conf
+
+
+def _json_list(items: list[str]) -> str:
+    return "[" + ",".join(f'"{e}"' for e in items) + "]"
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    zenoh.try_init_log_from_env()
+    try:
+        return zenoh.open(zenoh_config(settings))
+    except zenoh.ZError as exc:
+        raise BusError(
+            f"cannot open Zenoh session (mode={settings.mode}, connect={settings.connect}, "
+            f"listen={settings.listen}): {exc}"
+        ) from None
+
+
+@dataclass
+class Counters:
+    """Per-key counts of received and rejected payloads, reported by the status queryable."""
+
+    received: collections.Counter[str] = field(default_factory=collections.Counter)
+    rejected: collections.Counter[str] = field(default_factory=collections.Counter)
+    last_error: str = ""
+
+
+class Waker:
+    """Wakes a service loop when any of its inboxes receives something."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._flag = False
+
+    def notify(self) -> None:
+        with self._cond:
+            self._flag = True
+            self._cond.notify_all()
+
+    def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
+        """A callback subscription for tiny, non-blocking handlers (the clock)."""
+        self._declared.append(
+            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes())))
+
+    def wait(self, timeout_s: float) -> bool:
+        with self._cond:
+            if not self._flag:
+                self._cond.wait(timeout_s)
+            woke, self._flag = self._flag, False
+            return woke
+
+
+@dataclass(frozen=True, slots=True)
+class Received(Generic[M]):
+    key: str
+    message: M
+    payload: bytes = b""  # the raw payload, for frames (the message is then the header)
+
+
+class Inbox(Generic[M]):
+    """Messages of one subscription, validated when taken."""
+
+    def __init__(self, model: type[M], key: str, *, latest_only: bool, waker: Waker,
+                 counters: Counters, frames: bool = False) -> None:
+        self.model = model
+        self.key = key
+        self.latest_only = latest_only
+        self._frames = frames
+        self._waker = waker
+        self._counters = counters
+        self._queue: collections.deque[tuple[str, bytes, bytes | None]] = (
+            collections.deque(maxlen=1) if latest_only else collections.deque()
+        )
+        self._lock = threading.Lock()
+        self._sub: Any = None
+
+    # called on a Zenoh thread: copy and wake, nothing else
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
+        item = (str(sample.key_expr), sample.payload.to_bytes(), attachment)
+        with self._lock:
+            self._queue.append(item)
+        self._waker.notify()
+
+    def _decode(self, item: tuple[str, bytes, bytes | None]) -> Received[M] | None:
+        key, payload, attachment = item
+        self._counters.received[self.key] += 1
+        try:
+            if self._frames:
+                if attachment is None:
+                    raise DecodeError(self.model.__name__, "frame without header attachment")
+                message = decode(self.model, attachment)
+                if not payload:
+                    raise DecodeError(self.model.__name__, "frame without image bytes")
+                return Received(key, message, payload)
+            return Received(key, decode(self.model, payload))
+        except DecodeError as exc:
+            self._counters.rejected[self.key] += 1
+            self._counters.last_error = f"{key}: {exc}"
+            _log.warning("rejected payload", extra=kv(key=key, reason=str(exc)))
+            return None
+
+    def take(self) -> list[Received[M]]:
+        """Everything received since the last call (latest-only: at most one), valid ones only."""
+        with self._lock:
+            items = list(self._queue)
+            self._queue.clear()
+        return [r for r in map(self._decode, items) if r is not None]
+
+    def latest(self) -> Received[M] | None:
+        got = self.take()
+        return got[-1] if got else None
+
+    def pending(self) -> int:
+        with self._lock:
+            return len(self._queue)
+
+
+class Publisher(Generic[M]):
+    def __init__(self, inner: Any, key: str) -> None:
+        self._inner = inner
+        self.key = key
+
+    def put(self, message: M) -> None:
+        self._inner.put(encode(message))
+
+    def put_frame(self, header: FrameHeader, image: bytes) -> None:
+        self._inner.put(image, attachment=encode(header))
+
+
+class AliveWatch:
+    """The set of liveliness tokens currently alive under a key expression."""
+
+    def __init__(self, waker: Waker) -> None:
+        self._alive: set[str] = set()
+        self._cond = threading.Condition()
+        self._waker = waker
+        self._sub: Any = None
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(str(sample.key_expr))
+            else:
+                self._alive.discard(str(sample.key_expr))
+            self._cond.notify_all()
+        self._waker.notify()
+
+    def alive(self) -> set[str]:
+        with self._cond:
+            return set(self._alive)
+
+    def wait_for(self, key: str, *, present: bool, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while (key in self._alive) != present:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+            return True
+
+
+QueryHandler = Callable[[bytes], Message]
+
+
+class Bus:
+    """Typed publish / subscribe / request-reply / liveliness over one Zenoh session."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self.waker = Waker()
+        self.counters = Counters()
+        self._declared: list[Any] = []
+        self._queries: collections.deque[tuple[Any, QueryHandler]] = collections.deque()
+        self._query_cond = threading.Condition()
+        self._query_thread: threading.Thread | None = None
+        self._closed = threading.Event()
+
+    # --- publish / subscribe ---------------------------------------------------------------
+    def publisher(self, key: str, *, latest_only: bool) -> Publisher[Any]:
+        try:
+            inner = self.session.declare_publisher(
+                key,
+                congestion_control=(zenoh.CongestionControl.DROP if latest_only
+                                    else zenoh.CongestionControl.BLOCK),
+                reliability=zenoh.Reliability.BEST_EFFORT if latest_only else zenoh.Reliability.RELIABLE,
+            )
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
+        self._declared.append(inner)
+        return Publisher(inner, key)
+
+    def subscribe(self, model: type[M], key: str, *, latest_only: bool,
+                  frames: bool = False) -> Inbox[M]:
+        inbox: Inbox[M] = Inbox(model, key, latest_only=latest_only, waker=self.waker,
+                                counters=self.counters, frames=frames)
+        try:
+            inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot subscribe to {key!r}: {exc}") from None
+        self._declared.append(inbox._sub)
+        return inbox
+
+    def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
+        """A callback subscription for tiny, non-blocking handlers (the clock)."""
+        self._declared.append(
+            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes())))
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until any inbox or watch of this bus receives something (or the timeout)."""
+        return self.waker.wait(timeout_s)
+
+    # --- liveliness -------------------------------------------------------------------------
+    def declare_alive(self, key: str) -> None:
+        self._declared.append(self.session.liveliness().declare_token(key))
+
+    def watch_alive(self, key_expr: str) -> AliveWatch:
+        watch = AliveWatch(self.waker)
+        watch._sub = self.session.liveliness().declare_subscriber(
+            key_expr, watch._on_sample, history=True)
+        self._declared.append(watch._sub)
+        return watch
+
+    # --- request / reply --------------------------------------------------------------------
+    def serve(self, key: str, handler: QueryHandler) -> None:
+        """Answer queries on ``key`` with ``handler(payload) -> Message``, on the bus's query
+        thread (never on a Zenoh thread). A handler exception becomes an error reply."""
+
+        def on_query(query: Any) -> None:
+            with self._query_cond:
+                self._queries.append((query, handler))
+                self._query_cond.notify()
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+        if self._query_thread is None:
+            self._query_thread = threading.Thread(target=self._serve_loop, name="queries",
+                                                  daemon=True)
+            self._query_thread.start()
+
+    def _serve_loop(self) -> None:
+        while not self._closed.is_set():
+            with self._query_cond:
+                while not self._queries and not self._closed.is_set():
+                    self._query_cond.wait(0.5)
+                if self._closed.is_set():
+                    return
+                query, handler = self._queries.popleft()
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                reply = handler(payload)
+                query.reply(query.key_expr, encode(reply))
+            except Exception as exc:  # the handler's error goes back to the asker
+                _log.warning("query failed", extra=kv(key=str(query.key_expr), reason=str(exc)))
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+            finally:
+                query.drop()
+
+    def request(self, key: str, reply_model: type[R], payload: Message | None = None, *,
+                timeout_s: float = 2.0) -> R:
+        """Ask one queryable; return its reply or raise :class:`BusError` saying why not."""
+        try:
+            replies = self.session.get(key, payload=encode(payload) if payload else None,
+                                       timeout=timeout_s)
+        except zenoh.ZError as exc:
+            raise BusError(f"query {key!r} failed: {exc}") from None
+        for reply in replies:
+            if reply.ok is not None:
+                try:
+                    return decode(reply_model, reply.ok.payload.to_bytes())
+                except DecodeError as exc:
+                    raise BusError(f"bad reply from {key!r}: {exc}") from None
+            raise BusError(f"{key!r} answered an error: {reply.err.payload.to_bytes().decode()}")
+        raise BusError(f"no reply from {key!r} within {timeout_s} s (is the service running?)")
+
+    def request_all(self, key: str, reply_model: type[R], *,
+                    timeout_s: float = 2.0) -> Iterator[R]:
+        for reply in self.session.get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                try:
+                    yield decode(reply_model, reply.ok.payload.to_bytes())
+                except DecodeError as exc:
+                    _log.warning("bad reply", extra=kv(key=key, reason=str(exc)))
+
+    # --- shutdown ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Undeclare everything, then close the session (idempotent)."""
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        with self._query_cond:
+            self._query_cond.notify_all()
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass  # already gone with its session
+        self._declared.clear()
+        if not self.session.is_closed():
+            self.session.close()

@@ -1,0 +1,102 @@
+"""The swarm clock: every rate, timeout and watchdog in every service reads time from here.
+
+* :class:`WallClock`: the vehicle's own clock (real time).
+* :class:`BusClock`: follows the simulator's :class:`ClockTick` on ``<ns>/clock``; it stands
+  still until the first tick and whenever the simulator pauses, so the whole system runs
+  accelerated (or slowed) with the simulator.
+* :class:`ManualClock`: set by its owner (the simulator itself, and tests).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Protocol
+
+from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.messages import ClockTick
+
+
+class Clock(Protocol):
+    def now_ns(self) -> int: ...
+
+    def sleep_until_ns(self, t_ns: int, stop: threading.Event) -> bool:
+        """Wait until the clock reaches ``t_ns``; False when ``stop`` was set first."""
+        ...
+
+    @property
+    def speed(self) -> float: ...
+
+
+def now_s(clock: Clock) -> float:
+    return clock.now_ns() * 1e-9
+
+
+def sleep_s(clock: Clock, duration_s: float, stop: threading.Event) -> bool:
+    return clock.sleep_until_ns(clock.now_ns() + int(duration_s * 1e9), stop)
+
+
+class WallClock:
+    speed = 1.0
+
+    def now_ns(self) -> int:
+        return time.time_ns()
+
+    def sleep_until_ns(self, t_ns: int, stop: threading.Event) -> bool:
+        while not stop.is_set():
+            left_s = (t_ns - time.time_ns()) * 1e-9
+            if left_s <= 0:
+                return True
+            stop.wait(min(left_s, 0.5))
+        return False
+
+
+class ManualClock:
+    """A clock its owner advances; waiters wake when it passes their deadline."""
+
+    def __init__(self, start_ns: int = 0, speed: float = 1.0) -> None:
+        self._t_ns = start_ns
+        self._speed = speed
+        self._cond = threading.Condition()
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    def now_ns(self) -> int:
+        return self._t_ns
+
+    def set_ns(self, t_ns: int, speed: float | None = None) -> None:
+        with self._cond:
+            self._t_ns = max(self._t_ns, t_ns)  # never backwards
+            if speed is not None:
+                self._speed = speed
+            self._cond.notify_all()
+
+    def sleep_until_ns(self, t_ns: int, stop: threading.Event) -> bool:
+        with self._cond:
+            while self._t_ns < t_ns:
+                if stop.is_set():
+                    return False
+                self._cond.wait(0.05)
+        return not stop.is_set()
+
+
+class BusClock(ManualClock):
+    """Follows the simulator's ticks. Fed by a Zenoh subscriber callback (decoding a tiny JSON
+    and notifying a condition; it never blocks)."""
+
+    def __init__(self) -> None:
+        super().__init__(0, 1.0)
+        self.started = threading.Event()
+        self.rejected = 0
+
+    def on_payload(self, payload: bytes) -> None:
+        try:
+            tick = decode(ClockTick, payload)
+        except DecodeError:
+            self.rejected += 1
+            return
+        self.set_ns(tick.sim_time_ns, tick.speed)
+        self.started.set()

@@ -1,0 +1,76 @@
+"""Decoding of frame payloads (the image bytes that travel with a FrameHeader)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any, Protocol
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.messages import BoxNorm, DetectionSource, FrameHeader, ImageEncoding
+
+if TYPE_CHECKING:
+    from swarmdock.runtime.service import Runtime
+
+
+class _Found(Protocol):
+    ex_norm: float
+    ey_norm: float
+    score: float
+    box_norm: tuple[float, float, float, float]
+
+
+def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:
+    """The frame as an OpenCV image, or :class:`DecodeError` saying what is wrong."""
+    if header.encoding == ImageEncoding.JPEG:
+        img = cv2.imdecode(np.frombuffer(payload, np.uint8),
+                           cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR)
+        if img is None:
+            raise DecodeError("FrameHeader", f"{len(payload)} bytes are not a decodable JPEG")
+    else:
+        channels = 3 if header.encoding == ImageEncoding.BGR8 else 1
+        want = header.width_px * header.height_px * channels
+        if len(payload) != want:
+            raise DecodeError("FrameHeader", f"{header.encoding.value} frame of "
+                              f"{header.width_px}x{header.height_px} needs {want} bytes, got {len(payload)}")
+        shape = (header.height_px, header.width_px, 3) if channels == 3 else (header.height_px, header.width_px)
+        img = np.frombuffer(payload, np.uint8).reshape(shape)
+    if img.shape[0] != header.height_px or img.shape[1] != header.width_px:
+        raise DecodeError("FrameHeader", f"image is {img.shape[1]}x{img.shape[0]}, header says "
+                          f"{header.width_px}x{header.height_px}")
+    return np.asarray(img, np.uint8)
+
+
+def frame_stream(rt: Runtime, key: str) -> Iterator[tuple[FrameHeader, NDArray[np.uint8]]]:
+    """Yield (header, image) for the newest frame on ``key`` each time one arrives, until the
+    service stops. Latest-only: frames that arrive while the caller is busy are dropped, so a
+    slow consumer never lags. Undecodable frames are counted, logged and skipped."""
+    inbox = rt.bus.subscribe(FrameHeader, key, latest_only=True, frames=True)
+    while not rt.stop.is_set():
+        rt.bus.wait(0.2)
+        got = inbox.latest()
+        if got is None:
+            continue
+        try:
+            image = decode_image(got.message, got.payload)
+        except DecodeError as exc:
+            rt.bus.counters.rejected[key] += 1
+            rt.bus.counters.last_error = str(exc)
+            rt.log.warning("rejected frame", extra={"fields": {"key": key, "reason": str(exc)}})
+            continue
+        yield got.message, image
+
+
+def detection_fields(source: DetectionSource, header: FrameHeader, found: _Found | None,
+                     processing_s: float) -> dict[str, Any]:
+    """The Detection fields for one frame's result (``found`` has ex/ey/box_norm/score)."""
+    fields: dict[str, Any] = dict(source=source, frame_seq=header.seq, detected=found is not None,
+                                  pan_moving=header.pan_moving, processing_s=processing_s)
+    if found is not None:
+        b = found.box_norm
+        fields.update(ex_norm=found.ex_norm, ey_norm=found.ey_norm, score=found.score,
+                      box=BoxNorm(x_min=b[0], y_min=b[1], x_max=b[2], y_max=b[3]))
+    return fields

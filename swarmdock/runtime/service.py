@@ -1,0 +1,188 @@
+"""The service runtime: what every swarmdock service stands on.
+
+A service is ``main(settings, rt)``: typed settings in, a :class:`Runtime` injected. The runtime
+owns the Zenoh session (through :class:`Bus`), the clock, logging, the liveliness token
+``<ns>/@alive/<vehicle>/<service>``, the status queryable, the heartbeat, and clean shutdown on
+SIGINT / SIGTERM (every declaration undeclared, the session closed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+import zenoh
+
+from swarmdock.runtime import settings as settings_mod
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.clock import BusClock, Clock, WallClock
+from swarmdock.runtime.errors import ClockError, RuntimeError_
+from swarmdock.runtime.log import kv, setup
+from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas.keys import Keys
+from swarmdock.schemas.messages import Heartbeat, ServiceState, ServiceStatus
+
+S = TypeVar("S", bound=ServiceSettings)
+
+
+class Runtime:
+    """Everything a running service needs, already connected."""
+
+    def __init__(self, name: str, settings: ServiceSettings, bus: Bus, clock: Clock,
+                 log: logging.Logger) -> None:
+        self.name = name
+        self.settings = settings
+        self.bus = bus
+        self.clock = clock
+        self.log = log
+        self.keys = Keys(settings.namespace, settings.vehicle_id)
+        self.sender_id = f"{settings.vehicle_id}/{name}"
+        self.stop = threading.Event()
+        self.state = ServiceState.STARTING
+        #: free-form figures a service reports in its status (counts, rates, its phase)
+        self.detail: dict[str, Any] = {}
+        self._started_monotonic = time.monotonic()
+        self._hb_seq = 0
+
+    def now_ns(self) -> int:
+        return self.clock.now_ns()
+
+    def stamp(self, capture_ns: int | None = None) -> dict[str, Any]:
+        """The common message fields: ``Model(**rt.stamp(capture_ns), ...)``."""
+        now = self.clock.now_ns()
+        return {"sender_id": self.sender_id, "capture_ns": now if capture_ns is None else capture_ns,
+                "publish_ns": now}
+
+    def ticks(self, rate_hz: float) -> Iterator[int]:
+        """Yield the clock time once per period until the service stops; a loop that falls
+        more than a period behind skips ahead instead of bursting to catch up."""
+        period_ns = int(1e9 / rate_hz)
+        next_ns = self.clock.now_ns()
+        while not self.stop.is_set():
+            if not self.clock.sleep_until_ns(next_ns, self.stop):
+                return
+            now = self.clock.now_ns()
+            yield now
+            next_ns += period_ns
+            if now > next_ns + period_ns:
+                next_ns = now
+
+    def status(self) -> ServiceStatus:
+        return ServiceStatus(
+            **self.stamp(), service=self.name, vehicle_id=self.settings.vehicle_id,
+            state=self.state, uptime_s=time.monotonic() - self._started_monotonic,
+            pid=os.getpid(), received=dict(self.bus.counters.received),
+            rejected=dict(self.bus.counters.rejected), last_error=self.bus.counters.last_error,
+            detail=self.detail,
+        )
+
+    def _heartbeat_loop(self, period_s: float) -> None:
+        pub = self.bus.publisher(self.keys.heartbeat(self.name), latest_only=True)
+        while not self.stop.wait(period_s):  # wall time: liveness of the process itself
+            self._hb_seq += 1
+            pub.put(Heartbeat(**self.stamp(), service=self.name, seq=self._hb_seq,
+                              state=self.state))
+
+
+@contextmanager
+def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | None = None,
+                 clock_timeout_s: float = 30.0) -> Iterator[Runtime]:
+    """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit."""
+    log = log or logging.getLogger(f"swarmdock.{name}")
+    keys = Keys(settings.namespace, settings.vehicle_id)
+    bus = Bus(open_session(settings.zenoh))
+    try:
+        clock: Clock
+        if settings.clock == "sim":
+            bus_clock = BusClock()
+            bus.subscribe_raw(keys.clock(), bus_clock.on_payload)
+            clock = bus_clock
+        else:
+            clock = WallClock()
+        rt = Runtime(name, settings, bus, clock, log)
+        bus.serve(keys.service_status(name), lambda _payload: rt.status())
+        if isinstance(clock, BusClock) and not clock.started.wait(clock_timeout_s):
+            raise ClockError(f"no simulator clock on {keys.clock()!r} within {clock_timeout_s} s")
+        bus.declare_alive(keys.alive(name))
+        hb = threading.Thread(target=rt._heartbeat_loop, args=(settings.heartbeat_period_s,),
+                              name="heartbeat", daemon=True)
+        hb.start()
+        rt.state = ServiceState.RUNNING
+        log.info("service up", extra=kv(vehicle=settings.vehicle_id, mode=settings.zenoh.mode,
+                                        clock=settings.clock, zid=str(bus.session.zid())))
+        try:
+            yield rt
+        finally:
+            rt.state = ServiceState.STOPPING
+            rt.stop.set()
+            hb.join(timeout=2.0)
+    finally:
+        bus.close()
+        log.info("service down")
+
+
+ServiceMain = Callable[[Any, Runtime], None]
+
+
+def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
+    """Run ``main`` until it returns or SIGINT / SIGTERM arrives; return the exit status."""
+    log = setup(name, level=settings.log_level, as_json=settings.log_json)
+    log.info("settings", extra=kv(**{k: v for k, v in settings.model_dump(mode="json").items()
+                                      if k != "zenoh"}, zenoh=settings.zenoh.model_dump()))
+    stop_holder: list[threading.Event] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal received, stopping", extra=kv(signal=signal.Signals(signum).name))
+        for ev in stop_holder:
+            ev.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        with open_runtime(name, settings, log=log) as rt:
+            stop_holder.append(rt.stop)
+            main(settings, rt)
+        return 0
+    except RuntimeError_ as exc:
+        log.error(str(exc))
+        return 2
+    except zenoh.ZError as exc:
+        log.error(f"zenoh: {exc}")
+        return 2
+    except Exception:  # the one top-level catch: log it whole and exit non-zero
+        log.exception("service failed")
+        return 1
+
+
+def service_entry(name: str, model: type[S], main: ServiceMain, *, description: str,
+                  argv: list[str] | None = None,
+                  add_flags: Callable[[argparse.ArgumentParser], None] | None = None,
+                  apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None) -> int:
+    """Parse the command line of one service program, build its settings and run it."""
+    parser = argparse.ArgumentParser(prog=f"swarmdock {name}", description=description)
+    settings_mod.add_common_flags(parser)
+    if add_flags:
+        add_flags(parser)
+    parser.add_argument("--print-settings", action="store_true",
+                        help="print the effective settings as JSON and exit")
+    args = parser.parse_args(argv)
+    overrides = settings_mod.overrides_from_args(args)
+    if apply_flags:
+        overrides = settings_mod._deep_merge(overrides, apply_flags(args))
+    try:
+        settings = settings_mod.load(model, file=args.config, overrides=overrides)
+    except RuntimeError_ as exc:
+        print(f"swarmdock {name}: {exc}", file=sys.stderr)
+        return 2
+    if args.print_settings:
+        print(settings.model_dump_json(indent=2))
+        return 0
+    return run_service(name, settings, main)
