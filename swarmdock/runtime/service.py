@@ -37,7 +37,7 @@ class Runtime:
     """Everything a running service needs, already connected."""
 
     def __init__(self, name: str, settings: ServiceSettings, bus: Bus, clock: Clock,
-                 log: logging.Logger) -> None:
+                 log: logging.Logger, stop: threading.Event | None = None) -> None:
         self.name = name
         self.settings = settings
         self.bus = bus
@@ -45,7 +45,7 @@ class Runtime:
         self.log = log
         self.keys = Keys(settings.namespace, settings.vehicle_id)
         self.sender_id = f"{settings.vehicle_id}/{name}"
-        self.stop = threading.Event()
+        self.stop = stop or threading.Event()
         self.state = ServiceState.STARTING
         #: free-form figures a service reports in its status (counts, rates, its phase)
         self.detail: dict[str, Any] = {}
@@ -94,7 +94,8 @@ class Runtime:
 
 @contextmanager
 def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | None = None,
-                 clock_timeout_s: float = 30.0) -> Iterator[Runtime]:
+                 clock_timeout_s: float = 30.0,
+                 stop: threading.Event | None = None) -> Iterator[Runtime]:
     """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit."""
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
@@ -107,9 +108,9 @@ def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | 
             clock = bus_clock
         else:
             clock = WallClock()
-        rt = Runtime(name, settings, bus, clock, log)
+        rt = Runtime(name, settings, bus, clock, log, stop)
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
-        if isinstance(clock, BusClock) and not clock.started.wait(clock_timeout_s):
+        if isinstance(clock, BusClock) and not _wait_either(clock.started, rt.stop, clock_timeout_s):
             raise ClockError(f"no simulator clock on {keys.clock()!r} within {clock_timeout_s} s")
         bus.declare_alive(keys.alive(name))
         hb = threading.Thread(target=rt._heartbeat_loop, args=(settings.heartbeat_period_s,),
@@ -129,6 +130,13 @@ def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | 
         log.info("service down")
 
 
+def _wait_either(ev: threading.Event, stop: threading.Event, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not ev.is_set() and not stop.is_set() and time.monotonic() < deadline:
+        ev.wait(0.1)
+    return ev.is_set() or stop.is_set()
+
+
 ServiceMain = Callable[[Any, Runtime], None]
 
 
@@ -137,19 +145,18 @@ def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
     log = setup(name, level=settings.log_level, as_json=settings.log_json)
     log.info("settings", extra=kv(**{k: v for k, v in settings.model_dump(mode="json").items()
                                       if k != "zenoh"}, zenoh=settings.zenoh.model_dump()))
-    stop_holder: list[threading.Event] = []
+    stop = threading.Event()  # exists before anything starts: no signal is ever missed
 
     def on_signal(signum: int, _frame: object) -> None:
         log.info("signal received, stopping", extra=kv(signal=signal.Signals(signum).name))
-        for ev in stop_holder:
-            ev.set()
+        stop.set()
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        with open_runtime(name, settings, log=log) as rt:
-            stop_holder.append(rt.stop)
-            main(settings, rt)
+        with open_runtime(name, settings, log=log, stop=stop) as rt:
+            if not stop.is_set():
+                main(settings, rt)
         return 0
     except RuntimeError_ as exc:
         log.error(str(exc))

@@ -1,0 +1,106 @@
+"""Shared fixtures: a real Zenoh router on a free loopback port, clients of it, services run
+in threads against it. Multicast scouting is always off, so tests never meet each other."""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+
+from swarmdock.launcher import free_port  # noqa: E402
+from swarmdock.runtime.bus import Bus, open_session  # noqa: E402
+from swarmdock.runtime.service import Runtime, open_runtime  # noqa: E402
+from swarmdock.runtime.settings import ServiceSettings, ZenohSettings  # noqa: E402
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = Bus(open_session(ZenohSettings(mode="router", listen=[endpoint])))
+    try:
+        yield endpoint
+    finally:
+        bus.close()
+
+
+@pytest.fixture
+def make_bus(router: str) -> Iterator[Callable[[], Bus]]:
+    made: list[Bus] = []
+
+    def make() -> Bus:
+        bus = Bus(open_session(ZenohSettings(mode="client", connect=[router])))
+        made.append(bus)
+        return bus
+
+    yield make
+    for b in made:
+        b.close()
+
+
+def client_settings(model: type[ServiceSettings], endpoint: str, **kw: Any) -> Any:
+    return model(zenoh=ZenohSettings(mode="client", connect=[endpoint]), **kw)
+
+
+class ServiceThread:
+    """A service's ``main`` running in a thread with a real runtime (bus on the router)."""
+
+    def __init__(self, name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]) -> None:
+        self.ready = threading.Event()
+        self.error: BaseException | None = None
+        self.rt: Runtime | None = None
+
+        def run() -> None:
+            try:
+                with open_runtime(name, settings) as rt:
+                    self.rt = rt
+                    self.ready.set()
+                    main(settings, rt)
+            except BaseException as exc:  # surfaced by stop()
+                self.error = exc
+                self.ready.set()
+
+        self.thread = threading.Thread(target=run, name=f"svc-{name}", daemon=True)
+        self.thread.start()
+        assert self.ready.wait(20), f"{name} did not start"
+        if self.error:
+            raise self.error
+
+    def stop(self) -> None:
+        if self.rt is not None:
+            self.rt.stop.set()
+        self.thread.join(timeout=10)
+        assert not self.thread.is_alive(), "service thread did not stop"
+        if self.error:
+            raise self.error
+
+
+@pytest.fixture
+def run_service() -> Iterator[Callable[..., ServiceThread]]:
+    started: list[ServiceThread] = []
+
+    def start(name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]) -> ServiceThread:
+        s = ServiceThread(name, settings, main)
+        started.append(s)
+        return s
+
+    yield start
+    for s in reversed(started):
+        s.stop()
+
+
+def wait_for(pred: Callable[[], bool], timeout_s: float = 10.0, step_s: float = 0.02) -> bool:
+    """Poll ``pred`` until it is true or the timeout passes (events over bare sleeps)."""
+    ev = threading.Event()
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        ev.wait(step_s)
+    return pred()
