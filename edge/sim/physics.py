@@ -133,9 +133,14 @@ def damping_force(params: HullParams, nu_rel: F64) -> F64:
     ])
 
 
+AIR_DENSITY = 1.2  # kg/m^3
+
+
 def steady_speed_mps(params: HullParams, force_n: float) -> float:
-    """Closed form: the surge speed where ``force_n`` balances linear + quadratic damping."""
-    a, b = params.quad_damp_uv, params.lin_damp_uv
+    """Closed form, in still air and water: the surge speed where ``force_n`` balances linear
+    and quadratic hydrodynamic damping plus the air drag on the superstructure."""
+    a = params.quad_damp_uv + 0.5 * AIR_DENSITY * params.wind_area_m2
+    b = params.lin_damp_uv
     return float((-b + math.sqrt(b * b + 4 * a * abs(force_n))) / (2 * a)) * math.copysign(1, force_n)
 
 
@@ -183,7 +188,7 @@ class APadBody:
         tau = B @ thrusts_n - damping_force(self.params, nu_rel)
         wind_rel_body = rot.T @ env.wind_ne() - self.nu[:2]
         speed = float(np.hypot(*wind_rel_body))
-        tau[:2] += 0.5 * 1.2 * 1.0 * self.params.wind_area_m2 * speed * wind_rel_body
+        tau[:2] += 0.5 * AIR_DENSITY * self.params.wind_area_m2 * speed * wind_rel_body
         acc = np.linalg.solve(self.params.mass_matrix(), tau)
         self.accel_body = acc
         self.nu = self.nu + acc * dt_s

@@ -1,0 +1,146 @@
+"""Renderer, datasets and the hue detector on rendered frames with known boxes."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from swarmdock.edge.sim import dataset
+from swarmdock.edge.sim.render import Appearance, CameraModel, Renderer
+from swarmdock.schemas import imaging
+from swarmdock.schemas import messages as m
+from swarmdock.services.hue.config import HueParams
+from swarmdock.services.hue.detector import HueDetector
+
+
+def scene(mussels: list[tuple[float, float]], *, debris: list[tuple[float, float]] = (),  # type: ignore[assignment]
+          yaw: float = 0.0) -> m.SimWorldState:
+    return m.SimWorldState(
+        sender_id="t", capture_ns=0, publish_ns=0, apad_id="apad1",
+        apad=m.BodyPose(north_m=0.0, east_m=0.0, yaw_rad=yaw), pan_angle_rad=0.0,
+        pan_moving=False, pan_dock_index=0,
+        amussels=[m.SimAMussel(amussel_id=f"m{i}", mode=m.AMusselMode.SURFACE, battery_soc=0.5,
+                               pose=m.BodyPose(north_m=n, east_m=e)) for i, (n, e) in enumerate(mussels)],
+        distractors=[m.SimDistractor(kind="debris", north_m=n, east_m=e, radius_m=0.03, hue_deg=0.0)
+                     for n, e in debris],
+        wave_height_m=0.02, wave_period_s=2.0, sun_elevation_rad=0.7, seed=1, sim_time_ns=0)
+
+
+def test_mounting_transforms_roundtrip() -> None:
+    for mount in m.Mounting:
+        for u, v in ((0.0, 0.0), (100.5, 33.0), (640.0, 480.0)):
+            x, y = imaging.raw_to_upright_px(u, v, 640, 480, mount)
+            assert imaging.upright_px_to_raw(x, y, 640, 480, mount) == pytest.approx((u, v))
+    # sideways camera: the raw frame's left edge is the world's top
+    assert imaging.raw_to_norm(0.0, 240.0, 640, 480, m.Mounting.CW90) == pytest.approx((0.0, 1.0))
+    assert imaging.roi_raw_px(640, 480, m.Mounting.CW90, 0.25) == (160, 0, 640, 480)
+
+
+@pytest.mark.parametrize(("north", "east"), [(1.5, 0.2), (3.0, -0.5), (6.0, 1.0)])
+def test_rendered_box_matches_projected_geometry(north: float, east: float) -> None:
+    r = Renderer(seed=3)
+    out = r.render(scene([(north, east)]))
+    assert len(out.truths) == 1
+    gt = out.truths[0]
+    cam = r.camera
+    p = cam.project(north, east, cam.mast_height_m - 0.10, pitch_rad=cam.tilt_rad, roll_rad=0.0)
+    assert p is not None
+    x_up, y_up, depth = p
+    ex, ey = imaging.upright_px_to_norm(x_up, y_up, *cam.up_size)
+    x0, y0, x1, y1 = gt.box_norm
+    assert x0 <= ex <= x1 and y0 - 0.02 <= ey <= y1 + 0.02  # the cap's top centre is on the box
+    width_px = (x1 - x0) * cam.up_size[0] / 2
+    assert width_px == pytest.approx(cam.focal_px * 0.12 / depth, rel=0.15)
+    # and the box really holds the red pixels of the cap
+    hsv = cv2.cvtColor(out.raw, cv2.COLOR_BGR2HSV)
+    red = ((hsv[..., 0] < 8) | (hsv[..., 0] > 168)) & (hsv[..., 1] > 120) & (hsv[..., 2] > 70)
+    bx0, by0, bx1, by1 = (int(round(v)) for v in gt.box_raw_px)
+    inside = red[by0:by1 + 1, bx0:bx1 + 1].sum()
+    assert inside >= 0.5 * red[:, 160:].sum()
+
+
+def test_renderer_is_reproducible_and_bounded() -> None:
+    w = scene([(2.0, 0.0)])
+    a = Renderer(seed=5).render(w).raw
+    b = Renderer(seed=5).render(w).raw
+    assert a.shape == (480, 640, 3) and a.dtype == np.uint8
+    assert np.array_equal(a, b)
+    ir = Renderer(seed=5).render(w, channel="ir").raw
+    assert ir.ndim == 2 and ir.max() > 200
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_hue_detector_finds_the_cap_under_random_appearance(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    r = Renderer(seed=seed, appearance=Appearance.random(rng))
+    north, east = float(rng.uniform(1.0, 5.0)), float(rng.uniform(-0.3, 0.3))
+    out = r.render(scene([(north, east * north)]))
+    (gt,) = out.truths
+    found = HueDetector().detect(out.raw, m.Mounting.CW90)
+    assert found is not None
+    x0, y0, x1, y1 = gt.box_norm
+    assert x0 - 0.01 <= found.ex_norm <= x1 + 0.01 and y0 - 0.01 <= found.ey_norm <= y1 + 0.01
+
+
+def test_hue_detector_on_empty_water_and_on_flat_debris() -> None:
+    det = HueDetector()
+    assert det.detect(Renderer(seed=2).render(scene([])).raw, m.Mounting.CW90) is None
+    near_debris = Renderer(seed=2).render(scene([], debris=[(1.2, 0.1)])).raw
+    assert det.detect(near_debris, m.Mounting.CW90) is None  # flat, too small for a cap there
+    assert HueDetector(HueParams(geometry_checks=False)).detect(near_debris, m.Mounting.CW90) is not None
+
+
+def test_hue_detector_ignores_the_sky_strip_and_prefers_the_cap_over_its_reflection() -> None:
+    img = np.full((480, 640, 3), (120, 100, 60), np.uint8)
+    cv2.circle(img, (60, 240), 20, (0, 0, 255), -1)  # raw left = upright top: in the dropped 25 %
+    assert HueDetector(HueParams(geometry_checks=False)).detect(img, m.Mounting.CW90) is None
+    out = Renderer(seed=1, appearance=Appearance(reflection_strength=0.9)).render(scene([(1.6, 0.0)]))
+    found = HueDetector().detect(out.raw, m.Mounting.CW90)
+    assert found is not None
+    y0, y1 = out.truths[0].box_norm[1], out.truths[0].box_norm[3]
+    assert y0 - 0.01 <= found.ey_norm <= y1 + 0.01
+
+
+def test_ir_mode_finds_the_bright_tape() -> None:
+    out = Renderer(seed=4).render(scene([(2.5, 0.3)]), channel="ir")
+    found = HueDetector().detect_ir(out.raw, m.Mounting.CW90)
+    assert found is not None
+    x0, _, x1, _ = out.truths[0].box_norm
+    assert x0 <= found.ex_norm <= x1
+
+
+@pytest.mark.parametrize("fmt", ["voc", "yolo"])
+def test_dataset_roundtrip(tmp_path: Path, fmt: str) -> None:
+    n = dataset.write(tmp_path, 12, 42, fmt, progress=False)
+    assert n == 12
+    samples = dataset.read(tmp_path)
+    assert len(samples) == 12
+    again = list(dataset.generate(12, 42, progress=False))
+    for s, (raw, boxes, _q) in zip(samples, again, strict=True):
+        assert (s.width_px, s.height_px) == (640, 480)
+        assert len(s.boxes) == len(boxes)
+        for a, b in zip(s.boxes, boxes, strict=True):
+            tol = 1.0 if fmt == "voc" else 0.01
+            assert (a.x_min, a.y_min, a.x_max, a.y_max) == pytest.approx(
+                (b.x_min, b.y_min, b.x_max, b.y_max), abs=tol)
+            assert a.difficult == b.difficult
+    if fmt == "voc":  # the files LabelImg reads and writes
+        assert (tmp_path / "ImageSets" / "Main" / "all.txt").read_text().count("\n") == 12
+        root = ET.parse(next((tmp_path / "Annotations").glob("*.xml"))).getroot()
+        assert root.tag == "annotation" and root.find("size/width").text == "640"  # type: ignore[union-attr]
+        assert (tmp_path / "JPEGImages" / root.findtext("filename")).exists()  # type: ignore[operator]
+
+
+def test_dataset_reader_names_the_bad_file(tmp_path: Path) -> None:
+    (tmp_path / "labels").mkdir()
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "a.jpg"), np.zeros((10, 10, 3), np.uint8))
+    (tmp_path / "labels" / "a.txt").write_text("0 0.5 zero 0.1 0.1\n")
+    with pytest.raises(dataset.DatasetError, match="a.txt:1"):
+        dataset.read(tmp_path)
+    with pytest.raises(dataset.DatasetError, match="neither"):
+        dataset.read(tmp_path / "images")

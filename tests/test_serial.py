@@ -1,0 +1,173 @@
+"""The real serial drivers against a pseudo-terminal whose other end plays the board."""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from swarmdock.edge.errors import BoardRefused, ChecksumError, FramingError, LinkTimeout
+from swarmdock.edge.serial_link import (
+    SerialDockBoards,
+    SerialLink,
+    SerialMotion,
+    SerialPan,
+    decode_frame,
+    encode_frame,
+)
+from swarmdock.schemas.messages import LatchState
+
+
+class FakeBoard:
+    """The board's side of the line protocol on a pty master, with selectable misbehaviour."""
+
+    def __init__(self) -> None:
+        self.master, slave = os.openpty()
+        self.port = os.ttyname(slave)
+        self._slave = slave
+        self.mode = "ok"  # ok | silent | garbage_first | bad_checksum_first | partial | nak
+        self.latch = {i: "OPEN" for i in range(4)}
+        self.speed: tuple[float, float, float] | None = None
+        self.pan = 0.0
+        self._stop = threading.Event()
+        self._buf = b""
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _send(self, data: bytes) -> None:
+        os.write(self.master, data)
+
+    def _answer(self, seq: int, verb: str, args: tuple[str, ...]) -> bytes:
+        if self.mode == "nak":
+            return encode_frame(seq, "NAK", "FAULT")
+        if verb == "LATCH":
+            self.latch[int(args[0])] = "CLOSED" if args[1] == "CLOSE" else "OPEN"
+            return encode_frame(seq, "ACK", "LATCH")
+        if verb == "DOCK":
+            d = int(args[0])
+            charging = "1" if self.latch[d] == "CLOSED" else "0"
+            return encode_frame(seq, "ACK", "DOCK", d, self.latch[d], charging, 24.0, 0.6, "amussel7")
+        if verb == "PAN":
+            self.pan = float(args[0])
+            return encode_frame(seq, "ACK", "PAN")
+        if verb == "PANSTATE":
+            return encode_frame(seq, "ACK", "PANSTATE", self.pan, self.pan, 0)
+        if verb == "SPEED":
+            self.speed = (float(args[0]), float(args[1]), float(args[2]))
+            return encode_frame(seq, "ACK", "SPEED")
+        if verb == "IMU":
+            return encode_frame(seq, "ACK", "IMU", *([0.01] * 8), -9.81)
+        if verb == "GPS":
+            return encode_frame(seq, "ACK", "GPS", 1.5, -2.0, 0.02, 1)
+        return encode_frame(seq, "NAK", "UNKNOWN")
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.05)
+            if not r:
+                continue
+            try:
+                self._buf += os.read(self.master, 1024)
+            except OSError:
+                return
+            while b"\n" in self._buf:
+                line, self._buf = self._buf.split(b"\n", 1)
+                try:
+                    f = decode_frame(line)
+                except (FramingError, ChecksumError):
+                    continue
+                if self.mode == "silent":
+                    continue
+                answer = self._answer(f.seq, f.verb, f.args)
+                if self.mode == "garbage_first":
+                    self._send(b"\x00\xff#noise*ZZ\n$12,ACK*")  # noise, then a partial line
+                    self._send(b"\n")
+                elif self.mode == "bad_checksum_first":
+                    self._send(answer[:-3] + b"00\n")  # same frame, wrong checksum
+                elif self.mode == "partial":
+                    self._send(answer[:7])
+                    self._stop.wait(0.03)
+                    answer = answer[7:]
+                self._send(answer)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2)
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.fixture
+def board() -> Iterator[FakeBoard]:
+    b = FakeBoard()
+    yield b
+    b.close()
+
+
+def test_frame_codec_rejects_bad_lines() -> None:
+    line = encode_frame(7, "DOCK", 2).rstrip(b"\n")
+    assert decode_frame(line).args == ("2",)
+    assert decode_frame(b"junk" + line + b"\r").seq == 7
+    with pytest.raises(ChecksumError):
+        decode_frame(line[:-2] + b"00")
+    with pytest.raises(FramingError):
+        decode_frame(b"$7,DOCK,2")
+    with pytest.raises(FramingError):
+        decode_frame(b"no dollar here")
+    with pytest.raises(FramingError):
+        encode_frame(1, "LATCH", "a*b")
+
+
+def test_drivers_talk_to_the_board(board: FakeBoard) -> None:
+    link = SerialLink(board.port)
+    docks, pan, motion = SerialDockBoards(link), SerialPan(link), SerialMotion(link)
+    docks.connect()
+    try:
+        docks.set_latch(2, close=True)
+        r = docks.reading(2)
+        assert (r.latch, r.charging, r.coil_voltage_v, r.amussel_id) == (LatchState.CLOSED, True, 24.0, "amussel7")
+        pan.command(1, 0.01)
+        assert pan.reading().angle_rad == pytest.approx(1.5808, abs=1e-3)
+        motion.send_speed_refs(0.25, 0.0, -0.1)
+        assert board.speed == (0.25, 0.0, -0.1)
+        assert motion.imu().accel_z_mps2 == pytest.approx(-9.81)
+        assert motion.gps().rtk
+    finally:
+        docks.disconnect()
+
+
+@pytest.mark.parametrize("mode", ["garbage_first", "bad_checksum_first", "partial"])
+def test_line_noise_is_skipped_and_counted(board: FakeBoard, mode: str) -> None:
+    board.mode = mode
+    link = SerialLink(board.port, timeout_s=0.3)
+    try:
+        assert SerialDockBoards(link).reading(0).latch == LatchState.OPEN
+        if mode != "partial":
+            assert link.bad_lines >= 1 and link.last_bad_line
+    finally:
+        link.close()
+
+
+def test_silent_board_times_out_then_recovers(board: FakeBoard) -> None:
+    link = SerialLink(board.port, timeout_s=0.1, retries=1)
+    try:
+        board.mode = "silent"
+        with pytest.raises(LinkTimeout, match="no answer to DOCK"):
+            SerialDockBoards(link).reading(1)
+        board.mode = "ok"  # the board comes back: the next request just works
+        assert SerialDockBoards(link).reading(1).latch == LatchState.OPEN
+    finally:
+        link.close()
+
+
+def test_refusal_carries_the_boards_reason(board: FakeBoard) -> None:
+    board.mode = "nak"
+    link = SerialLink(board.port)
+    try:
+        with pytest.raises(BoardRefused, match="FAULT"):
+            SerialDockBoards(link).set_latch(0, close=True)
+    finally:
+        link.close()
