@@ -270,6 +270,7 @@ class DockingMachine:
             self._events.append(Event(DockingEventKind.LATCH_CLOSED, f"dock {dock}"))
         charging = bool(ch and ch.charging)
         if charging and not self._charging_at_grasp:  # the rising edge: docked
+            out.surge_mps = out.sway_mps = out.yaw_rate_radps = 0.0
             self.occupied[dock] = self.attempt.amussel_id
             dur = now_s - self.attempt.started_s
             self._events.append(Event(DockingEventKind.DOCKED,

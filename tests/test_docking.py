@@ -1,0 +1,272 @@
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from swarmdock.edge.sim.render import Renderer
+from swarmdock.schemas import messages as m
+from swarmdock.services.docking.alignment import DockAligner
+from swarmdock.services.docking.condition import ConditionSwitch
+from swarmdock.services.docking.config import MachineParams
+from swarmdock.services.docking.fsm import DockingMachine, Inputs
+from swarmdock.services.docking.guidance import (
+    CALM,
+    TURBULENT,
+    dock_velocity,
+    surge_ref_mps,
+    yaw_rate_ref_radps,
+)
+from swarmdock.services.motion.watchdog import CommandWatchdog
+
+P = m.DockingPhase
+S = 1_000_000_000
+
+
+def st(t_s: float) -> dict[str, object]:
+    ns = int(t_s * S)
+    return {"sender_id": "apad1/t", "capture_ns": ns, "publish_ns": ns}
+
+
+def test_guidance_laws_table_1() -> None:
+    assert surge_ref_mps(0.0, CALM) == pytest.approx(0.25)
+    assert surge_ref_mps(0.245, CALM) == pytest.approx(0.25 * math.exp(-0.5))
+    assert surge_ref_mps(-0.35, TURBULENT) == pytest.approx(0.3 * math.exp(-0.5))
+    assert yaw_rate_ref_radps(0.5, CALM) == pytest.approx(0.35 * math.tanh(0.5))
+    assert yaw_rate_ref_radps(-1.0, TURBULENT) == pytest.approx(-0.4 * math.tanh(1.0))
+    assert (CALM.r_search_radps, TURBULENT.r_search_radps) == (0.3, 0.4)
+    assert (CALM.consecutive_frames, TURBULENT.consecutive_frames) == (6, 3)
+
+
+@pytest.mark.parametrize(("dock", "expect"), [(0, (0.2, 0.0)), (1, (0.0, 0.2)), (2, (-0.2, 0.0)),
+                                              (3, (0.0, -0.2))])
+def test_dock_rotation(dock: int, expect: tuple[float, float]) -> None:
+    assert dock_velocity(0.2, dock) == pytest.approx(expect, abs=1e-12)
+
+
+class Rig:
+    """Feeds the machine fresh inputs on a simulated timeline."""
+
+    def __init__(self, **params: object) -> None:
+        self.mc = DockingMachine(MachineParams(**params))  # type: ignore[arg-type]
+        self.t = 10.0
+        self.charging = {i: False for i in range(4)}
+        self.latch = {i: m.LatchState.OPEN for i in range(4)}
+        self.track: tuple[bool, float, float] | None = (False, 0.0, 0.0)  # fusion: no target
+        self.pan_moving = False
+        self.missing: tuple[str, ...] = ()
+        self.stale_track = False
+        self.alignment: float | None = 0.0
+
+    def inputs(self) -> Inputs:
+        s = st(self.t)
+        track = None
+        if self.track is not None:
+            valid, ex, ey = self.track
+            ts = st(self.t - 2.0) if self.stale_track else s
+            track = m.Track(**ts, valid=valid, ex_norm=ex, ey_norm=ey)  # type: ignore[arg-type]
+        charge = {i: m.ChargeStatus(**s, dock_index=i, latch=self.latch[i], charging=self.charging[i])  # type: ignore[arg-type]
+                  for i in range(4)}
+        dock = self.mc.attempt.dock_index if self.mc.attempt else 0
+        pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=dock,  # type: ignore[arg-type]
+                         moving=self.pan_moving)
+        return Inputs(int(self.t * S), track, charge, pan, self.alignment, self.missing)
+
+    def step(self, dt: float = 0.1):  # type: ignore[no-untyped-def]
+        self.t += dt
+        return self.mc.step(self.inputs())
+
+    def run_until(self, phase: m.DockingPhase, limit_s: float = 30.0):  # type: ignore[no-untyped-def]
+        end = self.t + limit_s
+        while self.t < end:
+            out = self.step()
+            if self.mc.phase == phase:
+                return out
+        raise AssertionError(f"never reached {phase}, stuck in {self.mc.phase}")
+
+    def dock(self, dock: int = 1) -> None:
+        reply = self.mc.command(m.DockingAction.DOCK, dock_index=dock, amussel_id="m1", now_s=self.t)
+        assert reply.ok, reply.message
+
+
+def test_full_attempt_search_approach_grasp_docked_on_rising_edge() -> None:
+    rig = Rig()
+    rig.dock(1)
+    assert rig.mc.phase == P.PAN
+    out = rig.run_until(P.SEARCH)
+    out = rig.step()
+    assert out.yaw_rate_radps == pytest.approx(0.3) and out.surge_mps == 0.0
+    rig.track = (True, 0.2, 0.1)
+    out = rig.step()
+    assert rig.mc.phase == P.APPROACH
+    # dock 1 is starboard: the surge reference turns into sway
+    assert out.sway_mps == pytest.approx(surge_ref_mps(0.2, CALM)) and abs(out.surge_mps) < 1e-12
+    assert out.yaw_rate_radps == pytest.approx(yaw_rate_ref_radps(0.2, CALM))
+    rig.track = (True, 0.0, -0.55)
+    out = rig.step()
+    assert rig.mc.phase == P.GRASP and out.latch == [(1, m.LatchAction.CLOSE)]
+    rig.latch[1] = m.LatchState.CLOSED
+    for _ in range(5):
+        rig.step()
+        assert rig.mc.phase == P.GRASP  # closed but not charging yet: not docked
+    rig.charging[1] = True
+    out = rig.step()
+    assert rig.mc.phase == P.IDLE and rig.mc.occupied == {1: "m1"}
+    assert any(e.kind == m.DockingEventKind.DOCKED for e in out.events)
+    assert (out.surge_mps, out.sway_mps, out.yaw_rate_radps) == (0.0, 0.0, 0.0)
+
+
+def test_already_charging_dock_is_not_a_rising_edge() -> None:
+    rig = Rig()
+    rig.dock(2)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.0, -0.6)
+    rig.step()
+    rig.step()
+    assert rig.mc.phase == P.GRASP
+
+
+def test_lost_target_returns_to_search() -> None:
+    rig = Rig()
+    rig.dock(0)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.1, 0.2)
+    rig.step()
+    assert rig.mc.phase == P.APPROACH
+    rig.track = (False, 0.1, 0.2)
+    out = rig.step()
+    assert rig.mc.phase == P.SEARCH
+    assert any(e.kind == m.DockingEventKind.TARGET_LOST for e in out.events)
+
+
+def test_failed_grasp_backs_off_and_retries_then_gives_up() -> None:
+    rig = Rig(max_retries=2, grasp_timeout_s=1.0, backoff_s=1.0)
+    rig.dock(0)
+    rig.run_until(P.SEARCH)
+    kinds: list[m.DockingEventKind] = []
+    for attempt in range(3):
+        rig.track = (True, 0.0, -0.7)
+        rig.run_until(P.GRASP)
+        rig.latch[0] = m.LatchState.CLOSED  # closed, but the coils never couple
+        out = rig.run_until(P.BACKOFF)
+        assert (0, m.LatchAction.OPEN) in out.latch
+        rig.latch[0] = m.LatchState.OPEN
+        out = rig.step()
+        assert out.surge_mps < 0  # reversing away from the dock
+        nxt = rig.run_until(P.SEARCH if attempt < 2 else P.IDLE)
+        kinds += [e.kind for e in nxt.events]
+    assert m.DockingEventKind.ATTEMPT_FAILED in kinds
+    assert rig.mc.attempt is None and rig.mc.occupied == {}
+
+
+def test_stale_or_missing_inputs_stop_the_vehicle_and_resume_when_fresh() -> None:
+    rig = Rig()
+    rig.dock(0)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.3, 0.0)
+    rig.step()
+    rig.stale_track = True
+    out = rig.step()
+    assert rig.mc.phase == P.SAFE_STOP
+    assert (out.surge_mps, out.sway_mps, out.yaw_rate_radps) == (0.0, 0.0, 0.0)
+    assert "track" in out.reason
+    for _ in range(20):
+        out = rig.step()
+        assert rig.mc.phase == P.SAFE_STOP and out.yaw_rate_radps == 0.0
+    rig.stale_track = False
+    rig.run_until(P.SEARCH, 3.0)  # resumes by re-acquiring
+    rig.missing = ("fusion",)
+    out = rig.step()
+    assert rig.mc.phase == P.SAFE_STOP and "fusion" in out.reason
+
+
+def test_a_state_machine_error_fails_safe() -> None:
+    rig = Rig()
+    rig.dock(0)
+    rig.run_until(P.SEARCH)
+    out = rig.mc.fail_safe(rig.t, "boom")
+    assert rig.mc.phase == P.SAFE_STOP and out.surge_mps == 0.0 and out.yaw_rate_radps == 0.0
+
+
+def test_commands_are_refused_with_reasons() -> None:
+    rig = Rig()
+    mc = rig.mc
+    r = mc.command(m.DockingAction.UNDOCK, dock_index=2, amussel_id=None, now_s=0)
+    assert not r.ok and r.code == m.ReplyCode.DOCK_EMPTY
+    mc.occupied[3] = "m9"
+    r = mc.command(m.DockingAction.DOCK, dock_index=3, amussel_id="m1", now_s=0)
+    assert not r.ok and r.code == m.ReplyCode.DOCK_OCCUPIED
+    assert mc.command(m.DockingAction.DOCK, dock_index=0, amussel_id=None, now_s=0).code == m.ReplyCode.BAD_REQUEST
+    assert mc.command(m.DockingAction.DOCK, dock_index=0, amussel_id="m1", now_s=0).ok
+    assert mc.command(m.DockingAction.DOCK, dock_index=1, amussel_id="m2", now_s=0).code == m.ReplyCode.BUSY
+    assert mc.command(m.DockingAction.ABORT, dock_index=None, amussel_id=None, now_s=0).ok
+    assert mc.phase == P.IDLE
+
+
+def test_undock_opens_and_reverses_for_10_s() -> None:
+    rig = Rig()
+    rig.mc.occupied[2] = "m1"
+    assert rig.mc.command(m.DockingAction.UNDOCK, dock_index=2, amussel_id=None, now_s=rig.t).ok
+    out = rig.step(0.01)
+    assert (2, m.LatchAction.OPEN) in out.latch
+    assert out.surge_mps == pytest.approx(0.25)  # dock 2 is astern: reversing away means forward
+    t0 = rig.t
+    rig.run_until(P.IDLE, 12.0)
+    assert rig.t - t0 == pytest.approx(10.0, abs=0.15)
+    assert rig.mc.occupied == {}
+
+
+def test_condition_switch_has_hysteresis() -> None:
+    sw = ConditionSwitch(window_s=2.0, high_radps=0.06, low_radps=0.035)
+    t = 0.0
+    for _ in range(30):  # calm water
+        t += 0.1
+        sw.add(t, 0.01, 0.01)
+    assert sw.condition == m.WaterCondition.CALM
+    changed = False
+    for k in range(40):  # chop
+        t += 0.1
+        changed |= sw.add(t, 0.1 * math.sin(k), 0.1 * math.cos(k))
+    assert changed and sw.condition == m.WaterCondition.TURBULENT
+    for k in range(25):  # in between: stays turbulent
+        t += 0.1
+        sw.add(t, 0.045, 0.0)
+    assert sw.condition == m.WaterCondition.TURBULENT
+    for _ in range(40):
+        t += 0.1
+        sw.add(t, 0.005, 0.005)
+    assert sw.condition == m.WaterCondition.CALM
+
+
+def test_machine_follows_the_condition_unless_forced() -> None:
+    rig = Rig()
+    inp = rig.inputs()
+    rig.mc.step(Inputs(inp.now_ns, None, inp.charge, inp.pan, None, (), m.WaterCondition.TURBULENT))
+    assert rig.mc.regulator() == TURBULENT
+    forced = DockingMachine(MachineParams(condition="calm"))
+    forced.step(Inputs(inp.now_ns, None, inp.charge, inp.pan, None, (), m.WaterCondition.TURBULENT))
+    assert forced.regulator() == CALM
+
+
+@pytest.mark.parametrize("pan_error_rad", [-0.05, -0.02, 0.0, 0.03, 0.06])
+def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
+    r = Renderer(seed=2)
+    world = m.SimWorldState(
+        sender_id="t", capture_ns=0, publish_ns=0, apad_id="a", apad=m.BodyPose(north_m=0, east_m=0),
+        pan_angle_rad=math.pi / 2 + pan_error_rad, pan_moving=False, pan_dock_index=1, amussels=[],
+        wave_height_m=0.02, wave_period_s=2, sun_elevation_rad=0.6, seed=0, sim_time_ns=0)
+    frame = r.render(world).raw
+    found = DockAligner(r.template).measure(frame, m.Mounting.CW90)
+    assert found is not None and found.matches >= 8
+    assert found.offset_rad == pytest.approx(-pan_error_rad, abs=0.004)
+
+
+def test_command_watchdog() -> None:
+    wd = CommandWatchdog(timeout_s=0.5)
+    assert wd.output(0)[0] == (0.0, 0.0, 0.0)
+    wd.offer(m.VelocityCommand(**st(1.0), surge_mps=0.2, sway_mps=0.0, yaw_rate_radps=0.1))  # type: ignore[arg-type]
+    assert wd.output(int(1.3 * S)) == ((0.2, 0.0, 0.1), "")
+    refs, why = wd.output(int(1.6 * S))
+    assert refs == (0.0, 0.0, 0.0) and "old" in why
+    wd.offer(m.VelocityCommand(**st(0.5), surge_mps=0.9, sway_mps=0.0, yaw_rate_radps=0.0))  # type: ignore[arg-type]
+    assert wd.latest is not None and wd.latest.surge_mps == 0.2  # an older command never wins

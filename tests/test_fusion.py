@@ -1,0 +1,129 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarmdock.services.fusion.config import FilterParams
+from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance
+
+MS = 1_000_000
+CYCLE = 100 * MS
+
+
+def test_variances_follow_equations_9_and_10() -> None:
+    p = FilterParams()
+    assert p.zeta_nn == 0.075
+    assert hue_variance(-1.0, p) == pytest.approx(0.1)
+    assert hue_variance(1.0, p) == pytest.approx(1.1)
+    assert hue_variance(0.0, p) == pytest.approx(0.6)
+
+
+def test_fusion_by_hand() -> None:
+    # hue at (0.2, -0.4): zeta_hue = 0.5 * 0.6 + 0.1 = 0.4; nn at (0.3, -0.5): zeta_nn = 0.075
+    (ex, ey), var = fuse((0.2, -0.4), (0.3, -0.5), 0.4, 0.075)
+    assert ex == pytest.approx((0.4 * 0.3 + 0.075 * 0.2) / 0.475)
+    assert ey == pytest.approx((0.4 * -0.5 + 0.075 * -0.4) / 0.475)
+    assert var == pytest.approx(0.4 * 0.075 / 0.475)
+
+
+def feed(f: TrackingFilter, n: int, *, start: int = 1, hue: tuple[float, float] | None = (0.1, 0.0),
+         nn: tuple[float, float] | None = None) -> list:  # type: ignore[type-arg]
+    out = []
+    for k in range(start, start + n):
+        t = k * CYCLE
+        if hue:
+            f.add("hue", t - 5 * MS, *hue)
+        if nn:
+            f.add("nn", t - 5 * MS, *nn)
+        out.append(f.step(t))
+    return out
+
+
+@pytest.mark.parametrize(("hue", "nn", "sources", "var"), [
+    ((0.2, -0.4), None, ("hue",), 0.4),
+    (None, (0.3, -0.5), ("nn",), 0.075),
+    ((0.2, -0.4), (0.3, -0.5), ("hue", "nn"), 0.4 * 0.075 / 0.475),
+])
+def test_the_three_cases_initialise_with_their_measurement(hue, nn, sources, var) -> None:  # type: ignore[no-untyped-def]
+    f = TrackingFilter()
+    (est,) = feed(f, 1, hue=hue, nn=nn)
+    expect = {"hue": hue, "nn": nn}
+    if len(sources) == 2:
+        expect_xy, _ = fuse(hue, nn, 0.4, 0.075)
+    else:
+        expect_xy = expect[sources[0]]
+    assert est.sources == sources
+    assert (est.ex_norm, est.ey_norm) == pytest.approx(expect_xy)
+    assert est.var_x == pytest.approx(var)
+
+
+def test_output_only_after_n_consecutive_detections_calm_and_turbulent() -> None:
+    calm = feed(TrackingFilter(), 7)
+    assert [e.valid for e in calm] == [False] * 5 + [True, True]
+    turb = feed(TrackingFilter(turbulent=True), 4)
+    assert [e.valid for e in turb] == [False, False, True, True]
+    f = TrackingFilter()
+    feed(f, 4)
+    f.step(5 * CYCLE)  # a gap resets the count before confirmation
+    assert [e.valid for e in feed(f, 6, start=6)] == [False] * 5 + [True]
+
+
+def test_pan_movement_flagging_ignores_measurements() -> None:
+    f = TrackingFilter(turbulent=True)
+    for k in range(1, 6):
+        assert f.add("hue", k * CYCLE - MS, 0.1, 0.1, pan_moving=True)
+        est = f.step(k * CYCLE)
+    assert not est.valid and est.reason == "no target"
+    assert f.counts["ignored_pan_moving"] == 5
+
+
+def test_outputs_outside_the_image_are_not_valid() -> None:
+    f = TrackingFilter(turbulent=True)
+    for k in range(1, 12):  # a target racing off the right edge
+        f.add("hue", k * CYCLE - MS, min(1.0, -0.5 + 0.2 * k), 0.0)
+        est = f.step(k * CYCLE)
+    for k in range(12, 15):  # no more measurements: the velocity carries it outside [-1, 1]
+        est = f.step(k * CYCLE)
+    assert f.ekf.x[0] > 1.0
+    assert not est.valid and "outside" in est.reason
+
+
+def test_discontinuation_flushes_after_3_s() -> None:
+    f = TrackingFilter(turbulent=True)
+    feed(f, 5)
+    assert f.latest().valid
+    for k in range(6, 6 + 30):  # 3.0 s without measurements
+        est = f.step(k * CYCLE)
+    assert est.since_measurement_s == pytest.approx(3.0)
+    assert f.initialised
+    est = f.step(36 * CYCLE)
+    assert not f.initialised and not est.valid and f.counts["flushes"] == 1
+
+
+def test_late_network_measurement_is_replayed_not_fused_as_current() -> None:
+    """A network detection that arrives after its frame's cycle gives exactly the estimate it
+    would have given on time; fusing it into the current cycle would not."""
+    on_time, late, naive = TrackingFilter(), TrackingFilter(), TrackingFilter()
+    for k in range(1, 11):
+        t = k * CYCLE
+        hue = (0.05 * k, -0.03 * k)
+        nn = (0.05 * k + 0.02, -0.03 * k)
+        for f in (on_time, late, naive):
+            f.add("hue", t - 5 * MS, *hue)
+        on_time.add("nn", t - 5 * MS, *nn)
+        if k > 1:
+            late.add("nn", t - CYCLE - 5 * MS, 0.05 * (k - 1) + 0.02, -0.03 * (k - 1))
+            naive.add("nn", t - 2 * MS, 0.05 * (k - 1) + 0.02, -0.03 * (k - 1))  # stamped as current
+        for f in (on_time, late, naive):
+            f.step(t)
+    late.add("nn", 10 * CYCLE - 5 * MS, 0.52, -0.3)  # the last one, after its cycle ran
+    assert late.counts["replays"] == 10
+    np.testing.assert_allclose(late.ekf.x, on_time.ekf.x, atol=1e-12)
+    assert not np.allclose(naive.ekf.x, on_time.ekf.x, atol=1e-4)
+
+
+def test_measurements_older_than_the_replay_window_are_discarded() -> None:
+    f = TrackingFilter()
+    feed(f, 20)
+    assert f.add("nn", 5 * CYCLE, 0.0, 0.0) == "older than the replay window"
+    assert f.counts["discarded_too_late"] == 1
