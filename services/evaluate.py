@@ -98,7 +98,8 @@ def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> d
             c["correct_empty" if best is None else "false_positive_frames"] += 1
             continue
         c["annotated_nonempty"] += 1
-        hit = next((b for b in hard if best is not None and _centre_hits(best, b)), None)
+        # any annotated aMussel counts, the difficult ones included: the detector found one
+        hit = next((b for b in r.sample.boxes if best is not None and _centre_hits(best, b)), None)
         if best is None:
             c["missed_frames"] += 1
         elif hit is None:

@@ -37,8 +37,6 @@ COMMANDS: dict[str, Command] = {
                       service=True),
     "charger": Command("swarmdock.services.charger.main:entry",
                        "dock boards: latches and charging status", service=True),
-    "broker": Command("swarmdock.swarm.broker:entry",
-                      "aMussel docking-request broker (claims and assignments)", service=True),
     "dashboard": Command("swarmdock.dashboards.recorder:entry",
                          "shore operator dashboard: records the swarm to rerun", service=True),
     # tools

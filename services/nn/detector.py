@@ -78,6 +78,10 @@ class OnnxDetector:
         self.scale = float(meta.get("scale", default_scale))
         self.mean = np.array(ast.literal_eval(meta.get("mean", "[0, 0, 0]")), np.float32)
         self.std = np.array(ast.literal_eval(meta.get("std", "[1, 1, 1]")), np.float32)
+        try:
+            self.num_classes = max(1, len(ast.literal_eval(meta.get("names", "{0: 'amussel'}"))))
+        except (ValueError, SyntaxError):
+            self.num_classes = 1
         names = [o.name for o in self.session.get_outputs()]
         if {"detection_boxes", "detection_scores"} <= set(names):
             self.layout = "ssd"
@@ -112,8 +116,9 @@ class OnnxDetector:
         a = np.asarray(out)[0]
         if a.ndim != 2:
             raise ModelError(f"YOLO output has shape {np.asarray(out).shape}")
-        if a.shape[0] > a.shape[1]:  # [N, 4 + classes]
-            a = a.T
+        rows = 4 + self.num_classes
+        if a.shape[0] != rows and (a.shape[1] == rows or a.shape[0] > a.shape[1]):
+            a = a.T  # [N, 4 + classes]
         scores = a[4:].max(axis=0) if a.shape[0] > 5 else a[4]
         keep = scores >= self.score_threshold
         if not np.any(keep):

@@ -1,0 +1,72 @@
+"""The whole vehicle stack as separate processes over real Zenoh, in accelerated sim time."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+
+from swarmdock.launcher import SIM_VEHICLE, Stack, free_port
+from swarmdock.mission import MissionClient
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.clock import BusClock
+from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.schemas import messages as m
+
+
+def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    args = {"sim": ["--scenario", "trial", "--seed", "3", "--speed", "3",
+                    "--set", 'scenario_args={"distance_m": 2.5, "condition": "calm"}']}
+    with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=tmp_path) as stack:
+        assert stack.wait_alive(90) == []
+        bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
+        try:
+            clock = BusClock()
+            bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
+            assert clock.started.wait(10)
+            mission = MissionClient(bus, stack.keys, clock)
+            refused = mission.undock(2)
+            assert refused.outcome == "refused" and "dock_empty" in refused.message
+            result = mission.dock("amussel1", 0, timeout_s=120)
+            assert result.outcome == "docked", (result, (tmp_path / "docking.log").read_text()[-3000:])
+            kinds = [e.kind for e in mission.log]
+            assert m.DockingEventKind.TARGET_FOUND in kinds and m.DockingEventKind.LATCH_CLOSED in kinds
+            again = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
+            assert not again.ok and again.code == m.ReplyCode.DOCK_OCCUPIED
+        finally:
+            bus.close()
+        pids = [p.pid for p in stack.procs.values()]
+    codes = stack.stop()
+    assert all(c == 0 for c in codes.values()), codes
+    assert not any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
+                   for p in pids)
+
+
+def test_launcher_stops_everything_on_ctrl_c() -> None:
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "swarmdock", "up", "--port", str(port),
+                             "--services", "sim", "motion", "charger"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        seen = ""
+        while time.monotonic() < deadline and "all services alive" not in seen:
+            line = proc.stdout.readline()  # type: ignore[union-attr]
+            if not line:
+                break
+            seen += line
+        assert "all services alive" in seen, seen
+        children = psutil.Process(proc.pid).children(recursive=True)
+        assert len(children) == 3
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        proc.wait(timeout=30)
+        gone, alive = psutil.wait_procs(children, timeout=10)
+        assert not alive
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

@@ -1,0 +1,148 @@
+"""The network detector: both ONNX layouts (real models built here), the shipped model, and the
+service's latest-frame-only behaviour over real Zenoh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from swarmdock.edge.sim.render import Renderer, encode_jpeg
+from swarmdock.schemas import messages as m
+from swarmdock.services.nn.config import SHIPPED_MODEL, NnSettings
+from swarmdock.services.nn.detector import ModelError, OnnxDetector
+from swarmdock.services.nn.main import main as nn_main
+
+from .conftest import client_settings, wait_for
+from .test_perception import scene
+
+
+def _zero_from_input(name: str, nodes: list[Any], *, uint8: bool) -> str:
+    """A scalar 0 that depends on the input (so the graph really reads it)."""
+    src = name
+    if uint8:
+        nodes.append(helper.make_node("Cast", [name], ["as_float"], to=TensorProto.FLOAT))
+        src = "as_float"
+    nodes.append(helper.make_node("ReduceMean", [src], ["mean"], keepdims=0))
+    nodes.append(helper.make_node("Mul", ["mean", "zero"], ["zero_dep"]))
+    return "zero_dep"
+
+
+def yolo_model(path: Path, preds: np.ndarray, size: int = 64) -> Path:
+    nodes: list[Any] = []
+    z = _zero_from_input("images", nodes, uint8=False)
+    nodes.append(helper.make_node("Add", ["preds", z], ["output0"]))
+    graph = helper.make_graph(
+        nodes, "yolo", [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, size, size])],
+        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(preds.shape))],
+        initializer=[helper.make_tensor("preds", TensorProto.FLOAT, preds.shape, preds.ravel()),
+                     helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])])
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
+    return path
+
+
+def ssd_model(path: Path, boxes: np.ndarray, scores: np.ndarray, size: int = 64) -> Path:
+    n = len(scores)
+    nodes: list[Any] = []
+    z = _zero_from_input("image_tensor", nodes, uint8=True)
+    outs = {"detection_boxes": boxes.reshape(1, n, 4), "detection_scores": scores.reshape(1, n),
+            "detection_classes": np.ones((1, n), np.float32), "num_detections": np.array([n], np.float32)}
+    inits = [helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])]
+    for name, arr in outs.items():
+        inits.append(helper.make_tensor(f"c_{name}", TensorProto.FLOAT, arr.shape, arr.ravel()))
+        nodes.append(helper.make_node("Add", [f"c_{name}", z], [name]))
+    graph = helper.make_graph(
+        nodes, "ssd", [helper.make_tensor_value_info("image_tensor", TensorProto.UINT8, [1, size, size, 3])],
+        [helper.make_tensor_value_info(k, TensorProto.FLOAT, list(v.shape)) for k, v in outs.items()],
+        initializer=inits)
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
+    return path
+
+
+FRAME = np.zeros((480, 640, 3), np.uint8)
+
+
+def test_yolov8_layout_is_decoded_with_nms(tmp_path: Path) -> None:
+    # (cx, cy, w, h, score) columns: two overlapping boxes and one weak one
+    preds = np.array([[32, 33, 10], [32, 32, 50], [8, 8, 6], [8, 8, 6], [0.9, 0.85, 0.2]],
+                     np.float32)[None]
+    det = OnnxDetector(yolo_model(tmp_path / "y.onnx", preds))
+    assert det.layout == "yolov8" and (det.input_h, det.input_w) == (64, 64) and not det.nhwc
+    found = det.detect_all(FRAME, m.Mounting.CW90)
+    assert len(found) == 1  # NMS merged the pair, the threshold dropped the weak one
+    d = found[0]
+    assert d.score == pytest.approx(0.9)
+    # input (32, 32) in the 480x480 ROI at raw x >= 160 -> raw (400, 240) -> upright centre column
+    assert (d.ex_norm, d.ey_norm) == pytest.approx((0.0, -0.25), abs=1e-6)
+    assert d.box_raw_px == pytest.approx((160 + 28 * 7.5, 28 * 7.5, 160 + 36 * 7.5, 36 * 7.5))
+
+
+def test_yolo_transposed_output_is_understood(tmp_path: Path) -> None:
+    preds = np.array([[16, 48, 8, 8, 0.7]], np.float32)[None]  # [1, N, 5]
+    det = OnnxDetector(yolo_model(tmp_path / "t.onnx", preds))
+    (d,) = det.detect_all(FRAME, m.Mounting.CW90)
+    assert d.score == pytest.approx(0.7)
+
+
+def test_ssd_layout_is_decoded(tmp_path: Path) -> None:
+    boxes = np.array([[0.25, 0.5, 0.75, 0.75], [0.0, 0.0, 0.1, 0.1]], np.float32)  # ymin xmin ymax xmax
+    det = OnnxDetector(ssd_model(tmp_path / "s.onnx", boxes, np.array([0.8, 0.1], np.float32)))
+    assert det.layout == "ssd" and det.nhwc and det.uint8_input
+    (d,) = det.detect_all(FRAME, m.Mounting.CW90)
+    assert d.score == pytest.approx(0.8)
+    assert d.box_raw_px == pytest.approx((160 + 0.5 * 480, 0.25 * 480, 160 + 0.75 * 480, 0.75 * 480))
+
+
+def test_bad_models_are_reported(tmp_path: Path) -> None:
+    with pytest.raises(ModelError, match="does not exist"):
+        OnnxDetector(tmp_path / "missing.onnx")
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(ModelError, match="cannot load"):
+        OnnxDetector(tmp_path / "junk.onnx")
+
+
+def test_shipped_model_finds_a_rendered_aMussel() -> None:
+    det = OnnxDetector(SHIPPED_MODEL)
+    assert det.layout == "yolov8"
+    out = Renderer(seed=11).render(scene([(2.0, 0.3)]))
+    (gt,) = out.truths
+    d = det.detect(out.raw, m.Mounting.CW90)
+    assert d is not None and d.score > 0.5
+    x0, y0, x1, y1 = gt.box_norm
+    assert x0 <= d.ex_norm <= x1 and y0 <= d.ey_norm <= y1
+    assert det.detect(Renderer(seed=11).render(scene([])).raw, m.Mounting.CW90) is None
+
+
+def test_service_processes_only_the_latest_frame(router: str, make_bus: Any, run_service: Any) -> None:
+    svc = run_service("nn", client_settings(NnSettings, router), nn_main)
+    rt = svc.rt
+    bus = make_bus()
+    dets = bus.subscribe(m.Detection, rt.keys.detection("nn"), latest_only=False)
+    pub = bus.publisher(rt.keys.frame("rgb"), latest_only=True)
+    jpeg = encode_jpeg(Renderer(seed=1).render(scene([(2.0, 0.0)])).raw)
+
+    def header(seq: int) -> m.FrameHeader:
+        return m.FrameHeader(sender_id="apad1/test", capture_ns=1000 + seq, publish_ns=1000 + seq,
+                             camera_id="cam", seq=seq, channel="rgb", encoding=m.ImageEncoding.JPEG,
+                             width_px=640, height_px=480, mounting=m.Mounting.CW90,
+                             pan_angle_rad=0.0, pan_moving=False, dock_index=0)
+
+    got: list[m.Detection] = []
+    assert wait_for(lambda: (pub.put_frame(header(0), jpeg) or bool(got.extend(
+        d.message for d in dets.take()))) or bool(got), 15)
+    got.clear()
+    for seq in range(1, 41):  # a burst far faster than the model
+        pub.put_frame(header(seq), jpeg)
+    assert wait_for(lambda: bool(got.extend(d.message for d in dets.take())) or
+                    (bool(got) and got[-1].frame_seq == 40), 15)
+    seqs = [d.frame_seq for d in got]
+    assert len(seqs) < 40 and seqs == sorted(seqs)  # stale frames dropped, never queued
+    assert got[-1].capture_ns == 1040 and got[-1].detected  # stamped with its frame's capture time
+    bad = m.FrameHeader(**{**header(41).model_dump(), "width_px": 10})
+    pub.put_frame(bad, jpeg)  # header and image disagree: rejected, service keeps running
+    assert wait_for(lambda: rt.bus.counters.rejected[rt.keys.frame("rgb")] >= 1, 10)
+    assert svc.thread.is_alive()
