@@ -24,8 +24,9 @@ from swarmdock.schemas.keys import Keys, dock_from_key
 
 
 class SwarmRecorder:
-    def __init__(self, bus: Bus, keys: Keys, *, out: Path | None, serve: bool = False,
-                 frame_every: int = 5) -> None:
+    def __init__(
+        self, bus: Bus, keys: Keys, *, out: Path | None, serve: bool = False, frame_every: int = 5
+    ) -> None:
         self.rec = rr.RecordingStream("swarmdock", recording_id=None)
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
@@ -62,15 +63,32 @@ class SwarmRecorder:
             a = s.apad
             self._trail.append((a.east_m, a.north_m))
             self._trail = self._trail[-3000:]
-            r.log("map/apad", rr.Points2D([[a.east_m, a.north_m]], radii=0.55, colors=[40, 90, 200]))
+            r.log(
+                "map/apad", rr.Points2D([[a.east_m, a.north_m]], radii=0.55, colors=[40, 90, 200])
+            )
             yaw_cam = a.yaw_rad + s.pan_angle_rad
-            r.log("map/camera", rr.LineStrips2D([[[a.east_m, a.north_m],
-                                                   [a.east_m + 2 * math.sin(yaw_cam), a.north_m + 2 * math.cos(yaw_cam)]]],
-                                                 colors=[250, 200, 40]))
+            r.log(
+                "map/camera",
+                rr.LineStrips2D(
+                    [
+                        [
+                            [a.east_m, a.north_m],
+                            [a.east_m + 2 * math.sin(yaw_cam), a.north_m + 2 * math.cos(yaw_cam)],
+                        ]
+                    ],
+                    colors=[250, 200, 40],
+                ),
+            )
             r.log("map/trail", rr.LineStrips2D([self._trail], colors=[120, 120, 200]))
-            r.log("map/amussels", rr.Points2D([[x.pose.east_m, x.pose.north_m] for x in s.amussels],
-                                              radii=0.08, colors=[220, 30, 30],
-                                              labels=[x.amussel_id for x in s.amussels]))
+            r.log(
+                "map/amussels",
+                rr.Points2D(
+                    [[x.pose.east_m, x.pose.north_m] for x in s.amussels],
+                    radii=0.08,
+                    colors=[220, 30, 30],
+                    labels=[x.amussel_id for x in s.amussels],
+                ),
+            )
             n += 1
         f = self.frames.latest()
         if f is not None:
@@ -96,15 +114,27 @@ class SwarmRecorder:
         if st is not None and st.message.phase.value != self._last_phase:
             self._t(st.message.publish_ns)
             self._last_phase = st.message.phase.value
-            r.log("docking/phase", rr.TextLog(f"{self._last_phase}: {st.message.reason}", level="INFO"))
+            r.log(
+                "docking/phase",
+                rr.TextLog(f"{self._last_phase}: {st.message.reason}", level="INFO"),
+            )
             n += 1
         for e in self.events.take():
             self._t(e.message.publish_ns)
-            level = "WARN" if e.message.kind in (m.DockingEventKind.GRASP_FAILED,
-                                                 m.DockingEventKind.SAFE_STOP,
-                                                 m.DockingEventKind.ATTEMPT_FAILED) else "INFO"
-            r.log("docking/events", rr.TextLog(f"{e.message.kind.value}: {e.message.message}",
-                                               level=level))
+            level = (
+                "WARN"
+                if e.message.kind
+                in (
+                    m.DockingEventKind.GRASP_FAILED,
+                    m.DockingEventKind.SAFE_STOP,
+                    m.DockingEventKind.ATTEMPT_FAILED,
+                )
+                else "INFO"
+            )
+            r.log(
+                "docking/events",
+                rr.TextLog(f"{e.message.kind.value}: {e.message.message}", level=level),
+            )
             n += 1
         for c in self.cmd.take():
             self._t(c.message.publish_ns)
@@ -134,8 +164,9 @@ class DashboardSettings(ServiceSettings):
 
 
 def main(settings: DashboardSettings, rt: Runtime) -> None:
-    recorder = SwarmRecorder(rt.bus, rt.keys, out=settings.out, serve=settings.serve,
-                             frame_every=settings.frame_every)
+    recorder = SwarmRecorder(
+        rt.bus, rt.keys, out=settings.out, serve=settings.serve, frame_every=settings.frame_every
+    )
     try:
         while not rt.stop.is_set():
             rt.bus.wait(0.1)
@@ -159,7 +190,13 @@ def _apply(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("dashboard", DashboardSettings, main, argv=argv, add_flags=_flags,
-                         apply_flags=_apply,
-                         description="Shore operator dashboard: records one aPad's bus traffic "
-                                     "into a rerun recording (or serves it live).")
+    return service_entry(
+        "dashboard",
+        DashboardSettings,
+        main,
+        argv=argv,
+        add_flags=_flags,
+        apply_flags=_apply,
+        description="Shore operator dashboard: records one aPad's bus traffic "
+        "into a rerun recording (or serves it live).",
+    )

@@ -9,6 +9,7 @@ import threading
 import time
 
 import cv2
+import numpy as np
 
 from swarmdock.edge.errors import DeviceUnavailable
 from swarmdock.edge.interfaces import Camera, CameraFrame
@@ -16,8 +17,14 @@ from swarmdock.schemas.messages import Mounting
 
 
 class VideoCamera(Camera):
-    def __init__(self, source: str, *, mounting: Mounting = Mounting.CW90, loop: bool = True,
-                 channel: str = "rgb") -> None:
+    def __init__(
+        self,
+        source: str,
+        *,
+        mounting: Mounting = Mounting.CW90,
+        loop: bool = True,
+        channel: str = "rgb",
+    ) -> None:
         self.source = source
         self.mounting = mounting
         self.loop = loop
@@ -49,7 +56,7 @@ class VideoCamera(Camera):
                     continue
                 self.error = f"video source {self.source!r} ended or failed"
                 return
-            self._latest = CameraFrame(img, time.time_ns(), self.channel)
+            self._latest = CameraFrame(np.asarray(img, np.uint8), time.time_ns(), self.channel)
             if self._period_s:
                 self._stop.wait(self._period_s)
 

@@ -1,13 +1,13 @@
 """Errors of the hardware boundary.
 
-    EdgeError               anything a device driver reports
-    ├── StaleReading        a reading is older than its consumer allows
-    ├── DeviceUnavailable   the device could not be opened, or went away
-    └── LinkError           the serial line protocol failed
-        ├── LinkTimeout     the board did not answer in time (after the retries)
-        ├── ChecksumError   a line arrived with a wrong checksum
-        ├── FramingError    a line is not a protocol frame (garbage, partial, too long)
-        └── BoardRefused    the board answered NAK, with its reason
+EdgeError               anything a device driver reports
+├── StaleReading        a reading is older than its consumer allows
+├── DeviceUnavailable   the device could not be opened, or went away
+└── LinkError           the serial line protocol failed
+    ├── LinkTimeout     the board did not answer in time (after the retries)
+    ├── ChecksumError   a line arrived with a wrong checksum
+    ├── FramingError    a line is not a protocol frame (garbage, partial, too long)
+    └── BoardRefused    the board answered NAK, with its reason
 """
 
 from __future__ import annotations

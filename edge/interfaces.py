@@ -30,8 +30,12 @@ class Device(abc.ABC):
         self.connect()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.disconnect()
 
 
@@ -52,8 +56,10 @@ class Camera(Device):
     def read_latest(self, now_ns: int, *, max_age_s: float) -> CameraFrame | None:
         frame = self.read(now_ns)
         if frame is not None and (now_ns - frame.capture_ns) * 1e-9 > max_age_s:
-            raise StaleReading(f"camera frame is {(now_ns - frame.capture_ns) * 1e-9:.2f} s old "
-                               f"(limit {max_age_s} s)")
+            raise StaleReading(
+                f"camera frame is {(now_ns - frame.capture_ns) * 1e-9:.2f} s old "
+                f"(limit {max_age_s} s)"
+            )
         return frame
 
 

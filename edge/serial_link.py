@@ -71,7 +71,7 @@ def decode_frame(line: bytes) -> Frame:
     star = line.rfind(b"*")
     if star < 0 or len(line) - star != 3:
         raise FramingError(f"no '*CK' checksum at the end of {line!r}")
-    body, ck_text = line[1:star], line[star + 1:]
+    body, ck_text = line[1:star], line[star + 1 :]
     try:
         ck = int(ck_text, 16)
     except ValueError:
@@ -89,8 +89,9 @@ def decode_frame(line: bytes) -> Frame:
 class SerialLink:
     """One serial port speaking the board protocol; thread-safe request / answer."""
 
-    def __init__(self, port: str, *, baudrate: int = 115200, timeout_s: float = 0.2,
-                 retries: int = 2) -> None:
+    def __init__(
+        self, port: str, *, baudrate: int = 115200, timeout_s: float = 0.2, retries: int = 2
+    ) -> None:
         self.port_name = port
         self.baudrate = baudrate
         self.timeout_s = timeout_s
@@ -133,13 +134,16 @@ class SerialLink:
                 if answer is None:
                     continue
                 if answer.verb == "NAK":
-                    raise BoardRefused(f"{verb} refused by the board: "
-                                       f"{','.join(answer.args) or 'no reason'}")
+                    raise BoardRefused(
+                        f"{verb} refused by the board: {','.join(answer.args) or 'no reason'}"
+                    )
                 if answer.verb != "ACK":
                     raise FramingError(f"answer verb {answer.verb!r} is neither ACK nor NAK")
                 return answer.args[1:] if answer.args and answer.args[0] == verb else answer.args
-            raise LinkTimeout(f"no answer to {verb} on {self.port_name} within {self.timeout_s} s "
-                              f"x {self.retries + 1} tries")
+            raise LinkTimeout(
+                f"no answer to {verb} on {self.port_name} within {self.timeout_s} s "
+                f"x {self.retries + 1} tries"
+            )
 
     def _await(self, seq: int) -> Frame | None:
         assert self._port is not None
@@ -156,8 +160,10 @@ class SerialLink:
                 except (FramingError, ChecksumError) as exc:
                     self.bad_lines += 1
                     self.last_bad_line = str(exc)
-                    _log.warning("bad line from board", extra={"fields": {
-                        "port": self.port_name, "reason": str(exc)}})
+                    _log.warning(
+                        "bad line from board",
+                        extra={"fields": {"port": self.port_name, "reason": str(exc)}},
+                    )
                     continue
                 if frame.seq == seq:
                     return frame
@@ -198,13 +204,21 @@ class SerialDockBoards(DockBoards):
         except ValueError:
             raise FramingError(f"unknown latch state {args[1]!r}") from None
         volts, amps = _floats(args[3:5], 2, "DOCK")
-        return DockReading(int(args[0]), latch, args[2] == "1", volts, amps,
-                           args[5] if len(args) > 5 and args[5] else None, time.time_ns())
+        return DockReading(
+            int(args[0]),
+            latch,
+            args[2] == "1",
+            volts,
+            amps,
+            args[5] if len(args) > 5 and args[5] else None,
+            time.time_ns(),
+        )
 
 
 class SerialPan(PanDrive):
-    def __init__(self, link: SerialLink, *, preset_rad: Sequence[float] = (0.0, 1.5708, 3.1416,
-                                                                           -1.5708)) -> None:
+    def __init__(
+        self, link: SerialLink, *, preset_rad: Sequence[float] = (0.0, 1.5708, 3.1416, -1.5708)
+    ) -> None:
         self.link = link
         self.preset_rad = list(preset_rad)
         self._dock = 0
@@ -238,8 +252,8 @@ class SerialMotion(MotionDriver):
         self.link.request("SPEED", float(surge_mps), float(sway_mps), float(yaw_rate_radps))
 
     def imu(self) -> ImuReading:
-        v = _floats(self.link.request("IMU"), 9, "IMU")
-        return ImuReading(*v, stamp_ns=time.time_ns())
+        r, p, y, rr, pr, yr, ax, ay, az = _floats(self.link.request("IMU"), 9, "IMU")
+        return ImuReading(r, p, y, rr, pr, yr, ax, ay, az, stamp_ns=time.time_ns())
 
     def gps(self) -> GpsReading:
         n, e, std, rtk = _floats(self.link.request("GPS"), 4, "GPS")

@@ -31,7 +31,9 @@ def decode(model: type[M], payload: bytes | bytearray | memoryview | str) -> M:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise DecodeError(name, f"payload is not UTF-8 ({exc.reason} at byte {exc.start})") from None
+        raise DecodeError(
+            name, f"payload is not UTF-8 ({exc.reason} at byte {exc.start})"
+        ) from None
     try:
         return model.model_validate_json(text)
     except ValidationError as exc:

@@ -1,9 +1,9 @@
 """Errors of the wire contract.
 
-    SchemaError            anything wrong with a key or a payload
-    ├── KeyError_          an invalid id, dock index or key expression
-    └── DecodeError        a payload that is not a valid message (bad JSON, wrong or missing
-                           fields, out-of-range values); ``reason`` says exactly what
+SchemaError            anything wrong with a key or a payload
+├── KeyError_          an invalid id, dock index or key expression
+└── DecodeError        a payload that is not a valid message (bad JSON, wrong or missing
+                       fields, out-of-range values); ``reason`` says exactly what
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ class SchemaError(Exception):
     """Base of every wire-contract error."""
 
 
-class KeyError_(SchemaError, ValueError):  # noqa: N801 - trailing underscore: not builtins.KeyError
+class KeyError_(SchemaError, ValueError):
     """An id, a dock index or a key expression is not valid."""
 
 

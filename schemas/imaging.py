@@ -17,8 +17,9 @@ def upright_size(width_px: int, height_px: int, mounting: Mounting) -> tuple[int
     return (width_px, height_px) if mounting == Mounting.UPRIGHT else (height_px, width_px)
 
 
-def raw_to_upright_px(u_px: float, v_px: float, width_px: int, height_px: int,
-                      mounting: Mounting) -> tuple[float, float]:
+def raw_to_upright_px(
+    u_px: float, v_px: float, width_px: int, height_px: int, mounting: Mounting
+) -> tuple[float, float]:
     """Raw pixel (column u, row v; continuous, 0 at the left / top edge) to upright pixels."""
     if mounting == Mounting.UPRIGHT:
         return u_px, v_px
@@ -27,8 +28,9 @@ def raw_to_upright_px(u_px: float, v_px: float, width_px: int, height_px: int,
     return v_px, width_px - u_px  # CCW90
 
 
-def upright_px_to_raw(x_px: float, y_px: float, width_px: int, height_px: int,
-                      mounting: Mounting) -> tuple[float, float]:
+def upright_px_to_raw(
+    x_px: float, y_px: float, width_px: int, height_px: int, mounting: Mounting
+) -> tuple[float, float]:
     if mounting == Mounting.UPRIGHT:
         return x_px, y_px
     if mounting == Mounting.CW90:
@@ -36,23 +38,26 @@ def upright_px_to_raw(x_px: float, y_px: float, width_px: int, height_px: int,
     return width_px - y_px, x_px
 
 
-def upright_px_to_norm(x_px: float, y_px: float, up_width_px: int,
-                       up_height_px: int) -> tuple[float, float]:
+def upright_px_to_norm(
+    x_px: float, y_px: float, up_width_px: int, up_height_px: int
+) -> tuple[float, float]:
     """Upright pixels to normalised coordinates (y up), clamped to [-1, 1]."""
     ex = 2.0 * x_px / up_width_px - 1.0
     ey = 1.0 - 2.0 * y_px / up_height_px
     return max(-1.0, min(1.0, ex)), max(-1.0, min(1.0, ey))
 
 
-def raw_to_norm(u_px: float, v_px: float, width_px: int, height_px: int,
-                mounting: Mounting) -> tuple[float, float]:
+def raw_to_norm(
+    u_px: float, v_px: float, width_px: int, height_px: int, mounting: Mounting
+) -> tuple[float, float]:
     x, y = raw_to_upright_px(u_px, v_px, width_px, height_px, mounting)
     w, h = upright_size(width_px, height_px, mounting)
     return upright_px_to_norm(x, y, w, h)
 
 
-def raw_box_to_norm(box_px: tuple[float, float, float, float], width_px: int, height_px: int,
-                    mounting: Mounting) -> tuple[float, float, float, float]:
+def raw_box_to_norm(
+    box_px: tuple[float, float, float, float], width_px: int, height_px: int, mounting: Mounting
+) -> tuple[float, float, float, float]:
     """Raw (x_min, y_min, x_max, y_max) pixels to normalised (x_min, y_min, x_max, y_max)."""
     x0, y0, x1, y1 = box_px
     a = raw_to_norm(x0, y0, width_px, height_px, mounting)
@@ -60,12 +65,18 @@ def raw_box_to_norm(box_px: tuple[float, float, float, float], width_px: int, he
     return min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1])
 
 
-def roi_raw_px(width_px: int, height_px: int, mounting: Mounting,
-               drop_top_fraction: float) -> tuple[int, int, int, int]:
+def roi_raw_px(
+    width_px: int, height_px: int, mounting: Mounting, drop_top_fraction: float
+) -> tuple[int, int, int, int]:
     """The raw-frame rectangle (x0, y0, x1, y1) left after dropping the upper
     ``drop_top_fraction`` of the *upright* image (the paper's ROI: sky and far shore)."""
     if mounting == Mounting.UPRIGHT:
         return 0, int(round(height_px * drop_top_fraction)), width_px, height_px
     if mounting == Mounting.CW90:  # upright top = raw left
         return int(round(width_px * drop_top_fraction)), 0, width_px, height_px
-    return 0, 0, width_px - int(round(width_px * drop_top_fraction)), height_px  # upright top = raw right
+    return (
+        0,
+        0,
+        width_px - int(round(width_px * drop_top_fraction)),
+        height_px,
+    )  # upright top = raw right

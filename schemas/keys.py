@@ -209,64 +209,154 @@ def _doc(key: str) -> str:
 
 
 CATALOGUE: tuple[KeySpec, ...] = (
-    KeySpec(_doc(_K.frame("rgb")), "FrameHeader (attachment) + JPEG (payload)", "camera",
-            "hue, nn, dashboard", Delivery.LATEST),
-    KeySpec(_doc(_K.frame("ir")), "FrameHeader (attachment) + JPEG (payload)", "camera (IR mode)",
-            "hue (IR mode)", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.frame("rgb")),
+        "FrameHeader (attachment) + JPEG (payload)",
+        "camera",
+        "hue, nn, dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.frame("ir")),
+        "FrameHeader (attachment) + JPEG (payload)",
+        "camera (IR mode)",
+        "hue (IR mode)",
+        Delivery.LATEST,
+    ),
     KeySpec(_doc(_K.detection("hue")), "Detection", "hue", "fusion, dashboard", Delivery.LATEST),
     KeySpec(_doc(_K.detection("nn")), "Detection", "nn", "fusion, dashboard", Delivery.LATEST),
     KeySpec(_doc(_K.track()), "Track", "fusion", "docking, dashboard", Delivery.LATEST),
-    KeySpec(_doc(_K.docking_state()), "DockingState", "docking", "mission, scheduler, dashboard",
-            Delivery.LATEST),
-    KeySpec(_doc(_K.docking_event()), "DockingEvent", "docking", "mission, scheduler, dashboard",
-            Delivery.LOSSLESS),
-    KeySpec(_doc(_K.docking_command()), "DockingCommand -> DockingReply", "docking (queryable)",
-            "mission API, scheduler, CLI", Delivery.QUERY),
+    KeySpec(
+        _doc(_K.docking_state()),
+        "DockingState",
+        "docking",
+        "mission, scheduler, dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.docking_event()),
+        "DockingEvent",
+        "docking",
+        "mission, scheduler, dashboard",
+        Delivery.LOSSLESS,
+    ),
+    KeySpec(
+        _doc(_K.docking_command()),
+        "DockingCommand -> DockingReply",
+        "docking (queryable)",
+        "mission API, scheduler, CLI",
+        Delivery.QUERY,
+    ),
     KeySpec(_doc(_K.velocity_cmd()), "VelocityCommand", "docking", "motion", Delivery.LATEST),
-    KeySpec(_doc(_K.latch_cmd(0)).replace("/0", "/<dock>"), "LatchCommand", "docking", "charger",
-            Delivery.LOSSLESS),
+    KeySpec(
+        _doc(_K.latch_cmd(0)).replace("/0", "/<dock>"),
+        "LatchCommand",
+        "docking",
+        "charger",
+        Delivery.LOSSLESS,
+    ),
     KeySpec(_doc(_K.pan_cmd()), "PanCommand", "docking", "camera (pan)", Delivery.LOSSLESS),
     KeySpec(_doc(_K.pan_state()), "PanState", "camera (pan)", "fusion, docking", Delivery.LATEST),
-    KeySpec(_doc(_K.charge_status(0)).replace("/0/", "/<dock>/"), "ChargeStatus", "charger",
-            "docking, scheduler, dashboard", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.charge_status(0)).replace("/0/", "/<dock>/"),
+        "ChargeStatus",
+        "charger",
+        "docking, scheduler, dashboard",
+        Delivery.LATEST,
+    ),
     KeySpec(_doc(_K.imu()), "ImuSample", "motion", "docking (condition switch)", Delivery.LATEST),
     KeySpec(_doc(_K.gps()), "GpsFix", "motion", "broker, scheduler, dashboard", Delivery.LATEST),
-    KeySpec(_doc(_K.heartbeat("svc")).replace("/svc/", "/<service>/"), "Heartbeat",
-            "every service", "dashboard", Delivery.LATEST),
-    KeySpec(_doc(_K.service_status("svc")).replace("/svc/", "/<service>/"),
-            "(empty) -> ServiceStatus", "every service (queryable)", "CLI, dashboard",
-            Delivery.QUERY),
-    KeySpec("<ns>/@alive/<vehicle>/<service>", "(liveliness token)", "every service",
-            "docking (upstream watch), launcher, dashboard", Delivery.LIVELINESS),
-    KeySpec("<ns>/amussel/<amussel>/status", "AMusselStatus", "aMussel (sim)",
-            "broker, scheduler, dashboard", Delivery.LATEST),
-    KeySpec("<ns>/amussel/<amussel>/request", "DockingRequest", "aMussel (sim)",
-            "broker", Delivery.LOSSLESS),
-    KeySpec("<ns>/amussel/<amussel>/datalog", "DataLogChunk", "aMussel", "data sink",
-            Delivery.LOSSLESS),
-    KeySpec("<ns>/amussel/<amussel>/datalog/ack", "DataLogAck", "data sink", "aMussel",
-            Delivery.LOSSLESS),
-    KeySpec("<ns>/swarm/claim/<request>", "DockClaim", "broker, aPads", "scheduler, aPads",
-            Delivery.LOSSLESS),
+    KeySpec(
+        _doc(_K.heartbeat("svc")).replace("/svc/", "/<service>/"),
+        "Heartbeat",
+        "every service",
+        "dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.service_status("svc")).replace("/svc/", "/<service>/"),
+        "(empty) -> ServiceStatus",
+        "every service (queryable)",
+        "CLI, dashboard",
+        Delivery.QUERY,
+    ),
+    KeySpec(
+        "<ns>/@alive/<vehicle>/<service>",
+        "(liveliness token)",
+        "every service",
+        "docking (upstream watch), launcher, dashboard",
+        Delivery.LIVELINESS,
+    ),
+    KeySpec(
+        "<ns>/amussel/<amussel>/status",
+        "AMusselStatus",
+        "aMussel (sim)",
+        "broker, scheduler, dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        "<ns>/amussel/<amussel>/request",
+        "DockingRequest",
+        "aMussel (sim)",
+        "broker",
+        Delivery.LOSSLESS,
+    ),
+    KeySpec(
+        "<ns>/amussel/<amussel>/datalog", "DataLogChunk", "aMussel", "data sink", Delivery.LOSSLESS
+    ),
+    KeySpec(
+        "<ns>/amussel/<amussel>/datalog/ack",
+        "DataLogAck",
+        "data sink",
+        "aMussel",
+        Delivery.LOSSLESS,
+    ),
+    KeySpec(
+        "<ns>/swarm/claim/<request>",
+        "DockClaim",
+        "broker, aPads",
+        "scheduler, aPads",
+        Delivery.LOSSLESS,
+    ),
     KeySpec("<ns>/clock", "ClockTick", "sim", "every service (sim clock)", Delivery.LATEST),
-    KeySpec(_doc(_K.sim_world()), "SimWorldState", "sim", "camera (sim driver), dashboard",
-            Delivery.LATEST),
-    KeySpec(_doc(_K.sim_velocity()), "VelocityCommand", "motion (sim driver)", "sim",
-            Delivery.LATEST),
-    KeySpec(_doc(_K.sim_latch(0)).replace("/0", "/<dock>"), "LatchCommand",
-            "charger (sim driver)", "sim", Delivery.LOSSLESS),
+    KeySpec(
+        _doc(_K.sim_world()),
+        "SimWorldState",
+        "sim",
+        "camera (sim driver), dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.sim_velocity()), "VelocityCommand", "motion (sim driver)", "sim", Delivery.LATEST
+    ),
+    KeySpec(
+        _doc(_K.sim_latch(0)).replace("/0", "/<dock>"),
+        "LatchCommand",
+        "charger (sim driver)",
+        "sim",
+        Delivery.LOSSLESS,
+    ),
     KeySpec(_doc(_K.sim_pan()), "PanCommand", "camera (sim driver)", "sim", Delivery.LOSSLESS),
     KeySpec(_doc(_K.sim_imu()), "ImuSample", "sim", "motion (sim driver)", Delivery.LATEST),
     KeySpec(_doc(_K.sim_gps()), "GpsFix", "sim", "motion (sim driver)", Delivery.LATEST),
-    KeySpec(_doc(_K.sim_dock(0)).replace("/0", "/<dock>"), "ChargeStatus", "sim",
-            "charger (sim driver)", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.sim_dock(0)).replace("/0", "/<dock>"),
+        "ChargeStatus",
+        "sim",
+        "charger (sim driver)",
+        Delivery.LATEST,
+    ),
 )
 
 
 def catalogue_markdown() -> str:
-    rows = ["| key expression | schema | publisher | subscribers | delivery |",
-            "| --- | --- | --- | --- | --- |"]
+    rows = [
+        "| key expression | schema | publisher | subscribers | delivery |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for spec in CATALOGUE:
-        rows.append(f"| `{spec.key}` | {spec.schema} | {spec.publisher} | {spec.subscribers} | "
-                    f"{spec.delivery.value} |")
+        rows.append(
+            f"| `{spec.key}` | {spec.schema} | {spec.publisher} | {spec.subscribers} | "
+            f"{spec.delivery.value} |"
+        )
     return "\n".join(rows) + "\n"

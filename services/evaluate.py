@@ -41,8 +41,9 @@ RawBox = tuple[float, float, float, float, float]
 DetectFn = Callable[[np.ndarray], list[RawBox]]
 
 
-def make_detector(kind: str, *, mounting: Mounting, model: Path | None = None,
-                  threads: int = 1) -> DetectFn:
+def make_detector(
+    kind: str, *, mounting: Mounting, model: Path | None = None, threads: int = 1
+) -> DetectFn:
     if kind == "hue":
         from swarmdock.services.hue.detector import HueDetector
 
@@ -81,13 +82,26 @@ def _centre_hits(det: RawBox, box: Box) -> bool:
 
 def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> dict[str, Any]:
     """The paper's breakdown; a frame's decision is its best detection above the threshold."""
-    c = dict(frames=len(results), annotated_nonempty=0, annotated_empty=0, difficult_only=0,
-             detected_nonempty=0, detected_empty=0, correct_empty=0, false_positive_frames=0,
-             missed_frames=0, wrong_location_frames=0, correct_nonempty=0)
+    c = dict(
+        frames=len(results),
+        annotated_nonempty=0,
+        annotated_empty=0,
+        difficult_only=0,
+        detected_nonempty=0,
+        detected_empty=0,
+        correct_empty=0,
+        false_positive_frames=0,
+        missed_frames=0,
+        wrong_location_frames=0,
+        correct_nonempty=0,
+    )
     errors: list[float] = []
     for r in results:
-        best = max((d for d in r.detections if d[4] >= decision_threshold), key=lambda d: d[4],
-                   default=None)
+        best = max(
+            (d for d in r.detections if d[4] >= decision_threshold),
+            key=lambda d: d[4],
+            default=None,
+        )
         hard = [b for b in r.sample.boxes if not b.difficult]
         if r.sample.boxes and not hard:
             c["difficult_only"] += 1
@@ -113,13 +127,23 @@ def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> d
             errors.append(float(np.hypot(dx, dy)))
     with_detection = c["detected_nonempty"]
     out: dict[str, Any] = dict(c)
-    out["success_rate"] = c["correct_nonempty"] / c["annotated_nonempty"] if c["annotated_nonempty"] else 0.0
+    out["success_rate"] = (
+        c["correct_nonempty"] / c["annotated_nonempty"] if c["annotated_nonempty"] else 0.0
+    )
     out["recall"] = out["success_rate"]
     out["precision"] = c["correct_nonempty"] / with_detection if with_detection else 0.0
-    out["false_positive_rate"] = (c["false_positive_frames"] / c["annotated_empty"]
-                                  if c["annotated_empty"] else 0.0)
-    out["centre_error_norm"] = ({"mean": float(np.mean(errors)), "median": float(np.median(errors)),
-                                 "p95": float(np.percentile(errors, 95))} if errors else None)
+    out["false_positive_rate"] = (
+        c["false_positive_frames"] / c["annotated_empty"] if c["annotated_empty"] else 0.0
+    )
+    out["centre_error_norm"] = (
+        {
+            "mean": float(np.mean(errors)),
+            "median": float(np.median(errors)),
+            "p95": float(np.percentile(errors, 95)),
+        }
+        if errors
+        else None
+    )
     return out
 
 
@@ -128,21 +152,40 @@ def coco_map(results: list[FrameResult]) -> tuple[float, float]:
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    images, anns, dets = [], [], []
+    images: list[dict[str, Any]] = []
+    anns: list[dict[str, Any]] = []
+    dets: list[dict[str, Any]] = []
     for i, r in enumerate(results):
         images.append({"id": i, "width": r.sample.width_px, "height": r.sample.height_px})
         for b in r.sample.boxes:
             w, h = b.x_max - b.x_min, b.y_max - b.y_min
-            anns.append({"id": len(anns) + 1, "image_id": i, "category_id": 1,
-                         "bbox": [b.x_min, b.y_min, w, h], "area": w * h,
-                         "iscrowd": 1 if b.difficult else 0})
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": i,
+                    "category_id": 1,
+                    "bbox": [b.x_min, b.y_min, w, h],
+                    "area": w * h,
+                    "iscrowd": 1 if b.difficult else 0,
+                }
+            )
         for d in r.detections:
-            dets.append({"image_id": i, "category_id": 1, "score": d[4],
-                         "bbox": [d[0], d[1], d[2] - d[0], d[3] - d[1]]})
+            dets.append(
+                {
+                    "image_id": i,
+                    "category_id": 1,
+                    "score": d[4],
+                    "bbox": [d[0], d[1], d[2] - d[0], d[3] - d[1]],
+                }
+            )
     if not any(a["iscrowd"] == 0 for a in anns):
         return 0.0, 0.0
     gt = COCO()
-    gt.dataset = {"images": images, "annotations": anns, "categories": [{"id": 1, "name": "amussel"}]}
+    gt.dataset = {
+        "images": images,
+        "annotations": anns,
+        "categories": [{"id": 1, "name": "amussel"}],
+    }
     with contextlib.redirect_stdout(io.StringIO()):
         gt.createIndex()
         if not dets:
@@ -156,8 +199,14 @@ def coco_map(results: list[FrameResult]) -> tuple[float, float]:
     return max(0.0, float(ev.stats[1])), max(0.0, float(ev.stats[0]))
 
 
-def evaluate(dataset: Path, detect: DetectFn, *, decision_threshold: float,
-             progress: bool = True, limit: int | None = None) -> dict[str, Any]:
+def evaluate(
+    dataset: Path,
+    detect: DetectFn,
+    *,
+    decision_threshold: float,
+    progress: bool = True,
+    limit: int | None = None,
+) -> dict[str, Any]:
     samples = read(dataset)[:limit]
     if not samples:
         raise ValueError(f"{dataset}: no annotated images")
@@ -185,39 +234,68 @@ def _print_table(name: str, r: dict[str, Any]) -> None:
     t = Table(title=f"{name} detector on {r['dataset']}")
     t.add_column("metric")
     t.add_column("value", justify="right")
-    for key in ("frames", "annotated_nonempty", "annotated_empty", "difficult_only",
-                "detected_nonempty", "detected_empty", "correct_empty", "false_positive_frames",
-                "missed_frames", "wrong_location_frames", "correct_nonempty"):
+    for key in (
+        "frames",
+        "annotated_nonempty",
+        "annotated_empty",
+        "difficult_only",
+        "detected_nonempty",
+        "detected_empty",
+        "correct_empty",
+        "false_positive_frames",
+        "missed_frames",
+        "wrong_location_frames",
+        "correct_nonempty",
+    ):
         t.add_row(key, str(r[key]))
     for key in ("success_rate", "precision", "recall", "false_positive_rate", "map50", "map50_95"):
         t.add_row(key, f"{r[key]:.4f}")
     if r["centre_error_norm"]:
         e = r["centre_error_norm"]
-        t.add_row("centre error (norm) mean / median / p95",
-                  f"{e['mean']:.4f} / {e['median']:.4f} / {e['p95']:.4f}")
+        t.add_row(
+            "centre error (norm) mean / median / p95",
+            f"{e['mean']:.4f} / {e['median']:.4f} / {e['p95']:.4f}",
+        )
     t.add_row("fps (detector only)", f"{r['fps']:.1f}")
     Console().print(t)
 
 
 def entry(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="swarmdock eval-detector", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="swarmdock eval-detector",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--detector", choices=["hue", "nn"], required=True)
     parser.add_argument("--dataset", type=Path, required=True, help="VOC or YOLO dataset folder")
     parser.add_argument("--model", type=Path, help="ONNX model (nn; default: the shipped one)")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (nn)")
-    parser.add_argument("--threshold", type=float, default=0.35,
-                        help="score above which the nn's best box counts as a frame's detection")
-    parser.add_argument("--mounting", choices=[m.value for m in Mounting], default="cw90",
-                        help="how the dataset's frames are mounted (the camera twin: cw90)")
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=0.35,
+        help="score above which the nn's best box counts as a frame's detection",
+    )
+    parser.add_argument(
+        "--mounting",
+        choices=[m.value for m in Mounting],
+        default="cw90",
+        help="how the dataset's frames are mounted (the camera twin: cw90)",
+    )
     parser.add_argument("--limit", type=int, help="evaluate only the first N images")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     try:
-        detect = make_detector(args.detector, mounting=Mounting(args.mounting), model=args.model,
-                               threads=args.threads)
-        result = evaluate(args.dataset, detect, decision_threshold=args.threshold if args.detector == "nn" else 0.0,
-                          progress=not args.json, limit=args.limit)
+        detect = make_detector(
+            args.detector, mounting=Mounting(args.mounting), model=args.model, threads=args.threads
+        )
+        result = evaluate(
+            args.dataset,
+            detect,
+            decision_threshold=args.threshold if args.detector == "nn" else 0.0,
+            progress=not args.json,
+            limit=args.limit,
+        )
     except (ValueError, OSError) as exc:
         print(f"swarmdock eval-detector: {exc}", file=sys.stderr)
         return 2

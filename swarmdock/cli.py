@@ -20,47 +20,84 @@ class Command:
 
 COMMANDS: dict[str, Command] = {
     # vehicle services (each one process, talking only over Zenoh)
-    "sim": Command("swarmdock.services.sim.main:entry",
-                   "simulated world: aPad, aMussels, water, docks, clock", service=True),
-    "camera": Command("swarmdock.services.camera.main:entry",
-                      "camera frames (sim twin or real camera) and the pan mechanism", service=True),
-    "hue": Command("swarmdock.services.hue.main:entry",
-                   "hue-thresholding (and IR) aMussel detector", service=True),
-    "nn": Command("swarmdock.services.nn.main:entry",
-                  "neural-network aMussel detector (onnxruntime)", service=True),
-    "fusion": Command("swarmdock.services.fusion.main:entry",
-                      "tracking filter fusing both detectors (EKF, 10 Hz)", service=True),
-    "docking": Command("swarmdock.services.docking.main:entry",
-                       "docking state machine and visual-servoing guidance", service=True),
-    "motion": Command("swarmdock.services.motion.main:entry",
-                      "speed references to the thrusters, with a watchdog; IMU and GPS",
-                      service=True),
-    "charger": Command("swarmdock.services.charger.main:entry",
-                       "dock boards: latches and charging status", service=True),
-    "dashboard": Command("swarmdock.dashboards.recorder:entry",
-                         "shore operator dashboard: records the swarm to rerun", service=True),
+    "sim": Command(
+        "swarmdock.services.sim.main:entry",
+        "simulated world: aPad, aMussels, water, docks, clock",
+        service=True,
+    ),
+    "camera": Command(
+        "swarmdock.services.camera.main:entry",
+        "camera frames (sim twin or real camera) and the pan mechanism",
+        service=True,
+    ),
+    "hue": Command(
+        "swarmdock.services.hue.main:entry",
+        "hue-thresholding (and IR) aMussel detector",
+        service=True,
+    ),
+    "nn": Command(
+        "swarmdock.services.nn.main:entry",
+        "neural-network aMussel detector (onnxruntime)",
+        service=True,
+    ),
+    "fusion": Command(
+        "swarmdock.services.fusion.main:entry",
+        "tracking filter fusing both detectors (EKF, 10 Hz)",
+        service=True,
+    ),
+    "docking": Command(
+        "swarmdock.services.docking.main:entry",
+        "docking state machine and visual-servoing guidance",
+        service=True,
+    ),
+    "motion": Command(
+        "swarmdock.services.motion.main:entry",
+        "speed references to the thrusters, with a watchdog; IMU and GPS",
+        service=True,
+    ),
+    "charger": Command(
+        "swarmdock.services.charger.main:entry",
+        "dock boards: latches and charging status",
+        service=True,
+    ),
+    "dashboard": Command(
+        "swarmdock.dashboards.recorder:entry",
+        "shore operator dashboard: records the swarm to rerun",
+        service=True,
+    ),
     # tools
-    "up": Command("swarmdock.launcher:entry",
-                  "start a vehicle's services around an embedded Zenoh router"),
-    "demo": Command("swarmdock.demo:entry",
-                    "the main job: simulated aPad docks, charges and releases four aMussels"),
+    "up": Command(
+        "swarmdock.launcher:entry", "start a vehicle's services around an embedded Zenoh router"
+    ),
+    "demo": Command(
+        "swarmdock.demo:entry",
+        "the main job: simulated aPad docks, charges and releases four aMussels",
+    ),
     "mission": Command("swarmdock.mission:entry", "send mission commands to a running aPad"),
     "status": Command("swarmdock.launcher:status_entry", "list live services and their status"),
-    "dataset": Command("swarmdock.edge.sim.dataset:entry",
-                       "write a labelled image set (Pascal VOC or YOLO) from the simulator"),
-    "eval-detector": Command("swarmdock.services.evaluate:entry",
-                             "evaluate a detector on a labelled dataset"),
+    "dataset": Command(
+        "swarmdock.edge.sim.dataset:entry",
+        "write a labelled image set (Pascal VOC or YOLO) from the simulator",
+    ),
+    "eval-detector": Command(
+        "swarmdock.services.evaluate:entry", "evaluate a detector on a labelled dataset"
+    ),
     "bench": Command("swarmdock.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"),
-    "scenario": Command("swarmdock.scenarios:entry",
-                        "replay the paper's field experiments in the simulator"),
-    "schemas": Command("swarmdock.schemas.cli:entry",
-                       "export / check the JSON Schemas and the key catalogue"),
+    "scenario": Command(
+        "swarmdock.scenarios:entry", "replay the paper's field experiments in the simulator"
+    ),
+    "schemas": Command(
+        "swarmdock.schemas.cli:entry", "export / check the JSON Schemas and the key catalogue"
+    ),
 }
 
 
 def _usage() -> str:
-    lines = ["usage: swarmdock <command> [options]   (swarmdock <command> --help for more)", "",
-             "services (each its own process):"]
+    lines = [
+        "usage: swarmdock <command> [options]   (swarmdock <command> --help for more)",
+        "",
+        "services (each its own process):",
+    ]
     lines += [f"  {n:<14} {c.summary}" for n, c in COMMANDS.items() if c.service]
     lines += ["", "tools:"]
     lines += [f"  {n:<14} {c.summary}" for n, c in COMMANDS.items() if not c.service]

@@ -9,6 +9,7 @@ process is ever left behind.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import os
 import signal
@@ -40,19 +41,26 @@ def free_port() -> int:
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 class Stack:
     """An embedded router plus one process per service."""
 
-    def __init__(self, services: Sequence[str], *, namespace: str = "swarmdock",
-                 vehicle_id: str = "apad1", port: int = 0, clock: str = "wall",
-                 service_args: dict[str, list[str]] | None = None, common_args: Sequence[str] = (),
-                 log_dir: Path | None = None, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        services: Sequence[str],
+        *,
+        namespace: str = "swarmdock",
+        vehicle_id: str = "apad1",
+        port: int = 0,
+        clock: str = "wall",
+        service_args: dict[str, list[str]] | None = None,
+        common_args: Sequence[str] = (),
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.services = list(services)
         self.keys = Keys(namespace, vehicle_id)
         self.port = port or free_port()
@@ -67,11 +75,24 @@ class Stack:
         self.bus: Bus | None = None
 
     def command(self, service: str) -> list[str]:
-        return [sys.executable, "-m", "swarmdock", service, "--mode", "client",
-                "--connect", self.endpoint, "--namespace", self.keys.namespace,
-                "--vehicle", self.keys.vehicle_id,
-                "--clock", "wall" if service == "sim" else self.clock,
-                *self.common_args, *self.service_args.get(service, [])]
+        return [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            service,
+            "--mode",
+            "client",
+            "--connect",
+            self.endpoint,
+            "--namespace",
+            self.keys.namespace,
+            "--vehicle",
+            self.keys.vehicle_id,
+            "--clock",
+            "wall" if service == "sim" else self.clock,
+            *self.common_args,
+            *self.service_args.get(service, []),
+        ]
 
     def start(self) -> None:
         self.bus = Bus(open_session(ZenohSettings(mode="router", listen=[self.endpoint])))
@@ -84,8 +105,12 @@ class Stack:
                 out = open(self.log_dir / f"{service}.log", "wb")  # noqa: SIM115 - closed in stop()
                 self._logs.append(out)
             self.procs[service] = subprocess.Popen(
-                self.command(service), stdout=out, stderr=subprocess.STDOUT if out else None,
-                preexec_fn=_die_with_parent, env=env)
+                self.command(service),
+                stdout=out,
+                stderr=subprocess.STDOUT if out else None,
+                preexec_fn=_die_with_parent,
+                env=env,
+            )
 
     def wait_alive(self, timeout_s: float = 60.0) -> list[str]:
         """Wait until every service holds its liveliness token; return those still missing."""
@@ -96,10 +121,11 @@ class Stack:
                 if self.watch.wait_for(self.keys.alive(service), present=True, timeout_s=0.05):
                     missing.remove(service)
                 elif self.procs[service].poll() is not None:
-                    raise RuntimeError(f"service {service!r} exited with status "
-                                       f"{self.procs[service].returncode} during start-up"
-                                       + (f" (see {self.log_dir / (service + '.log')})"
-                                          if self.log_dir else ""))
+                    raise RuntimeError(
+                        f"service {service!r} exited with status "
+                        f"{self.procs[service].returncode} during start-up"
+                        + (f" (see {self.log_dir / (service + '.log')})" if self.log_dir else "")
+                    )
         return missing
 
     def dead(self) -> dict[str, int]:
@@ -137,22 +163,39 @@ def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock up",
         description="Start one vehicle's services, each its own process, around an embedded "
-                    "Zenoh router on 127.0.0.1. Ctrl-C stops them all.")
-    parser.add_argument("--real", action="store_true",
-                        help="real hardware: no simulator, wall clock (drivers from settings)")
-    parser.add_argument("--services", nargs="+", metavar="NAME",
-                        help="start only these services (default: the whole vehicle)")
+        "Zenoh router on 127.0.0.1. Ctrl-C stops them all.",
+    )
+    parser.add_argument(
+        "--real",
+        action="store_true",
+        help="real hardware: no simulator, wall clock (drivers from settings)",
+    )
+    parser.add_argument(
+        "--services",
+        nargs="+",
+        metavar="NAME",
+        help="start only these services (default: the whole vehicle)",
+    )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
     parser.add_argument("--vehicle", default="apad1", help="vehicle id")
     parser.add_argument("--namespace", default="swarmdock", help="swarm namespace")
-    parser.add_argument("--speed", type=float, default=1.0,
-                        help="simulation speed factor (sim only; default real time)")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulation speed factor (sim only; default real time)",
+    )
     args = parser.parse_args(argv)
     log = setup("launcher")
     services = args.services or list(REAL_VEHICLE if args.real else SIM_VEHICLE)
-    stack = Stack(services, namespace=args.namespace, vehicle_id=args.vehicle, port=args.port,
-                  clock="wall" if args.real else "sim",
-                  service_args={"sim": ["--speed", str(args.speed)]})
+    stack = Stack(
+        services,
+        namespace=args.namespace,
+        vehicle_id=args.vehicle,
+        port=args.port,
+        clock="wall" if args.real else "sim",
+        service_args={"sim": ["--speed", str(args.speed)]},
+    )
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -178,9 +221,10 @@ def entry(argv: list[str]) -> int:
 
 
 def status_entry(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="swarmdock status",
-                                     description="List the live services of a swarm and ask each "
-                                                 "for its status.")
+    parser = argparse.ArgumentParser(
+        prog="swarmdock status",
+        description="List the live services of a swarm and ask each for its status.",
+    )
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     parser.add_argument("--namespace", default="swarmdock")
     args = parser.parse_args(argv)
@@ -191,10 +235,15 @@ def status_entry(argv: list[str]) -> int:
         for token in sorted(watch.alive()):
             _, _, vehicle, service = token.split("/")
             try:
-                st = bus.request(Keys(args.namespace, vehicle).service_status(service),
-                                 ServiceStatus, timeout_s=1.0)
-                print(f"{vehicle:<10} {service:<10} {st.state.value:<9} up {st.uptime_s:7.1f} s  "
-                      f"pid {st.pid}  rejected {sum(st.rejected.values())}")
+                st = bus.request(
+                    Keys(args.namespace, vehicle).service_status(service),
+                    ServiceStatus,
+                    timeout_s=1.0,
+                )
+                print(
+                    f"{vehicle:<10} {service:<10} {st.state.value:<9} up {st.uptime_s:7.1f} s  "
+                    f"pid {st.pid}  rejected {sum(st.rejected.values())}"
+                )
             except Exception as exc:
                 print(f"{vehicle:<10} {service:<10} alive, no status: {exc}")
     finally:

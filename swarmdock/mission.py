@@ -57,8 +57,14 @@ class MissionClient:
         self.log: list[m.DockingEvent] = []
 
     @classmethod
-    def connect(cls, endpoint: str, *, vehicle_id: str = "apad1", namespace: str = "swarmdock",
-                sim_clock: bool = True) -> MissionClient:
+    def connect(
+        cls,
+        endpoint: str,
+        *,
+        vehicle_id: str = "apad1",
+        namespace: str = "swarmdock",
+        sim_clock: bool = True,
+    ) -> MissionClient:
         bus = Bus(open_session(ZenohSettings(mode="client", connect=[endpoint])))
         keys = Keys(namespace, vehicle_id)
         clock: Clock = WallClock()
@@ -76,16 +82,28 @@ class MissionClient:
     def __enter__(self) -> MissionClient:
         return self
 
-    def __exit__(self, t: type[BaseException] | None, e: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     # --- requests ---------------------------------------------------------------------------
-    def request(self, action: m.DockingAction, *, dock_index: int | None = None,
-                amussel_id: str | None = None) -> m.DockingReply:
+    def request(
+        self,
+        action: m.DockingAction,
+        *,
+        dock_index: int | None = None,
+        amussel_id: str | None = None,
+    ) -> m.DockingReply:
         now = self.clock.now_ns()
-        cmd = m.DockingCommand(sender_id=self.sender, capture_ns=now, publish_ns=now,
-                               action=action, dock_index=dock_index, amussel_id=amussel_id)
+        cmd = m.DockingCommand(
+            sender_id=self.sender,
+            capture_ns=now,
+            publish_ns=now,
+            action=action,
+            dock_index=dock_index,
+            amussel_id=amussel_id,
+        )
         try:
             return self.bus.request(self.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0)
         except BusError as exc:
@@ -127,14 +145,18 @@ class MissionClient:
         t0 = self.clock.now_ns()
         reply = self.request(m.DockingAction.DOCK, dock_index=dock_index, amussel_id=amussel_id)
         if not reply.ok:
-            return AttemptResult(amussel_id, dock_index, "refused", 0.0, 0,
-                                 f"{reply.code.value}: {reply.message}")
+            return AttemptResult(
+                amussel_id, dock_index, "refused", 0.0, 0, f"{reply.code.value}: {reply.message}"
+            )
         outcome: list[m.DockingEvent] = []
 
         def finished(new: list[m.DockingEvent]) -> bool:
             for e in new:
-                if e.kind in (m.DockingEventKind.DOCKED, m.DockingEventKind.ATTEMPT_FAILED,
-                              m.DockingEventKind.ABORTED):
+                if e.kind in (
+                    m.DockingEventKind.DOCKED,
+                    m.DockingEventKind.ATTEMPT_FAILED,
+                    m.DockingEventKind.ABORTED,
+                ):
                     outcome.append(e)
                     return True
             return False
@@ -144,11 +166,13 @@ class MissionClient:
         retries = self.last_state.retries if self.last_state else 0
         if not done:
             self.abort()
-            return AttemptResult(amussel_id, dock_index, "timeout", dur, retries,
-                                 f"no outcome within {timeout_s} s")
+            return AttemptResult(
+                amussel_id, dock_index, "timeout", dur, retries, f"no outcome within {timeout_s} s"
+            )
         e = outcome[0]
-        retries = sum(1 for x in self.log if x.kind == m.DockingEventKind.GRASP_FAILED
-                      and x.publish_ns >= t0)
+        retries = sum(
+            1 for x in self.log if x.kind == m.DockingEventKind.GRASP_FAILED and x.publish_ns >= t0
+        )
         kind = "docked" if e.kind == m.DockingEventKind.DOCKED else "failed"
         return AttemptResult(amussel_id, dock_index, kind, e.duration_s or dur, retries, e.message)
 
@@ -157,15 +181,28 @@ class MissionClient:
         t0 = self.clock.now_ns()
         reply = self.request(m.DockingAction.UNDOCK, dock_index=dock_index)
         if not reply.ok:
-            return AttemptResult("", dock_index, "refused", 0.0, 0,
-                                 f"{reply.code.value}: {reply.message}")
-        ok = self.wait_until(lambda new: any(e.kind == m.DockingEventKind.UNDOCKED for e in new),
-                             timeout_s)
-        return AttemptResult("", dock_index, "undocked" if ok else "timeout",
-                             (self.clock.now_ns() - t0) * 1e-9, 0, "")
+            return AttemptResult(
+                "", dock_index, "refused", 0.0, 0, f"{reply.code.value}: {reply.message}"
+            )
+        ok = self.wait_until(
+            lambda new: any(e.kind == m.DockingEventKind.UNDOCKED for e in new), timeout_s
+        )
+        return AttemptResult(
+            "",
+            dock_index,
+            "undocked" if ok else "timeout",
+            (self.clock.now_ns() - t0) * 1e-9,
+            0,
+            "",
+        )
 
-    def fill_all_docks(self, amussel_ids: Sequence[str], *, timeout_s: float = 300.0,
-                       progress: Callable[[AttemptResult], None] | None = None) -> list[AttemptResult]:
+    def fill_all_docks(
+        self,
+        amussel_ids: Sequence[str],
+        *,
+        timeout_s: float = 300.0,
+        progress: Callable[[AttemptResult], None] | None = None,
+    ) -> list[AttemptResult]:
         """Dock the given aMussels into docks 0, 1, 2, 3 in turn."""
         results = []
         for dock, mid in zip(range(4), amussel_ids, strict=False):
@@ -187,9 +224,10 @@ class MissionClient:
 
 
 def entry(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="swarmdock mission",
-                                     description="Send a mission command to a running aPad and "
-                                                 "wait for the outcome.")
+    parser = argparse.ArgumentParser(
+        prog="swarmdock mission",
+        description="Send a mission command to a running aPad and wait for the outcome.",
+    )
     parser.add_argument("action", choices=["dock", "undock", "abort", "status"])
     parser.add_argument("--dock", type=int, dest="dock_index", help="dock index 0..3")
     parser.add_argument("--amussel", help="aMussel id (dock)")
@@ -199,8 +237,9 @@ def entry(argv: list[str]) -> int:
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds of swarm time")
     args = parser.parse_args(argv)
     try:
-        with MissionClient.connect(args.connect, vehicle_id=args.vehicle,
-                                   namespace=args.namespace) as mc:
+        with MissionClient.connect(
+            args.connect, vehicle_id=args.vehicle, namespace=args.namespace
+        ) as mc:
             if args.action == "status":
                 print(mc.status().model_dump_json(indent=2))
             elif args.action == "abort":
@@ -208,8 +247,11 @@ def entry(argv: list[str]) -> int:
             elif args.action == "dock":
                 if args.dock_index is None or not args.amussel:
                     parser.error("dock needs --dock and --amussel")
-                print(json.dumps(asdict(mc.dock(args.amussel, args.dock_index,
-                                                timeout_s=args.timeout))))
+                print(
+                    json.dumps(
+                        asdict(mc.dock(args.amussel, args.dock_index, timeout_s=args.timeout))
+                    )
+                )
             else:
                 if args.dock_index is None:
                     parser.error("undock needs --dock")

@@ -12,10 +12,10 @@ import pytest
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
-from swarmdock.launcher import free_port  # noqa: E402
-from swarmdock.runtime.bus import Bus, open_session  # noqa: E402
-from swarmdock.runtime.service import Runtime, open_runtime  # noqa: E402
-from swarmdock.runtime.settings import ServiceSettings, ZenohSettings  # noqa: E402
+from swarmdock.launcher import free_port
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.service import Runtime, open_runtime
+from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
 
 
 @pytest.fixture
@@ -49,7 +49,9 @@ def client_settings(model: type[ServiceSettings], endpoint: str, **kw: Any) -> A
 class ServiceThread:
     """A service's ``main`` running in a thread with a real runtime (bus on the router)."""
 
-    def __init__(self, name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]) -> None:
+    def __init__(
+        self, name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]
+    ) -> None:
         self.ready = threading.Event()
         self.error: BaseException | None = None
         self.rt: Runtime | None = None
@@ -83,7 +85,9 @@ class ServiceThread:
 def run_service() -> Iterator[Callable[..., ServiceThread]]:
     started: list[ServiceThread] = []
 
-    def start(name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]) -> ServiceThread:
+    def start(
+        name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]
+    ) -> ServiceThread:
         s = ServiceThread(name, settings, main)
         started.append(s)
         return s

@@ -22,17 +22,36 @@ def test_unknown_command_is_an_error(capsys: pytest.CaptureFixture[str]) -> None
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_subcommand_explains_itself(name: str) -> None:
-    out = subprocess.run([sys.executable, "-m", "swarmdock", name, "--help"], capture_output=True,
-                         text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmdock", name, "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     assert "usage:" in out.stdout
 
 
 def test_bad_settings_are_reported_before_starting() -> None:
-    out = subprocess.run([sys.executable, "-m", "swarmdock", "motion", "--set", "rate_hz=-3"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmdock", "motion", "--set", "rate_hz=-3"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and "rate_hz" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "swarmdock", "fusion", "--print-settings",
-                          "--set", "filter.discontinuation_s=2.5"], capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "fusion",
+            "--print-settings",
+            "--set",
+            "filter.discontinuation_s=2.5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0 and '"discontinuation_s": 2.5' in out.stdout

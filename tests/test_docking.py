@@ -38,8 +38,9 @@ def test_guidance_laws_table_1() -> None:
     assert (CALM.consecutive_frames, TURBULENT.consecutive_frames) == (6, 3)
 
 
-@pytest.mark.parametrize(("dock", "expect"), [(0, (0.2, 0.0)), (1, (0.0, 0.2)), (2, (-0.2, 0.0)),
-                                              (3, (0.0, -0.2))])
+@pytest.mark.parametrize(
+    ("dock", "expect"), [(0, (0.2, 0.0)), (1, (0.0, 0.2)), (2, (-0.2, 0.0)), (3, (0.0, -0.2))]
+)
 def test_dock_rotation(dock: int, expect: tuple[float, float]) -> None:
     assert dock_velocity(0.2, dock) == pytest.approx(expect, abs=1e-12)
 
@@ -65,11 +66,18 @@ class Rig:
             valid, ex, ey = self.track
             ts = st(self.t - 2.0) if self.stale_track else s
             track = m.Track(**ts, valid=valid, ex_norm=ex, ey_norm=ey)  # type: ignore[arg-type]
-        charge = {i: m.ChargeStatus(**s, dock_index=i, latch=self.latch[i], charging=self.charging[i])  # type: ignore[arg-type]
-                  for i in range(4)}
+        charge = {
+            i: m.ChargeStatus(**s, dock_index=i, latch=self.latch[i], charging=self.charging[i])  # type: ignore[arg-type]
+            for i in range(4)
+        }
         dock = self.mc.attempt.dock_index if self.mc.attempt else 0
-        pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=dock,  # type: ignore[arg-type]
-                         moving=self.pan_moving)
+        pan = m.PanState(
+            **s,
+            angle_rad=0.0,
+            target_angle_rad=0.0,
+            dock_index=dock,  # type: ignore[arg-type]
+            moving=self.pan_moving,
+        )
         return Inputs(int(self.t * S), track, charge, pan, self.alignment, self.missing)
 
     def step(self, dt: float = 0.1):  # type: ignore[no-untyped-def]
@@ -85,7 +93,9 @@ class Rig:
         raise AssertionError(f"never reached {phase}, stuck in {self.mc.phase}")
 
     def dock(self, dock: int = 1) -> None:
-        reply = self.mc.command(m.DockingAction.DOCK, dock_index=dock, amussel_id="m1", now_s=self.t)
+        reply = self.mc.command(
+            m.DockingAction.DOCK, dock_index=dock, amussel_id="m1", now_s=self.t
+        )
         assert reply.ok, reply.message
 
 
@@ -196,9 +206,15 @@ def test_commands_are_refused_with_reasons() -> None:
     mc.occupied[3] = "m9"
     r = mc.command(m.DockingAction.DOCK, dock_index=3, amussel_id="m1", now_s=0)
     assert not r.ok and r.code == m.ReplyCode.DOCK_OCCUPIED
-    assert mc.command(m.DockingAction.DOCK, dock_index=0, amussel_id=None, now_s=0).code == m.ReplyCode.BAD_REQUEST
+    assert (
+        mc.command(m.DockingAction.DOCK, dock_index=0, amussel_id=None, now_s=0).code
+        == m.ReplyCode.BAD_REQUEST
+    )
     assert mc.command(m.DockingAction.DOCK, dock_index=0, amussel_id="m1", now_s=0).ok
-    assert mc.command(m.DockingAction.DOCK, dock_index=1, amussel_id="m2", now_s=0).code == m.ReplyCode.BUSY
+    assert (
+        mc.command(m.DockingAction.DOCK, dock_index=1, amussel_id="m2", now_s=0).code
+        == m.ReplyCode.BUSY
+    )
     assert mc.command(m.DockingAction.ABORT, dock_index=None, amussel_id=None, now_s=0).ok
     assert mc.phase == P.IDLE
 
@@ -228,7 +244,7 @@ def test_condition_switch_has_hysteresis() -> None:
         t += 0.1
         changed |= sw.add(t, 0.1 * math.sin(k), 0.1 * math.cos(k))
     assert changed and sw.condition == m.WaterCondition.TURBULENT
-    for k in range(25):  # in between: stays turbulent
+    for _ in range(25):  # in between: stays turbulent
         t += 0.1
         sw.add(t, 0.045, 0.0)
     assert sw.condition == m.WaterCondition.TURBULENT
@@ -252,9 +268,21 @@ def test_machine_follows_the_condition_unless_forced() -> None:
 def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
     r = Renderer(seed=2)
     world = m.SimWorldState(
-        sender_id="t", capture_ns=0, publish_ns=0, apad_id="a", apad=m.BodyPose(north_m=0, east_m=0),
-        pan_angle_rad=math.pi / 2 + pan_error_rad, pan_moving=False, pan_dock_index=1, amussels=[],
-        wave_height_m=0.02, wave_period_s=2, sun_elevation_rad=0.6, seed=0, sim_time_ns=0)
+        sender_id="t",
+        capture_ns=0,
+        publish_ns=0,
+        apad_id="a",
+        apad=m.BodyPose(north_m=0, east_m=0),
+        pan_angle_rad=math.pi / 2 + pan_error_rad,
+        pan_moving=False,
+        pan_dock_index=1,
+        amussels=[],
+        wave_height_m=0.02,
+        wave_period_s=2,
+        sun_elevation_rad=0.6,
+        seed=0,
+        sim_time_ns=0,
+    )
     frame = r.render(world).raw
     found = DockAligner(r.template).measure(frame, m.Mounting.CW90)
     assert found is not None and found.matches >= 8

@@ -19,8 +19,18 @@ from swarmdock.schemas import messages as m
 
 
 def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    args = {"sim": ["--scenario", "trial", "--seed", "3", "--speed", "3",
-                    "--set", 'scenario_args={"distance_m": 2.5, "condition": "calm"}']}
+    args = {
+        "sim": [
+            "--scenario",
+            "trial",
+            "--seed",
+            "3",
+            "--speed",
+            "3",
+            "--set",
+            'scenario_args={"distance_m": 2.5, "condition": "calm"}',
+        ]
+    }
     with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=tmp_path) as stack:
         assert stack.wait_alive(90) == []
         bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
@@ -32,9 +42,15 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             refused = mission.undock(2)
             assert refused.outcome == "refused" and "dock_empty" in refused.message
             result = mission.dock("amussel1", 0, timeout_s=120)
-            assert result.outcome == "docked", (result, (tmp_path / "docking.log").read_text()[-3000:])
+            assert result.outcome == "docked", (
+                result,
+                (tmp_path / "docking.log").read_text()[-3000:],
+            )
             kinds = [e.kind for e in mission.log]
-            assert m.DockingEventKind.TARGET_FOUND in kinds and m.DockingEventKind.LATCH_CLOSED in kinds
+            assert (
+                m.DockingEventKind.TARGET_FOUND in kinds
+                and m.DockingEventKind.LATCH_CLOSED in kinds
+            )
             again = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             assert not again.ok and again.code == m.ReplyCode.DOCK_OCCUPIED
         finally:
@@ -42,16 +58,31 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
         pids = [p.pid for p in stack.procs.values()]
     codes = stack.stop()
     assert all(c == 0 for c in codes.values()), codes
-    assert not any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
-                   for p in pids)
+    assert not any(
+        psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE for p in pids
+    )
 
 
 def test_launcher_stops_everything_on_ctrl_c() -> None:
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "swarmdock", "up", "--port", str(port),
-                             "--services", "sim", "motion", "charger"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "up",
+            "--port",
+            str(port),
+            "--services",
+            "sim",
+            "motion",
+            "charger",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 60
         seen = ""
@@ -65,7 +96,7 @@ def test_launcher_stops_everything_on_ctrl_c() -> None:
         assert len(children) == 3
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
         proc.wait(timeout=30)
-        gone, alive = psutil.wait_procs(children, timeout=10)
+        _, alive = psutil.wait_procs(children, timeout=10)
         assert not alive
     finally:
         if proc.poll() is None:

@@ -11,9 +11,21 @@ from swarmdock.edge.sim import dataset
 from swarmdock.edge.sim.dataset import Box, Sample
 from swarmdock.services.evaluate import FrameResult, coco_map, evaluate, frame_metrics
 
-REQUIRED = {"frames", "annotated_nonempty", "annotated_empty", "correct_empty",
-            "false_positive_frames", "missed_frames", "correct_nonempty", "success_rate",
-            "precision", "recall", "map50", "map50_95", "fps"}
+REQUIRED = {
+    "frames",
+    "annotated_nonempty",
+    "annotated_empty",
+    "correct_empty",
+    "false_positive_frames",
+    "missed_frames",
+    "correct_nonempty",
+    "success_rate",
+    "precision",
+    "recall",
+    "map50",
+    "map50_95",
+    "fps",
+}
 
 
 def sample(*boxes: Box) -> Sample:
@@ -39,7 +51,12 @@ def test_breakdown_on_known_answers() -> None:
         FrameResult(sample(TINY), []),  # difficult only: not counted
     ]
     r = frame_metrics(results, decision_threshold=0.5)
-    assert (r["frames"], r["annotated_empty"], r["annotated_nonempty"], r["difficult_only"]) == (9, 3, 5, 1)
+    assert (r["frames"], r["annotated_empty"], r["annotated_nonempty"], r["difficult_only"]) == (
+        9,
+        3,
+        5,
+        1,
+    )
     assert (r["correct_empty"], r["false_positive_frames"]) == (2, 1)
     assert (r["correct_nonempty"], r["missed_frames"], r["wrong_location_frames"]) == (3, 2, 1)
     assert r["success_rate"] == pytest.approx(3 / 5) == r["recall"]
@@ -48,12 +65,19 @@ def test_breakdown_on_known_answers() -> None:
 
 
 def test_map_perfect_and_empty() -> None:
-    perfect = [FrameResult(sample(B), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.9)]),
-               FrameResult(sample(), []), FrameResult(sample(B, TINY), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.8),
-                                                                         (300, 300, 303, 302, 0.7)])]
+    perfect = [
+        FrameResult(sample(B), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.9)]),
+        FrameResult(sample(), []),
+        FrameResult(
+            sample(B, TINY), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.8), (300, 300, 303, 302, 0.7)]
+        ),
+    ]
     assert coco_map(perfect) == pytest.approx((1.0, 1.0))
     assert coco_map([FrameResult(sample(B), [])]) == (0.0, 0.0)
-    half = [FrameResult(sample(B), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.9)]), FrameResult(sample(B), [])]
+    half = [
+        FrameResult(sample(B), [(B.x_min, B.y_min, B.x_max, B.y_max, 0.9)]),
+        FrameResult(sample(B), []),
+    ]
     assert coco_map(half)[0] == pytest.approx(0.5, abs=0.01)
 
 
@@ -74,13 +98,38 @@ def test_evaluate_reads_a_dataset_and_scores_an_oracle(tmp_path: Path) -> None:
 
 def test_cli_json_has_every_key(tmp_path: Path) -> None:
     dataset.write(tmp_path, 10, 9, "voc", progress=False)
-    out = subprocess.run([sys.executable, "-m", "swarmdock", "eval-detector", "--detector", "hue",
-                          "--dataset", str(tmp_path), "--json"], capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "eval-detector",
+            "--detector",
+            "hue",
+            "--dataset",
+            str(tmp_path),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     doc = json.loads(out.stdout)
-    assert REQUIRED <= set(doc)
+    assert set(doc) >= REQUIRED
     for k in ("success_rate", "precision", "recall", "map50", "map50_95"):
         assert 0.0 <= doc[k] <= 1.0
-    bad = subprocess.run([sys.executable, "-m", "swarmdock", "eval-detector", "--detector", "hue",
-                          "--dataset", str(tmp_path / "nope")], capture_output=True, text=True)
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "eval-detector",
+            "--detector",
+            "hue",
+            "--dataset",
+            str(tmp_path / "nope"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and "neither a VOC" in bad.stderr

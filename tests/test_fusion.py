@@ -26,8 +26,14 @@ def test_fusion_by_hand() -> None:
     assert var == pytest.approx(0.4 * 0.075 / 0.475)
 
 
-def feed(f: TrackingFilter, n: int, *, start: int = 1, hue: tuple[float, float] | None = (0.1, 0.0),
-         nn: tuple[float, float] | None = None) -> list:  # type: ignore[type-arg]
+def feed(
+    f: TrackingFilter,
+    n: int,
+    *,
+    start: int = 1,
+    hue: tuple[float, float] | None = (0.1, 0.0),
+    nn: tuple[float, float] | None = None,
+) -> list:  # type: ignore[type-arg]
     out = []
     for k in range(start, start + n):
         t = k * CYCLE
@@ -39,11 +45,14 @@ def feed(f: TrackingFilter, n: int, *, start: int = 1, hue: tuple[float, float] 
     return out
 
 
-@pytest.mark.parametrize(("hue", "nn", "sources", "var"), [
-    ((0.2, -0.4), None, ("hue",), 0.4),
-    (None, (0.3, -0.5), ("nn",), 0.075),
-    ((0.2, -0.4), (0.3, -0.5), ("hue", "nn"), 0.4 * 0.075 / 0.475),
-])
+@pytest.mark.parametrize(
+    ("hue", "nn", "sources", "var"),
+    [
+        ((0.2, -0.4), None, ("hue",), 0.4),
+        (None, (0.3, -0.5), ("nn",), 0.075),
+        ((0.2, -0.4), (0.3, -0.5), ("hue", "nn"), 0.4 * 0.075 / 0.475),
+    ],
+)
 def test_the_three_cases_initialise_with_their_measurement(hue, nn, sources, var) -> None:  # type: ignore[no-untyped-def]
     f = TrackingFilter()
     (est,) = feed(f, 1, hue=hue, nn=nn)
@@ -113,7 +122,9 @@ def test_late_network_measurement_is_replayed_not_fused_as_current() -> None:
         on_time.add("nn", t - 5 * MS, *nn)
         if k > 1:
             late.add("nn", t - CYCLE - 5 * MS, 0.05 * (k - 1) + 0.02, -0.03 * (k - 1))
-            naive.add("nn", t - 2 * MS, 0.05 * (k - 1) + 0.02, -0.03 * (k - 1))  # stamped as current
+            naive.add(
+                "nn", t - 2 * MS, 0.05 * (k - 1) + 0.02, -0.03 * (k - 1)
+            )  # stamped as current
         for f in (on_time, late, naive):
             f.step(t)
     late.add("nn", 10 * CYCLE - 5 * MS, 0.52, -0.3)  # the last one, after its cycle ran

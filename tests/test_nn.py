@@ -37,10 +37,15 @@ def yolo_model(path: Path, preds: np.ndarray, size: int = 64) -> Path:
     z = _zero_from_input("images", nodes, uint8=False)
     nodes.append(helper.make_node("Add", ["preds", z], ["output0"]))
     graph = helper.make_graph(
-        nodes, "yolo", [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, size, size])],
+        nodes,
+        "yolo",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, size, size])],
         [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(preds.shape))],
-        initializer=[helper.make_tensor("preds", TensorProto.FLOAT, preds.shape, preds.ravel()),
-                     helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])])
+        initializer=[
+            helper.make_tensor("preds", TensorProto.FLOAT, preds.shape, preds.ravel()),
+            helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0]),
+        ],
+    )
     onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
     return path
 
@@ -49,16 +54,26 @@ def ssd_model(path: Path, boxes: np.ndarray, scores: np.ndarray, size: int = 64)
     n = len(scores)
     nodes: list[Any] = []
     z = _zero_from_input("image_tensor", nodes, uint8=True)
-    outs = {"detection_boxes": boxes.reshape(1, n, 4), "detection_scores": scores.reshape(1, n),
-            "detection_classes": np.ones((1, n), np.float32), "num_detections": np.array([n], np.float32)}
+    outs = {
+        "detection_boxes": boxes.reshape(1, n, 4),
+        "detection_scores": scores.reshape(1, n),
+        "detection_classes": np.ones((1, n), np.float32),
+        "num_detections": np.array([n], np.float32),
+    }
     inits = [helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])]
     for name, arr in outs.items():
         inits.append(helper.make_tensor(f"c_{name}", TensorProto.FLOAT, arr.shape, arr.ravel()))
         nodes.append(helper.make_node("Add", [f"c_{name}", z], [name]))
     graph = helper.make_graph(
-        nodes, "ssd", [helper.make_tensor_value_info("image_tensor", TensorProto.UINT8, [1, size, size, 3])],
-        [helper.make_tensor_value_info(k, TensorProto.FLOAT, list(v.shape)) for k, v in outs.items()],
-        initializer=inits)
+        nodes,
+        "ssd",
+        [helper.make_tensor_value_info("image_tensor", TensorProto.UINT8, [1, size, size, 3])],
+        [
+            helper.make_tensor_value_info(k, TensorProto.FLOAT, list(v.shape))
+            for k, v in outs.items()
+        ],
+        initializer=inits,
+    )
     onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
     return path
 
@@ -68,8 +83,9 @@ FRAME = np.zeros((480, 640, 3), np.uint8)
 
 def test_yolov8_layout_is_decoded_with_nms(tmp_path: Path) -> None:
     # (cx, cy, w, h, score) columns: two overlapping boxes and one weak one
-    preds = np.array([[32, 33, 10], [32, 32, 50], [8, 8, 6], [8, 8, 6], [0.9, 0.85, 0.2]],
-                     np.float32)[None]
+    preds = np.array(
+        [[32, 33, 10], [32, 32, 50], [8, 8, 6], [8, 8, 6], [0.9, 0.85, 0.2]], np.float32
+    )[None]
     det = OnnxDetector(yolo_model(tmp_path / "y.onnx", preds))
     assert det.layout == "yolov8" and (det.input_h, det.input_w) == (64, 64) and not det.nhwc
     found = det.detect_all(FRAME, m.Mounting.CW90)
@@ -89,12 +105,16 @@ def test_yolo_transposed_output_is_understood(tmp_path: Path) -> None:
 
 
 def test_ssd_layout_is_decoded(tmp_path: Path) -> None:
-    boxes = np.array([[0.25, 0.5, 0.75, 0.75], [0.0, 0.0, 0.1, 0.1]], np.float32)  # ymin xmin ymax xmax
+    boxes = np.array(
+        [[0.25, 0.5, 0.75, 0.75], [0.0, 0.0, 0.1, 0.1]], np.float32
+    )  # ymin xmin ymax xmax
     det = OnnxDetector(ssd_model(tmp_path / "s.onnx", boxes, np.array([0.8, 0.1], np.float32)))
     assert det.layout == "ssd" and det.nhwc and det.uint8_input
     (d,) = det.detect_all(FRAME, m.Mounting.CW90)
     assert d.score == pytest.approx(0.8)
-    assert d.box_raw_px == pytest.approx((160 + 0.5 * 480, 0.25 * 480, 160 + 0.75 * 480, 0.75 * 480))
+    assert d.box_raw_px == pytest.approx(
+        (160 + 0.5 * 480, 0.25 * 480, 160 + 0.75 * 480, 0.75 * 480)
+    )
 
 
 def test_bad_models_are_reported(tmp_path: Path) -> None:
@@ -117,7 +137,9 @@ def test_shipped_model_finds_a_rendered_aMussel() -> None:
     assert det.detect(Renderer(seed=11).render(scene([])).raw, m.Mounting.CW90) is None
 
 
-def test_service_processes_only_the_latest_frame(router: str, make_bus: Any, run_service: Any) -> None:
+def test_service_processes_only_the_latest_frame(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
     svc = run_service("nn", client_settings(NnSettings, router), nn_main)
     rt = svc.rt
     bus = make_bus()
@@ -126,19 +148,40 @@ def test_service_processes_only_the_latest_frame(router: str, make_bus: Any, run
     jpeg = encode_jpeg(Renderer(seed=1).render(scene([(2.0, 0.0)])).raw)
 
     def header(seq: int) -> m.FrameHeader:
-        return m.FrameHeader(sender_id="apad1/test", capture_ns=1000 + seq, publish_ns=1000 + seq,
-                             camera_id="cam", seq=seq, channel="rgb", encoding=m.ImageEncoding.JPEG,
-                             width_px=640, height_px=480, mounting=m.Mounting.CW90,
-                             pan_angle_rad=0.0, pan_moving=False, dock_index=0)
+        return m.FrameHeader(
+            sender_id="apad1/test",
+            capture_ns=1000 + seq,
+            publish_ns=1000 + seq,
+            camera_id="cam",
+            seq=seq,
+            channel="rgb",
+            encoding=m.ImageEncoding.JPEG,
+            width_px=640,
+            height_px=480,
+            mounting=m.Mounting.CW90,
+            pan_angle_rad=0.0,
+            pan_moving=False,
+            dock_index=0,
+        )
 
     got: list[m.Detection] = []
-    assert wait_for(lambda: (pub.put_frame(header(0), jpeg) or bool(got.extend(
-        d.message for d in dets.take()))) or bool(got), 15)
+    assert wait_for(
+        lambda: (
+            (pub.put_frame(header(0), jpeg) or bool(got.extend(d.message for d in dets.take())))
+            or bool(got)
+        ),
+        15,
+    )
     got.clear()
     for seq in range(1, 41):  # a burst far faster than the model
         pub.put_frame(header(seq), jpeg)
-    assert wait_for(lambda: bool(got.extend(d.message for d in dets.take())) or
-                    (bool(got) and got[-1].frame_seq == 40), 15)
+    assert wait_for(
+        lambda: (
+            bool(got.extend(d.message for d in dets.take()))
+            or (bool(got) and got[-1].frame_seq == 40)
+        ),
+        15,
+    )
     seqs = [d.frame_seq for d in got]
     assert len(seqs) < 40 and seqs == sorted(seqs)  # stale frames dropped, never queued
     assert got[-1].capture_ns == 1040 and got[-1].detected  # stamped with its frame's capture time

@@ -10,24 +10,47 @@ import numpy as np
 import pytest
 
 from swarmdock.edge.sim import dataset
-from swarmdock.edge.sim.render import Appearance, CameraModel, Renderer
+from swarmdock.edge.sim.render import Appearance, Renderer
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.hue.config import HueParams
 from swarmdock.services.hue.detector import HueDetector
 
 
-def scene(mussels: list[tuple[float, float]], *, debris: list[tuple[float, float]] = (),  # type: ignore[assignment]
-          yaw: float = 0.0) -> m.SimWorldState:
+def scene(
+    mussels: list[tuple[float, float]],
+    *,
+    debris: list[tuple[float, float]] = (),  # type: ignore[assignment]
+    yaw: float = 0.0,
+) -> m.SimWorldState:
     return m.SimWorldState(
-        sender_id="t", capture_ns=0, publish_ns=0, apad_id="apad1",
-        apad=m.BodyPose(north_m=0.0, east_m=0.0, yaw_rad=yaw), pan_angle_rad=0.0,
-        pan_moving=False, pan_dock_index=0,
-        amussels=[m.SimAMussel(amussel_id=f"m{i}", mode=m.AMusselMode.SURFACE, battery_soc=0.5,
-                               pose=m.BodyPose(north_m=n, east_m=e)) for i, (n, e) in enumerate(mussels)],
-        distractors=[m.SimDistractor(kind="debris", north_m=n, east_m=e, radius_m=0.03, hue_deg=0.0)
-                     for n, e in debris],
-        wave_height_m=0.02, wave_period_s=2.0, sun_elevation_rad=0.7, seed=1, sim_time_ns=0)
+        sender_id="t",
+        capture_ns=0,
+        publish_ns=0,
+        apad_id="apad1",
+        apad=m.BodyPose(north_m=0.0, east_m=0.0, yaw_rad=yaw),
+        pan_angle_rad=0.0,
+        pan_moving=False,
+        pan_dock_index=0,
+        amussels=[
+            m.SimAMussel(
+                amussel_id=f"m{i}",
+                mode=m.AMusselMode.SURFACE,
+                battery_soc=0.5,
+                pose=m.BodyPose(north_m=n, east_m=e),
+            )
+            for i, (n, e) in enumerate(mussels)
+        ],
+        distractors=[
+            m.SimDistractor(kind="debris", north_m=n, east_m=e, radius_m=0.03, hue_deg=0.0)
+            for n, e in debris
+        ],
+        wave_height_m=0.02,
+        wave_period_s=2.0,
+        sun_elevation_rad=0.7,
+        seed=1,
+        sim_time_ns=0,
+    )
 
 
 def test_mounting_transforms_roundtrip() -> None:
@@ -59,7 +82,7 @@ def test_rendered_box_matches_projected_geometry(north: float, east: float) -> N
     hsv = cv2.cvtColor(out.raw, cv2.COLOR_BGR2HSV)
     red = ((hsv[..., 0] < 8) | (hsv[..., 0] > 168)) & (hsv[..., 1] > 120) & (hsv[..., 2] > 70)
     bx0, by0, bx1, by1 = (int(round(v)) for v in gt.box_raw_px)
-    inside = red[by0:by1 + 1, bx0:bx1 + 1].sum()
+    inside = red[by0 : by1 + 1, bx0 : bx1 + 1].sum()
     assert inside >= 0.5 * red[:, 160:].sum()
 
 
@@ -91,14 +114,19 @@ def test_hue_detector_on_empty_water_and_on_flat_debris() -> None:
     assert det.detect(Renderer(seed=2).render(scene([])).raw, m.Mounting.CW90) is None
     near_debris = Renderer(seed=2).render(scene([], debris=[(1.2, 0.1)])).raw
     assert det.detect(near_debris, m.Mounting.CW90) is None  # flat, too small for a cap there
-    assert HueDetector(HueParams(geometry_checks=False)).detect(near_debris, m.Mounting.CW90) is not None
+    assert (
+        HueDetector(HueParams(geometry_checks=False)).detect(near_debris, m.Mounting.CW90)
+        is not None
+    )
 
 
 def test_hue_detector_ignores_the_sky_strip_and_prefers_the_cap_over_its_reflection() -> None:
     img = np.full((480, 640, 3), (120, 100, 60), np.uint8)
     cv2.circle(img, (60, 240), 20, (0, 0, 255), -1)  # raw left = upright top: in the dropped 25 %
     assert HueDetector(HueParams(geometry_checks=False)).detect(img, m.Mounting.CW90) is None
-    out = Renderer(seed=1, appearance=Appearance(reflection_strength=0.9)).render(scene([(1.6, 0.0)]))
+    out = Renderer(seed=1, appearance=Appearance(reflection_strength=0.9)).render(
+        scene([(1.6, 0.0)])
+    )
     found = HueDetector().detect(out.raw, m.Mounting.CW90)
     assert found is not None
     y0, y1 = out.truths[0].box_norm[1], out.truths[0].box_norm[3]
@@ -120,13 +148,14 @@ def test_dataset_roundtrip(tmp_path: Path, fmt: str) -> None:
     samples = dataset.read(tmp_path)
     assert len(samples) == 12
     again = list(dataset.generate(12, 42, progress=False))
-    for s, (raw, boxes, _q) in zip(samples, again, strict=True):
+    for s, (_raw, boxes, _q) in zip(samples, again, strict=True):
         assert (s.width_px, s.height_px) == (640, 480)
         assert len(s.boxes) == len(boxes)
         for a, b in zip(s.boxes, boxes, strict=True):
             tol = 1.0 if fmt == "voc" else 0.01
             assert (a.x_min, a.y_min, a.x_max, a.y_max) == pytest.approx(
-                (b.x_min, b.y_min, b.x_max, b.y_max), abs=tol)
+                (b.x_min, b.y_min, b.x_max, b.y_max), abs=tol
+            )
             assert a.difficult == b.difficult
     if fmt == "voc":  # the files LabelImg reads and writes
         assert (tmp_path / "ImageSets" / "Main" / "all.txt").read_text().count("\n") == 12
@@ -140,7 +169,7 @@ def test_dataset_reader_names_the_bad_file(tmp_path: Path) -> None:
     (tmp_path / "images").mkdir()
     cv2.imwrite(str(tmp_path / "images" / "a.jpg"), np.zeros((10, 10, 3), np.uint8))
     (tmp_path / "labels" / "a.txt").write_text("0 0.5 zero 0.1 0.1\n")
-    with pytest.raises(dataset.DatasetError, match="a.txt:1"):
+    with pytest.raises(dataset.DatasetError, match=r"a\.txt:1"):
         dataset.read(tmp_path)
     with pytest.raises(dataset.DatasetError, match="neither"):
         dataset.read(tmp_path / "images")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from swarmdock.edge.sim.physics import (
-    APadBody,
     AMusselBody,
+    APadBody,
     Environment,
     HullParams,
     Waves,
@@ -38,8 +38,14 @@ def test_steady_surge_under_constant_thrust_matches_closed_form() -> None:
 @pytest.mark.parametrize("heading", [0.0, 1.0, -2.5])
 def test_unpowered_aPad_drifts_at_the_current(heading: float) -> None:
     # the air moves with the water, so no air drag holds the hull back
-    env = Environment("current", current_mps=0.2, current_dir_rad=0.7, wind_mps=0.2,
-                      wind_dir_rad=0.7, wave_height_m=0.0)
+    env = Environment(
+        "current",
+        current_mps=0.2,
+        current_dir_rad=0.7,
+        wind_mps=0.2,
+        wind_dir_rad=0.7,
+        wave_height_m=0.0,
+    )
     params = HullParams()
     body = APadBody(params, yaw_rad=heading)
     B = thruster_allocation(params)
@@ -77,15 +83,18 @@ def _world_with_mussel_at(radial_m: float, lateral_m: float, heave_m: float = 0.
     return w
 
 
-@pytest.mark.parametrize(("radial", "lateral", "heave", "captured"), [
-    (0.05, 0.0, 0.0, True),
-    (0.05, 0.17, 0.0, True),
-    (0.05, 0.19, 0.0, False),  # outside +-180 mm horizontally
-    (0.05, -0.19, 0.0, False),
-    (0.05, 0.0, 0.045, True),
-    (0.05, 0.0, 0.06, False),  # outside 50 mm vertically
-    (0.40, 0.0, 0.0, False),  # not in the prongs at all
-])
+@pytest.mark.parametrize(
+    ("radial", "lateral", "heave", "captured"),
+    [
+        (0.05, 0.0, 0.0, True),
+        (0.05, 0.17, 0.0, True),
+        (0.05, 0.19, 0.0, False),  # outside +-180 mm horizontally
+        (0.05, -0.19, 0.0, False),
+        (0.05, 0.0, 0.045, True),
+        (0.05, 0.0, 0.06, False),  # outside 50 mm vertically
+        (0.40, 0.0, 0.0, False),  # not in the prongs at all
+    ],
+)
 def test_capture_rule(radial: float, lateral: float, heave: float, captured: bool) -> None:
     w = _world_with_mussel_at(radial, lateral, heave)
     ok, _seated, why = w.capture_check(0, w.amussels["m1"])

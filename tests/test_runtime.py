@@ -31,11 +31,20 @@ STAMP = {"sender_id": "apad1/test", "capture_ns": 1, "publish_ns": 1}
 
 def test_settings_precedence_defaults_file_env_cli(tmp_path: Path) -> None:
     f = tmp_path / "s.toml"
-    f.write_text('rate_hz = 5.0\ncommand_timeout_s = 0.7\nvehicle_id = "fromfile"\n[zenoh]\nmode = "client"\n')
-    env = {"SWARMDOCK_COMMAND_TIMEOUT_S": "0.9", "SWARMDOCK_VEHICLE_ID": "fromenv",
-           "SWARMDOCK_UNRELATED": "ignored"}
-    s = settings_mod.load(MotionSettings, file=f, environ=env,
-                          overrides=settings_mod.from_assignments(["vehicle_id=fromcli"]))
+    f.write_text(
+        'rate_hz = 5.0\ncommand_timeout_s = 0.7\nvehicle_id = "fromfile"\n[zenoh]\nmode = "client"\n'
+    )
+    env = {
+        "SWARMDOCK_COMMAND_TIMEOUT_S": "0.9",
+        "SWARMDOCK_VEHICLE_ID": "fromenv",
+        "SWARMDOCK_UNRELATED": "ignored",
+    }
+    s = settings_mod.load(
+        MotionSettings,
+        file=f,
+        environ=env,
+        overrides=settings_mod.from_assignments(["vehicle_id=fromcli"]),
+    )
     assert s.rate_hz == 5.0  # file over default
     assert s.command_timeout_s == 0.9  # env over file
     assert s.vehicle_id == "fromcli"  # command line over env
@@ -48,7 +57,7 @@ def test_settings_errors_name_the_field(tmp_path: Path) -> None:
         settings_mod.load(MotionSettings, environ={"SWARMDOCK_RATE_HZ": "-1"})
     bad = tmp_path / "bad.toml"
     bad.write_text("rate_hz = [")
-    with pytest.raises(SettingsError, match="bad.toml"):
+    with pytest.raises(SettingsError, match=r"bad\.toml"):
         settings_mod.load(MotionSettings, file=bad, environ={})
     with pytest.raises(SettingsError, match="vehicle_id"):
         settings_mod.load(MotionSettings, environ={}, overrides={"vehicle_id": "a/b"})
@@ -61,16 +70,26 @@ def test_lossless_fifo_delivers_everything_and_latest_only_keeps_the_newest(make
     pub_fifo = a.publisher("t/fifo", latest_only=False)
     pub_ring = a.publisher("t/ring", latest_only=True)
     probe = a.publisher("t/fifo", latest_only=False)
-    assert wait_for(lambda: (probe.put(m.Heartbeat(**STAMP, service="probe", seq=0,
-                                                    state=m.ServiceState.RUNNING)) or fifo.pending() > 0), 5)
+    assert wait_for(
+        lambda: (
+            probe.put(m.Heartbeat(**STAMP, service="probe", seq=0, state=m.ServiceState.RUNNING))
+            or fifo.pending() > 0
+        ),
+        5,
+    )
     fifo.take()
     for i in range(500):
         hb = m.Heartbeat(**STAMP, service="x", seq=i, state=m.ServiceState.RUNNING)
         pub_fifo.put(hb)
         pub_ring.put(hb)
     got: list[int] = []
-    assert wait_for(lambda: bool(got.extend(r.message.seq for r in fifo.take()
-                                            if r.message.service == "x")) or len(got) >= 500, 10)
+    assert wait_for(
+        lambda: (
+            bool(got.extend(r.message.seq for r in fifo.take() if r.message.service == "x"))
+            or len(got) >= 500
+        ),
+        10,
+    )
     assert got == list(range(500))
     assert wait_for(lambda: ring.pending() == 1 and ring._queue[-1][1].find(b'"seq":499') > 0, 5)
     taken = ring.take()
@@ -85,7 +104,7 @@ def test_peer_to_peer_sessions_talk_directly() -> None:
         inbox = b.subscribe(m.Heartbeat, "p2p/x", latest_only=False)
         pub = a.publisher("p2p/x", latest_only=False)
         hb = m.Heartbeat(**STAMP, service="x", seq=1, state=m.ServiceState.RUNNING)
-        assert wait_for(lambda: (pub.put(hb) or inbox.pending() > 0), 5)
+        assert wait_for(lambda: pub.put(hb) or inbox.pending() > 0, 5)
         assert inbox.take()[0].message == hb
     finally:
         b.close()
@@ -96,9 +115,22 @@ def test_liveliness_follows_a_service_process(router: str, make_bus: Any) -> Non
     watcher = make_bus()
     keys = Keys("swarmdock", "apad7")
     watch = watcher.watch_alive(keys.alive_all())
-    proc = subprocess.Popen([sys.executable, "-m", "swarmdock", "motion", "--mode", "client",
-                             "--connect", router, "--vehicle", "apad7"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "motion",
+            "--mode",
+            "client",
+            "--connect",
+            router,
+            "--vehicle",
+            "apad7",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         assert watch.wait_for(keys.alive("motion"), present=True, timeout_s=30), proc.stderr
         status = watcher.request(keys.service_status("motion"), m.ServiceStatus, timeout_s=5)
@@ -114,9 +146,23 @@ def test_sigterm_shuts_a_service_down_cleanly(router: str, make_bus: Any) -> Non
     watcher = make_bus()
     keys = Keys("swarmdock", "apad8")
     watch = watcher.watch_alive(keys.alive_all())
-    proc = subprocess.Popen([sys.executable, "-m", "swarmdock", "charger", "--mode", "client",
-                             "--connect", router, "--vehicle", "apad8"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock",
+            "charger",
+            "--mode",
+            "client",
+            "--connect",
+            router,
+            "--vehicle",
+            "apad8",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert watch.wait_for(keys.alive("charger"), present=True, timeout_s=30)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=15)
@@ -147,6 +193,7 @@ def test_manual_clock_drives_waits() -> None:
 
 # -- a running service under malformed input ----------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def motion_service() -> Any:
     from swarmdock.runtime.settings import ZenohSettings as Z
@@ -155,33 +202,52 @@ def motion_service() -> Any:
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router_bus = Bus(open_session(Z(mode="router", listen=[endpoint])))
-    svc = ServiceThread("motion", client_settings(MotionSettings, endpoint, vehicle_id="fuzz"),
-                        motion_main)
+    svc = ServiceThread(
+        "motion", client_settings(MotionSettings, endpoint, vehicle_id="fuzz"), motion_main
+    )
     key = svc.rt.keys.velocity_cmd()
     # routes are set up asynchronously: probe until the service hears us
-    assert wait_for(lambda: router_bus.session.put(key, b"{}") or
-                    svc.rt.bus.counters.received[key] > 0, 10)
+    assert wait_for(
+        lambda: router_bus.session.put(key, b"{}") or svc.rt.bus.counters.received[key] > 0, 10
+    )
     yield router_bus, svc
     svc.stop()
     router_bus.close()
 
 
-@settings(max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                    HealthCheck.too_slow], deadline=None)
-@given(payload=st.one_of(st.binary(max_size=300),
-                         st.dictionaries(st.text(max_size=8), st.integers() | st.text(max_size=8),
-                                         max_size=6).map(lambda d: json.dumps(d).encode()),
-                         st.floats().map(lambda x: json.dumps({**STAMP, "surge_mps": x, "sway_mps": 0,
-                                                               "yaw_rate_radps": 0}).encode())))
-def test_a_running_service_rejects_malformed_commands_and_keeps_going(motion_service: Any,
-                                                                      payload: bytes) -> None:
+@settings(
+    max_examples=40,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+    deadline=None,
+)
+@given(
+    payload=st.one_of(
+        st.binary(max_size=300),
+        st.dictionaries(st.text(max_size=8), st.integers() | st.text(max_size=8), max_size=6).map(
+            lambda d: json.dumps(d).encode()
+        ),
+        st.floats().map(
+            lambda x: json.dumps(
+                {**STAMP, "surge_mps": x, "sway_mps": 0, "yaw_rate_radps": 0}
+            ).encode()
+        ),
+    )
+)
+def test_a_running_service_rejects_malformed_commands_and_keeps_going(
+    motion_service: Any, payload: bytes
+) -> None:
     router_bus, svc = motion_service
     rt: Runtime = svc.rt
     key = rt.keys.velocity_cmd()
     before = rt.bus.counters.rejected[key] + rt.bus.counters.received[key]
     router_bus.session.put(key, payload)
-    assert wait_for(lambda: rt.bus.counters.received[key] + rt.bus.counters.rejected[key] > before
-                    or rt.bus.counters.received[key] > before, 5)
+    assert wait_for(
+        lambda: (
+            rt.bus.counters.received[key] + rt.bus.counters.rejected[key] > before
+            or rt.bus.counters.received[key] > before
+        ),
+        5,
+    )
     assert svc.thread.is_alive()
     status = router_bus.request(rt.keys.service_status("motion"), m.ServiceStatus, timeout_s=5)
     assert status.state == m.ServiceState.RUNNING

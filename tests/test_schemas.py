@@ -24,7 +24,9 @@ def test_every_model_has_a_schema_file_and_is_self_contained() -> None:
     for model in m.ALL_MESSAGES:
         doc = json.loads((export.JSON_DIR / f"{model.__name__}.json").read_text())
         assert doc["additionalProperties"] is False
-        assert {"schema_version", "sender_id", "capture_ns", "publish_ns"} <= set(doc["required"]) | set(doc["properties"])
+        assert {"schema_version", "sender_id", "capture_ns", "publish_ns"} <= set(
+            doc["required"]
+        ) | set(doc["properties"])
 
 
 def test_keys_are_built_from_validated_ids() -> None:
@@ -69,8 +71,11 @@ def test_roundtrip_and_strictness() -> None:
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=20),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5),
-    max_leaves=20)
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5)
+    ),
+    max_leaves=20,
+)
 
 
 @settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow], deadline=None)
@@ -84,7 +89,9 @@ def test_random_bytes_are_rejected_with_a_reason(model: type[m.Message], raw: by
 
 @settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(model=st.sampled_from(m.ALL_MESSAGES), value=json_values, keep=st.booleans())
-def test_random_json_is_rejected_or_valid(model: type[m.Message], value: object, keep: bool) -> None:
+def test_random_json_is_rejected_or_valid(
+    model: type[m.Message], value: object, keep: bool
+) -> None:
     if keep and isinstance(value, dict):
         value = {**STAMP, **value}
     try:

@@ -49,7 +49,9 @@ class FakeBoard:
         if verb == "DOCK":
             d = int(args[0])
             charging = "1" if self.latch[d] == "CLOSED" else "0"
-            return encode_frame(seq, "ACK", "DOCK", d, self.latch[d], charging, 24.0, 0.6, "amussel7")
+            return encode_frame(
+                seq, "ACK", "DOCK", d, self.latch[d], charging, 24.0, 0.6, "amussel7"
+            )
         if verb == "PAN":
             self.pan = float(args[0])
             return encode_frame(seq, "ACK", "PAN")
@@ -128,7 +130,12 @@ def test_drivers_talk_to_the_board(board: FakeBoard) -> None:
     try:
         docks.set_latch(2, close=True)
         r = docks.reading(2)
-        assert (r.latch, r.charging, r.coil_voltage_v, r.amussel_id) == (LatchState.CLOSED, True, 24.0, "amussel7")
+        assert (r.latch, r.charging, r.coil_voltage_v, r.amussel_id) == (
+            LatchState.CLOSED,
+            True,
+            24.0,
+            "amussel7",
+        )
         pan.command(1, 0.01)
         assert pan.reading().angle_rad == pytest.approx(1.5808, abs=1e-3)
         motion.send_speed_refs(0.25, 0.0, -0.1)

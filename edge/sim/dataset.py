@@ -56,30 +56,54 @@ def random_scene(rng: np.random.Generator, *, index: int) -> m.SimWorldState:
         d = float(np.exp(rng.uniform(math.log(0.7), math.log(14.0))))
         b = cam_yaw + float(rng.uniform(-0.45, 0.45))
         heave = float(rng.uniform(-0.5, 0.5)) * wave_h
-        mussels.append(m.SimAMussel(
-            amussel_id=f"m{i}", mode=m.AMusselMode.SURFACE, battery_soc=0.5,
-            pose=m.BodyPose(north_m=d * math.cos(b), east_m=d * math.sin(b), down_m=-heave)))
+        mussels.append(
+            m.SimAMussel(
+                amussel_id=f"m{i}",
+                mode=m.AMusselMode.SURFACE,
+                battery_soc=0.5,
+                pose=m.BodyPose(north_m=d * math.cos(b), east_m=d * math.sin(b), down_m=-heave),
+            )
+        )
     distractors = []
     # lily pads are common; a piece of red debris is in view in about a third of the frames
     kinds = ["lily_pad"] * int(rng.integers(0, 4)) + (["debris"] if rng.random() < 0.35 else [])
     for kind in kinds:
         d = float(rng.uniform(1.0, 10.0))
         b = cam_yaw + float(rng.uniform(-0.5, 0.5))
-        distractors.append(m.SimDistractor(
-            kind=kind, north_m=d * math.cos(b), east_m=d * math.sin(b),
-            radius_m=float(rng.uniform(0.015, 0.04) if kind == "debris" else rng.uniform(0.08, 0.25)),
-            hue_deg=float(rng.choice([0.0, 10.0, 25.0, 350.0]) if kind == "debris" else rng.uniform(0, 60))))
+        distractors.append(
+            m.SimDistractor(
+                kind=kind,  # type: ignore[arg-type]
+                north_m=d * math.cos(b),
+                east_m=d * math.sin(b),
+                radius_m=float(
+                    rng.uniform(0.015, 0.04) if kind == "debris" else rng.uniform(0.08, 0.25)
+                ),
+                hue_deg=float(
+                    rng.choice([0.0, 10.0, 25.0, 350.0]) if kind == "debris" else rng.uniform(0, 60)
+                ),
+            )
+        )
     roll, pitch = (float(x) for x in rng.normal(0, min(0.05, 0.25 * wave_h), 2))
     return m.SimWorldState(
-        sender_id="dataset", capture_ns=index, publish_ns=index, apad_id="apad1",
+        sender_id="dataset",
+        capture_ns=index,
+        publish_ns=index,
+        apad_id="apad1",
         apad=m.BodyPose(north_m=0.0, east_m=0.0, yaw_rad=yaw, roll_rad=roll, pitch_rad=pitch),
-        pan_angle_rad=dock * math.pi / 2 + pan_err, pan_moving=False, pan_dock_index=dock,
-        amussels=mussels, distractors=distractors, wave_height_m=wave_h, wave_period_s=2.0,
-        sun_elevation_rad=0.7, seed=index, sim_time_ns=int(rng.uniform(0, 1e12)))
+        pan_angle_rad=dock * math.pi / 2 + pan_err,
+        pan_moving=False,
+        pan_dock_index=dock,
+        amussels=mussels,
+        distractors=distractors,
+        wave_height_m=wave_h,
+        wave_period_s=2.0,
+        sun_elevation_rad=0.7,
+        seed=index,
+        sim_time_ns=int(rng.uniform(0, 1e12)),
+    )
 
 
-def generate(count: int, seed: int, *, difficult_below_px: float = 6.0,
-             progress: bool = True):  # type: ignore[no-untyped-def]
+def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress: bool = True):  # type: ignore[no-untyped-def]
     """Yield (raw BGR frame, boxes, jpeg quality) for ``count`` randomised scenes."""
     rng = np.random.default_rng(seed)
     renderer = Renderer(CameraModel(), seed=seed)
@@ -90,9 +114,15 @@ def generate(count: int, seed: int, *, difficult_below_px: float = 6.0,
                 renderer.set_appearance(Appearance.random(rng))
             world = random_scene(rng, index=i)
             out = renderer.render(world)
-            boxes = [Box(*gt.box_raw_px, difficult=gt.width_px < difficult_below_px
-                         or gt.height_px < difficult_below_px * 0.5 or gt.visible_fraction < 0.3)
-                     for gt in out.truths]
+            boxes = [
+                Box(
+                    *gt.box_raw_px,
+                    difficult=gt.width_px < difficult_below_px
+                    or gt.height_px < difficult_below_px * 0.5
+                    or gt.visible_fraction < 0.3,
+                )
+                for gt in out.truths
+            ]
             yield out.raw, boxes, renderer.appearance.jpeg_quality
             bar.advance(task)
 
@@ -104,8 +134,8 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
     ET.SubElement(root, "path").text = name
     ET.SubElement(ET.SubElement(root, "source"), "database").text = "swarmdock-sim"
     size = ET.SubElement(root, "size")
-    for tag, val in (("width", w), ("height", h), ("depth", 3)):
-        ET.SubElement(size, tag).text = str(val)
+    for tag, size_val in (("width", w), ("height", h), ("depth", 3)):
+        ET.SubElement(size, tag).text = str(size_val)
     ET.SubElement(root, "segmented").text = "0"
     for b in boxes:
         obj = ET.SubElement(root, "object")
@@ -114,7 +144,13 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
         ET.SubElement(obj, "truncated").text = "0"
         ET.SubElement(obj, "difficult").text = "1" if b.difficult else "0"
         bb = ET.SubElement(obj, "bndbox")
-        for tag, val in (("xmin", b.x_min), ("ymin", b.y_min), ("xmax", b.x_max), ("ymax", b.y_max)):
+        corners: tuple[tuple[str, float], ...] = (
+            ("xmin", b.x_min),
+            ("ymin", b.y_min),
+            ("xmax", b.x_max),
+            ("ymax", b.y_max),
+        )
+        for tag, val in corners:
             ET.SubElement(bb, tag).text = str(int(round(val)))
     ET.indent(root, "\t")
     return ET.tostring(root, encoding="unicode")
@@ -136,9 +172,12 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
         if fmt == "voc":
             (ann_dir / f"{stem}.xml").write_text(_voc_xml(f"{stem}.jpg", w, h, boxes, img_dir.name))
         else:
-            lines = [f"0 {(b.x_min + b.x_max) / 2 / w:.6f} {(b.y_min + b.y_max) / 2 / h:.6f} "
-                     f"{(b.x_max - b.x_min) / w:.6f} {(b.y_max - b.y_min) / h:.6f}"
-                     + (" 1" if b.difficult else "") for b in boxes]
+            lines = [
+                f"0 {(b.x_min + b.x_max) / 2 / w:.6f} {(b.y_min + b.y_max) / 2 / h:.6f} "
+                f"{(b.x_max - b.x_min) / w:.6f} {(b.y_max - b.y_min) / h:.6f}"
+                + (" 1" if b.difficult else "")
+                for b in boxes
+            ]
             (ann_dir / f"{stem}.txt").write_text("".join(line + "\n" for line in lines))
         names.append(stem)
     if fmt == "voc":
@@ -171,19 +210,31 @@ def _read_voc(path: Path, root: Path) -> Sample:
         tree = ET.parse(path).getroot()
         fname = tree.findtext("filename") or path.with_suffix(".jpg").name
         w, h = int(tree.findtext("size/width") or 0), int(tree.findtext("size/height") or 0)
-        boxes = [Box(float(o.findtext("bndbox/xmin") or 0), float(o.findtext("bndbox/ymin") or 0),
-                     float(o.findtext("bndbox/xmax") or 0), float(o.findtext("bndbox/ymax") or 0),
-                     difficult=(o.findtext("difficult") or "0").strip() == "1",
-                     name=o.findtext("name") or "")
-                 for o in tree.findall("object")]
+        boxes = [
+            Box(
+                float(o.findtext("bndbox/xmin") or 0),
+                float(o.findtext("bndbox/ymin") or 0),
+                float(o.findtext("bndbox/xmax") or 0),
+                float(o.findtext("bndbox/ymax") or 0),
+                difficult=(o.findtext("difficult") or "0").strip() == "1",
+                name=o.findtext("name") or "",
+            )
+            for o in tree.findall("object")
+        ]
     except (ET.ParseError, ValueError) as exc:
         raise DatasetError(f"{path}: bad VOC annotation: {exc}") from None
     return Sample(root / "JPEGImages" / fname, w, h, [b for b in boxes if b.name == CLASS_NAME])
 
 
 def _read_yolo(path: Path, root: Path) -> Sample:
-    img = next((root / "images" / (path.stem + ext) for ext in (".jpg", ".png", ".jpeg")
-                if (root / "images" / (path.stem + ext)).exists()), None)
+    img = next(
+        (
+            root / "images" / (path.stem + ext)
+            for ext in (".jpg", ".png", ".jpeg")
+            if (root / "images" / (path.stem + ext)).exists()
+        ),
+        None,
+    )
     if img is None:
         raise DatasetError(f"{path}: no image {path.stem}.jpg/.png in images/")
     full = cv2.imread(str(img))
@@ -201,8 +252,15 @@ def _read_yolo(path: Path, root: Path) -> Sample:
             raise DatasetError(f"{path}:{n}: expected 'class cx cy w h', got {line!r}") from None
         if cls != 0:
             continue
-        boxes.append(Box((cx - bw / 2) * w, (cy - bh / 2) * h, (cx + bw / 2) * w, (cy + bh / 2) * h,
-                         difficult=len(parts) > 5 and parts[5] == "1"))
+        boxes.append(
+            Box(
+                (cx - bw / 2) * w,
+                (cy - bh / 2) * h,
+                (cx + bw / 2) * w,
+                (cy + bh / 2) * h,
+                difficult=len(parts) > 5 and parts[5] == "1",
+            )
+        )
     return Sample(img, w, h, boxes)
 
 
@@ -210,8 +268,9 @@ def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock dataset",
         description="Write a labelled set of camera-twin frames (raw, sideways, as the detectors "
-                    "see them) with domain randomisation: Pascal VOC as LabelImg writes it "
-                    "(JPEGImages/, Annotations/, ImageSets/Main/) or YOLO (images/, labels/).")
+        "see them) with domain randomisation: Pascal VOC as LabelImg writes it "
+        "(JPEGImages/, Annotations/, ImageSets/Main/) or YOLO (images/, labels/).",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--count", type=int, default=1000, help="number of images")
     parser.add_argument("--seed", type=int, default=0, help="random seed (sets are reproducible)")

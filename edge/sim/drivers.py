@@ -16,8 +16,8 @@ from swarmdock.edge.interfaces import (
     PanDrive,
     PanReading,
 )
-from swarmdock.edge.sim.render import CameraModel, Renderer
 from swarmdock.edge.sim.physics import wrap_pi
+from swarmdock.edge.sim.render import CameraModel, Renderer
 from swarmdock.runtime.service import Runtime
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
@@ -40,8 +40,9 @@ class _SimWorldFeed:
 class SimCamera(Camera):
     """Renders the camera's view of the latest world state (the camera twin)."""
 
-    def __init__(self, rt: Runtime, *, seed: int, channel: str = "rgb",
-                 camera: CameraModel | None = None) -> None:
+    def __init__(
+        self, rt: Runtime, *, seed: int, channel: str = "rgb", camera: CameraModel | None = None
+    ) -> None:
         self.rt = rt
         self.channel = channel
         self.renderer = Renderer(camera, seed=seed)
@@ -82,8 +83,9 @@ class SimPan(PanDrive):
 
     def command(self, dock_index: int, fine_offset_rad: float) -> None:
         self._target = (dock_index, fine_offset_rad)
-        self.pub.put(m.PanCommand(**self.rt.stamp(), dock_index=dock_index,
-                                  fine_offset_rad=fine_offset_rad))
+        self.pub.put(
+            m.PanCommand(**self.rt.stamp(), dock_index=dock_index, fine_offset_rad=fine_offset_rad)
+        )
 
     def reading(self) -> PanReading | None:
         assert self.feed is not None, "connect() first"
@@ -91,8 +93,9 @@ class SimPan(PanDrive):
         if world is None:
             return None
         target = wrap_pi(self._target[0] * 1.5707963267948966 + self._target[1])
-        return PanReading(world.pan_angle_rad, target, world.pan_dock_index, world.pan_moving,
-                          world.sim_time_ns)
+        return PanReading(
+            world.pan_angle_rad, target, world.pan_dock_index, world.pan_moving, world.sim_time_ns
+        )
 
 
 class SimDockBoards(DockBoards):
@@ -101,18 +104,21 @@ class SimDockBoards(DockBoards):
         self._readings: dict[int, DockReading] = {}
 
     def connect(self) -> None:
-        self.inbox = self.rt.bus.subscribe(m.ChargeStatus, self.rt.keys.sim_dock_all(),
-                                           latest_only=False)
-        self.pubs = [self.rt.bus.publisher(self.rt.keys.sim_latch(i), latest_only=False)
-                     for i in range(4)]
+        self.inbox = self.rt.bus.subscribe(
+            m.ChargeStatus, self.rt.keys.sim_dock_all(), latest_only=False
+        )
+        self.pubs = [
+            self.rt.bus.publisher(self.rt.keys.sim_latch(i), latest_only=False) for i in range(4)
+        ]
 
     def disconnect(self) -> None:
         pass
 
     def set_latch(self, dock_index: int, close: bool) -> None:
         action = m.LatchAction.CLOSE if close else m.LatchAction.OPEN
-        self.pubs[dock_index].put(m.LatchCommand(**self.rt.stamp(), dock_index=dock_index,
-                                                 action=action))
+        self.pubs[dock_index].put(
+            m.LatchCommand(**self.rt.stamp(), dock_index=dock_index, action=action)
+        )
 
     def reading(self, dock_index: int) -> DockReading | None:
         for got in self.inbox.take():
@@ -120,8 +126,14 @@ class SimDockBoards(DockBoards):
             if dock_from_key(got.key) != s.dock_index:
                 continue  # a board answering for another dock's key: ignore it
             self._readings[s.dock_index] = DockReading(
-                s.dock_index, s.latch, s.charging, s.coil_voltage_v, s.coil_current_a,
-                s.amussel_id, s.capture_ns)
+                s.dock_index,
+                s.latch,
+                s.charging,
+                s.coil_voltage_v,
+                s.coil_current_a,
+                s.amussel_id,
+                s.capture_ns,
+            )
         return self._readings.get(dock_index)
 
 
@@ -140,16 +152,31 @@ class SimMotion(MotionDriver):
         pass
 
     def send_speed_refs(self, surge_mps: float, sway_mps: float, yaw_rate_radps: float) -> None:
-        self.pub.put(m.VelocityCommand(**self.rt.stamp(), surge_mps=surge_mps, sway_mps=sway_mps,
-                                       yaw_rate_radps=yaw_rate_radps))
+        self.pub.put(
+            m.VelocityCommand(
+                **self.rt.stamp(),
+                surge_mps=surge_mps,
+                sway_mps=sway_mps,
+                yaw_rate_radps=yaw_rate_radps,
+            )
+        )
 
     def imu(self) -> ImuReading | None:
         got = self.imu_in.latest()
         if got is not None:
             s = got.message
-            self._imu = ImuReading(s.roll_rad, s.pitch_rad, s.yaw_rad, s.roll_rate_radps,
-                                   s.pitch_rate_radps, s.yaw_rate_radps, s.accel_x_mps2,
-                                   s.accel_y_mps2, s.accel_z_mps2, s.capture_ns)
+            self._imu = ImuReading(
+                s.roll_rad,
+                s.pitch_rad,
+                s.yaw_rad,
+                s.roll_rate_radps,
+                s.pitch_rate_radps,
+                s.yaw_rate_radps,
+                s.accel_x_mps2,
+                s.accel_y_mps2,
+                s.accel_z_mps2,
+                s.capture_ns,
+            )
         return self._imu
 
     def gps(self) -> GpsReading | None:

@@ -45,19 +45,28 @@ class Environment:
     water_density: float = 1000.0
 
     def current_ne(self) -> F64:
-        return self.current_mps * np.array([math.cos(self.current_dir_rad),
-                                            math.sin(self.current_dir_rad)])
+        return self.current_mps * np.array(
+            [math.cos(self.current_dir_rad), math.sin(self.current_dir_rad)]
+        )
 
     def wind_ne(self) -> F64:
         return self.wind_mps * np.array([math.cos(self.wind_dir_rad), math.sin(self.wind_dir_rad)])
 
 
 PRESETS: dict[str, Environment] = {
-    "calm": Environment("calm", current_mps=0.0, wind_mps=0.5, wave_height_m=0.02,
-                        wave_period_s=2.0),
+    "calm": Environment(
+        "calm", current_mps=0.0, wind_mps=0.5, wave_height_m=0.02, wave_period_s=2.0
+    ),
     # the lagoon: wind and chop, a drifting aMussel
-    "turbulent": Environment("turbulent", current_mps=0.06, current_dir_rad=0.8, wind_mps=6.0,
-                             wind_dir_rad=0.8, wave_height_m=0.16, wave_period_s=1.6),
+    "turbulent": Environment(
+        "turbulent",
+        current_mps=0.06,
+        current_dir_rad=0.8,
+        wind_mps=6.0,
+        wind_dir_rad=0.8,
+        wave_height_m=0.16,
+        wave_period_s=1.6,
+    ),
 }
 
 
@@ -126,11 +135,13 @@ def thruster_allocation(params: HullParams) -> F64:
 
 def damping_force(params: HullParams, nu_rel: F64) -> F64:
     u, v, r = nu_rel
-    return np.array([
-        params.lin_damp_uv * u + params.quad_damp_uv * u * abs(u),
-        params.lin_damp_uv * v + params.quad_damp_uv * v * abs(v),
-        params.lin_damp_r * r + params.quad_damp_r * r * abs(r),
-    ])
+    return np.array(
+        [
+            params.lin_damp_uv * u + params.quad_damp_uv * u * abs(u),
+            params.lin_damp_uv * v + params.quad_damp_uv * v * abs(v),
+            params.lin_damp_r * r + params.quad_damp_r * r * abs(r),
+        ]
+    )
 
 
 AIR_DENSITY = 1.2  # kg/m^3
@@ -141,7 +152,9 @@ def steady_speed_mps(params: HullParams, force_n: float) -> float:
     and quadratic hydrodynamic damping plus the air drag on the superstructure."""
     a = params.quad_damp_uv + 0.5 * AIR_DENSITY * params.wind_area_m2
     b = params.lin_damp_uv
-    return float((-b + math.sqrt(b * b + 4 * a * abs(force_n))) / (2 * a)) * math.copysign(1, force_n)
+    return float((-b + math.sqrt(b * b + 4 * a * abs(force_n))) / (2 * a)) * math.copysign(
+        1, force_n
+    )
 
 
 @dataclass
@@ -162,7 +175,9 @@ class SpeedController:
     def thrusts(self, nu_ref: F64, nu: F64, dt_s: float) -> F64:
         err = nu_ref - nu
         self.integral = np.clip(self.integral + err * dt_s, -0.5, 0.5)
-        tau = self.M @ (self.kp * err + self.ki * self.integral) + damping_force(self.params, nu_ref)
+        tau = self.M @ (self.kp * err + self.ki * self.integral) + damping_force(
+            self.params, nu_ref
+        )
         f = self.B_pinv @ tau
         peak = float(np.max(np.abs(f)))
         if peak > self.params.max_thrust_n:
@@ -189,7 +204,7 @@ class APadBody:
         wind_rel_body = rot.T @ env.wind_ne() - self.nu[:2]
         speed = float(np.hypot(*wind_rel_body))
         tau[:2] += 0.5 * AIR_DENSITY * self.params.wind_area_m2 * speed * wind_rel_body
-        acc = np.linalg.solve(self.params.mass_matrix(), tau)
+        acc: F64 = np.asarray(np.linalg.solve(self.params.mass_matrix(), tau), np.float64)
         self.accel_body = acc
         self.nu = self.nu + acc * dt_s
         d_ne = rot @ self.nu[:2]
@@ -243,13 +258,15 @@ class AMusselBody:
         p = self.params
         return p.empty_voltage_v + (p.full_voltage_v - p.empty_voltage_v) * self.soc
 
-    def step(self, env: Environment, waves: Waves, t_s: float, dt_s: float, *,
-             charging: bool) -> None:
+    def step(
+        self, env: Environment, waves: Waves, t_s: float, dt_s: float, *, charging: bool
+    ) -> None:
         p = self.params
         draw_w = p.surface_draw_w + (p.dive_draw_w if self.mode in ("sink", "hover") else 0.0)
         gain_w = p.charge_w if charging else 0.0
-        self.soc = float(np.clip(self.soc + (gain_w - draw_w) * dt_s / 3600.0 / p.capacity_wh,
-                                 0.0, 1.0))
+        self.soc = float(
+            np.clip(self.soc + (gain_w - draw_w) * dt_s / 3600.0 / p.capacity_wh, 0.0, 1.0)
+        )
         if self.mode == "docked":
             return
         target_depth = {"surface": 0.0, "hover": 1.0, "sink": 3.0}[self.mode]
@@ -274,7 +291,10 @@ class AMusselBody:
         dist = math.hypot(dn, de)
         if dist > self.rope_m > 0.0 or (self.rope_m == 0.0 and dist > 0):
             scale = self.rope_m / dist if dist > 0 else 0.0
-            self.north_m, self.east_m = self.anchor_ne[0] + dn * scale, self.anchor_ne[1] + de * scale
+            self.north_m, self.east_m = (
+                self.anchor_ne[0] + dn * scale,
+                self.anchor_ne[1] + de * scale,
+            )
             radial = np.array([dn, de]) / max(dist, 1e-9)
             outward = float(self.vel_ne @ radial)
             if outward > 0:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -42,8 +43,15 @@ class CameraModel:
     def up_size(self) -> tuple[int, int]:
         return imaging.upright_size(self.raw_width_px, self.raw_height_px, self.mounting)
 
-    def project(self, rel_fwd_m: float, rel_right_m: float, rel_down_m: float, *,
-                pitch_rad: float, roll_rad: float) -> tuple[float, float, float] | None:
+    def project(
+        self,
+        rel_fwd_m: float,
+        rel_right_m: float,
+        rel_down_m: float,
+        *,
+        pitch_rad: float,
+        roll_rad: float,
+    ) -> tuple[float, float, float] | None:
         """Camera-relative point (forward, right, down from the lens) -> upright (x, y, depth)."""
         w, h = self.up_size
         c, s = math.cos(pitch_rad), math.sin(pitch_rad)
@@ -81,9 +89,12 @@ class Appearance:
         """The look of a given time of day: dawn is dim and warm, noon bright with glare."""
         day = float(np.clip(sun_elevation_rad / 1.2, 0.0, 1.0))
         gain = 0.45 + 0.6 * day
-        return cls(sun_elevation_rad=sun_elevation_rad,
-                   gain_bgr=(gain * (0.8 + 0.2 * day), gain * (0.9 + 0.1 * day), gain),
-                   glare_strength=20 + 110 * day**2, glitter_count=int(40 + 200 * day))
+        return cls(
+            sun_elevation_rad=sun_elevation_rad,
+            gain_bgr=(gain * (0.8 + 0.2 * day), gain * (0.9 + 0.1 * day), gain),
+            glare_strength=20 + 110 * day**2,
+            glitter_count=int(40 + 200 * day),
+        )
 
     @classmethod
     def random(cls, rng: np.random.Generator) -> Appearance:
@@ -166,7 +177,9 @@ def dock_template(width_px: int = 150, height_px: int = 56) -> U8:
         x, y = int(rng.integers(5, width_px - 5)), int(rng.integers(5, height_px - 5))
         cv2.circle(img, (x, y), int(rng.integers(2, 5)), (200, 200, 205), -1)
         cv2.circle(img, (x, y), 1, (20, 20, 20), -1)
-    cv2.putText(img, "aPad D", (8, height_px - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1)
+    cv2.putText(
+        img, "aPad D", (8, height_px - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (230, 230, 230), 1
+    )
     cv2.rectangle(img, (0, 0), (width_px - 1, height_px - 1), (25, 25, 25), 2)
     return img
 
@@ -174,8 +187,13 @@ def dock_template(width_px: int = 150, height_px: int = 56) -> U8:
 class Renderer:
     """Renders frames for one world (seed) and appearance. Not thread-safe."""
 
-    def __init__(self, camera: CameraModel | None = None, *, seed: int = 0,
-                 appearance: Appearance | None = None) -> None:
+    def __init__(
+        self,
+        camera: CameraModel | None = None,
+        *,
+        seed: int = 0,
+        appearance: Appearance | None = None,
+    ) -> None:
         self.camera = camera or CameraModel()
         self.rng = np.random.default_rng(seed)
         self.appearance = appearance or Appearance()
@@ -184,12 +202,13 @@ class Renderer:
         self._rows = np.arange(h, dtype=np.float32)[:, None]
         self._cols = np.arange(w, dtype=np.float32)[None, :]
         tex = self.rng.random((256, 256)).astype(np.float32)
-        tex = cv2.GaussianBlur(cv2.resize(tex, (1024, 1024)), (0, 0), 3)
-        tex = cv2.normalize(tex, None, 0, 1, cv2.NORM_MINMAX)
-        self._texture = tex  # 0..1
+        blurred = cv2.GaussianBlur(cv2.resize(tex, (1024, 1024)), (0, 0), 3)
+        self._texture = np.asarray(cv2.normalize(blurred, None, 0, 1, cv2.NORM_MINMAX), np.float32)
         prof = self.rng.random(64)
         self._shore_profile = cv2.resize(prof[None, :].astype(np.float32), (3600, 1))[0]
-        self._shore_profile = np.convolve(np.tile(self._shore_profile, 2), np.ones(40) / 40, "same")[:3600]
+        self._shore_profile = np.convolve(
+            np.tile(self._shore_profile, 2), np.ones(40) / 40, "same"
+        )[:3600]
         self._noise = [self.rng.normal(0, 1, (h, w, 1)).astype(np.float32) for _ in range(4)]
         self._frame = 0
         self.template = dock_template()
@@ -199,8 +218,12 @@ class Renderer:
         self.appearance = a
         h, w = self._h, self._w
         t = np.linspace(0, 1, h, dtype=np.float32)[:, None]
-        sky = (1 - t) * np.array(a.sky_top_bgr, np.float32) + t * np.array(a.sky_bottom_bgr, np.float32)
-        water = (1 - t) * np.array(a.water_far_bgr, np.float32) + t * np.array(a.water_near_bgr, np.float32)
+        sky = (1 - t) * np.array(a.sky_top_bgr, np.float32) + t * np.array(
+            a.sky_bottom_bgr, np.float32
+        )
+        water = (1 - t) * np.array(a.water_far_bgr, np.float32) + t * np.array(
+            a.water_near_bgr, np.float32
+        )
         gain = np.array(a.gain_bgr, np.float32)
         self._sky = np.broadcast_to((sky * gain)[:, None, :], (h, w, 3)).astype(np.float32)
         self._water = np.broadcast_to((water * gain)[:, None, :], (h, w, 3)).astype(np.float32)
@@ -214,7 +237,11 @@ class Renderer:
         h, w = self._h, self._w
         pan = world.pan_angle_rad
         yaw_c = world.apad.yaw_rad + pan
-        pitch = cam.tilt_rad + world.apad.pitch_rad * math.cos(pan) + world.apad.roll_rad * math.sin(pan)
+        pitch = (
+            cam.tilt_rad
+            + world.apad.pitch_rad * math.cos(pan)
+            + world.apad.roll_rad * math.sin(pan)
+        )
         roll = world.apad.roll_rad * math.cos(pan) - world.apad.pitch_rad * math.sin(pan)
         t_s = world.sim_time_ns * 1e-9
         f = cam.focal_px
@@ -226,7 +253,7 @@ class Renderer:
         # waves: a drifting texture, stronger near the camera, only on the water
         ox = int((yaw_c / (2 * math.pi)) * 1024 * 4 + t_s * 9) % 512
         oy = int(t_s * 23 + world.wave_height_m * 40 * math.sin(t_s)) % 384
-        tex = self._texture[oy:oy + h, ox:ox + w]
+        tex = self._texture[oy : oy + h, ox : ox + w]
         depth_w = np.clip((self._rows - horizon) / (h - horizon.min() + 1), 0, 1)
         amp = a.wave_texture_strength * (0.4 + 0.6 * depth_w) * (1 + 4 * world.wave_height_m)
         img += ((tex - 0.5) * amp * ~sky_mask)[..., None]
@@ -236,11 +263,11 @@ class Renderer:
         items = self._scene_items(world, yaw_c, pitch, roll, t_s)
         for _, kind, payload in sorted(items, key=lambda it: -it[0]):
             if kind == "amussel":
-                gt = self._draw_amussel(img, *payload)
+                gt = self._draw_amussel(img, *payload)  # type: ignore[arg-type]
                 if gt is not None:
                     truths.append(gt)
             else:
-                self._draw_flat(img, *payload)
+                self._draw_flat(img, *payload)  # type: ignore[arg-type]
         self._draw_dock(img, world)
         img += self._noise_u8[self._frame % 4] if a.noise_std > 0 else 0
         self._frame += 1
@@ -252,9 +279,9 @@ class Renderer:
 
     def _to_raw(self, up: U8) -> U8:
         if self.camera.mounting == Mounting.CW90:
-            return cv2.rotate(up, cv2.ROTATE_90_COUNTERCLOCKWISE)
+            return np.asarray(cv2.rotate(up, cv2.ROTATE_90_COUNTERCLOCKWISE), np.uint8)
         if self.camera.mounting == Mounting.CCW90:
-            return cv2.rotate(up, cv2.ROTATE_90_CLOCKWISE)
+            return np.asarray(cv2.rotate(up, cv2.ROTATE_90_CLOCKWISE), np.uint8)
         return up
 
     def _to_ir(self, up: U8, truths: list[GroundTruth]) -> U8:
@@ -269,7 +296,9 @@ class Renderer:
         return grey
 
     # ------------------------------------------------------------------------------------------
-    def _draw_shore(self, img: NDArray[np.float32], horizon: NDArray[np.float64], yaw_c: float) -> None:
+    def _draw_shore(
+        self, img: NDArray[np.float32], horizon: NDArray[np.floating[Any]], yaw_c: float
+    ) -> None:
         f, w = self.camera.focal_px, self._w
         az = yaw_c + np.arctan((np.arange(w) - w / 2) / f)
         idx = ((az % (2 * math.pi)) / (2 * math.pi) * 3600).astype(int) % 3600
@@ -278,8 +307,9 @@ class Renderer:
         band = (self._rows >= top) & (self._rows < horizon)
         img[band] = np.array(self.appearance.shore_bgr, np.float32) * self._gain
 
-    def _draw_glare(self, img: NDArray[np.float32], horizon: NDArray[np.float64], yaw_c: float,
-                    t_s: float) -> None:
+    def _draw_glare(
+        self, img: NDArray[np.float32], horizon: NDArray[np.floating[Any]], yaw_c: float, t_s: float
+    ) -> None:
         a = self.appearance
         rel = math.atan2(math.sin(a.sun_azimuth_rad - yaw_c), math.cos(a.sun_azimuth_rad - yaw_c))
         if abs(rel) > 1.2:
@@ -300,8 +330,9 @@ class Renderer:
             keep = ys > horizon[0, xs]
             img[ys[keep], xs[keep]] = 255.0
 
-    def _scene_items(self, world: SimWorldState, yaw_c: float, pitch: float, roll: float,
-                     t_s: float) -> list[tuple[float, str, tuple[object, ...]]]:
+    def _scene_items(
+        self, world: SimWorldState, yaw_c: float, pitch: float, roll: float, t_s: float
+    ) -> list[tuple[float, str, tuple[object, ...]]]:
         cam = self.camera
         cy_, sy_ = math.cos(yaw_c), math.sin(yaw_c)
         out: list[tuple[float, str, tuple[object, ...]]] = []
@@ -325,9 +356,20 @@ class Renderer:
         del cam
         return out
 
-    def _draw_flat(self, img: NDArray[np.float32], kind: str, hue_deg: float, radius_m: float,
-                   fwd: float, right: float, pitch: float, roll: float) -> None:
-        p = self.camera.project(fwd, right, self.camera.mast_height_m, pitch_rad=pitch, roll_rad=roll)
+    def _draw_flat(
+        self,
+        img: NDArray[np.float32],
+        kind: str,
+        hue_deg: float,
+        radius_m: float,
+        fwd: float,
+        right: float,
+        pitch: float,
+        roll: float,
+    ) -> None:
+        p = self.camera.project(
+            fwd, right, self.camera.mast_height_m, pitch_rad=pitch, roll_rad=roll
+        )
         if p is None:
             return
         x, y, z = p
@@ -339,16 +381,34 @@ class Renderer:
         if kind == "lily_pad":
             color = np.array((40, 120 + hue_deg % 60, 60), np.float32) * self._gain
         else:  # debris: red to orange plastic, usually smaller and flatter than a cap
-            hsv = np.uint8([[[int(hue_deg / 2) % 180, 210, 200]]])
-            color = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0].astype(np.float32) * self._gain
-        cv2.ellipse(img, (int(x), int(y)), (max(1, int(rx)), max(1, int(ry))), 0, 0, 360,
-                    color.tolist(), -1)
+            hsv = np.array([[[int(hue_deg / 2) % 180, 210, 200]]], np.uint8)
+            color = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), np.float32)[0, 0] * self._gain
+        cv2.ellipse(
+            img, (int(x), int(y)), (max(1, int(rx)), max(1, int(ry))), 0, 0, 360, color.tolist(), -1
+        )
         if kind == "lily_pad":
-            cv2.ellipse(img, (int(x), int(y)), (max(1, int(rx)), max(1, int(ry))), 0, -20, 20,
-                        (self._water[int(min(y, self._h - 1)), 0]).tolist(), -1)
+            cv2.ellipse(
+                img,
+                (int(x), int(y)),
+                (max(1, int(rx)), max(1, int(ry))),
+                0,
+                -20,
+                20,
+                (self._water[int(min(y, self._h - 1)), 0]).tolist(),
+                -1,
+            )
 
-    def _draw_amussel(self, img: NDArray[np.float32], mus: object, fwd: float, right: float,
-                      pitch: float, roll: float, t_s: float, wave_h: float) -> GroundTruth | None:
+    def _draw_amussel(
+        self,
+        img: NDArray[np.float32],
+        mus: object,
+        fwd: float,
+        right: float,
+        pitch: float,
+        roll: float,
+        t_s: float,
+        wave_h: float,
+    ) -> GroundTruth | None:
         from swarmdock.schemas.messages import SimAMussel
 
         assert isinstance(mus, SimAMussel)
@@ -358,7 +418,7 @@ class Renderer:
         docked = mus.mode.value == "docked"
         if docked:
             surface = 0.0
-        top = (cap_h if mus.pose.down_m <= 0.0 or docked else cap_h - mus.pose.down_m - 0.0)
+        top = cap_h if mus.pose.down_m <= 0.0 or docked else cap_h - mus.pose.down_m - 0.0
         top = cap_h + surface if not docked else cap_h
         if mus.pose.down_m > cap_h - 0.01 and not docked and mus.mode.value != "surface":
             return None
@@ -368,7 +428,7 @@ class Renderer:
         p_wl = cam.project(fwd, right, lens - surface, pitch_rad=pitch, roll_rad=roll)
         if p_top is None or p_bot is None or p_wl is None:
             return None
-        x, y, z = p_top
+        x, _, z = p_top
         rx = cam.focal_px * cap_r / z
         phi = math.atan2(lens - top, fwd)
         ry_disk = rx * math.sin(phi)
@@ -383,22 +443,38 @@ class Renderer:
             crest_m = max(0.0, 0.6 * wave_h * math.sin(2.1 * t_s + seed))
         cut_y = self._h + 10.0
         if crest_m > 0:
-            p_c = cam.project(fwd - 0.3, right, lens - (surface + crest_m), pitch_rad=pitch,
-                              roll_rad=roll)
+            p_c = cam.project(
+                fwd - 0.3, right, lens - (surface + crest_m), pitch_rad=pitch, roll_rad=roll
+            )
             if p_c is not None:
                 cut_y = p_c[1]
         # reflection: a dim, smeared, less saturated copy below the water line
         refl = a.reflection_strength
         if refl > 0 and not docked:
             water_col = self._water[int(np.clip(p_wl[1], 0, self._h - 1)), 0]
-            col = (1 - refl) * water_col + refl * 0.55 * np.array(a.cap_bgr, np.float32) * self._gain
-            cv2.ellipse(img, (int(x), int(p_wl[1] + ry * 1.2)), (max(1, int(rx * 0.9)),
-                        max(1, int(ry * 1.4))), 0, 0, 360, col.tolist(), -1)
+            col = (1 - refl) * water_col + refl * 0.55 * np.array(
+                a.cap_bgr, np.float32
+            ) * self._gain
+            cv2.ellipse(
+                img,
+                (int(x), int(p_wl[1] + ry * 1.2)),
+                (max(1, int(rx * 0.9)), max(1, int(ry * 1.4))),
+                0,
+                0,
+                360,
+                col.tolist(),
+                -1,
+            )
         # neck / body between the water line and the cap
         body_col = np.array((60, 60, 55), np.float32) * self._gain
         if p_wl[1] > p_bot[1]:
-            cv2.rectangle(img, (int(x - rx * 0.7), int(p_bot[1])), (int(x + rx * 0.7), int(p_wl[1])),
-                          body_col.tolist(), -1)
+            cv2.rectangle(
+                img,
+                (int(x - rx * 0.7), int(p_bot[1])),
+                (int(x + rx * 0.7), int(p_wl[1])),
+                body_col.tolist(),
+                -1,
+            )
         x0, x1 = int(max(0, x - rx - 2)), int(min(self._w, x + rx + 3))
         y0, y1 = int(max(0, cy - ry - 2)), int(min(self._h, cy + ry + 3))
         keep = img[y0:y1, x0:x1].copy() if cut_y < self._h else None
@@ -408,17 +484,33 @@ class Renderer:
         cv2.ellipse(img, centre, axes, 0, 0, 360, (cap * 0.65).tolist(), -1)  # shaded rim
         if axes[0] > 2:
             inner = (max(1, int(axes[0] * 0.75)), max(1, int(axes[1] * 0.7)))
-            cv2.ellipse(img, (centre[0], centre[1] - max(0, axes[1] // 6)), inner, 0, 0, 360,
-                        (np.minimum(cap * 1.05, 255)).tolist(), -1)
+            cv2.ellipse(
+                img,
+                (centre[0], centre[1] - max(0, axes[1] // 6)),
+                inner,
+                0,
+                0,
+                360,
+                (np.minimum(cap * 1.05, 255)).tolist(),
+                -1,
+            )
             hl = (max(1, axes[0] // 4), max(1, axes[1] // 5))
             sun_dx = int(axes[0] * 0.35 * math.cos(a.sun_azimuth_rad))
-            cv2.ellipse(img, (centre[0] + sun_dx, centre[1] - axes[1] // 3), hl, 0, 0, 360,
-                        (200, 210, 255), -1)
+            cv2.ellipse(
+                img,
+                (centre[0] + sun_dx, centre[1] - axes[1] // 3),
+                hl,
+                0,
+                0,
+                360,
+                (200, 210, 255),
+                -1,
+            )
         visible = 1.0
         y_top, y_bot = cy - ry, cy + ry
         if keep is not None and cut_y < y_bot:
             cut = int(np.clip(cut_y, y0, y1))
-            img[cut:y1, x0:x1] = keep[cut - y0:, :]
+            img[cut:y1, x0:x1] = keep[cut - y0 :, :]
             visible = float(np.clip((cut_y - y_top) / max(1e-6, 2 * ry), 0, 1))
             y_bot = max(y_top, cut_y)
         if visible <= 0.05:
@@ -429,16 +521,22 @@ class Renderer:
             return None
         return self._truth(mus.amussel_id, (bx0, by0, bx1, by1), fwd, visible)
 
-    def _truth(self, amussel_id: str, box_up: tuple[float, float, float, float], dist: float,
-               visible: float) -> GroundTruth:
+    def _truth(
+        self,
+        amussel_id: str,
+        box_up: tuple[float, float, float, float],
+        dist: float,
+        visible: float,
+    ) -> GroundTruth:
         cam = self.camera
         W, H = cam.raw_width_px, cam.raw_height_px
         p0 = imaging.upright_px_to_raw(box_up[0], box_up[1], W, H, cam.mounting)
         p1 = imaging.upright_px_to_raw(box_up[2], box_up[3], W, H, cam.mounting)
         raw = (min(p0[0], p1[0]), min(p0[1], p1[1]), max(p0[0], p1[0]), max(p0[1], p1[1]))
         norm = imaging.raw_box_to_norm(raw, W, H, cam.mounting)
-        return GroundTruth(amussel_id, raw, norm, ((norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2),
-                           dist, visible)
+        return GroundTruth(
+            amussel_id, raw, norm, ((norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2), dist, visible
+        )
 
     def dock_offset_px(self, world: SimWorldState) -> float:
         """Where the dock appears relative to the image centre (upright px, + = right)."""
@@ -456,12 +554,19 @@ class Renderer:
         # prongs: two dark funnels rising from the bottom on both sides of the slot
         for side in (-1, 1):
             bx = cx + side * 95
-            pts = np.array([[bx - 18 * side, self._h], [bx + 22 * side, self._h],
-                            [bx + 8 * side, self._h - 95], [bx - 2 * side, self._h - 95]], np.int32)
+            pts = np.array(
+                [
+                    [bx - 18 * side, self._h],
+                    [bx + 22 * side, self._h],
+                    [bx + 8 * side, self._h - 95],
+                    [bx - 2 * side, self._h - 95],
+                ],
+                np.int32,
+            )
             cv2.fillConvexPoly(img, pts, (np.array((45, 48, 50), np.float32) * gain).tolist())
         xa, xb = max(0, x0), min(self._w, x0 + tw)
         if xb > xa:
-            img[y0:, xa:xb] = tpl[:, xa - x0: xb - x0].astype(np.float32) * gain
+            img[y0:, xa:xb] = tpl[:, xa - x0 : xb - x0].astype(np.float32) * gain
 
 
 def encode_jpeg(raw: U8, quality: int = 85) -> bytes:

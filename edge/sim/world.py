@@ -64,8 +64,12 @@ class Dock:
         return self.index * math.pi / 2.0  # clockwise from the bow
 
     def charging(self, params: DockParams) -> bool:
-        return (self.latch == LATCH_CLOSED and self.amussel_id is not None and self.seated
-                and self.since_capture_s >= params.coil_delay_s)
+        return (
+            self.latch == LATCH_CLOSED
+            and self.amussel_id is not None
+            and self.seated
+            and self.since_capture_s >= params.coil_delay_s
+        )
 
 
 @dataclass
@@ -112,16 +116,23 @@ class World:
         self.env = config.env
         self.waves = Waves(self.env, self.rng)
         self.t_s = 0.0
-        self.apad = APadBody(config.hull, config.apad_north_m, config.apad_east_m,
-                             config.apad_yaw_rad)
+        self.apad = APadBody(
+            config.hull, config.apad_north_m, config.apad_east_m, config.apad_yaw_rad
+        )
         self.controller = SpeedController(config.hull)
         self.nu_ref = np.zeros(3)
         self.docks = [Dock(i) for i in range(4)]
         self.amussels = {
-            s.amussel_id: AMusselBody(s.amussel_id, config.amussel, s.north_m, s.east_m,
-                                      soc=s.soc, mode=s.mode,
-                                      anchor_ne=(s.north_m, s.east_m) if s.rope_m is not None else None,
-                                      rope_m=s.rope_m or 0.0)
+            s.amussel_id: AMusselBody(
+                s.amussel_id,
+                config.amussel,
+                s.north_m,
+                s.east_m,
+                soc=s.soc,
+                mode=s.mode,
+                anchor_ne=(s.north_m, s.east_m) if s.rope_m is not None else None,
+                rope_m=s.rope_m or 0.0,
+            )
             for s in config.amussels
         }
         self.distractors = list(config.distractors)
@@ -150,11 +161,14 @@ class World:
 
     # --- geometry -------------------------------------------------------------------------
     def pan_target_rad(self) -> float:
-        return (self.pan_dock * math.pi / 2 + self.pan_preset_error[self.pan_dock]
-                + self.pan_offset_rad)
+        return (
+            self.pan_dock * math.pi / 2 + self.pan_preset_error[self.pan_dock] + self.pan_offset_rad
+        )
 
     def pan_moving(self) -> bool:
-        return abs(wrap_pi(self.pan_target_rad() - self.pan_angle_rad)) > self.config.pan.tolerance_rad
+        return (
+            abs(wrap_pi(self.pan_target_rad() - self.pan_angle_rad)) > self.config.pan.tolerance_rad
+        )
 
     def slot_world(self, dock_index: int) -> tuple[float, float]:
         b = self.docks[dock_index].bearing_rad
@@ -168,7 +182,9 @@ class World:
         dn, de = body.north_m - sn, body.east_m - se
         radial = dn * math.cos(b) + de * math.sin(b)
         lateral = -dn * math.sin(b) + de * math.cos(b)
-        vertical = body.heave_m - self.config.dock.hull_heave_gain * self.waves.heave_m(sn, se, self.t_s)
+        vertical = body.heave_m - self.config.dock.hull_heave_gain * self.waves.heave_m(
+            sn, se, self.t_s
+        )
         return radial, lateral, vertical
 
     # --- stepping -------------------------------------------------------------------------
@@ -180,8 +196,13 @@ class World:
         self._step_waves_on_hull(dt)
         for body in self.amussels.values():
             dock = self._dock_of(body.amussel_id)
-            body.step(self.env, self.waves, self.t_s, dt,
-                      charging=dock is not None and dock.charging(self.config.dock))
+            body.step(
+                self.env,
+                self.waves,
+                self.t_s,
+                dt,
+                charging=dock is not None and dock.charging(self.config.dock),
+            )
             if dock is not None:
                 self._carry(body, dock)
             else:
@@ -287,38 +308,72 @@ class World:
 
     def imu(self) -> dict[str, float]:
         acc = self.apad.accel_body
-        return {"roll_rad": self.roll_rad, "pitch_rad": self.pitch_rad,
-                "yaw_rad": self.apad.yaw_rad, "roll_rate_radps": self.roll_rate,
-                "pitch_rate_radps": self.pitch_rate, "yaw_rate_radps": float(self.apad.nu[2]),
-                "accel_x_mps2": float(acc[0]) + 9.81 * math.sin(self.pitch_rad),
-                "accel_y_mps2": float(acc[1]) - 9.81 * math.sin(self.roll_rad),
-                "accel_z_mps2": -9.81 + float(self.rng.normal(0, 0.02 + self.env.wave_height_m))}
+        return {
+            "roll_rad": self.roll_rad,
+            "pitch_rad": self.pitch_rad,
+            "yaw_rad": self.apad.yaw_rad,
+            "roll_rate_radps": self.roll_rate,
+            "pitch_rate_radps": self.pitch_rate,
+            "yaw_rate_radps": float(self.apad.nu[2]),
+            "accel_x_mps2": float(acc[0]) + 9.81 * math.sin(self.pitch_rad),
+            "accel_y_mps2": float(acc[1]) - 9.81 * math.sin(self.roll_rad),
+            "accel_z_mps2": -9.81 + float(self.rng.normal(0, 0.02 + self.env.wave_height_m)),
+        }
 
     def gps(self) -> tuple[float, float, float]:
         std = 0.02 if self.config.rtk else self.config.gps_std_m
-        return (self.apad.north_m + float(self.rng.normal(0, std)),
-                self.apad.east_m + float(self.rng.normal(0, std)), std)
+        return (
+            self.apad.north_m + float(self.rng.normal(0, std)),
+            self.apad.east_m + float(self.rng.normal(0, std)),
+            std,
+        )
 
     def snapshot(self, *, apad_id: str, sender_id: str, now_ns: int) -> m.SimWorldState:
         t_ns = int(round(self.t_s * 1e9))
         return m.SimWorldState(
-            sender_id=sender_id, capture_ns=t_ns, publish_ns=now_ns, apad_id=apad_id,
-            apad=m.BodyPose(north_m=self.apad.north_m, east_m=self.apad.east_m,
-                            yaw_rad=self.apad.yaw_rad, roll_rad=self.roll_rad,
-                            pitch_rad=self.pitch_rad),
-            pan_angle_rad=self.pan_angle_rad, pan_moving=self.pan_moving(),
+            sender_id=sender_id,
+            capture_ns=t_ns,
+            publish_ns=now_ns,
+            apad_id=apad_id,
+            apad=m.BodyPose(
+                north_m=self.apad.north_m,
+                east_m=self.apad.east_m,
+                yaw_rad=self.apad.yaw_rad,
+                roll_rad=self.roll_rad,
+                pitch_rad=self.pitch_rad,
+            ),
+            pan_angle_rad=self.pan_angle_rad,
+            pan_moving=self.pan_moving(),
             pan_dock_index=self.pan_dock,
             amussels=[
-                m.SimAMussel(amussel_id=b.amussel_id,
-                             pose=m.BodyPose(north_m=b.north_m, east_m=b.east_m,
-                                             down_m=b.depth_m - b.heave_m, roll_rad=b.roll_rad,
-                                             pitch_rad=b.pitch_rad),
-                             mode=m.AMusselMode(b.mode), docked_dock=b.docked_dock if b.mode == "docked" else None,
-                             battery_soc=b.soc)
-                for b in self.amussels.values()],
-            distractors=[m.SimDistractor(kind=d.kind, north_m=d.north_m, east_m=d.east_m,  # type: ignore[arg-type]
-                                         radius_m=d.radius_m, hue_deg=d.hue_deg)
-                         for d in self.distractors],
-            wave_height_m=self.env.wave_height_m, wave_period_s=self.env.wave_period_s,
-            sun_elevation_rad=self.env.sun_elevation_rad, seed=self.config.seed, sim_time_ns=t_ns,
+                m.SimAMussel(
+                    amussel_id=b.amussel_id,
+                    pose=m.BodyPose(
+                        north_m=b.north_m,
+                        east_m=b.east_m,
+                        down_m=b.depth_m - b.heave_m,
+                        roll_rad=b.roll_rad,
+                        pitch_rad=b.pitch_rad,
+                    ),
+                    mode=m.AMusselMode(b.mode),
+                    docked_dock=b.docked_dock if b.mode == "docked" else None,
+                    battery_soc=b.soc,
+                )
+                for b in self.amussels.values()
+            ],
+            distractors=[
+                m.SimDistractor(
+                    kind=d.kind,  # type: ignore[arg-type]
+                    north_m=d.north_m,
+                    east_m=d.east_m,
+                    radius_m=d.radius_m,
+                    hue_deg=d.hue_deg,
+                )
+                for d in self.distractors
+            ],
+            wave_height_m=self.env.wave_height_m,
+            wave_period_s=self.env.wave_period_s,
+            sun_elevation_rad=self.env.sun_elevation_rad,
+            seed=self.config.seed,
+            sim_time_ns=t_ns,
         )

@@ -58,19 +58,32 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 rt.bus.counters.last_error = str(exc)
                 continue
             if reading is not None:
-                pan_pub.put(m.PanState(**rt.stamp(reading.stamp_ns), angle_rad=reading.angle_rad,
-                                       target_angle_rad=reading.target_angle_rad,
-                                       dock_index=reading.dock_index, moving=reading.moving))
+                pan_pub.put(
+                    m.PanState(
+                        **rt.stamp(reading.stamp_ns),
+                        angle_rad=reading.angle_rad,
+                        target_angle_rad=reading.target_angle_rad,
+                        dock_index=reading.dock_index,
+                        moving=reading.moving,
+                    )
+                )
             if frame is None or frame.capture_ns == last_capture_ns:
                 continue  # nothing new from the sensor
             last_capture_ns = frame.capture_ns
             h, w = frame.image.shape[:2]
             header = m.FrameHeader(
-                **rt.stamp(frame.capture_ns), camera_id=settings.camera_id, seq=seq,
-                channel=settings.channel, encoding=m.ImageEncoding.JPEG, width_px=w, height_px=h,
-                mounting=camera.mounting, pan_angle_rad=reading.angle_rad if reading else 0.0,
+                **rt.stamp(frame.capture_ns),
+                camera_id=settings.camera_id,
+                seq=seq,
+                channel=settings.channel,
+                encoding=m.ImageEncoding.JPEG,
+                width_px=w,
+                height_px=h,
+                mounting=camera.mounting,
+                pan_angle_rad=reading.angle_rad if reading else 0.0,
                 pan_moving=reading.moving if reading else False,
-                dock_index=reading.dock_index if reading else 0)
+                dock_index=reading.dock_index if reading else 0,
+            )
             frame_pub.put_frame(header, encode_jpeg(frame.image, settings.jpeg_quality))
             seq += 1
             rt.detail["frames"] = seq
@@ -81,6 +94,11 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("camera", CameraSettings, main, argv=argv,
-                         description="Camera frames (camera twin or a real camera / video file) "
-                                     "and the camera's pan mechanism.")
+    return service_entry(
+        "camera",
+        CameraSettings,
+        main,
+        argv=argv,
+        description="Camera frames (camera twin or a real camera / video file) "
+        "and the camera's pan mechanism.",
+    )

@@ -31,33 +31,49 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
             for cmd in latch_in.take():
                 c = cmd.message
                 if dock_from_key(cmd.key) != c.dock_index:
-                    rt.log.warning("latch command key and body disagree",
-                                   extra={"fields": {"key": cmd.key, "dock": c.dock_index}})
+                    rt.log.warning(
+                        "latch command key and body disagree",
+                        extra={"fields": {"key": cmd.key, "dock": c.dock_index}},
+                    )
                     continue
                 try:
                     boards.set_latch(c.dock_index, c.action == m.LatchAction.CLOSE)
-                    rt.log.info("latch", extra={"fields": {"dock": c.dock_index,
-                                                           "action": c.action.value}})
+                    rt.log.info(
+                        "latch", extra={"fields": {"dock": c.dock_index, "action": c.action.value}}
+                    )
                 except EdgeError as exc:
                     rt.log.warning("latch command failed", extra={"fields": {"reason": str(exc)}})
             for i in range(4):
                 try:
                     r = boards.reading(i)
                 except EdgeError as exc:
-                    rt.log.warning("dock board read failed", extra={"fields": {
-                        "dock": i, "reason": str(exc)}})
+                    rt.log.warning(
+                        "dock board read failed", extra={"fields": {"dock": i, "reason": str(exc)}}
+                    )
                     continue
                 if r is None or r.stamp_ns == last_stamp[i]:
                     continue
                 last_stamp[i] = r.stamp_ns
-                pubs[i].put(m.ChargeStatus(**rt.stamp(r.stamp_ns), dock_index=i, latch=r.latch,
-                                           charging=r.charging, coil_voltage_v=r.coil_voltage_v,
-                                           coil_current_a=r.coil_current_a,
-                                           amussel_id=r.amussel_id))
+                pubs[i].put(
+                    m.ChargeStatus(
+                        **rt.stamp(r.stamp_ns),
+                        dock_index=i,
+                        latch=r.latch,
+                        charging=r.charging,
+                        coil_voltage_v=r.coil_voltage_v,
+                        coil_current_a=r.coil_current_a,
+                        amussel_id=r.amussel_id,
+                    )
+                )
     finally:
         boards.disconnect()
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("charger", ChargerSettings, main, argv=argv,
-                         description="Dock boards: latch commands and per-dock charging status.")
+    return service_entry(
+        "charger",
+        ChargerSettings,
+        main,
+        argv=argv,
+        description="Dock boards: latch commands and per-dock charging status.",
+    )

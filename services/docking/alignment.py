@@ -21,9 +21,16 @@ class Alignment:
 
 
 class DockAligner:
-    def __init__(self, template_bgr: NDArray[np.uint8], *, focal_px: float = 525.0,
-                 strip_fraction: float = 0.22, min_matches: int = 8, ratio: float = 0.75) -> None:
-        self.sift = cv2.SIFT_create()
+    def __init__(
+        self,
+        template_bgr: NDArray[np.uint8],
+        *,
+        focal_px: float = 525.0,
+        strip_fraction: float = 0.22,
+        min_matches: int = 8,
+        ratio: float = 0.75,
+    ) -> None:
+        self.sift = cv2.SIFT_create()  # type: ignore[attr-defined]
         self.template = cv2.cvtColor(template_bgr, cv2.COLOR_BGR2GRAY)
         self.kp_t, self.des_t = self.sift.detectAndCompute(self.template, None)
         if self.des_t is None or len(self.kp_t) < min_matches:
@@ -36,11 +43,11 @@ class DockAligner:
 
     def measure(self, frame: NDArray[np.uint8], mounting: Mounting) -> Alignment | None:
         """The dock's offset in this frame, or None when it cannot be found reliably."""
-        up = frame
+        up: np.ndarray = frame
         if mounting == Mounting.CW90:
-            up = cv2.rotate(frame, cv2.ROTATE_90_CLOCKWISE)
+            up = np.asarray(cv2.rotate(frame, cv2.ROTATE_90_CLOCKWISE))
         elif mounting == Mounting.CCW90:
-            up = cv2.rotate(frame, cv2.ROTATE_90_COUNTERCLOCKWISE)
+            up = np.asarray(cv2.rotate(frame, cv2.ROTATE_90_COUNTERCLOCKWISE))
         h, w = up.shape[:2]
         y0 = int(h * (1 - self.strip_fraction))
         strip = cv2.cvtColor(up[y0:], cv2.COLOR_BGR2GRAY) if up.ndim == 3 else up[y0:]
@@ -53,7 +60,9 @@ class DockAligner:
             return None
         # each match votes for where the template's centre lies in the strip
         tw = self.template.shape[1]
-        votes = np.array([kp[g.trainIdx].pt[0] - (self.kp_t[g.queryIdx].pt[0] - tw / 2) for g in good])
+        votes = np.array(
+            [kp[g.trainIdx].pt[0] - (self.kp_t[g.queryIdx].pt[0] - tw / 2) for g in good]
+        )
         centre = float(np.median(votes))
         inliers = int(np.sum(np.abs(votes - centre) < 4.0))
         if inliers < self.min_matches:

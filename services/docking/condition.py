@@ -27,7 +27,10 @@ class ConditionSwitch:
         self._samples.append((t_s, roll_rate_radps**2 + pitch_rate_radps**2))
         while self._samples and self._samples[0][0] < t_s - self.window_s:
             self._samples.popleft()
-        if len(self._samples) < 5 or self._samples[-1][0] - self._samples[0][0] < 0.8 * self.window_s:
+        if (
+            len(self._samples) < 5
+            or self._samples[-1][0] - self._samples[0][0] < 0.8 * self.window_s
+        ):
             return False
         level = self.level()
         before = self.condition

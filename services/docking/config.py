@@ -41,8 +41,9 @@ class DockingSettings(ServiceSettings):
     machine: MachineParams = Field(default_factory=MachineParams)
     rate_hz: float = Field(default=10.0, gt=0.0, le=100.0)
     #: services whose liveliness the docking loop needs while it moves the vehicle
-    upstream: list[str] = Field(default_factory=lambda: ["camera", "hue", "fusion", "motion",
-                                                         "charger"])
+    upstream: list[str] = Field(
+        default_factory=lambda: ["camera", "hue", "fusion", "motion", "charger"]
+    )
     align: bool = True
     condition_window_s: float = Field(default=10.0, gt=0.0)
     condition_high_radps: float = Field(default=0.06, gt=0.0)

@@ -108,8 +108,9 @@ class DockingMachine:
         self._events: list[Event] = []
 
     # --- commands ---------------------------------------------------------------------------
-    def command(self, action: DockingAction, *, dock_index: int | None, amussel_id: str | None,
-                now_s: float) -> Reply:
+    def command(
+        self, action: DockingAction, *, dock_index: int | None, amussel_id: str | None, now_s: float
+    ) -> Reply:
         busy = self.phase not in (P.IDLE,) or self._resume_phase is not None
         if action == DockingAction.STATUS:
             return Reply(True, ReplyCode.OK, f"phase {self.phase.value}")
@@ -127,12 +128,16 @@ class DockingMachine:
             if not amussel_id:
                 return Reply(False, ReplyCode.BAD_REQUEST, "dock needs amussel_id")
             if dock_index in self.occupied:
-                return Reply(False, ReplyCode.DOCK_OCCUPIED,
-                             f"dock {dock_index} holds {self.occupied[dock_index]}")
+                return Reply(
+                    False,
+                    ReplyCode.DOCK_OCCUPIED,
+                    f"dock {dock_index} holds {self.occupied[dock_index]}",
+                )
             self.attempt = Attempt(amussel_id, dock_index, now_s)
             self._align_iter = 0
-            self._events.append(Event(DockingEventKind.ATTEMPT_STARTED,
-                                      f"dock {amussel_id} at dock {dock_index}"))
+            self._events.append(
+                Event(DockingEventKind.ATTEMPT_STARTED, f"dock {amussel_id} at dock {dock_index}")
+            )
             self._goto(P.PAN, now_s, "turning the camera to the dock")
             return Reply(True, ReplyCode.OK, f"docking {amussel_id} at dock {dock_index}")
         if action == DockingAction.UNDOCK:
@@ -158,7 +163,9 @@ class DockingMachine:
                 self._fresh_since_s = None
                 out.reason = stale
             else:
-                self._fresh_since_s = self._fresh_since_s if self._fresh_since_s is not None else now_s
+                self._fresh_since_s = (
+                    self._fresh_since_s if self._fresh_since_s is not None else now_s
+                )
                 if now_s - self._fresh_since_s >= self.p.resume_after_s:
                     resume = self._resume_phase or P.IDLE
                     if resume == P.APPROACH:
@@ -175,9 +182,15 @@ class DockingMachine:
             out.reason = stale
             self._flush_events(out)
             return out
-        handler = {P.IDLE: self._idle, P.PAN: self._pan, P.SEARCH: self._search,
-                   P.APPROACH: self._approach, P.GRASP: self._grasp, P.BACKOFF: self._backoff,
-                   P.UNDOCK: self._undock}[self.phase]
+        handler = {
+            P.IDLE: self._idle,
+            P.PAN: self._pan,
+            P.SEARCH: self._search,
+            P.APPROACH: self._approach,
+            P.GRASP: self._grasp,
+            P.BACKOFF: self._backoff,
+            P.UNDOCK: self._undock,
+        }[self.phase]
         handler(inp, now_s, out)
         out.reason = out.reason or self.reason
         self._flush_events(out)
@@ -211,21 +224,32 @@ class DockingMachine:
         out.want_alignment = True
         if inp.alignment_rad is None:
             return
-        if abs(inp.alignment_rad) <= self.p.align_tolerance_rad or \
-                self._align_iter >= self.p.align_max_iterations:
-            self._goto(P.SEARCH, now_s, f"camera on dock {dock} (offset "
-                                        f"{self.pan_offset_rad[dock]:+.3f} rad); searching")
+        if (
+            abs(inp.alignment_rad) <= self.p.align_tolerance_rad
+            or self._align_iter >= self.p.align_max_iterations
+        ):
+            self._goto(
+                P.SEARCH,
+                now_s,
+                f"camera on dock {dock} (offset {self.pan_offset_rad[dock]:+.3f} rad); searching",
+            )
             return
         self._align_iter += 1
-        self.pan_offset_rad[dock] = max(-0.5, min(0.5, self.pan_offset_rad[dock] + inp.alignment_rad))
+        self.pan_offset_rad[dock] = max(
+            -0.5, min(0.5, self.pan_offset_rad[dock] + inp.alignment_rad)
+        )
         out.pan = (dock, self.pan_offset_rad[dock])
         self._phase_since_s = now_s  # wait for the pan to move again
 
     def _search(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
         if inp.track is not None and inp.track.valid:
-            self._events.append(Event(DockingEventKind.TARGET_FOUND,
-                                      f"target at ex={inp.track.ex_norm:+.2f} ey={inp.track.ey_norm:+.2f}"))
+            self._events.append(
+                Event(
+                    DockingEventKind.TARGET_FOUND,
+                    f"target at ex={inp.track.ex_norm:+.2f} ey={inp.track.ey_norm:+.2f}",
+                )
+            )
             self._goto(P.APPROACH, now_s, "approaching")
             self._approach(inp, now_s, out)
             return
@@ -256,7 +280,9 @@ class DockingMachine:
             self._charging_at_grasp = bool(ch and ch.charging)
             self._latch_closed_at_s = None
             out.latch.append((dock, LatchAction.CLOSE))
-            self._goto(P.GRASP, now_s, f"height threshold reached (ey={t.ey_norm:+.2f}): closing latch")
+            self._goto(
+                P.GRASP, now_s, f"height threshold reached (ey={t.ey_norm:+.2f}): closing latch"
+            )
 
     def _grasp(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
@@ -273,16 +299,26 @@ class DockingMachine:
             out.surge_mps = out.sway_mps = out.yaw_rate_radps = 0.0
             self.occupied[dock] = self.attempt.amussel_id
             dur = now_s - self.attempt.started_s
-            self._events.append(Event(DockingEventKind.DOCKED,
-                                      f"{self.attempt.amussel_id} charging at dock {dock}", dur))
+            self._events.append(
+                Event(
+                    DockingEventKind.DOCKED,
+                    f"{self.attempt.amussel_id} charging at dock {dock}",
+                    dur,
+                )
+            )
             self.attempt = None
             self._goto(P.IDLE, now_s, f"docked at dock {dock}")
             return
         self._charging_at_grasp = charging
         if now_s - self._phase_since_s > self.p.grasp_timeout_s:
-            self._events.append(Event(DockingEventKind.GRASP_FAILED,
-                                      f"dock {dock}: latch closed but no charging" if self._latch_closed_at_s
-                                      else f"dock {dock}: latch did not close"))
+            self._events.append(
+                Event(
+                    DockingEventKind.GRASP_FAILED,
+                    f"dock {dock}: latch closed but no charging"
+                    if self._latch_closed_at_s
+                    else f"dock {dock}: latch did not close",
+                )
+            )
             out.latch.append((dock, LatchAction.OPEN))
             self._goto(P.BACKOFF, now_s, "grasp failed: backing off")
 
@@ -309,22 +345,27 @@ class DockingMachine:
             return
         released = self.occupied.pop(dock, None)
         self.undock_dock = None
-        self._events.append(Event(DockingEventKind.UNDOCKED, f"{released} released from dock {dock}",
-                                  self.p.undock_s))
+        self._events.append(
+            Event(
+                DockingEventKind.UNDOCKED, f"{released} released from dock {dock}", self.p.undock_s
+            )
+        )
         self._goto(P.IDLE, now_s, f"dock {dock} free")
 
     # --- helpers ----------------------------------------------------------------------------
     def _fail(self, now_s: float, why: str) -> None:
         if self.attempt is not None:
-            self._events.append(Event(DockingEventKind.ATTEMPT_FAILED, why,
-                                      now_s - self.attempt.started_s))
+            self._events.append(
+                Event(DockingEventKind.ATTEMPT_FAILED, why, now_s - self.attempt.started_s)
+            )
         self.attempt = None
         self._goto(P.IDLE, now_s, why)
 
     def _goto(self, phase: DockingPhase, now_s: float, why: str) -> None:
         if phase != self.phase:
-            self._events.append(Event(DockingEventKind.PHASE_CHANGED, f"{self.phase.value} -> "
-                                      f"{phase.value}: {why}"))
+            self._events.append(
+                Event(DockingEventKind.PHASE_CHANGED, f"{self.phase.value} -> {phase.value}: {why}")
+            )
         self.phase = phase
         self._phase_since_s = now_s
         self.reason = why
@@ -335,16 +376,21 @@ class DockingMachine:
         self._events.clear()
 
     def _update_condition(self, inp: Inputs, out: Outputs) -> None:
-        want = (inp.condition if self.p.condition == "auto" else WaterCondition(self.p.condition))
+        want = inp.condition if self.p.condition == "auto" else WaterCondition(self.p.condition)
         if want != self.condition:
             self.condition = want
-            self._events.append(Event(DockingEventKind.CONDITION_CHANGED, f"{want.value} parameters"))
+            self._events.append(
+                Event(DockingEventKind.CONDITION_CHANGED, f"{want.value} parameters")
+            )
 
     def _learn_occupancy(self, inp: Inputs) -> None:
         """Docks that charge an aMussel the machine did not dock itself (after a restart)."""
         for dock, ch in inp.charge.items():
-            if ch.charging and dock not in self.occupied and not (
-                    self.attempt and self.attempt.dock_index == dock):
+            if (
+                ch.charging
+                and dock not in self.occupied
+                and not (self.attempt and self.attempt.dock_index == dock)
+            ):
                 self.occupied[dock] = ch.amussel_id or "unknown"
 
     def _stale(self, inp: Inputs, now_s: float) -> str:
@@ -361,12 +407,13 @@ class DockingMachine:
 
         if inp.pan is None or age(inp.pan.publish_ns) > p.pan_max_age_s:
             return "pan state stale or missing"
-        dock = (self.attempt.dock_index if self.attempt else self.undock_dock)
+        dock = self.attempt.dock_index if self.attempt else self.undock_dock
         if dock is not None:
             ch = inp.charge.get(dock)
             if ch is None or age(ch.publish_ns) > p.charge_max_age_s:
                 return f"charge status of dock {dock} stale or missing"
-        if phase in (P.SEARCH, P.APPROACH) and (inp.track is None or
-                                               age(inp.track.publish_ns) > p.track_max_age_s):
+        if phase in (P.SEARCH, P.APPROACH) and (
+            inp.track is None or age(inp.track.publish_ns) > p.track_max_age_s
+        ):
             return "track stale or missing"
         return ""

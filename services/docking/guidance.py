@@ -19,10 +19,12 @@ class RegulatorParams(BaseModel):
     consecutive_frames: int = Field(ge=1)
 
 
-CALM = RegulatorParams(k1_mps=0.25, k2_radps=0.35, sigma=0.245, a=1.0, r_search_radps=0.3,
-                       consecutive_frames=6)
-TURBULENT = RegulatorParams(k1_mps=0.3, k2_radps=0.4, sigma=0.35, a=1.0, r_search_radps=0.4,
-                            consecutive_frames=3)
+CALM = RegulatorParams(
+    k1_mps=0.25, k2_radps=0.35, sigma=0.245, a=1.0, r_search_radps=0.3, consecutive_frames=6
+)
+TURBULENT = RegulatorParams(
+    k1_mps=0.3, k2_radps=0.4, sigma=0.35, a=1.0, r_search_radps=0.4, consecutive_frames=3
+)
 
 
 def surge_ref_mps(ex_norm: float, p: RegulatorParams) -> float:

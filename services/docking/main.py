@@ -27,8 +27,9 @@ class DockingService:
         k, bus = rt.keys, rt.bus
         self.machine = DockingMachine(settings.machine)
         self.lock = threading.Lock()
-        self.switch = ConditionSwitch(settings.condition_window_s, settings.condition_high_radps,
-                                      settings.condition_low_radps)
+        self.switch = ConditionSwitch(
+            settings.condition_window_s, settings.condition_high_radps, settings.condition_low_radps
+        )
         self.track_in = bus.subscribe(m.Track, k.track(), latest_only=True)
         self.charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False)
         self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
@@ -52,27 +53,46 @@ class DockingService:
         try:
             cmd = decode(m.DockingCommand, payload)
         except DecodeError as exc:
-            return m.DockingReply(**self.rt.stamp(), ok=False, code=m.ReplyCode.BAD_REQUEST,
-                                  message=str(exc))
+            return m.DockingReply(
+                **self.rt.stamp(), ok=False, code=m.ReplyCode.BAD_REQUEST, message=str(exc)
+            )
         with self.lock:
-            reply = self.machine.command(cmd.action, dock_index=cmd.dock_index,
-                                         amussel_id=cmd.amussel_id, now_s=self.rt.now_ns() * 1e-9)
+            reply = self.machine.command(
+                cmd.action,
+                dock_index=cmd.dock_index,
+                amussel_id=cmd.amussel_id,
+                now_s=self.rt.now_ns() * 1e-9,
+            )
             state = self.state()
-        self.rt.log.info("command", extra={"fields": {"action": cmd.action.value,
-                                                      "dock": cmd.dock_index, "ok": reply.ok,
-                                                      "reply": reply.message}})
-        return m.DockingReply(**self.rt.stamp(), ok=reply.ok, code=reply.code,
-                              message=reply.message, state=state)
+        self.rt.log.info(
+            "command",
+            extra={
+                "fields": {
+                    "action": cmd.action.value,
+                    "dock": cmd.dock_index,
+                    "ok": reply.ok,
+                    "reply": reply.message,
+                }
+            },
+        )
+        return m.DockingReply(
+            **self.rt.stamp(), ok=reply.ok, code=reply.code, message=reply.message, state=state
+        )
 
     def state(self) -> m.DockingState:
         mc = self.machine
         a = mc.attempt
         return m.DockingState(
-            **self.rt.stamp(), phase=mc.phase,
+            **self.rt.stamp(),
+            phase=mc.phase,
             dock_index=a.dock_index if a else mc.undock_dock,
-            target_amussel_id=a.amussel_id if a else None, attempt=a.attempt if a else 0,
-            retries=a.retries if a else 0, condition=mc.condition,
-            occupied_docks={str(d): mid for d, mid in mc.occupied.items()}, reason=mc.reason[:300])
+            target_amussel_id=a.amussel_id if a else None,
+            attempt=a.attempt if a else 0,
+            retries=a.retries if a else 0,
+            condition=mc.condition,
+            occupied_docks={str(d): mid for d, mid in mc.occupied.items()},
+            reason=mc.reason[:300],
+        )
 
     def gather(self, now_ns: int) -> Inputs:
         got = self.track_in.latest()
@@ -85,23 +105,39 @@ class DockingService:
             if dock_from_key(c.key) == c.message.dock_index:
                 self.charge[c.message.dock_index] = c.message
         for s in self.imu_in.take():
-            if self.switch.add(s.message.capture_ns * 1e-9, s.message.roll_rate_radps,
-                               s.message.pitch_rate_radps):
-                self.rt.log.info("water condition", extra={"fields": {
-                    "condition": self.switch.condition.value, "level": round(self.switch.level(), 4)}})
-        alive = {t.rsplit("/", 1)[-1] for t in self.alive.alive()
-                 if t.split("/")[-2] == self.rt.keys.vehicle_id}
+            if self.switch.add(
+                s.message.capture_ns * 1e-9, s.message.roll_rate_radps, s.message.pitch_rate_radps
+            ):
+                self.rt.log.info(
+                    "water condition",
+                    extra={
+                        "fields": {
+                            "condition": self.switch.condition.value,
+                            "level": round(self.switch.level(), 4),
+                        }
+                    },
+                )
+        alive = {
+            t.rsplit("/", 1)[-1]
+            for t in self.alive.alive()
+            if t.split("/")[-2] == self.rt.keys.vehicle_id
+        }
         missing = tuple(s for s in self.s.upstream if s not in alive)
         align, self.alignment_rad = self.alignment_rad, None
-        return Inputs(now_ns, self.track, dict(self.charge), self.pan, align, missing,
-                      self.switch.condition)
+        return Inputs(
+            now_ns, self.track, dict(self.charge), self.pan, align, missing, self.switch.condition
+        )
 
     def measure_alignment(self) -> None:
         got = self.frame_in.latest()
         if got is None or self.aligner is None or self.pan is None:
             return
         h = got.message
-        if h.pan_moving or h.capture_ns < self.pan.capture_ns or h.dock_index != self.pan.dock_index:
+        if (
+            h.pan_moving
+            or h.capture_ns < self.pan.capture_ns
+            or h.dock_index != self.pan.dock_index
+        ):
             return
         try:
             image = decode_image(h, got.payload)
@@ -115,27 +151,51 @@ class DockingService:
 
     def publish(self, out: Outputs) -> None:
         rt = self.rt
-        self.vel_pub.put(m.VelocityCommand(**rt.stamp(), surge_mps=out.surge_mps,
-                                           sway_mps=out.sway_mps, yaw_rate_radps=out.yaw_rate_radps,
-                                           cause_capture_ns=out.cause_capture_ns,
-                                           reason=out.reason[:200]))
+        self.vel_pub.put(
+            m.VelocityCommand(
+                **rt.stamp(),
+                surge_mps=out.surge_mps,
+                sway_mps=out.sway_mps,
+                yaw_rate_radps=out.yaw_rate_radps,
+                cause_capture_ns=out.cause_capture_ns,
+                reason=out.reason[:200],
+            )
+        )
         for dock, action in out.latch:
             self.latch_pubs[dock].put(m.LatchCommand(**rt.stamp(), dock_index=dock, action=action))
         if out.pan is not None and out.pan != self.last_pan_cmd:
-            self.pan_pub.put(m.PanCommand(**rt.stamp(), dock_index=out.pan[0],
-                                          fine_offset_rad=out.pan[1]))
+            self.pan_pub.put(
+                m.PanCommand(**rt.stamp(), dock_index=out.pan[0], fine_offset_rad=out.pan[1])
+            )
             self.last_pan_cmd = out.pan
         a = self.machine.attempt
         for ev in out.events:
             rt.log.info(f"event {ev.kind.value}: {ev.message}")
-            self.event_pub.put(m.DockingEvent(
-                **rt.stamp(), kind=ev.kind, phase=self.machine.phase,
-                dock_index=a.dock_index if a else None, amussel_id=a.amussel_id if a else None,
-                attempt=a.attempt if a else 0, message=ev.message[:500], duration_s=ev.duration_s))
+            self.event_pub.put(
+                m.DockingEvent(
+                    **rt.stamp(),
+                    kind=ev.kind,
+                    phase=self.machine.phase,
+                    dock_index=a.dock_index if a else None,
+                    amussel_id=a.amussel_id if a else None,
+                    attempt=a.attempt if a else 0,
+                    message=ev.message[:500],
+                    duration_s=ev.duration_s,
+                )
+            )
         self.state_pub.put(self.state())
 
     def run(self) -> None:
-        for now_ns in self.rt.ticks(self.s.rate_hz):
+        """Step on every new track (low latency from frame to command) and at least at
+        ``rate_hz`` on the clock (so watchdogs and timers run when tracks stop)."""
+        period_ns = int(1e9 / self.s.rate_hz)
+        next_ns = self.rt.now_ns()
+        while not self.rt.stop.is_set():
+            self.rt.bus.wait(0.01)
+            now_ns = self.rt.now_ns()
+            if self.track_in.pending() == 0 and now_ns < next_ns:
+                continue
+            next_ns = max(next_ns + period_ns, now_ns) if now_ns >= next_ns else next_ns
             with self.lock:
                 try:
                     out = self.machine.step(self.gather(now_ns))
@@ -155,7 +215,12 @@ def main(settings: DockingSettings, rt: Runtime) -> None:
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("docking", DockingSettings, main, argv=argv,
-                         description="Docking state machine (Search, Approach, Grasp, Idle, "
-                                     "undock, retries) with visual-servoing guidance, pan "
-                                     "fine-alignment and a safe stop on stale inputs.")
+    return service_entry(
+        "docking",
+        DockingSettings,
+        main,
+        argv=argv,
+        description="Docking state machine (Search, Approach, Grasp, Idle, "
+        "undock, retries) with visual-servoing guidance, pan "
+        "fine-alignment and a safe stop on stale inputs.",
+    )

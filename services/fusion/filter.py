@@ -31,8 +31,9 @@ def hue_variance(ey_norm: float, params: FilterParams) -> float:
     return params.hue_var_slope * (ey_norm + 1.0) + params.hue_var_offset
 
 
-def fuse(hue: tuple[float, float], nn: tuple[float, float], zeta_hue: float,
-         zeta_nn: float) -> tuple[tuple[float, float], float]:
+def fuse(
+    hue: tuple[float, float], nn: tuple[float, float], zeta_hue: float, zeta_nn: float
+) -> tuple[tuple[float, float], float]:
     """(11)-(14): inverse-variance weighting of the two sources (same variance on x and y)."""
     w = zeta_hue + zeta_nn
     ex = (zeta_hue * nn[0] + zeta_nn * hue[0]) / w
@@ -84,8 +85,7 @@ class TrackingFilter:
         self.ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
         self.history: list[_Cycle] = []
         self.pending: list[Measurement] = []  # newer than the last cycle
-        self.counts = {"ignored_pan_moving": 0, "discarded_too_late": 0, "replays": 0,
-                       "flushes": 0}
+        self.counts = {"ignored_pan_moving": 0, "discarded_too_late": 0, "replays": 0, "flushes": 0}
         self._reset_state()
 
     # --- state ------------------------------------------------------------------------------
@@ -103,8 +103,15 @@ class TrackingFilter:
         return p.consecutive_turbulent if self.turbulent else p.consecutive_calm
 
     # --- input ------------------------------------------------------------------------------
-    def add(self, source: str, capture_ns: int, ex_norm: float, ey_norm: float, *,
-            pan_moving: bool = False) -> str:
+    def add(
+        self,
+        source: str,
+        capture_ns: int,
+        ex_norm: float,
+        ey_norm: float,
+        *,
+        pan_moving: bool = False,
+    ) -> str:
         """Offer a detection; returns "" when taken, else why it was not."""
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
@@ -115,11 +122,15 @@ class TrackingFilter:
             return ""
         # it belongs to a cycle already run: replay from there, if it is still in the window
         oldest_ok = self.history[-1].t_ns - int(self.params.replay_window_s * 1e9)
-        if capture_ns <= oldest_ok or capture_ns <= self.history[0].t_ns - int(self.params.cycle_s * 1e9):
+        if capture_ns <= oldest_ok or capture_ns <= self.history[0].t_ns - int(
+            self.params.cycle_s * 1e9
+        ):
             self.counts["discarded_too_late"] += 1
             return "older than the replay window"
         for idx, cyc in enumerate(self.history):
-            prev_t = self.history[idx - 1].t_ns if idx > 0 else cyc.t_ns - int(self.params.cycle_s * 1e9)
+            prev_t = (
+                self.history[idx - 1].t_ns if idx > 0 else cyc.t_ns - int(self.params.cycle_s * 1e9)
+            )
             if prev_t < capture_ns <= cyc.t_ns:
                 cyc.measurements.append(meas)
                 self.counts["replays"] += 1
@@ -170,16 +181,19 @@ class TrackingFilter:
                 self.ekf.P = np.diag([var, var, p.init_velocity_var, p.init_velocity_var])
                 self.initialised = True
             else:
-                self.ekf.update(np.array(z), HJacobian=lambda _x: H, Hx=lambda x: H @ x,
-                                R=np.eye(2) * var)
+                self.ekf.update(
+                    np.array(z), HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=np.eye(2) * var
+                )
             self.consecutive += 1
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
                 self.confirmed = True
         else:
             self.consecutive = 0
-            if self.last_measurement_ns is not None and \
-                    (cyc.t_ns - self.last_measurement_ns) * 1e-9 > p.discontinuation_s:
+            if (
+                self.last_measurement_ns is not None
+                and (cyc.t_ns - self.last_measurement_ns) * 1e-9 > p.discontinuation_s
+            ):
                 self.counts["flushes"] += 1
                 self._reset_state()
         return self._estimate(cyc)
@@ -195,14 +209,22 @@ class TrackingFilter:
         self.ekf.F, self.ekf.Q = F, Q
         self.ekf.predict()
 
-    def _combine(self, ms: list[Measurement]) -> tuple[tuple[float, float] | None, float, tuple[str, ...]]:
+    def _combine(
+        self, ms: list[Measurement]
+    ) -> tuple[tuple[float, float] | None, float, tuple[str, ...]]:
         """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both)."""
-        hue = max((m for m in ms if m.source in ("hue", "ir")), key=lambda m: m.capture_ns, default=None)
+        hue = max(
+            (m for m in ms if m.source in ("hue", "ir")), key=lambda m: m.capture_ns, default=None
+        )
         nn = max((m for m in ms if m.source == "nn"), key=lambda m: m.capture_ns, default=None)
         p = self.params
         if hue is not None and nn is not None:
-            z, var = fuse((hue.ex_norm, hue.ey_norm), (nn.ex_norm, nn.ey_norm),
-                          hue_variance(hue.ey_norm, p), p.zeta_nn)
+            z, var = fuse(
+                (hue.ex_norm, hue.ey_norm),
+                (nn.ex_norm, nn.ey_norm),
+                hue_variance(hue.ey_norm, p),
+                p.zeta_nn,
+            )
             return z, var, (hue.source, "nn")
         if hue is not None:
             return (hue.ex_norm, hue.ey_norm), hue_variance(hue.ey_norm, p), (hue.source,)
@@ -212,8 +234,11 @@ class TrackingFilter:
 
     def _estimate(self, cyc: _Cycle) -> Estimate:
         x, P = self.ekf.x, self.ekf.P
-        since = ((cyc.t_ns - self.last_measurement_ns) * 1e-9
-                 if self.last_measurement_ns is not None else float("inf"))
+        since = (
+            (cyc.t_ns - self.last_measurement_ns) * 1e-9
+            if self.last_measurement_ns is not None
+            else float("inf")
+        )
         reason = ""
         if not self.initialised:
             reason = "no target"
@@ -221,6 +246,17 @@ class TrackingFilter:
             reason = f"{self.consecutive}/{self.required_consecutive} consecutive detections"
         elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
             reason = "estimate outside the image"
-        return Estimate(cyc.t_ns, reason == "", float(np.clip(x[0], -1, 1)), float(np.clip(x[1], -1, 1)),
-                        float(x[2]), float(x[3]), float(P[0, 0]), float(P[1, 1]), cyc.sources,
-                        self.consecutive, min(since, 1e6), reason)
+        return Estimate(
+            cyc.t_ns,
+            reason == "",
+            float(np.clip(x[0], -1, 1)),
+            float(np.clip(x[1], -1, 1)),
+            float(x[2]),
+            float(x[3]),
+            float(P[0, 0]),
+            float(P[1, 1]),
+            cyc.sources,
+            self.consecutive,
+            min(since, 1e6),
+            reason,
+        )

@@ -15,12 +15,20 @@ from swarmdock.services.fusion.filter import Estimate, TrackingFilter
 
 
 def track_message(rt: Runtime, est: Estimate) -> m.Track:
-    return m.Track(**rt.stamp(est.t_ns), valid=est.valid, ex_norm=est.ex_norm,
-                   ey_norm=est.ey_norm, vx_norm_per_s=max(-100.0, min(100.0, est.vx)),
-                   vy_norm_per_s=max(-100.0, min(100.0, est.vy)), var_x=min(est.var_x, 1e6),
-                   var_y=min(est.var_y, 1e6), sources=[m.DetectionSource(s) for s in est.sources],
-                   consecutive_frames=est.consecutive,
-                   since_measurement_s=min(est.since_measurement_s, 1e6), reason=est.reason)
+    return m.Track(
+        **rt.stamp(est.t_ns),
+        valid=est.valid,
+        ex_norm=est.ex_norm,
+        ey_norm=est.ey_norm,
+        vx_norm_per_s=max(-100.0, min(100.0, est.vx)),
+        vy_norm_per_s=max(-100.0, min(100.0, est.vy)),
+        var_x=min(est.var_x, 1e6),
+        var_y=min(est.var_y, 1e6),
+        sources=[m.DetectionSource(s) for s in est.sources],
+        consecutive_frames=est.consecutive,
+        since_measurement_s=min(est.since_measurement_s, 1e6),
+        reason=est.reason,
+    )
 
 
 def main(settings: FusionSettings, rt: Runtime) -> None:
@@ -43,7 +51,9 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         for got in hue_in.take() + ir_in.take():
             d = got.message
             if d.detected:
-                filt.add(d.source.value, d.capture_ns, d.ex_norm, d.ey_norm, pan_moving=d.pan_moving)
+                filt.add(
+                    d.source.value, d.capture_ns, d.ex_norm, d.ey_norm, pan_moving=d.pan_moving
+                )
             if last_t_ns is None or d.capture_ns > last_t_ns:
                 close_at.append(d.capture_ns)
         for got in nn_in.take():
@@ -63,6 +73,11 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("fusion", FusionSettings, main, argv=argv,
-                         description="Tracking filter: fuses hue and network detections in an "
-                                     "EKF at 10 Hz with the paper's heuristics.")
+    return service_entry(
+        "fusion",
+        FusionSettings,
+        main,
+        argv=argv,
+        description="Tracking filter: fuses hue and network detections in an "
+        "EKF at 10 Hz with the paper's heuristics.",
+    )

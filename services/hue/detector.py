@@ -34,24 +34,30 @@ class HueDetector:
     def __init__(self, params: HueParams | None = None) -> None:
         self.params = params or HueParams()
         p = self.params
-        self._clahe = cv2.createCLAHE(clipLimit=p.clahe_clip, tileGridSize=(p.clahe_tiles, p.clahe_tiles))
+        self._clahe = cv2.createCLAHE(
+            clipLimit=p.clahe_clip, tileGridSize=(p.clahe_tiles, p.clahe_tiles)
+        )
         self._lo1 = np.array([0, p.sat_min, p.val_min], np.uint8)
         self._hi1 = np.array([p.hue_low_max, 255, 255], np.uint8)
         self._lo2 = np.array([p.hue_high_min, p.sat_min, p.val_min], np.uint8)
         self._hi2 = np.array([180, 255, 255], np.uint8)
         self._last_shape: tuple[int, int] = (-1, -1)
 
-    def mask(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> tuple[NDArray[np.uint8], tuple[int, int, int, int]]:
+    def mask(
+        self, frame_bgr: NDArray[np.uint8], mounting: Mounting
+    ) -> tuple[NDArray[np.uint8], tuple[int, int, int, int]]:
         h, w = frame_bgr.shape[:2]
         roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
-        crop = frame_bgr[roi[1]:roi[3], roi[0]:roi[2]]
+        crop = frame_bgr[roi[1] : roi[3], roi[0] : roi[2]]
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         hch, sch, vch = cv2.split(hsv)
         self._value = vch  # before CLAHE: the neck check compares raw brightness
         vch = self._clahe.apply(vch)
         hsv = cv2.merge((hch, sch, vch))
-        m = cv2.bitwise_or(cv2.inRange(hsv, self._lo1, self._hi1), cv2.inRange(hsv, self._lo2, self._hi2))
-        return m, roi
+        m = cv2.bitwise_or(
+            cv2.inRange(hsv, self._lo1, self._hi1), cv2.inRange(hsv, self._lo2, self._hi2)
+        )
+        return np.asarray(m, np.uint8), roi
 
     def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
         m, roi = self.mask(frame_bgr, mounting)
@@ -62,10 +68,10 @@ class HueDetector:
         grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         h, w = grey.shape[:2]
         roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
-        crop = grey[roi[1]:roi[3], roi[0]:roi[2]]
+        crop = grey[roi[1] : roi[3], roi[0] : roi[2]]
         _, m = cv2.threshold(crop, self.params.ir_threshold, 255, cv2.THRESH_BINARY)
         self._last_shape = (-1, -1)  # no neck check in IR
-        return self._best_blob(m, roi, w, h, mounting)
+        return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting)
 
     def expected_cap(self, ey_norm: float, up_height_px: int) -> tuple[float, float] | None:
         """(width px, flat-disc aspect) of a cap whose centre is at ``ey_norm``, or None above
@@ -107,23 +113,37 @@ class HueDetector:
         # upright "below" is +raw x for CW90, -raw x for CCW90, +raw y when upright
         if mounting == Mounting.UPRIGHT:
             size, thick = bw, max(2, bh // 2)
-            below = v[y + bh: y + bh + thick, x: x + bw]
-            side = np.concatenate([v[y: y + bh, max(0, x - size): x].ravel(),
-                                   v[y: y + bh, x + bw: x + bw + size].ravel()])
+            below = v[y + bh : y + bh + thick, x : x + bw]
+            side = np.concatenate(
+                [
+                    v[y : y + bh, max(0, x - size) : x].ravel(),
+                    v[y : y + bh, x + bw : x + bw + size].ravel(),
+                ]
+            )
         else:
             size, thick = bh, max(2, bw // 2)
             if mounting == Mounting.CW90:
-                below = v[y: y + bh, x + bw: x + bw + thick]
+                below = v[y : y + bh, x + bw : x + bw + thick]
             else:
-                below = v[y: y + bh, max(0, x - thick): x]
-            side = np.concatenate([v[max(0, y - size): y, x: x + bw].ravel(),
-                                   v[y + bh: y + bh + size, x: x + bw].ravel()])
+                below = v[y : y + bh, max(0, x - thick) : x]
+            side = np.concatenate(
+                [
+                    v[max(0, y - size) : y, x : x + bw].ravel(),
+                    v[y + bh : y + bh + size, x : x + bw].ravel(),
+                ]
+            )
         if size < self.params.neck_min_width_px or below.size == 0 or side.size == 0:
             return True
         return float(np.median(below)) < self.params.neck_darkness * float(np.median(side))
 
-    def _best_blob(self, m: NDArray[np.uint8], roi: tuple[int, int, int, int], w: int, h: int,
-                   mounting: Mounting) -> BlobDetection | None:
+    def _best_blob(
+        self,
+        m: NDArray[np.uint8],
+        roi: tuple[int, int, int, int],
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> BlobDetection | None:
         p = self.params
         n, _labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
         if n <= 1:
@@ -135,7 +155,12 @@ class HueDetector:
             x, y, bw, bh, area = (int(v) for v in stats[k, :5])
             if area < p.min_area_px:
                 break
-            box = (float(x + roi[0]), float(y + roi[1]), float(x + roi[0] + bw), float(y + roi[1] + bh))
+            box = (
+                float(x + roi[0]),
+                float(y + roi[1]),
+                float(x + roi[0] + bw),
+                float(y + roi[1] + bh),
+            )
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
             ex, ey = (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2
             width_up = (norm[2] - norm[0]) * up_w / 2
@@ -149,7 +174,9 @@ class HueDetector:
                 continue
             if p.neck_check and not self._dark_below((x, y, bw, bh), mounting):
                 continue
-            passed.append(BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh)))))
+            passed.append(
+                BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh))))
+            )
         for cand in passed:
             if not any(_reflection_of(cand, other) for other in passed if other is not cand):
                 return cand
@@ -158,7 +185,7 @@ class HueDetector:
 
 def _reflection_of(cand: BlobDetection, other: BlobDetection) -> bool:
     """True when ``cand`` sits right below ``other`` (upright), about as wide: its reflection."""
-    cx0, cy0, cx1, cy1 = cand.box_norm
+    cx0, _, cx1, cy1 = cand.box_norm
     ox0, oy0, ox1, oy1 = other.box_norm
     o_w, o_h = ox1 - ox0, oy1 - oy0
     centred = abs((cx0 + cx1) / 2 - (ox0 + ox1) / 2) < 0.6 * o_w

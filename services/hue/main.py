@@ -16,16 +16,30 @@ def main(settings: HueSettings, rt: Runtime) -> None:
     ir = settings.mode == "ir"
     source = m.DetectionSource.IR if ir else m.DetectionSource.HUE
     pub = rt.bus.publisher(rt.keys.detection(source.value), latest_only=True)
-    for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("ir" if ir else "rgb")), 1):
+    for count, (header, image) in enumerate(
+        frame_stream(rt, rt.keys.frame("ir" if ir else "rgb")), 1
+    ):
         t0 = time.perf_counter()
-        found = (detector.detect_ir(image, header.mounting) if ir
-                 else detector.detect(image, header.mounting))
-        pub.put(m.Detection(**rt.stamp(header.capture_ns),
-                            **detection_fields(source, header, found, time.perf_counter() - t0)))
+        found = (
+            detector.detect_ir(image, header.mounting)
+            if ir
+            else detector.detect(image, header.mounting)
+        )
+        pub.put(
+            m.Detection(
+                **rt.stamp(header.capture_ns),
+                **detection_fields(source, header, found, time.perf_counter() - t0),
+            )
+        )
         rt.detail["frames"] = count
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("hue", HueSettings, main, argv=argv,
-                         description="Hue-thresholding aMussel detector (or the legacy IR "
-                                     "intensity mode with --set mode=ir).")
+    return service_entry(
+        "hue",
+        HueSettings,
+        main,
+        argv=argv,
+        description="Hue-thresholding aMussel detector (or the legacy IR "
+        "intensity mode with --set mode=ir).",
+    )

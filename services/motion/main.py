@@ -3,6 +3,8 @@ zero whenever the newest command is stale or missing; relays the IMU and GPS."""
 
 from __future__ import annotations
 
+import contextlib
+
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import MotionDriver
 from swarmdock.runtime.service import Runtime, service_entry
@@ -39,7 +41,8 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
             if reason != last_reason:
                 (rt.log.warning if reason else rt.log.info)(
                     "watchdog: holding zero" if reason else "watchdog: commands flowing",
-                    extra={"fields": {"reason": reason}} if reason else None)
+                    extra={"fields": {"reason": reason}} if reason else None,
+                )
                 last_reason = reason
             try:
                 driver.send_speed_refs(*refs)
@@ -49,28 +52,44 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                 continue
             if imu is not None and imu.stamp_ns != last_imu_ns:
                 last_imu_ns = imu.stamp_ns
-                imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), roll_rad=imu.roll_rad,
-                                        pitch_rad=imu.pitch_rad, yaw_rad=imu.yaw_rad,
-                                        roll_rate_radps=imu.roll_rate_radps,
-                                        pitch_rate_radps=imu.pitch_rate_radps,
-                                        yaw_rate_radps=imu.yaw_rate_radps,
-                                        accel_x_mps2=imu.accel_x_mps2,
-                                        accel_y_mps2=imu.accel_y_mps2,
-                                        accel_z_mps2=imu.accel_z_mps2))
+                imu_pub.put(
+                    m.ImuSample(
+                        **rt.stamp(imu.stamp_ns),
+                        roll_rad=imu.roll_rad,
+                        pitch_rad=imu.pitch_rad,
+                        yaw_rad=imu.yaw_rad,
+                        roll_rate_radps=imu.roll_rate_radps,
+                        pitch_rate_radps=imu.pitch_rate_radps,
+                        yaw_rate_radps=imu.yaw_rate_radps,
+                        accel_x_mps2=imu.accel_x_mps2,
+                        accel_y_mps2=imu.accel_y_mps2,
+                        accel_z_mps2=imu.accel_z_mps2,
+                    )
+                )
             if gps is not None and gps.stamp_ns != last_gps_ns:
                 last_gps_ns = gps.stamp_ns
-                gps_pub.put(m.GpsFix(**rt.stamp(gps.stamp_ns), north_m=gps.north_m,
-                                     east_m=gps.east_m, std_m=gps.std_m, rtk=gps.rtk))
+                gps_pub.put(
+                    m.GpsFix(
+                        **rt.stamp(gps.stamp_ns),
+                        north_m=gps.north_m,
+                        east_m=gps.east_m,
+                        std_m=gps.std_m,
+                        rtk=gps.rtk,
+                    )
+                )
             rt.detail["watchdog_tripped"] = watchdog.tripped
     finally:
-        try:
+        with contextlib.suppress(EdgeError):
             driver.send_speed_refs(0.0, 0.0, 0.0)  # leave the vehicle stopped
-        except EdgeError:
-            pass
         driver.disconnect()
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("motion", MotionSettings, main, argv=argv,
-                         description="Speed references to the low-level surge / sway / yaw-rate "
-                                     "controllers behind a watchdog; IMU and GPS relay.")
+    return service_entry(
+        "motion",
+        MotionSettings,
+        main,
+        argv=argv,
+        description="Speed references to the low-level surge / sway / yaw-rate "
+        "controllers behind a watchdog; IMU and GPS relay.",
+    )

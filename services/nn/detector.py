@@ -42,8 +42,15 @@ class BoxDetection:
 
 
 class OnnxDetector:
-    def __init__(self, model_path: Path | str, *, threads: int = 1, score_threshold: float = 0.35,
-                 nms_iou: float = 0.45, roi_drop_top: float = 0.25) -> None:
+    def __init__(
+        self,
+        model_path: Path | str,
+        *,
+        threads: int = 1,
+        score_threshold: float = 0.35,
+        nms_iou: float = 0.45,
+        roi_drop_top: float = 0.25,
+    ) -> None:
         path = Path(model_path)
         if not path.is_file():
             raise ModelError(f"model file {path} does not exist")
@@ -88,8 +95,10 @@ class OnnxDetector:
         elif len(names) == 1:
             self.layout = "yolov8"
         else:
-            raise ModelError(f"{path}: outputs {names} are neither a YOLOv8 export nor a TF OD "
-                             f"API SSD (detection_boxes / detection_scores / ...)")
+            raise ModelError(
+                f"{path}: outputs {names} are neither a YOLOv8 export nor a TF OD "
+                f"API SSD (detection_boxes / detection_scores / ...)"
+            )
         self.output_names = names
 
     def preprocess(self, crop_bgr: NDArray[np.uint8]) -> NDArray[np.generic]:
@@ -112,7 +121,9 @@ class OnnxDetector:
             return self._decode_ssd(dict(zip(self.output_names, outs, strict=True)))
         return self._decode_yolo(outs[0])
 
-    def _decode_yolo(self, out: NDArray[np.float32]) -> list[tuple[float, float, float, float, float]]:
+    def _decode_yolo(
+        self, out: NDArray[np.float32]
+    ) -> list[tuple[float, float, float, float, float]]:
         a = np.asarray(out)[0]
         if a.ndim != 2:
             raise ModelError(f"YOLO output has shape {np.asarray(out).shape}")
@@ -127,10 +138,20 @@ class OnnxDetector:
         s = scores[keep]
         boxes = np.stack([cx - w / 2, cy - h / 2, w, h], axis=1)
         idx = cv2.dnn.NMSBoxes(boxes.tolist(), s.tolist(), self.score_threshold, self.nms_iou)
-        return [(float(boxes[i, 0]), float(boxes[i, 1]), float(boxes[i, 0] + boxes[i, 2]),
-                 float(boxes[i, 1] + boxes[i, 3]), float(s[i])) for i in np.array(idx).reshape(-1)]
+        return [
+            (
+                float(boxes[i, 0]),
+                float(boxes[i, 1]),
+                float(boxes[i, 0] + boxes[i, 2]),
+                float(boxes[i, 1] + boxes[i, 3]),
+                float(s[i]),
+            )
+            for i in np.array(idx).reshape(-1)
+        ]
 
-    def _decode_ssd(self, outs: dict[str, NDArray[np.float32]]) -> list[tuple[float, float, float, float, float]]:
+    def _decode_ssd(
+        self, outs: dict[str, NDArray[np.float32]]
+    ) -> list[tuple[float, float, float, float, float]]:
         boxes = np.asarray(outs["detection_boxes"])[0]
         scores = np.asarray(outs["detection_scores"])[0]
         n = int(np.asarray(outs.get("num_detections", [len(scores)])).reshape(-1)[0])
@@ -139,8 +160,15 @@ class OnnxDetector:
             if scores[i] < self.score_threshold:
                 continue
             y0, x0, y1, x1 = boxes[i]
-            res.append((float(x0 * self.input_w), float(y0 * self.input_h),
-                        float(x1 * self.input_w), float(y1 * self.input_h), float(scores[i])))
+            res.append(
+                (
+                    float(x0 * self.input_w),
+                    float(y0 * self.input_h),
+                    float(x1 * self.input_w),
+                    float(y1 * self.input_h),
+                    float(scores[i]),
+                )
+            )
         return res
 
     def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
@@ -153,8 +181,9 @@ class OnnxDetector:
             box = (x0 + bx0 * sx, y0 + by0 * sy, x0 + bx1 * sx, y0 + by1 * sy)
             box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
-            out.append(BoxDetection(box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2,
-                                    score))
+            out.append(
+                BoxDetection(box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2, score)
+            )
         return sorted(out, key=lambda d: -d.score)
 
     def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BoxDetection | None:

@@ -13,24 +13,43 @@ from swarmdock.services.nn.detector import OnnxDetector
 
 
 def main(settings: NnSettings, rt: Runtime) -> None:
-    detector = OnnxDetector(settings.model_path, threads=settings.threads,
-                            score_threshold=settings.score_threshold, nms_iou=settings.nms_iou,
-                            roi_drop_top=settings.roi_drop_top)
-    rt.log.info("model loaded", extra={"fields": {"model": str(settings.model_path),
-                                                  "layout": detector.layout,
-                                                  "input": [detector.input_h, detector.input_w]}})
+    detector = OnnxDetector(
+        settings.model_path,
+        threads=settings.threads,
+        score_threshold=settings.score_threshold,
+        nms_iou=settings.nms_iou,
+        roi_drop_top=settings.roi_drop_top,
+    )
+    rt.log.info(
+        "model loaded",
+        extra={
+            "fields": {
+                "model": str(settings.model_path),
+                "layout": detector.layout,
+                "input": [detector.input_h, detector.input_w],
+            }
+        },
+    )
     pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True)
     for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("rgb")), 1):
         t0 = time.perf_counter()
         found = detector.detect(image, header.mounting)
-        pub.put(m.Detection(**rt.stamp(header.capture_ns),
-                            **detection_fields(m.DetectionSource.NN, header, found,
-                                               time.perf_counter() - t0)))
+        pub.put(
+            m.Detection(
+                **rt.stamp(header.capture_ns),
+                **detection_fields(m.DetectionSource.NN, header, found, time.perf_counter() - t0),
+            )
+        )
         rt.detail["frames"] = count
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("nn", NnSettings, main, argv=argv,
-                         description="Neural-network aMussel detector: any single-class ONNX "
-                                     "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU; "
-                                     "ships a trained model.")
+    return service_entry(
+        "nn",
+        NnSettings,
+        main,
+        argv=argv,
+        description="Neural-network aMussel detector: any single-class ONNX "
+        "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU; "
+        "ships a trained model.",
+    )

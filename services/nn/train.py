@@ -35,8 +35,9 @@ STRIDE = 8
 
 
 def cbr(cin: int, cout: int, stride: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout),
-                         nn.ReLU(inplace=True))
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
 
 
 class TinyDet(nn.Module):
@@ -47,7 +48,11 @@ class TinyDet(nn.Module):
         self.s3 = nn.Sequential(cbr(24, 40, 2), cbr(40, 40, 1))
         self.s4 = nn.Sequential(cbr(40, 64, 2), cbr(64, 64, 1))
         self.s5 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96, 1))
-        self.lat3, self.lat4, self.lat5 = nn.Conv2d(40, 48, 1), nn.Conv2d(64, 48, 1), nn.Conv2d(96, 48, 1)
+        self.lat3, self.lat4, self.lat5 = (
+            nn.Conv2d(40, 48, 1),
+            nn.Conv2d(64, 48, 1),
+            nn.Conv2d(96, 48, 1),
+        )
         self.head = nn.Sequential(cbr(48, 48, 1), nn.Conv2d(48, 5, 1))
         nn.init.constant_(self.head[1].bias[0], -4.0)  # start with low objectness everywhere
 
@@ -88,16 +93,20 @@ def make_data(count: int, seed: int, size: int) -> tuple[np.ndarray, list[np.nda
     imgs = np.zeros((count, size, size, 3), np.uint8)
     boxes: list[np.ndarray] = []
     for i, (raw, bxs, quality) in enumerate(generate(count, seed)):
-        ok, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+        _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
         raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # train on what the wire delivers
         h, w = raw.shape[:2]
         x0, y0, x1, y1 = imaging.roi_raw_px(w, h, Mounting.CW90, 0.25)
         crop = raw[y0:y1, x0:x1]
         sx, sy = size / crop.shape[1], size / crop.shape[0]
-        imgs[i] = cv2.cvtColor(cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA),
-                               cv2.COLOR_BGR2RGB)
-        arr = [[(b.x_min - x0) * sx, (b.y_min - y0) * sy, (b.x_max - x0) * sx, (b.y_max - y0) * sy]
-               for b in bxs if b.x_max > x0]
+        imgs[i] = cv2.cvtColor(
+            cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB
+        )
+        arr = [
+            [(b.x_min - x0) * sx, (b.y_min - y0) * sy, (b.x_max - x0) * sx, (b.y_max - y0) * sy]
+            for b in bxs
+            if b.x_max > x0
+        ]
         boxes.append(np.array(arr, np.float32).reshape(-1, 4))
     return imgs, boxes
 
@@ -125,8 +134,9 @@ def targets(boxes: list[np.ndarray], size: int) -> tuple[torch.Tensor, torch.Ten
     return torch.from_numpy(heat), torch.from_numpy(reg), torch.from_numpy(mask)
 
 
-def loss_fn(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
-            mask: torch.Tensor) -> torch.Tensor:
+def loss_fn(
+    out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
     p = torch.sigmoid(out[:, 0]).clamp(1e-4, 1 - 1e-4)
     pos = heat.eq(1).float()
     neg_w = (1 - heat) ** 4
@@ -140,11 +150,17 @@ def loss_fn(out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor,
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "models" / "amussel_det.onnx")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "models" / "amussel_det.onnx"
+    )
     ap.add_argument("--size", type=int, default=256, help="input size (square), multiple of 32")
     ap.add_argument("--train-count", type=int, default=6000)
-    ap.add_argument("--seed", type=int, default=1000, help="training-set seed (keep it off eval seeds)")
+    ap.add_argument(
+        "--seed", type=int, default=1000, help="training-set seed (keep it off eval seeds)"
+    )
     ap.add_argument("--epochs", type=int, default=14)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=3e-3)
@@ -159,14 +175,16 @@ def main() -> None:
     net = TinyDet()
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     steps = args.epochs * math.ceil(len(imgs) / args.batch)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=steps, pct_start=0.15)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=args.lr, total_steps=steps, pct_start=0.15
+    )
     x_all = torch.from_numpy(imgs).permute(0, 3, 1, 2)  # uint8 NCHW
     for epoch in range(args.epochs):
         net.train()
         perm = torch.randperm(len(imgs))
         total = 0.0
         for s in range(0, len(imgs), args.batch):
-            idx = perm[s:s + args.batch]
+            idx = perm[s : s + args.batch]
             x = x_all[idx].float() / 255.0
             h, r, mk = heat[idx], reg[idx], mask[idx]
             if torch.rand(1).item() < 0.5:  # raw vertical flip == upright mirror: a valid view
@@ -180,26 +198,44 @@ def main() -> None:
             opt.step()
             sched.step()
             total += loss.item() * len(idx)
-        print(f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
-              f"({time.time() - t0:.0f} s)", flush=True)
+        print(
+            f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
+            f"({time.time() - t0:.0f} s)",
+            flush=True,
+        )
     net.eval()
     export = YoloLayout(net, args.size).eval()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(1, 3, args.size, args.size)
-    torch.onnx.export(export, (dummy,), str(args.out), input_names=["images"],
-                      output_names=["output0"], opset_version=17, dynamo=False)
+    torch.onnx.export(
+        export,
+        (dummy,),
+        str(args.out),
+        input_names=["images"],
+        output_names=["output0"],
+        opset_version=17,
+        dynamo=False,
+    )
     import onnx
 
     model = onnx.load(str(args.out))
-    meta = {"layout": "yolov8", "names": "{0: 'amussel'}", "channels": "rgb", "scale": "0.00392156862745098",
-            "roi_drop_top": "0.25", "imgsz": f"[{args.size}, {args.size}]",
-            "trained_on": f"swarmdock camera twin, {args.train_count} frames, seed {args.seed}",
-            "epochs": str(args.epochs)}
+    meta = {
+        "layout": "yolov8",
+        "names": "{0: 'amussel'}",
+        "channels": "rgb",
+        "scale": "0.00392156862745098",
+        "roi_drop_top": "0.25",
+        "imgsz": f"[{args.size}, {args.size}]",
+        "trained_on": f"swarmdock camera twin, {args.train_count} frames, seed {args.seed}",
+        "epochs": str(args.epochs),
+    }
     for k, v in meta.items():
         p = model.metadata_props.add()
         p.key, p.value = k, v
     onnx.save(model, str(args.out))
-    print(f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s")
+    print(
+        f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s"
+    )
 
 
 if __name__ == "__main__":

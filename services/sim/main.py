@@ -17,8 +17,12 @@ from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.services.sim.config import SimSettings
 
-_LATCH = {"open": m.LatchState.OPEN, "closing": m.LatchState.CLOSING,
-          "closed": m.LatchState.CLOSED, "opening": m.LatchState.OPENING}
+_LATCH = {
+    "open": m.LatchState.OPEN,
+    "closing": m.LatchState.CLOSING,
+    "closed": m.LatchState.CLOSED,
+    "opening": m.LatchState.OPENING,
+}
 
 
 class _Every:
@@ -45,14 +49,19 @@ def main(settings: SimSettings, rt: Runtime) -> None:
     imu_pub = bus.publisher(keys.sim_imu(), latest_only=True)
     gps_pub = bus.publisher(keys.sim_gps(), latest_only=True)
     dock_pubs = [bus.publisher(keys.sim_dock(i), latest_only=True) for i in range(4)]
-    mussel_pubs = {mid: bus.publisher(keys.amussel_status(mid), latest_only=True)
-                   for mid in world.amussels}
+    mussel_pubs = {
+        mid: bus.publisher(keys.amussel_status(mid), latest_only=True) for mid in world.amussels
+    }
     vel_in = bus.subscribe(m.VelocityCommand, keys.sim_velocity(), latest_only=True)
     latch_in = bus.subscribe(m.LatchCommand, keys.sim_latch_all(), latest_only=False)
     pan_in = bus.subscribe(m.PanCommand, keys.sim_pan(), latest_only=False)
-    every = {"world": _Every(settings.world_rate_hz), "imu": _Every(settings.imu_rate_hz),
-             "gps": _Every(settings.gps_rate_hz), "dock": _Every(settings.dock_rate_hz),
-             "mussel": _Every(settings.amussel_rate_hz)}
+    every = {
+        "world": _Every(settings.world_rate_hz),
+        "imu": _Every(settings.imu_rate_hz),
+        "gps": _Every(settings.gps_rate_hz),
+        "dock": _Every(settings.dock_rate_hz),
+        "mussel": _Every(settings.amussel_rate_hz),
+    }
     last_ref_s = -1e9
     dt = settings.physics_dt_s
     wall0 = time.monotonic()
@@ -62,8 +71,9 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         t_ns = int(round(world.t_s * 1e9))
         return {"sender_id": sender, "capture_ns": t_ns, "publish_ns": t_ns}
 
-    rt.log.info("world ready", extra={"fields": {"amussels": list(world.amussels),
-                                                 "env": world.env.name}})
+    rt.log.info(
+        "world ready", extra={"fields": {"amussels": list(world.amussels), "env": world.env.name}}
+    )
     while not rt.stop.is_set():
         # --- commands from the simulated hardware's drivers ---
         got = vel_in.latest()
@@ -75,9 +85,11 @@ def main(settings: SimSettings, rt: Runtime) -> None:
             world.set_speed_refs(0.0, 0.0, 0.0)  # the speed controller's watchdog
         for cmd in latch_in.take():
             if dock_from_key(cmd.key) == cmd.message.dock_index:
-                world.command_latch(cmd.message.dock_index, cmd.message.action == m.LatchAction.CLOSE)
-        for cmd in pan_in.take():
-            world.command_pan(cmd.message.dock_index, cmd.message.fine_offset_rad)
+                world.command_latch(
+                    cmd.message.dock_index, cmd.message.action == m.LatchAction.CLOSE
+                )
+        for pan_cmd in pan_in.take():
+            world.command_pan(pan_cmd.message.dock_index, pan_cmd.message.fine_offset_rad)
         # --- physics ---
         world.step(dt)
         for event in world.events:
@@ -86,27 +98,46 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         t = world.t_s
         clock_pub.put(m.ClockTick(**stamp(), sim_time_ns=int(round(t * 1e9)), speed=settings.speed))
         if every["world"].due(t):
-            world_pub.put(world.snapshot(apad_id=settings.vehicle_id, sender_id=sender,
-                                         now_ns=int(round(t * 1e9))))
+            world_pub.put(
+                world.snapshot(
+                    apad_id=settings.vehicle_id, sender_id=sender, now_ns=int(round(t * 1e9))
+                )
+            )
         if every["imu"].due(t):
-            imu_pub.put(m.ImuSample(**stamp(), **world.imu()))
+            imu_pub.put(m.ImuSample.model_validate({**stamp(), **world.imu()}))
         if every["gps"].due(t):
             n, e, std = world.gps()
             gps_pub.put(m.GpsFix(**stamp(), north_m=n, east_m=e, std_m=std, rtk=world.config.rtk))
         if every["dock"].due(t):
             for i in range(4):
                 latch, charging, volts, amps, mid = world.dock_reading(i)
-                dock_pubs[i].put(m.ChargeStatus(**stamp(), dock_index=i, latch=_LATCH[latch],
-                                                charging=charging, coil_voltage_v=volts,
-                                                coil_current_a=amps, amussel_id=mid))
+                dock_pubs[i].put(
+                    m.ChargeStatus(
+                        **stamp(),
+                        dock_index=i,
+                        latch=_LATCH[latch],
+                        charging=charging,
+                        coil_voltage_v=volts,
+                        coil_current_a=amps,
+                        amussel_id=mid,
+                    )
+                )
         if every["mussel"].due(t):
             for mid, body in world.amussels.items():
                 dock = world._dock_of(mid)
-                mussel_pubs[mid].put(m.AMusselStatus(
-                    **stamp(), amussel_id=mid, mode=m.AMusselMode(body.mode), battery_soc=body.soc,
-                    battery_voltage_v=body.voltage_v(), north_m=body.north_m, east_m=body.east_m,
-                    docked_to=settings.vehicle_id if dock else None,
-                    charging=bool(dock and dock.charging(world.config.dock))))
+                mussel_pubs[mid].put(
+                    m.AMusselStatus(
+                        **stamp(),
+                        amussel_id=mid,
+                        mode=m.AMusselMode(body.mode),
+                        battery_soc=body.soc,
+                        battery_voltage_v=body.voltage_v(),
+                        north_m=body.north_m,
+                        east_m=body.east_m,
+                        docked_to=settings.vehicle_id if dock else None,
+                        charging=bool(dock and dock.charging(world.config.dock)),
+                    )
+                )
         if settings.duration_s and t >= settings.duration_s:
             rt.log.info("duration reached", extra={"fields": {"sim_s": round(t, 2)}})
             break
@@ -127,12 +158,22 @@ def _flags(parser: argparse.ArgumentParser) -> None:
 
 
 def _apply(args: argparse.Namespace) -> dict[str, Any]:
-    return {k: getattr(args, k) for k in ("scenario", "seed", "speed", "duration_s")
-            if getattr(args, k, None) is not None}
+    return {
+        k: getattr(args, k)
+        for k in ("scenario", "seed", "speed", "duration_s")
+        if getattr(args, k, None) is not None
+    }
 
 
 def entry(argv: list[str]) -> int:
-    return service_entry("sim", SimSettings, main, argv=argv, add_flags=_flags, apply_flags=_apply,
-                         description="Simulated world: an aPad with four docks, aMussels, water "
-                                     "and weather; publishes the swarm clock and the simulated "
-                                     "hardware over Zenoh.")
+    return service_entry(
+        "sim",
+        SimSettings,
+        main,
+        argv=argv,
+        add_flags=_flags,
+        apply_flags=_apply,
+        description="Simulated world: an aPad with four docks, aMussels, water "
+        "and weather; publishes the swarm clock and the simulated "
+        "hardware over Zenoh.",
+    )

@@ -7,7 +7,24 @@ from swarmdock.runtime.service import Runtime, open_runtime, run_service, servic
 from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
 
 __all__ = [
-    "Bus", "BusClock", "BusError", "Clock", "ClockError", "Inbox", "ManualClock", "Publisher",
-    "Runtime", "RuntimeError_", "ServiceSettings", "SettingsError", "WallClock", "ZenohSettings",
-    "now_s", "open_runtime", "open_session", "run_service", "service_entry", "sleep_s",
+    "Bus",
+    "BusClock",
+    "BusError",
+    "Clock",
+    "ClockError",
+    "Inbox",
+    "ManualClock",
+    "Publisher",
+    "Runtime",
+    "RuntimeError_",
+    "ServiceSettings",
+    "SettingsError",
+    "WallClock",
+    "ZenohSettings",
+    "now_s",
+    "open_runtime",
+    "open_session",
+    "run_service",
+    "service_entry",
+    "sleep_s",
 ]

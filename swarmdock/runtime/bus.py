@@ -16,6 +16,7 @@ is logged (with its reason) and dropped there and can never kill a Zenoh thread 
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import threading
 import time
@@ -42,7 +43,9 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     conf = zenoh.Config()
     try:
         conf.insert_json5("mode", f'"{settings.mode}"')
-        conf.insert_json5("scouting/multicast/enabled", "true" if settings.multicast_scouting else "false")
+        conf.insert_json5(
+            "scouting/multicast/enabled", "true" if settings.multicast_scouting else "false"
+        )
         if settings.connect:
             conf.insert_json5("connect/endpoints", _json_list(settings.connect))
         if settings.listen:
@@ -59,7 +62,7 @@ def _json_list(items: list[str]) -> str:
 
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
-    zenoh.try_init_log_from_env()
+    zenoh.try_init_log_from_env()  # type: ignore[no-untyped-call]
     try:
         return zenoh.open(zenoh_config(settings))
     except zenoh.ZError as exc:
@@ -90,11 +93,6 @@ class Waker:
             self._flag = True
             self._cond.notify_all()
 
-    def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
-        """A callback subscription for tiny, non-blocking handlers (the clock)."""
-        self._declared.append(
-            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes())))
-
     def wait(self, timeout_s: float) -> bool:
         with self._cond:
             if not self._flag:
@@ -113,8 +111,16 @@ class Received(Generic[M]):
 class Inbox(Generic[M]):
     """Messages of one subscription, validated when taken."""
 
-    def __init__(self, model: type[M], key: str, *, latest_only: bool, waker: Waker,
-                 counters: Counters, frames: bool = False) -> None:
+    def __init__(
+        self,
+        model: type[M],
+        key: str,
+        *,
+        latest_only: bool,
+        waker: Waker,
+        counters: Counters,
+        frames: bool = False,
+    ) -> None:
         self.model = model
         self.key = key
         self.latest_only = latest_only
@@ -235,19 +241,29 @@ class Bus:
         try:
             inner = self.session.declare_publisher(
                 key,
-                congestion_control=(zenoh.CongestionControl.DROP if latest_only
-                                    else zenoh.CongestionControl.BLOCK),
-                reliability=zenoh.Reliability.BEST_EFFORT if latest_only else zenoh.Reliability.RELIABLE,
+                congestion_control=(
+                    zenoh.CongestionControl.DROP if latest_only else zenoh.CongestionControl.BLOCK
+                ),
+                reliability=zenoh.Reliability.BEST_EFFORT
+                if latest_only
+                else zenoh.Reliability.RELIABLE,
             )
         except zenoh.ZError as exc:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
         return Publisher(inner, key)
 
-    def subscribe(self, model: type[M], key: str, *, latest_only: bool,
-                  frames: bool = False) -> Inbox[M]:
-        inbox: Inbox[M] = Inbox(model, key, latest_only=latest_only, waker=self.waker,
-                                counters=self.counters, frames=frames)
+    def subscribe(
+        self, model: type[M], key: str, *, latest_only: bool, frames: bool = False
+    ) -> Inbox[M]:
+        inbox: Inbox[M] = Inbox(
+            model,
+            key,
+            latest_only=latest_only,
+            waker=self.waker,
+            counters=self.counters,
+            frames=frames,
+        )
         try:
             inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
         except zenoh.ZError as exc:
@@ -258,7 +274,8 @@ class Bus:
     def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
         """A callback subscription for tiny, non-blocking handlers (the clock)."""
         self._declared.append(
-            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes())))
+            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes()))
+        )
 
     def wait(self, timeout_s: float) -> bool:
         """Block until any inbox or watch of this bus receives something (or the timeout)."""
@@ -271,7 +288,8 @@ class Bus:
     def watch_alive(self, key_expr: str) -> AliveWatch:
         watch = AliveWatch(self.waker)
         watch._sub = self.session.liveliness().declare_subscriber(
-            key_expr, watch._on_sample, history=True)
+            key_expr, watch._on_sample, history=True
+        )
         self._declared.append(watch._sub)
         return watch
 
@@ -287,8 +305,9 @@ class Bus:
 
         self._declared.append(self.session.declare_queryable(key, on_query))
         if self._query_thread is None:
-            self._query_thread = threading.Thread(target=self._serve_loop, name="queries",
-                                                  daemon=True)
+            self._query_thread = threading.Thread(
+                target=self._serve_loop, name="queries", daemon=True
+            )
             self._query_thread.start()
 
     def _serve_loop(self) -> None:
@@ -309,12 +328,19 @@ class Bus:
             finally:
                 query.drop()
 
-    def request(self, key: str, reply_model: type[R], payload: Message | None = None, *,
-                timeout_s: float = 2.0) -> R:
+    def request(
+        self,
+        key: str,
+        reply_model: type[R],
+        payload: Message | None = None,
+        *,
+        timeout_s: float = 2.0,
+    ) -> R:
         """Ask one queryable; return its reply or raise :class:`BusError` saying why not."""
         try:
-            replies = self.session.get(key, payload=encode(payload) if payload else None,
-                                       timeout=timeout_s)
+            replies = self.session.get(
+                key, payload=encode(payload) if payload else None, timeout=timeout_s
+            )
         except zenoh.ZError as exc:
             raise BusError(f"query {key!r} failed: {exc}") from None
         for reply in replies:
@@ -323,11 +349,11 @@ class Bus:
                     return decode(reply_model, reply.ok.payload.to_bytes())
                 except DecodeError as exc:
                     raise BusError(f"bad reply from {key!r}: {exc}") from None
-            raise BusError(f"{key!r} answered an error: {reply.err.payload.to_bytes().decode()}")
+            err = reply.err.payload.to_bytes().decode() if reply.err is not None else "unknown"
+            raise BusError(f"{key!r} answered an error: {err}")
         raise BusError(f"no reply from {key!r} within {timeout_s} s (is the service running?)")
 
-    def request_all(self, key: str, reply_model: type[R], *,
-                    timeout_s: float = 2.0) -> Iterator[R]:
+    def request_all(self, key: str, reply_model: type[R], *, timeout_s: float = 2.0) -> Iterator[R]:
         for reply in self.session.get(key, timeout=timeout_s):
             if reply.ok is not None:
                 try:
@@ -344,10 +370,8 @@ class Bus:
         with self._query_cond:
             self._query_cond.notify_all()
         for entity in reversed(self._declared):
-            try:
+            with contextlib.suppress(zenoh.ZError):  # already gone with its session
                 entity.undeclare()
-            except zenoh.ZError:
-                pass  # already gone with its session
         self._declared.clear()
         if not self.session.is_closed():
-            self.session.close()
+            self.session.close()  # type: ignore[no-untyped-call]

@@ -1,15 +1,15 @@
 """Errors of the service runtime.
 
-    RuntimeError_          base of the runtime's errors
-    ├── SettingsError      settings could not be read or did not validate (names the field)
-    ├── BusError           the Zenoh session could not be opened or a declaration failed
-    └── ClockError         the swarm clock did not start (no simulator ticks) in time
+RuntimeError_          base of the runtime's errors
+├── SettingsError      settings could not be read or did not validate (names the field)
+├── BusError           the Zenoh session could not be opened or a declaration failed
+└── ClockError         the swarm clock did not start (no simulator ticks) in time
 """
 
 from __future__ import annotations
 
 
-class RuntimeError_(Exception):  # noqa: N801 - not builtins.RuntimeError
+class RuntimeError_(Exception):
     """Base of the runtime's errors."""
 
 

@@ -17,30 +17,46 @@ if TYPE_CHECKING:
 
 
 class _Found(Protocol):
-    ex_norm: float
-    ey_norm: float
-    score: float
-    box_norm: tuple[float, float, float, float]
+    @property
+    def ex_norm(self) -> float: ...
+    @property
+    def ey_norm(self) -> float: ...
+    @property
+    def score(self) -> float: ...
+    @property
+    def box_norm(self) -> tuple[float, float, float, float]: ...
 
 
 def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:
     """The frame as an OpenCV image, or :class:`DecodeError` saying what is wrong."""
     if header.encoding == ImageEncoding.JPEG:
-        img = cv2.imdecode(np.frombuffer(payload, np.uint8),
-                           cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR)
+        img = cv2.imdecode(
+            np.frombuffer(payload, np.uint8),
+            cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR,
+        )
         if img is None:
             raise DecodeError("FrameHeader", f"{len(payload)} bytes are not a decodable JPEG")
     else:
         channels = 3 if header.encoding == ImageEncoding.BGR8 else 1
         want = header.width_px * header.height_px * channels
         if len(payload) != want:
-            raise DecodeError("FrameHeader", f"{header.encoding.value} frame of "
-                              f"{header.width_px}x{header.height_px} needs {want} bytes, got {len(payload)}")
-        shape = (header.height_px, header.width_px, 3) if channels == 3 else (header.height_px, header.width_px)
+            raise DecodeError(
+                "FrameHeader",
+                f"{header.encoding.value} frame of "
+                f"{header.width_px}x{header.height_px} needs {want} bytes, got {len(payload)}",
+            )
+        shape = (
+            (header.height_px, header.width_px, 3)
+            if channels == 3
+            else (header.height_px, header.width_px)
+        )
         img = np.frombuffer(payload, np.uint8).reshape(shape)
     if img.shape[0] != header.height_px or img.shape[1] != header.width_px:
-        raise DecodeError("FrameHeader", f"image is {img.shape[1]}x{img.shape[0]}, header says "
-                          f"{header.width_px}x{header.height_px}")
+        raise DecodeError(
+            "FrameHeader",
+            f"image is {img.shape[1]}x{img.shape[0]}, header says "
+            f"{header.width_px}x{header.height_px}",
+        )
     return np.asarray(img, np.uint8)
 
 
@@ -64,13 +80,23 @@ def frame_stream(rt: Runtime, key: str) -> Iterator[tuple[FrameHeader, NDArray[n
         yield got.message, image
 
 
-def detection_fields(source: DetectionSource, header: FrameHeader, found: _Found | None,
-                     processing_s: float) -> dict[str, Any]:
+def detection_fields(
+    source: DetectionSource, header: FrameHeader, found: _Found | None, processing_s: float
+) -> dict[str, Any]:
     """The Detection fields for one frame's result (``found`` has ex/ey/box_norm/score)."""
-    fields: dict[str, Any] = dict(source=source, frame_seq=header.seq, detected=found is not None,
-                                  pan_moving=header.pan_moving, processing_s=processing_s)
+    fields: dict[str, Any] = dict(
+        source=source,
+        frame_seq=header.seq,
+        detected=found is not None,
+        pan_moving=header.pan_moving,
+        processing_s=processing_s,
+    )
     if found is not None:
         b = found.box_norm
-        fields.update(ex_norm=found.ex_norm, ey_norm=found.ey_norm, score=found.score,
-                      box=BoxNorm(x_min=b[0], y_min=b[1], x_max=b[2], y_max=b[3]))
+        fields.update(
+            ex_norm=found.ex_norm,
+            ey_norm=found.ey_norm,
+            score=found.score,
+            box=BoxNorm(x_min=b[0], y_min=b[1], x_max=b[2], y_max=b[3]),
+        )
     return fields

@@ -17,15 +17,23 @@ class _Formatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
         fields: dict[str, Any] = getattr(record, "fields", {})
         if self.as_json:
-            doc = {"t": round(record.created, 3), "level": record.levelname.lower(),
-                   "service": self.service, "msg": record.getMessage(), **fields}
+            doc = {
+                "t": round(record.created, 3),
+                "level": record.levelname.lower(),
+                "service": self.service,
+                "msg": record.getMessage(),
+                **fields,
+            }
             if record.exc_info:
                 doc["exc"] = self.formatException(record.exc_info)
             return json.dumps(doc, default=str)
-        extra = " ".join(f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}"
-                         for k, v in fields.items())
-        line = f"{self.formatTime(record, '%H:%M:%S')} {record.levelname[0]} [{self.service}] " \
-               f"{record.getMessage()}{' ' + extra if extra else ''}"
+        extra = " ".join(
+            f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in fields.items()
+        )
+        line = (
+            f"{self.formatTime(record, '%H:%M:%S')} {record.levelname[0]} [{self.service}] "
+            f"{record.getMessage()}{' ' + extra if extra else ''}"
+        )
         if record.exc_info:
             line += "\n" + self.formatException(record.exc_info)
         return line

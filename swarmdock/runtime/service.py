@@ -36,8 +36,15 @@ S = TypeVar("S", bound=ServiceSettings)
 class Runtime:
     """Everything a running service needs, already connected."""
 
-    def __init__(self, name: str, settings: ServiceSettings, bus: Bus, clock: Clock,
-                 log: logging.Logger, stop: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        settings: ServiceSettings,
+        bus: Bus,
+        clock: Clock,
+        log: logging.Logger,
+        stop: threading.Event | None = None,
+    ) -> None:
         self.name = name
         self.settings = settings
         self.bus = bus
@@ -58,8 +65,11 @@ class Runtime:
     def stamp(self, capture_ns: int | None = None) -> dict[str, Any]:
         """The common message fields: ``Model(**rt.stamp(capture_ns), ...)``."""
         now = self.clock.now_ns()
-        return {"sender_id": self.sender_id, "capture_ns": now if capture_ns is None else capture_ns,
-                "publish_ns": now}
+        return {
+            "sender_id": self.sender_id,
+            "capture_ns": now if capture_ns is None else capture_ns,
+            "publish_ns": now,
+        }
 
     def ticks(self, rate_hz: float) -> Iterator[int]:
         """Yield the clock time once per period until the service stops; a loop that falls
@@ -77,10 +87,15 @@ class Runtime:
 
     def status(self) -> ServiceStatus:
         return ServiceStatus(
-            **self.stamp(), service=self.name, vehicle_id=self.settings.vehicle_id,
-            state=self.state, uptime_s=time.monotonic() - self._started_monotonic,
-            pid=os.getpid(), received=dict(self.bus.counters.received),
-            rejected=dict(self.bus.counters.rejected), last_error=self.bus.counters.last_error,
+            **self.stamp(),
+            service=self.name,
+            vehicle_id=self.settings.vehicle_id,
+            state=self.state,
+            uptime_s=time.monotonic() - self._started_monotonic,
+            pid=os.getpid(),
+            received=dict(self.bus.counters.received),
+            rejected=dict(self.bus.counters.rejected),
+            last_error=self.bus.counters.last_error,
             detail=self.detail,
         )
 
@@ -88,14 +103,20 @@ class Runtime:
         pub = self.bus.publisher(self.keys.heartbeat(self.name), latest_only=True)
         while not self.stop.wait(period_s):  # wall time: liveness of the process itself
             self._hb_seq += 1
-            pub.put(Heartbeat(**self.stamp(), service=self.name, seq=self._hb_seq,
-                              state=self.state))
+            pub.put(
+                Heartbeat(**self.stamp(), service=self.name, seq=self._hb_seq, state=self.state)
+            )
 
 
 @contextmanager
-def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | None = None,
-                 clock_timeout_s: float = 30.0,
-                 stop: threading.Event | None = None) -> Iterator[Runtime]:
+def open_runtime(
+    name: str,
+    settings: ServiceSettings,
+    *,
+    log: logging.Logger | None = None,
+    clock_timeout_s: float = 30.0,
+    stop: threading.Event | None = None,
+) -> Iterator[Runtime]:
     """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit."""
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
@@ -110,15 +131,28 @@ def open_runtime(name: str, settings: ServiceSettings, *, log: logging.Logger | 
             clock = WallClock()
         rt = Runtime(name, settings, bus, clock, log, stop)
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
-        if isinstance(clock, BusClock) and not _wait_either(clock.started, rt.stop, clock_timeout_s):
+        if isinstance(clock, BusClock) and not _wait_either(
+            clock.started, rt.stop, clock_timeout_s
+        ):
             raise ClockError(f"no simulator clock on {keys.clock()!r} within {clock_timeout_s} s")
         bus.declare_alive(keys.alive(name))
-        hb = threading.Thread(target=rt._heartbeat_loop, args=(settings.heartbeat_period_s,),
-                              name="heartbeat", daemon=True)
+        hb = threading.Thread(
+            target=rt._heartbeat_loop,
+            args=(settings.heartbeat_period_s,),
+            name="heartbeat",
+            daemon=True,
+        )
         hb.start()
         rt.state = ServiceState.RUNNING
-        log.info("service up", extra=kv(vehicle=settings.vehicle_id, mode=settings.zenoh.mode,
-                                        clock=settings.clock, zid=str(bus.session.zid())))
+        log.info(
+            "service up",
+            extra=kv(
+                vehicle=settings.vehicle_id,
+                mode=settings.zenoh.mode,
+                clock=settings.clock,
+                zid=str(bus.session.zid()),
+            ),
+        )
         try:
             yield rt
         finally:
@@ -143,8 +177,13 @@ ServiceMain = Callable[[Any, Runtime], None]
 def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
     """Run ``main`` until it returns or SIGINT / SIGTERM arrives; return the exit status."""
     log = setup(name, level=settings.log_level, as_json=settings.log_json)
-    log.info("settings", extra=kv(**{k: v for k, v in settings.model_dump(mode="json").items()
-                                      if k != "zenoh"}, zenoh=settings.zenoh.model_dump()))
+    log.info(
+        "settings",
+        extra=kv(
+            **{k: v for k, v in settings.model_dump(mode="json").items() if k != "zenoh"},
+            zenoh=settings.zenoh.model_dump(),
+        ),
+    )
     stop = threading.Event()  # exists before anything starts: no signal is ever missed
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -169,17 +208,26 @@ def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
         return 1
 
 
-def service_entry(name: str, model: type[S], main: ServiceMain, *, description: str,
-                  argv: list[str] | None = None,
-                  add_flags: Callable[[argparse.ArgumentParser], None] | None = None,
-                  apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None) -> int:
+def service_entry(
+    name: str,
+    model: type[S],
+    main: ServiceMain,
+    *,
+    description: str,
+    argv: list[str] | None = None,
+    add_flags: Callable[[argparse.ArgumentParser], None] | None = None,
+    apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None,
+) -> int:
     """Parse the command line of one service program, build its settings and run it."""
     parser = argparse.ArgumentParser(prog=f"swarmdock {name}", description=description)
     settings_mod.add_common_flags(parser)
     if add_flags:
         add_flags(parser)
-    parser.add_argument("--print-settings", action="store_true",
-                        help="print the effective settings as JSON and exit")
+    parser.add_argument(
+        "--print-settings",
+        action="store_true",
+        help="print the effective settings as JSON and exit",
+    )
     args = parser.parse_args(argv)
     overrides = settings_mod.overrides_from_args(args)
     if apply_flags:

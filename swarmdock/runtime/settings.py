@@ -124,7 +124,9 @@ def load(
     """Build ``model`` from its defaults, a file, the environment and explicit overrides."""
     environ = os.environ if environ is None else environ
     data: dict[str, Any] = {}
-    file = file or (Path(environ[ENV_PREFIX + "CONFIG"]) if ENV_PREFIX + "CONFIG" in environ else None)
+    file = file or (
+        Path(environ[ENV_PREFIX + "CONFIG"]) if ENV_PREFIX + "CONFIG" in environ else None
+    )
     if file is not None:
         data = _deep_merge(data, read_file(file))
     data = _deep_merge(data, _only_known(model, from_env(environ)))
@@ -133,7 +135,8 @@ def load(
         return model.model_validate(data)
     except ValidationError as exc:
         problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors(include_url=False)
+            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+            for e in exc.errors(include_url=False)
         )
         raise SettingsError(f"invalid {model.__name__}: {problems}") from None
 
@@ -148,16 +151,30 @@ def add_common_flags(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("bus and identity")
     g.add_argument("--config", type=Path, help="settings file (TOML or JSON)")
     g.add_argument("--mode", choices=["peer", "client", "router"], help="Zenoh session mode")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on (repeatable)")
+    g.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on (repeatable)",
+    )
     g.add_argument("--namespace", help="swarm namespace (first key chunk)")
     g.add_argument("--vehicle", dest="vehicle_id", help="vehicle id of this aPad")
     g.add_argument("--clock", choices=["wall", "sim"], help="time source")
     g.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
-    g.add_argument("--set", dest="assignments", action="append", default=[], metavar="FIELD=VALUE",
-                   help="set any settings field (nested with dots; values parsed as JSON)")
+    g.add_argument(
+        "--set",
+        dest="assignments",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="set any settings field (nested with dots; values parsed as JSON)",
+    )
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
