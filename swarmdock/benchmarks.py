@@ -296,9 +296,15 @@ def run_stack(
                 if t is not None:
                     latencies.append((time.perf_counter() - t) * 1e3)
 
+        hue_count = [0]
+
+        def on_hue(_sample: Any) -> None:
+            hue_count[0] += 1
+
         subs = [
             bus.session.declare_subscriber(stack.keys.frame("rgb"), on_frame),
             bus.session.declare_subscriber(stack.keys.velocity_cmd(), on_cmd),
+            bus.session.declare_subscriber(stack.keys.detection("hue"), on_hue),
         ]
         try:
             clock = BusClock()
@@ -312,6 +318,7 @@ def run_stack(
             mission.wait_s(4.0)  # pan and acquire before measuring
             cpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in procs)
             sim0, wall0 = clock.now_ns(), time.monotonic()
+            hue0 = hue_count[0]
             with lock:
                 latencies.clear()
             rss: list[float] = []
@@ -321,6 +328,8 @@ def run_stack(
             wall = time.monotonic() - wall0
             cpu = (sum(p.cpu_times().user + p.cpu_times().system for p in procs) - cpu0) / wall
             achieved = (clock.now_ns() - sim0) * 1e-9 / wall
+            # sim seconds of camera stream the whole chain really processed per wall second
+            effective = (hue_count[0] - hue0) / fps / wall
             with lock:
                 lat = list(latencies)
             ping = bench_pingpong(stack.endpoint, 200) if measure_latency else []
@@ -333,6 +342,7 @@ def run_stack(
         "cpu_cores": cpu,
         "rss_mb": max(rss) if rss else 0.0,
         "speed": achieved,
+        "effective_speed": min(achieved, effective),
         "ping_ms": ping,
         "processes": len(SIM_VEHICLE),
     }
@@ -471,19 +481,19 @@ def run_all(quick: bool) -> dict[str, Any]:
         note="8 processes; baseline: 8 bare Pythons with the same imports",
     )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
-    speeds = [
-        run_stack(fps=10.0, duration_s=6.0 if quick else 15.0, speed=100.0, measure_latency=False)[
-            "speed"
-        ]
+    fast = [
+        run_stack(fps=10.0, duration_s=6.0 if quick else 15.0, speed=100.0, measure_latency=False)
         for _ in range(runs)
     ]
     phys = [bare_physics_speedup(10.0 if quick else 30.0) for _ in range(runs)]
     out["sim_speedup"] = metric(
-        speeds,
+        [f["effective_speed"] for f in fast],
         "x real time",
         phys,
         higher_is_better=True,
-        note="full stack with rendering; baseline: bare physics",
+        note="full stack with rendering, counting only the camera time the detectors processed "
+        f"(the physics alone ran at {statistics.median(f['speed'] for f in fast):.1f}x); "
+        "baseline: bare physics",
     )
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
