@@ -107,8 +107,8 @@ def run_lake(out: Path, *, seed: int, speed: float, console: Console) -> dict[st
     from swarmdock.edge.sim.scenarios import LAKE_START_DISTANCES_M
 
     traces, results = [], []
-    for attempt in range(5):
-        start = attempt % 4
+    # as in the paper's final run: the first start point twice, then clockwise round the circle
+    for attempt, start in enumerate((0, 0, 1, 2, 3)):
         with Stack(
             SIM_VEHICLE,
             clock="sim",

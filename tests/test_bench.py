@@ -8,17 +8,31 @@ import sys
 
 from swarmdock.bench import Trial, summarise
 
-METRICS = {"hue_fps", "nn_fps_1core", "nn_fps_2cores", "nn_map50", "fusion_cycle_us",
-           "frame_to_command_ms_p50", "frame_to_command_ms_p99", "vehicle_cpu_cores_10fps",
-           "vehicle_cpu_cores_30fps", "vehicle_rss_mb", "sim_speedup"}
+METRICS = {
+    "hue_fps",
+    "nn_fps_1core",
+    "nn_fps_2cores",
+    "nn_map50",
+    "fusion_cycle_us",
+    "frame_to_command_ms_p50",
+    "frame_to_command_ms_p99",
+    "vehicle_cpu_cores_10fps",
+    "vehicle_cpu_cores_30fps",
+    "vehicle_rss_mb",
+    "sim_speedup",
+}
 
 
 def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
-    out = subprocess.run([sys.executable, "-m", "swarmdock", "bench", "all", "--quick", "--json"],
-                         capture_output=True, text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmdock", "bench", "all", "--quick", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     doc = json.loads(out.stdout)
-    assert METRICS <= set(doc)
+    assert set(doc) >= METRICS
     for name in METRICS:
         entry = doc[name]
         assert {"value", "unit", "baseline", "ratio"} <= set(entry), name
@@ -27,10 +41,12 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
 
 
 def test_monte_carlo_summary_bands() -> None:
-    trials = [Trial(0, 1, "calm", 4.5, 0, "docked", 30.0, 0, ""),
-              Trial(1, 2, "calm", 4.2, 1, "docked", 40.0, 1, ""),
-              Trial(2, 3, "calm", 4.9, 2, "failed", 90.0, 3, "gave up"),
-              Trial(3, 4, "turbulent", 12.0, 3, "docked", 100.0, 0, "")]
+    trials = [
+        Trial(0, 1, "calm", 4.5, 0, "docked", 30.0, 0, ""),
+        Trial(1, 2, "calm", 4.2, 1, "docked", 40.0, 1, ""),
+        Trial(2, 3, "calm", 4.9, 2, "failed", 90.0, 3, "gave up"),
+        Trial(3, 4, "turbulent", 12.0, 3, "docked", 100.0, 0, ""),
+    ]
     s = summarise(trials)
     assert (s["trials"], s["successes"]) == (4, 3)
     calm45 = next(b for b in s["bands"] if b["condition"] == "calm" and b["min_distance_m"] == 4.0)

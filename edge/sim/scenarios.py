@@ -67,15 +67,16 @@ def demo(seed: int = 0, *, preset: str = "calm", count: int = 4) -> WorldConfig:
 
 
 def lake(start_index: int = 0, seed: int = 0) -> WorldConfig:
-    """The structured lake experiment: an anchored aMussel, the aPad 4-5 m away, turned so the
-    aMussel is out of view (it faces away)."""
+    """The structured lake experiment: an anchored aMussel at the origin; the aPad on a 4-5 m
+    circle (start points from the northernmost, clockwise: 4.18, 5.11, 4.13, 4.16 m), turned
+    so the aMussel is out of view (the camera looks outward, away from it)."""
     rng = np.random.default_rng(seed)
     d = LAKE_START_DISTANCES_M[start_index % 4]
-    bearing = start_index * math.pi / 2 + float(rng.uniform(-0.2, 0.2))
-    north, east = -d * math.cos(bearing), -d * math.sin(bearing)  # the aPad's start point
-    yaw_away = bearing + math.pi + float(rng.uniform(-0.6, 0.6))  # mussel behind the camera
+    bearing = start_index * math.pi / 2  # 0: north of the aMussel, then clockwise
+    north, east = d * math.cos(bearing), d * math.sin(bearing)
+    yaw_away = bearing + float(rng.uniform(-0.6, 0.6))  # bow (camera) pointing away
     return WorldConfig(
-        env=environment("calm"),
+        env=environment("calm", sun_elevation_rad=float(rng.uniform(0.4, 1.2))),
         apad_north_m=north,
         apad_east_m=east,
         apad_yaw_rad=yaw_away,
