@@ -138,6 +138,7 @@ class DockingPhase(StrEnum):
     GRASP = "grasp"  # latch closing, waiting for the charging rising edge
     BACKOFF = "backoff"  # failed grasp: open and back away before retrying
     UNDOCK = "undock"
+    GOTO = "goto"  # driving to a point of the mission's local frame (GPS)
     SAFE_STOP = "safe_stop"  # an input went stale: zero speed references until it returns
 
 
@@ -170,6 +171,7 @@ class DockingEventKind(StrEnum):
     CONDITION_CHANGED = "condition_changed"
     SAFE_STOP = "safe_stop"
     ABORTED = "aborted"
+    ARRIVED = "arrived"
 
 
 class DockingEvent(Message):
@@ -375,12 +377,17 @@ class DockingAction(StrEnum):
     UNDOCK = "undock"
     ABORT = "abort"
     STATUS = "status"
+    GOTO = "goto"
 
 
 class DockingCommand(Message):
     action: DockingAction
     dock_index: DockIndex | None = None
     amussel_id: Id | None = None
+    #: goto: the target in the mission's local frame, and how close counts as there
+    north_m: Annotated[float, Field(ge=-1e6, le=1e6)] | None = None
+    east_m: Annotated[float, Field(ge=-1e6, le=1e6)] | None = None
+    tolerance_m: Annotated[float, Field(gt=0.0, le=100.0)] = 0.5
 
 
 class ReplyCode(StrEnum):

@@ -196,6 +196,37 @@ class MissionClient:
             "",
         )
 
+    def go_to(
+        self, north_m: float, east_m: float, *, tolerance_m: float = 0.5, timeout_s: float = 600.0
+    ) -> AttemptResult:
+        """Drive to a point of the mission's local frame (GPS) and wait until there."""
+        self._pump()
+        t0 = self.clock.now_ns()
+        now = self.clock.now_ns()
+        cmd = m.DockingCommand(
+            sender_id=self.sender,
+            capture_ns=now,
+            publish_ns=now,
+            action=m.DockingAction.GOTO,
+            north_m=north_m,
+            east_m=east_m,
+            tolerance_m=tolerance_m,
+        )
+        try:
+            reply = self.bus.request(
+                self.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0
+            )
+        except BusError as exc:
+            raise MissionError(str(exc)) from None
+        if not reply.ok:
+            return AttemptResult("", 0, "refused", 0.0, 0, f"{reply.code.value}: {reply.message}")
+        ok = self.wait_until(
+            lambda new: any(e.kind == m.DockingEventKind.ARRIVED for e in new), timeout_s
+        )
+        return AttemptResult(
+            "", 0, "arrived" if ok else "timeout", (self.clock.now_ns() - t0) * 1e-9, 0, ""
+        )
+
     def fill_all_docks(
         self,
         amussel_ids: Sequence[str],
@@ -228,7 +259,9 @@ def entry(argv: list[str]) -> int:
         prog="swarmdock mission",
         description="Send a mission command to a running aPad and wait for the outcome.",
     )
-    parser.add_argument("action", choices=["dock", "undock", "abort", "status"])
+    parser.add_argument("action", choices=["dock", "undock", "goto", "abort", "status"])
+    parser.add_argument("--north", type=float, help="goto: metres north in the mission frame")
+    parser.add_argument("--east", type=float, help="goto: metres east in the mission frame")
     parser.add_argument("--dock", type=int, dest="dock_index", help="dock index 0..3")
     parser.add_argument("--amussel", help="aMussel id (dock)")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
@@ -252,6 +285,10 @@ def entry(argv: list[str]) -> int:
                         asdict(mc.dock(args.amussel, args.dock_index, timeout_s=args.timeout))
                     )
                 )
+            elif args.action == "goto":
+                if args.north is None or args.east is None:
+                    parser.error("goto needs --north and --east")
+                print(json.dumps(asdict(mc.go_to(args.north, args.east, timeout_s=args.timeout))))
             else:
                 if args.dock_index is None:
                     parser.error("undock needs --dock")

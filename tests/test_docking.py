@@ -298,3 +298,47 @@ def test_command_watchdog() -> None:
     assert refs == (0.0, 0.0, 0.0) and "old" in why
     wd.offer(m.VelocityCommand(**st(0.5), surge_mps=0.9, sway_mps=0.0, yaw_rate_radps=0.0))  # type: ignore[arg-type]
     assert wd.latest is not None and wd.latest.surge_mps == 0.2  # an older command never wins
+
+
+def test_goto_drives_to_the_point_and_stops_on_stale_gps() -> None:
+    """A kinematic aPad driven by the machine's own references reaches the goal."""
+    mc = DockingMachine()
+    assert not mc.command(m.DockingAction.GOTO, dock_index=None, amussel_id=None, now_s=0).ok
+    assert mc.command(
+        m.DockingAction.GOTO, dock_index=None, amussel_id=None, now_s=10.0, target=(5.0, -3.0, 0.5)
+    ).ok
+    north, east, yaw, t = 0.0, 0.0, 2.0, 10.0  # facing away from the goal
+    arrived = False
+    for _ in range(1500):
+        t += 0.1
+        s = st(t)
+        gps = m.GpsFix(**s, north_m=north, east_m=east, std_m=0.02, rtk=True)  # type: ignore[arg-type]
+        imu = m.ImuSample(
+            **s,
+            roll_rad=0,
+            pitch_rad=0,
+            yaw_rad=yaw,
+            roll_rate_radps=0,  # type: ignore[arg-type]
+            pitch_rate_radps=0,
+            yaw_rate_radps=0,
+            accel_x_mps2=0,
+            accel_y_mps2=0,
+            accel_z_mps2=-9.81,
+        )
+        pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=0, moving=False)  # type: ignore[arg-type]
+        out = mc.step(Inputs(int(t * S), None, {}, pan, None, (), gps=gps, imu=imu))
+        if any(e.kind == m.DockingEventKind.ARRIVED for e in out.events):
+            arrived = True
+            break
+        yaw += out.yaw_rate_radps * 0.1
+        north += out.surge_mps * math.cos(yaw) * 0.1
+        east += out.surge_mps * math.sin(yaw) * 0.1
+    assert arrived and mc.phase == P.IDLE
+    assert math.hypot(north - 5.0, east + 3.0) <= 0.5
+    mc.command(
+        m.DockingAction.GOTO, dock_index=None, amussel_id=None, now_s=t, target=(0.0, 0.0, 0.5)
+    )
+    s = st(t + 5.0)  # GPS last heard 5 s ago
+    pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=0, moving=False)  # type: ignore[arg-type]
+    out = mc.step(Inputs(int((t + 5.0) * S), None, {}, pan, None, (), gps=gps, imu=imu))
+    assert mc.phase == P.SAFE_STOP and out.surge_mps == 0.0 and "GPS" in out.reason

@@ -35,6 +35,13 @@ class MachineParams(BaseModel):
     charge_max_age_s: float = Field(default=1.0, gt=0.0)
     pan_max_age_s: float = Field(default=1.0, gt=0.0)
     resume_after_s: float = Field(default=1.0, ge=0.0)
+    #: go to a point (GPS + IMU heading)
+    goto_speed_mps: float = Field(default=0.4, gt=0.0, le=2.0)
+    goto_sigma_rad: float = Field(default=0.5, gt=0.0)
+    goto_slow_radius_m: float = Field(default=2.0, gt=0.0)
+    goto_timeout_s: float = Field(default=600.0, gt=0.0)
+    gps_max_age_s: float = Field(default=2.0, gt=0.0)
+    imu_max_age_s: float = Field(default=0.5, gt=0.0)
 
 
 class DockingSettings(ServiceSettings):

@@ -14,6 +14,7 @@ speed references until the inputs have been fresh again for ``resume_after_s``.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -22,6 +23,8 @@ from swarmdock.schemas.messages import (
     DockingAction,
     DockingEventKind,
     DockingPhase,
+    GpsFix,
+    ImuSample,
     LatchAction,
     LatchState,
     PanState,
@@ -38,7 +41,7 @@ from swarmdock.services.docking.guidance import (
 )
 
 P = DockingPhase
-MOVING = {P.SEARCH, P.APPROACH, P.GRASP, P.BACKOFF, P.UNDOCK, P.PAN}
+MOVING = {P.SEARCH, P.APPROACH, P.GRASP, P.BACKOFF, P.UNDOCK, P.PAN, P.GOTO}
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,8 @@ class Inputs:
     alignment_rad: float | None = None  # a fresh fine-alignment measurement, if any
     missing_upstream: tuple[str, ...] = ()
     condition: WaterCondition = WaterCondition.CALM
+    gps: GpsFix | None = None
+    imu: ImuSample | None = None
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,7 @@ class DockingMachine:
         self.phase = P.IDLE
         self.attempt: Attempt | None = None
         self.undock_dock: int | None = None
+        self.goto_target: tuple[float, float, float] | None = None  # north, east, tolerance
         self.occupied: dict[int, str] = {}
         self.pan_offset_rad = [0.0, 0.0, 0.0, 0.0]
         self.condition = WaterCondition.CALM
@@ -109,7 +115,13 @@ class DockingMachine:
 
     # --- commands ---------------------------------------------------------------------------
     def command(
-        self, action: DockingAction, *, dock_index: int | None, amussel_id: str | None, now_s: float
+        self,
+        action: DockingAction,
+        *,
+        dock_index: int | None,
+        amussel_id: str | None,
+        now_s: float,
+        target: tuple[float, float, float] | None = None,
     ) -> Reply:
         busy = self.phase not in (P.IDLE,) or self._resume_phase is not None
         if action == DockingAction.STATUS:
@@ -117,9 +129,20 @@ class DockingMachine:
         if action == DockingAction.ABORT:
             was = self.phase
             self.attempt, self.undock_dock, self._resume_phase = None, None, None
+            self.goto_target = None
             self._goto(P.IDLE, now_s, "aborted by command")
             self._events.append(Event(DockingEventKind.ABORTED, f"aborted in {was.value}"))
             return Reply(True, ReplyCode.OK, f"aborted ({was.value})")
+        if action == DockingAction.GOTO:
+            if target is None:
+                return Reply(False, ReplyCode.BAD_REQUEST, "goto needs north_m and east_m")
+            if busy:
+                return Reply(
+                    False, ReplyCode.BUSY, f"busy in phase {self.phase.value}; abort first"
+                )
+            self.goto_target = target
+            self._goto(P.GOTO, now_s, f"driving to ({target[0]:.1f}, {target[1]:.1f}) m")
+            return Reply(True, ReplyCode.OK, f"driving to ({target[0]:.1f}, {target[1]:.1f}) m")
         if dock_index is None:
             return Reply(False, ReplyCode.BAD_REQUEST, f"{action.value} needs dock_index (0..3)")
         if busy:
@@ -190,6 +213,7 @@ class DockingMachine:
             P.GRASP: self._grasp,
             P.BACKOFF: self._backoff,
             P.UNDOCK: self._undock,
+            P.GOTO: self._drive_to_point,
         }[self.phase]
         handler(inp, now_s, out)
         out.reason = out.reason or self.reason
@@ -335,6 +359,35 @@ class DockingMachine:
         self.attempt.attempt += 1
         self._goto(P.SEARCH, now_s, f"retry {self.attempt.retries}/{self.p.max_retries}")
 
+    def _drive_to_point(self, inp: Inputs, now_s: float, out: Outputs) -> None:
+        """Go to a point: the yaw-rate law (2) on the bearing error, the surge law (1) on it
+        too (slow while turning), slowing down inside ``goto_slow_radius_m``."""
+        assert self.goto_target is not None and inp.gps is not None and inp.imu is not None
+        north, east, tol = self.goto_target
+        dn, de = north - inp.gps.north_m, east - inp.gps.east_m
+        dist = math.hypot(dn, de)
+        if dist <= tol:
+            self._events.append(Event(DockingEventKind.ARRIVED, f"within {dist:.2f} m of the goal"))
+            self.goto_target = None
+            self._goto(P.IDLE, now_s, "arrived")
+            return
+        if now_s - self._phase_since_s > self.p.goto_timeout_s:
+            self.goto_target = None
+            self._events.append(Event(DockingEventKind.ATTEMPT_FAILED, "goto timed out"))
+            self._goto(P.IDLE, now_s, f"goto timed out {dist:.1f} m from the goal")
+            return
+        err = math.atan2(
+            math.sin(math.atan2(de, dn) - inp.imu.yaw_rad),
+            math.cos(math.atan2(de, dn) - inp.imu.yaw_rad),
+        )
+        reg = self.regulator()
+        out.yaw_rate_radps = yaw_rate_ref_radps(err, reg)
+        out.surge_mps = (
+            self.p.goto_speed_mps
+            * math.exp(-(err**2) / (2 * self.p.goto_sigma_rad**2))
+            * min(1.0, dist / self.p.goto_slow_radius_m)
+        )
+
     def _undock(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.undock_dock is not None
         dock = self.undock_dock
@@ -412,6 +465,11 @@ class DockingMachine:
             ch = inp.charge.get(dock)
             if ch is None or age(ch.publish_ns) > p.charge_max_age_s:
                 return f"charge status of dock {dock} stale or missing"
+        if phase == P.GOTO:
+            if inp.gps is None or age(inp.gps.publish_ns) > p.gps_max_age_s:
+                return "GPS fix stale or missing"
+            if inp.imu is None or age(inp.imu.publish_ns) > p.imu_max_age_s:
+                return "IMU heading stale or missing"
         if phase in (P.SEARCH, P.APPROACH) and (
             inp.track is None or age(inp.track.publish_ns) > p.track_max_age_s
         ):

@@ -34,6 +34,9 @@ class DockingService:
         self.charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False)
         self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
         self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False)
+        self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True)
+        self.imu: m.ImuSample | None = None
+        self.gps: m.GpsFix | None = None
         self.frame_in = bus.subscribe(m.FrameHeader, k.frame("rgb"), latest_only=True, frames=True)
         self.alive = bus.watch_alive(k.alive_all())
         self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True)
@@ -61,6 +64,9 @@ class DockingService:
                 cmd.action,
                 dock_index=cmd.dock_index,
                 amussel_id=cmd.amussel_id,
+                target=(cmd.north_m, cmd.east_m, cmd.tolerance_m)
+                if cmd.north_m is not None and cmd.east_m is not None
+                else None,
                 now_s=self.rt.now_ns() * 1e-9,
             )
             state = self.state()
@@ -104,7 +110,11 @@ class DockingService:
         for c in self.charge_in.take():
             if dock_from_key(c.key) == c.message.dock_index:
                 self.charge[c.message.dock_index] = c.message
+        got_gps = self.gps_in.latest()
+        if got_gps is not None:
+            self.gps = got_gps.message
         for s in self.imu_in.take():
+            self.imu = s.message
             if self.switch.add(
                 s.message.capture_ns * 1e-9, s.message.roll_rate_radps, s.message.pitch_rate_radps
             ):
@@ -125,7 +135,15 @@ class DockingService:
         missing = tuple(s for s in self.s.upstream if s not in alive)
         align, self.alignment_rad = self.alignment_rad, None
         return Inputs(
-            now_ns, self.track, dict(self.charge), self.pan, align, missing, self.switch.condition
+            now_ns,
+            self.track,
+            dict(self.charge),
+            self.pan,
+            align,
+            missing,
+            self.switch.condition,
+            gps=self.gps,
+            imu=self.imu,
         )
 
     def measure_alignment(self) -> None:
