@@ -5,15 +5,16 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
 
 * ``hue_fps``: our hue detector on 640x480 frames, one core, vs a bare OpenCV pipeline of the
   paper's steps (crop, HSV, CLAHE, two inRange, largest connected component) on the same frames.
-* ``nn_fps_1core`` / ``nn_fps_2cores``: the shipped network end to end (ROI crop, resize,
+* ``nn_fps`` (one core) / ``nn_fps_2cores``: the shipped network end to end (ROI crop, resize,
   inference, decoding, NMS) vs a bare onnxruntime session on pre-resized tensors; its held-out
   mAP@0.5 is reported beside it (``nn_map50``).
 * ``fusion_cycle_us``: one fusion-filter cycle with every heuristic (and replay bookkeeping) vs a
   bare filterpy predict + update of the same dimensions.
-* ``frame_to_command_ms_p50`` / ``_p99``: from a camera frame's publication to the velocity
+* ``frame_to_command_ms`` (p50, with p50 and p99 inside) / ``frame_to_command_ms_p99``: from a camera frame's publication to the velocity
   command it causes, every vehicle service its own process, vs a bare Zenoh ping-pong round trip
   between two processes.
-* ``vehicle_cpu_cores_10fps`` / ``_30fps`` and ``vehicle_rss_mb``: the whole stack while docking
+* ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps`` and
+  ``vehicle_rss_mb``: the whole stack while docking
   (baseline: the machine's cores; for memory, a bare Python with the same imports per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
   as it goes, vs the bare physics alone.
@@ -416,7 +417,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     console.print("  hue detector ...")
     out["hue_fps"] = bench_hue(frames, reps)
     console.print("  network, 1 and 2 threads ...")
-    out["nn_fps_1core"] = bench_nn(frames, reps, 1)
+    out["nn_fps"] = bench_nn(frames, reps, 1)
     out["nn_fps_2cores"] = bench_nn(frames, reps, 2)
     console.print("  network held-out mAP@0.5 ...")
     map50 = bench_nn_map(60 if quick else 600)
@@ -446,8 +447,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         raise RuntimeError("no frame-to-command latencies measured (did the approach start?)")
     p = {q: float(np.percentile(lat, q)) for q in (50, 99)}
     b = {q: float(np.percentile(ping, q)) for q in (50, 99)}
-    for q in (50, 99):
-        out[f"frame_to_command_ms_p{q}"] = {
+    for q, name in ((50, "frame_to_command_ms"), (99, "frame_to_command_ms_p99")):
+        out[name] = {
             "value": p[q],
             "unit": "ms",
             "baseline": b[q],
@@ -455,10 +456,13 @@ def run_all(quick: bool) -> dict[str, Any]:
             "runs": len(lat),
             "baseline_runs": len(ping),
             "higher_is_better": False,
-            "note": "camera publication -> velocity command, 8 processes; baseline: Zenoh ping-pong RTT",
+            "note": f"p{q}, camera publication -> velocity command, 8 processes; "
+            "baseline: Zenoh ping-pong RTT",
+            "p50": p[50],
+            "p99": p[99],
         }
     cores = float(psutil.cpu_count() or 1)
-    out["vehicle_cpu_cores_10fps"] = metric(
+    out["vehicle_cpu_cores"] = metric(
         cpu10,
         "cores",
         [cores] * len(cpu10),

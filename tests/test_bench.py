@@ -10,13 +10,13 @@ from swarmdock.bench import Trial, summarise
 
 METRICS = {
     "hue_fps",
-    "nn_fps_1core",
+    "nn_fps",
     "nn_fps_2cores",
     "nn_map50",
     "fusion_cycle_us",
-    "frame_to_command_ms_p50",
+    "frame_to_command_ms",
     "frame_to_command_ms_p99",
-    "vehicle_cpu_cores_10fps",
+    "vehicle_cpu_cores",
     "vehicle_cpu_cores_30fps",
     "vehicle_rss_mb",
     "sim_speedup",
