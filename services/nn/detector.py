@@ -68,6 +68,10 @@ class OnnxDetector:
         self.nms_iou = nms_iou
         meta = self.session.get_modelmeta().custom_metadata_map
         self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
+        # the resize the model was trained with (bilinear unless its metadata says otherwise)
+        self.interpolation = {"area": cv2.INTER_AREA, "nearest": cv2.INTER_NEAREST}.get(
+            meta.get("interpolation", "linear"), cv2.INTER_LINEAR
+        )
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         shape = list(inp.shape)
@@ -102,7 +106,24 @@ class OnnxDetector:
         self.output_names = names
 
     def preprocess(self, crop_bgr: NDArray[np.uint8]) -> NDArray[np.generic]:
-        img = cv2.resize(crop_bgr, (self.input_w, self.input_h), interpolation=cv2.INTER_AREA)
+        fast = (
+            not self.uint8_input
+            and not self.nhwc
+            and self.interpolation == cv2.INTER_LINEAR
+            and not self.mean.any()
+            and bool(np.all(self.std == 1.0))
+        )
+        if fast:  # resize, colour swap, scale and NCHW in one OpenCV call
+            return np.asarray(
+                cv2.dnn.blobFromImage(
+                    crop_bgr,
+                    scalefactor=self.scale,
+                    size=(self.input_w, self.input_h),
+                    swapRB=self.rgb,
+                    crop=False,
+                )
+            )
+        img = cv2.resize(crop_bgr, (self.input_w, self.input_h), interpolation=self.interpolation)
         if self.rgb:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         if self.uint8_input:

@@ -100,7 +100,7 @@ def make_data(count: int, seed: int, size: int) -> tuple[np.ndarray, list[np.nda
         crop = raw[y0:y1, x0:x1]
         sx, sy = size / crop.shape[1], size / crop.shape[0]
         imgs[i] = cv2.cvtColor(
-            cv2.resize(crop, (size, size), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB
+            cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR), cv2.COLOR_BGR2RGB
         )
         arr = [
             [(b.x_min - x0) * sx, (b.y_min - y0) * sy, (b.x_max - x0) * sx, (b.y_max - y0) * sy]
@@ -225,6 +225,7 @@ def main() -> None:
         "channels": "rgb",
         "scale": "0.00392156862745098",
         "roi_drop_top": "0.25",
+        "interpolation": "linear",
         "imgsz": f"[{args.size}, {args.size}]",
         "trained_on": f"swarmdock camera twin, {args.train_count} frames, seed {args.seed}",
         "epochs": str(args.epochs),
