@@ -222,11 +222,17 @@ def test_commands_are_refused_with_reasons() -> None:
 def test_undock_opens_and_reverses_for_10_s() -> None:
     rig = Rig()
     rig.mc.occupied[2] = "m1"
+    rig.latch[2] = m.LatchState.CLOSED
+    t0 = rig.t
     assert rig.mc.command(m.DockingAction.UNDOCK, dock_index=2, amussel_id=None, now_s=rig.t).ok
-    out = rig.step(0.01)
+    out = rig.step(0.1)  # the first cycle may come a whole period after the command
     assert (2, m.LatchAction.OPEN) in out.latch
     assert out.surge_mps == pytest.approx(0.25)  # dock 2 is astern: reversing away means forward
-    t0 = rig.t
+    opens = 1
+    for _ in range(30):  # the board keeps saying closed: the open command is repeated
+        opens += (2, m.LatchAction.OPEN) in rig.step(0.1).latch
+    assert opens == 2
+    rig.latch[2] = m.LatchState.OPEN
     rig.run_until(P.IDLE, 12.0)
     assert rig.t - t0 == pytest.approx(10.0, abs=0.15)
     assert rig.mc.occupied == {}

@@ -53,6 +53,10 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             )
             again = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             assert not again.ok and again.code == m.ReplyCode.DOCK_OCCUPIED
+            assert mission.undock(0, timeout_s=30).outcome == "undocked"
+            released = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
+            assert released.ok, released.message  # the dock is free again
+            mission.abort()
         finally:
             bus.close()
         pids = [p.pid for p in stack.procs.values()]

@@ -100,6 +100,7 @@ class DockingMachine:
         self.attempt: Attempt | None = None
         self.undock_dock: int | None = None
         self.goto_target: tuple[float, float, float] | None = None  # north, east, tolerance
+        self._undock_open_sent, self._undock_open_sent_s = False, 0.0
         self.occupied: dict[int, str] = {}
         self.pan_offset_rad = [0.0, 0.0, 0.0, 0.0]
         self.condition = WaterCondition.CALM
@@ -167,6 +168,7 @@ class DockingMachine:
             if dock_index not in self.occupied:
                 return Reply(False, ReplyCode.DOCK_EMPTY, f"dock {dock_index} is empty")
             self.undock_dock = dock_index
+            self._undock_open_sent, self._undock_open_sent_s = False, now_s
             self._goto(P.UNDOCK, now_s, f"releasing {self.occupied[dock_index]}")
             return Reply(True, ReplyCode.OK, f"undocking dock {dock_index}")
         return Reply(False, ReplyCode.BAD_REQUEST, f"unknown action {action}")
@@ -391,8 +393,16 @@ class DockingMachine:
     def _undock(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.undock_dock is not None
         dock = self.undock_dock
-        if now_s - self._phase_since_s < 0.05:
+        ch = inp.charge.get(dock)
+        # open on the first cycle of the phase, and again while the board still says closed
+        # (a lost command must not leave the aMussel latched while we reverse away)
+        if not self._undock_open_sent or (
+            ch is not None
+            and ch.latch == LatchState.CLOSED
+            and now_s - self._undock_open_sent_s > 2.0
+        ):
             out.latch.append((dock, LatchAction.OPEN))
+            self._undock_open_sent, self._undock_open_sent_s = True, now_s
         if now_s - self._phase_since_s < self.p.undock_s:
             out.surge_mps, out.sway_mps = dock_velocity(-self.p.undock_surge_mps, dock)
             return
