@@ -182,7 +182,9 @@ def _floats(args: Sequence[str], n: int, what: str) -> list[float]:
         raise FramingError(f"{what} answer has a non-number: {args}") from None
 
 
-class SerialDockBoards(DockBoards):
+class _OnLink:
+    """A device behind one serial link: connecting opens the port, disconnecting closes it."""
+
     def __init__(self, link: SerialLink) -> None:
         self.link = link
 
@@ -192,6 +194,8 @@ class SerialDockBoards(DockBoards):
     def disconnect(self) -> None:
         self.link.close()
 
+
+class SerialDockBoards(_OnLink, DockBoards):
     def set_latch(self, dock_index: int, close: bool) -> None:
         self.link.request("LATCH", dock_index, "CLOSE" if close else "OPEN")
 
@@ -215,19 +219,13 @@ class SerialDockBoards(DockBoards):
         )
 
 
-class SerialPan(PanDrive):
+class SerialPan(_OnLink, PanDrive):
     def __init__(
         self, link: SerialLink, *, preset_rad: Sequence[float] = (0.0, 1.5708, 3.1416, -1.5708)
     ) -> None:
-        self.link = link
+        super().__init__(link)
         self.preset_rad = list(preset_rad)
         self._dock = 0
-
-    def connect(self) -> None:
-        self.link.open()
-
-    def disconnect(self) -> None:
-        self.link.close()
 
     def command(self, dock_index: int, fine_offset_rad: float) -> None:
         self._dock = dock_index
@@ -238,16 +236,7 @@ class SerialPan(PanDrive):
         return PanReading(angle, target, self._dock, moving > 0.5, time.time_ns())
 
 
-class SerialMotion(MotionDriver):
-    def __init__(self, link: SerialLink) -> None:
-        self.link = link
-
-    def connect(self) -> None:
-        self.link.open()
-
-    def disconnect(self) -> None:
-        self.link.close()
-
+class SerialMotion(_OnLink, MotionDriver):
     def send_speed_refs(self, surge_mps: float, sway_mps: float, yaw_rate_radps: float) -> None:
         self.link.request("SPEED", float(surge_mps), float(sway_mps), float(yaw_rate_radps))
 

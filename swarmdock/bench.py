@@ -52,10 +52,6 @@ def run_trial(
     log_dir: Path | None,
 ) -> Trial:
     from swarmdock.launcher import SIM_VEHICLE, Stack
-    from swarmdock.mission import MissionClient
-    from swarmdock.runtime.bus import Bus, open_session
-    from swarmdock.runtime.clock import BusClock
-    from swarmdock.runtime.settings import ZenohSettings
 
     args = {
         "sim": [
@@ -90,16 +86,8 @@ def run_trial(
                 0,
                 f"not alive: {missing}",
             )
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
-        try:
-            clock = BusClock()
-            bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
-            clock.started.wait(10)
-            r = MissionClient(bus, stack.keys, clock).dock(
-                "amussel1", dock_index, timeout_s=timeout_s
-            )
-        finally:
-            bus.close()
+        with stack.mission() as mission:
+            r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
     return Trial(
         index,
         seed,

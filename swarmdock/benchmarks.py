@@ -255,10 +255,6 @@ def run_stack(
     import threading
 
     from swarmdock.launcher import SIM_VEHICLE, Stack
-    from swarmdock.mission import MissionClient
-    from swarmdock.runtime.bus import Bus, open_session
-    from swarmdock.runtime.clock import BusClock
-    from swarmdock.runtime.settings import ZenohSettings
     from swarmdock.schemas import messages as m
 
     args = {
@@ -279,7 +275,8 @@ def run_stack(
         missing = stack.wait_alive(90)
         if missing:
             raise RuntimeError(f"not alive: {missing} (logs in {logs})")
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
+        mission = stack.mission()
+        bus = mission.bus
         frame_seen: dict[int, float] = {}
         latencies: list[float] = []
         lock = threading.Lock()
@@ -308,10 +305,7 @@ def run_stack(
             bus.session.declare_subscriber(stack.keys.detection("hue"), on_hue),
         ]
         try:
-            clock = BusClock()
-            bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
-            clock.started.wait(10)
-            mission = MissionClient(bus, stack.keys, clock)
+            clock = mission.clock
             reply = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             if not reply.ok:
                 raise RuntimeError(reply.message)
@@ -337,7 +331,7 @@ def run_stack(
         finally:
             for s in subs:
                 s.undeclare()  # type: ignore[no-untyped-call]
-            bus.close()
+            mission.close()
     return {
         "latency_ms": lat,
         "cpu_cores": cpu,

@@ -21,9 +21,8 @@ from rich.table import Table
 
 from swarmdock.dashboards.recorder import SwarmRecorder
 from swarmdock.launcher import SIM_VEHICLE, Stack
-from swarmdock.mission import AttemptResult, MissionClient
+from swarmdock.mission import AttemptResult
 from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.clock import BusClock
 from swarmdock.runtime.settings import ZenohSettings
 
 
@@ -76,12 +75,8 @@ def run_demo(
 
         rec_thread = threading.Thread(target=record, name="recorder", daemon=True)
         rec_thread.start()
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
-        clock = BusClock()
-        bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
-        clock.started.wait(10.0)
+        mission = stack.mission()
         try:
-            mission = MissionClient(bus, stack.keys, clock)
             ids = [f"amussel{i + 1}" for i in range(count)]
             for dock, mid in zip(range(4), ids, strict=False):
                 console.print(f"  docking {mid} at dock {dock} ...")
@@ -104,7 +99,7 @@ def run_demo(
             stop.set()
             rec_thread.join(timeout=5)
             recorder.close()
-            bus.close()
+            mission.close()
             rec_bus.close()
     summary: dict[str, object] = {
         "attempts": [asdict(r) for r in results],

@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from swarmdock.mission import MissionClient
 from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.clock import BusClock, WallClock
 from swarmdock.runtime.log import setup
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.keys import Keys
@@ -127,6 +129,18 @@ class Stack:
                         + (f" (see {self.log_dir / (service + '.log')})" if self.log_dir else "")
                     )
         return missing
+
+    def mission(self, *, clock_timeout_s: float = 10.0) -> MissionClient:
+        """A mission client on its own session to this stack's router, on the swarm clock."""
+        bus = Bus(open_session(ZenohSettings(mode="client", connect=[self.endpoint])))
+        clock = BusClock()
+        bus.subscribe_raw(self.keys.clock(), clock.on_payload)
+        if self.clock == "sim" and not clock.started.wait(clock_timeout_s):
+            bus.close()
+            raise RuntimeError(f"no simulator clock within {clock_timeout_s} s")
+        return MissionClient(
+            bus, self.keys, clock if self.clock == "sim" else WallClock(), owns_bus=True
+        )
 
     def dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}

@@ -22,10 +22,8 @@ from typing import Any
 from rich.console import Console
 
 from swarmdock.launcher import SIM_VEHICLE, Stack
-from swarmdock.mission import AttemptResult, MissionClient
-from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.clock import BusClock
-from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.mission import AttemptResult
+from swarmdock.runtime.bus import Bus
 from swarmdock.schemas import messages as m
 
 
@@ -78,14 +76,6 @@ class TraceRecorder:
         return self.trace
 
 
-def _connect(stack: Stack) -> tuple[Bus, MissionClient]:
-    bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
-    clock = BusClock()
-    bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
-    clock.started.wait(10)
-    return bus, MissionClient(bus, stack.keys, clock)
-
-
 def _sim_args(
     scenario: str, seed: int, speed: float, extra: dict[str, Any]
 ) -> dict[str, list[str]]:
@@ -117,14 +107,14 @@ def run_lake(out: Path, *, seed: int, speed: float, console: Console) -> dict[st
         ) as stack:
             if stack.wait_alive(90):
                 raise RuntimeError("stack did not start")
-            bus, mission = _connect(stack)
-            rec = TraceRecorder(bus, stack)
+            mission = stack.mission()
+            rec = TraceRecorder(mission.bus, stack)
             try:
                 r = mission.dock("amussel1", 0, timeout_s=240)
                 lost = sum(1 for e in mission.log if e.kind == m.DockingEventKind.TARGET_LOST)
             finally:
                 traces.append(rec.close())
-                bus.close()
+                mission.close()
         results.append(
             {**asdict(r), "start_distance_m": LAKE_START_DISTANCES_M[start], "lost_sight": lost}
         )
@@ -148,8 +138,8 @@ def run_lagoon(
     ) as stack:
         if stack.wait_alive(90):
             raise RuntimeError("stack did not start")
-        bus, mission = _connect(stack)
-        rec = TraceRecorder(bus, stack)
+        mission = stack.mission()
+        rec = TraceRecorder(mission.bus, stack)
         try:
             for c in range(cycles):
                 r: AttemptResult = mission.dock("amussel1", 0, timeout_s=300)
@@ -166,7 +156,7 @@ def run_lagoon(
                     break
         finally:
             trace = rec.close()
-            bus.close()
+            mission.close()
     _plot_lagoon(out, trace)
     ok = [r for r in results if r["outcome"] == "docked" and r["undock"] == "undocked"]
     return {"cycles": results, "successful_cycles_in_a_row": len(ok)}

@@ -11,10 +11,6 @@ import time
 import psutil
 
 from swarmdock.launcher import SIM_VEHICLE, Stack, free_port
-from swarmdock.mission import MissionClient
-from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.clock import BusClock
-from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas import messages as m
 
 
@@ -33,12 +29,8 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
     }
     with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=tmp_path) as stack:
         assert stack.wait_alive(90) == []
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
+        mission = stack.mission()
         try:
-            clock = BusClock()
-            bus.subscribe_raw(stack.keys.clock(), clock.on_payload)
-            assert clock.started.wait(10)
-            mission = MissionClient(bus, stack.keys, clock)
             refused = mission.undock(2)
             assert refused.outcome == "refused" and "dock_empty" in refused.message
             result = mission.dock("amussel1", 0, timeout_s=120)
@@ -58,7 +50,7 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             assert released.ok, released.message  # the dock is free again
             mission.abort()
         finally:
-            bus.close()
+            mission.close()
         pids = [p.pid for p in stack.procs.values()]
     codes = stack.stop()
     assert all(c == 0 for c in codes.values()), codes

@@ -4,6 +4,7 @@ zero whenever the newest command is stale or missing; relays the IMU and GPS."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import MotionDriver
@@ -52,20 +53,8 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                 continue
             if imu is not None and imu.stamp_ns != last_imu_ns:
                 last_imu_ns = imu.stamp_ns
-                imu_pub.put(
-                    m.ImuSample(
-                        **rt.stamp(imu.stamp_ns),
-                        roll_rad=imu.roll_rad,
-                        pitch_rad=imu.pitch_rad,
-                        yaw_rad=imu.yaw_rad,
-                        roll_rate_radps=imu.roll_rate_radps,
-                        pitch_rate_radps=imu.pitch_rate_radps,
-                        yaw_rate_radps=imu.yaw_rate_radps,
-                        accel_x_mps2=imu.accel_x_mps2,
-                        accel_y_mps2=imu.accel_y_mps2,
-                        accel_z_mps2=imu.accel_z_mps2,
-                    )
-                )
+                fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
+                imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
             if gps is not None and gps.stamp_ns != last_gps_ns:
                 last_gps_ns = gps.stamp_ns
                 gps_pub.put(
