@@ -348,3 +348,18 @@ def test_goto_drives_to_the_point_and_stops_on_stale_gps() -> None:
     pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=0, moving=False)  # type: ignore[arg-type]
     out = mc.step(Inputs(int((t + 5.0) * S), None, {}, pan, None, (), gps=gps, imu=imu))
     assert mc.phase == P.SAFE_STOP and out.surge_mps == 0.0 and "GPS" in out.reason
+
+
+def test_grasp_keeps_closing_in_until_the_latch_shuts() -> None:
+    rig = Rig()
+    rig.dock(1)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.1, -0.6)
+    rig.step()
+    assert rig.mc.phase == P.GRASP
+    out = rig.step()
+    assert out.sway_mps == pytest.approx(surge_ref_mps(0.1, CALM))  # dock 1: starboard
+    assert out.yaw_rate_radps == pytest.approx(yaw_rate_ref_radps(0.1, CALM))
+    rig.latch[1] = m.LatchState.CLOSED
+    out = rig.step()
+    assert (out.surge_mps, out.sway_mps, out.yaw_rate_radps) == (0.0, 0.0, 0.0)

@@ -138,3 +138,31 @@ def test_measurements_older_than_the_replay_window_are_discarded() -> None:
     feed(f, 20)
     assert f.add("nn", 5 * CYCLE, 0.0, 0.0) == "older than the replay window"
     assert f.counts["discarded_too_late"] == 1
+
+
+def test_pitch_compensation_recovers_the_level_camera_view() -> None:
+    import math
+
+    from swarmdock.edge.sim.render import CameraModel
+    from swarmdock.services.fusion.filter import AttitudeHistory, level_ey
+
+    cam = CameraModel()
+    w, h = cam.up_size
+    for pitch in (-0.05, 0.0, 0.03, 0.06):
+        level = cam.project(3.0, 0.0, cam.mast_height_m - 0.1, pitch_rad=cam.tilt_rad, roll_rad=0.0)
+        tilted = cam.project(
+            3.0, 0.0, cam.mast_height_m - 0.1, pitch_rad=cam.tilt_rad + pitch, roll_rad=0.0
+        )
+        assert level is not None and tilted is not None
+        ey_level = 1.0 - 2.0 * level[1] / h
+        ey_tilted = 1.0 - 2.0 * tilted[1] / h
+        assert level_ey(ey_tilted, pitch, focal_px=cam.focal_px, up_height_px=h) == pytest.approx(
+            ey_level, abs=1e-9
+        )
+    hist = AttitudeHistory()
+    hist.add(0, 0.0, 0.0)
+    hist.add(100_000_000, 0.02, 0.04)
+    assert hist.camera_pitch(50_000_000, 0.0) == pytest.approx(0.02)  # pitch, looking ahead
+    assert hist.camera_pitch(50_000_000, math.pi / 2) == pytest.approx(0.01)  # roll, to starboard
+    assert hist.camera_pitch(5_000_000_000, 0.0) is None  # no attitude that long after
+    del w

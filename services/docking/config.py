@@ -20,7 +20,8 @@ class MachineParams(BaseModel):
     lost_after_s: float = Field(default=1.0, gt=0.0)  # 10 frames at 10 Hz
     search_timeout_s: float = Field(default=180.0, gt=0.0)
     approach_timeout_s: float = Field(default=180.0, gt=0.0)
-    grasp_push_s: float = Field(default=0.6, ge=0.0)  # keep closing in while the latch shuts
+    #: keep closing in with the guidance laws until the latch reports closed, at most this long
+    grasp_push_s: float = Field(default=1.5, ge=0.0)
     grasp_timeout_s: float = Field(default=6.0, gt=0.0)  # latch closed -> charging must rise
     backoff_s: float = Field(default=4.0, ge=0.0)
     backoff_surge_mps: float = Field(default=0.2, gt=0.0)

@@ -313,11 +313,16 @@ class DockingMachine:
     def _grasp(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
         dock = self.attempt.dock_index
-        if now_s - self._phase_since_s < self.p.grasp_push_s:
-            u = surge_ref_mps(0.0, self.regulator()) * 0.5
-            out.surge_mps, out.sway_mps = dock_velocity(u, dock)
         ch = inp.charge.get(dock)
-        if ch is not None and ch.latch == LatchState.CLOSED and self._latch_closed_at_s is None:
+        closed = ch is not None and ch.latch == LatchState.CLOSED
+        if not closed and now_s - self._phase_since_s < self.p.grasp_push_s:
+            # keep closing in (guidance laws 1-4 while the track holds) until the latch shuts
+            reg = self.regulator()
+            t = inp.track
+            ex = t.ex_norm if t is not None and t.valid else 0.0
+            out.surge_mps, out.sway_mps = dock_velocity(surge_ref_mps(ex, reg), dock)
+            out.yaw_rate_radps = yaw_rate_ref_radps(ex, reg) if t is not None and t.valid else 0.0
+        if closed and self._latch_closed_at_s is None:
             self._latch_closed_at_s = now_s
             self._events.append(Event(DockingEventKind.LATCH_CLOSED, f"dock {dock}"))
         charging = bool(ch and ch.charging)

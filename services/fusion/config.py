@@ -30,5 +30,9 @@ class FusionSettings(ServiceSettings):
     filter: FilterParams = Field(default_factory=FilterParams)
     #: calm / turbulent N: "auto" follows the docking service's published condition
     condition: Literal["auto", "calm", "turbulent"] = "auto"
+    #: undo the camera's wave pitch (from the IMU, at each frame's capture time) before fusing
+    pitch_compensation: bool = True
+    focal_px: float = Field(default=525.0, gt=0.0)
+    up_height_px: float = Field(default=640.0, gt=0.0)
     #: run a cycle without a hue detection when none came this long after the last cycle
     cycle_grace_s: float = Field(default=0.05, ge=0.0)

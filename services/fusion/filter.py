@@ -15,6 +15,7 @@ Pure numpy + filterpy, no Zenoh.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,46 @@ H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 def hue_variance(ey_norm: float, params: FilterParams) -> float:
     """(10): 0.1 at the bottom of the image (close, trusted) to 1.1 at the top."""
     return params.hue_var_slope * (ey_norm + 1.0) + params.hue_var_offset
+
+
+def level_ey(
+    ey_norm: float, camera_pitch_rad: float, *, focal_px: float, up_height_px: float
+) -> float:
+    """The ey a level camera would have seen: undo the wave pitch of the camera at capture.
+
+    ``camera_pitch_rad`` is the extra downward tilt of the camera (hull pitch along the camera's
+    direction, positive looking further down), which moves everything up in the image.
+    """
+    half = up_height_px / 2.0
+    below_axis_rad = math.atan2(-ey_norm * half, focal_px)
+    y_level_px = focal_px * math.tan(below_axis_rad + camera_pitch_rad)
+    return max(-1.0, min(1.0, -y_level_px / half))
+
+
+class AttitudeHistory:
+    """Recent hull roll / pitch samples, to look up the attitude at a frame's capture time."""
+
+    def __init__(self, keep_s: float = 2.0) -> None:
+        self.keep_ns = int(keep_s * 1e9)
+        self._samples: list[tuple[int, float, float]] = []  # (stamp, roll, pitch)
+
+    def add(self, stamp_ns: int, roll_rad: float, pitch_rad: float) -> None:
+        self._samples.append((stamp_ns, roll_rad, pitch_rad))
+        self._samples.sort(key=lambda s: s[0])
+        cutoff = self._samples[-1][0] - self.keep_ns
+        self._samples = [s for s in self._samples if s[0] >= cutoff]
+
+    def camera_pitch(self, stamp_ns: int, pan_rad: float) -> float | None:
+        """Hull attitude at ``stamp_ns`` (linear interpolation) along the camera's direction."""
+        s = self._samples
+        if not s or stamp_ns < s[0][0] - 100_000_000 or stamp_ns > s[-1][0] + 100_000_000:
+            return None
+        before = max((x for x in s if x[0] <= stamp_ns), default=s[0], key=lambda x: x[0])
+        after = min((x for x in s if x[0] >= stamp_ns), default=s[-1], key=lambda x: x[0])
+        w = 0.0 if after[0] == before[0] else (stamp_ns - before[0]) / (after[0] - before[0])
+        roll = before[1] + w * (after[1] - before[1])
+        pitch = before[2] + w * (after[2] - before[2])
+        return pitch * math.cos(pan_rad) + roll * math.sin(pan_rad)
 
 
 def fuse(

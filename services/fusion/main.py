@@ -11,7 +11,12 @@ from __future__ import annotations
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings
-from swarmdock.services.fusion.filter import Estimate, TrackingFilter
+from swarmdock.services.fusion.filter import (
+    AttitudeHistory,
+    Estimate,
+    TrackingFilter,
+    level_ey,
+)
 
 
 def track_message(rt: Runtime, est: Estimate) -> m.Track:
@@ -37,7 +42,25 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     ir_in = rt.bus.subscribe(m.Detection, rt.keys.detection("ir"), latest_only=False)
     nn_in = rt.bus.subscribe(m.Detection, rt.keys.detection("nn"), latest_only=False)
     state_in = rt.bus.subscribe(m.DockingState, rt.keys.docking_state(), latest_only=True)
+    imu_in = rt.bus.subscribe(m.ImuSample, rt.keys.imu(), latest_only=False)
+    pan_in = rt.bus.subscribe(m.PanState, rt.keys.pan_state(), latest_only=True)
     pub = rt.bus.publisher(rt.keys.track(), latest_only=True)
+    attitude = AttitudeHistory()
+    pan_rad = 0.0
+    compensated = [0]
+
+    def ey_of(d: m.Detection) -> float:
+        """The detection's ey as a level camera would have seen it (when the IMU allows)."""
+        if not settings.pitch_compensation:
+            return d.ey_norm
+        pitch = attitude.camera_pitch(d.capture_ns, pan_rad)
+        if pitch is None:
+            return d.ey_norm
+        compensated[0] += 1
+        return level_ey(
+            d.ey_norm, pitch, focal_px=settings.focal_px, up_height_px=settings.up_height_px
+        )
+
     cycle_ns = int(settings.filter.cycle_s * 1e9)
     grace_ns = int(settings.cycle_grace_s * 1e9)
     last_t_ns: int | None = None
@@ -47,19 +70,22 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             st = state_in.latest()
             if st is not None:
                 filt.turbulent = st.message.condition == m.WaterCondition.TURBULENT
+        for s in imu_in.take():
+            attitude.add(s.message.capture_ns, s.message.roll_rad, s.message.pitch_rad)
+        got_pan = pan_in.latest()
+        if got_pan is not None:
+            pan_rad = got_pan.message.angle_rad
         close_at: list[int] = []
         for got in hue_in.take() + ir_in.take():
             d = got.message
             if d.detected:
-                filt.add(
-                    d.source.value, d.capture_ns, d.ex_norm, d.ey_norm, pan_moving=d.pan_moving
-                )
+                filt.add(d.source.value, d.capture_ns, d.ex_norm, ey_of(d), pan_moving=d.pan_moving)
             if last_t_ns is None or d.capture_ns > last_t_ns:
                 close_at.append(d.capture_ns)
         for got in nn_in.take():
             d = got.message
             if d.detected:
-                filt.add("nn", d.capture_ns, d.ex_norm, d.ey_norm, pan_moving=d.pan_moving)
+                filt.add("nn", d.capture_ns, d.ex_norm, ey_of(d), pan_moving=d.pan_moving)
         now = rt.now_ns()
         if not close_at and last_t_ns is not None and now - last_t_ns > cycle_ns + grace_ns:
             close_at.append(last_t_ns + cycle_ns)  # no frames: keep the filter honest
@@ -69,7 +95,11 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             est = filt.step(t)
             last_t_ns = t
             pub.put(track_message(rt, est))
-        rt.detail.update(filt.counts, valid=filt.latest().valid if filt.history else False)
+        rt.detail.update(
+            filt.counts,
+            valid=filt.latest().valid if filt.history else False,
+            pitch_compensated=compensated[0],
+        )
 
 
 def entry(argv: list[str]) -> int:
