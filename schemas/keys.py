@@ -264,7 +264,13 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "docking, scheduler, dashboard",
         Delivery.LATEST,
     ),
-    KeySpec(_doc(_K.imu()), "ImuSample", "motion", "docking (condition switch)", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.imu()),
+        "ImuSample",
+        "motion",
+        "docking (condition switch), fusion (wave pitch)",
+        Delivery.LATEST,
+    ),
     KeySpec(_doc(_K.gps()), "GpsFix", "motion", "broker, scheduler, dashboard", Delivery.LATEST),
     KeySpec(
         _doc(_K.heartbeat("svc")).replace("/svc/", "/<service>/"),
