@@ -264,7 +264,7 @@ def run_stack(
             "--speed",
             str(speed),
             "--set",
-            'scenario_args={"distance_m": 12.0}',
+            'scenario_args={"distance_m": 10.0}',
         ],
         "camera": ["--set", f"frame_rate_hz={fps}"],
     }
@@ -310,7 +310,14 @@ def run_stack(
             if not reply.ok:
                 raise RuntimeError(reply.message)
             procs = [psutil.Process(p.pid) for p in stack.procs.values()]
-            mission.wait_s(4.0)  # pan and acquire before measuring
+            # pan, acquire and start the approach before measuring
+            mission.wait_until(
+                lambda _new: (
+                    mission.last_state is not None
+                    and mission.last_state.phase == m.DockingPhase.APPROACH
+                ),
+                30.0,
+            )
             cpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in procs)
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
