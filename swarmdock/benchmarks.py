@@ -486,19 +486,27 @@ def run_all(quick: bool) -> dict[str, Any]:
         note="8 processes; baseline: 8 bare Pythons with the same imports",
     )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
-    fast = [
-        run_stack(fps=10.0, duration_s=6.0 if quick else 15.0, speed=100.0, measure_latency=False)
-        for _ in range(runs)
-    ]
+    paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
+    speeds = []
+    for _ in range(runs):
+        # the fastest pace at which the chain still processes the camera stream: sim seconds
+        # of frames the detectors really handled per wall second, best over a few paces
+        runs_at = [
+            run_stack(
+                fps=10.0, duration_s=6.0 if quick else 12.0, speed=pace, measure_latency=False
+            )
+            for pace in paces
+        ]
+        speeds.append(max(r["effective_speed"] for r in runs_at))
     phys = [bare_physics_speedup(10.0 if quick else 30.0) for _ in range(runs)]
     out["sim_speedup"] = metric(
-        [f["effective_speed"] for f in fast],
+        speeds,
         "x real time",
         phys,
         higher_is_better=True,
-        note="full stack with rendering, counting only the camera time the detectors processed "
-        f"(the physics alone ran at {statistics.median(f['speed'] for f in fast):.1f}x); "
-        "baseline: bare physics",
+        note="full stack with rendering at paces "
+        + "/".join(f"{p:g}x" for p in paces)
+        + ", counting only the camera time the detectors processed; baseline: bare physics",
     )
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
