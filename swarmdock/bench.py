@@ -62,9 +62,8 @@ def run_trial(
             "--speed",
             str(speed),
             "--set",
-            json.dumps(
-                {"distance_m": distance_m, "condition": condition}, separators=(",", ":")
-            ).join(["scenario_args=", ""]),
+            "scenario_args="
+            + json.dumps({"distance_m": distance_m, "condition": condition}, separators=(",", ":")),
         ]
     }
     with Stack(
@@ -75,29 +74,13 @@ def run_trial(
     ) as stack:
         missing = stack.wait_alive(90)
         if missing:
-            return Trial(
-                index,
-                seed,
-                condition,
-                distance_m,
-                dock_index,
-                "error",
-                0.0,
-                0,
-                f"not alive: {missing}",
-            )
-        with stack.mission() as mission:
-            r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
+            outcome, duration_s, retries, message = "error", 0.0, 0, f"not alive: {missing}"
+        else:
+            with stack.mission() as mission:
+                r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
+            outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
     return Trial(
-        index,
-        seed,
-        condition,
-        distance_m,
-        dock_index,
-        r.outcome,
-        r.duration_s,
-        r.retries,
-        r.message[:120],
+        index, seed, condition, distance_m, dock_index, outcome, duration_s, retries, message[:120]
     )
 
 
