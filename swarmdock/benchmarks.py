@@ -351,12 +351,13 @@ def run_stack(
 
 
 def bare_imports_rss_mb() -> float:
+    """Resident memory of a bare Python that imported what our services import."""
     code = (
-        "import numpy, cv2, zenoh, onnxruntime, pydantic, filterpy; import resource, sys; "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "import numpy, cv2, zenoh, onnxruntime, pydantic, filterpy, psutil; "
+        "print(psutil.Process().memory_info().rss)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return int(out.stdout.strip()) / 1024.0
+    return int(out.stdout.strip()) / 2**20
 
 
 def bare_physics_speedup(sim_s: float = 20.0) -> float:
