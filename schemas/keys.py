@@ -151,6 +151,10 @@ class Keys:
     def sim_world(self, *, vehicle_id: str | None = None) -> str:
         return f"{self.namespace}/sim/{check_id(vehicle_id or self.vehicle_id, 'vehicle id')}/world"
 
+    def sim_step(self, *, vehicle_id: str | None = None) -> str:
+        vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
+        return f"{self.namespace}/sim/{vid}/step"
+
     def sim_velocity(self, *, vehicle_id: str | None = None) -> str:
         vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
         return f"{self.namespace}/sim/{vid}/hw/velocity"
@@ -331,6 +335,13 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "sim",
         "camera (sim driver), dashboard",
         Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.sim_step()),
+        "SimStepRequest -> ClockTick",
+        "sim (queryable, stepped mode)",
+        "tests, benchmarks, tools",
+        Delivery.QUERY,
     ),
     KeySpec(
         _doc(_K.sim_velocity()), "VelocityCommand", "motion (sim driver)", "sim", Delivery.LATEST

@@ -367,6 +367,12 @@ class ClockTick(Message):
     paused: bool = False
 
 
+class SimStepRequest(Message):
+    """Stepped simulation: advance the world (and the swarm clock) by ``duration_s``."""
+
+    duration_s: Annotated[float, Field(gt=0.0, le=3600.0)]
+
+
 # ---------------------------------------------------------------------------------------------
 # Request / reply: docking commands (the mission API)
 # ---------------------------------------------------------------------------------------------
@@ -478,6 +484,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     Heartbeat,
     ServiceStatus,
     ClockTick,
+    SimStepRequest,
     DockingCommand,
     DockingReply,
     SimWorldState,

@@ -21,5 +21,7 @@ class SimSettings(ServiceSettings):
     amussel_rate_hz: float = Field(default=1.0, gt=0.0, le=20.0)
     #: the speed controller's own watchdog: no reference for this long -> zero references
     speed_ref_timeout_s: float = Field(default=0.5, gt=0.0)
+    #: stepped mode: the world (and the clock) advance only when asked on <ns>/sim/<v>/step
+    stepped: bool = False
     #: stop after this much simulated time (0: run until stopped)
     duration_s: float = Field(default=0.0, ge=0.0)

@@ -7,6 +7,7 @@ It owns the swarm clock, so its own runtime runs on wall time.
 from __future__ import annotations
 
 import argparse
+import threading
 import time
 from typing import Any
 
@@ -14,6 +15,7 @@ from swarmdock.edge.sim import scenarios
 from swarmdock.edge.sim.world import World
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import decode
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.services.sim.config import SimSettings
 
@@ -74,7 +76,28 @@ def main(settings: SimSettings, rt: Runtime) -> None:
     rt.log.info(
         "world ready", extra={"fields": {"amussels": list(world.amussels), "env": world.env.name}}
     )
+    # stepped mode: step requests add to a budget of sim time; each reply waits until it is spent
+    budget = {"s": 0.0}
+    budget_cond = threading.Condition()
+
+    def on_step(payload: bytes) -> m.ClockTick:
+        req = decode(m.SimStepRequest, payload)
+        with budget_cond:
+            budget["s"] += req.duration_s
+            budget_cond.notify_all()
+            while budget["s"] > 1e-9 and not rt.stop.is_set():
+                budget_cond.wait(0.5)
+        t_ns = int(round(world.t_s * 1e9))
+        return m.ClockTick(**stamp(), sim_time_ns=t_ns, speed=settings.speed, paused=True)
+
+    if settings.stepped:
+        bus.serve(keys.sim_step(), on_step)
     while not rt.stop.is_set():
+        if settings.stepped:
+            with budget_cond:
+                if budget["s"] <= 1e-9:
+                    budget_cond.wait(0.1)
+                    continue
         # --- commands from the simulated hardware's drivers ---
         got = vel_in.latest()
         if got is not None:
@@ -141,6 +164,13 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         if settings.duration_s and t >= settings.duration_s:
             rt.log.info("duration reached", extra={"fields": {"sim_s": round(t, 2)}})
             break
+        if settings.stepped:
+            with budget_cond:
+                budget["s"] -= dt
+                if budget["s"] <= 1e-9:
+                    budget["s"] = 0.0
+                    budget_cond.notify_all()
+            continue
         # --- pacing: speed x real time, or as fast as it goes if it cannot keep up ---
         ahead_s = t / settings.speed - (time.monotonic() - wall0)
         if ahead_s > 0:
@@ -155,12 +185,18 @@ def _flags(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int)
     g.add_argument("--speed", type=float, help="simulated seconds per wall second")
     g.add_argument("--duration", type=float, dest="duration_s", help="stop after N sim seconds")
+    g.add_argument(
+        "--stepped",
+        action="store_true",
+        default=None,
+        help="advance only on step requests (<ns>/sim/<vehicle>/step)",
+    )
 
 
 def _apply(args: argparse.Namespace) -> dict[str, Any]:
     return {
         k: getattr(args, k)
-        for k in ("scenario", "seed", "speed", "duration_s")
+        for k in ("scenario", "seed", "speed", "duration_s", "stepped")
         if getattr(args, k, None) is not None
     }
 
