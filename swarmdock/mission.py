@@ -94,8 +94,11 @@ class MissionClient:
         *,
         dock_index: int | None = None,
         amussel_id: str | None = None,
+        target: tuple[float, float, float] | None = None,
     ) -> m.DockingReply:
+        """One docking command; ``target`` is (north_m, east_m, tolerance_m) for goto."""
         now = self.clock.now_ns()
+        north, east, tolerance = target if target else (None, None, 0.5)
         cmd = m.DockingCommand(
             sender_id=self.sender,
             capture_ns=now,
@@ -103,6 +106,9 @@ class MissionClient:
             action=action,
             dock_index=dock_index,
             amussel_id=amussel_id,
+            north_m=north,
+            east_m=east,
+            tolerance_m=tolerance,
         )
         try:
             return self.bus.request(self.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0)
@@ -202,22 +208,7 @@ class MissionClient:
         """Drive to a point of the mission's local frame (GPS) and wait until there."""
         self._pump()
         t0 = self.clock.now_ns()
-        now = self.clock.now_ns()
-        cmd = m.DockingCommand(
-            sender_id=self.sender,
-            capture_ns=now,
-            publish_ns=now,
-            action=m.DockingAction.GOTO,
-            north_m=north_m,
-            east_m=east_m,
-            tolerance_m=tolerance_m,
-        )
-        try:
-            reply = self.bus.request(
-                self.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0
-            )
-        except BusError as exc:
-            raise MissionError(str(exc)) from None
+        reply = self.request(m.DockingAction.GOTO, target=(north_m, east_m, tolerance_m))
         if not reply.ok:
             return AttemptResult("", 0, "refused", 0.0, 0, f"{reply.code.value}: {reply.message}")
         ok = self.wait_until(

@@ -15,6 +15,8 @@ import json
 import math
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +24,7 @@ from typing import Any
 from rich.console import Console
 
 from swarmdock.launcher import SIM_VEHICLE, Stack
-from swarmdock.mission import AttemptResult
+from swarmdock.mission import AttemptResult, MissionClient
 from swarmdock.runtime.bus import Bus
 from swarmdock.schemas import messages as m
 
@@ -76,6 +78,25 @@ class TraceRecorder:
         return self.trace
 
 
+@contextmanager
+def _recorded_stack(
+    log_dir: Path, sim_args: dict[str, list[str]]
+) -> Iterator[tuple[MissionClient, list[Trace]]]:
+    """A vehicle stack, a mission client on it and a trace recorder; the trace lands in the
+    yielded list when the block ends (also when it fails)."""
+    with Stack(SIM_VEHICLE, clock="sim", log_dir=log_dir, service_args=sim_args) as stack:
+        if stack.wait_alive(90):
+            raise RuntimeError("stack did not start")
+        mission = stack.mission()
+        rec = TraceRecorder(mission.bus, stack)
+        traces: list[Trace] = []
+        try:
+            yield mission, traces
+        finally:
+            traces.append(rec.close())
+            mission.close()
+
+
 def _sim_args(
     scenario: str, seed: int, speed: float, extra: dict[str, Any]
 ) -> dict[str, list[str]]:
@@ -99,22 +120,13 @@ def run_lake(out: Path, *, seed: int, speed: float, console: Console) -> dict[st
     traces, results = [], []
     # as in the paper's final run: the first start point twice, then clockwise round the circle
     for attempt, start in enumerate((0, 0, 1, 2, 3)):
-        with Stack(
-            SIM_VEHICLE,
-            clock="sim",
-            log_dir=out / "logs" / f"attempt{attempt + 1}",
-            service_args=_sim_args("lake", seed + attempt, speed, {"start_index": start}),
-        ) as stack:
-            if stack.wait_alive(90):
-                raise RuntimeError("stack did not start")
-            mission = stack.mission()
-            rec = TraceRecorder(mission.bus, stack)
-            try:
-                r = mission.dock("amussel1", 0, timeout_s=240)
-                lost = sum(1 for e in mission.log if e.kind == m.DockingEventKind.TARGET_LOST)
-            finally:
-                traces.append(rec.close())
-                mission.close()
+        with _recorded_stack(
+            out / "logs" / f"attempt{attempt + 1}",
+            _sim_args("lake", seed + attempt, speed, {"start_index": start}),
+        ) as (mission, trace):
+            r = mission.dock("amussel1", 0, timeout_s=240)
+            lost = sum(1 for e in mission.log if e.kind == m.DockingEventKind.TARGET_LOST)
+        traces += trace
         results.append(
             {**asdict(r), "start_distance_m": LAKE_START_DISTANCES_M[start], "lost_sight": lost}
         )
@@ -130,34 +142,21 @@ def run_lagoon(
     out: Path, *, seed: int, speed: float, cycles: int, console: Console
 ) -> dict[str, Any]:
     results: list[dict[str, Any]] = []
-    with Stack(
-        SIM_VEHICLE,
-        clock="sim",
-        log_dir=out / "logs",
-        service_args=_sim_args("lagoon", seed, speed, {}),
-    ) as stack:
-        if stack.wait_alive(90):
-            raise RuntimeError("stack did not start")
-        mission = stack.mission()
-        rec = TraceRecorder(mission.bus, stack)
-        try:
-            for c in range(cycles):
-                r: AttemptResult = mission.dock("amussel1", 0, timeout_s=300)
-                u = mission.undock(0) if r.outcome == "docked" else None
-                condition = mission.last_state.condition.value if mission.last_state else "?"
-                results.append(
-                    {**asdict(r), "undock": u.outcome if u else None, "condition": condition}
-                )
-                console.print(
-                    f"  cycle {c + 1}: {r.outcome} in {r.duration_s:.1f} s "
-                    f"(retries {r.retries}, {condition}), undock {u.outcome if u else '-'}"
-                )
-                if r.outcome != "docked":
-                    break
-        finally:
-            trace = rec.close()
-            mission.close()
-    _plot_lagoon(out, trace)
+    with _recorded_stack(out / "logs", _sim_args("lagoon", seed, speed, {})) as (mission, traces):
+        for c in range(cycles):
+            r: AttemptResult = mission.dock("amussel1", 0, timeout_s=300)
+            u = mission.undock(0) if r.outcome == "docked" else None
+            condition = mission.last_state.condition.value if mission.last_state else "?"
+            results.append(
+                {**asdict(r), "undock": u.outcome if u else None, "condition": condition}
+            )
+            console.print(
+                f"  cycle {c + 1}: {r.outcome} in {r.duration_s:.1f} s "
+                f"(retries {r.retries}, {condition}), undock {u.outcome if u else '-'}"
+            )
+            if r.outcome != "docked":
+                break
+    _plot_lagoon(out, traces[0])
     ok = [r for r in results if r["outcome"] == "docked" and r["undock"] == "undocked"]
     return {"cycles": results, "successful_cycles_in_a_row": len(ok)}
 

@@ -111,26 +111,28 @@ def test_peer_to_peer_sessions_talk_directly() -> None:
         a.close()
 
 
+def spawn_service(service: str, router: str, vehicle: str) -> subprocess.Popen[str]:
+    """A service as its own process, a client of the test's router."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "swarmdock",
+        service,
+        "--mode",
+        "client",
+        "--connect",
+        router,
+        "--vehicle",
+        vehicle,
+    ]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
 def test_liveliness_follows_a_service_process(router: str, make_bus: Any) -> None:
     watcher = make_bus()
     keys = Keys("swarmdock", "apad7")
     watch = watcher.watch_alive(keys.alive_all())
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarmdock",
-            "motion",
-            "--mode",
-            "client",
-            "--connect",
-            router,
-            "--vehicle",
-            "apad7",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
+    proc = spawn_service("motion", router, "apad7")
     try:
         assert watch.wait_for(keys.alive("motion"), present=True, timeout_s=30), proc.stderr
         status = watcher.request(keys.service_status("motion"), m.ServiceStatus, timeout_s=5)
@@ -146,23 +148,7 @@ def test_sigterm_shuts_a_service_down_cleanly(router: str, make_bus: Any) -> Non
     watcher = make_bus()
     keys = Keys("swarmdock", "apad8")
     watch = watcher.watch_alive(keys.alive_all())
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarmdock",
-            "charger",
-            "--mode",
-            "client",
-            "--connect",
-            router,
-            "--vehicle",
-            "apad8",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = spawn_service("charger", router, "apad8")
     assert watch.wait_for(keys.alive("charger"), present=True, timeout_s=30)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=15)

@@ -333,7 +333,6 @@ class Renderer:
     def _scene_items(
         self, world: SimWorldState, yaw_c: float, pitch: float, roll: float, t_s: float
     ) -> list[tuple[float, str, tuple[object, ...]]]:
-        cam = self.camera
         cy_, sy_ = math.cos(yaw_c), math.sin(yaw_c)
         out: list[tuple[float, str, tuple[object, ...]]] = []
 
@@ -353,7 +352,6 @@ class Renderer:
             if fwd < 0.3:
                 continue
             out.append((fwd, "flat", (d.kind, d.hue_deg, d.radius_m, fwd, right, pitch, roll)))
-        del cam
         return out
 
     def _draw_flat(
@@ -418,7 +416,6 @@ class Renderer:
         docked = mus.mode.value == "docked"
         if docked:
             surface = 0.0
-        top = cap_h if mus.pose.down_m <= 0.0 or docked else cap_h - mus.pose.down_m - 0.0
         top = cap_h + surface if not docked else cap_h
         if mus.pose.down_m > cap_h - 0.01 and not docked and mus.mode.value != "surface":
             return None

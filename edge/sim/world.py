@@ -195,7 +195,7 @@ class World:
         self._step_pan(dt)
         self._step_waves_on_hull(dt)
         for body in self.amussels.values():
-            dock = self._dock_of(body.amussel_id)
+            dock = self.dock_of(body.amussel_id)
             body.step(
                 self.env,
                 self.waves,
@@ -211,7 +211,8 @@ class World:
             self._step_dock(dock, dt)
         self.t_s += dt
 
-    def _dock_of(self, amussel_id: str) -> Dock | None:
+    def dock_of(self, amussel_id: str) -> Dock | None:
+        """The dock holding ``amussel_id``, if any."""
         for dock in self.docks:
             if dock.amussel_id == amussel_id:
                 return dock
@@ -280,7 +281,7 @@ class World:
     def _try_capture(self, dock: Dock) -> None:
         best: tuple[float, AMusselBody] | None = None
         for body in self.amussels.values():
-            if self._dock_of(body.amussel_id) is not None:
+            if self.dock_of(body.amussel_id) is not None:
                 continue
             sn, se = self.slot_world(dock.index)
             d = math.hypot(body.north_m - sn, body.east_m - se)

@@ -147,7 +147,7 @@ def main(settings: SimSettings, rt: Runtime) -> None:
                 )
         if every["mussel"].due(t):
             for mid, body in world.amussels.items():
-                dock = world._dock_of(mid)
+                dock = world.dock_of(mid)
                 mussel_pubs[mid].put(
                     m.AMusselStatus(
                         **stamp(),
