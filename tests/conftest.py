@@ -12,10 +12,10 @@ import pytest
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
-from swarmdock.launcher import free_port
 from swarmdock.runtime.bus import Bus, open_session
 from swarmdock.runtime.service import Runtime, open_runtime
 from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
+from swarmdock.tools.launcher import free_port
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from swarmdock.bench import Trial, summarise
+from swarmdock.tools.bench_cli import Trial, summarise
 
 METRICS = {
     "hue_fps",
@@ -25,7 +25,7 @@ METRICS = {
 
 def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "swarmdock", "bench", "all", "--quick", "--json"],
+        [sys.executable, "-m", "swarmdock.tools", "bench", "all", "--quick", "--json"],
         capture_output=True,
         text=True,
         timeout=600,

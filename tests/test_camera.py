@@ -11,12 +11,12 @@ import pytest
 
 from swarmdock.edge.camera import VideoCamera
 from swarmdock.edge.errors import DeviceUnavailable, StaleReading
-from swarmdock.edge.sim.render import Renderer
 from swarmdock.runtime.frames import decode_image
 from swarmdock.schemas import messages as m
 from swarmdock.services.camera.config import CameraSettings
 from swarmdock.services.camera.main import main as camera_main
 from swarmdock.services.hue.detector import HueDetector
+from swarmdock.sim.render import Renderer
 
 from .conftest import client_settings, wait_for
 from .test_perception import scene

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from swarmdock.cli import COMMANDS, main
+from swarmdock.tools.cli import COMMANDS, main
 
 
 def test_help_lists_every_service_and_tool(capsys: pytest.CaptureFixture[str]) -> None:
@@ -23,7 +23,7 @@ def test_unknown_command_is_an_error(capsys: pytest.CaptureFixture[str]) -> None
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_subcommand_explains_itself(name: str) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "swarmdock", name, "--help"],
+        [sys.executable, "-m", "swarmdock.tools", name, "--help"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -34,7 +34,7 @@ def test_every_subcommand_explains_itself(name: str) -> None:
 
 def test_bad_settings_are_reported_before_starting() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "swarmdock", "motion", "--set", "rate_hz=-3"],
+        [sys.executable, "-m", "swarmdock.tools", "motion", "--set", "rate_hz=-3"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -44,7 +44,7 @@ def test_bad_settings_are_reported_before_starting() -> None:
         [
             sys.executable,
             "-m",
-            "swarmdock",
+            "swarmdock.tools",
             "fusion",
             "--print-settings",
             "--set",

@@ -4,7 +4,6 @@ import math
 
 import pytest
 
-from swarmdock.edge.sim.render import Renderer
 from swarmdock.schemas import messages as m
 from swarmdock.services.docking.alignment import DockAligner
 from swarmdock.services.docking.condition import ConditionSwitch
@@ -18,6 +17,7 @@ from swarmdock.services.docking.guidance import (
     yaw_rate_ref_radps,
 )
 from swarmdock.services.motion.watchdog import CommandWatchdog
+from swarmdock.sim.render import Renderer
 
 P = m.DockingPhase
 S = 1_000_000_000

@@ -10,8 +10,8 @@ import time
 
 import psutil
 
-from swarmdock.launcher import SIM_VEHICLE, Stack, free_port
 from swarmdock.schemas import messages as m
+from swarmdock.tools.launcher import SIM_VEHICLE, Stack, free_port
 
 
 def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -65,7 +65,7 @@ def test_launcher_stops_everything_on_ctrl_c() -> None:
         [
             sys.executable,
             "-m",
-            "swarmdock",
+            "swarmdock.tools",
             "up",
             "--port",
             str(port),

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from swarmdock.edge.sim import dataset
-from swarmdock.edge.sim.dataset import Box, Sample
-from swarmdock.services.evaluate import FrameResult, coco_map, evaluate, frame_metrics
+from swarmdock.tools import dataset
+from swarmdock.tools.dataset import Box, Sample
+from swarmdock.tools.evaluate import FrameResult, coco_map, evaluate, frame_metrics
 
 REQUIRED = {
     "frames",
@@ -102,7 +102,7 @@ def test_cli_json_has_every_key(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "swarmdock",
+            "swarmdock.tools",
             "eval-detector",
             "--detector",
             "hue",
@@ -122,7 +122,7 @@ def test_cli_json_has_every_key(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "swarmdock",
+            "swarmdock.tools",
             "eval-detector",
             "--detector",
             "hue",

@@ -143,8 +143,8 @@ def test_measurements_older_than_the_replay_window_are_discarded() -> None:
 def test_pitch_compensation_recovers_the_level_camera_view() -> None:
     import math
 
-    from swarmdock.edge.sim.render import CameraModel
     from swarmdock.services.fusion.filter import AttitudeHistory, level_ey
+    from swarmdock.sim.render import CameraModel
 
     cam = CameraModel()
     w, h = cam.up_size

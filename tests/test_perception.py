@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 import pytest
 
-from swarmdock.edge.sim import dataset
-from swarmdock.edge.sim.render import Appearance, Renderer
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.hue.config import HueParams
 from swarmdock.services.hue.detector import HueDetector
+from swarmdock.sim.render import Appearance, Renderer
+from swarmdock.tools import dataset
 
 
 def scene(

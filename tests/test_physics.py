@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from swarmdock.edge.sim.physics import (
+from swarmdock.sim.physics import (
     AMusselBody,
     APadBody,
     Environment,
@@ -14,7 +14,7 @@ from swarmdock.edge.sim.physics import (
     steady_speed_mps,
     thruster_allocation,
 )
-from swarmdock.edge.sim.world import AMusselSpec, World, WorldConfig
+from swarmdock.sim.world import AMusselSpec, World, WorldConfig
 
 CALM = Environment("still", wave_height_m=0.0, wind_mps=0.0)
 
@@ -141,7 +141,7 @@ def test_speed_controller_tracks_references() -> None:
 
 def test_same_seed_same_world() -> None:
     def run(seed: int) -> tuple[float, float]:
-        from swarmdock.edge.sim import scenarios
+        from swarmdock.sim import scenarios
 
         w = World(scenarios.lagoon(seed))
         w.set_speed_refs(0.2, 0.0, 0.1)

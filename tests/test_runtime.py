@@ -12,7 +12,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarmdock.launcher import free_port
 from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import Bus, open_session
 from swarmdock.runtime.clock import ManualClock
@@ -23,6 +22,7 @@ from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 from swarmdock.services.motion.config import MotionSettings
 from swarmdock.services.motion.main import main as motion_main
+from swarmdock.tools.launcher import free_port
 
 from .conftest import client_settings, wait_for
 
@@ -116,7 +116,7 @@ def spawn_service(service: str, router: str, vehicle: str) -> subprocess.Popen[s
     cmd = [
         sys.executable,
         "-m",
-        "swarmdock",
+        "swarmdock.tools",
         service,
         "--mode",
         "client",

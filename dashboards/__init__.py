@@ -1,1 +1,0 @@
-"""The shore operator dashboard (rerun)."""

@@ -1,1 +1,0 @@
-"""The simulated world (physics, docks, camera twin) and the simulated drivers."""

@@ -1,1 +1,0 @@
-"""The vehicle services: one folder, one process each; they meet only on the bus."""

@@ -1,0 +1,104 @@
+"""``swarmdock camera``: publishes frames (latest-only) with capture time, mounting and pan state,
+and moves the pan on command."""
+
+from __future__ import annotations
+
+from swarmdock.edge.errors import EdgeError
+from swarmdock.edge.interfaces import Camera, PanDrive
+from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.schemas import messages as m
+from swarmdock.services.camera.config import CameraSettings
+from swarmdock.sim.render import encode_jpeg
+
+
+def make_camera(settings: CameraSettings, rt: Runtime) -> Camera:
+    if settings.driver == "sim":
+        from swarmdock.edge.sim_twins import SimCamera
+
+        return SimCamera(rt, seed=settings.seed, channel=settings.channel)
+    from swarmdock.edge.camera import VideoCamera
+
+    return VideoCamera(settings.source, mounting=settings.mounting, channel=settings.channel)
+
+
+def make_pan(settings: CameraSettings, rt: Runtime) -> PanDrive | None:
+    if settings.pan_driver == "none":
+        return None
+    if settings.pan_driver == "sim":
+        from swarmdock.edge.sim_twins import SimPan
+
+        return SimPan(rt)
+    from swarmdock.edge.serial_link import SerialLink, SerialPan
+
+    return SerialPan(SerialLink(settings.pan_port))
+
+
+def main(settings: CameraSettings, rt: Runtime) -> None:
+    camera = make_camera(settings, rt)
+    pan = make_pan(settings, rt)
+    frame_pub = rt.bus.publisher(rt.keys.frame(settings.channel), latest_only=True)
+    pan_pub = rt.bus.publisher(rt.keys.pan_state(), latest_only=True)
+    pan_in = rt.bus.subscribe(m.PanCommand, rt.keys.pan_cmd(), latest_only=False)
+    camera.connect()
+    if pan is not None:
+        pan.connect()
+    seq = 0
+    last_capture_ns = -1
+    try:
+        for now_ns in rt.ticks(settings.frame_rate_hz):
+            reading = None
+            try:
+                if pan is not None:
+                    for cmd in pan_in.take():
+                        pan.command(cmd.message.dock_index, cmd.message.fine_offset_rad)
+                    reading = pan.reading()
+                frame = camera.read_latest(now_ns, max_age_s=settings.max_frame_age_s)
+            except EdgeError as exc:
+                rt.log.warning("device error", extra={"fields": {"reason": str(exc)}})
+                rt.bus.counters.last_error = str(exc)
+                continue
+            if reading is not None:
+                pan_pub.put(
+                    m.PanState(
+                        **rt.stamp(reading.stamp_ns),
+                        angle_rad=reading.angle_rad,
+                        target_angle_rad=reading.target_angle_rad,
+                        dock_index=reading.dock_index,
+                        moving=reading.moving,
+                    )
+                )
+            if frame is None or frame.capture_ns == last_capture_ns:
+                continue  # nothing new from the sensor
+            last_capture_ns = frame.capture_ns
+            h, w = frame.image.shape[:2]
+            header = m.FrameHeader(
+                **rt.stamp(frame.capture_ns),
+                camera_id=settings.camera_id,
+                seq=seq,
+                channel=settings.channel,
+                encoding=m.ImageEncoding.JPEG,
+                width_px=w,
+                height_px=h,
+                mounting=camera.mounting,
+                pan_angle_rad=reading.angle_rad if reading else 0.0,
+                pan_moving=reading.moving if reading else False,
+                dock_index=reading.dock_index if reading else 0,
+            )
+            frame_pub.put_frame(header, encode_jpeg(frame.image, settings.jpeg_quality))
+            seq += 1
+            rt.detail["frames"] = seq
+    finally:
+        camera.disconnect()
+        if pan is not None:
+            pan.disconnect()
+
+
+def entry(argv: list[str]) -> int:
+    return service_entry(
+        "camera",
+        CameraSettings,
+        main,
+        argv=argv,
+        description="Camera frames (camera twin or a real camera / video file) "
+        "and the camera's pan mechanism.",
+    )

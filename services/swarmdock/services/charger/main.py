@@ -1,0 +1,79 @@
+"""``swarmdock charger``: moves latches on command and publishes each dock's charge status."""
+
+from __future__ import annotations
+
+from swarmdock.edge.errors import EdgeError
+from swarmdock.edge.interfaces import DockBoards
+from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import dock_from_key
+from swarmdock.services.charger.config import ChargerSettings
+
+
+def make_boards(settings: ChargerSettings, rt: Runtime) -> DockBoards:
+    if settings.driver == "sim":
+        from swarmdock.edge.sim_twins import SimDockBoards
+
+        return SimDockBoards(rt)
+    from swarmdock.edge.serial_link import SerialDockBoards, SerialLink
+
+    return SerialDockBoards(SerialLink(settings.port))
+
+
+def main(settings: ChargerSettings, rt: Runtime) -> None:
+    boards = make_boards(settings, rt)
+    latch_in = rt.bus.subscribe(m.LatchCommand, rt.keys.latch_cmd_all(), latest_only=False)
+    pubs = [rt.bus.publisher(rt.keys.charge_status(i), latest_only=True) for i in range(4)]
+    last_stamp = [-1] * 4
+    boards.connect()
+    try:
+        for _now in rt.ticks(settings.rate_hz):
+            for cmd in latch_in.take():
+                c = cmd.message
+                if dock_from_key(cmd.key) != c.dock_index:
+                    rt.log.warning(
+                        "latch command key and body disagree",
+                        extra={"fields": {"key": cmd.key, "dock": c.dock_index}},
+                    )
+                    continue
+                try:
+                    boards.set_latch(c.dock_index, c.action == m.LatchAction.CLOSE)
+                    rt.log.info(
+                        "latch", extra={"fields": {"dock": c.dock_index, "action": c.action.value}}
+                    )
+                except EdgeError as exc:
+                    rt.log.warning("latch command failed", extra={"fields": {"reason": str(exc)}})
+            for i in range(4):
+                try:
+                    r = boards.reading(i)
+                except EdgeError as exc:
+                    rt.log.warning(
+                        "dock board read failed", extra={"fields": {"dock": i, "reason": str(exc)}}
+                    )
+                    continue
+                if r is None or r.stamp_ns == last_stamp[i]:
+                    continue
+                last_stamp[i] = r.stamp_ns
+                pubs[i].put(
+                    m.ChargeStatus(
+                        **rt.stamp(r.stamp_ns),
+                        dock_index=i,
+                        latch=r.latch,
+                        charging=r.charging,
+                        coil_voltage_v=r.coil_voltage_v,
+                        coil_current_a=r.coil_current_a,
+                        amussel_id=r.amussel_id,
+                    )
+                )
+    finally:
+        boards.disconnect()
+
+
+def entry(argv: list[str]) -> int:
+    return service_entry(
+        "charger",
+        ChargerSettings,
+        main,
+        argv=argv,
+        description="Dock boards: latch commands and per-dock charging status.",
+    )

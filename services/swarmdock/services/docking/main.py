@@ -1,0 +1,244 @@
+"""``swarmdock docking``: the docking state machine and guidance as a service.
+
+Publishes a velocity command every cycle (zero unless the machine moves the vehicle), latch and
+pan commands, state and events; answers dock / undock / abort / status requests.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from swarmdock.runtime.frames import decode_image
+from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.keys import dock_from_key
+from swarmdock.services.docking.alignment import DockAligner
+from swarmdock.services.docking.condition import ConditionSwitch
+from swarmdock.services.docking.config import DockingSettings
+from swarmdock.services.docking.fsm import DockingMachine, Inputs, Outputs
+from swarmdock.sim.render import dock_template
+
+
+class DockingService:
+    def __init__(self, settings: DockingSettings, rt: Runtime) -> None:
+        self.s, self.rt = settings, rt
+        k, bus = rt.keys, rt.bus
+        self.machine = DockingMachine(settings.machine)
+        self.lock = threading.Lock()
+        self.switch = ConditionSwitch(
+            settings.condition_window_s, settings.condition_high_radps, settings.condition_low_radps
+        )
+        self.track_in = bus.subscribe(m.Track, k.track(), latest_only=True)
+        self.charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False)
+        self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
+        self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False)
+        self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True)
+        self.imu: m.ImuSample | None = None
+        self.gps: m.GpsFix | None = None
+        self.frame_in = bus.subscribe(m.FrameHeader, k.frame("rgb"), latest_only=True, frames=True)
+        self.alive = bus.watch_alive(k.alive_all())
+        self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True)
+        self.latch_pubs = [bus.publisher(k.latch_cmd(i), latest_only=False) for i in range(4)]
+        self.pan_pub = bus.publisher(k.pan_cmd(), latest_only=False)
+        self.event_pub = bus.publisher(k.docking_event(), latest_only=False)
+        self.state_pub = bus.publisher(k.docking_state(), latest_only=True)
+        self.aligner = DockAligner(dock_template()) if settings.align else None
+        self.track: m.Track | None = None
+        self.pan: m.PanState | None = None
+        self.charge: dict[int, m.ChargeStatus] = {}
+        self.alignment_rad: float | None = None
+        self.last_pan_cmd: tuple[int, float] | None = None
+        bus.serve(k.docking_command(), self.on_command)
+
+    def on_command(self, payload: bytes) -> m.DockingReply:
+        try:
+            cmd = decode(m.DockingCommand, payload)
+        except DecodeError as exc:
+            return m.DockingReply(
+                **self.rt.stamp(), ok=False, code=m.ReplyCode.BAD_REQUEST, message=str(exc)
+            )
+        with self.lock:
+            reply = self.machine.command(
+                cmd.action,
+                dock_index=cmd.dock_index,
+                amussel_id=cmd.amussel_id,
+                target=(cmd.north_m, cmd.east_m, cmd.tolerance_m)
+                if cmd.north_m is not None and cmd.east_m is not None
+                else None,
+                now_s=self.rt.now_ns() * 1e-9,
+            )
+            state = self.state()
+        self.rt.log.info(
+            "command",
+            extra={
+                "fields": {
+                    "action": cmd.action.value,
+                    "dock": cmd.dock_index,
+                    "ok": reply.ok,
+                    "reply": reply.message,
+                }
+            },
+        )
+        return m.DockingReply(
+            **self.rt.stamp(), ok=reply.ok, code=reply.code, message=reply.message, state=state
+        )
+
+    def state(self) -> m.DockingState:
+        mc = self.machine
+        a = mc.attempt
+        return m.DockingState(
+            **self.rt.stamp(),
+            phase=mc.phase,
+            dock_index=a.dock_index if a else mc.undock_dock,
+            target_amussel_id=a.amussel_id if a else None,
+            attempt=a.attempt if a else 0,
+            retries=a.retries if a else 0,
+            condition=mc.condition,
+            occupied_docks={str(d): mid for d, mid in mc.occupied.items()},
+            reason=mc.reason[:300],
+        )
+
+    def gather(self, now_ns: int) -> Inputs:
+        got = self.track_in.latest()
+        if got is not None:
+            self.track = got.message
+        got_pan = self.pan_in.latest()
+        if got_pan is not None:
+            self.pan = got_pan.message
+        for c in self.charge_in.take():
+            if dock_from_key(c.key) == c.message.dock_index:
+                self.charge[c.message.dock_index] = c.message
+        got_gps = self.gps_in.latest()
+        if got_gps is not None:
+            self.gps = got_gps.message
+        for s in self.imu_in.take():
+            self.imu = s.message
+            if self.switch.add(
+                s.message.capture_ns * 1e-9, s.message.roll_rate_radps, s.message.pitch_rate_radps
+            ):
+                self.rt.log.info(
+                    "water condition",
+                    extra={
+                        "fields": {
+                            "condition": self.switch.condition.value,
+                            "level": round(self.switch.level(), 4),
+                        }
+                    },
+                )
+        alive = {
+            t.rsplit("/", 1)[-1]
+            for t in self.alive.alive()
+            if t.split("/")[-2] == self.rt.keys.vehicle_id
+        }
+        missing = tuple(s for s in self.s.upstream if s not in alive)
+        align, self.alignment_rad = self.alignment_rad, None
+        return Inputs(
+            now_ns,
+            self.track,
+            dict(self.charge),
+            self.pan,
+            align,
+            missing,
+            self.switch.condition,
+            gps=self.gps,
+            imu=self.imu,
+        )
+
+    def measure_alignment(self) -> None:
+        got = self.frame_in.latest()
+        if got is None or self.aligner is None or self.pan is None:
+            return
+        h = got.message
+        if (
+            h.pan_moving
+            or h.capture_ns < self.pan.capture_ns
+            or h.dock_index != self.pan.dock_index
+        ):
+            return
+        try:
+            image = decode_image(h, got.payload)
+        except DecodeError as exc:
+            self.rt.log.warning("rejected frame", extra={"fields": {"reason": str(exc)}})
+            return
+        found = self.aligner.measure(image, h.mounting)
+        if found is not None:
+            self.alignment_rad = found.offset_rad
+            self.rt.detail["alignment_px"] = round(found.offset_px, 1)
+
+    def publish(self, out: Outputs) -> None:
+        rt = self.rt
+        self.vel_pub.put(
+            m.VelocityCommand(
+                **rt.stamp(),
+                surge_mps=out.surge_mps,
+                sway_mps=out.sway_mps,
+                yaw_rate_radps=out.yaw_rate_radps,
+                cause_capture_ns=out.cause_capture_ns,
+                reason=out.reason[:200],
+            )
+        )
+        for dock, action in out.latch:
+            self.latch_pubs[dock].put(m.LatchCommand(**rt.stamp(), dock_index=dock, action=action))
+        if out.pan is not None and out.pan != self.last_pan_cmd:
+            self.pan_pub.put(
+                m.PanCommand(**rt.stamp(), dock_index=out.pan[0], fine_offset_rad=out.pan[1])
+            )
+            self.last_pan_cmd = out.pan
+        a = self.machine.attempt
+        for ev in out.events:
+            rt.log.info(f"event {ev.kind.value}: {ev.message}")
+            self.event_pub.put(
+                m.DockingEvent(
+                    **rt.stamp(),
+                    kind=ev.kind,
+                    phase=self.machine.phase,
+                    dock_index=a.dock_index if a else None,
+                    amussel_id=a.amussel_id if a else None,
+                    attempt=a.attempt if a else 0,
+                    message=ev.message[:500],
+                    duration_s=ev.duration_s,
+                )
+            )
+        self.state_pub.put(self.state())
+
+    def run(self) -> None:
+        """Step on every new track (low latency from frame to command) and at least at
+        ``rate_hz`` on the clock (so watchdogs and timers run when tracks stop)."""
+        period_ns = int(1e9 / self.s.rate_hz)
+        next_ns = self.rt.now_ns()
+        while not self.rt.stop.is_set():
+            self.rt.bus.wait(0.01)
+            now_ns = self.rt.now_ns()
+            if self.track_in.pending() == 0 and now_ns < next_ns:
+                continue
+            next_ns = max(next_ns + period_ns, now_ns) if now_ns >= next_ns else next_ns
+            with self.lock:
+                try:
+                    out = self.machine.step(self.gather(now_ns))
+                    if out.want_alignment:
+                        self.measure_alignment()
+                except Exception as exc:  # the machine failed: stop the vehicle, say why
+                    self.rt.log.exception("state machine error")
+                    out = self.machine.fail_safe(now_ns * 1e-9, f"state machine error: {exc}")
+                self.publish(out)
+            self.rt.detail["phase"] = self.machine.phase.value
+        with self.lock:  # leaving: one last zero command
+            self.publish(Outputs(reason="docking service stopping"))
+
+
+def main(settings: DockingSettings, rt: Runtime) -> None:
+    DockingService(settings, rt).run()
+
+
+def entry(argv: list[str]) -> int:
+    return service_entry(
+        "docking",
+        DockingSettings,
+        main,
+        argv=argv,
+        description="Docking state machine (Search, Approach, Grasp, Idle, "
+        "undock, retries) with visual-servoing guidance, pan "
+        "fine-alignment and a safe stop on stale inputs.",
+    )

@@ -1,0 +1,84 @@
+"""``swarmdock motion``: forwards speed references to the aPad's low-level controllers, holding
+zero whenever the newest command is stale or missing; relays the IMU and GPS."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+
+from swarmdock.edge.errors import EdgeError
+from swarmdock.edge.interfaces import MotionDriver
+from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.schemas import messages as m
+from swarmdock.services.motion.config import MotionSettings
+from swarmdock.services.motion.watchdog import CommandWatchdog
+
+
+def make_driver(settings: MotionSettings, rt: Runtime) -> MotionDriver:
+    if settings.driver == "sim":
+        from swarmdock.edge.sim_twins import SimMotion
+
+        return SimMotion(rt)
+    from swarmdock.edge.serial_link import SerialLink, SerialMotion
+
+    return SerialMotion(SerialLink(settings.port))
+
+
+def main(settings: MotionSettings, rt: Runtime) -> None:
+    driver = make_driver(settings, rt)
+    cmd_in = rt.bus.subscribe(m.VelocityCommand, rt.keys.velocity_cmd(), latest_only=True)
+    imu_pub = rt.bus.publisher(rt.keys.imu(), latest_only=True)
+    gps_pub = rt.bus.publisher(rt.keys.gps(), latest_only=True)
+    watchdog = CommandWatchdog(settings.command_timeout_s)
+    last_reason = None
+    last_imu_ns = last_gps_ns = -1
+    driver.connect()
+    try:
+        for now_ns in rt.ticks(settings.rate_hz):
+            got = cmd_in.latest()
+            if got is not None:
+                watchdog.offer(got.message)
+            refs, reason = watchdog.output(now_ns)
+            if reason != last_reason:
+                (rt.log.warning if reason else rt.log.info)(
+                    "watchdog: holding zero" if reason else "watchdog: commands flowing",
+                    extra={"fields": {"reason": reason}} if reason else None,
+                )
+                last_reason = reason
+            try:
+                driver.send_speed_refs(*refs)
+                imu, gps = driver.imu(), driver.gps()
+            except EdgeError as exc:
+                rt.log.warning("motion driver error", extra={"fields": {"reason": str(exc)}})
+                continue
+            if imu is not None and imu.stamp_ns != last_imu_ns:
+                last_imu_ns = imu.stamp_ns
+                fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
+                imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
+            if gps is not None and gps.stamp_ns != last_gps_ns:
+                last_gps_ns = gps.stamp_ns
+                gps_pub.put(
+                    m.GpsFix(
+                        **rt.stamp(gps.stamp_ns),
+                        north_m=gps.north_m,
+                        east_m=gps.east_m,
+                        std_m=gps.std_m,
+                        rtk=gps.rtk,
+                    )
+                )
+            rt.detail["watchdog_tripped"] = watchdog.tripped
+    finally:
+        with contextlib.suppress(EdgeError):
+            driver.send_speed_refs(0.0, 0.0, 0.0)  # leave the vehicle stopped
+        driver.disconnect()
+
+
+def entry(argv: list[str]) -> int:
+    return service_entry(
+        "motion",
+        MotionSettings,
+        main,
+        argv=argv,
+        description="Speed references to the low-level surge / sway / yaw-rate "
+        "controllers behind a watchdog; IMU and GPS relay.",
+    )

@@ -1,0 +1,27 @@
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import Field
+
+from swarmdock.runtime.settings import ServiceSettings
+
+
+class SimSettings(ServiceSettings):
+    scenario: str = "demo"  # demo | lake | lagoon | trial | ahead (see sim/swarmdock/sim/scenarios.py)
+    scenario_args: dict[str, Any] = Field(default_factory=dict)
+    seed: int = Field(default=0, ge=0)
+    #: simulated seconds per wall second (1 = real time); the whole system follows it
+    speed: float = Field(default=1.0, gt=0.0, le=100.0)
+    physics_dt_s: float = Field(default=0.02, gt=0.0, le=0.1)
+    world_rate_hz: float = Field(default=30.0, gt=0.0, le=200.0)
+    imu_rate_hz: float = Field(default=20.0, gt=0.0, le=200.0)
+    gps_rate_hz: float = Field(default=2.0, gt=0.0, le=50.0)
+    dock_rate_hz: float = Field(default=10.0, gt=0.0, le=100.0)
+    amussel_rate_hz: float = Field(default=1.0, gt=0.0, le=20.0)
+    #: the speed controller's own watchdog: no reference for this long -> zero references
+    speed_ref_timeout_s: float = Field(default=0.5, gt=0.0)
+    #: stepped mode: the world (and the clock) advance only when asked on <ns>/sim/<v>/step
+    stepped: bool = False
+    #: stop after this much simulated time (0: run until stopped)
+    duration_s: float = Field(default=0.0, ge=0.0)

@@ -1,1 +1,0 @@
-"""Swarm-level services: the docking-request broker and the scheduler."""

@@ -1,5 +1,0 @@
-import sys
-
-from swarmdock.cli import main
-
-sys.exit(main())

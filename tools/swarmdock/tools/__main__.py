@@ -1,0 +1,5 @@
+import sys
+
+from swarmdock.tools.cli import main
+
+sys.exit(main())

@@ -1,0 +1,555 @@
+"""``swarmdock bench all`` and ``bench render``: every speed figure, each beside a bare-library
+baseline measured in the same run, so ratios stay comparable on a noisy shared machine.
+
+Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus the spread):
+
+* ``hue_fps``: our hue detector on 640x480 frames, one core, vs a bare OpenCV pipeline of the
+  paper's steps (crop, HSV, CLAHE, two inRange, largest connected component) on the same frames.
+* ``nn_fps`` (one core) / ``nn_fps_2cores``: the shipped network end to end (ROI crop, resize,
+  inference, decoding, NMS) vs a bare onnxruntime session on pre-resized tensors; its held-out
+  mAP@0.5 is reported beside it (``nn_map50``).
+* ``fusion_cycle_us``: one fusion-filter cycle with every heuristic (and replay bookkeeping) vs a
+  bare filterpy predict + update of the same dimensions.
+* ``frame_to_command_ms`` (p50, with p50 and p99 inside) / ``frame_to_command_ms_p99``: from a camera frame's publication to the velocity
+  command it causes, every vehicle service its own process, vs a bare Zenoh ping-pong round trip
+  between two processes.
+* ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps`` and
+  ``vehicle_rss_mb``: the whole stack while docking
+  (baseline: the machine's cores; for memory, a bare Python with the same imports per process).
+* ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
+  as it goes, vs the bare physics alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import psutil
+from rich.console import Console
+from rich.table import Table
+
+console = Console(stderr=True)
+
+
+def _spread(samples: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples)}
+
+
+def metric(
+    samples: list[float],
+    unit: str,
+    baseline: list[float],
+    *,
+    higher_is_better: bool,
+    note: str = "",
+) -> dict[str, Any]:
+    v, b = statistics.median(samples), statistics.median(baseline)
+    return {
+        "value": v,
+        "unit": unit,
+        "baseline": b,
+        "ratio": v / b if b else None,
+        "runs": len(samples),
+        "spread": _spread(samples),
+        "baseline_spread": _spread(baseline),
+        "higher_is_better": higher_is_better,
+        "note": note,
+    }
+
+
+def _frames(n: int, seed: int = 7) -> list[np.ndarray]:
+    from swarmdock.tools.dataset import generate
+
+    return [raw for raw, _b, _q in generate(n, seed, progress=False)]
+
+
+def _rate(
+    fn: Callable[[np.ndarray], object], frames: list[np.ndarray], repeats: int
+) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for f in frames:
+            fn(f)
+        out.append(len(frames) / (time.perf_counter() - t0))
+    return out
+
+
+# --- detectors and filter ---------------------------------------------------------------------
+
+
+def bench_hue(frames: list[np.ndarray], repeats: int) -> dict[str, Any]:
+    from swarmdock.schemas.messages import Mounting
+    from swarmdock.services.hue.detector import HueDetector
+
+    cv2.setNumThreads(1)
+    det = HueDetector()
+    clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+    lo1, hi1 = np.array([0, 120, 70], np.uint8), np.array([8, 255, 255], np.uint8)
+    lo2, hi2 = np.array([168, 120, 70], np.uint8), np.array([180, 255, 255], np.uint8)
+
+    def bare(img: np.ndarray) -> object:  # the paper's steps, nothing more
+        hsv = cv2.cvtColor(img[:, 160:], cv2.COLOR_BGR2HSV)
+        h, s, v = cv2.split(hsv)
+        hsv = cv2.merge((h, s, clahe.apply(v)))
+        mask = cv2.bitwise_or(cv2.inRange(hsv, lo1, hi1), cv2.inRange(hsv, lo2, hi2))
+        n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        return int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) if n > 1 else None
+
+    ours = _rate(lambda f: det.detect(f, Mounting.CW90), frames, repeats)
+    base = _rate(bare, frames, repeats)
+    return metric(ours, "frames/s", base, higher_is_better=True, note="640x480, one core")
+
+
+def bench_nn(frames: list[np.ndarray], repeats: int, threads: int) -> dict[str, Any]:
+    import onnxruntime as ort
+
+    from swarmdock.schemas.messages import Mounting
+    from swarmdock.services.nn.config import SHIPPED_MODEL
+    from swarmdock.services.nn.detector import OnnxDetector
+
+    det = OnnxDetector(SHIPPED_MODEL, threads=threads)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    bare = ort.InferenceSession(str(SHIPPED_MODEL), opts, providers=["CPUExecutionProvider"])
+    tensors = [det.preprocess(f[:, 160:]) for f in frames]
+    name = bare.get_inputs()[0].name
+    ours = _rate(lambda f: det.detect(f, Mounting.CW90), frames, repeats)
+    base = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for t in tensors:
+            bare.run(None, {name: t})
+        base.append(len(tensors) / (time.perf_counter() - t0))
+    return metric(
+        ours,
+        "frames/s",
+        base,
+        higher_is_better=True,
+        note=f"{threads} thread(s), {det.input_w}x{det.input_h} input",
+    )
+
+
+def bench_nn_map(count: int) -> float:
+    import tempfile
+
+    from swarmdock.schemas.messages import Mounting
+    from swarmdock.tools import dataset
+    from swarmdock.tools.evaluate import evaluate, make_detector
+
+    with tempfile.TemporaryDirectory() as tmp:
+        dataset.write(Path(tmp), count, 424242, "voc", progress=False)  # never a training seed
+        r = evaluate(
+            Path(tmp),
+            make_detector("nn", mounting=Mounting.CW90),
+            decision_threshold=0.35,
+            progress=False,
+        )
+    return float(r["map50"])
+
+
+def bench_fusion(cycles: int, repeats: int) -> dict[str, Any]:
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from swarmdock.services.fusion.filter import TrackingFilter
+
+    ours, base = [], []
+    H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+    for _ in range(repeats):
+        f = TrackingFilter()
+        t0 = time.perf_counter()
+        for k in range(1, cycles + 1):
+            t = k * 100_000_000
+            f.add("hue", t - 1000, 0.1, -0.2)
+            f.add("nn", t - 1000, 0.12, -0.21)
+            f.step(t)
+        ours.append((time.perf_counter() - t0) / cycles * 1e6)
+        ekf = ExtendedKalmanFilter(4, 2)
+        ekf.F = np.eye(4)
+        ekf.Q = np.eye(4) * 1e-3
+        z = np.array([0.1, -0.2])
+        t0 = time.perf_counter()
+        for _k in range(cycles):
+            ekf.predict()
+            ekf.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=np.eye(2) * 0.1)
+        base.append((time.perf_counter() - t0) / cycles * 1e6)
+    return metric(
+        ours, "us/cycle", base, higher_is_better=False, note="both sources fused, all heuristics"
+    )
+
+
+# --- the stack ---------------------------------------------------------------------------------
+
+_PING = r"""
+import sys, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"client"'); c.insert_json5("connect/endpoints", '["%s"]')
+c.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(c)
+pub = s.declare_publisher("bench/pong")
+sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload))
+print("ready", flush=True)
+sys.stdin.read()
+sub.undeclare(); pub.undeclare(); s.close()
+"""
+
+
+def bench_pingpong(endpoint: str, n: int) -> list[float]:
+    """Round trips (ms) of 64-byte messages to a second process through the router."""
+    import threading
+
+    import zenoh
+
+    from swarmdock.runtime.bus import open_session
+    from swarmdock.runtime.settings import ZenohSettings
+
+    child = subprocess.Popen(
+        [sys.executable, "-c", _PING % endpoint],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    session = open_session(ZenohSettings(mode="client", connect=[endpoint]))
+    got = threading.Event()
+    sub = session.declare_subscriber("bench/pong", lambda _s: got.set())
+    pub = session.declare_publisher("bench/ping", congestion_control=zenoh.CongestionControl.BLOCK)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+        rtts = []
+        payload = b"x" * 64
+        for i in range(n + 20):
+            got.clear()
+            t0 = time.perf_counter()
+            pub.put(payload)
+            if not got.wait(2.0):
+                continue
+            if i >= 20:  # warm-up
+                rtts.append((time.perf_counter() - t0) * 1e3)
+        return rtts
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+        pub.undeclare()  # type: ignore[no-untyped-call]
+        session.close()  # type: ignore[no-untyped-call]
+        if child.stdin:
+            child.stdin.close()
+        child.wait(timeout=10)
+
+
+def run_stack(
+    *, fps: float, duration_s: float, speed: float = 1.0, measure_latency: bool = True
+) -> dict[str, Any]:
+    """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
+    the achieved simulation speed."""
+    import threading
+
+    from swarmdock.schemas import messages as m
+    from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+
+    args = {
+        "sim": [
+            "--scenario",
+            "ahead",
+            "--speed",
+            str(speed),
+            "--set",
+            'scenario_args={"distance_m": 10.0}',
+        ],
+        "camera": ["--set", f"frame_rate_hz={fps}"],
+    }
+    import tempfile
+
+    logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
+    with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=logs) as stack:
+        missing = stack.wait_alive(90)
+        if missing:
+            raise RuntimeError(f"not alive: {missing} (logs in {logs})")
+        mission = stack.mission()
+        bus = mission.bus
+        frame_seen: dict[int, float] = {}
+        latencies: list[float] = []
+        lock = threading.Lock()
+
+        def on_frame(sample: Any) -> None:  # header only: the capture time, received when
+            if sample.attachment is not None:
+                head = json.loads(sample.attachment.to_bytes())
+                with lock:
+                    frame_seen[head["capture_ns"]] = time.perf_counter()
+
+        def on_cmd(sample: Any) -> None:
+            cause = json.loads(sample.payload.to_bytes()).get("cause_capture_ns", 0)
+            with lock:
+                t = frame_seen.pop(cause, None) if cause else None
+                if t is not None:
+                    latencies.append((time.perf_counter() - t) * 1e3)
+
+        hue_count = [0]
+
+        def on_hue(_sample: Any) -> None:
+            hue_count[0] += 1
+
+        subs = [
+            bus.session.declare_subscriber(stack.keys.frame("rgb"), on_frame),
+            bus.session.declare_subscriber(stack.keys.velocity_cmd(), on_cmd),
+            bus.session.declare_subscriber(stack.keys.detection("hue"), on_hue),
+        ]
+        try:
+            clock = mission.clock
+            reply = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
+            if not reply.ok:
+                raise RuntimeError(reply.message)
+            procs = [psutil.Process(p.pid) for p in stack.procs.values()]
+            # pan, acquire and start the approach before measuring
+            mission.wait_until(
+                lambda _new: (
+                    mission.last_state is not None
+                    and mission.last_state.phase == m.DockingPhase.APPROACH
+                ),
+                30.0,
+            )
+            cpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in procs)
+            sim0, wall0 = clock.now_ns(), time.monotonic()
+            hue0 = hue_count[0]
+            with lock:
+                latencies.clear()
+            rss: list[float] = []
+            while time.monotonic() - wall0 < duration_s:
+                time.sleep(0.5)
+                rss.append(sum(p.memory_info().rss for p in procs) / 2**20)
+            wall = time.monotonic() - wall0
+            cpu = (sum(p.cpu_times().user + p.cpu_times().system for p in procs) - cpu0) / wall
+            achieved = (clock.now_ns() - sim0) * 1e-9 / wall
+            # sim seconds of camera stream the whole chain really processed per wall second
+            effective = (hue_count[0] - hue0) / fps / wall
+            with lock:
+                lat = list(latencies)
+            ping = bench_pingpong(stack.endpoint, 200) if measure_latency else []
+        finally:
+            for s in subs:
+                s.undeclare()  # type: ignore[no-untyped-call]
+            mission.close()
+    return {
+        "latency_ms": lat,
+        "cpu_cores": cpu,
+        "rss_mb": max(rss) if rss else 0.0,
+        "speed": achieved,
+        "effective_speed": min(achieved, effective),
+        "ping_ms": ping,
+        "processes": len(SIM_VEHICLE),
+    }
+
+
+def bare_imports_rss_mb() -> float:
+    """Resident memory of a bare Python that imported what our services import."""
+    code = (
+        "import numpy, cv2, zenoh, onnxruntime, pydantic, filterpy, psutil; "
+        "print(psutil.Process().memory_info().rss)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return int(out.stdout.strip()) / 2**20
+
+
+def bare_physics_speedup(sim_s: float = 20.0) -> float:
+    from swarmdock.sim import scenarios
+    from swarmdock.sim.world import World
+
+    w = World(scenarios.ahead(0))
+    w.set_speed_refs(0.2, 0.0, 0.05)
+    steps = int(sim_s / w.config.physics_dt_s)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        w.step()
+    return sim_s / (time.perf_counter() - t0)
+
+
+def bench_render(frames: int) -> dict[str, Any]:
+    from swarmdock.sim import scenarios
+    from swarmdock.sim.render import Renderer, encode_jpeg
+    from swarmdock.sim.world import World
+
+    cv2.setNumThreads(1)
+    w = World(scenarios.demo(0))
+    snap = w.snapshot(apad_id="apad1", sender_id="bench", now_ns=0)
+    r = Renderer(seed=0)
+    rates, jpeg_rates = [], []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _i in range(frames):
+            r.render(snap)
+        rates.append(frames / (time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        for _i in range(frames):
+            encode_jpeg(r.render(snap).raw)
+        jpeg_rates.append(frames / (time.perf_counter() - t0))
+    phys = [bare_physics_speedup(10.0) for _ in range(3)]
+    return {
+        "render_fps": metric(
+            rates,
+            "frames/s",
+            [30.0] * 3,
+            higher_is_better=True,
+            note="640x480, one core; baseline: the 30 FPS target",
+        ),
+        "render_jpeg_fps": metric(
+            jpeg_rates, "frames/s", [30.0] * 3, higher_is_better=True, note="render + JPEG encode"
+        ),
+        "physics_speedup": metric(
+            phys, "x real time", [1.0] * 3, higher_is_better=True, note="bare physics, no rendering"
+        ),
+    }
+
+
+def run_all(quick: bool) -> dict[str, Any]:
+    reps = 2 if quick else 5
+    out: dict[str, Any] = {}
+    console.print("[bold]bench all[/] " + ("(quick)" if quick else "(full)"))
+    console.print("  rendering test frames ...")
+    frames = _frames(30 if quick else 120)
+    console.print("  hue detector ...")
+    out["hue_fps"] = bench_hue(frames, reps)
+    console.print("  network, 1 and 2 threads ...")
+    out["nn_fps"] = bench_nn(frames, reps, 1)
+    out["nn_fps_2cores"] = bench_nn(frames, reps, 2)
+    console.print("  network held-out mAP@0.5 ...")
+    map50 = bench_nn_map(60 if quick else 600)
+    out["nn_map50"] = {
+        "value": map50,
+        "unit": "mAP@0.5",
+        "baseline": 0.7064,
+        "ratio": map50 / 0.7064,
+        "runs": 1,
+        "note": "held-out seed 424242; baseline: the paper's chosen SSD",
+    }
+    console.print("  fusion filter ...")
+    out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
+    runs = 1 if quick else 3
+    lat, ping, cpu10, cpu30, rss = [], [], [], [], []
+    for i in range(runs):
+        console.print(f"  vehicle stack at 10 frames/s, run {i + 1}/{runs} ...")
+        s10 = run_stack(fps=10.0, duration_s=8.0 if quick else 20.0)
+        lat += s10["latency_ms"]
+        ping += s10["ping_ms"]
+        cpu10.append(s10["cpu_cores"])
+        rss.append(s10["rss_mb"])
+        console.print(f"  vehicle stack at 30 frames/s, run {i + 1}/{runs} ...")
+        s30 = run_stack(fps=30.0, duration_s=6.0 if quick else 15.0, measure_latency=False)
+        cpu30.append(s30["cpu_cores"])
+    if not lat:
+        raise RuntimeError("no frame-to-command latencies measured (did the approach start?)")
+    p = {q: float(np.percentile(lat, q)) for q in (50, 99)}
+    b = {q: float(np.percentile(ping, q)) for q in (50, 99)}
+    for q, name in ((50, "frame_to_command_ms"), (99, "frame_to_command_ms_p99")):
+        out[name] = {
+            "value": p[q],
+            "unit": "ms",
+            "baseline": b[q],
+            "ratio": p[q] / b[q],
+            "runs": len(lat),
+            "baseline_runs": len(ping),
+            "higher_is_better": False,
+            "note": f"p{q}, camera publication -> velocity command, 8 processes; "
+            "baseline: Zenoh ping-pong RTT",
+            "p50": p[50],
+            "p99": p[99],
+        }
+    cores = float(psutil.cpu_count() or 1)
+    out["vehicle_cpu_cores"] = metric(
+        cpu10,
+        "cores",
+        [cores] * len(cpu10),
+        higher_is_better=False,
+        note="baseline: cores on this machine",
+    )
+    out["vehicle_cpu_cores_30fps"] = metric(
+        cpu30,
+        "cores",
+        [cores] * len(cpu30),
+        higher_is_better=False,
+        note="baseline: cores on this machine",
+    )
+    bare = bare_imports_rss_mb() * 8
+    out["vehicle_rss_mb"] = metric(
+        rss,
+        "MB",
+        [bare] * len(rss),
+        higher_is_better=False,
+        note="8 processes; baseline: 8 bare Pythons with the same imports",
+    )
+    console.print("  simulation speed-up, full stack as fast as it goes ...")
+    paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
+    speeds = []
+    for _ in range(runs):
+        # the fastest pace at which the chain still processes the camera stream: sim seconds
+        # of frames the detectors really handled per wall second, best over a few paces
+        runs_at = [
+            run_stack(
+                fps=10.0, duration_s=6.0 if quick else 12.0, speed=pace, measure_latency=False
+            )
+            for pace in paces
+        ]
+        speeds.append(max(r["effective_speed"] for r in runs_at))
+    phys = [bare_physics_speedup(10.0 if quick else 30.0) for _ in range(runs)]
+    out["sim_speedup"] = metric(
+        speeds,
+        "x real time",
+        phys,
+        higher_is_better=True,
+        note="full stack with rendering at paces "
+        + "/".join(f"{p:g}x" for p in paces)
+        + ", counting only the camera time the detectors processed; baseline: bare physics",
+    )
+    out["_machine"] = {
+        "cpus": psutil.cpu_count(),
+        "python": sys.version.split()[0],
+        "platform": sys.platform,
+        "quick": quick,
+        "pid": os.getpid(),
+    }
+    return out
+
+
+def _table(result: dict[str, Any]) -> None:
+    t = Table(title="swarmdock bench")
+    for col in ("metric", "value", "baseline", "ratio", "runs", "spread (min-max)"):
+        t.add_column(col)
+    for name, r in result.items():
+        if name.startswith("_"):
+            continue
+        sp = r.get("spread")
+        t.add_row(
+            name,
+            f"{r['value']:.3g} {r['unit']}",
+            f"{r['baseline']:.3g}",
+            f"{r['ratio']:.2f}" if r.get("ratio") else "-",
+            str(r.get("runs", "")),
+            f"{sp['min']:.3g}-{sp['max']:.3g}" if sp else "",
+        )
+    Console().print(t)
+
+
+def entry(name: str, argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog=f"swarmdock bench {name}",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="a smoke run (under two minutes)")
+    args = parser.parse_args(argv)
+    result = bench_render(60 if args.quick else 300) if name == "render" else run_all(args.quick)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _table(result)
+    return 0

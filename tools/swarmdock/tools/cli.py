@@ -1,0 +1,131 @@
+"""``swarmdock``: one command line for every service and tool.
+
+Each service is its own program (``swarmdock <service> --help``); the tools are subcommands too.
+Modules are imported only when their subcommand runs, so ``--help`` stays instant.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Command:
+    target: str  # "module:function" taking argv and returning an exit status
+    summary: str
+    service: bool = False
+
+
+COMMANDS: dict[str, Command] = {
+    # vehicle services (each one process, talking only over Zenoh)
+    "sim": Command(
+        "swarmdock.services.sim.main:entry",
+        "simulated world: aPad, aMussels, water, docks, clock",
+        service=True,
+    ),
+    "camera": Command(
+        "swarmdock.services.camera.main:entry",
+        "camera frames (sim twin or real camera) and the pan mechanism",
+        service=True,
+    ),
+    "hue": Command(
+        "swarmdock.services.hue.main:entry",
+        "hue-thresholding (and IR) aMussel detector",
+        service=True,
+    ),
+    "nn": Command(
+        "swarmdock.services.nn.main:entry",
+        "neural-network aMussel detector (onnxruntime)",
+        service=True,
+    ),
+    "fusion": Command(
+        "swarmdock.services.fusion.main:entry",
+        "tracking filter fusing both detectors (EKF, 10 Hz)",
+        service=True,
+    ),
+    "docking": Command(
+        "swarmdock.services.docking.main:entry",
+        "docking state machine and visual-servoing guidance",
+        service=True,
+    ),
+    "motion": Command(
+        "swarmdock.services.motion.main:entry",
+        "speed references to the thrusters, with a watchdog; IMU and GPS",
+        service=True,
+    ),
+    "charger": Command(
+        "swarmdock.services.charger.main:entry",
+        "dock boards: latches and charging status",
+        service=True,
+    ),
+    "dashboard": Command(
+        "swarmdock.dashboards.recorder:entry",
+        "shore operator dashboard: records the swarm to rerun",
+        service=True,
+    ),
+    # tools
+    "up": Command(
+        "swarmdock.tools.launcher:entry",
+        "start a vehicle's services around an embedded Zenoh router",
+    ),
+    "demo": Command(
+        "swarmdock.tools.demo:entry",
+        "the main job: simulated aPad docks, charges and releases four aMussels",
+    ),
+    "mission": Command("swarmdock.tools.mission:entry", "send mission commands to a running aPad"),
+    "status": Command(
+        "swarmdock.tools.launcher:status_entry", "list live services and their status"
+    ),
+    "dataset": Command(
+        "swarmdock.tools.dataset:entry",
+        "write a labelled image set (Pascal VOC or YOLO) from the simulator",
+    ),
+    "eval-detector": Command(
+        "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
+    ),
+    "bench": Command(
+        "swarmdock.tools.bench_cli:entry", "benchmarks (docking Monte Carlo, speed figures)"
+    ),
+    "scenario": Command(
+        "swarmdock.tools.field:entry", "replay the paper's field experiments in the simulator"
+    ),
+    "schemas": Command(
+        "swarmdock.schemas.cli:entry", "export / check the JSON Schemas and the key catalogue"
+    ),
+}
+
+
+def _usage() -> str:
+    lines = [
+        "usage: swarmdock <command> [options]   (swarmdock <command> --help for more)",
+        "",
+        "services (each its own process):",
+    ]
+    lines += [f"  {n:<14} {c.summary}" for n, c in COMMANDS.items() if c.service]
+    lines += ["", "tools:"]
+    lines += [f"  {n:<14} {c.summary}" for n, c in COMMANDS.items() if not c.service]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    if argv[0] in ("-V", "--version"):
+        from importlib.metadata import version
+
+        print(f"swarmdock {version('swarmdock')}")
+        return 0
+    command = COMMANDS.get(argv[0])
+    if command is None:
+        print(f"swarmdock: unknown command {argv[0]!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module_name, func_name = command.target.split(":")
+    func = getattr(importlib.import_module(module_name), func_name)
+    try:
+        return int(func(argv[1:]) or 0)
+    except KeyboardInterrupt:
+        return 130

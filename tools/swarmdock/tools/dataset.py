@@ -1,0 +1,284 @@
+"""Labelled image sets from the camera twin, in Pascal VOC (as LabelImg writes it) or YOLO text
+format, with every appearance parameter randomised; and a reader for both formats.
+
+Images are the raw (sideways) camera frames, as the detectors receive them; boxes are raw-frame
+pixels. Caps narrower than ``difficult_below_px`` are marked ``difficult`` (VOC's flag for
+objects too small to be fairly required), which the mAP evaluation ignores, as VOC does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rich.progress import Progress
+
+from swarmdock.schemas import messages as m
+from swarmdock.sim.render import Appearance, CameraModel, Renderer, encode_jpeg
+
+CLASS_NAME = "amussel"
+
+
+@dataclass(frozen=True)
+class Box:
+    x_min: float
+    y_min: float
+    x_max: float
+    y_max: float
+    difficult: bool = False
+    name: str = CLASS_NAME
+
+
+@dataclass
+class Sample:
+    image_path: Path
+    width_px: int
+    height_px: int
+    boxes: list[Box] = field(default_factory=list)
+
+
+def random_scene(rng: np.random.Generator, *, index: int) -> m.SimWorldState:
+    """A world state with 0-3 aMussels mostly in the camera's field of view."""
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    dock = int(rng.integers(0, 4))
+    pan_err = float(rng.uniform(-0.06, 0.06))
+    cam_yaw = yaw + dock * math.pi / 2 + pan_err
+    n = int(rng.choice([0, 1, 1, 1, 2, 3], p=[0.22, 0.3, 0.2, 0.13, 0.1, 0.05]))
+    wave_h = float(rng.choice([0.01, 0.03, 0.08, 0.16, 0.25]))
+    mussels = []
+    for i in range(n):
+        d = float(np.exp(rng.uniform(math.log(0.7), math.log(14.0))))
+        b = cam_yaw + float(rng.uniform(-0.45, 0.45))
+        heave = float(rng.uniform(-0.5, 0.5)) * wave_h
+        mussels.append(
+            m.SimAMussel(
+                amussel_id=f"m{i}",
+                mode=m.AMusselMode.SURFACE,
+                battery_soc=0.5,
+                pose=m.BodyPose(north_m=d * math.cos(b), east_m=d * math.sin(b), down_m=-heave),
+            )
+        )
+    distractors = []
+    # lily pads are common; a piece of red debris is in view in about a third of the frames
+    kinds = ["lily_pad"] * int(rng.integers(0, 4)) + (["debris"] if rng.random() < 0.35 else [])
+    for kind in kinds:
+        d = float(rng.uniform(1.0, 10.0))
+        b = cam_yaw + float(rng.uniform(-0.5, 0.5))
+        distractors.append(
+            m.SimDistractor(
+                kind=kind,  # type: ignore[arg-type]
+                north_m=d * math.cos(b),
+                east_m=d * math.sin(b),
+                radius_m=float(
+                    rng.uniform(0.015, 0.04) if kind == "debris" else rng.uniform(0.08, 0.25)
+                ),
+                hue_deg=float(
+                    rng.choice([0.0, 10.0, 25.0, 350.0]) if kind == "debris" else rng.uniform(0, 60)
+                ),
+            )
+        )
+    roll, pitch = (float(x) for x in rng.normal(0, min(0.05, 0.25 * wave_h), 2))
+    return m.SimWorldState(
+        sender_id="dataset",
+        capture_ns=index,
+        publish_ns=index,
+        apad_id="apad1",
+        apad=m.BodyPose(north_m=0.0, east_m=0.0, yaw_rad=yaw, roll_rad=roll, pitch_rad=pitch),
+        pan_angle_rad=dock * math.pi / 2 + pan_err,
+        pan_moving=False,
+        pan_dock_index=dock,
+        amussels=mussels,
+        distractors=distractors,
+        wave_height_m=wave_h,
+        wave_period_s=2.0,
+        sun_elevation_rad=0.7,
+        seed=index,
+        sim_time_ns=int(rng.uniform(0, 1e12)),
+    )
+
+
+def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress: bool = True):  # type: ignore[no-untyped-def]
+    """Yield (raw BGR frame, boxes, jpeg quality) for ``count`` randomised scenes."""
+    rng = np.random.default_rng(seed)
+    renderer = Renderer(CameraModel(), seed=seed)
+    with Progress(disable=not progress, transient=True) as bar:
+        task = bar.add_task("rendering", total=count)
+        for i in range(count):
+            if i % 8 == 0:  # a new look every few frames
+                renderer.set_appearance(Appearance.random(rng))
+            world = random_scene(rng, index=i)
+            out = renderer.render(world)
+            boxes = [
+                Box(
+                    *gt.box_raw_px,
+                    difficult=gt.width_px < difficult_below_px
+                    or gt.height_px < difficult_below_px * 0.5
+                    or gt.visible_fraction < 0.3,
+                )
+                for gt in out.truths
+            ]
+            yield out.raw, boxes, renderer.appearance.jpeg_quality
+            bar.advance(task)
+
+
+def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
+    root = ET.Element("annotation")
+    ET.SubElement(root, "folder").text = folder
+    ET.SubElement(root, "filename").text = name
+    ET.SubElement(root, "path").text = name
+    ET.SubElement(ET.SubElement(root, "source"), "database").text = "swarmdock-sim"
+    size = ET.SubElement(root, "size")
+    for tag, size_val in (("width", w), ("height", h), ("depth", 3)):
+        ET.SubElement(size, tag).text = str(size_val)
+    ET.SubElement(root, "segmented").text = "0"
+    for b in boxes:
+        obj = ET.SubElement(root, "object")
+        ET.SubElement(obj, "name").text = b.name
+        ET.SubElement(obj, "pose").text = "Unspecified"
+        ET.SubElement(obj, "truncated").text = "0"
+        ET.SubElement(obj, "difficult").text = "1" if b.difficult else "0"
+        bb = ET.SubElement(obj, "bndbox")
+        corners: tuple[tuple[str, float], ...] = (
+            ("xmin", b.x_min),
+            ("ymin", b.y_min),
+            ("xmax", b.x_max),
+            ("ymax", b.y_max),
+        )
+        for tag, val in corners:
+            ET.SubElement(bb, tag).text = str(int(round(val)))
+    ET.indent(root, "\t")
+    return ET.tostring(root, encoding="unicode")
+
+
+def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) -> int:
+    """Write a dataset; return the number of images written."""
+    if fmt not in ("voc", "yolo"):
+        raise ValueError(f"unknown format {fmt!r}: voc or yolo")
+    img_dir = out / ("JPEGImages" if fmt == "voc" else "images")
+    ann_dir = out / ("Annotations" if fmt == "voc" else "labels")
+    img_dir.mkdir(parents=True, exist_ok=True)
+    ann_dir.mkdir(parents=True, exist_ok=True)
+    names = []
+    for i, (raw, boxes, quality) in enumerate(generate(count, seed, progress=progress)):
+        stem = f"{seed:06d}_{i:06d}"
+        h, w = raw.shape[:2]
+        (img_dir / f"{stem}.jpg").write_bytes(encode_jpeg(raw, quality))
+        if fmt == "voc":
+            (ann_dir / f"{stem}.xml").write_text(_voc_xml(f"{stem}.jpg", w, h, boxes, img_dir.name))
+        else:
+            lines = [
+                f"0 {(b.x_min + b.x_max) / 2 / w:.6f} {(b.y_min + b.y_max) / 2 / h:.6f} "
+                f"{(b.x_max - b.x_min) / w:.6f} {(b.y_max - b.y_min) / h:.6f}"
+                + (" 1" if b.difficult else "")
+                for b in boxes
+            ]
+            (ann_dir / f"{stem}.txt").write_text("".join(line + "\n" for line in lines))
+        names.append(stem)
+    if fmt == "voc":
+        sets = out / "ImageSets" / "Main"
+        sets.mkdir(parents=True, exist_ok=True)
+        (sets / "all.txt").write_text("".join(n + "\n" for n in names))
+        (sets / f"{CLASS_NAME}_all.txt").write_text("".join(n + "\n" for n in names))
+    else:
+        (out / "classes.txt").write_text(CLASS_NAME + "\n")
+    return len(names)
+
+
+class DatasetError(ValueError):
+    """A dataset folder or annotation file that cannot be read; the message names the file."""
+
+
+def read(root: Path) -> list[Sample]:
+    """Read a VOC (``Annotations/`` + ``JPEGImages/``) or YOLO (``labels/`` + ``images/``) set.
+
+    YOLO lines may carry a sixth field ``1`` marking the box difficult (our extension)."""
+    if (root / "Annotations").is_dir():
+        return [_read_voc(p, root) for p in sorted((root / "Annotations").glob("*.xml"))]
+    if (root / "labels").is_dir():
+        return [_read_yolo(p, root) for p in sorted((root / "labels").glob("*.txt"))]
+    raise DatasetError(f"{root}: neither a VOC (Annotations/) nor a YOLO (labels/) dataset")
+
+
+def _read_voc(path: Path, root: Path) -> Sample:
+    try:
+        tree = ET.parse(path).getroot()
+        fname = tree.findtext("filename") or path.with_suffix(".jpg").name
+        w, h = int(tree.findtext("size/width") or 0), int(tree.findtext("size/height") or 0)
+        boxes = [
+            Box(
+                float(o.findtext("bndbox/xmin") or 0),
+                float(o.findtext("bndbox/ymin") or 0),
+                float(o.findtext("bndbox/xmax") or 0),
+                float(o.findtext("bndbox/ymax") or 0),
+                difficult=(o.findtext("difficult") or "0").strip() == "1",
+                name=o.findtext("name") or "",
+            )
+            for o in tree.findall("object")
+        ]
+    except (ET.ParseError, ValueError) as exc:
+        raise DatasetError(f"{path}: bad VOC annotation: {exc}") from None
+    return Sample(root / "JPEGImages" / fname, w, h, [b for b in boxes if b.name == CLASS_NAME])
+
+
+def _read_yolo(path: Path, root: Path) -> Sample:
+    img = next(
+        (
+            root / "images" / (path.stem + ext)
+            for ext in (".jpg", ".png", ".jpeg")
+            if (root / "images" / (path.stem + ext)).exists()
+        ),
+        None,
+    )
+    if img is None:
+        raise DatasetError(f"{path}: no image {path.stem}.jpg/.png in images/")
+    full = cv2.imread(str(img))
+    if full is None:
+        raise DatasetError(f"{img}: not a readable image")
+    h, w = full.shape[:2]
+    boxes = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        try:
+            cls, cx, cy, bw, bh = int(parts[0]), *map(float, parts[1:5])
+        except (ValueError, TypeError):
+            raise DatasetError(f"{path}:{n}: expected 'class cx cy w h', got {line!r}") from None
+        if cls != 0:
+            continue
+        boxes.append(
+            Box(
+                (cx - bw / 2) * w,
+                (cy - bh / 2) * h,
+                (cx + bw / 2) * w,
+                (cy + bh / 2) * h,
+                difficult=len(parts) > 5 and parts[5] == "1",
+            )
+        )
+    return Sample(img, w, h, boxes)
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock dataset",
+        description="Write a labelled set of camera-twin frames (raw, sideways, as the detectors "
+        "see them) with domain randomisation: Pascal VOC as LabelImg writes it "
+        "(JPEGImages/, Annotations/, ImageSets/Main/) or YOLO (images/, labels/).",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--count", type=int, default=1000, help="number of images")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (sets are reproducible)")
+    parser.add_argument("--format", choices=["voc", "yolo"], default="voc")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.count <= 0:
+        parser.error("--count must be positive")
+    n = write(args.out, args.count, args.seed, args.format, progress=not args.quiet)
+    print(f"wrote {n} images ({args.format}) to {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,182 @@
+"""``swarmdock demo``: the main job, end to end, on the embedded default.
+
+Starts the simulator and every vehicle service as its own process around an embedded Zenoh
+router; an aPad with aMussels out of view around it docks them one after another into all four
+docks, lets them charge, undocks them, and ends with a summary per attempt (outcome, time,
+retries) and a rerun recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from swarmdock.dashboards.recorder import SwarmRecorder
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+from swarmdock.tools.mission import AttemptResult
+
+
+def run_demo(
+    *,
+    out: Path,
+    seed: int,
+    speed: float,
+    count: int,
+    preset: str,
+    charge_s: float,
+    attempt_timeout_s: float,
+    console: Console,
+) -> dict[str, object]:
+    out.mkdir(parents=True, exist_ok=True)
+    stack = Stack(
+        SIM_VEHICLE,
+        clock="sim",
+        log_dir=out / "logs",
+        service_args={
+            "sim": [
+                "--speed",
+                str(speed),
+                "--seed",
+                str(seed),
+                "--set",
+                f'scenario_args={{"count": {count}, "preset": "{preset}"}}',
+            ]
+        },
+    )
+    results: list[AttemptResult] = []
+    undocks: list[AttemptResult] = []
+    stop = threading.Event()
+    t_wall = time.monotonic()
+    with stack:
+        console.print(
+            f"[bold]swarmdock demo[/]: router {stack.endpoint}, services "
+            f"{', '.join(SIM_VEHICLE)} (logs in {out / 'logs'})"
+        )
+        missing = stack.wait_alive(90.0)
+        if missing:
+            raise RuntimeError(f"services not alive after 90 s: {missing}")
+        rec_bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
+        recorder = SwarmRecorder(rec_bus, stack.keys, out=out / "recording.rrd")
+
+        def record() -> None:
+            while not stop.is_set():
+                rec_bus.wait(0.1)
+                recorder.pump()
+
+        rec_thread = threading.Thread(target=record, name="recorder", daemon=True)
+        rec_thread.start()
+        mission = stack.mission()
+        try:
+            ids = [f"amussel{i + 1}" for i in range(count)]
+            for dock, mid in zip(range(4), ids, strict=False):
+                console.print(f"  docking {mid} at dock {dock} ...")
+                r = mission.dock(mid, dock, timeout_s=attempt_timeout_s)
+                results.append(r)
+                console.print(
+                    f"    {r.outcome} in {r.duration_s:.1f} s (retries {r.retries}) {r.message}"
+                )
+                if stack.dead():
+                    raise RuntimeError(f"service(s) died: {stack.dead()}")
+            console.print(f"  charging for {charge_s:.0f} s ...")
+            mission.wait_s(charge_s)
+            for r in results:
+                if r.outcome == "docked":
+                    u = mission.undock(r.dock_index)
+                    undocks.append(u)
+                    console.print(f"  undock dock {r.dock_index}: {u.outcome}")
+            socs = {k: round(v.battery_soc, 3) for k, v in mission.mussel_status.items()}
+        finally:
+            stop.set()
+            rec_thread.join(timeout=5)
+            recorder.close()
+            mission.close()
+            rec_bus.close()
+    summary: dict[str, object] = {
+        "attempts": [asdict(r) for r in results],
+        "undocks": [asdict(u) for u in undocks],
+        "docked": sum(r.outcome == "docked" for r in results),
+        "total": len(results),
+        "battery_soc_end": socs,
+        "wall_s": round(time.monotonic() - t_wall, 1),
+        "sim_speed": speed,
+        "seed": seed,
+        "recording": str(out / "recording.rrd"),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock demo",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--speed", type=float, default=2.0, help="simulated seconds per wall second (default 2)"
+    )
+    parser.add_argument(
+        "--count", type=int, default=4, choices=[1, 2, 3, 4], help="aMussels to dock (one per dock)"
+    )
+    parser.add_argument("--preset", choices=["calm", "turbulent"], default="calm")
+    parser.add_argument(
+        "--charge",
+        type=float,
+        default=20.0,
+        dest="charge_s",
+        help="simulated seconds to charge before undocking",
+    )
+    parser.add_argument(
+        "--attempt-timeout", type=float, default=240.0, help="simulated seconds per docking attempt"
+    )
+    args = parser.parse_args(argv)
+    console = Console()
+    try:
+        s = run_demo(
+            out=args.out,
+            seed=args.seed,
+            speed=args.speed,
+            count=args.count,
+            preset=args.preset,
+            charge_s=args.charge_s,
+            attempt_timeout_s=args.attempt_timeout,
+            console=console,
+        )
+    except (RuntimeError, OSError) as exc:
+        console.print(f"[red]demo failed:[/] {exc}")
+        return 1
+    t = Table(title=f"docking summary ({s['docked']}/{s['total']} docked)")
+    for col in ("aMussel", "dock", "outcome", "time to dock [s]", "retries", "note"):
+        t.add_column(col)
+    for a in s["attempts"]:  # type: ignore[attr-defined]
+        t.add_row(
+            a["amussel_id"],
+            str(a["dock_index"]),
+            a["outcome"],
+            f"{a['duration_s']:.1f}",
+            str(a["retries"]),
+            a["message"][:60],
+        )
+    console.print(t)
+    console.print(f"battery at the end: {s['battery_soc_end']}")
+    console.print(
+        f"recording: {s['recording']}  (open with `rerun {s['recording']}`); "
+        f"summary: {args.out / 'summary.json'}"
+    )
+    return 0 if s["docked"] == s["total"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(entry(sys.argv[1:]))

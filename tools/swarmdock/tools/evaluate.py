@@ -1,0 +1,307 @@
+"""``swarmdock eval-detector``: a detector against a labelled dataset (VOC or YOLO).
+
+Frame-level breakdown as in the paper's Tables 2 and 3, plus precision, recall, centre error,
+COCO-style mAP@0.5 and mAP@[.5:.95] (pycocotools) and the detector's own frames per second.
+
+Definitions (also printed with ``--help``):
+
+* a frame is *annotated non-empty* when it has at least one box not marked difficult, *empty*
+  when it has no box at all; frames whose only boxes are difficult (tiny, far caps) are counted
+  apart (``difficult_only``) and left out of the rates, as VOC leaves difficult objects out;
+* a detection is *correct* when its centre lies inside a ground-truth box (grown by 25 %, at
+  least 3 px); a non-empty frame without a correct detection is *missed*;
+* ``false_positive_frames``: empty frames with a detection; ``precision`` = correct detections /
+  frames with a detection; ``recall`` = ``success_rate`` = correct non-empty / annotated non-empty.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from swarmdock.schemas.messages import Mounting
+from swarmdock.tools.dataset import Box, Sample, read
+
+#: (x0, y0, x1, y1, score) in raw-frame pixels
+RawBox = tuple[float, float, float, float, float]
+DetectFn = Callable[[np.ndarray], list[RawBox]]
+
+
+def make_detector(
+    kind: str, *, mounting: Mounting, model: Path | None = None, threads: int = 1
+) -> DetectFn:
+    if kind == "hue":
+        from swarmdock.services.hue.detector import HueDetector
+
+        hue = HueDetector()
+
+        def detect_hue(img: np.ndarray) -> list[RawBox]:
+            d = hue.detect(img, mounting)
+            return [] if d is None else [(*d.box_raw_px, d.score)]
+
+        return detect_hue
+    if kind == "nn":
+        from swarmdock.services.nn.config import SHIPPED_MODEL
+        from swarmdock.services.nn.detector import OnnxDetector
+
+        net = OnnxDetector(model or SHIPPED_MODEL, threads=threads, score_threshold=0.05)
+
+        def detect_nn(img: np.ndarray) -> list[RawBox]:
+            return [(*d.box_raw_px, d.score) for d in net.detect_all(img, mounting)]
+
+        return detect_nn
+    raise ValueError(f"unknown detector {kind!r}: hue or nn")
+
+
+@dataclass
+class FrameResult:
+    sample: Sample
+    detections: list[RawBox]
+
+
+def _centre_hits(det: RawBox, box: Box) -> bool:
+    gx = max(3.0, 0.25 * (box.x_max - box.x_min))
+    gy = max(3.0, 0.25 * (box.y_max - box.y_min))
+    cx, cy = (det[0] + det[2]) / 2, (det[1] + det[3]) / 2
+    return box.x_min - gx <= cx <= box.x_max + gx and box.y_min - gy <= cy <= box.y_max + gy
+
+
+def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> dict[str, Any]:
+    """The paper's breakdown; a frame's decision is its best detection above the threshold."""
+    c = dict(
+        frames=len(results),
+        annotated_nonempty=0,
+        annotated_empty=0,
+        difficult_only=0,
+        detected_nonempty=0,
+        detected_empty=0,
+        correct_empty=0,
+        false_positive_frames=0,
+        missed_frames=0,
+        wrong_location_frames=0,
+        correct_nonempty=0,
+    )
+    errors: list[float] = []
+    for r in results:
+        best = max(
+            (d for d in r.detections if d[4] >= decision_threshold),
+            key=lambda d: d[4],
+            default=None,
+        )
+        hard = [b for b in r.sample.boxes if not b.difficult]
+        if r.sample.boxes and not hard:
+            c["difficult_only"] += 1
+            continue
+        c["detected_nonempty" if best is not None else "detected_empty"] += 1
+        if not hard:
+            c["annotated_empty"] += 1
+            c["correct_empty" if best is None else "false_positive_frames"] += 1
+            continue
+        c["annotated_nonempty"] += 1
+        # any annotated aMussel counts, the difficult ones included: the detector found one
+        hit = next((b for b in r.sample.boxes if best is not None and _centre_hits(best, b)), None)
+        if best is None:
+            c["missed_frames"] += 1
+        elif hit is None:
+            c["missed_frames"] += 1
+            c["wrong_location_frames"] += 1
+        else:
+            c["correct_nonempty"] += 1
+            w, h = r.sample.width_px, r.sample.height_px
+            dx = ((best[0] + best[2]) - (hit.x_min + hit.x_max)) / w  # normalised units (2/size)
+            dy = ((best[1] + best[3]) - (hit.y_min + hit.y_max)) / h
+            errors.append(float(np.hypot(dx, dy)))
+    with_detection = c["detected_nonempty"]
+    out: dict[str, Any] = dict(c)
+    out["success_rate"] = (
+        c["correct_nonempty"] / c["annotated_nonempty"] if c["annotated_nonempty"] else 0.0
+    )
+    out["recall"] = out["success_rate"]
+    out["precision"] = c["correct_nonempty"] / with_detection if with_detection else 0.0
+    out["false_positive_rate"] = (
+        c["false_positive_frames"] / c["annotated_empty"] if c["annotated_empty"] else 0.0
+    )
+    out["centre_error_norm"] = (
+        {
+            "mean": float(np.mean(errors)),
+            "median": float(np.median(errors)),
+            "p95": float(np.percentile(errors, 95)),
+        }
+        if errors
+        else None
+    )
+    return out
+
+
+def coco_map(results: list[FrameResult]) -> tuple[float, float]:
+    """(mAP@0.5, mAP@[.5:.95]) with pycocotools; difficult boxes are crowd (ignored) regions."""
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    images: list[dict[str, Any]] = []
+    anns: list[dict[str, Any]] = []
+    dets: list[dict[str, Any]] = []
+    for i, r in enumerate(results):
+        images.append({"id": i, "width": r.sample.width_px, "height": r.sample.height_px})
+        for b in r.sample.boxes:
+            w, h = b.x_max - b.x_min, b.y_max - b.y_min
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": i,
+                    "category_id": 1,
+                    "bbox": [b.x_min, b.y_min, w, h],
+                    "area": w * h,
+                    "iscrowd": 1 if b.difficult else 0,
+                }
+            )
+        for d in r.detections:
+            dets.append(
+                {
+                    "image_id": i,
+                    "category_id": 1,
+                    "score": d[4],
+                    "bbox": [d[0], d[1], d[2] - d[0], d[3] - d[1]],
+                }
+            )
+    if not any(a["iscrowd"] == 0 for a in anns):
+        return 0.0, 0.0
+    gt = COCO()
+    gt.dataset = {
+        "images": images,
+        "annotations": anns,
+        "categories": [{"id": 1, "name": "amussel"}],
+    }
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt.createIndex()
+        if not dets:
+            return 0.0, 0.0
+        dt = gt.loadRes(dets)
+        ev = COCOeval(gt, dt, "bbox")
+        ev.params.areaRng = [[0, 1e10]] * 4  # one class of small objects: no area split
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    return max(0.0, float(ev.stats[1])), max(0.0, float(ev.stats[0]))
+
+
+def evaluate(
+    dataset: Path,
+    detect: DetectFn,
+    *,
+    decision_threshold: float,
+    progress: bool = True,
+    limit: int | None = None,
+) -> dict[str, Any]:
+    samples = read(dataset)[:limit]
+    if not samples:
+        raise ValueError(f"{dataset}: no annotated images")
+    results: list[FrameResult] = []
+    busy_s = 0.0
+    with Progress(disable=not progress, transient=True, console=Console(stderr=True)) as bar:
+        task = bar.add_task("evaluating", total=len(samples))
+        for s in samples:
+            img = cv2.imread(str(s.image_path))
+            if img is None:
+                raise ValueError(f"{s.image_path}: cannot read image")
+            t0 = time.perf_counter()
+            dets = detect(img)
+            busy_s += time.perf_counter() - t0
+            results.append(FrameResult(s, dets))
+            bar.advance(task)
+    out = frame_metrics(results, decision_threshold=decision_threshold)
+    out["map50"], out["map50_95"] = coco_map(results)
+    out["fps"] = len(samples) / busy_s if busy_s > 0 else 0.0
+    out["dataset"] = str(dataset)
+    return out
+
+
+def _print_table(name: str, r: dict[str, Any]) -> None:
+    t = Table(title=f"{name} detector on {r['dataset']}")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    for key in (
+        "frames",
+        "annotated_nonempty",
+        "annotated_empty",
+        "difficult_only",
+        "detected_nonempty",
+        "detected_empty",
+        "correct_empty",
+        "false_positive_frames",
+        "missed_frames",
+        "wrong_location_frames",
+        "correct_nonempty",
+    ):
+        t.add_row(key, str(r[key]))
+    for key in ("success_rate", "precision", "recall", "false_positive_rate", "map50", "map50_95"):
+        t.add_row(key, f"{r[key]:.4f}")
+    if r["centre_error_norm"]:
+        e = r["centre_error_norm"]
+        t.add_row(
+            "centre error (norm) mean / median / p95",
+            f"{e['mean']:.4f} / {e['median']:.4f} / {e['p95']:.4f}",
+        )
+    t.add_row("fps (detector only)", f"{r['fps']:.1f}")
+    Console().print(t)
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock eval-detector",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--detector", choices=["hue", "nn"], required=True)
+    parser.add_argument("--dataset", type=Path, required=True, help="VOC or YOLO dataset folder")
+    parser.add_argument("--model", type=Path, help="ONNX model (nn; default: the shipped one)")
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (nn)")
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=0.35,
+        help="score above which the nn's best box counts as a frame's detection",
+    )
+    parser.add_argument(
+        "--mounting",
+        choices=[m.value for m in Mounting],
+        default="cw90",
+        help="how the dataset's frames are mounted (the camera twin: cw90)",
+    )
+    parser.add_argument("--limit", type=int, help="evaluate only the first N images")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    try:
+        detect = make_detector(
+            args.detector, mounting=Mounting(args.mounting), model=args.model, threads=args.threads
+        )
+        result = evaluate(
+            args.dataset,
+            detect,
+            decision_threshold=args.threshold if args.detector == "nn" else 0.0,
+            progress=not args.json,
+            limit=args.limit,
+        )
+    except (ValueError, OSError) as exc:
+        print(f"swarmdock eval-detector: {exc}", file=sys.stderr)
+        return 2
+    result["detector"] = args.detector
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print_table(args.detector, result)
+    return 0

@@ -1,0 +1,265 @@
+"""Start a whole vehicle's services as separate processes around an embedded Zenoh router.
+
+The router is a Zenoh session in ``router`` mode inside the launcher process (nothing to install
+or start by hand); every service is a client of it. Children die with the launcher (Linux
+``PR_SET_PDEATHSIG``), and stopping sends SIGTERM, then SIGKILL to any that linger, so no stray
+process is ever left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.clock import BusClock, WallClock
+from swarmdock.runtime.log import setup
+from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.schemas.keys import Keys
+from swarmdock.schemas.messages import ServiceStatus
+from swarmdock.tools.mission import MissionClient
+
+#: the docking loop on the simulator, in start order
+SIM_VEHICLE = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "docking")
+#: the same loop on real hardware (no simulator; drivers chosen in each service's settings)
+REAL_VEHICLE = ("camera", "motion", "charger", "hue", "nn", "fusion", "docking")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+class Stack:
+    """An embedded router plus one process per service."""
+
+    def __init__(
+        self,
+        services: Sequence[str],
+        *,
+        namespace: str = "swarmdock",
+        vehicle_id: str = "apad1",
+        port: int = 0,
+        clock: str = "wall",
+        service_args: dict[str, list[str]] | None = None,
+        common_args: Sequence[str] = (),
+        log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
+        self.services = list(services)
+        self.keys = Keys(namespace, vehicle_id)
+        self.port = port or free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.clock = clock
+        self.service_args = service_args or {}
+        self.common_args = list(common_args)
+        self.log_dir = log_dir
+        self.env = env
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[IO[bytes]] = []
+        self.bus: Bus | None = None
+
+    def command(self, service: str) -> list[str]:
+        return [
+            sys.executable,
+            "-m",
+            "swarmdock.tools",
+            service,
+            "--mode",
+            "client",
+            "--connect",
+            self.endpoint,
+            "--namespace",
+            self.keys.namespace,
+            "--vehicle",
+            self.keys.vehicle_id,
+            "--clock",
+            "wall" if service == "sim" else self.clock,
+            *self.common_args,
+            *self.service_args.get(service, []),
+        ]
+
+    def start(self) -> None:
+        self.bus = Bus(open_session(ZenohSettings(mode="router", listen=[self.endpoint])))
+        self.watch = self.bus.watch_alive(self.keys.alive_all())
+        env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
+        for service in self.services:
+            out: Any = None
+            if self.log_dir is not None:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                out = open(self.log_dir / f"{service}.log", "wb")  # noqa: SIM115 - closed in stop()
+                self._logs.append(out)
+            self.procs[service] = subprocess.Popen(
+                self.command(service),
+                stdout=out,
+                stderr=subprocess.STDOUT if out else None,
+                preexec_fn=_die_with_parent,
+                env=env,
+            )
+
+    def wait_alive(self, timeout_s: float = 60.0) -> list[str]:
+        """Wait until every service holds its liveliness token; return those still missing."""
+        deadline = time.monotonic() + timeout_s
+        missing = list(self.services)
+        while missing and time.monotonic() < deadline:
+            for service in list(missing):
+                if self.watch.wait_for(self.keys.alive(service), present=True, timeout_s=0.05):
+                    missing.remove(service)
+                elif self.procs[service].poll() is not None:
+                    raise RuntimeError(
+                        f"service {service!r} exited with status "
+                        f"{self.procs[service].returncode} during start-up"
+                        + (f" (see {self.log_dir / (service + '.log')})" if self.log_dir else "")
+                    )
+        return missing
+
+    def mission(self, *, clock_timeout_s: float = 10.0) -> MissionClient:
+        """A mission client on its own session to this stack's router, on the swarm clock."""
+        bus = Bus(open_session(ZenohSettings(mode="client", connect=[self.endpoint])))
+        clock = BusClock()
+        bus.subscribe_raw(self.keys.clock(), clock.on_payload)
+        if self.clock == "sim" and not clock.started.wait(clock_timeout_s):
+            bus.close()
+            raise RuntimeError(f"no simulator clock within {clock_timeout_s} s")
+        return MissionClient(
+            bus, self.keys, clock if self.clock == "sim" else WallClock(), owns_bus=True
+        )
+
+    def dead(self) -> dict[str, int]:
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self, timeout_s: float = 8.0) -> dict[str, int]:
+        """SIGTERM every service, SIGKILL the ones still there after ``timeout_s``."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        codes: dict[str, int] = {}
+        for name, proc in self.procs.items():
+            try:
+                codes[name] = proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                codes[name] = proc.wait()
+        for f in self._logs:
+            f.close()
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+        return codes
+
+    def __enter__(self) -> Stack:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock up",
+        description="Start one vehicle's services, each its own process, around an embedded "
+        "Zenoh router on 127.0.0.1. Ctrl-C stops them all.",
+    )
+    parser.add_argument(
+        "--real",
+        action="store_true",
+        help="real hardware: no simulator, wall clock (drivers from settings)",
+    )
+    parser.add_argument(
+        "--services",
+        nargs="+",
+        metavar="NAME",
+        help="start only these services (default: the whole vehicle)",
+    )
+    parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
+    parser.add_argument("--vehicle", default="apad1", help="vehicle id")
+    parser.add_argument("--namespace", default="swarmdock", help="swarm namespace")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulation speed factor (sim only; default real time)",
+    )
+    args = parser.parse_args(argv)
+    log = setup("launcher")
+    services = args.services or list(REAL_VEHICLE if args.real else SIM_VEHICLE)
+    stack = Stack(
+        services,
+        namespace=args.namespace,
+        vehicle_id=args.vehicle,
+        port=args.port,
+        clock="wall" if args.real else "sim",
+        service_args={"sim": ["--speed", str(args.speed)]},
+    )
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stack.start()
+    log.info(f"router on {stack.endpoint}; starting {', '.join(services)}")
+    try:
+        missing = stack.wait_alive(60.0)
+        if missing:
+            log.error(f"not alive after 60 s: {', '.join(missing)}")
+        else:
+            log.info("all services alive; Ctrl-C to stop")
+        while not stop.wait(0.5):
+            dead = stack.dead()
+            if dead:
+                log.error(f"service(s) exited: {dead}; stopping the stack")
+                break
+    except RuntimeError as exc:
+        log.error(str(exc))
+    finally:
+        codes = stack.stop()
+        log.info(f"stopped: {codes}")
+    return 0
+
+
+def status_entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock status",
+        description="List the live services of a swarm and ask each for its status.",
+    )
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
+    parser.add_argument("--namespace", default="swarmdock")
+    args = parser.parse_args(argv)
+    bus = Bus(open_session(ZenohSettings(mode="client", connect=[args.connect])))
+    try:
+        watch = bus.watch_alive(Keys(args.namespace).alive_all())
+        time.sleep(0.5)  # liveliness history arrives asynchronously
+        for token in sorted(watch.alive()):
+            _, _, vehicle, service = token.split("/")
+            try:
+                st = bus.request(
+                    Keys(args.namespace, vehicle).service_status(service),
+                    ServiceStatus,
+                    timeout_s=1.0,
+                )
+                print(
+                    f"{vehicle:<10} {service:<10} {st.state.value:<9} up {st.uptime_s:7.1f} s  "
+                    f"pid {st.pid}  rejected {sum(st.rejected.values())}"
+                )
+            except Exception as exc:
+                print(f"{vehicle:<10} {service:<10} alive, no status: {exc}")
+    finally:
+        bus.close()
+    return 0

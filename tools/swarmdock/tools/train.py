@@ -1,0 +1,244 @@
+"""Train and export the shipped single-class ``amussel`` detector (needs the ``train`` extra).
+
+    pip install -e ".[train]"        # torch==2.13.0, CPU build
+    python -m swarmdock.tools.train --out services/nn/models/amussel_det.onnx
+
+The network is a small anchor-free, CenterNet-style detector in plain PyTorch: a 5-stage
+conv/BN/ReLU backbone (stride 32), a 3-level top-down feature pyramid merged at stride 8, and a
+head that predicts per cell an objectness logit and the box (centre offset, log size). It is
+trained on camera-twin frames with domain randomisation (``swarmdock dataset``'s generator),
+cropped to the detectors' ROI (upper 25 % of the upright image dropped) and resized to the input.
+
+The export wraps the decoding so the ONNX model has the Ultralytics YOLOv8 output layout,
+``[1, 4 + classes, N]`` with (cx, cy, w, h) in input pixels and per-class scores; the detector
+service runs it like any YOLOv8/YOLO11 export (NMS on the host).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from swarmdock.schemas import imaging
+from swarmdock.schemas.messages import Mounting
+from swarmdock.services.nn.config import SHIPPED_MODEL
+from swarmdock.tools.dataset import generate
+
+STRIDE = 8
+
+
+def cbr(cin: int, cout: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
+
+
+class TinyDet(nn.Module):
+    def __init__(self) -> None:
+        super().__init__()
+        self.s1 = cbr(3, 16, 2)
+        self.s2 = nn.Sequential(cbr(16, 24, 2), cbr(24, 24, 1))
+        self.s3 = nn.Sequential(cbr(24, 40, 2), cbr(40, 40, 1))
+        self.s4 = nn.Sequential(cbr(40, 64, 2), cbr(64, 64, 1))
+        self.s5 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96, 1))
+        self.lat3, self.lat4, self.lat5 = (
+            nn.Conv2d(40, 48, 1),
+            nn.Conv2d(64, 48, 1),
+            nn.Conv2d(96, 48, 1),
+        )
+        self.head = nn.Sequential(cbr(48, 48, 1), nn.Conv2d(48, 5, 1))
+        nn.init.constant_(self.head[1].bias[0], -4.0)  # start with low objectness everywhere
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        c3 = self.s3(self.s2(self.s1(x)))
+        c4 = self.s4(c3)
+        c5 = self.s5(c4)
+        p = self.lat4(c4) + F.interpolate(self.lat5(c5), scale_factor=2.0, mode="nearest")
+        p = self.lat3(c3) + F.interpolate(p, scale_factor=2.0, mode="nearest")
+        return self.head(p)  # [B, 5, H/8, W/8]
+
+
+class YoloLayout(nn.Module):
+    """Decodes the head into the YOLOv8 export layout [1, 5, N]: cx, cy, w, h, score."""
+
+    def __init__(self, net: TinyDet, size: int) -> None:
+        super().__init__()
+        self.net = net
+        g = size // STRIDE
+        ys, xs = torch.meshgrid(torch.arange(g), torch.arange(g), indexing="ij")
+        self.register_buffer("gx", xs.reshape(1, -1).float())
+        self.register_buffer("gy", ys.reshape(1, -1).float())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.net(x)
+        b = out.shape[0]
+        out = out.reshape(b, 5, -1)
+        score = torch.sigmoid(out[:, 0])
+        cx = (self.gx + torch.sigmoid(out[:, 1])) * STRIDE
+        cy = (self.gy + torch.sigmoid(out[:, 2])) * STRIDE
+        w = torch.exp(out[:, 3].clamp(-4, 5)) * STRIDE
+        h = torch.exp(out[:, 4].clamp(-4, 5)) * STRIDE
+        return torch.stack([cx, cy, w, h, score], dim=1)
+
+
+def make_data(count: int, seed: int, size: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Render ``count`` frames, crop them to the ROI and resize; boxes in input pixels."""
+    imgs = np.zeros((count, size, size, 3), np.uint8)
+    boxes: list[np.ndarray] = []
+    for i, (raw, bxs, quality) in enumerate(generate(count, seed)):
+        _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+        raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # train on what the wire delivers
+        h, w = raw.shape[:2]
+        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, Mounting.CW90, 0.25)
+        crop = raw[y0:y1, x0:x1]
+        sx, sy = size / crop.shape[1], size / crop.shape[0]
+        imgs[i] = cv2.cvtColor(
+            cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR), cv2.COLOR_BGR2RGB
+        )
+        arr = [
+            [(b.x_min - x0) * sx, (b.y_min - y0) * sy, (b.x_max - x0) * sx, (b.y_max - y0) * sy]
+            for b in bxs
+            if b.x_max > x0
+        ]
+        boxes.append(np.array(arr, np.float32).reshape(-1, 4))
+    return imgs, boxes
+
+
+def targets(boxes: list[np.ndarray], size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = size // STRIDE
+    heat = np.zeros((len(boxes), g, g), np.float32)
+    reg = np.zeros((len(boxes), 4, g, g), np.float32)
+    mask = np.zeros((len(boxes), g, g), np.float32)
+    yy, xx = np.mgrid[0:g, 0:g]
+    for k, bx in enumerate(boxes):
+        for x0, y0, x1, y1 in bx:
+            x0, y0 = max(0.0, x0), max(0.0, y0)
+            x1, y1 = min(float(size), x1), min(float(size), y1)
+            w, h = x1 - x0, y1 - y0
+            if w < 1 or h < 1:
+                continue
+            cx, cy = (x0 + x1) / 2 / STRIDE, (y0 + y1) / 2 / STRIDE
+            j, i = min(g - 1, int(cx)), min(g - 1, int(cy))
+            sigma = max(0.5, 0.15 * math.hypot(w, h) / STRIDE)
+            heat[k] = np.maximum(heat[k], np.exp(-((xx - j) ** 2 + (yy - i) ** 2) / (2 * sigma**2)))
+            heat[k, i, j] = 1.0
+            reg[k, :, i, j] = (cx - j, cy - i, math.log(w / STRIDE), math.log(h / STRIDE))
+            mask[k, i, j] = 1.0
+    return torch.from_numpy(heat), torch.from_numpy(reg), torch.from_numpy(mask)
+
+
+def loss_fn(
+    out: torch.Tensor, heat: torch.Tensor, reg: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
+    p = torch.sigmoid(out[:, 0]).clamp(1e-4, 1 - 1e-4)
+    pos = heat.eq(1).float()
+    neg_w = (1 - heat) ** 4
+    focal = -(pos * (1 - p) ** 2 * torch.log(p) + (1 - pos) * neg_w * p**2 * torch.log(1 - p))
+    n_pos = pos.sum().clamp(min=1.0)
+    l_obj = focal.sum() / n_pos
+    off = torch.sigmoid(out[:, 1:3])
+    l_off = (torch.abs(off - reg[:, 0:2]).sum(1) * mask).sum() / n_pos
+    l_size = (torch.abs(out[:, 3:5] - reg[:, 2:4]).sum(1) * mask).sum() / n_pos
+    return l_obj + l_off + 0.5 * l_size
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--out", type=Path, default=SHIPPED_MODEL
+    )
+    ap.add_argument("--size", type=int, default=256, help="input size (square), multiple of 32")
+    ap.add_argument("--train-count", type=int, default=6000)
+    ap.add_argument(
+        "--seed", type=int, default=1000, help="training-set seed (keep it off eval seeds)"
+    )
+    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    t0 = time.time()
+    imgs, boxes = make_data(args.train_count, args.seed, args.size)
+    print(f"rendered {len(imgs)} training frames in {time.time() - t0:.0f} s", flush=True)
+    heat, reg, mask = targets(boxes, args.size)
+    net = TinyDet()
+    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    steps = args.epochs * math.ceil(len(imgs) / args.batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=args.lr, total_steps=steps, pct_start=0.15
+    )
+    x_all = torch.from_numpy(imgs).permute(0, 3, 1, 2)  # uint8 NCHW
+    for epoch in range(args.epochs):
+        net.train()
+        perm = torch.randperm(len(imgs))
+        total = 0.0
+        for s in range(0, len(imgs), args.batch):
+            idx = perm[s : s + args.batch]
+            x = x_all[idx].float() / 255.0
+            h, r, mk = heat[idx], reg[idx], mask[idx]
+            if torch.rand(1).item() < 0.5:  # raw vertical flip == upright mirror: a valid view
+                x, h, r, mk = x.flip(2), h.flip(1), r.flip(2), mk.flip(1)
+                r = r.clone()
+                r[:, 1] = torch.where(mk > 0, 1.0 - r[:, 1] - 1e-3, r[:, 1])
+            x = x * (0.8 + 0.4 * torch.rand(x.shape[0], 1, 1, 1))  # brightness jitter
+            loss = loss_fn(net(x.clamp(0, 1)), h, r, mk)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += loss.item() * len(idx)
+        print(
+            f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
+            f"({time.time() - t0:.0f} s)",
+            flush=True,
+        )
+    net.eval()
+    export = YoloLayout(net, args.size).eval()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    dummy = torch.zeros(1, 3, args.size, args.size)
+    torch.onnx.export(
+        export,
+        (dummy,),
+        str(args.out),
+        input_names=["images"],
+        output_names=["output0"],
+        opset_version=17,
+        dynamo=False,
+    )
+    import onnx
+
+    model = onnx.load(str(args.out))
+    meta = {
+        "layout": "yolov8",
+        "names": "{0: 'amussel'}",
+        "channels": "rgb",
+        "scale": "0.00392156862745098",
+        "roi_drop_top": "0.25",
+        "interpolation": "linear",
+        "imgsz": f"[{args.size}, {args.size}]",
+        "trained_on": f"swarmdock camera twin, {args.train_count} frames, seed {args.seed}",
+        "epochs": str(args.epochs),
+    }
+    for k, v in meta.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.save(model, str(args.out))
+    print(
+        f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
