@@ -1,9 +1,9 @@
+# GENERATED from apad-real.toml by `swarmdock wiring --compose`; edit the wiring file, not this.
 # One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
 # client of the router. The router listens on the vehicle's WiFi so routers on other aPads and on
 # shore connect to it (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).
 #
-#   VEHICLE=apad1 docker compose up            # simulated vehicle (the default profile)
-#   VEHICLE=apad1 docker compose --profile real up   # real hardware: no simulator
+#   VEHICLE=apad1 docker compose up
 #
 # Not exercised here: the development machine has no Docker engine. `swarmdock up` runs the
 # same set of processes without Docker.
@@ -17,7 +17,7 @@ x-service: &service
     SWARMDOCK_NAMESPACE: ${NAMESPACE:-swarmdock}
     SWARMDOCK_ZENOH__MODE: client
     SWARMDOCK_ZENOH__CONNECT: '["tcp/127.0.0.1:7447"]'
-    SWARMDOCK_CLOCK: ${CLOCK:-sim}
+    SWARMDOCK_CLOCK: wall
   depends_on: [router]
 
 services:
@@ -27,34 +27,37 @@ services:
     network_mode: host
     command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
 
-  sim:
-    <<: *service
-    command: ["sim", "--clock", "wall"]
-    profiles: ["", "sim"]
   camera:
     <<: *service
-    command: ["camera"]
-    # real camera: SWARMDOCK_DRIVER=video SWARMDOCK_SOURCE=0 and map /dev/video0 in
+    command: ["camera", "--set", "driver=video", "--set", "source=/dev/video0", "--set", "pan_driver=serial", "--set", "pan_port=/dev/ttyUSB1"]
+    devices: ["/dev/video0:/dev/video0", "/dev/ttyUSB1:/dev/ttyUSB1"]
+
+  motion:
+    <<: *service
+    command: ["motion", "--set", "driver=serial", "--set", "port=/dev/ttyUSB0"]
+    devices: ["/dev/ttyUSB0:/dev/ttyUSB0"]
+
+  charger:
+    <<: *service
+    command: ["charger", "--set", "driver=serial", "--set", "port=/dev/ttyUSB2"]
+    devices: ["/dev/ttyUSB2:/dev/ttyUSB2"]
 
   hue:
     <<: *service
     command: ["hue"]
+
   nn:
     <<: *service
     command: ["nn", "--set", "threads=1"]
+
   fusion:
     <<: *service
     command: ["fusion"]
+
+  align:
+    <<: *service
+    command: ["align"]
+
   docking:
     <<: *service
     command: ["docking"]
-  motion:
-    <<: *service
-    command: ["motion"]
-  charger:
-    <<: *service
-    command: ["charger"]
-  dashboard:
-    <<: *service
-    command: ["dashboard", "--out", "/data/swarmdock.rrd"]
-    volumes: ["./data:/data"]

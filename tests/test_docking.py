@@ -5,9 +5,7 @@ import math
 import pytest
 
 from swarmdock.schemas import messages as m
-from swarmdock.services.docking.alignment import DockAligner
-from swarmdock.services.docking.condition import ConditionSwitch
-from swarmdock.services.docking.config import MachineParams
+from swarmdock.services.align.alignment import DockAligner
 from swarmdock.services.docking.fsm import DockingMachine, Inputs
 from swarmdock.services.docking.guidance import (
     CALM,
@@ -16,6 +14,8 @@ from swarmdock.services.docking.guidance import (
     surge_ref_mps,
     yaw_rate_ref_radps,
 )
+from swarmdock.services.docking.params import MachineParams
+from swarmdock.services.motion.condition import ConditionSwitch
 from swarmdock.services.motion.watchdog import CommandWatchdog
 from swarmdock.sim.render import Renderer
 
@@ -78,7 +78,10 @@ class Rig:
             dock_index=dock,  # type: ignore[arg-type]
             moving=self.pan_moving,
         )
-        return Inputs(int(self.t * S), track, charge, pan, self.alignment, self.missing)
+        align = None
+        if self.alignment is not None:
+            align = m.PanAlignment(**s, dock_index=dock, found=True, offset_rad=self.alignment)  # type: ignore[arg-type]
+        return Inputs(int(self.t * S), track, charge, pan, align, self.missing)
 
     def step(self, dt: float = 0.1):  # type: ignore[no-untyped-def]
         self.t += dt

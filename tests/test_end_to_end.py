@@ -11,7 +11,7 @@ import time
 import psutil
 
 from swarmdock.schemas import messages as m
-from swarmdock.tools.launcher import SIM_VEHICLE, Stack, free_port
+from swarmdock.tools.launcher import Stack, free_port, sim_wiring
 
 
 def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -27,7 +27,7 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             'scenario_args={"distance_m": 2.5, "condition": "calm"}',
         ]
     }
-    with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=tmp_path) as stack:
+    with Stack(sim_wiring(), service_args=args, log_dir=tmp_path) as stack:
         assert stack.wait_alive(90) == []
         mission = stack.mission()
         try:

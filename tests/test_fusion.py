@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarmdock.services.fusion.config import FilterParams
 from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance
+from swarmdock.services.fusion.params import FilterParams
 
 MS = 1_000_000
 CYCLE = 100 * MS

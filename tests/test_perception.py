@@ -11,8 +11,8 @@ import pytest
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
-from swarmdock.services.hue.config import HueParams
 from swarmdock.services.hue.detector import HueDetector
+from swarmdock.services.hue.params import HueParams
 from swarmdock.sim.render import Appearance, Renderer
 from swarmdock.tools import dataset
 

@@ -1,6 +1,6 @@
 """Errors of the hardware boundary.
 
-EdgeError               anything a device driver reports
+EdgeError               anything a device driver reports (under SwarmdockError)
 ├── StaleReading        a reading is older than its consumer allows
 ├── DeviceUnavailable   the device could not be opened, or went away
 └── LinkError           the serial line protocol failed
@@ -12,8 +12,10 @@ EdgeError               anything a device driver reports
 
 from __future__ import annotations
 
+from swarmdock.schemas.errors import SwarmdockError
 
-class EdgeError(Exception):
+
+class EdgeError(SwarmdockError):
     """Base of the hardware boundary's errors."""
 
 

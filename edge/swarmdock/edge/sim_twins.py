@@ -19,6 +19,7 @@ from swarmdock.edge.interfaces import (
 from swarmdock.runtime.service import Runtime
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
+from swarmdock.schemas.vehicle import DOCK_INDICES, dock_bearing_rad
 from swarmdock.sim.physics import wrap_pi
 from swarmdock.sim.render import CameraModel, Renderer
 
@@ -92,7 +93,7 @@ class SimPan(PanDrive):
         world = self.feed.latest()
         if world is None:
             return None
-        target = wrap_pi(self._target[0] * 1.5707963267948966 + self._target[1])
+        target = wrap_pi(dock_bearing_rad(self._target[0]) + self._target[1])
         return PanReading(
             world.pan_angle_rad, target, world.pan_dock_index, world.pan_moving, world.sim_time_ns
         )
@@ -108,7 +109,8 @@ class SimDockBoards(DockBoards):
             m.ChargeStatus, self.rt.keys.sim_dock_all(), latest_only=False
         )
         self.pubs = [
-            self.rt.bus.publisher(self.rt.keys.sim_latch(i), latest_only=False) for i in range(4)
+            self.rt.bus.publisher(self.rt.keys.sim_latch(i), latest_only=False)
+            for i in DOCK_INDICES
         ]
 
     def disconnect(self) -> None:

@@ -31,7 +31,7 @@ from swarmdock.runtime.log import kv
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.codec import decode, encode
 from swarmdock.schemas.errors import DecodeError
-from swarmdock.schemas.messages import FrameHeader, Message
+from swarmdock.schemas.messages import Declaration, DeclarationKind, FrameHeader, Message
 
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
@@ -231,10 +231,18 @@ class Bus:
         self.waker = Waker()
         self.counters = Counters()
         self._declared: list[Any] = []
+        #: every key this bus declared or asked, in order (the status reply carries it, and a
+        #: test holds it to the wiring file)
+        self.declarations: list[Declaration] = []
         self._queries: collections.deque[tuple[Any, QueryHandler]] = collections.deque()
         self._query_cond = threading.Condition()
         self._query_thread: threading.Thread | None = None
         self._closed = threading.Event()
+
+    def _note(self, kind: DeclarationKind, key: str) -> None:
+        d = Declaration(kind=kind, key=key)
+        if d not in self.declarations:
+            self.declarations.append(d)
 
     # --- publish / subscribe ---------------------------------------------------------------
     def publisher(self, key: str, *, latest_only: bool) -> Publisher[Any]:
@@ -251,6 +259,7 @@ class Bus:
         except zenoh.ZError as exc:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
+        self._note(DeclarationKind.PUBLISHER, key)
         return Publisher(inner, key)
 
     def subscribe(
@@ -269,10 +278,12 @@ class Bus:
         except zenoh.ZError as exc:
             raise BusError(f"cannot subscribe to {key!r}: {exc}") from None
         self._declared.append(inbox._sub)
+        self._note(DeclarationKind.SUBSCRIBER, key)
         return inbox
 
     def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
         """A callback subscription for tiny, non-blocking handlers (the clock)."""
+        self._note(DeclarationKind.SUBSCRIBER, key)
         self._declared.append(
             self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes()))
         )
@@ -284,6 +295,7 @@ class Bus:
     # --- liveliness -------------------------------------------------------------------------
     def declare_alive(self, key: str) -> None:
         self._declared.append(self.session.liveliness().declare_token(key))
+        self._note(DeclarationKind.LIVELINESS, key)
 
     def watch_alive(self, key_expr: str) -> AliveWatch:
         watch = AliveWatch(self.waker)
@@ -291,6 +303,7 @@ class Bus:
             key_expr, watch._on_sample, history=True
         )
         self._declared.append(watch._sub)
+        self._note(DeclarationKind.LIVELINESS_WATCH, key_expr)
         return watch
 
     # --- request / reply --------------------------------------------------------------------
@@ -304,6 +317,7 @@ class Bus:
                 self._query_cond.notify()
 
         self._declared.append(self.session.declare_queryable(key, on_query))
+        self._note(DeclarationKind.QUERYABLE, key)
         if self._query_thread is None:
             self._query_thread = threading.Thread(
                 target=self._serve_loop, name="queries", daemon=True
@@ -337,6 +351,7 @@ class Bus:
         timeout_s: float = 2.0,
     ) -> R:
         """Ask one queryable; return its reply or raise :class:`BusError` saying why not."""
+        self._note(DeclarationKind.QUERIER, key)
         try:
             replies = self.session.get(
                 key, payload=encode(payload) if payload else None, timeout=timeout_s
@@ -354,6 +369,7 @@ class Bus:
         raise BusError(f"no reply from {key!r} within {timeout_s} s (is the service running?)")
 
     def request_all(self, key: str, reply_model: type[R], *, timeout_s: float = 2.0) -> Iterator[R]:
+        self._note(DeclarationKind.QUERIER, key)
         for reply in self.session.get(key, timeout=timeout_s):
             if reply.ok is not None:
                 try:

@@ -1,6 +1,6 @@
 """Errors of the service runtime.
 
-RuntimeError_          base of the runtime's errors
+RuntimeError_          base of the runtime's errors (under swarmdock.schemas.errors.SwarmdockError)
 ├── SettingsError      settings could not be read or did not validate (names the field)
 ├── BusError           the Zenoh session could not be opened or a declaration failed
 └── ClockError         the swarm clock did not start (no simulator ticks) in time
@@ -8,8 +8,10 @@ RuntimeError_          base of the runtime's errors
 
 from __future__ import annotations
 
+from swarmdock.schemas.errors import SwarmdockError
 
-class RuntimeError_(Exception):
+
+class RuntimeError_(SwarmdockError):
     """Base of the runtime's errors."""
 
 

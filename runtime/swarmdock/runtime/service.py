@@ -97,6 +97,7 @@ class Runtime:
             rejected=dict(self.bus.counters.rejected),
             last_error=self.bus.counters.last_error,
             detail=self.detail,
+            declared=list(self.bus.declarations),
         )
 
     def _heartbeat_loop(self, period_s: float) -> None:

@@ -1,15 +1,26 @@
-"""Errors of the wire contract.
+"""The root of every swarmdock error, and the errors of the wire contract.
 
-SchemaError            anything wrong with a key or a payload
-├── KeyError_          an invalid id, dock index or key expression
-└── DecodeError        a payload that is not a valid message (bad JSON, wrong or missing
-                       fields, out-of-range values); ``reason`` says exactly what
+The one error tree (each package's ``errors.py`` adds its branch under the root, so a caller can
+catch ``SwarmdockError`` for "anything swarmdock refused"):
+
+SwarmdockError                 root (here, since the contract depends on nothing of ours)
+├── SchemaError                anything wrong with a key or a payload
+│   ├── KeyError_              an invalid id, dock index or key expression
+│   └── DecodeError            a payload that is not a valid message; ``reason`` says what
+├── RuntimeError_              swarmdock.runtime.errors: settings, bus, clock
+├── EdgeError                  swarmdock.edge.errors: devices and serial links
+├── SimError                   swarmdock.sim.errors: a world or scenario that cannot be built
+└── ToolError                  swarmdock.tools.errors: wiring files, datasets, tool arguments
 """
 
 from __future__ import annotations
 
 
-class SchemaError(Exception):
+class SwarmdockError(Exception):
+    """Root of every error swarmdock raises on purpose."""
+
+
+class SchemaError(SwarmdockError):
     """Base of every wire-contract error."""
 
 

@@ -17,6 +17,7 @@ from enum import StrEnum
 
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.errors import KeyError_
+from swarmdock.schemas.vehicle import DOCK_COUNT, DOCK_INDICES
 
 _ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
@@ -29,8 +30,12 @@ def check_id(value: str, what: str = "id") -> str:
 
 
 def check_dock(dock_index: int) -> int:
-    if not isinstance(dock_index, int) or isinstance(dock_index, bool) or not 0 <= dock_index <= 3:
-        raise KeyError_(f"invalid dock index {dock_index!r}: must be 0..3")
+    if (
+        not isinstance(dock_index, int)
+        or isinstance(dock_index, bool)
+        or dock_index not in DOCK_INDICES
+    ):
+        raise KeyError_(f"invalid dock index {dock_index!r}: must be 0..{DOCK_COUNT - 1}")
     return dock_index
 
 
@@ -93,6 +98,12 @@ class Keys:
     def pan_state(self, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/pan/state"
 
+    def pan_alignment(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/pan/alignment"
+
+    def water_condition(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/water/condition"
+
     def charge_status(self, dock_index: int, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/dock/{check_dock(dock_index)}/charge"
 
@@ -118,6 +129,14 @@ class Keys:
 
     def alive_all(self) -> str:
         return f"{self.namespace}/@alive/**"
+
+    def parse_alive(self, key: str) -> tuple[str, str]:
+        """``(vehicle_id, service)`` of a liveliness token key of this namespace; raises
+        :class:`KeyError_` for anything else (a foreign or malformed token)."""
+        parts = key.split("/")
+        if len(parts) != 4 or parts[0] != self.namespace or parts[1] != "@alive":
+            raise KeyError_(f"not a liveliness token of {self.namespace!r}: {key!r}")
+        return check_id(parts[2], "vehicle id"), check_id(parts[3], "service")
 
     # --- aMussels and the swarm -------------------------------------------------------------
     def amussel_status(self, amussel_id: str) -> str:
@@ -217,7 +236,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.frame("rgb")),
         "FrameHeader (attachment) + JPEG (payload)",
         "camera",
-        "hue, nn, dashboard",
+        "hue, nn, align, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(
@@ -228,6 +247,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         Delivery.LATEST,
     ),
     KeySpec(_doc(_K.detection("hue")), "Detection", "hue", "fusion, dashboard", Delivery.LATEST),
+    KeySpec(_doc(_K.detection("ir")), "Detection", "hue (IR mode)", "fusion", Delivery.LATEST),
     KeySpec(_doc(_K.detection("nn")), "Detection", "nn", "fusion, dashboard", Delivery.LATEST),
     KeySpec(_doc(_K.track()), "Track", "fusion", "docking, dashboard", Delivery.LATEST),
     KeySpec(
@@ -260,7 +280,19 @@ CATALOGUE: tuple[KeySpec, ...] = (
         Delivery.LOSSLESS,
     ),
     KeySpec(_doc(_K.pan_cmd()), "PanCommand", "docking", "camera (pan)", Delivery.LOSSLESS),
-    KeySpec(_doc(_K.pan_state()), "PanState", "camera (pan)", "fusion, docking", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.pan_state()), "PanState", "camera (pan)", "fusion, align, docking", Delivery.LATEST
+    ),
+    KeySpec(
+        _doc(_K.pan_alignment()), "PanAlignment", "align", "docking, dashboard", Delivery.LATEST
+    ),
+    KeySpec(
+        _doc(_K.water_condition()),
+        "WaterConditionReport",
+        "motion",
+        "docking, fusion, dashboard",
+        Delivery.LATEST,
+    ),
     KeySpec(
         _doc(_K.charge_status(0)).replace("/0/", "/<dock>/"),
         "ChargeStatus",
@@ -272,10 +304,16 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.imu()),
         "ImuSample",
         "motion",
-        "docking (condition switch), fusion (wave pitch)",
+        "docking (goto heading), fusion (wave pitch)",
         Delivery.LATEST,
     ),
-    KeySpec(_doc(_K.gps()), "GpsFix", "motion", "broker, scheduler, dashboard", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.gps()),
+        "GpsFix",
+        "motion",
+        "docking (goto), broker, scheduler, dashboard",
+        Delivery.LATEST,
+    ),
     KeySpec(
         _doc(_K.heartbeat("svc")).replace("/svc/", "/<service>/"),
         "Heartbeat",

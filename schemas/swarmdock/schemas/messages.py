@@ -20,11 +20,13 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from swarmdock.schemas.vehicle import DOCK_COUNT
+
 SCHEMA_VERSION: Literal[1] = 1
 
 Norm = Annotated[float, Field(ge=-1.0, le=1.0)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
-DockIndex = Annotated[int, Field(ge=0, le=3)]
+DockIndex = Annotated[int, Field(ge=0, le=DOCK_COUNT - 1)]
 StampNs = Annotated[int, Field(ge=0)]
 Id = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
 SenderId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}(/[A-Za-z0-9_\-]{1,64})?$")]
@@ -347,6 +349,40 @@ class Heartbeat(Message):
     state: ServiceState
 
 
+class PanAlignment(Message):
+    """Where the dock's fixed parts are in a frame taken with the pan at rest (capture_ns is the
+    frame's): the fine correction for the pan, measured by the align service."""
+
+    dock_index: DockIndex
+    found: bool
+    offset_px: Annotated[float, Field(ge=-4096.0, le=4096.0)] = 0.0
+    offset_rad: Annotated[float, Field(ge=-1.6, le=1.6)] = 0.0
+    matches: Annotated[int, Field(ge=0)] = 0
+
+
+class WaterConditionReport(Message):
+    """The water condition the IMU's owner classifies from the wave motion (hysteresis)."""
+
+    condition: WaterCondition
+    #: RMS roll / pitch rate over the window
+    level_radps: Annotated[float, Field(ge=0.0, le=100.0)]
+
+
+class DeclarationKind(StrEnum):
+    PUBLISHER = "publisher"
+    SUBSCRIBER = "subscriber"
+    QUERYABLE = "queryable"
+    QUERIER = "querier"
+    LIVELINESS = "liveliness"
+    LIVELINESS_WATCH = "liveliness-watch"
+
+
+class Declaration(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    kind: DeclarationKind
+    key: str = Field(max_length=512)
+
+
 class ServiceStatus(Message):
     service: Id
     vehicle_id: Id
@@ -357,6 +393,8 @@ class ServiceStatus(Message):
     rejected: dict[str, int] = Field(default_factory=dict)
     last_error: str = Field(default="", max_length=1000)
     detail: dict[str, Any] = Field(default_factory=dict)
+    #: what the service declared on the bus (checked against the wiring file by a test)
+    declared: list[Declaration] = Field(default_factory=list)
 
 
 class ClockTick(Message):
@@ -473,6 +511,8 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     LatchCommand,
     PanCommand,
     PanState,
+    PanAlignment,
+    WaterConditionReport,
     ChargeStatus,
     ImuSample,
     GpsFix,

@@ -15,6 +15,7 @@ precomputed, so a frame costs a few milliseconds on one core.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting, SimWorldState
+from swarmdock.schemas.vehicle import dock_bearing_rad
 
 U8 = NDArray[np.uint8]
 
@@ -436,7 +438,8 @@ class Renderer:
         # wave crests in front hide the lower part of a far cap
         crest_m = 0.0
         if fwd > 2.5 and wave_h > 0:
-            seed = (hash(mus.amussel_id) % 997) * 0.37
+            # crc32, not hash(): hash() of a str is salted per process (PYTHONHASHSEED)
+            seed = (zlib.crc32(mus.amussel_id.encode()) % 997) * 0.37
             crest_m = max(0.0, 0.6 * wave_h * math.sin(2.1 * t_s + seed))
         cut_y = self._h + 10.0
         if crest_m > 0:
@@ -537,7 +540,7 @@ class Renderer:
 
     def dock_offset_px(self, world: SimWorldState) -> float:
         """Where the dock appears relative to the image centre (upright px, + = right)."""
-        err = world.pan_angle_rad - world.pan_dock_index * math.pi / 2
+        err = world.pan_angle_rad - dock_bearing_rad(world.pan_dock_index)
         err = math.atan2(math.sin(err), math.cos(err))
         return -self.camera.focal_px * math.tan(err)
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from swarmdock.sim.errors import SimError
 from swarmdock.sim.physics import PRESETS, Environment
 from swarmdock.sim.world import AMusselSpec, DistractorSpec, WorldConfig
 
@@ -17,7 +18,7 @@ LAKE_START_DISTANCES_M = (4.18, 5.11, 4.13, 4.16)
 
 def environment(preset: str, **overrides: float) -> Environment:
     if preset not in PRESETS:
-        raise ValueError(f"unknown environment preset {preset!r}: choose from {sorted(PRESETS)}")
+        raise SimError(f"unknown environment preset {preset!r}: choose from {sorted(PRESETS)}")
     return replace(PRESETS[preset], **overrides)  # type: ignore[arg-type]
 
 
@@ -142,6 +143,6 @@ SCENARIOS = {"demo": demo, "lake": lake, "lagoon": lagoon, "trial": trial, "ahea
 
 def build(name: str, seed: int, args: dict[str, Any]) -> WorldConfig:
     if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}: choose from {sorted(SCENARIOS)}")
+        raise SimError(f"unknown scenario {name!r}: choose from {sorted(SCENARIOS)}")
     config: WorldConfig = SCENARIOS[name](seed=seed, **args)  # type: ignore[operator]
     return config

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.vehicle import DOCK_INDICES, dock_bearing_rad
 from swarmdock.sim.physics import (
     PRESETS,
     AMusselBody,
@@ -61,7 +62,7 @@ class Dock:
 
     @property
     def bearing_rad(self) -> float:
-        return self.index * math.pi / 2.0  # clockwise from the bow
+        return dock_bearing_rad(self.index)
 
     def charging(self, params: DockParams) -> bool:
         return (
@@ -121,7 +122,7 @@ class World:
         )
         self.controller = SpeedController(config.hull)
         self.nu_ref = np.zeros(3)
-        self.docks = [Dock(i) for i in range(4)]
+        self.docks = [Dock(i) for i in DOCK_INDICES]
         self.amussels = {
             s.amussel_id: AMusselBody(
                 s.amussel_id,
@@ -162,7 +163,9 @@ class World:
     # --- geometry -------------------------------------------------------------------------
     def pan_target_rad(self) -> float:
         return (
-            self.pan_dock * math.pi / 2 + self.pan_preset_error[self.pan_dock] + self.pan_offset_rad
+            dock_bearing_rad(self.pan_dock)
+            + self.pan_preset_error[self.pan_dock]
+            + self.pan_offset_rad
         )
 
     def pan_moving(self) -> bool:

@@ -51,7 +51,7 @@ def run_trial(
     timeout_s: float,
     log_dir: Path | None,
 ) -> Trial:
-    from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+    from swarmdock.tools.launcher import Stack, sim_wiring
 
     args = {
         "sim": [
@@ -67,8 +67,7 @@ def run_trial(
         ]
     }
     with Stack(
-        SIM_VEHICLE,
-        clock="sim",
+        sim_wiring(),
         service_args=args,
         log_dir=log_dir / f"trial{index:04d}" if log_dir else None,
     ) as stack:

@@ -116,8 +116,8 @@ def bench_nn(frames: list[np.ndarray], repeats: int, threads: int) -> dict[str, 
     import onnxruntime as ort
 
     from swarmdock.schemas.messages import Mounting
-    from swarmdock.services.nn.config import SHIPPED_MODEL
     from swarmdock.services.nn.detector import OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL
 
     det = OnnxDetector(SHIPPED_MODEL, threads=threads)
     opts = ort.SessionOptions()
@@ -255,7 +255,7 @@ def run_stack(
     import threading
 
     from swarmdock.schemas import messages as m
-    from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+    from swarmdock.tools.launcher import Stack, sim_wiring
 
     args = {
         "sim": [
@@ -271,7 +271,7 @@ def run_stack(
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
-    with Stack(SIM_VEHICLE, clock="sim", service_args=args, log_dir=logs) as stack:
+    with Stack(sim_wiring(), service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
             raise RuntimeError(f"not alive: {missing} (logs in {logs})")
@@ -346,7 +346,7 @@ def run_stack(
         "speed": achieved,
         "effective_speed": min(achieved, effective),
         "ping_ms": ping,
-        "processes": len(SIM_VEHICLE),
+        "processes": len(sim_wiring().services),
     }
 
 

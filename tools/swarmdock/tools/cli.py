@@ -45,6 +45,11 @@ COMMANDS: dict[str, Command] = {
         "tracking filter fusing both detectors (EKF, 10 Hz)",
         service=True,
     ),
+    "align": Command(
+        "swarmdock.services.align.main:entry",
+        "pan fine-alignment: the dock housing found in frames (SIFT)",
+        service=True,
+    ),
     "docking": Command(
         "swarmdock.services.docking.main:entry",
         "docking state machine and visual-servoing guidance",
@@ -93,6 +98,10 @@ COMMANDS: dict[str, Command] = {
     ),
     "schemas": Command(
         "swarmdock.schemas.cli:entry", "export / check the JSON Schemas and the key catalogue"
+    ),
+    "wiring": Command(
+        "swarmdock.tools.wiring:main",
+        "check a vehicle's wiring file; generate docker compose from it",
     ),
 }
 

@@ -21,6 +21,7 @@ from rich.progress import Progress
 
 from swarmdock.schemas import messages as m
 from swarmdock.sim.render import Appearance, CameraModel, Renderer, encode_jpeg
+from swarmdock.tools.errors import ToolError
 
 CLASS_NAME = "amussel"
 
@@ -127,6 +128,17 @@ def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress
             bar.advance(task)
 
 
+def voc_corners(b: Box, w: int, h: int) -> tuple[int, int, int, int]:
+    """VOC / LabelImg pixel corners: 1-based, inclusive, inside the image. A box's edges are
+    continuous 0-based coordinates; pixel k (0-based) spans [k, k + 1) and is pixel k + 1 in VOC."""
+    return (
+        min(max(math.floor(b.x_min) + 1, 1), w),
+        min(max(math.floor(b.y_min) + 1, 1), h),
+        min(max(math.ceil(b.x_max), 1), w),
+        min(max(math.ceil(b.y_max), 1), h),
+    )
+
+
 def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
     root = ET.Element("annotation")
     ET.SubElement(root, "folder").text = folder
@@ -141,17 +153,13 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
         obj = ET.SubElement(root, "object")
         ET.SubElement(obj, "name").text = b.name
         ET.SubElement(obj, "pose").text = "Unspecified"
-        ET.SubElement(obj, "truncated").text = "0"
+        corners = voc_corners(b, w, h)
+        touches = b.x_min <= 0 or b.y_min <= 0 or b.x_max >= w or b.y_max >= h
+        ET.SubElement(obj, "truncated").text = "1" if touches else "0"
         ET.SubElement(obj, "difficult").text = "1" if b.difficult else "0"
         bb = ET.SubElement(obj, "bndbox")
-        corners: tuple[tuple[str, float], ...] = (
-            ("xmin", b.x_min),
-            ("ymin", b.y_min),
-            ("xmax", b.x_max),
-            ("ymax", b.y_max),
-        )
-        for tag, val in corners:
-            ET.SubElement(bb, tag).text = str(int(round(val)))
+        for tag, val in zip(("xmin", "ymin", "xmax", "ymax"), corners, strict=True):
+            ET.SubElement(bb, tag).text = str(val)
     ET.indent(root, "\t")
     return ET.tostring(root, encoding="unicode")
 
@@ -159,7 +167,7 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
 def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) -> int:
     """Write a dataset; return the number of images written."""
     if fmt not in ("voc", "yolo"):
-        raise ValueError(f"unknown format {fmt!r}: voc or yolo")
+        raise ToolError(f"unknown format {fmt!r}: voc or yolo")
     img_dir = out / ("JPEGImages" if fmt == "voc" else "images")
     ann_dir = out / ("Annotations" if fmt == "voc" else "labels")
     img_dir.mkdir(parents=True, exist_ok=True)
@@ -190,7 +198,7 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
     return len(names)
 
 
-class DatasetError(ValueError):
+class DatasetError(ToolError, ValueError):
     """A dataset folder or annotation file that cannot be read; the message names the file."""
 
 
@@ -211,9 +219,9 @@ def _read_voc(path: Path, root: Path) -> Sample:
         fname = tree.findtext("filename") or path.with_suffix(".jpg").name
         w, h = int(tree.findtext("size/width") or 0), int(tree.findtext("size/height") or 0)
         boxes = [
-            Box(
-                float(o.findtext("bndbox/xmin") or 0),
-                float(o.findtext("bndbox/ymin") or 0),
+            Box(  # 1-based inclusive pixel corners back to 0-based edges
+                float(o.findtext("bndbox/xmin") or 1) - 1.0,
+                float(o.findtext("bndbox/ymin") or 1) - 1.0,
                 float(o.findtext("bndbox/xmax") or 0),
                 float(o.findtext("bndbox/ymax") or 0),
                 difficult=(o.findtext("difficult") or "0").strip() == "1",

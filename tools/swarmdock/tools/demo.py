@@ -22,7 +22,8 @@ from rich.table import Table
 from swarmdock.dashboards.recorder import SwarmRecorder
 from swarmdock.runtime.bus import Bus, open_session
 from swarmdock.runtime.settings import ZenohSettings
-from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.tools.launcher import Stack, sim_wiring
 from swarmdock.tools.mission import AttemptResult
 
 
@@ -39,8 +40,7 @@ def run_demo(
 ) -> dict[str, object]:
     out.mkdir(parents=True, exist_ok=True)
     stack = Stack(
-        SIM_VEHICLE,
-        clock="sim",
+        sim_wiring(),
         log_dir=out / "logs",
         service_args={
             "sim": [
@@ -60,7 +60,7 @@ def run_demo(
     with stack:
         console.print(
             f"[bold]swarmdock demo[/]: router {stack.endpoint}, services "
-            f"{', '.join(SIM_VEHICLE)} (logs in {out / 'logs'})"
+            f"{', '.join(sim_wiring().services)} (logs in {out / 'logs'})"
         )
         missing = stack.wait_alive(90.0)
         if missing:
@@ -78,7 +78,7 @@ def run_demo(
         mission = stack.mission()
         try:
             ids = [f"amussel{i + 1}" for i in range(count)]
-            for dock, mid in zip(range(4), ids, strict=False):
+            for dock, mid in zip(DOCK_INDICES, ids, strict=False):
                 console.print(f"  docking {mid} at dock {dock} ...")
                 r = mission.dock(mid, dock, timeout_s=attempt_timeout_s)
                 results.append(r)

@@ -33,8 +33,10 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import Box, Sample, read
+from swarmdock.tools.errors import ToolError
 
 #: (x0, y0, x1, y1, score) in raw-frame pixels
 RawBox = tuple[float, float, float, float, float]
@@ -55,8 +57,8 @@ def make_detector(
 
         return detect_hue
     if kind == "nn":
-        from swarmdock.services.nn.config import SHIPPED_MODEL
         from swarmdock.services.nn.detector import OnnxDetector
+        from swarmdock.services.nn.params import SHIPPED_MODEL
 
         net = OnnxDetector(model or SHIPPED_MODEL, threads=threads, score_threshold=0.05)
 
@@ -64,7 +66,7 @@ def make_detector(
             return [(*d.box_raw_px, d.score) for d in net.detect_all(img, mounting)]
 
         return detect_nn
-    raise ValueError(f"unknown detector {kind!r}: hue or nn")
+    raise ToolError(f"unknown detector {kind!r}: hue or nn")
 
 
 @dataclass
@@ -209,7 +211,7 @@ def evaluate(
 ) -> dict[str, Any]:
     samples = read(dataset)[:limit]
     if not samples:
-        raise ValueError(f"{dataset}: no annotated images")
+        raise ToolError(f"{dataset}: no annotated images")
     results: list[FrameResult] = []
     busy_s = 0.0
     with Progress(disable=not progress, transient=True, console=Console(stderr=True)) as bar:
@@ -217,7 +219,7 @@ def evaluate(
         for s in samples:
             img = cv2.imread(str(s.image_path))
             if img is None:
-                raise ValueError(f"{s.image_path}: cannot read image")
+                raise ToolError(f"{s.image_path}: cannot read image")
             t0 = time.perf_counter()
             dets = detect(img)
             busy_s += time.perf_counter() - t0
@@ -296,7 +298,7 @@ def entry(argv: list[str]) -> int:
             progress=not args.json,
             limit=args.limit,
         )
-    except (ValueError, OSError) as exc:
+    except (SwarmdockError, ValueError, OSError) as exc:
         print(f"swarmdock eval-detector: {exc}", file=sys.stderr)
         return 2
     result["detector"] = args.detector

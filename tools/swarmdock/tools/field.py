@@ -25,7 +25,7 @@ from rich.console import Console
 
 from swarmdock.runtime.bus import Bus
 from swarmdock.schemas import messages as m
-from swarmdock.tools.launcher import SIM_VEHICLE, Stack
+from swarmdock.tools.launcher import Stack, sim_wiring
 from swarmdock.tools.mission import AttemptResult, MissionClient
 
 
@@ -84,7 +84,7 @@ def _recorded_stack(
 ) -> Iterator[tuple[MissionClient, list[Trace]]]:
     """A vehicle stack, a mission client on it and a trace recorder; the trace lands in the
     yielded list when the block ends (also when it fails)."""
-    with Stack(SIM_VEHICLE, clock="sim", log_dir=log_dir, service_args=sim_args) as stack:
+    with Stack(sim_wiring(), log_dir=log_dir, service_args=sim_args) as stack:
         if stack.wait_alive(90):
             raise RuntimeError("stack did not start")
         mission = stack.mission()

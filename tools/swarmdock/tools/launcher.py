@@ -26,14 +26,23 @@ from swarmdock.runtime.bus import Bus, open_session
 from swarmdock.runtime.clock import BusClock, WallClock
 from swarmdock.runtime.log import setup
 from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.schemas.errors import KeyError_
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import ServiceStatus
+from swarmdock.tools import wiring as wiring_mod
+from swarmdock.tools.errors import WiringError
 from swarmdock.tools.mission import MissionClient
+from swarmdock.tools.wiring import Wiring
 
-#: the docking loop on the simulator, in start order
-SIM_VEHICLE = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "docking")
-#: the same loop on real hardware (no simulator; drivers chosen in each service's settings)
-REAL_VEHICLE = ("camera", "motion", "charger", "hue", "nn", "fusion", "docking")
+
+def sim_wiring() -> Wiring:
+    """The simulated aPad (``vehicles/apad-sim.toml``)."""
+    return wiring_mod.load(wiring_mod.SIM_WIRING)
+
+
+def real_wiring() -> Wiring:
+    """The real aPad (``vehicles/apad-real.toml``): no simulator, wall clock, real drivers."""
+    return wiring_mod.load(wiring_mod.REAL_WIRING)
 
 
 def free_port() -> int:
@@ -48,27 +57,36 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
 
 
 class Stack:
-    """An embedded router plus one process per service."""
+    """An embedded router plus one process per service of a wiring file (or some of them)."""
 
     def __init__(
         self,
-        services: Sequence[str],
+        wiring: Wiring,
         *,
+        services: Sequence[str] | None = None,
         namespace: str = "swarmdock",
         vehicle_id: str = "apad1",
         port: int = 0,
-        clock: str = "wall",
         service_args: dict[str, list[str]] | None = None,
         common_args: Sequence[str] = (),
         log_dir: Path | None = None,
         env: dict[str, str] | None = None,
     ) -> None:
-        self.services = list(services)
+        self.wiring = wiring
+        unknown = [s for s in services or () if s not in wiring.services]
+        if unknown:
+            raise WiringError(
+                f"{wiring.name} has no service {', '.join(unknown)} "
+                f"(it has {', '.join(wiring.services)})"
+            )
+        self.services = list(services or wiring.services)
         self.keys = Keys(namespace, vehicle_id)
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.clock = clock
-        self.service_args = service_args or {}
+        self.clock = wiring.clock
+        self.service_args = wiring.service_args()
+        for name, extra in (service_args or {}).items():  # later --set wins
+            self.service_args[name] = [*self.service_args.get(name, []), *extra]
         self.common_args = list(common_args)
         self.log_dir = log_dir
         self.env = env
@@ -91,7 +109,7 @@ class Stack:
             "--vehicle",
             self.keys.vehicle_id,
             "--clock",
-            "wall" if service == "sim" else self.clock,
+            self.wiring.services[service].clock or self.clock,
             *self.common_args,
             *self.service_args.get(service, []),
         ]
@@ -182,13 +200,19 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--real",
         action="store_true",
-        help="real hardware: no simulator, wall clock (drivers from settings)",
+        help="real hardware: the apad-real wiring (no simulator, wall clock, serial drivers)",
+    )
+    parser.add_argument(
+        "--wiring",
+        type=Path,
+        help="a vehicle wiring file (default: the shipped apad-sim.toml, or apad-real.toml "
+        "with --real); see `swarmdock wiring --help`",
     )
     parser.add_argument(
         "--services",
         nargs="+",
         metavar="NAME",
-        help="start only these services (default: the whole vehicle)",
+        help="start only these services of the wiring (default: all of them)",
     )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
     parser.add_argument("--vehicle", default="apad1", help="vehicle id")
@@ -201,15 +225,20 @@ def entry(argv: list[str]) -> int:
     )
     args = parser.parse_args(argv)
     log = setup("launcher")
-    services = args.services or list(REAL_VEHICLE if args.real else SIM_VEHICLE)
-    stack = Stack(
-        services,
-        namespace=args.namespace,
-        vehicle_id=args.vehicle,
-        port=args.port,
-        clock="wall" if args.real else "sim",
-        service_args={"sim": ["--speed", str(args.speed)]},
-    )
+    path = args.wiring or (wiring_mod.REAL_WIRING if args.real else wiring_mod.SIM_WIRING)
+    try:
+        stack = Stack(
+            wiring_mod.load(path),
+            services=args.services,
+            namespace=args.namespace,
+            vehicle_id=args.vehicle,
+            port=args.port,
+            service_args={"sim": ["--speed", str(args.speed)]},
+        )
+    except WiringError as exc:
+        print(f"swarmdock up: {exc}", file=sys.stderr)
+        return 2
+    services = stack.services
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -246,8 +275,13 @@ def status_entry(argv: list[str]) -> int:
     try:
         watch = bus.watch_alive(Keys(args.namespace).alive_all())
         time.sleep(0.5)  # liveliness history arrives asynchronously
+        keys = Keys(args.namespace)
         for token in sorted(watch.alive()):
-            _, _, vehicle, service = token.split("/")
+            try:
+                vehicle, service = keys.parse_alive(token)
+            except KeyError_ as exc:
+                print(f"?          {token}: {exc}")
+                continue
             try:
                 st = bus.request(
                     Keys(args.namespace, vehicle).service_status(service),

@@ -24,9 +24,11 @@ from swarmdock.runtime.errors import BusError
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
+from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.tools.errors import ToolError
 
 
-class MissionError(Exception):
+class MissionError(ToolError):
     """A mission step was refused or did not finish; ``code`` is the docking service's reply."""
 
     def __init__(self, message: str, code: m.ReplyCode | None = None) -> None:
@@ -227,7 +229,7 @@ class MissionClient:
     ) -> list[AttemptResult]:
         """Dock the given aMussels into docks 0, 1, 2, 3 in turn."""
         results = []
-        for dock, mid in zip(range(4), amussel_ids, strict=False):
+        for dock, mid in zip(DOCK_INDICES, amussel_ids, strict=False):
             r = self.dock(mid, dock, timeout_s=timeout_s)
             results.append(r)
             if progress:

@@ -29,7 +29,7 @@ from torch import nn
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
-from swarmdock.services.nn.config import SHIPPED_MODEL
+from swarmdock.services.nn.params import SHIPPED_MODEL
 from swarmdock.tools.dataset import generate
 
 STRIDE = 8
@@ -154,9 +154,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument(
-        "--out", type=Path, default=SHIPPED_MODEL
-    )
+    ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
     ap.add_argument("--size", type=int, default=256, help="input size (square), multiple of 32")
     ap.add_argument("--train-count", type=int, default=6000)
     ap.add_argument(

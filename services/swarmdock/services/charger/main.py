@@ -7,6 +7,7 @@ from swarmdock.edge.interfaces import DockBoards
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
+from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.charger.config import ChargerSettings
 
 
@@ -23,7 +24,7 @@ def make_boards(settings: ChargerSettings, rt: Runtime) -> DockBoards:
 def main(settings: ChargerSettings, rt: Runtime) -> None:
     boards = make_boards(settings, rt)
     latch_in = rt.bus.subscribe(m.LatchCommand, rt.keys.latch_cmd_all(), latest_only=False)
-    pubs = [rt.bus.publisher(rt.keys.charge_status(i), latest_only=True) for i in range(4)]
+    pubs = [rt.bus.publisher(rt.keys.charge_status(i), latest_only=True) for i in DOCK_INDICES]
     last_stamp = [-1] * 4
     boards.connect()
     try:
@@ -43,7 +44,7 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
                     )
                 except EdgeError as exc:
                     rt.log.warning("latch command failed", extra={"fields": {"reason": str(exc)}})
-            for i in range(4):
+            for i in DOCK_INDICES:
                 try:
                     r = boards.reading(i)
                 except EdgeError as exc:

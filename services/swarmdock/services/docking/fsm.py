@@ -27,18 +27,19 @@ from swarmdock.schemas.messages import (
     ImuSample,
     LatchAction,
     LatchState,
+    PanAlignment,
     PanState,
     ReplyCode,
     Track,
     WaterCondition,
 )
-from swarmdock.services.docking.config import MachineParams
 from swarmdock.services.docking.guidance import (
     RegulatorParams,
     dock_velocity,
     surge_ref_mps,
     yaw_rate_ref_radps,
 )
+from swarmdock.services.docking.params import MachineParams
 
 P = DockingPhase
 MOVING = {P.SEARCH, P.APPROACH, P.GRASP, P.BACKOFF, P.UNDOCK, P.PAN, P.GOTO}
@@ -50,7 +51,8 @@ class Inputs:
     track: Track | None = None
     charge: dict[int, ChargeStatus] = field(default_factory=dict)
     pan: PanState | None = None
-    alignment_rad: float | None = None  # a fresh fine-alignment measurement, if any
+    #: the newest fine-alignment measurement from the align service (the machine judges its age)
+    alignment: PanAlignment | None = None
     missing_upstream: tuple[str, ...] = ()
     condition: WaterCondition = WaterCondition.CALM
     gps: GpsFix | None = None
@@ -108,6 +110,7 @@ class DockingMachine:
         self._resume_phase: DockingPhase | None = None
         self._fresh_since_s: float | None = None
         self._align_iter = 0
+        self._align_used_ns = -1
         self._charging_at_grasp = False
         self._latch_closed_at_s: float | None = None
         self.reason = ""
@@ -248,10 +251,20 @@ class DockingMachine:
         if pan is None or pan.dock_index != dock or pan.moving or now_s - self._phase_since_s < 0.3:
             return
         out.want_alignment = True
-        if inp.alignment_rad is None:
+        a = inp.alignment
+        settled_ns = int((self._phase_since_s + 0.3) * 1e9)
+        if (
+            a is None
+            or a.dock_index != dock
+            or a.capture_ns < settled_ns  # taken before the pan settled on its latest command
+            or a.capture_ns == self._align_used_ns
+        ):
+            return
+        self._align_used_ns = a.capture_ns
+        if not a.found:
             return
         if (
-            abs(inp.alignment_rad) <= self.p.align_tolerance_rad
+            abs(a.offset_rad) <= self.p.align_tolerance_rad
             or self._align_iter >= self.p.align_max_iterations
         ):
             self._goto(
@@ -261,9 +274,7 @@ class DockingMachine:
             )
             return
         self._align_iter += 1
-        self.pan_offset_rad[dock] = max(
-            -0.5, min(0.5, self.pan_offset_rad[dock] + inp.alignment_rad)
-        )
+        self.pan_offset_rad[dock] = max(-0.5, min(0.5, self.pan_offset_rad[dock] + a.offset_rad))
         out.pan = (dock, self.pan_offset_rad[dock])
         self._phase_since_s = now_s  # wait for the pan to move again
 

@@ -6,6 +6,8 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from swarmdock.schemas.vehicle import dock_bearing_rad
+
 
 class RegulatorParams(BaseModel):
     """One row set of the paper's Table 1."""
@@ -39,6 +41,6 @@ def yaw_rate_ref_radps(ex_norm: float, p: RegulatorParams) -> float:
 
 def dock_velocity(u_ref_mps: float, dock_index: int) -> tuple[float, float]:
     """(3, 4): [u_x, u_y] = R(alpha) [u_ref, 0] with alpha = i pi/2 (body x fwd, y starboard)."""
-    alpha = dock_index * math.pi / 2.0
+    alpha = dock_bearing_rad(dock_index)
     ux, uy = math.cos(alpha) * u_ref_mps, math.sin(alpha) * u_ref_mps
     return (0.0 if abs(ux) < 1e-12 else ux), (0.0 if abs(uy) < 1e-12 else uy)

@@ -8,17 +8,14 @@ from __future__ import annotations
 
 import threading
 
-from swarmdock.runtime.frames import decode_image
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
-from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.errors import DecodeError, KeyError_
 from swarmdock.schemas.keys import dock_from_key
-from swarmdock.services.docking.alignment import DockAligner
-from swarmdock.services.docking.condition import ConditionSwitch
+from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.docking.config import DockingSettings
 from swarmdock.services.docking.fsm import DockingMachine, Inputs, Outputs
-from swarmdock.sim.render import dock_template
 
 
 class DockingService:
@@ -27,28 +24,26 @@ class DockingService:
         k, bus = rt.keys, rt.bus
         self.machine = DockingMachine(settings.machine)
         self.lock = threading.Lock()
-        self.switch = ConditionSwitch(
-            settings.condition_window_s, settings.condition_high_radps, settings.condition_low_radps
-        )
         self.track_in = bus.subscribe(m.Track, k.track(), latest_only=True)
         self.charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False)
         self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
-        self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False)
+        self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=True)
         self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True)
         self.imu: m.ImuSample | None = None
         self.gps: m.GpsFix | None = None
-        self.frame_in = bus.subscribe(m.FrameHeader, k.frame("rgb"), latest_only=True, frames=True)
+        self.align_in = bus.subscribe(m.PanAlignment, k.pan_alignment(), latest_only=True)
+        self.water_in = bus.subscribe(m.WaterConditionReport, k.water_condition(), latest_only=True)
+        self.alignment: m.PanAlignment | None = None
+        self.condition = m.WaterCondition.CALM
         self.alive = bus.watch_alive(k.alive_all())
         self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True)
-        self.latch_pubs = [bus.publisher(k.latch_cmd(i), latest_only=False) for i in range(4)]
+        self.latch_pubs = [bus.publisher(k.latch_cmd(i), latest_only=False) for i in DOCK_INDICES]
         self.pan_pub = bus.publisher(k.pan_cmd(), latest_only=False)
         self.event_pub = bus.publisher(k.docking_event(), latest_only=False)
         self.state_pub = bus.publisher(k.docking_state(), latest_only=True)
-        self.aligner = DockAligner(dock_template()) if settings.align else None
         self.track: m.Track | None = None
         self.pan: m.PanState | None = None
         self.charge: dict[int, m.ChargeStatus] = {}
-        self.alignment_rad: float | None = None
         self.last_pan_cmd: tuple[int, float] | None = None
         bus.serve(k.docking_command(), self.on_command)
 
@@ -113,59 +108,40 @@ class DockingService:
         got_gps = self.gps_in.latest()
         if got_gps is not None:
             self.gps = got_gps.message
-        for s in self.imu_in.take():
-            self.imu = s.message
-            if self.switch.add(
-                s.message.capture_ns * 1e-9, s.message.roll_rate_radps, s.message.pitch_rate_radps
-            ):
-                self.rt.log.info(
-                    "water condition",
-                    extra={
-                        "fields": {
-                            "condition": self.switch.condition.value,
-                            "level": round(self.switch.level(), 4),
-                        }
-                    },
-                )
-        alive = {
-            t.rsplit("/", 1)[-1]
-            for t in self.alive.alive()
-            if t.split("/")[-2] == self.rt.keys.vehicle_id
-        }
+        got_imu = self.imu_in.latest()
+        if got_imu is not None:
+            self.imu = got_imu.message
+        got_align = self.align_in.latest()
+        if got_align is not None and self.s.align:
+            self.alignment = got_align.message
+        got_water = self.water_in.latest()
+        if got_water is not None:
+            self.condition = got_water.message.condition
+        alive = self.alive_here()
         missing = tuple(s for s in self.s.upstream if s not in alive)
-        align, self.alignment_rad = self.alignment_rad, None
         return Inputs(
             now_ns,
             self.track,
             dict(self.charge),
             self.pan,
-            align,
+            self.alignment,
             missing,
-            self.switch.condition,
+            self.condition,
             gps=self.gps,
             imu=self.imu,
         )
 
-    def measure_alignment(self) -> None:
-        got = self.frame_in.latest()
-        if got is None or self.aligner is None or self.pan is None:
-            return
-        h = got.message
-        if (
-            h.pan_moving
-            or h.capture_ns < self.pan.capture_ns
-            or h.dock_index != self.pan.dock_index
-        ):
-            return
-        try:
-            image = decode_image(h, got.payload)
-        except DecodeError as exc:
-            self.rt.log.warning("rejected frame", extra={"fields": {"reason": str(exc)}})
-            return
-        found = self.aligner.measure(image, h.mounting)
-        if found is not None:
-            self.alignment_rad = found.offset_rad
-            self.rt.detail["alignment_px"] = round(found.offset_px, 1)
+    def alive_here(self) -> set[str]:
+        """Services of this vehicle whose liveliness token is up."""
+        keys, out = self.rt.keys, set()
+        for token in self.alive.alive():
+            try:
+                vehicle_id, service = keys.parse_alive(token)
+            except KeyError_:
+                continue  # not one of ours: never counts as alive
+            if vehicle_id == keys.vehicle_id:
+                out.add(service)
+        return out
 
     def publish(self, out: Outputs) -> None:
         rt = self.rt
@@ -217,8 +193,6 @@ class DockingService:
             with self.lock:
                 try:
                     out = self.machine.step(self.gather(now_ns))
-                    if out.want_alignment:
-                        self.measure_alignment()
                 except Exception as exc:  # the machine failed: stop the vehicle, say why
                     self.rt.log.exception("state machine error")
                     out = self.machine.fail_safe(now_ns * 1e-9, f"state machine error: {exc}")

@@ -41,7 +41,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     hue_in = rt.bus.subscribe(m.Detection, rt.keys.detection("hue"), latest_only=False)
     ir_in = rt.bus.subscribe(m.Detection, rt.keys.detection("ir"), latest_only=False)
     nn_in = rt.bus.subscribe(m.Detection, rt.keys.detection("nn"), latest_only=False)
-    state_in = rt.bus.subscribe(m.DockingState, rt.keys.docking_state(), latest_only=True)
+    water_in = rt.bus.subscribe(m.WaterConditionReport, rt.keys.water_condition(), latest_only=True)
     imu_in = rt.bus.subscribe(m.ImuSample, rt.keys.imu(), latest_only=False)
     pan_in = rt.bus.subscribe(m.PanState, rt.keys.pan_state(), latest_only=True)
     pub = rt.bus.publisher(rt.keys.track(), latest_only=True)
@@ -67,9 +67,9 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     while not rt.stop.is_set():
         rt.bus.wait(0.02)
         if settings.condition == "auto":
-            st = state_in.latest()
-            if st is not None:
-                filt.turbulent = st.message.condition == m.WaterCondition.TURBULENT
+            w = water_in.latest()
+            if w is not None:
+                filt.turbulent = w.message.condition == m.WaterCondition.TURBULENT
         for s in imu_in.take():
             attitude.add(s.message.capture_ns, s.message.roll_rad, s.message.pitch_rad)
         got_pan = pan_in.latest()

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
-from swarmdock.services.hue.config import HueParams
+from swarmdock.services.hue.params import HueParams
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import MotionDriver
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
+from swarmdock.services.motion.condition import ConditionSwitch
 from swarmdock.services.motion.config import MotionSettings
 from swarmdock.services.motion.watchdog import CommandWatchdog
 
@@ -29,6 +30,12 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
     cmd_in = rt.bus.subscribe(m.VelocityCommand, rt.keys.velocity_cmd(), latest_only=True)
     imu_pub = rt.bus.publisher(rt.keys.imu(), latest_only=True)
     gps_pub = rt.bus.publisher(rt.keys.gps(), latest_only=True)
+    water_pub = rt.bus.publisher(rt.keys.water_condition(), latest_only=True)
+    switch = ConditionSwitch(
+        settings.condition_window_s, settings.condition_high_radps, settings.condition_low_radps
+    )
+    period_ns = int(settings.condition_period_s * 1e9)
+    last_water_ns: int | None = None
     watchdog = CommandWatchdog(settings.command_timeout_s)
     last_reason = None
     last_imu_ns = last_gps_ns = -1
@@ -55,6 +62,21 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                 last_imu_ns = imu.stamp_ns
                 fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
                 imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
+                changed = switch.add(imu.stamp_ns * 1e-9, imu.roll_rate_radps, imu.pitch_rate_radps)
+                if changed:
+                    rt.log.info(
+                        "water condition",
+                        extra={"fields": {"condition": switch.condition.value}},
+                    )
+                if changed or last_water_ns is None or imu.stamp_ns - last_water_ns >= period_ns:
+                    last_water_ns = imu.stamp_ns
+                    water_pub.put(
+                        m.WaterConditionReport(
+                            **rt.stamp(imu.stamp_ns),
+                            condition=switch.condition,
+                            level_radps=min(100.0, switch.level()),
+                        )
+                    )
             if gps is not None and gps.stamp_ns != last_gps_ns:
                 last_gps_ns = gps.stamp_ns
                 gps_pub.put(

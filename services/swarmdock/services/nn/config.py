@@ -5,8 +5,7 @@ from pathlib import Path
 from pydantic import Field
 
 from swarmdock.runtime.settings import ServiceSettings
-
-SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det.onnx"
+from swarmdock.services.nn.params import SHIPPED_MODEL
 
 
 class NnSettings(ServiceSettings):

@@ -8,7 +8,9 @@ from swarmdock.runtime.settings import ServiceSettings
 
 
 class SimSettings(ServiceSettings):
-    scenario: str = "demo"  # demo | lake | lagoon | trial | ahead (see sim/swarmdock/sim/scenarios.py)
+    scenario: str = (
+        "demo"  # demo | lake | lagoon | trial | ahead (see sim/swarmdock/sim/scenarios.py)
+    )
     scenario_args: dict[str, Any] = Field(default_factory=dict)
     seed: int = Field(default=0, ge=0)
     #: simulated seconds per wall second (1 = real time); the whole system follows it

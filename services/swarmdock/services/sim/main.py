@@ -15,6 +15,7 @@ from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.keys import dock_from_key
+from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.sim.config import SimSettings
 from swarmdock.sim import scenarios
 from swarmdock.sim.world import World
@@ -50,7 +51,7 @@ def main(settings: SimSettings, rt: Runtime) -> None:
     world_pub = bus.publisher(keys.sim_world(), latest_only=True)
     imu_pub = bus.publisher(keys.sim_imu(), latest_only=True)
     gps_pub = bus.publisher(keys.sim_gps(), latest_only=True)
-    dock_pubs = [bus.publisher(keys.sim_dock(i), latest_only=True) for i in range(4)]
+    dock_pubs = [bus.publisher(keys.sim_dock(i), latest_only=True) for i in DOCK_INDICES]
     mussel_pubs = {
         mid: bus.publisher(keys.amussel_status(mid), latest_only=True) for mid in world.amussels
     }
@@ -132,7 +133,7 @@ def main(settings: SimSettings, rt: Runtime) -> None:
             n, e, std = world.gps()
             gps_pub.put(m.GpsFix(**stamp(), north_m=n, east_m=e, std_m=std, rtk=world.config.rtk))
         if every["dock"].due(t):
-            for i in range(4):
+            for i in DOCK_INDICES:
                 latch, charging, volts, amps, mid = world.dock_reading(i)
                 dock_pubs[i].put(
                     m.ChargeStatus(

@@ -1,0 +1,18 @@
+"""Errors of the tools.
+
+ToolError               a tool refused its input (under SwarmdockError)
+└── WiringError         a wiring file that cannot be read, does not validate, or names an
+                        unknown key
+"""
+
+from __future__ import annotations
+
+from swarmdock.schemas.errors import SwarmdockError
+
+
+class ToolError(SwarmdockError, ValueError):
+    """A tool cannot do what was asked (bad file, bad argument)."""
+
+
+class WiringError(ToolError):
+    """A wiring file cannot be used."""

@@ -1,0 +1,266 @@
+"""The declared wiring of a vehicle: which services run, with which drivers and settings, and which
+keys each one publishes, subscribes, serves, asks and watches (as dora's dataflow file does).
+
+One TOML file per vehicle kind (``vehicles/apad-sim.toml``, ``vehicles/apad-real.toml``).
+``swarmdock up`` starts what it lists, ``docker-compose.yml`` is generated from it
+(``swarmdock wiring --compose``), and a test starts every service and holds what each really
+declared on the bus to this file and to the key catalogue. Keys are written as the catalogue's
+patterns (``<ns>/apad/<vehicle>/track``), so the file reads like the catalogue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from swarmdock.schemas.keys import CATALOGUE
+from swarmdock.schemas.messages import Declaration, DeclarationKind
+from swarmdock.tools.errors import WiringError
+
+VEHICLES_DIR = Path(__file__).resolve().parent / "vehicles"
+SIM_WIRING = VEHICLES_DIR / "apad-sim.toml"
+REAL_WIRING = VEHICLES_DIR / "apad-real.toml"
+
+#: what each kind of declaration is called in the file
+FIELD_OF_KIND = {
+    DeclarationKind.PUBLISHER: "publishes",
+    DeclarationKind.SUBSCRIBER: "subscribes",
+    DeclarationKind.QUERYABLE: "serves",
+    DeclarationKind.QUERIER: "asks",
+    DeclarationKind.LIVELINESS: "alive",
+    DeclarationKind.LIVELINESS_WATCH: "watches",
+}
+
+
+class Ports(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    publishes: list[str] = Field(default_factory=list)
+    subscribes: list[str] = Field(default_factory=list)
+    serves: list[str] = Field(default_factory=list)
+    asks: list[str] = Field(default_factory=list)
+    alive: list[str] = Field(default_factory=list)
+    watches: list[str] = Field(default_factory=list)
+
+    def by_kind(self) -> dict[DeclarationKind, set[str]]:
+        return {k: set(getattr(self, f)) for k, f in FIELD_OF_KIND.items()}
+
+
+class ServiceWiring(Ports):
+    #: settings given to the service (``--set key=value``): drivers, ports, rates
+    settings: dict[str, str | int | float | bool] = Field(default_factory=dict)
+    #: the clock this service follows (default: the vehicle's)
+    clock: Literal["wall", "sim"] | None = None
+    #: host devices the service's drivers open (mapped into its container)
+    devices: list[str] = Field(default_factory=list)
+
+
+class Wiring(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    description: str = ""
+    clock: Literal["wall", "sim"]
+    #: what the runtime declares for every service (liveliness, status, heartbeat, clock)
+    runtime: Ports
+    #: in start order
+    services: dict[str, ServiceWiring]
+
+    def expected(self, service: str) -> dict[DeclarationKind, set[str]]:
+        """Every key pattern ``service`` should declare, the runtime's included."""
+        svc = self.services[service]
+        out = svc.by_kind()
+        for kind, keys in self.runtime.by_kind().items():
+            if kind == DeclarationKind.SUBSCRIBER and (svc.clock or self.clock) == "wall":
+                keys = {k for k in keys if k != "<ns>/clock"}
+            out[kind] |= keys
+        return out
+
+    def service_args(self) -> dict[str, list[str]]:
+        """Command-line arguments per service from its ``settings``."""
+        return {
+            name: [
+                a
+                for k, v in svc.settings.items()
+                for a in ("--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}")
+            ]
+            for name, svc in self.services.items()
+        }
+
+
+def load(path: Path) -> Wiring:
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise WiringError(f"{path}: cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise WiringError(f"{path}: not TOML: {exc}") from None
+    try:
+        wiring = Wiring.model_validate(data)
+    except ValidationError as exc:
+        raise WiringError(f"{path}: {exc}") from None
+    known = {spec.key for spec in CATALOGUE}
+    for name, svc in {"runtime": wiring.runtime, **wiring.services}.items():
+        for keys in svc.by_kind().values():
+            for key in sorted(keys - known):
+                raise WiringError(f"{path}: {name}: {key!r} is not in the key catalogue")
+    return wiring
+
+
+_PLACEHOLDER = re.compile(r"<(\w+)>")
+
+
+def _pattern_regex(pattern: str, namespace: str, vehicle_id: str) -> re.Pattern[str]:
+    out, pos = [], 0
+    for m in _PLACEHOLDER.finditer(pattern):
+        out.append(re.escape(pattern[pos : m.start()]))
+        name = m.group(1)
+        if name == "ns":
+            out.append(re.escape(namespace))
+        elif name == "vehicle":
+            out.append(re.escape(vehicle_id))
+        else:  # a concrete chunk or a wildcard for it
+            out.append(r"(?:[A-Za-z0-9_\-]+|\*|\*\*)")
+        pos = m.end()
+    out.append(re.escape(pattern[pos:]))
+    return re.compile("^" + "".join(out) + "$")
+
+
+def catalogue_pattern(key: str, *, namespace: str, vehicle_id: str) -> str | None:
+    """The catalogue pattern a concrete key (or key expression) belongs to, if any."""
+    if key.startswith(f"{namespace}/@alive/"):  # a token, or a watch over tokens
+        return "<ns>/@alive/<vehicle>/<service>"
+    for spec in CATALOGUE:
+        if _pattern_regex(spec.key, namespace, vehicle_id).match(key):
+            return spec.key
+    return None
+
+
+def drift(
+    wiring: Wiring,
+    service: str,
+    declared: list[Declaration],
+    *,
+    namespace: str,
+    vehicle_id: str,
+) -> list[str]:
+    """Where what ``service`` declared differs from its wiring (empty: none)."""
+    got: dict[DeclarationKind, set[str]] = {k: set() for k in FIELD_OF_KIND}
+    problems = []
+    for d in declared:
+        pattern = catalogue_pattern(d.key, namespace=namespace, vehicle_id=vehicle_id)
+        if pattern is None:
+            problems.append(f"{service}: {d.kind.value} {d.key!r} matches no catalogue key")
+            continue
+        got[d.kind].add(pattern)
+    want = wiring.expected(service)
+    for kind, field in FIELD_OF_KIND.items():
+        for key in sorted(got[kind] - want[kind]):
+            problems.append(f"{service}: {field} {key!r} but the wiring file does not say so")
+        for key in sorted(want[kind] - got[kind]):
+            problems.append(f"{service}: the wiring file says {field} {key!r}, it did not")
+    return problems
+
+
+def catalogue_drift(wiring: Wiring) -> list[str]:
+    """Where the catalogue's publisher / subscriber columns disagree with the wiring file."""
+    by_key = {spec.key: spec for spec in CATALOGUE}
+    problems = []
+    for name, svc in wiring.services.items():
+        for key in svc.publishes + svc.serves:
+            if not re.search(rf"\b{name}\b", by_key[key].publisher):
+                problems.append(f"catalogue {key!r}: publisher column does not name {name}")
+        for key in svc.subscribes:
+            if not re.search(rf"\b{name}\b|every service", by_key[key].subscribers):
+                problems.append(f"catalogue {key!r}: subscribers column does not name {name}")
+    return problems
+
+
+_COMPOSE_HEAD = """\
+# GENERATED from {source} by `swarmdock wiring --compose`; edit the wiring file, not this.
+# One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
+# client of the router. The router listens on the vehicle's WiFi so routers on other aPads and on
+# shore connect to it (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).
+#
+#   VEHICLE=apad1 docker compose{file_flag} up
+#
+# Not exercised here: the development machine has no Docker engine. `swarmdock up` runs the
+# same set of processes without Docker.
+x-service: &service
+  image: swarmdock:latest
+  build: .
+  restart: unless-stopped
+  network_mode: host
+  environment:
+    SWARMDOCK_VEHICLE_ID: ${{VEHICLE:-apad1}}
+    SWARMDOCK_NAMESPACE: ${{NAMESPACE:-swarmdock}}
+    SWARMDOCK_ZENOH__MODE: client
+    SWARMDOCK_ZENOH__CONNECT: '["tcp/127.0.0.1:7447"]'
+    SWARMDOCK_CLOCK: {clock}
+  depends_on: [router]
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    restart: unless-stopped
+    network_mode: host
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+"""
+
+
+def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
+    """docker-compose.yml for one vehicle of this wiring."""
+    lines = [
+        _COMPOSE_HEAD.format(
+            source=source, clock=wiring.clock, file_flag=f" -f {target}" if target else ""
+        )
+    ]
+    args = wiring.service_args()
+    for name, svc in wiring.services.items():
+        cmd = [name, *args[name]]
+        if svc.clock is not None and svc.clock != wiring.clock:
+            cmd += ["--clock", svc.clock]
+        quoted = ", ".join(f'"{c}"' for c in cmd)
+        block = f"  {name}:\n    <<: *service\n    command: [{quoted}]\n"
+        if svc.devices:
+            block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in svc.devices) + "]\n"
+        lines.append(block)
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock wiring",
+        description="Check a vehicle's wiring file, print its services, or write the compose file "
+        "generated from it.",
+    )
+    parser.add_argument(
+        "file", nargs="?", type=Path, help="wiring file (default: the shipped apad-sim.toml)"
+    )
+    parser.add_argument("--real", action="store_true", help="the shipped apad-real.toml")
+    parser.add_argument("--compose", type=Path, help="write docker-compose.yml here")
+    args = parser.parse_args(argv)
+    path = args.file or (REAL_WIRING if args.real else SIM_WIRING)
+    try:
+        wiring = load(path)
+    except WiringError as exc:
+        print(f"swarmdock wiring: {exc}", file=sys.stderr)
+        return 2
+    problems = catalogue_drift(wiring)
+    for p in problems:
+        print(f"swarmdock wiring: {p}", file=sys.stderr)
+    if args.compose is not None:
+        name = args.compose.name
+        target = "" if name == "docker-compose.yml" else name
+        args.compose.write_text(compose(wiring, source=path.name, target=target))
+        print(f"wrote {args.compose}")
+    else:
+        print(f"{wiring.name} ({path}): {wiring.description}")
+        for name, svc in wiring.services.items():
+            drivers = " ".join(f"{k}={v}" for k, v in svc.settings.items())
+            print(f"  {name:<8} {drivers}")
+    return 1 if problems else 0
