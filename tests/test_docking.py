@@ -241,6 +241,29 @@ def test_undock_opens_and_reverses_for_10_s() -> None:
     assert rig.mc.occupied == {}
 
 
+def test_undock_interrupted_by_safe_stops_still_ends_after_10_s_of_moving() -> None:
+    rig = Rig()
+    rig.mc.occupied[2] = "m1"
+    rig.latch[2] = m.LatchState.OPEN
+    assert rig.mc.command(m.DockingAction.UNDOCK, dock_index=2, amussel_id=None, now_s=rig.t).ok
+    moving_s = 0.0
+    for _ in range(3):  # stale inputs every 3 s of moving, each held for 2 s
+        for _ in range(30):
+            out = rig.step(0.1)
+            moving_s += 0.1 if out.surge_mps != 0.0 else 0.0
+        rig.missing = ("charger",)
+        for _ in range(20):
+            assert rig.step(0.1).surge_mps == 0.0
+        assert rig.mc.phase == P.SAFE_STOP
+        rig.missing = ()
+    while rig.mc.phase != P.IDLE:
+        assert moving_s < 10.5, "the undock restarted its 10 s after a resume"
+        moving_s += 0.1 if rig.step(0.1).surge_mps != 0.0 else 0.0
+    # resumes continue the phase's clock: 10 s of reversing in all, not 10 s after the last stop
+    assert moving_s == pytest.approx(10.0, abs=0.5)  # one cycle per stop is the stale one
+    assert rig.mc.occupied == {}
+
+
 def test_condition_switch_has_hysteresis() -> None:
     sw = ConditionSwitch(window_s=2.0, high_radps=0.06, low_radps=0.035)
     t = 0.0

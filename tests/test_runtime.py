@@ -19,6 +19,8 @@ from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.service import Runtime
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import DecodeError
 from swarmdock.schemas.keys import Keys
 from swarmdock.services.motion.config import MotionSettings
 from swarmdock.services.motion.main import main as motion_main
@@ -225,15 +227,18 @@ def test_a_running_service_rejects_malformed_commands_and_keeps_going(
     router_bus, svc = motion_service
     rt: Runtime = svc.rt
     key = rt.keys.velocity_cmd()
-    before = rt.bus.counters.rejected[key] + rt.bus.counters.received[key]
+    try:  # the oracle: what the contract says of this payload
+        decode(m.VelocityCommand, payload)
+        valid = True
+    except DecodeError:
+        valid = False
+    received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
     router_bus.session.put(key, payload)
-    assert wait_for(
-        lambda: (
-            rt.bus.counters.received[key] + rt.bus.counters.rejected[key] > before
-            or rt.bus.counters.received[key] > before
-        ),
-        5,
-    )
+    assert wait_for(lambda: rt.bus.counters.received[key] > received, 5)
+    # a malformed payload is counted as rejected (with its reason), a valid one is not
+    assert rt.bus.counters.rejected[key] == rejected + (0 if valid else 1)
+    if not valid:
+        assert rt.bus.counters.last_error.startswith(key)
     assert svc.thread.is_alive()
     status = router_bus.request(rt.keys.service_status("motion"), m.ServiceStatus, timeout_s=5)
     assert status.state == m.ServiceState.RUNNING

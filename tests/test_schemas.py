@@ -82,9 +82,21 @@ json_values = st.recursive(
 @given(model=st.sampled_from(m.ALL_MESSAGES), raw=st.binary(max_size=200))
 def test_random_bytes_are_rejected_with_a_reason(model: type[m.Message], raw: bytes) -> None:
     try:
-        decode(model, raw)
+        msg = decode(model, raw)
     except DecodeError as exc:
         assert exc.reason and model.__name__ in str(exc)
+    else:  # nothing but a fully valid message ever gets through
+        assert decode(model, encode(msg)) == msg
+        assert msg.sender_id and msg.schema_version == 1
+
+
+@pytest.mark.parametrize(
+    "raw", [b"\x00", b"{", b"[]", b"null", b"1", b'"x"', b"{}", b'{"schema_version": 1}']
+)
+def test_garbage_is_rejected(raw: bytes) -> None:
+    for model in m.ALL_MESSAGES:
+        with pytest.raises(DecodeError):
+            decode(model, raw)
 
 
 @settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow], deadline=None)

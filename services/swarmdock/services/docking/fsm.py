@@ -108,6 +108,9 @@ class DockingMachine:
         self.condition = WaterCondition.CALM
         self._phase_since_s = 0.0
         self._resume_phase: DockingPhase | None = None
+        #: time already spent in the interrupted phase: a resume continues its timers (an
+        #: UNDOCK stopped by stale inputs twice still ends after undock_s of moving)
+        self._resume_elapsed_s = 0.0
         self._fresh_since_s: float | None = None
         self._align_iter = 0
         self._align_used_ns = -1
@@ -195,15 +198,17 @@ class DockingMachine:
                     self._fresh_since_s if self._fresh_since_s is not None else now_s
                 )
                 if now_s - self._fresh_since_s >= self.p.resume_after_s:
-                    resume = self._resume_phase or P.IDLE
-                    if resume == P.APPROACH:
-                        resume = P.SEARCH  # re-acquire before steering again
-                    self._resume_phase = None
+                    interrupted = self._resume_phase or P.IDLE
+                    resume = P.SEARCH if interrupted == P.APPROACH else interrupted
+                    self._resume_phase = None  # (APPROACH: re-acquire before steering again)
                     self._goto(resume, now_s, "inputs fresh again: resuming")
+                    if resume == interrupted:
+                        self._phase_since_s = now_s - self._resume_elapsed_s
             self._flush_events(out)
             return out
         if stale and self.phase in MOVING:
             self._resume_phase = self.phase
+            self._resume_elapsed_s = now_s - self._phase_since_s
             self._fresh_since_s = None
             self._events.append(Event(DockingEventKind.SAFE_STOP, stale))
             self._goto(P.SAFE_STOP, now_s, stale)
@@ -229,6 +234,7 @@ class DockingMachine:
         """An error outside the machine's control: zero references, hold in SAFE_STOP."""
         if self.phase != P.SAFE_STOP:
             self._resume_phase = self.phase
+            self._resume_elapsed_s = now_s - self._phase_since_s
             self._events.append(Event(DockingEventKind.SAFE_STOP, why))
             self._goto(P.SAFE_STOP, now_s, why)
         out = Outputs(reason=why)
