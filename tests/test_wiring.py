@@ -1,0 +1,103 @@
+"""The declared wiring holds the code to it: every service of the simulated aPad is started as its
+own process, asked what it declared on the bus, and compared with the wiring file and the key
+catalogue (as the JSON-Schema drift test does for messages)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import CATALOGUE
+from swarmdock.tools import wiring as w
+from swarmdock.tools.errors import WiringError
+from swarmdock.tools.launcher import Stack, sim_wiring
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_running_service_declares_what_the_wiring_file_says(tmp_path: Path) -> None:
+    wiring = sim_wiring()
+    with Stack(wiring, vehicle_id="wired", log_dir=tmp_path) as stack:
+        assert stack.wait_alive(90) == []
+        assert stack.bus is not None
+        problems = []
+        for service in wiring.services:
+            status = stack.bus.request(
+                stack.keys.service_status(service), m.ServiceStatus, timeout_s=5.0
+            )
+            assert status.declared, service
+            problems += w.drift(
+                wiring, service, status.declared, namespace="swarmdock", vehicle_id="wired"
+            )
+    assert problems == []
+
+
+def test_drift_names_what_differs() -> None:
+    wiring = sim_wiring()
+    D, K = m.Declaration, m.DeclarationKind
+    declared = [
+        D(kind=K.PUBLISHER, key="swarmdock/apad/x/detection/hue"),
+        D(kind=K.SUBSCRIBER, key="swarmdock/apad/x/track"),  # hue does not read tracks
+        D(kind=K.PUBLISHER, key="swarmdock/apad/x/nowhere"),
+    ]
+    problems = w.drift(wiring, "hue", declared, namespace="swarmdock", vehicle_id="x")
+    text = "\n".join(problems)
+    assert "subscribes '<ns>/apad/<vehicle>/track' but the wiring file does not say so" in text
+    assert "'swarmdock/apad/x/nowhere' matches no catalogue key" in text
+    assert "the wiring file says subscribes '<ns>/apad/<vehicle>/camera/rgb', it did not" in text
+
+
+@pytest.mark.parametrize("path", [w.SIM_WIRING, w.REAL_WIRING])
+def test_the_catalogue_names_every_publisher_and_subscriber_of_the_wiring(path: Path) -> None:
+    assert w.catalogue_drift(w.load(path)) == []
+
+
+def test_the_real_wiring_is_the_simulated_one_less_the_simulator() -> None:
+    sim, real = w.load(w.SIM_WIRING), w.load(w.REAL_WIRING)
+    assert list(real.services) == [s for s in sim.services if s != "sim"]
+    assert real.clock == "wall" and real.runtime == sim.runtime
+    for name, svc in real.services.items():
+        for kind, keys in sim.services[name].by_kind().items():
+            assert svc.by_kind()[kind] == {k for k in keys if not k.startswith("<ns>/sim/")}, name
+        assert all(v != "sim" for v in svc.settings.values()), name
+
+
+@pytest.mark.parametrize(
+    ("compose", "path"),
+    [("docker-compose.yml", w.REAL_WIRING), ("docker-compose.sim.yml", w.SIM_WIRING)],
+)
+def test_the_compose_files_are_generated_from_the_wiring(compose: str, path: Path) -> None:
+    target = "" if compose == "docker-compose.yml" else compose
+    want = w.compose(w.load(path), source=path.name, target=target)
+    assert (ROOT / compose).read_text() == want, (
+        f"run `swarmdock wiring {path.name} --compose {compose}`"
+    )
+
+
+def test_bad_wiring_files_are_refused_with_the_reason(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = ")
+    with pytest.raises(WiringError, match="not TOML"):
+        w.load(bad)
+    bad.write_text('name = "x"\nclock = "sim"\n[runtime]\n[services.hue]\nsubscribes = ["a/b"]\n')
+    with pytest.raises(WiringError, match="'a/b' is not in the key catalogue"):
+        w.load(bad)
+    bad.write_text('name = "x"\nclock = "fast"\n[runtime]\n[services]\n')
+    with pytest.raises(WiringError, match="clock"):
+        w.load(bad)
+    with pytest.raises(WiringError, match="cannot read"):
+        w.load(tmp_path / "missing.toml")
+
+
+def test_every_catalogue_key_is_someones() -> None:
+    wiring = sim_wiring()
+    used: set[str] = set()
+    for svc in [wiring.runtime, *wiring.services.values()]:
+        for keys in svc.by_kind().values():
+            used |= keys
+    # keys of parts that are not in the vehicle wiring (swarm, aMussels, shore, stepped sim)
+    elsewhere = {s.key for s in CATALOGUE if "amussel" in s.key or "swarm/" in s.key}
+    elsewhere |= {"<ns>/sim/<vehicle>/step", "<ns>/apad/<vehicle>/camera/ir"}  # stepped, IR mode
+    assert {s.key for s in CATALOGUE} - used - elsewhere == set()
