@@ -27,6 +27,7 @@ CORES = (
     "swarmdock.services.docking.guidance",
     "swarmdock.services.docking.params",
     "swarmdock.services.fusion.filter",
+    "swarmdock.services.fusion.cycle",
     "swarmdock.services.fusion.params",
     "swarmdock.services.hue.detector",
     "swarmdock.services.hue.params",

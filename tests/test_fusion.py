@@ -3,6 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarmdock.schemas import messages as m
+from swarmdock.services.fusion.cycle import FusionCycler
 from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance
 from swarmdock.services.fusion.params import FilterParams
 
@@ -166,3 +168,69 @@ def test_pitch_compensation_recovers_the_level_camera_view() -> None:
     assert hist.camera_pitch(50_000_000, math.pi / 2) == pytest.approx(0.01)  # roll, to starboard
     assert hist.camera_pitch(5_000_000_000, 0.0) is None  # no attitude that long after
     del w
+
+
+# -- the cycling, as a pure class ------------------------------------------------------------
+
+
+def _det(source: str, t_s: float, *, ex: float = 0.1, found: bool = True) -> m.Detection:
+    return m.Detection(
+        sender_id="t",
+        capture_ns=int(t_s * 1e9),
+        publish_ns=int(t_s * 1e9),
+        source=m.DetectionSource(source),
+        frame_seq=int(t_s * 10),
+        detected=found,
+        ex_norm=ex if found else 0.0,
+        ey_norm=0.2 if found else 0.0,
+    )
+
+
+def _cycler() -> FusionCycler:
+    return FusionCycler(
+        TrackingFilter(FilterParams()),
+        grace_s=0.05,
+        pitch_compensation=False,
+        focal_px=525.0,
+        up_height_px=640.0,
+    )
+
+
+def test_each_hue_frame_closes_one_cycle_at_its_capture_time() -> None:
+    c = _cycler()
+    for i in range(8):
+        c.detection(_det("hue", 1.0 + 0.1 * i))
+        (est,) = c.due(int((1.0 + 0.1 * i + 0.06) * 1e9))  # detection latency: 60 ms
+        assert est.t_ns == int((1.0 + 0.1 * i) * 1e9)
+    assert est.valid and est.consecutive >= 6  # N = 6 consecutive frames (calm)
+    assert c.due(int(1.8 * 1e9)) == []  # nothing new, not yet late: no empty cycle
+
+
+def test_network_detections_add_but_never_close_a_cycle() -> None:
+    c = _cycler()
+    c.detection(_det("hue", 1.0))
+    c.due(int(1.01e9))
+    c.detection(_det("nn", 1.05))
+    assert c.due(int(1.06e9)) == []
+    c.detection(_det("hue", 1.1, found=False))
+    (est,) = c.due(int(1.12e9))
+    assert "nn" in est.sources
+
+
+def test_when_frames_stop_the_timer_keeps_cycling_every_cycle_s() -> None:
+    c = _cycler()
+    c.detection(_det("hue", 1.0))
+    c.due(int(1.0e9))
+    assert c.due(int(1.14e9)) == []  # within cycle + grace: wait for the frame
+    (est,) = c.due(int(1.16e9))
+    assert est.t_ns == int(1.1e9) and est.since_measurement_s == pytest.approx(0.1)
+    (est,) = c.due(int(1.26e9))
+    assert est.t_ns == int(1.2e9)
+
+
+def test_the_water_condition_sets_n() -> None:
+    c = _cycler()
+    c.set_condition(m.WaterCondition.TURBULENT)
+    assert c.filt.required_consecutive == 3
+    c.set_condition(m.WaterCondition.CALM)
+    assert c.filt.required_consecutive == 6
