@@ -6,13 +6,13 @@ A recorded video file is a valid camera (played at its own frame rate, looping i
 from __future__ import annotations
 
 import threading
-import time
 
 import cv2
 import numpy as np
 
 from swarmdock.edge.errors import DeviceUnavailable
 from swarmdock.edge.interfaces import Camera, CameraFrame
+from swarmdock.runtime.clock import Clock, WallClock
 from swarmdock.schemas.messages import Mounting
 
 
@@ -24,8 +24,11 @@ class VideoCamera(Camera):
         mounting: Mounting = Mounting.CW90,
         loop: bool = True,
         channel: str = "rgb",
+        clock: Clock | None = None,
     ) -> None:
         self.source = source
+        #: frames are stamped on the clock the services judge their age by (the runtime's)
+        self.clock: Clock = clock or WallClock()
         self.mounting = mounting
         self.loop = loop
         self.channel = channel
@@ -56,7 +59,7 @@ class VideoCamera(Camera):
                     continue
                 self.error = f"video source {self.source!r} ended or failed"
                 return
-            self._latest = CameraFrame(np.asarray(img, np.uint8), time.time_ns(), self.channel)
+            self._latest = CameraFrame(np.asarray(img, np.uint8), self.clock.now_ns(), self.channel)
             if self._period_s:
                 self._stop.wait(self._period_s)
 

@@ -26,7 +26,9 @@ from swarmdock.edge.interfaces import (
     PanDrive,
     PanReading,
 )
+from swarmdock.runtime.clock import Clock, WallClock
 from swarmdock.schemas.messages import LatchState
+from swarmdock.schemas.vehicle import DOCK_INDICES, pan_preset_rad
 
 _log = logging.getLogger("swarmdock.edge.serial")
 
@@ -182,11 +184,17 @@ def _floats(args: Sequence[str], n: int, what: str) -> list[float]:
         raise FramingError(f"{what} answer has a non-number: {args}") from None
 
 
+#: the pan's preset per dock (the board takes absolute angles)
+PAN_PRESETS_RAD = tuple(pan_preset_rad(i) for i in DOCK_INDICES)
+
+
 class _OnLink:
     """A device behind one serial link: connecting opens the port, disconnecting closes it."""
 
-    def __init__(self, link: SerialLink) -> None:
+    def __init__(self, link: SerialLink, *, clock: Clock | None = None) -> None:
         self.link = link
+        #: readings are stamped on the clock the consumer judges their age by (the runtime's)
+        self.clock: Clock = clock or WallClock()
 
     def connect(self) -> None:
         self.link.open()
@@ -215,15 +223,19 @@ class SerialDockBoards(_OnLink, DockBoards):
             volts,
             amps,
             args[5] if len(args) > 5 and args[5] else None,
-            time.time_ns(),
+            self.clock.now_ns(),
         )
 
 
 class SerialPan(_OnLink, PanDrive):
     def __init__(
-        self, link: SerialLink, *, preset_rad: Sequence[float] = (0.0, 1.5708, 3.1416, -1.5708)
+        self,
+        link: SerialLink,
+        *,
+        clock: Clock | None = None,
+        preset_rad: Sequence[float] = PAN_PRESETS_RAD,
     ) -> None:
-        super().__init__(link)
+        super().__init__(link, clock=clock)
         self.preset_rad = list(preset_rad)
         self._dock = 0
 
@@ -233,7 +245,7 @@ class SerialPan(_OnLink, PanDrive):
 
     def reading(self) -> PanReading:
         angle, target, moving = _floats(self.link.request("PANSTATE"), 3, "PANSTATE")
-        return PanReading(angle, target, self._dock, moving > 0.5, time.time_ns())
+        return PanReading(angle, target, self._dock, moving > 0.5, self.clock.now_ns())
 
 
 class SerialMotion(_OnLink, MotionDriver):
@@ -242,8 +254,8 @@ class SerialMotion(_OnLink, MotionDriver):
 
     def imu(self) -> ImuReading:
         r, p, y, rr, pr, yr, ax, ay, az = _floats(self.link.request("IMU"), 9, "IMU")
-        return ImuReading(r, p, y, rr, pr, yr, ax, ay, az, stamp_ns=time.time_ns())
+        return ImuReading(r, p, y, rr, pr, yr, ax, ay, az, stamp_ns=self.clock.now_ns())
 
     def gps(self) -> GpsReading:
         n, e, std, rtk = _floats(self.link.request("GPS"), 4, "GPS")
-        return GpsReading(n, e, std, rtk > 0.5, time.time_ns())
+        return GpsReading(n, e, std, rtk > 0.5, self.clock.now_ns())

@@ -22,8 +22,9 @@ from typing import Any, TypeVar
 import zenoh
 
 from swarmdock.runtime import settings as settings_mod
-from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.clock import BusClock, Clock, WallClock
+from swarmdock.runtime.connect import connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
 from swarmdock.runtime.log import kv, setup
 from swarmdock.runtime.settings import ServiceSettings
@@ -121,10 +122,10 @@ def open_runtime(
     """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit."""
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
-    bus = Bus(open_session(settings.zenoh))
+    bus = connect(zenoh=settings.zenoh)
     try:
         clock: Clock
-        if settings.clock == "sim":
+        if settings.clock == "sim":  # waited for below, once the status queryable is up
             bus_clock = BusClock()
             bus.subscribe_raw(keys.clock(), bus_clock.on_payload)
             clock = bus_clock

@@ -22,3 +22,10 @@ def dock_bearing_rad(dock_index: int) -> float:
     if not 0 <= dock_index < DOCK_COUNT:
         raise ValueError(f"dock index {dock_index} outside 0..{DOCK_COUNT - 1}")
     return dock_index * DOCK_SPACING_RAD
+
+
+def pan_preset_rad(dock_index: int) -> float:
+    """The camera pan's preset for a dock: its bearing wrapped to (-pi, pi], so the pan never
+    turns the long way round (dock 3 is -pi/2, not 3 pi/2)."""
+    b = dock_bearing_rad(dock_index)
+    return b - 2.0 * math.pi if b > math.pi else b

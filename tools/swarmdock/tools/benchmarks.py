@@ -39,6 +39,8 @@ import psutil
 from rich.console import Console
 from rich.table import Table
 
+from swarmdock.tools.errors import StackError
+
 console = Console(stderr=True)
 
 
@@ -274,7 +276,7 @@ def run_stack(
     with Stack(sim_wiring(), service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
-            raise RuntimeError(f"not alive: {missing} (logs in {logs})")
+            raise StackError(f"not alive: {missing} (logs in {logs})")
         mission = stack.mission()
         bus = mission.bus
         frame_seen: dict[int, float] = {}
@@ -308,7 +310,7 @@ def run_stack(
             clock = mission.clock
             reply = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             if not reply.ok:
-                raise RuntimeError(reply.message)
+                raise StackError(reply.message)
             procs = [psutil.Process(p.pid) for p in stack.procs.values()]
             # pan, acquire and start the approach before measuring
             mission.wait_until(
@@ -446,7 +448,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         s30 = run_stack(fps=30.0, duration_s=6.0 if quick else 15.0, measure_latency=False)
         cpu30.append(s30["cpu_cores"])
     if not lat:
-        raise RuntimeError("no frame-to-command latencies measured (did the approach start?)")
+        raise StackError("no frame-to-command latencies measured (did the approach start?)")
     p = {q: float(np.percentile(lat, q)) for q in (50, 99)}
     b = {q: float(np.percentile(ping, q)) for q in (50, 99)}
     for q, name in ((50, "frame_to_command_ms"), (99, "frame_to_command_ms_p99")):

@@ -20,9 +20,9 @@ from rich.console import Console
 from rich.table import Table
 
 from swarmdock.dashboards.recorder import SwarmRecorder
-from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.settings import ZenohSettings
+from swarmdock.runtime.connect import connect
 from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.tools.errors import StackError
 from swarmdock.tools.launcher import Stack, sim_wiring
 from swarmdock.tools.mission import AttemptResult
 
@@ -64,8 +64,8 @@ def run_demo(
         )
         missing = stack.wait_alive(90.0)
         if missing:
-            raise RuntimeError(f"services not alive after 90 s: {missing}")
-        rec_bus = Bus(open_session(ZenohSettings(mode="client", connect=[stack.endpoint])))
+            raise StackError(f"services not alive after 90 s: {missing}")
+        rec_bus = connect(stack.endpoint)
         recorder = SwarmRecorder(rec_bus, stack.keys, out=out / "recording.rrd")
 
         def record() -> None:
@@ -86,7 +86,7 @@ def run_demo(
                     f"    {r.outcome} in {r.duration_s:.1f} s (retries {r.retries}) {r.message}"
                 )
                 if stack.dead():
-                    raise RuntimeError(f"service(s) died: {stack.dead()}")
+                    raise StackError(f"service(s) died: {stack.dead()}")
             console.print(f"  charging for {charge_s:.0f} s ...")
             mission.wait_s(charge_s)
             for r in results:

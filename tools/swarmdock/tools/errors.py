@@ -1,8 +1,9 @@
 """Errors of the tools.
 
 ToolError               a tool refused its input (under SwarmdockError)
-└── WiringError         a wiring file that cannot be read, does not validate, or names an
-                        unknown key
+├── WiringError         a wiring file that cannot be read, does not validate, or names an
+│                       unknown key
+└── StackError          a launched service exited, or did not come alive in time
 """
 
 from __future__ import annotations
@@ -16,3 +17,7 @@ class ToolError(SwarmdockError, ValueError):
 
 class WiringError(ToolError):
     """A wiring file cannot be used."""
+
+
+class StackError(ToolError):
+    """A service of a launched stack exited or never came alive."""

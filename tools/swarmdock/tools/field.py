@@ -25,6 +25,8 @@ from rich.console import Console
 
 from swarmdock.runtime.bus import Bus
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.errors import SwarmdockError
+from swarmdock.tools.errors import StackError
 from swarmdock.tools.launcher import Stack, sim_wiring
 from swarmdock.tools.mission import AttemptResult, MissionClient
 
@@ -86,7 +88,7 @@ def _recorded_stack(
     yielded list when the block ends (also when it fails)."""
     with Stack(sim_wiring(), log_dir=log_dir, service_args=sim_args) as stack:
         if stack.wait_alive(90):
-            raise RuntimeError("stack did not start")
+            raise StackError("stack did not start")
         mission = stack.mission()
         rec = TraceRecorder(mission.bus, stack)
         traces: list[Trace] = []
@@ -262,7 +264,7 @@ def entry(argv: list[str]) -> int:
             summary = run_lagoon(
                 out, seed=args.seed, speed=args.speed, cycles=args.cycles, console=console
             )
-    except RuntimeError as exc:
+    except SwarmdockError as exc:
         console.print(f"[red]scenario failed:[/] {exc}")
         return 1
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -22,15 +22,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.clock import BusClock, WallClock
+from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.connect import connect, swarm_clock
+from swarmdock.runtime.errors import ClockError
 from swarmdock.runtime.log import setup
-from swarmdock.runtime.settings import ZenohSettings
-from swarmdock.schemas.errors import KeyError_
+from swarmdock.schemas.errors import KeyError_, SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import ServiceStatus
 from swarmdock.tools import wiring as wiring_mod
-from swarmdock.tools.errors import WiringError
+from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient
 from swarmdock.tools.wiring import Wiring
 
@@ -115,7 +115,7 @@ class Stack:
         ]
 
     def start(self) -> None:
-        self.bus = Bus(open_session(ZenohSettings(mode="router", listen=[self.endpoint])))
+        self.bus = connect(self.endpoint, router=True)
         self.watch = self.bus.watch_alive(self.keys.alive_all())
         env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
         for service in self.services:
@@ -141,7 +141,7 @@ class Stack:
                 if self.watch.wait_for(self.keys.alive(service), present=True, timeout_s=0.05):
                     missing.remove(service)
                 elif self.procs[service].poll() is not None:
-                    raise RuntimeError(
+                    raise StackError(
                         f"service {service!r} exited with status "
                         f"{self.procs[service].returncode} during start-up"
                         + (f" (see {self.log_dir / (service + '.log')})" if self.log_dir else "")
@@ -150,15 +150,13 @@ class Stack:
 
     def mission(self, *, clock_timeout_s: float = 10.0) -> MissionClient:
         """A mission client on its own session to this stack's router, on the swarm clock."""
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[self.endpoint])))
-        clock = BusClock()
-        bus.subscribe_raw(self.keys.clock(), clock.on_payload)
-        if self.clock == "sim" and not clock.started.wait(clock_timeout_s):
+        bus = connect(self.endpoint)
+        try:
+            clock = swarm_clock(bus, self.keys, self.clock, timeout_s=clock_timeout_s)
+        except ClockError:
             bus.close()
-            raise RuntimeError(f"no simulator clock within {clock_timeout_s} s")
-        return MissionClient(
-            bus, self.keys, clock if self.clock == "sim" else WallClock(), owns_bus=True
-        )
+            raise
+        return MissionClient(bus, self.keys, clock, owns_bus=True)
 
     def dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
@@ -255,7 +253,7 @@ def entry(argv: list[str]) -> int:
             if dead:
                 log.error(f"service(s) exited: {dead}; stopping the stack")
                 break
-    except RuntimeError as exc:
+    except SwarmdockError as exc:
         log.error(str(exc))
     finally:
         codes = stack.stop()
@@ -271,7 +269,7 @@ def status_entry(argv: list[str]) -> int:
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     parser.add_argument("--namespace", default="swarmdock")
     args = parser.parse_args(argv)
-    bus = Bus(open_session(ZenohSettings(mode="client", connect=[args.connect])))
+    bus = connect(args.connect)
     try:
         watch = bus.watch_alive(Keys(args.namespace).alive_all())
         time.sleep(0.5)  # liveliness history arrives asynchronously

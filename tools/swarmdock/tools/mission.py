@@ -18,10 +18,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from types import TracebackType
 
-from swarmdock.runtime.bus import Bus, open_session
-from swarmdock.runtime.clock import BusClock, Clock, WallClock
+from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.clock import Clock
+from swarmdock.runtime.connect import connect, swarm_clock
 from swarmdock.runtime.errors import BusError
-from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.vehicle import DOCK_INDICES
@@ -67,14 +67,9 @@ class MissionClient:
         namespace: str = "swarmdock",
         sim_clock: bool = True,
     ) -> MissionClient:
-        bus = Bus(open_session(ZenohSettings(mode="client", connect=[endpoint])))
+        bus = connect(endpoint)
         keys = Keys(namespace, vehicle_id)
-        clock: Clock = WallClock()
-        if sim_clock:
-            bc = BusClock()
-            bus.subscribe_raw(keys.clock(), bc.on_payload)
-            if bc.started.wait(3.0):
-                clock = bc
+        clock = swarm_clock(bus, keys, "auto" if sim_clock else "wall", timeout_s=3.0)
         return cls(bus, keys, clock, owns_bus=True)
 
     def close(self) -> None:

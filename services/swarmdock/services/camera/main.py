@@ -18,7 +18,9 @@ def make_camera(settings: CameraSettings, rt: Runtime) -> Camera:
         return SimCamera(rt, seed=settings.seed, channel=settings.channel)
     from swarmdock.edge.camera import VideoCamera
 
-    return VideoCamera(settings.source, mounting=settings.mounting, channel=settings.channel)
+    return VideoCamera(
+        settings.source, mounting=settings.mounting, channel=settings.channel, clock=rt.clock
+    )
 
 
 def make_pan(settings: CameraSettings, rt: Runtime) -> PanDrive | None:
@@ -30,7 +32,7 @@ def make_pan(settings: CameraSettings, rt: Runtime) -> PanDrive | None:
         return SimPan(rt)
     from swarmdock.edge.serial_link import SerialLink, SerialPan
 
-    return SerialPan(SerialLink(settings.pan_port))
+    return SerialPan(SerialLink(settings.pan_port), clock=rt.clock)
 
 
 def main(settings: CameraSettings, rt: Runtime) -> None:

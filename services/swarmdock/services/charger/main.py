@@ -18,7 +18,7 @@ def make_boards(settings: ChargerSettings, rt: Runtime) -> DockBoards:
         return SimDockBoards(rt)
     from swarmdock.edge.serial_link import SerialDockBoards, SerialLink
 
-    return SerialDockBoards(SerialLink(settings.port))
+    return SerialDockBoards(SerialLink(settings.port), clock=rt.clock)
 
 
 def main(settings: ChargerSettings, rt: Runtime) -> None:

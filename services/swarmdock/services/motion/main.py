@@ -22,7 +22,7 @@ def make_driver(settings: MotionSettings, rt: Runtime) -> MotionDriver:
         return SimMotion(rt)
     from swarmdock.edge.serial_link import SerialLink, SerialMotion
 
-    return SerialMotion(SerialLink(settings.port))
+    return SerialMotion(SerialLink(settings.port), clock=rt.clock)
 
 
 def main(settings: MotionSettings, rt: Runtime) -> None:
