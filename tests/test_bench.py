@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from swarmdock.tools.bench_cli import Trial, summarise
+from swarmdock.tools.bench.montecarlo import Trial, summarise
 
 METRICS = {
     "hue_fps",

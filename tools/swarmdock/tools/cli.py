@@ -91,7 +91,7 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
     ),
     "bench": Command(
-        "swarmdock.tools.bench_cli:entry", "benchmarks (docking Monte Carlo, speed figures)"
+        "swarmdock.tools.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"
     ),
     "scenario": Command(
         "swarmdock.tools.field:entry", "replay the paper's field experiments in the simulator"

@@ -5,7 +5,7 @@
   over condition (calm / turbulent) and start-distance band; success rate and time to dock per
   band.
 * ``bench all [--quick] [--json]``: every speed figure beside its bare-library baseline measured
-  in the same run (see :mod:`swarmdock.tools.benchmarks`).
+  in the same run (see :mod:`swarmdock.tools.bench.speed`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -188,24 +187,3 @@ def docking_entry(argv: list[str]) -> int:
             f"{f['outcome']} {f['message']}"
         )
     return 0
-
-
-def entry(argv: list[str]) -> int:
-    if not argv or argv[0] in ("-h", "--help"):
-        print(
-            "usage: swarmdock bench {docking,all,render} [options]\n\n"
-            "  docking   Monte Carlo docking attempts, all services in the loop\n"
-            "  all       every speed figure beside its bare-library baseline\n"
-            "  render    camera-twin rendering FPS and bare-physics speed-up\n\n"
-            "swarmdock bench <name> --help for each one's options."
-        )
-        return 0
-    name, rest = argv[0], argv[1:]
-    if name == "docking":
-        return docking_entry(rest)
-    if name in ("all", "render"):
-        from swarmdock.tools import benchmarks
-
-        return benchmarks.entry(name, rest)
-    print(f"swarmdock bench: unknown benchmark {name!r} (docking, all, render)", file=sys.stderr)
-    return 2

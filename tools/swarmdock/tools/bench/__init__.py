@@ -1,0 +1,30 @@
+"""``swarmdock bench``: the benchmarks. ``montecarlo`` runs docking attempts with every service in
+the loop; ``speed`` measures every speed figure beside its bare-library baseline (``bench all``)
+and the camera twin (``bench render``). They print their figures; tests never assert timings."""
+
+from __future__ import annotations
+
+import sys
+
+
+def entry(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(
+            "usage: swarmdock bench {docking,all,render} [options]\n\n"
+            "  docking   Monte Carlo docking attempts, all services in the loop\n"
+            "  all       every speed figure beside its bare-library baseline\n"
+            "  render    camera-twin rendering FPS and bare-physics speed-up\n\n"
+            "swarmdock bench <name> --help for each one's options."
+        )
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name == "docking":
+        from swarmdock.tools.bench import montecarlo
+
+        return montecarlo.docking_entry(rest)
+    if name in ("all", "render"):
+        from swarmdock.tools.bench import speed
+
+        return speed.entry(name, rest)
+    print(f"swarmdock bench: unknown benchmark {name!r} (docking, all, render)", file=sys.stderr)
+    return 2
