@@ -152,3 +152,35 @@ def test_same_seed_same_world() -> None:
 
     assert run(3) == run(3)
     assert run(3) != run(4)
+
+
+def test_sim_loop_publishes_at_its_rates_and_its_speed_controller_times_out() -> None:
+    from swarmdock.schemas import messages as m
+    from swarmdock.services.sim.loop import Rates, SimLoop
+    from swarmdock.sim import scenarios
+    from swarmdock.sim.world import World
+
+    loop = SimLoop(
+        World(scenarios.build("ahead", 3, {})),
+        vehicle_id="apad1",
+        sender_id="apad1/sim",
+        speed=1.0,
+        rates=Rates(world_hz=10, imu_hz=20, gps_hz=2, dock_hz=10, amussel_hz=1),
+        speed_ref_timeout_s=0.5,
+    )
+    stamp = {"sender_id": "t", "capture_ns": 0, "publish_ns": 0}
+    loop.velocity(m.VelocityCommand(**stamp, surge_mps=0.5, sway_mps=0.0, yaw_rate_radps=0.0))
+    assert loop.world.nu_ref.tolist() == [0.5, 0.0, 0.0]
+    counts = {"world": 0, "imu": 0, "gps": 0, "docks": 0}
+    for _ in range(50):  # 1 s at 50 Hz
+        loop.velocity(None)
+        out = loop.step(0.02)
+        counts["world"] += out.world is not None
+        counts["imu"] += out.imu is not None
+        counts["gps"] += out.gps is not None
+        counts["docks"] += len(out.docks)
+        assert out.clock.sim_time_ns == loop.t_ns
+    # 1 s of simulated time, both ends included: each reading rate_hz times, plus one
+    assert counts == {"world": 11, "imu": 21, "gps": 3, "docks": 44}
+    # no references for more than 0.5 s: the speed controller's watchdog zeroed them
+    assert loop.world.nu_ref.tolist() == [0.0, 0.0, 0.0]
