@@ -389,3 +389,25 @@ def test_grasp_keeps_closing_in_until_the_latch_shuts() -> None:
     rig.latch[1] = m.LatchState.CLOSED
     out = rig.step()
     assert (out.surge_mps, out.sway_mps, out.yaw_rate_radps) == (0.0, 0.0, 0.0)
+
+
+def test_align_gate_measures_only_a_settled_pan_for_a_while_after_each_command() -> None:
+    from swarmdock.services.align.gate import MeasureGate
+
+    g = MeasureGate(rate_hz=5.0, window_s=4.0)
+    ms = 1_000_000
+    assert not g.admit(0, pan_moving=False, dock_index=0)  # no pan state yet
+    g.pan(0, dock_index=0, target_rad=0.0, moving=False)
+    assert g.admit(100 * ms, pan_moving=False, dock_index=0)
+    assert not g.admit(150 * ms, pan_moving=False, dock_index=0)  # at most 5 Hz
+    assert not g.admit(400 * ms, pan_moving=False, dock_index=1)  # another dock's frame
+    assert not g.admit(400 * ms, pan_moving=True, dock_index=0)
+    assert not g.admit(4500 * ms, pan_moving=False, dock_index=0)  # window over
+    # the same target commanded again (docking asks for the preset the pan holds): new window
+    g.pan(5000 * ms, dock_index=0, target_rad=0.0, moving=False, commands=1)
+    assert not g.admit(4900 * ms, pan_moving=False, dock_index=0)  # taken before the command
+    assert g.admit(5100 * ms, pan_moving=False, dock_index=0)
+    g.pan(6000 * ms, dock_index=1, target_rad=1.57, moving=True, commands=2)
+    assert not g.admit(6100 * ms, pan_moving=False, dock_index=1)  # still moving
+    g.pan(7000 * ms, dock_index=1, target_rad=1.57, moving=False, commands=2)
+    assert g.admit(7100 * ms, pan_moving=False, dock_index=1)

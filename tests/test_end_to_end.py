@@ -38,6 +38,10 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
                 result,
                 (tmp_path / "docking.log").read_text()[-3000:],
             )
+            # the align service's measurement, not the pan timeout, ended the pan phase
+            assert any("camera on dock 0" in e.message for e in mission.log), [
+                e.message for e in mission.log
+            ]
             kinds = [e.kind for e in mission.log]
             assert (
                 m.DockingEventKind.TARGET_FOUND in kinds

@@ -219,6 +219,9 @@ class PanState(Message):
     target_angle_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
     dock_index: DockIndex
     moving: bool
+    #: pan commands applied so far (a new command re-opens the fine-alignment window even when
+    #: it asks for the angle the pan already holds)
+    commands: Annotated[int, Field(ge=0)] = 0
 
 
 class LatchState(StrEnum):

@@ -1,6 +1,6 @@
 """When to measure: only on frames taken with the pan at rest, at most ``rate_hz``, and only for
-``window_s`` after the pan last moved or changed target (SIFT is costly; nobody needs an
-alignment while the vehicle approaches with a settled pan)."""
+``window_s`` after the pan last moved, changed target or took a command (SIFT is costly; nobody
+needs an alignment while the vehicle approaches with a settled pan)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,13 @@ class MeasureGate:
         self.period_ns = int(1e9 / rate_hz)
         self.window_ns = int(window_s * 1e9)
         self._settled_ns: int | None = None
-        self._target: tuple[int, float] | None = None
+        self._target: tuple[int, float, int] | None = None
         self._last_ns: int | None = None
 
-    def pan(self, stamp_ns: int, *, dock_index: int, target_rad: float, moving: bool) -> None:
-        target = (dock_index, round(target_rad, 5))
+    def pan(
+        self, stamp_ns: int, *, dock_index: int, target_rad: float, moving: bool, commands: int = 0
+    ) -> None:
+        target = (dock_index, round(target_rad, 5), commands)
         if moving or target != self._target:
             self._settled_ns = None if moving else stamp_ns
         elif self._settled_ns is None:

@@ -47,6 +47,7 @@ def main(settings: AlignSettings, rt: Runtime) -> None:
                 dock_index=s.dock_index,
                 target_rad=s.target_angle_rad,
                 moving=s.moving,
+                commands=s.commands,
             )
         got = frame_in.latest()
         if got is None:

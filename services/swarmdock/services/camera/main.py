@@ -45,6 +45,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     if pan is not None:
         pan.connect()
     seq = 0
+    pan_commands = 0
     last_capture_ns = -1
     try:
         for now_ns in rt.ticks(settings.frame_rate_hz):
@@ -53,6 +54,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 if pan is not None:
                     for cmd in pan_in.take():
                         pan.command(cmd.message.dock_index, cmd.message.fine_offset_rad)
+                        pan_commands += 1
                     reading = pan.reading()
                 frame = camera.read_latest(now_ns, max_age_s=settings.max_frame_age_s)
             except EdgeError as exc:
@@ -67,6 +69,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                         target_angle_rad=reading.target_angle_rad,
                         dock_index=reading.dock_index,
                         moving=reading.moving,
+                        commands=pan_commands,
                     )
                 )
             if frame is None or frame.capture_ns == last_capture_ns:
