@@ -9,7 +9,13 @@ from collections.abc import Iterator
 
 import pytest
 
-from swarmdock.edge.errors import BoardRefused, ChecksumError, FramingError, LinkTimeout
+from swarmdock.edge.errors import (
+    BadReading,
+    BoardRefused,
+    ChecksumError,
+    FramingError,
+    LinkTimeout,
+)
 from swarmdock.edge.serial_link import (
     SerialDockBoards,
     SerialLink,
@@ -32,6 +38,8 @@ class FakeBoard:
         self.latch = {i: "OPEN" for i in range(4)}
         self.speed: tuple[float, float, float] | None = None
         self.pan = 0.0
+        #: answers to replace the honest ones with, by verb (a board gone wrong)
+        self.override: dict[str, tuple[object, ...]] = {}
         self._stop = threading.Event()
         self._buf = b""
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -43,6 +51,8 @@ class FakeBoard:
     def _answer(self, seq: int, verb: str, args: tuple[str, ...]) -> bytes:
         if self.mode == "nak":
             return encode_frame(seq, "NAK", "FAULT")
+        if verb in self.override:
+            return encode_frame(seq, "ACK", verb, *self.override[verb])
         if verb == "LATCH":
             self.latch[int(args[0])] = "CLOSED" if args[1] == "CLOSE" else "OPEN"
             return encode_frame(seq, "ACK", "LATCH")
@@ -178,3 +188,41 @@ def test_refusal_carries_the_boards_reason(board: FakeBoard) -> None:
             SerialDockBoards(link).set_latch(0, close=True)
     finally:
         link.close()
+
+
+@pytest.mark.parametrize(
+    ("verb", "answer", "reason"),
+    [
+        (
+            "DOCK",
+            (0, "OPEN", "0", 1000.0, 0.6, ""),
+            r"coil_voltage_v = 1000.0 outside \[0.0, 60.0\]",
+        ),
+        (
+            "DOCK",
+            (3, "CLOSED", "1", 24.0, 0.6, "m9"),
+            "asked dock 0, the board answered for dock '3'",
+        ),
+        ("IMU", ("nan", *([0.0] * 7), -9.81), "field 1 is 'nan', not a finite number"),
+        ("IMU", (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e6), "accel_z_mps2"),
+        ("GPS", (1.0, 2.0, "inf", 1), "not a finite number"),
+        ("PANSTATE", (99.0, 0.0, 0), "angle_rad = 99.0"),
+    ],
+)
+def test_impossible_readings_are_refused_at_the_driver(
+    board: FakeBoard, verb: str, answer: tuple[object, ...], reason: str
+) -> None:
+    link = SerialLink(board.port)
+    docks, pan, motion = SerialDockBoards(link), SerialPan(link), SerialMotion(link)
+    read = {"DOCK": lambda: docks.reading(0), "IMU": motion.imu, "GPS": motion.gps}
+    read["PANSTATE"] = pan.reading
+    docks.connect()
+    try:
+        read[verb]()  # honest first
+        board.override[verb] = answer
+        with pytest.raises(BadReading, match=reason):
+            read[verb]()
+        del board.override[verb]
+        read[verb]()  # and the link is fine afterwards
+    finally:
+        docks.disconnect()

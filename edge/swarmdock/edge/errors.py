@@ -3,6 +3,8 @@
 EdgeError               anything a device driver reports (under SwarmdockError)
 ├── StaleReading        a reading is older than its consumer allows
 ├── DeviceUnavailable   the device could not be opened, or went away
+├── BadReading          a reading that is not a finite number or is outside its physical
+│                       range (or names another dock than the one asked for)
 └── LinkError           the serial line protocol failed
     ├── LinkTimeout     the board did not answer in time (after the retries)
     ├── ChecksumError   a line arrived with a wrong checksum
@@ -25,6 +27,10 @@ class StaleReading(EdgeError):
 
 class DeviceUnavailable(EdgeError):
     """A device could not be opened or disappeared."""
+
+
+class BadReading(EdgeError, ValueError):
+    """A device reported a value that cannot be true; the message names the field and value."""
 
 
 class LinkError(EdgeError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Sequence
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 import serial
 
 from swarmdock.edge.errors import (
+    BadReading,
     BoardRefused,
     ChecksumError,
     DeviceUnavailable,
@@ -27,6 +29,7 @@ from swarmdock.edge.interfaces import (
     PanReading,
 )
 from swarmdock.runtime.clock import Clock, WallClock
+from swarmdock.schemas import messages as m
 from swarmdock.schemas.messages import LatchState
 from swarmdock.schemas.vehicle import DOCK_INDICES, pan_preset_rad
 
@@ -179,9 +182,22 @@ def _floats(args: Sequence[str], n: int, what: str) -> list[float]:
     if len(args) < n:
         raise FramingError(f"{what} answer has {len(args)} fields, expected {n}: {args}")
     try:
-        return [float(a) for a in args[:n]]
+        values = [float(a) for a in args[:n]]
     except ValueError:
         raise FramingError(f"{what} answer has a non-number: {args}") from None
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            raise BadReading(f"{what} answer field {i + 1} is {args[i]!r}, not a finite number")
+    return values
+
+
+def _check(what: str, model: type[m.Message], **values: float) -> None:
+    """Refuse a reading the message it becomes would refuse (the same bounds), at the driver,
+    so a bad board value is a clear driver error and never a service's crash."""
+    for name, v in values.items():
+        lo, hi = m.field_bounds(model, name)
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise BadReading(f"{what}: {name} = {v} outside [{lo}, {hi}]")
 
 
 #: the pan's preset per dock (the board takes absolute angles)
@@ -216,8 +232,11 @@ class SerialDockBoards(_OnLink, DockBoards):
         except ValueError:
             raise FramingError(f"unknown latch state {args[1]!r}") from None
         volts, amps = _floats(args[3:5], 2, "DOCK")
+        _check("DOCK", m.ChargeStatus, coil_voltage_v=volts, coil_current_a=amps)
+        if args[0] != str(dock_index):
+            raise BadReading(f"asked dock {dock_index}, the board answered for dock {args[0]!r}")
         return DockReading(
-            int(args[0]),
+            dock_index,
             latch,
             args[2] == "1",
             volts,
@@ -245,6 +264,7 @@ class SerialPan(_OnLink, PanDrive):
 
     def reading(self) -> PanReading:
         angle, target, moving = _floats(self.link.request("PANSTATE"), 3, "PANSTATE")
+        _check("PANSTATE", m.PanState, angle_rad=angle, target_angle_rad=target)
         return PanReading(angle, target, self._dock, moving > 0.5, self.clock.now_ns())
 
 
@@ -254,8 +274,22 @@ class SerialMotion(_OnLink, MotionDriver):
 
     def imu(self) -> ImuReading:
         r, p, y, rr, pr, yr, ax, ay, az = _floats(self.link.request("IMU"), 9, "IMU")
+        _check(
+            "IMU",
+            m.ImuSample,
+            roll_rad=r,
+            pitch_rad=p,
+            yaw_rad=y,
+            roll_rate_radps=rr,
+            pitch_rate_radps=pr,
+            yaw_rate_radps=yr,
+            accel_x_mps2=ax,
+            accel_y_mps2=ay,
+            accel_z_mps2=az,
+        )
         return ImuReading(r, p, y, rr, pr, yr, ax, ay, az, stamp_ns=self.clock.now_ns())
 
     def gps(self) -> GpsReading:
         n, e, std, rtk = _floats(self.link.request("GPS"), 4, "GPS")
+        _check("GPS", m.GpsFix, std_m=std)
         return GpsReading(n, e, std, rtk > 0.5, self.clock.now_ns())

@@ -532,3 +532,18 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     DockingReply,
     SimWorldState,
 )
+
+
+def field_bounds(model: type[BaseModel], field: str) -> tuple[float | None, float | None]:
+    """The (lower, upper) bounds a model puts on a numeric field (None: unbounded), so drivers
+    can check a reading against the same range the message will (one source of truth)."""
+    lo: float | None = None
+    hi: float | None = None
+    for c in model.model_fields[field].metadata:
+        for name in ("ge", "gt"):
+            if getattr(c, name, None) is not None:
+                lo = float(getattr(c, name))
+        for name in ("le", "lt"):
+            if getattr(c, name, None) is not None:
+                hi = float(getattr(c, name))
+    return lo, hi
