@@ -324,12 +324,32 @@ def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
 def test_command_watchdog() -> None:
     wd = CommandWatchdog(timeout_s=0.5)
     assert wd.output(0)[0] == (0.0, 0.0, 0.0)
-    wd.offer(m.VelocityCommand(**st(1.0), surge_mps=0.2, sway_mps=0.0, yaw_rate_radps=0.1))  # type: ignore[arg-type]
+    wd.offer(
+        m.VelocityCommand(**st(1.0), surge_mps=0.2, sway_mps=0.0, yaw_rate_radps=0.1), int(1.0 * S)
+    )  # type: ignore[arg-type]
     assert wd.output(int(1.3 * S)) == ((0.2, 0.0, 0.1), "")
     refs, why = wd.output(int(1.6 * S))
     assert refs == (0.0, 0.0, 0.0) and "old" in why
-    wd.offer(m.VelocityCommand(**st(0.5), surge_mps=0.9, sway_mps=0.0, yaw_rate_radps=0.0))  # type: ignore[arg-type]
+    wd.offer(
+        m.VelocityCommand(**st(0.5), surge_mps=0.9, sway_mps=0.0, yaw_rate_radps=0.0), int(1.6 * S)
+    )  # type: ignore[arg-type]
     assert wd.latest is not None and wd.latest.surge_mps == 0.2  # an older command never wins
+
+
+def test_a_future_stamped_command_never_takes_over() -> None:
+    wd = CommandWatchdog(timeout_s=0.5, max_skew_s=0.25)
+    honest = m.VelocityCommand(**st(10.0), surge_mps=0.1, sway_mps=0.0, yaw_rate_radps=0.0)  # type: ignore[arg-type]
+    forged = m.VelocityCommand(**st(1000.0), surge_mps=1.5, sway_mps=0.0, yaw_rate_radps=0.0)  # type: ignore[arg-type]
+    assert wd.offer(honest, int(10.0 * S)) == ""
+    why = wd.offer(forged, int(10.1 * S))
+    assert "989.90 s in the future" in why and wd.refused == 1
+    assert wd.output(int(10.2 * S)) == ((0.1, 0.0, 0.0), "")  # the honest one still rules
+    later = m.VelocityCommand(**st(10.3), surge_mps=0.0, sway_mps=0.0, yaw_rate_radps=0.0)  # type: ignore[arg-type]
+    assert wd.offer(later, int(10.3 * S)) == ""
+    assert wd.output(int(10.4 * S))[0] == (0.0, 0.0, 0.0)
+    # the swarm clock jumps back under a held command: zero, not a command from the future
+    refs, why = wd.output(int(5.0 * S))
+    assert refs == (0.0, 0.0, 0.0) and "future" in why
 
 
 def test_goto_drives_to_the_point_and_stops_on_stale_gps() -> None:

@@ -44,7 +44,10 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
         for now_ns in rt.ticks(settings.rate_hz):
             got = cmd_in.latest()
             if got is not None:
-                watchdog.offer(got.message)
+                why = watchdog.offer(got.message, now_ns)
+                if why:
+                    rt.log.warning("refused command", extra={"fields": {"reason": why}})
+                    rt.bus.counters.last_error = why
             refs, reason = watchdog.output(now_ns)
             if reason != last_reason:
                 (rt.log.warning if reason else rt.log.info)(
@@ -88,7 +91,7 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                         rtk=gps.rtk,
                     )
                 )
-            rt.detail["watchdog_tripped"] = watchdog.tripped
+            rt.detail.update(watchdog_tripped=watchdog.tripped, refused_commands=watchdog.refused)
     finally:
         with contextlib.suppress(EdgeError):
             driver.send_speed_refs(0.0, 0.0, 0.0)  # leave the vehicle stopped
