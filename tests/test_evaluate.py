@@ -133,3 +133,33 @@ def test_cli_json_has_every_key(tmp_path: Path) -> None:
         text=True,
     )
     assert bad.returncode == 2 and "neither a VOC" in bad.stderr
+
+
+def test_voc_corners_are_one_based_inside_the_image_and_truncated_at_the_border(
+    tmp_path: Path,
+) -> None:
+    import xml.etree.ElementTree as ET
+
+    from swarmdock.tools.dataset import _voc_xml, voc_corners
+
+    w, h = 480, 640
+    assert voc_corners(Box(0.0, 0.0, 10.0, 5.0), w, h) == (1, 1, 10, 5)
+    assert voc_corners(Box(-3.2, 630.4, 481.0, 650.0), w, h) == (1, 631, w, h)
+    doc = ET.fromstring(
+        _voc_xml("x.jpg", w, h, [Box(-3.2, 630.4, 481.0, 650.0), Box(5.5, 7.0, 9.2, 12.0)], "J")
+    )
+    objs = doc.findall("object")
+    assert [o.findtext("truncated") for o in objs] == ["1", "0"]
+    assert [
+        int(objs[1].findtext(f"bndbox/{t}") or 0) for t in ("xmin", "ymin", "xmax", "ymax")
+    ] == [
+        6,
+        8,
+        10,
+        12,
+    ]
+    # and read back as 0-based edges inside the image
+    dataset.write(tmp_path, 6, 5, "voc", progress=False)
+    for s in dataset.read(tmp_path):
+        for b in s.boxes:
+            assert 0 <= b.x_min < b.x_max <= s.width_px and 0 <= b.y_min < b.y_max <= s.height_px

@@ -11,11 +11,12 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
+from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.config import SHIPPED_MODEL, NnSettings
 from swarmdock.services.nn.detector import ModelError, OnnxDetector
 from swarmdock.services.nn.main import main as nn_main
-from swarmdock.sim.render import Renderer, encode_jpeg
+from swarmdock.sim.render import Renderer
 
 from .conftest import client_settings, wait_for
 from .test_perception import scene

@@ -1,4 +1,5 @@
-"""Decoding of frame payloads (the image bytes that travel with a FrameHeader)."""
+"""The frame codec: encoding and decoding of frame payloads (the image bytes that travel with a
+FrameHeader), used by the camera, every detector, the dashboard and the tools alike."""
 
 from __future__ import annotations
 
@@ -25,6 +26,14 @@ class _Found(Protocol):
     def score(self) -> float: ...
     @property
     def box_norm(self) -> tuple[float, float, float, float]: ...
+
+
+def encode_jpeg(image: NDArray[np.uint8], quality: int = 85) -> bytes:
+    """A BGR (or mono) image as JPEG bytes, the frames' payload encoding."""
+    ok, buf = cv2.imencode(".jpg", image, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise ValueError(f"JPEG encoding of a {image.shape} image failed")
+    return bytes(buf.tobytes())
 
 
 def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:

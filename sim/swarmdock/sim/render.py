@@ -567,10 +567,3 @@ class Renderer:
         xa, xb = max(0, x0), min(self._w, x0 + tw)
         if xb > xa:
             img[y0:, xa:xb] = tpl[:, xa - x0 : xb - x0].astype(np.float32) * gain
-
-
-def encode_jpeg(raw: U8, quality: int = 85) -> bytes:
-    ok, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()

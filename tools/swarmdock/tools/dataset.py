@@ -19,8 +19,9 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
+from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
-from swarmdock.sim.render import Appearance, CameraModel, Renderer, encode_jpeg
+from swarmdock.sim.render import Appearance, CameraModel, Renderer
 from swarmdock.tools.errors import ToolError
 
 CLASS_NAME = "amussel"

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import Camera, PanDrive
+from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.services.camera.config import CameraSettings
-from swarmdock.sim.render import encode_jpeg
 
 
 def make_camera(settings: CameraSettings, rt: Runtime) -> Camera:

@@ -376,8 +376,9 @@ def bare_physics_speedup(sim_s: float = 20.0) -> float:
 
 
 def bench_render(frames: int) -> dict[str, Any]:
+    from swarmdock.runtime.frames import encode_jpeg
     from swarmdock.sim import scenarios
-    from swarmdock.sim.render import Renderer, encode_jpeg
+    from swarmdock.sim.render import Renderer
     from swarmdock.sim.world import World
 
     cv2.setNumThreads(1)
