@@ -234,3 +234,30 @@ def test_the_water_condition_sets_n() -> None:
     assert c.filt.required_consecutive == 3
     c.set_condition(m.WaterCondition.CALM)
     assert c.filt.required_consecutive == 6
+
+
+def test_a_real_cameras_timing_gets_one_cycle_per_frame_and_no_empty_ones() -> None:
+    # frames every ~103 ms, each detected ~57 ms (up to 100 ms) after capture; the service polls
+    # every 20 ms: the fixed 150 ms wait inserted an empty cycle before almost every frame
+    c = _cycler()
+    arrivals = []
+    for i in range(60):
+        capture_s = 1.0 + 0.103 * i
+        arrivals.append((capture_s + (0.1 if i % 7 == 0 else 0.057), capture_s))
+    estimates = []
+    t_s, k = 1.0, 0
+    while k < len(arrivals):
+        t_s += 0.02
+        while k < len(arrivals) and arrivals[k][0] <= t_s:
+            c.detection(_det("hue", arrivals[k][1]), now_ns=int(arrivals[k][0] * 1e9))
+            k += 1
+        estimates += c.due(int(t_s * 1e9))
+    frames = {int(cap * 1e9) for _, cap in arrivals}
+    assert [e.t_ns for e in estimates if e.t_ns not in frames] == []  # no empty cycles
+    assert len(estimates) == len(arrivals)
+    assert estimates[-1].valid
+    # frames stop: once the next one is overdue, the timer cycles again
+    last = estimates[-1].t_ns
+    assert c.due(last + int(0.2e9)) == []
+    late = c.due(last + int(0.3e9))
+    assert len(late) == 1 and late[0].t_ns == last + int(0.1e9)

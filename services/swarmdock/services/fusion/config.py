@@ -16,5 +16,7 @@ class FusionSettings(ServiceSettings):
     pitch_compensation: bool = True
     focal_px: float = Field(default=525.0, gt=0.0)
     up_height_px: float = Field(default=640.0, gt=0.0)
-    #: run a cycle without a hue detection when none came this long after the last cycle
+    #: run a cycle without a hue detection once the next one is overdue: the camera's observed
+    #: frame period + the detector's observed latency + this grace, at most ``cycle_max_wait_s``
     cycle_grace_s: float = Field(default=0.05, ge=0.0)
+    cycle_max_wait_s: float = Field(default=1.0, gt=0.0, le=10.0)

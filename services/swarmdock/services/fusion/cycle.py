@@ -1,19 +1,25 @@
 """When the tracking filter closes a cycle, and what goes into it (pure: no bus, no clock).
 
-Cycles follow the 10 Hz camera: each hue (or IR) detection, found or not, closes the cycle at its
-frame's capture time; when those stop, a cycle is closed every ``cycle_s`` once ``cycle_s +
-grace_s`` have passed on the clock without one, so the filter predicts, discontinues and reports
-honestly. Network detections only add measurements (replayed into the cycle of their frame).
+Cycles follow the camera: each hue (or IR) detection, found or not, closes the cycle at its
+frame's capture time. When those stop, a cycle is closed every ``cycle_s`` once the next frame's
+detection is overdue: later than the camera's observed frame period plus the detector's observed
+latency (the slowest of the last few) plus ``grace_s``, so a real camera whose frames come every
+~103 ms and are detected ~60 ms later never gets an empty cycle wedged before each frame, and the
+filter still predicts, discontinues and reports honestly when frames stop. Network detections only add measurements (replayed into the cycle of their frame).
 Before fusing, the camera's wave pitch (from the IMU at each frame's capture time) is undone.
 """
 
 from __future__ import annotations
+
+import collections
 
 from swarmdock.schemas.messages import Detection, WaterCondition
 from swarmdock.services.fusion.filter import AttitudeHistory, Estimate, TrackingFilter, level_ey
 
 #: the detector sources whose frames set the cycle (the network is late and sparser)
 CLOCK_SOURCES = frozenset({"hue", "ir"})
+#: how many recent frames the period and latency estimates look back over
+_RECENT = 20
 
 
 class FusionCycler:
@@ -22,6 +28,7 @@ class FusionCycler:
         filt: TrackingFilter,
         *,
         grace_s: float,
+        max_wait_s: float = 1.0,
         pitch_compensation: bool,
         focal_px: float,
         up_height_px: float,
@@ -29,6 +36,11 @@ class FusionCycler:
         self.filt = filt
         self.cycle_ns = int(filt.params.cycle_s * 1e9)
         self.grace_ns = int(grace_s * 1e9)
+        self.max_wait_ns = int(max_wait_s * 1e9)
+        self._periods_ns: collections.deque[int] = collections.deque(maxlen=_RECENT)
+        self._lags_ns: collections.deque[int] = collections.deque(maxlen=_RECENT)
+        self._last_frame_ns: int | None = None
+        self._anchor_ns: int | None = None
         self.pitch_compensation = pitch_compensation
         self.focal_px, self.up_height_px = focal_px, up_height_px
         self.attitude = AttitudeHistory()
@@ -56,21 +68,39 @@ class FusionCycler:
         self.compensated += 1
         return level_ey(d.ey_norm, pitch, focal_px=self.focal_px, up_height_px=self.up_height_px)
 
-    def detection(self, d: Detection) -> None:
+    def wait_ns(self) -> int:
+        """How long after the last cycle a missing frame's detection is overdue."""
+        period = sorted(self._periods_ns)[len(self._periods_ns) // 2] if self._periods_ns else 0
+        lag = max(self._lags_ns, default=0)
+        wait = max(period, self.cycle_ns) + lag + self.grace_ns
+        return min(wait, max(self.max_wait_ns, self.cycle_ns + self.grace_ns))
+
+    def detection(self, d: Detection, *, now_ns: int | None = None) -> None:
+        """Hand in one detection (``now_ns``: when it arrived, on the swarm clock)."""
         source = d.source.value
         if d.detected:
             self.filt.add(source, d.capture_ns, d.ex_norm, self.ey_of(d), pan_moving=d.pan_moving)
-        if source in CLOCK_SOURCES and (self.last_t_ns is None or d.capture_ns > self.last_t_ns):
+        if source not in CLOCK_SOURCES:
+            return
+        if now_ns is not None and now_ns >= d.capture_ns:
+            self._lags_ns.append(now_ns - d.capture_ns)
+        if self._last_frame_ns is not None and d.capture_ns > self._last_frame_ns:
+            self._periods_ns.append(d.capture_ns - self._last_frame_ns)
+        self._last_frame_ns = max(d.capture_ns, self._last_frame_ns or d.capture_ns)
+        if self.last_t_ns is None or d.capture_ns > self.last_t_ns:
             self._close_at.append(d.capture_ns)
 
     def due(self, now_ns: int) -> list[Estimate]:
         """Close every cycle that is due at ``now_ns`` (swarm clock); their estimates, in order."""
         close_at, self._close_at = sorted(set(self._close_at)), []
-        if not close_at and self.last_t_ns is not None:
-            if now_ns - self.last_t_ns > self.cycle_ns + self.grace_ns:
-                close_at = [self.last_t_ns + self.cycle_ns]  # no frames: keep the filter honest
-        elif not close_at and self.last_t_ns is None and now_ns > 0:
-            self.last_t_ns = now_ns
+        if not close_at:
+            # no frames: keep the filter honest, on a timer anchored at the last cycle (or at
+            # the first call, before any frame came)
+            anchor = self.last_t_ns if self.last_t_ns is not None else self._anchor_ns
+            if anchor is None:
+                self._anchor_ns = now_ns if now_ns > 0 else None
+            elif now_ns - anchor > self.wait_ns():
+                close_at = [anchor + self.cycle_ns]
         out = []
         for t_ns in close_at:
             out.append(self.filt.step(t_ns))

@@ -36,6 +36,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     cycler = FusionCycler(
         filt,
         grace_s=settings.cycle_grace_s,
+        max_wait_s=settings.cycle_max_wait_s,
         pitch_compensation=settings.pitch_compensation,
         focal_px=settings.focal_px,
         up_height_px=settings.up_height_px,
@@ -51,6 +52,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     pub = bus.publisher(k.track(), latest_only=True)
     while not rt.stop.is_set():
         bus.wait(0.02)
+        now_ns = rt.now_ns()
         water = water_in.latest()
         if water is not None and settings.condition == "auto":
             cycler.set_condition(water.message.condition)
@@ -63,7 +65,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             cycler.pan(pan.message.angle_rad)
         for inbox in detections_in:
             for got in inbox.take():
-                cycler.detection(got.message)
+                cycler.detection(got.message, now_ns=now_ns)
         for est in cycler.due(rt.now_ns()):
             pub.put(track_message(rt, est))
         rt.detail.update(
