@@ -71,3 +71,69 @@ def test_camera_service_publishes_a_video_over_zenoh(
     assert [g.message.seq for g in got] == sorted(g.message.seq for g in got)
     image = decode_image(header, got[-1].payload)
     assert image.shape == (480, 640, 3) and np.mean(image) > 20
+
+
+def _frames_until(cam: VideoCamera, done: Any, timeout_s: float = 10.0) -> list[Any]:
+    seen: list[Any] = []
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not done(seen):
+        f = cam.read(0)
+        if f is not None and (not seen or f.capture_ns != seen[-1].capture_ns):
+            seen.append(f)
+        time.sleep(0.005)
+    return seen
+
+
+def test_frames_carry_their_index_and_media_time(video: Path) -> None:
+    with VideoCamera(str(video), end_of_file="stop") as cam:
+        seen = _frames_until(cam, lambda s: cam.ended)
+        assert cam.ended and cam.read(0) is None  # stopped: no frame is current any more
+    indices = [f.index for f in seen]
+    assert indices == sorted(indices) and indices[-1] == 9
+    assert all(f.media_time_s == pytest.approx(f.index / 20.0) for f in seen)
+
+
+def test_end_of_file_loops_or_holds(video: Path) -> None:
+    with VideoCamera(str(video), end_of_file="loop") as cam:
+        seen = _frames_until(cam, lambda s: cam.loops >= 1 and s and s[-1].index == 2)
+        assert cam.loops >= 1 and not cam.ended
+        assert any(f.index == 9 for f in seen) and seen[-1].index == 2  # started over
+    with VideoCamera(str(video), end_of_file="hold") as cam:
+        seen = _frames_until(cam, lambda s: len([f for f in s if f.index == 9]) >= 3)
+        held = [f for f in seen if f.index == 9]
+        assert cam.ended and len(held) >= 3  # the last frame, re-stamped each period
+        assert held[-1].capture_ns > held[0].capture_ns
+
+
+def test_a_device_number_is_a_source() -> None:
+    assert CameraSettings(source=0).source == "0"  # type: ignore[arg-type]
+    assert CameraSettings.model_validate({"source": 2}).source == "2"
+
+
+def test_a_jpeg_bigger_than_its_header_is_refused_before_decoding() -> None:
+    from swarmdock.runtime.frames import encode_jpeg, jpeg_size
+    from swarmdock.schemas.errors import DecodeError
+
+    big = encode_jpeg(np.zeros((1200, 1600, 3), np.uint8))
+    assert jpeg_size(big) == (1600, 1200)
+    header = m.FrameHeader(
+        sender_id="x/camera",
+        capture_ns=1,
+        publish_ns=1,
+        camera_id="cam",
+        seq=0,
+        channel="rgb",
+        encoding=m.ImageEncoding.JPEG,
+        width_px=64,
+        height_px=48,
+        mounting=m.Mounting.UPRIGHT,
+        pan_angle_rad=0.0,
+        pan_moving=False,
+        dock_index=0,
+    )
+    with pytest.raises(DecodeError, match="JPEG is 1600x1200, header says 64x48"):
+        decode_image(header, big)
+    with pytest.raises(DecodeError, match="not a JPEG"):
+        decode_image(header, b"\x00" * 100)

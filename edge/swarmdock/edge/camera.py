@@ -1,11 +1,17 @@
-"""Real camera driver: OpenCV ``VideoCapture`` on a device index, a video file or a stream URL.
+"""Real camera driver: OpenCV ``VideoCapture`` on a device index, a video file, a stream URL or
+a GStreamer pipeline.
 
-A recorded video file is a valid camera (played at its own frame rate, looping if asked).
+A recorded video file is a valid camera: played at its own frame rate (each frame presented at
+its media time, so playback does not drift), each frame carrying its index and media time, and
+at the end of the file it loops, stops or holds the last frame, as ``end_of_file`` says.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+import time
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -22,7 +28,7 @@ class VideoCamera(Camera):
         source: str,
         *,
         mounting: Mounting = Mounting.CW90,
-        loop: bool = True,
+        end_of_file: Literal["loop", "stop", "hold"] = "loop",
         channel: str = "rgb",
         clock: Clock | None = None,
     ) -> None:
@@ -30,8 +36,11 @@ class VideoCamera(Camera):
         #: frames are stamped on the clock the services judge their age by (the runtime's)
         self.clock: Clock = clock or WallClock()
         self.mounting = mounting
-        self.loop = loop
+        self.end_of_file = end_of_file
         self.channel = channel
+        #: how often the file started over, and whether it ended for good (for the service's log)
+        self.loops = 0
+        self.ended = False
         self._cap: cv2.VideoCapture | None = None
         self._latest: CameraFrame | None = None
         self._stop = threading.Event()
@@ -49,23 +58,52 @@ class VideoCamera(Camera):
         self._thread = threading.Thread(target=self._grab_loop, name="camera-grab", daemon=True)
         self._thread.start()
 
+    def _is_file(self) -> bool:
+        return bool(self._period_s)
+
     def _grab_loop(self) -> None:
         assert self._cap is not None
+        index, start_s = 0, time.monotonic()
         while not self._stop.is_set():
             ok, img = self._cap.read()
             if not ok:
-                if self.loop and isinstance(self.source, str) and not self.source.isdigit():
+                if not self._is_file() or index == 0:
+                    self.error = f"video source {self.source!r} ended or failed"
+                    return
+                # the last frame is current for its whole period, as on a real camera
+                self._stop.wait(max(0.0, start_s + index * self._period_s - time.monotonic()))
+                if self.end_of_file == "loop":
                     self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                    index, start_s = 0, time.monotonic()
+                    self.loops += 1
                     continue
-                self.error = f"video source {self.source!r} ended or failed"
+                self.ended = True
+                self._hold(index - 1)
                 return
-            self._latest = CameraFrame(np.asarray(img, np.uint8), self.clock.now_ns(), self.channel)
-            if self._period_s:
-                self._stop.wait(self._period_s)
+            media_s = index * self._period_s
+            if self._is_file():  # present each frame at its media time: no drift
+                self._stop.wait(max(0.0, start_s + media_s - time.monotonic()))
+            self._latest = CameraFrame(
+                np.asarray(img, np.uint8),
+                self.clock.now_ns(),
+                self.channel,
+                index=index if self._is_file() else None,
+                media_time_s=media_s if self._is_file() else None,
+            )
+            index += 1
+
+    def _hold(self, last_index: int) -> None:
+        """End of file in "hold" mode: the last frame again, re-stamped each frame period."""
+        while self.end_of_file == "hold" and not self._stop.wait(self._period_s):
+            last = self._latest
+            if last is not None:
+                self._latest = dataclasses.replace(last, capture_ns=self.clock.now_ns())
 
     def read(self, now_ns: int) -> CameraFrame | None:
         if self.error and self._latest is None:
             raise DeviceUnavailable(self.error)
+        if self.ended and self.end_of_file == "stop":
+            return None  # stopped at the end of the file: no frame is current
         return self._latest
 
     def disconnect(self) -> None:

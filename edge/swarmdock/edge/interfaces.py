@@ -44,6 +44,9 @@ class CameraFrame:
     image: NDArray[np.uint8]  # raw orientation (as the sensor delivers it)
     capture_ns: int
     channel: str  # rgb | ir
+    #: a recording's frame number (0-based) and media time, so replays can be joined to truth
+    index: int | None = None
+    media_time_s: float | None = None
 
 
 class Camera(Device):

@@ -36,9 +36,45 @@ def encode_jpeg(image: NDArray[np.uint8], quality: int = 85) -> bytes:
     return bytes(buf.tobytes())
 
 
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def jpeg_size(payload: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's frame header, read without decoding (None: not found)."""
+    if payload[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 9 <= len(payload):
+        if payload[i] != 0xFF:
+            return None
+        marker = payload[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        length = int.from_bytes(payload[i + 2 : i + 4], "big")
+        if marker in _SOF:
+            h = int.from_bytes(payload[i + 5 : i + 7], "big")
+            w = int.from_bytes(payload[i + 7 : i + 9], "big")
+            return w, h
+        i += 2 + length
+    return None
+
+
 def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:
-    """The frame as an OpenCV image, or :class:`DecodeError` saying what is wrong."""
+    """The frame as an OpenCV image, or :class:`DecodeError` saying what is wrong. A JPEG whose
+    own size differs from its header's is refused before it is decoded (no decompression bomb
+    behind a small header)."""
     if header.encoding == ImageEncoding.JPEG:
+        size = jpeg_size(payload)
+        if size is None:
+            raise DecodeError(
+                "FrameHeader", f"{len(payload)} bytes are not a JPEG with a frame header"
+            )
+        if size != (header.width_px, header.height_px):
+            raise DecodeError(
+                "FrameHeader",
+                f"JPEG is {size[0]}x{size[1]}, header says {header.width_px}x{header.height_px}",
+            )
         img = cv2.imdecode(
             np.frombuffer(payload, np.uint8),
             cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR,

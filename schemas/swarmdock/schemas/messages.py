@@ -79,6 +79,9 @@ class FrameHeader(Message):
     pan_angle_rad: Annotated[float, Field(ge=-7.0, le=7.0)]
     pan_moving: bool
     dock_index: DockIndex
+    #: a recording's frame number (0-based) and media time, when the source is a file
+    source_index: Annotated[int, Field(ge=0)] | None = None
+    media_time_s: Annotated[float, Field(ge=0.0)] | None = None
 
 
 class BoxNorm(BaseModel):

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.messages import Mounting
@@ -10,8 +10,11 @@ from swarmdock.schemas.messages import Mounting
 
 class CameraSettings(ServiceSettings):
     driver: Literal["sim", "video"] = "sim"
-    #: video driver: a device index ("0"), a video file or a stream URL
+    #: video driver: a device index (0, or "0"), a video file, a stream URL or a GStreamer pipeline
     source: str = "0"
+    #: video file ended: "loop" from the start, "stop" publishing (the service keeps running and
+    #: says so), or "hold" the last frame (re-stamped, so consumers see it as the camera's now)
+    end_of_file: Literal["loop", "stop", "hold"] = "loop"
     camera_id: str = "kinect"
     channel: Literal["rgb", "ir"] = "rgb"
     mounting: Mounting = Mounting.CW90
@@ -24,3 +27,9 @@ class CameraSettings(ServiceSettings):
     pan_state_rate_hz: float = Field(default=10.0, gt=0.0, le=100.0)
     #: renderer seed for the camera twin (textures, noise)
     seed: int = Field(default=0, ge=0)
+
+    @field_validator("source", mode="before")
+    @classmethod
+    def _device_number(cls, v: object) -> object:
+        # `--set source=0` and SWARMDOCK_SOURCE=0 arrive as the number 0: a device index
+        return str(v) if isinstance(v, int) and not isinstance(v, bool) else v

@@ -3,6 +3,8 @@ and moves the pan on command."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import Camera, PanDrive
 from swarmdock.runtime.frames import encode_jpeg
@@ -19,7 +21,11 @@ def make_camera(settings: CameraSettings, rt: Runtime) -> Camera:
     from swarmdock.edge.camera import VideoCamera
 
     return VideoCamera(
-        settings.source, mounting=settings.mounting, channel=settings.channel, clock=rt.clock
+        settings.source,
+        mounting=settings.mounting,
+        channel=settings.channel,
+        end_of_file=settings.end_of_file,
+        clock=rt.clock,
     )
 
 
@@ -35,6 +41,18 @@ def make_pan(settings: CameraSettings, rt: Runtime) -> PanDrive | None:
     return SerialPan(SerialLink(settings.pan_port), clock=rt.clock)
 
 
+def note_end_of_file(camera: Camera, rt: Runtime, seen: dict[str, Any]) -> None:
+    """One log line when a video file starts over or ends (and stays so in the status)."""
+    loops, ended = getattr(camera, "loops", 0), getattr(camera, "ended", False)
+    if loops != seen["loops"]:
+        rt.log.info("end of file: playing it again", extra={"fields": {"loops": loops}})
+    if ended and not seen["ended"]:
+        mode = getattr(camera, "end_of_file", "")
+        rt.log.warning(f"end of file: {'stopped' if mode == 'stop' else 'holding the last frame'}")
+    seen.update(loops=loops, ended=ended)
+    rt.detail.update(loops=loops, ended=ended)
+
+
 def main(settings: CameraSettings, rt: Runtime) -> None:
     camera = make_camera(settings, rt)
     pan = make_pan(settings, rt)
@@ -45,6 +63,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     if pan is not None:
         pan.connect()
     seq = 0
+    seen = {"loops": 0, "ended": False}
     pan_commands = 0
     last_capture_ns = -1
     try:
@@ -57,6 +76,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                         pan_commands += 1
                     reading = pan.reading()
                 frame = camera.read_latest(now_ns, max_age_s=settings.max_frame_age_s)
+                note_end_of_file(camera, rt, seen)
             except EdgeError as exc:
                 rt.log.warning("device error", extra={"fields": {"reason": str(exc)}})
                 rt.bus.counters.last_error = str(exc)
@@ -88,6 +108,8 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 pan_angle_rad=reading.angle_rad if reading else 0.0,
                 pan_moving=reading.moving if reading else False,
                 dock_index=reading.dock_index if reading else 0,
+                source_index=frame.index,
+                media_time_s=frame.media_time_s,
             )
             frame_pub.put_frame(header, encode_jpeg(frame.image, settings.jpeg_quality))
             seq += 1
