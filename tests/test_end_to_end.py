@@ -13,6 +13,8 @@ import psutil
 from swarmdock.schemas import messages as m
 from swarmdock.tools.launcher import Stack, free_port, sim_wiring
 
+from .conftest import wait_for
+
 
 def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
     args = {
@@ -53,10 +55,22 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             released = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             assert released.ok, released.message  # the dock is free again
             mission.abort()
+            # an optional service dies: docking says it carries on without it, and why
+            stack.procs["nn"].kill()
+            assert stack.bus is not None
+
+            def degraded() -> object:
+                st = stack.bus.request(  # type: ignore[union-attr]
+                    stack.keys.service_status("docking"), m.ServiceStatus, timeout_s=5.0
+                )
+                return st.detail.get("degraded")
+
+            assert wait_for(lambda: degraded() == ["nn"], 15), degraded()
         finally:
             mission.close()
         pids = [p.pid for p in stack.procs.values()]
     codes = stack.stop()
+    assert codes.pop("nn") != 0  # killed above
     assert all(c == 0 for c in codes.values()), codes
     assert not any(
         psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE for p in pids

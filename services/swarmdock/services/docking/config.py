@@ -13,5 +13,9 @@ class DockingSettings(ServiceSettings):
     upstream: list[str] = Field(
         default_factory=lambda: ["camera", "hue", "fusion", "motion", "charger"]
     )
+    #: services the loop can do without: their loss is logged (and shown in the status) and the
+    #: approach goes on, on hue alone for nn (the paper's detector); move one to ``upstream`` to
+    #: stop the vehicle instead
+    optional_upstream: list[str] = Field(default_factory=lambda: ["nn", "align"])
     #: use the align service's fine-alignment (off: search with the coarse pan preset)
     align: bool = True

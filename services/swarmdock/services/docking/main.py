@@ -34,6 +34,8 @@ class DockingService:
         self.align_in = bus.subscribe(m.PanAlignment, k.pan_alignment(), latest_only=True)
         self.water_in = bus.subscribe(m.WaterConditionReport, k.water_condition(), latest_only=True)
         self.alignment: m.PanAlignment | None = None
+        self.degraded: tuple[str, ...] = ()
+        self.seen_alive: set[str] = set()
         self.condition = m.WaterCondition.CALM
         self.alive = bus.watch_alive(k.alive_all())
         self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True)
@@ -119,6 +121,20 @@ class DockingService:
             self.condition = got_water.message.condition
         alive = self.alive_here()
         missing = tuple(s for s in self.s.upstream if s not in alive)
+        self.seen_alive |= alive
+        degraded = tuple(
+            s for s in self.s.optional_upstream if s in self.seen_alive and s not in alive
+        )
+        if degraded != self.degraded:
+            if degraded:
+                self.rt.log.warning(
+                    "optional service(s) gone: carrying on without them",
+                    extra={"fields": {"gone": list(degraded)}},
+                )
+            else:
+                self.rt.log.info("optional services back")
+            self.degraded = degraded
+            self.rt.detail["degraded"] = list(degraded)
         return Inputs(
             now_ns,
             self.track,
