@@ -6,6 +6,7 @@ import os
 import select
 import threading
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -226,3 +227,30 @@ def test_impossible_readings_are_refused_at_the_driver(
         read[verb]()  # and the link is fine afterwards
     finally:
         docks.disconnect()
+
+
+def test_the_charger_service_survives_a_board_gone_wrong(
+    board: FakeBoard, router: str, make_bus: Any, run_service: Any
+) -> None:
+    from swarmdock.schemas import messages as m
+    from swarmdock.services.charger.config import ChargerSettings
+    from swarmdock.services.charger.main import main as charger_main
+
+    from .conftest import client_settings, wait_for
+
+    svc = run_service(
+        "charger",
+        client_settings(ChargerSettings, router, driver="serial", port=board.port, rate_hz=20.0),
+        charger_main,
+    )
+    bus = make_bus()
+    charge = bus.subscribe(m.ChargeStatus, svc.rt.keys.charge_status_all(), latest_only=False)
+    assert wait_for(lambda: len(charge.take()) > 0, 10)
+    board.override["DOCK"] = (0, "OPEN", "0", 1000.0, 0.6, "")  # 1000 V on every dock
+    assert wait_for(lambda: "coil_voltage_v = 1000.0" in svc.rt.bus.counters.last_error, 10)
+    assert svc.thread.is_alive()
+    status = bus.request(svc.rt.keys.service_status("charger"), m.ServiceStatus, timeout_s=5)
+    assert status.state == m.ServiceState.RUNNING
+    charge.take()
+    del board.override["DOCK"]  # the board recovers: readings flow again
+    assert wait_for(lambda: len(charge.take()) > 0, 10)

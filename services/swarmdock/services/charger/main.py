@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pydantic import ValidationError
+
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import DockBoards
 from swarmdock.runtime.service import Runtime, service_entry
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
-from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.schemas.vehicle import DOCK_COUNT, DOCK_INDICES
 from swarmdock.services.charger.config import ChargerSettings
 
 
@@ -25,7 +27,7 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
     boards = make_boards(settings, rt)
     latch_in = rt.bus.subscribe(m.LatchCommand, rt.keys.latch_cmd_all(), latest_only=False)
     pubs = [rt.bus.publisher(rt.keys.charge_status(i), latest_only=True) for i in DOCK_INDICES]
-    last_stamp = [-1] * 4
+    last_stamp = [-1] * DOCK_COUNT
     boards.connect()
     try:
         for _now in rt.ticks(settings.rate_hz):
@@ -51,21 +53,28 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
                     rt.log.warning(
                         "dock board read failed", extra={"fields": {"dock": i, "reason": str(exc)}}
                     )
+                    rt.bus.counters.last_error = f"dock {i}: {exc}"
                     continue
                 if r is None or r.stamp_ns == last_stamp[i]:
                     continue
                 last_stamp[i] = r.stamp_ns
-                pubs[i].put(
-                    m.ChargeStatus(
-                        **rt.stamp(r.stamp_ns),
-                        dock_index=i,
-                        latch=r.latch,
-                        charging=r.charging,
-                        coil_voltage_v=r.coil_voltage_v,
-                        coil_current_a=r.coil_current_a,
-                        amussel_id=r.amussel_id,
+                try:  # a reading the contract refuses is dropped with its reason, never fatal
+                    pubs[i].put(
+                        m.ChargeStatus(
+                            **rt.stamp(r.stamp_ns),
+                            dock_index=i,
+                            latch=r.latch,
+                            charging=r.charging,
+                            coil_voltage_v=r.coil_voltage_v,
+                            coil_current_a=r.coil_current_a,
+                            amussel_id=r.amussel_id,
+                        )
                     )
-                )
+                except ValidationError as exc:
+                    rt.log.warning(
+                        "dock reading rejected", extra={"fields": {"dock": i, "reason": str(exc)}}
+                    )
+                    rt.bus.counters.last_error = f"dock {i} reading rejected: {exc}"
     finally:
         boards.disconnect()
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 
+from pydantic import ValidationError
+
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import MotionDriver
 from swarmdock.runtime.service import Runtime, service_entry
@@ -60,37 +62,48 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                 imu, gps = driver.imu(), driver.gps()
             except EdgeError as exc:
                 rt.log.warning("motion driver error", extra={"fields": {"reason": str(exc)}})
+                rt.bus.counters.last_error = str(exc)
                 continue
-            if imu is not None and imu.stamp_ns != last_imu_ns:
-                last_imu_ns = imu.stamp_ns
-                fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
-                imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
-                changed = switch.add(imu.stamp_ns * 1e-9, imu.roll_rate_radps, imu.pitch_rate_radps)
-                if changed:
-                    rt.log.info(
-                        "water condition",
-                        extra={"fields": {"condition": switch.condition.value}},
+            try:  # a reading the contract refuses is dropped with its reason, never fatal
+                if imu is not None and imu.stamp_ns != last_imu_ns:
+                    last_imu_ns = imu.stamp_ns
+                    fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
+                    imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
+                    changed = switch.add(
+                        imu.stamp_ns * 1e-9, imu.roll_rate_radps, imu.pitch_rate_radps
                     )
-                if changed or last_water_ns is None or imu.stamp_ns - last_water_ns >= period_ns:
-                    last_water_ns = imu.stamp_ns
-                    water_pub.put(
-                        m.WaterConditionReport(
-                            **rt.stamp(imu.stamp_ns),
-                            condition=switch.condition,
-                            level_radps=min(100.0, switch.level()),
+                    if changed:
+                        rt.log.info(
+                            "water condition",
+                            extra={"fields": {"condition": switch.condition.value}},
+                        )
+                    if (
+                        changed
+                        or last_water_ns is None
+                        or imu.stamp_ns - last_water_ns >= period_ns
+                    ):
+                        last_water_ns = imu.stamp_ns
+                        water_pub.put(
+                            m.WaterConditionReport(
+                                **rt.stamp(imu.stamp_ns),
+                                condition=switch.condition,
+                                level_radps=min(100.0, switch.level()),
+                            )
+                        )
+                if gps is not None and gps.stamp_ns != last_gps_ns:
+                    last_gps_ns = gps.stamp_ns
+                    gps_pub.put(
+                        m.GpsFix(
+                            **rt.stamp(gps.stamp_ns),
+                            north_m=gps.north_m,
+                            east_m=gps.east_m,
+                            std_m=gps.std_m,
+                            rtk=gps.rtk,
                         )
                     )
-            if gps is not None and gps.stamp_ns != last_gps_ns:
-                last_gps_ns = gps.stamp_ns
-                gps_pub.put(
-                    m.GpsFix(
-                        **rt.stamp(gps.stamp_ns),
-                        north_m=gps.north_m,
-                        east_m=gps.east_m,
-                        std_m=gps.std_m,
-                        rtk=gps.rtk,
-                    )
-                )
+            except ValidationError as exc:
+                rt.log.warning("motion reading rejected", extra={"fields": {"reason": str(exc)}})
+                rt.bus.counters.last_error = f"motion reading rejected: {exc}"
             rt.detail.update(watchdog_tripped=watchdog.tripped, refused_commands=watchdog.refused)
     finally:
         with contextlib.suppress(EdgeError):
