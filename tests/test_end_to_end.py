@@ -11,7 +11,7 @@ import time
 import psutil
 
 from swarmdock.schemas import messages as m
-from swarmdock.tools.launcher import Stack, free_port, sim_wiring
+from swarmdock.tools.launcher import RestartPolicy, Stack, free_port, sim_wiring
 
 from .conftest import wait_for
 
@@ -75,6 +75,63 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
     assert not any(
         psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE for p in pids
     )
+
+
+def test_restart_policy_backs_off_and_gives_up() -> None:
+    p = RestartPolicy(initial_s=1.0, max_s=5.0, window_s=60.0, max_restarts=4)
+    assert [p.on_exit("nn", t) for t in (0.0, 1.0, 3.0, 7.0)] == [1.0, 2.0, 4.0, 5.0]
+    assert p.on_exit("nn", 12.0) is None  # the fifth exit within a minute
+    assert p.on_exit("hue", 12.0) == 1.0  # per service
+    assert p.on_exit("nn", 200.0) == 1.0  # the window has passed: a fresh start
+
+
+def test_launcher_restarts_a_dead_service() -> None:
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarmdock.tools",
+            "up",
+            "--port",
+            str(port),
+            "--services",
+            "sim",
+            "motion",
+            "charger",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    seen = ""
+
+    def read_until(text: str, timeout_s: float = 60.0) -> bool:
+        nonlocal seen
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and text not in seen:
+            line = proc.stdout.readline()  # type: ignore[union-attr]
+            if not line:
+                break
+            seen += line
+        return text in seen
+
+    try:
+        assert read_until("all services alive"), seen
+        motion = next(
+            c for c in psutil.Process(proc.pid).children() if "motion" in " ".join(c.cmdline())
+        )
+        motion.kill()
+        assert read_until("motion exited with status -9: restarting in 1 s"), seen
+        assert read_until("restarted motion (restart 1)"), seen
+        children = psutil.Process(proc.pid).children()
+        assert any("motion" in " ".join(c.cmdline()) and c.pid != motion.pid for c in children)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_launcher_stops_everything_on_ctrl_c() -> None:

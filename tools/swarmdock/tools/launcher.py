@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -56,6 +57,28 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+@dataclass
+class RestartPolicy:
+    """When to restart a service that exited: after ``initial_s``, doubling up to ``max_s`` for
+    each exit in a row; give up after ``max_restarts`` exits within ``window_s`` (a service that
+    keeps dying is reported, not restarted forever)."""
+
+    initial_s: float = 1.0
+    max_s: float = 30.0
+    window_s: float = 120.0
+    max_restarts: int = 5
+    exits: dict[str, list[float]] = field(default_factory=dict)
+
+    def on_exit(self, service: str, now_s: float) -> float | None:
+        """Seconds to wait before restarting ``service`` (None: give up)."""
+        recent = [t for t in self.exits.get(service, []) if now_s - t <= self.window_s]
+        recent.append(now_s)
+        self.exits[service] = recent
+        if len(recent) > self.max_restarts:
+            return None
+        return min(self.max_s, self.initial_s * 2.0 ** (len(recent) - 1))
+
+
 class Stack:
     """An embedded router plus one process per service of a wiring file (or some of them)."""
 
@@ -91,6 +114,8 @@ class Stack:
         self.log_dir = log_dir
         self.env = env
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.restarts: dict[str, int] = {}
+        self._restart_at: dict[str, float] = {}
         self._logs: list[IO[bytes]] = []
         self.bus: Bus | None = None
 
@@ -117,20 +142,45 @@ class Stack:
     def start(self) -> None:
         self.bus = connect(self.endpoint, router=True)
         self.watch = self.bus.watch_alive(self.keys.alive_all())
-        env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
         for service in self.services:
-            out: Any = None
-            if self.log_dir is not None:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                out = open(self.log_dir / f"{service}.log", "wb")  # noqa: SIM115 - closed in stop()
-                self._logs.append(out)
-            self.procs[service] = subprocess.Popen(
-                self.command(service),
-                stdout=out,
-                stderr=subprocess.STDOUT if out else None,
-                preexec_fn=_die_with_parent,
-                env=env,
-            )
+            self._spawn(service)
+
+    def _spawn(self, service: str) -> None:
+        env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
+        out: Any = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            out = open(self.log_dir / f"{service}.log", "ab")  # noqa: SIM115 - closed in stop()
+            self._logs.append(out)
+        self.procs[service] = subprocess.Popen(
+            self.command(service),
+            stdout=out,
+            stderr=subprocess.STDOUT if out else None,
+            preexec_fn=_die_with_parent,
+            env=env,
+        )
+
+    def supervise(self, policy: RestartPolicy, now_s: float) -> list[str]:
+        """Restart services that exited (after the policy's back-off); return what happened,
+        one line each. A service the policy gives up on raises :class:`StackError`."""
+        said = []
+        for service, code in self.dead().items():
+            if service in self._restart_at:
+                if now_s >= self._restart_at[service]:
+                    del self._restart_at[service]
+                    self._spawn(service)
+                    self.restarts[service] = self.restarts.get(service, 0) + 1
+                    said.append(f"restarted {service} (restart {self.restarts[service]})")
+                continue
+            wait_s = policy.on_exit(service, now_s)
+            if wait_s is None:
+                raise StackError(
+                    f"service {service!r} exited with status {code} "
+                    f"{policy.max_restarts + 1} times within {policy.window_s:.0f} s: giving up"
+                )
+            self._restart_at[service] = now_s + wait_s
+            said.append(f"{service} exited with status {code}: restarting in {wait_s:.0f} s")
+        return said
 
     def wait_alive(self, timeout_s: float = 60.0) -> list[str]:
         """Wait until every service holds its liveliness token; return those still missing."""
@@ -212,6 +262,13 @@ def entry(argv: list[str]) -> int:
         metavar="NAME",
         help="start only these services of the wiring (default: all of them)",
     )
+    parser.add_argument(
+        "--restart",
+        choices=("on-failure", "never"),
+        default="on-failure",
+        help="restart a service that exits, with back-off 1, 2, 4 ... 30 s, giving up after 5 "
+        "exits in 120 s (default); never: stop the whole stack instead",
+    )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
     parser.add_argument("--vehicle", default="apad1", help="vehicle id")
     parser.add_argument("--namespace", default="swarmdock", help="swarm namespace")
@@ -242,23 +299,30 @@ def entry(argv: list[str]) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     stack.start()
     log.info(f"router on {stack.endpoint}; starting {', '.join(services)}")
+    policy, status = RestartPolicy(), 0
     try:
         missing = stack.wait_alive(60.0)
         if missing:
             log.error(f"not alive after 60 s: {', '.join(missing)}")
+            status = 1
         else:
             log.info("all services alive; Ctrl-C to stop")
-        while not stop.wait(0.5):
-            dead = stack.dead()
-            if dead:
-                log.error(f"service(s) exited: {dead}; stopping the stack")
-                break
+        while not status and not stop.wait(0.5):
+            if args.restart == "never":
+                dead = stack.dead()
+                if dead:
+                    log.error(f"service(s) exited: {dead}; stopping the stack")
+                    status = 1
+                continue
+            for line in stack.supervise(policy, time.monotonic()):
+                (log.info if line.startswith("restarted") else log.warning)(line)
     except SwarmdockError as exc:
         log.error(str(exc))
+        status = 1
     finally:
         codes = stack.stop()
         log.info(f"stopped: {codes}")
-    return 0
+    return status
 
 
 def status_entry(argv: list[str]) -> int:
