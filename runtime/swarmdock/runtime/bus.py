@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import json
 import logging
 import threading
 import time
@@ -50,11 +51,37 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
             conf.insert_json5("connect/endpoints", _json_list(settings.connect))
         if settings.listen:
             conf.insert_json5("listen/endpoints", _json_list(settings.listen))
+        if settings.tls is not None:
+            conf.insert_json5("transport/link/tls", json.dumps(tls_config(settings)))
+        if settings.access_control is not None:
+            try:
+                doc = json.loads(settings.access_control.read_text())
+            except (OSError, ValueError) as exc:
+                raise BusError(f"access_control {settings.access_control}: {exc}") from None
+            conf.insert_json5("access_control", json.dumps(doc))
         for path, value in settings.extra.items():
             conf.insert_json5(path, value)
     except zenoh.ZError as exc:
         raise BusError(f"invalid Zenoh configuration: {exc}") from None
     return conf
+
+
+def tls_config(settings: ZenohSettings) -> dict[str, Any]:
+    """Zenoh's transport/link/tls section for one identity (the same certificate whether this
+    program listens or connects)."""
+    assert settings.tls is not None
+    t = settings.tls
+    cert, key = str(t.certificate), str(t.private_key)
+    return {
+        "root_ca_certificate": str(t.root_ca),
+        "enable_mtls": t.mtls,
+        "listen_certificate": cert,
+        "listen_private_key": key,
+        "connect_certificate": cert,
+        "connect_private_key": key,
+        # vehicles reach each other by address over WiFi: the CA and mTLS are what is checked
+        "verify_name_on_connect": False,
+    }
 
 
 def _json_list(items: list[str]) -> str:

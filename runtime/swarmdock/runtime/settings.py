@@ -15,12 +15,33 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.schemas.keys import check_id
 
 ENV_PREFIX = "SWARMDOCK_"
+
+
+class TlsSettings(BaseModel):
+    """Zenoh TLS with mutual authentication: one identity (certificate + key) per program, signed
+    by the swarm's certificate authority; the certificate's common name is the identity that the
+    routers' access control matches (``scripts/make-certs`` creates a test CA and certificates)."""
+
+    model_config = ConfigDict(extra="forbid")
+    root_ca: Path
+    certificate: Path
+    private_key: Path
+    #: ask the other side for its certificate too (mutual authentication)
+    mtls: bool = True
+
+    @model_validator(mode="after")
+    def _readable(self) -> TlsSettings:
+        for name in ("root_ca", "certificate", "private_key"):
+            path: Path = getattr(self, name)
+            if not path.is_file():
+                raise ValueError(f"tls.{name}: no such file {path}")
+        return self
 
 
 class ZenohSettings(BaseModel):
@@ -29,6 +50,10 @@ class ZenohSettings(BaseModel):
     connect: list[str] = Field(default_factory=list)
     listen: list[str] = Field(default_factory=list)
     multicast_scouting: bool = False
+    #: TLS identity; use tls/<host>:<port> endpoints with it (None: plain TCP, loopback development)
+    tls: TlsSettings | None = None
+    #: a Zenoh access-control document (JSON) for a router (`swarmdock wiring --acl` writes one)
+    access_control: Path | None = None
     #: extra JSON5 fragments inserted into the Zenoh config: {"path": "json5 value"}
     extra: dict[str, str] = Field(default_factory=dict)
 

@@ -11,6 +11,7 @@ patterns (``<ns>/apad/<vehicle>/track``), so the file reads like the catalogue.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 import tomllib
@@ -180,6 +181,97 @@ def catalogue_drift(wiring: Wiring) -> list[str]:
     return problems
 
 
+#: the Zenoh ACL messages each kind of declaration needs at the router (ingress: from the client)
+_ACL_MESSAGES = {
+    DeclarationKind.PUBLISHER: ["put", "delete"],
+    DeclarationKind.SUBSCRIBER: ["declare_subscriber"],
+    DeclarationKind.QUERYABLE: ["declare_queryable", "reply"],
+    DeclarationKind.QUERIER: ["query"],
+    DeclarationKind.LIVELINESS: ["liveliness_token"],
+    DeclarationKind.LIVELINESS_WATCH: ["declare_liveliness_subscriber", "liveliness_query"],
+}
+_ALL_MESSAGES = sorted({msg for msgs in _ACL_MESSAGES.values() for msg in msgs})
+
+
+def identity(vehicle_id: str, service: str) -> str:
+    """The certificate common name of one service of one vehicle."""
+    return f"{vehicle_id}-{service}"
+
+
+def concrete(pattern: str, *, namespace: str, vehicle_id: str, service: str) -> str:
+    """A catalogue pattern as the key expression one service of one vehicle may use."""
+    key = pattern.replace("<ns>", namespace).replace("<vehicle>", vehicle_id)
+    return _PLACEHOLDER.sub(lambda m: service if m.group(1) == "service" else "*", key)
+
+
+def access_control(
+    wiring: Wiring, *, namespace: str, vehicle_id: str, operators: list[str]
+) -> dict[str, object]:
+    """The vehicle router's Zenoh access control, least privilege from the wiring: each service
+    (identified by its certificate, ``<vehicle>-<service>``) may publish, serve, subscribe, ask
+    and watch exactly what its wiring says; the ``operators`` (shore identities) may watch
+    everything and ask any queryable (the docking commands among them) but publish nothing.
+    Everything else is denied, so an authenticated peer without the role cannot move the aPad."""
+    rules: list[dict[str, object]] = [
+        {  # every identity receives what it is allowed to see (the router's side of the flow)
+            "id": "deliver",
+            "messages": _ALL_MESSAGES,
+            "flows": ["egress"],
+            "permission": "allow",
+            "key_exprs": [f"{namespace}/**", f"{namespace}/@alive/**"],
+        },
+        {
+            "id": "operate",
+            "messages": [
+                "declare_subscriber",
+                "query",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [f"{namespace}/**", f"{namespace}/@alive/**"],
+        },
+    ]
+    subjects: list[dict[str, object]] = [
+        {"id": "operators", "cert_common_names": sorted(operators)}
+    ]
+    policies: list[dict[str, object]] = [
+        {"id": "operators", "rules": ["deliver", "operate"], "subjects": ["operators"]}
+    ]
+    for name in wiring.services:
+        ids = []
+        for kind, patterns in wiring.expected(name).items():
+            keys = sorted(
+                {
+                    concrete(p, namespace=namespace, vehicle_id=vehicle_id, service=name)
+                    for p in patterns
+                }
+            )
+            if not keys:
+                continue
+            rule_id = f"{name}-{FIELD_OF_KIND[kind]}"
+            rules.append(
+                {
+                    "id": rule_id,
+                    "messages": _ACL_MESSAGES[kind],
+                    "flows": ["ingress"],
+                    "permission": "allow",
+                    "key_exprs": keys,
+                }
+            )
+            ids.append(rule_id)
+        subjects.append({"id": name, "cert_common_names": [identity(vehicle_id, name)]})
+        policies.append({"id": name, "rules": ["deliver", *ids], "subjects": [name]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
 _COMPOSE_HEAD = """\
 # GENERATED from {source} by `swarmdock wiring --compose`; edit the wiring file, not this.
 # One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
@@ -243,6 +335,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--real", action="store_true", help="the shipped apad-real.toml")
     parser.add_argument("--compose", type=Path, help="write docker-compose.yml here")
+    parser.add_argument(
+        "--acl",
+        type=Path,
+        help="write the vehicle router's Zenoh access control (JSON) here: each service's "
+        "certificate (CN <vehicle>-<service>) may use exactly its wiring's keys",
+    )
+    parser.add_argument("--vehicle", default="apad1", help="vehicle id for --acl")
+    parser.add_argument("--namespace", default="swarmdock", help="namespace for --acl")
+    parser.add_argument(
+        "--operator",
+        action="append",
+        default=[],
+        help="shore identity allowed to watch and command (repeatable; default: operator)",
+    )
     args = parser.parse_args(argv)
     path = args.file or (REAL_WIRING if args.real else SIM_WIRING)
     try:
@@ -253,6 +359,15 @@ def main(argv: list[str] | None = None) -> int:
     problems = catalogue_drift(wiring)
     for p in problems:
         print(f"swarmdock wiring: {p}", file=sys.stderr)
+    if args.acl is not None:
+        doc = access_control(
+            wiring,
+            namespace=args.namespace,
+            vehicle_id=args.vehicle,
+            operators=args.operator or ["operator"],
+        )
+        args.acl.write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {args.acl}")
     if args.compose is not None:
         name = args.compose.name
         target = "" if name == "docker-compose.yml" else name

@@ -1,0 +1,172 @@
+"""Zenoh TLS with mutual authentication and the access control generated from the wiring, against
+a real router: a peer without a certificate of the swarm's CA cannot connect, and an
+authenticated peer without the role cannot command the aPad."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.errors import BusError
+from swarmdock.runtime.settings import TlsSettings, ZenohSettings
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys
+from swarmdock.tools import wiring as w
+from swarmdock.tools.launcher import free_port, sim_wiring
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = ["apad1-router", "apad1-docking", "apad1-hue", "operator"]
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    good = tmp_path_factory.mktemp("certs")
+    subprocess.run([ROOT / "scripts" / "make-certs", good, *NAMES], check=True, capture_output=True)
+    rogue = good / "rogue"  # a certificate from another authority
+    subprocess.run([ROOT / "scripts" / "make-certs", rogue, "apad1-docking"], check=True)
+    return good
+
+
+def tls(certs: Path, name: str, ca: Path | None = None) -> TlsSettings:
+    return TlsSettings(
+        root_ca=certs / "ca.pem" if ca is None else ca,
+        certificate=certs / f"{name}.pem",
+        private_key=certs / f"{name}.key",
+    )
+
+
+@pytest.fixture(scope="module")
+def secure_router(certs: Path) -> Any:
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    acl = certs / "acl.json"
+    doc = w.access_control(
+        sim_wiring(), namespace="swarmdock", vehicle_id="apad1", operators=["operator"]
+    )
+    acl.write_text(json.dumps(doc))
+    router = Bus(
+        open_session(
+            ZenohSettings(
+                mode="router", listen=[endpoint], tls=tls(certs, "apad1-router"), access_control=acl
+            )
+        )
+    )
+    yield endpoint
+    router.close()
+
+
+def client(certs: Path, endpoint: str, name: str, **kw: Any) -> Bus:
+    return Bus(
+        open_session(ZenohSettings(mode="client", connect=[endpoint], tls=tls(certs, name, **kw)))
+    )
+
+
+def velocity(surge_mps: float) -> m.VelocityCommand:
+    return m.VelocityCommand(
+        sender_id="apad1/docking",
+        capture_ns=1,
+        publish_ns=1,
+        surge_mps=surge_mps,
+        sway_mps=0.0,
+        yaw_rate_radps=0.0,
+    )
+
+
+def test_a_peer_without_a_swarm_certificate_cannot_connect(certs: Path, secure_router: str) -> None:
+    with pytest.raises(BusError, match="cannot open Zenoh session"):
+        client(certs / "rogue", secure_router, "apad1-docking", ca=certs / "ca.pem")
+    no_cert = ZenohSettings(
+        mode="client",
+        connect=[secure_router],
+        extra={"transport/link/tls": json.dumps({"root_ca_certificate": str(certs / "ca.pem")})},
+    )
+    with pytest.raises(BusError, match="cannot open Zenoh session"):
+        open_session(no_cert)
+
+
+def test_only_the_docking_identity_moves_the_apad(certs: Path, secure_router: str) -> None:
+    keys = Keys("swarmdock", "apad1")
+    watcher = client(certs, secure_router, "operator")  # listens from its own session
+    operator = client(certs, secure_router, "operator")
+    docking = client(certs, secure_router, "apad1-docking")
+    hue = client(certs, secure_router, "apad1-hue")
+    try:
+        got = watcher.subscribe(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
+        heard = threading.Event()
+
+        def probe() -> bool:  # routes are set up asynchronously: the real one gets through
+            docking.publisher(keys.velocity_cmd(), latest_only=False).put(velocity(0.1))
+            return watcher.wait(0.2) and any(r.message.surge_mps == 0.1 for r in got.take())
+
+        assert any(probe() for _ in range(50)), "the docking service's command never arrived"
+        # forged commands from an authenticated peer without the role, then a real one
+        hue.publisher(keys.velocity_cmd(), latest_only=False).put(velocity(1.5))
+        operator.publisher(keys.velocity_cmd(), latest_only=False).put(velocity(1.4))
+        docking.publisher(keys.velocity_cmd(), latest_only=False).put(velocity(0.2))
+        seen: list[float] = []
+        while not heard.is_set() and watcher.wait(5.0):
+            seen += [r.message.surge_mps for r in got.take()]
+            if 0.2 in seen:
+                heard.set()
+        assert heard.is_set() and 1.5 not in seen and 1.4 not in seen, seen
+    finally:
+        for b in (hue, docking, operator, watcher):
+            b.close()
+
+
+def test_only_the_operator_and_its_owner_reach_the_docking_commands(
+    certs: Path, secure_router: str
+) -> None:
+    keys = Keys("swarmdock", "apad1")
+    docking = client(certs, secure_router, "apad1-docking")
+    operator = client(certs, secure_router, "operator")
+    hue = client(certs, secure_router, "apad1-hue")
+    try:
+        state = m.DockingState(sender_id="apad1/docking", capture_ns=1, publish_ns=1, phase="idle")  # type: ignore[arg-type]
+        reply = m.DockingReply(
+            sender_id="apad1/docking",
+            capture_ns=1,
+            publish_ns=1,
+            ok=True,
+            code="ok",
+            message="",
+            state=state,  # type: ignore[arg-type]
+        )
+        docking.serve(keys.docking_command(), lambda _payload: reply)
+        answered = None
+        for _ in range(50):
+            try:
+                answered = operator.request(keys.docking_command(), m.DockingReply, timeout_s=0.2)
+                break
+            except BusError:
+                continue
+        assert answered is not None and answered.ok
+        with pytest.raises(BusError, match="no reply"):
+            hue.request(keys.docking_command(), m.DockingReply, timeout_s=1.0)
+    finally:
+        for b in (hue, operator, docking):
+            b.close()
+
+
+def test_the_acl_grants_each_service_exactly_its_wiring() -> None:
+    doc = w.access_control(sim_wiring(), namespace="ns", vehicle_id="v7", operators=["op"])
+    rules = {r["id"]: r for r in doc["rules"]}  # type: ignore[union-attr, index]
+    assert rules["hue-publishes"]["key_exprs"] == [
+        "ns/apad/v7/detection/hue",
+        "ns/apad/v7/service/hue/heartbeat",
+    ]
+    assert "ns/apad/v7/cmd/velocity" in rules["docking-publishes"]["key_exprs"]
+    assert not any(
+        "cmd/velocity" in k
+        for r in doc["rules"]  # type: ignore[union-attr]
+        if r["id"] != "docking-publishes" and "put" in r["messages"]
+        for k in r["key_exprs"]
+    )
+    subjects = {s["id"]: s["cert_common_names"] for s in doc["subjects"]}  # type: ignore[union-attr, index]
+    assert subjects["docking"] == ["v7-docking"] and subjects["operators"] == ["op"]
+    assert doc["default_permission"] == "deny"
