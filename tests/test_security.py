@@ -21,7 +21,7 @@ from swarmdock.tools import wiring as w
 from swarmdock.tools.launcher import free_port, sim_wiring
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ["apad1-router", "apad1-docking", "apad1-hue", "operator"]
+NAMES = ["apad1-router", "operator"] + [f"apad1-{s}" for s in sim_wiring().services]
 
 
 @pytest.fixture(scope="module")
@@ -170,3 +170,29 @@ def test_the_acl_grants_each_service_exactly_its_wiring() -> None:
     subjects = {s["id"]: s["cert_common_names"] for s in doc["subjects"]}  # type: ignore[union-attr, index]
     assert subjects["docking"] == ["v7-docking"] and subjects["operators"] == ["op"]
     assert doc["default_permission"] == "deny"
+
+
+def test_a_whole_vehicle_runs_secure_and_docks(certs: Path, tmp_path: Path) -> None:
+    from swarmdock.tools.launcher import Stack
+
+    trial = 'scenario_args={"distance_m": 2.0, "condition": "calm"}'
+    args = {"sim": ["--scenario", "trial", "--seed", "3", "--speed", "3", "--set", trial]}
+    with Stack(sim_wiring(), secure=certs, log_dir=tmp_path, service_args=args) as stack:
+        assert stack.endpoint.startswith("tls/")
+        assert stack.wait_alive(90) == [], (tmp_path / "docking.log").read_text()[-2000:]
+        with stack.mission() as mission:  # the operator's identity
+            assert mission.status().phase == m.DockingPhase.IDLE
+            result = mission.dock("amussel1", 0, timeout_s=120)
+            assert result.outcome == "docked", (tmp_path / "docking.log").read_text()[-3000:]
+        assert stack.bus is not None
+        for service in stack.services:  # each one answers its status through the ACL
+            st = stack.bus.request(stack.keys.service_status(service), m.ServiceStatus, timeout_s=5)
+            assert st.state == m.ServiceState.RUNNING
+
+
+def test_secure_mode_names_missing_certificates(tmp_path: Path) -> None:
+    from swarmdock.tools.errors import WiringError
+    from swarmdock.tools.launcher import Stack
+
+    with pytest.raises(WiringError, match="scripts/make-certs"):
+        Stack(sim_wiring(), secure=tmp_path)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import json
 import os
 import signal
 import socket
@@ -27,6 +28,7 @@ from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.connect import connect, swarm_clock
 from swarmdock.runtime.errors import ClockError
 from swarmdock.runtime.log import setup
+from swarmdock.runtime.settings import TlsSettings, ZenohSettings
 from swarmdock.schemas.errors import KeyError_, SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import ServiceStatus
@@ -34,6 +36,9 @@ from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient
 from swarmdock.tools.wiring import Wiring
+
+#: the shore identity the launcher's mission client uses in secure mode
+OPERATOR = "operator"
 
 
 def sim_wiring() -> Wiring:
@@ -91,6 +96,7 @@ class Stack:
         vehicle_id: str = "apad1",
         port: int = 0,
         service_args: dict[str, list[str]] | None = None,
+        secure: Path | None = None,
         common_args: Sequence[str] = (),
         log_dir: Path | None = None,
         env: dict[str, str] | None = None,
@@ -105,7 +111,20 @@ class Stack:
         self.services = list(services or wiring.services)
         self.keys = Keys(namespace, vehicle_id)
         self.port = port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        #: a certificate folder (scripts/make-certs): TLS with mutual authentication for every
+        #: link, and the router's access control generated from the wiring
+        self.secure = secure
+        self.endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{self.port}"
+        if secure is not None:
+            names = [wiring_mod.identity(vehicle_id, n) for n in ["router", *self.services]] + [
+                OPERATOR
+            ]
+            missing = [n for n in names if not (secure / f"{n}.pem").is_file()]
+            if missing or not (secure / "ca.pem").is_file():
+                raise WiringError(
+                    f"{secure}: no certificate for {', '.join(missing) or 'the CA'}; create them "
+                    f"with scripts/make-certs {secure} {' '.join(names)}"
+                )
         self.clock = wiring.clock
         self.service_args = wiring.service_args()
         for name, extra in (service_args or {}).items():  # later --set wins
@@ -136,11 +155,47 @@ class Stack:
             "--clock",
             self.wiring.services[service].clock or self.clock,
             *self.common_args,
+            *self._tls_args(service),
             *self.service_args.get(service, []),
         ]
 
+    def tls(self, name: str) -> TlsSettings | None:
+        """The TLS identity ``name`` (a service, "router" or the operator) in secure mode."""
+        if self.secure is None:
+            return None
+        cn = name if name == OPERATOR else wiring_mod.identity(self.keys.vehicle_id, name)
+        return TlsSettings(
+            root_ca=self.secure / "ca.pem",
+            certificate=self.secure / f"{cn}.pem",
+            private_key=self.secure / f"{cn}.key",
+        )
+
+    def _tls_args(self, service: str) -> list[str]:
+        t = self.tls(service)
+        if t is None:
+            return []
+        return [
+            a
+            for field in ("root_ca", "certificate", "private_key")
+            for a in ("--set", f"zenoh.tls.{field}={getattr(t, field)}")
+        ]
+
     def start(self) -> None:
-        self.bus = connect(self.endpoint, router=True)
+        acl = None
+        if self.secure is not None:
+            acl = self.secure / f"acl-{self.keys.vehicle_id}.json"
+            doc = wiring_mod.access_control(
+                self.wiring,
+                namespace=self.keys.namespace,
+                vehicle_id=self.keys.vehicle_id,
+                operators=[OPERATOR],
+            )
+            acl.write_text(json.dumps(doc, indent=2) + "\n")
+        self.bus = connect(
+            zenoh=ZenohSettings(
+                mode="router", listen=[self.endpoint], tls=self.tls("router"), access_control=acl
+            )
+        )
         self.watch = self.bus.watch_alive(self.keys.alive_all())
         for service in self.services:
             self._spawn(service)
@@ -200,7 +255,9 @@ class Stack:
 
     def mission(self, *, clock_timeout_s: float = 10.0) -> MissionClient:
         """A mission client on its own session to this stack's router, on the swarm clock."""
-        bus = connect(self.endpoint)
+        bus = connect(
+            zenoh=ZenohSettings(mode="client", connect=[self.endpoint], tls=self.tls(OPERATOR))
+        )
         try:
             clock = swarm_clock(bus, self.keys, self.clock, timeout_s=clock_timeout_s)
         except ClockError:
@@ -263,6 +320,14 @@ def entry(argv: list[str]) -> int:
         help="start only these services of the wiring (default: all of them)",
     )
     parser.add_argument(
+        "--secure",
+        type=Path,
+        metavar="CERTDIR",
+        help="TLS with mutual authentication on every link and the router's access control "
+        "generated from the wiring; CERTDIR holds ca.pem and <vehicle>-<service>.pem/.key for "
+        "the router and each service (scripts/make-certs makes a test set)",
+    )
+    parser.add_argument(
         "--restart",
         choices=("on-failure", "never"),
         default="on-failure",
@@ -289,6 +354,7 @@ def entry(argv: list[str]) -> int:
             vehicle_id=args.vehicle,
             port=args.port,
             service_args={"sim": ["--speed", str(args.speed)]},
+            secure=args.secure,
         )
     except WiringError as exc:
         print(f"swarmdock up: {exc}", file=sys.stderr)

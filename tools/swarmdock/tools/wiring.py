@@ -244,7 +244,10 @@ def access_control(
         for kind, patterns in wiring.expected(name).items():
             keys = sorted(
                 {
-                    concrete(p, namespace=namespace, vehicle_id=vehicle_id, service=name)
+                    # a liveliness watch looks at every vehicle's services, as declared
+                    f"{namespace}/@alive/**"
+                    if kind == DeclarationKind.LIVELINESS_WATCH
+                    else concrete(p, namespace=namespace, vehicle_id=vehicle_id, service=name)
                     for p in patterns
                 }
             )
