@@ -16,8 +16,9 @@ x-service: &service
     SWARMDOCK_VEHICLE_ID: ${VEHICLE:-apad1}
     SWARMDOCK_NAMESPACE: ${NAMESPACE:-swarmdock}
     SWARMDOCK_ZENOH__MODE: client
-    SWARMDOCK_ZENOH__CONNECT: '["tcp/127.0.0.1:7447"]'
+    SWARMDOCK_ZENOH__CONNECT: '["tls/127.0.0.1:7447"]'
     SWARMDOCK_CLOCK: wall
+    SWARMDOCK_ZENOH__TLS__ROOT_CA: /etc/swarmdock/certs/ca.pem
   depends_on: [router]
 
 services:
@@ -25,39 +26,48 @@ services:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
     network_mode: host
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command: ["-c", "/etc/swarmdock/router.json5"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro", "./router.json5:/etc/swarmdock/router.json5:ro"]
 
   camera:
     <<: *service
-    command: ["camera", "--set", "driver=video", "--set", "source=/dev/video0", "--set", "pan_driver=serial", "--set", "pan_port=/dev/ttyUSB1"]
+    command: ["camera", "--set", "driver=video", "--set", "source=/dev/video0", "--set", "pan_driver=serial", "--set", "pan_port=/dev/ttyUSB1", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.key"]
     devices: ["/dev/video0:/dev/video0", "/dev/ttyUSB1:/dev/ttyUSB1"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   motion:
     <<: *service
-    command: ["motion", "--set", "driver=serial", "--set", "port=/dev/ttyUSB0"]
+    command: ["motion", "--set", "driver=serial", "--set", "port=/dev/ttyUSB0", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.key"]
     devices: ["/dev/ttyUSB0:/dev/ttyUSB0"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   charger:
     <<: *service
-    command: ["charger", "--set", "driver=serial", "--set", "port=/dev/ttyUSB2"]
+    command: ["charger", "--set", "driver=serial", "--set", "port=/dev/ttyUSB2", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.key"]
     devices: ["/dev/ttyUSB2:/dev/ttyUSB2"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   hue:
     <<: *service
-    command: ["hue"]
+    command: ["hue", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   nn:
     <<: *service
-    command: ["nn", "--set", "threads=1"]
+    command: ["nn", "--set", "threads=1", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   fusion:
     <<: *service
-    command: ["fusion"]
+    command: ["fusion", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   align:
     <<: *service
-    command: ["align"]
+    command: ["align", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
 
   docking:
     <<: *service
-    command: ["docking"]
+    command: ["docking", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]

@@ -196,3 +196,25 @@ def test_secure_mode_names_missing_certificates(tmp_path: Path) -> None:
 
     with pytest.raises(WiringError, match="scripts/make-certs"):
         Stack(sim_wiring(), secure=tmp_path)
+
+
+def test_the_generated_router_config_is_one_zenoh_runs(certs: Path) -> None:
+    import zenoh
+
+    doc = w.router_config(
+        w.load(w.REAL_WIRING),
+        namespace="swarmdock",
+        vehicle_id="apad1",
+        operators=["operator"],
+        certs=str(certs),
+    )
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    doc["listen"] = {"endpoints": [endpoint]}  # the deployment listens on 0.0.0.0:7447
+    router = zenoh.open(zenoh.Config.from_json5(json.dumps(doc)))
+    try:
+        operator = client(certs, endpoint, "operator")  # an identity of the swarm gets in
+        operator.close()
+        with pytest.raises(BusError):
+            client(certs / "rogue", endpoint, "apad1-docking", ca=certs / "ca.pem")
+    finally:
+        router.close()  # type: ignore[no-untyped-call]

@@ -66,6 +66,9 @@ class Wiring(BaseModel):
     name: str
     description: str = ""
     clock: Literal["wall", "sim"]
+    #: deployments of this wiring use TLS with mutual authentication and the router's access
+    #: control (the generated compose file mounts certs/ and router.json5)
+    secure: bool = False
     #: what the runtime declares for every service (liveliness, status, heartbeat, clock)
     runtime: Ports
     #: in start order
@@ -294,8 +297,8 @@ x-service: &service
     SWARMDOCK_VEHICLE_ID: ${{VEHICLE:-apad1}}
     SWARMDOCK_NAMESPACE: ${{NAMESPACE:-swarmdock}}
     SWARMDOCK_ZENOH__MODE: client
-    SWARMDOCK_ZENOH__CONNECT: '["tcp/127.0.0.1:7447"]'
-    SWARMDOCK_CLOCK: {clock}
+    SWARMDOCK_ZENOH__CONNECT: '["{scheme}/127.0.0.1:7447"]'
+    SWARMDOCK_CLOCK: {clock}{tls_env}
   depends_on: [router]
 
 services:
@@ -303,15 +306,62 @@ services:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
     network_mode: host
+{router}"""
+
+_PLAIN_ROUTER = """\
     command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
 """
+# the router's config (TLS identity, mTLS, the ACL for this vehicle) comes from
+# `swarmdock wiring --real --router-config router.json5 --vehicle <id>`, certs from make-certs
+_SECURE_ROUTER = """\
+    command: ["-c", "/etc/swarmdock/router.json5"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro", "./router.json5:/etc/swarmdock/router.json5:ro"]
+"""
+CERTS_IN_CONTAINER = "/etc/swarmdock/certs"
+
+
+def router_config(
+    wiring: Wiring, *, namespace: str, vehicle_id: str, operators: list[str], certs: str
+) -> dict[str, object]:
+    """The vehicle router's Zenoh configuration for a secure deployment: TLS with mutual
+    authentication on 7447 for the vehicle's services, other vehicles' routers and the shore,
+    and the access control of :func:`access_control`."""
+    cn = identity(vehicle_id, "router")
+    return {
+        "mode": "router",
+        "listen": {"endpoints": ["tls/0.0.0.0:7447"]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": {
+                    "root_ca_certificate": f"{certs}/ca.pem",
+                    "enable_mtls": True,
+                    "listen_certificate": f"{certs}/{cn}.pem",
+                    "listen_private_key": f"{certs}/{cn}.key",
+                    "connect_certificate": f"{certs}/{cn}.pem",
+                    "connect_private_key": f"{certs}/{cn}.key",
+                    "verify_name_on_connect": False,
+                }
+            }
+        },
+        "access_control": access_control(
+            wiring, namespace=namespace, vehicle_id=vehicle_id, operators=operators
+        ),
+    }
 
 
 def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
     """docker-compose.yml for one vehicle of this wiring."""
     lines = [
         _COMPOSE_HEAD.format(
-            source=source, clock=wiring.clock, file_flag=f" -f {target}" if target else ""
+            source=source,
+            clock=wiring.clock,
+            file_flag=f" -f {target}" if target else "",
+            scheme="tls" if wiring.secure else "tcp",
+            tls_env=f"\n    SWARMDOCK_ZENOH__TLS__ROOT_CA: {CERTS_IN_CONTAINER}/ca.pem"
+            if wiring.secure
+            else "",
+            router=_SECURE_ROUTER if wiring.secure else _PLAIN_ROUTER,
         )
     ]
     args = wiring.service_args()
@@ -319,10 +369,17 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
         cmd = [name, *args[name]]
         if svc.clock is not None and svc.clock != wiring.clock:
             cmd += ["--clock", svc.clock]
+        if wiring.secure:  # each service its own identity (compose fills in ${VEHICLE})
+            own = f"{CERTS_IN_CONTAINER}/${{VEHICLE:-apad1}}-{name}"
+            cmd += ["--set", f"zenoh.tls.certificate={own}.pem"]
+            cmd += ["--set", f"zenoh.tls.private_key={own}.key"]
         quoted = ", ".join(f'"{c}"' for c in cmd)
         block = f"  {name}:\n    <<: *service\n    command: [{quoted}]\n"
         if svc.devices:
             block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in svc.devices) + "]\n"
+        if wiring.secure:
+            block += f'    volumes: ["./certs:{CERTS_IN_CONTAINER}:ro"]\n'
+
         lines.append(block)
     return "\n".join(lines)
 
@@ -344,7 +401,13 @@ def main(argv: list[str] | None = None) -> int:
         help="write the vehicle router's Zenoh access control (JSON) here: each service's "
         "certificate (CN <vehicle>-<service>) may use exactly its wiring's keys",
     )
-    parser.add_argument("--vehicle", default="apad1", help="vehicle id for --acl")
+    parser.add_argument(
+        "--router-config",
+        type=Path,
+        help="write the vehicle router's Zenoh config (TLS, mTLS, the ACL) for a secure compose "
+        "deployment here (certificates expected in ./certs, see scripts/make-certs)",
+    )
+    parser.add_argument("--vehicle", default="apad1", help="vehicle id for --acl / --router-config")
     parser.add_argument("--namespace", default="swarmdock", help="namespace for --acl")
     parser.add_argument(
         "--operator",
@@ -371,6 +434,16 @@ def main(argv: list[str] | None = None) -> int:
         )
         args.acl.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {args.acl}")
+    if args.router_config is not None:
+        doc = router_config(
+            wiring,
+            namespace=args.namespace,
+            vehicle_id=args.vehicle,
+            operators=args.operator or ["operator"],
+            certs=CERTS_IN_CONTAINER,
+        )
+        args.router_config.write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"wrote {args.router_config}")
     if args.compose is not None:
         name = args.compose.name
         target = "" if name == "docker-compose.yml" else name
