@@ -242,3 +242,39 @@ def test_a_running_service_rejects_malformed_commands_and_keeps_going(
     assert svc.thread.is_alive()
     status = router_bus.request(rt.keys.service_status("motion"), m.ServiceStatus, timeout_s=5)
     assert status.state == m.ServiceState.RUNNING
+
+
+def test_the_sim_clock_refuses_a_forged_jump_and_follows_a_restart() -> None:
+    import threading
+
+    from swarmdock.runtime.clock import BusClock
+
+    s = 1_000_000_000
+    clock = BusClock(max_jump_s=5.0)
+    for t in range(0, 200, 20):
+        clock.offer(100 * s + t * 1_000_000, 1.0)
+    assert clock.now_ns() == 100 * s + 180_000_000
+    clock.offer(1100 * s, 1.0)  # one forged tick 1000 s ahead
+    assert clock.now_ns() < 101 * s and clock.refused_jumps == 1
+    clock.offer(100 * s + 200_000_000, 1.0)  # the real ticks go on: the jump is forgotten
+    assert clock.now_ns() == 100 * s + 200_000_000
+    clock.offer(1100 * s, 1.0)
+    clock.offer(1100 * s + 20_000_000, 1.0)  # a timeline that really jumped: followed
+    assert clock.now_ns() == 1100 * s + 20_000_000
+    # the simulator restarts at t = 0: after a run of consistent ticks the clock follows it,
+    # and a sleeper waiting for a time of the old epoch wakes instead of waiting ~1100 s
+    stop, woke = threading.Event(), threading.Event()
+
+    def sleeper() -> None:
+        clock.sleep_until_ns(1101 * s, stop)
+        woke.set()
+
+    th = threading.Thread(target=sleeper, daemon=True)
+    th.start()
+    for i in range(BusClock.RESTART_TICKS - 1):
+        clock.offer(i * 20_000_000, 1.0)
+        assert clock.now_ns() > 1000 * s  # not yet: a few stray old ticks never reset it
+    clock.offer(BusClock.RESTART_TICKS * 20_000_000, 1.0)
+    assert clock.now_ns() == BusClock.RESTART_TICKS * 20_000_000 and clock.epoch == 1
+    assert woke.wait(2.0)
+    stop.set()

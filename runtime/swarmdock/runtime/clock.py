@@ -59,6 +59,8 @@ class ManualClock:
         self._t_ns = start_ns
         self._speed = speed
         self._cond = threading.Condition()
+        #: bumped when the clock is deliberately set back (a new epoch: the simulator restarted)
+        self.epoch = 0
 
     @property
     def speed(self) -> float:
@@ -74,9 +76,17 @@ class ManualClock:
                 self._speed = speed
             self._cond.notify_all()
 
+    def reset_ns(self, t_ns: int) -> None:
+        """Set the clock back: a new epoch; every sleeper wakes (its deadline was in the old one)."""
+        with self._cond:
+            self._t_ns = t_ns
+            self.epoch += 1
+            self._cond.notify_all()
+
     def sleep_until_ns(self, t_ns: int, stop: threading.Event) -> bool:
         with self._cond:
-            while self._t_ns < t_ns:
+            epoch = self.epoch
+            while self._t_ns < t_ns and self.epoch == epoch:
                 if stop.is_set():
                     return False
                 self._cond.wait(0.05)
@@ -87,10 +97,19 @@ class BusClock(ManualClock):
     """Follows the simulator's ticks. Fed by a Zenoh subscriber callback (decoding a tiny JSON
     and notifying a condition; it never blocks)."""
 
-    def __init__(self) -> None:
+    #: consecutive ticks of a new timeline before the clock follows a jump back (sim restarted)
+    RESTART_TICKS = 10
+
+    def __init__(self, *, max_jump_s: float = 5.0) -> None:
         super().__init__(0, 1.0)
         self.started = threading.Event()
         self.rejected = 0
+        #: ticks refused as a jump forward (one forged tick far ahead must not freeze every
+        #: timer of the service): a jump is believed only once the next tick continues from it
+        self.refused_jumps = 0
+        self.max_jump_ns = int(max_jump_s * 1e9)
+        self._ahead: int | None = None
+        self._behind: list[int] = []
 
     def on_payload(self, payload: bytes) -> None:
         try:
@@ -98,5 +117,32 @@ class BusClock(ManualClock):
         except DecodeError:
             self.rejected += 1
             return
-        self.set_ns(tick.sim_time_ns, tick.speed)
-        self.started.set()
+        self.offer(tick.sim_time_ns, tick.speed)
+
+    def offer(self, t_ns: int, speed: float) -> None:
+        """One tick of the swarm clock (decoded)."""
+        if not self.started.is_set():
+            self.set_ns(t_ns, speed)
+            self.started.set()
+            return
+        now = self.now_ns()
+        if t_ns > now + self.max_jump_ns:  # far ahead: wait for the next tick to confirm it
+            if self._ahead is not None and 0 <= t_ns - self._ahead <= self.max_jump_ns:
+                self._ahead = None
+                self.set_ns(t_ns, speed)
+            else:
+                self._ahead = t_ns
+                self.refused_jumps += 1
+            return
+        self._ahead = None
+        if t_ns < now - self.max_jump_ns:  # far behind: a restarted simulator, if it goes on
+            run = self._behind
+            if run and not 0 <= t_ns - run[-1] <= self.max_jump_ns:
+                run.clear()
+            run.append(t_ns)
+            if len(run) >= self.RESTART_TICKS:
+                run.clear()
+                self.reset_ns(t_ns)
+            return
+        self._behind.clear()
+        self.set_ns(t_ns, speed)

@@ -83,8 +83,8 @@ class Runtime:
             now = self.clock.now_ns()
             yield now
             next_ns += period_ns
-            if now > next_ns + period_ns:
-                next_ns = now
+            if now > next_ns + period_ns or now < next_ns - 2 * period_ns:
+                next_ns = now  # fell behind, or the clock started a new epoch
 
     def status(self) -> ServiceStatus:
         return ServiceStatus(

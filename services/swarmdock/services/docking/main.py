@@ -203,6 +203,8 @@ class DockingService:
         while not self.rt.stop.is_set():
             self.rt.bus.wait(0.01)
             now_ns = self.rt.now_ns()
+            if now_ns < next_ns - 2 * period_ns:
+                next_ns = now_ns  # the swarm clock started a new epoch (simulator restarted)
             if self.track_in.pending() == 0 and now_ns < next_ns:
                 continue
             next_ns = max(next_ns + period_ns, now_ns) if now_ns >= next_ns else next_ns
