@@ -278,3 +278,19 @@ def test_the_sim_clock_refuses_a_forged_jump_and_follows_a_restart() -> None:
     assert clock.now_ns() == BusClock.RESTART_TICKS * 20_000_000 and clock.epoch == 1
     assert woke.wait(2.0)
     stop.set()
+
+
+def test_a_running_service_rejects_messages_from_the_far_future(motion_service: Any) -> None:
+    import time
+
+    router_bus, svc = motion_service
+    rt: Runtime = svc.rt
+    key = rt.keys.velocity_cmd()
+    ahead_ns = time.time_ns() + 3600 * 1_000_000_000  # an hour ahead of the wall clock
+    forged = {**STAMP, "capture_ns": ahead_ns, "publish_ns": ahead_ns}
+    payload = json.dumps({**forged, "surge_mps": 1.5, "sway_mps": 0.0, "yaw_rate_radps": 0.0})
+    received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
+    router_bus.session.put(key, payload.encode())
+    assert wait_for(lambda: rt.bus.counters.received[key] > received, 5)
+    assert rt.bus.counters.rejected[key] == rejected + 1
+    assert "s in the future of this clock" in rt.bus.counters.last_error

@@ -147,8 +147,10 @@ class Inbox(Generic[M]):
         waker: Waker,
         counters: Counters,
         frames: bool = False,
+        too_new: Callable[[int], str] | None = None,
     ) -> None:
         self.model = model
+        self._too_new = too_new
         self.key = key
         self.latest_only = latest_only
         self._frames = frames
@@ -178,8 +180,12 @@ class Inbox(Generic[M]):
                 message = decode(self.model, attachment)
                 if not payload:
                     raise DecodeError(self.model.__name__, "frame without image bytes")
-                return Received(key, message, payload)
-            return Received(key, decode(self.model, payload))
+            else:
+                message = decode(self.model, payload)
+            why = self._too_new(message.publish_ns) if self._too_new else ""
+            if why:
+                raise DecodeError(self.model.__name__, why)
+            return Received(key, message, payload if self._frames else b"")
         except DecodeError as exc:
             self._counters.rejected[self.key] += 1
             self._counters.last_error = f"{key}: {exc}"
@@ -265,6 +271,11 @@ class Bus:
         self._query_cond = threading.Condition()
         self._query_thread: threading.Thread | None = None
         self._closed = threading.Event()
+        #: the clock messages are judged by (set by the runtime); a message published further
+        #: ahead of it than ``max_future_s`` (x the clock's speed) is rejected, so a forged
+        #: far-future stamp never counts as fresh forever
+        self.clock: Any = None
+        self.max_future_s = 1.0
 
     def _note(self, kind: DeclarationKind, key: str) -> None:
         d = Declaration(kind=kind, key=key)
@@ -299,6 +310,7 @@ class Bus:
             waker=self.waker,
             counters=self.counters,
             frames=frames,
+            too_new=self._too_new,
         )
         try:
             inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
@@ -307,6 +319,16 @@ class Bus:
         self._declared.append(inbox._sub)
         self._note(DeclarationKind.SUBSCRIBER, key)
         return inbox
+
+    def _too_new(self, publish_ns: int) -> str:
+        clock = self.clock
+        if clock is None:
+            return ""
+        now = clock.now_ns()
+        limit_ns = int(self.max_future_s * max(1.0, float(clock.speed)) * 1e9)
+        if now > 0 and publish_ns - now > limit_ns:
+            return f"published {(publish_ns - now) * 1e-9:.2f} s in the future of this clock"
+        return ""
 
     def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
         """A callback subscription for tiny, non-blocking handlers (the clock)."""

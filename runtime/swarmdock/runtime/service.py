@@ -131,6 +131,7 @@ def open_runtime(
             clock = bus_clock
         else:
             clock = WallClock()
+        bus.clock = clock
         rt = Runtime(name, settings, bus, clock, log, stop)
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
         if isinstance(clock, BusClock) and not _wait_either(
