@@ -431,3 +431,13 @@ def test_align_gate_measures_only_a_settled_pan_for_a_while_after_each_command()
     assert not g.admit(6100 * ms, pan_moving=False, dock_index=1)  # still moving
     g.pan(7000 * ms, dock_index=1, target_rad=1.57, moving=False, commands=2)
     assert g.admit(7100 * ms, pan_moving=False, dock_index=1)
+
+
+def test_the_watchdog_zeroes_at_once_when_the_commander_goes() -> None:
+    wd = CommandWatchdog(timeout_s=0.5)
+    wd.offer(
+        m.VelocityCommand(**st(1.0), surge_mps=0.3, sway_mps=0.0, yaw_rate_radps=0.0), int(1.0 * S)
+    )  # type: ignore[arg-type]
+    assert wd.output(int(1.1 * S))[0] == (0.3, 0.0, 0.0)
+    wd.commander_gone = "docking service gone"
+    assert wd.output(int(1.2 * S)) == ((0.0, 0.0, 0.0), "docking service gone")  # not at 1.5 s

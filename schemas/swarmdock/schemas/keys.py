@@ -332,7 +332,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "<ns>/@alive/<vehicle>/<service>",
         "(liveliness token)",
         "every service",
-        "docking (upstream watch), launcher, dashboard",
+        "docking (upstream watch), motion (commander watch), launcher, dashboard",
         Delivery.LIVELINESS,
     ),
     KeySpec(

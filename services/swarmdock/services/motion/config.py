@@ -13,6 +13,8 @@ class MotionSettings(ServiceSettings):
     rate_hz: float = Field(default=20.0, gt=0.0, le=200.0)
     #: a velocity command older than this (on the swarm clock) is stale: zero references
     command_timeout_s: float = Field(default=0.5, gt=0.0, le=10.0)
+    #: the service whose commands these are: when its liveliness token goes, zero at once
+    commander: str = "docking"
     imu_rate_hz: float = Field(default=20.0, gt=0.0, le=200.0)
     #: calm / turbulent from the IMU's wave motion (RMS roll + pitch rate, with hysteresis)
     condition_window_s: float = Field(default=10.0, gt=0.0)

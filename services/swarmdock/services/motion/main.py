@@ -39,11 +39,18 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
     period_ns = int(settings.condition_period_s * 1e9)
     last_water_ns: int | None = None
     watchdog = CommandWatchdog(settings.command_timeout_s)
+    alive = rt.bus.watch_alive(rt.keys.alive_all())
+    commander_seen = False
     last_reason = None
     last_imu_ns = last_gps_ns = -1
     driver.connect()
     try:
         for now_ns in rt.ticks(settings.rate_hz):
+            commander_up = rt.keys.alive(settings.commander) in alive.alive()
+            commander_seen = commander_seen or commander_up
+            watchdog.commander_gone = (
+                f"{settings.commander} service gone" if commander_seen and not commander_up else ""
+            )
             got = cmd_in.latest()
             if got is not None:
                 why = watchdog.offer(got.message, now_ns)

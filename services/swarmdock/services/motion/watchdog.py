@@ -24,6 +24,9 @@ class CommandWatchdog:
     latest: VelocityCommand | None = None
     tripped: bool = True
     refused: int = 0
+    #: why the commanding service is known to be gone ("" while it is there): zero at once,
+    #: without waiting for its last command to go stale
+    commander_gone: str = ""
 
     def offer(self, command: VelocityCommand, now_ns: int) -> str:
         """Take ``command`` if it is the newest plausible one; return why not (``""``: taken)."""
@@ -37,6 +40,9 @@ class CommandWatchdog:
 
     def output(self, now_ns: int) -> tuple[tuple[float, float, float], str]:
         """(surge, sway, yaw rate) to send now, and why (``""`` when passing through)."""
+        if self.commander_gone:
+            self.tripped = True
+            return ZERO, self.commander_gone
         if self.latest is None:
             self.tripped = True
             return ZERO, "no velocity command yet"
