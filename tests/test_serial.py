@@ -9,6 +9,8 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarmdock.edge.errors import (
     BadReading,
@@ -18,6 +20,7 @@ from swarmdock.edge.errors import (
     LinkTimeout,
 )
 from swarmdock.edge.serial_link import (
+    Frame,
     SerialDockBoards,
     SerialLink,
     SerialMotion,
@@ -254,3 +257,28 @@ def test_the_charger_service_survives_a_board_gone_wrong(
     charge.take()
     del board.override["DOCK"]  # the board recovers: readings flow again
     assert wait_for(lambda: len(charge.take()) > 0, 10)
+
+
+@settings(max_examples=300, deadline=None)
+@given(raw=st.binary(max_size=400))
+def test_the_line_parser_never_fails_but_with_a_protocol_error(raw: bytes) -> None:
+    from swarmdock.edge.errors import LinkError
+
+    try:
+        frame = decode_frame(raw)
+    except LinkError as exc:
+        assert str(exc)
+    else:  # whatever parses is a well-formed frame that encodes back to a valid line
+        assert decode_frame(encode_frame(frame.seq, frame.verb, *frame.args).rstrip(b"\n")) == frame
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seq=st.integers(min_value=0, max_value=10**6),
+    verb=st.sampled_from(["ACK", "DOCK", "IMU", "PAN"]),
+    args=st.lists(st.from_regex(r"[A-Za-z0-9.\-]{0,12}", fullmatch=True), max_size=6),
+)
+def test_frames_round_trip(seq: int, verb: str, args: list[str]) -> None:
+    assert decode_frame(encode_frame(seq, verb, *args).rstrip(b"\n")) == Frame(
+        seq, verb, tuple(args)
+    )
