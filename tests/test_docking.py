@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -441,3 +442,31 @@ def test_the_watchdog_zeroes_at_once_when_the_commander_goes() -> None:
     assert wd.output(int(1.1 * S))[0] == (0.3, 0.0, 0.0)
     wd.commander_gone = "docking service gone"
     assert wd.output(int(1.2 * S)) == ((0.0, 0.0, 0.0), "docking service gone")  # not at 1.5 s
+
+
+def test_a_restart_keeps_the_docks_and_ends_the_attempt_with_a_reason(tmp_path: Path) -> None:
+    from swarmdock.services.docking.store import StateStore, StoreError
+
+    rig = Rig()
+    rig.mc.occupied[1] = "m7"
+    rig.mc.pan_offset_rad[1] = 0.02
+    rig.dock(0)
+    rig.run_until(P.SEARCH)
+    store = StateStore(tmp_path / "state" / "docking.sqlite")
+    assert store.save(rig.mc.snapshot(), 1)
+    assert not store.save(rig.mc.snapshot(), 2)  # unchanged: not written again
+    store.close()
+    # a new process: a new machine reads the file
+    again = DockingMachine(MachineParams())
+    snap = StateStore(tmp_path / "state" / "docking.sqlite").load()
+    assert snap is not None
+    why = again.restore(snap, 50.0)
+    assert again.occupied == {1: "m7"} and again.pan_offset_rad[1] == 0.02
+    assert again.phase == P.IDLE and "restarted during search (docking m1 at dock 0)" in why
+    out = again.step(rig.inputs())
+    assert any(e.kind == m.DockingEventKind.ATTEMPT_FAILED for e in out.events)
+    r = again.command(m.DockingAction.DOCK, dock_index=2, amussel_id="m7", now_s=51.0)
+    assert not r.ok and "already docked at dock 1" in r.message  # one aMussel, one dock
+    (tmp_path / "bad.sqlite").write_bytes(b"not a database at all" * 100)
+    with pytest.raises(StoreError, match=r"bad\.sqlite"):
+        StateStore(tmp_path / "bad.sqlite").load()

@@ -29,12 +29,30 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             'scenario_args={"distance_m": 2.5, "condition": "calm"}',
         ]
     }
-    with Stack(sim_wiring(), service_args=args, log_dir=tmp_path) as stack:
+    with Stack(
+        sim_wiring(), service_args=args, log_dir=tmp_path, state_dir=tmp_path / "state"
+    ) as stack:
         assert stack.wait_alive(90) == []
         mission = stack.mission()
         try:
             refused = mission.undock(2)
             assert refused.outcome == "refused" and "dock_empty" in refused.message
+            # the docking service killed in the middle of an attempt comes back knowing it was
+            assert mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1").ok
+            assert mission.wait_until(lambda new: any("-> search" in e.message for e in new), 60), [
+                e.message for e in mission.log
+            ]
+            stack.procs["docking"].kill()
+            stack.restart("docking")
+            assert stack.wait_alive(60) == []
+
+            def ended() -> bool:
+                try:
+                    return "restarted during" in mission.status().reason
+                except Exception:  # not answering yet
+                    return False
+
+            assert wait_for(ended, 30), (tmp_path / "docking.log").read_text()[-2000:]
             result = mission.dock("amussel1", 0, timeout_s=120)
             assert result.outcome == "docked", (
                 result,

@@ -28,6 +28,7 @@ from swarmdock.runtime.connect import connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
 from swarmdock.runtime.log import kv, setup
 from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import Heartbeat, ServiceState, ServiceStatus
 
@@ -200,7 +201,7 @@ def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
             if not stop.is_set():
                 main(settings, rt)
         return 0
-    except RuntimeError_ as exc:
+    except SwarmdockError as exc:  # refused settings, a device, a store: said plainly
         log.error(str(exc))
         return 2
     except zenoh.ZError as exc:

@@ -97,6 +97,7 @@ class Stack:
         port: int = 0,
         service_args: dict[str, list[str]] | None = None,
         secure: Path | None = None,
+        state_dir: Path | None = None,
         common_args: Sequence[str] = (),
         log_dir: Path | None = None,
         env: dict[str, str] | None = None,
@@ -127,6 +128,15 @@ class Stack:
                 )
         self.clock = wiring.clock
         self.service_args = wiring.service_args()
+        #: where services keep what must survive a restart (docking's SQLite file)
+        self.state_dir = state_dir
+        if state_dir is not None and "docking" in wiring.services:
+            path = state_dir / f"docking-{vehicle_id}.sqlite"
+            self.service_args["docking"] = [
+                *self.service_args.get("docking", []),
+                "--set",
+                f"state_path={path}",
+            ]
         for name, extra in (service_args or {}).items():  # later --set wins
             self.service_args[name] = [*self.service_args.get(name, []), *extra]
         self.common_args = list(common_args)
@@ -215,6 +225,19 @@ class Stack:
             env=env,
         )
 
+    def restart(self, service: str, timeout_s: float = 8.0) -> None:
+        """Stop ``service`` if it still runs (SIGTERM, then SIGKILL) and start it again."""
+        proc = self.procs[service]
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        self._spawn(service)
+        self.restarts[service] = self.restarts.get(service, 0) + 1
+
     def supervise(self, policy: RestartPolicy, now_s: float) -> list[str]:
         """Restart services that exited (after the policy's back-off); return what happened,
         one line each. A service the policy gives up on raises :class:`StackError`."""
@@ -223,8 +246,7 @@ class Stack:
             if service in self._restart_at:
                 if now_s >= self._restart_at[service]:
                     del self._restart_at[service]
-                    self._spawn(service)
-                    self.restarts[service] = self.restarts.get(service, 0) + 1
+                    self.restart(service)
                     said.append(f"restarted {service} (restart {self.restarts[service]})")
                 continue
             wait_s = policy.on_exit(service, now_s)
@@ -328,6 +350,12 @@ def entry(argv: list[str]) -> int:
         "the router and each service (scripts/make-certs makes a test set)",
     )
     parser.add_argument(
+        "--state-dir",
+        type=Path,
+        help="where services keep what must survive a restart (docking: dock occupancy, the "
+        "attempt); default ./state with --real, none for the simulated vehicle",
+    )
+    parser.add_argument(
         "--restart",
         choices=("on-failure", "never"),
         default="on-failure",
@@ -355,6 +383,7 @@ def entry(argv: list[str]) -> int:
             port=args.port,
             service_args={"sim": ["--speed", str(args.speed)]},
             secure=args.secure,
+            state_dir=args.state_dir or (Path("state") if args.real else None),
         )
     except WiringError as exc:
         print(f"swarmdock up: {exc}", file=sys.stderr)

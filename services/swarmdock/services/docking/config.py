@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 
 from swarmdock.runtime.settings import ServiceSettings
@@ -17,5 +19,8 @@ class DockingSettings(ServiceSettings):
     #: approach goes on, on hue alone for nn (the paper's detector); move one to ``upstream`` to
     #: stop the vehicle instead
     optional_upstream: list[str] = Field(default_factory=lambda: ["nn", "align"])
+    #: SQLite file keeping dock occupancy, pan offsets and the attempt across restarts (None:
+    #: forget everything on exit; `swarmdock up` sets one under its state directory)
+    state_path: Path | None = None
     #: use the align service's fine-alignment (off: search with the coarse pan preset)
     align: bool = True

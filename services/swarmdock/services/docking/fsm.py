@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from swarmdock.schemas.messages import (
     ChargeStatus,
@@ -120,6 +121,53 @@ class DockingMachine:
         self.history: deque[tuple[float, DockingPhase]] = deque(maxlen=200)
         self._events: list[Event] = []
 
+    # --- what survives a restart ---------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """The state a restarted service needs: dock occupancy, the learned pan offsets, and
+        what the machine was doing (JSON-ready)."""
+        a = self.attempt
+        phase = (
+            self._resume_phase if self.phase == P.SAFE_STOP and self._resume_phase else self.phase
+        )
+        return {
+            "occupied": {str(d): mid for d, mid in sorted(self.occupied.items())},
+            "pan_offset_rad": list(self.pan_offset_rad),
+            "phase": phase.value,
+            "attempt": {
+                "amussel_id": a.amussel_id,
+                "dock_index": a.dock_index,
+                "attempt": a.attempt,
+            }
+            if a
+            else None,
+            "undock_dock": self.undock_dock,
+        }
+
+    def restore(self, snap: dict[str, Any], now_s: float) -> str:
+        """Take a snapshot of a previous run; an attempt, undock or goto it was in the middle
+        of is ended with a reason (never resumed blind: the vehicle has moved on since). Returns
+        that reason ("" when the machine was idle)."""
+        self.occupied = {int(d): str(mid) for d, mid in snap.get("occupied", {}).items()}
+        offsets = snap.get("pan_offset_rad") or []
+        if len(offsets) == len(self.pan_offset_rad):
+            self.pan_offset_rad = [float(x) for x in offsets]
+        phase = str(snap.get("phase", P.IDLE.value))
+        if phase == P.IDLE.value:
+            return ""
+        a = snap.get("attempt")
+        what = (
+            f"docking {a['amussel_id']} at dock {a['dock_index']}"
+            if a
+            else f"undocking dock {snap['undock_dock']}"
+            if snap.get("undock_dock") is not None
+            else phase
+        )
+        why = f"the docking service restarted during {phase} ({what}): ended; command it again"
+        kind = DockingEventKind.ATTEMPT_FAILED if a else DockingEventKind.ABORTED
+        self._events.append(Event(kind, why))
+        self._goto(P.IDLE, now_s, why)
+        return why
+
     # --- commands ---------------------------------------------------------------------------
     def command(
         self,
@@ -162,6 +210,13 @@ class DockingMachine:
                     False,
                     ReplyCode.DOCK_OCCUPIED,
                     f"dock {dock_index} holds {self.occupied[dock_index]}",
+                )
+            held = [d for d, mid in self.occupied.items() if mid == amussel_id]
+            if held:
+                return Reply(
+                    False,
+                    ReplyCode.BAD_REQUEST,
+                    f"{amussel_id} is already docked at dock {held[0]}",
                 )
             self.attempt = Attempt(amussel_id, dock_index, now_s)
             self._align_iter = 0

@@ -16,6 +16,7 @@ from swarmdock.schemas.keys import dock_from_key
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.docking.config import DockingSettings
 from swarmdock.services.docking.fsm import DockingMachine, Inputs, Outputs
+from swarmdock.services.docking.store import StateStore
 
 
 class DockingService:
@@ -47,6 +48,15 @@ class DockingService:
         self.pan: m.PanState | None = None
         self.charge: dict[int, m.ChargeStatus] = {}
         self.last_pan_cmd: tuple[int, float] | None = None
+        self.store = StateStore(settings.state_path) if settings.state_path else None
+        if self.store is not None:
+            snap = self.store.load()
+            if snap is not None:
+                why = self.machine.restore(snap, rt.now_ns() * 1e-9)
+                rt.log.warning(
+                    "restored state",
+                    extra={"fields": {"occupied": snap.get("occupied"), "ended": why}},
+                )
         bus.serve(k.docking_command(), self.on_command)
 
     def on_command(self, payload: bytes) -> m.DockingReply:
@@ -194,6 +204,8 @@ class DockingService:
                 )
             )
         self.state_pub.put(self.state())
+        if self.store is not None:
+            self.store.save(self.machine.snapshot(), self.rt.now_ns())
 
     def run(self) -> None:
         """Step on every new track (low latency from frame to command) and at least at
