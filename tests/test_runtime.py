@@ -294,3 +294,14 @@ def test_a_running_service_rejects_messages_from_the_far_future(motion_service: 
     assert wait_for(lambda: rt.bus.counters.received[key] > received, 5)
     assert rt.bus.counters.rejected[key] == rejected + 1
     assert "s in the future of this clock" in rt.bus.counters.last_error
+
+
+def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
+    router_bus, svc = motion_service
+    rt: Runtime = svc.rt
+    key = rt.keys.velocity_cmd()
+    rejected = rt.bus.counters.rejected[key]
+    router_bus.session.put(key, b"{" + b" " * (1024 * 1024) + b"}")  # 1 MB for a tiny command
+    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
+    assert "over the limit" in rt.bus.counters.last_error
+    assert svc.thread.is_alive()

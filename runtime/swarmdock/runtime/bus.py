@@ -135,6 +135,16 @@ class Received(Generic[M]):
     payload: bytes = b""  # the raw payload, for frames (the message is then the header)
 
 
+#: the largest payload a subscription takes: a raw 1080p BGR frame for frames, far more than any
+#: message needs otherwise (a 50 MB message is refused before it is even copied)
+MAX_FRAME_BYTES = 8 * 1024 * 1024
+MAX_MESSAGE_BYTES = 256 * 1024
+MAX_ATTACHMENT_BYTES = 16 * 1024
+#: a lossless inbox holds at most this many messages; beyond, the oldest is dropped and counted
+#: (bounded memory under a flood; lost data is reported, never silent)
+MAX_QUEUE = 10_000
+
+
 class Inbox(Generic[M]):
     """Messages of one subscription, validated when taken."""
 
@@ -162,11 +172,25 @@ class Inbox(Generic[M]):
         self._lock = threading.Lock()
         self._sub: Any = None
 
-    # called on a Zenoh thread: copy and wake, nothing else
+    # called on a Zenoh thread: size check, copy and wake, nothing else
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        limit = MAX_FRAME_BYTES if self._frames else MAX_MESSAGE_BYTES
+        size = len(sample.payload)
+        att_size = len(sample.attachment) if sample.attachment is not None else 0
+        if size > limit or att_size > MAX_ATTACHMENT_BYTES:
+            self._counters.rejected[self.key] += 1
+            self._counters.last_error = (
+                f"{sample.key_expr}: payload of {size} bytes (attachment {att_size}) over the "
+                f"limit of {limit} ({MAX_ATTACHMENT_BYTES}): dropped unread"
+            )
+            return
         attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
         item = (str(sample.key_expr), sample.payload.to_bytes(), attachment)
         with self._lock:
+            if not self.latest_only and len(self._queue) >= MAX_QUEUE:
+                self._queue.popleft()
+                self._counters.rejected[self.key] += 1
+                self._counters.last_error = f"{self.key}: inbox full ({MAX_QUEUE}), oldest dropped"
             self._queue.append(item)
         self._waker.notify()
 
