@@ -301,7 +301,7 @@ def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     rt: Runtime = svc.rt
     key = rt.keys.velocity_cmd()
     rejected = rt.bus.counters.rejected[key]
-    router_bus.session.put(key, b"{" + b" " * (1024 * 1024) + b"}")  # 1 MB for a tiny command
+    router_bus.session.put(key, b"{" + b" " * (3 * 1024 * 1024) + b"}")  # 3 MB for a command
     assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
     assert "over the limit" in rt.bus.counters.last_error
     assert svc.thread.is_alive()

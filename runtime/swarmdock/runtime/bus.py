@@ -138,7 +138,7 @@ class Received(Generic[M]):
 #: the largest payload a subscription takes: a raw 1080p BGR frame for frames, far more than any
 #: message needs otherwise (a 50 MB message is refused before it is even copied)
 MAX_FRAME_BYTES = 8 * 1024 * 1024
-MAX_MESSAGE_BYTES = 256 * 1024
+MAX_MESSAGE_BYTES = 2 * 1024 * 1024  # a DataLogChunk carries up to 1.4 MB of base64
 MAX_ATTACHMENT_BYTES = 16 * 1024
 #: a lossless inbox holds at most this many messages; beyond, the oldest is dropped and counted
 #: (bounded memory under a flood; lost data is reported, never silent)
