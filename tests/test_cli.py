@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
+from typing import Any
 
 import pytest
 
@@ -55,3 +57,56 @@ def test_bad_settings_are_reported_before_starting() -> None:
         timeout=60,
     )
     assert out.returncode == 0 and '"discontinuation_s": 2.5' in out.stdout
+
+
+def test_a_mission_wait_says_at_once_when_the_vehicle_cannot_act(make_bus: Any) -> None:
+    import threading
+
+    from swarmdock.runtime.clock import ManualClock
+    from swarmdock.schemas import messages as m
+    from swarmdock.schemas.keys import Keys
+    from swarmdock.tools.mission import MissionClient, MissionError
+
+    keys = Keys("swarmdock", "stuck")
+    clock = ManualClock(10_000_000_000)
+    mc = MissionClient(make_bus(), keys, clock)
+    mc.STALL_WALL_S = 0.5
+    mc.SAFE_STOP_LIMIT_S = 2.0
+    with pytest.raises(MissionError, match="swarm clock has not moved"):
+        mc.wait_until(lambda _new: False, timeout_s=100.0)
+
+    docking = make_bus()
+    pub = docking.publisher(keys.docking_state(), latest_only=True)
+    stop = threading.Event()
+
+    def vehicle(phase: m.DockingPhase) -> None:  # a clock that runs and a docking state
+        while not stop.wait(0.02):
+            clock.set_ns(clock.now_ns() + 100_000_000)
+            now = clock.now_ns()
+            pub.put(
+                m.DockingState(
+                    sender_id="stuck/docking",
+                    capture_ns=now,
+                    publish_ns=now,
+                    phase=phase,
+                    reason="charge status of dock 0 stale or missing",
+                )
+            )
+
+    th = threading.Thread(target=vehicle, args=(m.DockingPhase.SAFE_STOP,), daemon=True)
+    th.start()
+    try:
+        with pytest.raises(MissionError, match="safe stop for 2 s: charge status of dock 0"):
+            mc.wait_until(lambda _new: False, timeout_s=100.0)
+    finally:
+        stop.set()
+        th.join()
+
+    def clock_only() -> None:
+        for _ in range(200):
+            clock.set_ns(clock.now_ns() + 100_000_000)
+            time.sleep(0.02)
+
+    threading.Thread(target=clock_only, daemon=True).start()
+    with pytest.raises(MissionError, match="no docking state"):  # the clock runs, docking is gone
+        mc.wait_until(lambda _new: False, timeout_s=100.0)

@@ -132,13 +132,54 @@ class MissionClient:
             self.last_state = got.message
         return new
 
+    #: wall seconds without the swarm clock moving, or without a docking state, before a wait
+    #: says the vehicle cannot act (instead of waiting out its whole timeout)
+    STALL_WALL_S = 10.0
+    #: swarm seconds in a row of SAFE_STOP before a wait gives up with the stop's reason
+    SAFE_STOP_LIMIT_S = 60.0
+
     def wait_until(self, done: Callable[[list[m.DockingEvent]], bool], timeout_s: float) -> bool:
+        """Wait for ``done`` (True), the timeout (False), or raise :class:`MissionError` at once
+        when the vehicle cannot act: the swarm clock stopped, the docking service fell silent,
+        or the vehicle has held a safe stop too long."""
         deadline = self.clock.now_ns() + int(timeout_s * 1e9)
         wall_limit = time.monotonic() + timeout_s * 20 + 30  # never hang if the clock stops
+        last_t, last_t_wall = self.clock.now_ns(), time.monotonic()
+        last_state_wall = time.monotonic()
+        stop_since: int | None = None
         while self.clock.now_ns() < deadline and time.monotonic() < wall_limit:
             self.bus.wait(0.1)
+            before = self.last_state
             if done(self._pump()):
                 return True
+            now, wall = self.clock.now_ns(), time.monotonic()
+            if now != last_t:
+                last_t, last_t_wall = now, wall
+            elif wall - last_t_wall > self.STALL_WALL_S:
+                raise MissionError(
+                    f"the swarm clock has not moved for {self.STALL_WALL_S:.0f} s "
+                    "(is the simulator running?)",
+                    m.ReplyCode.UNSAFE,
+                )
+            if self.last_state is not before:
+                last_state_wall = wall
+            elif wall - last_state_wall > self.STALL_WALL_S:
+                raise MissionError(
+                    f"no docking state for {self.STALL_WALL_S:.0f} s "
+                    "(is the docking service running?)",
+                    m.ReplyCode.UNSAFE,
+                )
+            st = self.last_state
+            if st is not None and st.phase == m.DockingPhase.SAFE_STOP:
+                stop_since = stop_since if stop_since is not None else now
+                if (now - stop_since) * 1e-9 > self.SAFE_STOP_LIMIT_S:
+                    raise MissionError(
+                        f"the vehicle has been in safe stop for {self.SAFE_STOP_LIMIT_S:.0f} s: "
+                        f"{st.reason}",
+                        m.ReplyCode.UNSAFE,
+                    )
+            else:
+                stop_since = None
         return False
 
     # --- missions ---------------------------------------------------------------------------
