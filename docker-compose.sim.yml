@@ -30,35 +30,80 @@ services:
   sim:
     <<: *service
     command: ["sim", "--clock", "wall"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "sim"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   camera:
     <<: *service
     command: ["camera", "--set", "driver=sim", "--set", "pan_driver=sim"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "camera"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   motion:
     <<: *service
     command: ["motion", "--set", "driver=sim"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "motion"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   charger:
     <<: *service
     command: ["charger", "--set", "driver=sim"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "charger"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   hue:
     <<: *service
     command: ["hue"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "hue"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   nn:
     <<: *service
     command: ["nn", "--set", "threads=1"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "nn"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   fusion:
     <<: *service
     command: ["fusion"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "fusion"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   align:
     <<: *service
     command: ["align"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "align"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   docking:
     <<: *service
     command: ["docking"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "docking"]
+      interval: 10s
+      timeout: 5s
+      retries: 3

@@ -34,40 +34,80 @@ services:
     command: ["camera", "--set", "driver=video", "--set", "source=/dev/video0", "--set", "pan_driver=serial", "--set", "pan_port=/dev/ttyUSB1", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.key"]
     devices: ["/dev/video0:/dev/video0", "/dev/ttyUSB1:/dev/ttyUSB1"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "camera", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-camera.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   motion:
     <<: *service
     command: ["motion", "--set", "driver=serial", "--set", "port=/dev/ttyUSB0", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.key"]
     devices: ["/dev/ttyUSB0:/dev/ttyUSB0"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "motion", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-motion.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   charger:
     <<: *service
     command: ["charger", "--set", "driver=serial", "--set", "port=/dev/ttyUSB2", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.key"]
     devices: ["/dev/ttyUSB2:/dev/ttyUSB2"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "charger", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-charger.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   hue:
     <<: *service
     command: ["hue", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "hue", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-hue.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   nn:
     <<: *service
     command: ["nn", "--set", "threads=1", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "nn", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   fusion:
     <<: *service
     command: ["fusion", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "fusion", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-fusion.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   align:
     <<: *service
     command: ["align", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "align", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
 
   docking:
     <<: *service
     command: ["docking", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "docking", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-docking.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3

@@ -305,3 +305,23 @@ def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
     assert "over the limit" in rt.bus.counters.last_error
     assert svc.thread.is_alive()
+
+
+def test_the_health_command_says_running_or_not(motion_service: Any) -> None:
+    _router_bus, svc = motion_service
+    endpoint = svc.rt.settings.zenoh.connect[0]
+
+    def health(service: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "swarmdock.tools", "health", service, "--mode", "client"]
+        cmd += ["--connect", endpoint, "--vehicle", "fuzz", "--timeout", "2"]
+        return subprocess.run(
+            cmd,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+
+    ok = health("motion")
+    assert ok.returncode == 0 and ok.stdout.startswith("motion running"), ok.stderr
+    missing = health("docking")
+    assert missing.returncode == 1 and "no reply" in missing.stderr

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -184,6 +185,21 @@ def test_a_whole_vehicle_runs_secure_and_docks(certs: Path, tmp_path: Path) -> N
             assert mission.status().phase == m.DockingPhase.IDLE
             result = mission.dock("amussel1", 0, timeout_s=120)
             assert result.outcome == "docked", (tmp_path / "docking.log").read_text()[-3000:]
+
+        def health(service: str, identity: str) -> int:
+            t = stack.tls(identity)
+            assert t is not None
+            sets = [
+                f"zenoh.tls.{f}={getattr(t, f)}" for f in ("root_ca", "certificate", "private_key")
+            ]
+            cmd = [sys.executable, "-m", "swarmdock.tools", "health", service, "--mode", "client"]
+            cmd += ["--connect", stack.endpoint, "--timeout", "2"]
+            for a in sets:
+                cmd += ["--set", a]
+            return subprocess.run(cmd, capture_output=True, timeout=60).returncode
+
+        assert health("hue", "hue") == 0  # its own health check, with its own identity
+        assert health("hue", "nn") == 1  # another identity may not ask it
         assert stack.bus is not None
         for service in stack.services:  # each one answers its status through the ACL
             st = stack.bus.request(stack.keys.service_status(service), m.ServiceStatus, timeout_s=5)

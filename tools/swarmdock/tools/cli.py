@@ -83,6 +83,10 @@ COMMANDS: dict[str, Command] = {
     "status": Command(
         "swarmdock.tools.launcher:status_entry", "list live services and their status"
     ),
+    "health": Command(
+        "swarmdock.tools.launcher:health_entry",
+        "exit 0 when one service answers as running (container health checks)",
+    ),
     "dataset": Command(
         "swarmdock.tools.dataset:entry",
         "write a labelled image set (Pascal VOC or YOLO) from the simulator",

@@ -31,7 +31,7 @@ from swarmdock.runtime.log import setup
 from swarmdock.runtime.settings import TlsSettings, ZenohSettings
 from swarmdock.schemas.errors import KeyError_, SwarmdockError
 from swarmdock.schemas.keys import Keys
-from swarmdock.schemas.messages import ServiceStatus
+from swarmdock.schemas.messages import ServiceState, ServiceStatus
 from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient
@@ -454,3 +454,45 @@ def status_entry(argv: list[str]) -> int:
     finally:
         bus.close()
     return 0
+
+
+def health_entry(argv: list[str]) -> int:
+    """``swarmdock health SERVICE``: exit 0 when the service answers its status as running, 1
+    otherwise (a container health check; the bus settings come as for any service)."""
+    from swarmdock.runtime import settings as settings_mod
+    from swarmdock.runtime.settings import ServiceSettings
+
+    parser = argparse.ArgumentParser(
+        prog="swarmdock health",
+        description="Ask one service of this vehicle for its status: exit 0 when it is running, "
+        "1 when it does not answer or is not running, 2 on bad settings (for health checks).",
+    )
+    parser.add_argument("service", help="service name, e.g. docking")
+    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a reply")
+    settings_mod.add_common_flags(parser)
+    args = parser.parse_args(argv)
+    try:
+        settings = settings_mod.load(
+            ServiceSettings, file=args.config, overrides=settings_mod.overrides_from_args(args)
+        )
+        keys = Keys(settings.namespace, settings.vehicle_id)
+        key = keys.service_status(args.service)
+    except SwarmdockError as exc:
+        print(f"swarmdock health: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = connect(zenoh=settings.zenoh)
+    except SwarmdockError as exc:
+        print(f"swarmdock health: {exc}", file=sys.stderr)
+        return 1
+    try:
+        st = bus.request(key, ServiceStatus, timeout_s=args.timeout)
+    except SwarmdockError as exc:
+        print(f"swarmdock health: {args.service}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        bus.close()
+    print(
+        f"{args.service} {st.state.value}, up {st.uptime_s:.0f} s, rejected {sum(st.rejected.values())}"
+    )
+    return 0 if st.state == ServiceState.RUNNING else 1

@@ -267,6 +267,16 @@ def access_control(
                 }
             )
             ids.append(rule_id)
+        rules.append(  # its health check asks its own status, with its own identity
+            {
+                "id": f"{name}-health",
+                "messages": ["query"],
+                "flows": ["ingress"],
+                "permission": "allow",
+                "key_exprs": [f"{namespace}/apad/{vehicle_id}/service/{name}/status"],
+            }
+        )
+        ids.append(f"{name}-health")
         subjects.append({"id": name, "cert_common_names": [identity(vehicle_id, name)]})
         policies.append({"id": name, "rules": ["deliver", *ids], "subjects": [name]})
     return {
@@ -369,16 +379,24 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
         cmd = [name, *args[name]]
         if svc.clock is not None and svc.clock != wiring.clock:
             cmd += ["--clock", svc.clock]
+        tls_sets: list[str] = []
         if wiring.secure:  # each service its own identity (compose fills in ${VEHICLE})
             own = f"{CERTS_IN_CONTAINER}/${{VEHICLE:-apad1}}-{name}"
-            cmd += ["--set", f"zenoh.tls.certificate={own}.pem"]
-            cmd += ["--set", f"zenoh.tls.private_key={own}.key"]
+            tls_sets = ["--set", f"zenoh.tls.certificate={own}.pem"]
+            tls_sets += ["--set", f"zenoh.tls.private_key={own}.key"]
+            cmd += tls_sets
         quoted = ", ".join(f'"{c}"' for c in cmd)
         block = f"  {name}:\n    <<: *service\n    command: [{quoted}]\n"
         if svc.devices:
             block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in svc.devices) + "]\n"
         if wiring.secure:
             block += f'    volumes: ["./certs:{CERTS_IN_CONTAINER}:ro"]\n'
+        # healthy while the service answers its status as running (same identity, same bus)
+        check = ", ".join(f'"{c}"' for c in ["swarmdock", "health", name, *tls_sets])
+        block += (
+            f'    healthcheck:\n      test: ["CMD", {check}]\n'
+            "      interval: 10s\n      timeout: 5s\n      retries: 3\n"
+        )
 
         lines.append(block)
     return "\n".join(lines)
