@@ -83,6 +83,10 @@ COMMANDS: dict[str, Command] = {
     "status": Command(
         "swarmdock.tools.launcher:status_entry", "list live services and their status"
     ),
+    "faults": Command(
+        "swarmdock.tools.faults:entry",
+        "attack and break the running stack; stop latencies, what got through",
+    ),
     "health": Command(
         "swarmdock.tools.launcher:health_entry",
         "exit 0 when one service answers as running (container health checks)",

@@ -1,0 +1,47 @@
+"""The fault suite, run as a user would (`swarmdock faults --quick --json`): forged commands,
+abort, killed services, oversized payloads and unauthenticated peers against the running stack."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+KEYS = {
+    "name",
+    "runs",
+    "passed",
+    "max_stop_latency_s",
+    "requests_lost",
+    "double_claims",
+    "records_lost",
+    "records_duplicated",
+}
+
+
+@pytest.mark.timeout(300)
+def test_the_quick_fault_suite_passes_every_case() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", "faults", "--quick", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    doc = json.loads(out.stdout)
+    names = [c["name"] for c in doc["cases"]]
+    assert {
+        "future_stamped_command",
+        "abort_wins",
+        "kill_docking",
+        "oversized_payloads",
+        "unauthenticated_command",
+    } <= set(names)
+    for case in doc["cases"]:
+        assert set(case) >= KEYS, case
+        assert case["passed"], case
+        if case["name"].startswith("kill_") or case["name"] == "abort_wins":
+            assert case["max_stop_latency_s"] is not None and case["max_stop_latency_s"] <= 1.5
+    assert "JPEG is 4000x3000, header says 480x640" in json.dumps(doc)
+    assert out.returncode == 0 and doc["passed"]
