@@ -83,6 +83,10 @@ COMMANDS: dict[str, Command] = {
     "status": Command(
         "swarmdock.tools.launcher:status_entry", "list live services and their status"
     ),
+    "replay": Command(
+        "swarmdock.tools.replay:entry",
+        "perception + fusion on a recorded video, every frame, figures against a truth CSV",
+    ),
     "faults": Command(
         "swarmdock.tools.faults:entry",
         "attack and break the running stack; stop latencies, what got through",

@@ -1,0 +1,269 @@
+"""``swarmdock replay VIDEO``: the perception and fusion of the vehicle on a recording, as fast
+as the machine allows and in lockstep (every frame through both detectors and the filter, none
+dropped), with per-detector and fused figures against a per-frame truth when one is given.
+
+It runs the services' own cores (hue detector, ONNX detector, the fusion service's
+``FusionCycler``) on the file's frames at their media time, so the result is the one the running
+services would give with unlimited CPU; latency is the running stack's business (``bench all``).
+
+Truth CSV: a header row with at least ``frame_index``, ``visible``, ``ex``, ``ey`` (others are
+ignored); ``ex`` / ``ey`` normalised (-1..1), world-upright, as the detectors report them;
+``visible`` 1 / 0 (or true / false).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from rich.progress import Progress
+
+from swarmdock.runtime.frames import detection_fields
+from swarmdock.schemas import messages as m
+from swarmdock.services.fusion.cycle import FusionCycler
+from swarmdock.services.fusion.filter import TrackingFilter
+from swarmdock.services.fusion.params import FilterParams
+from swarmdock.services.hue.detector import HueDetector
+from swarmdock.services.nn.detector import OnnxDetector
+from swarmdock.services.nn.params import SHIPPED_MODEL
+from swarmdock.tools.errors import ToolError
+
+
+@dataclass(frozen=True)
+class Truth:
+    visible: bool
+    ex: float
+    ey: float
+
+
+def read_truth(path: Path) -> dict[int, Truth]:
+    """The per-frame truth; a clear error naming the file, row and column when it is wrong."""
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise ToolError(f"{path}: cannot read: {exc.strerror}") from None
+    if not rows:
+        raise ToolError(f"{path}: no rows")
+    need = {"frame_index", "visible", "ex", "ey"}
+    missing = need - set(rows[0])
+    if missing:
+        raise ToolError(f"{path}: missing column(s) {', '.join(sorted(missing))}")
+    out: dict[int, Truth] = {}
+    for n, row in enumerate(rows, 2):
+        try:
+            visible = row["visible"].strip().lower() in ("1", "true", "yes")
+            ex = float(row["ex"]) if row["ex"].strip() else math.nan
+            ey = float(row["ey"]) if row["ey"].strip() else math.nan
+            out[int(row["frame_index"])] = Truth(visible, ex, ey)
+        except (ValueError, AttributeError) as exc:
+            raise ToolError(f"{path}:{n}: {exc}") from None
+    return out
+
+
+def _det(d: m.Detection | None) -> dict[str, Any] | None:
+    if d is None or not d.detected:
+        return None
+    box = d.box.model_dump() if d.box is not None else None
+    return {"ex": d.ex_norm, "ey": d.ey_norm, "score": d.score, "box": box}
+
+
+def replay(
+    video: Path,
+    *,
+    mounting: m.Mounting,
+    model: Path = SHIPPED_MODEL,
+    condition: m.WaterCondition = m.WaterCondition.CALM,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """One entry per frame of the file, in order (see the module doc)."""
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise ToolError(f"{video}: cannot open as a video")
+    fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
+    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
+    hue, nn = HueDetector(), OnnxDetector(model)
+    cycler = FusionCycler(
+        TrackingFilter(FilterParams()),
+        grace_s=0.05,
+        pitch_compensation=False,
+        focal_px=525.0,
+        up_height_px=640.0,
+    )
+    cycler.set_condition(condition)
+    frames: list[dict[str, Any]] = []
+    with Progress(disable=not progress, transient=True) as bar:
+        task = bar.add_task(f"replaying {video.name}", total=total)
+        index = 0
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            image = np.asarray(img, np.uint8)
+            t_ns = int(round(index / fps * 1e9)) + 1  # the file's media time (never 0)
+            h, w = image.shape[:2]
+            header = m.FrameHeader(
+                sender_id="replay/camera",
+                capture_ns=t_ns,
+                publish_ns=t_ns,
+                camera_id="replay",
+                seq=index,
+                channel="rgb",
+                encoding=m.ImageEncoding.BGR8,
+                width_px=w,
+                height_px=h,
+                mounting=mounting,
+                pan_angle_rad=0.0,
+                pan_moving=False,
+                dock_index=0,
+                source_index=index,
+                media_time_s=index / fps,
+            )
+            stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
+            dets = {}
+            for name, source, detector in (
+                ("hue", m.DetectionSource.HUE, hue),
+                ("nn", m.DetectionSource.NN, nn),
+            ):
+                t0 = time.perf_counter()
+                found = detector.detect(image, mounting)
+                fields = detection_fields(source, header, found, time.perf_counter() - t0)
+                dets[name] = m.Detection(**stamp, **fields)
+                cycler.detection(dets[name], now_ns=t_ns)
+            est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
+            frames.append(
+                {
+                    "frame": index,
+                    "track_valid": bool(est and est.valid),
+                    "ex": est.ex_norm if est and est.valid else None,
+                    "ey": est.ey_norm if est and est.valid else None,
+                    "hue": _det(dets["hue"]),
+                    "nn": _det(dets["nn"]),
+                }
+            )
+            index += 1
+            bar.advance(task)
+    cap.release()
+    if not frames:
+        raise ToolError(f"{video}: no frames could be read")
+    return frames
+
+
+def figures(frames: list[dict[str, Any]], truth: dict[int, Truth], fps: float) -> dict[str, Any]:
+    """Per source (hue, nn, fused): RMSE of ex and ey where both the source and the truth have
+    the cap, the share of visible frames it found, how often it claimed a cap while none was in
+    view, and (fused) the time to acquire after the cap first became visible."""
+    out: dict[str, Any] = {"frames": len(frames), "visible_frames": 0}
+    visible = [f for f in frames if f["frame"] in truth and truth[f["frame"]].visible]
+    empty = [f for f in frames if f["frame"] in truth and not truth[f["frame"]].visible]
+    out["visible_frames"], out["empty_frames"] = len(visible), len(empty)
+
+    def pick(f: dict[str, Any], source: str) -> tuple[float, float] | None:
+        if source == "fused":
+            return (f["ex"], f["ey"]) if f["track_valid"] else None
+        d = f[source]
+        return (d["ex"], d["ey"]) if d else None
+
+    for source in ("hue", "nn", "fused"):
+        errs = []
+        found = 0
+        for f in visible:
+            p = pick(f, source)
+            if p is None:
+                continue
+            found += 1
+            t = truth[f["frame"]]
+            if not math.isnan(t.ex):
+                errs.append((p[0] - t.ex, p[1] - t.ey))
+        false = sum(1 for f in empty if pick(f, source) is not None)
+        out[source] = {
+            "rmse_ex": math.sqrt(sum(e[0] ** 2 for e in errs) / len(errs)) if errs else None,
+            "rmse_ey": math.sqrt(sum(e[1] ** 2 for e in errs) / len(errs)) if errs else None,
+            "found_visible": found,
+            "claimed_while_empty": false,
+        }
+    first_visible = min((f["frame"] for f in visible), default=None)
+    acquired = next(
+        (
+            f["frame"]
+            for f in frames
+            if first_visible is not None and f["frame"] >= first_visible and f["track_valid"]
+        ),
+        None,
+    )
+    out["fused"]["acquire_s"] = (
+        (acquired - first_visible) / fps
+        if acquired is not None and first_visible is not None
+        else None
+    )
+    return out
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock replay",
+        description="Perception + fusion on a recorded video, in lockstep, every frame (see the "
+        "module doc for the truth CSV). Exit 0 on success, 2 on bad input.",
+    )
+    parser.add_argument("video", type=Path)
+    parser.add_argument(
+        "--mounting",
+        type=m.Mounting,
+        choices=list(m.Mounting),
+        default=m.Mounting.CW90,
+        help="how the camera is mounted (default cw90, the aPad's sideways camera)",
+    )
+    parser.add_argument("--truth", type=Path, help="per-frame truth CSV")
+    parser.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ONNX detector")
+    parser.add_argument(
+        "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    try:
+        truth = read_truth(args.truth) if args.truth else None
+        t0 = time.monotonic()
+        frames = replay(
+            args.video,
+            mounting=args.mounting,
+            model=args.model,
+            condition=args.condition,
+            progress=sys.stderr.isatty(),
+        )
+        wall_s = time.monotonic() - t0
+    except ToolError as exc:
+        print(f"swarmdock replay: {exc}", file=sys.stderr)
+        return 2
+    cap = cv2.VideoCapture(str(args.video))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
+    cap.release()
+    doc: dict[str, Any] = {
+        "video": str(args.video),
+        "mounting": args.mounting.value,
+        "fps": fps,
+        "replay_frames_per_s": round(len(frames) / max(wall_s, 1e-9), 1),
+        "frames": frames,
+    }
+    if truth is not None:
+        doc["figures"] = figures(frames, truth, fps)
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    valid = sum(f["track_valid"] for f in frames)
+    print(
+        f"{args.video}: {len(frames)} frames at {fps:.1f} frames/s, replayed at "
+        f"{doc['replay_frames_per_s']} frames/s; fused track valid in {valid}"
+    )
+    for source, fig in (doc.get("figures") or {}).items():
+        if isinstance(fig, dict):
+            print(f"  {source:<6} {json.dumps(fig)}")
+    return 0
