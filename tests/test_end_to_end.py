@@ -87,7 +87,7 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
         finally:
             mission.close()
         pids = [p.pid for p in stack.procs.values()]
-    codes = stack.stop(timeout_s=2.0)  # every service gone within 2 s of SIGTERM, or SIGKILLed
+        codes = stack.stop(timeout_s=2.0)  # every service gone within 2 s of SIGTERM, or SIGKILL
     assert codes.pop("nn") != 0  # killed above
     assert all(c == 0 for c in codes.values()), codes
     assert not any(
