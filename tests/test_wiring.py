@@ -101,3 +101,31 @@ def test_every_catalogue_key_is_someones() -> None:
     elsewhere = {s.key for s in CATALOGUE if "amussel" in s.key or "swarm/" in s.key}
     elsewhere |= {"<ns>/sim/<vehicle>/step", "<ns>/apad/<vehicle>/camera/ir"}  # stepped, IR mode
     assert {s.key for s in CATALOGUE} - used - elsewhere == set()
+
+
+def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) -> None:
+    wiring = sim_wiring()
+    for name in ("hue", "nn", "align"):
+        wiring.services[name].process = "perception"
+    for name in ("fusion", "docking"):
+        wiring.services[name].process = "control"
+    with Stack(wiring, vehicle_id="composed", log_dir=tmp_path) as stack:
+        assert list(stack.procs) == ["sim", "camera", "motion", "charger", "perception", "control"]
+        assert stack.wait_alive(90) == [], (tmp_path / "perception.log").read_text()[-2000:]
+        assert stack.bus is not None
+        problems, pids = [], {}
+        for service in wiring.services:
+            status = stack.bus.request(
+                stack.keys.service_status(service), m.ServiceStatus, timeout_s=5.0
+            )
+            pids[service] = status.pid
+            problems += w.drift(
+                wiring, service, status.declared, namespace="swarmdock", vehicle_id="composed"
+            )
+        assert problems == []
+        assert pids["hue"] == pids["nn"] == pids["align"] == stack.procs["perception"].pid
+        assert pids["fusion"] == pids["docking"] != pids["hue"]
+        stack.restart("nn")  # a hosted service restarts with its process
+        assert stack.wait_alive(60) == []
+        codes = stack.stop(timeout_s=3.0)
+    assert all(c == 0 for c in codes.values()), codes

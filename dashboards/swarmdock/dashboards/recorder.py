@@ -17,7 +17,7 @@ from typing import Any
 import rerun as rr
 
 from swarmdock.runtime.bus import Bus
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys, dock_from_key
@@ -189,14 +189,16 @@ def _apply(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+SPEC = ServiceSpec(
+    "dashboard",
+    DashboardSettings,
+    main,
+    add_flags=_flags,
+    apply_flags=_apply,
+    description="Shore operator dashboard: records one aPad's bus traffic "
+    "into a rerun recording (or serves it live).",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "dashboard",
-        DashboardSettings,
-        main,
-        argv=argv,
-        add_flags=_flags,
-        apply_flags=_apply,
-        description="Shore operator dashboard: records one aPad's bus traffic "
-        "into a rerun recording (or serves it live).",
-    )
+    return SPEC.entry(argv)

@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import zenoh
@@ -212,6 +213,101 @@ def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
         return 1
 
 
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One service program: its name, settings model, ``main`` and command line. Each service
+    module defines one (``SPEC``); ``swarmdock <service>`` runs it alone, ``swarmdock host`` runs
+    several in one process (composition), each unchanged and on its own bus session."""
+
+    name: str
+    model: type[ServiceSettings]
+    main: ServiceMain
+    description: str
+    add_flags: Callable[[argparse.ArgumentParser], None] | None = None
+    apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None
+
+    def settings(self, argv: list[str] | None) -> ServiceSettings | int:
+        """The settings from a command line, or an exit status (printed what was wrong, or
+        printed the settings for ``--print-settings``)."""
+        parser = argparse.ArgumentParser(
+            prog=f"swarmdock {self.name}", description=self.description
+        )
+        settings_mod.add_common_flags(parser)
+        if self.add_flags:
+            self.add_flags(parser)
+        parser.add_argument(
+            "--print-settings",
+            action="store_true",
+            help="print the effective settings as JSON and exit",
+        )
+        args = parser.parse_args(argv)
+        overrides = settings_mod.overrides_from_args(args)
+        if self.apply_flags:
+            overrides = settings_mod._deep_merge(overrides, self.apply_flags(args))
+        try:
+            settings = settings_mod.load(self.model, file=args.config, overrides=overrides)
+        except RuntimeError_ as exc:
+            print(f"swarmdock {self.name}: {exc}", file=sys.stderr)
+            return 2
+        if args.print_settings:
+            print(settings.model_dump_json(indent=2))
+            return 0
+        return settings
+
+    def entry(self, argv: list[str] | None = None) -> int:
+        settings = self.settings(argv)
+        if isinstance(settings, int):
+            return settings
+        return run_service(self.name, settings, self.main)
+
+
+def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
+    """Several services in one process, each in its own thread with its own runtime (session,
+    liveliness, status), sharing one stop: SIGINT / SIGTERM stops all, and one that fails stops
+    the others (the process exits non-zero, so a supervisor restarts the unit whole)."""
+    names = "+".join(spec.name for spec, _ in units)
+    first = units[0][1]
+    setup(names, level=first.log_level, as_json=first.log_json, by_logger=True)
+    log = logging.getLogger(f"swarmdock.{names}")
+    stop = threading.Event()
+    status: dict[str, int] = {}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal received, stopping", extra=kv(signal=signal.Signals(signum).name))
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    def run_one(spec: ServiceSpec, settings: ServiceSettings) -> None:
+        slog = logging.getLogger(f"swarmdock.{spec.name}")
+        try:
+            with open_runtime(spec.name, settings, log=slog, stop=stop) as rt:
+                if not stop.is_set():
+                    spec.main(settings, rt)
+            status[spec.name] = 0
+        except SwarmdockError as exc:
+            slog.error(str(exc))
+            status[spec.name] = 2
+        except Exception:  # one top-level catch per hosted service
+            slog.exception("service failed")
+            status[spec.name] = 1
+        finally:
+            if status.get(spec.name, 1) != 0:
+                stop.set()  # one down: the unit goes down whole
+
+    threads = [
+        threading.Thread(target=run_one, args=unit, name=unit[0].name, daemon=True)
+        for unit in units
+    ]
+    for t in threads:
+        t.start()
+    while any(t.is_alive() for t in threads):
+        for t in threads:
+            t.join(timeout=0.2)
+    return max(status.values(), default=1)
+
+
 def service_entry(
     name: str,
     model: type[S],
@@ -223,25 +319,5 @@ def service_entry(
     apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None,
 ) -> int:
     """Parse the command line of one service program, build its settings and run it."""
-    parser = argparse.ArgumentParser(prog=f"swarmdock {name}", description=description)
-    settings_mod.add_common_flags(parser)
-    if add_flags:
-        add_flags(parser)
-    parser.add_argument(
-        "--print-settings",
-        action="store_true",
-        help="print the effective settings as JSON and exit",
-    )
-    args = parser.parse_args(argv)
-    overrides = settings_mod.overrides_from_args(args)
-    if apply_flags:
-        overrides = settings_mod._deep_merge(overrides, apply_flags(args))
-    try:
-        settings = settings_mod.load(model, file=args.config, overrides=overrides)
-    except RuntimeError_ as exc:
-        print(f"swarmdock {name}: {exc}", file=sys.stderr)
-        return 2
-    if args.print_settings:
-        print(settings.model_dump_json(indent=2))
-        return 0
-    return run_service(name, settings, main)
+    spec = ServiceSpec(name, model, main, description, add_flags, apply_flags)
+    return spec.entry(argv)

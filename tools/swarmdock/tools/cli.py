@@ -83,6 +83,10 @@ COMMANDS: dict[str, Command] = {
     "status": Command(
         "swarmdock.tools.launcher:status_entry", "list live services and their status"
     ),
+    "host": Command(
+        "swarmdock.tools.host:entry",
+        "several services in one process (composition), each unchanged on the bus",
+    ),
     "replay": Command(
         "swarmdock.tools.replay:entry",
         "perception + fusion on a recorded video, every frame, figures against a truth CSV",

@@ -34,7 +34,7 @@ from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import ServiceState, ServiceStatus
 from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.errors import StackError, WiringError
-from swarmdock.tools.mission import MissionClient
+from swarmdock.tools.mission import MissionClient, MissionError
 from swarmdock.tools.wiring import Wiring
 
 #: the shore identity the launcher's mission client uses in secure mode
@@ -148,11 +148,30 @@ class Stack:
         self._logs: list[IO[bytes]] = []
         self.bus: Bus | None = None
 
+    @property
+    def units(self) -> dict[str, list[str]]:
+        """The processes, in start order: a service alone, or the services its wiring groups
+        into one process (``process = "<name>"``)."""
+        out: dict[str, list[str]] = {}
+        for service in self.services:
+            out.setdefault(self.wiring.services[service].process or service, []).append(service)
+        return out
+
+    def unit_of(self, service: str) -> str:
+        return self.wiring.services[service].process or service
+
+    def unit_command(self, unit: str) -> list[str]:
+        services = self.units[unit]
+        if len(services) == 1 and services[0] == unit:
+            return [sys.executable, "-m", "swarmdock.tools", *self.command(unit)]
+        argv = [sys.executable, "-m", "swarmdock.tools", "host"]
+        for i, service in enumerate(services):
+            argv += (["--"] if i else []) + self.command(service)
+        return argv
+
     def command(self, service: str) -> list[str]:
+        """``service`` and its arguments (the program name is the unit's)."""
         return [
-            sys.executable,
-            "-m",
-            "swarmdock.tools",
             service,
             "--mode",
             "client",
@@ -207,8 +226,8 @@ class Stack:
             )
         )
         self.watch = self.bus.watch_alive(self.keys.alive_all())
-        for service in self.services:
-            self._spawn(service)
+        for unit in self.units:
+            self._spawn(unit)
 
     def _spawn(self, service: str) -> None:
         env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
@@ -218,7 +237,7 @@ class Stack:
             out = open(self.log_dir / f"{service}.log", "ab")  # noqa: SIM115 - closed in stop()
             self._logs.append(out)
         self.procs[service] = subprocess.Popen(
-            self.command(service),
+            self.unit_command(service),
             stdout=out,
             stderr=subprocess.STDOUT if out else None,
             preexec_fn=_die_with_parent,
@@ -226,7 +245,9 @@ class Stack:
         )
 
     def restart(self, service: str, timeout_s: float = 8.0) -> None:
-        """Stop ``service`` if it still runs (SIGTERM, then SIGKILL) and start it again."""
+        """Stop ``service``'s process if it still runs (SIGTERM, then SIGKILL) and start it
+        again (a hosted service restarts with the others of its process)."""
+        service = self.unit_of(service) if service in self.wiring.services else service
         proc = self.procs[service]
         if proc.poll() is None:
             proc.terminate()
@@ -267,11 +288,12 @@ class Stack:
             for service in list(missing):
                 if self.watch.wait_for(self.keys.alive(service), present=True, timeout_s=0.05):
                     missing.remove(service)
-                elif self.procs[service].poll() is not None:
+                elif self.procs[self.unit_of(service)].poll() is not None:
+                    unit = self.unit_of(service)
                     raise StackError(
                         f"service {service!r} exited with status "
-                        f"{self.procs[service].returncode} during start-up"
-                        + (f" (see {self.log_dir / (service + '.log')})" if self.log_dir else "")
+                        f"{self.procs[unit].returncode} during start-up"
+                        + (f" (see {self.log_dir / (unit + '.log')})" if self.log_dir else "")
                     )
         return missing
 
@@ -285,7 +307,14 @@ class Stack:
         except ClockError:
             bus.close()
             raise
-        return MissionClient(bus, self.keys, clock, owns_bus=True)
+        mission = MissionClient(bus, self.keys, clock, owns_bus=True)
+        if "docking" in self.services:
+            try:
+                mission.wait_ready()
+            except MissionError:
+                mission.close()
+                raise
+        return mission
 
     def dead(self) -> dict[str, int]:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}

@@ -112,6 +112,18 @@ class MissionClient:
         except BusError as exc:
             raise MissionError(str(exc)) from None
 
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        """Wait until the docking service answers commands (its liveliness comes up before its
+        queryable, and a loaded machine can take seconds in between)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.status()
+                return
+            except MissionError:
+                if time.monotonic() > deadline:
+                    raise
+
     def status(self) -> m.DockingState:
         reply = self.request(m.DockingAction.STATUS)
         if reply.state is None:

@@ -59,6 +59,9 @@ class ServiceWiring(Ports):
     clock: Literal["wall", "sim"] | None = None
     #: host devices the service's drivers open (mapped into its container)
     devices: list[str] = Field(default_factory=list)
+    #: run in one process with the other services of the same name (`swarmdock host`); unset:
+    #: a process of its own (the default, where isolation matters)
+    process: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
 
 
 class Wiring(BaseModel):

@@ -8,7 +8,7 @@ import numpy as np
 
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import decode_image
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.errors import DecodeError
 from swarmdock.services.align.alignment import DockAligner
@@ -75,12 +75,14 @@ def main(settings: AlignSettings, rt: Runtime) -> None:
         rt.detail.update(measured=measured, offset_px=round(found.offset_px, 1) if found else None)
 
 
+SPEC = ServiceSpec(
+    "align",
+    AlignSettings,
+    main,
+    description="Pan fine-alignment: finds the dock housing (SIFT + FLANN against a template "
+    "image) in frames taken with the pan at rest and publishes the correction.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "align",
-        AlignSettings,
-        main,
-        argv=argv,
-        description="Pan fine-alignment: finds the dock housing (SIFT + FLANN against a template "
-        "image) in frames taken with the pan at rest and publishes the correction.",
-    )
+    return SPEC.entry(argv)

@@ -8,7 +8,7 @@ from typing import Any
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import Camera, PanDrive
 from swarmdock.runtime.frames import encode_jpeg
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.camera.config import CameraSettings
 
@@ -120,12 +120,14 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
             pan.disconnect()
 
 
+SPEC = ServiceSpec(
+    "camera",
+    CameraSettings,
+    main,
+    description="Camera frames (camera twin or a real camera / video file) "
+    "and the camera's pan mechanism.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "camera",
-        CameraSettings,
-        main,
-        argv=argv,
-        description="Camera frames (camera twin or a real camera / video file) "
-        "and the camera's pan mechanism.",
-    )
+    return SPEC.entry(argv)

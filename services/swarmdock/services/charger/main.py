@@ -6,7 +6,7 @@ from pydantic import ValidationError
 
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import DockBoards
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.schemas.vehicle import DOCK_COUNT, DOCK_INDICES
@@ -79,11 +79,13 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
         boards.disconnect()
 
 
+SPEC = ServiceSpec(
+    "charger",
+    ChargerSettings,
+    main,
+    description="Dock boards: latch commands and per-dock charging status.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "charger",
-        ChargerSettings,
-        main,
-        argv=argv,
-        description="Dock boards: latch commands and per-dock charging status.",
-    )
+    return SPEC.entry(argv)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.errors import DecodeError, KeyError_
@@ -236,13 +236,15 @@ def main(settings: DockingSettings, rt: Runtime) -> None:
     DockingService(settings, rt).run()
 
 
+SPEC = ServiceSpec(
+    "docking",
+    DockingSettings,
+    main,
+    description="Docking state machine (Search, Approach, Grasp, Idle, "
+    "undock, retries) with visual-servoing guidance, pan "
+    "fine-alignment and a safe stop on stale inputs.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "docking",
-        DockingSettings,
-        main,
-        argv=argv,
-        description="Docking state machine (Search, Approach, Grasp, Idle, "
-        "undock, retries) with visual-servoing guidance, pan "
-        "fine-alignment and a safe stop on stale inputs.",
-    )
+    return SPEC.entry(argv)

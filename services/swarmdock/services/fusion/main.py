@@ -7,7 +7,7 @@ messages between it and the bus.
 
 from __future__ import annotations
 
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings
 from swarmdock.services.fusion.cycle import FusionCycler
@@ -75,12 +75,14 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         )
 
 
+SPEC = ServiceSpec(
+    "fusion",
+    FusionSettings,
+    main,
+    description="Tracking filter: fuses hue and network detections in an "
+    "EKF at 10 Hz with the paper's heuristics.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "fusion",
-        FusionSettings,
-        main,
-        argv=argv,
-        description="Tracking filter: fuses hue and network detections in an "
-        "EKF at 10 Hz with the paper's heuristics.",
-    )
+    return SPEC.entry(argv)

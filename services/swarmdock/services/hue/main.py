@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 from swarmdock.runtime.frames import detection_fields, frame_stream
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.hue.config import HueSettings
 from swarmdock.services.hue.detector import HueDetector
@@ -34,12 +34,14 @@ def main(settings: HueSettings, rt: Runtime) -> None:
         rt.detail["frames"] = count
 
 
+SPEC = ServiceSpec(
+    "hue",
+    HueSettings,
+    main,
+    description="Hue-thresholding aMussel detector (or the legacy IR "
+    "intensity mode with --set mode=ir).",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "hue",
-        HueSettings,
-        main,
-        argv=argv,
-        description="Hue-thresholding aMussel detector (or the legacy IR "
-        "intensity mode with --set mode=ir).",
-    )
+    return SPEC.entry(argv)

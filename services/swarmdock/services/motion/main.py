@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import MotionDriver
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.motion.condition import ConditionSwitch
 from swarmdock.services.motion.config import MotionSettings
@@ -118,12 +118,14 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
         driver.disconnect()
 
 
+SPEC = ServiceSpec(
+    "motion",
+    MotionSettings,
+    main,
+    description="Speed references to the low-level surge / sway / yaw-rate "
+    "controllers behind a watchdog; IMU and GPS relay.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "motion",
-        MotionSettings,
-        main,
-        argv=argv,
-        description="Speed references to the low-level surge / sway / yaw-rate "
-        "controllers behind a watchdog; IMU and GPS relay.",
-    )
+    return SPEC.entry(argv)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 
 from swarmdock.runtime.frames import detection_fields, frame_stream
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.config import NnSettings
 from swarmdock.services.nn.detector import OnnxDetector
@@ -43,13 +43,15 @@ def main(settings: NnSettings, rt: Runtime) -> None:
         rt.detail["frames"] = count
 
 
+SPEC = ServiceSpec(
+    "nn",
+    NnSettings,
+    main,
+    description="Neural-network aMussel detector: any single-class ONNX "
+    "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU; "
+    "ships a trained model.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "nn",
-        NnSettings,
-        main,
-        argv=argv,
-        description="Neural-network aMussel detector: any single-class ONNX "
-        "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU; "
-        "ships a trained model.",
-    )
+    return SPEC.entry(argv)

@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Any
 
-from swarmdock.runtime.service import Runtime, service_entry
+from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.keys import dock_from_key
@@ -150,15 +150,17 @@ def _apply(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+SPEC = ServiceSpec(
+    "sim",
+    SimSettings,
+    main,
+    add_flags=_flags,
+    apply_flags=_apply,
+    description="Simulated world: an aPad with four docks, aMussels, water "
+    "and weather; publishes the swarm clock and the simulated "
+    "hardware over Zenoh.",
+)
+
+
 def entry(argv: list[str]) -> int:
-    return service_entry(
-        "sim",
-        SimSettings,
-        main,
-        argv=argv,
-        add_flags=_flags,
-        apply_flags=_apply,
-        description="Simulated world: an aPad with four docks, aMussels, water "
-        "and weather; publishes the swarm clock and the simulated "
-        "hardware over Zenoh.",
-    )
+    return SPEC.entry(argv)

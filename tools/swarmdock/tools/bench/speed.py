@@ -250,10 +250,16 @@ def bench_pingpong(endpoint: str, n: int) -> list[float]:
 
 
 def run_stack(
-    *, fps: float, duration_s: float, speed: float = 1.0, measure_latency: bool = True
+    *,
+    fps: float,
+    duration_s: float,
+    speed: float = 1.0,
+    measure_latency: bool = True,
+    composed: bool = False,
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
-    the achieved simulation speed."""
+    the achieved simulation speed. ``composed``: every vehicle service in one process
+    (``swarmdock host``), the simulator apart."""
     import threading
 
     from swarmdock.schemas import messages as m
@@ -273,7 +279,11 @@ def run_stack(
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
-    with Stack(sim_wiring(), service_args=args, log_dir=logs) as stack:
+    wiring = sim_wiring()
+    if composed:
+        for name, svc in wiring.services.items():
+            svc.process = None if name == "sim" else "vehicle"
+    with Stack(wiring, service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
             raise StackError(f"not alive: {missing} (logs in {logs})")
@@ -348,7 +358,7 @@ def run_stack(
         "speed": achieved,
         "effective_speed": min(achieved, effective),
         "ping_ms": ping,
-        "processes": len(sim_wiring().services),
+        "processes": len(stack.procs),
     }
 
 
@@ -461,7 +471,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             "runs": len(lat),
             "baseline_runs": len(ping),
             "higher_is_better": False,
-            "note": f"p{q}, camera publication -> velocity command, 8 processes; "
+            "note": f"p{q}, camera publication -> velocity command, {s10['processes']} processes; "
             "baseline: Zenoh ping-pong RTT",
             "p50": p[50],
             "p99": p[99],
@@ -481,13 +491,39 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note="baseline: cores on this machine",
     )
-    bare = bare_imports_rss_mb() * 8
+    nproc = s10["processes"]
+    bare = bare_imports_rss_mb() * nproc
     out["vehicle_rss_mb"] = metric(
         rss,
         "MB",
         [bare] * len(rss),
         higher_is_better=False,
-        note="8 processes; baseline: 8 bare Pythons with the same imports",
+        note=f"{nproc} processes; baseline: {nproc} bare Pythons with the same imports",
+    )
+    console.print("  vehicle stack composed in one process, 10 frames/s ...")
+    comp = [
+        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, composed=True) for _ in range(runs)
+    ]
+    clat = [x for c in comp for x in c["latency_ms"]]
+    if clat:
+        cp = {q: float(np.percentile(clat, q)) for q in (50, 99)}
+        out["frame_to_command_ms_composed"] = {
+            "value": cp[50],
+            "unit": "ms",
+            "baseline": p[50],
+            "ratio": cp[50] / p[50],
+            "runs": len(clat),
+            "higher_is_better": False,
+            "note": "p50 with every vehicle service in one process; baseline: separate processes",
+            "p50": cp[50],
+            "p99": cp[99],
+        }
+    out["vehicle_rss_mb_composed"] = metric(
+        [c["rss_mb"] for c in comp],
+        "MB",
+        rss,
+        higher_is_better=False,
+        note=f"{comp[0]['processes']} processes (sim + one host); baseline: separate processes",
     )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)

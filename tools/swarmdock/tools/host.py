@@ -1,0 +1,66 @@
+"""``swarmdock host SERVICE [ARGS] -- SERVICE [ARGS] ...``: several services in one process.
+
+Each hosted service is unchanged: its own settings (parsed from its own arguments, exactly as
+``swarmdock SERVICE ARGS`` would), its own Zenoh session, liveliness token and status; they
+still talk only over the bus. What is shared is the interpreter (one copy of Python, numpy,
+OpenCV, onnxruntime and Zenoh instead of one per service) and the stop: a signal stops all, and
+one that fails takes the unit down whole so a supervisor restarts it. The separate-process layout
+stays the default; a wiring file groups services with ``process = "<name>"``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from swarmdock.runtime.service import ServiceSpec, run_services
+from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.tools.cli import COMMANDS
+
+
+def spec_of(name: str) -> ServiceSpec:
+    command = COMMANDS.get(name)
+    if command is None or not command.service:
+        services = ", ".join(n for n, c in COMMANDS.items() if c.service)
+        raise KeyError(f"{name!r} is not a service (services: {services})")
+    module, _, _ = command.target.partition(":")
+    spec = importlib.import_module(module).SPEC
+    assert isinstance(spec, ServiceSpec)
+    return spec
+
+
+def split_units(argv: list[str]) -> list[list[str]]:
+    units: list[list[str]] = []
+    current: list[str] = []
+    for a in argv:
+        if a == "--":
+            if current:
+                units.append(current)
+            current = []
+        else:
+            current.append(a)
+    if current:
+        units.append(current)
+    return units
+
+
+def entry(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0
+    units: list[tuple[ServiceSpec, ServiceSettings]] = []
+    for unit in split_units(argv):
+        try:
+            spec = spec_of(unit[0])
+        except KeyError as exc:
+            print(f"swarmdock host: {exc.args[0]}", file=sys.stderr)
+            return 2
+        settings = spec.settings(unit[1:])
+        if isinstance(settings, int):
+            return settings
+        units.append((spec, settings))
+    names = [s.name for s, _ in units]
+    if len(set(names)) != len(names):
+        print(f"swarmdock host: a service twice in one process: {names}", file=sys.stderr)
+        return 2
+    return run_services(units)
