@@ -46,8 +46,9 @@ def split_units(argv: list[str]) -> list[list[str]]:
 
 def entry(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
+        print("usage: swarmdock host SERVICE [ARGS] -- SERVICE [ARGS] ...\n")
         print(__doc__)
-        return 0
+        return 0 if argv else 2
     units: list[tuple[ServiceSpec, ServiceSettings]] = []
     for unit in split_units(argv):
         try:
