@@ -103,90 +103,65 @@ def test_restart_policy_backs_off_and_gives_up() -> None:
     assert p.on_exit("nn", 200.0) == 1.0  # the window has passed: a fresh start
 
 
-def test_launcher_restarts_a_dead_service() -> None:
-    port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarmdock.tools",
-            "up",
-            "--port",
-            str(port),
-            "--services",
-            "sim",
-            "motion",
-            "charger",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    seen = ""
+class Up:
+    """``swarmdock up --services sim motion charger`` as a user starts it, in its own process
+    group (so a Ctrl-C reaches all of it), with its output read line by line."""
 
-    def read_until(text: str, timeout_s: float = 60.0) -> bool:
-        nonlocal seen
+    def __init__(self) -> None:
+        cmd = [sys.executable, "-m", "swarmdock.tools", "up", "--port", str(free_port())]
+        cmd += ["--services", "sim", "motion", "charger"]
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.seen = ""
+
+    def read_until(self, text: str, timeout_s: float = 60.0) -> bool:
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and text not in seen:
-            line = proc.stdout.readline()  # type: ignore[union-attr]
+        while time.monotonic() < deadline and text not in self.seen:
+            line = self.proc.stdout.readline()  # type: ignore[union-attr]
             if not line:
                 break
-            seen += line
-        return text in seen
+            self.seen += line
+        return text in self.seen
 
+    def ctrl_c(self) -> int:
+        os.killpg(self.proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        return self.proc.wait(timeout=30)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+
+
+def test_launcher_restarts_a_dead_service() -> None:
+    up = Up()
     try:
-        assert read_until("all services alive"), seen
+        assert up.read_until("all services alive"), up.seen
         motion = next(
-            c for c in psutil.Process(proc.pid).children() if "motion" in " ".join(c.cmdline())
+            c for c in psutil.Process(up.proc.pid).children() if "motion" in " ".join(c.cmdline())
         )
         motion.kill()
-        assert read_until("motion exited with status -9: restarting in 1 s"), seen
-        assert read_until("restarted motion (restart 1)"), seen
-        children = psutil.Process(proc.pid).children()
+        assert up.read_until("motion exited with status -9: restarting in 1 s"), up.seen
+        assert up.read_until("restarted motion (restart 1)"), up.seen
+        children = psutil.Process(up.proc.pid).children()
         assert any("motion" in " ".join(c.cmdline()) and c.pid != motion.pid for c in children)
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert up.ctrl_c() == 0
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        up.close()
 
 
 def test_launcher_stops_everything_on_ctrl_c() -> None:
-    port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarmdock.tools",
-            "up",
-            "--port",
-            str(port),
-            "--services",
-            "sim",
-            "motion",
-            "charger",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    up = Up()
     try:
-        deadline = time.monotonic() + 60
-        seen = ""
-        while time.monotonic() < deadline and "all services alive" not in seen:
-            line = proc.stdout.readline()  # type: ignore[union-attr]
-            if not line:
-                break
-            seen += line
-        assert "all services alive" in seen, seen
-        children = psutil.Process(proc.pid).children(recursive=True)
+        assert up.read_until("all services alive"), up.seen
+        children = psutil.Process(up.proc.pid).children(recursive=True)
         assert len(children) == 3
-        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
-        proc.wait(timeout=30)
+        up.ctrl_c()
         _, alive = psutil.wait_procs(children, timeout=10)
         assert not alive
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        up.close()
