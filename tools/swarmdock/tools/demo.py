@@ -172,7 +172,7 @@ def entry(argv: list[str]) -> int:
     console.print(t)
     console.print(f"battery at the end: {s['battery_soc_end']}")
     console.print(
-        f"recording: {s['recording']}  (open with `rerun {s['recording']}`); "
+        f"recording: {s['recording']}  (open with `.venv/bin/rerun {s['recording']}`); "
         f"summary: {args.out / 'summary.json'}"
     )
     return 0 if s["docked"] == s["total"] else 1
