@@ -157,8 +157,16 @@ def test_dataset_roundtrip(tmp_path: Path, fmt: str) -> None:
                 (b.x_min, b.y_min, b.x_max, b.y_max), abs=tol
             )
             assert a.difficult == b.difficult
+    if fmt == "yolo":  # as Ultralytics reads it: splits, data.yaml, five columns
+        assert "train: images/train" in (tmp_path / "data.yaml").read_text()
+        labels = list((tmp_path / "labels").rglob("*.txt"))
+        assert {p.parent.name for p in labels} == {"train", "val"}
+        assert all(len(line.split()) == 5 for p in labels for line in p.read_text().splitlines())
     if fmt == "voc":  # the files LabelImg reads and writes
-        assert (tmp_path / "ImageSets" / "Main" / "all.txt").read_text().count("\n") == 12
+        sets = tmp_path / "ImageSets" / "Main"
+        counts = {n: (sets / f"{n}.txt").read_text().count("\n") for n in ("train", "val", "test")}
+        assert counts == {"train": 10, "val": 1, "test": 1}
+        assert (sets / "trainval.txt").read_text().count("\n") == 11
         root = ET.parse(next((tmp_path / "Annotations").glob("*.xml"))).getroot()
         assert root.tag == "annotation" and root.find("size/width").text == "640"  # type: ignore[union-attr]
         assert (tmp_path / "JPEGImages" / root.findtext("filename")).exists()  # type: ignore[operator]

@@ -165,18 +165,35 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def split_of(index: int) -> str:
+    """The split of the ``index``-th image: 80 % train, 10 % val, 10 % test, interleaved (so a
+    short set still has all three)."""
+    return {8: "val", 9: "test"}.get(index % 10, "train")
+
+
 def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) -> int:
-    """Write a dataset; return the number of images written."""
+    """Write a dataset; return the number of images written.
+
+    VOC as LabelImg writes it (JPEGImages/, Annotations/, ImageSets/Main/{train,val,trainval,
+    test}.txt and the per-class lists). YOLO as Ultralytics reads it (images/<split>/,
+    labels/<split>/ with five columns, data.yaml; the test split is folded into val); whether a
+    box is *difficult* (too small to count) goes into a side file labels/<split>/<stem>.difficult,
+    one 0 / 1 per label line, which YOLO tools ignore and our reader uses."""
     if fmt not in ("voc", "yolo"):
         raise ToolError(f"unknown format {fmt!r}: voc or yolo")
-    img_dir = out / ("JPEGImages" if fmt == "voc" else "images")
-    ann_dir = out / ("Annotations" if fmt == "voc" else "labels")
-    img_dir.mkdir(parents=True, exist_ok=True)
-    ann_dir.mkdir(parents=True, exist_ok=True)
-    names = []
+    splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    present: dict[str, bool] = {}
     for i, (raw, boxes, quality) in enumerate(generate(count, seed, progress=progress)):
         stem = f"{seed:06d}_{i:06d}"
+        split = split_of(i)
         h, w = raw.shape[:2]
+        if fmt == "voc":
+            img_dir, ann_dir = out / "JPEGImages", out / "Annotations"
+        else:
+            sub = "train" if split == "train" else "val"
+            img_dir, ann_dir = out / "images" / sub, out / "labels" / sub
+        img_dir.mkdir(parents=True, exist_ok=True)
+        ann_dir.mkdir(parents=True, exist_ok=True)
         (img_dir / f"{stem}.jpg").write_bytes(encode_jpeg(raw, quality))
         if fmt == "voc":
             (ann_dir / f"{stem}.xml").write_text(_voc_xml(f"{stem}.jpg", w, h, boxes, img_dir.name))
@@ -184,19 +201,30 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
             lines = [
                 f"0 {(b.x_min + b.x_max) / 2 / w:.6f} {(b.y_min + b.y_max) / 2 / h:.6f} "
                 f"{(b.x_max - b.x_min) / w:.6f} {(b.y_max - b.y_min) / h:.6f}"
-                + (" 1" if b.difficult else "")
                 for b in boxes
             ]
             (ann_dir / f"{stem}.txt").write_text("".join(line + "\n" for line in lines))
-        names.append(stem)
+            flags = "".join(("1" if b.difficult else "0") + "\n" for b in boxes)
+            (ann_dir / f"{stem}.difficult").write_text(flags)
+        splits[split].append(stem)
+        present[stem] = any(not b.difficult for b in boxes)
     if fmt == "voc":
         sets = out / "ImageSets" / "Main"
         sets.mkdir(parents=True, exist_ok=True)
-        (sets / "all.txt").write_text("".join(n + "\n" for n in names))
-        (sets / f"{CLASS_NAME}_all.txt").write_text("".join(n + "\n" for n in names))
+        lists = {**splits, "trainval": splits["train"] + splits["val"]}
+        for name, stems in lists.items():
+            (sets / f"{name}.txt").write_text("".join(n + "\n" for n in stems))
+            (sets / f"{CLASS_NAME}_{name}.txt").write_text(
+                "".join(f"{n} {' 1' if present[n] else '-1'}\n" for n in stems)
+            )
     else:
-        (out / "classes.txt").write_text(CLASS_NAME + "\n")
-    return len(names)
+        (out / "data.yaml").write_text(
+            "# the camera twin's aMussel caps (swarmdock dataset); no `path:`, so the splits are\n"
+            "# found beside this file wherever the folder is moved\n"
+            "train: images/train\nval: images/val\n"
+            f"nc: 1\nnames:\n  0: {CLASS_NAME}\n"
+        )
+    return sum(len(v) for v in splits.values())
 
 
 class DatasetError(ToolError, ValueError):
@@ -204,13 +232,16 @@ class DatasetError(ToolError, ValueError):
 
 
 def read(root: Path) -> list[Sample]:
-    """Read a VOC (``Annotations/`` + ``JPEGImages/``) or YOLO (``labels/`` + ``images/``) set.
+    """Read a VOC (``Annotations/`` + ``JPEGImages/``) or YOLO (``labels/[<split>/]`` +
+    ``images/[<split>/]``) set, every split, in the order the images were made (by name).
 
-    YOLO lines may carry a sixth field ``1`` marking the box difficult (our extension)."""
+    A YOLO label file may have a ``.difficult`` side file (one 0 / 1 per line); an older sixth
+    column ``1`` is still read as difficult."""
     if (root / "Annotations").is_dir():
         return [_read_voc(p, root) for p in sorted((root / "Annotations").glob("*.xml"))]
     if (root / "labels").is_dir():
-        return [_read_yolo(p, root) for p in sorted((root / "labels").glob("*.txt"))]
+        labels = sorted((root / "labels").rglob("*.txt"), key=lambda p: (p.stem, str(p)))
+        return [_read_yolo(p, root) for p in labels]
     raise DatasetError(f"{root}: neither a VOC (Annotations/) nor a YOLO (labels/) dataset")
 
 
@@ -236,25 +267,27 @@ def _read_voc(path: Path, root: Path) -> Sample:
 
 
 def _read_yolo(path: Path, root: Path) -> Sample:
+    images = root / "images" / path.parent.relative_to(root / "labels")
     img = next(
         (
-            root / "images" / (path.stem + ext)
+            images / (path.stem + ext)
             for ext in (".jpg", ".png", ".jpeg")
-            if (root / "images" / (path.stem + ext)).exists()
+            if (images / (path.stem + ext)).exists()
         ),
         None,
     )
     if img is None:
-        raise DatasetError(f"{path}: no image {path.stem}.jpg/.png in images/")
+        raise DatasetError(f"{path}: no image {path.stem}.jpg/.png in {images}")
+    side = path.with_suffix(".difficult")
+    flags = side.read_text().split() if side.exists() else []
     full = cv2.imread(str(img))
     if full is None:
         raise DatasetError(f"{img}: not a readable image")
     h, w = full.shape[:2]
-    boxes = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    boxes: list[Box] = []
+    labels = [(n, line) for n, line in enumerate(path.read_text().splitlines(), 1) if line.split()]
+    for k, (n, line) in enumerate(labels):
         parts = line.split()
-        if not parts:
-            continue
         try:
             cls, cx, cy, bw, bh = int(parts[0]), *map(float, parts[1:5])
         except (ValueError, TypeError):
@@ -267,7 +300,7 @@ def _read_yolo(path: Path, root: Path) -> Sample:
                 (cy - bh / 2) * h,
                 (cx + bw / 2) * w,
                 (cy + bh / 2) * h,
-                difficult=len(parts) > 5 and parts[5] == "1",
+                difficult=flags[k] == "1" if k < len(flags) else parts[5:6] == ["1"],
             )
         )
     return Sample(img, w, h, boxes)
@@ -278,7 +311,9 @@ def entry(argv: list[str]) -> int:
         prog="swarmdock dataset",
         description="Write a labelled set of camera-twin frames (raw, sideways, as the detectors "
         "see them) with domain randomisation: Pascal VOC as LabelImg writes it "
-        "(JPEGImages/, Annotations/, ImageSets/Main/) or YOLO (images/, labels/).",
+        "(JPEGImages/, Annotations/, ImageSets/Main/ with train / val / trainval / test) or YOLO "
+        "as Ultralytics reads it (images/ and labels/ per split, data.yaml, five columns; "
+        "difficult boxes in .difficult side files).",
     )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--count", type=int, default=1000, help="number of images")
