@@ -127,5 +127,5 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
         assert pids["fusion"] == pids["docking"] != pids["hue"]
         stack.restart("nn")  # a hosted service restarts with its process
         assert stack.wait_alive(60) == []
-        codes = stack.stop(timeout_s=3.0)
+        codes = stack.stop()
     assert all(c == 0 for c in codes.values()), codes

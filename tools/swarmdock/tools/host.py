@@ -11,6 +11,8 @@ stays the default; a wiring file groups services with ``process = "<name>"``.
 from __future__ import annotations
 
 import importlib
+import logging
+import os
 import sys
 
 from swarmdock.runtime.service import ServiceSpec, run_services
@@ -64,4 +66,11 @@ def entry(argv: list[str]) -> int:
     if len(set(names)) != len(names):
         print(f"swarmdock host: a service twice in one process: {names}", file=sys.stderr)
         return 2
-    return run_services(units)
+    code = run_services(units)
+    # every session is closed and every service thread has returned: leave without the
+    # interpreter's finalisation, which can abort ("FATAL: exception not rethrown") while the
+    # native pools of onnxruntime and Zenoh still wind down in several services at once
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
