@@ -4,6 +4,7 @@ catalogue (as the JSON-Schema drift test does for messages)."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -17,20 +18,38 @@ from swarmdock.tools.launcher import Stack, sim_wiring
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_every_running_service_declares_what_the_wiring_file_says(tmp_path: Path) -> None:
-    wiring = sim_wiring()
-    with Stack(wiring, vehicle_id="wired", log_dir=tmp_path) as stack:
-        assert stack.wait_alive(90) == []
-        assert stack.bus is not None
-        problems = []
+def declared_drift(
+    stack: Stack, wiring: w.Wiring, timeout_s: float = 20.0
+) -> tuple[list[str], dict[str, int]]:
+    """Every service's drift from the wiring (and its pid), once its declarations settle: a
+    service holds its liveliness token before its ``main`` has declared its inputs and outputs,
+    so a busy machine may answer an early status with only the runtime's part."""
+    assert stack.bus is not None
+    deadline = time.monotonic() + timeout_s
+    while True:
+        problems, pids = [], {}
         for service in wiring.services:
             status = stack.bus.request(
                 stack.keys.service_status(service), m.ServiceStatus, timeout_s=5.0
             )
-            assert status.declared, service
+            pids[service] = status.pid
             problems += w.drift(
-                wiring, service, status.declared, namespace="swarmdock", vehicle_id="wired"
+                wiring,
+                service,
+                status.declared,
+                namespace=stack.keys.namespace,
+                vehicle_id=stack.keys.vehicle_id,
             )
+        if not problems or time.monotonic() > deadline:
+            return problems, pids
+        time.sleep(0.5)
+
+
+def test_every_running_service_declares_what_the_wiring_file_says(tmp_path: Path) -> None:
+    wiring = sim_wiring()
+    with Stack(wiring, vehicle_id="wired", log_dir=tmp_path) as stack:
+        assert stack.wait_alive(90) == []
+        problems, _ = declared_drift(stack, wiring)
     assert problems == []
 
 
@@ -112,16 +131,7 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
     with Stack(wiring, vehicle_id="composed", log_dir=tmp_path) as stack:
         assert list(stack.procs) == ["sim", "camera", "motion", "charger", "perception", "control"]
         assert stack.wait_alive(90) == [], (tmp_path / "perception.log").read_text()[-2000:]
-        assert stack.bus is not None
-        problems, pids = [], {}
-        for service in wiring.services:
-            status = stack.bus.request(
-                stack.keys.service_status(service), m.ServiceStatus, timeout_s=5.0
-            )
-            pids[service] = status.pid
-            problems += w.drift(
-                wiring, service, status.declared, namespace="swarmdock", vehicle_id="composed"
-            )
+        problems, pids = declared_drift(stack, wiring)
         assert problems == []
         assert pids["hue"] == pids["nn"] == pids["align"] == stack.procs["perception"].pid
         assert pids["fusion"] == pids["docking"] != pids["hue"]

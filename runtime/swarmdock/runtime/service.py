@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import zenoh
 
@@ -32,8 +32,6 @@ from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import Heartbeat, ServiceState, ServiceStatus
-
-S = TypeVar("S", bound=ServiceSettings)
 
 
 class Runtime:
@@ -306,18 +304,3 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
         for t in threads:
             t.join(timeout=0.2)
     return max(status.values(), default=1)
-
-
-def service_entry(
-    name: str,
-    model: type[S],
-    main: ServiceMain,
-    *,
-    description: str,
-    argv: list[str] | None = None,
-    add_flags: Callable[[argparse.ArgumentParser], None] | None = None,
-    apply_flags: Callable[[argparse.Namespace], dict[str, Any]] | None = None,
-) -> int:
-    """Parse the command line of one service program, build its settings and run it."""
-    spec = ServiceSpec(name, model, main, description, add_flags, apply_flags)
-    return spec.entry(argv)

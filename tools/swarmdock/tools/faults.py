@@ -220,9 +220,7 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
     stack.procs[service].kill()
     if service == "motion":  # nothing sends references any more: the boards' own watchdog
         assert stack.bus is not None
-        case.max_stop_latency_s = _halt_latency(
-            Bus(stack.bus.session), stack.keys.sim_world(), since
-        )
+        case.max_stop_latency_s = _halt_latency(thrusters.bus, stack.keys.sim_world(), since)
         case.detail = "motion dead: the speed controller's 0.5 s watchdog, then the hull's drag"
         case.passed = case.max_stop_latency_s is not None and case.max_stop_latency_s <= 5.0
     elif service in ("nn", "align"):  # optional: the docking service carries on, and says so

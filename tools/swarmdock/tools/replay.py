@@ -84,8 +84,9 @@ def replay(
     model: Path = SHIPPED_MODEL,
     condition: m.WaterCondition = m.WaterCondition.CALM,
     progress: bool = True,
-) -> list[dict[str, Any]]:
-    """One entry per frame of the file, in order (see the module doc)."""
+) -> tuple[list[dict[str, Any]], float]:
+    """One entry per frame of the file, in order (see the module doc), and the file's frame
+    rate."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
@@ -155,7 +156,7 @@ def replay(
     cap.release()
     if not frames:
         raise ToolError(f"{video}: no frames could be read")
-    return frames
+    return frames, fps
 
 
 def figures(frames: list[dict[str, Any]], truth: dict[int, Truth], fps: float) -> dict[str, Any]:
@@ -232,7 +233,7 @@ def entry(argv: list[str]) -> int:
     try:
         truth = read_truth(args.truth) if args.truth else None
         t0 = time.monotonic()
-        frames = replay(
+        frames, fps = replay(
             args.video,
             mounting=args.mounting,
             model=args.model,
@@ -243,9 +244,6 @@ def entry(argv: list[str]) -> int:
     except ToolError as exc:
         print(f"swarmdock replay: {exc}", file=sys.stderr)
         return 2
-    cap = cv2.VideoCapture(str(args.video))
-    fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
-    cap.release()
     doc: dict[str, Any] = {
         "video": str(args.video),
         "mounting": args.mounting.value,

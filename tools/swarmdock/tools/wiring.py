@@ -11,6 +11,7 @@ patterns (``<ns>/apad/<vehicle>/track``), so the file reads like the catalogue.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import re
 import sys
@@ -121,6 +122,7 @@ def load(path: Path) -> Wiring:
 _PLACEHOLDER = re.compile(r"<(\w+)>")
 
 
+@functools.lru_cache(maxsize=512)
 def _pattern_regex(pattern: str, namespace: str, vehicle_id: str) -> re.Pattern[str]:
     out, pos = [], 0
     for m in _PLACEHOLDER.finditer(pattern):
