@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 import zenoh
+import zenoh.ext
 
 from swarmdock.runtime.errors import BusError
 from swarmdock.runtime.log import kv
@@ -47,6 +48,8 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
         conf.insert_json5(
             "scouting/multicast/enabled", "true" if settings.multicast_scouting else "false"
         )
+        # the advanced publishers and subscribers (history, miss detection) need timestamps
+        conf.insert_json5("timestamping/enabled", "{router: true, peer: true, client: true}")
         if settings.connect:
             conf.insert_json5("connect/endpoints", _json_list(settings.connect))
         if settings.listen:
@@ -244,6 +247,42 @@ class Publisher(Generic[M]):
         self._inner.put(image, attachment=encode(header))
 
 
+class DeferredQueries:
+    """Queries a service's main loop answers itself, when it is ready (the lockstep step
+    barrier): the Zenoh callback only queues the query and wakes the loop."""
+
+    def __init__(self, waker: Waker) -> None:
+        self._items: collections.deque[tuple[Any, bytes]] = collections.deque(maxlen=1000)
+        self._lock = threading.Lock()
+        self._waker = waker
+
+    def _on_query(self, query: Any) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        with self._lock:
+            self._items.append((query, payload))
+        self._waker.notify()
+
+    def take(self) -> list[tuple[Any, bytes]]:
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+        return items
+
+    @staticmethod
+    def reply(query: Any, message: Message) -> None:
+        try:
+            query.reply(query.key_expr, encode(message))
+        finally:
+            query.drop()
+
+    @staticmethod
+    def reply_err(query: Any, why: str) -> None:
+        try:
+            query.reply_err(why.encode())
+        finally:
+            query.drop()
+
+
 class AliveWatch:
     """The set of liveliness tokens currently alive under a key expression."""
 
@@ -307,7 +346,27 @@ class Bus:
             self.declarations.append(d)
 
     # --- publish / subscribe ---------------------------------------------------------------
-    def publisher(self, key: str, *, latest_only: bool) -> Publisher[Any]:
+    def publisher(self, key: str, *, latest_only: bool, history: int = 0) -> Publisher[Any]:
+        """``history`` > 0: a ``zenoh.ext`` advanced publisher that keeps that many samples for
+        late joiners and sends heartbeats so subscribers detect and recover missed samples."""
+        if history > 0:
+            try:
+                inner: Any = zenoh.ext.declare_advanced_publisher(
+                    self.session,
+                    key,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                    cache=zenoh.ext.CacheConfig(history),
+                    publisher_detection=True,
+                    sample_miss_detection=zenoh.ext.MissDetectionConfig(
+                        heartbeat=None, sporadic_heartbeat=1.0
+                    ),
+                )
+            except zenoh.ZError as exc:
+                raise BusError(f"cannot declare advanced publisher on {key!r}: {exc}") from None
+            self._declared.append(inner)
+            self._note(DeclarationKind.PUBLISHER, key)
+            return Publisher(inner, key)
         try:
             inner = self.session.declare_publisher(
                 key,
@@ -325,8 +384,16 @@ class Bus:
         return Publisher(inner, key)
 
     def subscribe(
-        self, model: type[M], key: str, *, latest_only: bool, frames: bool = False
+        self,
+        model: type[M],
+        key: str,
+        *,
+        latest_only: bool,
+        frames: bool = False,
+        history: bool = False,
     ) -> Inbox[M]:
+        """``history``: a ``zenoh.ext`` advanced subscriber that fetches the history of
+        advanced publishers (also those that appear later) and recovers missed samples."""
         inbox: Inbox[M] = Inbox(
             model,
             key,
@@ -337,7 +404,17 @@ class Bus:
             too_new=self._too_new,
         )
         try:
-            inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
+            if history:
+                inbox._sub = zenoh.ext.declare_advanced_subscriber(
+                    self.session,
+                    key,
+                    inbox._on_sample,
+                    history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+                    recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+                    subscriber_detection=True,
+                )
+            else:
+                inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
         except zenoh.ZError as exc:
             raise BusError(f"cannot subscribe to {key!r}: {exc}") from None
         self._declared.append(inbox._sub)
@@ -353,6 +430,21 @@ class Bus:
         if now > 0 and publish_ns - now > limit_ns:
             return f"published {(publish_ns - now) * 1e-9:.2f} s in the future of this clock"
         return ""
+
+    def put(self, key: str, message: Message) -> None:
+        """One lossless message on a key with no declared publisher (per-request keys)."""
+        self._note(DeclarationKind.PUBLISHER, key)
+        try:
+            # session puts travel reliably unless a publisher says otherwise
+            self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot put on {key!r}: {exc}") from None
+
+    def serve_deferred(self, key: str) -> DeferredQueries:
+        queue = DeferredQueries(self.waker)
+        self._declared.append(self.session.declare_queryable(key, queue._on_query))
+        self._note(DeclarationKind.QUERYABLE, key)
+        return queue
 
     def subscribe_raw(self, key: str, on_payload: Callable[[bytes], None]) -> None:
         """A callback subscription for tiny, non-blocking handlers (the clock)."""
@@ -427,7 +519,11 @@ class Bus:
         self._note(DeclarationKind.QUERIER, key)
         try:
             replies = self.session.get(
-                key, payload=encode(payload) if payload else None, timeout=timeout_s
+                key,
+                payload=encode(payload) if payload else None,
+                timeout=timeout_s,
+                target=zenoh.QueryTarget.ALL,  # every voter / broker, not the nearest one
+                consolidation=zenoh.ConsolidationMode.NONE,
             )
         except zenoh.ZError as exc:
             raise BusError(f"query {key!r} failed: {exc}") from None
@@ -441,9 +537,27 @@ class Bus:
             raise BusError(f"{key!r} answered an error: {err}")
         raise BusError(f"no reply from {key!r} within {timeout_s} s (is the service running?)")
 
-    def request_all(self, key: str, reply_model: type[R], *, timeout_s: float = 2.0) -> Iterator[R]:
+    def request_all(
+        self,
+        key: str,
+        reply_model: type[R],
+        payload: Message | None = None,
+        *,
+        timeout_s: float = 2.0,
+    ) -> Iterator[R]:
+        """Every reply to one query (each matching queryable answers), valid ones only."""
         self._note(DeclarationKind.QUERIER, key)
-        for reply in self.session.get(key, timeout=timeout_s):
+        try:
+            replies = self.session.get(
+                key,
+                payload=encode(payload) if payload else None,
+                timeout=timeout_s,
+                target=zenoh.QueryTarget.ALL,  # every voter / broker, not the nearest one
+                consolidation=zenoh.ConsolidationMode.NONE,
+            )
+        except zenoh.ZError as exc:
+            raise BusError(f"query {key!r} failed: {exc}") from None
+        for reply in replies:
             if reply.ok is not None:
                 try:
                     yield decode(reply_model, reply.ok.payload.to_bytes())

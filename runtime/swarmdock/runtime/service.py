@@ -126,7 +126,7 @@ def open_runtime(
     try:
         clock: Clock
         if settings.clock == "sim":  # waited for below, once the status queryable is up
-            bus_clock = BusClock()
+            bus_clock = BusClock(max_jump_s=settings.clock_max_jump_s)
             bus.subscribe_raw(keys.clock(), bus_clock.on_payload)
             clock = bus_clock
         else:
@@ -263,7 +263,7 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
     """Several services in one process, each in its own thread with its own runtime (session,
     liveliness, status), sharing one stop: SIGINT / SIGTERM stops all, and one that fails stops
     the others (the process exits non-zero, so a supervisor restarts the unit whole)."""
-    names = "+".join(spec.name for spec, _ in units)
+    names = "+".join(dict.fromkeys(spec.name for spec, _ in units))
     first = units[0][1]
     setup(names, level=first.log_level, as_json=first.log_json, by_logger=True)
     log = logging.getLogger(f"swarmdock.{names}")
@@ -279,23 +279,26 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
 
     def run_one(spec: ServiceSpec, settings: ServiceSettings) -> None:
         slog = logging.getLogger(f"swarmdock.{spec.name}")
+        unit = f"{settings.vehicle_id}/{spec.name}"
         try:
             with open_runtime(spec.name, settings, log=slog, stop=stop) as rt:
                 if not stop.is_set():
                     spec.main(settings, rt)
-            status[spec.name] = 0
+            status[unit] = 0
         except SwarmdockError as exc:
             slog.error(str(exc))
-            status[spec.name] = 2
+            status[unit] = 2
         except Exception:  # one top-level catch per hosted service
             slog.exception("service failed")
-            status[spec.name] = 1
+            status[unit] = 1
         finally:
-            if status.get(spec.name, 1) != 0:
+            if status.get(unit, 1) != 0:
                 stop.set()  # one down: the unit goes down whole
 
     threads = [
-        threading.Thread(target=run_one, args=unit, name=unit[0].name, daemon=True)
+        threading.Thread(
+            target=run_one, args=unit, name=f"{unit[1].vehicle_id}/{unit[0].name}", daemon=True
+        )
         for unit in units
     ]
     for t in threads:

@@ -70,6 +70,9 @@ class ServiceSettings(BaseModel):
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_json: bool = False
     heartbeat_period_s: float = Field(default=1.0, gt=0.0, le=60.0)
+    #: the sim clock believes a jump forward this large only once the next tick confirms it
+    #: (the swarm-level simulator steps by a minute)
+    clock_max_jump_s: float = Field(default=5.0, gt=0.0, le=3600.0)
 
     @field_validator("namespace", "vehicle_id")
     @classmethod

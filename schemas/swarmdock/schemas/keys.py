@@ -157,13 +157,34 @@ class Keys:
     def datalog_ack(self, amussel_id: str) -> str:
         return f"{self.namespace}/amussel/{check_id(amussel_id, 'aMussel id')}/datalog/ack"
 
-    def claim(self, request_id: str) -> str:
-        return f"{self.namespace}/swarm/claim/{check_id(request_id, 'request id')}"
+    def request_event(self, request_id: str) -> str:
+        return f"{self.namespace}/swarm/request/{check_id(request_id, 'request id')}"
 
-    def claim_all(self) -> str:
-        return f"{self.namespace}/swarm/claim/*"
+    def request_event_all(self) -> str:
+        return f"{self.namespace}/swarm/request/*"
 
-    # --- time and simulation ----------------------------------------------------------------
+    def apad_status(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/broker/apad"
+
+    def apad_status_all(self) -> str:
+        return f"{self.namespace}/apad/*/broker/apad"
+
+    def vote(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/broker/vote"
+
+    def vote_all(self) -> str:
+        return f"{self.namespace}/apad/*/broker/vote"
+
+    def requests(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/broker/requests"
+
+    def step_sync(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/broker/step"
+
+    def step_sync_all(self) -> str:
+        return f"{self.namespace}/apad/*/broker/step"
+
+    # --- clock -------------------------------------------------------------------------------
     def clock(self) -> str:
         return f"{self.namespace}/clock"
 
@@ -338,33 +359,65 @@ CATALOGUE: tuple[KeySpec, ...] = (
     KeySpec(
         "<ns>/amussel/<amussel>/status",
         "AMusselStatus",
-        "aMussel (sim)",
+        "amussel agent",
         "broker, scheduler, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(
         "<ns>/amussel/<amussel>/request",
         "DockingRequest",
-        "aMussel (sim)",
+        "amussel agent",
         "broker",
         Delivery.LOSSLESS,
     ),
     KeySpec(
-        "<ns>/amussel/<amussel>/datalog", "DataLogChunk", "aMussel", "data sink", Delivery.LOSSLESS
+        "<ns>/amussel/<amussel>/datalog",
+        "DataLogChunk",
+        "amussel agent",
+        "broker (data sink)",
+        Delivery.LOSSLESS,
     ),
     KeySpec(
         "<ns>/amussel/<amussel>/datalog/ack",
         "DataLogAck",
-        "data sink",
-        "aMussel",
+        "broker (data sink)",
+        "amussel agent",
         Delivery.LOSSLESS,
     ),
     KeySpec(
-        "<ns>/swarm/claim/<request>",
-        "DockClaim",
-        "broker, aPads",
-        "scheduler, aPads",
+        "<ns>/swarm/request/<request>",
+        "RequestEvent (history: the newest per request)",
+        "broker (the claim holder, or any broker for open / expired)",
+        "broker, dashboard, bench",
         Delivery.LOSSLESS,
+    ),
+    KeySpec(
+        _doc(_K.apad_status()),
+        "ApadStatus",
+        "broker",
+        "broker (scheduler), dashboard",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.vote()),
+        "VoteAsk -> VoteReply",
+        "broker (queryable, every voter)",
+        "broker (candidate)",
+        Delivery.QUERY,
+    ),
+    KeySpec(
+        _doc(_K.requests()),
+        "(empty) -> RequestTable",
+        "broker (queryable)",
+        "CLI, dashboard, tests",
+        Delivery.QUERY,
+    ),
+    KeySpec(
+        _doc(_K.step_sync()),
+        "StepSync -> StepDone",
+        "broker (queryable, lockstep swarm sim)",
+        "swarm sim",
+        Delivery.QUERY,
     ),
     KeySpec("<ns>/clock", "ClockTick", "sim", "every service (sim clock)", Delivery.LATEST),
     KeySpec(

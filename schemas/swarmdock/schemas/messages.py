@@ -286,6 +286,9 @@ class AMusselStatus(Message):
     east_m: float | None = None
     docked_to: Id | None = None
     charging: bool = False
+    #: at the aMussel's predicted consumption, hours until the battery is empty
+    hours_to_empty: Annotated[float, Field(ge=0.0, le=1e5)] | None = None
+    data_backlog_bytes: Annotated[int, Field(ge=0)] = 0
 
 
 class DockingRequest(Message):
@@ -298,26 +301,109 @@ class DockingRequest(Message):
     east_m: float | None = None
     data_backlog_bytes: Annotated[int, Field(ge=0)] = 0
     reason: Literal["low_battery", "data_upload", "scheduled"] = "low_battery"
+    hours_to_empty: Annotated[float, Field(ge=0.0, le=1e5)] | None = None
+    #: 0 (can wait) .. 1 (empty within the hour), from the aMussel's own prediction
+    urgency: Unit = 0.0
+    #: how long the request stands unserved before it expires (a dead aMussel's last request
+    #: stands that long too)
+    ttl_s: Annotated[float, Field(gt=0.0, le=30 * 86400.0)] = 3 * 86400.0
+    #: the aMussel's station, where a relocating aPad lets it go after charging
+    home_north_m: Annotated[float, Field(ge=-1e6, le=1e6)] | None = None
+    home_east_m: Annotated[float, Field(ge=-1e6, le=1e6)] | None = None
 
 
-class ClaimStatus(StrEnum):
-    CLAIMED = "claimed"  # an aPad offers to serve the request
-    ASSIGNED = "assigned"  # the broker / scheduler granted it
-    RELEASED = "released"
-    DONE = "done"
-    FAILED = "failed"
+class RequestState(StrEnum):
+    """A docking request's life (docs/swarm.md): open -> claimed -> approaching -> docked ->
+    charging -> released (-> relocated); or expired / cancelled / failed with a reason. A failed
+    attempt goes back to open with the next claim epoch."""
+
+    OPEN = "open"
+    CLAIMED = "claimed"  # one aPad dock holds the quorum lease
+    APPROACHING = "approaching"  # that aPad is driving / docking to it
+    DOCKED = "docked"  # latched and charging confirmed
+    CHARGING = "charging"
+    RELEASED = "released"  # served: let go where it was
+    RELOCATED = "relocated"  # served: carried to a point and let go there
+    EXPIRED = "expired"  # nobody served it within its time to live
+    CANCELLED = "cancelled"  # the aMussel (or an operator) withdrew it
+    FAILED = "failed"  # the attempt failed; the request is open again (next epoch)
 
 
-class DockClaim(Message):
-    """Claim / assignment of one docking request to one aPad dock."""
+#: states after which a request never changes again
+TERMINAL_STATES = frozenset(
+    {RequestState.RELEASED, RequestState.RELOCATED, RequestState.EXPIRED, RequestState.CANCELLED}
+)
+
+
+class RequestEvent(Message):
+    """One transition of one docking request, and (as the newest one) its current state.
+    ``epoch`` numbers the claims of one request; a higher epoch supersedes a lower one."""
 
     request_id: Id
     amussel_id: Id
-    apad_id: Id
+    state: RequestState
+    epoch: Annotated[int, Field(ge=0)] = 0
+    apad_id: Id | None = None
     dock_index: DockIndex | None = None
-    status: ClaimStatus
-    cost: Annotated[float, Field(ge=0.0)] = 0.0
+    battery_soc: Unit | None = None
+    energy_wh: Annotated[float, Field(ge=0.0, le=1e6)] = 0.0
     reason: str = Field(default="", max_length=300)
+
+
+class VoteAsk(Message):
+    """A broker asks every broker of the swarm for its vote on one request (a quorum lease):
+    to claim, to renew a claim it holds, or to give it back (``release``)."""
+
+    request_id: Id
+    amussel_id: Id
+    candidate: Id  # the asking aPad
+    dock_index: DockIndex | None = None
+    epoch: Annotated[int, Field(ge=0)]
+    lease_s: Annotated[float, Field(gt=0.0, le=3600.0)]
+    release: bool = False
+
+
+class VoteReply(Message):
+    voter: Id
+    request_id: Id
+    granted: bool
+    holder: Id | None = None  # who holds this voter's vote now
+    epoch: Annotated[int, Field(ge=0)] = 0
+    lease_left_s: Annotated[float, Field(ge=0.0, le=3600.0)] = 0.0
+    reason: str = Field(default="", max_length=300)
+
+
+class ApadStatus(Message):
+    """What an aPad's broker tells the swarm about its vehicle, for the schedulers."""
+
+    apad_id: Id
+    north_m: float | None = None
+    east_m: float | None = None
+    free_docks: list[DockIndex] = Field(default_factory=list, max_length=DOCK_COUNT)
+    energy_wh: Annotated[float, Field(ge=0.0, le=1e6)] = 0.0
+    busy_request: Id | None = None
+    queue: list[Id] = Field(default_factory=list, max_length=64)
+
+
+class RequestTable(Message):
+    """A broker's answer to ``requests``: the current state of every request it knows, and the
+    aMussels' own requests (positions, batteries) as last heard."""
+
+    broker: Id
+    requests: list[RequestEvent] = Field(default_factory=list, max_length=100_000)
+    asks: list[DockingRequest] = Field(default_factory=list, max_length=100_000)
+
+
+class StepSync(Message):
+    """Lockstep swarm simulation: the world asks each broker to finish its work up to
+    ``sim_time_ns`` before the world advances."""
+
+    sim_time_ns: StampNs
+
+
+class StepDone(Message):
+    broker: Id
+    sim_time_ns: StampNs
 
 
 class DataLogChunk(Message):
@@ -325,11 +411,14 @@ class DataLogChunk(Message):
     log_id: Id
     chunk_index: Annotated[int, Field(ge=0)]
     chunk_count: Annotated[int, Field(ge=1)]
+    #: the aPad whose store takes it (the one the aMussel is docked to)
+    to_apad: Id
     data_b64: str = Field(max_length=1_400_000)
     crc32: Annotated[int, Field(ge=0, le=0xFFFFFFFF)]
 
 
 class DataLogAck(Message):
+    apad_id: Id
     amussel_id: Id
     log_id: Id
     chunk_index: Annotated[int, Field(ge=0)]
@@ -524,7 +613,13 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     GpsFix,
     AMusselStatus,
     DockingRequest,
-    DockClaim,
+    RequestEvent,
+    VoteAsk,
+    VoteReply,
+    ApadStatus,
+    RequestTable,
+    StepSync,
+    StepDone,
     DataLogChunk,
     DataLogAck,
     Heartbeat,

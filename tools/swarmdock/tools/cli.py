@@ -65,6 +65,17 @@ COMMANDS: dict[str, Command] = {
         "dock boards: latches and charging status",
         service=True,
     ),
+    # swarm services
+    "broker": Command(
+        "swarmdock.swarm.broker.main:entry",
+        "docking-request broker: quorum claims, request table, this aPad's jobs, data sink",
+        service=True,
+    ),
+    "amussel": Command(
+        "swarmdock.swarm.amussel.main:entry",
+        "aMussel agents: battery, docking requests, status, data-log upload (many per process)",
+        service=True,
+    ),
     "dashboard": Command(
         "swarmdock.dashboards.recorder:entry",
         "shore operator dashboard: records the swarm to rerun",

@@ -62,8 +62,8 @@ def entry(argv: list[str]) -> int:
         if isinstance(settings, int):
             return settings
         units.append((spec, settings))
-    names = [s.name for s, _ in units]
-    if len(set(names)) != len(names):
+    names = [f"{st.vehicle_id}/{s.name}" for s, st in units]
+    if len(set(names)) != len(names):  # one service of several vehicles is fine (swarm sims)
         print(f"swarmdock host: a service twice in one process: {names}", file=sys.stderr)
         return 2
     code = run_services(units)

@@ -13,7 +13,8 @@ def entry(argv: list[str]) -> int:
             "usage: swarmdock bench {docking,all,render} [options]\n\n"
             "  docking   Monte Carlo docking attempts, all services in the loop\n"
             "  all       every speed figure beside its bare-library baseline\n"
-            "  render    camera-twin rendering FPS and bare-physics speed-up\n\n"
+            "  render    camera-twin rendering FPS and bare-physics speed-up\n"
+            "  swarm     swarm-level simulation: every scheduler over D simulated days\n\n"
             "swarmdock bench <name> --help for each one's options."
         )
         return 0
@@ -22,9 +23,16 @@ def entry(argv: list[str]) -> int:
         from swarmdock.tools.bench import montecarlo
 
         return montecarlo.docking_entry(rest)
+    if name == "swarm":
+        from swarmdock.tools.bench import swarm
+
+        return swarm.swarm_entry(rest)
     if name in ("all", "render"):
         from swarmdock.tools.bench import speed
 
         return speed.entry(name, rest)
-    print(f"swarmdock bench: unknown benchmark {name!r} (docking, all, render)", file=sys.stderr)
+    print(
+        f"swarmdock bench: unknown benchmark {name!r} (docking, all, render, swarm)",
+        file=sys.stderr,
+    )
     return 2

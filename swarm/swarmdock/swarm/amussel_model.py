@@ -1,0 +1,122 @@
+"""An aMussel's energy and its own decisions (when to ask for docking, what it reports), as a
+pure model. The ``amussel`` service runs it for simulated aMussels; the swarm-level simulator
+runs the same class in-process.
+
+Figures are assumptions for a subCULTron-sized aMussel (no measured consumption in the paper):
+a 12 Wh pack, 0.15 W average while sensing at the surface, 0.05 W sunk on the bottom, and the
+wireless charger's 6 W at 75 % into the battery.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from swarmdock.schemas.messages import AMusselMode
+
+
+@dataclass(frozen=True)
+class AMusselParams:
+    capacity_wh: float = 12.0
+    surface_w: float = 0.15
+    sink_w: float = 0.05
+    #: share of the time spent surfaced (sensing / radio), the rest sunk
+    surface_duty: float = 0.6
+    request_below_soc: float = 0.35
+    critical_below_soc: float = 0.10
+    charge_until_soc: float = 0.95
+    charge_w: float = 6.0 * 0.75
+    request_refresh_s: float = 600.0
+    status_period_s: float = 600.0
+    log_bytes_per_hour: float = 4096.0
+    request_ttl_s: float = 3 * 86400.0
+
+    @property
+    def mean_w(self) -> float:
+        return self.surface_duty * self.surface_w + (1.0 - self.surface_duty) * self.sink_w
+
+
+@dataclass
+class SimAMussel:
+    amussel_id: str
+    north_m: float
+    east_m: float
+    soc: float
+    params: AMusselParams = field(default_factory=AMusselParams)
+    home_north_m: float = 0.0
+    home_east_m: float = 0.0
+    mode: AMusselMode = AMusselMode.SURFACE
+    docked_to: str | None = None
+    charging: bool = False
+    data_backlog_bytes: float = 0.0
+    request_seq: int = 0
+    open_request: str | None = None
+    last_request_ns: int = -(10**18)
+    last_status_ns: int = -(10**18)
+    critical_s: float = 0.0  # time spent below the critical level (for the benchmark)
+    energy_received_wh: float = 0.0
+
+    @property
+    def alive(self) -> bool:
+        return self.soc > 0.0
+
+    def hours_to_empty(self) -> float:
+        return min(1e5, self.soc * self.params.capacity_wh / self.params.mean_w)  # Wh / W = h
+
+    def urgency(self) -> float:
+        """1 within the hour of empty, falling to 0 at two days."""
+        h = self.hours_to_empty()
+        return max(0.0, min(1.0, 1.0 - math.log1p(max(0.0, h - 1.0)) / math.log1p(47.0)))
+
+    def advance(self, dt_s: float) -> None:
+        """Energy over ``dt_s``: consumption, or charging while docked with the coil on."""
+        p = self.params
+        if self.alive:
+            self.data_backlog_bytes += p.log_bytes_per_hour * dt_s / 3600.0
+        if self.docked_to is not None and self.charging:
+            gain = p.charge_w * dt_s / 3600.0
+            room = (1.0 - self.soc) * p.capacity_wh
+            got = min(gain, room)
+            self.energy_received_wh += got
+            self.soc = min(1.0, self.soc + got / p.capacity_wh)
+        elif self.alive:
+            use = p.mean_w * dt_s / 3600.0
+            self.soc = max(0.0, self.soc - use / p.capacity_wh)
+        if self.soc < p.critical_below_soc:
+            self.critical_s += dt_s
+        if self.docked_to is not None:
+            self.mode = AMusselMode.DOCKED
+        elif not self.alive:
+            self.mode = AMusselMode.SURFACE  # an empty aMussel floats: its last request stands
+        else:
+            self.mode = AMusselMode.SURFACE
+
+    def wants_request(self, now_ns: int) -> str | None:
+        """The id of a new or repeated docking request to publish now, or None."""
+        if not self.alive or self.docked_to is not None:
+            return None
+        p = self.params
+        if self.open_request is None:
+            if self.soc >= p.request_below_soc:
+                return None
+            self.request_seq += 1
+            self.open_request = f"{self.amussel_id}-r{self.request_seq}"
+            self.last_request_ns = now_ns
+            return self.open_request
+        if now_ns - self.last_request_ns >= int(p.request_refresh_s * 1e9):
+            self.last_request_ns = now_ns
+            return self.open_request
+        return None
+
+    def request_ended(self, request_id: str) -> None:
+        """The swarm ended this request (served, expired, cancelled): ask again when needed."""
+        if self.open_request == request_id:
+            self.open_request = None
+
+    def status_due(self, now_ns: int) -> bool:
+        if not self.alive and self.docked_to is None:
+            return False  # an empty aMussel's radio is silent
+        if now_ns - self.last_status_ns >= int(self.params.status_period_s * 1e9):
+            self.last_status_ns = now_ns
+            return True
+        return False

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator
+
+from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas.keys import check_id
+
+
+class BrokerSettings(ServiceSettings):
+    #: every voter of the swarm (the aPads' vehicle ids, optionally "shore"): a claim needs a
+    #: strict majority of them. Empty: this vehicle alone (a one-aPad swarm)
+    voters: list[str] = Field(default_factory=list, max_length=64)
+    #: vote and keep the request table, but drive no vehicle (the shore's broker)
+    voter_only: bool = False
+    policy: Literal["energy", "mdvrp", "auction", "none"] = "energy"
+    #: a claim's lease; a vanished holder's claim is re-offered at most this long after its
+    #: last renewal (renewed every third of it)
+    lease_s: float = Field(default=30.0, gt=0.0, le=3600.0)
+    vote_timeout_s: float = Field(default=1.0, gt=0.0, le=30.0)
+    #: SQLite file for votes, held claims, requests and data logs (None: in memory, forgotten)
+    ledger: Path | None = None
+    rate_hz: float = Field(default=2.0, gt=0.0, le=50.0)
+    #: the swarm simulator's lockstep: do a pass only when the world asks (StepSync)
+    lockstep: bool = False
+    #: energy this aPad may give away (Wh), and what its solar panels add back (W)
+    energy_budget_wh: float = Field(default=400.0, ge=0.0, le=1e5)
+    energy_recharge_w: float = Field(default=8.0, ge=0.0, le=1e4)
+    reserve_wh: float = Field(default=50.0, ge=0.0, le=1e5)
+    charge_until_soc: float = Field(default=0.95, gt=0.0, le=1.0)
+    max_charge_s: float = Field(default=4 * 3600.0, gt=0.0, le=86400.0)
+    #: relocate a charged aMussel to its station when it drifted further than this (None: never)
+    relocate_beyond_m: float | None = Field(default=100.0, ge=0.0)
+    #: after a failed claim or attempt, leave that request to others this long
+    backoff_s: float = Field(default=20.0, ge=0.0, le=3600.0)
+    #: store data-log chunks only from aMussels docked here ("docked") or from any ("any")
+    datalog_accept: Literal["docked", "any"] = "docked"
+    charger_efficiency: float = Field(default=0.75, gt=0.0, le=1.0)
+
+    @field_validator("voters")
+    @classmethod
+    def _ids(cls, value: list[str]) -> list[str]:
+        return [check_id(v, "voter id") for v in value]
+
+    def voter_set(self) -> frozenset[str]:
+        return frozenset(self.voters) if self.voters else frozenset({self.vehicle_id})

@@ -1,0 +1,692 @@
+"""``swarmdock broker``: one per aPad (optionally one on shore). It keeps the swarm's request
+table, votes in the quorum that grants claims, claims for its own aPad what the scheduling policy
+gives it, drives its aPad through each claimed request with the docking service's mission API
+(dock, goto, undock), publishes every transition, and stores the data logs of aMussels docked
+here exactly once. The design and its failure cases: docs/swarm.md.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydantic import ValidationError
+
+from swarmdock.runtime.bus import DeferredQueries
+from swarmdock.runtime.errors import BusError
+from swarmdock.runtime.service import Runtime, ServiceSpec
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import DecodeError
+from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.swarm import datalog, quorum
+from swarmdock.swarm.broker.config import BrokerSettings
+from swarmdock.swarm.ledger import Ledger
+from swarmdock.swarm.policies import POLICIES, ApadView, RequestView
+from swarmdock.swarm.registry import ACTIVE_STATES, Registry
+
+NS = 1_000_000_000
+
+
+@dataclass
+class Held:
+    """A request this aPad holds the claim on, and where its work stands."""
+
+    lease: quorum.Lease
+    amussel_id: str
+    state: m.RequestState
+    dock_index: int | None
+    since_ns: int
+    relocate_to: tuple[float, float] | None = None
+    energy_wh: float = 0.0
+    finishing: bool = False
+
+
+@dataclass
+class Stats:
+    claims_won: int = 0
+    claims_refused: int = 0
+    claim_round_ms: list[float] = field(default_factory=list)
+    leases_lapsed: int = 0
+    chunks_stored: int = 0
+    chunks_duplicate: int = 0
+    chunks_refused: int = 0
+    #: (acquired, lost) on the clock of this process, for the no-overlap tests
+    hold_intervals: list[tuple[str, int, int | None]] = field(default_factory=list)
+
+
+class Broker:
+    def __init__(self, settings: BrokerSettings, rt: Runtime, ledger: Ledger) -> None:
+        self.s = settings
+        self.rt = rt
+        self.me = settings.vehicle_id
+        self.ledger = ledger
+        self.voters = settings.voter_set()
+        self.need = quorum.majority(len(self.voters))
+        self.reg = Registry()
+        self.held: dict[str, Held] = {}
+        self.moving: str | None = None  # the request whose manoeuvre is under way
+        self.backoff_until: dict[str, int] = {}
+        self.amussels: dict[str, m.AMusselStatus] = {}
+        self.apads: dict[str, m.ApadStatus] = {}
+        self.gps: m.GpsFix | None = None
+        self.docks: dict[int, m.ChargeStatus] = {}
+        self.energy_wh = settings.energy_budget_wh
+        self.delivered_wh = 0.0
+        self.last_pass_ns: int | None = None
+        self.stats = Stats()
+        self.rng = random.Random(hash(self.me) & 0xFFFF)
+        self._restore()
+
+    # --- persistence ------------------------------------------------------------------------
+    def _restore(self) -> None:
+        for event, request, created in self.ledger.requests():
+            self.reg.on_event(event, created)
+            entry = self.reg.get(event.request_id)
+            if entry is not None:
+                entry.request = request
+                entry.created_ns = created
+        for lease in self.ledger.held():
+            entry = self.reg.get(lease.request_id)
+            if entry is None or entry.ended:
+                self.ledger.drop_held(lease.request_id)
+                continue
+            self.held[lease.request_id] = Held(
+                lease, entry.event.amussel_id, entry.state, lease.dock_index, lease.sent_ns
+            )
+        if self.held:
+            self.rt.log.info("restored held claims", extra={"fields": {"held": list(self.held)}})
+
+    def _save(self, request_id: str) -> None:
+        entry = self.reg.get(request_id)
+        if entry is not None:
+            self.ledger.save_request(entry.event, entry.request, entry.created_ns)
+
+    # --- voting (on the bus's query thread) -------------------------------------------------
+    def on_vote(self, payload: bytes) -> m.VoteReply:
+        ask = decode(m.VoteAsk, payload)
+        now = self.rt.now_ns()
+        entry = self.reg.get(ask.request_id)
+        current = self.ledger.vote(ask.request_id)
+        d = quorum.decide(
+            current,
+            candidate=ask.candidate,
+            epoch=ask.epoch,
+            lease_s=ask.lease_s,
+            release=ask.release,
+            now_ns=now,
+            ended=entry is not None and entry.ended,
+        )
+        if d.vote != current:
+            self.ledger.set_vote(ask.request_id, d.vote)  # durable before the reply leaves
+        return m.VoteReply(
+            **self.rt.stamp(),
+            voter=self.me,
+            request_id=ask.request_id,
+            granted=d.granted,
+            holder=d.vote.holder if d.vote else None,
+            epoch=d.vote.epoch if d.vote else 0,
+            lease_left_s=max(0.0, (d.vote.until_ns - now) / NS) if d.vote else 0.0,
+            reason=d.reason,
+        )
+
+    def on_table(self, _payload: bytes) -> m.RequestTable:
+        entries = list(self.reg.entries.values())
+        return m.RequestTable(
+            **self.rt.stamp(),
+            broker=self.me,
+            requests=[e.event for e in entries],
+            asks=[e.request for e in entries if e.request is not None],
+        )
+
+    def ask(
+        self, request_id: str, amussel_id: str, epoch: int, dock: int | None, *, release: bool
+    ) -> tuple[int, list[m.VoteReply]]:
+        """One quorum round: the votes granted (by known voters) and every reply."""
+        ask = m.VoteAsk(
+            **self.rt.stamp(),
+            request_id=request_id,
+            amussel_id=amussel_id,
+            candidate=self.me,
+            dock_index=dock,
+            epoch=epoch,
+            lease_s=self.s.lease_s,
+            release=release,
+        )
+        try:
+            replies = list(
+                self.rt.bus.request_all(
+                    self.rt.keys.vote_all(), m.VoteReply, ask, timeout_s=self.s.vote_timeout_s
+                )
+            )
+        except BusError as exc:
+            self.rt.log.warning("vote round failed", extra={"fields": {"reason": str(exc)}})
+            return 0, []
+        seen: set[str] = set()
+        granted = 0
+        for r in replies:
+            if r.voter in self.voters and r.voter not in seen and r.request_id == request_id:
+                seen.add(r.voter)
+                granted += int(r.granted)
+        return granted, replies
+
+    # --- publishing -------------------------------------------------------------------------
+    def publish(
+        self,
+        request_id: str,
+        state: m.RequestState,
+        *,
+        reason: str = "",
+        epoch: int | None = None,
+        dock: int | None = None,
+        energy_wh: float = 0.0,
+        apad: str | None = None,
+    ) -> None:
+        entry = self.reg.get(request_id)
+        if entry is None:
+            return
+        held = self.held.get(request_id)
+        event = m.RequestEvent(
+            **self.rt.stamp(),
+            request_id=request_id,
+            amussel_id=entry.event.amussel_id,
+            state=state,
+            epoch=entry.event.epoch if epoch is None else epoch,
+            apad_id=apad if apad is not None else (self.me if held else entry.event.apad_id),
+            dock_index=dock if dock is not None else (held.dock_index if held else None),
+            battery_soc=self._soc(entry.event.amussel_id),
+            energy_wh=round(energy_wh, 4),
+            reason=reason[:300],
+        )
+        self.reg.on_event(event, self.rt.now_ns())
+        self._save(request_id)
+        self.rt.bus.put(self.rt.keys.request_event(request_id), event)
+        self.rt.log.info(
+            "request",
+            extra={"fields": {"request": request_id, "state": state.value, "reason": reason}},
+        )
+
+    def _soc(self, amussel_id: str) -> float | None:
+        st = self.amussels.get(amussel_id)
+        return st.battery_soc if st else None
+
+    # --- the main pass ----------------------------------------------------------------------
+    def step(self, inbox: dict[str, Any], alive: set[str]) -> None:
+        now = self.rt.now_ns()
+        dt_s = 0.0 if self.last_pass_ns is None else max(0.0, (now - self.last_pass_ns) / NS)
+        self.last_pass_ns = now
+        for r in inbox["requests"].take():
+            req = r.message
+            entry = self.reg.get(req.request_id)
+            if entry is not None and entry.event.amussel_id != req.amussel_id:
+                continue  # a request id reused by another aMussel: the first one stands
+            if self.reg.on_request(req, now) is not None or entry is not None:
+                self._save(req.request_id)
+        for r in inbox["events"].take():
+            if self.reg.on_event(r.message, now):
+                self._save(r.message.request_id)
+        for r in inbox["amussels"].take():
+            self.amussels[r.message.amussel_id] = r.message
+        for r in inbox["apads"].take():
+            self.apads[r.message.apad_id] = r.message
+        fix = inbox["gps"].latest()
+        if fix is not None:
+            self.gps = fix.message
+        for r in inbox["charge"].take():
+            self.docks[r.message.dock_index] = r.message
+        self._energy(dt_s)
+        for r in inbox["dock_events"].take():
+            self._on_docking_event(r.message)
+        for r in inbox["datalog"].take():
+            self._on_chunk(r.message)
+        self._expire(now)
+        self._renew(now)
+        if not self.s.voter_only:
+            self._progress(now)
+            self._schedule(now, alive)
+            self._publish_apad()
+        self.rt.detail.update(
+            requests=self.reg.counts(),
+            held=sorted(self.held),
+            energy_wh=round(self.energy_wh, 2),
+            claims_won=self.stats.claims_won,
+            claims_refused=self.stats.claims_refused,
+            leases_lapsed=self.stats.leases_lapsed,
+            claim_round_ms=self.stats.claim_round_ms[-2000:],
+            chunks_stored=self.stats.chunks_stored,
+            chunks_duplicate=self.stats.chunks_duplicate,
+            hold_intervals=[list(h) for h in self.stats.hold_intervals[-500:]],
+        )
+
+    def _energy(self, dt_s: float) -> None:
+        """The sharing budget: solar recharge, minus what the coils deliver (V x I from the
+        dock boards, over the charger's efficiency)."""
+        out_w = sum(c.coil_voltage_v * c.coil_current_a for c in self.docks.values() if c.charging)
+        used = out_w * dt_s / 3600.0
+        self.delivered_wh += used
+        for h in self.held.values():
+            c = self.docks.get(h.dock_index) if h.dock_index is not None else None
+            if c is not None and c.charging:
+                h.energy_wh += c.coil_voltage_v * c.coil_current_a * dt_s / 3600.0
+        self.energy_wh = min(
+            self.s.energy_budget_wh,
+            max(0.0, self.energy_wh - used + self.s.energy_recharge_w * dt_s / 3600.0),
+        )
+
+    def _expire(self, now: int) -> None:
+        for e in self.reg.open_entries():
+            ttl = e.request.ttl_s if e.request is not None else 3 * 86400.0
+            if now - e.created_ns > ttl * NS:
+                self.publish(
+                    e.event.request_id,
+                    m.RequestState.EXPIRED,
+                    reason=f"not served within its {ttl / 3600:.0f} h time to live",
+                )
+
+    def _renew(self, now: int) -> None:
+        for rid, h in list(self.held.items()):
+            if not h.lease.valid(now):
+                self._lapse(rid, h, now)
+                continue
+            if h.lease.renew_due(now, self.s.lease_s):
+                sent = self.rt.now_ns()
+                got, _ = self.ask(rid, h.amussel_id, h.lease.epoch, h.dock_index, release=False)
+                if got >= self.need:
+                    h.lease = quorum.lease_from(
+                        rid, h.lease.epoch, h.dock_index, sent_ns=sent, lease_s=self.s.lease_s
+                    )
+                    self.ledger.set_held(h.lease)
+
+    def _lapse(self, rid: str, h: Held, now: int) -> None:
+        """The lease ran out without a renewal reaching a majority: this aPad no longer holds
+        the claim, and stops acting on it."""
+        self.stats.leases_lapsed += 1
+        self._end_hold(rid)
+        self.rt.log.warning("claim lapsed", extra={"fields": {"request": rid}})
+        if self.moving == rid:
+            self._command(m.DockingAction.ABORT)
+            self.moving = None
+        if h.state in (m.RequestState.CLAIMED, m.RequestState.APPROACHING):
+            self.publish(rid, m.RequestState.FAILED, reason="claim lease lapsed (lost the quorum)")
+        self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+
+    def _end_hold(self, rid: str) -> None:
+        self.held.pop(rid, None)
+        self.ledger.drop_held(rid)
+        for i, (r, start, end) in enumerate(self.stats.hold_intervals):
+            if r == rid and end is None:
+                self.stats.hold_intervals[i] = (r, start, _mono_ns())
+
+    def _release(self, rid: str) -> None:
+        h = self.held.get(rid)
+        if h is not None:
+            self._end_hold(rid)
+            self.ask(rid, h.amussel_id, h.lease.epoch, h.dock_index, release=True)
+
+    # --- the aPad's work ----------------------------------------------------------------------
+    def _command(self, action: m.DockingAction, **kw: Any) -> m.DockingReply | None:
+        cmd = m.DockingCommand(**self.rt.stamp(), action=action, **kw)
+        try:
+            return self.rt.bus.request(
+                self.rt.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0
+            )
+        except BusError as exc:
+            self.rt.log.warning("docking command failed", extra={"fields": {"reason": str(exc)}})
+            return None
+
+    def _free_docks(self) -> list[int]:
+        used = {h.dock_index for h in self.held.values()}
+        return [
+            i
+            for i in DOCK_INDICES
+            if i not in used
+            and not (
+                i in self.docks
+                and self.docks[i].amussel_id is not None
+                and self.docks[i].latch != m.LatchState.OPEN
+            )
+        ]
+
+    def _on_docking_event(self, ev: m.DockingEvent) -> None:
+        rid = self.moving
+        h = self.held.get(rid) if rid else None
+        if rid is None or h is None:
+            return
+        k = m.DockingEventKind
+        if ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
+            h.state = m.RequestState.DOCKED
+            h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
+            self.moving = None
+            self.publish(rid, m.RequestState.DOCKED, dock=h.dock_index)
+        elif ev.kind in (k.ATTEMPT_FAILED, k.ABORTED) and h.state == m.RequestState.APPROACHING:
+            self.moving = None
+            self.publish(rid, m.RequestState.FAILED, reason=f"docking: {ev.message or ev.kind}")
+            self._release(rid)
+            self.backoff_until[rid] = self.rt.now_ns() + int(self.s.backoff_s * NS)
+        elif ev.kind == k.ARRIVED and h.finishing:
+            self._undock(rid, h, relocated=True)
+        elif ev.kind == k.UNDOCKED and h.finishing:
+            self.moving = None
+
+    def _undock(self, rid: str, h: Held, *, relocated: bool) -> None:
+        reply = self._command(m.DockingAction.UNDOCK, dock_index=h.dock_index)
+        self.moving = None
+        if reply is None or not reply.ok:
+            why = reply.message if reply else "no reply"
+            self.rt.log.warning("undock refused", extra={"fields": {"request": rid, "why": why}})
+            return  # tried again at the next pass
+        state = m.RequestState.RELOCATED if relocated else m.RequestState.RELEASED
+        self.publish(rid, state, energy_wh=h.energy_wh, reason=f"{h.energy_wh:.2f} Wh delivered")
+        self._release(rid)
+
+    def _progress(self, now: int) -> None:
+        for rid, h in list(self.held.items()):
+            c = self.docks.get(h.dock_index) if h.dock_index is not None else None
+            if h.state == m.RequestState.DOCKED and c is not None and c.charging:
+                h.state = m.RequestState.CHARGING
+                h.since_ns = now
+                self.publish(rid, m.RequestState.CHARGING)
+            if h.state in (m.RequestState.DOCKED, m.RequestState.CHARGING) and not h.finishing:
+                soc = self._soc(h.amussel_id)
+                full = soc is not None and soc >= self.s.charge_until_soc
+                too_long = now - h.since_ns > self.s.max_charge_s * NS
+                if (full or too_long) and self.moving is None:
+                    h.finishing = True
+                    self._finish(rid, h)
+            elif h.finishing and self.moving is None and h.state != m.RequestState.APPROACHING:
+                self._finish(rid, h)
+
+    def _finish(self, rid: str, h: Held) -> None:
+        entry = self.reg.get(rid)
+        home = None
+        if entry is not None and entry.request is not None and self.s.policy == "energy":
+            r = entry.request
+            if r.home_north_m is not None and r.home_east_m is not None and self.gps:
+                far = math.hypot(self.gps.north_m - r.home_north_m, self.gps.east_m - r.home_east_m)
+                if self.s.relocate_beyond_m is not None and far > self.s.relocate_beyond_m:
+                    home = (r.home_north_m, r.home_east_m)
+        if home is not None and h.relocate_to is None:
+            h.relocate_to = home
+            reply = self._command(
+                m.DockingAction.GOTO, north_m=home[0], east_m=home[1], tolerance_m=5.0
+            )
+            if reply is not None and reply.ok:
+                self.moving = rid
+                return
+        self._undock(rid, h, relocated=h.relocate_to is not None)
+
+    def _claimable(self, e_state: m.RequestState, holder: str | None, alive: set[str]) -> bool:
+        if e_state in (m.RequestState.OPEN, m.RequestState.FAILED):
+            return True
+        # worked on by an aPad that is gone: the voters let it go when its lease ends
+        return e_state in ACTIVE_STATES and holder is not None and holder not in alive
+
+    def _schedule(self, now: int, alive: set[str]) -> None:
+        if self.moving is not None or self.s.policy == "none":
+            return
+        free = self._free_docks()
+        if not free or self.gps is None:
+            return
+        views: list[RequestView] = []
+        for e in self.reg.entries.values():
+            if not self._claimable(e.state, e.event.apad_id, alive) or e.request is None:
+                continue
+            st = self.amussels.get(e.event.amussel_id)
+            if st is not None and st.docked_to is not None:
+                continue  # already held in some dock: never dock it twice
+            r = e.request
+            north = st.north_m if st is not None and st.north_m is not None else r.north_m
+            east = st.east_m if st is not None and st.east_m is not None else r.east_m
+            if north is None or east is None:
+                continue
+            soc = st.battery_soc if st is not None else r.battery_soc
+            hours = (
+                st.hours_to_empty
+                if st is not None and st.hours_to_empty is not None
+                else (r.hours_to_empty if r.hours_to_empty is not None else 24.0)
+            )
+            views.append(
+                RequestView(
+                    e.event.request_id,
+                    e.event.amussel_id,
+                    north,
+                    east,
+                    soc,
+                    hours,
+                    e.created_ns,
+                    need_wh=max(0.0, self.s.charge_until_soc - soc)
+                    * 12.0
+                    / self.s.charger_efficiency,
+                )
+            )
+        if not views:
+            return
+        apads = [ApadView(self.me, self.gps.north_m, self.gps.east_m, len(free), self.energy_wh)]
+        for a in self.apads.values():
+            if (
+                a.apad_id != self.me
+                and a.apad_id in alive
+                and a.north_m is not None
+                and a.east_m is not None
+            ):
+                apads.append(
+                    ApadView(
+                        a.apad_id,
+                        a.north_m,
+                        a.east_m,
+                        len(a.free_docks),
+                        a.energy_wh,
+                        busy_s=120.0 if a.busy_request else 0.0,
+                    )
+                )
+        plan = POLICIES[self.s.policy](apads, views)
+        for rid in plan.get(self.me, []):
+            if self.backoff_until.get(rid, 0) > now:
+                continue
+            if self._claim(rid, free[0], now):
+                return
+            return  # one claim round per pass
+
+    def _claim(self, rid: str, dock: int, now: int) -> bool:
+        entry = self.reg.get(rid)
+        if entry is None:
+            return False
+        epoch = entry.event.epoch + 1
+        t0 = _mono_ns()
+        sent = self.rt.now_ns()
+        got, replies = self.ask(rid, entry.event.amussel_id, epoch, dock, release=False)
+        self.stats.claim_round_ms.append((_mono_ns() - t0) / 1e6)
+        if got < self.need:
+            self.stats.claims_refused += 1
+            if got:
+                self.ask(rid, entry.event.amussel_id, epoch, dock, release=True)
+            why = "; ".join(f"{r.voter}: {r.reason}" for r in replies if not r.granted)
+            self.rt.log.info(
+                "claim refused",
+                extra={"fields": {"request": rid, "votes": got, "needed": self.need, "why": why}},
+            )
+            jitter = 0.5 + self.rng.random()
+            self.backoff_until[rid] = now + int(self.s.backoff_s * jitter * NS)
+            return False
+        lease = quorum.lease_from(rid, epoch, dock, sent_ns=sent, lease_s=self.s.lease_s)
+        self.ledger.set_held(lease)
+        self.held[rid] = Held(lease, entry.event.amussel_id, m.RequestState.CLAIMED, dock, now)
+        self.stats.claims_won += 1
+        self.stats.hold_intervals.append((rid, t0, None))
+        self.publish(rid, m.RequestState.CLAIMED, epoch=epoch, dock=dock, apad=self.me)
+        reply = self._command(
+            m.DockingAction.DOCK, dock_index=dock, amussel_id=entry.event.amussel_id
+        )
+        if reply is None or not reply.ok:
+            why = reply.message if reply is not None else "docking service did not answer"
+            self.publish(rid, m.RequestState.FAILED, reason=f"dock refused: {why}")
+            self._release(rid)
+            self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+            return True
+        self.held[rid].state = m.RequestState.APPROACHING
+        self.moving = rid
+        self.publish(rid, m.RequestState.APPROACHING)
+        return True
+
+    def _publish_apad(self) -> None:
+        self.pub_apad.put(
+            m.ApadStatus(
+                **self.rt.stamp(),
+                apad_id=self.me,
+                north_m=self.gps.north_m if self.gps else None,
+                east_m=self.gps.east_m if self.gps else None,
+                free_docks=self._free_docks(),
+                energy_wh=round(self.energy_wh, 3),
+                busy_request=self.moving,
+                queue=sorted(self.held)[:64],
+            )
+        )
+
+    # --- data sink ----------------------------------------------------------------------------
+    def _on_chunk(self, c: m.DataLogChunk) -> None:
+        if c.to_apad != self.me:
+            return
+        docked_here = any(
+            h.amussel_id == c.amussel_id
+            and h.state in (m.RequestState.DOCKED, m.RequestState.CHARGING)
+            for h in self.held.values()
+        )
+        ok, reason = True, ""
+        if self.s.datalog_accept == "docked" and not docked_here:
+            ok, reason = False, "not docked at this aPad"
+        elif c.chunk_index >= c.chunk_count:
+            ok, reason = False, f"chunk {c.chunk_index} of {c.chunk_count}"
+        else:
+            try:
+                data = datalog.check(c.data_b64, c.crc32)
+            except ValueError as exc:
+                ok, reason = False, str(exc)
+            else:
+                if self.ledger.store_chunk(
+                    c.amussel_id,
+                    c.log_id,
+                    c.chunk_index,
+                    c.chunk_count,
+                    data,
+                    c.crc32,
+                    self.rt.now_ns(),
+                ):
+                    self.stats.chunks_stored += 1
+                else:
+                    self.stats.chunks_duplicate += 1
+        if not ok:
+            self.stats.chunks_refused += 1
+        self.rt.bus.put(
+            self.rt.keys.datalog_ack(c.amussel_id),
+            m.DataLogAck(
+                **self.rt.stamp(),
+                apad_id=self.me,
+                amussel_id=c.amussel_id,
+                log_id=c.log_id,
+                chunk_index=c.chunk_index,
+                ok=ok,
+                reason=reason,
+            ),
+        )
+
+    pub_apad: Any = None
+
+
+def _mono_ns() -> int:
+    import time
+
+    return time.monotonic_ns()
+
+
+def main(settings: BrokerSettings, rt: Runtime) -> None:
+    ledger = Ledger(settings.ledger if settings.ledger is not None else ":memory:")
+    broker = Broker(settings, rt, ledger)
+    bus, keys = rt.bus, rt.keys
+    inbox: dict[str, Any] = {
+        "requests": bus.subscribe(
+            m.DockingRequest, keys.docking_request_all(), latest_only=False, history=True
+        ),
+        "events": bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False),
+        "amussels": bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False),
+        "apads": bus.subscribe(m.ApadStatus, keys.apad_status_all(), latest_only=False),
+        "gps": bus.subscribe(m.GpsFix, keys.gps(), latest_only=True),
+        "charge": bus.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False),
+        "dock_events": bus.subscribe(m.DockingEvent, keys.docking_event(), latest_only=False),
+        "datalog": bus.subscribe(
+            m.DataLogChunk, f"{keys.namespace}/amussel/*/datalog", latest_only=False
+        ),
+    }
+    broker.pub_apad = bus.publisher(keys.apad_status(), latest_only=True)
+    alive_watch = bus.watch_alive(f"{keys.namespace}/@alive/*/broker")
+    bus.serve(keys.vote(), broker.on_vote)
+    bus.serve(keys.requests(), broker.on_table)
+    steps: DeferredQueries = bus.serve_deferred(keys.step_sync())
+    _catch_up(broker, rt)
+    period_s = 1.0 / settings.rate_hz
+    try:
+        while not rt.stop.is_set():
+            pending = steps.take()
+            if settings.lockstep and not pending:
+                bus.wait(0.2)
+                continue
+            target = 0
+            for q, payload in pending:
+                try:
+                    target = max(target, decode(m.StepSync, payload).sim_time_ns)
+                except DecodeError as exc:
+                    DeferredQueries.reply_err(q, str(exc))
+            if target:
+                rt.clock.sleep_until_ns(target, rt.stop)
+            alive = {keys.parse_alive(k)[0] for k in alive_watch.alive()}
+            try:
+                broker.step(inbox, alive | {broker.me})
+            except ValidationError as exc:  # a message this pass built is refused: log, go on
+                rt.log.warning("broker pass failed", extra={"fields": {"reason": str(exc)}})
+            for q, _payload in pending:
+                DeferredQueries.reply(
+                    q, m.StepDone(**rt.stamp(), broker=broker.me, sim_time_ns=rt.now_ns())
+                )
+            if not settings.lockstep:
+                bus.wait(period_s)
+    finally:
+        ledger.close()
+
+
+def _catch_up(broker: Broker, rt: Runtime) -> None:
+    """A late joiner (or a restarted broker) learns the swarm's current state from the other
+    brokers' tables; the merge is order-free, so this and the live events may interleave."""
+    try:
+        tables = list(
+            rt.bus.request_all(
+                f"{rt.keys.namespace}/apad/*/broker/requests", m.RequestTable, timeout_s=1.0
+            )
+        )
+    except BusError:
+        return
+    now = rt.now_ns()
+    for t in tables:
+        if t.broker == broker.me:
+            continue
+        for ask in t.asks:
+            broker.reg.on_request(ask, now)
+        for ev in t.requests:
+            broker.reg.on_event(ev, now)
+    for rid in list(broker.reg.entries):
+        broker._save(rid)
+
+
+SPEC = ServiceSpec(
+    "broker",
+    BrokerSettings,
+    main,
+    description=(
+        "Docking-request broker: quorum claims on aMussels' docking requests, the swarm's "
+        "request table, this aPad's jobs through the docking service, and the data-log sink."
+    ),
+)
+
+
+def entry(argv: list[str]) -> int:
+    return SPEC.entry(argv)

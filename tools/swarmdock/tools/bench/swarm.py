@@ -1,0 +1,286 @@
+"""``swarmdock bench swarm``: the swarm-level simulation, one run per scheduler.
+
+N aPads and M aMussels in one lagoon (``swarmdock.swarm.world``), the docking manoeuvre a model
+fitted to ``docs/mc_2026.json``; the brokers are the real service, one Zenoh session each (hosted
+in one process, ``swarmdock host``), stepping in lockstep with the world over a Zenoh router.
+Prints one JSON object (``--json``) or a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from swarmdock.runtime.connect import connect
+from swarmdock.runtime.errors import BusError
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys
+from swarmdock.swarm.registry import Registry
+from swarmdock.swarm.swarmsim import SwarmSim, run
+from swarmdock.swarm.world import DockingModel, SwarmWorld
+from swarmdock.tools.launcher import free_port
+
+SCHEDULERS = ("energy", "mdvrp", "auction", "none")
+REPO = Path(__file__).resolve().parents[4]
+
+
+def broker_command(
+    endpoint: str, ns: str, apads: list[str], policy: str, state_dir: Path | None
+) -> list[str]:
+    """One ``swarmdock host`` process with every aPad's broker, each its own session."""
+    cmd = [sys.executable, "-m", "swarmdock.tools", "host"]
+    for i, a in enumerate(apads):
+        if i:
+            cmd.append("--")
+        cmd += [
+            "broker",
+            "--mode",
+            "client",
+            "--connect",
+            endpoint,
+            "--namespace",
+            ns,
+            "--vehicle",
+            a,
+            "--clock",
+            "sim",
+            "--log-level",
+            "warning",
+            "--set",
+            f"voters={json.dumps(apads)}",
+            "--set",
+            f"policy={json.dumps(policy)}",
+            "--set",
+            "lockstep=true",
+            "--set",
+            "clock_max_jump_s=3600",
+            "--set",
+            "heartbeat_period_s=5",
+            "--set",
+            "lease_s=600",
+            "--set",
+            "backoff_s=300",
+        ]
+        if state_dir is not None:
+            cmd += ["--set", f"ledger={json.dumps(str(state_dir / f'{a}.sqlite'))}"]
+    return cmd
+
+
+def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -> dict[str, Any]:
+    apads = [f"apad{i + 1}" for i in range(args.apads)]
+    ns = f"swarmbench{os.getpid()}{policy}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    bus = connect(endpoint, router=True)
+    model = DockingModel.from_mc(args.mc) if args.mc.is_file() else DockingModel()
+    world = SwarmWorld(apads, args.amussels, seed=args.seed, area_m=args.area_m, docking=model)
+    sim = SwarmSim(bus, ns, world, step_s=args.step_s)
+    keys = Keys(ns, apads[0])
+    proc = subprocess.Popen(
+        broker_command(endpoint, ns, apads, policy, None),
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+        stdout=subprocess.DEVNULL if args.json else None,
+    )
+    try:
+        watch = bus.watch_alive(f"{ns}/@alive/*/broker")
+        deadline = time.monotonic() + 60.0
+        while len(watch.alive()) < len(apads):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise BusError(f"brokers did not come up ({len(watch.alive())}/{len(apads)})")
+            sim.tick()
+            time.sleep(0.05)
+        for _ in range(3):  # one settled step before counting (the brokers' first pass)
+            sim.tick()
+            time.sleep(0.05)
+        wall_s = run(sim, brokers=len(apads), days=args.days, progress=progress)
+        statuses = _statuses(bus, keys, apads)
+        tables = list(
+            bus.request_all(f"{ns}/apad/*/broker/requests", m.RequestTable, timeout_s=5.0)
+        )
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        bus.close()
+    return summarise(policy, sim, world, statuses, tables, wall_s, args)
+
+
+def _statuses(bus: Any, keys: Keys, apads: list[str]) -> list[m.ServiceStatus]:
+    out = []
+    for a in apads:
+        try:
+            out.append(
+                bus.request(
+                    keys.service_status("broker", vehicle_id=a), m.ServiceStatus, timeout_s=3.0
+                )
+            )
+        except BusError:
+            pass
+    return out
+
+
+def overlapping_holds(statuses: list[m.ServiceStatus]) -> int:
+    """Pairs of claims on one request held by two brokers at once (monotonic clock of this
+    machine: every broker runs here)."""
+    per_request: dict[str, list[tuple[int, int, str]]] = {}
+    end_all = time.monotonic_ns()
+    for st in statuses:
+        for rid, start, end in st.detail.get("hold_intervals", []):
+            per_request.setdefault(rid, []).append((start, end or end_all, st.vehicle_id))
+    n = 0
+    for spans in per_request.values():
+        spans.sort()
+        for (s1, e1, a1), (s2, _e2, a2) in zip(spans, spans[1:], strict=False):
+            if a1 != a2 and s2 < e1:
+                n += 1
+    return n
+
+
+def summarise(
+    policy: str,
+    sim: SwarmSim,
+    world: SwarmWorld,
+    statuses: list[m.ServiceStatus],
+    tables: list[m.RequestTable],
+    wall_s: float,
+    args: argparse.Namespace,
+) -> dict[str, Any]:
+    reg = Registry()
+    for t in tables:
+        for ask in t.asks:
+            reg.on_request(ask, 0)
+        for ev in t.requests:
+            reg.on_event(ev, 0)
+    for ev in sim.stats.states.values():
+        reg.on_event(ev, 0)
+    counts = reg.counts()
+    rounds = [x for st in statuses for x in st.detail.get("claim_round_ms", [])]
+    lat = sim.stats.request_to_claim_sim_s
+    sim_s = args.days * 86400.0
+    return {
+        "name": policy,
+        "amussels_alive_end": sum(1 for a in world.amussels.values() if a.alive),
+        "critical_battery_hours": round(
+            sum(a.critical_s for a in world.amussels.values()) / 3600.0, 2
+        ),
+        "energy_moved_wh": round(world.energy_moved_wh, 2),
+        "requests_published": len(sim.stats.published_requests),
+        "requests_served": counts.get("released", 0) + counts.get("relocated", 0),
+        "requests_relocated": counts.get("relocated", 0),
+        "requests_expired": counts.get("expired", 0),
+        "requests_open_end": sum(
+            v
+            for k, v in counts.items()
+            if k not in ("released", "relocated", "expired", "cancelled")
+        ),
+        "double_claims": world.double_dock_commands + overlapping_holds(statuses),
+        "lost_requests": len(sim.stats.published_requests - set(reg.entries)),
+        "apad_distance_km": round(sum(a.travelled_m for a in world.apads.values()) / 1000, 2),
+        "speedup_vs_real_time": round(sim_s / wall_s, 1) if wall_s > 0 else None,
+        "step_timeouts": sim.stats.step_timeouts,
+        "claim_latency_ms": _pcts(rounds),
+        "request_to_claim_sim_s": _pcts(lat),
+    }
+
+
+def _pcts(xs: list[float]) -> dict[str, float | int | None]:
+    if not xs:
+        return {"p50": None, "p99": None, "n": 0}
+    a = np.asarray(xs)
+    return {
+        "p50": round(float(np.percentile(a, 50)), 2),
+        "p99": round(float(np.percentile(a, 99)), 2),
+        "n": len(xs),
+    }
+
+
+def swarm_entry(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(
+        prog="swarmdock bench swarm",
+        description="Swarm-level simulation: aPads and aMussels in one lagoon, the real brokers "
+        "in lockstep, one run per scheduler; prints each scheduler's figures.",
+    )
+    p.add_argument("--days", type=float, default=7.0, help="simulated days per scheduler (7)")
+    p.add_argument("--seed", type=int, default=2026)
+    p.add_argument("--apads", type=int, default=5)
+    p.add_argument("--amussels", type=int, default=120)
+    p.add_argument("--area-m", type=float, default=1500.0, help="side of the square lagoon (m)")
+    p.add_argument("--step-s", type=float, default=120.0, help="simulated seconds per step (120)")
+    p.add_argument("--schedulers", nargs="+", choices=SCHEDULERS, default=list(SCHEDULERS))
+    p.add_argument(
+        "--mc",
+        type=Path,
+        default=REPO / "docs" / "mc_2026.json",
+        help="docking Monte Carlo JSON the manoeuvre model is fitted to",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    args = p.parse_args(argv)
+    if args.days <= 0 or args.apads < 1 or args.amussels < 1 or args.step_s <= 0:
+        p.error("--days, --step-s must be > 0 and --apads, --amussels >= 1")
+    console = Console(stderr=True)
+    results = []
+    t0 = time.monotonic()
+    with Progress(console=console, transient=args.json) as bar:
+        for policy in args.schedulers:
+            task = bar.add_task(f"{policy}: {args.days:g} d", total=1.0)
+            try:
+                results.append(
+                    run_scheduler(
+                        policy, args, progress=lambda f, t=task: bar.update(t, completed=f)
+                    )
+                )
+            except BusError as exc:
+                console.print(f"[red]swarmdock bench swarm: {policy}: {exc}")
+                return 1
+    doc = {
+        "days": args.days,
+        "seed": args.seed,
+        "apads": args.apads,
+        "amussels": args.amussels,
+        "step_s": args.step_s,
+        "wall_s": round(time.monotonic() - t0, 1),
+        "schedulers": results,
+        "speedup_vs_real_time": min(r["speedup_vs_real_time"] or 0 for r in results),
+        "claim_latency_ms": _pcts([])
+        if not results
+        else max(
+            (r["claim_latency_ms"] for r in results if r["claim_latency_ms"]["n"]),
+            key=lambda d: d["p99"] or 0,
+            default=_pcts([]),
+        ),
+    }
+    if args.json:
+        print(json.dumps(doc, indent=2))
+        return 0
+    table = Table(title=f"swarm, {args.apads} aPads x {args.amussels} aMussels, {args.days:g} d")
+    cols = [
+        "name",
+        "amussels_alive_end",
+        "critical_battery_hours",
+        "energy_moved_wh",
+        "requests_served",
+        "requests_expired",
+        "double_claims",
+        "lost_requests",
+        "speedup_vs_real_time",
+    ]
+    for c in cols:
+        table.add_column(c)
+    for r in results:
+        table.add_row(*[str(r[c]) for c in cols])
+    Console().print(table)
+    print(f"quorum claim round (ms): {doc['claim_latency_ms']}")
+    return 0
