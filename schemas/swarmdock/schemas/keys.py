@@ -178,6 +178,9 @@ class Keys:
     def requests(self, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/broker/requests"
 
+    def claim_cmd(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/broker/claim"
+
     def step_sync(self, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/broker/step"
 
@@ -410,6 +413,13 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "(empty) -> RequestTable",
         "broker (queryable)",
         "CLI, dashboard, tests",
+        Delivery.QUERY,
+    ),
+    KeySpec(
+        _doc(_K.claim_cmd()),
+        "ClaimCommand -> ClaimReply",
+        "broker (queryable)",
+        "operator CLI, shore scheduler, tests",
         Delivery.QUERY,
     ),
     KeySpec(

@@ -394,6 +394,22 @@ class RequestTable(Message):
     asks: list[DockingRequest] = Field(default_factory=list, max_length=100_000)
 
 
+class ClaimCommand(Message):
+    """Ask a broker to claim one request for its aPad now (an operator, a shore scheduler)."""
+
+    request_id: Id
+    dock_index: DockIndex | None = None
+
+
+class ClaimReply(Message):
+    ok: bool
+    request_id: Id
+    epoch: Annotated[int, Field(ge=0)] = 0
+    votes: Annotated[int, Field(ge=0)] = 0
+    needed: Annotated[int, Field(ge=0)] = 0
+    reason: str = Field(default="", max_length=1000)
+
+
 class StepSync(Message):
     """Lockstep swarm simulation: the world asks each broker to finish its work up to
     ``sim_time_ns`` before the world advances."""
@@ -618,6 +634,8 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     VoteReply,
     ApadStatus,
     RequestTable,
+    ClaimCommand,
+    ClaimReply,
     StepSync,
     StepDone,
     DataLogChunk,

@@ -247,6 +247,7 @@ class SwarmWorld:
         assert job.dock_index is not None
         a.docks[job.dock_index] = mussel.amussel_id
         mussel.docked_to = a.apad_id
+        mussel.charging = mussel.soc < 1.0  # the coil comes on with the latch
         mussel.north_m, mussel.east_m = a.north_m, a.east_m
         return [WorldEvent(a.apad_id, DockingEventKind.DOCKED, mussel.amussel_id, job.dock_index)]
 

@@ -37,6 +37,9 @@ class BrokerSettings(ServiceSettings):
     backoff_s: float = Field(default=20.0, ge=0.0, le=3600.0)
     #: store data-log chunks only from aMussels docked here ("docked") or from any ("any")
     datalog_accept: Literal["docked", "any"] = "docked"
+    #: anti-entropy: merge the other brokers' request tables this often (after a partition
+    #: heals, what was published meanwhile arrives this way)
+    sync_s: float = Field(default=300.0, gt=0.0, le=86400.0)
     charger_efficiency: float = Field(default=0.75, gt=0.0, le=1.0)
 
     @field_validator("voters")

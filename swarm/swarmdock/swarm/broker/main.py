@@ -489,15 +489,56 @@ class Broker:
                 return
             return  # one claim round per pass
 
+    def on_claim_command(self, cmd: m.ClaimCommand) -> m.ClaimReply:
+        now = self.rt.now_ns()
+        entry = self.reg.get(cmd.request_id)
+        free = self._free_docks()
+        why = ""
+        if self.s.voter_only:
+            why = "this broker drives no aPad (voter only)"
+        elif entry is None:
+            why = f"unknown request {cmd.request_id}"
+        elif entry.ended:
+            why = f"request has ended ({entry.state.value})"
+        elif cmd.request_id in self.held:
+            why = "already held by this aPad"
+        elif self.moving is not None:
+            why = f"busy with {self.moving}"
+        elif cmd.dock_index is not None and cmd.dock_index not in free:
+            why = f"dock {cmd.dock_index} is not free (free: {free})"
+        elif not free:
+            why = "no free dock"
+        if why:
+            return m.ClaimReply(**self.rt.stamp(), ok=False, request_id=cmd.request_id,
+                                needed=self.need, reason=why)
+        assert entry is not None
+        dock = cmd.dock_index if cmd.dock_index is not None else free[0]
+        won = self._claim(cmd.request_id, dock, now)
+        h = self.held.get(cmd.request_id)
+        return m.ClaimReply(
+            **self.rt.stamp(), ok=won, request_id=cmd.request_id,
+            epoch=h.lease.epoch if h else entry.event.epoch, votes=self._last_votes,
+            needed=self.need, reason=self._last_why,
+        )
+
+    _last_votes = 0
+    _last_why = ""
+
     def _claim(self, rid: str, dock: int, now: int) -> bool:
         entry = self.reg.get(rid)
         if entry is None:
+            return False
+        st = self.amussels.get(entry.event.amussel_id)
+        if st is not None and st.docked_to is not None and st.docked_to != self.me:
+            self._last_votes, self._last_why = 0, f"aMussel already docked to {st.docked_to}"
             return False
         epoch = entry.event.epoch + 1
         t0 = _mono_ns()
         sent = self.rt.now_ns()
         got, replies = self.ask(rid, entry.event.amussel_id, epoch, dock, release=False)
         self.stats.claim_round_ms.append((_mono_ns() - t0) / 1e6)
+        self._last_votes = got
+        self._last_why = "; ".join(f"{r.voter}: {r.reason}" for r in replies)
         if got < self.need:
             self.stats.claims_refused += 1
             if got:
@@ -524,6 +565,7 @@ class Broker:
             self.publish(rid, m.RequestState.FAILED, reason=f"dock refused: {why}")
             self._release(rid)
             self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+            self._last_why = f"claimed, but the docking service refused: {why}"
             return True
         self.held[rid].state = m.RequestState.APPROACHING
         self.moving = rid
@@ -623,7 +665,9 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
     bus.serve(keys.vote(), broker.on_vote)
     bus.serve(keys.requests(), broker.on_table)
     steps: DeferredQueries = bus.serve_deferred(keys.step_sync())
+    claims: DeferredQueries = bus.serve_deferred(keys.claim_cmd())
     _catch_up(broker, rt)
+    last_sync_ns = rt.now_ns()
     period_s = 1.0 / settings.rate_hz
     try:
         while not rt.stop.is_set():
@@ -644,6 +688,15 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
                 broker.step(inbox, alive | {broker.me})
             except ValidationError as exc:  # a message this pass built is refused: log, go on
                 rt.log.warning("broker pass failed", extra={"fields": {"reason": str(exc)}})
+            for q, payload in claims.take():
+                try:
+                    DeferredQueries.reply(q, broker.on_claim_command(decode(m.ClaimCommand,
+                                                                            payload)))
+                except (DecodeError, ValidationError) as exc:
+                    DeferredQueries.reply_err(q, str(exc))
+            if rt.now_ns() - last_sync_ns > settings.sync_s * NS:
+                last_sync_ns = rt.now_ns()
+                _catch_up(broker, rt)
             for q, _payload in pending:
                 DeferredQueries.reply(
                     q, m.StepDone(**rt.stamp(), broker=broker.me, sim_time_ns=rt.now_ns())
@@ -666,14 +719,17 @@ def _catch_up(broker: Broker, rt: Runtime) -> None:
     except BusError:
         return
     now = rt.now_ns()
+    changed: set[str] = set()
     for t in tables:
         if t.broker == broker.me:
             continue
         for ask in t.asks:
-            broker.reg.on_request(ask, now)
+            if broker.reg.on_request(ask, now) is not None:
+                changed.add(ask.request_id)
         for ev in t.requests:
-            broker.reg.on_event(ev, now)
-    for rid in list(broker.reg.entries):
+            if broker.reg.on_event(ev, now):
+                changed.add(ev.request_id)
+    for rid in changed:
         broker._save(rid)
 
 

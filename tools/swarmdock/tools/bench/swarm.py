@@ -142,10 +142,10 @@ def overlapping_holds(statuses: list[m.ServiceStatus]) -> int:
             per_request.setdefault(rid, []).append((start, end or end_all, st.vehicle_id))
     n = 0
     for spans in per_request.values():
-        spans.sort()
-        for (s1, e1, a1), (s2, _e2, a2) in zip(spans, spans[1:], strict=False):
-            if a1 != a2 and s2 < e1:
-                n += 1
+        for i, (s1, e1, a1) in enumerate(spans):
+            for s2, e2, a2 in spans[i + 1 :]:
+                if a1 != a2 and s1 < e2 and s2 < e1:
+                    n += 1
     return n
 
 

@@ -1,0 +1,5 @@
+import sys
+
+from swarmdock.swarm.amussel.main import entry
+
+sys.exit(entry(sys.argv[1:]))
