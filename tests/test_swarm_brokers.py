@@ -1,0 +1,261 @@
+"""The broker's guarantees with several real broker processes over real Zenoh routers: a race
+for one request, a claim holder killed, brokers restarted, a partition healed, and a data-log
+upload across a cut link and a restart (docs/swarm.md argues each case)."""
+
+from __future__ import annotations
+
+import hashlib
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys
+from tests import swarmnet as net
+
+FAST = {"lease_s": 3.0, "rate_hz": 10.0, "backoff_s": 0.3, "sync_s": 1.0, "vote_timeout_s": 0.5}
+VOTERS = ["apad1", "apad2", "shore"]
+
+
+@pytest.fixture
+def swarm(tmp_path: Path) -> Iterator[dict[str, Any]]:
+    made: dict[str, Any] = {"procs": [], "buses": [], "links": [], "tmp": tmp_path,
+                            "ns": f"t{time.monotonic_ns() % 10**9}"}
+    yield made
+    for p in made["procs"]:
+        net.kill(p, 15)
+    for b in made["buses"]:
+        b.close()
+    for link in made["links"]:
+        link.close()
+
+
+def start_broker(sw: dict[str, Any], endpoint: str, vehicle: str, **sets: Any) -> Any:
+    opts = {**FAST, "voters": VOTERS, "policy": "none",
+            "ledger": str(sw["tmp"] / f"{vehicle}.sqlite"), **sets}
+    if vehicle == "shore":
+        opts["voter_only"] = True
+    p = net.spawn("broker", endpoint, vehicle, sw["ns"], sw["tmp"] / f"{vehicle}.log", **opts)
+    sw["procs"].append(p)
+    return p
+
+
+def one_router(sw: dict[str, Any]) -> tuple[Any, str]:
+    r, ep = net.router()
+    sw["buses"].append(r)
+    c = net.client(ep)
+    sw["buses"].append(c)
+    return c, ep
+
+
+def up(sw: dict[str, Any], bus: Any, names: set[str]) -> None:
+    net.wait_for(f"brokers {names}", lambda: names <= net.alive(bus, sw["ns"]), 40)
+
+
+def log_of(sw: dict[str, Any], vehicle: str) -> str:
+    return (sw["tmp"] / f"{vehicle}.log").read_text(errors="replace")[-3000:]
+
+
+def test_two_apads_race_for_one_request_and_one_wins(swarm: dict[str, Any]) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1")
+    for v in VOTERS:
+        start_broker(swarm, ep, v)
+    up(swarm, bus, set(VOTERS))
+    net.request(bus, ns, "amussel1", "amussel1-r1")
+    for v in VOTERS:
+        net.wait_for(f"{v} knows the request", lambda v=v: "amussel1-r1" in net.table(bus, ns, v))
+    replies: dict[str, m.ClaimReply] = {}
+    go = threading.Barrier(2)
+
+    def race(v: str) -> None:
+        go.wait()
+        replies[v] = net.claim(net.client(ep), ns, v, "amussel1-r1")
+
+    threads = [threading.Thread(target=race, args=(v,)) for v in ("apad1", "apad2")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(20)
+    won = [v for v, r in replies.items() if r.ok]
+    assert len(replies) == 2 and len(won) == 1, replies
+    loser = ({"apad1", "apad2"} - set(won)).pop()
+    assert "held by" in replies[loser].reason or replies[loser].votes < 2, replies[loser]
+    # the loser asks again: still refused while the winner holds it (and renews)
+    again = net.claim(bus, ns, loser, "amussel1-r1")
+    assert not again.ok and f"held by {won[0]}" in again.reason
+    # every broker's table converges on the winner's claim, and only the winner drives a dock
+    for v in VOTERS:
+        net.wait_for(f"{v} sees {won[0]}'s claim", lambda v=v: (
+            (e := net.table(bus, ns, v).get("amussel1-r1")) is not None
+            and e.apad_id == won[0] and e.state != m.RequestState.OPEN))
+    assert {a for a, c in vehicles.commands if c.action == m.DockingAction.DOCK} == {won[0]}
+    vehicles.close()
+
+
+def test_a_claim_lapses_when_its_apad_dies_and_another_serves_it(swarm: dict[str, Any]) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=5.0)  # apad1 dies while approaching
+    p1 = start_broker(swarm, ep, "apad1")
+    start_broker(swarm, ep, "shore")
+    start_broker(swarm, ep, "apad2", policy="energy")  # schedules once it knows where it is
+    up(swarm, bus, set(VOTERS))
+    net.request(bus, ns, "amussel1", "amussel1-r1")
+    net.wait_for("apad1 knows it", lambda: "amussel1-r1" in net.table(bus, ns, "apad1"))
+    assert net.claim(bus, ns, "apad1", "amussel1-r1").ok
+    vehicles.gps_for.add("apad2")
+    time.sleep(1.0)
+    assert not any(a == "apad2" for a, _ in vehicles.commands)  # refused while apad1 holds it
+    t_kill = time.monotonic()
+    net.kill(p1)  # SIGKILL, mid-approach
+    vehicles._pending.clear()
+    served = net.wait_for("apad2 serves it to the end", lambda: (
+        (e := net.table(bus, ns, "apad2").get("amussel1-r1")) is not None
+        and e.state == m.RequestState.RELEASED and e), 40)
+    assert served.apad_id == "apad2" and served.epoch >= 2, served
+    docks = [(a, time.monotonic()) for a, c in vehicles.commands if c.action == m.DockingAction.DOCK]
+    assert [a for a, _ in docks] == ["apad1", "apad2"]
+    st = net.status(bus, ns, "apad2")
+    print(f"re-offered and served {time.monotonic() - t_kill:.1f} s after the holder died "
+          f"(lease {FAST['lease_s']} s); apad2 refused {st.detail['claims_refused']} times")
+    vehicles.close()
+
+
+def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    long = {"lease_s": 60.0}
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=600.0)
+    procs = {v: start_broker(swarm, ep, v, **long) for v in VOTERS}
+    up(swarm, bus, set(VOTERS))
+    for i in (1, 2, 3):
+        net.request(bus, ns, f"amussel{i}", f"amussel{i}-r1")
+    net.wait_for("all three known", lambda: all(
+        len(net.table(bus, ns, v)) == 3 for v in VOTERS))
+    assert net.claim(bus, ns, "apad1", "amussel1-r1").ok
+    net.wait_for("the claim is seen", lambda: net.table(bus, ns, "apad2")["amussel1-r1"].state
+                 != m.RequestState.OPEN)
+    for p in procs.values():
+        net.kill(p)  # every broker at once: nothing to catch up from
+    assert not net.alive(bus, ns)
+    start_broker(swarm, ep, "shore", **long)
+    up(swarm, bus, {"shore"})
+    t = net.table(bus, ns, "shore")
+    assert set(t) == {"amussel1-r1", "amussel2-r1", "amussel3-r1"}, log_of(swarm, "shore")
+    assert t["amussel1-r1"].apad_id == "apad1"
+    start_broker(swarm, ep, "apad2", **long)
+    up(swarm, bus, {"shore", "apad2"})
+    # shore's vote for apad1 survived its restart: apad2 gets only its own
+    refused = net.claim(bus, ns, "apad2", "amussel1-r1")
+    assert not refused.ok and "shore: held by apad1" in refused.reason, refused
+    assert net.claim(bus, ns, "apad2", "amussel2-r1").ok  # the others are claimable as before
+    start_broker(swarm, ep, "apad1", **long)
+    up(swarm, bus, set(VOTERS))
+    st = net.wait_for("apad1 restored its claim", lambda: (
+        s := net.status(bus, ns, "apad1")) and "amussel1-r1" in s.detail.get("held", []) and s)
+    assert st.detail["leases_lapsed"] == 0
+    vehicles.close()
+
+
+def test_a_partition_heals_without_a_double_claim(swarm: dict[str, Any]) -> None:
+    ns = swarm["ns"]
+    r1, ep1 = net.router()
+    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
+    r2, ep2 = net.router(connect=[link.endpoint])
+    swarm["buses"] += [r1, r2]
+    swarm["links"].append(link)
+    side1, side2 = net.client(ep1), net.client(ep2)
+    swarm["buses"] += [side1, side2]
+    v1 = net.Vehicles(side1, ns, "amussel1", dock_s=600.0, apads=("apad1",))
+    v2 = net.Vehicles(side2, ns, "amussel1", dock_s=600.0, apads=("apad2",))
+    start_broker(swarm, ep1, "apad1")
+    start_broker(swarm, ep2, "apad2")
+    start_broker(swarm, ep2, "shore")
+    up(swarm, side1, set(VOTERS))
+    net.request(side2, ns, "amussel1", "amussel1-r1")
+    net.wait_for("apad1 knows it", lambda: "amussel1-r1" in net.table(side1, ns, "apad1"))
+    assert net.claim(side1, ns, "apad1", "amussel1-r1").ok
+    link.cut()
+    net.wait_for("the partition", lambda: net.alive(side2, ns) == {"apad2", "shore"}, 20)
+    # the majority side gets the claim, but only once the minority holder's lease has ended
+    won = net.wait_for("apad2 claims on its side", lambda: net.claim(
+        side2, ns, "apad2", "amussel1-r1").ok, 30)
+    assert won
+    # the minority side can claim nothing
+    lone = net.claim(side1, ns, "apad1", "amussel1-r1")
+    assert not lone.ok and lone.votes < 2
+    link.heal()
+    net.wait_for("healed", lambda: net.alive(side1, ns) == set(VOTERS), 30)
+    net.wait_for("apad1 learns apad2 holds it", lambda: (
+        (e := net.table(side1, ns, "apad1").get("amussel1-r1")) is not None
+        and e.apad_id == "apad2"), 20)
+    holds = []
+    for v in ("apad1", "apad2"):
+        for rid, start, end in net.status(side1, ns, v).detail["hold_intervals"]:
+            holds.append((v, start, end or time.monotonic_ns()))
+    assert {h[0] for h in holds} == {"apad1", "apad2"}
+    (a1, s1, e1), (a2, s2, e2) = sorted(holds, key=lambda h: h[1])
+    assert a1 == "apad1" and e1 < s2, f"overlapping claims: {holds}"
+    docks = [a for a, c in v1.commands + v2.commands if c.action == m.DockingAction.DOCK]
+    assert docks == ["apad1", "apad2"]
+    v1.close()
+    v2.close()
+
+
+def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restart(
+    swarm: dict[str, Any],
+) -> None:
+    ns = swarm["ns"]
+    r1, ep1 = net.router()
+    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
+    r2, ep2 = net.router(connect=[link.endpoint])
+    swarm["buses"] += [r1, r2]
+    swarm["links"].append(link)
+    side1, side2 = net.client(ep1), net.client(ep2)
+    swarm["buses"] += [side1, side2]
+    ledger = swarm["tmp"] / "apad1.sqlite"
+    b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
+    up(swarm, side1, {"apad1"})
+    size, chunk = 3_000_000, 32_768  # 92 chunks
+    p = net.spawn("amussel", ep2, "sim", ns, swarm["tmp"] / "amussel.log", amussels=["amussel7"],
+                  soc_min=0.9, soc_max=0.9, upload_to="apad1", upload_bytes=size,
+                  chunk_bytes=chunk, retry_s=1.0, rate_hz=4.0)
+    swarm["procs"].append(p)
+
+    def stored() -> int:
+        if not ledger.exists():
+            return 0
+        with sqlite3.connect(ledger) as db:
+            return int(db.execute("SELECT COUNT(*) FROM datalog").fetchone()[0])
+
+    net.wait_for("the upload starts", lambda: stored() > 0, 40)
+    link.cut()
+    time.sleep(2.0)
+    link.heal()
+    net.wait_for("more arrives after the heal", lambda: stored() > 20, 40)
+    net.kill(b)  # the aPad side restarts mid-upload
+    b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
+    keys_status = Keys(ns, "sim").service_status("amussel")
+
+    def upload() -> dict[str, Any] | None:
+        try:
+            st = side2.request(keys_status, m.ServiceStatus, timeout_s=2.0)
+        except Exception:
+            return None
+        u = st.detail.get("uploads", {}).get("amussel7")
+        return u if u and u["done"] else None
+
+    done = net.wait_for("the upload completes", upload, 90)
+    assert done["chunks"] == 92 and done["resends"] > 0, done
+    with sqlite3.connect(ledger) as db:
+        rows = db.execute("SELECT chunk_index, data FROM datalog WHERE amussel_id = 'amussel7'"
+                          " ORDER BY chunk_index").fetchall()
+    assert [i for i, _ in rows] == list(range(92))  # each chunk once, none missing
+    assert hashlib.sha256(b"".join(d for _, d in rows)).hexdigest() == done["sha256"]
