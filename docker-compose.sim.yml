@@ -107,3 +107,12 @@ services:
       interval: 10s
       timeout: 5s
       retries: 3
+
+  broker:
+    <<: *service
+    command: ["broker"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "broker"]
+      interval: 10s
+      timeout: 5s
+      retries: 3

@@ -111,3 +111,13 @@ services:
       interval: 10s
       timeout: 5s
       retries: 3
+
+  broker:
+    <<: *service
+    command: ["broker", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-broker.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-broker.key"]
+    volumes: ["./certs:/etc/swarmdock/certs:ro"]
+    healthcheck:
+      test: ["CMD", "swarmdock", "health", "broker", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-broker.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-broker.key"]
+      interval: 10s
+      timeout: 5s
+      retries: 3

@@ -98,8 +98,11 @@ NO_GOSSIP = {"scouting/gossip/enabled": "false"}  # links go only where the test
 
 def router(connect: list[str] | None = None) -> tuple[Bus, str]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    bus = Bus(open_session(ZenohSettings(mode="router", listen=[endpoint], connect=connect or [],
-                                         extra=NO_GOSSIP)))
+    bus = Bus(
+        open_session(
+            ZenohSettings(mode="router", listen=[endpoint], connect=connect or [], extra=NO_GOSSIP)
+        )
+    )
     return bus, endpoint
 
 
@@ -107,16 +110,31 @@ def client(endpoint: str) -> Bus:
     return Bus(open_session(ZenohSettings(mode="client", connect=[endpoint], extra=NO_GOSSIP)))
 
 
-def spawn(service: str, endpoint: str, vehicle: str, ns: str, log: Path, **sets: Any
-          ) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "swarmdock.tools", service, "--mode", "client", "--connect",
-           endpoint, "--namespace", ns, "--vehicle", vehicle, "--set",
-           f"zenoh.extra={json.dumps(NO_GOSSIP)}"]
+def spawn(
+    service: str, endpoint: str, vehicle: str, ns: str, log: Path, **sets: Any
+) -> subprocess.Popen[bytes]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "swarmdock.tools",
+        service,
+        "--mode",
+        "client",
+        "--connect",
+        endpoint,
+        "--namespace",
+        ns,
+        "--vehicle",
+        vehicle,
+        "--set",
+        f"zenoh.extra={json.dumps(NO_GOSSIP)}",
+    ]
     for k, v in sets.items():
         cmd += ["--set", f"{k}={json.dumps(v)}"]
     out = open(log, "ab")  # noqa: SIM115 - the process owns it
-    return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
-                            env={**os.environ, "RERUN_ANALYTICS": "0"})
+    return subprocess.Popen(
+        cmd, stdout=out, stderr=subprocess.STDOUT, env={**os.environ, "RERUN_ANALYTICS": "0"}
+    )
 
 
 def kill(proc: subprocess.Popen[bytes], sig: int = 9) -> None:
@@ -165,9 +183,17 @@ def claim(bus: Bus, ns: str, vehicle: str, request_id: str) -> m.ClaimReply:
 
 
 def request(bus: Bus, ns: str, amussel: str, rid: str, soc: float = 0.2) -> m.DockingRequest:
-    req = m.DockingRequest(sender_id=f"{amussel}/agent", capture_ns=time.time_ns(),
-                           publish_ns=time.time_ns(), request_id=rid, amussel_id=amussel,
-                           battery_soc=soc, north_m=10.0, east_m=10.0, hours_to_empty=5.0)
+    req = m.DockingRequest(
+        sender_id=f"{amussel}/agent",
+        capture_ns=time.time_ns(),
+        publish_ns=time.time_ns(),
+        request_id=rid,
+        amussel_id=amussel,
+        battery_soc=soc,
+        north_m=10.0,
+        east_m=10.0,
+        hours_to_empty=5.0,
+    )
     # an advanced publisher with history: a broker that joins later still gets it
     bus.publisher(Keys(ns, "apad1").docking_request(amussel), latest_only=False, history=1).put(req)
     return req
@@ -177,8 +203,16 @@ class Vehicles:
     """Stand-in for the docking services and GPS of several aPads, and one aMussel's status:
     a dock command docks after ``dock_s``; the docked aMussel charges to full in ``charge_s``."""
 
-    def __init__(self, bus: Bus, ns: str, amussel: str, *, dock_s: float = 0.3,
-                 charge_s: float = 1.0, apads: tuple[str, ...] = ("apad1", "apad2")) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        ns: str,
+        amussel: str,
+        *,
+        dock_s: float = 0.3,
+        charge_s: float = 1.0,
+        apads: tuple[str, ...] = ("apad1", "apad2"),
+    ) -> None:
         self.bus, self.ns, self.amussel = bus, ns, amussel
         self.keys = Keys(ns, "apad1")
         self.commands: list[tuple[str, m.DockingCommand]] = []
@@ -207,12 +241,23 @@ class Vehicles:
             else:
                 self._pending.append((time.monotonic() + self.dock_s, apad, cmd.dock_index or 0))
         elif cmd.action == m.DockingAction.UNDOCK and self.docked and self.docked[0] == apad:
-            self.bus.put(self.keys.docking_event(vehicle_id=apad), m.DockingEvent(
-                **self._stamp(f"{apad}/docking"), kind=m.DockingEventKind.UNDOCKED,
-                phase=m.DockingPhase.IDLE, dock_index=self.docked[1], amussel_id=self.amussel))
+            self.bus.put(
+                self.keys.docking_event(vehicle_id=apad),
+                m.DockingEvent(
+                    **self._stamp(f"{apad}/docking"),
+                    kind=m.DockingEventKind.UNDOCKED,
+                    phase=m.DockingPhase.IDLE,
+                    dock_index=self.docked[1],
+                    amussel_id=self.amussel,
+                ),
+            )
             self.docked = None
-        return m.DockingReply(**self._stamp(f"{apad}/docking"), ok=ok,
-                              code=m.ReplyCode.OK if ok else m.ReplyCode.BUSY, message=why)
+        return m.DockingReply(
+            **self._stamp(f"{apad}/docking"),
+            ok=ok,
+            code=m.ReplyCode.OK if ok else m.ReplyCode.BUSY,
+            message=why,
+        )
 
     def _loop(self) -> None:
         while not self._stop.wait(0.1):
@@ -228,27 +273,54 @@ class Vehicles:
                 if due <= now:
                     self._pending.remove((due, apad, dock))
                     self.docked = (apad, dock, now)
-                    self.bus.put(self.keys.docking_event(vehicle_id=apad), m.DockingEvent(
-                        **self._stamp(f"{apad}/docking"), kind=m.DockingEventKind.DOCKED,
-                        phase=m.DockingPhase.GRASP, dock_index=dock, amussel_id=self.amussel))
+                    self.bus.put(
+                        self.keys.docking_event(vehicle_id=apad),
+                        m.DockingEvent(
+                            **self._stamp(f"{apad}/docking"),
+                            kind=m.DockingEventKind.DOCKED,
+                            phase=m.DockingPhase.GRASP,
+                            dock_index=dock,
+                            amussel_id=self.amussel,
+                        ),
+                    )
             for apad in list(self.gps_for):
-                self.bus.put(self.keys.gps(vehicle_id=apad), m.GpsFix(
-                    **self._stamp(f"{apad}/motion"), north_m=0.0, east_m=0.0, std_m=0.02))
+                self.bus.put(
+                    self.keys.gps(vehicle_id=apad),
+                    m.GpsFix(**self._stamp(f"{apad}/motion"), north_m=0.0, east_m=0.0, std_m=0.02),
+                )
             soc = 0.2
             docked_to = None
             if self.docked is not None:
                 apad, dock, since = self.docked
                 docked_to = apad
                 soc = min(1.0, 0.2 + 0.8 * (now - since) / self.charge_s)
-                self.bus.put(self.keys.charge_status(dock, vehicle_id=apad), m.ChargeStatus(
-                    **self._stamp(f"{apad}/charger"), dock_index=dock, latch=m.LatchState.CLOSED,
-                    charging=soc < 1.0, coil_voltage_v=12.0, coil_current_a=0.5,
-                    amussel_id=self.amussel))
-            self.bus.put(self.keys.amussel_status(self.amussel), m.AMusselStatus(
-                **self._stamp(f"{self.amussel}/agent"), amussel_id=self.amussel,
-                mode=m.AMusselMode.DOCKED if docked_to else m.AMusselMode.SURFACE,
-                battery_soc=soc, battery_voltage_v=3.8, north_m=10.0, east_m=10.0,
-                docked_to=docked_to, charging=docked_to is not None, hours_to_empty=5.0))
+                self.bus.put(
+                    self.keys.charge_status(dock, vehicle_id=apad),
+                    m.ChargeStatus(
+                        **self._stamp(f"{apad}/charger"),
+                        dock_index=dock,
+                        latch=m.LatchState.CLOSED,
+                        charging=soc < 1.0,
+                        coil_voltage_v=12.0,
+                        coil_current_a=0.5,
+                        amussel_id=self.amussel,
+                    ),
+                )
+            self.bus.put(
+                self.keys.amussel_status(self.amussel),
+                m.AMusselStatus(
+                    **self._stamp(f"{self.amussel}/agent"),
+                    amussel_id=self.amussel,
+                    mode=m.AMusselMode.DOCKED if docked_to else m.AMusselMode.SURFACE,
+                    battery_soc=soc,
+                    battery_voltage_v=3.8,
+                    north_m=10.0,
+                    east_m=10.0,
+                    docked_to=docked_to,
+                    charging=docked_to is not None,
+                    hours_to_empty=5.0,
+                ),
+            )
 
     def close(self) -> None:
         self._stop.set()

@@ -291,8 +291,9 @@ def test_a_running_service_rejects_messages_from_the_far_future(motion_service: 
     payload = json.dumps({**forged, "surge_mps": 1.5, "sway_mps": 0.0, "yaw_rate_radps": 0.0})
     received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
     router_bus.session.put(key, payload.encode())
-    assert wait_for(lambda: rt.bus.counters.received[key] > received, 5)
-    assert rt.bus.counters.rejected[key] == rejected + 1
+    # wait for the rejection itself: a late message of an earlier test may be counted first
+    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
+    assert rt.bus.counters.received[key] > received
     assert "s in the future of this clock" in rt.bus.counters.last_error
 
 

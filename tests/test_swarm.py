@@ -36,16 +36,20 @@ def test_a_voter_gives_its_vote_to_one_candidate_at_a_time() -> None:
     # once the lease has run out another candidate may have it, but never with an older epoch
     late = quorum.decide(held, candidate="b", epoch=2, lease_s=10, release=False, now_ns=11 * NS)
     assert late.granted and late.vote is not None and late.vote.holder == "b"
-    stale = quorum.decide(late.vote, candidate="c", epoch=1, lease_s=10, release=False,
-                          now_ns=30 * NS)
+    stale = quorum.decide(
+        late.vote, candidate="c", epoch=1, lease_s=10, release=False, now_ns=30 * NS
+    )
     assert not stale.granted and "stale epoch" in stale.reason
     # a release by someone else changes nothing; by the holder it frees the vote
-    assert not quorum.decide(held, candidate="b", epoch=1, lease_s=10, release=True,
-                             now_ns=1).granted
-    assert quorum.decide(held, candidate="a", epoch=1, lease_s=10, release=True,
-                         now_ns=1).vote is None
-    ended = quorum.decide(None, candidate="a", epoch=1, lease_s=10, release=False, now_ns=0,
-                          ended=True)
+    assert not quorum.decide(
+        held, candidate="b", epoch=1, lease_s=10, release=True, now_ns=1
+    ).granted
+    assert (
+        quorum.decide(held, candidate="a", epoch=1, lease_s=10, release=True, now_ns=1).vote is None
+    )
+    ended = quorum.decide(
+        None, candidate="a", epoch=1, lease_s=10, release=False, now_ns=0, ended=True
+    )
     assert not ended.granted
 
 
@@ -88,8 +92,14 @@ def _history_overlaps(seed: int, *, from_send: bool) -> int:
             if rng.random() < 0.3:
                 continue  # lost, or on the other side of a partition
             recv = sent + rng.uniform(0.0, 4.0)
-            d = quorum.decide(votes[v], candidate=cand, epoch=step, lease_s=lease_s,
-                              release=False, now_ns=int(recv * rate[v] * NS))
+            d = quorum.decide(
+                votes[v],
+                candidate=cand,
+                epoch=step,
+                lease_s=lease_s,
+                release=False,
+                now_ns=int(recv * rate[v] * NS),
+            )
             votes[v] = d.vote
             if d.granted:
                 granted += 1
@@ -97,8 +107,9 @@ def _history_overlaps(seed: int, *, from_send: bool) -> int:
         if granted < need:
             continue
         if from_send:
-            lease = quorum.lease_from("r", step, 0, sent_ns=int(sent * rate[cand] * NS),
-                                      lease_s=lease_s)
+            lease = quorum.lease_from(
+                "r", step, 0, sent_ns=int(sent * rate[cand] * NS), lease_s=lease_s
+            )
             until = lease.until_ns / NS / rate[cand]
         else:
             until = last_reply + lease_s
@@ -113,20 +124,33 @@ def _history_overlaps(seed: int, *, from_send: bool) -> int:
 
 
 # --- the request table ---------------------------------------------------------------------------
-def _event(rid: str, state: m.RequestState, epoch: int, t: int, apad: str | None = None
-           ) -> m.RequestEvent:
-    return m.RequestEvent(sender_id="apad1/broker", capture_ns=t, publish_ns=t, request_id=rid,
-                          amussel_id="amussel1", state=state, epoch=epoch, apad_id=apad)
+def _event(
+    rid: str, state: m.RequestState, epoch: int, t: int, apad: str | None = None
+) -> m.RequestEvent:
+    return m.RequestEvent(
+        sender_id="apad1/broker",
+        capture_ns=t,
+        publish_ns=t,
+        request_id=rid,
+        amussel_id="amussel1",
+        state=state,
+        epoch=epoch,
+        apad_id=apad,
+    )
 
 
 def test_the_request_table_merges_in_any_order_to_the_same_state() -> None:
     s = m.RequestState
     events = [
-        _event("r1", s.OPEN, 0, 1), _event("r1", s.CLAIMED, 1, 2, "apad1"),
-        _event("r1", s.APPROACHING, 1, 3, "apad1"), _event("r1", s.FAILED, 1, 4, "apad1"),
-        _event("r1", s.CLAIMED, 2, 5, "apad2"), _event("r1", s.DOCKED, 2, 6, "apad2"),
+        _event("r1", s.OPEN, 0, 1),
+        _event("r1", s.CLAIMED, 1, 2, "apad1"),
+        _event("r1", s.APPROACHING, 1, 3, "apad1"),
+        _event("r1", s.FAILED, 1, 4, "apad1"),
+        _event("r1", s.CLAIMED, 2, 5, "apad2"),
+        _event("r1", s.DOCKED, 2, 6, "apad2"),
         _event("r1", s.RELEASED, 2, 7, "apad2"),
-        _event("r2", s.CLAIMED, 1, 2, "apad1"), _event("r2", s.FAILED, 1, 3, "apad1"),
+        _event("r2", s.CLAIMED, 1, 2, "apad1"),
+        _event("r2", s.FAILED, 1, 3, "apad1"),
     ]
     finals = set()
     rng = random.Random(1)
@@ -145,8 +169,14 @@ def test_the_request_table_merges_in_any_order_to_the_same_state() -> None:
 
 def test_a_request_opens_once_and_its_repeats_refresh_it() -> None:
     reg = Registry()
-    req = m.DockingRequest(sender_id="amussel1/agent", capture_ns=1, publish_ns=1,
-                           request_id="amussel1-r1", amussel_id="amussel1", battery_soc=0.2)
+    req = m.DockingRequest(
+        sender_id="amussel1/agent",
+        capture_ns=1,
+        publish_ns=1,
+        request_id="amussel1-r1",
+        amussel_id="amussel1",
+        battery_soc=0.2,
+    )
     assert reg.on_request(req, 10) is not None
     assert reg.on_request(req.model_copy(update={"publish_ns": 5}), 20) is None
     entry = reg.get("amussel1-r1")
@@ -215,7 +245,7 @@ def test_a_ledger_that_is_not_a_database_is_refused_by_name(tmp_path: Path) -> N
     bad.write_bytes(b"this is not sqlite" * 100)
     from swarmdock.swarm.ledger import LedgerError
 
-    with pytest.raises(LedgerError, match="broker.sqlite"):
+    with pytest.raises(LedgerError, match=r"broker\.sqlite"):
         Ledger(bad)
 
 
@@ -226,10 +256,20 @@ def _req(rid: str, n: float, e: float, soc: float, hours: float, t: int = 0) -> 
 
 def test_each_policy_gives_each_request_to_at_most_one_apad() -> None:
     rng = random.Random(5)
-    apads = [ApadView(f"apad{i}", rng.uniform(0, 1000), rng.uniform(0, 1000), 4, 300.0)
-             for i in range(5)]
-    reqs = [_req(f"r{i}", rng.uniform(0, 1000), rng.uniform(0, 1000), rng.uniform(0, 0.3),
-                 rng.uniform(0, 40), i) for i in range(40)]
+    apads = [
+        ApadView(f"apad{i}", rng.uniform(0, 1000), rng.uniform(0, 1000), 4, 300.0) for i in range(5)
+    ]
+    reqs = [
+        _req(
+            f"r{i}",
+            rng.uniform(0, 1000),
+            rng.uniform(0, 1000),
+            rng.uniform(0, 0.3),
+            rng.uniform(0, 40),
+            i,
+        )
+        for i in range(40)
+    ]
     for name, policy in POLICIES.items():
         plan = policy(apads, reqs)
         flat = [r for rs in plan.values() for r in rs]
@@ -246,8 +286,9 @@ def test_the_energy_policy_serves_the_most_urgent_first_and_keeps_a_reserve() ->
     reqs = [_req("near", 10, 0, 0.3, 30.0), _req("urgent", 800, 0, 0.05, 2.0)]
     assert POLICIES["energy"](apads, reqs)["apad1"] == ["urgent"]
     assert POLICIES["mdvrp"](apads, reqs)["apad1"] == ["near"]
-    assert POLICIES["auction"](apads, [_req("old", 800, 0, 0.3, 30, 1),
-                                       _req("new", 5, 0, 0.05, 2, 2)])["apad1"] == ["old"]
+    assert POLICIES["auction"](
+        apads, [_req("old", 800, 0, 0.3, 30, 1), _req("new", 5, 0, 0.05, 2, 2)]
+    )["apad1"] == ["old"]
     poor = [ApadView("apad1", 0, 0, 4, 40.0)]  # below its 50 Wh reserve: shares nothing
     assert POLICIES["energy"](poor, reqs)["apad1"] == []
 
@@ -276,8 +317,7 @@ def test_the_docking_model_is_fitted_to_the_monte_carlo() -> None:
 
 
 def test_the_world_docks_charges_and_refuses_a_docked_amussel() -> None:
-    w = SwarmWorld(["apad1", "apad2"], 3, seed=1, area_m=200.0,
-                   docking=DockingModel(success=1.0))
+    w = SwarmWorld(["apad1", "apad2"], 3, seed=1, area_m=200.0, docking=DockingModel(success=1.0))
     target = "amussel1"
     ok, _ = w.command("apad1", m.DockingAction.DOCK, amussel_id=target, dock_index=0)
     assert ok
@@ -302,10 +342,30 @@ def test_bench_swarm_small_run_serves_requests_with_no_double_claim(tmp_path: Pa
     import subprocess
 
     out = subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "bench", "swarm", "--days", "0.25",
-         "--apads", "3", "--amussels", "30", "--area-m", "600", "--schedulers", "energy", "none",
-         "--seed", "11", "--json"],
-        capture_output=True, text=True, timeout=240,
+        [
+            sys.executable,
+            "-m",
+            "swarmdock.tools",
+            "bench",
+            "swarm",
+            "--days",
+            "0.25",
+            "--apads",
+            "3",
+            "--amussels",
+            "30",
+            "--area-m",
+            "600",
+            "--schedulers",
+            "energy",
+            "none",
+            "--seed",
+            "11",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     doc = json.loads(out.stdout)

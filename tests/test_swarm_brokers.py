@@ -24,8 +24,13 @@ VOTERS = ["apad1", "apad2", "shore"]
 
 @pytest.fixture
 def swarm(tmp_path: Path) -> Iterator[dict[str, Any]]:
-    made: dict[str, Any] = {"procs": [], "buses": [], "links": [], "tmp": tmp_path,
-                            "ns": f"t{time.monotonic_ns() % 10**9}"}
+    made: dict[str, Any] = {
+        "procs": [],
+        "buses": [],
+        "links": [],
+        "tmp": tmp_path,
+        "ns": f"t{time.monotonic_ns() % 10**9}",
+    }
     yield made
     for p in made["procs"]:
         net.kill(p, 15)
@@ -36,8 +41,13 @@ def swarm(tmp_path: Path) -> Iterator[dict[str, Any]]:
 
 
 def start_broker(sw: dict[str, Any], endpoint: str, vehicle: str, **sets: Any) -> Any:
-    opts = {**FAST, "voters": VOTERS, "policy": "none",
-            "ledger": str(sw["tmp"] / f"{vehicle}.sqlite"), **sets}
+    opts = {
+        **FAST,
+        "voters": VOTERS,
+        "policy": "none",
+        "ledger": str(sw["tmp"] / f"{vehicle}.sqlite"),
+        **sets,
+    }
     if vehicle == "shore":
         opts["voter_only"] = True
     p = net.spawn("broker", endpoint, vehicle, sw["ns"], sw["tmp"] / f"{vehicle}.log", **opts)
@@ -92,9 +102,14 @@ def test_two_apads_race_for_one_request_and_one_wins(swarm: dict[str, Any]) -> N
     assert not again.ok and f"held by {won[0]}" in again.reason
     # every broker's table converges on the winner's claim, and only the winner drives a dock
     for v in VOTERS:
-        net.wait_for(f"{v} sees {won[0]}'s claim", lambda v=v: (
-            (e := net.table(bus, ns, v).get("amussel1-r1")) is not None
-            and e.apad_id == won[0] and e.state != m.RequestState.OPEN))
+        net.wait_for(
+            f"{v} sees {won[0]}'s claim",
+            lambda v=v: (
+                (e := net.table(bus, ns, v).get("amussel1-r1")) is not None
+                and e.apad_id == won[0]
+                and e.state != m.RequestState.OPEN
+            ),
+        )
     assert {a for a, c in vehicles.commands if c.action == m.DockingAction.DOCK} == {won[0]}
     vehicles.close()
 
@@ -116,15 +131,25 @@ def test_a_claim_lapses_when_its_apad_dies_and_another_serves_it(swarm: dict[str
     t_kill = time.monotonic()
     net.kill(p1)  # SIGKILL, mid-approach
     vehicles._pending.clear()
-    served = net.wait_for("apad2 serves it to the end", lambda: (
-        (e := net.table(bus, ns, "apad2").get("amussel1-r1")) is not None
-        and e.state == m.RequestState.RELEASED and e), 40)
+    served = net.wait_for(
+        "apad2 serves it to the end",
+        lambda: (
+            (e := net.table(bus, ns, "apad2").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.RELEASED
+            and e
+        ),
+        40,
+    )
     assert served.apad_id == "apad2" and served.epoch >= 2, served
-    docks = [(a, time.monotonic()) for a, c in vehicles.commands if c.action == m.DockingAction.DOCK]
+    docks = [
+        (a, time.monotonic()) for a, c in vehicles.commands if c.action == m.DockingAction.DOCK
+    ]
     assert [a for a, _ in docks] == ["apad1", "apad2"]
     st = net.status(bus, ns, "apad2")
-    print(f"re-offered and served {time.monotonic() - t_kill:.1f} s after the holder died "
-          f"(lease {FAST['lease_s']} s); apad2 refused {st.detail['claims_refused']} times")
+    print(
+        f"re-offered and served {time.monotonic() - t_kill:.1f} s after the holder died "
+        f"(lease {FAST['lease_s']} s); apad2 refused {st.detail['claims_refused']} times"
+    )
     vehicles.close()
 
 
@@ -137,14 +162,15 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
     up(swarm, bus, set(VOTERS))
     for i in (1, 2, 3):
         net.request(bus, ns, f"amussel{i}", f"amussel{i}-r1")
-    net.wait_for("all three known", lambda: all(
-        len(net.table(bus, ns, v)) == 3 for v in VOTERS))
+    net.wait_for("all three known", lambda: all(len(net.table(bus, ns, v)) == 3 for v in VOTERS))
     assert net.claim(bus, ns, "apad1", "amussel1-r1").ok
-    net.wait_for("the claim is seen", lambda: net.table(bus, ns, "apad2")["amussel1-r1"].state
-                 != m.RequestState.OPEN)
+    net.wait_for(
+        "the claim is seen",
+        lambda: net.table(bus, ns, "apad2")["amussel1-r1"].state != m.RequestState.OPEN,
+    )
     for p in procs.values():
         net.kill(p)  # every broker at once: nothing to catch up from
-    assert not net.alive(bus, ns)
+    net.wait_for("every token gone", lambda: not net.alive(bus, ns), 10)
     start_broker(swarm, ep, "shore", **long)
     up(swarm, bus, {"shore"})
     t = net.table(bus, ns, "shore")
@@ -158,8 +184,12 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
     assert net.claim(bus, ns, "apad2", "amussel2-r1").ok  # the others are claimable as before
     start_broker(swarm, ep, "apad1", **long)
     up(swarm, bus, set(VOTERS))
-    st = net.wait_for("apad1 restored its claim", lambda: (
-        s := net.status(bus, ns, "apad1")) and "amussel1-r1" in s.detail.get("held", []) and s)
+    st = net.wait_for(
+        "apad1 restored its claim",
+        lambda: (
+            (s := net.status(bus, ns, "apad1")) and "amussel1-r1" in s.detail.get("held", []) and s
+        ),
+    )
     assert st.detail["leases_lapsed"] == 0
     vehicles.close()
 
@@ -185,23 +215,29 @@ def test_a_partition_heals_without_a_double_claim(swarm: dict[str, Any]) -> None
     link.cut()
     net.wait_for("the partition", lambda: net.alive(side2, ns) == {"apad2", "shore"}, 20)
     # the majority side gets the claim, but only once the minority holder's lease has ended
-    won = net.wait_for("apad2 claims on its side", lambda: net.claim(
-        side2, ns, "apad2", "amussel1-r1").ok, 30)
+    won = net.wait_for(
+        "apad2 claims on its side", lambda: net.claim(side2, ns, "apad2", "amussel1-r1").ok, 30
+    )
     assert won
     # the minority side can claim nothing
     lone = net.claim(side1, ns, "apad1", "amussel1-r1")
     assert not lone.ok and lone.votes < 2
     link.heal()
     net.wait_for("healed", lambda: net.alive(side1, ns) == set(VOTERS), 30)
-    net.wait_for("apad1 learns apad2 holds it", lambda: (
-        (e := net.table(side1, ns, "apad1").get("amussel1-r1")) is not None
-        and e.apad_id == "apad2"), 20)
+    net.wait_for(
+        "apad1 learns apad2 holds it",
+        lambda: (
+            (e := net.table(side1, ns, "apad1").get("amussel1-r1")) is not None
+            and e.apad_id == "apad2"
+        ),
+        20,
+    )
     holds = []
     for v in ("apad1", "apad2"):
-        for rid, start, end in net.status(side1, ns, v).detail["hold_intervals"]:
+        for _rid, start, end in net.status(side1, ns, v).detail["hold_intervals"]:
             holds.append((v, start, end or time.monotonic_ns()))
     assert {h[0] for h in holds} == {"apad1", "apad2"}
-    (a1, s1, e1), (a2, s2, e2) = sorted(holds, key=lambda h: h[1])
+    (a1, _s1, e1), (_a2, s2, _e2) = sorted(holds, key=lambda h: h[1])
     assert a1 == "apad1" and e1 < s2, f"overlapping claims: {holds}"
     docks = [a for a, c in v1.commands + v2.commands if c.action == m.DockingAction.DOCK]
     assert docks == ["apad1", "apad2"]
@@ -224,9 +260,21 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
     up(swarm, side1, {"apad1"})
     size, chunk = 3_000_000, 32_768  # 92 chunks
-    p = net.spawn("amussel", ep2, "sim", ns, swarm["tmp"] / "amussel.log", amussels=["amussel7"],
-                  soc_min=0.9, soc_max=0.9, upload_to="apad1", upload_bytes=size,
-                  chunk_bytes=chunk, retry_s=1.0, rate_hz=4.0)
+    p = net.spawn(
+        "amussel",
+        ep2,
+        "sim",
+        ns,
+        swarm["tmp"] / "amussel.log",
+        amussels=["amussel7"],
+        soc_min=0.9,
+        soc_max=0.9,
+        upload_to="apad1",
+        upload_bytes=size,
+        chunk_bytes=chunk,
+        retry_s=1.0,
+        rate_hz=4.0,
+    )
     swarm["procs"].append(p)
 
     def stored() -> int:
@@ -255,7 +303,9 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     done = net.wait_for("the upload completes", upload, 90)
     assert done["chunks"] == 92 and done["resends"] > 0, done
     with sqlite3.connect(ledger) as db:
-        rows = db.execute("SELECT chunk_index, data FROM datalog WHERE amussel_id = 'amussel7'"
-                          " ORDER BY chunk_index").fetchall()
+        rows = db.execute(
+            "SELECT chunk_index, data FROM datalog WHERE amussel_id = 'amussel7'"
+            " ORDER BY chunk_index"
+        ).fetchall()
     assert [i for i, _ in rows] == list(range(92))  # each chunk once, none missing
     assert hashlib.sha256(b"".join(d for _, d in rows)).hexdigest() == done["sha256"]

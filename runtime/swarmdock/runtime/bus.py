@@ -440,6 +440,14 @@ class Bus:
         except zenoh.ZError as exc:
             raise BusError(f"cannot put on {key!r}: {exc}") from None
 
+    def will_put(self, key_expr: str) -> None:
+        """Say up front (in the status' declarations, so the wiring check and the router's
+        access control see it) that this bus puts on keys of ``key_expr`` as things happen."""
+        self._note(DeclarationKind.PUBLISHER, key_expr)
+
+    def will_ask(self, key_expr: str) -> None:
+        self._note(DeclarationKind.QUERIER, key_expr)
+
     def serve_deferred(self, key: str) -> DeferredQueries:
         queue = DeferredQueries(self.waker)
         self._declared.append(self.session.declare_queryable(key, queue._on_query))

@@ -285,14 +285,14 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.docking_event()),
         "DockingEvent",
         "docking",
-        "mission, scheduler, dashboard",
+        "mission, broker, dashboard",
         Delivery.LOSSLESS,
     ),
     KeySpec(
         _doc(_K.docking_command()),
         "DockingCommand -> DockingReply",
         "docking (queryable)",
-        "mission API, scheduler, CLI",
+        "mission API, broker, CLI",
         Delivery.QUERY,
     ),
     KeySpec(_doc(_K.velocity_cmd()), "VelocityCommand", "docking", "motion", Delivery.LATEST),
@@ -321,7 +321,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.charge_status(0)).replace("/0/", "/<dock>/"),
         "ChargeStatus",
         "charger",
-        "docking, scheduler, dashboard",
+        "docking, broker, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(
@@ -335,7 +335,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.gps()),
         "GpsFix",
         "motion",
-        "docking (goto), broker, scheduler, dashboard",
+        "docking (goto), broker, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(
@@ -362,8 +362,8 @@ CATALOGUE: tuple[KeySpec, ...] = (
     KeySpec(
         "<ns>/amussel/<amussel>/status",
         "AMusselStatus",
-        "amussel agent",
-        "broker, scheduler, dashboard",
+        "sim, amussel agent",
+        "broker, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(
@@ -419,7 +419,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.claim_cmd()),
         "ClaimCommand -> ClaimReply",
         "broker (queryable)",
-        "operator CLI, shore scheduler, tests",
+        "operator CLI, tests",
         Delivery.QUERY,
     ),
     KeySpec(

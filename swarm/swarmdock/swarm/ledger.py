@@ -11,6 +11,7 @@ from __future__ import annotations
 import sqlite3
 import threading
 from pathlib import Path
+from typing import Any
 
 from swarmdock.schemas.codec import decode, encode
 from swarmdock.schemas.errors import DecodeError, SwarmdockError
@@ -49,7 +50,7 @@ class Ledger:
         except (OSError, sqlite3.Error) as exc:
             raise LedgerError(f"broker ledger {path}: {exc}") from None
 
-    def _run(self, sql: str, args: tuple[object, ...] = ()) -> list[tuple[object, ...]]:
+    def _run(self, sql: str, args: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
         try:
             with self._lock:
                 return self._db.execute(sql, args).fetchall()
@@ -64,7 +65,7 @@ class Ledger:
         if not rows:
             return None
         holder, epoch, until_ns = rows[0]
-        return Vote(str(holder), int(epoch), int(until_ns))  # type: ignore[call-overload]
+        return Vote(str(holder), int(epoch), int(until_ns))
 
     def set_vote(self, request_id: str, vote: Vote | None) -> None:
         if vote is None:
@@ -80,7 +81,7 @@ class Ledger:
     def held(self) -> list[Lease]:
         rows = self._run("SELECT request_id, epoch, dock_index, sent_ns, until_ns FROM held")
         return [
-            Lease(str(r), int(e), None if d is None else int(d), int(s), int(u))  # type: ignore[call-overload]
+            Lease(str(r), int(e), None if d is None else int(d), int(s), int(u))
             for r, e, d, s, u in rows
         ]
 
@@ -116,9 +117,9 @@ class Ledger:
             try:
                 out.append(
                     (
-                        decode(RequestEvent, bytes(ev)),  # type: ignore[arg-type]
-                        decode(DockingRequest, bytes(req)) if req is not None else None,  # type: ignore[arg-type]
-                        int(created),  # type: ignore[call-overload]
+                        decode(RequestEvent, bytes(ev)),
+                        decode(DockingRequest, bytes(req)) if req is not None else None,
+                        int(created),
                     )
                 )
             except DecodeError as exc:
@@ -153,12 +154,12 @@ class Ledger:
             " ORDER BY chunk_index",
             (amussel_id, log_id),
         )
-        return [(int(i), int(n), bytes(d)) for i, n, d in rows]  # type: ignore[call-overload, arg-type]
+        return [(int(i), int(n), bytes(d)) for i, n, d in rows]
 
     def datalog_counts(self) -> tuple[int, int]:
         """(chunks stored, bytes stored)"""
         rows = self._run("SELECT COUNT(*), COALESCE(SUM(LENGTH(data)), 0) FROM datalog")
-        return int(rows[0][0]), int(rows[0][1])  # type: ignore[call-overload]
+        return int(rows[0][0]), int(rows[0][1])
 
     def close(self) -> None:
         with self._lock:

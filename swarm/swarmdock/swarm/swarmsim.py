@@ -251,4 +251,4 @@ def run(
     return time.monotonic() - t0
 
 
-__all__ = ["SwarmSim", "run", "encode"]
+__all__ = ["SwarmSim", "encode", "run"]

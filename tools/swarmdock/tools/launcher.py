@@ -137,6 +137,12 @@ class Stack:
                 "--set",
                 f"state_path={path}",
             ]
+        if state_dir is not None and "broker" in wiring.services:
+            self.service_args["broker"] = [
+                *self.service_args.get("broker", []),
+                "--set",
+                f'ledger="{state_dir / f"broker-{vehicle_id}.sqlite"}"',
+            ]
         for name, extra in (service_args or {}).items():  # later --set wins
             self.service_args[name] = [*self.service_args.get(name, []), *extra]
         self.common_args = list(common_args)

@@ -130,8 +130,8 @@ def _pattern_regex(pattern: str, namespace: str, vehicle_id: str) -> re.Pattern[
         name = m.group(1)
         if name == "ns":
             out.append(re.escape(namespace))
-        elif name == "vehicle":
-            out.append(re.escape(vehicle_id))
+        elif name == "vehicle":  # this vehicle, or every vehicle (the swarm's wildcards)
+            out.append(f"(?:{re.escape(vehicle_id)}|\\*)")
         else:  # a concrete chunk or a wildcard for it
             out.append(r"(?:[A-Za-z0-9_\-]+|\*|\*\*)")
         pos = m.end()

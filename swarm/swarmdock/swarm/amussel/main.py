@@ -38,12 +38,18 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
     mussels: dict[str, SimAMussel] = {}
     for aid in settings.amussels:
         n, e = rng.uniform(0, settings.area_m), rng.uniform(0, settings.area_m)
-        mussels[aid] = SimAMussel(aid, n, e, rng.uniform(settings.soc_min, settings.soc_max),
-                                  params, home_north_m=n, home_east_m=e)
+        mussels[aid] = SimAMussel(
+            aid,
+            n,
+            e,
+            rng.uniform(settings.soc_min, settings.soc_max),
+            params,
+            home_north_m=n,
+            home_east_m=e,
+        )
     bus, keys = rt.bus, rt.keys
     events = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
-    acks = bus.subscribe(m.DataLogAck, f"{keys.namespace}/amussel/*/datalog/ack",
-                         latest_only=False)
+    acks = bus.subscribe(m.DataLogAck, f"{keys.namespace}/amussel/*/datalog/ack", latest_only=False)
     req_pubs: dict[str, Any] = {}
     uploads: dict[str, tuple[datalog.Upload, str, str]] = {}  # aMussel -> (upload, aPad, sha)
     last_ns: int | None = None
@@ -62,61 +68,105 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
                 if mu.docked_to is not None and ev.apad_id is not None:
                     mu.docked_to, mu.charging = None, False
                 mu.request_ended(ev.request_id)
-        for r in acks.take():
-            a = r.message
-            up = uploads.get(a.amussel_id)
-            if up is not None and up[0].log_id == a.log_id and up[1] == a.apad_id:
-                up[0].on_ack(a.chunk_index, a.ok)
+        for got in acks.take():
+            a = got.message
+            entry = uploads.get(a.amussel_id)
+            if entry is not None and entry[0].log_id == a.log_id and entry[1] == a.apad_id:
+                entry[0].on_ack(a.chunk_index, a.ok)
         for aid, mu in mussels.items():
             mu.advance(dt_s)
             sender = f"{aid}/agent"
-            stamp = {"sender_id": sender, "capture_ns": now, "publish_ns": now}
+            stamp: dict[str, Any] = {"sender_id": sender, "capture_ns": now, "publish_ns": now}
             rid = mu.wants_request(now)
             if rid is not None:
                 if aid not in req_pubs:
-                    req_pubs[aid] = bus.publisher(keys.docking_request(aid), latest_only=False,
-                                                  history=1)
-                req_pubs[aid].put(m.DockingRequest(
-                    **stamp, request_id=rid, amussel_id=aid, battery_soc=round(mu.soc, 5),
-                    north_m=mu.north_m, east_m=mu.east_m,
-                    data_backlog_bytes=int(mu.data_backlog_bytes),
-                    hours_to_empty=round(mu.hours_to_empty(), 3), urgency=round(mu.urgency(), 4),
-                    ttl_s=params.request_ttl_s, home_north_m=mu.home_north_m,
-                    home_east_m=mu.home_east_m,
-                ))
+                    req_pubs[aid] = bus.publisher(
+                        keys.docking_request(aid), latest_only=False, history=1
+                    )
+                req_pubs[aid].put(
+                    m.DockingRequest(
+                        **stamp,
+                        request_id=rid,
+                        amussel_id=aid,
+                        battery_soc=round(mu.soc, 5),
+                        north_m=mu.north_m,
+                        east_m=mu.east_m,
+                        data_backlog_bytes=int(mu.data_backlog_bytes),
+                        hours_to_empty=round(mu.hours_to_empty(), 3),
+                        urgency=round(mu.urgency(), 4),
+                        ttl_s=params.request_ttl_s,
+                        home_north_m=mu.home_north_m,
+                        home_east_m=mu.home_east_m,
+                    )
+                )
             if mu.status_due(now) or mu.docked_to is not None:
-                bus.put(keys.amussel_status(aid), m.AMusselStatus(
-                    **stamp, amussel_id=aid, mode=mu.mode, battery_soc=round(mu.soc, 5),
-                    battery_voltage_v=round(3.3 + 0.9 * mu.soc, 3), north_m=mu.north_m,
-                    east_m=mu.east_m, docked_to=mu.docked_to, charging=mu.charging,
-                    hours_to_empty=round(mu.hours_to_empty(), 3),
-                    data_backlog_bytes=int(mu.data_backlog_bytes),
-                ))
+                bus.put(
+                    keys.amussel_status(aid),
+                    m.AMusselStatus(
+                        **stamp,
+                        amussel_id=aid,
+                        mode=mu.mode,
+                        battery_soc=round(mu.soc, 5),
+                        battery_voltage_v=round(3.3 + 0.9 * mu.soc, 3),
+                        north_m=mu.north_m,
+                        east_m=mu.east_m,
+                        docked_to=mu.docked_to,
+                        charging=mu.charging,
+                        hours_to_empty=round(mu.hours_to_empty(), 3),
+                        data_backlog_bytes=int(mu.data_backlog_bytes),
+                    ),
+                )
             target = settings.upload_to or mu.docked_to
             if target is not None and aid not in uploads:
                 size = settings.upload_bytes or int(mu.data_backlog_bytes)
                 if size > 0:
                     data = log_bytes(aid, size, settings.seed)
                     log_id = f"{aid}-log{now // NS}"
-                    up = datalog.Upload(log_id, datalog.split(data, settings.chunk_bytes),
-                                        retry_s=settings.retry_s)
-                    uploads[aid] = (up, target, hashlib.sha256(data).hexdigest())
-                    rt.log.info("upload started", extra={"fields": {
-                        "amussel": aid, "log": log_id, "bytes": size, "to": target}})
+                    new = datalog.Upload(
+                        log_id, datalog.split(data, settings.chunk_bytes), retry_s=settings.retry_s
+                    )
+                    uploads[aid] = (new, target, hashlib.sha256(data).hexdigest())
+                    rt.log.info(
+                        "upload started",
+                        extra={
+                            "fields": {"amussel": aid, "log": log_id, "bytes": size, "to": target}
+                        },
+                    )
             if aid in uploads:
-                up, to, _sha = uploads[aid]
-                for c in up.due(now):
-                    bus.put(keys.datalog_chunk(aid), m.DataLogChunk(
-                        **stamp, amussel_id=aid, log_id=up.log_id, chunk_index=c.index,
-                        chunk_count=c.count, to_apad=to, data_b64=c.data_b64, crc32=c.crc32))
-                if up.done and mu.data_backlog_bytes:
+                upl, to, _sha = uploads[aid]
+                for c in upl.due(now):
+                    bus.put(
+                        keys.datalog_chunk(aid),
+                        m.DataLogChunk(
+                            **stamp,
+                            amussel_id=aid,
+                            log_id=upl.log_id,
+                            chunk_index=c.index,
+                            chunk_count=c.count,
+                            to_apad=to,
+                            data_b64=c.data_b64,
+                            crc32=c.crc32,
+                        ),
+                    )
+                if upl.done and mu.data_backlog_bytes:
                     mu.data_backlog_bytes = 0.0
         rt.detail.update(
-            amussels={a: {"soc": round(mu.soc, 4), "docked_to": mu.docked_to,
-                          "request": mu.open_request} for a, mu in mussels.items()},
-            uploads={a: {"log_id": u.log_id, "to": to, "sha256": sha, "chunks": len(u.chunks),
-                         "acked": len(u.acked), "resends": u.resends, "done": u.done}
-                     for a, (u, to, sha) in uploads.items()},
+            amussels={
+                a: {"soc": round(mu.soc, 4), "docked_to": mu.docked_to, "request": mu.open_request}
+                for a, mu in mussels.items()
+            },
+            uploads={
+                a: {
+                    "log_id": u.log_id,
+                    "to": to,
+                    "sha256": sha,
+                    "chunks": len(u.chunks),
+                    "acked": len(u.acked),
+                    "resends": u.resends,
+                    "done": u.done,
+                }
+                for a, (u, to, sha) in uploads.items()
+            },
         )
 
 

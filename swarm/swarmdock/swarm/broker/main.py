@@ -509,16 +509,21 @@ class Broker:
         elif not free:
             why = "no free dock"
         if why:
-            return m.ClaimReply(**self.rt.stamp(), ok=False, request_id=cmd.request_id,
-                                needed=self.need, reason=why)
+            return m.ClaimReply(
+                **self.rt.stamp(), ok=False, request_id=cmd.request_id, needed=self.need, reason=why
+            )
         assert entry is not None
         dock = cmd.dock_index if cmd.dock_index is not None else free[0]
         won = self._claim(cmd.request_id, dock, now)
         h = self.held.get(cmd.request_id)
         return m.ClaimReply(
-            **self.rt.stamp(), ok=won, request_id=cmd.request_id,
-            epoch=h.lease.epoch if h else entry.event.epoch, votes=self._last_votes,
-            needed=self.need, reason=self._last_why,
+            **self.rt.stamp(),
+            ok=won,
+            request_id=cmd.request_id,
+            epoch=h.lease.epoch if h else entry.event.epoch,
+            votes=self._last_votes,
+            needed=self.need,
+            reason=self._last_why,
         )
 
     _last_votes = 0
@@ -661,6 +666,11 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
         ),
     }
     broker.pub_apad = bus.publisher(keys.apad_status(), latest_only=True)
+    bus.will_put(keys.request_event_all())
+    bus.will_put(f"{keys.namespace}/amussel/*/datalog/ack")
+    bus.will_ask(keys.vote_all())
+    bus.will_ask(f"{keys.namespace}/apad/*/broker/requests")
+    bus.will_ask(keys.docking_command())
     alive_watch = bus.watch_alive(f"{keys.namespace}/@alive/*/broker")
     bus.serve(keys.vote(), broker.on_vote)
     bus.serve(keys.requests(), broker.on_table)
@@ -690,8 +700,9 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
                 rt.log.warning("broker pass failed", extra={"fields": {"reason": str(exc)}})
             for q, payload in claims.take():
                 try:
-                    DeferredQueries.reply(q, broker.on_claim_command(decode(m.ClaimCommand,
-                                                                            payload)))
+                    DeferredQueries.reply(
+                        q, broker.on_claim_command(decode(m.ClaimCommand, payload))
+                    )
                 except (DecodeError, ValidationError) as exc:
                     DeferredQueries.reply_err(q, str(exc))
             if rt.now_ns() - last_sync_ns > settings.sync_s * NS:

@@ -9,6 +9,7 @@ Prints one JSON object (``--json``) or a table.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -121,14 +122,12 @@ def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -
 def _statuses(bus: Any, keys: Keys, apads: list[str]) -> list[m.ServiceStatus]:
     out = []
     for a in apads:
-        try:
+        with contextlib.suppress(BusError):
             out.append(
                 bus.request(
                     keys.service_status("broker", vehicle_id=a), m.ServiceStatus, timeout_s=3.0
                 )
             )
-        except BusError:
-            pass
     return out
 
 
