@@ -129,7 +129,15 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
     for name in ("fusion", "docking"):
         wiring.services[name].process = "control"
     with Stack(wiring, vehicle_id="composed", log_dir=tmp_path) as stack:
-        assert list(stack.procs) == ["sim", "camera", "motion", "charger", "perception", "control"]
+        assert list(stack.procs) == [
+            "sim",
+            "camera",
+            "motion",
+            "charger",
+            "perception",
+            "control",
+            "broker",
+        ]
         assert stack.wait_alive(90) == [], (tmp_path / "perception.log").read_text()[-2000:]
         problems, pids = declared_drift(stack, wiring)
         assert problems == []

@@ -107,6 +107,9 @@ class Keys:
     def charge_status(self, dock_index: int, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/dock/{check_dock(dock_index)}/charge"
 
+    def dock_energy(self, dock_index: int, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/dock/{check_dock(dock_index)}/energy"
+
     def charge_status_all(self, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/dock/*/charge"
 
@@ -325,6 +328,13 @@ CATALOGUE: tuple[KeySpec, ...] = (
         Delivery.LATEST,
     ),
     KeySpec(
+        _doc(_K.dock_energy(0)).replace("/0/", "/<dock>/"),
+        "DockEnergy",
+        "charger (monitor)",
+        "dashboard, operator",
+        Delivery.LATEST,
+    ),
+    KeySpec(
         _doc(_K.imu()),
         "ImuSample",
         "motion",
@@ -363,7 +373,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "<ns>/amussel/<amussel>/status",
         "AMusselStatus",
         "sim, amussel agent",
-        "broker, dashboard",
+        "broker, charger (monitor), dashboard",
         Delivery.LATEST,
     ),
     KeySpec(

@@ -246,6 +246,28 @@ class ChargeStatus(Message):
     amussel_id: Id | None = None
 
 
+class DockAlarm(StrEnum):
+    CHARGING_STOPPED = "charging_stopped"
+    NO_CURRENT = "no_current"
+    BATTERY_NOT_RISING = "battery_not_rising"
+
+
+class DockEnergy(Message):
+    """The charger monitor's view of one dock: edges, energy delivered, the docked aMussel's own
+    battery report, alarms."""
+
+    dock_index: DockIndex
+    charging: bool
+    latched: bool
+    edge: Literal["rising", "falling"] | None = None
+    power_w: Annotated[float, Field(ge=0.0, le=1200.0)] = 0.0
+    energy_wh: Annotated[float, Field(ge=0.0, le=1e7)] = 0.0
+    session_energy_wh: Annotated[float, Field(ge=0.0, le=1e7)] = 0.0
+    amussel_id: Id | None = None
+    amussel_soc: Unit | None = None
+    alarms: list[DockAlarm] = Field(default_factory=list, max_length=8)
+
+
 class ImuSample(Message):
     roll_rad: Annotated[float, Field(ge=-3.2, le=3.2)]
     pitch_rad: Annotated[float, Field(ge=-3.2, le=3.2)]
@@ -625,6 +647,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     PanAlignment,
     WaterConditionReport,
     ChargeStatus,
+    DockEnergy,
     ImuSample,
     GpsFix,
     AMusselStatus,

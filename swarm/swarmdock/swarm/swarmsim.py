@@ -39,6 +39,8 @@ class SimStats:
     request_to_claim_sim_s: list[float] = field(default_factory=list)
     claimed: set[str] = field(default_factory=set)
     states: dict[str, m.RequestEvent] = field(default_factory=dict)
+    #: hourly samples: (sim hours, aMussels alive, below critical, mean battery)
+    timeline: list[tuple[float, int, int, float]] = field(default_factory=list)
 
 
 class SwarmSim:
@@ -125,6 +127,21 @@ class SwarmSim:
             self.stats.step_timeouts += 1
         self.stats.steps += 1
         self._follow_events()
+        elapsed_s = self.stats.steps * self.step_s
+        if elapsed_s % 3600.0 < self.step_s:  # once per simulated hour
+            self._sample(elapsed_s / 3600.0)
+
+    def _sample(self, hours: float) -> None:
+        ms = list(self.world.amussels.values())
+        crit = ms[0].params.critical_below_soc if ms else 0.1
+        self.stats.timeline.append(
+            (
+                round(hours, 3),
+                sum(1 for a in ms if a.alive),
+                sum(1 for a in ms if a.soc < crit),
+                round(sum(a.soc for a in ms) / max(1, len(ms)), 4),
+            )
+        )
 
     def _follow_events(self) -> None:
         for r in self.events.take():

@@ -11,6 +11,7 @@ from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.schemas.vehicle import DOCK_COUNT, DOCK_INDICES
 from swarmdock.services.charger.config import ChargerSettings
+from swarmdock.services.charger.monitor import DockMonitor
 
 
 def make_boards(settings: ChargerSettings, rt: Runtime) -> DockBoards:
@@ -27,6 +28,9 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
     boards = make_boards(settings, rt)
     latch_in = rt.bus.subscribe(m.LatchCommand, rt.keys.latch_cmd_all(), latest_only=False)
     pubs = [rt.bus.publisher(rt.keys.charge_status(i), latest_only=True) for i in DOCK_INDICES]
+    energy_pubs = [rt.bus.publisher(rt.keys.dock_energy(i), latest_only=True) for i in DOCK_INDICES]
+    mussels_in = rt.bus.subscribe(m.AMusselStatus, rt.keys.amussel_status_all(), latest_only=False)
+    monitors = [DockMonitor(i) for i in DOCK_INDICES]
     last_stamp = [-1] * DOCK_COUNT
     boards.connect()
     try:
@@ -46,6 +50,9 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
                     )
                 except EdgeError as exc:
                     rt.log.warning("latch command failed", extra={"fields": {"reason": str(exc)}})
+            for got in mussels_in.take():
+                for mon in monitors:
+                    mon.battery(got.message.amussel_id, got.message.battery_soc)
             for i in DOCK_INDICES:
                 try:
                     r = boards.reading(i)
@@ -70,6 +77,37 @@ def main(settings: ChargerSettings, rt: Runtime) -> None:
                             amussel_id=r.amussel_id,
                         )
                     )
+                    mon = monitors[i]
+                    mon.reading(
+                        r.stamp_ns,
+                        latched=r.latch == m.LatchState.CLOSED,
+                        charging=r.charging,
+                        volts=r.coil_voltage_v,
+                        amps=r.coil_current_a,
+                        amussel_id=r.amussel_id,
+                    )
+                    energy_pubs[i].put(
+                        m.DockEnergy(
+                            **rt.stamp(r.stamp_ns),
+                            dock_index=i,
+                            charging=mon.charging,
+                            latched=mon.latched,
+                            edge=mon.edge,  # type: ignore[arg-type]
+                            power_w=round(r.coil_voltage_v * r.coil_current_a, 4)
+                            if r.charging
+                            else 0.0,
+                            energy_wh=round(mon.energy_wh, 6),
+                            session_energy_wh=round(mon.session_wh, 6),
+                            amussel_id=mon.amussel_id,
+                            amussel_soc=mon.soc,
+                            alarms=sorted(mon.alarms),  # type: ignore[arg-type]
+                        )
+                    )
+                    if mon.edge is not None or mon.alarms:
+                        rt.detail[f"dock{i}"] = {
+                            "energy_wh": round(mon.energy_wh, 4),
+                            "alarms": sorted(mon.alarms),
+                        }
                 except ValidationError as exc:
                     rt.log.warning(
                         "dock reading rejected", extra={"fields": {"dock": i, "reason": str(exc)}}

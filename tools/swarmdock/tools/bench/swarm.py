@@ -192,6 +192,7 @@ def summarise(
         "step_timeouts": sim.stats.step_timeouts,
         "claim_latency_ms": _pcts(rounds),
         "request_to_claim_sim_s": _pcts(lat),
+        "timeline": [list(t) for t in sim.stats.timeline],
     }
 
 
@@ -204,6 +205,37 @@ def _pcts(xs: list[float]) -> dict[str, float | int | None]:
         "p99": round(float(np.percentile(a, 99)), 2),
         "n": len(xs),
     }
+
+
+def plot(results: list[dict[str, Any]], path: Path, *, title: str) -> None:
+    """Alive and below-critical aMussels and the mean battery over time, one line per
+    scheduler (as the paper's battery figures, swarm-wide)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), sharex=True)
+    for r in results:
+        t = np.array(r["timeline"], dtype=float)
+        if not len(t):
+            continue
+        days = t[:, 0] / 24.0
+        axes[0].plot(days, t[:, 1], label=r["name"])
+        axes[1].plot(days, t[:, 2], label=r["name"])
+        axes[2].plot(days, 100.0 * t[:, 3], label=r["name"])
+    for ax, label in zip(
+        axes, ["aMussels alive", "aMussels below 10 %", "mean battery (%)"], strict=True
+    ):
+        ax.set_xlabel("simulated days")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def swarm_entry(argv: list[str]) -> int:
@@ -226,6 +258,7 @@ def swarm_entry(argv: list[str]) -> int:
         help="docking Monte Carlo JSON the manoeuvre model is fitted to",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", type=Path, help="write a PNG of batteries over time per scheduler")
     args = p.parse_args(argv)
     if args.days <= 0 or args.apads < 1 or args.amussels < 1 or args.step_s <= 0:
         p.error("--days, --step-s must be > 0 and --apads, --amussels >= 1")
@@ -261,6 +294,13 @@ def swarm_entry(argv: list[str]) -> int:
             default=_pcts([]),
         ),
     }
+    if args.plot is not None:
+        plot(
+            results,
+            args.plot,
+            title=f"{args.apads} aPads x {args.amussels} aMussels, seed {args.seed}",
+        )
+        console.print(f"wrote {args.plot}")
     if args.json:
         print(json.dumps(doc, indent=2))
         return 0
