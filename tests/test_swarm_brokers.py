@@ -309,3 +309,57 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
         ).fetchall()
     assert [i for i, _ in rows] == list(range(92))  # each chunk once, none missing
     assert hashlib.sha256(b"".join(d for _, d in rows)).hexdigest() == done["sha256"]
+
+
+def test_two_vehicles_with_their_own_routers_joined_share_one_claim_quorum(
+    tmp_path: Path,
+) -> None:
+    """`swarmdock up --join`: each vehicle its own router, routers joined router to router."""
+    from swarmdock.tools import wiring as w
+    from swarmdock.tools.launcher import Stack
+
+    real = w.load(w.REAL_WIRING)
+    ns = f"j{time.monotonic_ns() % 10**9}"
+    voters = ["apad1", "apad2"]
+    first = Stack(
+        real,
+        services=["broker"],
+        namespace=ns,
+        vehicle_id="apad1",
+        voters=voters,
+        state_dir=tmp_path,
+        log_dir=tmp_path / "a1",
+    )
+    with first:
+        second = Stack(
+            real,
+            services=["broker"],
+            namespace=ns,
+            vehicle_id="apad2",
+            voters=voters,
+            join=[first.endpoint],
+            state_dir=tmp_path,
+            log_dir=tmp_path / "a2",
+        )
+        with second:
+            assert first.wait_alive(40) == [] and second.wait_alive(40) == []
+            assert first.bus is not None and second.bus is not None
+            net.wait_for(
+                "each router sees both brokers",
+                lambda: (
+                    net.alive(first.bus, ns) == set(voters)
+                    and net.alive(second.bus, ns) == set(voters)
+                ),
+            )
+            vehicles = net.Vehicles(first.bus, ns, "amussel1", dock_s=600.0)
+            net.request(first.bus, ns, "amussel1", "amussel1-r1")
+            net.wait_for(
+                "apad2 hears the request over the joined routers",
+                lambda: "amussel1-r1" in net.table(second.bus, ns, "apad2"),
+            )
+            won = net.claim(second.bus, ns, "apad2", "amussel1-r1")
+            assert won.ok and won.votes == 2, won  # apad1's vote came across the router link
+            refused = net.claim(first.bus, ns, "apad1", "amussel1-r1")
+            assert not refused.ok and "held by apad2" in refused.reason
+            vehicles.close()
+    assert (tmp_path / "broker-apad1.sqlite").is_file()

@@ -101,8 +101,15 @@ class Stack:
         common_args: Sequence[str] = (),
         log_dir: Path | None = None,
         env: dict[str, str] | None = None,
+        listen: Sequence[str] = (),
+        join: Sequence[str] = (),
+        voters: Sequence[str] = (),
     ) -> None:
         self.wiring = wiring
+        #: more endpoints for the vehicle's router (e.g. tcp/0.0.0.0:7447 for the WiFi) and
+        #: other vehicles' / the shore's routers to join (router to router, as over WiFi)
+        self.listen_extra = list(listen)
+        self.join = list(join)
         unknown = [s for s in services or () if s not in wiring.services]
         if unknown:
             raise WiringError(
@@ -142,6 +149,12 @@ class Stack:
                 *self.service_args.get("broker", []),
                 "--set",
                 f'ledger="{state_dir / f"broker-{vehicle_id}.sqlite"}"',
+            ]
+        if voters and "broker" in wiring.services:
+            self.service_args["broker"] = [
+                *self.service_args.get("broker", []),
+                "--set",
+                json_assignment("voters", list(voters)),
             ]
         for name, extra in (service_args or {}).items():  # later --set wins
             self.service_args[name] = [*self.service_args.get(name, []), *extra]
@@ -228,7 +241,11 @@ class Stack:
             acl.write_text(json.dumps(doc, indent=2) + "\n")
         self.bus = connect(
             zenoh=ZenohSettings(
-                mode="router", listen=[self.endpoint], tls=self.tls("router"), access_control=acl
+                mode="router",
+                listen=[self.endpoint, *self.listen_extra],
+                connect=self.join,
+                tls=self.tls("router"),
+                access_control=acl,
             )
         )
         self.watch = self.bus.watch_alive(self.keys.alive_all())
@@ -353,6 +370,10 @@ class Stack:
         self.stop()
 
 
+def json_assignment(field: str, value: object) -> str:
+    return f"{field}={json.dumps(value)}"
+
+
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock up",
@@ -399,6 +420,28 @@ def entry(argv: list[str]) -> int:
     )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
     parser.add_argument("--vehicle", default="apad1", help="vehicle id")
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="another endpoint for this vehicle's router, e.g. tcp/0.0.0.0:7447 to be reached "
+        "over the WiFi (repeatable; the default listens on 127.0.0.1 only)",
+    )
+    parser.add_argument(
+        "--join",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="connect this vehicle's router to another vehicle's or the shore's router "
+        "(repeatable): the swarm's routers joined as over WiFi",
+    )
+    parser.add_argument(
+        "--swarm",
+        metavar="ID,ID,...",
+        help="the swarm's voters for the broker's claim quorum (the aPads' vehicle ids, "
+        "optionally shore); default: this vehicle alone",
+    )
     parser.add_argument("--namespace", default="swarmdock", help="swarm namespace")
     parser.add_argument(
         "--speed",
@@ -419,6 +462,9 @@ def entry(argv: list[str]) -> int:
             service_args={"sim": ["--speed", str(args.speed)]},
             secure=args.secure,
             state_dir=args.state_dir or (Path("state") if args.real else None),
+            listen=args.listen,
+            join=args.join,
+            voters=[v for v in (args.swarm or "").split(",") if v],
         )
     except WiringError as exc:
         print(f"swarmdock up: {exc}", file=sys.stderr)
@@ -428,7 +474,11 @@ def entry(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     stack.start()
-    log.info(f"router on {stack.endpoint}; starting {', '.join(services)}")
+    log.info(
+        f"router on {', '.join([stack.endpoint, *stack.listen_extra])}"
+        + (f", joined to {', '.join(stack.join)}" if stack.join else "")
+        + f"; starting {', '.join(services)}"
+    )
     policy, status = RestartPolicy(), 0
     try:
         missing = stack.wait_alive(60.0)

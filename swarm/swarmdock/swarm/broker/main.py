@@ -514,7 +514,8 @@ class Broker:
             )
         assert entry is not None
         dock = cmd.dock_index if cmd.dock_index is not None else free[0]
-        won = self._claim(cmd.request_id, dock, now)
+        # won, and still held: a claim the docking service refused is given back at once
+        won = self._claim(cmd.request_id, dock, now) and cmd.request_id in self.held
         h = self.held.get(cmd.request_id)
         return m.ClaimReply(
             **self.rt.stamp(),
