@@ -377,3 +377,21 @@ def test_bench_swarm_small_run_serves_requests_with_no_double_claim(tmp_path: Pa
     assert e["double_claims"] == 0 and e["lost_requests"] == 0 and e["step_timeouts"] == 0
     assert e["critical_battery_hours"] <= n["critical_battery_hours"]
     assert e["claim_latency_ms"]["n"] > 0
+
+
+def test_an_amussel_surfaces_and_sinks_and_stays_up_while_it_waits_for_an_apad() -> None:
+    mu = SimAMussel("amussel2", 0, 0, soc=0.9)
+    modes = []
+    for _ in range(12):
+        mu.advance(600)
+        modes.append(mu.mode)
+    assert set(modes) == {m.AMusselMode.SURFACE, m.AMusselMode.SINK}
+    while mu.mode != m.AMusselMode.SINK:
+        mu.advance(60)
+    assert not mu.status_due(10**15)  # no radio under water
+    mu.soc = 0.3
+    mu.advance(60)
+    assert mu.wants_request(10**12) is not None
+    for _ in range(12):
+        mu.advance(600)
+        assert mu.mode == m.AMusselMode.SURFACE  # waiting to be picked up

@@ -30,6 +30,8 @@ class AMusselParams:
     status_period_s: float = 600.0
     log_bytes_per_hour: float = 4096.0
     request_ttl_s: float = 3 * 86400.0
+    #: one surface / sink cycle (surfaced the first ``surface_duty`` of it)
+    cycle_s: float = 3600.0
 
     @property
     def mean_w(self) -> float:
@@ -55,6 +57,8 @@ class SimAMussel:
     last_status_ns: int = -(10**18)
     critical_s: float = 0.0  # time spent below the critical level (for the benchmark)
     energy_received_wh: float = 0.0
+    phase_s: float = 0.0  # where in its surface / sink cycle it starts
+    clock_s: float = 0.0
 
     @property
     def alive(self) -> bool:
@@ -80,16 +84,20 @@ class SimAMussel:
             self.energy_received_wh += got
             self.soc = min(1.0, self.soc + got / p.capacity_wh)
         elif self.alive:
-            use = p.mean_w * dt_s / 3600.0
-            self.soc = max(0.0, self.soc - use / p.capacity_wh)
+            watts = p.surface_w if self.mode == AMusselMode.SURFACE else p.sink_w
+            self.soc = max(0.0, self.soc - watts * dt_s / 3600.0 / p.capacity_wh)
         if self.soc < p.critical_below_soc:
             self.critical_s += dt_s
+        self.clock_s += dt_s
         if self.docked_to is not None:
             self.mode = AMusselMode.DOCKED
-        elif not self.alive:
-            self.mode = AMusselMode.SURFACE  # an empty aMussel floats: its last request stands
-        else:
+        elif not self.alive or self.open_request is not None:
+            # waiting to be picked up, or empty (it floats): at the surface
             self.mode = AMusselMode.SURFACE
+        else:
+            in_cycle = (self.clock_s + self.phase_s) % p.cycle_s
+            surfaced = in_cycle < p.surface_duty * p.cycle_s
+            self.mode = AMusselMode.SURFACE if surfaced else AMusselMode.SINK
 
     def wants_request(self, now_ns: int) -> str | None:
         """The id of a new or repeated docking request to publish now, or None."""
@@ -116,6 +124,8 @@ class SimAMussel:
     def status_due(self, now_ns: int) -> bool:
         if not self.alive and self.docked_to is None:
             return False  # an empty aMussel's radio is silent
+        if self.mode == AMusselMode.SINK:
+            return False  # no radio under water
         if now_ns - self.last_status_ns >= int(self.params.status_period_s * 1e9):
             self.last_status_ns = now_ns
             return True

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarmdock.schemas.messages import DockingAction, DockingEventKind
+from swarmdock.schemas.messages import AMusselMode, DockingAction, DockingEventKind
 from swarmdock.schemas.vehicle import DOCK_COUNT
 from swarmdock.swarm.amussel_model import AMusselParams, SimAMussel
 
@@ -123,6 +123,7 @@ class SwarmWorld:
                 params=self.params,
                 home_north_m=n,
                 home_east_m=e,
+                phase_s=float(self.rng.uniform(0.0, self.params.cycle_s)),
             )
         self.t_s = 0.0
         #: a second dock command for an aMussel another aPad is already going for (the
@@ -225,7 +226,8 @@ class SwarmWorld:
                         f"{mussel.amussel_id} docked elsewhere",
                     )
                 ]
-            if self._move(a, (mussel.north_m, mussel.east_m), dt_s, stop_at_m=MANOEUVRE_START_M):
+            near = self._move(a, (mussel.north_m, mussel.east_m), dt_s, stop_at_m=MANOEUVRE_START_M)
+            if near and mussel.mode != AMusselMode.SINK:  # the camera needs it at the surface
                 job.manoeuvre_left_s, job.will_succeed = self.docking.sample(
                     self.rng, MANOEUVRE_START_M
                 )

@@ -158,11 +158,12 @@ def entry(argv: list[str]) -> int:
         console.print(f"[red]demo failed:[/] {exc}")
         return 1
     t = Table(title=f"docking summary ({s['docked']}/{s['total']} docked)")
-    for col in ("aMussel", "dock", "outcome", "time to dock [s]", "retries", "note"):
+    for col in ("aMussel", "captured", "dock", "outcome", "time to dock [s]", "retries", "note"):
         t.add_column(col)
     for a in s["attempts"]:  # type: ignore[attr-defined]
         t.add_row(
             a["amussel_id"],
+            a.get("captured_amussel_id") or "-",
             str(a["dock_index"]),
             a["outcome"],
             f"{a['duration_s']:.1f}",

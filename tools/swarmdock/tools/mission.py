@@ -44,6 +44,9 @@ class AttemptResult:
     duration_s: float
     retries: int
     message: str
+    #: the aMussel the dock board reports in the dock once latched (may differ from the one
+    #: asked for when another floated in first); None when the board names none
+    captured_amussel_id: str | None = None
 
 
 class MissionClient:
@@ -54,6 +57,8 @@ class MissionClient:
         self.state_in = bus.subscribe(m.DockingState, keys.docking_state(), latest_only=True)
         self.mussels = bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
         self.mussel_status: dict[str, m.AMusselStatus] = {}
+        self.charge_in = bus.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
+        self.dock_status: dict[int, m.ChargeStatus] = {}
         self.last_state: m.DockingState | None = None
         self.sender = f"{keys.vehicle_id}/mission"
         self.log: list[m.DockingEvent] = []
@@ -139,6 +144,8 @@ class MissionClient:
         self.log.extend(new)
         for s in self.mussels.take():
             self.mussel_status[s.message.amussel_id] = s.message
+        for c in self.charge_in.take():
+            self.dock_status[c.message.dock_index] = c.message
         got = self.state_in.latest()
         if got is not None:
             self.last_state = got.message
@@ -230,7 +237,18 @@ class MissionClient:
             1 for x in self.log if x.kind == m.DockingEventKind.GRASP_FAILED and x.publish_ns >= t0
         )
         kind = "docked" if e.kind == m.DockingEventKind.DOCKED else "failed"
-        return AttemptResult(amussel_id, dock_index, kind, e.duration_s or dur, retries, e.message)
+        captured = None
+        if kind == "docked":
+            self.wait_until(lambda _new: self._board_names(dock_index), 2.0)
+            board = self.dock_status.get(dock_index)
+            captured = board.amussel_id if board is not None else None
+        return AttemptResult(
+            amussel_id, dock_index, kind, e.duration_s or dur, retries, e.message, captured
+        )
+
+    def _board_names(self, dock_index: int) -> bool:
+        board = self.dock_status.get(dock_index)
+        return board is not None and board.amussel_id is not None
 
     def undock(self, dock_index: int, *, timeout_s: float = 60.0) -> AttemptResult:
         self._pump()
