@@ -363,3 +363,15 @@ def test_two_vehicles_with_their_own_routers_joined_share_one_claim_quorum(
             assert not refused.ok and "held by apad2" in refused.reason
             vehicles.close()
     assert (tmp_path / "broker-apad1.sqlite").is_file()
+
+
+def test_an_apad_without_energy_to_share_refuses_a_claim(swarm: dict[str, Any]) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    start_broker(swarm, ep, "apad1", voters=["apad1"], energy_budget_wh=40.0, reserve_wh=30.0)
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel1", "amussel1-r1", soc=0.1)
+    net.wait_for("it knows the request", lambda: "amussel1-r1" in net.table(bus, ns, "apad1"))
+    refused = net.claim(bus, ns, "apad1", "amussel1-r1")
+    assert not refused.ok and "not enough energy" in refused.reason, refused
+    assert net.table(bus, ns, "apad1")["amussel1-r1"].state == m.RequestState.OPEN

@@ -208,6 +208,22 @@ class Broker:
             extra={"fields": {"request": request_id, "state": state.value, "reason": reason}},
         )
 
+    def _need_wh(self, amussel_id: str) -> float:
+        """Energy to fill one aMussel from what it last said (a 12 Wh pack at the charger's
+        efficiency); unknown: assume empty."""
+        soc = self._soc(amussel_id)
+        if soc is None:
+            entry = next(
+                (
+                    e
+                    for e in self.reg.entries.values()
+                    if e.event.amussel_id == amussel_id and e.request is not None
+                ),
+                None,
+            )
+            soc = entry.request.battery_soc if entry is not None and entry.request else 0.0
+        return max(0.0, self.s.charge_until_soc - soc) * 12.0 / self.s.charger_efficiency
+
     def _soc(self, amussel_id: str) -> float | None:
         st = self.amussels.get(amussel_id)
         return st.battery_soc if st else None
@@ -508,6 +524,12 @@ class Broker:
             why = f"dock {cmd.dock_index} is not free (free: {free})"
         elif not free:
             why = "no free dock"
+        elif self.energy_wh - self.s.reserve_wh < self._need_wh(entry.event.amussel_id):
+            why = (
+                f"not enough energy to share: {self.energy_wh:.0f} Wh left, reserve "
+                f"{self.s.reserve_wh:.0f} Wh, this aMussel needs "
+                f"{self._need_wh(entry.event.amussel_id):.0f} Wh"
+            )
         if why:
             return m.ClaimReply(
                 **self.rt.stamp(), ok=False, request_id=cmd.request_id, needed=self.need, reason=why
