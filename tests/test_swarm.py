@@ -362,6 +362,8 @@ def test_bench_swarm_small_run_serves_requests_with_no_double_claim(tmp_path: Pa
             "--seed",
             "11",
             "--json",
+            "--record",
+            str(tmp_path),
         ],
         capture_output=True,
         text=True,
@@ -377,6 +379,28 @@ def test_bench_swarm_small_run_serves_requests_with_no_double_claim(tmp_path: Pa
     assert e["double_claims"] == 0 and e["lost_requests"] == 0 and e["step_timeouts"] == 0
     assert e["critical_battery_hours"] <= n["critical_battery_hours"]
     assert e["claim_latency_ms"]["n"] > 0
+    # the swarm map, from what the vehicles reported, as a rerun recording rerun reads back
+    import os
+
+    rerun = str(Path(sys.executable).with_name("rerun"))
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    rrd = tmp_path / "swarm-energy.rrd"
+    printed = subprocess.run(
+        [rerun, "rrd", "print", "--verbose", str(rrd)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert printed.returncode == 0, printed.stderr
+    for entity in (
+        "/swarm/map/apads",
+        "/swarm/map/amussels",
+        "/swarm/map/claims",
+        "/swarm/requests/served",
+        "/swarm/requests/log",
+    ):
+        assert entity in printed.stdout, entity
 
 
 def test_an_amussel_surfaces_and_sinks_and_stays_up_while_it_waits_for_an_apad() -> None:

@@ -45,6 +45,7 @@ class SwarmRecorder:
         self.cmd = sub(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
         self.charge = sub(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
         self.mussels = sub(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
+        self.swarm = SwarmMapRecorder(bus, keys, self.rec)
         self._frame_n = 0
         self._last_phase = ""
         self._trail: list[tuple[float, float]] = []
@@ -150,11 +151,138 @@ class SwarmRecorder:
             self._t(ms.message.capture_ns)
             r.log(f"amussels/{ms.message.amussel_id}/soc", rr.Scalars(ms.message.battery_soc))
             n += 1
+        n += self.swarm.pump()
         return n
 
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _soc_color(soc: float) -> list[int]:
+    """Red when empty, amber at half, green when full."""
+    x = max(0.0, min(1.0, soc))
+    return [int(230 * (1 - x) + 30 * x), int(40 + 170 * x), 40]
+
+
+class SwarmMapRecorder:
+    """The swarm map from what the vehicles and aMussels report (never the simulator's truth):
+    aPads with their trails, free docks and energy; aMussels coloured by battery; a line from
+    each aPad to the aMussel whose claim it holds; request counts and batteries over time."""
+
+    def __init__(self, bus: Bus, keys: Keys, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+        self.apads_in = bus.subscribe(m.ApadStatus, keys.apad_status_all(), latest_only=False)
+        self.mussels_in = bus.subscribe(
+            m.AMusselStatus, keys.amussel_status_all(), latest_only=False
+        )
+        self.events_in = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
+        self.apads: dict[str, m.ApadStatus] = {}
+        self.mussels: dict[str, m.AMusselStatus] = {}
+        self.requests: dict[str, m.RequestEvent] = {}
+        self.trails: dict[str, list[list[float]]] = {}
+
+    def pump(self) -> int:
+        r, n, t_ns = self.rec, 0, 0
+        for got in self.apads_in.take():
+            s = got.message
+            self.apads[s.apad_id] = s
+            if s.north_m is not None and s.east_m is not None:
+                trail = self.trails.setdefault(s.apad_id, [])
+                if not trail or trail[-1] != [s.east_m, s.north_m]:
+                    trail.append([s.east_m, s.north_m])
+                    del trail[:-2000]
+            t_ns = max(t_ns, s.publish_ns)
+            n += 1
+        for ms in self.mussels_in.take():
+            self.mussels[ms.message.amussel_id] = ms.message
+            r.set_time("sim_time", duration=ms.message.capture_ns * 1e-9)
+            r.log(f"swarm/battery/{ms.message.amussel_id}", rr.Scalars(ms.message.battery_soc))
+            t_ns = max(t_ns, ms.message.publish_ns)
+            n += 1
+        for e in self.events_in.take():
+            prev = self.requests.get(e.message.request_id)
+            if prev is None or (e.message.epoch, e.message.publish_ns) >= (
+                prev.epoch,
+                prev.publish_ns,
+            ):
+                self.requests[e.message.request_id] = e.message
+            r.set_time("sim_time", duration=e.message.publish_ns * 1e-9)
+            r.log(
+                "swarm/requests/log",
+                rr.TextLog(
+                    f"{e.message.request_id} {e.message.state.value} "
+                    f"{e.message.apad_id or ''} {e.message.reason}".strip()
+                ),
+            )
+            t_ns = max(t_ns, e.message.publish_ns)
+            n += 1
+        if not n:
+            return 0
+        r.set_time("sim_time", duration=t_ns * 1e-9)
+        placed = [a for a in self.apads.values() if a.north_m is not None and a.east_m is not None]
+        if placed:
+            r.log(
+                "swarm/map/apads",
+                rr.Points2D(
+                    [[a.east_m, a.north_m] for a in placed],  # type: ignore[arg-type]
+                    radii=6.0,
+                    colors=[40, 90, 200],
+                    labels=[
+                        f"{a.apad_id} docks free {len(a.free_docks)} {a.energy_wh:.0f} Wh"
+                        for a in placed
+                    ],
+                ),
+            )
+            r.log(
+                "swarm/map/trails",
+                rr.LineStrips2D(list(self.trails.values()), colors=[120, 120, 200]),
+            )
+        seen = [x for x in self.mussels.values() if x.north_m is not None and x.east_m is not None]
+        if seen:
+            r.log(
+                "swarm/map/amussels",
+                rr.Points2D(
+                    [[x.east_m, x.north_m] for x in seen],  # type: ignore[arg-type]
+                    radii=3.0,
+                    colors=[_soc_color(x.battery_soc) for x in seen],
+                    labels=[f"{x.amussel_id} {100 * x.battery_soc:.0f} %" for x in seen],
+                ),
+            )
+        active = (
+            m.RequestState.CLAIMED,
+            m.RequestState.APPROACHING,
+            m.RequestState.DOCKED,
+            m.RequestState.CHARGING,
+        )
+        lines = []
+        for ev in self.requests.values():
+            a = self.apads.get(ev.apad_id or "")
+            x = self.mussels.get(ev.amussel_id)
+            if (
+                ev.state in active
+                and a is not None
+                and x is not None
+                and a.north_m is not None
+                and a.east_m is not None
+                and x.north_m is not None
+                and x.east_m is not None
+            ):
+                lines.append([[a.east_m, a.north_m], [x.east_m, x.north_m]])
+        r.log("swarm/map/claims", rr.LineStrips2D(lines, colors=[250, 170, 30]))
+        states = [e.state for e in self.requests.values()]
+        r.log(
+            "swarm/requests/open",
+            rr.Scalars(sum(s in (m.RequestState.OPEN, m.RequestState.FAILED) for s in states)),
+        )
+        r.log("swarm/requests/active", rr.Scalars(sum(s in active for s in states)))
+        r.log(
+            "swarm/requests/served",
+            rr.Scalars(
+                sum(s in (m.RequestState.RELEASED, m.RequestState.RELOCATED) for s in states)
+            ),
+        )
+        return n
 
 
 class DashboardSettings(ServiceSettings):

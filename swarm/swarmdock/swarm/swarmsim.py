@@ -256,13 +256,20 @@ class SwarmSim:
 
 
 def run(
-    sim: SwarmSim, *, brokers: int, days: float, progress: Callable[[float], None] | None = None
+    sim: SwarmSim,
+    *,
+    brokers: int,
+    days: float,
+    progress: Callable[[float], None] | None = None,
+    on_step: Callable[[], object] | None = None,
 ) -> float:
     """Step ``days`` of simulated time; returns the wall seconds it took."""
     steps = int(days * 86400 / sim.step_s)
     t0 = time.monotonic()
     for k in range(steps):
         sim.step(brokers)
+        if on_step is not None:
+            on_step()
         if progress is not None and (k % 10 == 0 or k == steps - 1):
             progress((k + 1) / steps)
     return time.monotonic() - t0

@@ -104,7 +104,26 @@ def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -
         for _ in range(3):  # one settled step before counting (the brokers' first pass)
             sim.tick()
             time.sleep(0.05)
-        wall_s = run(sim, brokers=len(apads), days=args.days, progress=progress)
+        recorder = None
+        if args.record is not None:
+            import rerun as rr
+
+            from swarmdock.dashboards.recorder import SwarmMapRecorder
+
+            args.record.mkdir(parents=True, exist_ok=True)
+            stream = rr.RecordingStream("swarmdock-swarm", recording_id=None)
+            stream.save(str(args.record / f"swarm-{policy}.rrd"))
+            recorder = SwarmMapRecorder(bus, keys, stream)
+        wall_s = run(
+            sim,
+            brokers=len(apads),
+            days=args.days,
+            progress=progress,
+            on_step=recorder.pump if recorder is not None else None,
+        )
+        if recorder is not None:
+            recorder.rec.flush()
+            recorder.rec.disconnect()
         statuses = _statuses(bus, keys, apads)
         tables = list(
             bus.request_all(f"{ns}/apad/*/broker/requests", m.RequestTable, timeout_s=5.0)
@@ -259,6 +278,13 @@ def swarm_entry(argv: list[str]) -> int:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a PNG of batteries over time per scheduler")
+    p.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="write a rerun recording of each run's swarm map (DIR/swarm-<scheduler>.rrd; "
+        "the speed-up figure then includes the recording)",
+    )
     args = p.parse_args(argv)
     if args.days <= 0 or args.apads < 1 or args.amussels < 1 or args.step_s <= 0:
         p.error("--days, --step-s must be > 0 and --apads, --amussels >= 1")
