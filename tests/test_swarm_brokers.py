@@ -4,7 +4,9 @@ upload across a cut link and a restart (docs/swarm.md argues each case)."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import itertools
 import sqlite3
 import threading
 import time
@@ -375,3 +377,90 @@ def test_an_apad_without_energy_to_share_refuses_a_claim(swarm: dict[str, Any]) 
     refused = net.claim(bus, ns, "apad1", "amussel1-r1")
     assert not refused.ok and "not enough energy" in refused.reason, refused
     assert net.table(bus, ns, "apad1")["amussel1-r1"].state == m.RequestState.OPEN
+
+
+def test_a_flapping_link_never_gives_one_request_to_two_apads(swarm: dict[str, Any]) -> None:
+    """WiFi that comes and goes (cut for 0.2-2.5 s, up for 0.3-2 s, for 15 s) while both sides
+    keep trying to claim six requests: claims lapse and move, but never overlap, and every
+    request is known on both sides at the end."""
+    import random
+
+    ns = swarm["ns"]
+    r1, ep1 = net.router()
+    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
+    r2, ep2 = net.router(connect=[link.endpoint])
+    swarm["buses"] += [r1, r2]
+    swarm["links"].append(link)
+    side1, side2 = net.client(ep1), net.client(ep2)
+    swarm["buses"] += [side1, side2]
+    # the stand-ins dock one aMussel each and refuse the rest: claims come and go all the time
+    v1 = net.Vehicles(side1, ns, "amussel1", dock_s=0.2, charge_s=600.0, apads=("apad1",))
+    v2 = net.Vehicles(side2, ns, "amussel1", dock_s=0.2, charge_s=600.0, apads=("apad2",))
+    start_broker(swarm, ep1, "apad1")
+    start_broker(swarm, ep2, "apad2")
+    start_broker(swarm, ep2, "shore")
+    up(swarm, side1, set(VOTERS))
+    rids = [f"amussel{i}-r1" for i in range(1, 7)]
+    for i, rid in enumerate(rids, 1):
+        net.request(side2, ns, f"amussel{i}", rid)
+    net.wait_for(
+        "both sides know all six",
+        lambda: all(
+            set(rids) <= set(net.table(b, ns, v)) for b, v in ((side1, "apad1"), (side2, "apad2"))
+        ),
+    )
+    stop = threading.Event()
+    rng = random.Random(4)
+
+    def flap() -> None:
+        while not stop.is_set():
+            link.cut()
+            stop.wait(rng.uniform(0.2, 2.5))
+            link.heal()
+            stop.wait(rng.uniform(0.3, 2.0))
+
+    def keep_claiming(bus: Any, vehicle: str, seed: int) -> None:
+        r = random.Random(seed)
+        while not stop.is_set():
+            rid = r.choice(rids)
+            # a reply lost on the flapping link: ask again
+            with contextlib.suppress(Exception):
+                net.claim(bus, ns, vehicle, rid)
+            stop.wait(r.uniform(0.05, 0.3))
+
+    threads = [
+        threading.Thread(target=flap),
+        threading.Thread(target=keep_claiming, args=(side1, "apad1", 1)),
+        threading.Thread(target=keep_claiming, args=(side2, "apad2", 2)),
+    ]
+    for t in threads:
+        t.start()
+    time.sleep(15.0)
+    stop.set()
+    for t in threads:
+        t.join(15)
+    link.heal()
+    net.wait_for("healed", lambda: net.alive(side1, ns) == set(VOTERS), 30)
+    spans: dict[str, list[tuple[int, int, str]]] = {}
+    for v in ("apad1", "apad2"):
+        st = net.wait_for(f"{v}'s status", lambda v=v: _status_or_none(side1, ns, v), 10)
+        for rid, start, end in st.detail["hold_intervals"]:
+            spans.setdefault(rid, []).append((start, end or time.monotonic_ns(), v))
+    assert spans, "nobody ever held a claim"
+    for rid, s in spans.items():
+        for (s1, e1, a1), (s2, e2, a2) in itertools.combinations(s, 2):
+            assert a1 == a2 or not (s1 < e2 and s2 < e1), f"{rid} held by {a1} and {a2} at once"
+    for b, v in ((side1, "apad1"), (side2, "apad2"), (side2, "shore")):
+        assert set(rids) <= set(net.table(b, ns, v)), v  # nothing lost
+    holders = {rid: [a for _, _, a in sorted(s)] for rid, s in spans.items()}
+    assert sum(len(h) for h in holders.values()) > len(rids), holders  # claims really moved
+    print(holders)
+    v1.close()
+    v2.close()
+
+
+def _status_or_none(bus: Any, ns: str, vehicle: str) -> m.ServiceStatus | None:
+    try:
+        return net.status(bus, ns, vehicle)
+    except Exception:
+        return None
