@@ -137,3 +137,37 @@ def test_a_jpeg_bigger_than_its_header_is_refused_before_decoding() -> None:
         decode_image(header, big)
     with pytest.raises(DecodeError, match="not a JPEG"):
         decode_image(header, b"\x00" * 100)
+
+
+def test_the_mounting_check_finds_the_sky_and_names_a_wrong_setting() -> None:
+    from swarmdock.edge.mounting import MountingCheck, sky_side, upright
+
+    r = Renderer(seed=5)
+    raws = [r.render(scene([(2.0 + 0.4 * i, 0.05 * i)])).raw for i in range(15)]
+    assert all(sky_side(upright(raw, m.Mounting.CW90)) == "top" for raw in raws[:5])
+    right = MountingCheck(m.Mounting.CW90)
+    wrong = MountingCheck(m.Mounting.CCW90)
+    verdicts = [(right.offer(raw), wrong.offer(raw)) for raw in raws]
+    assert verdicts[-1][0] == "ok" and all(v == (None, None) for v in verdicts[:-1])
+    assert verdicts[-1][1] is not None and verdicts[-1][1].startswith("wrong")
+    assert "sky is on the bottom" in verdicts[-1][1] and "rotate 180" in verdicts[-1][1]
+    flat = MountingCheck(m.Mounting.UPRIGHT)
+    grey = np.full((480, 640, 3), 128, np.uint8)  # no side stands out: no claim either way
+    assert [flat.offer(grey) for _ in range(15)][-1] == "unsure"
+
+
+def test_the_camera_service_says_when_its_mounting_looks_wrong(
+    video: Path, router: str, run_service: Any
+) -> None:
+    settings = client_settings(
+        CameraSettings,
+        router,
+        driver="video",
+        source=str(video),
+        pan_driver="none",
+        frame_rate_hz=20.0,
+        mounting="ccw90",  # the video is cw90 footage
+    )
+    svc = run_service("camera", settings, camera_main)
+    assert wait_for(lambda: "mounting_check" in svc.rt.detail, 15)
+    assert svc.rt.detail["mounting_check"].startswith("wrong: with mounting=ccw90")

@@ -18,6 +18,9 @@ class CameraSettings(ServiceSettings):
     camera_id: str = "kinect"
     channel: Literal["rgb", "ir"] = "rgb"
     mounting: Mounting = Mounting.CW90
+    #: look at the first frames and warn when the sky is not at the top once they are turned
+    #: upright by ``mounting`` (a wrong mounting setting, said at start-up)
+    check_mounting: bool = True
     frame_rate_hz: float = Field(default=10.0, gt=0.0, le=120.0)
     jpeg_quality: int = Field(default=85, ge=10, le=100)
     #: frames older than this are not published (a stalled camera must not look alive)

@@ -7,6 +7,7 @@ from typing import Any
 
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import Camera, PanDrive
+from swarmdock.edge.mounting import MountingCheck
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
@@ -66,6 +67,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     seen = {"loops": 0, "ended": False}
     pan_commands = 0
     last_capture_ns = -1
+    check = MountingCheck(camera.mounting) if settings.check_mounting else None
     try:
         for now_ns in rt.ticks(settings.frame_rate_hz):
             reading = None
@@ -112,6 +114,14 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 media_time_s=frame.media_time_s,
             )
             frame_pub.put_frame(header, encode_jpeg(frame.image, settings.jpeg_quality))
+            if check is not None and settings.channel == "rgb":
+                verdict = check.offer(frame.image)
+                if verdict is not None:
+                    rt.detail["mounting_check"] = verdict
+                    if verdict.startswith("wrong"):
+                        rt.log.warning(f"mounting check: {verdict}")
+                    else:
+                        rt.log.info(f"mounting check: {verdict}")
             seq += 1
             rt.detail["frames"] = seq
     finally:
