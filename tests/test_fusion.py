@@ -261,3 +261,27 @@ def test_a_real_cameras_timing_gets_one_cycle_per_frame_and_no_empty_ones() -> N
     assert c.due(last + int(0.2e9)) == []
     late = c.due(last + int(0.3e9))
     assert len(late) == 1 and late[0].t_ns == last + int(0.1e9)
+
+
+def test_detections_on_the_vehicles_own_prongs_are_masked_out() -> None:
+    prongs = m.BoxNorm(x_min=0.5, y_min=-1.0, x_max=1.0, y_max=-0.5)
+    c = FusionCycler(
+        TrackingFilter(FilterParams()),
+        grace_s=0.05,
+        pitch_compensation=False,
+        focal_px=525.0,
+        up_height_px=640.0,
+        self_mask=[prongs],
+    )
+    on_prong = _det("nn", 1.0, ex=0.8).model_copy(update={"ey_norm": -0.8})
+    for i in range(10):
+        t = 1.0 + 0.1 * i
+        c.detection(on_prong.model_copy(update={"capture_ns": int(t * 1e9)}))
+        c.detection(_det("hue", t, found=False))
+        (est,) = c.due(int((t + 0.06) * 1e9))
+    assert not est.valid and c.masked == 10  # never a track on the vehicle itself
+    for i in range(10, 20):
+        t = 1.0 + 0.1 * i
+        c.detection(_det("hue", t, ex=0.1))  # ey 0.2: outside the mask
+        (est,) = c.due(int((t + 0.06) * 1e9))
+    assert est.valid and c.masked == 10

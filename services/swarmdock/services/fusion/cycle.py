@@ -12,8 +12,9 @@ Before fusing, the camera's wave pitch (from the IMU at each frame's capture tim
 from __future__ import annotations
 
 import collections
+from collections.abc import Sequence
 
-from swarmdock.schemas.messages import Detection, WaterCondition
+from swarmdock.schemas.messages import BoxNorm, Detection, WaterCondition
 from swarmdock.services.fusion.filter import AttitudeHistory, Estimate, TrackingFilter, level_ey
 
 #: the detector sources whose frames set the cycle (the network is late and sparser)
@@ -32,8 +33,13 @@ class FusionCycler:
         pitch_compensation: bool,
         focal_px: float,
         up_height_px: float,
+        self_mask: Sequence[BoxNorm] = (),
     ) -> None:
         self.filt = filt
+        #: where the aPad sees itself (its dock prongs, its hull) in the upright image: a
+        #: detection centred there is the vehicle, never the aMussel
+        self.self_mask = list(self_mask)
+        self.masked = 0
         self.cycle_ns = int(filt.params.cycle_s * 1e9)
         self.grace_ns = int(grace_s * 1e9)
         self.max_wait_ns = int(max_wait_s * 1e9)
@@ -68,6 +74,9 @@ class FusionCycler:
         self.compensated += 1
         return level_ey(d.ey_norm, pitch, focal_px=self.focal_px, up_height_px=self.up_height_px)
 
+    def _in_self_mask(self, ex: float, ey: float) -> bool:
+        return any(b.x_min <= ex <= b.x_max and b.y_min <= ey <= b.y_max for b in self.self_mask)
+
     def wait_ns(self) -> int:
         """How long after the last cycle a missing frame's detection is overdue."""
         period = sorted(self._periods_ns)[len(self._periods_ns) // 2] if self._periods_ns else 0
@@ -78,7 +87,9 @@ class FusionCycler:
     def detection(self, d: Detection, *, now_ns: int | None = None) -> None:
         """Hand in one detection (``now_ns``: when it arrived, on the swarm clock)."""
         source = d.source.value
-        if d.detected:
+        if d.detected and self._in_self_mask(d.ex_norm, d.ey_norm):
+            self.masked += 1
+        elif d.detected:
             self.filt.add(source, d.capture_ns, d.ex_norm, self.ey_of(d), pan_moving=d.pan_moving)
         if source not in CLOCK_SOURCES:
             return

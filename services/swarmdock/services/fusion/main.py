@@ -40,6 +40,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         pitch_compensation=settings.pitch_compensation,
         focal_px=settings.focal_px,
         up_height_px=settings.up_height_px,
+        self_mask=settings.self_mask,
     )
     bus, k = rt.bus, rt.keys
     detections_in = [
@@ -72,6 +73,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             filt.counts,
             valid=filt.latest().valid if filt.history else False,
             pitch_compensated=cycler.compensated,
+            self_masked=cycler.masked,
         )
 
 
