@@ -3,10 +3,13 @@ the swarm's state as one broker sees it. Every broker runs the same policy on it
 claims only what the plan gives its own aPad: no central scheduler to lose, and where two views
 differ the quorum claim (``quorum.py``) still lets only one aPad have a request.
 
-* ``energy`` (ours): earliest deadline first. Requests in order of the aMussel's predicted hours
-  to empty (empty ones first: their last request stands), each to the aPad that reaches it
-  earliest among those with a free dock and the energy to fill it (the aPad's sharing budget
-  minus a reserve); an aMussel that drifted far from its station is carried back (relocate).
+* ``energy`` (ours): urgency-weighted routing. The (aPad, request) pair of least cost is joined
+  until docks or energy run out, the cost being the hours until that aPad could be there plus
+  the aMussel's predicted hours to empty over ``URGENCY_H_PER_TRAVEL_H`` (empty ones first:
+  their last request stands), among aPads with a free dock and the energy to fill it above a
+  reserve; a charged aMussel that drifted far from its station is carried back (relocate) when
+  no other request is waiting. Pure earliest-deadline-first collapses under load (it crosses the
+  lagoon for the most urgent while near ones go critical); nearest-first ignores who is dying.
 * ``mdvrp``: the subCULTron team's multi-depot vehicle routing, solved greedily: aPads are depots
   with four docks, low-battery aMussels customers with demand (100 - battery %) / 4; the nearest
   feasible (route end, customer) pair is joined until nothing fits.
@@ -59,29 +62,49 @@ def plan_none(apads: list[ApadView], requests: list[RequestView]) -> Plan:
     return {a.apad_id: [] for a in apads}
 
 
+#: hours of predicted battery life worth one hour of travel in ``energy``'s cost
+URGENCY_H_PER_TRAVEL_H = 20.0
+
+
 def plan_energy(
-    apads: list[ApadView], requests: list[RequestView], *, reserve_wh: float = 50.0
+    apads: list[ApadView],
+    requests: list[RequestView],
+    *,
+    reserve_wh: float = 50.0,
+    urgency: float | None = None,
 ) -> Plan:
+    k = URGENCY_H_PER_TRAVEL_H if urgency is None else urgency
     plan: Plan = {a.apad_id: [] for a in apads}
     pos = {a.apad_id: (a.north_m, a.east_m) for a in apads}
-    ready_s = {a.apad_id: a.busy_s for a in apads}
+    ready_h = {a.apad_id: a.busy_s / 3600.0 for a in apads}
     docks = {a.apad_id: a.free_docks for a in apads}
     energy = {a.apad_id: a.energy_wh - reserve_wh for a in apads}
-    for r in sorted(requests, key=lambda r: (r.hours_to_empty, r.created_ns, r.request_id)):
-        best: tuple[float, str] | None = None
+    left = {r.request_id: r for r in requests}
+    while left:
+        # the (aPad, request) pair of least cost: the hours until the aPad is there, plus the
+        # request's predicted hours to empty scaled down (an empty one 0, a full day ~1 h)
+        best: tuple[float, str, str] | None = None
         for a in apads:
-            if docks[a.apad_id] <= 0 or energy[a.apad_id] < r.need_wh:
+            if docks[a.apad_id] <= 0:
                 continue
             n, e = pos[a.apad_id]
-            arrive = ready_s[a.apad_id] + _dist(n, e, r.north_m, r.east_m) / TRANSIT_MPS
-            if best is None or (arrive, a.apad_id) < best:
-                best = (arrive, a.apad_id)
+            for r in left.values():
+                if energy[a.apad_id] < r.need_wh:
+                    continue
+                arrive_h = (
+                    ready_h[a.apad_id] + _dist(n, e, r.north_m, r.east_m) / TRANSIT_MPS / 3600
+                )
+                cost = arrive_h + r.hours_to_empty / k
+                if best is None or (cost, a.apad_id, r.request_id) < best:
+                    best = (cost, a.apad_id, r.request_id)
         if best is None:
-            continue
-        arrive, who = best
-        plan[who].append(r.request_id)
+            break
+        _c, who, rid = best
+        r = left.pop(rid)
+        n, e = pos[who]
+        ready_h[who] += (_dist(n, e, r.north_m, r.east_m) / TRANSIT_MPS + DOCK_S) / 3600
         pos[who] = (r.north_m, r.east_m)
-        ready_s[who] = arrive + DOCK_S
+        plan[who].append(rid)
         docks[who] -= 1
         energy[who] -= r.need_wh
     return plan

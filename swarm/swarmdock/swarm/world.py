@@ -21,8 +21,14 @@ from swarmdock.schemas.vehicle import DOCK_COUNT
 from swarmdock.swarm.amussel_model import AMusselParams, SimAMussel
 
 TRANSIT_MPS = 0.6  # aPad cruise over water
+#: the aPad's own battery (assumptions, as the broker's defaults): what it may share, what its
+#: solar panels add on average, and what its thrusters draw in transit
+APAD_BATTERY_WH = 400.0
+APAD_SOLAR_W = 8.0
+APAD_PROPULSION_W = 25.0
 MANOEUVRE_START_M = 10.0  # the visual docking takes over this close (the benchmark's range)
 COIL_V = 12.0
+CHARGER_EFFICIENCY = 0.75
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,9 @@ class ApadBody:
     docks: list[str | None] = field(default_factory=lambda: [None] * DOCK_COUNT)
     job: Job | None = None
     travelled_m: float = 0.0
+    energy_wh: float = APAD_BATTERY_WH
+    #: hours spent with an empty battery (stranded: no thrust, no charging)
+    empty_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -186,16 +195,20 @@ class SwarmWorld:
         self.t_s += dt_s
         # drift: one slow random current per step for the whole lagoon plus each one's own
         drift = self.rng.normal(0.0, self.current_mps, (len(self.amussels), 2)) * dt_s
-        for (aid, mussel), (dn, de) in zip(self.amussels.items(), drift, strict=True):
+        for a in self.apads.values():  # solar in, first
+            a.energy_wh = min(APAD_BATTERY_WH, a.energy_wh + APAD_SOLAR_W * dt_s / 3600.0)
+        for mussel, (dn, de) in zip(self.amussels.values(), drift, strict=True):
             if mussel.docked_to is None:
                 mussel.north_m = float(np.clip(mussel.north_m + dn, 0.0, self.area_m))
                 mussel.east_m = float(np.clip(mussel.east_m + de, 0.0, self.area_m))
             before = mussel.soc
-            mussel.charging = mussel.docked_to is not None and mussel.soc < 1.0
+            host = self.apads.get(mussel.docked_to) if mussel.docked_to else None
+            mussel.charging = host is not None and mussel.soc < 1.0 and host.energy_wh > 0.0
             mussel.advance(dt_s)
-            if mussel.docked_to is not None and mussel.soc > before:
-                self.energy_moved_wh += (mussel.soc - before) * mussel.params.capacity_wh
-            del aid
+            if host is not None and mussel.soc > before:
+                got_wh = (mussel.soc - before) * mussel.params.capacity_wh
+                self.energy_moved_wh += got_wh
+                host.energy_wh = max(0.0, host.energy_wh - got_wh / CHARGER_EFFICIENCY)
         for a in self.apads.values():
             events.extend(self._advance_apad(a, dt_s))
             for d in a.docks:
@@ -260,6 +273,10 @@ class SwarmWorld:
         dist = math.hypot(dn, de)
         if dist <= stop_at_m:
             return True
+        if a.energy_wh <= 0.0:
+            a.empty_s += dt_s
+            return False  # stranded until the sun gives it something
+        a.energy_wh = max(0.0, a.energy_wh - APAD_PROPULSION_W * dt_s / 3600.0)
         step = min(TRANSIT_MPS * dt_s, dist - stop_at_m * 0.5)
         a.north_m += dn / dist * step
         a.east_m += de / dist * step
@@ -274,5 +291,5 @@ class SwarmWorld:
         mussel = self.amussels[aid]
         if not mussel.charging:
             return False, 0.0, 0.0, aid
-        p_in = mussel.params.charge_w / 0.75
+        p_in = mussel.params.charge_w / CHARGER_EFFICIENCY
         return True, COIL_V, p_in / COIL_V, aid

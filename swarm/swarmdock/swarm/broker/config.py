@@ -25,10 +25,12 @@ class BrokerSettings(ServiceSettings):
     rate_hz: float = Field(default=2.0, gt=0.0, le=50.0)
     #: the swarm simulator's lockstep: do a pass only when the world asks (StepSync)
     lockstep: bool = False
-    #: energy this aPad may give away (Wh), and what its solar panels add back (W)
+    #: the aPad's battery (Wh) for sharing and propulsion, and what its solar panels add (W)
     energy_budget_wh: float = Field(default=400.0, ge=0.0, le=1e5)
     energy_recharge_w: float = Field(default=8.0, ge=0.0, le=1e4)
     reserve_wh: float = Field(default=50.0, ge=0.0, le=1e5)
+    #: what the thrusters draw from the same battery while the aPad drives to an aMussel
+    propulsion_w: float = Field(default=25.0, ge=0.0, le=1e4)
     charge_until_soc: float = Field(default=0.95, gt=0.0, le=1.0)
     max_charge_s: float = Field(default=4 * 3600.0, gt=0.0, le=86400.0)
     #: relocate a charged aMussel to its station when it drifted further than this (None: never)

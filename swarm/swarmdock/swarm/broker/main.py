@@ -280,7 +280,9 @@ class Broker:
         """The sharing budget: solar recharge, minus what the coils deliver (V x I from the
         dock boards, over the charger's efficiency)."""
         out_w = sum(c.coil_voltage_v * c.coil_current_a for c in self.docks.values() if c.charging)
-        used = out_w * dt_s / 3600.0
+        used = out_w * dt_s / 3600.0  # coil V x I: drawn from the battery
+        if self.moving is not None:  # its thrusters draw from the same battery
+            used += self.s.propulsion_w * dt_s / 3600.0
         self.delivered_wh += used
         for h in self.held.values():
             c = self.docks.get(h.dock_index) if h.dock_index is not None else None
@@ -417,7 +419,14 @@ class Broker:
     def _finish(self, rid: str, h: Held) -> None:
         entry = self.reg.get(rid)
         home = None
-        if entry is not None and entry.request is not None and self.s.policy == "energy":
+        waiting = any(e.event.request_id != rid for e in self.reg.open_entries())
+        # carry it back to its station only when nobody else is waiting for an aPad
+        if (
+            entry is not None
+            and entry.request is not None
+            and self.s.policy == "energy"
+            and not waiting
+        ):
             r = entry.request
             if r.home_north_m is not None and r.home_east_m is not None and self.gps:
                 far = math.hypot(self.gps.north_m - r.home_north_m, self.gps.east_m - r.home_east_m)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import subprocess
@@ -27,6 +28,7 @@ from swarmdock.runtime.connect import connect
 from swarmdock.runtime.errors import BusError
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
+from swarmdock.swarm.amussel_model import AMusselParams
 from swarmdock.swarm.registry import Registry
 from swarmdock.swarm.swarmsim import SwarmSim, run
 from swarmdock.swarm.world import DockingModel, SwarmWorld
@@ -85,7 +87,15 @@ def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -
     endpoint = f"tcp/127.0.0.1:{port}"
     bus = connect(endpoint, router=True)
     model = DockingModel.from_mc(args.mc) if args.mc.is_file() else DockingModel()
-    world = SwarmWorld(apads, args.amussels, seed=args.seed, area_m=args.area_m, docking=model)
+    base = AMusselParams()
+    params = dataclasses.replace(
+        base,
+        surface_w=base.surface_w * args.consumption_x,
+        sink_w=base.sink_w * args.consumption_x,
+    )
+    world = SwarmWorld(
+        apads, args.amussels, seed=args.seed, area_m=args.area_m, docking=model, params=params
+    )
     sim = SwarmSim(bus, ns, world, step_s=args.step_s)
     keys = Keys(ns, apads[0])
     proc = subprocess.Popen(
@@ -207,6 +217,7 @@ def summarise(
         "double_claims": world.double_dock_commands + overlapping_holds(statuses),
         "lost_requests": len(sim.stats.published_requests - set(reg.entries)),
         "apad_distance_km": round(sum(a.travelled_m for a in world.apads.values()) / 1000, 2),
+        "apad_stranded_hours": round(sum(a.empty_s for a in world.apads.values()) / 3600, 2),
         "speedup_vs_real_time": round(sim_s / wall_s, 1) if wall_s > 0 else None,
         "step_timeouts": sim.stats.step_timeouts,
         "claim_latency_ms": _pcts(rounds),
@@ -268,6 +279,12 @@ def swarm_entry(argv: list[str]) -> int:
     p.add_argument("--apads", type=int, default=5)
     p.add_argument("--amussels", type=int, default=120)
     p.add_argument("--area-m", type=float, default=1500.0, help="side of the square lagoon (m)")
+    p.add_argument(
+        "--consumption-x",
+        type=float,
+        default=1.0,
+        help="scale the aMussels' power draw (1: 0.15 W surfaced, 0.05 W sunk; 12 Wh pack)",
+    )
     p.add_argument("--step-s", type=float, default=120.0, help="simulated seconds per step (120)")
     p.add_argument("--schedulers", nargs="+", choices=SCHEDULERS, default=list(SCHEDULERS))
     p.add_argument(
@@ -309,6 +326,8 @@ def swarm_entry(argv: list[str]) -> int:
         "apads": args.apads,
         "amussels": args.amussels,
         "step_s": args.step_s,
+        "area_m": args.area_m,
+        "consumption_x": args.consumption_x,
         "wall_s": round(time.monotonic() - t0, 1),
         "schedulers": results,
         "speedup_vs_real_time": min(r["speedup_vs_real_time"] or 0 for r in results),
