@@ -464,3 +464,44 @@ def _status_or_none(bus: Any, ns: str, vehicle: str) -> m.ServiceStatus | None:
         return net.status(bus, ns, vehicle)
     except Exception:
         return None
+
+
+def test_a_holder_cut_off_with_the_amussel_latched_still_charges_and_releases_it(
+    swarm: dict[str, Any],
+) -> None:
+    ns = swarm["ns"]
+    r1, ep1 = net.router()
+    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
+    r2, ep2 = net.router(connect=[link.endpoint])
+    swarm["buses"] += [r1, r2]
+    swarm["links"].append(link)
+    side1, side2 = net.client(ep1), net.client(ep2)
+    swarm["buses"] += [side1, side2]
+    v1 = net.Vehicles(side1, ns, "amussel1", dock_s=0.2, charge_s=8.0, apads=("apad1",))
+    start_broker(swarm, ep1, "apad1")
+    start_broker(swarm, ep2, "apad2")
+    start_broker(swarm, ep2, "shore")
+    up(swarm, side1, set(VOTERS))
+    net.request(side2, ns, "amussel1", "amussel1-r1")
+    net.wait_for("apad1 knows it", lambda: "amussel1-r1" in net.table(side1, ns, "apad1"))
+    assert net.claim(side1, ns, "apad1", "amussel1-r1").ok
+    net.wait_for(
+        "docked and charging",
+        lambda: net.table(side1, ns, "apad1")["amussel1-r1"].state == m.RequestState.CHARGING,
+    )
+    link.cut()  # longer than the 3 s lease: apad1 loses its quorum with the aMussel latched
+    time.sleep(5.0)
+    link.heal()
+    done = net.wait_for(
+        "released by apad1",
+        lambda: (
+            (e := net.table(side2, ns, "apad2").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.RELEASED
+            and e
+        ),
+        40,
+    )
+    assert done.apad_id == "apad1"
+    assert net.status(side1, ns, "apad1").detail["leases_lapsed"] >= 1
+    assert [a for a, c in v1.commands if c.action == m.DockingAction.UNDOCK] == ["apad1"]
+    v1.close()

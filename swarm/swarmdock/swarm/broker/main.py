@@ -42,6 +42,7 @@ class Held:
     relocate_to: tuple[float, float] | None = None
     energy_wh: float = 0.0
     finishing: bool = False
+    lapsed: bool = False  # the lease ran out while the aMussel is latched here
 
 
 @dataclass
@@ -306,15 +307,25 @@ class Broker:
     def _renew(self, now: int) -> None:
         for rid, h in list(self.held.items()):
             if not h.lease.valid(now):
-                self._lapse(rid, h, now)
-                continue
-            if h.lease.renew_due(now, self.s.lease_s):
+                if h.state not in (m.RequestState.DOCKED, m.RequestState.CHARGING):
+                    self._lapse(rid, h, now)
+                    continue
+                # it is latched in our dock: nobody else can take it (its status says where it
+                # is docked), so keep charging it, let it go when done, and ask again meanwhile
+                if not h.lapsed:
+                    h.lapsed = True
+                    self.stats.leases_lapsed += 1
+                    self.rt.log.warning(
+                        "claim lapsed while docked", extra={"fields": {"request": rid}}
+                    )
+            if h.lapsed or h.lease.renew_due(now, self.s.lease_s):
                 sent = self.rt.now_ns()
                 got, _ = self.ask(rid, h.amussel_id, h.lease.epoch, h.dock_index, release=False)
                 if got >= self.need:
                     h.lease = quorum.lease_from(
                         rid, h.lease.epoch, h.dock_index, sent_ns=sent, lease_s=self.s.lease_s
                     )
+                    h.lapsed = False
                     self.ledger.set_held(h.lease)
 
     def _lapse(self, rid: str, h: Held, now: int) -> None:
