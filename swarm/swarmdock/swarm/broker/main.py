@@ -315,6 +315,7 @@ class Broker:
                 if not h.lapsed:
                     h.lapsed = True
                     self.stats.leases_lapsed += 1
+                    self._close_interval(rid, h)  # no longer the claim's holder
                     self.rt.log.warning(
                         "claim lapsed while docked", extra={"fields": {"request": rid}}
                     )
@@ -325,6 +326,8 @@ class Broker:
                     h.lease = quorum.lease_from(
                         rid, h.lease.epoch, h.dock_index, sent_ns=sent, lease_s=self.s.lease_s
                     )
+                    if h.lapsed:  # the claim is ours again
+                        self.stats.hold_intervals.append((rid, _mono_ns(), None))
                     h.lapsed = False
                     self.ledger.set_held(h.lease)
 
@@ -342,11 +345,17 @@ class Broker:
         self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
 
     def _end_hold(self, rid: str) -> None:
-        self.held.pop(rid, None)
+        h = self.held.pop(rid, None)
         self.ledger.drop_held(rid)
-        for i, (r, start, end) in enumerate(self.stats.hold_intervals):
-            if r == rid and end is None:
-                self.stats.hold_intervals[i] = (r, start, _mono_ns())
+        if h is not None:
+            self._close_interval(rid, h)
+
+    def _close_interval(self, rid: str, h: Held) -> None:
+        end = _mono_ns()  # a lapse is noticed at the next pass: the claim ended at its lease
+        end -= max(0, self.rt.now_ns() - h.lease.until_ns)
+        for i, (r, start, stop) in enumerate(self.stats.hold_intervals):
+            if r == rid and stop is None:
+                self.stats.hold_intervals[i] = (r, start, end)
 
     def _release(self, rid: str) -> None:
         h = self.held.get(rid)
@@ -603,7 +612,8 @@ class Broker:
         self.ledger.set_held(lease)
         self.held[rid] = Held(lease, entry.event.amussel_id, m.RequestState.CLAIMED, dock, now)
         self.stats.claims_won += 1
-        self.stats.hold_intervals.append((rid, t0, None))
+        # held from when this broker knows it won (the replies are in), until it lets go
+        self.stats.hold_intervals.append((rid, _mono_ns(), None))
         self.publish(rid, m.RequestState.CLAIMED, epoch=epoch, dock=dock, apad=self.me)
         reply = self._command(
             m.DockingAction.DOCK, dock_index=dock, amussel_id=entry.event.amussel_id
