@@ -68,7 +68,13 @@ class Rig:
             ts = st(self.t - 2.0) if self.stale_track else s
             track = m.Track(**ts, valid=valid, ex_norm=ex, ey_norm=ey)  # type: ignore[arg-type]
         charge = {
-            i: m.ChargeStatus(**s, dock_index=i, latch=self.latch[i], charging=self.charging[i])  # type: ignore[arg-type]
+            i: m.ChargeStatus(
+                **s,
+                dock_index=i,
+                latch=self.latch[i],
+                charging=self.charging[i],
+                amussel_id=getattr(self, "board", {}).get(i),
+            )  # type: ignore[arg-type]
             for i in range(4)
         }
         dock = self.mc.attempt.dock_index if self.mc.attempt else 0
@@ -128,6 +134,22 @@ def test_full_attempt_search_approach_grasp_docked_on_rising_edge() -> None:
     assert rig.mc.phase == P.IDLE and rig.mc.occupied == {1: "m1"}
     assert any(e.kind == m.DockingEventKind.DOCKED for e in out.events)
     assert (out.surge_mps, out.sway_mps, out.yaw_rate_radps) == (0.0, 0.0, 0.0)
+
+
+def test_docked_names_the_amussel_the_dock_board_reports() -> None:
+    rig = Rig()
+    rig.board = {1: "m9"}  # type: ignore[attr-defined]  # another one floated in first
+    rig.dock(1)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.0, -0.55)
+    rig.step()
+    rig.step()
+    rig.latch[1] = m.LatchState.CLOSED
+    rig.charging[1] = True
+    out = rig.step()
+    (ev,) = [e for e in out.events if e.kind == m.DockingEventKind.DOCKED]
+    assert (ev.amussel_id, ev.dock_index) == ("m9", 1) and "asked for m1" in ev.message
+    assert rig.mc.occupied == {1: "m9"}
 
 
 def test_already_charging_dock_is_not_a_rising_edge() -> None:

@@ -65,6 +65,9 @@ class Event:
     kind: DockingEventKind
     message: str = ""
     duration_s: float | None = None
+    #: set where the event names its own dock / aMussel (DOCKED: the one the board reports)
+    dock_index: int | None = None
+    amussel_id: str | None = None
 
 
 @dataclass
@@ -400,13 +403,19 @@ class DockingMachine:
         charging = bool(ch and ch.charging)
         if charging and not self._charging_at_grasp:  # the rising edge: docked
             out.surge_mps = out.sway_mps = out.yaw_rate_radps = 0.0
-            self.occupied[dock] = self.attempt.amussel_id
+            # the dock board says who is in the dock: another aMussel may have floated in first
+            asked = self.attempt.amussel_id
+            captured = ch.amussel_id if ch is not None and ch.amussel_id else asked
+            self.occupied[dock] = captured
             dur = now_s - self.attempt.started_s
+            note = "" if captured == asked else f" (asked for {asked})"
             self._events.append(
                 Event(
                     DockingEventKind.DOCKED,
-                    f"{self.attempt.amussel_id} charging at dock {dock}",
+                    f"{captured} charging at dock {dock}{note}",
                     dur,
+                    dock_index=dock,
+                    amussel_id=captured,
                 )
             )
             self.attempt = None

@@ -196,8 +196,10 @@ class DockingService:
                     **rt.stamp(),
                     kind=ev.kind,
                     phase=self.machine.phase,
-                    dock_index=a.dock_index if a else None,
-                    amussel_id=a.amussel_id if a else None,
+                    dock_index=ev.dock_index
+                    if ev.dock_index is not None
+                    else (a.dock_index if a else None),
+                    amussel_id=ev.amussel_id or (a.amussel_id if a else None),
                     attempt=a.attempt if a else 0,
                     message=ev.message[:500],
                     duration_s=ev.duration_s,
