@@ -505,3 +505,33 @@ def test_a_holder_cut_off_with_the_amussel_latched_still_charges_and_releases_it
     assert net.status(side1, ns, "apad1").detail["leases_lapsed"] >= 1
     assert [a for a, c in v1.commands if c.action == m.DockingAction.UNDOCK] == ["apad1"]
     v1.close()
+
+
+def test_another_amussel_in_the_dock_fails_the_request_and_is_let_go(
+    swarm: dict[str, Any],
+) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=0.2, apads=("apad1",))  # docks amussel1
+    start_broker(swarm, ep, "apad1", voters=["apad1"])
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel5", "amussel5-r1")
+    net.wait_for("it knows the request", lambda: "amussel5-r1" in net.table(bus, ns, "apad1"))
+    assert net.claim(bus, ns, "apad1", "amussel5-r1").ok
+    failed = net.wait_for(
+        "the request fails and is open again",
+        lambda: (
+            (e := net.table(bus, ns, "apad1").get("amussel5-r1")) is not None
+            and e.state == m.RequestState.FAILED
+            and e
+        ),
+        20,
+    )
+    assert "docked amussel1 instead" in failed.reason
+    net.wait_for(
+        "the stranger is let go",
+        lambda: any(c.action == m.DockingAction.UNDOCK for _, c in vehicles.commands),
+        10,
+    )
+    assert vehicles.docked is None
+    vehicles.close()

@@ -393,7 +393,22 @@ class Broker:
         if rid is None or h is None:
             return
         k = m.DockingEventKind
-        if ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
+        if (
+            ev.kind == k.DOCKED
+            and h.state == m.RequestState.APPROACHING
+            and ev.amussel_id not in (None, h.amussel_id)
+        ):
+            # another aMussel floated into the dock first: not this request's; let it go again
+            # and give the request back to the swarm
+            self.moving = None
+            dock = ev.dock_index if ev.dock_index is not None else h.dock_index
+            self._command(m.DockingAction.UNDOCK, dock_index=dock)
+            self.publish(
+                rid, m.RequestState.FAILED, reason=f"docked {ev.amussel_id} instead; released it"
+            )
+            self._release(rid)
+            self.backoff_until[rid] = self.rt.now_ns() + int(self.s.backoff_s * NS)
+        elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
             h.state = m.RequestState.DOCKED
             h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
             self.moving = None
