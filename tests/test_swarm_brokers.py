@@ -535,3 +535,36 @@ def test_another_amussel_in_the_dock_fails_the_request_and_is_let_go(
     )
     assert vehicles.docked is None
     vehicles.close()
+
+
+def test_malformed_votes_claims_and_steps_get_an_error_and_the_broker_lives_on(
+    swarm: dict[str, Any],
+) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    start_broker(swarm, ep, "apad1", voters=["apad1"])
+    up(swarm, bus, {"apad1"})
+    # its main has declared everything once its first pass reports (liveliness comes first)
+    net.wait_for(
+        "its first pass",
+        lambda: (
+            "requests"
+            in (
+                _status_or_none(bus, ns, "apad1") or m.ServiceStatus.model_construct(detail={})
+            ).detail
+        ),
+    )
+    k = Keys(ns, "apad1")
+    for key, payload in (
+        (k.vote(), b"{not json"),
+        (k.claim_cmd(), b'{"request_id": 5}'),
+        (k.step_sync(), b"\xff\xfe"),
+        (k.vote(), b'{"schema_version": 1}'),
+    ):
+        replies = list(bus.session.get(key, payload=payload, timeout=5.0))
+        assert len(replies) == 1 and replies[0].err is not None, key
+        why = replies[0].err.payload.to_bytes().decode()
+        assert why and ("VoteAsk" in why or "ClaimCommand" in why or "StepSync" in why), why
+    assert net.alive(bus, ns) == {"apad1"}
+    net.request(bus, ns, "amussel1", "amussel1-r1")  # and it still works
+    net.wait_for("it still takes requests", lambda: "amussel1-r1" in net.table(bus, ns, "apad1"))

@@ -754,10 +754,12 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
                 bus.wait(0.2)
                 continue
             target = 0
+            good = []
             for q, payload in pending:
                 try:
                     target = max(target, decode(m.StepSync, payload).sim_time_ns)
-                except DecodeError as exc:
+                    good.append(q)
+                except DecodeError as exc:  # answered (and dropped) here, never again below
                     DeferredQueries.reply_err(q, str(exc))
             if target:
                 rt.clock.sleep_until_ns(target, rt.stop)
@@ -776,7 +778,7 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
             if rt.now_ns() - last_sync_ns > settings.sync_s * NS:
                 last_sync_ns = rt.now_ns()
                 _catch_up(broker, rt)
-            for q, _payload in pending:
+            for q in good:
                 DeferredQueries.reply(
                     q, m.StepDone(**rt.stamp(), broker=broker.me, sim_time_ns=rt.now_ns())
                 )
