@@ -78,10 +78,15 @@ def run_demo(
         mission = stack.mission()
         try:
             ids = [f"amussel{i + 1}" for i in range(count)]
-            for dock, mid in zip(DOCK_INDICES, ids, strict=False):
+            captured: set[str] = set()
+            for dock in DOCK_INDICES[:count]:
+                # the camera docks the cap it finds, so ask for one that no dock holds yet
+                mid = next(i for i in ids if i not in captured)
                 console.print(f"  docking {mid} at dock {dock} ...")
                 r = mission.dock(mid, dock, timeout_s=attempt_timeout_s)
                 results.append(r)
+                if r.outcome == "docked":
+                    captured.add(r.captured_amussel_id or mid)
                 console.print(
                     f"    {r.outcome} in {r.duration_s:.1f} s (retries {r.retries}) {r.message}"
                 )
