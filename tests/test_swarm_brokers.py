@@ -66,7 +66,20 @@ def one_router(sw: dict[str, Any]) -> tuple[Any, str]:
 
 
 def up(sw: dict[str, Any], bus: Any, names: set[str]) -> None:
+    """Wait until each broker is alive and has made its first pass: its liveliness token comes
+    before its main has declared the claim and vote queryables."""
     net.wait_for(f"brokers {names}", lambda: names <= net.alive(bus, sw["ns"]), 40)
+    for v in names:
+        net.wait_for(
+            f"{v}'s first pass",
+            lambda v=v: (
+                "requests"
+                in (
+                    _status_or_none(bus, sw["ns"], v) or m.ServiceStatus.model_construct(detail={})
+                ).detail
+            ),
+            40,
+        )
 
 
 def log_of(sw: dict[str, Any], vehicle: str) -> str:
