@@ -82,6 +82,17 @@ def up(sw: dict[str, Any], bus: Any, names: set[str]) -> None:
         )
 
 
+def two_sides(sw: dict[str, Any]) -> tuple[Any, tuple[str, Any], tuple[str, Any]]:
+    """Two routers joined through a link that can be cut; (endpoint, client bus) per side."""
+    r1, ep1 = net.router()
+    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
+    r2, ep2 = net.router(connect=[link.endpoint])
+    side1, side2 = net.client(ep1), net.client(ep2)
+    sw["buses"] += [r1, r2, side1, side2]
+    sw["links"].append(link)
+    return link, (ep1, side1), (ep2, side2)
+
+
 def log_of(sw: dict[str, Any], vehicle: str) -> str:
     return (sw["tmp"] / f"{vehicle}.log").read_text(errors="replace")[-3000:]
 
@@ -211,13 +222,7 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
 
 def test_a_partition_heals_without_a_double_claim(swarm: dict[str, Any]) -> None:
     ns = swarm["ns"]
-    r1, ep1 = net.router()
-    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
-    r2, ep2 = net.router(connect=[link.endpoint])
-    swarm["buses"] += [r1, r2]
-    swarm["links"].append(link)
-    side1, side2 = net.client(ep1), net.client(ep2)
-    swarm["buses"] += [side1, side2]
+    link, (ep1, side1), (ep2, side2) = two_sides(swarm)
     v1 = net.Vehicles(side1, ns, "amussel1", dock_s=600.0, apads=("apad1",))
     v2 = net.Vehicles(side2, ns, "amussel1", dock_s=600.0, apads=("apad2",))
     start_broker(swarm, ep1, "apad1")
@@ -264,13 +269,7 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     swarm: dict[str, Any],
 ) -> None:
     ns = swarm["ns"]
-    r1, ep1 = net.router()
-    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
-    r2, ep2 = net.router(connect=[link.endpoint])
-    swarm["buses"] += [r1, r2]
-    swarm["links"].append(link)
-    side1, side2 = net.client(ep1), net.client(ep2)
-    swarm["buses"] += [side1, side2]
+    link, (ep1, side1), (ep2, side2) = two_sides(swarm)
     ledger = swarm["tmp"] / "apad1.sqlite"
     b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
     up(swarm, side1, {"apad1"})
@@ -399,13 +398,7 @@ def test_a_flapping_link_never_gives_one_request_to_two_apads(swarm: dict[str, A
     import random
 
     ns = swarm["ns"]
-    r1, ep1 = net.router()
-    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
-    r2, ep2 = net.router(connect=[link.endpoint])
-    swarm["buses"] += [r1, r2]
-    swarm["links"].append(link)
-    side1, side2 = net.client(ep1), net.client(ep2)
-    swarm["buses"] += [side1, side2]
+    link, (ep1, side1), (ep2, side2) = two_sides(swarm)
     # the stand-ins dock one aMussel each and refuse the rest: claims come and go all the time
     v1 = net.Vehicles(side1, ns, "amussel1", dock_s=0.2, charge_s=600.0, apads=("apad1",))
     v2 = net.Vehicles(side2, ns, "amussel1", dock_s=0.2, charge_s=600.0, apads=("apad2",))
@@ -483,13 +476,7 @@ def test_a_holder_cut_off_with_the_amussel_latched_still_charges_and_releases_it
     swarm: dict[str, Any],
 ) -> None:
     ns = swarm["ns"]
-    r1, ep1 = net.router()
-    link = net.CutLink(int(ep1.rsplit(":", 1)[1]))
-    r2, ep2 = net.router(connect=[link.endpoint])
-    swarm["buses"] += [r1, r2]
-    swarm["links"].append(link)
-    side1, side2 = net.client(ep1), net.client(ep2)
-    swarm["buses"] += [side1, side2]
+    link, (ep1, side1), (ep2, side2) = two_sides(swarm)
     v1 = net.Vehicles(side1, ns, "amussel1", dock_s=0.2, charge_s=8.0, apads=("apad1",))
     start_broker(swarm, ep1, "apad1")
     start_broker(swarm, ep2, "apad2")

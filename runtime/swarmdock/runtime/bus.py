@@ -515,6 +515,21 @@ class Bus:
             finally:
                 query.drop()
 
+    def _get(self, key: str, payload: Message | None, timeout_s: float, *, every: bool) -> Any:
+        self._note(DeclarationKind.QUERIER, key)
+        extra: dict[str, Any] = {}
+        if every:  # every voter / broker answers, not only the nearest one
+            extra = {
+                "target": zenoh.QueryTarget.ALL,
+                "consolidation": zenoh.ConsolidationMode.NONE,
+            }
+        try:
+            return self.session.get(
+                key, payload=encode(payload) if payload else None, timeout=timeout_s, **extra
+            )
+        except zenoh.ZError as exc:
+            raise BusError(f"query {key!r} failed: {exc}") from None
+
     def request(
         self,
         key: str,
@@ -524,17 +539,7 @@ class Bus:
         timeout_s: float = 2.0,
     ) -> R:
         """Ask one queryable; return its reply or raise :class:`BusError` saying why not."""
-        self._note(DeclarationKind.QUERIER, key)
-        try:
-            replies = self.session.get(
-                key,
-                payload=encode(payload) if payload else None,
-                timeout=timeout_s,
-                target=zenoh.QueryTarget.ALL,  # every voter / broker, not the nearest one
-                consolidation=zenoh.ConsolidationMode.NONE,
-            )
-        except zenoh.ZError as exc:
-            raise BusError(f"query {key!r} failed: {exc}") from None
+        replies = self._get(key, payload, timeout_s, every=False)
         for reply in replies:
             if reply.ok is not None:
                 try:
@@ -554,17 +559,7 @@ class Bus:
         timeout_s: float = 2.0,
     ) -> Iterator[R]:
         """Every reply to one query (each matching queryable answers), valid ones only."""
-        self._note(DeclarationKind.QUERIER, key)
-        try:
-            replies = self.session.get(
-                key,
-                payload=encode(payload) if payload else None,
-                timeout=timeout_s,
-                target=zenoh.QueryTarget.ALL,  # every voter / broker, not the nearest one
-                consolidation=zenoh.ConsolidationMode.NONE,
-            )
-        except zenoh.ZError as exc:
-            raise BusError(f"query {key!r} failed: {exc}") from None
+        replies = self._get(key, payload, timeout_s, every=True)
         for reply in replies:
             if reply.ok is not None:
                 try:

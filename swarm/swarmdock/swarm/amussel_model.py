@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
-from swarmdock.schemas.messages import AMusselMode
+from swarmdock.schemas.messages import AMusselMode, AMusselStatus, DockingRequest
 
 
 @dataclass(frozen=True)
@@ -130,3 +131,35 @@ class SimAMussel:
             self.last_status_ns = now_ns
             return True
         return False
+
+    # --- what it says on the bus (the agent service and the swarm simulator send the same) ----
+    def request_message(self, request_id: str, stamp: dict[str, Any]) -> DockingRequest:
+        return DockingRequest(
+            **stamp,
+            request_id=request_id,
+            amussel_id=self.amussel_id,
+            battery_soc=round(self.soc, 5),
+            north_m=self.north_m,
+            east_m=self.east_m,
+            data_backlog_bytes=int(self.data_backlog_bytes),
+            hours_to_empty=round(self.hours_to_empty(), 3),
+            urgency=round(self.urgency(), 4),
+            ttl_s=self.params.request_ttl_s,
+            home_north_m=self.home_north_m,
+            home_east_m=self.home_east_m,
+        )
+
+    def status_message(self, stamp: dict[str, Any]) -> AMusselStatus:
+        return AMusselStatus(
+            **stamp,
+            amussel_id=self.amussel_id,
+            mode=self.mode,
+            battery_soc=round(self.soc, 5),
+            battery_voltage_v=round(3.3 + 0.9 * self.soc, 3),
+            north_m=self.north_m,
+            east_m=self.east_m,
+            docked_to=self.docked_to,
+            charging=self.charging,
+            hours_to_empty=round(self.hours_to_empty(), 3),
+            data_backlog_bytes=int(self.data_backlog_bytes),
+        )

@@ -19,9 +19,10 @@ from typing import Any
 from swarmdock.runtime.bus import Bus, Publisher
 from swarmdock.runtime.errors import BusError
 from swarmdock.schemas import messages as m
-from swarmdock.schemas.codec import decode, encode
+from swarmdock.schemas.codec import decode
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.vehicle import DOCK_INDICES
+from swarmdock.swarm.registry import order_key
 from swarmdock.swarm.world import SwarmWorld
 
 NS = 1_000_000_000
@@ -147,11 +148,7 @@ class SwarmSim:
         for r in self.events.take():
             ev = r.message
             prev = self.stats.states.get(ev.request_id)
-            if (
-                prev is None
-                or (ev.epoch, ev.publish_ns) >= (prev.epoch, prev.publish_ns)
-                or ev.state in m.TERMINAL_STATES
-            ):
+            if prev is None or order_key(ev) > order_key(prev):  # the table's own merge rule
                 self.stats.states[ev.request_id] = ev
             if ev.state == m.RequestState.CLAIMED and ev.request_id not in self.stats.claimed:
                 self.stats.claimed.add(ev.request_id)
@@ -176,42 +173,14 @@ class SwarmSim:
                         self.keys.docking_request(aid), latest_only=False, history=1
                     )
                     self._req_pubs[aid] = pub
-                pub.put(
-                    m.DockingRequest(
-                        **self.stamp(sender),
-                        request_id=rid,
-                        amussel_id=aid,
-                        battery_soc=round(mussel.soc, 5),
-                        north_m=mussel.north_m,
-                        east_m=mussel.east_m,
-                        data_backlog_bytes=int(mussel.data_backlog_bytes),
-                        hours_to_empty=round(mussel.hours_to_empty(), 3),
-                        urgency=round(mussel.urgency(), 4),
-                        ttl_s=mussel.params.request_ttl_s,
-                        home_north_m=mussel.home_north_m,
-                        home_east_m=mussel.home_east_m,
-                    )
-                )
+                pub.put(mussel.request_message(rid, self.stamp(sender)))
                 if rid not in self.stats.published_requests:
                     self.stats.published_requests.add(rid)
                     self.stats.request_wall_ns[rid] = time.monotonic_ns()
                     self.stats.request_sim_ns[rid] = self.t_ns
             if mussel.status_due(self.t_ns) or mussel.docked_to is not None:
                 self.bus.put(
-                    self.keys.amussel_status(aid),
-                    m.AMusselStatus(
-                        **self.stamp(sender),
-                        amussel_id=aid,
-                        mode=mussel.mode,
-                        battery_soc=round(mussel.soc, 5),
-                        battery_voltage_v=round(3.3 + 0.9 * mussel.soc, 3),
-                        north_m=mussel.north_m,
-                        east_m=mussel.east_m,
-                        docked_to=mussel.docked_to,
-                        charging=mussel.charging,
-                        hours_to_empty=round(mussel.hours_to_empty(), 3),
-                        data_backlog_bytes=int(mussel.data_backlog_bytes),
-                    ),
+                    self.keys.amussel_status(aid), mussel.status_message(self.stamp(sender))
                 )
 
     def _publish_apads(self, events: list[Any]) -> None:
@@ -275,4 +244,4 @@ def run(
     return time.monotonic() - t0
 
 
-__all__ = ["SwarmSim", "encode", "run"]
+__all__ = ["SwarmSim", "run"]

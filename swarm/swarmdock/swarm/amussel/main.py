@@ -83,39 +83,9 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
                     req_pubs[aid] = bus.publisher(
                         keys.docking_request(aid), latest_only=False, history=1
                     )
-                req_pubs[aid].put(
-                    m.DockingRequest(
-                        **stamp,
-                        request_id=rid,
-                        amussel_id=aid,
-                        battery_soc=round(mu.soc, 5),
-                        north_m=mu.north_m,
-                        east_m=mu.east_m,
-                        data_backlog_bytes=int(mu.data_backlog_bytes),
-                        hours_to_empty=round(mu.hours_to_empty(), 3),
-                        urgency=round(mu.urgency(), 4),
-                        ttl_s=params.request_ttl_s,
-                        home_north_m=mu.home_north_m,
-                        home_east_m=mu.home_east_m,
-                    )
-                )
+                req_pubs[aid].put(mu.request_message(rid, stamp))
             if mu.status_due(now) or mu.docked_to is not None:
-                bus.put(
-                    keys.amussel_status(aid),
-                    m.AMusselStatus(
-                        **stamp,
-                        amussel_id=aid,
-                        mode=mu.mode,
-                        battery_soc=round(mu.soc, 5),
-                        battery_voltage_v=round(3.3 + 0.9 * mu.soc, 3),
-                        north_m=mu.north_m,
-                        east_m=mu.east_m,
-                        docked_to=mu.docked_to,
-                        charging=mu.charging,
-                        hours_to_empty=round(mu.hours_to_empty(), 3),
-                        data_backlog_bytes=int(mu.data_backlog_bytes),
-                    ),
-                )
+                bus.put(keys.amussel_status(aid), mu.status_message(stamp))
             target = settings.upload_to or mu.docked_to
             if target is not None and aid not in uploads:
                 size = settings.upload_bytes or int(mu.data_backlog_bytes)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -327,7 +328,7 @@ class Broker:
                         rid, h.lease.epoch, h.dock_index, sent_ns=sent, lease_s=self.s.lease_s
                     )
                     if h.lapsed:  # the claim is ours again
-                        self.stats.hold_intervals.append((rid, _mono_ns(), None))
+                        self.stats.hold_intervals.append((rid, time.monotonic_ns(), None))
                     h.lapsed = False
                     self.ledger.set_held(h.lease)
 
@@ -351,7 +352,9 @@ class Broker:
             self._close_interval(rid, h)
 
     def _close_interval(self, rid: str, h: Held) -> None:
-        end = _mono_ns()  # a lapse is noticed at the next pass: the claim ended at its lease
+        end = (
+            time.monotonic_ns()
+        )  # a lapse is noticed at the next pass: the claim ended at its lease
         end -= max(0, self.rt.now_ns() - h.lease.until_ns)
         for i, (r, start, stop) in enumerate(self.stats.hold_intervals):
             if r == rid and stop is None:
@@ -605,10 +608,10 @@ class Broker:
             self._last_votes, self._last_why = 0, f"aMussel already docked to {st.docked_to}"
             return False
         epoch = entry.event.epoch + 1
-        t0 = _mono_ns()
+        t0 = time.monotonic_ns()
         sent = self.rt.now_ns()
         got, replies = self.ask(rid, entry.event.amussel_id, epoch, dock, release=False)
-        self.stats.claim_round_ms.append((_mono_ns() - t0) / 1e6)
+        self.stats.claim_round_ms.append((time.monotonic_ns() - t0) / 1e6)
         self._last_votes = got
         self._last_why = "; ".join(f"{r.voter}: {r.reason}" for r in replies)
         if got < self.need:
@@ -628,7 +631,7 @@ class Broker:
         self.held[rid] = Held(lease, entry.event.amussel_id, m.RequestState.CLAIMED, dock, now)
         self.stats.claims_won += 1
         # held from when this broker knows it won (the replies are in), until it lets go
-        self.stats.hold_intervals.append((rid, _mono_ns(), None))
+        self.stats.hold_intervals.append((rid, time.monotonic_ns(), None))
         self.publish(rid, m.RequestState.CLAIMED, epoch=epoch, dock=dock, apad=self.me)
         reply = self._command(
             m.DockingAction.DOCK, dock_index=dock, amussel_id=entry.event.amussel_id
@@ -707,12 +710,6 @@ class Broker:
         )
 
     pub_apad: Any = None
-
-
-def _mono_ns() -> int:
-    import time
-
-    return time.monotonic_ns()
 
 
 def main(settings: BrokerSettings, rt: Runtime) -> None:
