@@ -201,7 +201,8 @@ def request(bus: Bus, ns: str, amussel: str, rid: str, soc: float = 0.2) -> m.Do
 
 class Vehicles:
     """Stand-in for the docking services and GPS of several aPads, and one aMussel's status:
-    a dock command docks after ``dock_s``; the docked aMussel charges to full in ``charge_s``."""
+    a goto arrives and a dock command docks after ``dock_s`` each; the docked aMussel charges to
+    full in ``charge_s``."""
 
     def __init__(
         self,
@@ -220,6 +221,7 @@ class Vehicles:
         self.docked: tuple[str, int, float] | None = None  # (aPad, dock, since)
         self.dock_s, self.charge_s = dock_s, charge_s
         self._pending: list[tuple[float, str, int]] = []
+        self._arrive: list[tuple[float, str]] = []  # a goto's arrival (no motion modelled)
         self._stop = threading.Event()
         for a in apads:
             bus.serve(Keys(ns, a).docking_command(), self._on_command)
@@ -240,6 +242,8 @@ class Vehicles:
                 ok, why = False, f"{self.amussel} is already docked to {self.docked[0]}"
             else:
                 self._pending.append((time.monotonic() + self.dock_s, apad, cmd.dock_index or 0))
+        elif cmd.action == m.DockingAction.GOTO:
+            self._arrive.append((time.monotonic() + self.dock_s, apad))
         elif cmd.action == m.DockingAction.UNDOCK and self.docked and self.docked[0] == apad:
             self.bus.put(
                 self.keys.docking_event(vehicle_id=apad),
@@ -269,6 +273,17 @@ class Vehicles:
     def _once(self) -> None:
         if True:
             now = time.monotonic()
+            for due, apad in list(self._arrive):
+                if due <= now:
+                    self._arrive.remove((due, apad))
+                    self.bus.put(
+                        self.keys.docking_event(vehicle_id=apad),
+                        m.DockingEvent(
+                            **self._stamp(f"{apad}/docking"),
+                            kind=m.DockingEventKind.ARRIVED,
+                            phase=m.DockingPhase.GOTO,
+                        ),
+                    )
             for due, apad, dock in list(self._pending):
                 if due <= now:
                     self._pending.remove((due, apad, dock))

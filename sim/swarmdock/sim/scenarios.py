@@ -10,7 +10,7 @@ import numpy as np
 
 from swarmdock.sim.errors import SimError
 from swarmdock.sim.physics import PRESETS, Environment
-from swarmdock.sim.world import AMusselSpec, DistractorSpec, WorldConfig
+from swarmdock.sim.world import AMusselSpec, APadSpec, DistractorSpec, WorldConfig
 
 #: the lake experiment's four start distances (m), from the paper
 LAKE_START_DISTANCES_M = (4.18, 5.11, 4.13, 4.16)
@@ -138,7 +138,57 @@ def ahead(seed: int = 0, *, distance_m: float = 8.0, condition: str = "calm") ->
     )
 
 
-SCENARIOS = {"demo": demo, "lake": lake, "lagoon": lagoon, "trial": trial, "ahead": ahead}
+def swarm(
+    seed: int = 0,
+    *,
+    preset: str = "calm",
+    apads: int = 2,
+    per_apad: int = 2,
+    spacing_m: float = 30.0,
+) -> WorldConfig:
+    """Several aPads on one water, ``spacing_m`` apart on a line east, each with ``per_apad``
+    aMussels scattered 3-5 m around it (out of its camera's view) and far beyond the others'
+    cameras: the aMussels' requests are one stream every aPad's broker sees and races for."""
+    if not 1 <= apads <= 16 or not 1 <= per_apad <= 4:
+        raise SimError(f"swarm: apads must be 1..16 and per_apad 1..4 (got {apads}, {per_apad})")
+    rng = np.random.default_rng(seed)
+    amussels: list[AMusselSpec] = []
+    poses: list[APadSpec] = []
+    for k in range(apads):
+        east0 = k * spacing_m
+        poses.append(APadSpec(0.0, east0, float(rng.uniform(-math.pi, math.pi))))
+        bearings = np.linspace(0, 2 * math.pi, per_apad, endpoint=False) + math.radians(60)
+        bearings += rng.uniform(-0.3, 0.3, per_apad)
+        for b, r in zip(bearings, rng.uniform(3.0, 5.0, per_apad), strict=True):
+            amussels.append(
+                AMusselSpec(
+                    f"amussel{len(amussels) + 1}",
+                    float(r * math.cos(b)),
+                    east0 + float(r * math.sin(b)),
+                    soc=float(rng.uniform(0.15, 0.3)),
+                    rope_m=0.4,
+                )
+            )
+    first = poses[0]
+    return WorldConfig(
+        env=environment(preset),
+        apad_north_m=first.north_m,
+        apad_east_m=first.east_m,
+        apad_yaw_rad=first.yaw_rad,
+        more_apads=poses[1:],
+        amussels=amussels,
+        seed=seed,
+    )
+
+
+SCENARIOS = {
+    "swarm": swarm,
+    "demo": demo,
+    "lake": lake,
+    "lagoon": lagoon,
+    "trial": trial,
+    "ahead": ahead,
+}
 
 
 def build(name: str, seed: int, args: dict[str, Any]) -> WorldConfig:

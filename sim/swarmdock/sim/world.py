@@ -1,6 +1,10 @@
-"""The simulated world: one aPad with its four docks, latches, coils and camera pan, and the
-aMussels and debris around it. Pure Python + numpy, stepped by its owner (the sim service or a
-test) at a fixed physics rate; deterministic for a given seed and command sequence.
+"""The simulated world: one or more aPads (each with its four docks, latches, coils and camera
+pan) on one water, and the aMussels and debris they share. Pure Python + numpy, stepped by its
+owner (the sim service or a test) at a fixed physics rate; deterministic for a given seed and
+command sequence.
+
+Every command and reading takes ``rig``, the aPad's index (0: the first, the only one in the
+single-aPad scenarios), so the sim service can give each aPad's services their own hardware.
 """
 
 from __future__ import annotations
@@ -93,6 +97,15 @@ class DistractorSpec:
 
 
 @dataclass
+class APadSpec:
+    """A further aPad on the same water (the first one is WorldConfig.apad_*)."""
+
+    north_m: float
+    east_m: float
+    yaw_rad: float = 0.0
+
+
+@dataclass
 class WorldConfig:
     env: Environment = field(default_factory=lambda: PRESETS["calm"])
     apad_north_m: float = 0.0
@@ -108,6 +121,33 @@ class WorldConfig:
     dock: DockParams = field(default_factory=DockParams)
     pan: PanParams = field(default_factory=PanParams)
     amussel: AMusselParams = field(default_factory=AMusselParams)
+    #: the other aPads sharing this water (several aPads racing for the same aMussels)
+    more_apads: list[APadSpec] = field(default_factory=list)
+
+
+@dataclass
+class APadRig:
+    """One aPad's moving parts: hull, speed controller, docks, camera pan, wave attitude."""
+
+    body: APadBody
+    controller: SpeedController
+    pan_preset_error: list[float]
+    nu_ref: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    docks: list[Dock] = field(default_factory=lambda: [Dock(i) for i in DOCK_INDICES])
+    pan_dock: int = 0
+    pan_offset_rad: float = 0.0
+    pan_angle_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rate: float = 0.0
+    pitch_rate: float = 0.0
+
+    def pan_target_rad(self) -> float:
+        return (
+            dock_bearing_rad(self.pan_dock)
+            + self.pan_preset_error[self.pan_dock]
+            + self.pan_offset_rad
+        )
 
 
 class World:
@@ -117,12 +157,21 @@ class World:
         self.env = config.env
         self.waves = Waves(self.env, self.rng)
         self.t_s = 0.0
-        self.apad = APadBody(
-            config.hull, config.apad_north_m, config.apad_east_m, config.apad_yaw_rad
-        )
-        self.controller = SpeedController(config.hull)
-        self.nu_ref = np.zeros(3)
-        self.docks = [Dock(i) for i in DOCK_INDICES]
+        poses = [
+            APadSpec(config.apad_north_m, config.apad_east_m, config.apad_yaw_rad),
+            *config.more_apads,
+        ]
+        e = config.pan.preset_error_max_rad
+        self.rigs: list[APadRig] = []
+        for pose in poses:
+            rig = APadRig(
+                APadBody(config.hull, pose.north_m, pose.east_m, pose.yaw_rad),
+                SpeedController(config.hull),
+                # mechanical error of each aPad's pan presets, drawn per world
+                [float(x) for x in self.rng.uniform(-e, e, 4)],
+            )
+            rig.pan_angle_rad = rig.pan_target_rad()
+            self.rigs.append(rig)
         self.amussels = {
             s.amussel_id: AMusselBody(
                 s.amussel_id,
@@ -137,51 +186,56 @@ class World:
             for s in config.amussels
         }
         self.distractors = list(config.distractors)
-        self.pan_dock = 0
-        self.pan_offset_rad = 0.0
-        e = config.pan.preset_error_max_rad
-        self.pan_preset_error = [float(x) for x in self.rng.uniform(-e, e, 4)]
-        self.pan_angle_rad = self.pan_target_rad()
-        self.roll_rad = self.pitch_rad = 0.0
-        self.roll_rate = self.pitch_rate = 0.0
         self.events: list[str] = []
 
-    # --- commands -------------------------------------------------------------------------
-    def set_speed_refs(self, surge_mps: float, sway_mps: float, yaw_rate_radps: float) -> None:
-        self.nu_ref = np.array([surge_mps, sway_mps, yaw_rate_radps], dtype=float)
+    # the first aPad, for the single-aPad scenarios and their tests
+    @property
+    def apad(self) -> APadBody:
+        return self.rigs[0].body
 
-    def command_latch(self, dock_index: int, close: bool) -> None:
-        dock = self.docks[dock_index]
+    @property
+    def docks(self) -> list[Dock]:
+        return self.rigs[0].docks
+
+    @property
+    def nu_ref(self) -> np.ndarray:
+        return self.rigs[0].nu_ref
+
+    # --- commands -------------------------------------------------------------------------
+    def set_speed_refs(
+        self, surge_mps: float, sway_mps: float, yaw_rate_radps: float, *, rig: int = 0
+    ) -> None:
+        self.rigs[rig].nu_ref = np.array([surge_mps, sway_mps, yaw_rate_radps], dtype=float)
+
+    def command_latch(self, dock_index: int, close: bool, *, rig: int = 0) -> None:
+        dock = self.rigs[rig].docks[dock_index]
         if close and dock.latch in (LATCH_OPEN, LATCH_OPENING):
             dock.latch, dock.timer_s = LATCH_CLOSING, 0.0
         elif not close and dock.latch in (LATCH_CLOSED, LATCH_CLOSING):
             dock.latch, dock.timer_s = LATCH_OPENING, 0.0
 
-    def command_pan(self, dock_index: int, fine_offset_rad: float = 0.0) -> None:
-        self.pan_dock, self.pan_offset_rad = dock_index, fine_offset_rad
+    def command_pan(self, dock_index: int, fine_offset_rad: float = 0.0, *, rig: int = 0) -> None:
+        r = self.rigs[rig]
+        r.pan_dock, r.pan_offset_rad = dock_index, fine_offset_rad
 
     # --- geometry -------------------------------------------------------------------------
-    def pan_target_rad(self) -> float:
-        return (
-            dock_bearing_rad(self.pan_dock)
-            + self.pan_preset_error[self.pan_dock]
-            + self.pan_offset_rad
-        )
+    def pan_moving(self, *, rig: int = 0) -> bool:
+        r = self.rigs[rig]
+        return abs(wrap_pi(r.pan_target_rad() - r.pan_angle_rad)) > self.config.pan.tolerance_rad
 
-    def pan_moving(self) -> bool:
-        return (
-            abs(wrap_pi(self.pan_target_rad() - self.pan_angle_rad)) > self.config.pan.tolerance_rad
-        )
+    def slot_world(self, dock_index: int, *, rig: int = 0) -> tuple[float, float]:
+        r = self.rigs[rig]
+        b = r.docks[dock_index].bearing_rad
+        radius = self.config.dock.slot_radius_m
+        return r.body.point_in_world(radius * math.cos(b), radius * math.sin(b))
 
-    def slot_world(self, dock_index: int) -> tuple[float, float]:
-        b = self.docks[dock_index].bearing_rad
-        r = self.config.dock.slot_radius_m
-        return self.apad.point_in_world(r * math.cos(b), r * math.sin(b))
-
-    def offset_in_dock(self, dock_index: int, body: AMusselBody) -> tuple[float, float, float]:
+    def offset_in_dock(
+        self, dock_index: int, body: AMusselBody, *, rig: int = 0
+    ) -> tuple[float, float, float]:
         """(radial outward, lateral, vertical) offset of an aMussel's neck from a dock's slot."""
-        b = self.apad.yaw_rad + self.docks[dock_index].bearing_rad
-        sn, se = self.slot_world(dock_index)
+        r = self.rigs[rig]
+        b = r.body.yaw_rad + r.docks[dock_index].bearing_rad
+        sn, se = self.slot_world(dock_index, rig=rig)
         dn, de = body.north_m - sn, body.east_m - se
         radial = dn * math.cos(b) + de * math.sin(b)
         lateral = -dn * math.sin(b) + de * math.cos(b)
@@ -193,86 +247,99 @@ class World:
     # --- stepping -------------------------------------------------------------------------
     def step(self, dt_s: float | None = None) -> None:
         dt = dt_s or self.config.physics_dt_s
-        f = self.controller.thrusts(self.nu_ref, self.apad.nu, dt)
-        self.apad.step(f, self.env, dt, self.controller.B)
-        self._step_pan(dt)
-        self._step_waves_on_hull(dt)
+        for r in self.rigs:
+            f = r.controller.thrusts(r.nu_ref, r.body.nu, dt)
+            r.body.step(f, self.env, dt, r.controller.B)
+            self._step_pan(r, dt)
+            self._step_waves_on_hull(r, dt)
         for body in self.amussels.values():
-            dock = self.dock_of(body.amussel_id)
+            held = self.holder_of(body.amussel_id)
             body.step(
                 self.env,
                 self.waves,
                 self.t_s,
                 dt,
-                charging=dock is not None and dock.charging(self.config.dock),
+                charging=held is not None and held[1].charging(self.config.dock),
             )
-            if dock is not None:
-                self._carry(body, dock)
+            if held is not None:
+                body.north_m, body.east_m = self.slot_world(held[1].index, rig=held[0])
+                body.vel_ne = np.zeros(2)
             else:
-                self._collide(body)
-        for dock in self.docks:
-            self._step_dock(dock, dt)
+                for r in self.rigs:
+                    self._collide(r.body, body)
+        for i, r in enumerate(self.rigs):
+            for dock in r.docks:
+                self._step_dock(i, dock, dt)
         self.t_s += dt
 
-    def dock_of(self, amussel_id: str) -> Dock | None:
-        """The dock holding ``amussel_id``, if any."""
-        for dock in self.docks:
-            if dock.amussel_id == amussel_id:
-                return dock
+    def holder_of(self, amussel_id: str) -> tuple[int, Dock] | None:
+        """(aPad index, dock) holding ``amussel_id``, if any aPad does."""
+        for i, r in enumerate(self.rigs):
+            for dock in r.docks:
+                if dock.amussel_id == amussel_id:
+                    return i, dock
         return None
 
-    def _step_pan(self, dt: float) -> None:
-        err = wrap_pi(self.pan_target_rad() - self.pan_angle_rad)
-        step = self.config.pan.speed_radps * dt
-        self.pan_angle_rad = wrap_pi(self.pan_angle_rad + float(np.clip(err, -step, step)))
+    def dock_of(self, amussel_id: str, *, rig: int = 0) -> Dock | None:
+        """The dock of aPad ``rig`` holding ``amussel_id``, if any."""
+        held = self.holder_of(amussel_id)
+        return held[1] if held is not None and held[0] == rig else None
 
-    def _step_waves_on_hull(self, dt: float) -> None:
-        sn, se = self.waves.slope(self.apad.north_m, self.apad.east_m, self.t_s)
-        c, s = math.cos(self.apad.yaw_rad), math.sin(self.apad.yaw_rad)
+    def _step_pan(self, r: APadRig, dt: float) -> None:
+        err = wrap_pi(r.pan_target_rad() - r.pan_angle_rad)
+        step = self.config.pan.speed_radps * dt
+        r.pan_angle_rad = wrap_pi(r.pan_angle_rad + float(np.clip(err, -step, step)))
+
+    def _step_waves_on_hull(self, r: APadRig, dt: float) -> None:
+        sn, se = self.waves.slope(r.body.north_m, r.body.east_m, self.t_s)
+        c, s = math.cos(r.body.yaw_rad), math.sin(r.body.yaw_rad)
         gain = self.config.dock.hull_heave_gain
         pitch = gain * math.atan(sn * c + se * s)
         roll = gain * math.atan(-sn * s + se * c)
-        self.roll_rate, self.pitch_rate = (roll - self.roll_rad) / dt, (pitch - self.pitch_rad) / dt
-        self.roll_rad, self.pitch_rad = roll, pitch
+        r.roll_rate, r.pitch_rate = (roll - r.roll_rad) / dt, (pitch - r.pitch_rad) / dt
+        r.roll_rad, r.pitch_rad = roll, pitch
 
-    def _collide(self, body: AMusselBody) -> None:
+    def _collide(self, hull: APadBody, body: AMusselBody) -> None:
         """The hull pushes floating aMussels aside (no interpenetration)."""
         if body.depth_m > 0.3:
             return
-        dn, de = body.north_m - self.apad.north_m, body.east_m - self.apad.east_m
+        dn, de = body.north_m - hull.north_m, body.east_m - hull.east_m
         dist = math.hypot(dn, de)
         min_dist = self.config.hull.radius_m + body.params.body_radius_m
         if 1e-9 < dist < min_dist:
-            body.north_m = self.apad.north_m + dn / dist * min_dist
-            body.east_m = self.apad.east_m + de / dist * min_dist
+            body.north_m = hull.north_m + dn / dist * min_dist
+            body.east_m = hull.east_m + de / dist * min_dist
 
-    def _carry(self, body: AMusselBody, dock: Dock) -> None:
-        body.north_m, body.east_m = self.slot_world(dock.index)
-        body.vel_ne = np.zeros(2)
-
-    def _step_dock(self, dock: Dock, dt: float) -> None:
+    def _step_dock(self, rig: int, dock: Dock, dt: float) -> None:
         p = self.config.dock
         dock.timer_s += dt
         if dock.latch == LATCH_CLOSING and dock.timer_s >= p.latch_close_s:
             dock.latch = LATCH_CLOSED
-            self._try_capture(dock)
+            self._try_capture(rig, dock)
         elif dock.latch == LATCH_OPENING and dock.timer_s >= p.latch_open_s:
             dock.latch = LATCH_OPEN
             if dock.amussel_id is not None:
                 body = self.amussels[dock.amussel_id]
                 body.mode, body.anchor_ne, body.docked_dock = "surface", None, None
-                body.north_m, body.east_m = self.slot_world(dock.index)
-                self.events.append(f"released {dock.amussel_id} from dock {dock.index}")
+                body.north_m, body.east_m = self.slot_world(dock.index, rig=rig)
+                self.events.append(
+                    self._on(rig, f"released {dock.amussel_id} from dock {dock.index}")
+                )
             dock.amussel_id, dock.seated = None, False
         if dock.amussel_id is not None:
             dock.since_capture_s += dt
 
-    def capture_check(self, dock_index: int, body: AMusselBody) -> tuple[bool, bool, str]:
+    def _on(self, rig: int, event: str) -> str:
+        return event if len(self.rigs) == 1 else f"aPad {rig}: {event}"
+
+    def capture_check(
+        self, dock_index: int, body: AMusselBody, *, rig: int = 0
+    ) -> tuple[bool, bool, str]:
         """(captured, seated, why): the capture rule applied to one aMussel at one dock."""
         p = self.config.dock
         if body.mode == "docked" or body.depth_m > 0.05:
             return False, False, "not at the surface"
-        radial, lateral, vertical = self.offset_in_dock(dock_index, body)
+        radial, lateral, vertical = self.offset_in_dock(dock_index, body, rig=rig)
         if not -0.05 <= radial <= p.funnel_depth_m:
             return False, False, f"radial offset {radial:+.3f} m outside the prongs"
         if abs(lateral) > p.lateral_tol_m:
@@ -281,58 +348,67 @@ class World:
             return False, False, f"vertical offset {vertical:+.3f} m > {p.vertical_tol_m} m"
         return True, abs(lateral) <= p.seat_lateral_m, "captured"
 
-    def _try_capture(self, dock: Dock) -> None:
+    def _try_capture(self, rig: int, dock: Dock) -> None:
         best: tuple[float, AMusselBody] | None = None
+        sn, se = self.slot_world(dock.index, rig=rig)
         for body in self.amussels.values():
-            if self.dock_of(body.amussel_id) is not None:
+            if self.holder_of(body.amussel_id) is not None:
                 continue
-            sn, se = self.slot_world(dock.index)
             d = math.hypot(body.north_m - sn, body.east_m - se)
             if best is None or d < best[0]:
                 best = (d, body)
         if best is None:
             return
         body = best[1]
-        captured, seated, why = self.capture_check(dock.index, body)
+        captured, seated, why = self.capture_check(dock.index, body, rig=rig)
         if captured:
             dock.amussel_id, dock.seated, dock.since_capture_s = body.amussel_id, seated, 0.0
             body.mode, body.anchor_ne, body.docked_dock = "docked", None, dock.index
             body.heave_m = 0.0
-        self.events.append(f"latch {dock.index} closed: {body.amussel_id} {why}")
+        self.events.append(self._on(rig, f"latch {dock.index} closed: {body.amussel_id} {why}"))
 
     # --- readings -------------------------------------------------------------------------
-    def dock_reading(self, dock_index: int) -> tuple[str, bool, float, float, str | None]:
+    def dock_reading(
+        self, dock_index: int, *, rig: int = 0
+    ) -> tuple[str, bool, float, float, str | None]:
         """(latch state, charging, coil voltage V, coil current A, aMussel id)."""
-        dock = self.docks[dock_index]
+        dock = self.rigs[rig].docks[dock_index]
         p = self.config.dock
         charging = dock.charging(p)
         volts = p.coil_voltage_v if dock.latch == LATCH_CLOSED else 0.0
         amps = self.config.amussel.charge_w / p.coil_voltage_v if charging else 0.0
         return dock.latch, charging, volts, amps, dock.amussel_id if charging else None
 
-    def imu(self) -> dict[str, float]:
-        acc = self.apad.accel_body
+    def imu(self, *, rig: int = 0) -> dict[str, float]:
+        r = self.rigs[rig]
+        acc = r.body.accel_body
         return {
-            "roll_rad": self.roll_rad,
-            "pitch_rad": self.pitch_rad,
-            "yaw_rad": self.apad.yaw_rad,
-            "roll_rate_radps": self.roll_rate,
-            "pitch_rate_radps": self.pitch_rate,
-            "yaw_rate_radps": float(self.apad.nu[2]),
-            "accel_x_mps2": float(acc[0]) + 9.81 * math.sin(self.pitch_rad),
-            "accel_y_mps2": float(acc[1]) - 9.81 * math.sin(self.roll_rad),
+            "roll_rad": r.roll_rad,
+            "pitch_rad": r.pitch_rad,
+            "yaw_rad": r.body.yaw_rad,
+            "roll_rate_radps": r.roll_rate,
+            "pitch_rate_radps": r.pitch_rate,
+            "yaw_rate_radps": float(r.body.nu[2]),
+            "accel_x_mps2": float(acc[0]) + 9.81 * math.sin(r.pitch_rad),
+            "accel_y_mps2": float(acc[1]) - 9.81 * math.sin(r.roll_rad),
             "accel_z_mps2": -9.81 + float(self.rng.normal(0, 0.02 + self.env.wave_height_m)),
         }
 
-    def gps(self) -> tuple[float, float, float]:
+    def gps(self, *, rig: int = 0) -> tuple[float, float, float]:
+        body = self.rigs[rig].body
         std = 0.02 if self.config.rtk else self.config.gps_std_m
         return (
-            self.apad.north_m + float(self.rng.normal(0, std)),
-            self.apad.east_m + float(self.rng.normal(0, std)),
+            body.north_m + float(self.rng.normal(0, std)),
+            body.east_m + float(self.rng.normal(0, std)),
             std,
         )
 
-    def snapshot(self, *, apad_id: str, sender_id: str, now_ns: int) -> m.SimWorldState:
+    def snapshot(
+        self, *, apad_id: str, sender_id: str, now_ns: int, rig: int = 0
+    ) -> m.SimWorldState:
+        """What aPad ``rig``'s camera sees: its own pose and pan, every aMussel (one docked at
+        another aPad is reported docked with no dock of this one, so it is not drawn here)."""
+        r = self.rigs[rig]
         t_ns = int(round(self.t_s * 1e9))
         return m.SimWorldState(
             sender_id=sender_id,
@@ -340,15 +416,15 @@ class World:
             publish_ns=now_ns,
             apad_id=apad_id,
             apad=m.BodyPose(
-                north_m=self.apad.north_m,
-                east_m=self.apad.east_m,
-                yaw_rad=self.apad.yaw_rad,
-                roll_rad=self.roll_rad,
-                pitch_rad=self.pitch_rad,
+                north_m=r.body.north_m,
+                east_m=r.body.east_m,
+                yaw_rad=r.body.yaw_rad,
+                roll_rad=r.roll_rad,
+                pitch_rad=r.pitch_rad,
             ),
-            pan_angle_rad=self.pan_angle_rad,
-            pan_moving=self.pan_moving(),
-            pan_dock_index=self.pan_dock,
+            pan_angle_rad=r.pan_angle_rad,
+            pan_moving=self.pan_moving(rig=rig),
+            pan_dock_index=r.pan_dock,
             amussels=[
                 m.SimAMussel(
                     amussel_id=b.amussel_id,
@@ -360,7 +436,9 @@ class World:
                         pitch_rad=b.pitch_rad,
                     ),
                     mode=m.AMusselMode(b.mode),
-                    docked_dock=b.docked_dock if b.mode == "docked" else None,
+                    docked_dock=b.docked_dock
+                    if b.mode == "docked" and self.dock_of(b.amussel_id, rig=rig) is not None
+                    else None,
                     battery_soc=b.soc,
                 )
                 for b in self.amussels.values()

@@ -4,6 +4,11 @@ Starts the simulator and every vehicle service as its own process around an embe
 router; an aPad with aMussels out of view around it docks them one after another into all four
 docks, lets them charge, undocks them, and ends with a summary per attempt (outcome, time,
 retries) and a rerun recording.
+
+With ``--apads N`` (N > 1) it runs a swarm on one water instead (tools/fleet.py): N aPads, each
+a whole stack around its own router, and the shore, routers meshed as over WiFi; the aMussels'
+own docking requests are the one stream every aPad's broker claims from. Exit status 0 when
+every aPad docked and released its share with no double claim, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from swarmdock.dashboards.recorder import SwarmRecorder
 from swarmdock.runtime.connect import connect
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.tools.errors import StackError
+from swarmdock.tools.fleet import run_fleet_demo
 from swarmdock.tools.launcher import Stack, sim_wiring
 from swarmdock.tools.mission import AttemptResult
 
@@ -146,8 +152,33 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--attempt-timeout", type=float, default=240.0, help="simulated seconds per docking attempt"
     )
+    parser.add_argument(
+        "--apads",
+        type=int,
+        default=1,
+        choices=range(1, 9),
+        metavar="N",
+        help="N > 1: a swarm on one water instead: N simulated aPads (each its own stack and "
+        "router) and the shore; the aMussels' own requests drive the brokers, and it ends when "
+        "every aPad docked and released --per-apad of them",
+    )
+    parser.add_argument(
+        "--per-apad",
+        type=int,
+        default=2,
+        choices=[1, 2, 3, 4],
+        help="with --apads: aMussels around each aPad, and how many each must dock (default 2)",
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=600.0,
+        help="with --apads: wall seconds before giving up (default 600)",
+    )
     args = parser.parse_args(argv)
     console = Console()
+    if args.apads > 1:
+        return _fleet(args, console)
     try:
         s = run_demo(
             out=args.out,
@@ -182,6 +213,36 @@ def entry(argv: list[str]) -> int:
         f"summary: {args.out / 'summary.json'}"
     )
     return 0 if s["docked"] == s["total"] else 1
+
+
+def _fleet(args: argparse.Namespace, console: Console) -> int:
+    try:
+        s = run_fleet_demo(
+            n_apads=args.apads,
+            per_apad=args.per_apad,
+            out=args.out,
+            seed=args.seed,
+            speed=args.speed,
+            preset=args.preset,
+            charge_s=args.charge_s,
+            timeout_s=args.timeout,
+            console=console,
+        )
+    except (RuntimeError, OSError) as exc:
+        console.print(f"[red]demo failed:[/] {exc}")
+        return 1
+    t = Table(title=f"swarm summary ({'ok' if s['ok'] else 'NOT done'}, {s['wall_s']} s wall)")
+    for col in ("aPad", "docked", "released"):
+        t.add_column(col)
+    docked: dict[str, list[str]] = s["docked"]  # type: ignore[assignment]
+    released: dict[str, list[str]] = s["released"]  # type: ignore[assignment]
+    for apad in s["apads"]:  # type: ignore[attr-defined]
+        t.add_row(apad, ", ".join(docked.get(apad, [])), ", ".join(released.get(apad, [])))
+    console.print(t)
+    for what in ("double_claims", "double_docked"):
+        console.print(f"{what.replace('_', ' ')}: {len(s[what]) or 'none'}")  # type: ignore[arg-type]
+    console.print(f"summary: {args.out / 'summary.json'}; service logs: {args.out / 'logs'}")
+    return 0 if s["ok"] else 1
 
 
 if __name__ == "__main__":

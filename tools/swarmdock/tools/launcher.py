@@ -449,8 +449,19 @@ def entry(argv: list[str]) -> int:
         default=1.0,
         help="simulation speed factor (sim only; default real time)",
     )
+    parser.add_argument(
+        "--apads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="N > 1: a simulated swarm for development instead: N aPads on one water (apad1 .. "
+        "apadN, each its own stack and router), plus the shore (voting broker, aMussels' "
+        "agents), routers meshed as over WiFi; the shore router listens on --port",
+    )
     args = parser.parse_args(argv)
     log = setup("launcher")
+    if args.apads > 1:
+        return _fleet_up(args, log)
     path = args.wiring or (wiring_mod.REAL_WIRING if args.real else wiring_mod.SIM_WIRING)
     try:
         stack = Stack(
@@ -502,6 +513,47 @@ def entry(argv: list[str]) -> int:
     finally:
         codes = stack.stop()
         log.info(f"stopped: {codes}")
+    return status
+
+
+def _fleet_up(args: argparse.Namespace, log: Any) -> int:
+    from swarmdock.tools.fleet import Fleet  # the fleet builds on this module's Stack
+
+    try:
+        fleet = Fleet(
+            args.apads,
+            namespace=args.namespace,
+            speed=args.speed,
+            state_dir=args.state_dir,
+            shore_port=args.port,
+        )
+    except WiringError as exc:
+        print(f"swarmdock up: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    status = 0
+    policies = {id(st): RestartPolicy() for st in fleet.stacks}
+    try:
+        fleet.start()
+        log.info(f"fleet: {fleet.describe()}")
+        missing = fleet.wait_alive(120.0)
+        if missing:
+            log.error(f"not alive after 120 s: {', '.join(missing)}")
+            status = 1
+        else:
+            log.info(f"all services alive; tools connect to {fleet.endpoint}; Ctrl-C to stop")
+        while not status and not stop.wait(0.5):
+            for st in fleet.stacks:
+                for line in st.supervise(policies[id(st)], time.monotonic()):
+                    who = st.keys.vehicle_id
+                    (log.info if line.startswith("restarted") else log.warning)(f"{who}: {line}")
+    except SwarmdockError as exc:
+        log.error(str(exc))
+        status = 1
+    finally:
+        log.info(f"stopped: {fleet.stop()}")
     return status
 
 

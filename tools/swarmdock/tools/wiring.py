@@ -28,6 +28,8 @@ from swarmdock.tools.errors import WiringError
 VEHICLES_DIR = Path(__file__).resolve().parent / "vehicles"
 SIM_WIRING = VEHICLES_DIR / "apad-sim.toml"
 REAL_WIRING = VEHICLES_DIR / "apad-real.toml"
+#: the shore of a simulated swarm (voting broker, the aMussels' agents)
+SHORE_SIM_WIRING = VEHICLES_DIR / "shore-sim.toml"
 
 #: what each kind of declaration is called in the file
 FIELD_OF_KIND = {

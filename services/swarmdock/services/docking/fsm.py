@@ -496,7 +496,11 @@ class DockingMachine:
         self.undock_dock = None
         self._events.append(
             Event(
-                DockingEventKind.UNDOCKED, f"{released} released from dock {dock}", self.p.undock_s
+                DockingEventKind.UNDOCKED,
+                f"{released} released from dock {dock}",
+                self.p.undock_s,
+                dock_index=dock,
+                amussel_id=released if released and released != "unknown" else None,
             )
         )
         self._goto(P.IDLE, now_s, f"dock {dock} free")

@@ -2,15 +2,19 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas.keys import check_id
 
 
 class SimSettings(ServiceSettings):
     scenario: str = (
-        "demo"  # demo | lake | lagoon | trial | ahead (see sim/swarmdock/sim/scenarios.py)
+        "demo"  # demo | lake | lagoon | trial | ahead | swarm (sim/swarmdock/sim/scenarios.py)
     )
+    #: the vehicle ids of the scenario's aPads, in its order (empty: this vehicle alone); each
+    #: aPad's hardware goes under its own id, so several vehicles share one water
+    vehicles: list[str] = Field(default_factory=list, max_length=16)
     scenario_args: dict[str, Any] = Field(default_factory=dict)
     seed: int = Field(default=0, ge=0)
     #: simulated seconds per wall second (1 = real time); the whole system follows it
@@ -27,3 +31,8 @@ class SimSettings(ServiceSettings):
     stepped: bool = False
     #: stop after this much simulated time (0: run until stopped)
     duration_s: float = Field(default=0.0, ge=0.0)
+
+    @field_validator("vehicles")
+    @classmethod
+    def _ids(cls, value: list[str]) -> list[str]:
+        return [check_id(v, "vehicle id") for v in value]

@@ -64,8 +64,11 @@ class SimLoop:
         speed: float,
         rates: Rates,
         speed_ref_timeout_s: float,
+        rig: int = 0,
     ) -> None:
         self.world = world
+        #: which of the world's aPads this loop is the hardware of
+        self.rig = rig
         self.vehicle_id, self.sender_id, self.speed = vehicle_id, sender_id, speed
         self.speed_ref_timeout_s = speed_ref_timeout_s
         self._every = {
@@ -76,6 +79,9 @@ class SimLoop:
             "amussel": Every(rates.amussel_hz),
         }
         self._last_ref_s = -1e9
+        #: the loop that also reports the aMussels (one report each, whichever aPad holds
+        #: them) knows every aPad's vehicle id; the others leave it None
+        self.vehicle_ids: list[str] | None = [vehicle_id] if rig == 0 else None
 
     @property
     def t_ns(self) -> int:
@@ -91,36 +97,43 @@ class SimLoop:
     def velocity(self, cmd: m.VelocityCommand | None) -> None:
         """The newest speed references, or None when none came this step."""
         if cmd is not None:
-            self.world.set_speed_refs(cmd.surge_mps, cmd.sway_mps, cmd.yaw_rate_radps)
+            self.world.set_speed_refs(cmd.surge_mps, cmd.sway_mps, cmd.yaw_rate_radps, rig=self.rig)
             self._last_ref_s = self.world.t_s
         elif self.world.t_s - self._last_ref_s > self.speed_ref_timeout_s:
-            self.world.set_speed_refs(0.0, 0.0, 0.0)  # the speed controller's own watchdog
+            self.world.set_speed_refs(0.0, 0.0, 0.0, rig=self.rig)  # the controller's watchdog
 
     def latch(self, cmd: m.LatchCommand) -> None:
-        self.world.command_latch(cmd.dock_index, cmd.action == m.LatchAction.CLOSE)
+        self.world.command_latch(cmd.dock_index, cmd.action == m.LatchAction.CLOSE, rig=self.rig)
 
     def pan(self, cmd: m.PanCommand) -> None:
-        self.world.command_pan(cmd.dock_index, cmd.fine_offset_rad)
+        self.world.command_pan(cmd.dock_index, cmd.fine_offset_rad, rig=self.rig)
 
     # --- physics ---------------------------------------------------------------------------
     def step(self, dt_s: float) -> Readings:
-        w = self.world
-        w.step(dt_s)
-        out = Readings(clock=self.tick(), events=list(w.events))
-        w.events.clear()
+        """Advance the world (alone on it) and say what is due."""
+        self.world.step(dt_s)
+        out = self.readings(events=list(self.world.events))
+        self.world.events.clear()
+        return out
+
+    def readings(self, *, events: list[str] | None = None) -> Readings:
+        """What this aPad's hardware has to publish now (the world already advanced: several
+        loops, one per aPad, share one world stepped once)."""
+        w, rig = self.world, self.rig
+        out = Readings(clock=self.tick(), events=events or [])
         t, s = w.t_s, self.stamp()
         if self._every["world"].due(t):
             out.world = w.snapshot(
-                apad_id=self.vehicle_id, sender_id=self.sender_id, now_ns=self.t_ns
+                apad_id=self.vehicle_id, sender_id=self.sender_id, now_ns=self.t_ns, rig=rig
             )
         if self._every["imu"].due(t):
-            out.imu = m.ImuSample.model_validate({**s, **w.imu()})
+            out.imu = m.ImuSample.model_validate({**s, **w.imu(rig=rig)})
         if self._every["gps"].due(t):
-            n, e, std = w.gps()
+            n, e, std = w.gps(rig=rig)
             out.gps = m.GpsFix(**s, north_m=n, east_m=e, std_m=std, rtk=w.config.rtk)
         if self._every["dock"].due(t):
             for i in DOCK_INDICES:
-                latch, charging, volts, amps, mid = w.dock_reading(i)
+                latch, charging, volts, amps, mid = w.dock_reading(i, rig=rig)
                 out.docks.append(
                     m.ChargeStatus(
                         **s,
@@ -132,9 +145,9 @@ class SimLoop:
                         amussel_id=mid,
                     )
                 )
-        if self._every["amussel"].due(t):
+        if self._every["amussel"].due(t) and self.vehicle_ids is not None:
             for mid, body in w.amussels.items():
-                dock = w.dock_of(mid)
+                held = w.holder_of(mid)
                 out.amussels.append(
                     m.AMusselStatus(
                         **s,
@@ -144,8 +157,8 @@ class SimLoop:
                         battery_voltage_v=body.voltage_v(),
                         north_m=body.north_m,
                         east_m=body.east_m,
-                        docked_to=self.vehicle_id if dock else None,
-                        charging=bool(dock and dock.charging(w.config.dock)),
+                        docked_to=self.vehicle_ids[held[0]] if held else None,
+                        charging=bool(held and held[1].charging(w.config.dock)),
                     )
                 )
         return out

@@ -1,5 +1,7 @@
 """``swarmdock sim``: steps the world at a fixed physics rate, paced to ``speed`` x real time,
 and publishes the swarm clock, the world's ground truth and the simulated hardware's readings.
+One process can be the hardware of several aPads on one water (``vehicles``): each aPad's
+readings and commands go under its own vehicle id, so each vehicle's services run unchanged.
 
 It owns the swarm clock, so its own runtime runs on wall time.
 """
@@ -9,76 +11,128 @@ from __future__ import annotations
 import argparse
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
+from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.sim.config import SimSettings
-from swarmdock.services.sim.loop import Rates, SimLoop
+from swarmdock.services.sim.loop import Rates, Readings, SimLoop
 from swarmdock.sim import scenarios
 from swarmdock.sim.world import World
+
+
+@dataclass
+class Hardware:
+    """One aPad's simulated hardware on the bus: its loop, readings out, commands in."""
+
+    loop: SimLoop
+    world_pub: Any
+    imu_pub: Any
+    gps_pub: Any
+    dock_pubs: list[Any]
+    vel_in: Any
+    latch_in: Any
+    pan_in: Any
+
+    def commands(self) -> None:
+        got = self.vel_in.latest()
+        self.loop.velocity(got.message if got is not None else None)
+        for cmd in self.latch_in.take():
+            if dock_from_key(cmd.key) == cmd.message.dock_index:  # the key and body agree
+                self.loop.latch(cmd.message)
+        for pan_cmd in self.pan_in.take():
+            self.loop.pan(pan_cmd.message)
+
+    def publish(self, out: Readings) -> None:
+        for pub, msg in (
+            (self.world_pub, out.world),
+            (self.imu_pub, out.imu),
+            (self.gps_pub, out.gps),
+        ):
+            if msg is not None:
+                pub.put(msg)
+        for c in out.docks:
+            self.dock_pubs[c.dock_index].put(c)
 
 
 def main(settings: SimSettings, rt: Runtime) -> None:
     world = World(scenarios.build(settings.scenario, settings.seed, settings.scenario_args))
     world.config.physics_dt_s = settings.physics_dt_s
-    loop = SimLoop(
-        world,
-        vehicle_id=settings.vehicle_id,
-        sender_id=rt.sender_id,
-        speed=settings.speed,
-        rates=Rates(
-            world_hz=settings.world_rate_hz,
-            imu_hz=settings.imu_rate_hz,
-            gps_hz=settings.gps_rate_hz,
-            dock_hz=settings.dock_rate_hz,
-            amussel_hz=settings.amussel_rate_hz,
-        ),
-        speed_ref_timeout_s=settings.speed_ref_timeout_s,
-    )
+    vehicles = settings.vehicles or [settings.vehicle_id]
+    if len(vehicles) != len(world.rigs):
+        raise SettingsError(
+            f"scenario {settings.scenario!r} has {len(world.rigs)} aPad(s) but vehicles names "
+            f"{len(vehicles)} ({', '.join(vehicles)}): give one vehicle id per aPad"
+        )
     keys, bus = rt.keys, rt.bus
+    rates = Rates(
+        world_hz=settings.world_rate_hz,
+        imu_hz=settings.imu_rate_hz,
+        gps_hz=settings.gps_rate_hz,
+        dock_hz=settings.dock_rate_hz,
+        amussel_hz=settings.amussel_rate_hz,
+    )
+    hw: list[Hardware] = []
+    for rig, vid in enumerate(vehicles):
+        loop = SimLoop(
+            world,
+            vehicle_id=vid,
+            sender_id=rt.sender_id,
+            speed=settings.speed,
+            rates=rates,
+            speed_ref_timeout_s=settings.speed_ref_timeout_s,
+            rig=rig,
+        )
+        v = {"vehicle_id": vid}
+        hw.append(
+            Hardware(
+                loop,
+                bus.publisher(keys.sim_world(**v), latest_only=True),
+                bus.publisher(keys.sim_imu(**v), latest_only=True),
+                bus.publisher(keys.sim_gps(**v), latest_only=True),
+                [bus.publisher(keys.sim_dock(i, **v), latest_only=True) for i in DOCK_INDICES],
+                bus.subscribe(m.VelocityCommand, keys.sim_velocity(**v), latest_only=True),
+                bus.subscribe(m.LatchCommand, keys.sim_latch_all(**v), latest_only=False),
+                bus.subscribe(m.PanCommand, keys.sim_pan(**v), latest_only=False),
+            )
+        )
+    hw[0].loop.vehicle_ids = vehicles  # the first aPad's loop reports the aMussels
     clock_pub = bus.publisher(keys.clock(), latest_only=True)
-    world_pub = bus.publisher(keys.sim_world(), latest_only=True)
-    imu_pub = bus.publisher(keys.sim_imu(), latest_only=True)
-    gps_pub = bus.publisher(keys.sim_gps(), latest_only=True)
-    dock_pubs = [bus.publisher(keys.sim_dock(i), latest_only=True) for i in DOCK_INDICES]
     mussel_pubs = {
         mid: bus.publisher(keys.amussel_status(mid), latest_only=True) for mid in world.amussels
     }
-    vel_in = bus.subscribe(m.VelocityCommand, keys.sim_velocity(), latest_only=True)
-    latch_in = bus.subscribe(m.LatchCommand, keys.sim_latch_all(), latest_only=False)
-    pan_in = bus.subscribe(m.PanCommand, keys.sim_pan(), latest_only=False)
     budget = StepBudget(rt.stop)
     if settings.stepped:
-        bus.serve(keys.sim_step(), lambda payload: budget.request(payload, loop))
-    rt.detail.update(scenario=settings.scenario, seed=settings.seed, speed=settings.speed)
+        bus.serve(keys.sim_step(), lambda payload: budget.request(payload, hw[0].loop))
+    rt.detail.update(
+        scenario=settings.scenario, seed=settings.seed, speed=settings.speed, vehicles=vehicles
+    )
     rt.log.info(
-        "world ready", extra={"fields": {"amussels": list(world.amussels), "env": world.env.name}}
+        "world ready",
+        extra={
+            "fields": {"amussels": list(world.amussels), "env": world.env.name, "apads": vehicles}
+        },
     )
     dt, wall0 = settings.physics_dt_s, time.monotonic()
     while not rt.stop.is_set():
         if settings.stepped and not budget.wait_for_budget():
             continue
-        got = vel_in.latest()
-        loop.velocity(got.message if got is not None else None)
-        for cmd in latch_in.take():
-            if dock_from_key(cmd.key) == cmd.message.dock_index:  # the key and body agree
-                loop.latch(cmd.message)
-        for pan_cmd in pan_in.take():
-            loop.pan(pan_cmd.message)
-        out = loop.step(dt)
-        for event in out.events:
+        for h in hw:
+            h.commands()
+        world.step(dt)
+        for event in world.events:
             rt.log.info(event)
-        clock_pub.put(out.clock)
-        for pub, msg in ((world_pub, out.world), (imu_pub, out.imu), (gps_pub, out.gps)):
-            if msg is not None:
-                pub.put(msg)
-        for c in out.docks:
-            dock_pubs[c.dock_index].put(c)
-        for a in out.amussels:
+        world.events.clear()
+        outs = [h.loop.readings() for h in hw]
+        clock_pub.put(outs[0].clock)
+        for h, out in zip(hw, outs, strict=True):
+            h.publish(out)
+        for a in outs[0].amussels:
             mussel_pubs[a.amussel_id].put(a)
         t = world.t_s
         if settings.duration_s and t >= settings.duration_s:

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from swarmdock.runtime.settings import ServiceSettings
@@ -10,6 +12,10 @@ class AMusselSettings(ServiceSettings):
     #: the aMussels this process hosts (each publishes under its own id)
     amussels: list[str] = Field(default_factory=lambda: ["amussel1"], min_length=1, max_length=2000)
     seed: int = 0
+    #: where each aMussel's battery, position and dock come from: its own energy model
+    #: ("model", the swarm-level runs), or the full-stack simulator's readings of it ("sim":
+    #: the world simulates the body and reports its status; the agent asks and uploads)
+    source: Literal["model", "sim"] = "model"
     #: initial battery (state of charge) range and the square area they float in (m)
     soc_min: float = Field(default=0.2, ge=0.0, le=1.0)
     soc_max: float = Field(default=1.0, ge=0.0, le=1.0)

@@ -48,6 +48,14 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
             home_east_m=e,
         )
     bus, keys = rt.bus, rt.keys
+    from_sim = settings.source == "sim"
+    if from_sim:
+        mussels.clear()  # created from the simulator's first report of each
+    sim_status = (
+        bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
+        if from_sim
+        else None
+    )
     events = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
     acks = bus.subscribe(m.DataLogAck, f"{keys.namespace}/amussel/*/datalog/ack", latest_only=False)
     req_pubs: dict[str, Any] = {}
@@ -56,12 +64,18 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
     for now in rt.ticks(settings.rate_hz):
         dt_s = 0.0 if last_ns is None else (now - last_ns) / NS
         last_ns = now
+        if sim_status is not None:
+            for got_st in sim_status.take():
+                follow_sim(mussels, got_st.message, settings.amussels, params)
         for r in events.take():
             ev = r.message
             mu = mussels.get(ev.amussel_id)
             if mu is None:
                 continue
-            if ev.state in (m.RequestState.DOCKED, m.RequestState.CHARGING):
+            if from_sim:  # the simulator says where it is docked and whether it charges
+                if ev.state in m.TERMINAL_STATES:
+                    mu.request_ended(ev.request_id)
+            elif ev.state in (m.RequestState.DOCKED, m.RequestState.CHARGING):
                 mu.docked_to = ev.apad_id
                 mu.charging = ev.state == m.RequestState.CHARGING
             elif ev.state in m.TERMINAL_STATES:
@@ -74,7 +88,8 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
             if entry is not None and entry[0].log_id == a.log_id and entry[1] == a.apad_id:
                 entry[0].on_ack(a.chunk_index, a.ok)
         for aid, mu in mussels.items():
-            mu.advance(dt_s)
+            if not from_sim:
+                mu.advance(dt_s)
             sender = f"{aid}/agent"
             stamp: dict[str, Any] = {"sender_id": sender, "capture_ns": now, "publish_ns": now}
             rid = mu.wants_request(now)
@@ -84,7 +99,7 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
                         keys.docking_request(aid), latest_only=False, history=1
                     )
                 req_pubs[aid].put(mu.request_message(rid, stamp))
-            if mu.status_due(now) or mu.docked_to is not None:
+            if not from_sim and (mu.status_due(now) or mu.docked_to is not None):
                 bus.put(keys.amussel_status(aid), mu.status_message(stamp))
             target = settings.upload_to or mu.docked_to
             if target is not None and aid not in uploads:
@@ -138,6 +153,31 @@ def main(settings: AMusselSettings, rt: Runtime) -> None:
                 for a, (u, to, sha) in uploads.items()
             },
         )
+
+
+def follow_sim(
+    mussels: dict[str, SimAMussel],
+    st: m.AMusselStatus,
+    hosted: list[str],
+    params: AMusselParams,
+) -> None:
+    """Take the simulator's reading of a hosted aMussel's body (battery, position, dock); its
+    first reading places it and sets its station (home)."""
+    if st.amussel_id not in hosted or st.north_m is None or st.east_m is None:
+        return
+    mu = mussels.get(st.amussel_id)
+    if mu is None:
+        mu = mussels[st.amussel_id] = SimAMussel(
+            st.amussel_id,
+            st.north_m,
+            st.east_m,
+            st.battery_soc,
+            params,
+            home_north_m=st.north_m,
+            home_east_m=st.east_m,
+        )
+    mu.soc, mu.north_m, mu.east_m = st.battery_soc, st.north_m, st.east_m
+    mu.mode, mu.docked_to, mu.charging = st.mode, st.docked_to, st.charging
 
 
 SPEC = ServiceSpec(

@@ -35,6 +35,12 @@ class BrokerSettings(ServiceSettings):
     max_charge_s: float = Field(default=4 * 3600.0, gt=0.0, le=86400.0)
     #: relocate a charged aMussel to its station when it drifted further than this (None: never)
     relocate_beyond_m: float | None = Field(default=100.0, ge=0.0)
+    #: the camera finds an aMussel within about this distance; one farther away is driven to
+    #: first (the docking service's goto), then docked
+    search_within_m: float = Field(default=8.0, gt=0.0, le=1e4)
+    #: after starting, claim nothing until every live broker's aPad was heard from (or this
+    #: long): a broker that plans as if alone sends its aPad across the lagoon
+    listen_first_s: float = Field(default=10.0, ge=0.0, le=600.0)
     #: after a failed claim or attempt, leave that request to others this long
     backoff_s: float = Field(default=20.0, ge=0.0, le=3600.0)
     #: store data-log chunks only from aMussels docked here ("docked") or from any ("any")

@@ -29,6 +29,8 @@ from swarmdock.swarm.policies import POLICIES, ApadView, RequestView
 from swarmdock.swarm.registry import ACTIVE_STATES, Registry
 
 NS = 1_000_000_000
+#: the longest an undock takes before this broker claims again without its UNDOCKED event
+UNDOCK_WAIT_S = 60.0
 
 
 @dataclass
@@ -43,6 +45,8 @@ class Held:
     relocate_to: tuple[float, float] | None = None
     energy_wh: float = 0.0
     finishing: bool = False
+    #: driving to the aMussel (GOTO) before the docking manoeuvre proper
+    driving: bool = False
     lapsed: bool = False  # the lease ran out while the aMussel is latched here
 
 
@@ -70,6 +74,9 @@ class Broker:
         self.reg = Registry()
         self.held: dict[str, Held] = {}
         self.moving: str | None = None  # the request whose manoeuvre is under way
+        #: when this broker last sent an undock the docking service has not reported done:
+        #: no new claim meanwhile (the docking service would refuse it as busy)
+        self.undocking: dict[int, int] = {}  # dock -> when its undock was sent
         self.backoff_until: dict[str, int] = {}
         self.amussels: dict[str, m.AMusselStatus] = {}
         self.apads: dict[str, m.ApadStatus] = {}
@@ -78,6 +85,7 @@ class Broker:
         self.energy_wh = settings.energy_budget_wh
         self.delivered_wh = 0.0
         self.last_pass_ns: int | None = None
+        self.first_pass_ns: int | None = None
         self.stats = Stats()
         self.rng = random.Random(hash(self.me) & 0xFFFF)
         self._restore()
@@ -235,6 +243,8 @@ class Broker:
         now = self.rt.now_ns()
         dt_s = 0.0 if self.last_pass_ns is None else max(0.0, (now - self.last_pass_ns) / NS)
         self.last_pass_ns = now
+        if self.first_pass_ns is None:
+            self.first_pass_ns = now
         for r in inbox["requests"].take():
             req = r.message
             entry = self.reg.get(req.request_id)
@@ -370,12 +380,15 @@ class Broker:
     def _command(self, action: m.DockingAction, **kw: Any) -> m.DockingReply | None:
         cmd = m.DockingCommand(**self.rt.stamp(), action=action, **kw)
         try:
-            return self.rt.bus.request(
+            reply = self.rt.bus.request(
                 self.rt.keys.docking_command(), m.DockingReply, cmd, timeout_s=5.0
             )
         except BusError as exc:
             self.rt.log.warning("docking command failed", extra={"fields": {"reason": str(exc)}})
             return None
+        if action == m.DockingAction.UNDOCK and reply.ok and kw.get("dock_index") is not None:
+            self.undocking[int(kw["dock_index"])] = self.rt.now_ns()
+        return reply
 
     def _free_docks(self) -> list[int]:
         used = {h.dock_index for h in self.held.values()}
@@ -391,26 +404,35 @@ class Broker:
         ]
 
     def _on_docking_event(self, ev: m.DockingEvent) -> None:
+        k = m.DockingEventKind
+        if ev.kind == k.ABORTED:
+            self.undocking.clear()
+        elif ev.kind == k.UNDOCKED:
+            # an undock names its dock; one that does not (an older docking service) ends all
+            if ev.dock_index is None:
+                self.undocking.clear()
+            else:
+                self.undocking.pop(ev.dock_index, None)
         rid = self.moving
         h = self.held.get(rid) if rid else None
         if rid is None or h is None:
             return
-        k = m.DockingEventKind
         if (
             ev.kind == k.DOCKED
             and h.state == m.RequestState.APPROACHING
             and ev.amussel_id not in (None, h.amussel_id)
         ):
-            # another aMussel floated into the dock first: not this request's; let it go again
-            # and give the request back to the swarm
+            # another aMussel floated into the dock first: not this request's. Keep it when it
+            # asked for docking too (its request is adopted by a vote), else let it go again;
+            # either way this request goes back to the swarm
             self.moving = None
             dock = ev.dock_index if ev.dock_index is not None else h.dock_index
-            self._command(m.DockingAction.UNDOCK, dock_index=dock)
-            self.publish(
-                rid, m.RequestState.FAILED, reason=f"docked {ev.amussel_id} instead; released it"
-            )
+            now = self.rt.now_ns()
+            self.publish(rid, m.RequestState.FAILED, reason=f"docked {ev.amussel_id} instead of it")
             self._release(rid)
-            self.backoff_until[rid] = self.rt.now_ns() + int(self.s.backoff_s * NS)
+            self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+            if dock is None or self._adopt(ev.amussel_id, dock, now) is None:
+                self._command(m.DockingAction.UNDOCK, dock_index=dock)
         elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
             h.state = m.RequestState.DOCKED
             h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
@@ -421,6 +443,9 @@ class Broker:
             self.publish(rid, m.RequestState.FAILED, reason=f"docking: {ev.message or ev.kind}")
             self._release(rid)
             self.backoff_until[rid] = self.rt.now_ns() + int(self.s.backoff_s * NS)
+        elif ev.kind == k.ARRIVED and h.driving and h.state == m.RequestState.APPROACHING:
+            h.driving = False
+            self._dock_now(rid, h, self.rt.now_ns())
         elif ev.kind == k.ARRIVED and h.finishing:
             self._undock(rid, h, relocated=True)
         elif ev.kind == k.UNDOCKED and h.finishing:
@@ -489,9 +514,17 @@ class Broker:
     def _schedule(self, now: int, alive: set[str]) -> None:
         if self.moving is not None or self.s.policy == "none":
             return
+        for dock, sent in list(self.undocking.items()):
+            if now - sent < UNDOCK_WAIT_S * NS:
+                return  # the aPad is still letting an aMussel go
+            del self.undocking[dock]  # no word of it: the next command will tell
         free = self._free_docks()
         if not free or self.gps is None:
             return
+        unheard = [a for a in alive if a != self.me and a not in self.apads]
+        started = self.first_pass_ns if self.first_pass_ns is not None else now
+        if unheard and now - started < self.s.listen_first_s * NS:
+            return  # plan with the other aPads' positions and docks, not as if alone
         views: list[RequestView] = []
         for e in self.reg.entries.values():
             if not self._claimable(e.state, e.event.apad_id, alive) or e.request is None:
@@ -567,6 +600,8 @@ class Broker:
             why = "already held by this aPad"
         elif self.moving is not None:
             why = f"busy with {self.moving}"
+        elif self.undocking:
+            why = "busy releasing an aMussel"
         elif cmd.dock_index is not None and cmd.dock_index not in free:
             why = f"dock {cmd.dock_index} is not free (free: {free})"
         elif not free:
@@ -599,7 +634,8 @@ class Broker:
     _last_votes = 0
     _last_why = ""
 
-    def _claim(self, rid: str, dock: int, now: int) -> bool:
+    def _win(self, rid: str, dock: int, now: int) -> bool:
+        """Ask the voters for ``rid`` at ``dock``; on a majority hold it (CLAIMED)."""
         entry = self.reg.get(rid)
         if entry is None:
             return False
@@ -633,20 +669,86 @@ class Broker:
         # held from when this broker knows it won (the replies are in), until it lets go
         self.stats.hold_intervals.append((rid, time.monotonic_ns(), None))
         self.publish(rid, m.RequestState.CLAIMED, epoch=epoch, dock=dock, apad=self.me)
+        return True
+
+    def _adopt(self, amussel_id: str, dock: int, now: int) -> str | None:
+        """An aMussel with an open request of its own floated into ``dock`` instead of the one
+        asked for: claim its request by the same vote (nobody else can be about to dock it: it
+        is latched here) and serve it where it is. Returns the adopted request id."""
+        rid = next(
+            (
+                e.event.request_id
+                for e in self.reg.entries.values()
+                if e.event.amussel_id == amussel_id
+                and e.event.request_id not in self.held
+                and e.state in (m.RequestState.OPEN, m.RequestState.FAILED)
+            ),
+            None,
+        )
+        if rid is None or not self._win(rid, dock, now):
+            return None
+        self.held[rid].state = m.RequestState.DOCKED
+        self.publish(rid, m.RequestState.DOCKED, dock=dock, reason="docked in passing")
+        return rid
+
+    def _claim(self, rid: str, dock: int, now: int) -> bool:
+        if not self._win(rid, dock, now):
+            return False
+        h = self.held[rid]
+        h.state = m.RequestState.APPROACHING
+        self.moving = rid
+        where = self._whereabouts(h.amussel_id, rid)
+        far = (
+            math.hypot(where[0] - self.gps.north_m, where[1] - self.gps.east_m)
+            if where is not None and self.gps is not None
+            else 0.0
+        )
+        if where is not None and self.gps is not None and far > self.s.search_within_m:
+            # beyond what the camera finds: drive to a point short of it, then dock
+            k = 1.0 - 0.5 * self.s.search_within_m / far
+            goal = (
+                self.gps.north_m + k * (where[0] - self.gps.north_m),
+                self.gps.east_m + k * (where[1] - self.gps.east_m),
+            )
+            reply = self._command(
+                m.DockingAction.GOTO, north_m=goal[0], east_m=goal[1], tolerance_m=1.5
+            )
+            if reply is not None and reply.ok:
+                h.driving = True
+                self.publish(rid, m.RequestState.APPROACHING, reason=f"driving to it ({far:.0f} m)")
+                return True
+            self._refused(rid, reply, now)
+            return True
+        self._dock_now(rid, h, now)
+        return True
+
+    def _dock_now(self, rid: str, h: Held, now: int) -> None:
         reply = self._command(
-            m.DockingAction.DOCK, dock_index=dock, amussel_id=entry.event.amussel_id
+            m.DockingAction.DOCK, dock_index=h.dock_index, amussel_id=h.amussel_id
         )
         if reply is None or not reply.ok:
-            why = reply.message if reply is not None else "docking service did not answer"
-            self.publish(rid, m.RequestState.FAILED, reason=f"dock refused: {why}")
-            self._release(rid)
-            self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
-            self._last_why = f"claimed, but the docking service refused: {why}"
-            return True
-        self.held[rid].state = m.RequestState.APPROACHING
-        self.moving = rid
+            self._refused(rid, reply, now)
+            return
         self.publish(rid, m.RequestState.APPROACHING)
-        return True
+
+    def _refused(self, rid: str, reply: m.DockingReply | None, now: int) -> None:
+        why = reply.message if reply is not None else "docking service did not answer"
+        self.moving = None
+        self.publish(rid, m.RequestState.FAILED, reason=f"dock refused: {why}")
+        self._release(rid)
+        self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+        self._last_why = f"claimed, but the docking service refused: {why}"
+
+    def _whereabouts(self, amussel_id: str, rid: str) -> tuple[float, float] | None:
+        """The aMussel's last reported position, else where its request said it was."""
+        st = self.amussels.get(amussel_id)
+        if st is not None and st.north_m is not None and st.east_m is not None:
+            return st.north_m, st.east_m
+        entry = self.reg.get(rid)
+        r = entry.request if entry is not None else None
+        if r is not None and r.north_m is not None and r.east_m is not None:
+            return r.north_m, r.east_m
+        return None
 
     def _publish_apad(self) -> None:
         self.pub_apad.put(

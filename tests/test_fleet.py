@@ -1,0 +1,125 @@
+"""Several aPads on one water (the full stack, every service of every aPad a process of its
+own, routers meshed as over WiFi): the aMussels' own requests are one stream, and each aPad's
+broker claims, docks, charges and releases from it."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+from rich.console import Console
+
+from swarmdock.schemas import messages as m
+from swarmdock.services.sim.loop import Rates, SimLoop
+from swarmdock.sim import scenarios
+from swarmdock.sim.world import World
+from swarmdock.tools.fleet import FleetLedger, run_fleet_demo
+
+
+def _ev(rid: str, mid: str, state: m.RequestState, apad: str, epoch: int = 1) -> m.RequestEvent:
+    return m.RequestEvent(
+        sender_id=f"{apad}/broker",
+        capture_ns=1,
+        publish_ns=1,
+        request_id=rid,
+        amussel_id=mid,
+        state=state,
+        epoch=epoch,
+        apad_id=apad,
+        dock_index=0,
+    )
+
+
+def test_fleet_ledger_catches_two_apads_on_one_amussel() -> None:
+    s = m.RequestState
+    led = FleetLedger()
+    led.on_event(_ev("a-r1", "a", s.CLAIMED, "apad1"), 0.0)
+    led.on_event(_ev("a-r1", "a", s.CLAIMED, "apad2"), 0.0)  # same epoch, two holders
+    led.on_event(_ev("a-r1", "a", s.DOCKED, "apad1"), 1.0)
+    led.on_event(_ev("a-r2", "a", s.DOCKED, "apad2", epoch=2), 2.0)  # still in apad1's dock
+    assert led.double_claims == ["a-r1 epoch 1: apad1, apad2"]
+    assert led.double_docked == ["a: apad1 and apad2"]
+    assert led.unconfirmed() == ["apad1/a", "apad2/a"]  # the world never showed either
+    led.on_status(
+        m.AMusselStatus(
+            sender_id="apad1/sim",
+            capture_ns=1,
+            publish_ns=1,
+            amussel_id="a",
+            mode=m.AMusselMode.DOCKED,
+            battery_soc=0.3,
+            battery_voltage_v=3.6,
+            docked_to="apad1",
+        )
+    )
+    assert led.unconfirmed() == ["apad2/a"]
+    assert led.done(["apad1", "apad2"], 1, release=False)
+    assert not led.done(["apad1", "apad2"], 1, release=True)  # nothing released yet
+    assert not led.done(["apad1", "apad2"], 2, release=False)
+
+
+def test_one_world_gives_each_apad_its_own_hardware_and_one_status_per_amussel() -> None:
+    world = World(scenarios.swarm(3, apads=2, per_apad=2))
+    loops = [
+        SimLoop(
+            world,
+            vehicle_id=v,
+            sender_id="sim",
+            speed=1.0,
+            rates=Rates(),
+            rig=i,
+            speed_ref_timeout_s=0.5,
+        )
+        for i, v in enumerate(["apad1", "apad2"])
+    ]
+    loops[0].vehicle_ids = ["apad1", "apad2"]
+    loops[1].velocity(
+        m.VelocityCommand(
+            sender_id="x",
+            capture_ns=0,
+            publish_ns=0,
+            surge_mps=0.5,
+            sway_mps=0.0,
+            yaw_rate_radps=0.0,
+        )
+    )
+    start = [(r.body.north_m, r.body.east_m) for r in world.rigs]
+    for _ in range(100):
+        world.step(0.02)
+    outs = [lp.readings() for lp in loops]
+    moved = [
+        math.hypot(r.body.north_m - n, r.body.east_m - e)
+        for r, (n, e) in zip(world.rigs, start, strict=True)
+    ]
+    assert moved[0] < 0.02 and moved[1] > 0.2  # only apad2 was commanded (apad1 drifts)
+    assert outs[0].world is not None and outs[1].world is not None
+    assert outs[0].world.apad.east_m != outs[1].world.apad.east_m  # each sees from its hull
+    assert len(outs[0].amussels) == 4 and outs[1].amussels == []  # reported once, not twice
+
+
+def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path) -> None:
+    out = io.StringIO()
+    s = run_fleet_demo(
+        n_apads=2,
+        per_apad=2,
+        out=tmp_path,
+        seed=1,
+        speed=2.0,
+        preset="calm",
+        charge_s=10.0,
+        timeout_s=420.0,
+        console=Console(file=out, width=200),
+    )
+    assert s["ok"], out.getvalue()
+    docked: dict[str, list[str]] = s["docked"]  # type: ignore[assignment]
+    released: dict[str, list[str]] = s["released"]  # type: ignore[assignment]
+    for apad in ("apad1", "apad2"):
+        assert len(set(docked[apad])) >= 2, out.getvalue()
+        assert set(released[apad]) >= set(docked[apad]) - {docked[apad][-1]}
+    assert s["double_claims"] == [] and s["double_docked"] == [] and s["unconfirmed"] == []
+    # every docking was the world's truth, under the aPad whose broker said so
+    seen = set(s["seen_docked"])  # type: ignore[arg-type]
+    assert {f"{a}/{mid}" for a, mids in docked.items() for mid in mids} <= seen
+    assert json.loads((tmp_path / "summary.json").read_text())["ok"] is True
