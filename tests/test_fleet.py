@@ -122,4 +122,9 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
     # every docking was the world's truth, under the aPad whose broker said so
     seen = set(s["seen_docked"])  # type: ignore[arg-type]
     assert {f"{a}/{mid}" for a, mids in docked.items() for mid in mids} <= seen
+    # each docked aMussel's log went to its aPad, and from there to the shore
+    logs: dict[str, dict[str, int]] = s["datalogs"]  # type: ignore[assignment]
+    for apad in ("apad1", "apad2"):
+        assert logs[apad]["logs_forwarded"] >= len(set(docked[apad])), logs
+    assert logs["shore"]["chunks_stored"] >= 4 * 4, logs  # 4 aMussels x 4 chunks of 16 KiB
     assert json.loads((tmp_path / "summary.json").read_text())["ok"] is True

@@ -325,6 +325,91 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     assert hashlib.sha256(b"".join(d for _, d in rows)).hexdigest() == done["sha256"]
 
 
+def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restart(
+    swarm: dict[str, Any],
+) -> None:
+    """The aPad forwards what it stored to the shore's broker whenever that is alive; a cut
+    WiFi link and a restarted shore broker leave each chunk stored there once."""
+    ns = swarm["ns"]
+    link, (ep1, side1), (ep2, _side2) = two_sides(swarm)
+    shore_db = swarm["tmp"] / "shore.sqlite"
+    voters = ["apad1", "shore"]
+    # 2 passes a second, 8 chunks in flight: the 46 chunks take seconds, so the cut lands mid-way
+    start_broker(
+        swarm,
+        ep1,
+        "apad1",
+        voters=voters,
+        datalog_accept="any",
+        forward_retry_s=1.0,
+        rate_hz=2.0,
+    )
+    up(swarm, side1, {"apad1"})
+    size, chunk = 1_500_000, 32_768  # 46 chunks
+    swarm["procs"].append(
+        net.spawn(
+            "amussel",
+            ep1,
+            "sim",
+            ns,
+            swarm["tmp"] / "amussel.log",
+            amussels=["amussel8"],
+            soc_min=0.9,
+            soc_max=0.9,
+            upload_to="apad1",
+            upload_bytes=size,
+            chunk_bytes=chunk,
+            retry_s=1.0,
+            rate_hz=4.0,
+        )
+    )
+    keys_status = Keys(ns, "sim").service_status("amussel")
+
+    def upload() -> dict[str, Any] | None:
+        try:
+            st = side1.request(keys_status, m.ServiceStatus, timeout_s=2.0)
+        except Exception:
+            return None
+        u = st.detail.get("uploads", {}).get("amussel8")
+        return u if u and u["done"] else None
+
+    done = net.wait_for("the aMussel's upload to the aPad completes", upload, 60)
+    # the log waits on the aPad until the shore's broker is reachable
+    shore = start_broker(swarm, ep2, "shore", voters=voters)
+
+    def at_shore() -> int:
+        if not shore_db.exists():
+            return 0
+        with sqlite3.connect(shore_db) as db:
+            return int(db.execute("SELECT COUNT(*) FROM datalog").fetchone()[0])
+
+    net.wait_for("forwarding starts", lambda: at_shore() > 0, 60)
+    link.cut()
+    time.sleep(2.0)
+    link.heal()
+    net.wait_for("more arrives after the heal", lambda: at_shore() > 10, 40)
+    net.kill(shore)  # the shore restarts mid-forward
+    start_broker(swarm, ep2, "shore", voters=voters)
+
+    def forwarded() -> bool:
+        try:
+            st = side1.request(Keys(ns, "apad1").service_status("broker"), m.ServiceStatus)
+        except Exception:
+            return False
+        return int(st.detail.get("logs_forwarded", 0)) >= 1
+
+    net.wait_for("the aPad saw the whole log acknowledged", forwarded, 90)
+    st = side1.request(Keys(ns, "apad1").service_status("broker"), m.ServiceStatus)
+    assert st.detail["forward_resends"] > 0  # the cut and the restart lost chunks on the way
+    with sqlite3.connect(shore_db) as db:
+        rows = db.execute(
+            "SELECT chunk_index, data FROM datalog WHERE amussel_id = 'amussel8'"
+            " ORDER BY chunk_index"
+        ).fetchall()
+    assert [i for i, _ in rows] == list(range(done["chunks"]))  # each chunk once, none missing
+    assert hashlib.sha256(b"".join(d for _, d in rows)).hexdigest() == done["sha256"]
+
+
 def test_two_vehicles_with_their_own_routers_joined_share_one_claim_quorum(
     tmp_path: Path,
 ) -> None:

@@ -386,15 +386,15 @@ CATALOGUE: tuple[KeySpec, ...] = (
     KeySpec(
         "<ns>/amussel/<amussel>/datalog",
         "DataLogChunk",
-        "amussel agent",
-        "broker (data sink)",
+        "amussel agent; broker (forwarding stored logs to the shore)",
+        "broker (data sink; the shore's takes forwarded logs)",
         Delivery.LOSSLESS,
     ),
     KeySpec(
         "<ns>/amussel/<amussel>/datalog/ack",
         "DataLogAck",
         "broker (data sink)",
-        "amussel agent",
+        "amussel agent; broker (forwarding)",
         Delivery.LOSSLESS,
     ),
     KeySpec(

@@ -29,6 +29,8 @@ CREATE TABLE IF NOT EXISTS datalog (amussel_id TEXT NOT NULL, log_id TEXT NOT NU
     chunk_index INTEGER NOT NULL, chunk_count INTEGER NOT NULL, data BLOB NOT NULL,
     crc32 INTEGER NOT NULL, stored_ns INTEGER NOT NULL,
     PRIMARY KEY (amussel_id, log_id, chunk_index));
+CREATE TABLE IF NOT EXISTS forwarded (amussel_id TEXT NOT NULL, log_id TEXT NOT NULL,
+    to_id TEXT NOT NULL, done_ns INTEGER NOT NULL, PRIMARY KEY (amussel_id, log_id, to_id));
 """
 
 
@@ -155,6 +157,24 @@ class Ledger:
             (amussel_id, log_id),
         )
         return [(int(i), int(n), bytes(d)) for i, n, d in rows]
+
+    def logs_to_forward(self, to_id: str) -> list[tuple[str, str]]:
+        """(aMussel, log) of every complete stored log not yet acknowledged by ``to_id``."""
+        rows = self._run(
+            "SELECT d.amussel_id, d.log_id FROM datalog d"
+            " LEFT JOIN forwarded f ON f.amussel_id = d.amussel_id AND f.log_id = d.log_id"
+            " AND f.to_id = ? WHERE f.log_id IS NULL"
+            " GROUP BY d.amussel_id, d.log_id HAVING COUNT(*) = MAX(d.chunk_count)"
+            " ORDER BY MIN(d.stored_ns)",
+            (to_id,),
+        )
+        return [(str(a), str(b)) for a, b in rows]
+
+    def mark_forwarded(self, amussel_id: str, log_id: str, to_id: str, now_ns: int) -> None:
+        self._run(
+            "INSERT OR IGNORE INTO forwarded VALUES (?, ?, ?, ?)",
+            (amussel_id, log_id, to_id, now_ns),
+        )
 
     def datalog_counts(self) -> tuple[int, int]:
         """(chunks stored, bytes stored)"""

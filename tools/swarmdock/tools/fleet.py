@@ -17,11 +17,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
 from swarmdock.runtime.connect import connect
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.errors import StackError, WiringError
@@ -253,6 +255,35 @@ class FleetLedger:
         )
 
 
+def _wait_for_logs_at_shore(
+    bus: Any, fleet: Fleet, ledger: FleetLedger, *, timeout_s: float
+) -> dict[str, dict[str, Any]]:
+    """Each broker's data-log figures, once every aPad forwarded a log per aMussel it docked
+    (or after ``timeout_s``): the aMussels' uploads go to the aPad, the aPad's to the shore."""
+    want = {a: len(set(ledger.docked.get(a, []))) for a in fleet.apads}
+    deadline = time.monotonic() + timeout_s
+    got: dict[str, dict[str, Any]] = {}
+    while True:
+        for vid in [*fleet.apads, SHORE]:
+            try:
+                st = bus.request(
+                    Keys(fleet.shore.keys.namespace, vid).service_status("broker"),
+                    m.ServiceStatus,
+                    timeout_s=2.0,
+                )
+            except SwarmdockError:
+                continue
+            got[vid] = {
+                k: st.detail.get(k, 0) for k in ("chunks_stored", "logs_forwarded", "forwarding")
+            }
+        if (
+            all(int(got.get(a, {}).get("logs_forwarded", 0)) >= n for a, n in want.items())
+            or time.monotonic() > deadline
+        ):
+            return got
+        time.sleep(1.0)
+
+
 def run_fleet_demo(
     *,
     n_apads: int,
@@ -278,7 +309,15 @@ def run_fleet_demo(
         log_dir=out / "logs",
         # charge for the demo's charge time, not to full (hours of simulated time)
         broker_args=["--set", f"max_charge_s={charge_s}"],
-        amussel_args=["--set", "request_below_soc=0.5"],
+        # each docked aMussel uploads a 64 KiB log, which its aPad forwards to the shore
+        amussel_args=[
+            "--set",
+            "request_below_soc=0.5",
+            "--set",
+            "upload_bytes=65536",
+            "--set",
+            "chunk_bytes=16384",
+        ],
     )
     ledger = FleetLedger()
     t0 = time.monotonic()
@@ -315,6 +354,7 @@ def run_fleet_demo(
             bus.wait(2.0)  # the world's last statuses (1 Hz) confirm the last dockings
             for st in truth.take():
                 ledger.on_status(st.message)
+            logs = _wait_for_logs_at_shore(bus, fleet, ledger, timeout_s=30.0)
             bus.close()
     summary: dict[str, object] = {
         "apads": fleet.apads,
@@ -326,6 +366,7 @@ def run_fleet_demo(
         and not ledger.unconfirmed(),
         **{k: v for k, v in asdict(ledger).items() if not k.startswith("_") and k != "seen_docked"},
         "unconfirmed": ledger.unconfirmed(),
+        "datalogs": logs,
         "seen_docked": sorted(f"{a}/{mid}" for a, mid in ledger.seen_docked),
         "wall_s": round(time.monotonic() - t0, 1),
         "sim_speed": speed,

@@ -45,6 +45,10 @@ class BrokerSettings(ServiceSettings):
     backoff_s: float = Field(default=20.0, ge=0.0, le=3600.0)
     #: store data-log chunks only from aMussels docked here ("docked") or from any ("any")
     datalog_accept: Literal["docked", "any"] = "docked"
+    #: forward every complete data log stored here to this broker (the shore's) whenever its
+    #: broker is alive (reachable), chunked and acknowledged like the upload; None: keep them
+    forward_to: str | None = "shore"
+    forward_retry_s: float = Field(default=2.0, gt=0.0, le=600.0)
     #: anti-entropy: merge the other brokers' request tables this often (after a partition
     #: heals, what was published meanwhile arrives this way)
     sync_s: float = Field(default=300.0, gt=0.0, le=86400.0)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import random
 import time
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,9 @@ from swarmdock.swarm.registry import ACTIVE_STATES, Registry
 NS = 1_000_000_000
 #: the longest an undock takes before this broker claims again without its UNDOCKED event
 UNDOCK_WAIT_S = 60.0
+#: how often to look for stored logs the shore has not acknowledged, and how many to send at once
+FORWARD_SCAN_S = 5.0
+FORWARD_AT_ONCE = 2
 
 
 @dataclass
@@ -59,6 +63,8 @@ class Stats:
     chunks_stored: int = 0
     chunks_duplicate: int = 0
     chunks_refused: int = 0
+    logs_forwarded: int = 0
+    forward_resends: int = 0
     #: (acquired, lost) on the clock of this process, for the no-overlap tests
     hold_intervals: list[tuple[str, int, int | None]] = field(default_factory=list)
 
@@ -86,6 +92,9 @@ class Broker:
         self.delivered_wh = 0.0
         self.last_pass_ns: int | None = None
         self.first_pass_ns: int | None = None
+        #: data logs on their way to ``forward_to``: (aMussel, log) -> upload
+        self.forwards: dict[tuple[str, str], datalog.Upload] = {}
+        self._forward_scan_ns = -(10**18)
         self.stats = Stats()
         self.rng = random.Random(hash(self.me) & 0xFFFF)
         self._restore()
@@ -269,6 +278,9 @@ class Broker:
             self._on_docking_event(r.message)
         for r in inbox["datalog"].take():
             self._on_chunk(r.message)
+        for r in inbox["acks"].take():
+            self._on_forward_ack(r.message, now)
+        self._forward(now, alive)
         self._expire(now)
         self._renew(now)
         if not self.s.voter_only:
@@ -285,6 +297,13 @@ class Broker:
             claim_round_ms=self.stats.claim_round_ms[-2000:],
             chunks_stored=self.stats.chunks_stored,
             chunks_duplicate=self.stats.chunks_duplicate,
+            logs_forwarded=self.stats.logs_forwarded,
+            forward_resends=self.stats.forward_resends
+            + sum(u.resends for u in self.forwards.values()),
+            forwarding={
+                f"{a}/{log}": f"{len(u.acked)}/{len(u.chunks)}"
+                for (a, log), u in self.forwards.items()
+            },
             hold_intervals=[list(h) for h in self.stats.hold_intervals[-500:]],
         )
 
@@ -773,8 +792,10 @@ class Broker:
             and h.state in (m.RequestState.DOCKED, m.RequestState.CHARGING)
             for h in self.held.values()
         )
+        # an aPad's broker forwarding what it stored (to the shore)
+        forwarded = c.sender_id.endswith("/broker") and c.sender_id.split("/")[0] in self.voters
         ok, reason = True, ""
-        if self.s.datalog_accept == "docked" and not docked_here:
+        if self.s.datalog_accept == "docked" and not docked_here and not forwarded:
             ok, reason = False, "not docked at this aPad"
         elif c.chunk_index >= c.chunk_count:
             ok, reason = False, f"chunk {c.chunk_index} of {c.chunk_count}"
@@ -811,6 +832,58 @@ class Broker:
             ),
         )
 
+    # --- forwarding stored logs to the shore -------------------------------------------------
+    def _forward(self, now: int, alive: set[str]) -> None:
+        to = self.s.forward_to
+        if to is None or to == self.me or to not in alive:
+            return  # nowhere to send, or not reachable now: the logs wait in SQLite
+        if not self.forwards and now - self._forward_scan_ns > FORWARD_SCAN_S * NS:
+            self._forward_scan_ns = now
+            for amussel_id, log_id in self.ledger.logs_to_forward(to)[:FORWARD_AT_ONCE]:
+                chunks = [
+                    datalog.Chunk(i, n, data, zlib.crc32(data))
+                    for i, n, data in self.ledger.chunks(amussel_id, log_id)
+                ]
+                self.forwards[(amussel_id, log_id)] = datalog.Upload(
+                    log_id, chunks, retry_s=self.s.forward_retry_s
+                )
+        for (amussel_id, log_id), upl in self.forwards.items():
+            for c in upl.due(now):
+                self.rt.bus.put(
+                    self.rt.keys.datalog_chunk(amussel_id),
+                    m.DataLogChunk(
+                        **self.rt.stamp(),
+                        amussel_id=amussel_id,
+                        log_id=log_id,
+                        chunk_index=c.index,
+                        chunk_count=c.count,
+                        to_apad=to,
+                        data_b64=c.data_b64,
+                        crc32=c.crc32,
+                    ),
+                )
+
+    def _on_forward_ack(self, a: m.DataLogAck, now: int) -> None:
+        upl = self.forwards.get((a.amussel_id, a.log_id))
+        if upl is None or a.apad_id != self.s.forward_to:
+            return
+        upl.on_ack(a.chunk_index, a.ok)
+        if not a.ok:
+            self.rt.log.warning(
+                "forwarded chunk refused",
+                extra={"fields": {"log": a.log_id, "chunk": a.chunk_index, "why": a.reason}},
+            )
+        if upl.done:
+            self.ledger.mark_forwarded(a.amussel_id, a.log_id, a.apad_id, now)
+            del self.forwards[(a.amussel_id, a.log_id)]
+            self.stats.logs_forwarded += 1
+            self.stats.forward_resends += upl.resends
+            self._forward_scan_ns = -(10**18)  # look for the next at once
+            self.rt.log.info(
+                "data log forwarded",
+                extra={"fields": {"amussel": a.amussel_id, "log": a.log_id, "to": a.apad_id}},
+            )
+
     pub_apad: Any = None
 
 
@@ -831,10 +904,14 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
         "datalog": bus.subscribe(
             m.DataLogChunk, f"{keys.namespace}/amussel/*/datalog", latest_only=False
         ),
+        "acks": bus.subscribe(
+            m.DataLogAck, f"{keys.namespace}/amussel/*/datalog/ack", latest_only=False
+        ),
     }
     broker.pub_apad = bus.publisher(keys.apad_status(), latest_only=True)
     bus.will_put(keys.request_event_all())
     bus.will_put(f"{keys.namespace}/amussel/*/datalog/ack")
+    bus.will_put(f"{keys.namespace}/amussel/*/datalog")  # forwarding stored logs
     bus.will_ask(keys.vote_all())
     bus.will_ask(f"{keys.namespace}/apad/*/broker/requests")
     bus.will_ask(keys.docking_command())
