@@ -330,6 +330,9 @@ class Bus:
         #: every key this bus declared or asked, in order (the status reply carries it, and a
         #: test holds it to the wiring file)
         self.declarations: list[Declaration] = []
+        # a list scan per put would be quadratic in the keys (the swarm simulator puts on
+        # hundreds of per-aMussel keys)
+        self._noted: set[tuple[DeclarationKind, str]] = set()
         self._queries: collections.deque[tuple[Any, QueryHandler]] = collections.deque()
         self._query_cond = threading.Condition()
         self._query_thread: threading.Thread | None = None
@@ -341,9 +344,9 @@ class Bus:
         self.max_future_s = 1.0
 
     def _note(self, kind: DeclarationKind, key: str) -> None:
-        d = Declaration(kind=kind, key=key)
-        if d not in self.declarations:
-            self.declarations.append(d)
+        if (kind, key) not in self._noted:
+            self._noted.add((kind, key))
+            self.declarations.append(Declaration(kind=kind, key=key))
 
     # --- publish / subscribe ---------------------------------------------------------------
     def publisher(self, key: str, *, latest_only: bool, history: int = 0) -> Publisher[Any]:

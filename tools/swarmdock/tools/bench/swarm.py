@@ -74,6 +74,10 @@ def broker_command(
             "lease_s=600",
             "--set",
             "backoff_s=300",
+            # anti-entropy each simulated half hour (300 s would be a table exchange every
+            # few lockstep steps; the lockstep loses no event to heal)
+            "--set",
+            "sync_s=1800",
         ]
         if state_dir is not None:
             cmd += ["--set", f"ledger={json.dumps(str(state_dir / f'{a}.sqlite'))}"]
