@@ -549,6 +549,15 @@ class Broker:
             if not self._claimable(e.state, e.event.apad_id, alive) or e.request is None:
                 continue
             st = self.amussels.get(e.event.amussel_id)
+            if st is not None and st.docked_to == self.me:
+                # latched here with its request open (a claim that lapsed on the way in, or a
+                # restart): take it by a vote where it is, rather than leave it in the dock
+                held_in = next(
+                    (i for i, c in self.docks.items() if c.amussel_id == st.amussel_id), None
+                )
+                if held_in is not None and self._adopt(st.amussel_id, held_in, now) is not None:
+                    return
+                continue
             if st is not None and st.docked_to is not None:
                 continue  # already held in some dock: never dock it twice
             r = e.request
