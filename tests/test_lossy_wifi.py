@@ -145,8 +145,12 @@ def test_lossy_links_and_a_long_partition_lose_no_request_and_never_double_claim
 
     # nothing lost: every request ended released in every broker's table
     for rid in [*served, "amussel1-r3"]:
-        states = _state(side, ns, rid)
-        assert set(states) == set(VOTERS) and set(states.values()) == {m.RequestState.RELEASED}
+
+        def everywhere(rid: str = rid) -> bool:  # a lossy query may go unanswered: ask again
+            states = _state(side, ns, rid)
+            return set(states) == set(VOTERS) and set(states.values()) == {m.RequestState.RELEASED}
+
+        net.wait_for(f"{rid} released in every broker's table", everywhere, 30)
     # never two holders at once (the processes share the machine's monotonic clock)
     holds: list[tuple[str, str, int, int]] = []
     for v in ("apad1", "apad2"):
