@@ -7,6 +7,9 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -120,7 +123,7 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
         assert set(released[apad]) >= set(docked[apad]) - {docked[apad][-1]}
     assert s["double_claims"] == [] and s["double_docked"] == [] and s["unconfirmed"] == []
     # every docking was the world's truth, under the aPad whose broker said so
-    seen = set(s["seen_docked"])  # type: ignore[arg-type]
+    seen = set(s["seen_docked"])  # type: ignore[call-overload]
     assert {f"{a}/{mid}" for a, mids in docked.items() for mid in mids} <= seen
     # each docked aMussel's log went to its aPad, and from there to the shore
     logs: dict[str, dict[str, int]] = s["datalogs"]  # type: ignore[assignment]
@@ -128,3 +131,20 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
         assert logs[apad]["logs_forwarded"] >= len(set(docked[apad])), logs
     assert logs["shore"]["chunks_stored"] >= 4 * 4, logs  # 4 aMussels x 4 chunks of 16 KiB
     assert json.loads((tmp_path / "summary.json").read_text())["ok"] is True
+    # the shore's swarm map, a rerun recording rerun's own CLI reads back
+    printed = subprocess.run(
+        [
+            str(Path(sys.executable).with_name("rerun")),
+            "rrd",
+            "print",
+            "--verbose",
+            str(s["recording"]),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+        timeout=60,
+    )
+    assert printed.returncode == 0, printed.stderr
+    for entity in ("/swarm/map/apads", "/swarm/map/amussels", "/swarm/map/claims"):
+        assert entity in printed.stdout, entity

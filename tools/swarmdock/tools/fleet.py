@@ -19,8 +19,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import rerun as rr
 from rich.console import Console
 
+from swarmdock.dashboards.recorder import SwarmMapRecorder
 from swarmdock.runtime.connect import connect
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.errors import SwarmdockError
@@ -328,10 +330,15 @@ def run_fleet_demo(
             f"(logs in {out / 'logs'})"
         )
         bus = connect(fleet.endpoint)
+        recorder: SwarmMapRecorder | None = None
         try:
             keys = Keys(fleet.shore.keys.namespace)
             events = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
             truth = bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
+            # the shore's view for the operator: the swarm map from what the vehicles report
+            stream = rr.RecordingStream("swarmdock-fleet", recording_id=None)
+            stream.save(str(out / "swarm.rrd"))
+            recorder = SwarmMapRecorder(bus, keys, stream)
             missing = fleet.wait_alive(120.0)
             if missing:
                 raise StackError(f"services not alive after 120 s: {', '.join(missing)}")
@@ -344,6 +351,7 @@ def run_fleet_demo(
                 if dead:
                     raise StackError(f"service(s) died: {dead}")
                 bus.wait(0.2)
+                recorder.pump()
                 for st in truth.take():
                     ledger.on_status(st.message)
                 for got in events.take():
@@ -355,6 +363,10 @@ def run_fleet_demo(
             for st in truth.take():
                 ledger.on_status(st.message)
             logs = _wait_for_logs_at_shore(bus, fleet, ledger, timeout_s=30.0)
+            if recorder is not None:
+                recorder.pump()
+                stream.flush()
+                stream.disconnect()
             bus.close()
     summary: dict[str, object] = {
         "apads": fleet.apads,
@@ -371,6 +383,7 @@ def run_fleet_demo(
         "wall_s": round(time.monotonic() - t0, 1),
         "sim_speed": speed,
         "seed": seed,
+        "recording": str(out / "swarm.rrd"),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
