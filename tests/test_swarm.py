@@ -10,6 +10,7 @@ import random
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmdock.schemas import messages as m
@@ -279,6 +280,84 @@ def test_each_policy_gives_each_request_to_at_most_one_apad() -> None:
             assert not flat
         else:
             assert len(flat) == 20  # 5 aPads x 4 docks
+
+
+def _reference_greedy(
+    apads: list[ApadView], reqs: list[RequestView], *, energy_policy: bool
+) -> dict[str, list[str]]:
+    """The greedy pairing written plainly (every pair every round), as the policies first
+    were: the vectorised ``energy`` and ``mdvrp`` must give the same plans."""
+    from swarmdock.swarm.policies import DOCK_S, TRANSIT_MPS, URGENCY_H_PER_TRAVEL_H
+
+    plan: dict[str, list[str]] = {a.apad_id: [] for a in apads}
+    pos = {a.apad_id: (a.north_m, a.east_m) for a in apads}
+    ready = {a.apad_id: a.busy_s / 3600.0 for a in apads}
+    docks = {a.apad_id: a.free_docks for a in apads}
+    energy = {a.apad_id: a.energy_wh - (50.0 if energy_policy else 0.0) for a in apads}
+    left = {r.request_id: r for r in reqs}
+    while left:
+        best: tuple[float, str, str] | None = None
+        for a in apads:
+            if docks[a.apad_id] <= 0:
+                continue
+            n, e = pos[a.apad_id]
+            for r in left.values():
+                if energy[a.apad_id] < r.need_wh:
+                    continue
+                d = float(np.hypot(r.north_m - n, r.east_m - e))
+                if energy_policy:
+                    cost = (ready[a.apad_id] + d / TRANSIT_MPS / 3600) + (
+                        r.hours_to_empty / URGENCY_H_PER_TRAVEL_H
+                    )
+                elif r.battery_soc >= 1.0:
+                    continue
+                else:
+                    cost = d
+                if best is None or (cost, a.apad_id, r.request_id) < best:
+                    best = (cost, a.apad_id, r.request_id)
+        if best is None:
+            break
+        _c, who, rid = best
+        r = left.pop(rid)
+        n, e = pos[who]
+        ready[who] += (float(np.hypot(r.north_m - n, r.east_m - e)) / TRANSIT_MPS + DOCK_S) / 3600
+        pos[who] = (r.north_m, r.east_m)
+        plan[who].append(rid)
+        docks[who] -= 1
+        energy[who] -= r.need_wh
+    return plan
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_vectorised_greedy_policies_plan_as_the_plain_loops_do(seed: int) -> None:
+    rng = random.Random(seed)
+    apads = [
+        ApadView(
+            f"apad{i}",
+            rng.uniform(0, 800),
+            rng.uniform(0, 800),
+            rng.choice([0, 1, 4]),
+            rng.uniform(20, 300),
+            busy_s=rng.choice([0.0, 120.0]),
+        )
+        for i in rng.sample(range(20), rng.randint(1, 6))
+    ]
+    reqs = [
+        _req(
+            f"r{i}",
+            rng.uniform(0, 800),
+            rng.uniform(0, 800),
+            rng.uniform(0, 1.0),
+            rng.uniform(0, 40),
+        )
+        for i in rng.sample(range(500), rng.randint(0, 40))
+    ]
+    for name, energy_policy in (("energy", True), ("mdvrp", False)):
+        full = POLICIES[name](apads, reqs)
+        assert full == _reference_greedy(apads, reqs, energy_policy=energy_policy), name
+        for a in apads:  # stopping at an aPad's first request leaves that request the same
+            first = POLICIES[name](apads, reqs, until=a.apad_id)[a.apad_id]
+            assert first == full[a.apad_id][:1], (name, a.apad_id)
 
 
 def test_the_energy_policy_serves_the_most_urgent_first_and_keeps_a_reserve() -> None:

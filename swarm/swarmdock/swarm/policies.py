@@ -21,8 +21,10 @@ differ the quorum claim (``quorum.py``) still lets only one aPad have a request.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
 
 #: assumed over-water speed of an aPad in transit, m/s, and its docking manoeuvre, s
 TRANSIT_MPS = 0.6
@@ -58,12 +60,58 @@ def _dist(a_n: float, a_e: float, b_n: float, b_e: float) -> float:
     return math.hypot(a_n - b_n, a_e - b_e)
 
 
-def plan_none(apads: list[ApadView], requests: list[RequestView]) -> Plan:
+def plan_none(
+    apads: list[ApadView], requests: list[RequestView], *, until: str | None = None
+) -> Plan:
     return {a.apad_id: [] for a in apads}
 
 
 #: hours of predicted battery life worth one hour of travel in ``energy``'s cost
 URGENCY_H_PER_TRAVEL_H = 20.0
+
+
+class _Greedy:
+    """The greedy pairing ``energy`` and ``mdvrp`` share, on numpy arrays: repeatedly join the
+    (aPad, request) pair of least cost, with ties to the smaller aPad id, then request id (rows
+    and columns sorted by id, and argmin takes the first minimum in row-major order). After a
+    join only the joined aPad's row changes and the request's column leaves, so each join costs
+    one row, not the whole table (50 aPads x 1200 requests is 60 000 pairs)."""
+
+    def __init__(self, apads: list[ApadView], requests: list[RequestView], spare_wh: float):
+        self.apads = sorted(apads, key=lambda a: a.apad_id)
+        self.reqs = sorted(requests, key=lambda r: r.request_id)
+        self.rn = np.array([r.north_m for r in self.reqs], dtype=float)
+        self.re = np.array([r.east_m for r in self.reqs], dtype=float)
+        self.need = np.array([r.need_wh for r in self.reqs], dtype=float)
+        self.pn = np.array([a.north_m for a in self.apads], dtype=float)
+        self.pe = np.array([a.east_m for a in self.apads], dtype=float)
+        self.docks = np.array([a.free_docks for a in self.apads], dtype=int)
+        self.energy = np.array([a.energy_wh for a in self.apads], dtype=float) - spare_wh
+        self.open = np.ones(len(self.reqs), dtype=bool)
+        self.cost = np.full((len(self.apads), len(self.reqs)), np.inf)
+
+    def dist(self, i: int) -> np.ndarray:
+        return np.asarray(np.hypot(self.rn - self.pn[i], self.re - self.pe[i]), dtype=float)
+
+    def set_row(self, i: int, row: np.ndarray, feasible: np.ndarray) -> None:
+        ok = feasible & self.open & (self.energy[i] >= self.need)
+        self.cost[i] = np.where(ok, row, np.inf) if self.docks[i] > 0 else np.inf
+
+    def best(self) -> tuple[int, int] | None:
+        if not self.reqs or not self.apads:
+            return None
+        flat = int(np.argmin(self.cost))
+        i, j = divmod(flat, len(self.reqs))
+        return (i, j) if np.isfinite(self.cost[i, j]) else None
+
+    def join(self, i: int, j: int, plan: Plan) -> str:
+        plan[self.apads[i].apad_id].append(self.reqs[j].request_id)
+        self.pn[i], self.pe[i] = self.rn[j], self.re[j]
+        self.docks[i] -= 1
+        self.energy[i] -= self.need[j]
+        self.open[j] = False
+        self.cost[:, j] = np.inf
+        return self.apads[i].apad_id
 
 
 def plan_energy(
@@ -72,75 +120,56 @@ def plan_energy(
     *,
     reserve_wh: float = 50.0,
     urgency: float | None = None,
+    until: str | None = None,
 ) -> Plan:
+    """``until``: stop as soon as that aPad has its first request (a broker claims only its
+    own first; the rest of the plan is not needed)."""
     k = URGENCY_H_PER_TRAVEL_H if urgency is None else urgency
     plan: Plan = {a.apad_id: [] for a in apads}
-    pos = {a.apad_id: (a.north_m, a.east_m) for a in apads}
-    ready_h = {a.apad_id: a.busy_s / 3600.0 for a in apads}
-    docks = {a.apad_id: a.free_docks for a in apads}
-    energy = {a.apad_id: a.energy_wh - reserve_wh for a in apads}
-    left = {r.request_id: r for r in requests}
-    while left:
-        # the (aPad, request) pair of least cost: the hours until the aPad is there, plus the
-        # request's predicted hours to empty scaled down (an empty one 0, a full day ~1 h)
-        best: tuple[float, str, str] | None = None
-        for a in apads:
-            if docks[a.apad_id] <= 0:
-                continue
-            n, e = pos[a.apad_id]
-            for r in left.values():
-                if energy[a.apad_id] < r.need_wh:
-                    continue
-                arrive_h = (
-                    ready_h[a.apad_id] + _dist(n, e, r.north_m, r.east_m) / TRANSIT_MPS / 3600
-                )
-                cost = arrive_h + r.hours_to_empty / k
-                if best is None or (cost, a.apad_id, r.request_id) < best:
-                    best = (cost, a.apad_id, r.request_id)
-        if best is None:
+    g = _Greedy(apads, requests, reserve_wh)
+    # the request's predicted hours to empty, scaled down (an empty one 0, a full day ~1 h)
+    slack_h = np.array([r.hours_to_empty for r in g.reqs], dtype=float) / k
+    ready_h = np.array([a.busy_s for a in g.apads], dtype=float) / 3600.0
+    everywhere = np.ones(len(g.reqs), dtype=bool)
+
+    def row(i: int) -> None:  # the hours until aPad i could be there, plus the slack
+        g.set_row(i, (ready_h[i] + g.dist(i) / TRANSIT_MPS / 3600) + slack_h, everywhere)
+
+    for i in range(len(g.apads)):
+        row(i)
+    while (pair := g.best()) is not None:
+        i, j = pair
+        d = float(np.hypot(g.rn[j] - g.pn[i], g.re[j] - g.pe[i]))
+        ready_h[i] += (d / TRANSIT_MPS + DOCK_S) / 3600
+        if g.join(i, j, plan) == until:
             break
-        _c, who, rid = best
-        r = left.pop(rid)
-        n, e = pos[who]
-        ready_h[who] += (_dist(n, e, r.north_m, r.east_m) / TRANSIT_MPS + DOCK_S) / 3600
-        pos[who] = (r.north_m, r.east_m)
-        plan[who].append(rid)
-        docks[who] -= 1
-        energy[who] -= r.need_wh
+        row(i)
     return plan
 
 
-def plan_mdvrp(apads: list[ApadView], requests: list[RequestView]) -> Plan:
+def plan_mdvrp(
+    apads: list[ApadView], requests: list[RequestView], *, until: str | None = None
+) -> Plan:
     plan: Plan = {a.apad_id: [] for a in apads}
-    end = {a.apad_id: (a.north_m, a.east_m) for a in apads}
-    docks = {a.apad_id: a.free_docks for a in apads}
-    energy = {a.apad_id: a.energy_wh for a in apads}
-    left = {r.request_id: r for r in requests}
-    while left:
-        best: tuple[float, str, str] | None = None
-        for a in apads:
-            if docks[a.apad_id] <= 0:
-                continue
-            n, e = end[a.apad_id]
-            for r in left.values():
-                demand = (100.0 - 100.0 * r.battery_soc) / 4.0  # the formulation's demand
-                if energy[a.apad_id] < r.need_wh or demand <= 0.0:
-                    continue
-                d = _dist(n, e, r.north_m, r.east_m)
-                if best is None or (d, a.apad_id, r.request_id) < best:
-                    best = (d, a.apad_id, r.request_id)
-        if best is None:
+    g = _Greedy(apads, requests, 0.0)
+    demand = np.array([(100.0 - 100.0 * r.battery_soc) / 4.0 for r in g.reqs], dtype=float)
+    customers = demand > 0.0  # the formulation's demand; a full one is no customer
+
+    def row(i: int) -> None:  # distance from the end of aPad i's route
+        g.set_row(i, g.dist(i), customers)
+
+    for i in range(len(g.apads)):
+        row(i)
+    while (pair := g.best()) is not None:
+        if g.join(*pair, plan) == until:
             break
-        _d, who, rid = best
-        r = left.pop(rid)
-        plan[who].append(rid)
-        end[who] = (r.north_m, r.east_m)
-        docks[who] -= 1
-        energy[who] -= r.need_wh
+        row(pair[0])
     return plan
 
 
-def plan_auction(apads: list[ApadView], requests: list[RequestView]) -> Plan:
+def plan_auction(
+    apads: list[ApadView], requests: list[RequestView], *, until: str | None = None
+) -> Plan:
     plan: Plan = {a.apad_id: [] for a in apads}
     pos = {a.apad_id: (a.north_m, a.east_m) for a in apads}
     ready_s = {a.apad_id: a.busy_s for a in apads}
@@ -165,7 +194,13 @@ def plan_auction(apads: list[ApadView], requests: list[RequestView]) -> Plan:
     return plan
 
 
-POLICIES: dict[str, Callable[[list[ApadView], list[RequestView]], Plan]] = {
+class Policy(Protocol):
+    def __call__(
+        self, apads: list[ApadView], requests: list[RequestView], *, until: str | None = None
+    ) -> Plan: ...
+
+
+POLICIES: dict[str, Policy] = {
     "energy": plan_energy,
     "mdvrp": plan_mdvrp,
     "auction": plan_auction,

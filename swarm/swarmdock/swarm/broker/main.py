@@ -605,7 +605,8 @@ class Broker:
                         busy_s=120.0 if a.busy_request else 0.0,
                     )
                 )
-        plan = POLICIES[self.s.policy](apads, views)
+        # only this aPad's first request is claimed: the plan may stop there
+        plan = POLICIES[self.s.policy](apads, views, until=self.me)
         for rid in plan.get(self.me, []):
             if self.backoff_until.get(rid, 0) > now:
                 continue

@@ -39,9 +39,16 @@ REPO = Path(__file__).resolve().parents[4]
 
 
 def broker_command(
-    endpoint: str, ns: str, apads: list[str], policy: str, state_dir: Path | None
+    endpoint: str,
+    ns: str,
+    apads: list[str],
+    policy: str,
+    state_dir: Path | None,
+    *,
+    voters: list[str] | None = None,
 ) -> list[str]:
-    """One ``swarmdock host`` process with every aPad's broker, each its own session."""
+    """One ``swarmdock host`` process with these aPads' brokers, each its own session; the
+    claim quorum is ``voters`` (default: these aPads)."""
     cmd = [sys.executable, "-m", "swarmdock.tools", "host"]
     for i, a in enumerate(apads):
         if i:
@@ -61,7 +68,7 @@ def broker_command(
             "--log-level",
             "warning",
             "--set",
-            f"voters={json.dumps(apads)}",
+            f"voters={json.dumps(voters or apads)}",
             "--set",
             f"policy={json.dumps(policy)}",
             "--set",
@@ -102,16 +109,22 @@ def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -
     )
     sim = SwarmSim(bus, ns, world, step_s=args.step_s)
     keys = Keys(ns, apads[0])
-    proc = subprocess.Popen(
-        broker_command(endpoint, ns, apads, policy, None),
-        env={**os.environ, "RERUN_ANALYTICS": "0"},
-        stdout=subprocess.DEVNULL if args.json else None,
-    )
+    # the brokers in ``--broker-procs`` host processes (one Python each: 50 brokers' sessions
+    # in one interpreter wait on one another for the GIL)
+    k = max(1, min(args.broker_procs, len(apads)))
+    procs = [
+        subprocess.Popen(
+            broker_command(endpoint, ns, apads[i::k], policy, None, voters=apads),
+            env={**os.environ, "RERUN_ANALYTICS": "0"},
+            stdout=subprocess.DEVNULL if args.json else None,
+        )
+        for i in range(k)
+    ]
     try:
         watch = bus.watch_alive(f"{ns}/@alive/*/broker")
         deadline = time.monotonic() + 60.0
         while len(watch.alive()) < len(apads):
-            if time.monotonic() > deadline or proc.poll() is not None:
+            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise BusError(f"brokers did not come up ({len(watch.alive())}/{len(apads)})")
             sim.tick()
             time.sleep(0.05)
@@ -143,11 +156,13 @@ def run_scheduler(policy: str, args: argparse.Namespace, progress: Any = None) -
             bus.request_all(f"{ns}/apad/*/broker/requests", m.RequestTable, timeout_s=5.0)
         )
     finally:
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
         bus.close()
     return summarise(policy, sim, world, statuses, tables, wall_s, args)
 
@@ -296,6 +311,12 @@ def swarm_entry(argv: list[str]) -> int:
         type=Path,
         default=REPO / "docs" / "mc_2026.json",
         help="docking Monte Carlo JSON the manoeuvre model is fitted to",
+    )
+    p.add_argument(
+        "--broker-procs",
+        type=int,
+        default=1,
+        help="host processes the brokers are spread over (default 1; 2+ for 50 aPads)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, help="write a PNG of batteries over time per scheduler")
