@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from rich.console import Console
 
 from swarmdock.schemas import messages as m
@@ -102,6 +103,7 @@ def test_one_world_gives_each_apad_its_own_hardware_and_one_status_per_amussel()
     assert len(outs[0].amussels) == 4 and outs[1].amussels == []  # reported once, not twice
 
 
+@pytest.mark.timeout(600)  # 20 processes on 2 cores: ~65-100 s here, more on a busy machine
 def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path) -> None:
     out = io.StringIO()
     s = run_fleet_demo(

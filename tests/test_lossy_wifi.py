@@ -96,6 +96,7 @@ def _state(bus: Bus, ns: str, rid: str) -> dict[str, m.RequestState]:
     return out
 
 
+@pytest.mark.timeout(600)  # ~60-80 s at 10 % loss; far longer at 20-30 % (by hand)
 def test_lossy_links_and_a_long_partition_lose_no_request_and_never_double_claim(
     lan: dict[str, Any],
 ) -> None:
