@@ -60,3 +60,12 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     assert printed.returncode == 0, printed.stderr
     for entity in ("/map/apad", "/map/amussels", "/image_coords/track/ex", "/docking/events"):
         assert entity in printed.stdout, entity
+    # the layout travels with the recording: a blueprint store with the viewport and its views
+    # (7 on the docking tab, 4 on the swarm tab)
+    assert "/viewport@ViewportBlueprint:root_container" in printed.stdout
+    views = {
+        line.split(" - ")[1]
+        for line in printed.stdout.splitlines()
+        if "ViewBlueprint:class_identifier" in line
+    }
+    assert len(views) == 11, views

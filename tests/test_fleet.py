@@ -150,3 +150,4 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
     assert printed.returncode == 0, printed.stderr
     for entity in ("/swarm/map/apads", "/swarm/map/amussels", "/swarm/map/claims"):
         assert entity in printed.stdout, entity
+    assert "/viewport@ViewportBlueprint:root_container" in printed.stdout  # its layout too

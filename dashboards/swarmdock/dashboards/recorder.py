@@ -16,6 +16,7 @@ from typing import Any
 
 import rerun as rr
 
+from swarmdock.dashboards import blueprints
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
@@ -45,7 +46,8 @@ class SwarmRecorder:
         self.cmd = sub(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
         self.charge = sub(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
         self.mussels = sub(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
-        self.swarm = SwarmMapRecorder(bus, keys, self.rec)
+        self.swarm = SwarmMapRecorder(bus, keys, self.rec, blueprint=False)
+        self.rec.send_blueprint(blueprints.vehicle())
         self._frame_n = 0
         self._last_phase = ""
         self._trail: list[tuple[float, float]] = []
@@ -170,8 +172,12 @@ class SwarmMapRecorder:
     aPads with their trails, free docks and energy; aMussels coloured by battery; a line from
     each aPad to the aMussel whose claim it holds; request counts and batteries over time."""
 
-    def __init__(self, bus: Bus, keys: Keys, rec: rr.RecordingStream) -> None:
+    def __init__(
+        self, bus: Bus, keys: Keys, rec: rr.RecordingStream, *, blueprint: bool = True
+    ) -> None:
         self.rec = rec
+        if blueprint:  # alone in its recording (the swarm bench, the fleet demo)
+            rec.send_blueprint(blueprints.swarm_map())
         self.apads_in = bus.subscribe(m.ApadStatus, keys.apad_status_all(), latest_only=False)
         self.mussels_in = bus.subscribe(
             m.AMusselStatus, keys.amussel_status_all(), latest_only=False

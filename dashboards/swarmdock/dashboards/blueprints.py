@@ -1,0 +1,52 @@
+"""How the shore's recordings are laid out in the rerun viewer: the blueprint each recorder
+sends with its recording (so `rerun out/demo/recording.rrd` opens arranged, not as rerun's
+guess). The entity paths are the recorders' (``recorder.py``)."""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+
+def swarm_views() -> rrb.Horizontal:
+    """The swarm map from what vehicles report, request counts, batteries, the request log."""
+    return rrb.Horizontal(
+        rrb.Spatial2DView(origin="/swarm/map", name="swarm map (east, north m)"),
+        rrb.Vertical(
+            rrb.TimeSeriesView(
+                origin="/swarm/requests",
+                contents=["$origin/open", "$origin/active", "$origin/served"],
+                name="requests",
+            ),
+            rrb.TimeSeriesView(origin="/swarm/battery", name="aMussel batteries (SoC)"),
+            rrb.TextLogView(origin="/swarm/requests/log", name="request log"),
+        ),
+        column_shares=[3, 2],
+    )
+
+
+def swarm_map() -> rrb.Blueprint:
+    return rrb.Blueprint(swarm_views(), collapse_panels=True)
+
+
+def vehicle() -> rrb.Blueprint:
+    """One aPad's docking (camera, the target's offset from each detector and the track
+    overlaid, speed references, dock and battery plots, the docking log), the swarm on a tab."""
+    docking = rrb.Horizontal(
+        rrb.Vertical(
+            rrb.Spatial2DView(origin="/camera", name="camera"),
+            rrb.TimeSeriesView(
+                origin="/image_coords", name="target offset: hue, nn, track (normalised)"
+            ),
+        ),
+        rrb.Vertical(
+            rrb.Spatial2DView(origin="/map", name="vehicle map (east, north m)"),
+            rrb.TimeSeriesView(origin="/cmd", name="speed references"),
+            rrb.TextLogView(origin="/docking", name="docking phases and events"),
+        ),
+        rrb.Vertical(
+            rrb.TimeSeriesView(origin="/docks", name="docks charging"),
+            rrb.TimeSeriesView(origin="/amussels", name="aMussel batteries (SoC)"),
+        ),
+        column_shares=[3, 3, 2],
+    )
+    return rrb.Blueprint(rrb.Tabs(docking, swarm_views(), active_tab=0), collapse_panels=True)
