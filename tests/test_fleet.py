@@ -151,3 +151,38 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
     for entity in ("/swarm/map/apads", "/swarm/map/amussels", "/swarm/map/claims"):
         assert entity in printed.stdout, entity
     assert "/viewport@ViewportBlueprint:root_container" in printed.stdout  # its layout too
+
+
+def test_a_request_one_broker_forgot_or_its_holder_lost_counts_as_lost() -> None:
+    from swarmdock.tools.fleet import _lost
+
+    s = m.RequestState
+    ok = {"a-r1": _ev("a-r1", "a", s.RELEASED, "apad1")}
+    assert _lost({"apad1": dict(ok), "apad2": dict(ok), "shore": dict(ok)}) == []
+    held = {"b-r1": _ev("b-r1", "b", s.CHARGING, "apad2")}
+    tables = {"apad1": {**ok, **held}, "apad2": dict(ok), "shore": {**ok, **held}}
+    assert _lost(tables) == [
+        "b-r1: held by apad2, which does not know it",
+        "b-r1: unknown to apad2",
+    ]
+
+
+def test_the_shore_store_check_counts_missing_and_doubled_chunks(tmp_path: Path) -> None:
+    import sqlite3
+
+    from swarmdock.swarm.ledger import Ledger
+    from swarmdock.tools.faults import _shore_records
+
+    db = tmp_path / "shore.sqlite"
+    led = Ledger(db)
+    for i in (0, 1, 3):  # chunk 2 of 4 never arrived
+        led.store_chunk("a", "a-log1", i, 4, b"x", 0, 1)
+    assert led.store_chunk("a", "a-log1", 1, 4, b"x", 0, 2) is False  # a resend: stored once
+    led.close()
+    assert _shore_records(db) == (1, 0)
+    with sqlite3.connect(db) as c:  # a store without the key would double it: the check sees it
+        c.execute("CREATE TABLE d2 AS SELECT * FROM datalog")
+        c.execute("DROP TABLE datalog")
+        c.execute("ALTER TABLE d2 RENAME TO datalog")
+        c.execute("INSERT INTO datalog SELECT * FROM datalog WHERE chunk_index = 1")
+    assert _shore_records(db) == (1, 1)

@@ -17,9 +17,16 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
   with a foreign certificate cannot connect, a peer of the swarm without the role cannot move
   the aPad.
 
-The swarm-level figures of the issue (requests lost, double claims, data-log records lost or
-duplicated) belong to the docking-request broker and the data-log upload, which are not built
-yet: those fields are ``null`` here.
+* ``swarm_broker_killed`` (full suite only, ~2 min): two aPads on one water with every
+  service (``tools/fleet.py``); the broker of the first aPad to win a claim is killed (SIGKILL)
+  right then and restarted 3 s later from its SQLite ledger. Passes when every aPad still docks
+  and releases two aMussels, no request was claimed twice or lost (every broker's table knows
+  every request; no active request held by a broker that forgot it), no aMussel sat in two docks,
+  and the shore holds every forwarded data-log chunk once. Its ``requests_lost``,
+  ``double_claims``, ``records_lost`` and ``records_duplicated`` are measured; the vehicle cases
+  leave them ``null`` (they have no swarm). Lossy links and partitions are in the test suite
+  (``tests/test_lossy_wifi.py``, ``tests/test_swarm_brokers.py``: they need root or a link
+  proxy).
 """
 
 from __future__ import annotations
@@ -365,12 +372,75 @@ def unauthenticated_case(work: Path) -> Case:
     return case
 
 
+def swarm_broker_killed_case(work: Path, say: Callable[[str], None]) -> Case:
+    from rich.console import Console
+
+    from swarmdock.tools.fleet import Fleet, run_fleet_demo
+
+    case = Case("swarm_broker_killed")
+    killed: list[str] = []
+
+    def fault(fleet: Fleet, ev: m.RequestEvent) -> None:
+        stack = next(v for v in fleet.vehicles if v.keys.vehicle_id == ev.apad_id)
+        stack.procs["broker"].kill()
+        killed.append(f"{ev.apad_id}'s broker killed holding {ev.request_id}")
+        time.sleep(3.0)
+        stack.restart("broker")
+
+    with open(work / "fleet.txt", "w") as progress:
+        s = run_fleet_demo(
+            n_apads=2,
+            per_apad=2,
+            out=work / "fleet",
+            seed=3,
+            speed=2.0,
+            preset="calm",
+            charge_s=10.0,
+            timeout_s=480.0,
+            console=Console(file=progress, width=200),
+            state_dir=work / "fleet-state",
+            fault=fault,
+        )
+    lost_chunks, dup_chunks = _shore_records(work / "fleet-state" / "broker-shore.sqlite")
+    case.requests_lost = len(s["requests_lost"])  # type: ignore[arg-type]
+    case.double_claims = len(s["double_claims"]) + len(s["double_docked"])  # type: ignore[arg-type]
+    case.records_lost, case.records_duplicated = lost_chunks, dup_chunks
+    logs: dict[str, dict[str, Any]] = s["datalogs"]  # type: ignore[assignment]
+    stored = int(logs.get("shore", {}).get("chunks_stored", 0))
+    case.passed = bool(s["ok"]) and bool(killed) and stored > 0 and lost_chunks == dup_chunks == 0
+    case.detail = (
+        f"{'; '.join(killed) or 'no claim seen'}; docked {s['docked']}; "
+        f"{stored} log chunks at the shore; requests lost {case.requests_lost}, double claims "
+        f"{case.double_claims}; {s['wall_s']} s"
+    )
+    say(f"{case.name}: {'passed' if case.passed else 'FAILED'} ({case.detail})")
+    return case
+
+
+def _shore_records(path: Path) -> tuple[int, int]:
+    """(chunks missing from logs the shore holds part of, chunks stored more than once)."""
+    import sqlite3
+
+    if not path.is_file():
+        return 0, 0
+    with sqlite3.connect(path) as db:
+        rows = db.execute(
+            "SELECT amussel_id, log_id, MAX(chunk_count), COUNT(*),"
+            " COUNT(DISTINCT chunk_index) FROM datalog GROUP BY amussel_id, log_id"
+        ).fetchall()
+    missing = sum(int(n) - int(distinct) for _a, _l, n, _c, distinct in rows)
+    dups = sum(int(c) - int(distinct) for _a, _l, _n, c, distinct in rows)
+    return missing, dups
+
+
 def run(quick: bool, say: Callable[[str], None]) -> list[Case]:
     with tempfile.TemporaryDirectory(prefix="swarmdock-faults-") as tmp:
         work = Path(tmp)
         cases = [unauthenticated_case(work)]
         say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
         cases += vehicle_cases(QUICK_KILLS if quick else ALL_KILLS, work / "logs", say)
+        if not quick:
+            cases.append(swarm_broker_killed_case(work, say))
     return cases
 
 
@@ -378,7 +448,8 @@ def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock faults",
         description="Attack and break the running stack from outside (see the module doc): "
-        "forged commands, abort, killed services, oversized payloads, unauthenticated peers. "
+        "forged commands, abort, killed services, oversized payloads, unauthenticated peers, "
+        "and (full suite) a broker killed while it holds a claim in a two-aPad swarm. "
         "Exit 0 when every case passed, 1 otherwise.",
     )
     parser.add_argument("--quick", action="store_true", help=f"kill only {', '.join(QUICK_KILLS)}")

@@ -13,8 +13,9 @@ lets the aMussels' own docking requests drive it, and checks every aPad docked i
 from __future__ import annotations
 
 import json
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from swarmdock.runtime.connect import connect
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.keys import Keys
+from swarmdock.swarm.registry import ACTIVE_STATES
 from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.launcher import Stack, free_port, json_assignment
@@ -286,6 +288,32 @@ def _wait_for_logs_at_shore(
         time.sleep(1.0)
 
 
+def _tables(bus: Any, fleet: Fleet) -> dict[str, dict[str, m.RequestEvent]]:
+    out: dict[str, dict[str, m.RequestEvent]] = {}
+    for vid in [*fleet.apads, SHORE]:
+        try:
+            t = bus.request(
+                Keys(fleet.shore.keys.namespace, vid).requests(), m.RequestTable, timeout_s=3.0
+            )
+        except SwarmdockError:
+            continue
+        out[vid] = {e.request_id: e for e in t.requests}
+    return out
+
+
+def _lost(tables: dict[str, dict[str, m.RequestEvent]]) -> list[str]:
+    """Requests the swarm lost track of: known to one broker and not to another (after the
+    run's anti-entropy), or held by an aPad whose broker's own table no longer has it."""
+    known = set().union(*(set(t) for t in tables.values())) if tables else set()
+    lost = [f"{rid}: unknown to {v}" for v, t in tables.items() for rid in sorted(known - set(t))]
+    for t in tables.values():
+        for rid, e in t.items():
+            holder = e.apad_id
+            if e.state in ACTIVE_STATES and holder in tables and rid not in tables[holder]:
+                lost.append(f"{rid}: held by {holder}, which does not know it")
+    return sorted(set(lost))
+
+
 def run_fleet_demo(
     *,
     n_apads: int,
@@ -297,6 +325,8 @@ def run_fleet_demo(
     charge_s: float,
     timeout_s: float,
     console: Console,
+    state_dir: Path | None = None,
+    fault: Callable[[Fleet, m.RequestEvent], None] | None = None,
 ) -> dict[str, object]:
     """Start a fleet; the aMussels (all low) ask for docking; every aPad's broker claims from
     the one shared request stream, docks, charges ``charge_s`` and releases. Ends when every
@@ -309,6 +339,7 @@ def run_fleet_demo(
         seed=seed,
         preset=preset,
         log_dir=out / "logs",
+        state_dir=state_dir,
         # charge for the demo's charge time, not to full (hours of simulated time)
         broker_args=["--set", f"max_charge_s={charge_s}"],
         # each docked aMussel uploads a 64 KiB log, which its aPad forwards to the shore
@@ -331,6 +362,7 @@ def run_fleet_demo(
         )
         bus = connect(fleet.endpoint)
         recorder: SwarmMapRecorder | None = None
+        faulted: threading.Thread | None = None
         try:
             keys = Keys(fleet.shore.keys.namespace)
             events = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
@@ -358,11 +390,27 @@ def run_fleet_demo(
                     line = ledger.on_event(got.message, time.monotonic() - t0)
                     if line:
                         console.print(f"  [{time.monotonic() - t0:6.1f} s] {line}")
+                    if fault is not None and faulted is None:
+                        # the fault suite's hook: it decides when (it may ignore this event)
+                        # and acts on its own thread while the run goes on
+                        ev = got.message
+                        if ev.state == m.RequestState.CLAIMED:
+                            faulted = threading.Thread(
+                                target=fault, args=(fleet, ev), name="fault", daemon=True
+                            )
+                            faulted.start()
         finally:
             bus.wait(2.0)  # the world's last statuses (1 Hz) confirm the last dockings
             for st in truth.take():
                 ledger.on_status(st.message)
             logs = _wait_for_logs_at_shore(bus, fleet, ledger, timeout_s=30.0)
+            # a request published a moment ago may not have reached every broker: ask again
+            lost = _lost(_tables(bus, fleet))
+            for _ in range(3):
+                if not lost:
+                    break
+                time.sleep(2.0)
+                lost = _lost(_tables(bus, fleet))
             if recorder is not None:
                 recorder.pump()
                 stream.flush()
@@ -375,10 +423,12 @@ def run_fleet_demo(
         "ok": ledger.done(fleet.apads, per_apad, release=True)
         and not ledger.double_docked
         and not ledger.double_claims
-        and not ledger.unconfirmed(),
+        and not ledger.unconfirmed()
+        and not lost,
         **{k: v for k, v in asdict(ledger).items() if not k.startswith("_") and k != "seen_docked"},
         "unconfirmed": ledger.unconfirmed(),
         "datalogs": logs,
+        "requests_lost": lost,
         "seen_docked": sorted(f"{a}/{mid}" for a, mid in ledger.seen_docked),
         "wall_s": round(time.monotonic() - t0, 1),
         "sim_speed": speed,
