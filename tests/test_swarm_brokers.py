@@ -220,6 +220,42 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
     vehicles.close()
 
 
+def test_a_broker_restarted_mid_approach_finds_its_amussel_docked_and_serves_it(
+    swarm: dict[str, Any],
+) -> None:
+    """Killed after sending the dock command, back after the docking finished: the events of
+    the docking are gone, the dock board and the aMussel's status say where it is."""
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=3.0, charge_s=2.0, apads=("apad1",))
+    vehicles.gps_for.add("apad1")
+    solo = {"voters": ["apad1"], "lease_s": 60.0}
+    b = start_broker(swarm, ep, "apad1", **solo)
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel1", "amussel1-r1")
+    assert net.wait_for("apad1 knows it", lambda: "amussel1-r1" in net.table(bus, ns, "apad1"))
+    assert net.claim(bus, ns, "apad1", "amussel1-r1").ok
+    net.wait_for(
+        "the dock command (after the drive)",
+        lambda: any(c.action == m.DockingAction.DOCK for _a, c in vehicles.commands),
+        20,
+    )
+    net.kill(b)
+    net.wait_for("docked while the broker was down", lambda: vehicles.docked is not None, 10)
+    start_broker(swarm, ep, "apad1", **solo)
+    up(swarm, bus, {"apad1"})
+    net.wait_for(
+        "served to the end",
+        lambda: (
+            (e := net.table(bus, ns, "apad1").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.RELEASED
+        ),
+        30,
+    )
+    assert "found docked here" in log_of(swarm, "apad1")
+    vehicles.close()
+
+
 def test_a_partition_heals_without_a_double_claim(swarm: dict[str, Any]) -> None:
     ns = swarm["ns"]
     link, (ep1, side1), (ep2, side2) = two_sides(swarm)

@@ -380,19 +380,20 @@ def swarm_broker_killed_case(work: Path, say: Callable[[str], None]) -> Case:
     case = Case("swarm_broker_killed")
     killed: list[str] = []
 
-    def fault(fleet: Fleet, ev: m.RequestEvent) -> None:
+    def fault(fleet: Fleet, ev: m.RequestEvent) -> bool:
+        if ev.state != m.RequestState.CLAIMED:
+            return False
         stack = next(v for v in fleet.vehicles if v.keys.vehicle_id == ev.apad_id)
-        stack.procs["broker"].kill()
+        stack.procs["broker"].kill()  # the fleet restarts it 3 s later, from its SQLite ledger
         killed.append(f"{ev.apad_id}'s broker killed holding {ev.request_id}")
-        time.sleep(3.0)
-        stack.restart("broker")
+        return True
 
     with open(work / "fleet.txt", "w") as progress:
         s = run_fleet_demo(
             n_apads=2,
             per_apad=2,
             out=work / "fleet",
-            seed=3,
+            seed=1,  # the demo's seed
             speed=2.0,
             preset="calm",
             charge_s=10.0,

@@ -13,7 +13,6 @@ lets the aMussels' own docking requests drive it, and checks every aPad docked i
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -34,6 +33,8 @@ from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.launcher import Stack, free_port, json_assignment
 
 SHORE = "shore"
+#: a fault's victims are restarted this long after it
+FAULT_RESTART_S = 3.0
 
 
 def apad_ids(n: int) -> list[str]:
@@ -326,7 +327,7 @@ def run_fleet_demo(
     timeout_s: float,
     console: Console,
     state_dir: Path | None = None,
-    fault: Callable[[Fleet, m.RequestEvent], None] | None = None,
+    fault: Callable[[Fleet, m.RequestEvent], bool] | None = None,
 ) -> dict[str, object]:
     """Start a fleet; the aMussels (all low) ask for docking; every aPad's broker claims from
     the one shared request stream, docks, charges ``charge_s`` and releases. Ends when every
@@ -362,7 +363,7 @@ def run_fleet_demo(
         )
         bus = connect(fleet.endpoint)
         recorder: SwarmMapRecorder | None = None
-        faulted: threading.Thread | None = None
+        faulted_at: float | None = None
         try:
             keys = Keys(fleet.shore.keys.namespace)
             events = bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False)
@@ -380,8 +381,15 @@ def run_fleet_demo(
                     console.print(f"[red]  timed out after {timeout_s:.0f} s[/]")
                     break
                 dead = fleet.dead()
-                if dead:
+                if dead and faulted_at is None:
                     raise StackError(f"service(s) died: {dead}")
+                if dead and time.monotonic() - faulted_at > FAULT_RESTART_S:  # type: ignore[operator]
+                    # what the fault killed comes back, started from this (the main) thread:
+                    # a child dies with the thread that started it (PR_SET_PDEATHSIG)
+                    for stack in fleet.stacks:
+                        for unit in stack.dead():
+                            stack.restart(unit)
+                            console.print(f"  restarted {stack.keys.vehicle_id}/{unit}")
                 bus.wait(0.2)
                 recorder.pump()
                 for st in truth.take():
@@ -390,15 +398,10 @@ def run_fleet_demo(
                     line = ledger.on_event(got.message, time.monotonic() - t0)
                     if line:
                         console.print(f"  [{time.monotonic() - t0:6.1f} s] {line}")
-                    if fault is not None and faulted is None:
-                        # the fault suite's hook: it decides when (it may ignore this event)
-                        # and acts on its own thread while the run goes on
-                        ev = got.message
-                        if ev.state == m.RequestState.CLAIMED:
-                            faulted = threading.Thread(
-                                target=fault, args=(fleet, ev), name="fault", daemon=True
-                            )
-                            faulted.start()
+                    if fault is not None and faulted_at is None and fault(fleet, got.message):
+                        # the fault suite's hook saw its moment and broke something: what
+                        # died is restarted FAULT_RESTART_S later
+                        faulted_at = time.monotonic()
         finally:
             bus.wait(2.0)  # the world's last statuses (1 Hz) confirm the last dockings
             for st in truth.take():

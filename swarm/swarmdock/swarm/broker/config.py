@@ -41,6 +41,9 @@ class BrokerSettings(ServiceSettings):
     #: after starting, claim nothing until every live broker's aPad was heard from (or this
     #: long): a broker that plans as if alone sends its aPad across the lagoon
     listen_first_s: float = Field(default=10.0, ge=0.0, le=600.0)
+    #: an approach (docking manoeuvre, after any drive to the aMussel) not done in this long is
+    #: aborted and the request given back (one the broker lost track of cannot hold it forever)
+    approach_timeout_s: float = Field(default=900.0, gt=0.0, le=86400.0)
     #: after a failed claim or attempt, leave that request to others this long
     backoff_s: float = Field(default=20.0, ge=0.0, le=3600.0)
     #: store data-log chunks only from aMussels docked here ("docked") or from any ("any")

@@ -115,6 +115,9 @@ class Broker:
             self.held[lease.request_id] = Held(
                 lease, entry.event.amussel_id, entry.state, lease.dock_index, lease.sent_ns
             )
+            if entry.state == m.RequestState.APPROACHING and self.moving is None:
+                # the docking service may still be on it: its next events are this request's
+                self.moving = lease.request_id
         if self.held:
             self.rt.log.info("restored held claims", extra={"fields": {"held": list(self.held)}})
 
@@ -484,6 +487,28 @@ class Broker:
     def _progress(self, now: int) -> None:
         for rid, h in list(self.held.items()):
             c = self.docks.get(h.dock_index) if h.dock_index is not None else None
+            if h.state == m.RequestState.APPROACHING and not h.driving:
+                st = self.amussels.get(h.amussel_id)
+                if (c is not None and c.amussel_id == h.amussel_id) or (
+                    st is not None and st.docked_to == self.me
+                ):
+                    # docked while this broker was not listening (it restarted mid-approach):
+                    # the dock board and the aMussel's own status say so
+                    h.state = m.RequestState.DOCKED
+                    self.moving = None if self.moving == rid else self.moving
+                    self.publish(rid, m.RequestState.DOCKED, reason="found docked here")
+                elif now - h.since_ns > self.s.approach_timeout_s * NS:
+                    self.rt.log.warning("approach timed out", extra={"fields": {"request": rid}})
+                    self._command(m.DockingAction.ABORT)
+                    self.moving = None if self.moving == rid else self.moving
+                    self.publish(
+                        rid,
+                        m.RequestState.FAILED,
+                        reason=f"no docking within {self.s.approach_timeout_s:.0f} s",
+                    )
+                    self._release(rid)
+                    self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+                    continue
             if h.state == m.RequestState.DOCKED and c is not None and c.charging:
                 h.state = m.RequestState.CHARGING
                 h.since_ns = now
@@ -752,6 +777,7 @@ class Broker:
         return True
 
     def _dock_now(self, rid: str, h: Held, now: int) -> None:
+        h.since_ns = now  # the approach's clock (approach_timeout_s) starts here
         reply = self._command(
             m.DockingAction.DOCK, dock_index=h.dock_index, amussel_id=h.amussel_id
         )
