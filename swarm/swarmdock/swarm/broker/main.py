@@ -32,6 +32,9 @@ from swarmdock.swarm.registry import ACTIVE_STATES, Registry
 NS = 1_000_000_000
 #: the longest an undock takes before this broker claims again without its UNDOCKED event
 UNDOCK_WAIT_S = 60.0
+#: after a restart mid-approach, wait this long for the docking service's own events before
+#: taking the dock board's word that the docking finished while the broker was down
+RESTORED_GRACE_S = 10.0
 #: how often to look for stored logs the shore has not acknowledged, and how many to send at once
 FORWARD_SCAN_S = 5.0
 FORWARD_AT_ONCE = 2
@@ -51,6 +54,8 @@ class Held:
     finishing: bool = False
     #: driving to the aMussel (GOTO) before the docking manoeuvre proper
     driving: bool = False
+    #: restored from SQLite in the middle of an approach, at this time (None: not restored)
+    restored_ns: int | None = None
     lapsed: bool = False  # the lease ran out while the aMussel is latched here
 
 
@@ -115,9 +120,11 @@ class Broker:
             self.held[lease.request_id] = Held(
                 lease, entry.event.amussel_id, entry.state, lease.dock_index, lease.sent_ns
             )
-            if entry.state == m.RequestState.APPROACHING and self.moving is None:
-                # the docking service may still be on it: its next events are this request's
-                self.moving = lease.request_id
+            if entry.state == m.RequestState.APPROACHING:
+                self.held[lease.request_id].restored_ns = self.rt.now_ns()
+                if self.moving is None:
+                    # the docking service may still be on it: its next events are this one's
+                    self.moving = lease.request_id
         if self.held:
             self.rt.log.info("restored held claims", extra={"fields": {"held": list(self.held)}})
 
@@ -489,12 +496,14 @@ class Broker:
             c = self.docks.get(h.dock_index) if h.dock_index is not None else None
             if h.state == m.RequestState.APPROACHING and not h.driving:
                 st = self.amussels.get(h.amussel_id)
-                if (c is not None and c.amussel_id == h.amussel_id) or (
-                    st is not None and st.docked_to == self.me
+                orphan = h.restored_ns is not None and now - h.restored_ns > RESTORED_GRACE_S * NS
+                if orphan and (
+                    (c is not None and c.amussel_id == h.amussel_id)
+                    or (st is not None and st.docked_to == self.me)
                 ):
                     # docked while this broker was not listening (it restarted mid-approach):
                     # the dock board and the aMussel's own status say so
-                    h.state = m.RequestState.DOCKED
+                    h.state, h.restored_ns, h.since_ns = m.RequestState.DOCKED, None, now
                     self.moving = None if self.moving == rid else self.moving
                     self.publish(rid, m.RequestState.DOCKED, reason="found docked here")
                 elif now - h.since_ns > self.s.approach_timeout_s * NS:
