@@ -93,6 +93,17 @@ def two_sides(sw: dict[str, Any]) -> tuple[Any, tuple[str, Any], tuple[str, Any]
     return link, (ep1, side1), (ep2, side2)
 
 
+def chunks_in(ledger: Path) -> int:
+    """Data-log chunks in a broker's SQLite file (0 until the broker has made its tables)."""
+    if not ledger.exists():
+        return 0
+    try:
+        with sqlite3.connect(ledger) as db:
+            return int(db.execute("SELECT COUNT(*) FROM datalog").fetchone()[0])
+    except sqlite3.OperationalError:  # the file is there, its tables not yet
+        return 0
+
+
 def log_of(sw: dict[str, Any], vehicle: str) -> str:
     return (sw["tmp"] / f"{vehicle}.log").read_text(errors="replace")[-3000:]
 
@@ -328,10 +339,7 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     swarm["procs"].append(p)
 
     def stored() -> int:
-        if not ledger.exists():
-            return 0
-        with sqlite3.connect(ledger) as db:
-            return int(db.execute("SELECT COUNT(*) FROM datalog").fetchone()[0])
+        return chunks_in(ledger)
 
     net.wait_for("the upload starts", lambda: stored() > 0, 40)
     link.cut()
@@ -414,10 +422,7 @@ def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restar
     shore = start_broker(swarm, ep2, "shore", voters=voters)
 
     def at_shore() -> int:
-        if not shore_db.exists():
-            return 0
-        with sqlite3.connect(shore_db) as db:
-            return int(db.execute("SELECT COUNT(*) FROM datalog").fetchone()[0])
+        return chunks_in(shore_db)
 
     net.wait_for("forwarding starts", lambda: at_shore() > 0, 60)
     link.cut()
