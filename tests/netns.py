@@ -8,8 +8,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-from collections.abc import Sequence
-from pathlib import Path
 
 
 def why_not() -> str:
@@ -88,14 +86,10 @@ class Host:
         )
         self.loss_percent = percent
 
-    def popen(self, argv: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
-        out = open(log, "ab")  # noqa: SIM115 - the process owns it
-        return subprocess.Popen(
-            ["ip", "netns", "exec", self.name, *argv],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env={**os.environ, "RERUN_ANALYTICS": "0"},
-        )
+    @property
+    def wrap(self) -> tuple[str, ...]:
+        """What runs a command on this host."""
+        return ("ip", "netns", "exec", self.name)
 
     def close(self) -> None:
         subprocess.run(["ip", "netns", "del", self.name], capture_output=True, timeout=20)

@@ -111,9 +111,19 @@ def client(endpoint: str) -> Bus:
 
 
 def spawn(
-    service: str, endpoint: str, vehicle: str, ns: str, log: Path, **sets: Any
+    service: str,
+    endpoint: str,
+    vehicle: str,
+    ns: str,
+    log: Path,
+    *,
+    wrap: tuple[str, ...] = (),
+    **sets: Any,
 ) -> subprocess.Popen[bytes]:
+    """``service`` as a client of ``endpoint``, each setting JSON-encoded; ``wrap`` goes before
+    the command (``ip netns exec <host>``: the process runs on another host)."""
     cmd = [
+        *wrap,
         sys.executable,
         "-m",
         "swarmdock.tools",

@@ -6,9 +6,7 @@ after the heal. Needs root and nft (see tests/netns.py)."""
 from __future__ import annotations
 
 import itertools
-import json
 import os
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -60,30 +58,18 @@ def lan(tmp_path: Path) -> Iterator[dict[str, Any]]:
 
 
 def _broker(host: netns.Host, gateway: str, vehicle: str, ns: str, tmp: Path) -> Any:
-    argv = [
-        sys.executable,
-        "-m",
-        "swarmdock.tools",
+    return net.spawn(
         "broker",
-        "--mode",
-        "client",
-        "--connect",
         gateway,
-        "--namespace",
-        ns,
-        "--vehicle",
         vehicle,
-        "--set",
-        f"zenoh.extra={json.dumps(net.NO_GOSSIP)}",
-    ]
-    for k, v in {
+        ns,
+        tmp / f"{vehicle}.log",
+        wrap=host.wrap,
         **BROKER,
-        "voters": VOTERS,
-        "voter_only": vehicle == "shore",
-        "ledger": str(tmp / f"{vehicle}.sqlite"),
-    }.items():
-        argv += ["--set", f"{k}={json.dumps(v)}"]
-    return host.popen(argv, tmp / f"{vehicle}.log")
+        voters=VOTERS,
+        voter_only=vehicle == "shore",
+        ledger=str(tmp / f"{vehicle}.sqlite"),
+    )
 
 
 def _state(bus: Bus, ns: str, rid: str) -> dict[str, m.RequestState]:

@@ -93,6 +93,37 @@ def two_sides(sw: dict[str, Any]) -> tuple[Any, tuple[str, Any], tuple[str, Any]
     return link, (ep1, side1), (ep2, side2)
 
 
+def uploader(sw: dict[str, Any], endpoint: str, amussel: str, size: int, chunk: int) -> None:
+    """An aMussel agent that uploads ``size`` bytes of log to apad1 at once, docked or not."""
+    sw["procs"].append(
+        net.spawn(
+            "amussel",
+            endpoint,
+            "sim",
+            sw["ns"],
+            sw["tmp"] / "amussel.log",
+            amussels=[amussel],
+            soc_min=0.9,
+            soc_max=0.9,
+            upload_to="apad1",
+            upload_bytes=size,
+            chunk_bytes=chunk,
+            retry_s=1.0,
+            rate_hz=4.0,
+        )
+    )
+
+
+def finished_upload(bus: Any, ns: str, amussel: str) -> dict[str, Any] | None:
+    """The agent's record of ``amussel``'s upload once every chunk is acknowledged."""
+    try:
+        st = bus.request(Keys(ns, "sim").service_status("amussel"), m.ServiceStatus, timeout_s=2.0)
+    except Exception:
+        return None
+    u = st.detail.get("uploads", {}).get(amussel)
+    return u if u and u["done"] else None
+
+
 def chunks_in(ledger: Path) -> int:
     """Data-log chunks in a broker's SQLite file (0 until the broker has made its tables)."""
     if not ledger.exists():
@@ -321,22 +352,7 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
     up(swarm, side1, {"apad1"})
     size, chunk = 3_000_000, 32_768  # 92 chunks
-    p = net.spawn(
-        "amussel",
-        ep2,
-        "sim",
-        ns,
-        swarm["tmp"] / "amussel.log",
-        amussels=["amussel7"],
-        soc_min=0.9,
-        soc_max=0.9,
-        upload_to="apad1",
-        upload_bytes=size,
-        chunk_bytes=chunk,
-        retry_s=1.0,
-        rate_hz=4.0,
-    )
-    swarm["procs"].append(p)
+    uploader(swarm, ep2, "amussel7", size, chunk)
 
     def stored() -> int:
         return chunks_in(ledger)
@@ -348,17 +364,7 @@ def test_a_data_log_upload_is_stored_exactly_once_across_a_cut_link_and_a_restar
     net.wait_for("more arrives after the heal", lambda: stored() > 20, 40)
     net.kill(b)  # the aPad side restarts mid-upload
     b = start_broker(swarm, ep1, "apad1", voters=["apad1"], datalog_accept="any")
-    keys_status = Keys(ns, "sim").service_status("amussel")
-
-    def upload() -> dict[str, Any] | None:
-        try:
-            st = side2.request(keys_status, m.ServiceStatus, timeout_s=2.0)
-        except Exception:
-            return None
-        u = st.detail.get("uploads", {}).get("amussel7")
-        return u if u and u["done"] else None
-
-    done = net.wait_for("the upload completes", upload, 90)
+    done = net.wait_for("the upload completes", lambda: finished_upload(side2, ns, "amussel7"), 90)
     assert done["chunks"] == 92 and done["resends"] > 0, done
     with sqlite3.connect(ledger) as db:
         rows = db.execute(
@@ -390,34 +396,12 @@ def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restar
     )
     up(swarm, side1, {"apad1"})
     size, chunk = 1_500_000, 32_768  # 46 chunks
-    swarm["procs"].append(
-        net.spawn(
-            "amussel",
-            ep1,
-            "sim",
-            ns,
-            swarm["tmp"] / "amussel.log",
-            amussels=["amussel8"],
-            soc_min=0.9,
-            soc_max=0.9,
-            upload_to="apad1",
-            upload_bytes=size,
-            chunk_bytes=chunk,
-            retry_s=1.0,
-            rate_hz=4.0,
-        )
+    uploader(swarm, ep1, "amussel8", size, chunk)
+    done = net.wait_for(
+        "the aMussel's upload to the aPad completes",
+        lambda: finished_upload(side1, ns, "amussel8"),
+        60,
     )
-    keys_status = Keys(ns, "sim").service_status("amussel")
-
-    def upload() -> dict[str, Any] | None:
-        try:
-            st = side1.request(keys_status, m.ServiceStatus, timeout_s=2.0)
-        except Exception:
-            return None
-        u = st.detail.get("uploads", {}).get("amussel8")
-        return u if u and u["done"] else None
-
-    done = net.wait_for("the aMussel's upload to the aPad completes", upload, 60)
     # the log waits on the aPad until the shore's broker is reachable
     shore = start_broker(swarm, ep2, "shore", voters=voters)
 

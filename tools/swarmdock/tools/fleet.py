@@ -442,4 +442,4 @@ def run_fleet_demo(
     return summary
 
 
-__all__ = ["Fleet", "FleetLedger", "StackError", "amussel_ids", "apad_ids", "run_fleet_demo"]
+__all__ = ["Fleet", "FleetLedger", "amussel_ids", "apad_ids", "run_fleet_demo"]
