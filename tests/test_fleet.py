@@ -127,11 +127,11 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
     # every docking was the world's truth, under the aPad whose broker said so
     seen = set(s["seen_docked"])  # type: ignore[call-overload]
     assert {f"{a}/{mid}" for a, mids in docked.items() for mid in mids} <= seen
-    # each docked aMussel's log went to its aPad, and from there to the shore
+    # each docked aMussel's log went to the aPad it docked at first, and from there to the shore
     logs: dict[str, dict[str, int]] = s["datalogs"]  # type: ignore[assignment]
-    for apad in ("apad1", "apad2"):
-        assert logs[apad]["logs_forwarded"] >= len(set(docked[apad])), logs
-    assert logs["shore"]["chunks_stored"] >= 4 * 4, logs  # 4 aMussels x 4 chunks of 16 KiB
+    everyone = {mid for mids in docked.values() for mid in mids}
+    assert sum(logs[a]["logs_forwarded"] for a in ("apad1", "apad2")) >= len(everyone), logs
+    assert logs["shore"]["chunks_stored"] >= 4 * len(everyone), logs  # 4 chunks of 16 KiB each
     assert json.loads((tmp_path / "summary.json").read_text())["ok"] is True
     # the shore's swarm map, a rerun recording rerun's own CLI reads back
     printed = subprocess.run(

@@ -263,9 +263,10 @@ class FleetLedger:
 def _wait_for_logs_at_shore(
     bus: Any, fleet: Fleet, ledger: FleetLedger, *, timeout_s: float
 ) -> dict[str, dict[str, Any]]:
-    """Each broker's data-log figures, once every aPad forwarded a log per aMussel it docked
-    (or after ``timeout_s``): the aMussels' uploads go to the aPad, the aPad's to the shore."""
-    want = {a: len(set(ledger.docked.get(a, []))) for a in fleet.apads}
+    """Each broker's data-log figures, once the aPads forwarded one log per aMussel docked
+    anywhere (or after ``timeout_s``): an aMussel uploads its log once, to the aPad it docks at
+    first; the aPads forward to the shore."""
+    want = len({mid for mids in ledger.docked.values() for mid in mids})
     deadline = time.monotonic() + timeout_s
     got: dict[str, dict[str, Any]] = {}
     while True:
@@ -282,7 +283,7 @@ def _wait_for_logs_at_shore(
                 k: st.detail.get(k, 0) for k in ("chunks_stored", "logs_forwarded", "forwarding")
             }
         if (
-            all(int(got.get(a, {}).get("logs_forwarded", 0)) >= n for a, n in want.items())
+            sum(int(got.get(a, {}).get("logs_forwarded", 0)) for a in fleet.apads) >= want
             or time.monotonic() > deadline
         ):
             return got
