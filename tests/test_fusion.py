@@ -285,3 +285,57 @@ def test_detections_on_the_vehicles_own_prongs_are_masked_out() -> None:
         c.detection(_det("hue", t, ex=0.1))  # ey 0.2: outside the mask
         (est,) = c.due(int((t + 0.06) * 1e9))
     assert est.valid and c.masked == 10
+
+
+# --- beyond the paper: agreement, gating, reliability, re-acquisition, coasting -------------
+
+
+def test_disagreeing_sources_are_not_averaged_the_preferred_one_is_tracked() -> None:
+    """The network firing on the aPad's own prong while hue sees the cap: averaging the two
+    would steer between them; the track follows hue, and the disagreement is counted."""
+    f = TrackingFilter()
+    ests = feed(f, 20, hue=(0.3, -0.2), nn=(-0.4, -0.8))
+    assert ests[-1].valid
+    assert ests[-1].ex_norm == pytest.approx(0.3, abs=0.01)
+    assert ests[-1].ey_norm == pytest.approx(-0.2, abs=0.01)
+    assert f.counts["disagreements"] >= 1
+    assert f.counts["gated"] >= 10  # once tracking hue, the prong is outside the gate
+    # the network's reliability fell, so its weight (variance / reliability^2) did too
+    assert f.reliability["nn"] < 0.5 < f.reliability["hue"]
+    agree = TrackingFilter()
+    ests = feed(agree, 12, hue=(0.3, -0.2), nn=(0.32, -0.22))
+    assert ests[-1].sources == ("hue", "nn") and agree.counts["disagreements"] == 0
+
+
+def test_an_outlier_is_gated_and_the_track_stays() -> None:
+    f = TrackingFilter()
+    feed(f, 10, hue=(0.1, 0.0))
+    before = f.latest()
+    est = feed(f, 1, start=11, hue=(0.9, 0.8))[0]  # a red buoy far off, for one frame
+    assert f.counts["gated"] == 1 and f.counts["regates"] == 0
+    assert est.ex_norm == pytest.approx(before.ex_norm, abs=0.02)
+    assert est.sources == ()
+
+
+def test_a_target_that_stays_elsewhere_is_reacquired_after_the_regate_cycles() -> None:
+    p = FilterParams()
+    f = TrackingFilter(p)
+    feed(f, 10, hue=(0.1, 0.0))
+    ests = feed(f, p.regate_cycles + 1, start=11, hue=(-0.6, -0.5))
+    assert f.counts["regates"] == 1
+    assert ests[-1].ex_norm == pytest.approx(-0.6, abs=0.02)
+    assert not ests[-1].valid  # re-acquired: it must be confirmed again
+    ests = feed(f, 8, start=20, hue=(-0.6, -0.5))
+    assert ests[-1].valid and ests[-1].ex_norm == pytest.approx(-0.6, abs=0.02)
+
+
+def test_a_track_is_not_valid_after_max_coast_cycles_without_a_detection() -> None:
+    p = FilterParams()
+    f = TrackingFilter(p)
+    feed(f, 8, hue=(0.1, 0.0))
+    ests = [f.step(k * CYCLE) for k in range(9, 9 + p.max_coast_cycles + 1)]
+    assert all(e.valid for e in ests[: p.max_coast_cycles])
+    assert not ests[-1].valid and "no detection" in ests[-1].reason
+    assert f.initialised  # coasting: the state is kept until the discontinuation flush
+    est = feed(f, 1, start=30, hue=(0.1, 0.0))[0]
+    assert est.valid

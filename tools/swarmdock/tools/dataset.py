@@ -9,10 +9,11 @@ objects too small to be fairly required), which the mAP evaluation ignores, as V
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -20,11 +21,15 @@ import numpy as np
 from rich.progress import Progress
 
 from swarmdock.runtime.frames import encode_jpeg
+from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
+from swarmdock.sim.lake import render_lake
 from swarmdock.sim.render import Appearance, CameraModel, Renderer
 from swarmdock.tools.errors import ToolError
 
 CLASS_NAME = "amussel"
+#: written beside a generated set: which renderer made it and how its frames are mounted
+INFO_FILE = "swarmdock-dataset.json"
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,9 @@ class Box:
     y_max: float
     difficult: bool = False
     name: str = CLASS_NAME
+    #: distance from the lens where the set knows it (our generators write it; VOC tools
+    #: ignore the extra element)
+    distance_m: float | None = None
 
 
 @dataclass
@@ -105,8 +113,55 @@ def random_scene(rng: np.random.Generator, *, index: int) -> m.SimWorldState:
     )
 
 
+SOURCES = ("twin", "lake")
+
+
+def _difficult(width_px: float, height_px: float, below_px: float) -> bool:
+    return width_px < below_px or height_px < below_px * 0.5
+
+
+def generate_lake(  # type: ignore[no-untyped-def]
+    count: int,
+    seed: int,
+    *,
+    mounting: m.Mounting = m.Mounting.UPRIGHT,
+    difficult_below_px: float = 6.0,
+    progress: bool = True,
+):
+    """Yield (frame, boxes, jpeg quality) from the lake camera (``swarmdock.sim.lake``), the
+    frame turned to ``mounting`` (its raw orientation; the lake camera renders upright)."""
+    rng = np.random.default_rng(seed)
+    turn = {
+        m.Mounting.CW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
+        m.Mounting.CCW90: cv2.ROTATE_90_CLOCKWISE,
+    }
+    with Progress(disable=not progress, transient=True) as bar:
+        task = bar.add_task("rendering lake frames", total=count)
+        for _ in range(count):
+            up, lake_boxes = render_lake(rng)
+            raw = cv2.rotate(up, turn[mounting]) if mounting in turn else up
+            rh, rw = raw.shape[:2]
+            boxes = []
+            for b in lake_boxes:
+                a = imaging.upright_px_to_raw(b.x_min, b.y_min, rw, rh, mounting)
+                c = imaging.upright_px_to_raw(b.x_max, b.y_max, rw, rh, mounting)
+                bw, bh = b.x_max - b.x_min, b.y_max - b.y_min
+                boxes.append(
+                    Box(
+                        min(a[0], c[0]),
+                        min(a[1], c[1]),
+                        max(a[0], c[0]),
+                        max(a[1], c[1]),
+                        difficult=_difficult(bw, bh, difficult_below_px),
+                        distance_m=round(b.distance_m, 3),
+                    )
+                )
+            yield raw, boxes, int(rng.integers(35, 96))
+            bar.advance(task)
+
+
 def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress: bool = True):  # type: ignore[no-untyped-def]
-    """Yield (raw BGR frame, boxes, jpeg quality) for ``count`` randomised scenes."""
+    """Yield (raw BGR frame, boxes, jpeg quality) for ``count`` randomised camera-twin scenes."""
     rng = np.random.default_rng(seed)
     renderer = Renderer(CameraModel(), seed=seed)
     with Progress(disable=not progress, transient=True) as bar:
@@ -119,9 +174,9 @@ def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress
             boxes = [
                 Box(
                     *gt.box_raw_px,
-                    difficult=gt.width_px < difficult_below_px
-                    or gt.height_px < difficult_below_px * 0.5
+                    difficult=_difficult(gt.width_px, gt.height_px, difficult_below_px)
                     or gt.visible_fraction < 0.3,
+                    distance_m=round(gt.distance_m, 3),
                 )
                 for gt in out.truths
             ]
@@ -158,6 +213,8 @@ def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
         touches = b.x_min <= 0 or b.y_min <= 0 or b.x_max >= w or b.y_max >= h
         ET.SubElement(obj, "truncated").text = "1" if touches else "0"
         ET.SubElement(obj, "difficult").text = "1" if b.difficult else "0"
+        if b.distance_m is not None:
+            ET.SubElement(obj, "distance_m").text = f"{b.distance_m:g}"
         bb = ET.SubElement(obj, "bndbox")
         for tag, val in zip(("xmin", "ymin", "xmax", "ymax"), corners, strict=True):
             ET.SubElement(bb, tag).text = str(val)
@@ -171,7 +228,16 @@ def split_of(index: int) -> str:
     return {8: "val", 9: "test"}.get(index % 10, "train")
 
 
-def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) -> int:
+def write(
+    out: Path,
+    count: int,
+    seed: int,
+    fmt: str,
+    *,
+    progress: bool = True,
+    source: str = "twin",
+    mounting: m.Mounting = m.Mounting.UPRIGHT,
+) -> int:
     """Write a dataset; return the number of images written.
 
     VOC as LabelImg writes it (JPEGImages/, Annotations/, ImageSets/Main/{train,val,trainval,
@@ -183,7 +249,14 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
         raise ToolError(f"unknown format {fmt!r}: voc or yolo")
     splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     present: dict[str, bool] = {}
-    for i, (raw, boxes, quality) in enumerate(generate(count, seed, progress=progress)):
+    if source not in SOURCES:
+        raise ToolError(f"unknown source {source!r}: {' or '.join(SOURCES)}")
+    frames = (
+        generate(count, seed, progress=progress)
+        if source == "twin"
+        else generate_lake(count, seed, mounting=mounting, progress=progress)
+    )
+    for i, (raw, boxes, quality) in enumerate(frames):
         stem = f"{seed:06d}_{i:06d}"
         split = split_of(i)
         h, w = raw.shape[:2]
@@ -208,6 +281,8 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
             (ann_dir / f"{stem}.difficult").write_text(flags)
         splits[split].append(stem)
         present[stem] = any(not b.difficult for b in boxes)
+    info = {"source": source, "mounting": "cw90" if source == "twin" else mounting.value}
+    (out / INFO_FILE).write_text(json.dumps({**info, "seed": seed, "count": count}) + "\n")
     if fmt == "voc":
         sets = out / "ImageSets" / "Main"
         sets.mkdir(parents=True, exist_ok=True)
@@ -229,6 +304,20 @@ def write(out: Path, count: int, seed: int, fmt: str, *, progress: bool = True) 
 
 class DatasetError(ToolError, ValueError):
     """A dataset folder or annotation file that cannot be read; the message names the file."""
+
+
+def info(root: Path) -> dict[str, object]:
+    """What a generated set says of itself (source, mounting), or {} for a set from elsewhere."""
+    path = root / INFO_FILE
+    if not path.is_file():
+        return {}
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{path}: not readable JSON: {exc}") from None
+    if not isinstance(doc, dict):
+        raise DatasetError(f"{path}: expected a JSON object")
+    return doc
 
 
 def read(root: Path) -> list[Sample]:
@@ -258,11 +347,16 @@ def _read_voc(path: Path, root: Path) -> Sample:
                 float(o.findtext("bndbox/ymax") or 0),
                 difficult=(o.findtext("difficult") or "0").strip() == "1",
                 name=o.findtext("name") or "",
+                distance_m=float(o.findtext("distance_m") or "nan"),
             )
             for o in tree.findall("object")
         ]
     except (ET.ParseError, ValueError) as exc:
         raise DatasetError(f"{path}: bad VOC annotation: {exc}") from None
+    boxes = [
+        b if b.distance_m == b.distance_m else replace(b, distance_m=None)  # NaN: not given
+        for b in boxes
+    ]
     return Sample(root / "JPEGImages" / fname, w, h, [b for b in boxes if b.name == CLASS_NAME])
 
 
@@ -309,8 +403,11 @@ def _read_yolo(path: Path, root: Path) -> Sample:
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock dataset",
-        description="Write a labelled set of camera-twin frames (raw, sideways, as the detectors "
-        "see them) with domain randomisation: Pascal VOC as LabelImg writes it "
+        description="Write a labelled set of frames with domain randomisation: from the camera "
+        "twin (raw, sideways, as the docking simulator's camera sees them) or from the lake "
+        "camera (a second renderer sharing no code with the twin: physically based water, "
+        "random mast, tilt, roll and lens; world-upright unless --mounting turns it). Pascal VOC "
+        "as LabelImg writes it "
         "(JPEGImages/, Annotations/, ImageSets/Main/ with train / val / trainval / test) or YOLO "
         "as Ultralytics reads it (images/ and labels/ per split, data.yaml, five columns; "
         "difficult boxes in .difficult side files).",
@@ -319,10 +416,29 @@ def entry(argv: list[str]) -> int:
     parser.add_argument("--count", type=int, default=1000, help="number of images")
     parser.add_argument("--seed", type=int, default=0, help="random seed (sets are reproducible)")
     parser.add_argument("--format", choices=["voc", "yolo"], default="voc")
+    parser.add_argument(
+        "--source", choices=SOURCES, default="twin", help="which renderer (default: twin)"
+    )
+    parser.add_argument(
+        "--mounting",
+        choices=[x.value for x in m.Mounting],
+        default="upright",
+        help="lake source only: how the written frames are mounted (default upright)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.count <= 0:
         parser.error("--count must be positive")
-    n = write(args.out, args.count, args.seed, args.format, progress=not args.quiet)
+    if args.source == "twin" and args.mounting != "upright":
+        parser.error("--mounting is for --source lake (the twin's frames are cw90)")
+    n = write(
+        args.out,
+        args.count,
+        args.seed,
+        args.format,
+        progress=not args.quiet,
+        source=args.source,
+        mounting=m.Mounting(args.mounting),
+    )
     print(f"wrote {n} images ({args.format}) to {args.out}", file=sys.stderr)
     return 0

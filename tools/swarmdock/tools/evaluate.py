@@ -11,7 +11,15 @@ Definitions (also printed with ``--help``):
 * a detection is *correct* when its centre lies inside a ground-truth box (grown by 25 %, at
   least 3 px); a non-empty frame without a correct detection is *missed*;
 * ``false_positive_frames``: empty frames with a detection; ``precision`` = correct detections /
-  frames with a detection; ``recall`` = ``success_rate`` = correct non-empty / annotated non-empty.
+  frames with a detection; ``recall`` = ``success_rate`` = correct non-empty / annotated non-empty;
+* ``bands``: the success rate by the distance of a frame's nearest annotated cap (0-2, 2-5,
+  5-10, 10+ m) where the set records distances (ours do), else by the cap's width in pixels;
+* ``domain``: ``in-domain`` for a set made by one of the project's renderers (it carries a
+  ``swarmdock-dataset.json``: the camera twin or the lake camera), ``cross-domain`` otherwise.
+
+Several ``--dataset`` options are evaluated side by side (one ``--mounting`` for all, or one per
+set; a generated set knows its own mounting). ``--set KEY=VALUE`` overrides a hue parameter, as
+the hue service's settings do.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ from rich.table import Table
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import Box, Sample, read
+from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
 
 #: (x0, y0, x1, y1, score) in raw-frame pixels
@@ -44,12 +53,25 @@ DetectFn = Callable[[np.ndarray], list[RawBox]]
 
 
 def make_detector(
-    kind: str, *, mounting: Mounting, model: Path | None = None, threads: int = 1
+    kind: str,
+    *,
+    mounting: Mounting,
+    model: Path | None = None,
+    threads: int = 1,
+    hue_params: dict[str, str] | None = None,
 ) -> DetectFn:
     if kind == "hue":
-        from swarmdock.services.hue.detector import HueDetector
+        from pydantic import ValidationError
 
-        hue = HueDetector()
+        from swarmdock.services.hue.detector import HueDetector
+        from swarmdock.services.hue.params import HueParams
+
+        try:
+            hue = HueDetector(HueParams(**(hue_params or {})))  # type: ignore[arg-type]
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            key = ".".join(str(x) for x in err["loc"])
+            raise ToolError(f"--set {key}: {err['msg']}") from None
 
         def detect_hue(img: np.ndarray) -> list[RawBox]:
             d = hue.detect(img, mounting)
@@ -82,7 +104,42 @@ def _centre_hits(det: RawBox, box: Box) -> bool:
     return box.x_min - gx <= cx <= box.x_max + gx and box.y_min - gy <= cy <= box.y_max + gy
 
 
-def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> dict[str, Any]:
+DISTANCE_BANDS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, float("inf")))
+WIDTH_BANDS_PX = ((40.0, float("inf")), (15.0, 40.0), (6.0, 15.0), (0.0, 6.0))
+
+
+def _band_label(lo: float, hi: float, unit: str) -> str:
+    return f"{lo:g}+ {unit}" if hi == float("inf") else f"{lo:g}-{hi:g} {unit}"
+
+
+def band_metrics(results: list[FrameResult], *, decision_threshold: float) -> dict[str, Any]:
+    """Success rate by the nearest annotated cap's distance (or width when distances are not
+    recorded); only annotated non-empty frames count."""
+    nonempty = [r for r in results if any(not b.difficult for b in r.sample.boxes)]
+    by_distance = bool(nonempty) and all(
+        b.distance_m is not None for r in nonempty for b in r.sample.boxes
+    )
+    out: dict[str, Any] = {"by": "distance_m" if by_distance else "width_px"}
+    bands = DISTANCE_BANDS_M if by_distance else WIDTH_BANDS_PX
+    for lo, hi in bands:
+        label = _band_label(lo, hi, "m" if by_distance else "px")
+        chosen = []
+        for r in nonempty:
+            hard = [b for b in r.sample.boxes if not b.difficult]
+            if by_distance:
+                key = min(b.distance_m or 0.0 for b in hard)
+            else:
+                key = max(b.x_max - b.x_min for b in hard)
+            if lo <= key < hi:
+                chosen.append(r)
+        m = frame_metrics(chosen, decision_threshold=decision_threshold, bands=False)
+        out[label] = {"frames": m["annotated_nonempty"], "success_rate": m["success_rate"]}
+    return out
+
+
+def frame_metrics(
+    results: list[FrameResult], *, decision_threshold: float, bands: bool = True
+) -> dict[str, Any]:
     """The paper's breakdown; a frame's decision is its best detection above the threshold."""
     c = dict(
         frames=len(results),
@@ -146,6 +203,8 @@ def frame_metrics(results: list[FrameResult], *, decision_threshold: float) -> d
         if errors
         else None
     )
+    if bands:
+        out["bands"] = band_metrics(results, decision_threshold=decision_threshold)
     return out
 
 
@@ -232,34 +291,57 @@ def evaluate(
     return out
 
 
-def _print_table(name: str, r: dict[str, Any]) -> None:
-    t = Table(title=f"{name} detector on {r['dataset']}")
+_ROWS = (
+    "frames",
+    "annotated_nonempty",
+    "annotated_empty",
+    "difficult_only",
+    "false_positive_frames",
+    "missed_frames",
+    "wrong_location_frames",
+    "correct_nonempty",
+)
+_RATES = ("success_rate", "false_positive_rate", "precision", "map50", "map50_95")
+
+
+def _print_table(name: str, results: list[dict[str, Any]]) -> None:
+    t = Table(title=f"{name} detector")
     t.add_column("metric")
-    t.add_column("value", justify="right")
-    for key in (
-        "frames",
-        "annotated_nonempty",
-        "annotated_empty",
-        "difficult_only",
-        "detected_nonempty",
-        "detected_empty",
-        "correct_empty",
-        "false_positive_frames",
-        "missed_frames",
-        "wrong_location_frames",
-        "correct_nonempty",
-    ):
-        t.add_row(key, str(r[key]))
-    for key in ("success_rate", "precision", "recall", "false_positive_rate", "map50", "map50_95"):
-        t.add_row(key, f"{r[key]:.4f}")
-    if r["centre_error_norm"]:
+    for r in results:
+        name = Path(r["dataset"]).name or r["dataset"]
+        t.add_column(f"{name}\n{r['domain']}\n{r['source']}, {r['mounting']}", justify="right")
+    for key in _ROWS:
+        t.add_row(key, *(str(r[key]) for r in results))
+    for key in _RATES:
+        t.add_row(key, *(f"{r[key]:.4f}" for r in results))
+    labels = [k for k in results[0]["bands"] if k != "by"]
+    for r in results[1:]:
+        labels += [k for k in r["bands"] if k != "by" and k not in labels]
+    for label in labels:
+        cells = []
+        for r in results:
+            b = r["bands"].get(label)
+            cells.append(
+                "" if b is None or not b["frames"] else f"{b['success_rate']:.3f} ({b['frames']})"
+            )
+        t.add_row(f"success, nearest cap {label}", *cells)
+    cells = []
+    for r in results:
         e = r["centre_error_norm"]
-        t.add_row(
-            "centre error (norm) mean / median / p95",
-            f"{e['mean']:.4f} / {e['median']:.4f} / {e['p95']:.4f}",
-        )
-    t.add_row("fps (detector only)", f"{r['fps']:.1f}")
-    Console().print(t)
+        cells.append("" if not e else f"{e['mean']:.4f} / {e['median']:.4f} / {e['p95']:.4f}")
+    t.add_row("centre error (norm) mean / median / p95", *cells)
+    t.add_row("fps (detector only)", *(f"{r['fps']:.1f}" for r in results))
+    Console(width=max(100, 44 + 20 * len(results))).print(t)
+
+
+def _key_values(pairs: list[str]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ToolError(f"--set {pair!r}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
 
 
 def entry(argv: list[str]) -> int:
@@ -269,7 +351,13 @@ def entry(argv: list[str]) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--detector", choices=["hue", "nn"], required=True)
-    parser.add_argument("--dataset", type=Path, required=True, help="VOC or YOLO dataset folder")
+    parser.add_argument(
+        "--dataset",
+        type=Path,
+        required=True,
+        action="append",
+        help="VOC or YOLO dataset folder (repeat to compare sets side by side)",
+    )
     parser.add_argument("--model", type=Path, help="ONNX model (nn; default: the shipped one)")
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (nn)")
     parser.add_argument(
@@ -281,29 +369,58 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--mounting",
         choices=[m.value for m in Mounting],
-        default="cw90",
-        help="how the dataset's frames are mounted (the camera twin: cw90)",
+        action="append",
+        help="how the frames are mounted: once for every set or once per --dataset (default: "
+        "what a generated set records, else cw90, the camera twin's)",
     )
-    parser.add_argument("--limit", type=int, help="evaluate only the first N images")
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="hue detector parameter (e.g. roi_mode=fixed, geometry=horizon); repeatable",
+    )
+    parser.add_argument("--limit", type=int, help="evaluate only the first N images of each set")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    mountings = args.mounting or []
+    if len(mountings) not in (0, 1, len(args.dataset)):
+        parser.error("give --mounting once, or once per --dataset")
+    if args.settings and args.detector != "hue":
+        parser.error("--set is for the hue detector's parameters")
+    results = []
     try:
-        detect = make_detector(
-            args.detector, mounting=Mounting(args.mounting), model=args.model, threads=args.threads
-        )
-        result = evaluate(
-            args.dataset,
-            detect,
-            decision_threshold=args.threshold if args.detector == "nn" else 0.0,
-            progress=not args.json,
-            limit=args.limit,
-        )
+        hue_params = _key_values(args.settings)
+        for k, path in enumerate(args.dataset):
+            meta = read_info(path)
+            given = mountings[k] if len(mountings) > 1 else (mountings or [None])[0]
+            mounting = Mounting(given or str(meta.get("mounting", "cw90")))
+            detect = make_detector(
+                args.detector,
+                mounting=mounting,
+                model=args.model,
+                threads=args.threads,
+                hue_params=hue_params,
+            )
+            result = evaluate(
+                path,
+                detect,
+                decision_threshold=args.threshold if args.detector == "nn" else 0.0,
+                progress=not args.json,
+                limit=args.limit,
+            )
+            result["domain"] = "in-domain" if meta else "cross-domain"
+            result["source"] = str(meta.get("source", "other"))
+            result["mounting"] = mounting.value
+            result["detector"] = args.detector
+            results.append(result)
     except (SwarmdockError, ValueError, OSError) as exc:
         print(f"swarmdock eval-detector: {exc}", file=sys.stderr)
         return 2
-    result["detector"] = args.detector
     if args.json:
-        print(json.dumps(result))
+        doc = results[0] if len(results) == 1 else {"detector": args.detector, "datasets": results}
+        print(json.dumps(doc))
     else:
-        _print_table(args.detector, result)
+        _print_table(args.detector, results)
     return 0

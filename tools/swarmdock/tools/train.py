@@ -6,8 +6,13 @@
 The network is a small anchor-free, CenterNet-style detector in plain PyTorch: a 5-stage
 conv/BN/ReLU backbone (stride 32), a 3-level top-down feature pyramid merged at stride 8, and a
 head that predicts per cell an objectness logit and the box (centre offset, log size). It is
-trained on camera-twin frames with domain randomisation (``swarmdock dataset``'s generator),
-cropped to the detectors' ROI (upper 25 % of the upright image dropped) and resized to the input.
+trained on frames from two renderers that share no code, both with domain randomisation: the
+camera twin (``swarmdock.sim.render``) and the lake camera (``swarmdock.sim.lake``: physically
+based water, random mast, tilt, roll and lens). Every frame is turned world-upright (so one model
+serves every mounting: the service turns its crop upright too), cropped below a random share of
+its top (0-30 %: no single horizon height is learnt) and resized to the input; photometric
+augmentation (exposure, contrast, white balance, gamma, blur, noise, cutout) and mirror images
+are drawn per batch.
 
 The export wraps the decoding so the ONNX model has the Ultralytics YOLOv8 output layout,
 ``[1, 4 + classes, N]`` with (cx, cy, w, h) in input pixels and per-class scores; the detector
@@ -17,6 +22,7 @@ service runs it like any YOLOv8/YOLO11 export (NMS on the host).
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import time
 from pathlib import Path
@@ -25,12 +31,13 @@ import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
+from rich.progress import Progress, TextColumn
 from torch import nn
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.params import SHIPPED_MODEL
-from swarmdock.tools.dataset import generate
+from swarmdock.tools.dataset import Box, generate, generate_lake
 
 STRIDE = 8
 
@@ -46,15 +53,15 @@ class TinyDet(nn.Module):
         super().__init__()
         self.s1 = cbr(3, 16, 2)
         self.s2 = nn.Sequential(cbr(16, 24, 2), cbr(24, 24, 1))
-        self.s3 = nn.Sequential(cbr(24, 40, 2), cbr(40, 40, 1))
-        self.s4 = nn.Sequential(cbr(40, 64, 2), cbr(64, 64, 1))
-        self.s5 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96, 1))
+        self.s3 = nn.Sequential(cbr(24, 48, 2), cbr(48, 48, 1))
+        self.s4 = nn.Sequential(cbr(48, 80, 2), cbr(80, 80, 1))
+        self.s5 = nn.Sequential(cbr(80, 112, 2), cbr(112, 112, 1))
         self.lat3, self.lat4, self.lat5 = (
-            nn.Conv2d(40, 48, 1),
-            nn.Conv2d(64, 48, 1),
-            nn.Conv2d(96, 48, 1),
+            nn.Conv2d(48, 56, 1),
+            nn.Conv2d(80, 56, 1),
+            nn.Conv2d(112, 56, 1),
         )
-        self.head = nn.Sequential(cbr(48, 48, 1), nn.Conv2d(48, 5, 1))
+        self.head = nn.Sequential(cbr(56, 56, 1), nn.Conv2d(56, 5, 1))
         nn.init.constant_(self.head[1].bias[0], -4.0)  # start with low objectness everywhere
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -89,27 +96,77 @@ class YoloLayout(nn.Module):
         return torch.stack([cx, cy, w, h, score], dim=1)
 
 
-def make_data(count: int, seed: int, size: int) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Render ``count`` frames, crop them to the ROI and resize; boxes in input pixels."""
-    imgs = np.zeros((count, size, size, 3), np.uint8)
+#: the ROI the shipped model runs on (upper share of the upright image dropped); training
+#: crops at random between 0 and ROI_TRAIN_MAX so the model does not learn one horizon height
+ROI_DROP_TOP = 0.1
+ROI_TRAIN_MAX = 0.3
+
+
+def _upright_sample(
+    raw: np.ndarray, bxs: list[Box], mounting: Mounting
+) -> tuple[np.ndarray, list[tuple[float, float, float, float]]]:
+    """A raw frame and its raw-pixel boxes, turned world-upright."""
+    turn = {Mounting.CW90: cv2.ROTATE_90_CLOCKWISE, Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE}
+    h, w = raw.shape[:2]
+    up = cv2.rotate(raw, turn[mounting]) if mounting in turn else raw
+    out = []
+    for b in bxs:
+        a = imaging.raw_to_upright_px(b.x_min, b.y_min, w, h, mounting)
+        c = imaging.raw_to_upright_px(b.x_max, b.y_max, w, h, mounting)
+        out.append((min(a[0], c[0]), min(a[1], c[1]), max(a[0], c[0]), max(a[1], c[1])))
+    return up, out
+
+
+def make_data(
+    twin_count: int, lake_count: int, seed: int, size: int
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Render frames from both sources, turn them upright, JPEG them as the wire does, crop a
+    random ROI and resize; boxes in input pixels."""
+    rng = np.random.default_rng(seed + 1)
+    frames = itertools.chain(  # a stream: the raw frames are never all in memory
+        ((raw, bxs, q, Mounting.CW90) for raw, bxs, q in generate(twin_count, seed)),
+        ((raw, bxs, q, Mounting.UPRIGHT) for raw, bxs, q in generate_lake(lake_count, seed)),
+    )
+    imgs = np.zeros((twin_count + lake_count, size, size, 3), np.uint8)
     boxes: list[np.ndarray] = []
-    for i, (raw, bxs, quality) in enumerate(generate(count, seed)):
+    for i, (raw, bxs, quality, mounting) in enumerate(frames):
         _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
-        raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # train on what the wire delivers
-        h, w = raw.shape[:2]
-        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, Mounting.CW90, 0.25)
-        crop = raw[y0:y1, x0:x1]
-        sx, sy = size / crop.shape[1], size / crop.shape[0]
+        up, ubx = _upright_sample(cv2.imdecode(buf, cv2.IMREAD_COLOR), bxs, mounting)
+        h, w = up.shape[:2]
+        drop = ROI_DROP_TOP if rng.random() < 0.3 else float(rng.uniform(0, ROI_TRAIN_MAX))
+        y0 = int(round(h * drop))
+        crop = up[y0:]
+        sx, sy = size / w, size / crop.shape[0]
         imgs[i] = cv2.cvtColor(
             cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR), cv2.COLOR_BGR2RGB
         )
         arr = [
-            [(b.x_min - x0) * sx, (b.y_min - y0) * sy, (b.x_max - x0) * sx, (b.y_max - y0) * sy]
-            for b in bxs
-            if b.x_max > x0
+            [x0 * sx, (by0 - y0) * sy, x1 * sx, (by1 - y0) * sy]
+            for x0, by0, x1, by1 in ubx
+            if by1 > y0
         ]
         boxes.append(np.array(arr, np.float32).reshape(-1, 4))
     return imgs, boxes
+
+
+def augment(x: torch.Tensor) -> torch.Tensor:
+    """Photometric augmentation of a float batch in [0, 1]: exposure, contrast, white balance,
+    gamma, blur, noise, cutout (geometry is left to the flip and the random ROI)."""
+    b = x.shape[0]
+    x = x * (0.6 + 0.8 * torch.rand(b, 1, 1, 1)) * (0.85 + 0.3 * torch.rand(b, 3, 1, 1))
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = (x - mean) * (0.7 + 0.6 * torch.rand(b, 1, 1, 1)) + mean
+    x = x.clamp(1e-4, 1) ** (0.7 + 0.6 * torch.rand(b, 1, 1, 1))
+    blur = torch.rand(b) < 0.2
+    if blur.any():
+        x[blur] = F.avg_pool2d(x[blur], 3, 1, 1, count_include_pad=False)
+    x = x + torch.randn_like(x) * (0.03 * torch.rand(b, 1, 1, 1))
+    for k in torch.nonzero(torch.rand(b) < 0.3).ravel().tolist():  # cutout: a grey patch
+        s = x.shape[-1]
+        cw, ch = int(torch.randint(8, s // 4, (1,))), int(torch.randint(8, s // 4, (1,)))
+        cx, cy = int(torch.randint(0, s - cw, (1,))), int(torch.randint(0, s - ch, (1,)))
+        x[k, :, cy : cy + ch, cx : cx + cw] = float(torch.rand(1))
+    return x.clamp(0, 1)
 
 
 def targets(boxes: list[np.ndarray], size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -155,12 +212,13 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
-    ap.add_argument("--size", type=int, default=256, help="input size (square), multiple of 32")
-    ap.add_argument("--train-count", type=int, default=6000)
+    ap.add_argument("--size", type=int, default=288, help="input size (square), multiple of 32")
+    ap.add_argument("--twin-count", type=int, default=2500, help="camera-twin training frames")
+    ap.add_argument("--lake-count", type=int, default=5000, help="lake-camera training frames")
     ap.add_argument(
         "--seed", type=int, default=1000, help="training-set seed (keep it off eval seeds)"
     )
-    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--epochs", type=int, default=8)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--threads", type=int, default=2)
@@ -168,7 +226,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    imgs, boxes = make_data(args.train_count, args.seed, args.size)
+    imgs, boxes = make_data(args.twin_count, args.lake_count, args.seed, args.size)
     print(f"rendered {len(imgs)} training frames in {time.time() - t0:.0f} s", flush=True)
     heat, reg, mask = targets(boxes, args.size)
     net = TinyDet()
@@ -178,30 +236,34 @@ def main() -> None:
         opt, max_lr=args.lr, total_steps=steps, pct_start=0.15
     )
     x_all = torch.from_numpy(imgs).permute(0, 3, 1, 2)  # uint8 NCHW
-    for epoch in range(args.epochs):
-        net.train()
-        perm = torch.randperm(len(imgs))
-        total = 0.0
-        for s in range(0, len(imgs), args.batch):
-            idx = perm[s : s + args.batch]
-            x = x_all[idx].float() / 255.0
-            h, r, mk = heat[idx], reg[idx], mask[idx]
-            if torch.rand(1).item() < 0.5:  # raw vertical flip == upright mirror: a valid view
-                x, h, r, mk = x.flip(2), h.flip(1), r.flip(2), mk.flip(1)
-                r = r.clone()
-                r[:, 1] = torch.where(mk > 0, 1.0 - r[:, 1] - 1e-3, r[:, 1])
-            x = x * (0.8 + 0.4 * torch.rand(x.shape[0], 1, 1, 1))  # brightness jitter
-            loss = loss_fn(net(x.clamp(0, 1)), h, r, mk)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
-            total += loss.item() * len(idx)
-        print(
-            f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
-            f"({time.time() - t0:.0f} s)",
-            flush=True,
-        )
+    with Progress(
+        *Progress.get_default_columns(), TextColumn("loss {task.fields[loss]:.4f}")
+    ) as bar:
+        task = bar.add_task("training", total=steps, loss=float("nan"))
+        for epoch in range(args.epochs):
+            net.train()
+            perm = torch.randperm(len(imgs))
+            total = 0.0
+            for s in range(0, len(imgs), args.batch):
+                idx = perm[s : s + args.batch]
+                x = x_all[idx].float() / 255.0
+                h, r, mk = heat[idx], reg[idx], mask[idx]
+                if torch.rand(1).item() < 0.5:  # an upright mirror image is a valid view
+                    x, h, r, mk = x.flip(3), h.flip(2), r.flip(3), mk.flip(2)
+                    r = r.clone()
+                    r[:, 0] = torch.where(mk > 0, 1.0 - r[:, 0] - 1e-3, r[:, 0])
+                x = augment(x)
+                loss = loss_fn(net(x.clamp(0, 1)), h, r, mk)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += loss.item() * len(idx)
+                bar.update(task, advance=1, loss=loss.item())
+            bar.console.print(
+                f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
+                f"({time.time() - t0:.0f} s)"
+            )
     net.eval()
     export = YoloLayout(net, args.size).eval()
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -223,10 +285,12 @@ def main() -> None:
         "names": "{0: 'amussel'}",
         "channels": "rgb",
         "scale": "0.00392156862745098",
-        "roi_drop_top": "0.25",
+        "roi_drop_top": str(ROI_DROP_TOP),
+        "orientation": "upright",
         "interpolation": "linear",
         "imgsz": f"[{args.size}, {args.size}]",
-        "trained_on": f"swarmdock camera twin, {args.train_count} frames, seed {args.seed}",
+        "trained_on": f"swarmdock camera twin {args.twin_count} + lake camera "
+        f"{args.lake_count} frames, seed {args.seed}",
         "epochs": str(args.epochs),
     }
     for k, v in meta.items():

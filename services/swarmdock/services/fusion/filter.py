@@ -10,7 +10,13 @@ were current; measurements older than the replay window are discarded (and count
 Heuristics: measurements taken while the pan moves are ignored; outputs outside [-1, 1] are not
 valid; the output becomes valid only after N consecutive cycles with a detection (N = 6 calm,
 3 turbulent); more than 3 s without any measurement flushes and re-initialises the filter.
-Pure numpy + filterpy, no Zenoh.
+
+Beyond the paper, for cameras that are not the twin: each measurement is gated by its innovation
+(its distance from the predicted track); each source's variance is scaled by its
+measured reliability (the share of its recent measurements a confirmed track accepted); hue and
+network are averaged only when they agree, else the preferred source (hue) is taken; several
+cycles of gated-out measurements drop the track to re-acquire; and a track with no accepted
+detection for ``max_coast_cycles`` is not valid. Pure numpy + filterpy, no Zenoh.
 """
 
 from __future__ import annotations
@@ -100,6 +106,10 @@ class _Cycle:
     consecutive_before: int = 0
     confirmed_before: bool = False
     last_meas_before_ns: int | None = None
+    reliability_before: dict[str, float] = field(default_factory=dict)
+    gated_run_before: int = 0
+    coast_before: int = 0
+    last_z_before: tuple[float, float] | None = None
     sources: tuple[str, ...] = ()
 
 
@@ -126,7 +136,17 @@ class TrackingFilter:
         self.ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
         self.history: list[_Cycle] = []
         self.pending: list[Measurement] = []  # newer than the last cycle
-        self.counts = {"ignored_pan_moving": 0, "discarded_too_late": 0, "replays": 0, "flushes": 0}
+        self.counts = {
+            "ignored_pan_moving": 0,
+            "discarded_too_late": 0,
+            "replays": 0,
+            "flushes": 0,
+            "gated": 0,
+            "disagreements": 0,
+            "regates": 0,
+        }
+        #: measured reliability per source (hue / ir / nn), 1 until a confirmed track judged it
+        self.reliability: dict[str, float] = {}
         self._reset_state()
 
     # --- state ------------------------------------------------------------------------------
@@ -135,6 +155,9 @@ class TrackingFilter:
         self.consecutive = 0
         self.confirmed = False
         self.last_measurement_ns: int | None = None
+        self.gated_run = 0  # cycles in a row whose every measurement the gate refused
+        self.last_z: tuple[float, float] | None = None  # the last fused measurement
+        self.coast = 0  # cycles since a measurement was fused
         self.ekf.x = np.zeros(4)
         self.ekf.P = np.eye(4)
 
@@ -200,6 +223,9 @@ class TrackingFilter:
         self.consecutive = first.consecutive_before
         self.confirmed = first.confirmed_before
         self.last_measurement_ns = first.last_meas_before_ns
+        self.reliability = dict(first.reliability_before)
+        self.gated_run, self.coast = first.gated_run_before, first.coast_before
+        self.last_z = first.last_z_before
         for j in range(idx, len(self.history)):
             self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
 
@@ -211,11 +237,14 @@ class TrackingFilter:
         cyc.x_before, cyc.P_before = self.ekf.x.copy(), self.ekf.P.copy()
         cyc.initialised_before, cyc.consecutive_before = self.initialised, self.consecutive
         cyc.confirmed_before, cyc.last_meas_before_ns = self.confirmed, self.last_measurement_ns
-        z, var, sources = self._combine(cyc.measurements)
-        cyc.sources = sources
+        cyc.reliability_before = dict(self.reliability)
+        cyc.gated_run_before, cyc.coast_before = self.gated_run, self.coast
+        cyc.last_z_before = self.last_z
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
+        z, var, sources = self._combine(cyc.measurements)
+        cyc.sources = sources
         if z is not None:
             if not self.initialised:
                 self.ekf.x = np.array([z[0], z[1], 0.0, 0.0])
@@ -226,11 +255,14 @@ class TrackingFilter:
                     np.array(z), HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=np.eye(2) * var
                 )
             self.consecutive += 1
+            self.coast = 0
+            self.last_z = z
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
                 self.confirmed = True
         else:
             self.consecutive = 0
+            self.coast += 1
             if (
                 self.last_measurement_ns is not None
                 and (cyc.t_ns - self.last_measurement_ns) * 1e-9 > p.discontinuation_s
@@ -250,28 +282,63 @@ class TrackingFilter:
         self.ekf.F, self.ekf.Q = F, Q
         self.ekf.predict()
 
+    def _variance(self, m: Measurement) -> float:
+        """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared."""
+        p = self.params
+        base = p.zeta_nn if m.source == "nn" else hue_variance(m.ey_norm, p)
+        rel = max(p.reliability_floor, self.reliability.get(m.source, 1.0))
+        return base / rel**2
+
+    def _gate(self, m: Measurement) -> bool:
+        """True when ``m`` is within the gate around the last fused measurement."""
+        if self.last_z is None:
+            return True
+        p = self.params
+        reach = p.gate_norm + p.gate_growth_norm * self.coast
+        return math.hypot(m.ex_norm - self.last_z[0], m.ey_norm - self.last_z[1]) <= reach
+
+    def _judge(self, source: str, accepted: bool) -> None:
+        a = self.params.reliability_rate
+        self.reliability[source] = (1 - a) * self.reliability.get(source, 1.0) + a * accepted
+
     def _combine(
         self, ms: list[Measurement]
     ) -> tuple[tuple[float, float] | None, float, tuple[str, ...]]:
-        """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both)."""
+        """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both), each
+        source gated against the track, weighted by its reliability, fused only if they agree."""
+        p = self.params
         hue = max(
             (m for m in ms if m.source in ("hue", "ir")), key=lambda m: m.capture_ns, default=None
         )
         nn = max((m for m in ms if m.source == "nn"), key=lambda m: m.capture_ns, default=None)
-        p = self.params
-        if hue is not None and nn is not None:
-            z, var = fuse(
-                (hue.ex_norm, hue.ey_norm),
-                (nn.ex_norm, nn.ey_norm),
-                hue_variance(hue.ey_norm, p),
-                p.zeta_nn,
-            )
-            return z, var, (hue.source, "nn")
-        if hue is not None:
-            return (hue.ex_norm, hue.ey_norm), hue_variance(hue.ey_norm, p), (hue.source,)
-        if nn is not None:
-            return (nn.ex_norm, nn.ey_norm), p.zeta_nn, ("nn",)
-        return None, 0.0, ()
+        cands = [(m, self._variance(m)) for m in (hue, nn) if m is not None]
+        if not cands:
+            return None, 0.0, ()
+        if self.initialised:
+            passed = [(m, v) for m, v in cands if self._gate(m)]
+            if self.confirmed:
+                for m, _ in cands:
+                    self._judge(m.source, any(m is q for q, _ in passed))
+            self.counts["gated"] += len(cands) - len(passed)
+            if not passed:
+                self.gated_run += 1
+                if self.gated_run < p.regate_cycles:
+                    return None, 0.0, ()
+                self.counts["regates"] += 1  # the track lost its target: start over
+                self._reset_state()
+            else:
+                self.gated_run = 0
+                cands = passed
+        if len(cands) == 2:
+            (h, vh), (n, vn) = cands
+            if math.hypot(h.ex_norm - n.ex_norm, h.ey_norm - n.ey_norm) > p.agree_max_norm:
+                self.counts["disagreements"] += 1
+                cands = [cands[0] if p.prefer_on_disagreement == "hue" else cands[1]]
+            else:
+                z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
+                return z, var, (h.source, "nn")
+        m, v = cands[0]
+        return (m.ex_norm, m.ey_norm), v, (m.source,)
 
     def _estimate(self, cyc: _Cycle) -> Estimate:
         x, P = self.ekf.x, self.ekf.P
@@ -285,6 +352,8 @@ class TrackingFilter:
             reason = "no target"
         elif not self.confirmed:
             reason = f"{self.consecutive}/{self.required_consecutive} consecutive detections"
+        elif self.coast > self.params.max_coast_cycles:
+            reason = f"no detection for {self.coast} cycles"
         elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
             reason = "estimate outside the image"
         return Estimate(

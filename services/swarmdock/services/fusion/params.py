@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -22,3 +24,23 @@ class FilterParams(BaseModel):
     #: late (network) measurements are replayed into the past cycle they belong to, up to this
     #: far back; older ones are discarded and counted
     replay_window_s: float = Field(default=1.0, ge=0.0)
+    #: innovation gate: a measurement further than this (normalised units) from the last fused
+    #: one, plus ``gate_growth_norm`` per cycle since, is not fused. Measured from the last
+    #: measurement, not the prediction: SPEC's variances (0.075 to 1.1) are relative weights,
+    #: far wider than the detectors' real scatter, so the filter lags a fast target and a
+    #: chi-square gate on those variances would pass anything in the image
+    gate_norm: float = Field(default=0.25, gt=0.0)
+    gate_growth_norm: float = Field(default=0.05, ge=0.0)
+    #: this many cycles in a row with every measurement gated out: the track is dropped and
+    #: re-acquired from the measurements (the target jumped, or the track was on something else)
+    regate_cycles: int = Field(default=5, ge=1)
+    #: hue and network further apart than this (normalised units) do not see the same thing:
+    #: without a track to judge by, the preferred source is taken, never their average
+    agree_max_norm: float = Field(default=0.15, gt=0.0)
+    prefer_on_disagreement: Literal["hue", "nn"] = "hue"
+    #: each source's reliability is the running share of its measurements that passed the gate
+    #: of a confirmed track (weight of each new outcome); its variance is divided by it squared
+    reliability_rate: float = Field(default=0.1, gt=0.0, le=1.0)
+    reliability_floor: float = Field(default=0.1, gt=0.0, le=1.0)
+    #: a track is valid only while some source has seen the target within this many cycles
+    max_coast_cycles: int = Field(default=10, ge=0)

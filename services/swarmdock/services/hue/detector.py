@@ -1,8 +1,11 @@
 """The paper's hue-thresholding detector, on the raw (unrotated) frame.
 
-ROI crop (drop the upper 25 % of the upright image) -> HSV -> CLAHE on V -> two ``inRange`` for
-red around hue 0/180 -> connected components -> the largest blob that passes the heuristics
-(minimum size; no large blob high in the image; a plausible aspect). The legacy IR mode
+ROI crop -> HSV -> CLAHE on V -> two ``inRange`` for red around hue 0/180 -> connected
+components -> the largest blob that passes the heuristics (minimum size; no large blob high in
+the image; a plausible aspect; perspective). The paper's ROI drops the upper 25 % of the upright
+image; by default the ROI instead starts just above the horizon found in the frame
+(``swarmdock.edge.horizon``), and the perspective checks count rows from that horizon over a
+range of mast heights and lenses, so no camera calibration is needed. The legacy IR mode
 thresholds the IR intensity instead. Pure OpenCV, no Zenoh.
 """
 
@@ -15,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from swarmdock.edge.horizon import Horizon, estimate_horizon
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.hue.params import HueParams
@@ -42,16 +46,30 @@ class HueDetector:
         self._lo2 = np.array([p.hue_high_min, p.sat_min, p.val_min], np.uint8)
         self._hi2 = np.array([180, 255, 255], np.uint8)
         self._last_shape: tuple[int, int] = (-1, -1)
+        self.horizon: Horizon | None = None  # of the last frame (horizon mode)
+
+    def roi_drop_top(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> float:
+        """Share of the upright image above the ROI, for this frame."""
+        p = self.params
+        if p.roi_mode == "fixed":
+            self.horizon = None
+            return p.roi_drop_top
+        self.horizon = estimate_horizon(frame_bgr, mounting)
+        if self.horizon is None:
+            return p.roi_fallback_drop_top
+        up_h = imaging.upright_size(frame_bgr.shape[1], frame_bgr.shape[0], mounting)[1]
+        return min(0.9, max(0.0, self.horizon.top_px() / up_h - p.horizon_margin_top))
 
     def mask(
         self, frame_bgr: NDArray[np.uint8], mounting: Mounting
     ) -> tuple[NDArray[np.uint8], tuple[int, int, int, int]]:
         h, w = frame_bgr.shape[:2]
-        roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
+        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top(frame_bgr, mounting))
         crop = frame_bgr[roi[1] : roi[3], roi[0] : roi[2]]
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         hch, sch, vch = cv2.split(hsv)
         self._value = vch  # before CLAHE: the neck check compares raw brightness
+        self._sat = sch  # the contrast check compares a blob's saturation with its ring
         vch = self._clahe.apply(vch)
         hsv = cv2.merge((hch, sch, vch))
         m = cv2.bitwise_or(
@@ -67,11 +85,20 @@ class HueDetector:
     def detect_ir(self, frame: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
         grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         h, w = grey.shape[:2]
+        self.horizon = None  # IR: no horizon, the calibrated ROI
         roi = imaging.roi_raw_px(w, h, mounting, self.params.roi_drop_top)
         crop = grey[roi[1] : roi[3], roi[0] : roi[2]]
         _, m = cv2.threshold(crop, self.params.ir_threshold, 255, cv2.THRESH_BINARY)
         self._last_shape = (-1, -1)  # no neck check in IR
         return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting)
+
+    def _tilt_rad(self, up_height_px: int) -> float:
+        """The camera's tilt below level at this frame: from the horizon seen in it when there
+        is one (the mount's real tilt plus the wave pitch of the moment), else the setting."""
+        p = self.params
+        if self.horizon is None or not p.tilt_from_horizon:
+            return p.camera_tilt_rad
+        return math.atan2(up_height_px / 2 - self.horizon.y_centre_px, p.focal_px)
 
     def expected_cap(self, ey_norm: float, up_height_px: int) -> tuple[float, float] | None:
         """(width px, flat-disc aspect) of a cap whose centre is at ``ey_norm``, or None above
@@ -79,12 +106,45 @@ class HueDetector:
         p = self.params
         y_from_centre_px = -ey_norm * up_height_px / 2
         alpha = math.atan2(y_from_centre_px, p.focal_px)
-        phi = p.camera_tilt_rad + alpha  # depression below the horizon
+        phi = self._tilt_rad(up_height_px) + alpha  # depression below the horizon
         if phi <= 0.01:
             return None
         slant_m = p.cap_above_camera_m / math.sin(phi)
         depth_m = slant_m * math.cos(alpha)
         return p.focal_px * p.cap_width_m / depth_m, math.sin(phi)
+
+    def _plausible_horizon(
+        self, box_up: tuple[float, float, float, float], up_w: int, up_h: int
+    ) -> bool:
+        """Perspective from the frame's own horizon: a cap whose base is ``dy`` rows below the
+        horizon is about ``cap_width * dy / mast_height`` pixels wide (the focal length
+        cancels), and no flatter than a disc seen through the longest lens."""
+        p, hz = self.params, self.horizon
+        x0, y0, x1, y1 = box_up
+        if hz is None:
+            # no horizon in view: it lies above the frame, or haze hides it. Only the flatness
+            # check stays, with the horizon assumed at the top (the flattest a disc can look
+            # there) and only half that depression (haze hid a horizon inside the frame)
+            if p.geometry_without_horizon <= 0 or y1 - y0 < 4 or x1 - x0 < 4:
+                return True
+            dy = p.geometry_without_horizon * y1
+            flat = math.sin(math.atan2(dy, p.focal_max_widths * up_w))
+            return (y1 - y0) / max(x1 - x0, 1e-6) >= flat + p.min_height_excess
+        dy = y1 - hz.y_at((x0 + x1) / 2)
+        if dy < -p.horizon_margin_top * up_h:
+            return False  # above the horizon: on the shore or in the sky
+        dy = max(dy, 0.0)
+        width = x1 - x0
+        largest = p.cap_width_max_m * dy / p.mast_min_m
+        smallest = p.cap_width_min_m * dy / p.mast_max_m
+        if width > p.width_ratio_max * max(largest, p.geometry_min_width_px / 2):
+            return False  # far too big for a cap at this row
+        if smallest < p.geometry_min_width_px:
+            return True  # near the horizon: too small for the finer checks
+        if width < p.width_ratio_min * smallest:
+            return False
+        flat = math.sin(math.atan2(dy, p.focal_max_widths * up_w))
+        return (y1 - y0) / max(width, 1e-6) >= flat + p.min_height_excess
 
     def _plausible(self, ey: float, width_px: float, aspect: float, up_height_px: int) -> bool:
         p = self.params
@@ -92,7 +152,7 @@ class HueDetector:
         if expected is None:
             # above the horizon of a level camera: only wave pitch can put a cap there
             y_from_centre_px = -ey * up_height_px / 2
-            phi = p.camera_tilt_rad + math.atan2(y_from_centre_px, p.focal_px)
+            phi = self._tilt_rad(up_height_px) + math.atan2(y_from_centre_px, p.focal_px)
             return phi > -p.horizon_margin_rad and width_px <= p.geometry_min_width_px
         exp_width, flat_aspect = expected
         if width_px > p.width_ratio_max * max(exp_width, p.geometry_min_width_px / 2):
@@ -102,6 +162,25 @@ class HueDetector:
         if width_px < p.width_ratio_min * exp_width:
             return False
         return aspect >= flat_aspect + p.min_height_excess
+
+    def _stands_out(self, m: NDArray[np.uint8], blob: tuple[int, int, int, int]) -> bool:
+        """A cap is far more saturated than the water around it; a red-tinted patch of dusk
+        water or a dull red pad is not. Compare the blob's pixels with a ring around its box."""
+        sat = getattr(self, "_sat", None)
+        if sat is None or sat.shape[:2] != m.shape[:2]:
+            return True  # IR mode: no colour
+        x, y, bw, bh = blob
+        pad = max(2, (bw + bh) // 2)
+        y0, y1 = max(0, y - pad), min(m.shape[0], y + bh + pad)
+        x0, x1 = max(0, x - pad), min(m.shape[1], x + bw + pad)
+        win_m, win_s = m[y0:y1, x0:x1], sat[y0:y1, x0:x1]
+        inner = np.zeros(win_m.shape, bool)
+        inner[y - y0 : y - y0 + bh, x - x0 : x - x0 + bw] = True
+        ring = win_s[~inner]
+        blob_px = win_s[inner & (win_m > 0)]
+        if ring.size == 0 or blob_px.size == 0:
+            return True
+        return float(np.mean(blob_px)) - float(np.median(ring)) >= self.params.min_sat_contrast
 
     def _dark_below(self, blob_roi: tuple[int, int, int, int], mounting: Mounting) -> bool:
         """A cap stands on the aMussel's dark neck; flat debris lies on water. Compare the
@@ -170,9 +249,19 @@ class HueDetector:
                 continue  # a very large blob high in the image: not an aMussel
             if width_up >= 4 and not p.min_aspect <= aspect <= p.max_aspect:
                 continue  # flat debris, or a long streak of glare
-            if p.geometry_checks and not self._plausible(ey, width_up, aspect, up_h):
-                continue
+            if p.geometry_checks:
+                if p.geometry == "calibrated":
+                    if not self._plausible(ey, width_up, aspect, up_h):
+                        continue
+                else:
+                    a = imaging.raw_to_upright_px(box[0], box[1], w, h, mounting)
+                    b = imaging.raw_to_upright_px(box[2], box[3], w, h, mounting)
+                    box_up = (min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1]))
+                    if not self._plausible_horizon(box_up, up_w, up_h):
+                        continue
             if p.neck_check and not self._dark_below((x, y, bw, bh), mounting):
+                continue
+            if p.min_sat_contrast > 0 and not self._stands_out(m, (x, y, bw, bh)):
                 continue
             passed.append(
                 BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh))))

@@ -27,6 +27,11 @@ from numpy.typing import NDArray
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 
+_TURN_UPRIGHT = {
+    Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
+    Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
+}
+
 
 class ModelError(ValueError):
     """A model file that cannot be loaded or whose layout is not understood."""
@@ -68,6 +73,11 @@ class OnnxDetector:
         self.nms_iou = nms_iou
         meta = self.session.get_modelmeta().custom_metadata_map
         self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
+        #: "upright": the model was trained on world-upright crops, so each crop is turned
+        #: upright first and any mounting works; "raw" (older models): the crop as mounted
+        self.orientation = meta.get("orientation", "raw")
+        if self.orientation not in ("raw", "upright"):
+            raise ModelError(f"{path}: metadata orientation={self.orientation!r}: raw or upright")
         # the resize the model was trained with (bilinear unless its metadata says otherwise)
         self.interpolation = {"area": cv2.INTER_AREA, "nearest": cv2.INTER_NEAREST}.get(
             meta.get("interpolation", "linear"), cv2.INTER_LINEAR
@@ -196,10 +206,25 @@ class OnnxDetector:
         h, w = frame_bgr.shape[:2]
         x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top)
         crop = frame_bgr[y0:y1, x0:x1]
-        sx, sy = (x1 - x0) / self.input_w, (y1 - y0) / self.input_h
+        cw, ch = x1 - x0, y1 - y0
+        turn = _TURN_UPRIGHT.get(mounting) if self.orientation == "upright" else None
+        if turn is not None:
+            crop = np.asarray(cv2.rotate(crop, turn), np.uint8)
+        sx, sy = crop.shape[1] / self.input_w, crop.shape[0] / self.input_h
         out = []
         for bx0, by0, bx1, by1, score in self.run(self.preprocess(crop)):
-            box = (x0 + bx0 * sx, y0 + by0 * sy, x0 + bx1 * sx, y0 + by1 * sy)
+            if turn is not None:  # upright crop pixels back to the raw crop's
+                a = imaging.upright_px_to_raw(bx0 * sx, by0 * sy, cw, ch, mounting)
+                c = imaging.upright_px_to_raw(bx1 * sx, by1 * sy, cw, ch, mounting)
+                bx0, by0, bx1, by1 = (
+                    min(a[0], c[0]),
+                    min(a[1], c[1]),
+                    max(a[0], c[0]),
+                    max(a[1], c[1]),
+                )
+                box = (x0 + bx0, y0 + by0, x0 + bx1, y0 + by1)
+            else:
+                box = (x0 + bx0 * sx, y0 + by0 * sy, x0 + bx1 * sx, y0 + by1 * sy)
             box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
             out.append(

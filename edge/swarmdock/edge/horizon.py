@@ -1,0 +1,117 @@
+"""Where is the horizon in a world-upright frame? Estimated from the image, no calibration.
+
+On open water the far edge of the water is the longest horizontal edge in view: sky or shore
+above, water below. Each of several vertical strips of a small grey copy votes for the row
+with the strongest strip-wide vertical gradient (averaging across the strip keeps long
+horizontal edges and cancels glitter, caps and prongs); a line through the agreeing votes is
+the horizon (roll tilts it). With too few agreeing strips (the camera looks down at water, fog,
+night) there is no estimate and callers fall back to their fixed settings.
+
+Pure numpy + OpenCV; ~0.3 ms on a 640x480 frame.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from swarmdock.schemas.messages import Mounting
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """The horizon as a line in upright pixels: ``y = y_centre_px + slope * (x - width / 2)``."""
+
+    y_centre_px: float
+    slope: float
+    width_px: int
+    agreeing: int  # strips whose vote lies on the line
+
+    def y_at(self, x_px: float) -> float:
+        return self.y_centre_px + self.slope * (x_px - self.width_px / 2)
+
+    def top_px(self) -> float:
+        """The highest point of the line across the frame (smallest y)."""
+        return min(self.y_at(0.0), self.y_at(float(self.width_px)))
+
+
+_TURN = {
+    Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
+    Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
+}
+
+
+def estimate_horizon(
+    frame_bgr: NDArray[np.uint8],
+    mounting: Mounting = Mounting.UPRIGHT,
+    *,
+    strips: int = 8,
+    work_width_px: int = 160,
+    min_agreeing: int = 5,
+    tolerance_px: float = 3.0,
+    min_contrast: float = 4.0,
+    max_row_fraction: float = 0.6,
+    smoothness: float = 0.6,
+) -> Horizon | None:
+    """The horizon line (upright pixels) of a frame mounted as ``mounting``, or None when no
+    long edge stands out. The frame is shrunk before it is turned upright (cheap).
+
+    ``min_contrast``: the strip-mean brightness step (grey levels) an edge needs to vote;
+    ``tolerance_px``: how far (in the small copy's pixels) a vote may lie off the line;
+    ``max_row_fraction``: a camera on a mast looks level or down, so the horizon lies in the
+    upper part of the frame (a line below this share of the height is a wave edge);
+    ``smoothness``: sky (or haze) above the line must have at most this share of the water's
+    texture below it, else the edge is a band of light on the water."""
+    raw_h, raw_w = frame_bgr.shape[:2]
+    turn = _TURN.get(mounting)
+    w, h = (raw_w, raw_h) if turn is None else (raw_h, raw_w)  # upright size
+    scale = work_width_px / w
+    small_h = max(8, int(round(h * scale)))
+    size = (work_width_px, small_h) if turn is None else (small_h, work_width_px)
+    small = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
+    if turn is not None:
+        small = cv2.rotate(small, turn)
+    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    sh, sw = grey.shape
+    grad = cv2.Sobel(cv2.GaussianBlur(grey, (0, 0), 1.0), cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    edges = np.linspace(0, sw, strips + 1).astype(int)
+    xs, ys = [], []
+    for a, b in itertools.pairwise(edges):
+        profile = np.abs(grad[2 : sh - 2, a:b].mean(axis=1))  # skip the border rows
+        k = int(np.argmax(profile))
+        if profile[k] >= min_contrast:
+            xs.append((a + b) / 2.0)
+            ys.append(k + 2.0)
+    if len(xs) < min_agreeing:
+        return None
+    x, y = np.array(xs), np.array(ys)
+    best: tuple[int, float, float] | None = None
+    for i in range(len(x)):  # every pair of votes proposes a line; keep the best supported
+        for j in range(i + 1, len(x)):
+            slope = (y[j] - y[i]) / (x[j] - x[i])
+            if abs(slope) > 0.35:  # steeper than ~20 deg of roll: not a horizon
+                continue
+            inl = np.abs(y - (y[i] + slope * (x - x[i]))) <= tolerance_px
+            n = int(inl.sum())
+            if best is None or n > best[0]:
+                fit = np.polyfit(x[inl], y[inl], 1) if n >= 2 else (slope, y[i] - slope * x[i])
+                best = (n, float(fit[0]), float(fit[1]))
+    if best is None or best[0] < min_agreeing:
+        return None
+    n, slope, intercept = best
+    y_mid = intercept + slope * sw / 2
+    if y_mid > max_row_fraction * sh:
+        return None
+    texture = np.abs(cv2.Laplacian(grey, cv2.CV_32F))
+    rows = np.arange(sh)[:, None] - (intercept + slope * np.arange(sw))[None, :]
+    band = max(3.0, 0.12 * sh)
+    above = texture[(rows < -1.5) & (rows > -band)]
+    below = texture[(rows > 1.5) & (rows < band)]
+    if above.size and below.size and above.mean() > smoothness * below.mean():
+        return None
+    y_centre = y_mid / scale
+    return Horizon(y_centre_px=float(y_centre), slope=slope, width_px=w, agreeing=n)
