@@ -75,7 +75,9 @@ def estimate_horizon(
     small = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
     if turn is not None:
         small = cv2.rotate(small, turn)
-    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    grey = (small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)).astype(
+        np.float32
+    )
     sh, sw = grey.shape
     grad = cv2.Sobel(cv2.GaussianBlur(grey, (0, 0), 1.0), cv2.CV_32F, 0, 1, ksize=3) / 8.0
     edges = np.linspace(0, sw, strips + 1).astype(int)

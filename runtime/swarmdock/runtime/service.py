@@ -243,7 +243,9 @@ class ServiceSpec:
         if self.apply_flags:
             overrides = settings_mod._deep_merge(overrides, self.apply_flags(args))
         try:
-            settings = settings_mod.load(self.model, file=args.config, overrides=overrides)
+            settings = settings_mod.load(
+                self.model, file=args.config, overrides=overrides, service=self.name
+            )
         except RuntimeError_ as exc:
             print(f"swarmdock {self.name}: {exc}", file=sys.stderr)
             return 2

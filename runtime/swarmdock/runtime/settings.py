@@ -1,5 +1,18 @@
 """Typed settings: defaults < config file (TOML/JSON) < environment < command line.
 
+A config file is either one service's settings, or a **vehicle file** read by ``swarmdock up``
+and every service alike: shared settings at the top (ids, bus, clock: each service takes those
+its model knows) and one section per service under ``[services.<name>]`` (checked strictly, so
+a misspelt key is an error naming it)::
+
+    vehicle_id = "apad7"
+    [services.camera]
+    driver = "video"
+    source = "/dev/video0"
+    mounting = "ccw90"
+    [services.hue.params]
+    camera_tilt_rad = 0.21
+
 Environment variables are ``SWARMDOCK_<FIELD>`` (nested with ``__``, e.g.
 ``SWARMDOCK_ZENOH__MODE=client``); the command line sets any field with ``--set field=value``
 (nested with dots) besides the common flags of :func:`add_common_flags`.
@@ -142,21 +155,44 @@ def from_assignments(assignments: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+def is_vehicle_file(data: Mapping[str, Any]) -> bool:
+    return isinstance(data.get("services"), dict)
+
+
+def vehicle_section(
+    data: Mapping[str, Any], model: type[BaseModel], service: str
+) -> dict[str, Any]:
+    """One service's view of a vehicle file: the shared keys its model knows, then its section."""
+    shared = _only_known(model, {k: v for k, v in data.items() if k != "services"})
+    section = data["services"].get(service, {})
+    if not isinstance(section, dict):
+        raise SettingsError(f"[services.{service}] must be a table")
+    return _deep_merge(shared, section)
+
+
 def load(
     model: type[S],
     *,
     file: Path | None = None,
     environ: Mapping[str, str] | None = None,
     overrides: Mapping[str, Any] | None = None,
+    service: str | None = None,
 ) -> S:
-    """Build ``model`` from its defaults, a file, the environment and explicit overrides."""
+    """Build ``model`` from its defaults, a file, the environment and explicit overrides.
+
+    ``service`` names the section of a vehicle file this model reads."""
     environ = os.environ if environ is None else environ
     data: dict[str, Any] = {}
     file = file or (
         Path(environ[ENV_PREFIX + "CONFIG"]) if ENV_PREFIX + "CONFIG" in environ else None
     )
     if file is not None:
-        data = _deep_merge(data, read_file(file))
+        doc = read_file(file)
+        if is_vehicle_file(doc):
+            if service is None:
+                raise SettingsError(f"{file} is a vehicle file: say which service's section")
+            doc = vehicle_section(doc, model, service)
+        data = _deep_merge(data, doc)
     data = _deep_merge(data, _only_known(model, from_env(environ)))
     data = _deep_merge(data, overrides or {})
     try:
@@ -166,7 +202,8 @@ def load(
             f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
             for e in exc.errors(include_url=False)
         )
-        raise SettingsError(f"invalid {model.__name__}: {problems}") from None
+        where = f" (from {file})" if file is not None else ""
+        raise SettingsError(f"invalid {model.__name__}{where}: {problems}") from None
 
 
 def _only_known(model: type[BaseModel], data: dict[str, Any]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import importlib
 import json
 import os
 import signal
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.connect import connect, swarm_clock
 from swarmdock.runtime.errors import ClockError
@@ -33,6 +35,7 @@ from swarmdock.schemas.errors import KeyError_, SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.messages import ServiceState, ServiceStatus
 from swarmdock.tools import wiring as wiring_mod
+from swarmdock.tools.cli import COMMANDS
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient, MissionError
 from swarmdock.tools.wiring import Wiring
@@ -104,6 +107,7 @@ class Stack:
         listen: Sequence[str] = (),
         join: Sequence[str] = (),
         voters: Sequence[str] = (),
+        config: Path | None = None,
     ) -> None:
         self.wiring = wiring
         #: more endpoints for the vehicle's router (e.g. tcp/0.0.0.0:7447 for the WiFi) and
@@ -134,7 +138,11 @@ class Stack:
                     f"with scripts/make-certs {secure} {' '.join(names)}"
                 )
         self.clock = wiring.clock
-        self.service_args = wiring.service_args()
+        #: a vehicle file (``[services.<name>]`` sections) every service reads; what it sets
+        #: replaces the wiring's settings for that service
+        self.config = config
+        sections = vehicle_sections(config) if config is not None else {}
+        self.service_args = wiring.service_args(skip={k: v.keys() for k, v in sections.items()})
         #: where services keep what must survive a restart (docking's SQLite file)
         self.state_dir = state_dir
         if state_dir is not None and "docking" in wiring.services:
@@ -203,6 +211,7 @@ class Stack:
             "--clock",
             self.wiring.services[service].clock or self.clock,
             *self.common_args,
+            *(["--config", str(self.config)] if self.config is not None else []),
             *self._tls_args(service),
             *self.service_args.get(service, []),
         ]
@@ -370,6 +379,72 @@ class Stack:
         self.stop()
 
 
+#: settings fields that pick a simulated driver, per hardware service
+SIM_DRIVER_FIELDS = {
+    "camera": ("driver", "pan_driver"),
+    "motion": ("driver",),
+    "charger": ("driver",),
+}
+
+
+def vehicle_sections(config: Path) -> dict[str, dict[str, Any]]:
+    """The ``[services.<name>]`` sections of a vehicle file (``StackError`` if it is not one)."""
+    try:
+        doc = settings_mod.read_file(config)
+    except SwarmdockError as exc:
+        raise StackError(str(exc)) from None
+    if not settings_mod.is_vehicle_file(doc):
+        raise StackError(
+            f"{config}: not a vehicle file (shared settings at the top, one [services.<name>] "
+            "section per service)"
+        )
+    return {name: dict(sec) for name, sec in doc["services"].items() if isinstance(sec, dict)}
+
+
+def effective_settings(stack: Stack, service: str) -> Any:
+    """What ``service`` will run with under ``stack`` (defaults < vehicle file < wiring
+    settings < the stack's arguments), checked by the service's own settings model."""
+    module, _, _ = COMMANDS[service].target.partition(":")
+    model = importlib.import_module(module).SPEC.model
+    args = stack.service_args.get(service, [])
+    assignments = [args[i + 1] for i in range(len(args) - 1) if args[i] == "--set"]
+    return settings_mod.load(
+        model,
+        file=stack.config,
+        environ={},
+        overrides=settings_mod.from_assignments(assignments),
+        service=service,
+    )
+
+
+def check_vehicle(stack: Stack, *, real: bool, allow_sim_drivers: bool) -> list[str]:
+    """Problems that must stop ``up`` before anything starts: a vehicle-file section no service
+    of the wiring reads, settings a service would refuse, simulated drivers on a real vehicle."""
+    problems = []
+    if stack.config is not None:
+        extra = sorted(set(vehicle_sections(stack.config)) - set(stack.wiring.services))
+        if extra:
+            problems.append(
+                f"{stack.config}: [services.{extra[0]}]: no such service in {stack.wiring.name} "
+                f"(it has {', '.join(stack.wiring.services)})"
+            )
+    for service in stack.services:
+        if stack.config is None and not (real and service in SIM_DRIVER_FIELDS):
+            continue
+        try:
+            settings = effective_settings(stack, service)
+        except SwarmdockError as exc:
+            problems.append(f"{service}: {exc}")
+            continue
+        for name in SIM_DRIVER_FIELDS.get(service, ()) if real else ():
+            if getattr(settings, name, None) == "sim" and not allow_sim_drivers:
+                problems.append(
+                    f"{service}: {name}=sim on a real vehicle (the simulator's twin, not the "
+                    "hardware); set the real driver, or pass --allow-sim-drivers"
+                )
+    return problems
+
+
 def json_assignment(field: str, value: object) -> str:
     return f"{field}={json.dumps(value)}"
 
@@ -418,8 +493,24 @@ def entry(argv: list[str]) -> int:
         help="restart a service that exits, with back-off 1, 2, 4 ... 30 s, giving up after 5 "
         "exits in 120 s (default); never: stop the whole stack instead",
     )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="VEHICLE.toml",
+        help="a vehicle file: shared settings (vehicle_id, zenoh, ...) at the top and one "
+        "[services.<name>] section per service (drivers, ports, camera mounting, calibration); "
+        "every service reads it, and its values replace the wiring's. Checked before anything "
+        "starts (exit 2 naming the problem)",
+    )
+    parser.add_argument(
+        "--allow-sim-drivers",
+        action="store_true",
+        help="with --real: start even if a hardware service would use a simulated driver",
+    )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
-    parser.add_argument("--vehicle", default="apad1", help="vehicle id")
+    parser.add_argument(
+        "--vehicle", help="vehicle id (default: the vehicle file's vehicle_id, else apad1)"
+    )
     parser.add_argument(
         "--listen",
         action="append",
@@ -464,11 +555,15 @@ def entry(argv: list[str]) -> int:
         return _fleet_up(args, log)
     path = args.wiring or (wiring_mod.REAL_WIRING if args.real else wiring_mod.SIM_WIRING)
     try:
+        vehicle = args.vehicle
+        if vehicle is None and args.config is not None:
+            doc = settings_mod.read_file(args.config)
+            vehicle = str(doc.get("vehicle_id", "apad1"))
         stack = Stack(
             wiring_mod.load(path),
             services=args.services,
             namespace=args.namespace,
-            vehicle_id=args.vehicle,
+            vehicle_id=vehicle or "apad1",
             port=args.port,
             service_args={"sim": ["--speed", str(args.speed)]},
             secure=args.secure,
@@ -476,9 +571,15 @@ def entry(argv: list[str]) -> int:
             listen=args.listen,
             join=args.join,
             voters=[v for v in (args.swarm or "").split(",") if v],
+            config=args.config,
         )
-    except WiringError as exc:
+        problems = check_vehicle(stack, real=args.real, allow_sim_drivers=args.allow_sim_drivers)
+    except SwarmdockError as exc:
         print(f"swarmdock up: {exc}", file=sys.stderr)
+        return 2
+    if problems:
+        for line in problems:
+            print(f"swarmdock up: {line}", file=sys.stderr)
         return 2
     services = stack.services
     stop = threading.Event()
@@ -596,7 +697,6 @@ def status_entry(argv: list[str]) -> int:
 def health_entry(argv: list[str]) -> int:
     """``swarmdock health SERVICE``: exit 0 when the service answers its status as running, 1
     otherwise (a container health check; the bus settings come as for any service)."""
-    from swarmdock.runtime import settings as settings_mod
     from swarmdock.runtime.settings import ServiceSettings
 
     parser = argparse.ArgumentParser(
@@ -610,7 +710,10 @@ def health_entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         settings = settings_mod.load(
-            ServiceSettings, file=args.config, overrides=settings_mod.overrides_from_args(args)
+            ServiceSettings,
+            file=args.config,
+            overrides=settings_mod.overrides_from_args(args),
+            service=args.service,
         )
         keys = Keys(settings.namespace, settings.vehicle_id)
         key = keys.service_status(args.service)

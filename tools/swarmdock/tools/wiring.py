@@ -16,6 +16,7 @@ import json
 import re
 import sys
 import tomllib
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Literal
 
@@ -90,12 +91,15 @@ class Wiring(BaseModel):
             out[kind] |= keys
         return out
 
-    def service_args(self) -> dict[str, list[str]]:
-        """Command-line arguments per service from its ``settings``."""
+    def service_args(self, skip: Mapping[str, Iterable[str]] | None = None) -> dict[str, list[str]]:
+        """Command-line arguments per service from its ``settings``, less the keys in
+        ``skip[service]`` (a vehicle file sets those: it wins over the wiring's defaults)."""
+        skip = skip or {}
         return {
             name: [
                 a
                 for k, v in svc.settings.items()
+                if k not in set(skip.get(name, ()))
                 for a in ("--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}")
             ]
             for name, svc in self.services.items()

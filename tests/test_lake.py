@@ -1,0 +1,132 @@
+"""The lake camera (the second renderer), the horizon estimate, the hue detector's horizon ROI,
+and the side-by-side evaluation of sets from different sources."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from swarmdock.edge.horizon import estimate_horizon
+from swarmdock.schemas import messages as m
+from swarmdock.services.hue.detector import HueDetector
+from swarmdock.services.hue.params import HueParams
+from swarmdock.sim.lake import LakeCamera, random_camera, render_lake
+from swarmdock.tools import dataset
+
+
+def test_lake_frames_have_caps_red_inside_their_boxes() -> None:
+    rng = np.random.default_rng(3)
+    reds = 0
+    for _ in range(12):
+        cam = LakeCamera(640, 480, 420.0, 0.6, math.radians(12), 0.0)
+        img, boxes = render_lake(rng, camera=cam, n_caps=1)
+        assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+        for b in boxes:
+            assert 0 <= b.x_min < b.x_max <= 640 and 0 <= b.y_min < b.y_max <= 480
+            assert 0.3 <= b.distance_m <= 16
+            crop = img[
+                int(b.y_min) : int(math.ceil(b.y_max)), int(b.x_min) : int(math.ceil(b.x_max))
+            ]
+            hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV).reshape(-1, 3)
+            red = ((hsv[:, 0] <= 12) | (hsv[:, 0] >= 168)) & (hsv[:, 1] >= 60)
+            reds += bool(red.any())
+    assert reds >= 8  # a cap is red in most frames (dusk, haze and blur dull some)
+
+
+def test_the_horizon_is_found_where_the_camera_puts_it() -> None:
+    """On lake frames with a known camera: a found horizon lies at or above the true one (a
+    shore's tree line is above the water's edge), rarely below it (a band of light on the water):
+    below is what would crop a cap away."""
+    rng = np.random.default_rng(4242)
+    found = below = 0
+    for _ in range(40):
+        cam = random_camera(rng)
+        img, _ = render_lake(rng, camera=cam)
+        hz = estimate_horizon(img)
+        if hz is None:
+            continue
+        found += 1
+        below += hz.y_centre_px > cam.horizon_y_px() + 0.03 * cam.height_px
+    assert found >= 8
+    assert below <= 1
+
+
+def test_horizon_of_a_synthetic_tilted_edge_and_none_on_flat_grey() -> None:
+    h, w = 480, 640
+    yy, xx = np.mgrid[0:h, 0:w]
+    line = 150 + 0.1 * (xx - w / 2)  # 5.7 deg of roll
+    rng = np.random.default_rng(0)
+    grey = np.where(yy < line, 210.0, 70.0)
+    grey += np.where(yy < line, rng.normal(0, 2, (h, w)), rng.normal(0, 12, (h, w)))
+    up = np.clip(grey, 0, 255).astype(np.uint8)[..., None].repeat(3, axis=2)
+    hz = estimate_horizon(up)
+    assert hz is not None
+    assert abs(hz.y_centre_px - 150) < 6 and abs(hz.slope - 0.1) < 0.03
+    # the same frame mounted sideways gives the same upright line
+    raw = cv2.rotate(up, cv2.ROTATE_90_COUNTERCLOCKWISE)  # cw90: raw turned clockwise is upright
+    hz2 = estimate_horizon(raw, m.Mounting.CW90)
+    assert hz2 is not None and abs(hz2.y_centre_px - hz.y_centre_px) < 3
+    assert estimate_horizon(np.full((h, w, 3), 128, np.uint8)) is None
+
+
+def test_horizon_roi_keeps_a_cap_in_the_upper_quarter() -> None:
+    """A less tilted mast than the twin's puts far caps in the upper quarter of the frame, which
+    the paper's fixed ROI crops away; the horizon ROI keeps everything from just above the
+    horizon down."""
+    h, w = 480, 640
+    rng = np.random.default_rng(1)
+    img = np.empty((h, w, 3), np.uint8)
+    img[:60] = (215, 190, 170)  # sky (BGR)
+    img[60:] = (90, 60, 30)  # water
+    img[60:] = np.clip(img[60:] + rng.normal(0, 10, (h - 60, w, 1)), 0, 255).astype(np.uint8)
+    cv2.rectangle(img, (300, 90), (316, 100), (20, 20, 220), -1)  # a red cap at row ~95 (< 120)
+    fixed = HueDetector(HueParams(roi_mode="fixed", geometry_checks=False))
+    follow = HueDetector(HueParams(geometry_checks=False))
+    assert fixed.detect(img, m.Mounting.UPRIGHT) is None
+    d = follow.detect(img, m.Mounting.UPRIGHT)
+    assert d is not None and 295 <= (d.box_raw_px[0] + d.box_raw_px[2]) / 2 <= 320
+    assert follow.horizon is not None and abs(follow.horizon.y_centre_px - 60) < 6
+    # something red above the horizon (a buoy on the shore, a roof) is outside the ROI
+    cv2.rectangle(img, (100, 10), (130, 30), (20, 20, 220), -1)
+    d = follow.detect(img, m.Mounting.UPRIGHT)
+    assert d is not None and d.box_raw_px[1] > 60
+
+
+def test_lake_dataset_records_source_mounting_and_distances(tmp_path: Path) -> None:
+    out = tmp_path / "lake"
+    dataset.write(out, 6, 11, "voc", progress=False, source="lake", mounting=m.Mounting.CW90)
+    info = json.loads((out / dataset.INFO_FILE).read_text())
+    assert info["source"] == "lake" and info["mounting"] == "cw90"
+    samples = dataset.read(out)
+    assert len(samples) == 6
+    boxes = [b for s in samples for b in s.boxes]
+    assert boxes and all(b.distance_m is not None for b in boxes)
+    for s in samples:  # raw frames of a cw90 mount: turned clockwise they are upright
+        assert (s.width_px, s.height_px) in ((480, 640), (640, 480))
+
+
+def test_eval_detector_puts_sets_side_by_side_with_their_domain(tmp_path: Path) -> None:
+    twin, foreign = tmp_path / "twin", tmp_path / "foreign"
+    dataset.write(twin, 8, 21, "voc", progress=False)
+    dataset.write(foreign, 8, 22, "voc", progress=False, source="lake")
+    (foreign / dataset.INFO_FILE).unlink()  # a set from elsewhere says nothing of itself
+    cmd = [sys.executable, "-m", "swarmdock.tools", "eval-detector", "--detector", "hue"]
+    cmd += ["--dataset", str(twin), "--dataset", str(foreign), "--mounting", "cw90"]
+    cmd += ["--mounting", "upright", "--set", "roi_mode=fixed", "--json"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    doc = json.loads(out.stdout)
+    first, second = doc["datasets"]
+    assert (first["domain"], first["source"], first["mounting"]) == ("in-domain", "twin", "cw90")
+    assert (second["domain"], second["mounting"]) == ("cross-domain", "upright")
+    assert first["bands"]["by"] == "distance_m" and "0-2 m" in first["bands"]
+    assert second["bands"]["by"] == "distance_m"  # the lake set records distances too
+    bad = subprocess.run([*cmd[:-3], "--set", "roi_mode=sideways"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "roi_mode" in bad.stderr
+    shutil.rmtree(foreign)
