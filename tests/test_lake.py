@@ -64,7 +64,8 @@ def test_horizon_of_a_synthetic_tilted_edge_and_none_on_flat_grey() -> None:
     line = 150 + 0.1 * (xx - w / 2)  # 5.7 deg of roll
     rng = np.random.default_rng(0)
     grey = np.where(yy < line, 210.0, 70.0)
-    grey += np.where(yy < line, rng.normal(0, 2, (h, w)), rng.normal(0, 12, (h, w)))
+    waves = cv2.GaussianBlur(rng.normal(0, 60, (h, w)).astype(np.float32), (0, 0), 3)
+    grey += np.where(yy < line, rng.normal(0, 2, (h, w)), waves)  # sensor noise; wave texture
     up = np.clip(grey, 0, 255).astype(np.uint8)[..., None].repeat(3, axis=2)
     hz = estimate_horizon(up)
     assert hz is not None
@@ -85,7 +86,8 @@ def test_horizon_roi_keeps_a_cap_in_the_upper_quarter() -> None:
     img = np.empty((h, w, 3), np.uint8)
     img[:60] = (215, 190, 170)  # sky (BGR)
     img[60:] = (90, 60, 30)  # water
-    img[60:] = np.clip(img[60:] + rng.normal(0, 10, (h - 60, w, 1)), 0, 255).astype(np.uint8)
+    waves = cv2.GaussianBlur(rng.normal(0, 60, (h - 60, w)).astype(np.float32), (0, 0), 3)
+    img[60:] = np.clip(img[60:] + waves[..., None], 0, 255).astype(np.uint8)
     cv2.rectangle(img, (300, 90), (316, 100), (20, 20, 220), -1)  # a red cap at row ~95 (< 120)
     fixed = HueDetector(HueParams(roi_mode="fixed", geometry_checks=False))
     follow = HueDetector(HueParams(geometry_checks=False))

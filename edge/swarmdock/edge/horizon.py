@@ -55,7 +55,8 @@ def estimate_horizon(
     tolerance_px: float = 3.0,
     min_contrast: float = 4.0,
     max_row_fraction: float = 0.6,
-    smoothness: float = 0.6,
+    smoothness: float = 0.8,
+    texture_blur_px: float = 1.5,
 ) -> Horizon | None:
     """The horizon line (upright pixels) of a frame mounted as ``mounting``, or None when no
     long edge stands out. The frame is shrunk before it is turned upright (cheap).
@@ -64,8 +65,9 @@ def estimate_horizon(
     ``tolerance_px``: how far (in the small copy's pixels) a vote may lie off the line;
     ``max_row_fraction``: a camera on a mast looks level or down, so the horizon lies in the
     upper part of the frame (a line below this share of the height is a wave edge);
-    ``smoothness``: sky (or haze) above the line must have at most this share of the water's
-    texture below it, else the edge is a band of light on the water."""
+    ``smoothness``: sky (or haze, or a far shore) above the line must have at most this share of
+    the water's texture below it (median |Laplacian|, so a buoy on the shore does not count, after a ``texture_blur_px`` blur, which removes
+    sensor noise), else the edge is a band of light on the water."""
     raw_h, raw_w = frame_bgr.shape[:2]
     turn = _TURN.get(mounting)
     w, h = (raw_w, raw_h) if turn is None else (raw_h, raw_w)  # upright size
@@ -91,29 +93,28 @@ def estimate_horizon(
     if len(xs) < min_agreeing:
         return None
     x, y = np.array(xs), np.array(ys)
-    best: tuple[int, float, float] | None = None
-    for i in range(len(x)):  # every pair of votes proposes a line; keep the best supported
-        for j in range(i + 1, len(x)):
-            slope = (y[j] - y[i]) / (x[j] - x[i])
-            if abs(slope) > 0.35:  # steeper than ~20 deg of roll: not a horizon
-                continue
-            inl = np.abs(y - (y[i] + slope * (x - x[i]))) <= tolerance_px
-            n = int(inl.sum())
-            if best is None or n > best[0]:
-                fit = np.polyfit(x[inl], y[inl], 1) if n >= 2 else (slope, y[i] - slope * x[i])
-                best = (n, float(fit[0]), float(fit[1]))
-    if best is None or best[0] < min_agreeing:
+    # every pair of votes proposes a line; the one most votes lie on wins (all pairs at once)
+    i, j = np.triu_indices(len(x), 1)
+    slopes = (y[j] - y[i]) / (x[j] - x[i])
+    inliers = np.abs(y[None, :] - (y[i][:, None] + slopes[:, None] * (x[None, :] - x[i][:, None])))
+    support = (inliers <= tolerance_px).sum(axis=1)
+    support[np.abs(slopes) > 0.35] = 0  # steeper than ~20 deg of roll: not a horizon
+    k = int(np.argmax(support))
+    n = int(support[k])
+    if n < min_agreeing:
         return None
-    n, slope, intercept = best
+    on_line = inliers[k] <= tolerance_px
+    slope, intercept = (float(v) for v in np.polyfit(x[on_line], y[on_line], 1))
     y_mid = intercept + slope * sw / 2
     if y_mid > max_row_fraction * sh:
         return None
-    texture = np.abs(cv2.Laplacian(grey, cv2.CV_32F))
+    smooth = cv2.GaussianBlur(grey, (0, 0), texture_blur_px) if texture_blur_px > 0 else grey
+    texture = np.abs(cv2.Laplacian(smooth, cv2.CV_32F))
     rows = np.arange(sh)[:, None] - (intercept + slope * np.arange(sw))[None, :]
     band = max(3.0, 0.12 * sh)
     above = texture[(rows < -1.5) & (rows > -band)]
     below = texture[(rows > 1.5) & (rows < band)]
-    if above.size and below.size and above.mean() > smoothness * below.mean():
+    if above.size and below.size and np.median(above) > smoothness * np.median(below):
         return None
     y_centre = y_mid / scale
     return Horizon(y_centre_px=float(y_centre), slope=slope, width_px=w, agreeing=n)
