@@ -107,6 +107,27 @@ def test_end_of_file_loops_or_holds(video: Path) -> None:
         assert held[-1].capture_ns > held[0].capture_ns
 
 
+def test_a_pushing_camera_wakes_its_reader_on_each_new_frame(video: Path) -> None:
+    """The service waits for the driver's next frame instead of polling on a timer (which
+    added up to a frame period of latency): every frame of the file is seen in order."""
+    assert VideoCamera.pushes
+    with VideoCamera(str(video), end_of_file="stop") as cam:
+        seen: list[int] = []
+        last, wakeups = -1, 0
+        while not cam.ended:
+            cam.wait_new(last, timeout_s=5.0)
+            wakeups += 1
+            f = cam.read(0)
+            if f is None:
+                break
+            if f.capture_ns != last:
+                assert f.index is not None
+                seen.append(f.index)
+                last = f.capture_ns
+    assert seen == list(range(10))
+    assert wakeups <= 12  # woken by frames, not spinning (a no-op wait loops thousands of times)
+
+
 def test_a_device_number_is_a_source() -> None:
     assert CameraSettings(source=0).source == "0"  # type: ignore[arg-type]
     assert CameraSettings.model_validate({"source": 2}).source == "2"

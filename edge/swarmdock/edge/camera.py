@@ -23,6 +23,8 @@ from swarmdock.schemas.messages import Mounting
 
 
 class VideoCamera(Camera):
+    pushes = True
+
     def __init__(
         self,
         source: str,
@@ -43,6 +45,7 @@ class VideoCamera(Camera):
         self.ended = False
         self._cap: cv2.VideoCapture | None = None
         self._latest: CameraFrame | None = None
+        self._arrived = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error = ""
@@ -83,21 +86,35 @@ class VideoCamera(Camera):
             media_s = index * self._period_s
             if self._is_file():  # present each frame at its media time: no drift
                 self._stop.wait(max(0.0, start_s + media_s - time.monotonic()))
-            self._latest = CameraFrame(
-                np.asarray(img, np.uint8),
-                self.clock.now_ns(),
-                self.channel,
-                index=index if self._is_file() else None,
-                media_time_s=media_s if self._is_file() else None,
+            self._put(
+                CameraFrame(
+                    np.asarray(img, np.uint8),
+                    self.clock.now_ns(),
+                    self.channel,
+                    index=index if self._is_file() else None,
+                    media_time_s=media_s if self._is_file() else None,
+                )
             )
             index += 1
+
+    def _put(self, frame: CameraFrame) -> None:
+        with self._arrived:
+            self._latest = frame
+            self._arrived.notify_all()
+
+    def wait_new(self, after_capture_ns: int, timeout_s: float) -> None:
+        with self._arrived:
+            self._arrived.wait_for(
+                lambda: self._latest is not None and self._latest.capture_ns != after_capture_ns,
+                timeout=timeout_s,
+            )
 
     def _hold(self, last_index: int) -> None:
         """End of file in "hold" mode: the last frame again, re-stamped each frame period."""
         while self.end_of_file == "hold" and not self._stop.wait(self._period_s):
             last = self._latest
             if last is not None:
-                self._latest = dataclasses.replace(last, capture_ns=self.clock.now_ns())
+                self._put(dataclasses.replace(last, capture_ns=self.clock.now_ns()))
 
     def read(self, now_ns: int) -> CameraFrame | None:
         if self.error and self._latest is None:

@@ -51,6 +51,13 @@ class CameraFrame:
 
 class Camera(Device):
     mounting: Mounting = Mounting.UPRIGHT
+    #: True when frames arrive on their own (a real camera, a file): the service publishes each
+    #: as it arrives instead of polling on a timer, which added up to a frame period of latency
+    pushes: bool = False
+
+    def wait_new(self, after_capture_ns: int, timeout_s: float) -> None:
+        """Return once a frame newer than ``after_capture_ns`` is there, or after the timeout
+        (cameras that only render when read return at once)."""
 
     @abc.abstractmethod
     def read(self, now_ns: int) -> CameraFrame | None:

@@ -3,6 +3,7 @@ and moves the pan on command."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 from swarmdock.edge.errors import EdgeError
@@ -54,6 +55,10 @@ def note_end_of_file(camera: Camera, rt: Runtime, seen: dict[str, Any]) -> None:
     rt.detail.update(loops=loops, ended=ended)
 
 
+#: with a camera that pushes frames, pan commands and readings are still served this often
+PAN_POLL_S = 0.02
+
+
 def main(settings: CameraSettings, rt: Runtime) -> None:
     camera = make_camera(settings, rt)
     pan = make_pan(settings, rt)
@@ -68,8 +73,16 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     pan_commands = 0
     last_capture_ns = -1
     check = MountingCheck(camera.mounting) if settings.check_mounting else None
+    def loop_times() -> Iterator[int]:
+        if not camera.pushes:  # the twin renders when read: read it at the frame rate
+            yield from rt.ticks(settings.frame_rate_hz)
+            return
+        while not rt.stop.is_set():  # publish each frame as it arrives; serve the pan between
+            camera.wait_new(last_capture_ns, timeout_s=PAN_POLL_S)
+            yield rt.now_ns()
+
     try:
-        for now_ns in rt.ticks(settings.frame_rate_hz):
+        for now_ns in loop_times():
             reading = None
             try:
                 if pan is not None:
