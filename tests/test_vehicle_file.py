@@ -88,3 +88,14 @@ def test_up_refuses_simulated_drivers_on_a_real_vehicle_and_bad_files(
     path = write(tmp_path, 'vehicle_id = "apad7"\n')
     assert launcher.entry(["--config", str(path)]) == 2
     assert "not a vehicle file" in capsys.readouterr().err
+
+
+def test_the_readmes_vehicle_file_is_valid(tmp_path: Path) -> None:
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = readme.index("```toml", readme.index("**One vehicle file.**"))
+    block = readme[start + len("```toml") : readme.index("```", start + 7)]
+    text = "\n".join(line.strip() for line in block.splitlines())
+    path = write(tmp_path, text)
+    stack = launcher.Stack(wiring_mod.load(wiring_mod.REAL_WIRING), config=path)
+    assert launcher.check_vehicle(stack, real=True, allow_sim_drivers=False) == []
+    assert launcher.effective_settings(stack, "camera").mounting.value == "ccw90"
