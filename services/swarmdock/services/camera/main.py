@@ -73,6 +73,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     pan_commands = 0
     last_capture_ns = -1
     check = MountingCheck(camera.mounting) if settings.check_mounting else None
+
     def loop_times() -> Iterator[int]:
         if not camera.pushes:  # the twin renders when read: read it at the frame rate
             yield from rt.ticks(settings.frame_rate_hz)
