@@ -132,3 +132,30 @@ def test_eval_detector_puts_sets_side_by_side_with_their_domain(tmp_path: Path) 
     bad = subprocess.run([*cmd[:-3], "--set", "roi_mode=sideways"], capture_output=True, text=True)
     assert bad.returncode == 2 and "roi_mode" in bad.stderr
     shutil.rmtree(foreign)
+
+
+def test_a_lake_video_and_its_truth_replay_frame_by_frame(tmp_path: Path) -> None:
+    """`swarmdock dataset --source lake --video`: an approach with empty stretches before and
+    after, the truth's visible frames where the renderer drew the cap, read back by replay."""
+    from swarmdock.tools.replay import figures, read_truth, replay
+
+    video, truth_csv = dataset.write_lake_video(tmp_path, 40, 9, progress=False)
+    truth = read_truth(truth_csv)
+    assert len(truth) == 40
+    visible = [k for k, t in truth.items() if t.visible]
+    assert visible and visible[0] > 0 and visible[-1] < 39  # empty first and last frames
+    assert all(-1 <= truth[k].ex <= 1 and -1 <= truth[k].ey <= 1 for k in visible)
+    frames, fps = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
+    assert [f["frame"] for f in frames] == list(range(40)) and fps == 10.0
+    fig = figures(frames, truth, fps)
+    assert fig["visible_frames"] == len(visible) and fig["empty_frames"] == 40 - len(visible)
+    # the same scene in every frame: a sideways copy turned back is the same picture
+    side, _ = dataset.write_lake_video(
+        tmp_path / "cw90", 20, 9, mounting=m.Mounting.CW90, progress=False
+    )
+    a, b = cv2.VideoCapture(str(video)), cv2.VideoCapture(str(side))
+    ok_a, fa = a.read()
+    ok_b, fb = b.read()
+    assert ok_a and ok_b and fb.shape == (640, 480, 3)
+    turned = cv2.rotate(fb, cv2.ROTATE_90_CLOCKWISE).astype(int)
+    assert np.abs(turned - fa.astype(int)).mean() < 4  # MJPG of the same frame, turned

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -243,7 +244,12 @@ def _sky(look: _Look, d: F32, tex: list[F32], shore: bool = True) -> F32:
 
 
 def _water(
-    cam: LakeCamera, look: _Look, tex: list[F32], rng: np.random.Generator, scale: int
+    cam: LakeCamera,
+    look: _Look,
+    tex: list[F32],
+    rng: np.random.Generator,
+    scale: int,
+    offset_m: tuple[float, float] = (0.0, 0.0),
 ) -> F32:
     """The background (sky, shore, water) at 1/``scale`` resolution, BGR float."""
     w, h = cam.width_px // scale, cam.height_px // scale
@@ -262,6 +268,7 @@ def _water(
     t = cam.mast_m / -dz
     px, py = d[..., 0] * t, d[..., 1] * t
     dist = t
+    px, py = px + offset_m[0], py + offset_m[1]  # the waves' travel (a video's frames)
     grazing = np.maximum(-dz, 0.01)
     footprint = dist / f / grazing  # metres of water per pixel along the view
     wind = rng.uniform(0, math.pi)
@@ -382,13 +389,25 @@ def _add_objects(
     rng: np.random.Generator,
     ss: int,
     n_caps: int,
+    caps: Sequence[tuple[float, float]] = (),
 ) -> list[LakeBox]:
-    """Distractors and aMussels, far to near; returns the caps' boxes (upright px)."""
-    items: list[tuple[float, str, float, float]] = []
+    """Distractors and aMussels, far to near; returns the caps' boxes (upright px).
+
+    ``caps``: aMussels at given (distance m, bearing rad) besides the ``n_caps`` random ones; when
+    given (a video), every object draws its looks from its own generator, so a scene stays the
+    same from frame to frame whatever order the objects are drawn in."""
+    items: list[tuple[float, str, float, float, np.random.Generator | None]] = []
+    steady = bool(caps)
+
+    def own() -> np.random.Generator | None:
+        return np.random.default_rng(int(rng.integers(2**32))) if steady else None
+
+    for d, bearing in caps:
+        items.append((d, "cap", d, bearing, own()))
     # where the camera sees water: forward distances that project into the frame
     for _ in range(n_caps):
         d = float(np.exp(rng.uniform(math.log(0.4), math.log(15.0))))
-        items.append((d, "cap", d, float(rng.uniform(-0.5, 0.5))))
+        items.append((d, "cap", d, float(rng.uniform(-0.5, 0.5)), own()))
     for kind, count, lo, hi in (
         ("buoy", rng.integers(0, 3), 4.0, 80.0),
         ("debris", rng.integers(0, 4), 0.6, 14.0),
@@ -398,7 +417,7 @@ def _add_objects(
     ):
         for _ in range(int(count)):
             d = float(np.exp(rng.uniform(math.log(lo), math.log(hi))))
-            items.append((d, kind, d, float(rng.uniform(-0.7, 0.7))))
+            items.append((d, kind, d, float(rng.uniform(-0.7, 0.7)), own()))
     items.sort(key=lambda it: -it[0])
     boxes = []
     lens_z = -cam.mast_m  # the water's height relative to the lens
@@ -406,7 +425,9 @@ def _add_objects(
     light = 0.45 + 0.55 * max(float(look.sun_dir[2]), 0.1) ** 0.5
     if look.clouds > 0.9:
         light *= 0.8
-    for dist, kind, fwd, bearing in items:
+    scene_rng = rng
+    for dist, kind, fwd, bearing, item_rng in items:
+        rng = item_rng or scene_rng
         x, y = fwd * math.sin(bearing), fwd * math.cos(bearing)
         if kind == "cap":
             neck_h = float(rng.choice([0.0, rng.uniform(0.0, 0.12)]))
@@ -612,7 +633,14 @@ def _prongs(img: F32, rng: np.random.Generator, ss: int) -> None:
         top_y += h * rng.uniform(-0.05, 0.05)
 
 
-def _lens(img: F32, rng: np.random.Generator, sun_xy: tuple[float, float] | None) -> F32:
+def _lens(
+    img: F32,
+    rng: np.random.Generator,
+    sun_xy: tuple[float, float] | None,
+    noise_rng: np.random.Generator | None = None,
+) -> F32:
+    """Lens and sensor; ``noise_rng`` draws the sensor noise (a video's frames differ only in
+    it), ``rng`` everything else."""
     h, w = img.shape[:2]
     if rng.random() < 0.3:  # motion blur from the hull's roll and yaw
         n = int(rng.integers(3, 11))
@@ -656,7 +684,8 @@ def _lens(img: F32, rng: np.random.Generator, sun_xy: tuple[float, float] | None
     img = img * (1 - rng.uniform(0.0, 0.45) * _radius2(w, h))[..., None]
     gain = rng.uniform(0.6, 1.5) * _col(rng, (0.85, 0.9, 0.85), (1.15, 1.1, 1.15))
     img = np.clip(img * gain, 0, 1) ** rng.uniform(0.75, 1.3)
-    img = img + rng.standard_normal(img.shape, dtype=np.float32) * rng.uniform(0.002, 0.03)
+    noise = (noise_rng or rng).standard_normal(img.shape, dtype=np.float32)
+    img = img + noise * rng.uniform(0.002, 0.03)
     return np.clip(img, 0, 1).astype(np.float32)
 
 
@@ -688,8 +717,15 @@ def render_lake(
     landscape: bool | None = None,
     n_caps: int | None = None,
     camera: LakeCamera | None = None,
+    caps: Sequence[tuple[float, float]] = (),
+    frame_rng: np.random.Generator | None = None,
+    wave_offset_m: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[U8, list[LakeBox]]:
-    """One random frame (upright BGR uint8) and its caps' boxes."""
+    """One random frame (upright BGR uint8) and its caps' boxes.
+
+    For a video, call it once per frame with a generator seeded the same each time (the same
+    scene), the aMussels' (distance, bearing) in ``caps``, ``wave_offset_m`` moving the waves,
+    and ``frame_rng`` for what changes every frame (the sensor noise)."""
     seed = int(rng.integers(0, 4))
     if seed not in _TEX_CACHE:
         _TEX_CACHE[seed] = _textures(np.random.default_rng(9000 + seed))
@@ -699,12 +735,12 @@ def render_lake(
     ]
     cam = camera or random_camera(rng, landscape=landscape)
     look = _look(rng)
-    bg = _water(cam, look, tex, rng, scale=2)
+    bg = _water(cam, look, tex, rng, scale=2, offset_m=wave_offset_m)
     ss = 2  # supersampling of the objects
     img = cv2.resize(bg, (cam.width_px * ss, cam.height_px * ss), interpolation=cv2.INTER_LINEAR)
     if n_caps is None:
         n_caps = int(rng.choice([0, 1, 1, 2, 3], p=[0.3, 0.35, 0.15, 0.12, 0.08]))
-    boxes = _add_objects(img, cam, look, rng, ss, n_caps)
+    boxes = _add_objects(img, cam, look, rng, ss, n_caps, caps)
     _prongs(img, rng, ss)
     img = cv2.resize(img, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
     sx, sy, sz = cam.project((look.sun_dir * 1000)[None].astype(np.float32))
@@ -713,6 +749,6 @@ def render_lake(
         if sz[0] > 0 and 0 <= sx[0] < cam.width_px and (0 <= sy[0] < cam.height_px)
         else None
     )
-    out = _lens(img, rng, sun_xy)
+    out = _lens(img, rng, sun_xy, noise_rng=frame_rng)
     keep = [b for b in boxes if b.x_max - b.x_min >= 1 and b.y_max - b.y_min >= 1]
     return (out * 255).astype(np.uint8), keep

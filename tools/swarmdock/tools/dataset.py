@@ -23,7 +23,7 @@ from rich.progress import Progress
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
-from swarmdock.sim.lake import render_lake
+from swarmdock.sim.lake import LakeCamera, render_lake
 from swarmdock.sim.render import Appearance, CameraModel, Renderer
 from swarmdock.tools.errors import ToolError
 
@@ -158,6 +158,95 @@ def generate_lake(  # type: ignore[no-untyped-def]
                 )
             yield raw, boxes, int(rng.integers(35, 96))
             bar.advance(task)
+
+
+def write_lake_video(
+    out: Path,
+    frames: int,
+    seed: int,
+    *,
+    mounting: m.Mounting = m.Mounting.UPRIGHT,
+    fps: float = 10.0,
+    progress: bool = True,
+) -> tuple[Path, Path]:
+    """An approach recorded by the lake camera: ``out/approach.avi`` (MJPG, ``mounting``) and
+    ``out/truth.csv`` (``frame_index, visible, ex, ey, distance_m``; ex / ey world-upright).
+
+    One scene per seed: the camera on a random mast, pitching and rolling with the waves; the
+    aPad turns towards an aMussel that is out of view at first, closes from 8-14 m to 1-1.6 m,
+    and turns away in the last 15 % of the frames, so the video has empty stretches before and
+    after the approach."""
+    if frames < 20:
+        raise ToolError("a lake video needs at least 20 frames")
+    pick = np.random.default_rng(seed)
+    w, h = (640, 480)
+    hfov = math.radians(float(pick.uniform(55, 85)))
+    focal = w / 2 / math.tan(hfov / 2)
+    mast = float(pick.uniform(0.3, 1.0))
+    start_m, end_m = float(pick.uniform(8, 14)), float(pick.uniform(1.0, 1.6))
+    # tilted so the aMussel at the end of the approach is still in view, 60 % down the lower half
+    half_vfov = math.atan(h / 2 / focal)
+    tilt = math.atan(mast / end_m) - 0.6 * half_vfov
+    pitch_amp = math.radians(float(pick.uniform(0.5, 3.0)))
+    wave_period_s = float(pick.uniform(1.5, 4.0))
+    out_bearing = (hfov / 2 + 0.4) * float(pick.choice([-1.0, 1.0]))
+    aim = float(pick.uniform(-0.15, 0.15))
+    turn_in, turn_out = int(frames * pick.uniform(0.1, 0.2)), int(frames * 0.85)
+    out.mkdir(parents=True, exist_ok=True)
+    video, truth = out / "approach.avi", out / "truth.csv"
+    turn = {
+        m.Mounting.CW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
+        m.Mounting.CCW90: cv2.ROTATE_90_CLOCKWISE,
+    }
+    size = (w, h) if mounting == m.Mounting.UPRIGHT else (h, w)
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, size)
+    rows = ["frame_index,visible,ex,ey,distance_m"]
+    try:
+        with Progress(disable=not progress, transient=True) as bar:
+            task = bar.add_task("rendering the lake video", total=frames)
+            for k in range(frames):
+                t = k / fps
+                phase = 2 * math.pi * t / wave_period_s
+                cam = LakeCamera(
+                    w,
+                    h,
+                    focal,
+                    mast,
+                    tilt + pitch_amp * math.sin(phase),
+                    0.6 * pitch_amp * math.sin(phase + 1.0),
+                )
+                d = start_m + (end_m - start_m) * k / (turn_out - 1) if k < turn_out else end_m
+                if k < turn_in:
+                    bearing = out_bearing
+                elif k < turn_in + 10:  # turning towards it
+                    bearing = out_bearing + (aim - out_bearing) * (k - turn_in) / 10
+                elif k < turn_out:
+                    bearing = aim
+                else:  # turning away after the approach
+                    sweep = max(1, min(8, frames - 2 - turn_out))  # out of view by the end
+                    bearing = aim + (out_bearing - aim) * min(1.0, (k - turn_out) / sweep)
+                img, caps = render_lake(
+                    np.random.default_rng(seed),
+                    camera=cam,
+                    n_caps=0,
+                    caps=[(d, bearing)],
+                    frame_rng=np.random.default_rng([seed, k]),
+                    wave_offset_m=(0.05 * t, 0.3 * t),
+                )
+                cap = next(iter(caps), None)
+                visible = cap is not None and cap.x_max - cap.x_min >= 3
+                if visible and cap is not None:
+                    ex = (cap.x_min + cap.x_max) / w - 1.0
+                    ey = 1.0 - (cap.y_min + cap.y_max) / h
+                    rows.append(f"{k},1,{ex:.5f},{ey:.5f},{d:.3f}")
+                else:
+                    rows.append(f"{k},0,,,{d:.3f}")
+                writer.write(cv2.rotate(img, turn[mounting]) if mounting in turn else img)
+                bar.advance(task)
+    finally:
+        writer.release()
+    truth.write_text("\n".join(rows) + "\n")
+    return video, truth
 
 
 def generate(count: int, seed: int, *, difficult_below_px: float = 6.0, progress: bool = True):  # type: ignore[no-untyped-def]
@@ -425,10 +514,32 @@ def entry(argv: list[str]) -> int:
         default="upright",
         help="lake source only: how the written frames are mounted (default upright)",
     )
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="lake source only: write one approach video of --count frames (approach.avi, "
+        "10 frames/s) and its per-frame truth (truth.csv: frame_index, visible, ex, ey, "
+        "distance_m) instead of stills; `swarmdock replay` reads both",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.count <= 0:
         parser.error("--count must be positive")
+    if args.video:
+        if args.source != "lake":
+            parser.error("--video needs --source lake")
+        try:
+            video, truth = write_lake_video(
+                args.out,
+                args.count,
+                args.seed,
+                mounting=m.Mounting(args.mounting),
+                progress=not args.quiet,
+            )
+        except ToolError as exc:
+            parser.error(str(exc))
+        print(f"wrote {video} and {truth}", file=sys.stderr)
+        return 0
     if args.source == "twin" and args.mounting != "upright":
         parser.error("--mounting is for --source lake (the twin's frames are cw90)")
     n = write(
