@@ -8,7 +8,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from swarmdock.dashboards.recorder import SwarmRecorder
+import cv2
+import numpy as np
+
+from swarmdock.dashboards.recorder import SwarmRecorder, upright_jpeg
+from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
@@ -24,11 +28,40 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     world_pub = pub_bus.publisher(keys.sim_world(), latest_only=False)
     event_pub = pub_bus.publisher(keys.docking_event(), latest_only=False)
     track_pub = pub_bus.publisher(keys.track(), latest_only=False)
+    frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
+    hue_pub = pub_bus.publisher(keys.detection("hue"), latest_only=False)
     stamp = {"sender_id": "apad1/test", "capture_ns": 5_000_000_000, "publish_ns": 5_000_000_000}
+    header = m.FrameHeader(
+        **stamp,
+        camera_id="cam",
+        seq=1,
+        channel="rgb",
+        encoding=m.ImageEncoding.JPEG,
+        width_px=640,
+        height_px=480,
+        mounting=m.Mounting.CW90,
+        pan_angle_rad=0.0,
+        pan_moving=False,
+        dock_index=0,
+    )
+    jpeg = encode_jpeg(np.full((480, 640, 3), 90, np.uint8), 80)
+    box = m.BoxNorm(x_min=0.1, y_min=-0.3, x_max=0.2, y_max=-0.2)
+    hue = m.Detection(
+        **stamp,
+        source="hue",
+        frame_seq=1,
+        detected=True,
+        ex_norm=0.15,
+        ey_norm=-0.25,
+        box=box,
+        score=0.9,
+    )
     logged = [0]
 
     def publish_and_pump() -> bool:
         world_pub.put(scene([(3.0, 0.5)]))
+        frame_pub.put_frame(header, jpeg)
+        hue_pub.put(hue)
         track_pub.put(m.Track(**stamp, valid=True, ex_norm=0.2, ey_norm=-0.1))
         event_pub.put(
             m.DockingEvent(
@@ -39,7 +72,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
             )
         )
         logged[0] += rec.pump()
-        return logged[0] >= 3
+        return logged[0] >= 5 and rec._up_size != (0, 0)
 
     assert wait_for(publish_and_pump, 10)
     rec.close()
@@ -58,7 +91,15 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         timeout=60,
     )
     assert printed.returncode == 0, printed.stderr
-    for entity in ("/map/apad", "/map/amussels", "/image_coords/track/ex", "/docking/events"):
+    for entity in (
+        "/map/apad",
+        "/map/amussels",
+        "/image_coords/track/ex",
+        "/docking/events",
+        "/camera/image",  # the upright picture, with the detectors' boxes and the track on it
+        "/camera/image/hue",
+        "/camera/image/track",
+    ):
         assert entity in printed.stdout, entity
     # the layout travels with the recording: a blueprint store with the viewport and its views
     # (7 on the docking tab, 4 on the swarm tab)
@@ -69,3 +110,16 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         if "ViewBlueprint:class_identifier" in line
     }
     assert len(views) == 11, views
+
+
+def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:
+    raw = np.zeros((480, 640, 3), np.uint8)
+    raw[:, :40] = 255  # a cw90 camera: the raw left edge is the world's top
+    for mounting, top_bright in ((m.Mounting.CW90, True), (m.Mounting.CCW90, False)):
+        out = upright_jpeg(encode_jpeg(raw, 90), mounting)
+        assert out is not None
+        jpeg, size = out
+        up = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        assert size == (480, 640) and up.shape == (640, 480, 3)
+        assert (up[:20].mean() > 200) == top_bright and (up[-20:].mean() > 200) != top_bright
+    assert upright_jpeg(b"not a jpeg", m.Mounting.CW90) is None

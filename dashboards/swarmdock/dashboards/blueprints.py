@@ -33,7 +33,7 @@ def vehicle() -> rrb.Blueprint:
     overlaid, speed references, dock and battery plots, the docking log), the swarm on a tab."""
     docking = rrb.Horizontal(
         rrb.Vertical(
-            rrb.Spatial2DView(origin="/camera", name="camera"),
+            rrb.Spatial2DView(origin="/camera/image", name="camera (upright, detections)"),
             rrb.TimeSeriesView(
                 origin="/image_coords", name="target offset: hue, nn, track (normalised)"
             ),

@@ -14,6 +14,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import rerun as rr
 
 from swarmdock.dashboards import blueprints
@@ -22,6 +24,28 @@ from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys, dock_from_key
+
+#: box colours over the camera image, per detector
+DETECTOR_COLOURS = {"hue": [230, 60, 60], "nn": [60, 200, 250], "ir": [250, 250, 250]}
+
+_TURN_UPRIGHT = {
+    m.Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
+    m.Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
+}
+
+
+def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int, int]] | None:
+    """A frame's JPEG turned world-upright (as an operator wants to see it), and its size; None
+    when the bytes do not decode."""
+    img = cv2.imdecode(np.frombuffer(payload, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        return None
+    turn = _TURN_UPRIGHT.get(mounting)
+    if turn is None:
+        return payload, (img.shape[1], img.shape[0])
+    up = cv2.rotate(img, turn)
+    ok, buf = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), 80])
+    return (bytes(buf), (up.shape[1], up.shape[0])) if ok else None
 
 
 class SwarmRecorder:
@@ -49,8 +73,47 @@ class SwarmRecorder:
         self.swarm = SwarmMapRecorder(bus, keys, self.rec, blueprint=False)
         self.rec.send_blueprint(blueprints.vehicle())
         self._frame_n = 0
+        self._up_size: tuple[int, int] = (0, 0)  # of the last upright camera image
         self._last_phase = ""
         self._trail: list[tuple[float, float]] = []
+
+    def _px(self, ex: float, ey: float) -> tuple[float, float]:
+        """Normalised world-upright coordinates -> pixels of the upright camera image."""
+        w, h = self._up_size
+        return (ex + 1.0) * w / 2, (1.0 - ey) * h / 2
+
+    def _draw_detection(self, name: str, d: m.Detection) -> None:
+        """The detector's box over the upright camera image (cleared when it finds nothing)."""
+        path = f"camera/image/{name}"
+        if not d.detected or d.box is None or self._up_size == (0, 0):
+            self.rec.log(path, rr.Clear(recursive=False))
+            return
+        x0, y0 = self._px(d.box.x_min, d.box.y_max)
+        x1, y1 = self._px(d.box.x_max, d.box.y_min)
+        self.rec.log(
+            path,
+            rr.Boxes2D(
+                array=[[x0, y0, x1, y1]],
+                array_format=rr.Box2DFormat.XYXY,
+                colors=[DETECTOR_COLOURS[name]],
+                labels=[f"{name} {d.score:.2f}"],
+            ),
+        )
+
+    def _draw_track(self, t: m.Track) -> None:
+        path = "camera/image/track"
+        if not t.valid or self._up_size == (0, 0):
+            self.rec.log(path, rr.Clear(recursive=False))
+            return
+        self.rec.log(
+            path,
+            rr.Points2D(
+                [self._px(t.ex_norm, t.ey_norm)],
+                radii=6.0,
+                colors=[[250, 220, 40]],
+                labels=["track"],
+            ),
+        )
 
     def _t(self, stamp_ns: int) -> None:
         self.rec.set_time("sim_time", duration=stamp_ns * 1e-9)
@@ -98,7 +161,10 @@ class SwarmRecorder:
             self._frame_n += 1
             if self._frame_n % self.frame_every == 0:
                 self._t(f.message.capture_ns)
-                r.log("camera/raw", rr.EncodedImage(contents=f.payload, media_type="image/jpeg"))
+                upright = upright_jpeg(f.payload, f.message.mounting)
+                if upright is not None:
+                    jpeg, self._up_size = upright
+                    r.log("camera/image", rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
             n += 1
         for name, inbox in (("hue", self.hue), ("nn", self.nn)):
             for d in inbox.take():
@@ -106,12 +172,14 @@ class SwarmRecorder:
                 if d.message.detected:
                     r.log(f"image_coords/{name}/ex", rr.Scalars(d.message.ex_norm))
                     r.log(f"image_coords/{name}/ey", rr.Scalars(d.message.ey_norm))
+                self._draw_detection(name, d.message)
                 n += 1
         for t in self.track.take():
             self._t(t.message.capture_ns)
             if t.message.valid:
                 r.log("image_coords/track/ex", rr.Scalars(t.message.ex_norm))
                 r.log("image_coords/track/ey", rr.Scalars(t.message.ey_norm))
+            self._draw_track(t.message)
             n += 1
         st = self.state.latest()
         if st is not None and st.message.phase.value != self._last_phase:
