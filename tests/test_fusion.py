@@ -283,6 +283,7 @@ def test_detections_on_the_vehicles_own_prongs_are_masked_out() -> None:
     for i in range(10, 20):
         t = 1.0 + 0.1 * i
         c.detection(_det("hue", t, ex=0.1))  # ey 0.2: outside the mask
+        c.detection(_det("nn", t, ex=0.1))
         (est,) = c.due(int((t + 0.06) * 1e9))
     assert est.valid and c.masked == 10
 
@@ -290,21 +291,50 @@ def test_detections_on_the_vehicles_own_prongs_are_masked_out() -> None:
 # --- beyond the paper: agreement, gating, reliability, re-acquisition, coasting -------------
 
 
-def test_disagreeing_sources_are_not_averaged_the_preferred_one_is_tracked() -> None:
-    """The network firing on the aPad's own prong while hue sees the cap: averaging the two
-    would steer between them; the track follows hue, and the disagreement is counted."""
-    f = TrackingFilter()
-    ests = feed(f, 20, hue=(0.3, -0.2), nn=(-0.4, -0.8))
+@pytest.mark.parametrize("preferred", ["nn", "hue"])
+def test_disagreeing_sources_are_not_averaged_the_preferred_one_is_tracked(
+    preferred: str,
+) -> None:
+    """Hue on a red buoy while the network sees the cap (or, with an older network, the network
+    on the aPad's own prong while hue sees the cap): averaging the two would steer between
+    them; the track follows the preferred detector, and the disagreement is counted."""
+    f = TrackingFilter(FilterParams(prefer_on_disagreement=preferred))  # type: ignore[arg-type]
+    hue, nn = (0.3, -0.2), (-0.4, -0.8)
+    ests = feed(f, 20, hue=hue, nn=nn)
+    want, other = (nn, "hue") if preferred == "nn" else (hue, "nn")
     assert ests[-1].valid
-    assert ests[-1].ex_norm == pytest.approx(0.3, abs=0.01)
-    assert ests[-1].ey_norm == pytest.approx(-0.2, abs=0.01)
-    assert f.counts["disagreements"] >= 1
-    assert f.counts["gated"] >= 10  # once tracking hue, the prong is outside the gate
-    # the network's reliability fell, so its weight (variance / reliability^2) did too
-    assert f.reliability["nn"] < 0.5 < f.reliability["hue"]
+    assert ests[-1].ex_norm == pytest.approx(want[0], abs=0.01)
+    assert ests[-1].ey_norm == pytest.approx(want[1], abs=0.01)
+    # every cycle: the two never agree, so the track stays on the preferred one
+    assert f.counts["disagreements"] == 20
+    # the other's reliability fell, so its weight (variance / reliability^2) did too
+    assert f.reliability[other] < 0.5 < f.reliability[preferred]
     agree = TrackingFilter()
     ests = feed(agree, 12, hue=(0.3, -0.2), nn=(0.32, -0.22))
     assert ests[-1].sources == ("hue", "nn") and agree.counts["disagreements"] == 0
+
+
+def test_a_track_of_the_other_detector_alone_waits_for_the_preferred_one() -> None:
+    """Hue alone on something the network, looking at the same frames, does not see (a red
+    buoy) makes no valid track; once the network falls silent (dead, or not running) for
+    ``solo_after_s``, hue tracks alone; when the network agrees, the track is valid at once."""
+    p = FilterParams()
+    f = TrackingFilter(p)
+    for k in range(1, 21):
+        f.heard_from("nn", k * CYCLE - 5 * MS)  # the network looked and found nothing
+        f.add("hue", k * CYCLE - 5 * MS, 0.1, 0.0)
+        est = f.step(k * CYCLE)
+    assert not est.valid and "preferred" in est.reason
+    silent = int(p.solo_after_s / 0.1) + 1
+    ests = feed(f, silent, start=21, hue=(0.1, 0.0))  # the network stopped reporting
+    assert not ests[0].valid and ests[-1].valid
+    g = TrackingFilter(p)
+    for k in range(1, 8):
+        g.heard_from("nn", k * CYCLE - 5 * MS)
+        g.add("hue", k * CYCLE - 5 * MS, 0.1, 0.0)
+        g.add("nn", k * CYCLE - 5 * MS, 0.11, 0.01) if k == 7 else None
+        est = g.step(k * CYCLE)
+    assert est.valid and g.corroborated
 
 
 def test_an_outlier_is_gated_and_the_track_stays() -> None:

@@ -91,6 +91,14 @@ def make_detector(
     raise ToolError(f"unknown detector {kind!r}: hue or nn")
 
 
+def model_threshold(model: Path | None) -> float:
+    """The decision threshold a model recommends (its metadata), else the default."""
+    from swarmdock.services.nn.detector import OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL
+
+    return OnnxDetector(model or SHIPPED_MODEL).score_threshold
+
+
 @dataclass
 class FrameResult:
     sample: Sample
@@ -363,8 +371,8 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--threshold",
         type=float,
-        default=0.35,
-        help="score above which the nn's best box counts as a frame's detection",
+        help="score above which the nn's best box counts as a frame's detection (default: the "
+        "model's own score_threshold, else 0.35)",
     )
     parser.add_argument(
         "--mounting",
@@ -403,10 +411,15 @@ def entry(argv: list[str]) -> int:
                 threads=args.threads,
                 hue_params=hue_params,
             )
+            threshold = 0.0
+            if args.detector == "nn":
+                threshold = args.threshold
+                if threshold is None:
+                    threshold = model_threshold(args.model)
             result = evaluate(
                 path,
                 detect,
-                decision_threshold=args.threshold if args.detector == "nn" else 0.0,
+                decision_threshold=threshold,
                 progress=not args.json,
                 limit=args.limit,
             )
@@ -414,6 +427,7 @@ def entry(argv: list[str]) -> int:
             result["source"] = str(meta.get("source", "other"))
             result["mounting"] = mounting.value
             result["detector"] = args.detector
+            result["decision_threshold"] = threshold
             results.append(result)
     except (SwarmdockError, ValueError, OSError) as exc:
         print(f"swarmdock eval-detector: {exc}", file=sys.stderr)

@@ -145,6 +145,7 @@ def replay(
                 {
                     "frame": index,
                     "track_valid": bool(est and est.valid),
+                    "track_reason": est.reason if est else "no cycle",
                     "ex": est.ex_norm if est and est.valid else None,
                     "ey": est.ey_norm if est and est.valid else None,
                     "hue": _det(dets["hue"]),

@@ -87,6 +87,7 @@ class FusionCycler:
     def detection(self, d: Detection, *, now_ns: int | None = None) -> None:
         """Hand in one detection (``now_ns``: when it arrived, on the swarm clock)."""
         source = d.source.value
+        self.filt.heard_from(source, d.capture_ns)  # it looked at this frame, found or not
         if d.detected and self._in_self_mask(d.ex_norm, d.ey_norm):
             self.masked += 1
         elif d.detected:

@@ -110,6 +110,8 @@ class _Cycle:
     gated_run_before: int = 0
     coast_before: int = 0
     last_z_before: tuple[float, float] | None = None
+    corroborated_before: bool = False
+    fused_sources_before: frozenset[str] = frozenset()
     sources: tuple[str, ...] = ()
 
 
@@ -147,6 +149,8 @@ class TrackingFilter:
         }
         #: measured reliability per source (hue / ir / nn), 1 until a confirmed track judged it
         self.reliability: dict[str, float] = {}
+        #: the newest capture time each source reported on (found or not): who is listening
+        self.heard: dict[str, int] = {}
         self._reset_state()
 
     # --- state ------------------------------------------------------------------------------
@@ -157,6 +161,8 @@ class TrackingFilter:
         self.last_measurement_ns: int | None = None
         self.gated_run = 0  # cycles in a row whose every measurement the gate refused
         self.last_z: tuple[float, float] | None = None  # the last fused measurement
+        self.corroborated = False  # both detectors agreed on this track at least once
+        self.fused_sources: set[str] = set()  # which detectors this track was built from
         self.coast = 0  # cycles since a measurement was fused
         self.ekf.x = np.zeros(4)
         self.ekf.P = np.eye(4)
@@ -167,6 +173,15 @@ class TrackingFilter:
         return p.consecutive_turbulent if self.turbulent else p.consecutive_calm
 
     # --- input ------------------------------------------------------------------------------
+    def heard_from(self, source: str, capture_ns: int) -> None:
+        """``source`` reported on the frame captured at ``capture_ns`` (a detection or none)."""
+        key = "hue" if source == "ir" else source
+        self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
+
+    def _both_listening(self, t_ns: int) -> bool:
+        window = int(self.params.solo_after_s * 1e9)
+        return all(t_ns - self.heard.get(s, -(2**62)) <= window for s in ("hue", "nn"))
+
     def add(
         self,
         source: str,
@@ -180,6 +195,7 @@ class TrackingFilter:
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
             return "taken while the pan was moving"
+        self.heard_from(source, capture_ns)
         meas = Measurement(source, capture_ns, ex_norm, ey_norm)
         if not self.history or capture_ns > self.history[-1].t_ns:
             self.pending.append(meas)
@@ -226,6 +242,8 @@ class TrackingFilter:
         self.reliability = dict(first.reliability_before)
         self.gated_run, self.coast = first.gated_run_before, first.coast_before
         self.last_z = first.last_z_before
+        self.corroborated = first.corroborated_before
+        self.fused_sources = set(first.fused_sources_before)
         for j in range(idx, len(self.history)):
             self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
 
@@ -240,6 +258,8 @@ class TrackingFilter:
         cyc.reliability_before = dict(self.reliability)
         cyc.gated_run_before, cyc.coast_before = self.gated_run, self.coast
         cyc.last_z_before = self.last_z
+        cyc.corroborated_before = self.corroborated
+        cyc.fused_sources_before = frozenset(self.fused_sources)
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
@@ -257,6 +277,7 @@ class TrackingFilter:
             self.consecutive += 1
             self.coast = 0
             self.last_z = z
+            self.fused_sources.update("hue" if s == "ir" else s for s in sources)
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
                 self.confirmed = True
@@ -297,6 +318,21 @@ class TrackingFilter:
         reach = p.gate_norm + p.gate_growth_norm * self.coast
         return math.hypot(m.ex_norm - self.last_z[0], m.ey_norm - self.last_z[1]) <= reach
 
+    def _needs_corroboration(self, t_ns: int) -> bool:
+        """A track only the non-preferred detector built, while the preferred one is reporting
+        and has not agreed with it, is not valid (a red buoy for hue, a prong for the network)."""
+        p = self.params
+        preferred = p.prefer_on_disagreement
+        return (
+            p.corroborate
+            and not self.corroborated
+            and preferred not in self.fused_sources
+            and self._both_listening(t_ns)
+        )
+
+    def _disagree(self, a: Measurement, b: Measurement) -> bool:
+        return math.hypot(a.ex_norm - b.ex_norm, a.ey_norm - b.ey_norm) > self.params.agree_max_norm
+
     def _judge(self, source: str, accepted: bool) -> None:
         a = self.params.reliability_rate
         self.reliability[source] = (1 - a) * self.reliability.get(source, 1.0) + a * accepted
@@ -314,6 +350,22 @@ class TrackingFilter:
         cands = [(m, self._variance(m)) for m in (hue, nn) if m is not None]
         if not cands:
             return None, 0.0, ()
+        if (
+            self.initialised
+            and p.corroborate
+            and not self.corroborated
+            and len(cands) == 2
+            and self._disagree(cands[0][0], cands[1][0])
+        ):
+            # a tentative track the detectors do not agree on follows the preferred one
+            self.counts["disagreements"] += 1
+            keep, drop = cands if p.prefer_on_disagreement == "hue" else cands[::-1]
+            if self.confirmed:
+                self._judge(keep[0].source, True)
+                self._judge(drop[0].source, False)
+            cands = [keep]
+            if not self._gate(cands[0][0]):
+                self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
             passed = [(m, v) for m, v in cands if self._gate(m)]
             if self.confirmed:
@@ -331,10 +383,11 @@ class TrackingFilter:
                 cands = passed
         if len(cands) == 2:
             (h, vh), (n, vn) = cands
-            if math.hypot(h.ex_norm - n.ex_norm, h.ey_norm - n.ey_norm) > p.agree_max_norm:
+            if self._disagree(h, n):
                 self.counts["disagreements"] += 1
                 cands = [cands[0] if p.prefer_on_disagreement == "hue" else cands[1]]
             else:
+                self.corroborated = True
                 z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
                 return z, var, (h.source, "nn")
         m, v = cands[0]
@@ -354,6 +407,8 @@ class TrackingFilter:
             reason = f"{self.consecutive}/{self.required_consecutive} consecutive detections"
         elif self.coast > self.params.max_coast_cycles:
             reason = f"no detection for {self.coast} cycles"
+        elif self._needs_corroboration(cyc.t_ns):
+            reason = "seen by one detector alone while the preferred one sees nothing there"
         elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
             reason = "estimate outside the image"
         return Estimate(

@@ -37,7 +37,15 @@ class FilterParams(BaseModel):
     #: hue and network further apart than this (normalised units) do not see the same thing:
     #: without a track to judge by, the preferred source is taken, never their average
     agree_max_norm: float = Field(default=0.15, gt=0.0)
-    prefer_on_disagreement: Literal["hue", "nn"] = "hue"
+    #: the network trained on the lake camera finds the cap where hue takes a red buoy or dusk
+    #: water (README figures); hue was preferred while the network only knew the twin
+    prefer_on_disagreement: Literal["hue", "nn"] = "nn"
+    #: a track is valid only once both detectors agreed on it, while both are reporting (each
+    #: sent a result, found or not, within ``solo_after_s``); a detector that fell silent leaves
+    #: the other to track alone. Until then the track is tentative: a disagreement moves it to
+    #: the preferred source at once
+    corroborate: bool = True
+    solo_after_s: float = Field(default=2.0, gt=0.0)
     #: each source's reliability is the running share of its measurements that passed the gate
     #: of a confirmed track (weight of each new outcome); its variance is divided by it squared
     reliability_rate: float = Field(default=0.1, gt=0.0, le=1.0)

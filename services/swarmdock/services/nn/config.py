@@ -11,7 +11,8 @@ from swarmdock.services.nn.params import SHIPPED_MODEL
 class NnSettings(ServiceSettings):
     model_path: Path = SHIPPED_MODEL
     threads: int = Field(default=1, ge=1, le=64)
-    score_threshold: float = Field(default=0.35, ge=0.0, le=1.0)
+    #: None: the model's own recommendation (its metadata), else 0.35
+    score_threshold: float | None = Field(default=None, ge=0.0, le=1.0)
     nms_iou: float = Field(default=0.45, gt=0.0, le=1.0)
     #: ROI like the hue detector; the model's own metadata (roi_drop_top) wins when present
     roi_drop_top: float = Field(default=0.25, ge=0.0, lt=1.0)

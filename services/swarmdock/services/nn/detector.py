@@ -33,6 +33,9 @@ _TURN_UPRIGHT = {
 }
 
 
+DEFAULT_SCORE_THRESHOLD = 0.35
+
+
 class ModelError(ValueError):
     """A model file that cannot be loaded or whose layout is not understood."""
 
@@ -52,7 +55,7 @@ class OnnxDetector:
         model_path: Path | str,
         *,
         threads: int = 1,
-        score_threshold: float = 0.35,
+        score_threshold: float | None = None,
         nms_iou: float = 0.45,
         roi_drop_top: float = 0.25,
     ) -> None:
@@ -69,9 +72,15 @@ class OnnxDetector:
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"cannot load {path}: {exc}") from None
         self.path = path
-        self.score_threshold = score_threshold
         self.nms_iou = nms_iou
         meta = self.session.get_modelmeta().custom_metadata_map
+        #: boxes below this score are dropped: the caller's, else the model's own (its card says
+        #: how it was chosen), else 0.35
+        self.score_threshold = (
+            score_threshold
+            if score_threshold is not None
+            else float(meta.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
+        )
         self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
         #: "upright": the model was trained on world-upright crops, so each crop is turned
         #: upright first and any mounting works; "raw" (older models): the crop as mounted
