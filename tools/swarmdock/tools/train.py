@@ -222,6 +222,13 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--score-threshold",
+        type=float,
+        default=0.45,
+        help="decision threshold written into the model's metadata (the service's default); "
+        "choose it on your own held-out frames with `swarmdock eval-detector --threshold`",
+    )
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
@@ -287,6 +294,7 @@ def main() -> None:
         "scale": "0.00392156862745098",
         "roi_drop_top": str(ROI_DROP_TOP),
         "orientation": "upright",
+        "score_threshold": str(args.score_threshold),
         "interpolation": "linear",
         "imgsz": f"[{args.size}, {args.size}]",
         "trained_on": f"swarmdock camera twin {args.twin_count} + lake camera "
