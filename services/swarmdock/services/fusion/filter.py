@@ -385,7 +385,10 @@ class TrackingFilter:
             (h, vh), (n, vn) = cands
             if self._disagree(h, n):
                 self.counts["disagreements"] += 1
-                cands = [cands[0] if p.prefer_on_disagreement == "hue" else cands[1]]
+                keep, drop = cands if p.prefer_on_disagreement == "hue" else cands[::-1]
+                if self.confirmed:  # the one not taken was wrong this time, as far as we know
+                    self._judge(drop[0].source, False)
+                cands = [keep]
             else:
                 self.corroborated = True
                 z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
