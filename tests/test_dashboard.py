@@ -29,6 +29,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     event_pub = pub_bus.publisher(keys.docking_event(), latest_only=False)
     track_pub = pub_bus.publisher(keys.track(), latest_only=False)
     frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
+    pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
     hue_pub = pub_bus.publisher(keys.detection("hue"), latest_only=False)
     stamp = {"sender_id": "apad1/test", "capture_ns": 5_000_000_000, "publish_ns": 5_000_000_000}
     header = m.FrameHeader(
@@ -72,7 +73,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
             )
         )
         logged[0] += rec.pump()
-        return logged[0] >= 5 and rec._up_size != (0, 0)
+        return logged[0] >= 5 and rec._up_size != (0, 0) and bool(rec._alive_now)
 
     assert wait_for(publish_and_pump, 10)
     rec.close()
@@ -99,17 +100,19 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         "/camera/image",  # the upright picture, with the detectors' boxes and the track on it
         "/camera/image/hue",
         "/camera/image/track",
+        "/health/services",  # camera@apad1 up
+        "/health/events",
     ):
         assert entity in printed.stdout, entity
     # the layout travels with the recording: a blueprint store with the viewport and its views
-    # (7 on the docking tab, 4 on the swarm tab)
+    # (9 on the docking tab, 4 on the swarm tab)
     assert "/viewport@ViewportBlueprint:root_container" in printed.stdout
     views = {
         line.split(" - ")[1]
         for line in printed.stdout.splitlines()
         if "ViewBlueprint:class_identifier" in line
     }
-    assert len(views) == 11, views
+    assert len(views) == 13, views
 
 
 def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:

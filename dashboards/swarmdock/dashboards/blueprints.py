@@ -30,7 +30,8 @@ def swarm_map() -> rrb.Blueprint:
 
 def vehicle() -> rrb.Blueprint:
     """One aPad's docking (camera, the target's offset from each detector and the track
-    overlaid, speed references, dock and battery plots, the docking log), the swarm on a tab."""
+    overlaid, speed references, dock and battery plots, the docking log, which services are
+    alive), the swarm on a tab."""
     docking = rrb.Horizontal(
         rrb.Vertical(
             rrb.Spatial2DView(origin="/camera/image", name="camera (upright, detections)"),
@@ -46,6 +47,8 @@ def vehicle() -> rrb.Blueprint:
         rrb.Vertical(
             rrb.TimeSeriesView(origin="/docks", name="docks charging"),
             rrb.TimeSeriesView(origin="/amussels", name="aMussel batteries (SoC)"),
+            rrb.TextDocumentView(origin="/health/services", name="services alive"),
+            rrb.TextLogView(origin="/health/events", name="services up / down"),
         ),
         column_shares=[3, 3, 2],
     )

@@ -73,6 +73,9 @@ class SwarmRecorder:
         self.swarm = SwarmMapRecorder(bus, keys, self.rec, blueprint=False)
         self.rec.send_blueprint(blueprints.vehicle())
         self._frame_n = 0
+        self.alive = bus.watch_alive(keys.alive_all())
+        self._alive_now: frozenset[str] = frozenset()
+        self._alive_ever: set[str] = set()
         self._up_size: tuple[int, int] = (0, 0)  # of the last upright camera image
         self._last_phase = ""
         self._trail: list[tuple[float, float]] = []
@@ -221,12 +224,48 @@ class SwarmRecorder:
             self._t(ms.message.capture_ns)
             r.log(f"amussels/{ms.message.amussel_id}/soc", rr.Scalars(ms.message.battery_soc))
             n += 1
+        n += self._health()
         n += self.swarm.pump()
         return n
+
+    def _health(self) -> int:
+        """Which services are alive (their liveliness tokens), as a table and a log of every
+        change: a service that went down is a warning the operator sees at once."""
+        now = frozenset(self.alive.alive())
+        if now == self._alive_now:
+            return 0
+        gone, came = self._alive_now - now, now - self._alive_now
+        self._alive_ever |= now
+        self._alive_now = now
+        for key, up in [(k, False) for k in sorted(gone)] + [(k, True) for k in sorted(came)]:
+            self.rec.log(
+                "health/events",
+                rr.TextLog(
+                    f"{_service_name(key)} {'up' if up else 'DOWN'}", level="INFO" if up else "WARN"
+                ),
+            )
+        rows = [
+            f"| {_service_name(k)} | {'up' if k in now else '**DOWN**'} |"
+            for k in sorted(self._alive_ever)
+        ]
+        self.rec.log(
+            "health/services",
+            rr.TextDocument(
+                "| service @ vehicle | state |\n| --- | --- |\n" + "\n".join(rows),
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+        )
+        return 1
 
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _service_name(alive_key: str) -> str:
+    """``<ns>/@alive/<vehicle>/<service>`` -> ``service@vehicle``."""
+    parts = alive_key.split("/")
+    return f"{parts[-1]}@{parts[-2]}" if len(parts) >= 4 else alive_key
 
 
 def _soc_color(soc: float) -> list[int]:
