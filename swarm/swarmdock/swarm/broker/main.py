@@ -11,12 +11,13 @@ import math
 import random
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import ValidationError
 
-from swarmdock.runtime.bus import DeferredQueries
+from swarmdock.runtime.bus import Bus, DeferredQueries
 from swarmdock.runtime.errors import BusError
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
@@ -968,6 +969,11 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
     _catch_up(broker, rt)
     last_sync_ns = rt.now_ns()
     period_s = 1.0 / settings.rate_hz
+    prompt = [inbox[k] for k in PROMPT_INBOXES]
+
+    def due() -> bool:
+        return bool(len(steps) or len(claims)) or any(i.pending() for i in prompt)
+
     try:
         while not rt.stop.is_set():
             pending = steps.take()
@@ -1004,9 +1010,26 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
                     q, m.StepDone(**rt.stamp(), broker=broker.me, sim_time_ns=rt.now_ns())
                 )
             if not settings.lockstep:
-                bus.wait(period_s)
+                _rest(bus, rt, period_s, due)
     finally:
         ledger.close()
+
+
+#: inboxes whose messages start the next pass at once (a swarm protocol step or a data-log
+#: chunk someone waits on); the chatty ones (GPS, charge, statuses) wait for the period
+PROMPT_INBOXES = ("requests", "events", "dock_events", "datalog", "acks")
+
+
+def _rest(bus: Bus, rt: Runtime, period_s: float, due: Callable[[], bool]) -> None:
+    """Wait out the pass period. GPS, charge and status messages (dozens a second) wait in
+    their inboxes for the next pass instead of each waking one (a pass per message kept a core
+    70 % busy); a query someone waits on or a protocol message (``due``) ends the rest early."""
+    deadline = time.monotonic() + period_s
+    while not rt.stop.is_set() and not due():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        bus.wait(left)
 
 
 def _catch_up(broker: Broker, rt: Runtime) -> None:
