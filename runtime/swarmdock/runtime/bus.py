@@ -268,10 +268,6 @@ class DeferredQueries:
             self._items.clear()
         return items
 
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)
-
     @staticmethod
     def reply(query: Any, message: Message) -> None:
         try:

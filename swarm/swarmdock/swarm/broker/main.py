@@ -11,7 +11,6 @@ import math
 import random
 import time
 import zlib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -969,13 +968,9 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
     _catch_up(broker, rt)
     last_sync_ns = rt.now_ns()
     period_s = 1.0 / settings.rate_hz
-    prompt = [inbox[k] for k in PROMPT_INBOXES]
-
-    def due() -> bool:
-        return bool(len(steps) or len(claims)) or any(i.pending() for i in prompt)
-
     try:
         while not rt.stop.is_set():
+            started = time.monotonic()
             pending = steps.take()
             if settings.lockstep and not pending:
                 bus.wait(0.2)
@@ -1010,25 +1005,25 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
                     q, m.StepDone(**rt.stamp(), broker=broker.me, sim_time_ns=rt.now_ns())
                 )
             if not settings.lockstep:
-                _rest(bus, rt, period_s, due)
+                _rest(bus, rt, started, period_s)
     finally:
         ledger.close()
 
 
-#: inboxes whose messages start the next pass at once (a swarm protocol step or a data-log
-#: chunk someone waits on); the chatty ones (GPS, charge, statuses) wait for the period
-PROMPT_INBOXES = ("requests", "events", "dock_events", "datalog", "acks")
+#: at most one pass this often: a pass runs when a message or query arrives, but never closer
+#: to the last one than this (the broker publishes its own status each pass and hears it, so
+#: without a floor it woke itself into a pass per message: 0.73 of a core on an idle vehicle)
+MIN_PASS_S = 0.05
 
 
-def _rest(bus: Bus, rt: Runtime, period_s: float, due: Callable[[], bool]) -> None:
-    """Wait out the pass period. GPS, charge and status messages (dozens a second) wait in
-    their inboxes for the next pass instead of each waking one (a pass per message kept a core
-    70 % busy); a query someone waits on or a protocol message (``due``) ends the rest early."""
-    deadline = time.monotonic() + period_s
-    while not rt.stop.is_set() and not due():
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return
+def _rest(bus: Bus, rt: Runtime, started: float, period_s: float) -> None:
+    """Until the next pass: at least ``MIN_PASS_S`` after ``started``, then until a message or
+    query arrives, at most ``period_s`` after ``started``."""
+    floor = started + MIN_PASS_S - time.monotonic()
+    if floor > 0 and rt.stop.wait(floor):
+        return
+    left = started + period_s - time.monotonic()
+    if left > 0:
         bus.wait(left)
 
 
