@@ -15,6 +15,7 @@ os.environ.setdefault("RERUN_ANALYTICS", "0")
 from swarmdock.runtime.bus import Bus, open_session
 from swarmdock.runtime.service import Runtime, open_runtime
 from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
+from swarmdock.schemas import messages as m
 from swarmdock.tools.launcher import free_port
 
 
@@ -108,3 +109,24 @@ def wait_for(pred: Callable[[], bool], timeout_s: float = 10.0, step_s: float = 
             return True
         ev.wait(step_s)
     return pred()
+
+
+def frame_header(**fields: Any) -> m.FrameHeader:
+    """A camera frame header for a 640x480 cw90 JPEG at capture time 1 unless ``fields`` say
+    otherwise (tests that publish or decode frames by hand)."""
+    base: dict[str, Any] = {
+        "sender_id": "apad1/test",
+        "capture_ns": 1,
+        "publish_ns": 1,
+        "camera_id": "cam",
+        "seq": 0,
+        "channel": "rgb",
+        "encoding": m.ImageEncoding.JPEG,
+        "width_px": 640,
+        "height_px": 480,
+        "mounting": m.Mounting.CW90,
+        "pan_angle_rad": 0.0,
+        "pan_moving": False,
+        "dock_index": 0,
+    }
+    return m.FrameHeader(**{**base, **fields})

@@ -18,7 +18,7 @@ from swarmdock.services.camera.main import main as camera_main
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.sim.render import Renderer
 
-from .conftest import client_settings, wait_for
+from .conftest import client_settings, frame_header, wait_for
 from .test_perception import scene
 
 
@@ -139,21 +139,7 @@ def test_a_jpeg_bigger_than_its_header_is_refused_before_decoding() -> None:
 
     big = encode_jpeg(np.zeros((1200, 1600, 3), np.uint8))
     assert jpeg_size(big) == (1600, 1200)
-    header = m.FrameHeader(
-        sender_id="x/camera",
-        capture_ns=1,
-        publish_ns=1,
-        camera_id="cam",
-        seq=0,
-        channel="rgb",
-        encoding=m.ImageEncoding.JPEG,
-        width_px=64,
-        height_px=48,
-        mounting=m.Mounting.UPRIGHT,
-        pan_angle_rad=0.0,
-        pan_moving=False,
-        dock_index=0,
-    )
+    header = frame_header(width_px=64, height_px=48, mounting=m.Mounting.UPRIGHT)
     with pytest.raises(DecodeError, match="JPEG is 1600x1200, header says 64x48"):
         decode_image(header, big)
     with pytest.raises(DecodeError, match="not a JPEG"):

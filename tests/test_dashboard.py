@@ -16,7 +16,7 @@ from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
-from .conftest import wait_for
+from .conftest import frame_header, wait_for
 from .test_perception import scene
 
 
@@ -32,19 +32,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
     hue_pub = pub_bus.publisher(keys.detection("hue"), latest_only=False)
     stamp = {"sender_id": "apad1/test", "capture_ns": 5_000_000_000, "publish_ns": 5_000_000_000}
-    header = m.FrameHeader(
-        **stamp,
-        camera_id="cam",
-        seq=1,
-        channel="rgb",
-        encoding=m.ImageEncoding.JPEG,
-        width_px=640,
-        height_px=480,
-        mounting=m.Mounting.CW90,
-        pan_angle_rad=0.0,
-        pan_moving=False,
-        dock_index=0,
-    )
+    header = frame_header(**stamp, seq=1)
     jpeg = encode_jpeg(np.full((480, 640, 3), 90, np.uint8), 80)
     box = m.BoxNorm(x_min=0.1, y_min=-0.3, x_max=0.2, y_max=-0.2)
     hue = m.Detection(

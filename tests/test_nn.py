@@ -18,7 +18,7 @@ from swarmdock.services.nn.detector import ModelError, OnnxDetector
 from swarmdock.services.nn.main import main as nn_main
 from swarmdock.sim.render import Renderer
 
-from .conftest import client_settings, wait_for
+from .conftest import client_settings, frame_header, wait_for
 from .test_perception import scene
 
 
@@ -149,21 +149,7 @@ def test_service_processes_only_the_latest_frame(
     jpeg = encode_jpeg(Renderer(seed=1).render(scene([(2.0, 0.0)])).raw)
 
     def header(seq: int) -> m.FrameHeader:
-        return m.FrameHeader(
-            sender_id="apad1/test",
-            capture_ns=1000 + seq,
-            publish_ns=1000 + seq,
-            camera_id="cam",
-            seq=seq,
-            channel="rgb",
-            encoding=m.ImageEncoding.JPEG,
-            width_px=640,
-            height_px=480,
-            mounting=m.Mounting.CW90,
-            pan_angle_rad=0.0,
-            pan_moving=False,
-            dock_index=0,
-        )
+        return frame_header(capture_ns=1000 + seq, publish_ns=1000 + seq, seq=seq)
 
     got: list[m.Detection] = []
     assert wait_for(

@@ -19,6 +19,7 @@ import numpy as np
 import rerun as rr
 
 from swarmdock.dashboards import blueprints
+from swarmdock.edge.mounting import upright
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
@@ -28,11 +29,6 @@ from swarmdock.schemas.keys import Keys, dock_from_key
 #: box colours over the camera image, per detector
 DETECTOR_COLOURS = {"hue": [230, 60, 60], "nn": [60, 200, 250], "ir": [250, 250, 250]}
 
-_TURN_UPRIGHT = {
-    m.Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
-    m.Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
-}
-
 
 def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int, int]] | None:
     """A frame's JPEG turned world-upright (as an operator wants to see it), and its size; None
@@ -40,10 +36,9 @@ def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int
     img = cv2.imdecode(np.frombuffer(payload, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
         return None
-    turn = _TURN_UPRIGHT.get(mounting)
-    if turn is None:
+    if mounting == m.Mounting.UPRIGHT:
         return payload, (img.shape[1], img.shape[0])
-    up = cv2.rotate(img, turn)
+    up = upright(img, mounting)
     ok, buf = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), 80])
     return (bytes(buf), (up.shape[1], up.shape[0])) if ok else None
 

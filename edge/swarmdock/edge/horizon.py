@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from swarmdock.edge.mounting import upright
+from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 
 
@@ -37,12 +39,6 @@ class Horizon:
     def top_px(self) -> float:
         """The highest point of the line across the frame (smallest y)."""
         return min(self.y_at(0.0), self.y_at(float(self.width_px)))
-
-
-_TURN = {
-    Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
-    Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
-}
 
 
 def estimate_horizon(
@@ -66,17 +62,16 @@ def estimate_horizon(
     ``max_row_fraction``: a camera on a mast looks level or down, so the horizon lies in the
     upper part of the frame (a line below this share of the height is a wave edge);
     ``smoothness``: sky (or haze, or a far shore) above the line must have at most this share of
-    the water's texture below it (median |Laplacian|, so a buoy on the shore does not count, after a ``texture_blur_px`` blur, which removes
-    sensor noise), else the edge is a band of light on the water."""
+    the water's texture below it (median |Laplacian|, so a buoy on the shore does not count,
+    after a ``texture_blur_px`` blur, which removes sensor noise), else the edge is a band of
+    light on the water."""
     raw_h, raw_w = frame_bgr.shape[:2]
-    turn = _TURN.get(mounting)
-    w, h = (raw_w, raw_h) if turn is None else (raw_h, raw_w)  # upright size
+    sideways = mounting != Mounting.UPRIGHT
+    w, h = imaging.upright_size(raw_w, raw_h, mounting)
     scale = work_width_px / w
     small_h = max(8, int(round(h * scale)))
-    size = (work_width_px, small_h) if turn is None else (small_h, work_width_px)
-    small = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
-    if turn is not None:
-        small = cv2.rotate(small, turn)
+    size = (small_h, work_width_px) if sideways else (work_width_px, small_h)
+    small = upright(cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA), mounting)
     grey = (small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)).astype(
         np.float32
     )

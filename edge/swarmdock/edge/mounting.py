@@ -28,11 +28,21 @@ _FIX = {
 
 
 def upright(raw: np.ndarray, mounting: Mounting) -> np.ndarray:
+    """A raw frame (or any crop of one) turned world-upright."""
     if mounting == Mounting.CW90:
         return np.asarray(cv2.rotate(raw, cv2.ROTATE_90_CLOCKWISE))
     if mounting == Mounting.CCW90:
         return np.asarray(cv2.rotate(raw, cv2.ROTATE_90_COUNTERCLOCKWISE))
     return raw
+
+
+def to_raw(image_upright: np.ndarray, mounting: Mounting) -> np.ndarray:
+    """The inverse of :func:`upright`: a world-upright picture as a camera mounted so sees it."""
+    if mounting == Mounting.CW90:
+        return np.asarray(cv2.rotate(image_upright, cv2.ROTATE_90_COUNTERCLOCKWISE))
+    if mounting == Mounting.CCW90:
+        return np.asarray(cv2.rotate(image_upright, cv2.ROTATE_90_CLOCKWISE))
+    return image_upright
 
 
 def sky_side(

@@ -55,6 +55,23 @@ def raw_to_norm(
     return upright_px_to_norm(x, y, w, h)
 
 
+Box = tuple[float, float, float, float]  # x_min, y_min, x_max, y_max
+
+
+def raw_box_to_upright_px(box_px: Box, width_px: int, height_px: int, mounting: Mounting) -> Box:
+    """A raw-frame box (raw frame ``width_px`` x ``height_px``) in upright pixels."""
+    a = raw_to_upright_px(box_px[0], box_px[1], width_px, height_px, mounting)
+    b = raw_to_upright_px(box_px[2], box_px[3], width_px, height_px, mounting)
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1])
+
+
+def upright_box_to_raw_px(box_px: Box, width_px: int, height_px: int, mounting: Mounting) -> Box:
+    """An upright box in the pixels of the raw frame (``width_px`` x ``height_px``, raw)."""
+    a = upright_px_to_raw(box_px[0], box_px[1], width_px, height_px, mounting)
+    b = upright_px_to_raw(box_px[2], box_px[3], width_px, height_px, mounting)
+    return min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1])
+
+
 def raw_box_to_norm(
     box_px: tuple[float, float, float, float], width_px: int, height_px: int, mounting: Mounting
 ) -> tuple[float, float, float, float]:

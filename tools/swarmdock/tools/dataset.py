@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
+from swarmdock.edge.mounting import to_raw
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
@@ -131,27 +132,20 @@ def generate_lake(  # type: ignore[no-untyped-def]
     """Yield (frame, boxes, jpeg quality) from the lake camera (``swarmdock.sim.lake``), the
     frame turned to ``mounting`` (its raw orientation; the lake camera renders upright)."""
     rng = np.random.default_rng(seed)
-    turn = {
-        m.Mounting.CW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
-        m.Mounting.CCW90: cv2.ROTATE_90_CLOCKWISE,
-    }
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task("rendering lake frames", total=count)
         for _ in range(count):
             up, lake_boxes = render_lake(rng)
-            raw = cv2.rotate(up, turn[mounting]) if mounting in turn else up
+            raw = to_raw(up, mounting)
             rh, rw = raw.shape[:2]
             boxes = []
             for b in lake_boxes:
-                a = imaging.upright_px_to_raw(b.x_min, b.y_min, rw, rh, mounting)
-                c = imaging.upright_px_to_raw(b.x_max, b.y_max, rw, rh, mounting)
                 bw, bh = b.x_max - b.x_min, b.y_max - b.y_min
                 boxes.append(
                     Box(
-                        min(a[0], c[0]),
-                        min(a[1], c[1]),
-                        max(a[0], c[0]),
-                        max(a[1], c[1]),
+                        *imaging.upright_box_to_raw_px(
+                            (b.x_min, b.y_min, b.x_max, b.y_max), rw, rh, mounting
+                        ),
                         difficult=_difficult(bw, bh, difficult_below_px),
                         distance_m=round(b.distance_m, 3),
                     )
@@ -194,10 +188,6 @@ def write_lake_video(
     turn_in, turn_out = int(frames * pick.uniform(0.1, 0.2)), int(frames * 0.85)
     out.mkdir(parents=True, exist_ok=True)
     video, truth = out / "approach.avi", out / "truth.csv"
-    turn = {
-        m.Mounting.CW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
-        m.Mounting.CCW90: cv2.ROTATE_90_CLOCKWISE,
-    }
     size = (w, h) if mounting == m.Mounting.UPRIGHT else (h, w)
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"MJPG"), fps, size)
     rows = ["frame_index,visible,ex,ey,distance_m"]
@@ -241,7 +231,7 @@ def write_lake_video(
                     rows.append(f"{k},1,{ex:.5f},{ey:.5f},{d:.3f}")
                 else:
                     rows.append(f"{k},0,,,{d:.3f}")
-                writer.write(cv2.rotate(img, turn[mounting]) if mounting in turn else img)
+                writer.write(to_raw(img, mounting))
                 bar.advance(task)
     finally:
         writer.release()

@@ -400,25 +400,27 @@ def entry(argv: list[str]) -> int:
     results = []
     try:
         hue_params = _key_values(args.settings)
+        threshold = 0.0
+        if args.detector == "nn":
+            threshold = (
+                args.threshold if args.threshold is not None else model_threshold(args.model)
+            )
+        detectors: dict[Mounting, DetectFn] = {}  # one per mounting: a model loads once
         for k, path in enumerate(args.dataset):
             meta = read_info(path)
             given = mountings[k] if len(mountings) > 1 else (mountings or [None])[0]
             mounting = Mounting(given or str(meta.get("mounting", "cw90")))
-            detect = make_detector(
-                args.detector,
-                mounting=mounting,
-                model=args.model,
-                threads=args.threads,
-                hue_params=hue_params,
-            )
-            threshold = 0.0
-            if args.detector == "nn":
-                threshold = args.threshold
-                if threshold is None:
-                    threshold = model_threshold(args.model)
+            if mounting not in detectors:
+                detectors[mounting] = make_detector(
+                    args.detector,
+                    mounting=mounting,
+                    model=args.model,
+                    threads=args.threads,
+                    hue_params=hue_params,
+                )
             result = evaluate(
                 path,
-                detect,
+                detectors[mounting],
                 decision_threshold=threshold,
                 progress=not args.json,
                 limit=args.limit,

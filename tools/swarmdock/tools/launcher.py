@@ -141,8 +141,10 @@ class Stack:
         #: a vehicle file (``[services.<name>]`` sections) every service reads; what it sets
         #: replaces the wiring's settings for that service
         self.config = config
-        sections = vehicle_sections(config) if config is not None else {}
-        self.service_args = wiring.service_args(skip={k: v.keys() for k, v in sections.items()})
+        self.sections = vehicle_sections(config) if config is not None else {}
+        self.service_args = wiring.service_args(
+            skip={k: v.keys() for k, v in self.sections.items()}
+        )
         #: where services keep what must survive a restart (docking's SQLite file)
         self.state_dir = state_dir
         if state_dir is not None and "docking" in wiring.services:
@@ -422,7 +424,7 @@ def check_vehicle(stack: Stack, *, real: bool, allow_sim_drivers: bool) -> list[
     of the wiring reads, settings a service would refuse, simulated drivers on a real vehicle."""
     problems = []
     if stack.config is not None:
-        extra = sorted(set(vehicle_sections(stack.config)) - set(stack.wiring.services))
+        extra = sorted(set(stack.sections) - set(stack.wiring.services))
         if extra:
             problems.append(
                 f"{stack.config}: [services.{extra[0]}]: no such service in {stack.wiring.name} "

@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from rich.progress import Progress, TextColumn
 from torch import nn
 
+from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.params import SHIPPED_MODEL
@@ -106,15 +107,9 @@ def _upright_sample(
     raw: np.ndarray, bxs: list[Box], mounting: Mounting
 ) -> tuple[np.ndarray, list[tuple[float, float, float, float]]]:
     """A raw frame and its raw-pixel boxes, turned world-upright."""
-    turn = {Mounting.CW90: cv2.ROTATE_90_CLOCKWISE, Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE}
     h, w = raw.shape[:2]
-    up = cv2.rotate(raw, turn[mounting]) if mounting in turn else raw
-    out = []
-    for b in bxs:
-        a = imaging.raw_to_upright_px(b.x_min, b.y_min, w, h, mounting)
-        c = imaging.raw_to_upright_px(b.x_max, b.y_max, w, h, mounting)
-        out.append((min(a[0], c[0]), min(a[1], c[1]), max(a[0], c[0]), max(a[1], c[1])))
-    return up, out
+    boxes = [(b.x_min, b.y_min, b.x_max, b.y_max) for b in bxs]
+    return upright(raw, mounting), [imaging.raw_box_to_upright_px(b, w, h, mounting) for b in boxes]
 
 
 def make_data(

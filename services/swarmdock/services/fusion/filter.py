@@ -330,6 +330,15 @@ class TrackingFilter:
             and self._both_listening(t_ns)
         )
 
+    def _prefer(self, cands: list[tuple[Measurement, float]]) -> list[tuple[Measurement, float]]:
+        """Of hue and network that disagree, the preferred one; the other, counted against its
+        reliability once a confirmed track judges (it was wrong this time, as far as we know)."""
+        self.counts["disagreements"] += 1
+        keep, drop = cands if self.params.prefer_on_disagreement == "hue" else cands[::-1]
+        if self.confirmed:
+            self._judge(drop[0].source, False)
+        return [keep]
+
     def _disagree(self, a: Measurement, b: Measurement) -> bool:
         return math.hypot(a.ex_norm - b.ex_norm, a.ey_norm - b.ey_norm) > self.params.agree_max_norm
 
@@ -358,12 +367,7 @@ class TrackingFilter:
             and self._disagree(cands[0][0], cands[1][0])
         ):
             # a tentative track the detectors do not agree on follows the preferred one
-            self.counts["disagreements"] += 1
-            keep, drop = cands if p.prefer_on_disagreement == "hue" else cands[::-1]
-            if self.confirmed:
-                self._judge(keep[0].source, True)
-                self._judge(drop[0].source, False)
-            cands = [keep]
+            cands = self._prefer(cands)
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
@@ -384,11 +388,7 @@ class TrackingFilter:
         if len(cands) == 2:
             (h, vh), (n, vn) = cands
             if self._disagree(h, n):
-                self.counts["disagreements"] += 1
-                keep, drop = cands if p.prefer_on_disagreement == "hue" else cands[::-1]
-                if self.confirmed:  # the one not taken was wrong this time, as far as we know
-                    self._judge(drop[0].source, False)
-                cands = [keep]
+                cands = self._prefer(cands)
             else:
                 self.corroborated = True
                 z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)

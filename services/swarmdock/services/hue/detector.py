@@ -254,9 +254,7 @@ class HueDetector:
                     if not self._plausible(ey, width_up, aspect, up_h):
                         continue
                 else:
-                    a = imaging.raw_to_upright_px(box[0], box[1], w, h, mounting)
-                    b = imaging.raw_to_upright_px(box[2], box[3], w, h, mounting)
-                    box_up = (min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]), max(a[1], b[1]))
+                    box_up = imaging.raw_box_to_upright_px(box, w, h, mounting)
                     if not self._plausible_horizon(box_up, up_w, up_h):
                         continue
             if p.neck_check and not self._dark_below((x, y, bw, bh), mounting):

@@ -24,14 +24,9 @@ import numpy as np
 import onnxruntime as ort
 from numpy.typing import NDArray
 
+from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
-
-_TURN_UPRIGHT = {
-    Mounting.CW90: cv2.ROTATE_90_CLOCKWISE,
-    Mounting.CCW90: cv2.ROTATE_90_COUNTERCLOCKWISE,
-}
-
 
 DEFAULT_SCORE_THRESHOLD = 0.35
 
@@ -216,24 +211,16 @@ class OnnxDetector:
         x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top)
         crop = frame_bgr[y0:y1, x0:x1]
         cw, ch = x1 - x0, y1 - y0
-        turn = _TURN_UPRIGHT.get(mounting) if self.orientation == "upright" else None
-        if turn is not None:
-            crop = np.asarray(cv2.rotate(crop, turn), np.uint8)
+        turned = self.orientation == "upright" and mounting != Mounting.UPRIGHT
+        if turned:
+            crop = np.asarray(upright(crop, mounting), np.uint8)
         sx, sy = crop.shape[1] / self.input_w, crop.shape[0] / self.input_h
         out = []
         for bx0, by0, bx1, by1, score in self.run(self.preprocess(crop)):
-            if turn is not None:  # upright crop pixels back to the raw crop's
-                a = imaging.upright_px_to_raw(bx0 * sx, by0 * sy, cw, ch, mounting)
-                c = imaging.upright_px_to_raw(bx1 * sx, by1 * sy, cw, ch, mounting)
-                bx0, by0, bx1, by1 = (
-                    min(a[0], c[0]),
-                    min(a[1], c[1]),
-                    max(a[0], c[0]),
-                    max(a[1], c[1]),
-                )
-                box = (x0 + bx0, y0 + by0, x0 + bx1, y0 + by1)
-            else:
-                box = (x0 + bx0 * sx, y0 + by0 * sy, x0 + bx1 * sx, y0 + by1 * sy)
+            scaled = (bx0 * sx, by0 * sy, bx1 * sx, by1 * sy)
+            if turned:  # upright crop pixels back to the raw crop's
+                scaled = imaging.upright_box_to_raw_px(scaled, cw, ch, mounting)
+            box = (x0 + scaled[0], y0 + scaled[1], x0 + scaled[2], y0 + scaled[3])
             box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
             out.append(
