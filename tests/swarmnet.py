@@ -212,7 +212,8 @@ def request(bus: Bus, ns: str, amussel: str, rid: str, soc: float = 0.2) -> m.Do
 class Vehicles:
     """Stand-in for the docking services and GPS of several aPads, and one aMussel's status:
     a goto arrives and a dock command docks after ``dock_s`` each; the docked aMussel charges to
-    full in ``charge_s``."""
+    full in ``charge_s``. ``late_s``: after an undock, statuses of the docked aMussel keep
+    arriving this long (sent before the undock, delivered after it, as over a slow link)."""
 
     def __init__(
         self,
@@ -223,13 +224,15 @@ class Vehicles:
         dock_s: float = 0.3,
         charge_s: float = 1.0,
         apads: tuple[str, ...] = ("apad1", "apad2"),
+        late_s: float = 0.0,
     ) -> None:
         self.bus, self.ns, self.amussel = bus, ns, amussel
         self.keys = Keys(ns, "apad1")
         self.commands: list[tuple[str, m.DockingCommand]] = []
         self.gps_for: set[str] = set()
         self.docked: tuple[str, int, float] | None = None  # (aPad, dock, since)
-        self.dock_s, self.charge_s = dock_s, charge_s
+        self.dock_s, self.charge_s, self.late_s = dock_s, charge_s, late_s
+        self._late: tuple[float, tuple[str, int, float]] | None = None  # (until, docked)
         self._pending: list[tuple[float, str, int]] = []
         self._arrive: list[tuple[float, str]] = []  # a goto's arrival (no motion modelled)
         self._stop = threading.Event()
@@ -265,6 +268,8 @@ class Vehicles:
                     amussel_id=self.amussel,
                 ),
             )
+            if self.late_s > 0:
+                self._late = (time.monotonic() + self.late_s, self.docked)
             self.docked = None
         return m.DockingReply(
             **self._stamp(f"{apad}/docking"),
@@ -315,8 +320,11 @@ class Vehicles:
                 )
             soc = 0.2
             docked_to = None
-            if self.docked is not None:
-                apad, dock, since = self.docked
+            seen = self.docked
+            if seen is None and self._late is not None and now < self._late[0]:
+                seen = self._late[1]  # a status from before the undock, late
+            if seen is not None:
+                apad, dock, since = seen
                 docked_to = apad
                 soc = min(1.0, 0.2 + 0.8 * (now - since) / self.charge_s)
                 self.bus.put(

@@ -232,9 +232,13 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
         net.request(bus, ns, f"amussel{i}", f"amussel{i}-r1")
     net.wait_for("all three known", lambda: all(len(net.table(bus, ns, v)) == 3 for v in VOTERS))
     assert net.claim(bus, ns, "apad1", "amussel1-r1").ok
-    net.wait_for(
+    net.wait_for(  # by every broker (each stores it at its next pass)
         "the claim is seen",
-        lambda: net.table(bus, ns, "apad2")["amussel1-r1"].state != m.RequestState.OPEN,
+        lambda: all(
+            (e := net.table(bus, ns, v).get("amussel1-r1")) is not None
+            and e.state != m.RequestState.OPEN
+            for v in VOTERS
+        ),
     )
     for p in procs.values():
         net.kill(p)  # every broker at once: nothing to catch up from
@@ -597,7 +601,10 @@ def test_a_holder_cut_off_with_the_amussel_latched_still_charges_and_releases_it
     assert net.claim(side1, ns, "apad1", "amussel1-r1").ok
     net.wait_for(
         "docked and charging",
-        lambda: net.table(side1, ns, "apad1")["amussel1-r1"].state == m.RequestState.CHARGING,
+        lambda: (
+            (e := net.table(side1, ns, "apad1").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.CHARGING
+        ),
     )
     link.cut()  # longer than the 3 s lease: apad1 loses its quorum with the aMussel latched
     time.sleep(5.0)
@@ -644,6 +651,71 @@ def test_another_amussel_in_the_dock_fails_the_request_and_is_let_go(
         10,
     )
     assert vehicles.docked is None
+    vehicles.close()
+
+
+def _served(bus: Any, ns: str, rid: str) -> bool:
+    e = net.table(bus, ns, "apad1").get(rid)
+    return e is not None and e.state == m.RequestState.RELEASED
+
+
+def test_statuses_sent_before_an_undock_do_not_dock_the_next_request_in_passing(
+    swarm: dict[str, Any],
+) -> None:
+    """The aMussel's and the dock board's statuses from just before its undock arrive after
+    it: the broker must not take them for the aMussel latched again and adopt its next request
+    (it then waited for a charge that never came: the lossy WiFi test caught it)."""
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(
+        bus, ns, "amussel1", dock_s=0.2, charge_s=1.0, apads=("apad1",), late_s=1.5
+    )
+    vehicles.gps_for.add("apad1")
+    start_broker(swarm, ep, "apad1", voters=["apad1"], policy="energy")
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel1", "amussel1-r1")
+    net.wait_for("r1 served", lambda: _served(bus, ns, "amussel1-r1"), 30)
+    net.request(bus, ns, "amussel1", "amussel1-r2")  # while the late statuses still arrive
+    net.wait_for("r2 served", lambda: _served(bus, ns, "amussel1-r2"), 40)
+    assert "docked in passing" not in log_of(swarm, "apad1")
+    docks = [c for _a, c in vehicles.commands if c.action == m.DockingAction.DOCK]
+    assert len(docks) == 2  # r2 docked by a manoeuvre of its own
+    vehicles.close()
+
+
+def test_an_amussel_that_slips_out_of_its_dock_fails_its_request_and_is_served_again(
+    swarm: dict[str, Any],
+) -> None:
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=0.2, charge_s=600.0, apads=("apad1",))
+    vehicles.gps_for.add("apad1")
+    start_broker(swarm, ep, "apad1", voters=["apad1"], policy="energy")
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel1", "amussel1-r1")
+    net.wait_for(
+        "charging",
+        lambda: (
+            (e := net.table(bus, ns, "apad1").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.CHARGING
+        ),
+        30,
+    )
+    vehicles.docked = None  # out of the dock with no undock: no charge will ever come
+    vehicles.charge_s = 1.0
+    failed = net.wait_for(
+        "the request fails",
+        lambda: (
+            (e := net.table(bus, ns, "apad1").get("amussel1-r1")) is not None
+            and e.state == m.RequestState.FAILED
+            and e
+        ),
+        30,
+    )
+    assert "not in dock" in failed.reason
+    net.wait_for("served again", lambda: _served(bus, ns, "amussel1-r1"), 40)
+    docks = [c for _a, c in vehicles.commands if c.action == m.DockingAction.DOCK]
+    assert len(docks) == 2
     vehicles.close()
 
 

@@ -35,6 +35,14 @@ UNDOCK_WAIT_S = 60.0
 #: after a restart mid-approach, wait this long for the docking service's own events before
 #: taking the dock board's word that the docking finished while the broker was down
 RESTORED_GRACE_S = 10.0
+#: statuses an aMussel or a dock board sent before an undock can arrive after it: what is
+#: heard this soon after letting an aMussel go is no proof that it is still latched here
+LET_GO_SETTLE_S = 2.0
+#: a docked or charging request whose aMussel every fresh status places outside its dock for
+#: this long has lost it (it slipped out, or it was never latched): failed, back to the swarm
+LEFT_DOCK_S = 10.0
+#: a status older than this says nothing of where an aMussel is now
+FRESH_S = 5.0
 #: how often to look for stored logs the shore has not acknowledged, and how many to send at once
 FORWARD_SCAN_S = 5.0
 FORWARD_AT_ONCE = 2
@@ -57,6 +65,10 @@ class Held:
     #: restored from SQLite in the middle of an approach, at this time (None: not restored)
     restored_ns: int | None = None
     lapsed: bool = False  # the lease ran out while the aMussel is latched here
+    #: when it was found latched (None: restored or not yet): statuses heard later count
+    docked_ns: int | None = None
+    #: since when every fresh status has placed the aMussel outside its dock
+    gone_since_ns: int | None = None
 
 
 @dataclass
@@ -93,6 +105,11 @@ class Broker:
         self.apads: dict[str, m.ApadStatus] = {}
         self.gps: m.GpsFix | None = None
         self.docks: dict[int, m.ChargeStatus] = {}
+        #: when each aMussel's latest status and each dock's latest board status were heard
+        self.amussel_heard_ns: dict[str, int] = {}
+        self.dock_heard_ns: dict[int, int] = {}
+        #: when this broker last let each aMussel go (an undock the docking service took)
+        self.let_go_ns: dict[str, int] = {}
         self.energy_wh = settings.energy_budget_wh
         self.delivered_wh = 0.0
         self.last_pass_ns: int | None = None
@@ -276,6 +293,7 @@ class Broker:
                 self._save(r.message.request_id)
         for r in inbox["amussels"].take():
             self.amussels[r.message.amussel_id] = r.message
+            self.amussel_heard_ns[r.message.amussel_id] = now
         for r in inbox["apads"].take():
             self.apads[r.message.apad_id] = r.message
         fix = inbox["gps"].latest()
@@ -283,6 +301,7 @@ class Broker:
             self.gps = fix.message
         for r in inbox["charge"].take():
             self.docks[r.message.dock_index] = r.message
+            self.dock_heard_ns[r.message.dock_index] = now
         self._energy(dt_s)
         for r in inbox["dock_events"].take():
             self._on_docking_event(r.message)
@@ -461,9 +480,11 @@ class Broker:
             self._release(rid)
             self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
             if dock is None or self._adopt(ev.amussel_id, dock, now) is None:
-                self._command(m.DockingAction.UNDOCK, dock_index=dock)
+                reply = self._command(m.DockingAction.UNDOCK, dock_index=dock)
+                if reply is not None and reply.ok:
+                    self.let_go_ns[ev.amussel_id] = now
         elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
-            h.state = m.RequestState.DOCKED
+            h.state, h.docked_ns = m.RequestState.DOCKED, self.rt.now_ns()
             h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
             self.moving = None
             self.publish(rid, m.RequestState.DOCKED, dock=h.dock_index)
@@ -487,6 +508,7 @@ class Broker:
             why = reply.message if reply else "no reply"
             self.rt.log.warning("undock refused", extra={"fields": {"request": rid, "why": why}})
             return  # tried again at the next pass
+        self.let_go_ns[h.amussel_id] = self.rt.now_ns()
         state = m.RequestState.RELOCATED if relocated else m.RequestState.RELEASED
         self.publish(rid, state, energy_wh=h.energy_wh, reason=f"{h.energy_wh:.2f} Wh delivered")
         self._release(rid)
@@ -504,6 +526,7 @@ class Broker:
                     # docked while this broker was not listening (it restarted mid-approach):
                     # the dock board and the aMussel's own status say so
                     h.state, h.restored_ns, h.since_ns = m.RequestState.DOCKED, None, now
+                    h.docked_ns = now
                     self.moving = None if self.moving == rid else self.moving
                     self.publish(rid, m.RequestState.DOCKED, reason="found docked here")
                 elif now - h.since_ns > self.s.approach_timeout_s * NS:
@@ -518,6 +541,10 @@ class Broker:
                     self._release(rid)
                     self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
                     continue
+            if h.state in (m.RequestState.DOCKED, m.RequestState.CHARGING) and self._left_dock(
+                rid, h, now
+            ):
+                continue
             if h.state == m.RequestState.DOCKED and c is not None and c.charging:
                 h.state = m.RequestState.CHARGING
                 h.since_ns = now
@@ -531,6 +558,52 @@ class Broker:
                     self._finish(rid, h)
             elif h.finishing and self.moving is None and h.state != m.RequestState.APPROACHING:
                 self._finish(rid, h)
+
+    def _latched_here(
+        self, amussel_id: str, dock: int | None, after_ns: int, now: int
+    ) -> bool | None:
+        """What the statuses heard after ``after_ns`` and in the last ``FRESH_S`` say of
+        ``amussel_id`` in ``dock``: True (latched there), False (somewhere else), None (nothing
+        heard: a board that went quiet is no evidence either way)."""
+
+        def fresh(heard: int | None) -> bool:
+            return heard is not None and heard > after_ns and now - heard <= FRESH_S * NS
+
+        st = self.amussels.get(amussel_id)
+        st_new = st is not None and fresh(self.amussel_heard_ns.get(amussel_id))
+        c = self.docks.get(dock) if dock is not None else None
+        c_new = c is not None and dock is not None and fresh(self.dock_heard_ns.get(dock))
+        if (st_new and st is not None and st.docked_to == self.me) or (
+            c_new
+            and c is not None
+            and c.latch != m.LatchState.OPEN
+            and c.amussel_id in (None, amussel_id)
+        ):
+            return True
+        return False if st_new or c_new else None
+
+    def _left_dock(self, rid: str, h: Held, now: int) -> bool:
+        """Fail a docked request whose aMussel has not been where it should be for
+        ``LEFT_DOCK_S`` (else it would wait for a charge that never comes)."""
+        after = h.docked_ns if h.docked_ns is not None else h.since_ns
+        if self._latched_here(h.amussel_id, h.dock_index, after, now) is not False:
+            h.gone_since_ns = None
+            return False
+        if h.gone_since_ns is None:
+            h.gone_since_ns = now
+        if now - h.gone_since_ns < LEFT_DOCK_S * NS:
+            return False
+        self.rt.log.warning(
+            "aMussel left the dock", extra={"fields": {"request": rid, "dock": h.dock_index}}
+        )
+        self.publish(
+            rid,
+            m.RequestState.FAILED,
+            reason=f"{h.amussel_id} not in dock {h.dock_index} for {LEFT_DOCK_S:.0f} s",
+        )
+        self._release(rid)
+        self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
+        return True
 
     def _finish(self, rid: str, h: Held) -> None:
         entry = self.reg.get(rid)
@@ -585,11 +658,17 @@ class Broker:
             st = self.amussels.get(e.event.amussel_id)
             if st is not None and st.docked_to == self.me:
                 # latched here with its request open (a claim that lapsed on the way in, or a
-                # restart): take it by a vote where it is, rather than leave it in the dock
+                # restart): take it by a vote where it is, rather than leave it in the dock;
+                # not on a status from before this broker let it go (it is drifting off)
                 held_in = next(
                     (i for i, c in self.docks.items() if c.amussel_id == st.amussel_id), None
                 )
-                if held_in is not None and self._adopt(st.amussel_id, held_in, now) is not None:
+                settled = self.let_go_ns.get(st.amussel_id, -(10**18)) + int(LET_GO_SETTLE_S * NS)
+                if (
+                    held_in is not None
+                    and self._latched_here(st.amussel_id, held_in, settled, now)
+                    and self._adopt(st.amussel_id, held_in, now) is not None
+                ):
                     return
                 continue
             if st is not None and st.docked_to is not None:
@@ -750,7 +829,7 @@ class Broker:
         )
         if rid is None or not self._win(rid, dock, now):
             return None
-        self.held[rid].state = m.RequestState.DOCKED
+        self.held[rid].state, self.held[rid].docked_ns = m.RequestState.DOCKED, now
         self.publish(rid, m.RequestState.DOCKED, dock=dock, reason="docked in passing")
         return rid
 
