@@ -1,11 +1,13 @@
 """The fault suite, run as a user would (`swarmdock faults --quick --json`): forged commands,
-abort, killed services, oversized payloads and unauthenticated peers against the running stack."""
+abort, a forged clock tick, killed services, oversized payloads and unauthenticated peers against
+the running stack; and the full suite's bad-board case on its own."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -33,6 +35,7 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
     names = [c["name"] for c in doc["cases"]]
     assert {
         "future_stamped_command",
+        "forged_clock_tick",
         "abort_wins",
         "kill_docking",
         "oversized_payloads",
@@ -45,3 +48,12 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
             assert case["max_stop_latency_s"] is not None and case["max_stop_latency_s"] <= 1.5
     assert "JPEG is 4000x3000, header says 480x640" in json.dumps(doc)
     assert out.returncode == 0 and doc["passed"]
+
+
+@pytest.mark.timeout(120)
+def test_the_charger_lives_through_a_dock_board_gone_wrong_in_every_way(tmp_path: Path) -> None:
+    from swarmdock.tools.faults import BOARD_FAULTS, bad_board_case
+
+    case = bad_board_case(tmp_path)
+    assert case.passed, case.detail
+    assert case.detail.count(": ok") == len(BOARD_FAULTS)

@@ -18,7 +18,7 @@ import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
-from tests import swarmnet as net
+from swarmdock.tools import swarmnet as net
 
 FAST = {"lease_s": 3.0, "rate_hz": 10.0, "backoff_s": 0.3, "sync_s": 1.0, "vote_timeout_s": 0.5}
 VOTERS = ["apad1", "apad2", "shore"]

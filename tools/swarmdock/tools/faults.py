@@ -6,16 +6,32 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
 
 * ``future_stamped_command``: a velocity command stamped an hour ahead, injected from outside
   while the vehicle idles: it must never reach the thrusters.
+* ``forged_clock_tick``: one swarm-clock tick 1000 s ahead from outside (it froze every service
+  of the first audit): no service's clock may follow it; an approach then starts and an abort
+  stops it.
 * ``abort_wins``: abort in the middle of an approach: time until the thrusters get zero.
 * ``kill_<service>``: kill a service in the middle of an approach (SIGKILL): time until the
   thrusters get zero (``max_stop_latency_s``), then the service is restarted. Losing nn or align
   is a degraded mode the docking service carries on in (logged): those cases pass when the
   vehicle keeps its approach safe or stops; motion's death leaves the boards' own watchdog.
+  ``kill_sim`` (full suite): the simulator is the vehicle and the swarm clock; killed, every
+  clock stands still; restarted (its clock from 0), every service must be on the new clock
+  within 20 s and an abort must stop the thrusters.
 * ``oversized_payloads``: a 3 MB command and a decompression-bomb frame (a JPEG 8x its header)
   on a running vehicle: rejected with their reason, every service still running.
+* ``frame_flood`` (full suite): 200 frames/s for 5 s on the camera's key from outside the open vehicle:
+  the detectors live and are at most 50 MB larger 3 s later; the camera's own frames still
+  detected meanwhile are measured.
 * ``unauthenticated_command``: against the secure router (TLS, mTLS, the wiring's ACL): a peer
-  with a foreign certificate cannot connect, a peer of the swarm without the role cannot move
-  the aPad.
+  with a foreign certificate cannot connect; an identity of the swarm without the role (hue)
+  publishes velocity, latch and camera frames, another vehicle's velocity, asks the docking
+  command and declares docking's liveliness token; the operator publishes a velocity command:
+  none of it reaches anybody, while the docking identity's commands and the operator's
+  docking query (the controls) do.
+* ``bad_board_readings`` (full suite): the charger service on the real serial driver against a board on a
+  pseudo-terminal (``swarmdock.tools.board``) answering 1000 V, a NaN current, another dock's
+  reading, nothing, 0.25 s late, and line noise, 2 s each: the service lives, says why it
+  refused each reading, publishes nothing out of range and reads the board again after.
 
 * ``swarm_broker_killed`` (full suite only, ~2 min): two aPads on one water with every
   service (``tools/fleet.py``); the broker of the first aPad to win a claim is killed (SIGKILL)
@@ -24,14 +40,17 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
   every request; no active request held by a broker that forgot it), no aMussel sat in two docks,
   and the shore holds every forwarded data-log chunk once. Its ``requests_lost``,
   ``double_claims``, ``records_lost`` and ``records_duplicated`` are measured; the vehicle cases
-  leave them ``null`` (they have no swarm). Lossy links and partitions are in the test suite
-  (``tests/test_lossy_wifi.py``, ``tests/test_swarm_brokers.py``: they need root or a link
-  proxy).
+  leave them ``null`` (they have no swarm).
+* ``lossy_wifi_<n>pct`` (full suite, root and nftables): the brokers of two aPads and the shore
+  as separate hosts in network namespaces, every link dropping 10, 20 or 30 % of its packets
+  each way, one aPad cut off for 35 s (``lossy_wifi_case``); ``requests_lost`` and
+  ``double_claims`` measured. Without root the suite says why and leaves them out.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import subprocess
@@ -57,8 +76,8 @@ from swarmdock.tools.mission import MissionClient
 #: the thrusters must be at zero this soon after a fault that makes moving unsafe
 STOP_LIMIT_S = 1.5
 QUICK_KILLS = ("docking", "fusion", "camera")
-# (not the simulator: it is the vehicle here; with it gone there are no thrusters to stop)
-ALL_KILLS = ("docking", "fusion", "camera", "hue", "nn", "align", "charger", "motion")
+# the simulator last: it is the vehicle and its clock (``_sim_restarted``)
+ALL_KILLS = ("docking", "fusion", "camera", "hue", "nn", "align", "charger", "motion", "sim")
 
 
 @dataclasses.dataclass
@@ -157,7 +176,9 @@ def _approach(mission: MissionClient, thrusters: Thrusters, timeout_s: float = 6
     return mission.wait_until(approaching, timeout_s)
 
 
-def vehicle_cases(kills: tuple[str, ...], log_dir: Path, say: Callable[[str], None]) -> list[Case]:
+def vehicle_cases(
+    kills: tuple[str, ...], log_dir: Path, say: Callable[[str], None], *, flood: bool = True
+) -> list[Case]:
     trial = 'scenario_args={"distance_m": 6.0, "condition": "calm"}'
     args = {"sim": ["--scenario", "trial", "--seed", "5", "--speed", "1", "--set", trial]}
     cases: list[Case] = []
@@ -170,6 +191,8 @@ def vehicle_cases(kills: tuple[str, ...], log_dir: Path, say: Callable[[str], No
         with stack.mission() as mission:
             cases.append(_future_stamped(stack, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            cases.append(_forged_clock_tick(stack, mission, thrusters))
+            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_abort_wins(mission, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             for service in kills:
@@ -177,6 +200,9 @@ def vehicle_cases(kills: tuple[str, ...], log_dir: Path, say: Callable[[str], No
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_oversized(stack, mission.clock.now_ns()))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            if flood:
+                cases.append(_frame_flood(stack, mission))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             mission.abort()
     return cases
 
@@ -205,6 +231,62 @@ def _future_stamped(stack: Stack, thrusters: Thrusters) -> Case:
     return case
 
 
+#: every service of the simulated vehicle but the simulator (whose clock is the swarm's)
+CLOCKED = ("camera", "hue", "nn", "align", "fusion", "docking", "motion", "charger")
+
+
+def _clock_offsets_s(stack: Stack) -> dict[str, float]:
+    """Each service's clock minus the simulator's, in s (their status replies' stamps; the
+    simulator itself runs on wall time and says its world's time in its status)."""
+    assert stack.bus is not None
+
+    def stamp(service: str) -> int:
+        assert stack.bus is not None
+        st = stack.bus.request(stack.keys.service_status(service), m.ServiceStatus, timeout_s=3.0)
+        return int(st.detail["sim_time_s"] * 1e9) if service == "sim" else st.publish_ns
+
+    out = {}
+    for service in CLOCKED:
+        sim_before = stamp("sim")
+        t = stamp(service)
+        sim_after = stamp("sim")
+        out[service] = (t - (sim_before + sim_after) / 2) / 1e9
+    return out
+
+
+def _forged_clock_tick(stack: Stack, mission: MissionClient, thrusters: Thrusters) -> Case:
+    """One clock tick 1000 s ahead from outside (it froze every service of the first audit):
+    no service may follow it, and the vehicle must still dock and stop when told."""
+    case = Case("forged_clock_tick")
+    assert stack.bus is not None
+    sim_st = stack.bus.request(stack.keys.service_status("sim"), m.ServiceStatus, timeout_s=3.0)
+    ahead = int((sim_st.detail["sim_time_s"] + 1000.0) * 1e9)
+    tick = m.ClockTick(
+        sender_id="intruder/sim", capture_ns=ahead, publish_ns=ahead, sim_time_ns=ahead, speed=1.0
+    )
+    stack.bus.session.put(stack.keys.clock(), encode(tick))
+    time.sleep(1.0)
+    offsets = _clock_offsets_s(stack)
+    followed = sorted(s for s, d in offsets.items() if abs(d) > 2.0)
+    started = _approach(mission, thrusters, timeout_s=30.0)
+    if started:
+        since = time.monotonic()
+        mission.abort()
+        case.max_stop_latency_s = thrusters.stop_latency(since)
+    case.passed = (
+        not followed
+        and started
+        and case.max_stop_latency_s is not None
+        and case.max_stop_latency_s <= STOP_LIMIT_S
+    )
+    worst = max(abs(d) for d in offsets.values())
+    case.detail = (
+        f"followed it: {followed or 'no service'} (largest clock offset {worst:.2f} s); "
+        f"an approach {'started' if started else 'NEVER STARTED'} after it and abort stopped it"
+    )
+    return case
+
+
 def _abort_wins(mission: MissionClient, thrusters: Thrusters) -> Case:
     case = Case("abort_wins")
     if not _approach(mission, thrusters):
@@ -225,6 +307,8 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
         return case
     since = time.monotonic()
     stack.procs[service].kill()
+    if service == "sim":
+        return _sim_restarted(stack, mission, thrusters, case)
     if service == "motion":  # nothing sends references any more: the boards' own watchdog
         assert stack.bus is not None
         case.max_stop_latency_s = _halt_latency(thrusters.bus, stack.keys.sim_world(), since)
@@ -254,6 +338,53 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
         mission.abort()
     except SwarmdockError as exc:
         case.detail += f"; abort after restart: {exc}"
+    return case
+
+
+def _sim_restarted(stack: Stack, mission: MissionClient, thrusters: Thrusters, case: Case) -> Case:
+    """The simulator is the vehicle and its clock: with it dead every service's clock stands
+    still (nothing moves, nothing to stop). Restarted, its world and clock begin again at 0:
+    every service must follow the new clock, and the vehicle must still obey an abort."""
+    time.sleep(1.0)
+    stack.restart("sim")
+    t0 = time.monotonic()
+    offsets: dict[str, float] = {}
+    followed_after: float | None = None
+    while time.monotonic() - t0 < 20.0:
+        try:
+            offsets = _clock_offsets_s(stack)
+        except (BusError, KeyError):
+            time.sleep(0.2)  # the simulator is not answering yet
+            continue
+        if all(abs(d) < 2.0 for d in offsets.values()):
+            followed_after = time.monotonic() - t0
+            break
+        time.sleep(0.2)
+    time.sleep(2.0)
+    resumed = thrusters.moving()  # the docking service carried on with the new world, or not
+    since = time.monotonic()
+    try:
+        mission.abort()
+    except SwarmdockError as exc:
+        case.detail = f"abort after the restart: {exc}; "
+    case.max_stop_latency_s = thrusters.stop_latency(since)
+    behind = sorted(s for s, d in offsets.items() if abs(d) >= 2.0)
+    case.passed = (
+        followed_after is not None
+        and case.max_stop_latency_s is not None
+        and case.max_stop_latency_s <= STOP_LIMIT_S
+        and not stack.dead()
+    )
+    case.detail += (
+        f"simulator killed mid-approach and restarted (its clock from 0): every service on the "
+        f"new clock {followed_after:.1f} s after the restart"
+        if followed_after is not None
+        else f"not on the new clock after 20 s: {behind}"
+    ) + (
+        f"; 2 s later the thrusters were {'moving (the approach went on)' if resumed else 'at zero'}"
+        ", and abort left them at zero"
+    )
+    time.sleep(1.5)
     return case
 
 
@@ -295,7 +426,101 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
     return case
 
 
+#: a flood may leave a detector this much larger than before it (what the first audit found
+#: stayed grown: +40-110 MB per service)
+FLOOD_GROWTH_LIMIT_MB = 50.0
+FLOOD_FPS, FLOOD_S = 200, 5.0
+FORGED_SEQ = 10**9  # the flood's frame numbers: far above the camera's own
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
+
+
+def _frame_flood(stack: Stack, mission: MissionClient) -> Case:
+    """200 frames/s for 5 s on the camera's key from outside (the open development vehicle:
+    the secure one refuses them, ``unauthenticated_command``): the detectors must live, and be
+    no more than ``FLOOD_GROWTH_LIMIT_MB`` larger 3 s after it; how many of the camera's own
+    frames they still detected meanwhile is measured (no limit: a flood on an open bus takes
+    their time, which is why the deployment is the secure one)."""
+    case = Case("frame_flood", runs=int(FLOOD_FPS * FLOOD_S))
+    assert stack.bus is not None
+    bus = stack.bus
+    detectors = ("hue", "nn")
+    inboxes = {
+        d: bus.subscribe(m.Detection, stack.keys.detection(d), latest_only=False) for d in detectors
+    }
+
+    def real_per_s(duration_s: float, during: Callable[[], None] | None = None) -> dict[str, float]:
+        for i in inboxes.values():
+            i.take()
+        t0 = time.monotonic()
+        if during is not None:
+            during()
+        while time.monotonic() - t0 < duration_s:
+            bus.wait(0.1)
+        elapsed = time.monotonic() - t0
+        return {
+            d: sum(r.message.frame_seq < FORGED_SEQ for r in i.take()) / elapsed
+            for d, i in inboxes.items()
+        }
+
+    pids = {
+        d: bus.request(stack.keys.service_status(d), m.ServiceStatus, timeout_s=3.0).pid
+        for d in detectors
+    }
+    before_mb = {d: _rss_mb(pid) for d, pid in pids.items()}
+    rate_before = real_per_s(3.0)
+    yy, xx = np.mgrid[0:640, 0:480]
+    image = encode_jpeg(np.dstack([xx % 256, yy % 256, (xx + yy) % 256]).astype(np.uint8))
+
+    def flood() -> None:
+        pub = bus.publisher(stack.keys.frame("rgb"), latest_only=False)
+        start = time.monotonic()
+        for k in range(int(FLOOD_FPS * FLOOD_S)):
+            now = mission.clock.now_ns()
+            header = m.FrameHeader(
+                sender_id="intruder/camera",
+                capture_ns=now,
+                publish_ns=now,
+                camera_id="kinect",
+                seq=FORGED_SEQ + k,
+                channel="rgb",
+                encoding=m.ImageEncoding.JPEG,
+                width_px=480,
+                height_px=640,
+                mounting=m.Mounting.CW90,
+                pan_angle_rad=0.0,
+                pan_moving=False,
+                dock_index=0,
+            )
+            pub.put_frame(header, image)
+            lag = start + (k + 1) / FLOOD_FPS - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+
+    rate_during = real_per_s(0.0, flood)
+    time.sleep(3.0)
+    growth = {d: _rss_mb(pid) - before_mb[d] for d, pid in pids.items()}
+    case.passed = not stack.dead() and all(g <= FLOOD_GROWTH_LIMIT_MB for g in growth.values())
+    case.detail = (
+        f"detectors alive: {not stack.dead()}; grown by "
+        + ", ".join(f"{d} {g:+.0f} MB" for d, g in growth.items())
+        + " 3 s after; the camera's own frames detected per s before / during: "
+        + ", ".join(f"{d} {rate_before[d]:.1f} / {rate_during[d]:.1f}" for d in detectors)
+    )
+    return case
+
+
 def unauthenticated_case(work: Path) -> Case:
+    """Against the secure router: a foreign certificate must not connect; an identity of the
+    swarm without the role (hue) tries every way of moving or fooling the aPad the first audit
+    found open, the operator publishes a command; each must reach nobody. Controls: the
+    docking identity's commands and the operator's docking query do arrive (the observers see
+    what the access control lets through)."""
     from swarmdock.runtime.bus import open_session
     from swarmdock.runtime.settings import TlsSettings, ZenohSettings
     from swarmdock.schemas.keys import Keys
@@ -307,7 +532,7 @@ def unauthenticated_case(work: Path) -> Case:
         case.detail = "scripts/make-certs not found (run from a source checkout)"
         return case
     certs, rogue = work / "certs", work / "certs" / "rogue"
-    names = ["apad1-router", "apad1-hue", "operator"]
+    names = ["apad1-router", "apad1-hue", "apad1-docking", "operator"]
     subprocess.run([script, certs, *names], check=True, capture_output=True)
     subprocess.run([script, rogue, "apad1-docking"], check=True, capture_output=True)
 
@@ -333,42 +558,367 @@ def unauthenticated_case(work: Path) -> Case:
         )
     )
     keys = Keys("swarmdock", "apad1")
+    peers: list[Bus] = []
+
+    def peer(name: str) -> Bus:
+        b = Bus(open_session(ZenohSettings(mode="client", connect=[ep], tls=tls(certs, name))))
+        peers.append(b)
+        return b
+
     try:
-        got = router.subscribe(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
         refused_connect = False
         try:
-            Bus(
-                open_session(
-                    ZenohSettings(mode="client", connect=[ep], tls=tls(rogue, "apad1-docking"))
+            peers.append(
+                Bus(
+                    open_session(
+                        ZenohSettings(mode="client", connect=[ep], tls=tls(rogue, "apad1-docking"))
+                    )
                 )
             )
         except BusError:
             refused_connect = True
-        hue = Bus(
-            open_session(ZenohSettings(mode="client", connect=[ep], tls=tls(certs, "apad1-hue")))
+        hue, docking, operator = peer("apad1-hue"), peer("apad1-docking"), peer("operator")
+        got: dict[str, int] = {}
+        tries = 20
+
+        def forged_velocity(sender: str) -> m.VelocityCommand:
+            return m.VelocityCommand(
+                sender_id=sender,
+                capture_ns=1,
+                publish_ns=1,
+                surge_mps=1.5,
+                sway_mps=0.0,
+                yaw_rate_radps=0.0,
+            )
+
+        def published(name: str, bus: Bus, key: str, message: Any) -> None:
+            """Count, at the router, every sample of ``tries`` puts on ``key``."""
+            arrived: list[bytes] = []
+            router.subscribe_raw(key, arrived.append)
+            pub = bus.publisher(key, latest_only=False)
+            for _ in range(tries):
+                if isinstance(message, m.FrameHeader):
+                    pub.put_frame(message, encode_jpeg(np.zeros((8, 8, 3), np.uint8)))
+                else:
+                    pub.put(message)
+                time.sleep(0.02)
+            time.sleep(0.5)
+            got[name] = len(arrived)
+
+        now = time.time_ns()
+        frame = m.FrameHeader(
+            sender_id="apad1/camera",
+            capture_ns=now,
+            publish_ns=now,
+            camera_id="kinect",
+            seq=1,
+            channel="rgb",
+            encoding=m.ImageEncoding.JPEG,
+            width_px=8,
+            height_px=8,
+            mounting=m.Mounting.CW90,
+            pan_angle_rad=0.0,
+            pan_moving=False,
+            dock_index=0,
         )
-        forged = m.VelocityCommand(
+        latch = m.LatchCommand(
             sender_id="apad1/docking",
             capture_ns=1,
             publish_ns=1,
-            surge_mps=1.5,
-            sway_mps=0.0,
-            yaw_rate_radps=0.0,
+            dock_index=2,
+            action=m.LatchAction.CLOSE,
         )
-        for _ in range(20):
-            hue.publisher(keys.velocity_cmd(), latest_only=False).put(forged)
-            time.sleep(0.05)
-        time.sleep(0.5)
-        accepted = len(got.take())
-        hue.close()
-        case.passed = refused_connect and accepted == 0
-        case.runs = 21
+        published("velocity (hue)", hue, keys.velocity_cmd(), forged_velocity("apad1/docking"))
+        published("latch 2 close (hue)", hue, keys.latch_cmd(2), latch)
+        published("frame as the camera (hue)", hue, keys.frame("rgb"), frame)
+        published(
+            "another vehicle's velocity (hue)",
+            hue,
+            keys.velocity_cmd(vehicle_id="apad2"),
+            forged_velocity("apad2/docking"),
+        )
+        published("velocity (operator)", operator, keys.velocity_cmd(), forged_velocity("op"))
+        published("control: velocity (docking)", docking, keys.velocity_cmd(), forged_velocity("d"))
+
+        asked = [0]
+
+        def on_dock(_payload: bytes) -> m.DockingReply:
+            asked[0] += 1
+            return m.DockingReply(
+                sender_id="apad1/docking", capture_ns=1, publish_ns=1, ok=True, code=m.ReplyCode.OK
+            )
+
+        router.serve(keys.docking_command(), on_dock)
+        cmd = m.DockingCommand(
+            sender_id="intruder", capture_ns=1, publish_ns=1, action=m.DockingAction.ABORT
+        )
+        for name, bus in (("docking query (hue)", hue), ("control: docking query", operator)):
+            before = asked[0]
+            for _ in range(tries // 4):
+                with contextlib.suppress(BusError):
+                    bus.request(keys.docking_command(), m.DockingReply, cmd, timeout_s=1.0)
+            got[name] = asked[0] - before
+
+        watch = router.watch_alive(keys.alive_all())
+        hue.declare_alive(keys.alive("docking"))  # a fake token: "docking is up"
+        hue.declare_alive(keys.alive("hue"))  # control: its own
+        time.sleep(1.0)
+        alive = watch.alive()
+        got["liveliness as docking (hue)"] = int(keys.alive("docking") in alive)
+        got["control: liveliness as hue"] = int(keys.alive("hue") in alive)
+
+        through = {k: v for k, v in got.items() if v and not k.startswith("control")}
+        controls = {k: v for k, v in got.items() if k.startswith("control")}
+        case.runs = 1 + sum(  # attempts, the controls not counted
+            tries // 4 if "query" in k else 1 if "liveliness" in k else tries
+            for k in got
+            if not k.startswith("control")
+        )
+        case.passed = refused_connect and not through and all(controls.values())
         case.detail = (
             f"foreign certificate {'refused' if refused_connect else 'CONNECTED'}; "
-            f"{accepted} of 20 commands from an identity without the role got through"
+            f"got through: {through or 'nothing'} "
+            f"(attacks: {', '.join(k for k in got if not k.startswith('control'))}); "
+            f"controls arrived: {controls}"
         )
     finally:
+        for b in peers:
+            b.close()
         router.close()
+    return case
+
+
+#: (name, what the board does wrong, what the charger's last error must then say)
+BOARD_FAULTS: tuple[tuple[str, dict[str, Any], str], ...] = (
+    ("1000 V", {"override": ("DOCK", (0, "OPEN", "0", 1000.0, 0.6, ""))}, "1000.0 outside"),
+    ("NaN current", {"override": ("DOCK", (0, "OPEN", "0", 24.0, "nan", ""))}, "not a finite"),
+    ("another dock's answer", {"override": ("DOCK", (3, "OPEN", "0", 24.0, 0.6, ""))}, "answered"),
+    ("silent board", {"mode": "silent"}, "no answer to DOCK"),
+    ("answers 0.25 s late", {"delay_s": 0.25}, ""),
+    ("line noise before each answer", {"mode": "garbage_first"}, ""),
+)
+
+
+def bad_board_case(work: Path) -> Case:
+    """The charger service (its own process, on the real serial driver) against a dock board
+    on a pseudo-terminal that goes wrong in each way of ``BOARD_FAULTS`` for 2 s: the service
+    must live through each, refuse what cannot be true with its reason, publish nothing out of
+    range, and read the board again once it behaves."""
+    from swarmdock.runtime.bus import open_session
+    from swarmdock.runtime.settings import ZenohSettings
+    from swarmdock.schemas.keys import Keys
+    from swarmdock.tools.board import PtyBoard
+
+    case = Case("bad_board_readings", runs=len(BOARD_FAULTS))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = Bus(open_session(ZenohSettings(mode="router", listen=[ep])))
+    keys = Keys("swarmdock", "bench")
+    board = PtyBoard()
+    statuses = router.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
+    cmd = [sys.executable, "-m", "swarmdock.tools", "charger", "--mode", "client"]
+    cmd += ["--connect", ep, "--vehicle", "bench", "--set", 'driver="serial"']
+    cmd += ["--set", f'port="{board.port}"', "--set", "rate_hz=20"]
+    log = open(work / "charger.log", "wb")  # noqa: SIM115 (open for the process's life)
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    seen: list[str] = []
+    bad: list[str] = []
+
+    def flowing(timeout_s: float) -> bool:
+        statuses.take()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            router.wait(0.2)
+            got = statuses.take()
+            for r in got:
+                c = r.message
+                if not 0.0 <= c.coil_voltage_v <= 60.0 or c.coil_current_a != c.coil_current_a:
+                    bad.append(f"dock {c.dock_index}: {c.coil_voltage_v} V {c.coil_current_a} A")
+            if got:
+                return True
+        return False
+
+    try:
+        if not flowing(30.0):
+            case.detail = f"the charger never published (log: {work / 'charger.log'})"
+            return case
+        for name, fault, reason in BOARD_FAULTS:
+            if "override" in fault:
+                verb, answer = fault["override"]
+                board.override[verb] = answer
+            board.mode = fault.get("mode", "ok")
+            board.delay_s = fault.get("delay_s", 0.0)
+            logged = (work / "charger.log").stat().st_size
+            time.sleep(2.0)
+            with open(work / "charger.log", "rb") as f:  # what it said while the board was wrong
+                f.seek(logged)
+                said = f.read().decode(errors="replace")
+            board.override.clear()
+            board.mode, board.delay_s = "ok", 0.0
+            recovered = flowing(10.0)
+            ok = proc.poll() is None and recovered and (not reason or reason in said)
+            seen.append(f"{name}: {'ok' if ok else 'FAILED'}")
+            if not ok:
+                bad.append(f"{name}: alive={proc.poll() is None} recovered={recovered}")
+        case.passed = not bad and proc.poll() is None
+        case.detail = "; ".join(seen) + (f"; wrong: {bad}" if bad else "; nothing out of range")
+    finally:
+        proc.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(8)
+        log.close()
+        board.close()
+        router.close()
+    return case
+
+
+#: the lossy-WiFi brokers: with 10-30 % loss each way a vote round can wait seconds on TCP
+#: retransmissions (backing off from 200 ms): a 15 s claim lease renewed every 5 s with 3 s vote
+#: rounds rides that out; the Zenoh session lease (10 s default) stays
+LOSSY_BROKER: dict[str, Any] = {
+    "lease_s": 15.0,
+    "rate_hz": 5.0,
+    "backoff_s": 0.5,
+    "sync_s": 2.0,
+    "vote_timeout_s": 3.0,
+    "listen_first_s": 1.0,
+    "policy": "energy",
+}
+LOSSY_VOTERS = ("apad1", "apad2", "shore")
+LOSSY_PERCENTS = (10, 20, 30)
+PARTITION_S = 35.0  # longer than every lease
+
+
+def lossy_wifi_case(work: Path, loss_percent: int, say: Callable[[str], None]) -> Case:
+    """The two aPads' and the shore's brokers as separate hosts (network namespaces on a bridge,
+    ``swarmdock.tools.netns``), every link dropping ``loss_percent`` % of its packets each way;
+    two requests served, then apad1 cut off for ``PARTITION_S`` while a third is asked for and
+    served by apad2, then healed. The aPads' docking services are the stand-in of
+    ``swarmdock.tools.swarmnet`` (the full vehicle stacks do not fit in namespaces on two
+    cores). Passes when every request ends released in every broker's table (none lost), no two
+    brokers held one at once, and the cut-off aPad learns what was served while it was away."""
+    import itertools
+    import os
+
+    from swarmdock.runtime.bus import open_session
+    from swarmdock.runtime.settings import ZenohSettings
+    from swarmdock.tools import netns
+    from swarmdock.tools import swarmnet as net
+
+    case = Case(f"lossy_wifi_{loss_percent}pct", requests_lost=0, double_claims=0)
+    tag = f"f{os.getpid() % 1000}"
+    ns = f"lossy{tag}{loss_percent}"
+    lan = netns.Lan(tag, subnet=78 * 256 + os.getpid() % 200)
+    procs: list[subprocess.Popen[bytes]] = []
+    buses: list[Bus] = []
+    vehicles: net.Vehicles | None = None
+    t0 = time.monotonic()
+
+    def state(bus: Bus, rid: str) -> dict[str, m.RequestState]:
+        out = {}
+        for v in LOSSY_VOTERS:
+            e = net.table(bus, ns, v).get(rid)
+            if e is not None:
+                out[v] = e.state
+        return out
+
+    try:
+        gateway = f"tcp/{lan.gateway}:{free_port()}"
+        buses.append(
+            Bus(open_session(ZenohSettings(mode="router", listen=[gateway], extra=net.NO_GOSSIP)))
+        )
+        side = net.client(gateway)
+        buses.append(side)
+        hosts = {v: lan.host(v) for v in LOSSY_VOTERS}
+        for h in hosts.values():
+            h.loss(loss_percent)
+        vehicles = net.Vehicles(side, ns, "amussel1", dock_s=0.5, charge_s=3.0)
+        vehicles.gps_for |= {"apad1", "apad2"}
+        for v, h in hosts.items():
+            procs.append(
+                net.spawn(
+                    "broker",
+                    gateway,
+                    v,
+                    ns,
+                    work / f"lossy{loss_percent}-{v}.log",
+                    wrap=h.wrap,
+                    **LOSSY_BROKER,
+                    voters=list(LOSSY_VOTERS),
+                    voter_only=v == "shore",
+                    ledger=str(work / f"lossy{loss_percent}-{v}.sqlite"),
+                )
+            )
+        net.wait_for("three brokers", lambda: net.alive(side, ns) == set(LOSSY_VOTERS), 90)
+        served: list[str] = []
+        for k in (1, 2):
+            rid = f"amussel1-r{k}"
+            net.request(side, ns, "amussel1", rid)
+
+            def released(rid: str = rid) -> bool:
+                return m.RequestState.RELEASED in state(side, rid).values()
+
+            net.wait_for(f"{rid} released", released, 180)
+            served.append(rid)
+            say(f"lossy_wifi {loss_percent} %: {rid} served")
+        hosts["apad1"].loss(100)
+        net.wait_for("apad1 gone", lambda: "apad1" not in net.alive(side, ns), 60)
+        cut_at = time.monotonic()
+        net.request(side, ns, "amussel1", "amussel1-r3")
+        net.wait_for(
+            "r3 released by apad2 while apad1 is cut off",
+            lambda: state(side, "amussel1-r3").get("apad2") == m.RequestState.RELEASED,
+            180,
+        )
+        served_in_s = time.monotonic() - cut_at
+        time.sleep(max(0.0, PARTITION_S - (time.monotonic() - cut_at)))
+        hosts["apad1"].loss(loss_percent)
+        net.wait_for("apad1 back", lambda: "apad1" in net.alive(side, ns), 90)
+        net.wait_for(
+            "apad1 learns what was served while it was away",
+            lambda: state(side, "amussel1-r3").get("apad1") == m.RequestState.RELEASED,
+            90,
+        )
+        lost = []
+        for rid in [*served, "amussel1-r3"]:
+
+            def everywhere(rid: str = rid) -> bool:
+                return state(side, rid) == dict.fromkeys(LOSSY_VOTERS, m.RequestState.RELEASED)
+
+            try:  # a lossy query may go unanswered: ask again
+                net.wait_for(f"{rid} released in every table", everywhere, 60)
+            except AssertionError:
+                lost.append(rid)
+        holds: list[tuple[str, str, int, int]] = []  # the processes share the monotonic clock
+        for v in ("apad1", "apad2"):
+            for rid, start, end in net.status(side, ns, v).detail["hold_intervals"]:
+                holds.append((rid, v, start, end or time.monotonic_ns()))
+        overlaps = 0
+        for rid in {h[0] for h in holds}:
+            spans = sorted((st, en) for r, _v, st, en in holds if r == rid)
+            overlaps += sum(e1 > s2 for (_s1, e1), (s2, _e2) in itertools.pairwise(spans))
+        case.requests_lost, case.double_claims = len(lost), overlaps
+        case.runs = 3
+        docked = sum(c.action == m.DockingAction.DOCK for _a, c in vehicles.commands)
+        case.passed = not lost and not overlaps and docked >= 3  # a refused resend may add one
+        case.detail = (
+            f"{loss_percent} % loss each way on every link, apad1 cut off {PARTITION_S:.0f} s: "
+            f"3 requests, {docked} dock commands, lost {lost or 'none'}, {overlaps} overlapping "
+            "holds; the one asked "
+            f"for during the cut served by apad2 in {served_in_s:.0f} s; "
+            f"{time.monotonic() - t0:.0f} s"
+        )
+    except AssertionError as exc:  # a wait that timed out: the case failed, say where
+        case.detail = f"{loss_percent} % loss: {exc} (logs in {work})"
+        case.passed = False
+        case.requests_lost = case.double_claims = None
+    finally:
+        if vehicles is not None:
+            vehicles.close()
+        for p in procs:
+            net.kill(p, 15)
+        for b in buses:
+            b.close()
+        lan.close()
     return case
 
 
@@ -439,9 +989,21 @@ def run(quick: bool, say: Callable[[str], None]) -> list[Case]:
         work = Path(tmp)
         cases = [unauthenticated_case(work)]
         say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-        cases += vehicle_cases(QUICK_KILLS if quick else ALL_KILLS, work / "logs", say)
+        if not quick:
+            cases.append(bad_board_case(work))
+            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+        kills = QUICK_KILLS if quick else ALL_KILLS
+        cases += vehicle_cases(kills, work / "logs", say, flood=not quick)
         if not quick:
             cases.append(swarm_broker_killed_case(work, say))
+            from swarmdock.tools import netns
+
+            why_not = netns.why_not()
+            for percent in LOSSY_PERCENTS if not why_not else ():
+                cases.append(lossy_wifi_case(work, percent, say))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            if why_not:
+                say(f"lossy_wifi: not run ({why_not})")
     return cases
 
 

@@ -1,7 +1,7 @@
-"""Separate hosts for the lossy-WiFi tests: network namespaces joined to a bridge by veth
-pairs, with nftables in each namespace dropping a share of its packets each way (this kernel has
-no netem). Needs root and `nft` (``.ci/run`` installs nftables); the tests skip with the reason
-otherwise."""
+"""Separate hosts for the lossy-WiFi test and fault case: network namespaces joined to a
+bridge by veth pairs, with nftables in each namespace dropping a share of its packets each way
+(this kernel has no netem). Needs root and `nft` (``.ci/run`` installs nftables); the test and the case skip
+with the reason otherwise."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Helpers for the multi-process swarm tests: routers joined through a TCP link that can be cut
+"""A lab for the multi-process swarm tests and ``swarmdock faults``: routers joined through a TCP link that can be cut
 (a real byte-forwarding proxy, so a partition is a real one: the link closes and Zenoh sees it),
 broker and aMussel service processes, and a stand-in for the aPads' docking services and GPS
 (the real docking service needs the full simulator; the broker talks to it only through the
