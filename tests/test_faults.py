@@ -38,6 +38,7 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
         "forged_clock_tick",
         "abort_wins",
         "kill_docking",
+        "supervised_restart",
         "oversized_payloads",
         "unauthenticated_command",
     } <= set(names)

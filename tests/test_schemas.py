@@ -112,3 +112,12 @@ def test_random_json_is_rejected_or_valid(
         assert exc.reason
     else:  # whatever got through is a fully valid message
         assert decode(model, encode(msg)) == msg
+
+
+def test_a_stamp_beyond_int64_is_refused_by_name() -> None:
+    ok = m.Heartbeat(**STAMP, service="hue", seq=1, state=m.ServiceState.RUNNING)
+    forged = json.loads(encode(ok))
+    forged["capture_ns"] = 2**80
+    with pytest.raises(DecodeError, match="capture_ns"):
+        decode(m.Heartbeat, json.dumps(forged).encode())
+    assert decode(m.Heartbeat, encode(ok)) == ok

@@ -27,7 +27,8 @@ SCHEMA_VERSION: Literal[1] = 1
 Norm = Annotated[float, Field(ge=-1.0, le=1.0)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 DockIndex = Annotated[int, Field(ge=0, le=DOCK_COUNT - 1)]
-StampNs = Annotated[int, Field(ge=0)]
+#: nanoseconds; an int64 at most (what clocks, Zenoh and SQLite hold: 2^80 is a forgery)
+StampNs = Annotated[int, Field(ge=0, le=2**63 - 1)]
 Id = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
 SenderId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}(/[A-Za-z0-9_\-]{1,64})?$")]
 

@@ -14,11 +14,14 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
   thrusters get zero (``max_stop_latency_s``), then the service is restarted. Losing nn or align
   is a degraded mode the docking service carries on in (logged): those cases pass when the
   vehicle keeps its approach safe or stops; motion's death leaves the boards' own watchdog.
+  With docking dead, ``mission dock`` must fail at once (not wait out its timeout).
   ``kill_sim`` (full suite): the simulator is the vehicle and the swarm clock; killed, every
   clock stands still; restarted (its clock from 0), every service must be on the new clock
   within 20 s and an abort must stop the thrusters.
 * ``oversized_payloads``: a 3 MB command and a decompression-bomb frame (a JPEG 8x its header)
   on a running vehicle: rejected with their reason, every service still running.
+* ``supervised_restart``: hue SIGKILLed under the supervisor of ``swarmdock up --restart
+  on-failure`` (``Stack.supervise``): reported, restarted after its back-off, alive again.
 * ``frame_flood`` (full suite): 200 frames/s for 5 s on the camera's key from outside the open vehicle:
   the detectors live and are at most 50 MB larger 3 s later; the camera's own frames still
   detected meanwhile are measured.
@@ -70,8 +73,8 @@ from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import encode
 from swarmdock.schemas.errors import SwarmdockError
-from swarmdock.tools.launcher import Stack, free_port, sim_wiring
-from swarmdock.tools.mission import MissionClient
+from swarmdock.tools.launcher import RestartPolicy, Stack, free_port, sim_wiring
+from swarmdock.tools.mission import MissionClient, MissionError
 
 #: the thrusters must be at zero this soon after a fault that makes moving unsafe
 STOP_LIMIT_S = 1.5
@@ -198,6 +201,8 @@ def vehicle_cases(
             for service in kills:
                 cases.append(_kill(stack, mission, thrusters, service))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            cases.append(_supervised(stack))
+            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_oversized(stack, mission.clock.now_ns()))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             if flood:
@@ -331,6 +336,14 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
         case.passed = (
             case.max_stop_latency_s is not None and case.max_stop_latency_s <= STOP_LIMIT_S
         )
+    if service == "docking":  # a mission command must fail promptly, not wait (first audit)
+        asked = time.monotonic()
+        try:
+            mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
+            case.passed, said = False, "ACCEPTED"
+        except MissionError as exc:
+            said = f"error after {time.monotonic() - asked:.1f} s ({str(exc)[:60]})"
+        case.detail = f"`mission dock` with docking dead: {said}"
     stack.restart(service)
     stack.wait_alive(60)
     time.sleep(1.5 if service != "sim" else 3.0)  # let the clock and inputs settle again
@@ -338,6 +351,27 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
         mission.abort()
     except SwarmdockError as exc:
         case.detail += f"; abort after restart: {exc}"
+    return case
+
+
+def _supervised(stack: Stack, service: str = "hue") -> Case:
+    """A service killed under the supervisor ``swarmdock up --restart on-failure`` runs (the
+    launcher's ``Stack.supervise``): it must be reported, restarted after its back-off and be
+    alive again (the first audit: the launcher restarted nothing and nobody was told)."""
+    case = Case("supervised_restart")
+    policy = RestartPolicy()
+    stack.procs[stack.unit_of(service)].kill()
+    killed = time.monotonic()
+    said: list[str] = []
+    while time.monotonic() - killed < 20.0 and not any(x.startswith("restarted") for x in said):
+        said += stack.supervise(policy, time.monotonic())
+        time.sleep(0.1)
+    missing = stack.wait_alive(30.0)
+    back_s = time.monotonic() - killed
+    case.passed = any(x.startswith("restarted") for x in said) and not missing
+    case.detail = f"{service} SIGKILLed: {'; '.join(said) or 'nothing said'}; " + (
+        f"alive again {back_s:.1f} s after the kill" if not missing else f"still down: {missing}"
+    )
     return case
 
 
@@ -805,9 +839,9 @@ def lossy_wifi_case(work: Path, loss_percent: int, say: Callable[[str], None]) -
     from swarmdock.tools import swarmnet as net
 
     case = Case(f"lossy_wifi_{loss_percent}pct", requests_lost=0, double_claims=0)
-    tag = f"f{os.getpid() % 1000}"
-    ns = f"lossy{tag}{loss_percent}"
-    lan = netns.Lan(tag, subnet=78 * 256 + os.getpid() % 200)
+    tag = f"f{os.getpid() % 100}{loss_percent}"  # one per run: a name may outlive its run
+    ns = f"lossy{tag}"
+    lan = netns.Lan(tag, subnet=(78 + loss_percent // 10) * 256 + os.getpid() % 200)
     procs: list[subprocess.Popen[bytes]] = []
     buses: list[Bus] = []
     vehicles: net.Vehicles | None = None

@@ -52,7 +52,7 @@ class Host:
         self.name = f"{lan.tag}{name}"[:15]
         self.ip = f"10.{lan.subnet // 256}.{lan.subnet % 256}.{index}"
         outside, inside = f"v{lan.tag}{index}o"[:15], f"v{lan.tag}{index}i"[:15]
-        self.dev = inside
+        self.dev, self.outside = inside, outside
         _run("ip", "netns", "add", self.name)
         _run("ip", "link", "add", outside, "type", "veth", "peer", "name", inside)
         _run("ip", "link", "set", inside, "netns", self.name)
@@ -93,3 +93,5 @@ class Host:
 
     def close(self) -> None:
         subprocess.run(["ip", "netns", "del", self.name], capture_output=True, timeout=20)
+        # the pair goes with the namespace, once its last process is gone; do not wait for it
+        subprocess.run(["ip", "link", "del", self.outside], capture_output=True, timeout=20)
