@@ -31,6 +31,8 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
     pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
     hue_pub = pub_bus.publisher(keys.detection("hue"), latest_only=False)
+    charge_pub = pub_bus.publisher(keys.charge_status(2), latest_only=False)
+    energy_pub = pub_bus.publisher(keys.dock_energy(2), latest_only=False)
     stamp = {"sender_id": "apad1/test", "capture_ns": 5_000_000_000, "publish_ns": 5_000_000_000}
     header = frame_header(**stamp, seq=1)
     jpeg = encode_jpeg(np.full((480, 640, 3), 90, np.uint8), 80)
@@ -60,10 +62,40 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
                 message="amussel1 charging",
             )
         )
+        charge_pub.put(
+            m.ChargeStatus(
+                **stamp,
+                dock_index=2,
+                latch=m.LatchState.CLOSED,
+                charging=True,
+                coil_voltage_v=12.0,
+                coil_current_a=0.5,
+                amussel_id="amussel4",
+            )
+        )
+        energy_pub.put(
+            m.DockEnergy(
+                **stamp,
+                dock_index=2,
+                charging=True,
+                latched=True,
+                energy_wh=1.25,
+                session_energy_wh=0.5,
+                amussel_id="amussel4",
+                amussel_soc=0.42,
+            )
+        )
         logged[0] += rec.pump()
-        return logged[0] >= 5 and rec._up_size != (0, 0) and bool(rec._alive_now)
+        return (
+            logged[0] >= 5
+            and rec._up_size != (0, 0)
+            and bool(rec._alive_now)
+            and "0.50 | 1.25" in rec._docks_shown
+        )
 
     assert wait_for(publish_and_pump, 10)
+    # the docks table: which aMussel (and its battery) is latched, charging, at what power
+    assert "| 2 | closed | yes | amussel4 (42%) | 6.0 | 0.50 | 1.25 | - |" in rec._docks_shown
     rec.close()
     assert out.stat().st_size > 0
     rerun = str(Path(sys.executable).with_name("rerun"))  # the CLI ships with rerun-sdk
@@ -90,17 +122,19 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         "/camera/image/track",
         "/health/services",  # camera@apad1 up
         "/health/events",
+        "/docks/table",
+        "/docks/2/energy_wh",
     ):
         assert entity in printed.stdout, entity
     # the layout travels with the recording: a blueprint store with the viewport and its views
-    # (9 on the docking tab, 4 on the swarm tab)
+    # (11 on the docking tab, 4 on the swarm tab)
     assert "/viewport@ViewportBlueprint:root_container" in printed.stdout
     views = {
         line.split(" - ")[1]
         for line in printed.stdout.splitlines()
         if "ViewBlueprint:class_identifier" in line
     }
-    assert len(views) == 13, views
+    assert len(views) == 15, views
 
 
 def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:

@@ -30,8 +30,8 @@ def swarm_map() -> rrb.Blueprint:
 
 def vehicle() -> rrb.Blueprint:
     """One aPad's docking (camera, the target's offset from each detector and the track
-    overlaid, speed references, dock and battery plots, the docking log, which services are
-    alive), the swarm on a tab."""
+    overlaid, speed references, a table of the docks with their plots, batteries, the docking
+    log, which services are alive), the swarm on a tab."""
     docking = rrb.Horizontal(
         rrb.Vertical(
             rrb.Spatial2DView(origin="/camera/image", name="camera (upright, detections)"),
@@ -45,7 +45,13 @@ def vehicle() -> rrb.Blueprint:
             rrb.TextLogView(origin="/docking", name="docking phases and events"),
         ),
         rrb.Vertical(
-            rrb.TimeSeriesView(origin="/docks", name="docks charging"),
+            rrb.TextDocumentView(origin="/docks/table", name="docks: latch, aMussel, energy"),
+            rrb.TimeSeriesView(
+                origin="/docks", contents=["$origin/*/charging"], name="docks charging"
+            ),
+            rrb.TimeSeriesView(
+                origin="/docks", contents=["$origin/*/energy_wh"], name="energy per dock (Wh)"
+            ),
             rrb.TimeSeriesView(origin="/amussels", name="aMussel batteries (SoC)"),
             rrb.TextDocumentView(origin="/health/services", name="services alive"),
             rrb.TextLogView(origin="/health/events", name="services up / down"),

@@ -24,7 +24,7 @@ from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
-from swarmdock.schemas.keys import Keys, dock_from_key
+from swarmdock.schemas.keys import Keys
 
 #: box colours over the camera image, per detector
 DETECTOR_COLOURS = {"hue": [230, 60, 60], "nn": [60, 200, 250], "ir": [250, 250, 250]}
@@ -64,6 +64,10 @@ class SwarmRecorder:
         self.events = sub(m.DockingEvent, keys.docking_event(), latest_only=False)
         self.cmd = sub(m.VelocityCommand, keys.velocity_cmd(), latest_only=False)
         self.charge = sub(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
+        self.energy = sub(m.DockEnergy, keys.dock_energy_all(), latest_only=False)
+        #: per dock, what its board and the charger monitor last said (the docks table)
+        self._docks: dict[int, dict[str, Any]] = {}
+        self._docks_shown = ""
         self.mussels = sub(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
         self.swarm = SwarmMapRecorder(bus, keys, self.rec, blueprint=False)
         self.rec.send_blueprint(blueprints.vehicle())
@@ -213,8 +217,28 @@ class SwarmRecorder:
             n += 1
         for ch in self.charge.take():
             self._t(ch.message.capture_ns)
-            r.log(f"docks/{dock_from_key(ch.key)}/charging", rr.Scalars(float(ch.message.charging)))
+            board = ch.message
+            r.log(f"docks/{board.dock_index}/charging", rr.Scalars(float(board.charging)))
+            self._docks.setdefault(board.dock_index, {}).update(
+                latch=board.latch.value,
+                charging=board.charging,
+                board_amussel=board.amussel_id,
+                power_w=board.coil_voltage_v * board.coil_current_a if board.charging else 0.0,
+            )
             n += 1
+        for en in self.energy.take():
+            self._t(en.message.capture_ns)
+            mon = en.message
+            r.log(f"docks/{mon.dock_index}/energy_wh", rr.Scalars(mon.energy_wh))
+            self._docks.setdefault(mon.dock_index, {}).update(
+                session_wh=mon.session_energy_wh,
+                energy_wh=mon.energy_wh,
+                amussel=mon.amussel_id,
+                amussel_soc=mon.amussel_soc,
+                alarms=[a.value for a in mon.alarms],
+            )
+            n += 1
+        n += self._docks_table()
         for ms in self.mussels.take():
             self._t(ms.message.capture_ns)
             r.log(f"amussels/{ms.message.amussel_id}/soc", rr.Scalars(ms.message.battery_soc))
@@ -222,6 +246,30 @@ class SwarmRecorder:
         n += self._health()
         n += self.swarm.pump()
         return n
+
+    def _docks_table(self) -> int:
+        """Per dock: latch, charging, which aMussel (the charger monitor's, else the board's),
+        power, energy this session and in all, alarms; logged when any of it changes."""
+        rows = []
+        for i in sorted(self._docks):
+            d = self._docks[i]
+            who = d.get("amussel") or d.get("board_amussel") or "-"
+            soc = d.get("amussel_soc")
+            rows.append(
+                f"| {i} | {d.get('latch', '?')} | {'yes' if d.get('charging') else 'no'} | "
+                f"{who}{f' ({soc:.0%})' if soc is not None else ''} | "
+                f"{d.get('power_w', 0.0):.1f} | {d.get('session_wh', 0.0):.2f} | "
+                f"{d.get('energy_wh', 0.0):.2f} | {', '.join(d.get('alarms', [])) or '-'} |"
+            )
+        table = (
+            "| dock | latch | charging | aMussel | power W | session Wh | total Wh | alarms |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows)
+        )
+        if not rows or table == self._docks_shown:
+            return 0
+        self._docks_shown = table
+        self.rec.log("docks/table", rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN))
+        return 1
 
     def _health(self) -> int:
         """Which services are alive (their liveliness tokens), as a table and a log of every

@@ -110,6 +110,9 @@ class Keys:
     def dock_energy(self, dock_index: int, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/dock/{check_dock(dock_index)}/energy"
 
+    def dock_energy_all(self, *, vehicle_id: str | None = None) -> str:
+        return f"{self._v(vehicle_id)}/dock/*/energy"
+
     def charge_status_all(self, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/dock/*/charge"
 
