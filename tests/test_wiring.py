@@ -147,3 +147,85 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
         assert stack.wait_alive(60) == []
         codes = stack.stop()
     assert all(c == 0 for c in codes.values()), codes
+
+
+COMPOSE_SPEC = ROOT / "tests" / "data" / "compose-spec.json"  # compose-spec 170098b, Apache-2.0
+COMPOSE_FILES = ["docker-compose.yml", "docker-compose.sim.yml"]
+
+
+def _compose_errors(doc: object) -> list[str]:
+    import json
+
+    from jsonschema import Draft7Validator
+
+    validator = Draft7Validator(json.loads(COMPOSE_SPEC.read_text()))
+    return [f"{'/'.join(map(str, e.path))}: {e.message}" for e in validator.iter_errors(doc)]
+
+
+@pytest.mark.parametrize("compose", COMPOSE_FILES)
+def test_the_compose_files_follow_the_compose_specification(compose: str) -> None:
+    import yaml
+
+    assert _compose_errors(yaml.safe_load((ROOT / compose).read_text())) == []
+
+
+def test_the_compose_check_can_fail() -> None:
+    import yaml
+
+    doc = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    doc["services"]["hue"]["comand"] = ["hue"]  # a typo compose would refuse
+    doc["services"]["nn"]["restart"] = 5
+    errors = _compose_errors(doc)
+    assert any("comand" in e for e in errors) and any(e.startswith("services/nn") for e in errors)
+
+
+def _default_env(value: str) -> str:
+    """Compose's ``${NAME:-default}`` with nothing set: the default."""
+    import re
+
+    return re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", value)
+
+
+@pytest.mark.parametrize("compose", COMPOSE_FILES)
+def test_every_compose_command_is_a_swarmdock_service_with_valid_settings(
+    compose: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """What each container would run, parsed by the service's own command line and settings
+    (with the compose environment), without starting it; the image's build context and the
+    health checks' command too. The certificates the secure file mounts are made by
+    ``scripts/make-certs`` for the identities it names, as the README says."""
+    import importlib
+    import subprocess
+
+    import yaml
+
+    from swarmdock.runtime.settings import ServiceSettings
+    from swarmdock.tools.cli import COMMANDS
+
+    doc = yaml.safe_load((ROOT / compose).read_text())
+    certs = tmp_path / "certs"
+    names = [f"apad1-{n}" for n in doc["services"]]
+    subprocess.run(
+        [ROOT / "scripts" / "make-certs", certs, *names], check=True, capture_output=True
+    )
+
+    def here(value: str) -> str:  # the container's paths on this machine
+        return _default_env(value).replace(w.CERTS_IN_CONTAINER, str(certs))
+
+    checked = 0
+    for name, svc in doc["services"].items():
+        if str(svc.get("image", "")).startswith("eclipse/zenoh"):
+            continue  # the official router image
+        assert svc["build"] == "." and (ROOT / "Dockerfile").is_file()
+        for k, v in svc["environment"].items():
+            monkeypatch.setenv(k, here(str(v)))
+        argv = [here(a) for a in svc["command"]]
+        command = COMMANDS.get(argv[0])
+        assert command is not None and command.service, f"{name}: {argv[0]!r} is no service"
+        module = importlib.import_module(command.target.split(":")[0])
+        settings = module.SPEC.settings(argv[1:])
+        assert isinstance(settings, ServiceSettings), f"{name}: {argv} refused"
+        check = [_default_env(a) for a in svc["healthcheck"]["test"]]
+        assert check[:4] == ["CMD", "swarmdock", "health", name]
+        checked += 1
+    assert checked >= 8
