@@ -308,6 +308,27 @@ def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     assert svc.thread.is_alive()
 
 
+def test_each_key_has_its_own_payload_limit(make_bus: Any) -> None:
+    """A command key takes a few KB, a data-log key megabytes: 10 KB is too much for the one,
+    fine for the other (a large command is dropped before it costs a decode)."""
+    from swarmdock.runtime.bus import Bus
+    from swarmdock.schemas import messages as m
+
+    pub, sub = make_bus(), make_bus()
+    assert isinstance(sub, Bus)
+    cmds = sub.subscribe(m.VelocityCommand, "t/limit/cmd", latest_only=False)
+    logs = sub.subscribe(m.DataLogChunk, "t/limit/log", latest_only=False)
+    padded = b"{" + b" " * 10_000 + b"}"  # 10 KB, and not a valid message either way
+    pub.session.put("t/limit/cmd", padded)
+    pub.session.put("t/limit/log", padded)
+    assert wait_for(lambda: sub.counters.rejected["t/limit/cmd"] > 0, 5)
+    assert "over the limit of 4096" in sub.counters.last_error
+    assert wait_for(lambda: len(logs._queue) > 0, 5)  # under its limit: read (and refused then)
+    assert logs.take() == [] and sub.counters.rejected["t/limit/log"] == 1
+    assert "DataLogChunk" in sub.counters.last_error
+    assert cmds.take() == []
+
+
 def test_the_health_command_says_running_or_not(motion_service: Any) -> None:
     _router_bus, svc = motion_service
     endpoint = svc.rt.settings.zenoh.connect[0]

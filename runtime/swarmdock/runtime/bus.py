@@ -177,7 +177,8 @@ class Inbox(Generic[M]):
 
     # called on a Zenoh thread: size check, copy and wake, nothing else
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        limit = MAX_FRAME_BYTES if self._frames else MAX_MESSAGE_BYTES
+        # the key's own limit (its model's), frames' images and every message under the caps
+        limit = MAX_FRAME_BYTES if self._frames else min(MAX_MESSAGE_BYTES, self.model.max_bytes)
         size = len(sample.payload)
         att_size = len(sample.attachment) if sample.attachment is not None else 0
         if size > limit or att_size > MAX_ATTACHMENT_BYTES:

@@ -46,6 +46,10 @@ class Message(BaseModel):
 
     #: key family in :mod:`swarmdock.schemas.keys` this model travels on (documentation only)
     topic: ClassVar[str] = ""
+    #: the largest encoded message a subscriber reads (larger ones are dropped unread, counted
+    #: with the reason): the key's own limit, as each key carries one model. Commands and
+    #: protocol steps are a few hundred bytes; tables, logs and statuses can be large
+    max_bytes: ClassVar[int] = 256 * 1024
 
 
 # ---------------------------------------------------------------------------------------------
@@ -193,6 +197,8 @@ class DockingEvent(Message):
 class VelocityCommand(Message):
     """Speed references for the aPad's low-level surge / sway / yaw-rate controllers."""
 
+    max_bytes: ClassVar[int] = 4 * 1024
+
     surge_mps: Annotated[float, Field(ge=-2.0, le=2.0)]
     sway_mps: Annotated[float, Field(ge=-2.0, le=2.0)]
     yaw_rate_radps: Annotated[float, Field(ge=-3.0, le=3.0)]
@@ -207,12 +213,15 @@ class LatchAction(StrEnum):
 
 
 class LatchCommand(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     dock_index: DockIndex
     action: LatchAction
 
 
 class PanCommand(Message):
     """Turn the camera to look over ``dock_index``, plus a fine-alignment offset."""
+
+    max_bytes: ClassVar[int] = 4 * 1024
 
     dock_index: DockIndex
     fine_offset_rad: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0
@@ -377,6 +386,8 @@ class VoteAsk(Message):
     """A broker asks every broker of the swarm for its vote on one request (a quorum lease):
     to claim, to renew a claim it holds, or to give it back (``release``)."""
 
+    max_bytes: ClassVar[int] = 4 * 1024
+
     request_id: Id
     amussel_id: Id
     candidate: Id  # the asking aPad
@@ -387,6 +398,7 @@ class VoteAsk(Message):
 
 
 class VoteReply(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     voter: Id
     request_id: Id
     granted: bool
@@ -412,6 +424,8 @@ class RequestTable(Message):
     """A broker's answer to ``requests``: the current state of every request it knows, and the
     aMussels' own requests (positions, batteries) as last heard."""
 
+    max_bytes: ClassVar[int] = 2 * 1024 * 1024
+
     broker: Id
     requests: list[RequestEvent] = Field(default_factory=list, max_length=100_000)
     asks: list[DockingRequest] = Field(default_factory=list, max_length=100_000)
@@ -419,6 +433,8 @@ class RequestTable(Message):
 
 class ClaimCommand(Message):
     """Ask a broker to claim one request for its aPad now (an operator, a shore scheduler)."""
+
+    max_bytes: ClassVar[int] = 4 * 1024
 
     request_id: Id
     dock_index: DockIndex | None = None
@@ -441,11 +457,13 @@ class StepSync(Message):
 
 
 class StepDone(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     broker: Id
     sim_time_ns: StampNs
 
 
 class DataLogChunk(Message):
+    max_bytes: ClassVar[int] = 2 * 1024 * 1024
     amussel_id: Id
     log_id: Id
     chunk_index: Annotated[int, Field(ge=0)]
@@ -457,6 +475,7 @@ class DataLogChunk(Message):
 
 
 class DataLogAck(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     apad_id: Id
     amussel_id: Id
     log_id: Id
@@ -478,6 +497,7 @@ class ServiceState(StrEnum):
 
 
 class Heartbeat(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     service: Id
     seq: Annotated[int, Field(ge=0)]
     state: ServiceState
@@ -518,6 +538,7 @@ class Declaration(BaseModel):
 
 
 class ServiceStatus(Message):
+    max_bytes: ClassVar[int] = 2 * 1024 * 1024
     service: Id
     vehicle_id: Id
     state: ServiceState
@@ -534,6 +555,8 @@ class ServiceStatus(Message):
 class ClockTick(Message):
     """The swarm clock, published by the simulator (or not at all, on wall time)."""
 
+    max_bytes: ClassVar[int] = 4 * 1024
+
     sim_time_ns: StampNs
     speed: Annotated[float, Field(gt=0.0, le=1000.0)]
     paused: bool = False
@@ -541,6 +564,8 @@ class ClockTick(Message):
 
 class SimStepRequest(Message):
     """Stepped simulation: advance the world (and the swarm clock) by ``duration_s``."""
+
+    max_bytes: ClassVar[int] = 4 * 1024
 
     duration_s: Annotated[float, Field(gt=0.0, le=3600.0)]
 
@@ -559,6 +584,7 @@ class DockingAction(StrEnum):
 
 
 class DockingCommand(Message):
+    max_bytes: ClassVar[int] = 4 * 1024
     action: DockingAction
     dock_index: DockIndex | None = None
     amussel_id: Id | None = None
@@ -620,6 +646,8 @@ class SimDistractor(BaseModel):
 
 class SimWorldState(Message):
     """Ground truth of the simulated world; what the simulated camera renders."""
+
+    max_bytes: ClassVar[int] = 2 * 1024 * 1024
 
     apad_id: Id
     apad: BodyPose
