@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,9 @@ from swarmdock.tools import wiring as w
 from swarmdock.tools.launcher import free_port, sim_wiring
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ["apad1-router", "operator"] + [f"apad1-{s}" for s in sim_wiring().services]
+NAMES = ["apad1-router", "apad2-router", "apad2-broker", "operator"] + [
+    f"apad1-{s}" for s in sim_wiring().services
+]
 
 
 @pytest.fixture(scope="module")
@@ -223,6 +226,7 @@ def test_the_generated_router_config_is_one_zenoh_runs(certs: Path) -> None:
         vehicle_id="apad1",
         operators=["operator"],
         certs=str(certs),
+        members=["apad2-router", "shore-router"],  # Zenoh takes the members' rules too
     )
     endpoint = f"tls/127.0.0.1:{free_port()}"
     doc["listen"] = {"endpoints": [endpoint]}  # the deployment listens on 0.0.0.0:7447
@@ -234,3 +238,97 @@ def test_the_generated_router_config_is_one_zenoh_runs(certs: Path) -> None:
             client(certs / "rogue", endpoint, "apad1-docking", ca=certs / "ca.pem")
     finally:
         router.close()  # type: ignore[no-untyped-call]
+
+
+def test_swarm_members_bring_the_protocol_in_and_nothing_else(certs: Path) -> None:
+    """apad1's secure router joined by apad2's router, whose own access control is off (a
+    member misconfigured or taken over): apad1's rules for the member alone decide. The swarm
+    protocol crosses both ways (a request event, a vote); a velocity command for apad1, its
+    docking command and a liveliness token in apad1's name from the other side do not."""
+    ns = "swarmdock"
+    k1, k2 = Keys(ns, "apad1"), Keys(ns, "apad2")
+    ep1, ep2 = f"tls/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+    acl = certs / "acl-members.json"
+    doc = w.access_control(
+        sim_wiring(),
+        namespace=ns,
+        vehicle_id="apad1",
+        operators=["operator"],
+        members=["apad2-router"],
+    )
+    acl.write_text(json.dumps(doc))
+    r1 = Bus(
+        open_session(
+            ZenohSettings(
+                mode="router", listen=[ep1], tls=tls(certs, "apad1-router"), access_control=acl
+            )
+        )
+    )
+    r2 = Bus(
+        open_session(
+            ZenohSettings(
+                mode="router", listen=[ep2], connect=[ep1], tls=tls(certs, "apad2-router")
+            )
+        )
+    )
+    broker1 = client(certs, ep1, "apad1-broker")
+    other = client(certs, ep2, "apad2-broker")  # on the member's side
+    try:
+        events = broker1.subscribe(m.RequestEvent, k1.request_event_all(), latest_only=False)
+        event = m.RequestEvent(
+            sender_id="apad2/broker",
+            capture_ns=1,
+            publish_ns=1,
+            request_id="amussel3-r1",
+            amussel_id="amussel3",
+            state=m.RequestState.OPEN,
+        )
+
+        def event_crossed() -> bool:
+            other.publisher(k2.request_event("amussel3-r1"), latest_only=False).put(event)
+            return broker1.wait(0.2) and bool(events.take())
+
+        assert any(event_crossed() for _ in range(50)), "the request event never crossed"
+        vote = m.VoteReply(
+            sender_id="apad2/broker", capture_ns=1, publish_ns=1, voter="apad2",
+            request_id="amussel3-r1", granted=True,
+        )  # fmt: skip
+        other.serve(k2.vote(), lambda _payload: vote)
+        answered = None
+        for _ in range(50):
+            try:
+                answered = broker1.request(k2.vote(), m.VoteReply, timeout_s=0.2)
+                break
+            except BusError:
+                continue
+        assert answered is not None and answered.granted, "apad2's vote never came back"
+
+        # and nothing else: observed inside apad1's router itself
+        forged = r1.subscribe(m.VelocityCommand, k1.velocity_cmd(), latest_only=False)
+        asked = [0]
+
+        def on_dock(_payload: bytes) -> m.DockingReply:
+            asked[0] += 1
+            return m.DockingReply(
+                sender_id="apad1/docking",
+                capture_ns=1,
+                publish_ns=1,
+                ok=True,
+                code="ok",  # type: ignore[arg-type]
+            )
+
+        r1.serve(k1.docking_command(), on_dock)
+        watch = r1.watch_alive(k1.alive_all())
+        for _ in range(20):
+            other.publisher(k1.velocity_cmd(), latest_only=False).put(velocity(1.5))
+        with pytest.raises(BusError):
+            other.request(k1.docking_command(), m.DockingReply, timeout_s=1.0)
+        other.declare_alive(k1.alive("docking"))  # "apad1's docking is up"
+        other.declare_alive(k2.alive("broker"))  # its own: let through (the control)
+        assert watch.wait_for(k2.alive("broker"), present=True, timeout_s=5.0)
+        time.sleep(0.5)
+        assert forged.take() == [] and asked[0] == 0
+        assert k1.alive("docking") not in watch.alive()
+    finally:
+        for b in (other, broker1, r2, r1):
+            b.close()

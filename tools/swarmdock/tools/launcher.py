@@ -160,6 +160,8 @@ class Stack:
                 "--set",
                 f'ledger="{state_dir / f"broker-{vehicle_id}.sqlite"}"',
             ]
+        #: the swarm's voters (vehicle ids): their routers are members in a secure router's ACL
+        self.voters = list(voters)
         if voters and "broker" in wiring.services:
             self.service_args["broker"] = [
                 *self.service_args.get("broker", []),
@@ -248,6 +250,8 @@ class Stack:
                 namespace=self.keys.namespace,
                 vehicle_id=self.keys.vehicle_id,
                 operators=[OPERATOR],
+                # the swarm's other members' routers may bring the swarm protocol in
+                members=[f"{v}-router" for v in self.voters if v != self.keys.vehicle_id],
             )
             acl.write_text(json.dumps(doc, indent=2) + "\n")
         self.bus = connect(

@@ -218,14 +218,63 @@ def concrete(pattern: str, *, namespace: str, vehicle_id: str, service: str) -> 
     return _PLACEHOLDER.sub(lambda m: service if m.group(1) == "service" else "*", key)
 
 
+def _swarm_wide(kind: DeclarationKind, pattern: str) -> bool:
+    """The brokers' keys a broker hears and asks of every vehicle (statuses, votes, tables):
+    its wiring names them with ``<vehicle>``, which means "any" there."""
+    return kind in (DeclarationKind.SUBSCRIBER, DeclarationKind.QUERIER) and "/broker/" in pattern
+
+
+def member_rules(namespace: str, member: str) -> list[dict[str, object]]:
+    """What another swarm member's router (certificate ``<vehicle>-router``: another aPad's or
+    the shore's) may bring into this router: the swarm protocol (requests, the aMussels' keys,
+    the brokers' statuses, votes and tables) and its own vehicle's broker and liveliness, never
+    a command key or another vehicle's name."""
+    v = member.removesuffix("-router")
+    swarm = [f"{namespace}/swarm/**", f"{namespace}/amussel/**"]
+    own_broker = [f"{namespace}/apad/{v}/broker/**"]
+    rule: list[tuple[str, list[str], list[str]]] = [
+        ("put", ["put", "delete"], [*swarm, *own_broker]),
+        ("sub", ["declare_subscriber"], [*swarm, f"{namespace}/apad/*/broker/**"]),
+        ("serve", ["declare_queryable", "reply"], own_broker),
+        (
+            "ask",
+            ["query"],
+            [f"{namespace}/apad/*/broker/vote", f"{namespace}/apad/*/broker/requests"],
+        ),
+        ("alive", ["liveliness_token"], [f"{namespace}/@alive/{v}/**"]),
+        (
+            "watch",
+            ["declare_liveliness_subscriber", "liveliness_query"],
+            [f"{namespace}/@alive/**"],
+        ),
+    ]
+    return [
+        {
+            "id": f"member-{v}-{name}",
+            "messages": messages,
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": keys,
+        }
+        for name, messages, keys in rule
+    ]
+
+
 def access_control(
-    wiring: Wiring, *, namespace: str, vehicle_id: str, operators: list[str]
+    wiring: Wiring,
+    *,
+    namespace: str,
+    vehicle_id: str,
+    operators: list[str],
+    members: list[str] | None = None,
 ) -> dict[str, object]:
     """The vehicle router's Zenoh access control, least privilege from the wiring: each service
     (identified by its certificate, ``<vehicle>-<service>``) may publish, serve, subscribe, ask
     and watch exactly what its wiring says; the ``operators`` (shore identities) may watch
     everything and ask any queryable (the docking commands among them) but publish nothing.
-    Everything else is denied, so an authenticated peer without the role cannot move the aPad."""
+    Everything else is denied, so an authenticated peer without the role cannot move the aPad.
+    ``members``: the other swarm members' routers (``<vehicle>-router``), which may bring the
+    swarm protocol in (:func:`member_rules`), and nothing else."""
     rules: list[dict[str, object]] = [
         {  # every identity receives what it is allowed to see (the router's side of the flow)
             "id": "deliver",
@@ -261,7 +310,12 @@ def access_control(
                     # a liveliness watch looks at every vehicle's services, as declared
                     f"{namespace}/@alive/**"
                     if kind == DeclarationKind.LIVELINESS_WATCH
-                    else concrete(p, namespace=namespace, vehicle_id=vehicle_id, service=name)
+                    else concrete(
+                        p,
+                        namespace=namespace,
+                        vehicle_id="*" if _swarm_wide(kind, p) else vehicle_id,
+                        service=name,
+                    )
                     for p in patterns
                 }
             )
@@ -290,6 +344,18 @@ def access_control(
         ids.append(f"{name}-health")
         subjects.append({"id": name, "cert_common_names": [identity(vehicle_id, name)]})
         policies.append({"id": name, "rules": ["deliver", *ids], "subjects": [name]})
+    for member in sorted(set(members or [])):
+        v = member.removesuffix("-router")
+        extra = member_rules(namespace, member)
+        rules += extra
+        subjects.append({"id": f"member-{v}", "cert_common_names": [member]})
+        policies.append(
+            {
+                "id": f"member-{v}",
+                "rules": ["deliver", *[r["id"] for r in extra]],
+                "subjects": [f"member-{v}"],
+            }
+        )
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -342,15 +408,24 @@ CERTS_IN_CONTAINER = "/etc/swarmdock/certs"
 
 
 def router_config(
-    wiring: Wiring, *, namespace: str, vehicle_id: str, operators: list[str], certs: str
+    wiring: Wiring,
+    *,
+    namespace: str,
+    vehicle_id: str,
+    operators: list[str],
+    certs: str,
+    members: list[str] | None = None,
+    connect: list[str] | None = None,
 ) -> dict[str, object]:
     """The vehicle router's Zenoh configuration for a secure deployment: TLS with mutual
-    authentication on 7447 for the vehicle's services, other vehicles' routers and the shore,
+    authentication on 7447 for the vehicle's services, other vehicles' routers and the shore
+    (``members``, their routers' identities; ``connect``, the endpoints of those it dials),
     and the access control of :func:`access_control`."""
     cn = identity(vehicle_id, "router")
     return {
         "mode": "router",
         "listen": {"endpoints": ["tls/0.0.0.0:7447"]},
+        "connect": {"endpoints": list(connect or [])},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {
             "link": {
@@ -366,7 +441,7 @@ def router_config(
             }
         },
         "access_control": access_control(
-            wiring, namespace=namespace, vehicle_id=vehicle_id, operators=operators
+            wiring, namespace=namespace, vehicle_id=vehicle_id, operators=operators, members=members
         ),
     }
 
@@ -444,7 +519,25 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="shore identity allowed to watch and command (repeatable; default: operator)",
     )
+    parser.add_argument(
+        "--member",
+        action="append",
+        default=[],
+        metavar="VEHICLE",
+        help="another member of the swarm (an aPad or shore), whose router (certificate "
+        "<vehicle>-router) may bring the swarm protocol into this one and nothing else "
+        "(repeatable; --acl / --router-config)",
+    )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="a member's router this router dials over the WiFi, e.g. tls/apad2.local:7447 "
+        "(repeatable; --router-config)",
+    )
     args = parser.parse_args(argv)
+    members = [f"{v.removesuffix('-router')}-router" for v in args.member]
     path = args.file or (REAL_WIRING if args.real else SIM_WIRING)
     try:
         wiring = load(path)
@@ -460,6 +553,7 @@ def main(argv: list[str] | None = None) -> int:
             namespace=args.namespace,
             vehicle_id=args.vehicle,
             operators=args.operator or ["operator"],
+            members=members,
         )
         args.acl.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {args.acl}")
@@ -470,6 +564,8 @@ def main(argv: list[str] | None = None) -> int:
             vehicle_id=args.vehicle,
             operators=args.operator or ["operator"],
             certs=CERTS_IN_CONTAINER,
+            members=members,
+            connect=args.connect,
         )
         args.router_config.write_text(json.dumps(doc, indent=2) + "\n")
         print(f"wrote {args.router_config}")
