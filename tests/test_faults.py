@@ -58,3 +58,4 @@ def test_the_charger_lives_through_a_dock_board_gone_wrong_in_every_way(tmp_path
     case = bad_board_case(tmp_path)
     assert case.passed, case.detail
     assert case.detail.count(": ok") == len(BOARD_FAULTS)
+    assert "motion NaN IMU: ok" in case.detail

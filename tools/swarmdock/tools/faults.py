@@ -5,7 +5,8 @@ an attacker would, and measures the outcome at the thrusters (what motion sends 
 controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
 
 * ``future_stamped_command``: a velocity command stamped an hour ahead, injected from outside
-  while the vehicle idles: it must never reach the thrusters.
+  while the vehicle idles, then one stamped 2^80 ns: neither may reach the thrusters, the
+  second is refused by name.
 * ``forged_clock_tick``: one swarm-clock tick 1000 s ahead from outside (it froze every service
   of the first audit): no service's clock may follow it; an approach then starts and an abort
   stops it.
@@ -14,7 +15,9 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
   thrusters get zero (``max_stop_latency_s``), then the service is restarted. Losing nn or align
   is a degraded mode the docking service carries on in (logged): those cases pass when the
   vehicle keeps its approach safe or stops; motion's death leaves the boards' own watchdog.
-  With docking dead, ``mission dock`` must fail at once (not wait out its timeout).
+  With docking dead, ``mission dock`` must fail at once (not wait out its timeout); restarted,
+  docking must say the attempt it was in ended ("restarted during approach"), from its state
+  file. ``stop_motion``: motion stopped by SIGTERM zeroes the thrusters itself on its way out.
   ``kill_sim`` (full suite): the simulator is the vehicle and the swarm clock; killed, every
   clock stands still; restarted (its clock from 0), every service must be on the new clock
   within 20 s and an abort must stop the thrusters.
@@ -31,10 +34,11 @@ controllers, ``sim/<vehicle>/hw/velocity``) or at the services' status:
   command and declares docking's liveliness token; the operator publishes a velocity command:
   none of it reaches anybody, while the docking identity's commands and the operator's
   docking query (the controls) do.
-* ``bad_board_readings`` (full suite): the charger service on the real serial driver against a board on a
-  pseudo-terminal (``swarmdock.tools.board``) answering 1000 V, a NaN current, another dock's
-  reading, nothing, 0.25 s late, and line noise, 2 s each: the service lives, says why it
-  refused each reading, publishes nothing out of range and reads the board again after.
+* ``bad_board_readings`` (full suite): the charger and motion services on the real serial
+  driver, each against a board on a pseudo-terminal (``swarmdock.tools.board``): 1000 V, a NaN
+  current, another dock's reading, nothing, 0.25 s late, line noise (charger); a NaN IMU, an IMU
+  at 1e6 m/s2, a GPS at infinity, nothing (motion); 2 s each: the service lives, says why it
+  refused each reading, publishes nothing out of range and reads its board again after.
 
 * ``swarm_broker_killed`` (full suite only, ~2 min): two aPads on one water with every
   service (``tools/fleet.py``); the broker of the first aPad to win a claim is killed (SIGKILL)
@@ -185,7 +189,13 @@ def vehicle_cases(
     trial = 'scenario_args={"distance_m": 6.0, "condition": "calm"}'
     args = {"sim": ["--scenario", "trial", "--seed", "5", "--speed", "1", "--set", trial]}
     cases: list[Case] = []
-    with Stack(sim_wiring(), service_args=args, log_dir=log_dir, vehicle_id="faulty") as stack:
+    with Stack(
+        sim_wiring(),
+        service_args=args,
+        log_dir=log_dir,
+        vehicle_id="faulty",
+        state_dir=log_dir / "state",  # docking keeps its attempt and dock occupancy here
+    ) as stack:
         if stack.wait_alive(90):
             raise SwarmdockError(f"the vehicle did not start (logs in {log_dir})")
         assert stack.bus is not None
@@ -201,6 +211,8 @@ def vehicle_cases(
             for service in kills:
                 cases.append(_kill(stack, mission, thrusters, service))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            cases.append(_kill(stack, mission, thrusters, "motion", term=True))
+            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_supervised(stack))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_oversized(stack, mission.clock.now_ns()))
@@ -228,11 +240,22 @@ def _future_stamped(stack: Stack, thrusters: Thrusters) -> Case:
     for _ in range(10):
         stack.bus.session.put(stack.keys.velocity_cmd(), encode(forged))
         time.sleep(0.05)
+    # and a stamp no clock can hold (2^80 ns: the first audit saw it accepted)
+    huge = json.loads(encode(forged))
+    huge["capture_ns"] = huge["publish_ns"] = 2**80
+    stack.bus.session.put(stack.keys.velocity_cmd(), json.dumps(huge).encode())
     time.sleep(1.5)
     thrusters.pump()
     moved = [refs for t, refs in thrusters.seen if t >= since and abs(refs[0] - 1.5) < 1e-6]
-    case.passed = not moved
-    case.detail = f"{len(moved)} forged references reached the thrusters"
+    said = stack.bus.request(
+        stack.keys.service_status("motion"), m.ServiceStatus, timeout_s=3.0
+    ).last_error
+    case.runs = 11
+    case.passed = not moved and "capture_ns" in said
+    case.detail = (
+        f"{len(moved)} forged references reached the thrusters; the 2^80 stamp refused: "
+        f"{said[:80]!r}"
+    )
     return case
 
 
@@ -304,17 +327,29 @@ def _abort_wins(mission: MissionClient, thrusters: Thrusters) -> Case:
     return case
 
 
-def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: str) -> Case:
-    case = Case(f"kill_{service}")
+def _kill(
+    stack: Stack, mission: MissionClient, thrusters: Thrusters, service: str, *, term: bool = False
+) -> Case:
+    """``term``: SIGTERM instead (``stop_<service>``): the service's own way out."""
+    case = Case(f"{'stop' if term else 'kill'}_{service}")
     if not _approach(mission, thrusters):
         case.detail = "the approach never started"
         mission.abort()
         return case
     since = time.monotonic()
-    stack.procs[service].kill()
+    if term:
+        stack.procs[service].terminate()
+    else:
+        stack.procs[service].kill()
     if service == "sim":
         return _sim_restarted(stack, mission, thrusters, case)
-    if service == "motion":  # nothing sends references any more: the boards' own watchdog
+    if service == "motion" and term:  # it zeroes the thrusters itself on its way out
+        case.max_stop_latency_s = thrusters.stop_latency(since)
+        case.passed = (
+            case.max_stop_latency_s is not None and case.max_stop_latency_s <= STOP_LIMIT_S
+        )
+        case.detail = "motion stopped (SIGTERM): its own zero on the way out"
+    elif service == "motion":  # nothing sends references any more: the boards' own watchdog
         assert stack.bus is not None
         case.max_stop_latency_s = _halt_latency(thrusters.bus, stack.keys.sim_world(), since)
         case.detail = "motion dead: the speed controller's 0.5 s watchdog, then the hull's drag"
@@ -347,6 +382,14 @@ def _kill(stack: Stack, mission: MissionClient, thrusters: Thrusters, service: s
     stack.restart(service)
     stack.wait_alive(60)
     time.sleep(1.5 if service != "sim" else 3.0)  # let the clock and inputs settle again
+    if service == "docking":  # back with its attempt ended and said why, not idle and blank
+        try:
+            reason = mission.status().reason
+        except MissionError as exc:
+            reason = f"no status: {exc}"
+        remembered = "restarted during approach" in reason
+        case.passed = case.passed and remembered
+        case.detail += f"; after its restart: {reason[:90]!r}"
     try:
         mission.abort()
     except SwarmdockError as exc:
@@ -722,22 +765,39 @@ def unauthenticated_case(work: Path) -> Case:
     return case
 
 
-#: (name, what the board does wrong, what the charger's last error must then say)
-BOARD_FAULTS: tuple[tuple[str, dict[str, Any], str], ...] = (
-    ("1000 V", {"override": ("DOCK", (0, "OPEN", "0", 1000.0, 0.6, ""))}, "1000.0 outside"),
-    ("NaN current", {"override": ("DOCK", (0, "OPEN", "0", 24.0, "nan", ""))}, "not a finite"),
-    ("another dock's answer", {"override": ("DOCK", (3, "OPEN", "0", 24.0, 0.6, ""))}, "answered"),
-    ("silent board", {"mode": "silent"}, "no answer to DOCK"),
-    ("answers 0.25 s late", {"delay_s": 0.25}, ""),
-    ("line noise before each answer", {"mode": "garbage_first"}, ""),
-)
+#: (service, fault, what the board does wrong, what the service's log must then say)
+BOARD_FAULTS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
+    ("charger", "1000 V", {"override": ("DOCK", (0, "OPEN", "0", 1000.0, 0.6, ""))}, "1000.0 outside"),
+    ("charger", "NaN current", {"override": ("DOCK", (0, "OPEN", "0", 24.0, "nan", ""))}, "not a finite"),
+    ("charger", "another dock's answer", {"override": ("DOCK", (3, "OPEN", "0", 24.0, 0.6, ""))}, "answered"),
+    ("charger", "silent board", {"mode": "silent"}, "no answer to DOCK"),
+    ("charger", "answers 0.25 s late", {"delay_s": 0.25}, ""),
+    ("charger", "line noise before each answer", {"mode": "garbage_first"}, ""),
+    ("motion", "NaN IMU", {"override": ("IMU", ("nan", *([0.0] * 7), -9.81))}, "not a finite"),
+    ("motion", "IMU at 1e6 m/s2", {"override": ("IMU", (*([0.0] * 8), 1e6))}, "accel_z_mps2"),
+    ("motion", "GPS at infinity", {"override": ("GPS", (1.0, 2.0, "inf", 1))}, "not a finite"),
+    ("motion", "silent board", {"mode": "silent"}, "no answer"),
+)  # fmt: skip
+
+
+def _sane(message: Any) -> str:
+    """What is out of range in a published reading ("" when nothing)."""
+    if isinstance(message, m.ChargeStatus):
+        c = message
+        if not 0.0 <= c.coil_voltage_v <= 60.0 or c.coil_current_a != c.coil_current_a:
+            return f"dock {c.dock_index}: {c.coil_voltage_v} V {c.coil_current_a} A"
+    elif isinstance(message, m.ImuSample):
+        values = [v for v in message.model_dump().values() if isinstance(v, float)]
+        if any(v != v or abs(v) > 1e3 for v in values):
+            return f"IMU {values}"
+    return ""
 
 
 def bad_board_case(work: Path) -> Case:
-    """The charger service (its own process, on the real serial driver) against a dock board
-    on a pseudo-terminal that goes wrong in each way of ``BOARD_FAULTS`` for 2 s: the service
-    must live through each, refuse what cannot be true with its reason, publish nothing out of
-    range, and read the board again once it behaves."""
+    """The charger and motion services (each its own process, on the real serial driver)
+    against a board on a pseudo-terminal each, going wrong in each way of ``BOARD_FAULTS`` for
+    2 s: each service must live through it, refuse what cannot be true with its reason, publish
+    nothing out of range, and read its board again once it behaves."""
     from swarmdock.runtime.bus import open_session
     from swarmdock.runtime.settings import ZenohSettings
     from swarmdock.schemas.keys import Keys
@@ -747,60 +807,67 @@ def bad_board_case(work: Path) -> Case:
     ep = f"tcp/127.0.0.1:{free_port()}"
     router = Bus(open_session(ZenohSettings(mode="router", listen=[ep])))
     keys = Keys("swarmdock", "bench")
-    board = PtyBoard()
-    statuses = router.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False)
-    cmd = [sys.executable, "-m", "swarmdock.tools", "charger", "--mode", "client"]
-    cmd += ["--connect", ep, "--vehicle", "bench", "--set", 'driver="serial"']
-    cmd += ["--set", f'port="{board.port}"', "--set", "rate_hz=20"]
-    log = open(work / "charger.log", "wb")  # noqa: SIM115 (open for the process's life)
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    readings: dict[str, Any] = {
+        "charger": router.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False),
+        "motion": router.subscribe(m.ImuSample, keys.imu(), latest_only=False),
+    }
+    boards = {service: PtyBoard() for service in readings}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs = {service: work / f"{service}.log" for service in readings}
     seen: list[str] = []
     bad: list[str] = []
+    for service, board in boards.items():
+        cmd = [sys.executable, "-m", "swarmdock.tools", service, "--mode", "client"]
+        cmd += ["--connect", ep, "--vehicle", "bench", "--set", 'driver="serial"']
+        cmd += ["--set", f'port="{board.port}"', "--set", "rate_hz=20"]
+        with open(logs[service], "wb") as log:  # the child keeps its own descriptor
+            procs[service] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
 
-    def flowing(timeout_s: float) -> bool:
-        statuses.take()
+    def flowing(service: str, timeout_s: float) -> bool:
+        inbox = readings[service]
+        inbox.take()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             router.wait(0.2)
-            got = statuses.take()
-            for r in got:
-                c = r.message
-                if not 0.0 <= c.coil_voltage_v <= 60.0 or c.coil_current_a != c.coil_current_a:
-                    bad.append(f"dock {c.dock_index}: {c.coil_voltage_v} V {c.coil_current_a} A")
+            got = inbox.take()
+            bad.extend(w for w in (_sane(r.message) for r in got) if w)
             if got:
                 return True
         return False
 
     try:
-        if not flowing(30.0):
-            case.detail = f"the charger never published (log: {work / 'charger.log'})"
-            return case
-        for name, fault, reason in BOARD_FAULTS:
+        for service in readings:
+            if not flowing(service, 30.0):
+                case.detail = f"{service} never published (log: {logs[service]})"
+                return case
+        for service, name, fault, reason in BOARD_FAULTS:
+            board, proc = boards[service], procs[service]
             if "override" in fault:
                 verb, answer = fault["override"]
                 board.override[verb] = answer
             board.mode = fault.get("mode", "ok")
             board.delay_s = fault.get("delay_s", 0.0)
-            logged = (work / "charger.log").stat().st_size
+            logged = logs[service].stat().st_size
             time.sleep(2.0)
-            with open(work / "charger.log", "rb") as f:  # what it said while the board was wrong
+            with open(logs[service], "rb") as f:  # what it said while the board was wrong
                 f.seek(logged)
                 said = f.read().decode(errors="replace")
             board.override.clear()
             board.mode, board.delay_s = "ok", 0.0
-            recovered = flowing(10.0)
+            recovered = flowing(service, 10.0)
             ok = proc.poll() is None and recovered and (not reason or reason in said)
-            seen.append(f"{name}: {'ok' if ok else 'FAILED'}")
+            seen.append(f"{service} {name}: {'ok' if ok else 'FAILED'}")
             if not ok:
-                bad.append(f"{name}: alive={proc.poll() is None} recovered={recovered}")
-        case.passed = not bad and proc.poll() is None
+                bad.append(f"{service} {name}: alive={proc.poll() is None} recovered={recovered}")
+        case.passed = not bad and all(p.poll() is None for p in procs.values())
         case.detail = "; ".join(seen) + (f"; wrong: {bad}" if bad else "; nothing out of range")
     finally:
-        proc.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(8)
-        log.close()
-        board.close()
+        for proc in procs.values():
+            proc.terminate()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(8)
+        for board in boards.values():
+            board.close()
         router.close()
     return case
 
