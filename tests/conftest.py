@@ -18,6 +18,14 @@ from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
 from swarmdock.schemas import messages as m
 from swarmdock.tools.launcher import free_port
 
+#: the fuzz tests' examples times this: 1 in the suite (bounded), ``scripts/fuzz`` runs them
+#: longer (``SWARMDOCK_FUZZ_X=100``)
+FUZZ_X = max(1, int(os.environ.get("SWARMDOCK_FUZZ_X", "1")))
+
+
+def fuzz_examples(n: int) -> int:
+    return n * FUZZ_X
+
 
 @pytest.fixture
 def router() -> Iterator[str]:

@@ -26,7 +26,7 @@ from swarmdock.services.motion.config import MotionSettings
 from swarmdock.services.motion.main import main as motion_main
 from swarmdock.tools.launcher import free_port
 
-from .conftest import client_settings, wait_for
+from .conftest import client_settings, fuzz_examples, wait_for
 
 STAMP = {"sender_id": "apad1/test", "capture_ns": 1, "publish_ns": 1}
 
@@ -204,7 +204,7 @@ def motion_service() -> Any:
 
 
 @settings(
-    max_examples=40,
+    max_examples=fuzz_examples(40),
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
     deadline=None,
 )

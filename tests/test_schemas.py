@@ -13,6 +13,8 @@ from swarmdock.schemas.codec import decode, encode
 from swarmdock.schemas.errors import DecodeError, KeyError_
 from swarmdock.schemas.keys import CATALOGUE, Keys, dock_from_key
 
+from .conftest import fuzz_examples
+
 STAMP = {"sender_id": "apad1/test", "capture_ns": 1, "publish_ns": 2}
 
 
@@ -78,7 +80,9 @@ json_values = st.recursive(
 )
 
 
-@settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@settings(
+    max_examples=fuzz_examples(60), suppress_health_check=[HealthCheck.too_slow], deadline=None
+)
 @given(model=st.sampled_from(m.ALL_MESSAGES), raw=st.binary(max_size=200))
 def test_random_bytes_are_rejected_with_a_reason(model: type[m.Message], raw: bytes) -> None:
     try:
@@ -99,7 +103,9 @@ def test_garbage_is_rejected(raw: bytes) -> None:
             decode(model, raw)
 
 
-@settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@settings(
+    max_examples=fuzz_examples(150), suppress_health_check=[HealthCheck.too_slow], deadline=None
+)
 @given(model=st.sampled_from(m.ALL_MESSAGES), value=json_values, keep=st.booleans())
 def test_random_json_is_rejected_or_valid(
     model: type[m.Message], value: object, keep: bool

@@ -28,6 +28,8 @@ from swarmdock.edge.serial_link import (
 from swarmdock.schemas.messages import LatchState
 from swarmdock.tools.board import PtyBoard
 
+from .conftest import fuzz_examples
+
 
 @pytest.fixture
 def board() -> Iterator[PtyBoard]:
@@ -172,7 +174,7 @@ def test_the_charger_service_survives_a_board_gone_wrong(
     assert wait_for(lambda: len(charge.take()) > 0, 10)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=fuzz_examples(300), deadline=None)
 @given(raw=st.binary(max_size=400))
 def test_the_line_parser_never_fails_but_with_a_protocol_error(raw: bytes) -> None:
     from swarmdock.edge.errors import LinkError
@@ -185,7 +187,7 @@ def test_the_line_parser_never_fails_but_with_a_protocol_error(raw: bytes) -> No
         assert decode_frame(encode_frame(frame.seq, frame.verb, *frame.args).rstrip(b"\n")) == frame
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=fuzz_examples(200), deadline=None)
 @given(
     seq=st.integers(min_value=0, max_value=10**6),
     verb=st.sampled_from(["ACK", "DOCK", "IMU", "PAN"]),

@@ -465,10 +465,21 @@ def _sim_restarted(stack: Stack, mission: MissionClient, thrusters: Thrusters, c
     return case
 
 
+OVERSIZED_SERVICES = ("motion", "hue", "nn", "align")
+
+
 def _oversized(stack: Stack, now_ns: int) -> Case:
-    case = Case("oversized_payloads")
+    """A 3 MB command, five decompression bombs on the camera key, then 50 MB on the command
+    and camera keys five times each (the first audit's sizes): refused with their reason, no
+    service down, none more than ``FLOOD_GROWTH_LIMIT_MB`` larger 2 s later."""
+    case = Case("oversized_payloads", runs=16)
     assert stack.bus is not None
     bus = stack.bus
+    pids = {
+        s: bus.request(stack.keys.service_status(s), m.ServiceStatus, timeout_s=3.0).pid
+        for s in OVERSIZED_SERVICES
+    }
+    before_mb = {s: _rss_mb(pid) for s, pid in pids.items()}
     bus.session.put(stack.keys.velocity_cmd(), b"{" + b" " * (3 * 1024 * 1024) + b"}")
     bomb = encode_jpeg(np.zeros((3000, 4000, 3), np.uint8))  # 12 Mpx behind a 640x480 header
     header = m.FrameHeader(
@@ -491,15 +502,28 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
         time.sleep(0.05)
     time.sleep(1.0)
     errors, down = {}, []
-    for service in ("motion", "hue", "nn", "align"):
+    for service in OVERSIZED_SERVICES:
         try:
             st = bus.request(stack.keys.service_status(service), m.ServiceStatus, timeout_s=3.0)
         except BusError:
             down.append(service)
             continue
         errors[service] = st.last_error[:120]
-    case.passed = not down and not stack.dead()
-    case.detail = f"down: {down}; last errors: {errors}"
+    huge = b"{" + b" " * (50 * 1024 * 1024) + b"}"
+    for _ in range(5):
+        bus.session.put(stack.keys.velocity_cmd(), huge)
+        bus.session.put(stack.keys.frame("rgb"), huge, attachment=encode(header))
+        time.sleep(0.2)
+    time.sleep(2.0)
+    growth = {
+        s: _rss_mb(pid) - before_mb[s] for s, pid in pids.items() if Path(f"/proc/{pid}").exists()
+    }
+    grown = {s: round(g) for s, g in growth.items() if g > FLOOD_GROWTH_LIMIT_MB}
+    case.passed = not down and not stack.dead() and not grown
+    case.detail = (
+        f"down: {down}; last errors: {errors}; 2 s after 5 x 50 MB on the command and camera "
+        "keys: " + ", ".join(f"{s} {g:+.0f} MB" for s, g in growth.items())
+    )
     return case
 
 
