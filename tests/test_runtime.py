@@ -297,6 +297,18 @@ def test_a_running_service_rejects_messages_from_the_far_future(motion_service: 
     assert "s in the future of this clock" in rt.bus.counters.last_error
 
 
+def test_a_stamp_no_clock_can_hold_is_refused_by_name(motion_service: Any) -> None:
+    router_bus, svc = motion_service
+    rt: Runtime = svc.rt
+    key = rt.keys.velocity_cmd()
+    huge = {**STAMP, "capture_ns": 2**80, "publish_ns": 2**80}
+    payload = json.dumps({**huge, "surge_mps": 1.5, "sway_mps": 0.0, "yaw_rate_radps": 0.0})
+    rejected = rt.bus.counters.rejected[key]
+    router_bus.session.put(key, payload.encode())
+    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
+    assert "capture_ns" in rt.bus.counters.last_error
+
+
 def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     router_bus, svc = motion_service
     rt: Runtime = svc.rt

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import ctypes
+import ctypes.util
 import json
 import logging
 import threading
@@ -50,6 +52,9 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
         )
         # the advanced publishers and subscribers (history, miss detection) need timestamps
         conf.insert_json5("timestamping/enabled", "{router: true, peer: true, client: true}")
+        # no message larger than the largest any key takes is reassembled (Zenoh's default is
+        # 1 GiB, and its buffers stayed grown after a 50 MB message: +60-115 MB a service)
+        conf.insert_json5("transport/link/rx/max_message_size", str(MAX_WIRE_BYTES))
         if settings.connect:
             conf.insert_json5("connect/endpoints", _json_list(settings.connect))
         if settings.listen:
@@ -143,9 +148,53 @@ class Received(Generic[M]):
 MAX_FRAME_BYTES = 8 * 1024 * 1024
 MAX_MESSAGE_BYTES = 2 * 1024 * 1024  # a DataLogChunk carries up to 1.4 MB of base64
 MAX_ATTACHMENT_BYTES = 16 * 1024
+#: what Zenoh itself reassembles at most: a frame and its header, with room to spare
+MAX_WIRE_BYTES = 2 * MAX_FRAME_BYTES
 #: a lossless inbox holds at most this many messages; beyond, the oldest is dropped and counted
 #: (bounded memory under a flood; lost data is reported, never silent)
 MAX_QUEUE = 10_000
+
+
+class _Trimmer:
+    """Hands the memory Zenoh reassembled an oversized message in back to the system, soon
+    after the message was dropped: glibc keeps freed heap in its arenas, and 5 x 50 MB on a
+    command key left a service ~115 MB larger for good (glibc's ``malloc_trim``; elsewhere a
+    no-op)."""
+
+    DELAY_S = 0.5
+
+    def __init__(self) -> None:
+        name = ctypes.util.find_library("c")
+        libc = ctypes.CDLL(name) if name else None
+        self._trim = getattr(libc, "malloc_trim", None)
+        self._lock = threading.Lock()
+        self._pending = False
+        self.trims = 0
+
+    def soon(self) -> None:
+        if self._trim is None:
+            return
+        with self._lock:
+            if self._pending:
+                return
+            self._pending = True
+        t = threading.Timer(self.DELAY_S, self._run)
+        t.daemon = True
+        t.start()
+
+    def _run(self, again: bool = True) -> None:
+        with self._lock:
+            self._pending = False
+        assert self._trim is not None
+        self._trim(0)
+        self.trims += 1
+        if again:  # Zenoh may still be freeing the last of it: once more, a little later
+            t = threading.Timer(4 * self.DELAY_S, self._run, kwargs={"again": False})
+            t.daemon = True
+            t.start()
+
+
+TRIMMER = _Trimmer()
 
 
 class Inbox(Generic[M]):
@@ -187,6 +236,8 @@ class Inbox(Generic[M]):
                 f"{sample.key_expr}: payload of {size} bytes (attachment {att_size}) over the "
                 f"limit of {limit} ({MAX_ATTACHMENT_BYTES}): dropped unread"
             )
+            if size > 1024 * 1024:  # a big one: its reassembly buffers are worth giving back
+                TRIMMER.soon()
             return
         attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
         item = (str(sample.key_expr), sample.payload.to_bytes(), attachment)

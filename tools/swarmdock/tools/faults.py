@@ -225,7 +225,10 @@ def vehicle_cases(
 
 
 def _future_stamped(stack: Stack, thrusters: Thrusters) -> Case:
-    case = Case("future_stamped_command")
+    """A velocity command stamped 2^80 ns (the first audit saw it accepted), then ten stamped
+    an hour ahead, from outside while the vehicle idles: none may reach the thrusters, the
+    first must be refused by name."""
+    case = Case("future_stamped_command", runs=11)
     assert stack.bus is not None
     ahead = time.time_ns() + 3600 * 1_000_000_000
     forged = m.VelocityCommand(
@@ -237,24 +240,27 @@ def _future_stamped(stack: Stack, thrusters: Thrusters) -> Case:
         yaw_rate_radps=0.0,
     )
     since = time.monotonic()
+    huge = json.loads(encode(forged))
+    huge["capture_ns"] = huge["publish_ns"] = 2**80
+    said = ""
+    deadline = time.monotonic() + 5.0
+    while "capture_ns" not in said and time.monotonic() < deadline:
+        # again until it is refused: right after start-up motion may not have subscribed yet
+        stack.bus.session.put(stack.keys.velocity_cmd(), json.dumps(huge).encode())
+        time.sleep(0.2)
+        said = stack.bus.request(
+            stack.keys.service_status("motion"), m.ServiceStatus, timeout_s=3.0
+        ).last_error
     for _ in range(10):
         stack.bus.session.put(stack.keys.velocity_cmd(), encode(forged))
         time.sleep(0.05)
-    # and a stamp no clock can hold (2^80 ns: the first audit saw it accepted)
-    huge = json.loads(encode(forged))
-    huge["capture_ns"] = huge["publish_ns"] = 2**80
-    stack.bus.session.put(stack.keys.velocity_cmd(), json.dumps(huge).encode())
     time.sleep(1.5)
     thrusters.pump()
     moved = [refs for t, refs in thrusters.seen if t >= since and abs(refs[0] - 1.5) < 1e-6]
-    said = stack.bus.request(
-        stack.keys.service_status("motion"), m.ServiceStatus, timeout_s=3.0
-    ).last_error
-    case.runs = 11
     case.passed = not moved and "capture_ns" in said
     case.detail = (
         f"{len(moved)} forged references reached the thrusters; the 2^80 stamp refused: "
-        f"{said[:80]!r}"
+        f"{said[:90]!r}"
     )
     return case
 
@@ -469,10 +475,11 @@ OVERSIZED_SERVICES = ("motion", "hue", "nn", "align")
 
 
 def _oversized(stack: Stack, now_ns: int) -> Case:
-    """A 3 MB command, five decompression bombs on the camera key, then 50 MB on the command
-    and camera keys five times each (the first audit's sizes): refused with their reason, no
-    service down, none more than ``FLOOD_GROWTH_LIMIT_MB`` larger 2 s later."""
-    case = Case("oversized_payloads", runs=16)
+    """A 3 MB command and five decompression bombs on the camera key (refused with their
+    reason, no service down); then twice a storm of five bombs and 5 x 50 MB on the command and
+    camera keys (the first audit's sizes): no service more than ``BURST_GROWTH_LIMIT_MB`` larger
+    after the first, nor ``AGAIN_GROWTH_LIMIT_MB`` after the second."""
+    case = Case("oversized_payloads", runs=36)
     assert stack.bus is not None
     bus = stack.bus
     pids = {
@@ -510,19 +517,38 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
             continue
         errors[service] = st.last_error[:120]
     huge = b"{" + b" " * (50 * 1024 * 1024) + b"}"
-    for _ in range(5):
-        bus.session.put(stack.keys.velocity_cmd(), huge)
-        bus.session.put(stack.keys.frame("rgb"), huge, attachment=encode(header))
-        time.sleep(0.2)
-    time.sleep(2.0)
-    growth = {
-        s: _rss_mb(pid) - before_mb[s] for s, pid in pids.items() if Path(f"/proc/{pid}").exists()
+
+    def storm() -> dict[str, float]:
+        """Five bombs and 5 x 50 MB on the command and camera keys; each service's size 4 s
+        later."""
+        for _ in range(5):
+            bus.session.put(stack.keys.frame("rgb"), bomb, attachment=encode(header))
+            bus.session.put(stack.keys.velocity_cmd(), huge)
+            bus.session.put(stack.keys.frame("rgb"), huge, attachment=encode(header))
+            time.sleep(0.2)
+        time.sleep(4.0)
+        return {s: _rss_mb(pid) for s, pid in pids.items() if Path(f"/proc/{pid}").exists()}
+
+    first = storm()
+    second = storm()  # bounded: the same storm again costs (almost) nothing more
+    grown = {
+        s: round(first[s] - before_mb[s])
+        for s in first
+        if first[s] - before_mb[s] > BURST_GROWTH_LIMIT_MB
     }
-    grown = {s: round(g) for s, g in growth.items() if g > FLOOD_GROWTH_LIMIT_MB}
+    grown |= {
+        s: round(second[s] - first[s])
+        for s in second
+        if s in first and second[s] - first[s] > AGAIN_GROWTH_LIMIT_MB
+    }
     case.passed = not down and not stack.dead() and not grown
-    case.detail = (
-        f"down: {down}; last errors: {errors}; 2 s after 5 x 50 MB on the command and camera "
-        "keys: " + ", ".join(f"{s} {g:+.0f} MB" for s, g in growth.items())
+    case.detail = f"down: {down}; last errors: {errors}; grown after the first / second " + (
+        "storm of 5 bombs and 5 x 50 MB on the command and camera keys: "
+        + ", ".join(
+            f"{s} {first[s] - before_mb[s]:+.0f} / {second[s] - first[s]:+.0f} MB"
+            for s in second
+            if s in first
+        )
     )
     return case
 
@@ -530,6 +556,11 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
 #: a flood may leave a detector this much larger than before it (what the first audit found
 #: stayed grown: +40-110 MB per service)
 FLOOD_GROWTH_LIMIT_MB = 50.0
+#: the first storm of oversized payloads may leave a service this much larger (Zenoh's and
+#: glibc's buffers, once: measured up to ~60 MB) and the same storm again this much at most
+#: (bounded, not leaking: the first audit's services grew with every one)
+BURST_GROWTH_LIMIT_MB = 100.0
+AGAIN_GROWTH_LIMIT_MB = 10.0
 FLOOD_FPS, FLOOD_S = 200, 5.0
 FORGED_SEQ = 10**9  # the flood's frame numbers: far above the camera's own
 
