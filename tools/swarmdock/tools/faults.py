@@ -208,11 +208,14 @@ def vehicle_cases(
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_abort_wins(mission, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            for service in kills:
+            for service in [k for k in kills if k != "sim"]:
                 cases.append(_kill(stack, mission, thrusters, service))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_kill(stack, mission, thrusters, "motion", term=True))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            if "sim" in kills:  # last of the approaches: a new world begins with it
+                cases.append(_kill(stack, mission, thrusters, "sim"))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_supervised(stack))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_oversized(stack, mission.clock.now_ns()))
