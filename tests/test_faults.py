@@ -35,10 +35,8 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
     names = [c["name"] for c in doc["cases"]]
     assert {
         "future_stamped_command",
-        "forged_clock_tick",
         "abort_wins",
         "kill_docking",
-        "supervised_restart",
         "oversized_payloads",
         "unauthenticated_command",
     } <= set(names)

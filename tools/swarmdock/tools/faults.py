@@ -184,8 +184,11 @@ def _approach(mission: MissionClient, thrusters: Thrusters, timeout_s: float = 6
 
 
 def vehicle_cases(
-    kills: tuple[str, ...], log_dir: Path, say: Callable[[str], None], *, flood: bool = True
+    kills: tuple[str, ...], log_dir: Path, say: Callable[[str], None], *, full: bool = True
 ) -> list[Case]:
+    """The cases on one running simulated vehicle; ``full``: also the forged clock tick, motion
+    stopped, the supervised restart and the frame flood (``--quick`` leaves them out to stay
+    within 50 s)."""
     trial = 'scenario_args={"distance_m": 6.0, "condition": "calm"}'
     args = {"sim": ["--scenario", "trial", "--seed", "5", "--speed", "1", "--set", trial]}
     cases: list[Case] = []
@@ -204,23 +207,26 @@ def vehicle_cases(
         with stack.mission() as mission:
             cases.append(_future_stamped(stack, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            cases.append(_forged_clock_tick(stack, mission, thrusters))
-            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            if full:
+                cases.append(_forged_clock_tick(stack, mission, thrusters))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_abort_wins(mission, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             for service in [k for k in kills if k != "sim"]:
                 cases.append(_kill(stack, mission, thrusters, service))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            cases.append(_kill(stack, mission, thrusters, "motion", term=True))
-            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            if full:
+                cases.append(_kill(stack, mission, thrusters, "motion", term=True))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             if "sim" in kills:  # last of the approaches: a new world begins with it
                 cases.append(_kill(stack, mission, thrusters, "sim"))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            cases.append(_supervised(stack))
+            if full:
+                cases.append(_supervised(stack))
+                say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            cases.append(_oversized(stack, mission.clock.now_ns(), again=full))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            cases.append(_oversized(stack, mission.clock.now_ns()))
-            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
-            if flood:
+            if full:
                 cases.append(_frame_flood(stack, mission))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             mission.abort()
@@ -390,7 +396,7 @@ def _kill(
         case.detail = f"`mission dock` with docking dead: {said}"
     stack.restart(service)
     stack.wait_alive(60)
-    time.sleep(1.5 if service != "sim" else 3.0)  # let the clock and inputs settle again
+    time.sleep(1.0)  # let its inputs settle again (the next approach waits for them anyway)
     if service == "docking":  # back with its attempt ended and said why, not idle and blank
         try:
             reason = mission.status().reason
@@ -477,12 +483,13 @@ def _sim_restarted(stack: Stack, mission: MissionClient, thrusters: Thrusters, c
 OVERSIZED_SERVICES = ("motion", "hue", "nn", "align")
 
 
-def _oversized(stack: Stack, now_ns: int) -> Case:
+def _oversized(stack: Stack, now_ns: int, *, again: bool = True) -> Case:
     """A 3 MB command and five decompression bombs on the camera key (refused with their
     reason, no service down); then twice a storm of five bombs and 5 x 50 MB on the command and
     camera keys (the first audit's sizes): no service more than ``BURST_GROWTH_LIMIT_MB`` larger
-    after the first, nor ``AGAIN_GROWTH_LIMIT_MB`` after the second."""
-    case = Case("oversized_payloads", runs=36)
+    after the first, nor ``AGAIN_GROWTH_LIMIT_MB`` after the second (``again``: the full suite;
+    ``--quick`` storms once)."""
+    case = Case("oversized_payloads", runs=36 if again else 21)
     assert stack.bus is not None
     bus = stack.bus
     pids = {
@@ -522,18 +529,18 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
     huge = b"{" + b" " * (50 * 1024 * 1024) + b"}"
 
     def storm() -> dict[str, float]:
-        """Five bombs and 5 x 50 MB on the command and camera keys; each service's size 4 s
+        """Five bombs and 5 x 50 MB on the command and camera keys; each service's size 3 s
         later."""
         for _ in range(5):
             bus.session.put(stack.keys.frame("rgb"), bomb, attachment=encode(header))
             bus.session.put(stack.keys.velocity_cmd(), huge)
             bus.session.put(stack.keys.frame("rgb"), huge, attachment=encode(header))
             time.sleep(0.2)
-        time.sleep(4.0)
+        time.sleep(3.0)  # past the second trim (_Trimmer: 0.5 s and 2.5 s after a drop)
         return {s: _rss_mb(pid) for s, pid in pids.items() if Path(f"/proc/{pid}").exists()}
 
     first = storm()
-    second = storm()  # bounded: the same storm again costs (almost) nothing more
+    second = storm() if again else first  # bounded: the same storm again costs ~nothing more
     grown = {
         s: round(first[s] - before_mb[s])
         for s in first
@@ -546,7 +553,8 @@ def _oversized(stack: Stack, now_ns: int) -> Case:
     }
     case.passed = not down and not stack.dead() and not grown
     case.detail = f"down: {down}; last errors: {errors}; grown after the first / second " + (
-        "storm of 5 bombs and 5 x 50 MB on the command and camera keys: "
+        f"{'' if again else '(not run) '}storm of 5 bombs and 5 x 50 MB on the command and "
+        "camera keys: "
         + ", ".join(
             f"{s} {first[s] - before_mb[s]:+.0f} / {second[s] - first[s]:+.0f} MB"
             for s in second
@@ -737,7 +745,7 @@ def unauthenticated_case(work: Path) -> Case:
                 else:
                     pub.put(message)
                 time.sleep(0.02)
-            time.sleep(0.5)
+            time.sleep(0.3)
             got[name] = len(arrived)
 
         now = time.time_ns()
@@ -791,7 +799,7 @@ def unauthenticated_case(work: Path) -> Case:
             before = asked[0]
             for _ in range(tries // 4):
                 with contextlib.suppress(BusError):
-                    bus.request(keys.docking_command(), m.DockingReply, cmd, timeout_s=1.0)
+                    bus.request(keys.docking_command(), m.DockingReply, cmd, timeout_s=0.3)
             got[name] = asked[0] - before
 
         watch = router.watch_alive(keys.alive_all())
@@ -1152,7 +1160,7 @@ def run(quick: bool, say: Callable[[str], None]) -> list[Case]:
             cases.append(bad_board_case(work))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
         kills = QUICK_KILLS if quick else ALL_KILLS
-        cases += vehicle_cases(kills, work / "logs", say, flood=not quick)
+        cases += vehicle_cases(kills, work / "logs", say, full=not quick)
         if not quick:
             cases.append(swarm_broker_killed_case(work, say))
             from swarmdock.tools import netns
