@@ -1178,11 +1178,19 @@ def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock faults",
         description="Attack and break the running stack from outside (see the module doc): "
-        "forged commands, abort, killed services, oversized payloads, unauthenticated peers, "
-        "and (full suite) a broker killed while it holds a claim in a two-aPad swarm. "
-        "Exit 0 when every case passed, 1 otherwise.",
+        "unauthenticated peers, forged commands, abort, killed services, oversized payloads; "
+        "the full suite also a forged clock tick, every service killed (the simulator too), "
+        "motion stopped, a supervised restart, a frame flood, dock and motion boards gone "
+        "wrong, a broker killed while it holds a claim in a two-aPad swarm, and lossy WiFi at "
+        "10 / 20 / 30 % in network namespaces (root). Exit 0 when every case passed, 1 "
+        "otherwise, 2 when the suite could not run.",
     )
-    parser.add_argument("--quick", action="store_true", help=f"kill only {', '.join(QUICK_KILLS)}")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"the short suite (~1 min): kill only {', '.join(QUICK_KILLS)}; no clock tick, "
+        "motion stop, supervised restart, flood, boards, swarm or lossy cases",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
 
