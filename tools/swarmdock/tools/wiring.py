@@ -22,6 +22,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from swarmdock.runtime.bus import MAX_WIRE_BYTES
 from swarmdock.schemas.keys import CATALOGUE
 from swarmdock.schemas.messages import Declaration, DeclarationKind
 from swarmdock.tools.errors import WiringError
@@ -429,6 +430,8 @@ def router_config(
         "scouting": {"multicast": {"enabled": False}},
         "transport": {
             "link": {
+                # as every service's session: no message over twice a frame is reassembled
+                "rx": {"max_message_size": MAX_WIRE_BYTES},
                 "tls": {
                     "root_ca_certificate": f"{certs}/ca.pem",
                     "enable_mtls": True,
@@ -437,7 +440,7 @@ def router_config(
                     "connect_certificate": f"{certs}/{cn}.pem",
                     "connect_private_key": f"{certs}/{cn}.key",
                     "verify_name_on_connect": False,
-                }
+                },
             }
         },
         "access_control": access_control(
