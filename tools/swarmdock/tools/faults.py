@@ -189,8 +189,10 @@ def vehicle_cases(
     """The cases on one running simulated vehicle; ``full``: also the forged clock tick, motion
     stopped, the supervised restart and the frame flood (``--quick`` leaves them out to stay
     within 50 s)."""
-    trial = 'scenario_args={"distance_m": 6.0, "condition": "calm"}'
-    args = {"sim": ["--scenario", "trial", "--seed", "5", "--speed", "1", "--set", trial]}
+    # the aMussel 8 m straight ahead of dock 0: every approach starts at once and is long
+    # enough to be interrupted a dozen times (a random bearing cost ~10 s of search each)
+    ahead = 'scenario_args={"distance_m": 8.0, "condition": "calm"}'
+    args = {"sim": ["--scenario", "ahead", "--seed", "5", "--speed", "1", "--set", ahead]}
     cases: list[Case] = []
     with Stack(
         sim_wiring(),
