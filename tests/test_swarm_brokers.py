@@ -235,8 +235,7 @@ def test_brokers_restarted_forget_no_request_and_no_vote(swarm: dict[str, Any]) 
     net.wait_for(  # by every broker (each stores it at its next pass)
         "the claim is seen",
         lambda: all(
-            (e := net.table(bus, ns, v).get("amussel1-r1")) is not None
-            and e.state != m.RequestState.OPEN
+            net.state_of(bus, ns, v, "amussel1-r1") not in (None, m.RequestState.OPEN)
             for v in VOTERS
         ),
     )
@@ -292,10 +291,7 @@ def test_a_broker_restarted_mid_approach_finds_its_amussel_docked_and_serves_it(
     up(swarm, bus, {"apad1"})
     net.wait_for(
         "served to the end",
-        lambda: (
-            (e := net.table(bus, ns, "apad1").get("amussel1-r1")) is not None
-            and e.state == m.RequestState.RELEASED
-        ),
+        lambda: net.state_of(bus, ns, "apad1", "amussel1-r1") == m.RequestState.RELEASED,
         30,
     )
     assert "found docked here" in log_of(swarm, "apad1")
@@ -601,10 +597,7 @@ def test_a_holder_cut_off_with_the_amussel_latched_still_charges_and_releases_it
     assert net.claim(side1, ns, "apad1", "amussel1-r1").ok
     net.wait_for(
         "docked and charging",
-        lambda: (
-            (e := net.table(side1, ns, "apad1").get("amussel1-r1")) is not None
-            and e.state == m.RequestState.CHARGING
-        ),
+        lambda: net.state_of(side1, ns, "apad1", "amussel1-r1") == m.RequestState.CHARGING,
     )
     link.cut()  # longer than the 3 s lease: apad1 loses its quorum with the aMussel latched
     time.sleep(5.0)
@@ -655,8 +648,7 @@ def test_another_amussel_in_the_dock_fails_the_request_and_is_let_go(
 
 
 def _served(bus: Any, ns: str, rid: str) -> bool:
-    e = net.table(bus, ns, "apad1").get(rid)
-    return e is not None and e.state == m.RequestState.RELEASED
+    return net.state_of(bus, ns, "apad1", rid) == m.RequestState.RELEASED
 
 
 def test_statuses_sent_before_an_undock_do_not_dock_the_next_request_in_passing(
@@ -695,10 +687,7 @@ def test_an_amussel_that_slips_out_of_its_dock_fails_its_request_and_is_served_a
     net.request(bus, ns, "amussel1", "amussel1-r1")
     net.wait_for(
         "charging",
-        lambda: (
-            (e := net.table(bus, ns, "apad1").get("amussel1-r1")) is not None
-            and e.state == m.RequestState.CHARGING
-        ),
+        lambda: net.state_of(bus, ns, "apad1", "amussel1-r1") == m.RequestState.CHARGING,
         30,
     )
     vehicles.docked = None  # out of the dock with no undock: no charge will ever come

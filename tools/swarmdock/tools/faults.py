@@ -100,6 +100,27 @@ class Case:
     detail: str = ""
 
 
+def forged_frame(
+    sender_id: str, stamp_ns: int, seq: int, *, width_px: int = 480, height_px: int = 640
+) -> m.FrameHeader:
+    """A camera frame header as an attacker would send it (the vehicle camera's mounting)."""
+    return m.FrameHeader(
+        sender_id=sender_id,
+        capture_ns=stamp_ns,
+        publish_ns=stamp_ns,
+        camera_id="kinect",
+        seq=seq,
+        channel="rgb",
+        encoding=m.ImageEncoding.JPEG,
+        width_px=width_px,
+        height_px=height_px,
+        mounting=m.Mounting.CW90,
+        pan_angle_rad=0.0,
+        pan_moving=False,
+        dock_index=0,
+    )
+
+
 class Thrusters:
     """What motion sends the (simulated) speed controllers, watched from outside."""
 
@@ -501,21 +522,8 @@ def _oversized(stack: Stack, now_ns: int, *, again: bool = True) -> Case:
     before_mb = {s: _rss_mb(pid) for s, pid in pids.items()}
     bus.session.put(stack.keys.velocity_cmd(), b"{" + b" " * (3 * 1024 * 1024) + b"}")
     bomb = encode_jpeg(np.zeros((3000, 4000, 3), np.uint8))  # 12 Mpx behind a 640x480 header
-    header = m.FrameHeader(
-        sender_id="intruder/camera",
-        capture_ns=now_ns,  # on the swarm clock: the size check, not the stamp, must catch it
-        publish_ns=now_ns,
-        camera_id="kinect",
-        seq=0,
-        channel="rgb",
-        encoding=m.ImageEncoding.JPEG,
-        width_px=480,
-        height_px=640,
-        mounting=m.Mounting.CW90,
-        pan_angle_rad=0.0,
-        pan_moving=False,
-        dock_index=0,
-    )
+    # on the swarm clock: the size check, not the stamp, must catch it
+    header = forged_frame("intruder/camera", now_ns, 0)
     for _ in range(5):
         bus.session.put(stack.keys.frame("rgb"), bomb, attachment=encode(header))
         time.sleep(0.05)
@@ -626,22 +634,7 @@ def _frame_flood(stack: Stack, mission: MissionClient) -> Case:
         pub = bus.publisher(stack.keys.frame("rgb"), latest_only=False)
         start = time.monotonic()
         for k in range(int(FLOOD_FPS * FLOOD_S)):
-            now = mission.clock.now_ns()
-            header = m.FrameHeader(
-                sender_id="intruder/camera",
-                capture_ns=now,
-                publish_ns=now,
-                camera_id="kinect",
-                seq=FORGED_SEQ + k,
-                channel="rgb",
-                encoding=m.ImageEncoding.JPEG,
-                width_px=480,
-                height_px=640,
-                mounting=m.Mounting.CW90,
-                pan_angle_rad=0.0,
-                pan_moving=False,
-                dock_index=0,
-            )
+            header = forged_frame("intruder/camera", mission.clock.now_ns(), FORGED_SEQ + k)
             pub.put_frame(header, image)
             lag = start + (k + 1) / FLOOD_FPS - time.monotonic()
             if lag > 0:
@@ -750,22 +743,7 @@ def unauthenticated_case(work: Path) -> Case:
             time.sleep(0.3)
             got[name] = len(arrived)
 
-        now = time.time_ns()
-        frame = m.FrameHeader(
-            sender_id="apad1/camera",
-            capture_ns=now,
-            publish_ns=now,
-            camera_id="kinect",
-            seq=1,
-            channel="rgb",
-            encoding=m.ImageEncoding.JPEG,
-            width_px=8,
-            height_px=8,
-            mounting=m.Mounting.CW90,
-            pan_angle_rad=0.0,
-            pan_moving=False,
-            dock_index=0,
-        )
+        frame = forged_frame("apad1/camera", time.time_ns(), 1, width_px=8, height_px=8)
         latch = m.LatchCommand(
             sender_id="apad1/docking",
             capture_ns=1,
@@ -983,12 +961,8 @@ def lossy_wifi_case(work: Path, loss_percent: int, say: Callable[[str], None]) -
     t0 = time.monotonic()
 
     def state(bus: Bus, rid: str) -> dict[str, m.RequestState]:
-        out = {}
-        for v in LOSSY_VOTERS:
-            e = net.table(bus, ns, v).get(rid)
-            if e is not None:
-                out[v] = e.state
-        return out
+        """Each reachable broker's state of ``rid``."""
+        return {v: st for v in LOSSY_VOTERS if (st := net.state_of(bus, ns, v, rid)) is not None}
 
     try:
         gateway = f"tcp/{lan.gateway}:{free_port()}"

@@ -183,6 +183,12 @@ def table(bus: Bus, ns: str, vehicle: str) -> dict[str, m.RequestEvent]:
     return {e.request_id: e for e in t.requests}
 
 
+def state_of(bus: Bus, ns: str, vehicle: str, rid: str) -> m.RequestState | None:
+    """One broker's state of one request (None: unknown to it, or no answer)."""
+    e = table(bus, ns, vehicle).get(rid)
+    return e.state if e is not None else None
+
+
 def status(bus: Bus, ns: str, vehicle: str) -> m.ServiceStatus:
     return bus.request(Keys(ns, vehicle).service_status("broker"), m.ServiceStatus, timeout_s=3.0)
 
