@@ -1,15 +1,15 @@
 # GENERATED from apad-real.toml by `swarmdock wiring --compose`; edit the wiring file, not this.
 # One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
-# client of the router. The router listens on the vehicle's WiFi so routers on other aPads and on
-# shore connect to it (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).
+# client of the router. The router listens on the vehicle's WiFi and dials the shore's and the
+# other aPads' routers (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).
 #
-#   VEHICLE=apad1 docker compose up
+#   VEHICLE=apad1 SWARM_ROUTERS='["tcp/shore.local:7447","tcp/apad2.local:7447"]' docker compose up
 #
 # Not exercised here: the development machine has no Docker engine. `swarmdock up` runs the
 # same set of processes without Docker.
 x-service: &service
-  image: swarmdock:latest
-  build: .
+  image: swarmdock-vehicle:latest
+  build: {context: ., target: vehicle}
   restart: unless-stopped
   network_mode: host
   environment:

@@ -10,6 +10,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import rerun as rr
 
 from swarmdock.dashboards.recorder import SwarmRecorder, upright_jpeg
 from swarmdock.runtime.frames import encode_jpeg
@@ -27,6 +28,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     rec = SwarmRecorder(rec_bus, keys, out=out)
     world_pub = pub_bus.publisher(keys.sim_world(), latest_only=False)
     event_pub = pub_bus.publisher(keys.docking_event(), latest_only=False)
+    state_pub = pub_bus.publisher(keys.docking_state(), latest_only=True)
     track_pub = pub_bus.publisher(keys.track(), latest_only=False)
     frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
     pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
@@ -54,6 +56,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         frame_pub.put_frame(header, jpeg)
         hue_pub.put(hue)
         track_pub.put(m.Track(**stamp, valid=True, ex_norm=0.2, ey_norm=-0.1))
+        state_pub.put(m.DockingState(**stamp, phase=m.DockingPhase.APPROACH, reason="target held"))
         event_pub.put(
             m.DockingEvent(
                 **stamp,
@@ -91,6 +94,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
             and rec._up_size != (0, 0)
             and bool(rec._alive_now)
             and "0.50 | 1.25" in rec._docks_shown
+            and rec._last_phase == "approach"
         )
 
     assert wait_for(publish_and_pump, 10)
@@ -116,7 +120,8 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
         "/map/apad",
         "/map/amussels",
         "/image_coords/track/ex",
-        "/docking/events",
+        "/docking/log",  # phase changes with their reasons, and the docking events
+        "/docking/phase",  # the state timeline
         "/camera/image",  # the upright picture, with the detectors' boxes and the track on it
         "/camera/image/hue",
         "/camera/image/track",
@@ -127,14 +132,15 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     ):
         assert entity in printed.stdout, entity
     # the layout travels with the recording: a blueprint store with the viewport and its views
-    # (11 on the docking tab, 4 on the swarm tab)
+    # (12 on the docking tab, 4 on the swarm tab)
     assert "/viewport@ViewportBlueprint:root_container" in printed.stdout
     views = {
         line.split(" - ")[1]
         for line in printed.stdout.splitlines()
         if "ViewBlueprint:class_identifier" in line
     }
-    assert len(views) == 15, views
+    assert len(views) == 16, views
+    assert "/docking/phase@StateChange:state" in printed.stdout
 
 
 def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:
@@ -148,3 +154,34 @@ def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:
         assert size == (480, 640) and up.shape == (640, 480, 3)
         assert (up[:20].mean() > 200) == top_bright and (up[-20:].mean() > 200) != top_bright
     assert upright_jpeg(b"not a jpeg", m.Mounting.CW90) is None
+
+
+def test_bus_stamps_go_on_the_timeline_their_clock_belongs_to(tmp_path: Path) -> None:
+    """The simulator's stamps (from zero) on a duration timeline, a real aPad's wall clock on a
+    timestamp timeline, as rerun itself reads the file back."""
+    import re
+
+    from swarmdock.dashboards.recorder import set_stamp
+
+    out = tmp_path / "stamps.rrd"
+    rec = rr.RecordingStream("stamps")
+    rec.save(str(out))
+    set_stamp(rec, 5_000_000_000)  # the simulator, 5 s after its start
+    rec.log("sim", rr.Scalars(1.0))
+    rec.reset_time()
+    set_stamp(rec, 1_765_000_000_000_000_000)  # a real aPad, December 2025
+    rec.log("wall", rr.Scalars(2.0))
+    rec.flush()
+    rec.disconnect()
+    rerun = str(Path(sys.executable).with_name("rerun"))
+    printed = subprocess.run(
+        [rerun, "rrd", "print", "-vv", str(out)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+        timeout=60,
+    ).stdout
+    sim, wall = printed.split("- /sim -")[1].split("- /wall -")
+    assert re.search(r"sim_time\s", sim) and "Duration(ns)" in sim and " time " not in sim
+    assert re.search(r"\stime\s", wall) and "sim_time" not in wall
+    assert wall.count("Timestamp(ns)") >= 2  # log_time and the aPad's clock

@@ -68,7 +68,7 @@ def test_drift_names_what_differs() -> None:
     assert "the wiring file says subscribes '<ns>/apad/<vehicle>/camera/rgb', it did not" in text
 
 
-@pytest.mark.parametrize("path", [w.SIM_WIRING, w.REAL_WIRING])
+@pytest.mark.parametrize("path", [w.SIM_WIRING, w.REAL_WIRING, w.SHORE_WIRING])
 def test_the_catalogue_names_every_publisher_and_subscriber_of_the_wiring(path: Path) -> None:
     assert w.catalogue_drift(w.load(path)) == []
 
@@ -85,7 +85,11 @@ def test_the_real_wiring_is_the_simulated_one_less_the_simulator() -> None:
 
 @pytest.mark.parametrize(
     ("compose", "path"),
-    [("docker-compose.yml", w.REAL_WIRING), ("docker-compose.sim.yml", w.SIM_WIRING)],
+    [
+        ("docker-compose.yml", w.REAL_WIRING),
+        ("docker-compose.sim.yml", w.SIM_WIRING),
+        ("docker-compose.shore.yml", w.SHORE_WIRING),
+    ],
 )
 def test_the_compose_files_are_generated_from_the_wiring(compose: str, path: Path) -> None:
     target = "" if compose == "docker-compose.yml" else compose
@@ -150,7 +154,7 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
 
 
 COMPOSE_SPEC = ROOT / "tests" / "data" / "compose-spec.json"  # compose-spec 170098b, Apache-2.0
-COMPOSE_FILES = ["docker-compose.yml", "docker-compose.sim.yml"]
+COMPOSE_FILES = ["docker-compose.yml", "docker-compose.sim.yml", "docker-compose.shore.yml"]
 
 
 def _compose_errors(doc: object) -> list[str]:
@@ -204,7 +208,8 @@ def test_every_compose_command_is_a_swarmdock_service_with_valid_settings(
 
     doc = yaml.safe_load((ROOT / compose).read_text())
     certs = tmp_path / "certs"
-    names = [f"apad1-{n}" for n in doc["services"]]
+    who = "shore" if "shore" in compose else "apad1"
+    names = [f"{who}-{n}" for n in doc["services"]]
     subprocess.run(
         [ROOT / "scripts" / "make-certs", certs, *names], check=True, capture_output=True
     )
@@ -212,11 +217,15 @@ def test_every_compose_command_is_a_swarmdock_service_with_valid_settings(
     def here(value: str) -> str:  # the container's paths on this machine
         return _default_env(value).replace(w.CERTS_IN_CONTAINER, str(certs))
 
+    dockerfile = (ROOT / "Dockerfile").read_text()
     checked = 0
     for name, svc in doc["services"].items():
         if str(svc.get("image", "")).startswith("eclipse/zenoh"):
             continue  # the official router image
-        assert svc["build"] == "." and (ROOT / "Dockerfile").is_file()
+        # the image's build: a stage of the Dockerfile (vehicle, or shore with the dashboard)
+        build = svc["build"]
+        assert build["context"] == "." and f" AS {build['target']}" in dockerfile
+        assert svc["image"] == f"swarmdock-{build['target']}:latest"
         for k, v in svc["environment"].items():
             monkeypatch.setenv(k, here(str(v)))
         argv = [here(a) for a in svc["command"]]
@@ -228,4 +237,4 @@ def test_every_compose_command_is_a_swarmdock_service_with_valid_settings(
         check = [_default_env(a) for a in svc["healthcheck"]["test"]]
         assert check[:4] == ["CMD", "swarmdock", "health", name]
         checked += 1
-    assert checked >= 8
+    assert checked >= (2 if who == "shore" else 8)

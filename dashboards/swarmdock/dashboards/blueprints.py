@@ -30,7 +30,7 @@ def swarm_map() -> rrb.Blueprint:
 
 def vehicle() -> rrb.Blueprint:
     """One aPad's docking (camera, the target's offset from each detector and the track
-    overlaid, speed references, a table of the docks with their plots, batteries, the docking
+    overlaid, speed references, the docking phase as a state timeline and its log, a table of the docks with their plots, batteries, the docking
     log, which services are alive), the swarm on a tab."""
     docking = rrb.Horizontal(
         rrb.Vertical(
@@ -42,7 +42,9 @@ def vehicle() -> rrb.Blueprint:
         rrb.Vertical(
             rrb.Spatial2DView(origin="/map", name="vehicle map (east, north m)"),
             rrb.TimeSeriesView(origin="/cmd", name="speed references"),
-            rrb.TextLogView(origin="/docking", name="docking phases and events"),
+            rrb.StateTimelineView(origin="/docking/phase", name="docking phase"),
+            rrb.TextLogView(origin="/docking/log", name="docking phases and events"),
+            row_shares=[3, 2, 1, 2],
         ),
         rrb.Vertical(
             rrb.TextDocumentView(origin="/docks/table", name="docks: latch, aMussel, energy"),

@@ -1,22 +1,27 @@
 """The shore operator dashboard: records what the swarm says on the bus into rerun.
 
 Subscribes (read-only) to the ground truth, camera frames, detections, tracks, docking state
-and events, speed commands, charge status and aMussel status, and logs them on a ``sim_time``
-timeline: the vehicle and aMussels on a map, the camera image, the filter's estimate against
-the detections, and an event log. Writes an ``.rrd`` file (``rerun FILE`` opens it) or serves it
-live over gRPC for a viewer on shore.
+and events, speed commands, charge status and aMussel status, and logs them on the vehicle's
+clock (a ``time`` timestamp timeline on the wall clock, ``sim_time`` on the simulator's): the
+vehicle and aMussels on a map, the camera image, the filter's estimate against the detections,
+the docking phase as a state timeline, and an event log. Writes an ``.rrd`` file (``rerun FILE``
+opens it) or serves it live: a gRPC server and rerun's web viewer on configurable ports, the
+viewer's URL logged.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
+import urllib.parse
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 import rerun as rr
+from pydantic import Field
 
 from swarmdock.dashboards import blueprints
 from swarmdock.edge.mounting import upright
@@ -25,6 +30,31 @@ from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
+
+log = logging.getLogger("swarmdock.dashboard")
+
+#: stamps at or after 2001-09-09 are the wall clock; the simulator's clock starts at zero
+WALL_CLOCK_FROM_NS = 1_000_000_000 * 1_000_000_000
+
+
+def set_stamp(rec: rr.RecordingStream, stamp_ns: int) -> None:
+    """Put what is logged next at this bus stamp: on a ``time`` timestamp timeline when the
+    stamp is the wall clock (a real aPad), on ``sim_time`` (seconds since the simulator's start)
+    when it is the simulator's."""
+    if stamp_ns >= WALL_CLOCK_FROM_NS:
+        rec.set_time("time", timestamp=stamp_ns * 1e-9)
+    else:
+        rec.set_time("sim_time", duration=stamp_ns * 1e-9)
+
+
+def serve_live(rec: rr.RecordingStream, *, grpc_port: int, web_port: int, host: str) -> str:
+    """Serve ``rec`` over gRPC and rerun's web viewer over HTTP; returns the viewer's URL (the
+    page connects itself to the gRPC server, which buffers what was logged before it opened)."""
+    grpc_url = rec.serve_grpc(grpc_port=grpc_port)
+    rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
+    grpc_url = grpc_url.replace("127.0.0.1", host).replace("0.0.0.0", host)
+    return f"http://{host}:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+
 
 #: box colours over the camera image, per detector
 DETECTOR_COLOURS = {"hue": [230, 60, 60], "nn": [60, 200, 250], "ir": [250, 250, 250]}
@@ -45,14 +75,25 @@ def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int
 
 class SwarmRecorder:
     def __init__(
-        self, bus: Bus, keys: Keys, *, out: Path | None, serve: bool = False, frame_every: int = 5
+        self,
+        bus: Bus,
+        keys: Keys,
+        *,
+        out: Path | None,
+        serve: bool = False,
+        frame_every: int = 5,
+        grpc_port: int = 9876,
+        web_port: int = 9090,
+        host: str = "127.0.0.1",
     ) -> None:
         self.rec = rr.RecordingStream("swarmdock", recording_id=None)
+        #: the live web viewer's address (None when recording to a file)
+        self.url: str | None = None
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(out))
         elif serve:
-            self.rec.serve_grpc()
+            self.url = serve_live(self.rec, grpc_port=grpc_port, web_port=web_port, host=host)
         self.frame_every = frame_every
         sub = bus.subscribe
         self.world = sub(m.SimWorldState, keys.sim_world(), latest_only=True)
@@ -118,7 +159,7 @@ class SwarmRecorder:
         )
 
     def _t(self, stamp_ns: int) -> None:
-        self.rec.set_time("sim_time", duration=stamp_ns * 1e-9)
+        set_stamp(self.rec, stamp_ns)
 
     def pump(self) -> int:
         """Log everything received since the last call; returns how many messages."""
@@ -187,8 +228,9 @@ class SwarmRecorder:
         if st is not None and st.message.phase.value != self._last_phase:
             self._t(st.message.publish_ns)
             self._last_phase = st.message.phase.value
+            r.log("docking/phase", rr.StateChange(state=self._last_phase))
             r.log(
-                "docking/phase",
+                "docking/log",
                 rr.TextLog(f"{self._last_phase}: {st.message.reason}", level="INFO"),
             )
             n += 1
@@ -205,7 +247,7 @@ class SwarmRecorder:
                 else "INFO"
             )
             r.log(
-                "docking/events",
+                "docking/log",
                 rr.TextLog(f"{e.message.kind.value}: {e.message.message}", level=level),
             )
             n += 1
@@ -352,7 +394,7 @@ class SwarmMapRecorder:
             n += 1
         for ms in self.mussels_in.take():
             self.mussels[ms.message.amussel_id] = ms.message
-            r.set_time("sim_time", duration=ms.message.capture_ns * 1e-9)
+            set_stamp(r, ms.message.capture_ns)
             r.log(f"swarm/battery/{ms.message.amussel_id}", rr.Scalars(ms.message.battery_soc))
             t_ns = max(t_ns, ms.message.publish_ns)
             n += 1
@@ -363,7 +405,7 @@ class SwarmMapRecorder:
                 prev.publish_ns,
             ):
                 self.requests[e.message.request_id] = e.message
-            r.set_time("sim_time", duration=e.message.publish_ns * 1e-9)
+            set_stamp(r, e.message.publish_ns)
             r.log(
                 "swarm/requests/log",
                 rr.TextLog(
@@ -375,7 +417,7 @@ class SwarmMapRecorder:
             n += 1
         if not n:
             return 0
-        r.set_time("sim_time", duration=t_ns * 1e-9)
+        set_stamp(r, t_ns)
         placed = [a for a in self.apads.values() if a.north_m is not None and a.east_m is not None]
         if placed:
             r.log(
@@ -442,15 +484,39 @@ class SwarmMapRecorder:
 
 
 class DashboardSettings(ServiceSettings):
+    #: the recording file; ignored when serving live
     out: Path | None = Path("swarmdock.rrd")
+    #: live instead: a gRPC server for viewers and rerun's web viewer over HTTP
     serve: bool = False
-    frame_every: int = 5
+    grpc_port: int = Field(default=9876, ge=1, le=65535)
+    web_port: int = Field(default=9090, ge=1, le=65535)
+    #: the host name the logged viewer URL uses (what the operator's browser reaches)
+    url_host: str = "127.0.0.1"
+    #: the aPad followed in detail (camera, detections, docking, docks); default this
+    #: service's own vehicle id. The swarm map shows every aPad whatever this says
+    follow: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    #: log every n-th camera frame (the camera runs at 10-30 frames/s; the operator needs less)
+    frame_every: int = Field(default=5, ge=1)
 
 
 def main(settings: DashboardSettings, rt: Runtime) -> None:
+    keys = rt.keys if settings.follow is None else Keys(rt.keys.namespace, settings.follow)
     recorder = SwarmRecorder(
-        rt.bus, rt.keys, out=settings.out, serve=settings.serve, frame_every=settings.frame_every
+        rt.bus,
+        keys,
+        out=None if settings.serve else settings.out,
+        serve=settings.serve,
+        frame_every=settings.frame_every,
+        grpc_port=settings.grpc_port,
+        web_port=settings.web_port,
+        host=settings.url_host,
     )
+    log.info(f"following {keys.vehicle_id} in detail and the whole swarm on its map")
+    if recorder.url is not None:
+        log.info(f"live dashboard: open {recorder.url}")
+        rt.detail["url"] = recorder.url
+    elif settings.out is not None:
+        log.info(f"recording to {settings.out} (open it with: rerun {settings.out})")
     try:
         while not rt.stop.is_set():
             rt.bus.wait(0.1)
@@ -460,8 +526,15 @@ def main(settings: DashboardSettings, rt: Runtime) -> None:
 
 
 def _flags(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, help="recording file (.rrd)")
-    parser.add_argument("--serve", action="store_true", help="serve over gRPC instead of a file")
+    parser.add_argument("--out", type=Path, help="recording file (.rrd; default swarmdock.rrd)")
+    parser.add_argument(
+        "--serve",
+        action="store_true",
+        help="live instead of a file: rerun's web viewer on --web-port (its URL is logged) fed "
+        "by a gRPC server on --grpc-port, which native viewers reach with `rerun --connect`",
+    )
+    parser.add_argument("--web-port", type=int, help="web viewer HTTP port (default 9090)")
+    parser.add_argument("--grpc-port", type=int, help="gRPC port (default 9876)")
 
 
 def _apply(args: argparse.Namespace) -> dict[str, Any]:
@@ -469,7 +542,11 @@ def _apply(args: argparse.Namespace) -> dict[str, Any]:
     if args.out:
         out["out"] = str(args.out)
     if args.serve:
-        out.update(serve=True, out=None)
+        out["serve"] = True
+    if args.web_port is not None:
+        out["web_port"] = args.web_port
+    if args.grpc_port is not None:
+        out["grpc_port"] = args.grpc_port
     return out
 
 

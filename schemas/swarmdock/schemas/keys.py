@@ -301,7 +301,9 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "mission API, broker, CLI",
         Delivery.QUERY,
     ),
-    KeySpec(_doc(_K.velocity_cmd()), "VelocityCommand", "docking", "motion", Delivery.LATEST),
+    KeySpec(
+        _doc(_K.velocity_cmd()), "VelocityCommand", "docking", "motion, dashboard", Delivery.LATEST
+    ),
     KeySpec(
         _doc(_K.latch_cmd(0)).replace("/0", "/<dock>"),
         "LatchCommand",

@@ -151,16 +151,29 @@ def main(argv: list[str] | None = None) -> int:
         print(_usage())
         return 0
     if argv[0] in ("-V", "--version"):
-        from importlib.metadata import version
+        from importlib.metadata import PackageNotFoundError, version
 
-        print(f"swarmdock {version('swarmdock')}")
+        try:
+            print(f"swarmdock {version('swarmdock')}")
+        except PackageNotFoundError:  # an image with the portions only
+            print(f"swarmdock {version('swarmdock-tools')}")
         return 0
     command = COMMANDS.get(argv[0])
     if command is None:
         print(f"swarmdock: unknown command {argv[0]!r}\n\n{_usage()}", file=sys.stderr)
         return 2
     module_name, func_name = command.target.split(":")
-    func = getattr(importlib.import_module(module_name), func_name)
+    try:
+        func = getattr(importlib.import_module(module_name), func_name)
+    except ModuleNotFoundError as exc:  # a lean image: the services, not every tool
+        print(
+            f"swarmdock {argv[0]}: this installation lacks {exc.name!r}, which the command "
+            "needs; the vehicle image carries the services only. Install the tools' extras "
+            "(pip install 'swarmdock-tools[eval]' with the dashboards portion) or use the "
+            "development environment (scripts/bootstrap)",
+            file=sys.stderr,
+        )
+        return 2
     try:
         return int(func(argv[1:]) or 0)
     except KeyboardInterrupt:

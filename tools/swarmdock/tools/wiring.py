@@ -32,6 +32,7 @@ SIM_WIRING = VEHICLES_DIR / "apad-sim.toml"
 REAL_WIRING = VEHICLES_DIR / "apad-real.toml"
 #: the shore of a simulated swarm (voting broker, the aMussels' agents)
 SHORE_SIM_WIRING = VEHICLES_DIR / "shore-sim.toml"
+SHORE_WIRING = VEHICLES_DIR / "shore-real.toml"
 
 #: what each kind of declaration is called in the file
 FIELD_OF_KIND = {
@@ -67,6 +68,8 @@ class ServiceWiring(Ports):
     #: run in one process with the other services of the same name (`swarmdock host`); unset:
     #: a process of its own (the default, where isolation matters)
     process: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    #: host folders mounted into its container (``host:container``): what it keeps
+    volumes: list[str] = Field(default_factory=list)
 
 
 class Wiring(BaseModel):
@@ -79,6 +82,8 @@ class Wiring(BaseModel):
     secure: bool = False
     #: what the runtime declares for every service (liveliness, status, heartbeat, clock)
     runtime: Ports
+    #: a vehicle (its devices, the aPad's services) or the shore station (joins the vehicles)
+    role: Literal["vehicle", "shore"] = "vehicle"
     #: in start order
     services: dict[str, ServiceWiring]
 
@@ -368,21 +373,19 @@ def access_control(
 
 _COMPOSE_HEAD = """\
 # GENERATED from {source} by `swarmdock wiring --compose`; edit the wiring file, not this.
-# One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
-# client of the router. The router listens on the vehicle's WiFi so routers on other aPads and on
-# shore connect to it (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).
+{about}
 #
-#   VEHICLE=apad1 docker compose{file_flag} up
+#   {run}
 #
 # Not exercised here: the development machine has no Docker engine. `swarmdock up` runs the
 # same set of processes without Docker.
 x-service: &service
-  image: swarmdock:latest
-  build: .
+  image: swarmdock-{image}:latest
+  build: {{context: ., target: {image}}}
   restart: unless-stopped
   network_mode: host
   environment:
-    SWARMDOCK_VEHICLE_ID: ${{VEHICLE:-apad1}}
+    SWARMDOCK_VEHICLE_ID: ${{VEHICLE:-{default_id}}}
     SWARMDOCK_NAMESPACE: ${{NAMESPACE:-swarmdock}}
     SWARMDOCK_ZENOH__MODE: client
     SWARMDOCK_ZENOH__CONNECT: '["{scheme}/127.0.0.1:7447"]'
@@ -396,11 +399,35 @@ services:
     network_mode: host
 {router}"""
 
-_PLAIN_ROUTER = """\
+_ABOUT = {
+    "vehicle": """\
+# One aPad: a Zenoh router (the vehicle's own) and every service as its own container, each a
+# client of the router. The router listens on the vehicle's WiFi and dials the shore's and the
+# other aPads' routers (Zenoh >= 1.9: peers do not relay; vehicles mesh through their routers).""",
+    "shore": """\
+# The shore station: a Zenoh router the aPads' routers dial over the WiFi, the voting broker
+# (the swarm's request table; its ledger and the aMussels' data logs, the swarm's store, in
+# ./store) and the operator dashboard (rerun's web viewer on http://<shore>:9090).""",
+}
+_RUN = {
+    "vehicle": 'VEHICLE=apad1 SWARM_ROUTERS=\'["tcp/shore.local:7447","tcp/apad2.local:7447"]\' '
+    "docker compose{file_flag} up",
+    "shore": "docker compose{file_flag} up",
+}
+
+# a vehicle's router dials the swarm's routers (a JSON list, e.g. the shore's and the other
+# aPads'); the shore's only listens: the vehicles dial it
+_PLAIN_ROUTER = {
+    "vehicle": """\
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--cfg", 'connect/endpoints:${{SWARM_ROUTERS:-{routers}}}']
+""",
+    "shore": """\
     command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
-"""
-# the router's config (TLS identity, mTLS, the ACL for this vehicle) comes from
-# `swarmdock wiring --real --router-config router.json5 --vehicle <id>`, certs from make-certs
+""",
+}
+# the router's config (TLS identity, mTLS, the ACL for this vehicle, the routers it dials) comes
+# from `swarmdock wiring --router-config router.json5 --vehicle <id> --member ... --connect ...`,
+# certs from make-certs
 _SECURE_ROUTER = """\
     command: ["-c", "/etc/swarmdock/router.json5"]
     volumes: ["./certs:/etc/swarmdock/certs:ro", "./router.json5:/etc/swarmdock/router.json5:ro"]
@@ -451,16 +478,27 @@ def router_config(
 
 def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
     """docker-compose.yml for one vehicle of this wiring."""
+    role = wiring.role
+    default_id = "apad1" if role == "vehicle" else "shore"
+    file_flag = f" -f {target}" if target else ""
     lines = [
         _COMPOSE_HEAD.format(
             source=source,
+            about=_ABOUT[role],
+            run=_RUN[role].format(file_flag=file_flag),
+            image=role,
+            default_id=default_id,
             clock=wiring.clock,
-            file_flag=f" -f {target}" if target else "",
             scheme="tls" if wiring.secure else "tcp",
             tls_env=f"\n    SWARMDOCK_ZENOH__TLS__ROOT_CA: {CERTS_IN_CONTAINER}/ca.pem"
             if wiring.secure
             else "",
-            router=_SECURE_ROUTER if wiring.secure else _PLAIN_ROUTER,
+            router=_SECURE_ROUTER
+            if wiring.secure
+            else _PLAIN_ROUTER[role].format(
+                # a simulated aPad alone dials nobody unless told
+                routers='["tcp/shore.local:7447"]' if wiring.clock == "wall" else "[]"
+            ),
         )
     ]
     args = wiring.service_args()
@@ -470,7 +508,7 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
             cmd += ["--clock", svc.clock]
         tls_sets: list[str] = []
         if wiring.secure:  # each service its own identity (compose fills in ${VEHICLE})
-            own = f"{CERTS_IN_CONTAINER}/${{VEHICLE:-apad1}}-{name}"
+            own = f"{CERTS_IN_CONTAINER}/${{VEHICLE:-{default_id}}}-{name}"
             tls_sets = ["--set", f"zenoh.tls.certificate={own}.pem"]
             tls_sets += ["--set", f"zenoh.tls.private_key={own}.key"]
             cmd += tls_sets
@@ -478,8 +516,10 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
         block = f"  {name}:\n    <<: *service\n    command: [{quoted}]\n"
         if svc.devices:
             block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in svc.devices) + "]\n"
-        if wiring.secure:
-            block += f'    volumes: ["./certs:{CERTS_IN_CONTAINER}:ro"]\n'
+        volumes = [f"./certs:{CERTS_IN_CONTAINER}:ro"] if wiring.secure else []
+        volumes += svc.volumes
+        if volumes:
+            block += "    volumes: [" + ", ".join(f'"{v}"' for v in volumes) + "]\n"
         # healthy while the service answers its status as running (same identity, same bus)
         check = ", ".join(f'"{c}"' for c in ["swarmdock", "health", name, *tls_sets])
         block += (
