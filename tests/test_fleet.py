@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rich.console import Console
 
@@ -20,6 +21,9 @@ from swarmdock.services.sim.loop import Rates, SimLoop
 from swarmdock.sim import scenarios
 from swarmdock.sim.world import World
 from swarmdock.tools.fleet import FleetLedger, run_fleet_demo
+
+from . import browser
+from .conftest import wait_for
 
 
 def _ev(rid: str, mid: str, state: m.RequestState, apad: str, epoch: int = 1) -> m.RequestEvent:
@@ -151,6 +155,80 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
     for entity in ("/swarm/map/apads", "/swarm/map/amussels", "/swarm/map/claims"):
         assert entity in printed.stdout, entity
     assert "/viewport@ViewportBlueprint:root_container" in printed.stdout  # its layout too
+    # and as the operator sees it: rerun's web viewer serving the file, in headless Chromium
+    shot = tmp_path / "dashboard-swarm.png"
+    missing = _swarm_screenshot(Path(str(s["recording"])), shot)
+    assert missing == [], f"{missing}; see {shot}"
+
+
+def swarm_view_drawn(img: np.ndarray) -> list[str]:
+    """What the swarm layout still lacks: the aPads (blue discs) and the aMussels (coloured
+    from red, empty, to green, full) on the map, and the request counts plotted."""
+    from swarmdock.dashboards.recorder import _soc_color
+
+    missing = []
+    if browser.colour_pixels(img, [40, 90, 200], tol=20) < 300:
+        missing.append("aPads on the map")
+    if sum(browser.colour_pixels(img, _soc_color(x / 10), tol=12) for x in range(11)) < 40:
+        missing.append("aMussels on the map")
+    if len(np.unique(img.reshape(-1, 3), axis=0)) < 400:
+        missing.append("anything much at all")
+    return missing
+
+
+def _swarm_screenshot(recording: Path, shot: Path) -> list[str]:
+    import socket
+    import urllib.parse
+
+    from swarmdock.tools.launcher import free_port
+
+    browser.chromium_or_skip()
+    rerun = str(Path(sys.executable).with_name("rerun"))
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    # compacted first by rerun's own tool (3 000+ small chunks -> a few dozen): the web viewer
+    # under SwiftShader takes minutes over the raw file, seconds over this
+    compact = shot.with_name("swarm-compact.rrd")
+    subprocess.run(
+        [rerun, "rrd", "optimize", str(recording), "-o", str(compact)],
+        check=True,
+        capture_output=True,
+        env=env,
+        timeout=120,
+    )
+    web_port, grpc_port = free_port(), free_port()
+    viewer = subprocess.Popen(
+        [
+            rerun,
+            "--serve-web",
+            "--web-viewer-port",
+            str(web_port),
+            "--port",
+            str(grpc_port),
+            str(compact),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+    def serving() -> bool:
+        with socket.socket() as sock:
+            return sock.connect_ex(("127.0.0.1", web_port)) == 0
+
+    try:
+        assert wait_for(serving, 30), "rerun's web viewer did not start"
+        grpc = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
+        with browser.page(f"http://127.0.0.1:{web_port}/?url={grpc}") as tab:
+            missing = browser.shoot_until(tab, shot, swarm_view_drawn, timeout_s=120, settle=True)
+        # and the check can fail: a page with none of it drawn
+        assert len(swarm_view_drawn(np.full((1000, 1600, 3), 255, np.uint8))) == 3
+        return missing
+    finally:
+        viewer.terminate()
+        try:
+            viewer.wait(10)
+        except subprocess.TimeoutExpired:
+            viewer.kill()
 
 
 def test_a_request_one_broker_forgot_or_its_holder_lost_counts_as_lost() -> None:

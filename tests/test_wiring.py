@@ -53,6 +53,22 @@ def test_every_running_service_declares_what_the_wiring_file_says(tmp_path: Path
     assert problems == []
 
 
+def test_the_shore_station_declares_what_its_wiring_says(tmp_path: Path) -> None:
+    """The voting broker and the live dashboard of ``shore-real.toml`` (on the wall clock). The
+    stack runs as apad1, the aPad the dashboard follows, so its detail keys are that vehicle's."""
+    from swarmdock.tools.launcher import free_port
+
+    wiring = w.load(w.SHORE_WIRING)
+    args = {
+        "dashboard": ["--web-port", str(free_port()), "--grpc-port", str(free_port())],
+        "broker": ["--set", f"ledger={tmp_path / 'ledger.sqlite'}"],
+    }
+    with Stack(wiring, vehicle_id="apad1", log_dir=tmp_path, service_args=args) as stack:
+        assert stack.wait_alive(60) == []
+        problems, _ = declared_drift(stack, wiring)
+    assert problems == []
+
+
 def test_drift_names_what_differs() -> None:
     wiring = sim_wiring()
     D, K = m.Declaration, m.DeclarationKind

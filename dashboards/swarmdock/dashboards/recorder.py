@@ -56,8 +56,29 @@ def serve_live(rec: rr.RecordingStream, *, grpc_port: int, web_port: int, host: 
     return f"http://{host}:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
 
 
-#: box colours over the camera image, per detector
+#: box colours over the camera image, per detector (and the same colours in the offset plot)
 DETECTOR_COLOURS = {"hue": [230, 60, 60], "nn": [60, 200, 250], "ir": [250, 250, 250]}
+TRACK_COLOUR = [250, 220, 40]
+#: half the outline's width, in camera pixels
+BOX_LINE_PX = {"hue": 2.0, "nn": 4.5}
+
+
+def _series_styles(rec: rr.RecordingStream) -> None:
+    """Each source's offsets in its box colour (ex bright, ey darker), named in the legend, so
+    the one offset plot reads like the paper's Figures 16 and 24."""
+    for source, rgb in [*DETECTOR_COLOURS.items(), ("track", TRACK_COLOUR)]:
+        if source == "ir":
+            continue
+        for axis, shade in (("ex", 1.0), ("ey", 0.6)):
+            rec.log(
+                f"image_coords/{source}/{axis}",
+                rr.SeriesLines(
+                    colors=[[int(c * shade) for c in rgb]],
+                    names=[f"{source} {axis}"],
+                    widths=[2.5 if source == "track" else 1.5],
+                ),
+                static=True,
+            )
 
 
 def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int, int]] | None:
@@ -86,7 +107,10 @@ class SwarmRecorder:
         web_port: int = 9090,
         host: str = "127.0.0.1",
     ) -> None:
-        self.rec = rr.RecordingStream("swarmdock", recording_id=None)
+        # live, chunks of a second: a web viewer ingests fewer, larger chunks far faster (the
+        # operator's view lags by up to a second, which the WiFi does anyway)
+        batching = rr.ChunkBatcherConfig(flush_tick=1.0) if serve and out is None else None
+        self.rec = rr.RecordingStream("swarmdock", recording_id=None, batcher_config=batching)
         #: the live web viewer's address (None when recording to a file)
         self.url: str | None = None
         if out is not None:
@@ -112,6 +136,7 @@ class SwarmRecorder:
         self.mussels = sub(m.AMusselStatus, keys.amussel_status_all(), latest_only=False)
         self.swarm = SwarmMapRecorder(bus, keys, self.rec, blueprint=False)
         self.rec.send_blueprint(blueprints.vehicle())
+        _series_styles(self.rec)
         self._frame_n = 0
         self.alive = bus.watch_alive(keys.alive_all())
         self._alive_now: frozenset[str] = frozenset()
@@ -140,6 +165,10 @@ class SwarmRecorder:
                 array_format=rr.Box2DFormat.XYXY,
                 colors=[DETECTOR_COLOURS[name]],
                 labels=[f"{name} {d.score:.2f}"],
+                # both usually box the same cap: the network's thick outline under the hue
+                # detector's thin one, so each stays visible
+                radii=[BOX_LINE_PX.get(name, 2.0)],
+                draw_order=30.0 if name == "hue" else 20.0,
             ),
         )
 
@@ -153,7 +182,7 @@ class SwarmRecorder:
             rr.Points2D(
                 [self._px(t.ex_norm, t.ey_norm)],
                 radii=6.0,
-                colors=[[250, 220, 40]],
+                colors=[TRACK_COLOUR],
                 labels=["track"],
             ),
         )
@@ -424,7 +453,8 @@ class SwarmMapRecorder:
                 "swarm/map/apads",
                 rr.Points2D(
                     [[a.east_m, a.north_m] for a in placed],  # type: ignore[arg-type]
-                    radii=6.0,
+                    # on screen, not in metres: a swarm spans hundreds of metres, an aPad one
+                    radii=rr.Radius.ui_points(18.0),
                     colors=[40, 90, 200],
                     labels=[
                         f"{a.apad_id} docks free {len(a.free_docks)} {a.energy_wh:.0f} Wh"
@@ -442,7 +472,7 @@ class SwarmMapRecorder:
                 "swarm/map/amussels",
                 rr.Points2D(
                     [[x.east_m, x.north_m] for x in seen],  # type: ignore[arg-type]
-                    radii=3.0,
+                    radii=rr.Radius.ui_points(9.0),
                     colors=[_soc_color(x.battery_soc) for x in seen],
                     labels=[f"{x.amussel_id} {100 * x.battery_soc:.0f} %" for x in seen],
                 ),

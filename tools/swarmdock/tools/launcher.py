@@ -513,6 +513,22 @@ def entry(argv: list[str]) -> int:
         action="store_true",
         help="with --real: start even if a hardware service would use a simulated driver",
     )
+    parser.add_argument(
+        "--dashboard",
+        nargs="?",
+        type=int,
+        const=9090,
+        metavar="WEB_PORT",
+        help="also start the operator dashboard, live: rerun's web viewer on WEB_PORT (default "
+        "9090; the dashboard logs the URL to open), fed by gRPC on --dashboard-grpc-port",
+    )
+    parser.add_argument(
+        "--dashboard-grpc-port",
+        type=int,
+        default=9876,
+        metavar="PORT",
+        help="the dashboard's gRPC port, for `rerun --connect` (default 9876)",
+    )
     parser.add_argument("--port", type=int, default=7447, help="router TCP port (default 7447)")
     parser.add_argument(
         "--vehicle", help="vehicle id (default: the vehicle file's vehicle_id, else apad1)"
@@ -558,6 +574,8 @@ def entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     log = setup("launcher")
     if args.apads > 1:
+        if args.dashboard is not None:
+            parser.error("--dashboard starts one vehicle's dashboard; not with --apads")
         return _fleet_up(args, log)
     path = args.wiring or (wiring_mod.REAL_WIRING if args.real else wiring_mod.SIM_WIRING)
     try:
@@ -565,9 +583,16 @@ def entry(argv: list[str]) -> int:
         if vehicle is None and args.config is not None:
             doc = settings_mod.read_file(args.config)
             vehicle = str(doc.get("vehicle_id", "apad1"))
+        wiring = wiring_mod.load(path)
+        if args.dashboard is not None:
+            wiring = wiring_mod.with_dashboard(
+                wiring, web_port=args.dashboard, grpc_port=args.dashboard_grpc_port
+            )
         stack = Stack(
-            wiring_mod.load(path),
-            services=args.services,
+            wiring,
+            services=[*args.services, *(["dashboard"] if args.dashboard else [])]
+            if args.services
+            else None,
             namespace=args.namespace,
             vehicle_id=vehicle or "apad1",
             port=args.port,

@@ -131,6 +131,16 @@ def load(path: Path) -> Wiring:
     return wiring
 
 
+def with_dashboard(wiring: Wiring, *, web_port: int, grpc_port: int) -> Wiring:
+    """``wiring`` plus the operator dashboard, live (the shore wiring's entry, following this
+    vehicle): what ``swarmdock up --dashboard`` starts beside a vehicle's services."""
+    entry = load(SHORE_WIRING).services["dashboard"].model_copy(deep=True)
+    entry.settings = {"serve": True, "web_port": web_port, "grpc_port": grpc_port}
+    out = wiring.model_copy(deep=True)
+    out.services["dashboard"] = entry
+    return out
+
+
 _PLACEHOLDER = re.compile(r"<(\w+)>")
 
 
