@@ -25,13 +25,28 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     keys = Keys("swarmdock", "apad1")
     pub_bus, rec_bus = make_bus(), make_bus()
     out = tmp_path / "shore.rrd"
-    rec = SwarmRecorder(rec_bus, keys, out=out)
+    rec = SwarmRecorder(rec_bus, keys, out=out, status_every_s=0.2)
     world_pub = pub_bus.publisher(keys.sim_world(), latest_only=False)
     event_pub = pub_bus.publisher(keys.docking_event(), latest_only=False)
     state_pub = pub_bus.publisher(keys.docking_state(), latest_only=True)
     track_pub = pub_bus.publisher(keys.track(), latest_only=False)
     frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
     pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
+    pub_bus.serve(  # and its status, which the dashboard asks for
+        keys.service_status("camera"),
+        lambda _payload: m.ServiceStatus(
+            sender_id="apad1/camera",
+            capture_ns=0,
+            publish_ns=0,
+            service="camera",
+            vehicle_id="apad1",
+            state=m.ServiceState.DEGRADED,
+            uptime_s=3.0,
+            pid=1,
+            rejected={"apad1/cmd/pan": 2, "x": 1},
+            last_error="pan port gone",
+        ),
+    )
     hue_pub = pub_bus.publisher(keys.detection("hue"), latest_only=False)
     charge_pub = pub_bus.publisher(keys.charge_status(2), latest_only=False)
     energy_pub = pub_bus.publisher(keys.dock_energy(2), latest_only=False)
@@ -95,9 +110,12 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
             and bool(rec._alive_now)
             and "0.50 | 1.25" in rec._docks_shown
             and rec._last_phase == "approach"
+            and "degraded" in rec._health_shown
         )
 
     assert wait_for(publish_and_pump, 10)
+    # each live service's own word: its state, how many messages it rejected, its last error
+    assert "| camera@apad1 | up | degraded | 3 | pan port gone |" in rec._health_shown
     # the docks table: which aMussel (and its battery) is latched, charging, at what power
     assert "| 2 | closed | yes | amussel4 (42%) | 6.0 | 0.50 | 1.25 | - |" in rec._docks_shown
     rec.close()
@@ -185,3 +203,19 @@ def test_bus_stamps_go_on_the_timeline_their_clock_belongs_to(tmp_path: Path) ->
     assert re.search(r"sim_time\s", sim) and "Duration(ns)" in sim and " time " not in sim
     assert re.search(r"\stime\s", wall) and "sim_time" not in wall
     assert wall.count("Timestamp(ns)") >= 2  # log_time and the aPad's clock
+
+
+def test_up_starts_the_dashboard_beside_one_vehicle_only() -> None:
+    import pytest
+
+    from swarmdock.tools import launcher
+    from swarmdock.tools import wiring as w
+
+    wired = w.with_dashboard(w.load(w.SIM_WIRING), web_port=8080, grpc_port=8081)
+    dash = wired.services["dashboard"]
+    assert dash.settings == {"serve": True, "web_port": 8080, "grpc_port": 8081}
+    assert "<ns>/apad/<vehicle>/camera/rgb" in dash.subscribes  # the shore entry, this vehicle
+    assert "dashboard" not in w.load(w.SIM_WIRING).services  # the file itself is unchanged
+    with pytest.raises(SystemExit) as refused:
+        launcher.entry(["--apads", "2", "--dashboard"])
+    assert refused.value.code == 2

@@ -5,6 +5,7 @@ headless Chromium, judged by its screenshot. The README's pictures are these scr
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from pathlib import Path
@@ -59,10 +60,9 @@ class PacedWorld:
             if not self.running.wait(0.2):
                 continue
             t0 = time.monotonic()
-            try:
+            # not served yet, or the stack going down: the next round tries again
+            with contextlib.suppress(Exception):
                 self.bus.request(self.key, m.ClockTick, step, timeout_s=10)
-            except Exception:  # not served yet, or the stack is going down
-                pass
             self.done.wait(max(0.0, 0.1 - (time.monotonic() - t0)))
 
     def pause(self) -> None:

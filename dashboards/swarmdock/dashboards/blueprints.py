@@ -55,7 +55,9 @@ def vehicle() -> rrb.Blueprint:
                 origin="/docks", contents=["$origin/*/energy_wh"], name="energy per dock (Wh)"
             ),
             rrb.TimeSeriesView(origin="/amussels", name="aMussel batteries (SoC)"),
-            rrb.TextDocumentView(origin="/health/services", name="services alive"),
+            rrb.TextDocumentView(
+                origin="/health/services", name="services: alive, state, rejected"
+            ),
             rrb.TextLogView(origin="/health/events", name="services up / down"),
         ),
         column_shares=[3, 3, 2],

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import threading
 import urllib.parse
 from pathlib import Path
 from typing import Any
@@ -103,6 +104,7 @@ class SwarmRecorder:
         out: Path | None,
         serve: bool = False,
         frame_every: int = 5,
+        status_every_s: float = 5.0,
         grpc_port: int = 9876,
         web_port: int = 9090,
         host: str = "127.0.0.1",
@@ -141,6 +143,19 @@ class SwarmRecorder:
         self.alive = bus.watch_alive(keys.alive_all())
         self._alive_now: frozenset[str] = frozenset()
         self._alive_ever: set[str] = set()
+        self._health_shown = ""
+        # each live service of the followed aPad asked for its status now and then (its state,
+        # what it rejected, its last error), on a thread of its own: a slow reply never holds up
+        # the recording
+        self.bus, self.keys = bus, keys
+        self._status: dict[str, m.ServiceStatus | str] = {}  # a reply, or why there was none
+        self._status_lock = threading.Lock()
+        self._status_fresh = False
+        self._status_stop = threading.Event()
+        self._status_thread = threading.Thread(
+            target=self._poll_status, args=(status_every_s,), name="status-poll", daemon=True
+        )
+        self._status_thread.start()
         self._up_size: tuple[int, int] = (0, 0)  # of the last upright camera image
         self._last_phase = ""
         self._trail: list[tuple[float, float]] = []
@@ -342,11 +357,43 @@ class SwarmRecorder:
         self.rec.log("docks/table", rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN))
         return 1
 
+    def _poll_status(self, every_s: float) -> None:
+        while not self._status_stop.wait(every_s):
+            for key in sorted(self._alive_now):
+                parts = key.split("/")
+                if len(parts) < 4 or parts[-2] != self.keys.vehicle_id:
+                    continue
+                service = parts[-1]
+                reply: m.ServiceStatus | str
+                try:
+                    reply = self.bus.request(
+                        self.keys.service_status(service), m.ServiceStatus, timeout_s=1.0
+                    )
+                except Exception as exc:  # no answer, a bad one, or the bus going down
+                    reply = str(exc)[:120]
+                with self._status_lock:
+                    self._status[service] = reply
+                    self._status_fresh = True
+
+    def _status_cells(self, alive_key: str) -> str:
+        parts = alive_key.split("/")
+        with self._status_lock:
+            st = self._status.get(parts[-1]) if parts[-2:-1] == [self.keys.vehicle_id] else None
+        if st is None:
+            return " | | |"
+        if isinstance(st, str):
+            return f" no status | | {st.replace('|', '/')} |"
+        rejected = sum(st.rejected.values())
+        return f" {st.state.value} | {rejected} | {st.last_error[:80].replace('|', '/') or '-'} |"
+
     def _health(self) -> int:
-        """Which services are alive (their liveliness tokens), as a table and a log of every
-        change: a service that went down is a warning the operator sees at once."""
+        """Which services are alive (their liveliness tokens) and what each says of itself
+        (state, messages rejected, last error), as a table, and a log of every up / down: a
+        service that went down is a warning the operator sees at once."""
         now = frozenset(self.alive.alive())
-        if now == self._alive_now:
+        with self._status_lock:
+            fresh, self._status_fresh = self._status_fresh, False
+        if now == self._alive_now and not fresh:
             return 0
         gone, came = self._alive_now - now, now - self._alive_now
         self._alive_ever |= now
@@ -359,19 +406,22 @@ class SwarmRecorder:
                 ),
             )
         rows = [
-            f"| {_service_name(k)} | {'up' if k in now else '**DOWN**'} |"
+            f"| {_service_name(k)} | {'up' if k in now else '**DOWN**'} |{self._status_cells(k)}"
             for k in sorted(self._alive_ever)
         ]
+        self._health_shown = (
+            "| service @ vehicle | alive | state | rejected | last error |\n"
+            "| --- | --- | --- | --- | --- |\n" + "\n".join(rows)
+        )
         self.rec.log(
             "health/services",
-            rr.TextDocument(
-                "| service @ vehicle | state |\n| --- | --- |\n" + "\n".join(rows),
-                media_type=rr.MediaType.MARKDOWN,
-            ),
+            rr.TextDocument(self._health_shown, media_type=rr.MediaType.MARKDOWN),
         )
         return 1
 
     def close(self) -> None:
+        self._status_stop.set()
+        self._status_thread.join(5.0)
         self.rec.flush()
         self.rec.disconnect()
 
