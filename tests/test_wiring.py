@@ -254,3 +254,65 @@ def test_every_compose_command_is_a_swarmdock_service_with_valid_settings(
         assert check[:4] == ["CMD", "swarmdock", "health", name]
         checked += 1
     assert checked >= (2 if who == "shore" else 8)
+
+
+def test_a_compose_file_for_one_vehicle_file_reads_it_in_every_container(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`swarmdock wiring --real --compose F --config apad7.toml`: the vehicle's id, its file
+    mounted and read by each service, its ports instead of the wiring's, its devices mapped."""
+    import importlib
+
+    import yaml
+
+    from swarmdock.runtime.settings import ServiceSettings
+    from swarmdock.tools.cli import COMMANDS
+
+    config = tmp_path / "apad7.toml"
+    config.write_text(
+        'vehicle_id = "apad7"\n'
+        '[services.camera]\nsource = "/dev/video2"\nmounting = "ccw90"\n'
+        '[services.motion]\nport = "/dev/ttyUSB3"\n'
+    )
+    out = tmp_path / "docker-compose.apad7.yml"
+    assert w.main(["--real", "--compose", str(out), "--config", str(config)]) == 0
+    doc = yaml.safe_load(out.read_text())
+    assert _compose_errors(doc) == []
+    camera, motion = doc["services"]["camera"], doc["services"]["motion"]
+    assert "source=/dev/video0" not in camera["command"] and "driver=video" in camera["command"]
+    assert camera["devices"] == ["/dev/ttyUSB1:/dev/ttyUSB1", "/dev/video2:/dev/video2"]
+    assert motion["devices"] == ["/dev/ttyUSB3:/dev/ttyUSB3"]
+    assert f"./apad7.toml:{w.VEHICLE_FILE_IN_CONTAINER}:ro" in motion["volumes"]
+    assert "${VEHICLE:-apad7}" in " ".join(camera["command"])  # its identity by default
+    # what each container runs, with the file (and certificates) where the container has them
+    import subprocess
+
+    certs = tmp_path / "certs"
+    subprocess.run(
+        [ROOT / "scripts" / "make-certs", certs, "apad7-camera", "apad7-motion", "apad7-hue"],
+        check=True,
+        capture_output=True,
+    )
+
+    def here(value: str) -> str:
+        return (
+            _default_env(value)
+            .replace(w.VEHICLE_FILE_IN_CONTAINER, str(config))
+            .replace(w.CERTS_IN_CONTAINER, str(certs))
+        )
+
+    for name in ("camera", "motion", "hue"):
+        svc = doc["services"][name]
+        for k, v in svc["environment"].items():
+            monkeypatch.setenv(k, here(str(v)))
+        module = importlib.import_module(COMMANDS[name].target.split(":")[0])
+        settings = module.SPEC.settings([here(a) for a in svc["command"][1:]])
+        assert isinstance(settings, ServiceSettings) and settings.vehicle_id == "apad7"
+        if name == "camera":
+            assert settings.source == "/dev/video2" and settings.mounting.value == "ccw90"
+        if name == "motion":
+            assert settings.port == "/dev/ttyUSB3"
+    # a section for a service the wiring does not have is refused, naming it
+    config.write_text('vehicle_id = "apad7"\n[services.sonar]\nport = "/dev/ttyUSB9"\n')
+    with pytest.raises(WiringError, match="has no service sonar"):
+        w.compose(w.load(w.REAL_WIRING), source="apad-real.toml", config=config)

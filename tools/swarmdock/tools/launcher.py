@@ -396,15 +396,11 @@ SIM_DRIVER_FIELDS = {
 def vehicle_sections(config: Path) -> dict[str, dict[str, Any]]:
     """The ``[services.<name>]`` sections of a vehicle file (``StackError`` if it is not one)."""
     try:
-        doc = settings_mod.read_file(config)
-    except SwarmdockError as exc:
+        doc = wiring_mod.vehicle_file(config)
+    except WiringError as exc:
         raise StackError(str(exc)) from None
-    if not settings_mod.is_vehicle_file(doc):
-        raise StackError(
-            f"{config}: not a vehicle file (shared settings at the top, one [services.<name>] "
-            "section per service)"
-        )
-    return {name: dict(sec) for name, sec in doc["services"].items() if isinstance(sec, dict)}
+    services: dict[str, Any] = doc["services"]  # type: ignore[assignment]
+    return {name: dict(sec) for name, sec in services.items() if isinstance(sec, dict)}
 
 
 def effective_settings(stack: Stack, service: str) -> Any:

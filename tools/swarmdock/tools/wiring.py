@@ -22,7 +22,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import MAX_WIRE_BYTES
+from swarmdock.runtime.errors import SettingsError
 from swarmdock.schemas.keys import CATALOGUE
 from swarmdock.schemas.messages import Declaration, DeclarationKind
 from swarmdock.tools.errors import WiringError
@@ -486,10 +488,49 @@ def router_config(
     }
 
 
-def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
-    """docker-compose.yml for one vehicle of this wiring."""
+#: where a compose file's vehicle file is mounted in every container
+VEHICLE_FILE_IN_CONTAINER = "/etc/swarmdock/vehicle.toml"
+
+
+def vehicle_file(path: Path) -> dict[str, object]:
+    """A vehicle file (shared settings at the top, one ``[services.<name>]`` section each)."""
+    try:
+        doc = settings_mod.read_file(path)
+    except SettingsError as exc:  # unreadable, or not TOML
+        raise WiringError(str(exc)) from None
+    if not settings_mod.is_vehicle_file(doc):
+        raise WiringError(
+            f"{path}: not a vehicle file (shared settings at the top, one [services.<name>] "
+            "section per service)"
+        )
+    return doc
+
+
+def compose(
+    wiring: Wiring,
+    *,
+    source: str,
+    target: str = "",
+    config: Path | None = None,
+) -> str:
+    """docker-compose.yml for one vehicle of this wiring; with ``config`` (a vehicle file), for
+    that vehicle: its id, every container reading the file (mounted beside the compose file),
+    what the file sets left out of the commands, and the devices it names mapped."""
     role = wiring.role
     default_id = "apad1" if role == "vehicle" else "shore"
+    sections: dict[str, dict[str, object]] = {}
+    if config is not None:
+        doc = vehicle_file(config)
+        default_id = str(doc.get("vehicle_id", default_id))
+        services = doc["services"]
+        assert isinstance(services, dict)  # vehicle_file checked it
+        sections = {k: v for k, v in services.items() if isinstance(v, dict)}
+        unknown = sorted(set(sections) - set(wiring.services))
+        if unknown:
+            raise WiringError(
+                f"{config}: {wiring.name} has no service {', '.join(unknown)} "
+                f"(it has {', '.join(wiring.services)})"
+            )
     file_flag = f" -f {target}" if target else ""
     lines = [
         _COMPOSE_HEAD.format(
@@ -511,9 +552,18 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
             ),
         )
     ]
-    args = wiring.service_args()
+    args = wiring.service_args(skip={k: v.keys() for k, v in sections.items()})
     for name, svc in wiring.services.items():
         cmd = [name, *args[name]]
+        section = sections.get(name, {})
+        if config is not None:
+            cmd += ["--config", VEHICLE_FILE_IN_CONTAINER]
+        # the wiring's devices, less those whose setting the vehicle file replaces, plus the
+        # devices the file names
+        replaced = {str(v) for k, v in svc.settings.items() if k in section}
+        named = [v for v in section.values() if isinstance(v, str) and v.startswith("/dev/")]
+        devices = [d for d in svc.devices if d not in replaced]
+        devices += [d for d in named if d not in devices]
         if svc.clock is not None and svc.clock != wiring.clock:
             cmd += ["--clock", svc.clock]
         tls_sets: list[str] = []
@@ -524,10 +574,12 @@ def compose(wiring: Wiring, *, source: str, target: str = "") -> str:
             cmd += tls_sets
         quoted = ", ".join(f'"{c}"' for c in cmd)
         block = f"  {name}:\n    <<: *service\n    command: [{quoted}]\n"
-        if svc.devices:
-            block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in svc.devices) + "]\n"
+        if devices:
+            block += "    devices: [" + ", ".join(f'"{d}:{d}"' for d in devices) + "]\n"
         volumes = [f"./certs:{CERTS_IN_CONTAINER}:ro"] if wiring.secure else []
         volumes += svc.volumes
+        if config is not None:
+            volumes.append(f"./{config.name}:{VEHICLE_FILE_IN_CONTAINER}:ro")
         if volumes:
             block += "    volumes: [" + ", ".join(f'"{v}"' for v in volumes) + "]\n"
         # healthy while the service answers its status as running (same identity, same bus)
@@ -552,6 +604,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--real", action="store_true", help="the shipped apad-real.toml")
     parser.add_argument("--compose", type=Path, help="write docker-compose.yml here")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="VEHICLE.toml",
+        help="with --compose: for this vehicle file's aPad (its id, the file mounted into every "
+        "container and read by each service, its ports and devices instead of the wiring's); "
+        "keep the file beside the compose file",
+    )
     parser.add_argument(
         "--acl",
         type=Path,
@@ -625,7 +685,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.compose is not None:
         name = args.compose.name
         target = "" if name == "docker-compose.yml" else name
-        args.compose.write_text(compose(wiring, source=path.name, target=target))
+        try:
+            text = compose(wiring, source=path.name, target=target, config=args.config)
+        except WiringError as exc:
+            print(f"swarmdock wiring: {exc}", file=sys.stderr)
+            return 2
+        args.compose.write_text(text)
         print(f"wrote {args.compose}")
     else:
         print(f"{wiring.name} ({path}): {wiring.description}")
