@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import itertools
+import math
 import sqlite3
 import threading
 import time
@@ -644,6 +645,46 @@ def test_another_amussel_in_the_dock_fails_the_request_and_is_let_go(
         10,
     )
     assert vehicles.docked is None
+    vehicles.close()
+
+
+def test_after_another_amussel_was_caught_instead_the_next_approach_drives_up_to_it(
+    swarm: dict[str, Any],
+) -> None:
+    """Within the camera's search range the broker docks at once; when that caught another
+    aMussel (let go beside the aPad, it is the first cap the camera finds again), the request's
+    next approach first drives to 2 m short of the aMussel asked for."""
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    vehicles = net.Vehicles(bus, ns, "amussel1", dock_s=0.2, apads=("apad1",))  # docks amussel1
+    vehicles.gps_for.add("apad1")  # at (0, 0); the request says (10, 10): 14 m
+    start_broker(swarm, ep, "apad1", voters=["apad1"], search_within_m=20.0)
+    up(swarm, bus, {"apad1"})
+    net.request(bus, ns, "amussel5", "amussel5-r1")
+    net.wait_for("it knows the request", lambda: "amussel5-r1" in net.table(bus, ns, "apad1"))
+    assert net.claim(bus, ns, "apad1", "amussel5-r1").ok
+    net.wait_for(
+        "the stranger is let go",
+        lambda: any(c.action == m.DockingAction.UNDOCK for _, c in vehicles.commands),
+        20,
+    )
+    first = [c.action for _, c in vehicles.commands]
+    assert first[0] == m.DockingAction.DOCK  # within search range: no drive first
+    net.wait_for(
+        "open again",
+        lambda: net.state_of(bus, ns, "apad1", "amussel5-r1") == m.RequestState.FAILED,
+        10,
+    )
+    assert net.claim(bus, ns, "apad1", "amussel5-r1").ok
+    goto = net.wait_for(
+        "a drive up to amussel5",
+        lambda: next((c for _, c in vehicles.commands if c.action == m.DockingAction.GOTO), None),
+        20,
+    )
+    short = 1.0 - 2.0 / math.hypot(10.0, 10.0)
+    assert goto.north_m == pytest.approx(10.0 * short, abs=0.05)
+    assert goto.east_m == pytest.approx(10.0 * short, abs=0.05)
+    assert goto.tolerance_m == pytest.approx(1.0)
     vehicles.close()
 
 

@@ -151,6 +151,7 @@ class TrackingFilter:
         self.reliability: dict[str, float] = {}
         #: the newest capture time each source reported on (found or not): who is listening
         self.heard: dict[str, int] = {}
+        self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # F, Q per cycle length
         self._reset_state()
 
     # --- state ------------------------------------------------------------------------------
@@ -293,6 +294,16 @@ class TrackingFilter:
         return self._estimate(cyc)
 
     def _predict(self, dt: float) -> None:
+        F, Q = self._transition(round(dt, 6))
+        self.ekf.F, self.ekf.Q = F, Q
+        self.ekf.predict()
+
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """F and Q of the constant-velocity model for ``dt`` (built once per cycle length:
+        nearly every cycle has the same one, and building them was a third of a cycle)."""
+        cached = self._fq.get(dt)
+        if cached is not None:
+            return cached
         q = self.params.accel_noise
         F = np.eye(4)
         F[0, 2] = F[1, 3] = dt
@@ -300,8 +311,11 @@ class TrackingFilter:
         Q = np.zeros((4, 4))
         Q[np.ix_([0, 2], [0, 2])] = Q1
         Q[np.ix_([1, 3], [1, 3])] = Q1
-        self.ekf.F, self.ekf.Q = F, Q
-        self.ekf.predict()
+        F.flags.writeable = Q.flags.writeable = False  # shared between cycles
+        if len(self._fq) > 64:  # irregular cycles (replays, gaps): keep the cache small
+            self._fq.clear()
+        self._fq[dt] = (F, Q)
+        return F, Q
 
     def _variance(self, m: Measurement) -> float:
         """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared."""
@@ -417,8 +431,8 @@ class TrackingFilter:
         return Estimate(
             cyc.t_ns,
             reason == "",
-            float(np.clip(x[0], -1, 1)),
-            float(np.clip(x[1], -1, 1)),
+            min(1.0, max(-1.0, float(x[0]))),
+            min(1.0, max(-1.0, float(x[1]))),
             float(x[2]),
             float(x[3]),
             float(P[0, 0]),

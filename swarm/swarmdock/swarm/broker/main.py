@@ -43,6 +43,8 @@ LET_GO_SETTLE_S = 2.0
 LEFT_DOCK_S = 10.0
 #: a status older than this says nothing of where an aMussel is now
 FRESH_S = 5.0
+#: how near the aPad drives to an aMussel before docking it, after another was caught instead
+CLOSE_IN_M = 2.0
 #: how often to look for stored logs the shore has not acknowledged, and how many to send at once
 FORWARD_SCAN_S = 5.0
 FORWARD_AT_ONCE = 2
@@ -116,6 +118,10 @@ class Broker:
         self.first_pass_ns: int | None = None
         #: data logs on their way to ``forward_to``: (aMussel, log) -> upload
         self.forwards: dict[tuple[str, str], datalog.Upload] = {}
+        #: requests whose approach docked another aMussel instead (how often): the next
+        #: approach drives right up to the one asked for first, else the aMussel just let go,
+        #: floating beside the aPad, is again the first cap its camera finds
+        self.caught_instead: dict[str, int] = {}
         self._forward_scan_ns = -(10**18)
         self.stats = Stats()
         self.rng = random.Random(hash(self.me) & 0xFFFF)
@@ -477,6 +483,7 @@ class Broker:
             dock = ev.dock_index if ev.dock_index is not None else h.dock_index
             now = self.rt.now_ns()
             self.publish(rid, m.RequestState.FAILED, reason=f"docked {ev.amussel_id} instead of it")
+            self.caught_instead[rid] = self.caught_instead.get(rid, 0) + 1
             self._release(rid)
             self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
             if dock is None or self._adopt(ev.amussel_id, dock, now) is None:
@@ -484,6 +491,7 @@ class Broker:
                 if reply is not None and reply.ok:
                     self.let_go_ns[ev.amussel_id] = now
         elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
+            self.caught_instead.pop(rid, None)
             h.state, h.docked_ns = m.RequestState.DOCKED, self.rt.now_ns()
             h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
             self.moving = None
@@ -845,15 +853,25 @@ class Broker:
             if where is not None and self.gps is not None
             else 0.0
         )
-        if where is not None and self.gps is not None and far > self.s.search_within_m:
-            # beyond what the camera finds: drive to a point short of it, then dock
-            k = 1.0 - 0.5 * self.s.search_within_m / far
+        close_in = self.caught_instead.get(rid, 0) > 0 and far > CLOSE_IN_M
+        if (
+            where is not None
+            and self.gps is not None
+            and (far > self.s.search_within_m or close_in)
+        ):
+            # beyond what the camera finds: drive to a point short of it, then dock; after
+            # another aMussel was caught instead, right up to it
+            short_m = CLOSE_IN_M if close_in else 0.5 * self.s.search_within_m
+            k = 1.0 - min(short_m, far) / far
             goal = (
                 self.gps.north_m + k * (where[0] - self.gps.north_m),
                 self.gps.east_m + k * (where[1] - self.gps.east_m),
             )
             reply = self._command(
-                m.DockingAction.GOTO, north_m=goal[0], east_m=goal[1], tolerance_m=1.5
+                m.DockingAction.GOTO,
+                north_m=goal[0],
+                east_m=goal[1],
+                tolerance_m=1.0 if close_in else 1.5,
             )
             if reply is not None and reply.ok:
                 h.driving = True
