@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -209,6 +210,8 @@ def _swarm_screenshot(recording: Path, shot: Path) -> list[str]:
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        # .venv/bin/rerun is a Python wrapper around the native viewer: stop both, as a group
+        start_new_session=True,
     )
 
     def serving() -> bool:
@@ -224,11 +227,29 @@ def _swarm_screenshot(recording: Path, shot: Path) -> list[str]:
         assert len(swarm_view_drawn(np.full((1000, 1600, 3), 255, np.uint8))) == 3
         return missing
     finally:
-        viewer.terminate()
+        os.killpg(viewer.pid, signal.SIGTERM)
         try:
             viewer.wait(10)
         except subprocess.TimeoutExpired:
-            viewer.kill()
+            os.killpg(viewer.pid, signal.SIGKILL)
+            viewer.wait(10)
+        # and nothing of it is left behind
+        assert wait_for(lambda: not _group_alive(viewer.pid), 10), (
+            "rerun's viewer outlived its stop"
+        )
+
+
+def _group_alive(pgid: int) -> bool:
+    """Any process of the group still running (a zombie waiting for its reaper is not)."""
+    import psutil
+
+    for proc in psutil.process_iter(["status"]):
+        try:
+            if os.getpgid(proc.pid) == pgid and proc.info["status"] != psutil.STATUS_ZOMBIE:
+                return True
+        except (ProcessLookupError, psutil.Error):
+            continue
+    return False
 
 
 def test_a_request_one_broker_forgot_or_its_holder_lost_counts_as_lost() -> None:
