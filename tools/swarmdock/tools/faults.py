@@ -972,8 +972,6 @@ def lossy_wifi_case(work: Path, loss_percent: int, say: Callable[[str], None]) -
         side = net.client(gateway)
         buses.append(side)
         hosts = {v: lan.host(v) for v in LOSSY_VOTERS}
-        for h in hosts.values():
-            h.loss(loss_percent)
         vehicles = net.Vehicles(side, ns, "amussel1", dock_s=0.5, charge_s=3.0)
         vehicles.gps_for |= {"apad1", "apad2"}
         for v, h in hosts.items():
@@ -992,6 +990,11 @@ def lossy_wifi_case(work: Path, loss_percent: int, say: Callable[[str], None]) -
                 )
             )
         net.wait_for("three brokers", lambda: net.alive(side, ns) == set(LOSSY_VOTERS), 90)
+        # the links turn lossy once every broker has its session: one that cannot open its
+        # session at start-up exits (status 2) for its supervisor to restart, and nothing
+        # restarts it here (one in a CI run did not connect within 10 s at 10 % loss)
+        for h in hosts.values():
+            h.loss(loss_percent)
         served: list[str] = []
         for k in (1, 2):
             rid = f"amussel1-r{k}"
