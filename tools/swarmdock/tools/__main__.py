@@ -1,5 +1,3 @@
-import sys
+from swarmdock.tools.cli import run
 
-from swarmdock.tools.cli import main
-
-sys.exit(main())
+run()

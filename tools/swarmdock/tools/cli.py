@@ -7,6 +7,8 @@ Modules are imported only when their subcommand runs, so ``--help`` stays instan
 from __future__ import annotations
 
 import importlib
+import logging
+import os
 import sys
 from dataclasses import dataclass
 
@@ -178,3 +180,20 @@ def main(argv: list[str] | None = None) -> int:
         return int(func(argv[1:]) or 0)
     except KeyboardInterrupt:
         return 130
+
+
+def run() -> None:
+    """The program (``swarmdock`` and ``python -m swarmdock.tools``): :func:`main`, then a
+    service leaves without the interpreter's finalisation once it has closed its session and
+    flushed its logs: finalisation can abort the process ("FATAL: exception not rethrown",
+    SIGABRT) while native threads of Zenoh or onnxruntime still wind down, which turned a clean
+    stop into exit -6 (seen for the charger in a CI run; ``swarmdock host`` did it already)."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    command = COMMANDS.get(argv[0]) if argv else None
+    if command is not None and command.service:
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
