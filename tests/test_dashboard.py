@@ -10,6 +10,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pytest
 import rerun as rr
 
 from swarmdock.dashboards.recorder import SwarmRecorder, upright_jpeg
@@ -206,8 +207,6 @@ def test_bus_stamps_go_on_the_timeline_their_clock_belongs_to(tmp_path: Path) ->
 
 
 def test_up_starts_the_dashboard_beside_one_vehicle_only() -> None:
-    import pytest
-
     from swarmdock.tools import launcher
     from swarmdock.tools import wiring as w
 

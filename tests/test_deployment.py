@@ -92,21 +92,25 @@ def _stage_portions(stage: str) -> set[str]:
 HEAVY = {"rerun", "matplotlib", "pycocotools", "onnx", "torch", "rich", "psutil"}
 
 
-def _imports_without(modules: list[str], blocked: set[str]) -> subprocess.CompletedProcess[str]:
-    """Import ``modules`` in a fresh interpreter that cannot see ``blocked`` (top-level names)."""
-    code = (
+def _run_without(blocked: set[str], code: str) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` in a fresh interpreter that cannot import ``blocked`` (modules, and their
+    submodules), as an image without them."""
+    hide = (
         "import importlib, importlib.abc, sys\n"
         f"blocked = {sorted(blocked)!r}\n"
         "class Block(importlib.abc.MetaPathFinder):\n"
         "    def find_spec(self, name, path=None, target=None):\n"
-        "        top = name.split('.')[0]\n"
-        "        if top in blocked or name in blocked or any(name.startswith(b + '.') for b in blocked):\n"
+        "        if any(name == b or name.startswith(b + '.') for b in blocked):\n"
         "            raise ModuleNotFoundError(f'{name} is not in this image', name=name)\n"
         "sys.meta_path.insert(0, Block())\n"
-        f"for m in {modules!r}:\n"
-        "    importlib.import_module(m)\n"
     )
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", hide + code], capture_output=True, text=True, timeout=120
+    )
+
+
+def _imports_without(modules: list[str], blocked: set[str]) -> subprocess.CompletedProcess[str]:
+    return _run_without(blocked, f"for m in {modules!r}:\n    importlib.import_module(m)\n")
 
 
 @pytest.mark.parametrize(
@@ -131,17 +135,10 @@ def test_each_image_stage_carries_what_its_services_import(stage: str, wirings: 
 
 
 def test_a_tool_the_lean_image_lacks_says_what_to_install() -> None:
-    code = (
-        "import importlib.abc, sys\n"
-        "class Block(importlib.abc.MetaPathFinder):\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.split('.')[0] == 'rerun':\n"
-        "            raise ModuleNotFoundError('no rerun', name=name)\n"
-        "sys.meta_path.insert(0, Block())\n"
-        "from swarmdock.tools.cli import main\n"
-        "sys.exit(main(['dashboard', '--help']))\n"
+    run = _run_without(
+        {"rerun"},
+        "from swarmdock.tools.cli import main\nsys.exit(main(['dashboard', '--help']))\n",
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert "lacks 'rerun'" in run.stderr and "swarmdock-tools[eval]" in run.stderr
 

@@ -30,8 +30,8 @@ def swarm_map() -> rrb.Blueprint:
 
 def vehicle() -> rrb.Blueprint:
     """One aPad's docking (camera, the target's offset from each detector and the track
-    overlaid, speed references, the docking phase as a state timeline and its log, a table of the docks with their plots, batteries, the docking
-    log, which services are alive), the swarm on a tab."""
+    overlaid, speed references, the docking phase as a state timeline and its log, a table of
+    the docks with their plots, batteries, the services' health), the swarm on a tab."""
     docking = rrb.Horizontal(
         rrb.Vertical(
             rrb.Spatial2DView(origin="/camera/image", name="camera (upright, detections)"),

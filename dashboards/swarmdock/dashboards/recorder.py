@@ -29,6 +29,7 @@ from swarmdock.edge.mounting import upright
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas import KeyError_
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
@@ -357,13 +358,20 @@ class SwarmRecorder:
         self.rec.log("docks/table", rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN))
         return 1
 
+    def _own_service(self, alive_key: str) -> str | None:
+        """The service of a liveliness token of the followed aPad (None: another's, or none)."""
+        try:
+            vehicle, service = self.keys.parse_alive(alive_key)
+        except KeyError_:
+            return None
+        return service if vehicle == self.keys.vehicle_id else None
+
     def _poll_status(self, every_s: float) -> None:
         while not self._status_stop.wait(every_s):
             for key in sorted(self._alive_now):
-                parts = key.split("/")
-                if len(parts) < 4 or parts[-2] != self.keys.vehicle_id:
+                service = self._own_service(key)
+                if service is None:
                     continue
-                service = parts[-1]
                 reply: m.ServiceStatus | str
                 try:
                     reply = self.bus.request(
@@ -376,9 +384,9 @@ class SwarmRecorder:
                     self._status_fresh = True
 
     def _status_cells(self, alive_key: str) -> str:
-        parts = alive_key.split("/")
+        service = self._own_service(alive_key)
         with self._status_lock:
-            st = self._status.get(parts[-1]) if parts[-2:-1] == [self.keys.vehicle_id] else None
+            st = self._status.get(service) if service is not None else None
         if st is None:
             return " | | |"
         if isinstance(st, str):

@@ -396,11 +396,9 @@ SIM_DRIVER_FIELDS = {
 def vehicle_sections(config: Path) -> dict[str, dict[str, Any]]:
     """The ``[services.<name>]`` sections of a vehicle file (``StackError`` if it is not one)."""
     try:
-        doc = wiring_mod.vehicle_file(config)
+        return wiring_mod.vehicle_file(config)[1]
     except WiringError as exc:
         raise StackError(str(exc)) from None
-    services: dict[str, Any] = doc["services"]  # type: ignore[assignment]
-    return {name: dict(sec) for name, sec in services.items() if isinstance(sec, dict)}
 
 
 def effective_settings(stack: Stack, service: str) -> Any:
@@ -586,7 +584,7 @@ def entry(argv: list[str]) -> int:
             )
         stack = Stack(
             wiring,
-            services=[*args.services, *(["dashboard"] if args.dashboard else [])]
+            services=[*args.services, *(["dashboard"] if args.dashboard is not None else [])]
             if args.services
             else None,
             namespace=args.namespace,

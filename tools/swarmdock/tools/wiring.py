@@ -18,7 +18,7 @@ import sys
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -492,8 +492,9 @@ def router_config(
 VEHICLE_FILE_IN_CONTAINER = "/etc/swarmdock/vehicle.toml"
 
 
-def vehicle_file(path: Path) -> dict[str, object]:
-    """A vehicle file (shared settings at the top, one ``[services.<name>]`` section each)."""
+def vehicle_file(path: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """A vehicle file (shared settings at the top, one ``[services.<name>]`` section each):
+    the whole document and its service sections."""
     try:
         doc = settings_mod.read_file(path)
     except SettingsError as exc:  # unreadable, or not TOML
@@ -503,7 +504,8 @@ def vehicle_file(path: Path) -> dict[str, object]:
             f"{path}: not a vehicle file (shared settings at the top, one [services.<name>] "
             "section per service)"
         )
-    return doc
+    sections = {k: dict(v) for k, v in doc["services"].items() if isinstance(v, dict)}
+    return doc, sections
 
 
 def compose(
@@ -518,13 +520,10 @@ def compose(
     what the file sets left out of the commands, and the devices it names mapped."""
     role = wiring.role
     default_id = "apad1" if role == "vehicle" else "shore"
-    sections: dict[str, dict[str, object]] = {}
+    sections: dict[str, dict[str, Any]] = {}
     if config is not None:
-        doc = vehicle_file(config)
+        doc, sections = vehicle_file(config)
         default_id = str(doc.get("vehicle_id", default_id))
-        services = doc["services"]
-        assert isinstance(services, dict)  # vehicle_file checked it
-        sections = {k: v for k, v in services.items() if isinstance(v, dict)}
         unknown = sorted(set(sections) - set(wiring.services))
         if unknown:
             raise WiringError(

@@ -118,10 +118,10 @@ class Broker:
         self.first_pass_ns: int | None = None
         #: data logs on their way to ``forward_to``: (aMussel, log) -> upload
         self.forwards: dict[tuple[str, str], datalog.Upload] = {}
-        #: requests whose approach docked another aMussel instead (how often): the next
-        #: approach drives right up to the one asked for first, else the aMussel just let go,
-        #: floating beside the aPad, is again the first cap its camera finds
-        self.caught_instead: dict[str, int] = {}
+        #: requests whose approach docked another aMussel instead: the next approach drives
+        #: right up to the one asked for first, else the aMussel just let go, floating beside
+        #: the aPad, is again the first cap its camera finds
+        self.caught_instead: set[str] = set()
         self._forward_scan_ns = -(10**18)
         self.stats = Stats()
         self.rng = random.Random(hash(self.me) & 0xFFFF)
@@ -483,7 +483,7 @@ class Broker:
             dock = ev.dock_index if ev.dock_index is not None else h.dock_index
             now = self.rt.now_ns()
             self.publish(rid, m.RequestState.FAILED, reason=f"docked {ev.amussel_id} instead of it")
-            self.caught_instead[rid] = self.caught_instead.get(rid, 0) + 1
+            self.caught_instead.add(rid)
             self._release(rid)
             self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
             if dock is None or self._adopt(ev.amussel_id, dock, now) is None:
@@ -491,7 +491,7 @@ class Broker:
                 if reply is not None and reply.ok:
                     self.let_go_ns[ev.amussel_id] = now
         elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
-            self.caught_instead.pop(rid, None)
+            self.caught_instead.discard(rid)
             h.state, h.docked_ns = m.RequestState.DOCKED, self.rt.now_ns()
             h.dock_index = ev.dock_index if ev.dock_index is not None else h.dock_index
             self.moving = None
@@ -853,7 +853,7 @@ class Broker:
             if where is not None and self.gps is not None
             else 0.0
         )
-        close_in = self.caught_instead.get(rid, 0) > 0 and far > CLOSE_IN_M
+        close_in = rid in self.caught_instead and far > CLOSE_IN_M
         if (
             where is not None
             and self.gps is not None
