@@ -29,8 +29,10 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 import zenoh.ext
+import zenoh.handlers
 
 from swarmdock.runtime.errors import BusError
+from swarmdock.runtime.lockstep import Counts, Reporter
 from swarmdock.runtime.log import kv
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.codec import decode, encode
@@ -128,10 +130,22 @@ class Waker:
             self._flag = True
             self._cond.notify_all()
 
-    def wait(self, timeout_s: float) -> bool:
+    def notify_after(self, change: Callable[[], None]) -> None:
+        """``change()`` and the wake-up as one step (lockstep: the clock moves and the loop
+        wakes together, so the loop cannot begin to wait at the new time without seeing it)."""
+        with self._cond:
+            change()
+            self._flag = True
+            self._cond.notify_all()
+
+    def wait(self, timeout_s: float, lockstep: Reporter | None = None) -> bool:
         with self._cond:
             if not self._flag:
+                if lockstep is not None:
+                    lockstep.wait_begins(None)
                 self._cond.wait(timeout_s)
+                if lockstep is not None:
+                    lockstep.wait_ends()
             woke, self._flag = self._flag, False
             return woke
 
@@ -210,16 +224,25 @@ class Inbox(Generic[M]):
         counters: Counters,
         frames: bool = False,
         too_new: Callable[[int], str] | None = None,
+        counts: Counts | None = None,
+        step_clock: Any = None,
     ) -> None:
         self.model = model
+        #: lockstep: the bus's counts of arrivals, and (in a service of the loop) the clock
+        #: arrivals are tagged with: a message that arrives during a step is taken from the
+        #: next step on
+        self._counts = counts
+        self._step_clock = step_clock
         self._too_new = too_new
         self.key = key
         self.latest_only = latest_only
         self._frames = frames
         self._waker = waker
         self._counters = counters
-        self._queue: collections.deque[tuple[str, bytes, bytes | None]] = (
-            collections.deque(maxlen=1) if latest_only else collections.deque()
+        self._queue: collections.deque[tuple[str, bytes, bytes | None, int]] = (
+            collections.deque(maxlen=1)
+            if latest_only and step_clock is None
+            else collections.deque()
         )
         self._lock = threading.Lock()
         self._sub: Any = None
@@ -240,17 +263,26 @@ class Inbox(Generic[M]):
                 TRIMMER.soon()
             return
         attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
-        item = (str(sample.key_expr), sample.payload.to_bytes(), attachment)
+        key = str(sample.key_expr)
+        tag = self._step_clock.now_ns() if self._step_clock is not None else 0
+        item = (key, sample.payload.to_bytes(), attachment, tag)
         with self._lock:
             if not self.latest_only and len(self._queue) >= MAX_QUEUE:
                 self._queue.popleft()
                 self._counters.rejected[self.key] += 1
                 self._counters.last_error = f"{self.key}: inbox full ({MAX_QUEUE}), oldest dropped"
+            if self.latest_only and self._step_clock is not None:
+                # the newest of an earlier step (still to be taken) and the newest of this one
+                older = [x for x in self._queue if x[3] != tag][-1:]
+                self._queue.clear()
+                self._queue.extend(older)
             self._queue.append(item)
+        if self._counts is not None:
+            self._counts.arrival(self.key, key)
         self._waker.notify()
 
-    def _decode(self, item: tuple[str, bytes, bytes | None]) -> Received[M] | None:
-        key, payload, attachment = item
+    def _decode(self, item: tuple[str, bytes, bytes | None, int]) -> Received[M] | None:
+        key, payload, attachment, _tag = item
         self._counters.received[self.key] += 1
         try:
             if self._frames:
@@ -272,10 +304,20 @@ class Inbox(Generic[M]):
             return None
 
     def take(self) -> list[Received[M]]:
-        """Everything received since the last call (latest-only: at most one), valid ones only."""
+        """Everything received since the last call (latest-only: at most one), valid ones only
+        (lockstep: what arrived before this step)."""
         with self._lock:
-            items = list(self._queue)
-            self._queue.clear()
+            if self._step_clock is None:
+                items = list(self._queue)
+                self._queue.clear()
+            else:
+                now = self._step_clock.now_ns()
+                items = [x for x in self._queue if x[3] < now]
+                held = [x for x in self._queue if x[3] >= now]
+                self._queue.clear()
+                self._queue.extend(held)
+                if self.latest_only:
+                    items = items[-1:]
         return [r for r in map(self._decode, items) if r is not None]
 
     def latest(self) -> Received[M] | None:
@@ -283,19 +325,36 @@ class Inbox(Generic[M]):
         return got[-1] if got else None
 
     def pending(self) -> int:
+        """How many :meth:`take` would return (at most)."""
         with self._lock:
-            return len(self._queue)
+            if self._step_clock is None:
+                return len(self._queue)
+            now = self._step_clock.now_ns()
+            return sum(1 for x in self._queue if x[3] < now)
+
+    def held(self) -> int:
+        """Lockstep: messages that arrived during this step, held for the next one."""
+        if self._step_clock is None:
+            return 0
+        with self._lock:
+            now = self._step_clock.now_ns()
+            return sum(1 for x in self._queue if x[3] >= now)
 
 
 class Publisher(Generic[M]):
-    def __init__(self, inner: Any, key: str) -> None:
+    def __init__(self, inner: Any, key: str, counts: Counts | None = None) -> None:
         self._inner = inner
         self.key = key
+        self._counts = counts
 
     def put(self, message: M) -> None:
+        if self._counts is not None:
+            self._counts.put(self.key)
         self._inner.put(encode(message))
 
     def put_frame(self, header: FrameHeader, image: bytes) -> None:
+        if self._counts is not None:
+            self._counts.put(self.key)
         self._inner.put(image, attachment=encode(header))
 
 
@@ -394,6 +453,11 @@ class Bus:
         #: far-future stamp never counts as fresh forever
         self.clock: Any = None
         self.max_future_s = 1.0
+        #: lockstep simulation: what this bus puts and receives is counted (set before the
+        #: service declares anything), and a service's reporter hooks its waits
+        self.counts: Counts | None = None
+        self.lockstep: Reporter | None = None
+        self._inboxes: list[Inbox[Any]] = []
 
     def _note(self, kind: DeclarationKind, key: str) -> None:
         if (kind, key) not in self._noted:
@@ -401,9 +465,15 @@ class Bus:
             self.declarations.append(Declaration(kind=kind, key=key))
 
     # --- publish / subscribe ---------------------------------------------------------------
-    def publisher(self, key: str, *, latest_only: bool, history: int = 0) -> Publisher[Any]:
+    def publisher(
+        self, key: str, *, latest_only: bool, history: int = 0, counted: bool = True
+    ) -> Publisher[Any]:
         """``history`` > 0: a ``zenoh.ext`` advanced publisher that keeps that many samples for
-        late joiners and sends heartbeats so subscribers detect and recover missed samples."""
+        late joiners and sends heartbeats so subscribers detect and recover missed samples.
+        Lockstep: every publisher is reliable (the barrier waits for each message counted)."""
+        counts = self.counts if counted else None
+        if self.counts is not None:
+            latest_only = False
         if history > 0:
             try:
                 inner: Any = zenoh.ext.declare_advanced_publisher(
@@ -421,7 +491,7 @@ class Bus:
                 raise BusError(f"cannot declare advanced publisher on {key!r}: {exc}") from None
             self._declared.append(inner)
             self._note(DeclarationKind.PUBLISHER, key)
-            return Publisher(inner, key)
+            return Publisher(inner, key, counts)
         try:
             inner = self.session.declare_publisher(
                 key,
@@ -436,7 +506,7 @@ class Bus:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
         self._note(DeclarationKind.PUBLISHER, key)
-        return Publisher(inner, key)
+        return Publisher(inner, key, counts)
 
     def subscribe(
         self,
@@ -457,19 +527,24 @@ class Bus:
             counters=self.counters,
             frames=frames,
             too_new=self._too_new,
+            counts=self.counts,
+            step_clock=self.clock if self.lockstep is not None else None,
         )
+        self._inboxes.append(inbox)
+        if self.counts is not None:
+            self.counts.subscribed(key)
         try:
             if history:
                 inbox._sub = zenoh.ext.declare_advanced_subscriber(
                     self.session,
                     key,
-                    inbox._on_sample,
+                    self._handler(inbox._on_sample),
                     history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
                     recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
                     subscriber_detection=True,
                 )
             else:
-                inbox._sub = self.session.declare_subscriber(key, inbox._on_sample)
+                inbox._sub = self.session.declare_subscriber(key, self._handler(inbox._on_sample))
         except zenoh.ZError as exc:
             raise BusError(f"cannot subscribe to {key!r}: {exc}") from None
         self._declared.append(inbox._sub)
@@ -489,6 +564,8 @@ class Bus:
     def put(self, key: str, message: Message) -> None:
         """One lossless message on a key with no declared publisher (per-request keys)."""
         self._note(DeclarationKind.PUBLISHER, key)
+        if self.counts is not None:
+            self.counts.put(key)
         try:
             # session puts travel reliably unless a publisher says otherwise
             self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -513,12 +590,27 @@ class Bus:
         """A callback subscription for tiny, non-blocking handlers (the clock)."""
         self._note(DeclarationKind.SUBSCRIBER, key)
         self._declared.append(
-            self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes()))
+            self.session.declare_subscriber(
+                key, self._handler(lambda s: on_payload(s.payload.to_bytes()))
+            )
         )
+
+    def _handler(self, callback: Callable[[zenoh.Sample], None]) -> Any:
+        """A subscription's callback. zenoh-python runs each callback in its own Python thread
+        by default, so samples of different keys may be handled out of their order on the
+        wire; in lockstep they run on Zenoh's receiving thread, in order (the clock's tick
+        after the readings published before it). Every callback here only copies and wakes."""
+        if self.counts is None:
+            return callback
+        return zenoh.handlers.Callback(callback, indirect=False)
 
     def wait(self, timeout_s: float) -> bool:
         """Block until any inbox or watch of this bus receives something (or the timeout)."""
-        return self.waker.wait(timeout_s)
+        return self.waker.wait(timeout_s, self.lockstep)
+
+    def held(self) -> int:
+        """Lockstep: messages held in this bus's inboxes for the next step."""
+        return sum(inbox.held() for inbox in self._inboxes)
 
     # --- liveliness -------------------------------------------------------------------------
     def declare_alive(self, key: str) -> None:

@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.errors import DecodeError
 from swarmdock.schemas.messages import ClockTick
+
+if TYPE_CHECKING:
+    from swarmdock.runtime.bus import Waker
+    from swarmdock.runtime.lockstep import Reporter
 
 
 class Clock(Protocol):
@@ -61,6 +65,8 @@ class ManualClock:
         self._cond = threading.Condition()
         #: bumped when the clock is deliberately set back (a new epoch: the simulator restarted)
         self.epoch = 0
+        #: lockstep simulation: told whenever a thread sleeps on this clock, and until when
+        self.lockstep: Reporter | None = None
 
     @property
     def speed(self) -> float:
@@ -89,7 +95,11 @@ class ManualClock:
             while self._t_ns < t_ns and self.epoch == epoch:
                 if stop.is_set():
                     return False
+                if self.lockstep is not None:
+                    self.lockstep.wait_begins(t_ns)
                 self._cond.wait(0.05)
+                if self.lockstep is not None:
+                    self.lockstep.wait_ends()
         return not stop.is_set()
 
 
@@ -110,6 +120,8 @@ class BusClock(ManualClock):
         self.max_jump_ns = int(max_jump_s * 1e9)
         self._ahead: int | None = None
         self._behind: list[int] = []
+        #: lockstep simulation: a tick also wakes the service's bus waits, in the same step
+        self.waker: Waker | None = None
 
     def on_payload(self, payload: bytes) -> None:
         try:
@@ -117,7 +129,11 @@ class BusClock(ManualClock):
         except DecodeError:
             self.rejected += 1
             return
-        self.offer(tick.sim_time_ns, tick.speed)
+        if self.waker is not None:
+            waker = self.waker
+            waker.notify_after(lambda: self.offer(tick.sim_time_ns, tick.speed))
+        else:
+            self.offer(tick.sim_time_ns, tick.speed)
 
     def offer(self, t_ns: int, speed: float) -> None:
         """One tick of the swarm clock (decoded)."""

@@ -27,6 +27,7 @@ from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.clock import BusClock, Clock, WallClock
 from swarmdock.runtime.connect import connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
+from swarmdock.runtime.lockstep import Counts, Reporter
 from swarmdock.runtime.log import kv, setup
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.errors import SwarmdockError
@@ -123,6 +124,8 @@ def open_runtime(
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
     bus = connect(zenoh=settings.zenoh)
+    if settings.sim_lockstep:  # counted (and delivered in order) from the first declaration
+        bus.counts = Counts()
     try:
         clock: Clock
         if settings.clock == "sim":  # waited for below, once the status queryable is up
@@ -133,6 +136,7 @@ def open_runtime(
             clock = WallClock()
         bus.clock = clock
         rt = Runtime(name, settings, bus, clock, log, stop)
+        reporter = _lockstep(rt) if settings.sim_lockstep else None
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
         if isinstance(clock, BusClock) and not _wait_either(
             clock.started, rt.stop, clock_timeout_s
@@ -162,9 +166,27 @@ def open_runtime(
             rt.state = ServiceState.STOPPING
             rt.stop.set()
             hb.join(timeout=2.0)
+            if reporter is not None:
+                reporter.close()
     finally:
         bus.close()
         log.info("service down")
+
+
+def _lockstep(rt: Runtime) -> Reporter | None:
+    """Lockstep simulation: count what the bus puts and receives, and report when the service
+    has done its work for each step (see :mod:`swarmdock.runtime.lockstep`). The simulator
+    itself, on wall time, only counts (its barrier reads the reports)."""
+    bus, clock = rt.bus, rt.clock
+    if not isinstance(clock, BusClock) or bus.counts is None:
+        return None
+    pub = bus.publisher(rt.keys.sim_lockstep(rt.name), latest_only=False, counted=False)
+    reporter = Reporter(rt.name, clock.now_ns, bus.counts, pub.put, rt.stamp, bus.held)
+    bus.lockstep = clock.lockstep = reporter
+    clock.waker = bus.waker
+    reporter.start()
+    rt.detail["lockstep"] = True
+    return reporter
 
 
 def _wait_either(ev: threading.Event, stop: threading.Event, timeout_s: float) -> bool:

@@ -86,6 +86,9 @@ class ServiceSettings(BaseModel):
     #: the sim clock believes a jump forward this large only once the next tick confirms it
     #: (the swarm-level simulator steps by a minute)
     clock_max_jump_s: float = Field(default=5.0, gt=0.0, le=3600.0)
+    #: lockstep simulation (on the sim clock): report to the simulator when this service has
+    #: done its work for each step, so a seeded run is reproducible (``bench docking``)
+    sim_lockstep: bool = False
 
     @field_validator("namespace", "vehicle_id")
     @classmethod

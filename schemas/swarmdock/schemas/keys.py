@@ -204,6 +204,14 @@ class Keys:
         vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
         return f"{self.namespace}/sim/{vid}/step"
 
+    def sim_lockstep(self, service: str, *, vehicle_id: str | None = None) -> str:
+        vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
+        return f"{self.namespace}/sim/{vid}/lockstep/{check_id(service, 'service')}"
+
+    def sim_lockstep_all(self, *, vehicle_id: str | None = None) -> str:
+        vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
+        return f"{self.namespace}/sim/{vid}/lockstep/*"
+
     def sim_velocity(self, *, vehicle_id: str | None = None) -> str:
         vid = check_id(vehicle_id or self.vehicle_id, "vehicle id")
         return f"{self.namespace}/sim/{vid}/hw/velocity"
@@ -458,6 +466,13 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "sim (queryable, stepped mode)",
         "tests, benchmarks, tools",
         Delivery.QUERY,
+    ),
+    KeySpec(
+        _doc(_K.sim_lockstep("SVC")).replace("SVC", "<service>"),
+        "LockstepReport",
+        "every service (lockstep simulation)",
+        "sim (lockstep barrier)",
+        Delivery.LOSSLESS,
     ),
     KeySpec(
         _doc(_K.sim_velocity()), "VelocityCommand", "motion (sim driver)", "sim", Delivery.LATEST

@@ -570,6 +570,27 @@ class SimStepRequest(Message):
     duration_s: Annotated[float, Field(gt=0.0, le=3600.0)]
 
 
+class LockstepReport(Message):
+    """Lockstep simulation: one service of the loop says it has done its work for the swarm
+    clock's ``sim_time_ns`` (every thread of it waits), what it has put and what has reached it
+    (cumulative counts per concrete key), and when it next has work. The simulator advances the
+    world only once every service has said so and no message is still on its way."""
+
+    max_bytes: ClassVar[int] = 64 * 1024
+    service: Id
+    sim_time_ns: StampNs
+    #: the earliest clock time a thread of it sleeps until (None: it waits for messages only)
+    next_ns: StampNs | None = None
+    #: messages that arrived during this step, held until the next one, for a service that
+    #: wakes on messages (it wants the next step soon)
+    pending: Annotated[int, Field(ge=0)] = 0
+    sent: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict, max_length=500)
+    #: per subscription (its key expression): arrivals per concrete key
+    arrived: dict[str, dict[str, Annotated[int, Field(ge=0)]]] = Field(
+        default_factory=dict, max_length=100
+    )
+
+
 # ---------------------------------------------------------------------------------------------
 # Request / reply: docking commands (the mission API)
 # ---------------------------------------------------------------------------------------------

@@ -214,15 +214,8 @@ class MissionClient:
         outcome: list[m.DockingEvent] = []
 
         def finished(new: list[m.DockingEvent]) -> bool:
-            for e in new:
-                if e.kind in (
-                    m.DockingEventKind.DOCKED,
-                    m.DockingEventKind.ATTEMPT_FAILED,
-                    m.DockingEventKind.ABORTED,
-                ):
-                    outcome.append(e)
-                    return True
-            return False
+            outcome.extend(e for e in new if e.kind in _OUTCOMES)
+            return bool(outcome)
 
         done = self.wait_until(finished, timeout_s)
         dur = (self.clock.now_ns() - t0) * 1e-9
@@ -244,6 +237,55 @@ class MissionClient:
             captured = board.amussel_id if board is not None else None
         return AttemptResult(
             amussel_id, dock_index, kind, e.duration_s or dur, retries, e.message, captured
+        )
+
+    def dock_stepped(
+        self,
+        amussel_id: str,
+        dock_index: int,
+        step: Callable[[float], None],
+        *,
+        timeout_s: float = 300.0,
+        chunk_s: float = 1.0,
+    ) -> AttemptResult:
+        """Dock on a simulator that advances only when asked (lockstep): ``step(seconds)``
+        returns once the world and every service have got that far. The outcome is read from
+        the docking events alone, so one seed gives one result."""
+        self._pump()
+        first = len(self.log)
+        reply = self.request(m.DockingAction.DOCK, dock_index=dock_index, amussel_id=amussel_id)
+        if not reply.ok:
+            return AttemptResult(
+                amussel_id, dock_index, "refused", 0.0, 0, f"{reply.code.value}: {reply.message}"
+            )
+        elapsed_s = 0.0
+        outcome: m.DockingEvent | None = None
+        while outcome is None and elapsed_s < timeout_s - 1e-9:
+            chunk = min(chunk_s, timeout_s - elapsed_s)
+            step(chunk)
+            elapsed_s += chunk
+            self._pump()
+            outcome = next((e for e in self.log[first:] if e.kind in _OUTCOMES), None)
+        retries = sum(1 for e in self.log[first:] if e.kind == m.DockingEventKind.GRASP_FAILED)
+        if outcome is None:
+            self.abort()
+            return AttemptResult(
+                amussel_id,
+                dock_index,
+                "timeout",
+                timeout_s,
+                retries,
+                f"no outcome within {timeout_s} s",
+            )
+        kind = "docked" if outcome.kind == m.DockingEventKind.DOCKED else "failed"
+        return AttemptResult(
+            amussel_id,
+            dock_index,
+            kind,
+            outcome.duration_s or elapsed_s,
+            retries,
+            outcome.message,
+            self.dock_status[dock_index].amussel_id if dock_index in self.dock_status else None,
         )
 
     def _board_names(self, dock_index: int) -> bool:
@@ -311,6 +353,13 @@ class MissionClient:
 
     def wait_s(self, duration_s: float) -> None:
         self.wait_until(lambda _new: False, duration_s)
+
+
+_OUTCOMES = (
+    m.DockingEventKind.DOCKED,
+    m.DockingEventKind.ATTEMPT_FAILED,
+    m.DockingEventKind.ABORTED,
+)
 
 
 def entry(argv: list[str]) -> int:

@@ -31,8 +31,17 @@ class SimSettings(ServiceSettings):
     stepped: bool = False
     #: stop after this much simulated time (0: run until stopped)
     duration_s: float = Field(default=0.0, ge=0.0)
+    #: lockstep (``sim_lockstep``): the services the world waits for at each step (those of
+    #: them alive; the wiring's services in the loop)
+    lockstep_services: list[str] = Field(default_factory=list, max_length=64)
+    #: wall seconds the world waits at one step before it goes on without a service (said and
+    #: counted: that run is then not reproducible); the first step waits for start-up
+    lockstep_timeout_s: float = Field(default=10.0, gt=0.0, le=600.0)
+    lockstep_start_timeout_s: float = Field(default=90.0, gt=0.0, le=3600.0)
+    #: the longest the world runs between two waits, in simulated seconds
+    lockstep_max_step_s: float = Field(default=0.1, gt=0.0, le=1.0)
 
-    @field_validator("vehicles")
+    @field_validator("vehicles", "lockstep_services")
     @classmethod
     def _ids(cls, value: list[str]) -> list[str]:
-        return [check_id(v, "vehicle id") for v in value]
+        return [check_id(v) for v in value]

@@ -3,7 +3,10 @@ and publishes the swarm clock, the world's ground truth and the simulated hardwa
 One process can be the hardware of several aPads on one water (``vehicles``): each aPad's
 readings and commands go under its own vehicle id, so each vehicle's services run unchanged.
 
-It owns the swarm clock, so its own runtime runs on wall time.
+It owns the swarm clock, so its own runtime runs on wall time. In lockstep
+(``sim_lockstep``) it advances only once every service of the loop has done its work for the
+step (:mod:`swarmdock.runtime.lockstep`): a seeded run is then reproducible and as fast as the
+machine allows.
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from swarmdock.runtime.errors import SettingsError
+from swarmdock.runtime.lockstep import Route, barrier_waits_for, missing_messages, next_step_ns
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import KeyError_
 from swarmdock.schemas.keys import dock_from_key
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.services.sim.config import SimSettings
@@ -118,28 +123,23 @@ def main(settings: SimSettings, rt: Runtime) -> None:
             "fields": {"amussels": list(world.amussels), "env": world.env.name, "apads": vehicles}
         },
     )
+    advance = Advance(world, hw, mussel_pubs, rt, settings.physics_dt_s)
+    if settings.sim_lockstep:
+        run_lockstep(settings, rt, advance, clock_pub, budget)
+        return
     dt, wall0 = settings.physics_dt_s, time.monotonic()
     while not rt.stop.is_set():
         if settings.stepped and not budget.wait_for_budget():
             continue
         for h in hw:
             h.commands()
-        world.step(dt)
-        for event in world.events:
-            rt.log.info(event)
-        world.events.clear()
-        outs = [h.loop.readings() for h in hw]
-        clock_pub.put(outs[0].clock)
-        for h, out in zip(hw, outs, strict=True):
-            h.publish(out)
-        for a in outs[0].amussels:
-            mussel_pubs[a.amussel_id].put(a)
+        advance(clock_pub)
         t = world.t_s
-        if settings.duration_s and t >= settings.duration_s:
-            rt.log.info("duration reached", extra={"fields": {"sim_s": round(t, 2)}})
+        if advance.duration_reached(settings.duration_s):
             break
         if settings.stepped:
             budget.spend(dt)
+            budget.settle()
             continue
         # --- pacing: speed x real time, or as fast as it goes if it cannot keep up ---
         ahead_s = t / settings.speed - (time.monotonic() - wall0)
@@ -149,13 +149,212 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         rt.detail["achieved_speed"] = round(t / max(1e-6, time.monotonic() - wall0), 2)
 
 
+class Advance:
+    """One physics step of the shared world, and every aPad's readings published."""
+
+    def __init__(
+        self,
+        world: World,
+        hw: list[Hardware],
+        mussel_pubs: dict[str, Any],
+        rt: Runtime,
+        dt_s: float,
+    ) -> None:
+        self.world, self.hw, self.mussel_pubs, self.rt, self.dt_s = world, hw, mussel_pubs, rt, dt_s
+
+    def __call__(self, clock_pub: Any = None) -> Readings:
+        """``clock_pub``: the clock ticks first, then the readings (paced mode)."""
+        self.world.step(self.dt_s)
+        for event in self.world.events:
+            self.rt.log.info(event)
+        self.world.events.clear()
+        outs = [h.loop.readings() for h in self.hw]
+        if clock_pub is not None:
+            clock_pub.put(outs[0].clock)
+        for h, out in zip(self.hw, outs, strict=True):
+            h.publish(out)
+        for a in outs[0].amussels:
+            self.mussel_pubs[a.amussel_id].put(a)
+        return outs[0]
+
+    def duration_reached(self, duration_s: float) -> bool:
+        t = self.world.t_s
+        if duration_s and t >= duration_s:
+            self.rt.log.info("duration reached", extra={"fields": {"sim_s": round(t, 2)}})
+            return True
+        return False
+
+
+class Barrier:
+    """Lockstep: waits at a step until every service of the loop has reported its work done
+    for it and nothing put on the bus is still on its way (the loop's services are the wiring's
+    that are alive; one that was alive and is gone is no longer waited for, and said)."""
+
+    def __init__(self, settings: SimSettings, rt: Runtime) -> None:
+        self.rt = rt
+        self.inbox = rt.bus.subscribe(
+            m.LockstepReport, rt.keys.sim_lockstep_all(), latest_only=False
+        )
+        self.alive = rt.bus.watch_alive(rt.keys.alive_all())
+        self.expected = set(settings.lockstep_services) - {rt.name}
+        self.reports: dict[str, m.LockstepReport] = {}
+        self.seen: set[str] = set()
+        self.gone: set[str] = set()
+        self.timeout_s = settings.lockstep_timeout_s
+        self.start_timeout_s = settings.lockstep_start_timeout_s
+        self.max_step_ns = int(settings.lockstep_max_step_s * 1e9)
+        self.steps = 0
+        self.stalls = 0
+        self.wait_s = 0.0
+        #: messages put before their subscriber was up (they never arrive; found at the start)
+        self.before_start: dict[Route, int] | None = None
+        self._said: tuple[tuple[Route, int], ...] = ()
+        self._said_at = 0.0
+
+    def _alive(self) -> set[str]:
+        out = set()
+        for key in self.alive.alive():
+            try:
+                vid, service = self.rt.keys.parse_alive(key)
+            except KeyError_:
+                continue
+            if vid == self.rt.keys.vehicle_id:
+                out.add(service)
+        return out
+
+    def _own(self) -> m.LockstepReport:
+        assert self.rt.bus.counts is not None
+        sent, arrived = self.rt.bus.counts.snapshot()
+        return m.LockstepReport(
+            **self.rt.stamp(), service=self.rt.name, sim_time_ns=0, sent=sent, arrived=arrived
+        )
+
+    def _settled(self, now: float, missing: dict[Route, int]) -> bool:
+        """At the start: every service has reported at the first step and what has not reached
+        its subscribers has not changed for a while (it was put before they were up)."""
+        said = tuple(sorted(missing.items()))
+        if said != self._said:
+            self._said, self._said_at = said, now
+        return now - self._said_at > self.SETTLE_S
+
+    #: wall seconds of unchanged reports at the start before the world begins
+    SETTLE_S = 1.0
+
+    def wait(self, t_ns: int, again: Any) -> int:
+        """Wait at step ``t_ns``; return the time of the next wait. ``again()`` says the step's
+        clock tick again now and then (a service that came up late takes it)."""
+        started = time.monotonic()
+        limit_s = self.start_timeout_s if self.steps == 0 else self.timeout_s
+        said_at = started
+        while not self.rt.stop.is_set():
+            for got in self.inbox.take():
+                if got.message.service in self.expected:
+                    self.reports[got.message.service] = got.message
+            alive = self._alive()
+            self.seen |= alive & self.expected
+            gone = (self.seen - alive) - self.gone
+            if gone:
+                self.gone |= gone
+                self.rt.log.warning(
+                    "lockstep: no longer waiting for services that left",
+                    extra={"fields": {"services": sorted(gone)}},
+                )
+            waiting = self.expected - self.gone
+            now = time.monotonic()
+            if self.before_start is None:
+                why = barrier_waits_for(t_ns, self.reports, waiting, self._own(), {})
+                if why and "on their way" not in why:
+                    pass  # a service is not up yet
+                elif not self._settled(now, missing_messages(self.reports, waiting, self._own())):
+                    why = "the services' first reports to settle"
+                else:
+                    self.before_start = missing_messages(self.reports, waiting, self._own())
+                    self.rt.log.info(
+                        "lockstep: every service is up",
+                        extra={
+                            "fields": {
+                                "services": sorted(waiting),
+                                "put_before_subscribers": sum(self.before_start.values()),
+                            }
+                        },
+                    )
+                    continue
+            else:
+                why = barrier_waits_for(t_ns, self.reports, waiting, self._own(), self.before_start)
+            if not why:
+                self.steps += 1
+                self.wait_s += now - started
+                return next_step_ns(t_ns, {s: self.reports[s] for s in waiting}, self.max_step_ns)
+            if now - started > limit_s:
+                self.stalls += 1
+                self.rt.log.warning(
+                    "lockstep: going on without a service's report (this run is not reproducible)",
+                    extra={"fields": {"sim_s": round(t_ns * 1e-9, 3), "waiting_for": why}},
+                )
+                self.steps += 1
+                return t_ns + 1
+            if now - said_at > 0.5:
+                again()
+                said_at = now
+            self.rt.bus.wait(0.02)
+        return t_ns + 1
+
+
+def run_lockstep(
+    settings: SimSettings,
+    rt: Runtime,
+    advance: Advance,
+    clock_pub: Any,
+    budget: StepBudget,
+) -> None:
+    """The lockstep loop: at each wait the clock ticks and every service does its work for
+    that time; then the world runs (commands read once) up to the next service's timer."""
+    barrier = Barrier(settings, rt)
+    loop0 = advance.hw[0].loop
+    rt.detail["lockstep_waiting_for"] = sorted(barrier.expected)
+    wall0 = time.monotonic()
+    while not rt.stop.is_set():
+        clock_pub.put(loop0.tick())
+        next_ns = barrier.wait(loop0.t_ns, lambda: clock_pub.put(loop0.tick()))
+        budget.settle()
+        rt.detail.update(
+            sim_time_s=round(loop0.world.t_s, 2),
+            achieved_speed=round(loop0.world.t_s / max(1e-6, time.monotonic() - wall0), 2),
+            lockstep_steps=barrier.steps,
+            lockstep_stalls=barrier.stalls,
+            lockstep_wait_s=round(barrier.wait_s, 2),
+        )
+        if advance.duration_reached(settings.duration_s):
+            break
+        if settings.stepped:
+            said_at = time.monotonic()
+            while not rt.stop.is_set() and not budget.wait_for_budget():
+                if time.monotonic() - said_at > 0.5:  # paused: the clock is said again
+                    clock_pub.put(loop0.tick(paused=True))
+                    said_at = time.monotonic()
+        for h in advance.hw:
+            h.commands()
+        while not rt.stop.is_set():
+            advance()
+            if settings.stepped:
+                budget.spend(advance.dt_s)
+            if (
+                loop0.t_ns >= next_ns
+                or (settings.stepped and budget.spent())
+                or (settings.duration_s and loop0.world.t_s >= settings.duration_s)
+            ):
+                break
+
+
 class StepBudget:
     """Stepped mode: step requests add simulated time to a budget; each reply waits until the
-    loop has spent it (so the asker knows the world has advanced)."""
+    loop has spent it and settled (lockstep: the services have done their work for the time
+    reached), so the asker knows the world has advanced."""
 
     def __init__(self, stop: threading.Event) -> None:
         self.stop = stop
         self.budget_s = 0.0
+        self.unsettled = False
         self.cond = threading.Condition()
 
     def request(self, payload: bytes, loop: SimLoop) -> m.ClockTick:
@@ -163,9 +362,19 @@ class StepBudget:
         with self.cond:
             self.budget_s += req.duration_s
             self.cond.notify_all()
-            while self.budget_s > 1e-9 and not self.stop.is_set():
+            while (self.budget_s > 1e-9 or self.unsettled) and not self.stop.is_set():
                 self.cond.wait(0.5)
         return loop.tick(paused=True)
+
+    def spent(self) -> bool:
+        with self.cond:
+            return self.budget_s <= 1e-9
+
+    def settle(self) -> None:
+        with self.cond:
+            if self.budget_s <= 1e-9:
+                self.unsettled = False
+                self.cond.notify_all()
 
     def wait_for_budget(self) -> bool:
         with self.cond:
@@ -177,9 +386,9 @@ class StepBudget:
     def spend(self, dt_s: float) -> None:
         with self.cond:
             self.budget_s -= dt_s
+            self.unsettled = True
             if self.budget_s <= 1e-9:
                 self.budget_s = 0.0
-                self.cond.notify_all()
 
 
 def _flags(parser: argparse.ArgumentParser) -> None:

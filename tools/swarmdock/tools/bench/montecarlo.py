@@ -1,9 +1,11 @@
 """``swarmdock bench``: the benchmarks. They print their figures; no test asserts a time.
 
 * ``bench docking --trials N --seed S [--json]``: Monte Carlo docking attempts with every
-  vehicle service in the loop (separate processes over Zenoh, accelerated sim time), stratified
-  over condition (calm / turbulent) and start-distance band; success rate and time to dock per
-  band.
+  vehicle service in the loop (separate processes over Zenoh), stratified over condition (calm /
+  turbulent) and start-distance band; success rate with its Wilson interval and time to dock per
+  band. By default in lockstep (:mod:`swarmdock.runtime.lockstep`): the world waits for every
+  service at each step, so one seed gives one JSON and a trial runs as fast as the machine
+  allows; ``--paced`` runs the world at ``--speed`` x real time instead (the latency path).
 * ``bench all [--quick] [--json]``: every speed figure beside its bare-library baseline measured
   in the same run (see :mod:`swarmdock.tools.bench.speed`).
 """
@@ -37,6 +39,14 @@ class Trial:
     time_to_dock_s: float
     retries: int
     message: str
+    #: lockstep steps at which the world went on without a service (0: reproducible)
+    lockstep_stalls: int = 0
+
+
+#: the services of a docking trial: the vehicle's loop (the broker plays no part in one attempt)
+TRIAL_SERVICES = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "align", "docking")
+#: the simulated seconds one lockstep step request asks for
+STEP_CHUNK_S = 1.0
 
 
 def run_trial(
@@ -49,25 +59,37 @@ def run_trial(
     speed: float,
     timeout_s: float,
     log_dir: Path | None,
+    lockstep: bool = True,
 ) -> Trial:
-    from swarmdock.tools.launcher import Stack, sim_wiring
+    from swarmdock.schemas import messages as m
+    from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
 
-    args = {
-        "sim": [
-            "--scenario",
-            "trial",
-            "--seed",
-            str(seed),
-            "--speed",
-            str(speed),
+    sim_args = [
+        "--scenario",
+        "trial",
+        "--seed",
+        str(seed),
+        "--speed",
+        str(speed),
+        "--set",
+        "scenario_args="
+        + json.dumps({"distance_m": distance_m, "condition": condition}, separators=(",", ":")),
+    ]
+    env = None
+    if lockstep:
+        sim_args += [
+            "--stepped",
             "--set",
-            "scenario_args="
-            + json.dumps({"distance_m": distance_m, "condition": condition}, separators=(",", ":")),
+            json_assignment("lockstep_services", [s for s in TRIAL_SERVICES if s != "sim"]),
         ]
-    }
+        # every service of the trial reports its steps; hash order fixed as well
+        env = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
+    stalls = 0
     with Stack(
         sim_wiring(),
-        service_args=args,
+        services=TRIAL_SERVICES,
+        service_args={"sim": sim_args},
+        env=env,
         log_dir=log_dir / f"trial{index:04d}" if log_dir else None,
     ) as stack:
         missing = stack.wait_alive(90)
@@ -75,11 +97,43 @@ def run_trial(
             outcome, duration_s, retries, message = "error", 0.0, 0, f"not alive: {missing}"
         else:
             with stack.mission() as mission:
-                r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
+                if lockstep:
+                    bus, keys = mission.bus, mission.keys
+
+                    def step(duration_s: float) -> None:
+                        stamp = {"sender_id": "bench", "capture_ns": 0, "publish_ns": 0}
+                        ask = m.SimStepRequest(**stamp, duration_s=duration_s)
+                        bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
+
+                    mission.wait_ready()
+                    r = mission.dock_stepped(
+                        "amussel1", dock_index, step, timeout_s=timeout_s, chunk_s=STEP_CHUNK_S
+                    )
+                    status = bus.request(keys.service_status("sim"), m.ServiceStatus)
+                    stalls = int(status.detail.get("lockstep_stalls", 0))
+                else:
+                    r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
             outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
     return Trial(
-        index, seed, condition, distance_m, dock_index, outcome, duration_s, retries, message[:120]
+        index,
+        seed,
+        condition,
+        distance_m,
+        dock_index,
+        outcome,
+        round(duration_s, 6),
+        retries,
+        message[:120],
+        stalls,
     )
+
+
+def wilson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (scipy's binomial test)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def summarise(trials: list[Trial]) -> dict[str, Any]:
@@ -90,6 +144,7 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
             if not ts:
                 continue
             ok = [t for t in ts if t.outcome == "docked"]
+            low, high = wilson(len(ok), len(ts))
             bands.append(
                 {
                     "condition": cond,
@@ -98,6 +153,7 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
                     "trials": len(ts),
                     "successes": len(ok),
                     "success_rate": len(ok) / len(ts),
+                    "success_rate_95ci": [round(low, 4), round(high, 4)],
                     "median_time_to_dock_s": statistics.median(t.time_to_dock_s for t in ok)
                     if ok
                     else None,
@@ -105,10 +161,13 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
                 }
             )
     ok = [t for t in trials if t.outcome == "docked"]
+    low, high = wilson(len(ok), len(trials)) if trials else (0.0, 1.0)
     return {
         "trials": len(trials),
         "successes": len(ok),
         "success_rate": len(ok) / len(trials) if trials else 0.0,
+        "success_rate_95ci": [round(low, 4), round(high, 4)],
+        "lockstep_stalls": sum(t.lockstep_stalls for t in trials),
         "bands": bands,
         "failures": [asdict(t) for t in trials if t.outcome != "docked"],
     }
@@ -119,11 +178,20 @@ def docking_entry(argv: list[str]) -> int:
         prog="swarmdock bench docking",
         description="Monte Carlo docking benchmark: randomised attempts (start distance 1-15 m, "
         "bearing, heading, calm / turbulent water, drift, lighting, seed) with every "
-        "vehicle service in the loop over Zenoh, in accelerated sim time.",
+        "vehicle service in the loop over Zenoh. In lockstep by default: the world waits for "
+        "every service at each step, so the same --seed prints the same JSON, as fast as the "
+        "machine allows. Success rates come with 95%% Wilson intervals.",
     )
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--speed", type=float, default=3.0, help="sim seconds per wall second")
+    parser.add_argument(
+        "--paced",
+        action="store_true",
+        help="run the world at --speed x real time instead of in lockstep (not reproducible)",
+    )
+    parser.add_argument(
+        "--speed", type=float, default=3.0, help="with --paced: sim seconds per wall second"
+    )
     parser.add_argument("--timeout", type=float, default=200.0, help="sim seconds per attempt")
     parser.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS))
     parser.add_argument(
@@ -156,6 +224,7 @@ def docking_entry(argv: list[str]) -> int:
                 speed=args.speed,
                 timeout_s=args.timeout,
                 log_dir=args.logs,
+                lockstep=not args.paced,
             )
             trials.append(t)
             bar.update(
@@ -164,23 +233,39 @@ def docking_entry(argv: list[str]) -> int:
                 description=f"docking trials ({sum(x.outcome == 'docked' for x in trials)}/{len(trials)} docked)",
             )
     result = summarise(trials)
-    result.update(seed=args.seed, speed=args.speed)
+    result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
+    if args.paced:
+        result["speed"] = args.speed
     if args.json:
         print(json.dumps(result))
         return 0
     table = Table(title=f"docking Monte Carlo: {result['successes']}/{result['trials']} docked")
-    for col in ("condition", "distance [m]", "trials", "success rate", "median time to dock [s]"):
+    for col in (
+        "condition",
+        "distance [m]",
+        "trials",
+        "success rate",
+        "95% interval",
+        "median time to dock [s]",
+    ):
         table.add_column(col)
     for b in result["bands"]:
         med = b["median_time_to_dock_s"]
+        low, high = b["success_rate_95ci"]
         table.add_row(
             b["condition"],
             f"{b['min_distance_m']:g}-{b['max_distance_m']:g}",
             str(b["trials"]),
             f"{b['success_rate']:.1%}",
+            f"{low:.1%}-{high:.1%}",
             f"{med:.1f}" if med else "-",
         )
     Console().print(table)
+    if result["lockstep_stalls"]:
+        Console().print(
+            f"  lockstep: the world went on without a service {result['lockstep_stalls']} "
+            "time(s): those trials are not reproducible (see --logs)"
+        )
     for f in result["failures"]:
         Console().print(
             f"  failed: {f['condition']} {f['distance_m']:.1f} m seed {f['seed']}: "

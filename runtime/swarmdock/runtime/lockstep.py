@@ -1,0 +1,231 @@
+"""Lockstep simulation: the world advances only once every service in the loop has done its work
+for the current step and no message between them is still on its way, so a seeded full-stack
+run is bit-reproducible and runs as fast as the machine allows.
+
+Each side's part:
+
+* every bus counts what it puts and what reaches each of its subscriptions (:class:`Counts`);
+* a service's :class:`Reporter` knows when every thread of it waits (on the clock or on the bus)
+  and then says so on ``<ns>/sim/<vehicle>/lockstep/<service>`` with its counts and its next
+  timer (:class:`~swarmdock.schemas.messages.LockstepReport`);
+* in a service, a message that arrives during a step is held until the next step (its inbox
+  tags it with the clock), so what a service sees never depends on which thread ran first;
+* the simulator's barrier (:func:`barrier_waits_for`) compares the reports: every service at the
+  step's time, and for every key each subscriber has received all that was put on it.
+
+The services themselves are unchanged: the runtime hooks the clock's sleep and the bus's wait.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import zenoh
+
+from swarmdock.schemas.messages import LockstepReport
+
+
+class Counts:
+    """What one bus has put and what has reached its subscriptions, cumulative per concrete
+    key (the barrier compares them across services)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.sent: collections.Counter[str] = collections.Counter()
+        self.arrived: dict[str, collections.Counter[str]] = {}
+        #: called after each arrival (the reporter's wake-up)
+        self.on_change: Callable[[], None] | None = None
+
+    def put(self, key: str) -> None:
+        with self._lock:
+            self.sent[key] += 1
+
+    def subscribed(self, subscription: str) -> None:
+        """A subscription of this bus (reported from the start, before anything reaches it)."""
+        with self._lock:
+            self.arrived.setdefault(subscription, collections.Counter())
+
+    def arrival(self, subscription: str, key: str) -> None:
+        with self._lock:
+            self.arrived.setdefault(subscription, collections.Counter())[key] += 1
+        if self.on_change is not None:
+            self.on_change()
+
+    def snapshot(self) -> tuple[dict[str, int], dict[str, dict[str, int]]]:
+        with self._lock:
+            return dict(self.sent), {s: dict(c) for s, c in self.arrived.items()}
+
+
+class Reporter:
+    """One service's side: reports when every one of its threads waits at the current clock
+    time (a thread counts once it first waits; a service's threads all wait on its clock or its
+    bus)."""
+
+    #: how often an unchanged report is said again (a report lost to a restarted simulator)
+    REPEAT_S = 1.0
+
+    def __init__(
+        self,
+        service: str,
+        now_ns: Callable[[], int],
+        counts: Counts,
+        publish: Callable[[LockstepReport], None],
+        stamp: Callable[[], dict[str, Any]],
+        held: Callable[[], int],
+    ) -> None:
+        self.service = service
+        self._now_ns = now_ns
+        self._counts = counts
+        self._publish = publish
+        self._stamp = stamp
+        self._held = held
+        self._cond = threading.Condition()
+        self._threads: set[int] = set()
+        #: thread -> (clock time it began waiting at, its deadline or None: any message)
+        self._waiting: dict[int, tuple[int, int | None]] = {}
+        self._dirty = False
+        self._closed = False
+        self.reports = 0
+        counts.on_change = self.poke
+        self._thread = threading.Thread(target=self._run, name="lockstep", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(timeout=2.0)
+
+    # --- the hooks (called with the clock's or the waker's lock held: the clock cannot move
+    # between reading it here and the wait that follows) ---------------------------------------
+    def wait_begins(self, deadline_ns: int | None) -> None:
+        me = threading.get_ident()
+        with self._cond:
+            self._threads.add(me)
+            self._waiting[me] = (self._now_ns(), deadline_ns)
+            self._dirty = True
+            self._cond.notify_all()
+
+    def wait_ends(self) -> None:
+        with self._cond:
+            self._waiting.pop(threading.get_ident(), None)
+
+    def poke(self) -> None:
+        with self._cond:
+            self._dirty = True
+            self._cond.notify_all()
+
+    # --- the reporting thread ------------------------------------------------------------------
+    def snapshot(self) -> LockstepReport | None:
+        """The report now, or None while a thread of the service is busy."""
+        with self._cond:
+            now = self._now_ns()
+            if not self._threads or len(self._waiting) < len(self._threads):
+                return None
+            if any(t0 != now for t0, _ in self._waiting.values()):
+                return None  # a thread has not yet seen this step
+            deadlines = [d for _, d in self._waiting.values() if d is not None]
+            on_messages = any(d is None for _, d in self._waiting.values())
+        sent, arrived = self._counts.snapshot()
+        return LockstepReport(
+            **self._stamp(),
+            service=self.service,
+            sim_time_ns=now,
+            next_ns=min(deadlines) if deadlines else None,
+            pending=self._held() if on_messages else 0,
+            sent=sent,
+            arrived=arrived,
+        )
+
+    def _run(self) -> None:
+        last: tuple[Any, ...] | None = None
+        while True:
+            with self._cond:
+                if not self._dirty and not self._closed:
+                    self._cond.wait(self.REPEAT_S)
+                if self._closed:
+                    return
+                again, self._dirty = not self._dirty, False
+            report = self.snapshot()
+            if report is None:
+                continue
+            said = (report.sim_time_ns, report.next_ns, report.pending, report.sent, report.arrived)
+            if said != last or again:
+                self._publish(report)
+                self.reports += 1
+                last = said
+
+
+_MATCH: dict[tuple[str, str], bool] = {}
+
+
+def _matches(subscription: str, key: str) -> bool:
+    got = _MATCH.get((subscription, key))
+    if got is None:
+        got = _MATCH[(subscription, key)] = zenoh.KeyExpr(subscription).intersects(
+            zenoh.KeyExpr(key)
+        )
+    return got
+
+
+Route = tuple[str, str, str]  # (service, its subscription, a concrete key)
+
+
+def missing_messages(
+    reports: Mapping[str, LockstepReport], expected: set[str], own: LockstepReport
+) -> dict[Route, int]:
+    """Per route, how many messages put on the key (by an expected service or the simulator,
+    ``own``) have not reached that subscription."""
+    sides = [own, *(reports[s] for s in sorted(expected) if s in reports)]
+    sent: collections.Counter[str] = collections.Counter()
+    for r in sides:
+        sent.update(r.sent)
+    out: dict[Route, int] = {}
+    for r in sides:
+        for subscription, got in r.arrived.items():
+            for key, n in sent.items():
+                # a key may also carry messages from outside the loop (a mission client)
+                if got.get(key, 0) < n and _matches(subscription, key):
+                    out[(r.service, subscription, key)] = n - got.get(key, 0)
+    return out
+
+
+def barrier_waits_for(
+    t_ns: int,
+    reports: Mapping[str, LockstepReport],
+    expected: set[str],
+    own: LockstepReport,
+    before_start: Mapping[Route, int] | None = None,
+) -> str:
+    """What the barrier for step ``t_ns`` still waits for ('' when nothing): a report of each
+    expected service at that time, and every message put on a key (by any of them or by the
+    simulator, ``own``) arrived at every subscription of theirs that takes the key, but for
+    ``before_start``: those put before their subscriber was up, which never arrive."""
+    for service in sorted(expected):
+        r = reports.get(service)
+        if r is None:
+            return f"{service}: no report yet"
+        if r.sim_time_ns != t_ns:
+            return f"{service}: at {r.sim_time_ns * 1e-9:.3f} s"
+    lost = before_start or {}
+    for route, n in missing_messages(reports, expected, own).items():
+        if n > lost.get(route, 0):
+            return f"{route[0]}: {n} message(s) on {route[2]} still on their way"
+    return ""
+
+
+def next_step_ns(t_ns: int, reports: Mapping[str, LockstepReport], max_step_ns: int) -> int:
+    """When the world next has to wait: the earliest timer of any service, the next physics
+    step when a service holds messages for it, and at most ``max_step_ns`` ahead."""
+    out = t_ns + max_step_ns
+    for r in reports.values():
+        if r.pending:
+            return t_ns + 1
+        if r.next_ns is not None and r.next_ns > t_ns:
+            out = min(out, r.next_ns)
+    return out
