@@ -170,6 +170,7 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
         "lockstep_stalls": sum(t.lockstep_stalls for t in trials),
         "bands": bands,
         "failures": [asdict(t) for t in trials if t.outcome != "docked"],
+        "attempts": [asdict(t) for t in trials],
     }
 
 
