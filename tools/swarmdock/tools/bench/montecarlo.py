@@ -101,8 +101,9 @@ def run_trial(
                     bus, keys = mission.bus, mission.keys
 
                     def step(duration_s: float) -> None:
-                        stamp = {"sender_id": "bench", "capture_ns": 0, "publish_ns": 0}
-                        ask = m.SimStepRequest(**stamp, duration_s=duration_s)
+                        ask = m.SimStepRequest(
+                            sender_id="bench", capture_ns=0, publish_ns=0, duration_s=duration_s
+                        )
                         bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
 
                     mission.wait_ready()

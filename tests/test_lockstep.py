@@ -1,0 +1,173 @@
+"""Lockstep simulation: the barrier's rule, a real service's reports over real Zenoh (what it
+sees of a step, what it says), and the docking benchmark run twice giving one JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from typing import Any
+
+from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.lockstep import barrier_waits_for, missing_messages, next_step_ns
+from swarmdock.runtime.service import Runtime
+from swarmdock.runtime.settings import ServiceSettings
+from swarmdock.schemas import messages as m
+from swarmdock.schemas.keys import Keys
+
+from .conftest import client_settings, wait_for
+
+MS = 1_000_000
+STAMP: dict[str, Any] = {"sender_id": "apad1/test", "capture_ns": 0, "publish_ns": 0}
+
+
+def report(service: str, t_ns: int, **kw: Any) -> m.LockstepReport:
+    return m.LockstepReport(**STAMP, service=service, sim_time_ns=t_ns, **kw)
+
+
+def test_barrier_waits_for_every_report_and_every_message() -> None:
+    own = report("sim", 0, sent={"ns/sim/a/world": 2})
+    cam = report("camera", 100 * MS, sent={"ns/a/frame": 3}, arrived={"ns/sim/a/world": {}})
+    hue = report("hue", 100 * MS, arrived={"ns/a/*": {"ns/a/frame": 2}})
+    both = {"camera", "hue"}
+    assert barrier_waits_for(100 * MS, {"camera": cam}, both, own) == "hue: no report yet"
+    late = report("hue", 60 * MS)
+    assert barrier_waits_for(100 * MS, {"camera": cam, "hue": late}, both, own).startswith(
+        "hue: at 0.060"
+    )
+    reports = {"camera": cam, "hue": hue}
+    # the camera has not had the world's two readings, the hue detector one frame of three
+    assert missing_messages(reports, both, own) == {
+        ("camera", "ns/sim/a/world", "ns/sim/a/world"): 2,
+        ("hue", "ns/a/*", "ns/a/frame"): 1,
+    }
+    assert "on their way" in barrier_waits_for(100 * MS, reports, both, own)
+    # what was put before its subscriber was up is never waited for
+    before = {
+        ("camera", "ns/sim/a/world", "ns/sim/a/world"): 2,
+        ("hue", "ns/a/*", "ns/a/frame"): 1,
+    }
+    assert barrier_waits_for(100 * MS, reports, both, own, before) == ""
+    hue_all = report("hue", 100 * MS, arrived={"ns/a/*": {"ns/a/frame": 3}})
+    cam_all = report(
+        "camera",
+        100 * MS,
+        sent={"ns/a/frame": 3},
+        arrived={"ns/sim/a/world": {"ns/sim/a/world": 2}},
+    )
+    assert barrier_waits_for(100 * MS, {"camera": cam_all, "hue": hue_all}, both, own) == ""
+
+
+def test_next_step_is_the_earliest_timer_or_at_once_for_held_messages() -> None:
+    reports = {
+        "camera": report("camera", 0, next_ns=100 * MS),
+        "motion": report("motion", 0, next_ns=50 * MS),
+        "fusion": report("fusion", 0),
+    }
+    assert next_step_ns(0, reports, 100 * MS) == 50 * MS
+    assert next_step_ns(0, {"fusion": report("fusion", 0)}, 100 * MS) == 100 * MS
+    reports["fusion"] = report("fusion", 0, pending=1)
+    assert next_step_ns(0, reports, 100 * MS) == 1
+
+
+def _ticker(settings: ServiceSettings, rt: Runtime) -> None:
+    """A service of the loop: at 10 Hz on the swarm clock it notes what it sees and puts one."""
+    inbox = rt.bus.subscribe(m.ClockTick, "swarmdock/test/in", latest_only=False)
+    out = rt.bus.publisher("swarmdock/test/out", latest_only=True)
+    seen: list[tuple[int, list[int]]] = []
+    rt.detail["seen"] = seen
+    for now_ns in rt.ticks(10.0):
+        seen.append((now_ns, [r.message.sim_time_ns for r in inbox.take()]))
+        out.put(m.ClockTick(**rt.stamp(), sim_time_ns=now_ns, speed=1.0))
+
+
+def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    sim: Bus = make_bus()
+    keys = Keys("swarmdock", "apad1")
+    reports: list[m.LockstepReport] = []
+    lock = threading.Lock()
+    got = sim.subscribe(m.LockstepReport, keys.sim_lockstep_all(), latest_only=False)
+    clock = sim.publisher(keys.clock(), latest_only=False)
+
+    now = [0]
+    done = threading.Event()
+
+    def tick(t_ns: int) -> None:
+        now[0] = t_ns
+        clock.put(m.ClockTick(**STAMP, sim_time_ns=t_ns, speed=1.0))
+
+    def ticking() -> None:  # the clock said again and again, as the simulator does
+        while not done.wait(0.05):
+            tick(now[0])
+
+    threading.Thread(target=ticking, daemon=True).start()
+
+    def latest() -> m.LockstepReport | None:
+        with lock:
+            reports.extend(r.message for r in got.take())
+            return reports[-1] if reports else None
+
+    def reported(t_ns: int, **want: Any) -> bool:
+        tick(t_ns)
+        r = latest()
+        return (
+            r is not None
+            and r.sim_time_ns == t_ns
+            and all(getattr(r, k) == v for k, v in want.items())
+        )
+
+    settings = client_settings(ServiceSettings, router, clock="sim", sim_lockstep=True)
+    svc = run_service("ticker", settings, _ticker)
+    assert wait_for(lambda: reported(0, next_ns=100 * MS)), latest()
+    first = latest()
+    assert first is not None and first.service == "ticker"
+    assert first.sent.get("swarmdock/test/out") == 1
+    # a message put during step 0 reaches the service (counted) but is held for the next step
+    sim.put("swarmdock/test/in", m.ClockTick(**STAMP, sim_time_ns=7, speed=1.0))
+    assert wait_for(
+        lambda: (
+            reported(0)
+            and latest().arrived.get("swarmdock/test/in", {}).get("swarmdock/test/in") == 1
+        )  # type: ignore[union-attr]
+    ), latest()
+    assert svc.rt is not None
+    seen = svc.rt.detail["seen"]
+    assert seen == [(0, [])]
+    # the next step: the service wakes, sees the held message, puts, and is done again
+    assert wait_for(lambda: reported(100 * MS, next_ns=200 * MS)), latest()
+    assert seen == [(0, []), (100 * MS, [7])]
+    last = latest()
+    assert last is not None and last.sent.get("swarmdock/test/out") == 2
+    done.set()
+
+
+def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
+    """The issue's check, at one trial: the same command twice, byte for byte the same."""
+    argv = [
+        sys.executable,
+        "-m",
+        "swarmdock.tools",
+        "bench",
+        "docking",
+        "--trials",
+        "1",
+        "--seed",
+        "7",
+        "--bands",
+        "0",
+        "--conditions",
+        "calm",
+        "--timeout",
+        "60",
+        "--json",
+    ]
+    runs = [subprocess.run(argv, capture_output=True, timeout=300, check=True) for _ in range(2)]
+    assert runs[0].stdout == runs[1].stdout, (runs[0].stdout, runs[1].stdout)
+    result = json.loads(runs[0].stdout)
+    assert result["mode"] == "lockstep" and result["lockstep_stalls"] == 0
+    (attempt,) = result["attempts"]
+    assert attempt["outcome"] in {"docked", "failed", "timeout"}
+    assert attempt["time_to_dock_s"] > 0
