@@ -19,6 +19,8 @@ METRICS = {
     "fusion_cycle_us",
     "frame_to_command_ms",
     "frame_to_command_ms_p99",
+    "frame_to_command_ms_jpeg",
+    "vehicle_cpu_cores_jpeg",
     "vehicle_cpu_cores",
     "vehicle_cpu_cores_30fps",
     "vehicle_rss_mb",

@@ -67,10 +67,41 @@ def test_camera_service_publishes_a_video_over_zenoh(
     got: list[Any] = []
     assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 3, 15)
     header = got[-1].message
-    assert header.mounting == m.Mounting.CW90 and header.encoding == m.ImageEncoding.JPEG
+    # on the vehicle, raw pixels (through Zenoh's shared memory): nothing to decode
+    assert header.mounting == m.Mounting.CW90 and header.encoding == m.ImageEncoding.BGR8
     assert [g.message.seq for g in got] == sorted(g.message.seq for g in got)
     image = decode_image(header, got[-1].payload)
     assert image.shape == (480, 640, 3) and np.mean(image) > 20
+    # a consumer of the JPEG copy (the shore) gets the same frames, encoded
+    copies = bus.subscribe(
+        m.FrameHeader, svc.rt.keys.frame_jpeg("rgb"), latest_only=False, frames=True
+    )
+    jpegs: list[Any] = []
+    assert wait_for(lambda: bool(jpegs.extend(copies.take())) or len(jpegs) >= 2, 15)
+    assert jpegs[-1].message.encoding == m.ImageEncoding.JPEG
+    small = decode_image(jpegs[-1].message, jpegs[-1].payload)
+    assert small.shape == image.shape and len(jpegs[-1].payload) < image.nbytes / 3
+
+
+def test_a_camera_set_to_jpeg_sends_jpeg_to_its_own_consumers(
+    video: Path, router: str, make_bus: Any, run_service: Any
+) -> None:
+    settings = client_settings(
+        CameraSettings,
+        router,
+        driver="video",
+        source=str(video),
+        pan_driver="none",
+        encoding="jpeg",
+    )
+    svc = run_service("camera", settings, camera_main)
+    frames = make_bus().subscribe(
+        m.FrameHeader, svc.rt.keys.frame("rgb"), latest_only=True, frames=True
+    )
+    got: list[Any] = []
+    assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 1, 15)
+    assert got[-1].message.encoding == m.ImageEncoding.JPEG
+    assert decode_image(got[-1].message, got[-1].payload).shape == (480, 640, 3)
 
 
 def _frames_until(cam: VideoCamera, done: Any, timeout_s: float = 10.0) -> list[Any]:

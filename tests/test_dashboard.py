@@ -31,7 +31,7 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     event_pub = pub_bus.publisher(keys.docking_event(), latest_only=False)
     state_pub = pub_bus.publisher(keys.docking_state(), latest_only=True)
     track_pub = pub_bus.publisher(keys.track(), latest_only=False)
-    frame_pub = pub_bus.publisher(keys.frame("rgb"), latest_only=True)
+    frame_pub = pub_bus.publisher(keys.frame_jpeg("rgb"), latest_only=True)
     pub_bus.declare_alive(keys.alive("camera"))  # a service's liveliness token
     pub_bus.serve(  # and its status, which the dashboard asks for
         keys.service_status("camera"),
@@ -213,7 +213,7 @@ def test_up_starts_the_dashboard_beside_one_vehicle_only() -> None:
     wired = w.with_dashboard(w.load(w.SIM_WIRING), web_port=8080, grpc_port=8081)
     dash = wired.services["dashboard"]
     assert dash.settings == {"serve": True, "web_port": 8080, "grpc_port": 8081}
-    assert "<ns>/apad/<vehicle>/camera/rgb" in dash.subscribes  # the shore entry, this vehicle
+    assert "<ns>/apad/<vehicle>/camera/rgb/jpeg" in dash.subscribes  # the shore entry, this vehicle
     assert "dashboard" not in w.load(w.SIM_WIRING).services  # the file itself is unchanged
     with pytest.raises(SystemExit) as refused:
         launcher.entry(["--apads", "2", "--dashboard"])

@@ -138,7 +138,13 @@ def test_every_catalogue_key_is_someones() -> None:
             used |= keys
     # keys of parts that are not in the vehicle wiring (swarm, aMussels, shore, stepped sim)
     elsewhere = {s.key for s in CATALOGUE if "amussel" in s.key or "swarm/" in s.key}
-    elsewhere |= {"<ns>/sim/<vehicle>/step", "<ns>/apad/<vehicle>/camera/ir"}  # stepped, IR mode
+    # stepped and lockstep simulation, IR mode
+    elsewhere |= {
+        "<ns>/sim/<vehicle>/step",
+        "<ns>/sim/<vehicle>/lockstep/<service>",
+        "<ns>/apad/<vehicle>/camera/ir",
+        "<ns>/apad/<vehicle>/camera/ir/jpeg",
+    }
     assert {s.key for s in CATALOGUE} - used - elsewhere == set()
 
 

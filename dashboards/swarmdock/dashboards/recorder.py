@@ -124,7 +124,8 @@ class SwarmRecorder:
         self.frame_every = frame_every
         sub = bus.subscribe
         self.world = sub(m.SimWorldState, keys.sim_world(), latest_only=True)
-        self.frames = sub(m.FrameHeader, keys.frame("rgb"), latest_only=True, frames=True)
+        # the camera's JPEG copy: what leaves the vehicle (its own consumers take raw frames)
+        self.frames = sub(m.FrameHeader, keys.frame_jpeg("rgb"), latest_only=True, frames=True)
         self.hue = sub(m.Detection, keys.detection("hue"), latest_only=False)
         self.nn = sub(m.Detection, keys.detection("nn"), latest_only=False)
         self.track = sub(m.Track, keys.track(), latest_only=False)

@@ -30,6 +30,7 @@ from typing import Any, Generic, TypeVar
 import zenoh
 import zenoh.ext
 import zenoh.handlers
+import zenoh.shm
 
 from swarmdock.runtime.errors import BusError
 from swarmdock.runtime.lockstep import Counts, Reporter
@@ -37,7 +38,13 @@ from swarmdock.runtime.log import kv
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.codec import decode, encode
 from swarmdock.schemas.errors import DecodeError
-from swarmdock.schemas.messages import Declaration, DeclarationKind, FrameHeader, Message
+from swarmdock.schemas.messages import (
+    Declaration,
+    DeclarationKind,
+    FrameHeader,
+    ImageEncoding,
+    Message,
+)
 
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
@@ -341,11 +348,42 @@ class Inbox(Generic[M]):
             return sum(1 for x in self._queue if x[3] >= now)
 
 
+class SharedFrames:
+    """A pool of Zenoh shared memory for one publisher's raw frames (``zenoh.shm``): the image
+    is written once into a buffer that consumers on this host read in place."""
+
+    POOL_BYTES = 32 * 1024 * 1024  # a dozen 640x480 BGR frames in flight
+
+    def __init__(self) -> None:
+        self._provider: Any = None
+        self.fallbacks = 0
+
+    def buffer(self, image: bytes) -> Any:
+        """A shared buffer holding ``image``, or None (no shared memory here, or the pool is
+        full: the frame then travels as plain bytes, counted)."""
+        try:
+            if self._provider is None:
+                self._provider = zenoh.shm.ShmProvider.default_backend(self.POOL_BYTES)
+            try:
+                buf = self._provider.alloc(len(image))
+            except zenoh.ZError:
+                self._provider.garbage_collect()
+                buf = self._provider.alloc(len(image))
+            buf[:] = image  # the one copy: Zenoh hands the buffer itself to local readers
+            return buf
+        except (zenoh.ZError, AttributeError, TypeError):
+            self.fallbacks += 1
+            return None
+
+
 class Publisher(Generic[M]):
-    def __init__(self, inner: Any, key: str, counts: Counts | None = None) -> None:
+    def __init__(
+        self, inner: Any, key: str, counts: Counts | None = None, shm: SharedFrames | None = None
+    ) -> None:
         self._inner = inner
         self.key = key
         self._counts = counts
+        self._shm = shm
 
     def put(self, message: M) -> None:
         if self._counts is not None:
@@ -353,9 +391,22 @@ class Publisher(Generic[M]):
         self._inner.put(encode(message))
 
     def put_frame(self, header: FrameHeader, image: bytes) -> None:
+        """A frame: its header as the attachment, its image bytes as the payload. Raw images go
+        through the bus's shared memory (a consumer on this host maps them, no socket copy);
+        a consumer on another host gets the same bytes over the network."""
         if self._counts is not None:
             self._counts.put(self.key)
-        self._inner.put(image, attachment=encode(header))
+        payload: Any = None
+        if self._shm is not None and header.encoding != ImageEncoding.JPEG:
+            payload = self._shm.buffer(image)
+        self._inner.put(image if payload is None else payload, attachment=encode(header))
+
+    def matching(self) -> bool:
+        """Whether any subscriber matches this publisher now (work only it needs can wait)."""
+        try:
+            return bool(self._inner.matching_status)
+        except (AttributeError, zenoh.ZError):
+            return True
 
 
 class DeferredQueries:
@@ -466,7 +517,13 @@ class Bus:
 
     # --- publish / subscribe ---------------------------------------------------------------
     def publisher(
-        self, key: str, *, latest_only: bool, history: int = 0, counted: bool = True
+        self,
+        key: str,
+        *,
+        latest_only: bool,
+        history: int = 0,
+        counted: bool = True,
+        shared_memory: bool = False,
     ) -> Publisher[Any]:
         """``history`` > 0: a ``zenoh.ext`` advanced publisher that keeps that many samples for
         late joiners and sends heartbeats so subscribers detect and recover missed samples.
@@ -506,7 +563,7 @@ class Bus:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
         self._note(DeclarationKind.PUBLISHER, key)
-        return Publisher(inner, key, counts)
+        return Publisher(inner, key, counts, SharedFrames() if shared_memory else None)
 
     def subscribe(
         self,

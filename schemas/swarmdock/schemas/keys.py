@@ -66,6 +66,10 @@ class Keys:
             raise KeyError_(f"invalid camera channel {channel!r}: rgb or ir")
         return f"{self._v(vehicle_id)}/camera/{channel}"
 
+    def frame_jpeg(self, channel: str = "rgb", *, vehicle_id: str | None = None) -> str:
+        """The camera's JPEG copy, for consumers off the vehicle (shore dashboard, recordings)."""
+        return f"{self.frame(channel, vehicle_id=vehicle_id)}/jpeg"
+
     def detection(self, source: str, *, vehicle_id: str | None = None) -> str:
         return f"{self._v(vehicle_id)}/detection/{m.DetectionSource(source).value}"
 
@@ -272,16 +276,31 @@ def _doc(key: str) -> str:
 CATALOGUE: tuple[KeySpec, ...] = (
     KeySpec(
         _doc(_K.frame("rgb")),
-        "FrameHeader (attachment) + JPEG (payload)",
+        "FrameHeader (attachment) + raw BGR8 in Zenoh shared memory (payload; JPEG with the "
+        "camera's `encoding=jpeg`)",
         "camera",
-        "hue, nn, align, dashboard",
+        "hue, nn, align",
         Delivery.LATEST,
     ),
     KeySpec(
         _doc(_K.frame("ir")),
-        "FrameHeader (attachment) + JPEG (payload)",
+        "FrameHeader (attachment) + raw MONO8 (payload; JPEG with `encoding=jpeg`)",
         "camera (IR mode)",
         "hue (IR mode)",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.frame_jpeg("rgb")),
+        "FrameHeader (attachment) + JPEG (payload)",
+        "camera (only while a subscriber matches)",
+        "dashboard, recordings (off the vehicle)",
+        Delivery.LATEST,
+    ),
+    KeySpec(
+        _doc(_K.frame_jpeg("ir")),
+        "FrameHeader (attachment) + JPEG (payload)",
+        "camera (IR mode, only while a subscriber matches)",
+        "dashboard, recordings",
         Delivery.LATEST,
     ),
     KeySpec(_doc(_K.detection("hue")), "Detection", "hue", "fusion, dashboard", Delivery.LATEST),

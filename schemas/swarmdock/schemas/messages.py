@@ -717,6 +717,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     ServiceStatus,
     ClockTick,
     SimStepRequest,
+    LockstepReport,
     DockingCommand,
     DockingReply,
     SimWorldState,

@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
+
 from swarmdock.edge.errors import EdgeError
 from swarmdock.edge.interfaces import Camera, PanDrive
 from swarmdock.edge.mounting import MountingCheck
@@ -62,7 +64,11 @@ PAN_POLL_S = 0.02
 def main(settings: CameraSettings, rt: Runtime) -> None:
     camera = make_camera(settings, rt)
     pan = make_pan(settings, rt)
-    frame_pub = rt.bus.publisher(rt.keys.frame(settings.channel), latest_only=True)
+    raw = settings.encoding == "raw"
+    frame_pub = rt.bus.publisher(
+        rt.keys.frame(settings.channel), latest_only=True, shared_memory=raw
+    )
+    jpeg_pub = rt.bus.publisher(rt.keys.frame_jpeg(settings.channel), latest_only=True)
     pan_pub = rt.bus.publisher(rt.keys.pan_state(), latest_only=True)
     pan_in = rt.bus.subscribe(m.PanCommand, rt.keys.pan_cmd(), latest_only=False)
     camera.connect()
@@ -112,12 +118,15 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 continue  # nothing new from the sensor
             last_capture_ns = frame.capture_ns
             h, w = frame.image.shape[:2]
+            image = np.ascontiguousarray(frame.image)
             header = m.FrameHeader(
                 **rt.stamp(frame.capture_ns),
                 camera_id=settings.camera_id,
                 seq=seq,
                 channel=settings.channel,
-                encoding=m.ImageEncoding.JPEG,
+                encoding=m.ImageEncoding.JPEG
+                if not raw
+                else (m.ImageEncoding.BGR8 if image.ndim == 3 else m.ImageEncoding.MONO8),
                 width_px=w,
                 height_px=h,
                 mounting=camera.mounting,
@@ -127,7 +136,14 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 source_index=frame.index,
                 media_time_s=frame.media_time_s,
             )
-            frame_pub.put_frame(header, encode_jpeg(frame.image, settings.jpeg_quality))
+            jpeg = None if raw else encode_jpeg(image, settings.jpeg_quality)
+            frame_pub.put_frame(header, image.tobytes() if jpeg is None else jpeg)
+            if jpeg_pub.matching():  # a consumer off the vehicle: a JPEG copy for it
+                if jpeg is None:
+                    jpeg = encode_jpeg(image, settings.jpeg_quality)
+                jpeg_pub.put_frame(
+                    header.model_copy(update={"encoding": m.ImageEncoding.JPEG}), jpeg
+                )
             if check is not None and settings.channel == "rgb":
                 verdict = check.offer(frame.image)
                 if verdict is not None:

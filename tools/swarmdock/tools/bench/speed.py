@@ -12,7 +12,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   bare filterpy predict + update of the same dimensions.
 * ``frame_to_command_ms`` (p50, with p50 and p99 inside) / ``frame_to_command_ms_p99``: from a camera frame's publication to the velocity
   command it causes, every vehicle service its own process, vs a bare Zenoh ping-pong round trip
-  between two processes.
+  between two processes. ``frame_to_command_ms_jpeg`` / ``vehicle_cpu_cores_jpeg``: the same
+  with JPEG frames (encoded by the camera, decoded by each detector) against raw frames in Zenoh
+  shared memory (the default), measured in the same run.
 * ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps`` and
   ``vehicle_rss_mb``: the whole stack while docking
   (baseline: the machine's cores; for memory, a bare Python with the same imports per process).
@@ -256,10 +258,12 @@ def run_stack(
     speed: float = 1.0,
     measure_latency: bool = True,
     composed: bool = False,
+    encoding: str = "raw",
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
-    (``swarmdock host``), the simulator apart."""
+    (``swarmdock host``), the simulator apart. ``encoding``: how the camera's frames travel
+    to the detectors (raw in shared memory, or JPEG)."""
     import threading
 
     from swarmdock.schemas import messages as m
@@ -274,7 +278,7 @@ def run_stack(
             "--set",
             'scenario_args={"distance_m": 10.0}',
         ],
-        "camera": ["--set", f"frame_rate_hz={fps}"],
+        "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
     import tempfile
 
@@ -298,6 +302,7 @@ def run_stack(
                 head = json.loads(sample.attachment.to_bytes())
                 with lock:
                     frame_seen[head["capture_ns"]] = time.perf_counter()
+                seen("frame", head["capture_ns"])
 
         def on_cmd(sample: Any) -> None:
             cause = json.loads(sample.payload.to_bytes()).get("cause_capture_ns", 0)
@@ -307,14 +312,32 @@ def run_stack(
                     latencies.append((time.perf_counter() - t) * 1e3)
 
         hue_count = [0]
+        #: per stage, when each frame (by capture time) reached this process: the profile
+        reached: dict[str, dict[int, float]] = {
+            s: {} for s in ("frame", "hue", "nn", "track", "cmd")
+        }
 
-        def on_hue(_sample: Any) -> None:
+        def seen(stage: str, capture_ns: int) -> None:
+            if capture_ns:
+                with lock:
+                    reached[stage].setdefault(capture_ns, time.perf_counter())
+
+        def on_hue(sample: Any) -> None:
             hue_count[0] += 1
+            seen("hue", json.loads(sample.payload.to_bytes())["capture_ns"])
+
+        def watch(stage: str, field: str) -> Callable[[Any], None]:
+            return lambda sample: seen(stage, json.loads(sample.payload.to_bytes()).get(field, 0))
 
         subs = [
             bus.session.declare_subscriber(stack.keys.frame("rgb"), on_frame),
             bus.session.declare_subscriber(stack.keys.velocity_cmd(), on_cmd),
             bus.session.declare_subscriber(stack.keys.detection("hue"), on_hue),
+            bus.session.declare_subscriber(stack.keys.detection("nn"), watch("nn", "capture_ns")),
+            bus.session.declare_subscriber(stack.keys.track(), watch("track", "capture_ns")),
+            bus.session.declare_subscriber(
+                stack.keys.velocity_cmd(), watch("cmd", "cause_capture_ns")
+            ),
         ]
         try:
             clock = mission.clock
@@ -335,6 +358,8 @@ def run_stack(
             hue0 = hue_count[0]
             with lock:
                 latencies.clear()
+                for r in reached.values():
+                    r.clear()
             rss: list[float] = []
             while time.monotonic() - wall0 < duration_s:
                 time.sleep(0.5)
@@ -346,6 +371,7 @@ def run_stack(
             effective = (hue_count[0] - hue0) / fps / wall
             with lock:
                 lat = list(latencies)
+                hops = _hops(reached)
             ping = bench_pingpong(stack.endpoint, 200) if measure_latency else []
         finally:
             for s in subs:
@@ -359,7 +385,96 @@ def run_stack(
         "effective_speed": min(achieved, effective),
         "ping_ms": ping,
         "processes": len(stack.procs),
+        "hops_ms": hops,
     }
+
+
+def _hops(reached: dict[str, dict[int, float]]) -> dict[str, float]:
+    """Median ms of each hop of the frame -> command path, over the frames that made it all the
+    way (as seen by one more subscriber on the same router: each stage's arrival here)."""
+    hops: dict[str, list[float]] = {
+        "camera -> hue detection": [],
+        "camera -> nn detection": [],
+        "last detection -> track": [],
+        "track -> velocity command": [],
+    }
+    for c, t_cmd in reached["cmd"].items():
+        try:
+            f, h, n, t = (reached[s][c] for s in ("frame", "hue", "nn", "track"))
+        except KeyError:
+            continue
+        hops["camera -> hue detection"].append(h - f)
+        hops["camera -> nn detection"].append(n - f)
+        hops["last detection -> track"].append(t - max(h, n))
+        hops["track -> velocity command"].append(t_cmd - t)
+    return {k: statistics.median(v) * 1e3 for k, v in hops.items() if v}
+
+
+def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
+    """Median microseconds of each piece of work on the frame -> command path, in one process:
+    what the hops above are made of."""
+    from swarmdock.runtime.frames import decode_image, encode_jpeg
+    from swarmdock.schemas import messages as m
+    from swarmdock.schemas.codec import decode, encode
+    from swarmdock.services.hue.detector import HueDetector
+    from swarmdock.services.nn.detector import OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL
+
+    def header(encoding: m.ImageEncoding) -> m.FrameHeader:
+        return m.FrameHeader(
+            sender_id="apad1/camera",
+            capture_ns=1,
+            publish_ns=1,
+            camera_id="kinect",
+            seq=0,
+            channel="rgb",
+            encoding=encoding,
+            width_px=frames[0].shape[1],
+            height_px=frames[0].shape[0],
+            mounting=m.Mounting.CW90,
+            pan_angle_rad=0.0,
+            pan_moving=False,
+            dock_index=0,
+        )
+
+    jpegs = [encode_jpeg(f) for f in frames]
+    raws = [f.tobytes() for f in frames]
+    hj, hr = header(m.ImageEncoding.JPEG), header(m.ImageEncoding.BGR8)
+    hue, nn = HueDetector(), OnnxDetector(SHIPPED_MODEL, threads=1)
+    det = m.Detection(
+        sender_id="apad1/hue",
+        capture_ns=1,
+        publish_ns=1,
+        source=m.DetectionSource.HUE,
+        frame_seq=0,
+        detected=True,
+        ex_norm=0.1,
+        ey_norm=0.2,
+        score=0.9,
+        box=m.BoxNorm(x_min=0.1, y_min=0.1, x_max=0.2, y_max=0.2),
+        processing_s=0.002,
+    )
+    wire = encode(det)
+    work: dict[str, Callable[[int], object]] = {
+        "JPEG encode (camera)": lambda i: encode_jpeg(frames[i]),
+        "JPEG decode (each detector)": lambda i: decode_image(hj, jpegs[i]),
+        "raw frame copy (camera, into shared memory)": lambda i: frames[i].tobytes(),
+        "raw frame view (each detector)": lambda i: decode_image(hr, raws[i]),
+        "header encode + decode (JSON, validated)": lambda i: decode(m.FrameHeader, encode(hj)),
+        "hue detection": lambda i: hue.detect(frames[i], m.Mounting.CW90),
+        "nn detection (1 thread)": lambda i: nn.detect(frames[i], m.Mounting.CW90),
+        "detection encode + decode (JSON, validated)": lambda i: decode(m.Detection, wire),
+    }
+    out = {}
+    for name, fn in work.items():
+        per = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for i in range(len(frames)):
+                fn(i)
+            per.append((time.perf_counter() - t0) / len(frames) * 1e6)
+        out[name] = statistics.median(per)
+    return out
 
 
 def bare_imports_rss_mb() -> float:
@@ -444,6 +559,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         "runs": 1,
         "note": "held-out seed 424242; baseline: the paper's chosen SSD",
     }
+    console.print("  the frame -> command path's pieces, one by one ...")
+    kernels = bench_kernels(frames[:30], reps)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
     runs = 1 if quick else 3
@@ -500,6 +617,32 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note=f"{nproc} processes; baseline: {nproc} bare Pythons with the same imports",
     )
+    console.print("  vehicle stack with JPEG frames (the path before shared memory) ...")
+    jp = [
+        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, encoding="jpeg") for _ in range(runs)
+    ]
+    jlat = [x for j in jp for x in j["latency_ms"]]
+    if jlat:
+        jq = {q: float(np.percentile(jlat, q)) for q in (50, 99)}
+        out["frame_to_command_ms_jpeg"] = {
+            "value": jq[50],
+            "unit": "ms",
+            "baseline": p[50],
+            "ratio": jq[50] / p[50],
+            "runs": len(jlat),
+            "higher_is_better": False,
+            "note": "p50 with JPEG frames (encoded by the camera, decoded by each detector); "
+            "baseline: raw frames in shared memory, same run",
+            "p50": jq[50],
+            "p99": jq[99],
+        }
+    out["vehicle_cpu_cores_jpeg"] = metric(
+        [j["cpu_cores"] for j in jp],
+        "cores",
+        cpu10,
+        higher_is_better=False,
+        note="camera at 10 frames/s with JPEG frames; baseline: raw frames, same run",
+    )
     console.print("  vehicle stack composed in one process, 10 frames/s ...")
     comp = [
         run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, composed=True) for _ in range(runs)
@@ -548,6 +691,13 @@ def run_all(quick: bool) -> dict[str, Any]:
         + "/".join(f"{p:g}x" for p in paces)
         + ", counting only the camera time the detectors processed; baseline: bare physics",
     )
+    out["_profile"] = {
+        "kernels_us": kernels,
+        "hops_ms": s10["hops_ms"],
+        "hops_ms_jpeg": jp[-1]["hops_ms"] if jp else {},
+        "note": "kernels: median us per frame in one process; hops: median ms between the "
+        "stages' arrivals at one more subscriber on the router (raw frames, and JPEG frames)",
+    }
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
         "python": sys.version.split()[0],
@@ -575,6 +725,17 @@ def _table(result: dict[str, Any]) -> None:
             f"{sp['min']:.3g}-{sp['max']:.3g}" if sp else "",
         )
     Console().print(t)
+    prof = result.get("_profile")
+    if prof:
+        p = Table(title="frame -> command: where the time goes")
+        for col in ("piece", "raw frames", "JPEG frames"):
+            p.add_column(col)
+        for name, ms in prof["hops_ms"].items():
+            jms = prof["hops_ms_jpeg"].get(name)
+            p.add_row(name, f"{ms:.2f} ms", f"{jms:.2f} ms" if jms is not None else "-")
+        for name, us in prof["kernels_us"].items():
+            p.add_row(name, f"{us:.0f} us", "")
+        Console().print(p)
 
 
 def entry(name: str, argv: list[str]) -> int:
