@@ -12,6 +12,7 @@ x-service: &service
   build: {context: ., target: vehicle}
   restart: unless-stopped
   network_mode: host
+  ipc: host  # one /dev/shm: the camera's raw frames reach the detectors in shared memory
   environment:
     SWARMDOCK_VEHICLE_ID: ${VEHICLE:-apad1}
     SWARMDOCK_NAMESPACE: ${NAMESPACE:-swarmdock}

@@ -396,6 +396,7 @@ x-service: &service
   build: {{context: ., target: {image}}}
   restart: unless-stopped
   network_mode: host
+  ipc: host  # one /dev/shm: the camera's raw frames reach the detectors in shared memory
   environment:
     SWARMDOCK_VEHICLE_ID: ${{VEHICLE:-{default_id}}}
     SWARMDOCK_NAMESPACE: ${{NAMESPACE:-swarmdock}}
