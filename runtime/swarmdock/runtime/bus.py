@@ -233,8 +233,12 @@ class Inbox(Generic[M]):
         too_new: Callable[[int], str] | None = None,
         counts: Counts | None = None,
         step_clock: Any = None,
+        wakes: bool = True,
     ) -> None:
         self.model = model
+        #: lockstep: a message held here asks for the next step at once (False: the service
+        #: reads this inbox at its own period, so the world need not stop for it)
+        self.wakes = wakes
         #: lockstep: the bus's counts of arrivals, and (in a service of the loop) the clock
         #: arrivals are tagged with: a message that arrives during a step is taken from the
         #: next step on
@@ -341,7 +345,7 @@ class Inbox(Generic[M]):
 
     def held(self) -> int:
         """Lockstep: messages that arrived during this step, held for the next one."""
-        if self._step_clock is None:
+        if self._step_clock is None or not self.wakes:
             return 0
         with self._lock:
             now = self._step_clock.now_ns()
@@ -573,9 +577,12 @@ class Bus:
         latest_only: bool,
         frames: bool = False,
         history: bool = False,
+        wakes: bool = True,
     ) -> Inbox[M]:
         """``history``: a ``zenoh.ext`` advanced subscriber that fetches the history of
-        advanced publishers (also those that appear later) and recovers missed samples."""
+        advanced publishers (also those that appear later) and recovers missed samples.
+        ``wakes=False``: the service reads this inbox on its own period (lockstep: a message
+        held on it does not make the world stop at the next physics step)."""
         inbox: Inbox[M] = Inbox(
             model,
             key,
@@ -586,6 +593,7 @@ class Bus:
             too_new=self._too_new,
             counts=self.counts,
             step_clock=self.clock if self.lockstep is not None else None,
+            wakes=wakes,
         )
         self._inboxes.append(inbox)
         if self.counts is not None:

@@ -35,7 +35,7 @@ def main(settings: AlignSettings, rt: Runtime) -> None:
     aligner = load_aligner(settings)
     gate = MeasureGate(rate_hz=settings.rate_hz, window_s=settings.window_s)
     frame_in = rt.bus.subscribe(m.FrameHeader, rt.keys.frame("rgb"), latest_only=True, frames=True)
-    pan_in = rt.bus.subscribe(m.PanState, rt.keys.pan_state(), latest_only=False)
+    pan_in = rt.bus.subscribe(m.PanState, rt.keys.pan_state(), latest_only=False, wakes=False)
     pub = rt.bus.publisher(rt.keys.pan_alignment(), latest_only=True)
     measured = 0
     while not rt.stop.is_set():

@@ -26,14 +26,21 @@ class DockingService:
         self.machine = DockingMachine(settings.machine)
         self.lock = threading.Lock()
         self.track_in = bus.subscribe(m.Track, k.track(), latest_only=True)
-        self.charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False)
-        self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
-        self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=True)
-        self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True)
+        # the loop steps on each new track and at its rate; the rest it reads when it steps
+        self.charge_in = bus.subscribe(
+            m.ChargeStatus, k.charge_status_all(), latest_only=False, wakes=False
+        )
+        self.pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
+        self.imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=True, wakes=False)
+        self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True, wakes=False)
         self.imu: m.ImuSample | None = None
         self.gps: m.GpsFix | None = None
-        self.align_in = bus.subscribe(m.PanAlignment, k.pan_alignment(), latest_only=True)
-        self.water_in = bus.subscribe(m.WaterConditionReport, k.water_condition(), latest_only=True)
+        self.align_in = bus.subscribe(
+            m.PanAlignment, k.pan_alignment(), latest_only=True, wakes=False
+        )
+        self.water_in = bus.subscribe(
+            m.WaterConditionReport, k.water_condition(), latest_only=True, wakes=False
+        )
         self.alignment: m.PanAlignment | None = None
         self.degraded: tuple[str, ...] = ()
         self.seen_alive: set[str] = set()

@@ -47,9 +47,12 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         bus.subscribe(m.Detection, k.detection(source), latest_only=False)
         for source in ("hue", "ir", "nn")  # the frame-clock sources first
     ]
-    water_in = bus.subscribe(m.WaterConditionReport, k.water_condition(), latest_only=True)
-    imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False)
-    pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True)
+    # detections make a cycle; the rest is read with them
+    water_in = bus.subscribe(
+        m.WaterConditionReport, k.water_condition(), latest_only=True, wakes=False
+    )
+    imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False, wakes=False)
+    pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
     pub = bus.publisher(k.track(), latest_only=True)
     while not rt.stop.is_set():
         bus.wait(0.02)
