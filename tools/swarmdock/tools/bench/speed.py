@@ -538,6 +538,22 @@ def bench_render(frames: int) -> dict[str, Any]:
     }
 
 
+def _p50_against(latencies_ms: list[float], baseline_ms: float, note: str) -> dict[str, Any]:
+    """A latency metric: the p50 of ``latencies_ms`` against another path's p50 (same run)."""
+    q = {k: float(np.percentile(latencies_ms, k)) for k in (50, 99)}
+    return {
+        "value": q[50],
+        "unit": "ms",
+        "baseline": baseline_ms,
+        "ratio": q[50] / baseline_ms,
+        "runs": len(latencies_ms),
+        "higher_is_better": False,
+        "note": note,
+        "p50": q[50],
+        "p99": q[99],
+    }
+
+
 def run_all(quick: bool) -> dict[str, Any]:
     reps = 2 if quick else 5
     out: dict[str, Any] = {}
@@ -623,19 +639,12 @@ def run_all(quick: bool) -> dict[str, Any]:
     ]
     jlat = [x for j in jp for x in j["latency_ms"]]
     if jlat:
-        jq = {q: float(np.percentile(jlat, q)) for q in (50, 99)}
-        out["frame_to_command_ms_jpeg"] = {
-            "value": jq[50],
-            "unit": "ms",
-            "baseline": p[50],
-            "ratio": jq[50] / p[50],
-            "runs": len(jlat),
-            "higher_is_better": False,
-            "note": "p50 with JPEG frames (encoded by the camera, decoded by each detector); "
+        out["frame_to_command_ms_jpeg"] = _p50_against(
+            jlat,
+            p[50],
+            "p50 with JPEG frames (encoded by the camera, decoded by each detector); "
             "baseline: raw frames in shared memory, same run",
-            "p50": jq[50],
-            "p99": jq[99],
-        }
+        )
     out["vehicle_cpu_cores_jpeg"] = metric(
         [j["cpu_cores"] for j in jp],
         "cores",
@@ -649,18 +658,11 @@ def run_all(quick: bool) -> dict[str, Any]:
     ]
     clat = [x for c in comp for x in c["latency_ms"]]
     if clat:
-        cp = {q: float(np.percentile(clat, q)) for q in (50, 99)}
-        out["frame_to_command_ms_composed"] = {
-            "value": cp[50],
-            "unit": "ms",
-            "baseline": p[50],
-            "ratio": cp[50] / p[50],
-            "runs": len(clat),
-            "higher_is_better": False,
-            "note": "p50 with every vehicle service in one process; baseline: separate processes",
-            "p50": cp[50],
-            "p99": cp[99],
-        }
+        out["frame_to_command_ms_composed"] = _p50_against(
+            clat,
+            p[50],
+            "p50 with every vehicle service in one process; baseline: separate processes",
+        )
     out["vehicle_rss_mb_composed"] = metric(
         [c["rss_mb"] for c in comp],
         "MB",
