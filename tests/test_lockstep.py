@@ -171,3 +171,31 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     (attempt,) = result["attempts"]
     assert attempt["outcome"] in {"docked", "failed", "timeout"}
     assert attempt["time_to_dock_s"] > 0
+
+
+def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_start(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    """A name in ``lockstep_services`` that never starts is said and dropped after the start
+    timeout; the world then steps (no stall counted)."""
+    from swarmdock.services.sim.config import SimSettings
+    from swarmdock.services.sim.main import main as sim_main
+
+    settings = client_settings(
+        SimSettings,
+        router,
+        stepped=True,
+        scenario="lake",
+        sim_lockstep=True,
+        lockstep_services=["ghost"],
+        lockstep_start_timeout_s=1.0,
+    )
+    svc = run_service("sim", settings, sim_main)
+    bus = make_bus()
+    key = svc.rt.keys.sim_step()
+    assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
+    ask = m.SimStepRequest(**STAMP, duration_s=0.5)
+    tick = bus.request(key, m.ClockTick, ask, timeout_s=30)
+    assert tick.sim_time_ns >= 500_000_000
+    assert svc.rt.detail["lockstep_stalls"] == 0
+    assert svc.rt.detail["lockstep_steps"] >= 1

@@ -285,6 +285,14 @@ class Barrier:
                 self.steps += 1
                 self.wait_s += now - started
                 return next_step_ns(t_ns, {s: self.reports[s] for s in waiting}, self.max_step_ns)
+            never = waiting - self.seen
+            if now - started > limit_s and never and self.steps == 0:
+                self.gone |= never  # named in the wiring, never started: not waited for
+                self.rt.log.warning(
+                    "lockstep: not waiting for services that never came up",
+                    extra={"fields": {"services": sorted(never)}},
+                )
+                continue
             if now - started > limit_s:
                 self.stalls += 1
                 self.rt.log.warning(
