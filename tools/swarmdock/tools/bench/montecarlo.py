@@ -155,10 +155,14 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
                     "successes": len(ok),
                     "success_rate": len(ok) / len(ts),
                     "success_rate_95ci": [round(low, 4), round(high, 4)],
-                    "median_time_to_dock_s": statistics.median(t.time_to_dock_s for t in ok)
+                    "median_time_to_dock_s": round(
+                        statistics.median(t.time_to_dock_s for t in ok), 3
+                    )
                     if ok
                     else None,
-                    "mean_retries": float(np.mean([t.retries for t in ok])) if ok else None,
+                    "mean_retries": round(float(np.mean([t.retries for t in ok])), 3)
+                    if ok
+                    else None,
                 }
             )
     ok = [t for t in trials if t.outcome == "docked"]
