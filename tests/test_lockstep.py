@@ -199,3 +199,30 @@ def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_s
     assert tick.sim_time_ns >= 500_000_000
     assert svc.rt.detail["lockstep_stalls"] == 0
     assert svc.rt.detail["lockstep_steps"] >= 1
+
+
+def test_a_service_that_is_up_but_never_reports_costs_one_stall_not_one_a_step(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    from swarmdock.services.sim.config import SimSettings
+    from swarmdock.services.sim.main import main as sim_main
+
+    mute = make_bus()
+    mute.declare_alive(Keys("swarmdock", "apad1").alive("mute"))  # alive, and silent
+    settings = client_settings(
+        SimSettings,
+        router,
+        stepped=True,
+        scenario="lake",
+        sim_lockstep=True,
+        lockstep_services=["mute"],
+        lockstep_start_timeout_s=1.0,
+        lockstep_timeout_s=1.0,
+    )
+    svc = run_service("sim", settings, sim_main)
+    bus = make_bus()
+    key = svc.rt.keys.sim_step()
+    assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
+    tick = bus.request(key, m.ClockTick, m.SimStepRequest(**STAMP, duration_s=1.0), timeout_s=30)
+    assert tick.sim_time_ns >= 1_000_000_000
+    assert svc.rt.detail["lockstep_stalls"] == 1  # said once, then no longer waited for

@@ -294,10 +294,21 @@ class Barrier:
                 )
                 continue
             if now - started > limit_s:
+                # one stall per service: it is no longer waited for (the run goes on at the
+                # machine's pace, said and counted, instead of 10 s a step)
                 self.stalls += 1
+                culprit = why.split(":", 1)[0]
+                if culprit in waiting:
+                    self.gone.add(culprit)
                 self.rt.log.warning(
-                    "lockstep: going on without a service's report (this run is not reproducible)",
-                    extra={"fields": {"sim_s": round(t_ns * 1e-9, 3), "waiting_for": why}},
+                    "lockstep: going on without a service (this run is not reproducible)",
+                    extra={
+                        "fields": {
+                            "sim_s": round(t_ns * 1e-9, 3),
+                            "waiting_for": why,
+                            "no_longer_waited_for": culprit,
+                        }
+                    },
                 )
                 self.steps += 1
                 return t_ns + 1
