@@ -60,6 +60,7 @@ def test_camera_service_publishes_a_video_over_zenoh(
         source=str(video),
         pan_driver="none",
         frame_rate_hz=20.0,
+        encoding="raw",
     )
     svc = run_service("camera", settings, camera_main)
     bus = make_bus()
@@ -67,7 +68,7 @@ def test_camera_service_publishes_a_video_over_zenoh(
     got: list[Any] = []
     assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 3, 15)
     header = got[-1].message
-    # on the vehicle, raw pixels (through Zenoh's shared memory): nothing to decode
+    # raw pixels for the vehicle's own consumers (through Zenoh's shared memory): no decoding
     assert header.mounting == m.Mounting.CW90 and header.encoding == m.ImageEncoding.BGR8
     assert [g.message.seq for g in got] == sorted(g.message.seq for g in got)
     image = decode_image(header, got[-1].payload)
@@ -83,16 +84,11 @@ def test_camera_service_publishes_a_video_over_zenoh(
     assert small.shape == image.shape and len(jpegs[-1].payload) < image.nbytes / 3
 
 
-def test_a_camera_set_to_jpeg_sends_jpeg_to_its_own_consumers(
+def test_a_camera_sends_jpeg_to_its_own_consumers_by_default(
     video: Path, router: str, make_bus: Any, run_service: Any
 ) -> None:
     settings = client_settings(
-        CameraSettings,
-        router,
-        driver="video",
-        source=str(video),
-        pan_driver="none",
-        encoding="jpeg",
+        CameraSettings, router, driver="video", source=str(video), pan_driver="none"
     )
     svc = run_service("camera", settings, camera_main)
     frames = make_bus().subscribe(

@@ -276,15 +276,15 @@ def _doc(key: str) -> str:
 CATALOGUE: tuple[KeySpec, ...] = (
     KeySpec(
         _doc(_K.frame("rgb")),
-        "FrameHeader (attachment) + raw BGR8 in Zenoh shared memory (payload; JPEG with the "
-        "camera's `encoding=jpeg`)",
+        "FrameHeader (attachment) + JPEG (payload; raw BGR8 in Zenoh shared memory with the "
+        "camera's `encoding=raw`)",
         "camera",
         "hue, nn, align",
         Delivery.LATEST,
     ),
     KeySpec(
         _doc(_K.frame("ir")),
-        "FrameHeader (attachment) + raw MONO8 (payload; JPEG with `encoding=jpeg`)",
+        "FrameHeader (attachment) + JPEG (payload; raw MONO8 with `encoding=raw`)",
         "camera (IR mode)",
         "hue (IR mode)",
         Delivery.LATEST,

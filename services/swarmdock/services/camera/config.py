@@ -22,10 +22,12 @@ class CameraSettings(ServiceSettings):
     #: upright by ``mounting`` (a wrong mounting setting, said at start-up)
     check_mounting: bool = True
     frame_rate_hz: float = Field(default=10.0, gt=0.0, le=120.0)
-    #: how frames travel to the vehicle's own consumers: "raw" (BGR8 / MONO8 in Zenoh shared
-    #: memory: no encoding, no decoding) or "jpeg" (a vehicle whose consumers are elsewhere);
-    #: a JPEG copy goes on <frame key>/jpeg whenever something subscribes to it (the shore)
-    encoding: Literal["raw", "jpeg"] = "raw"
+    #: how frames travel to the vehicle's own consumers: "jpeg" (the default: what the
+    #: detectors were trained and tuned on) or "raw" (BGR8 / MONO8 in Zenoh shared memory: no
+    #: encoding, no decoding; not yet the default: with it the two-aPad demo caught the wrong
+    #: aMussel in a loop in 2 of 5 runs); a JPEG copy goes on <frame key>/jpeg whenever
+    #: something subscribes to it (the shore)
+    encoding: Literal["raw", "jpeg"] = "jpeg"
     jpeg_quality: int = Field(default=85, ge=10, le=100)
     #: frames older than this are not published (a stalled camera must not look alive)
     max_frame_age_s: float = Field(default=0.5, gt=0.0)

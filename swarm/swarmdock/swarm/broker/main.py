@@ -45,6 +45,10 @@ LEFT_DOCK_S = 10.0
 FRESH_S = 5.0
 #: how near the aPad drives to an aMussel before docking it, after another was caught instead
 CLOSE_IN_M = 2.0
+#: an aMussel caught instead of the one asked for, whose own request another aPad holds, stays
+#: latched this long for its request to come free (that aPad, sent for it, catches another):
+#: two aPads that each caught the other's aMussel swapped targets forever before
+HOLD_FOR_ADOPTION_S = 60.0
 #: how often to look for stored logs the shore has not acknowledged, and how many to send at once
 FORWARD_SCAN_S = 5.0
 FORWARD_AT_ONCE = 2
@@ -122,6 +126,9 @@ class Broker:
         #: right up to the one asked for first, else the aMussel just let go, floating beside
         #: the aPad, is again the first cap its camera finds
         self.caught_instead: set[str] = set()
+        #: aMussel -> (dock, since ns): caught instead of another, latched while its own
+        #: request (held by another aPad) may come free to adopt
+        self.holding: dict[str, tuple[int, int]] = {}
         self._forward_scan_ns = -(10**18)
         self.stats = Stats()
         self.rng = random.Random(hash(self.me) & 0xFFFF)
@@ -319,6 +326,7 @@ class Broker:
         self._expire(now)
         self._renew(now)
         if not self.s.voter_only:
+            self._held_for_adoption(now)
             self._progress(now)
             self._schedule(now, alive)
             self._publish_apad()
@@ -487,9 +495,10 @@ class Broker:
             self._release(rid)
             self.backoff_until[rid] = now + int(self.s.backoff_s * NS)
             if dock is None or self._adopt(ev.amussel_id, dock, now) is None:
-                reply = self._command(m.DockingAction.UNDOCK, dock_index=dock)
-                if reply is not None and reply.ok:
-                    self.let_go_ns[ev.amussel_id] = now
+                if dock is not None and self._requested_elsewhere(ev.amussel_id):
+                    self.holding[ev.amussel_id] = (dock, now)
+                else:
+                    self._let_go(ev.amussel_id, dock, now)
         elif ev.kind == k.DOCKED and h.state == m.RequestState.APPROACHING:
             self.caught_instead.discard(rid)
             h.state, h.docked_ns = m.RequestState.DOCKED, self.rt.now_ns()
@@ -820,6 +829,41 @@ class Broker:
         self.stats.hold_intervals.append((rid, time.monotonic_ns(), None))
         self.publish(rid, m.RequestState.CLAIMED, epoch=epoch, dock=dock, apad=self.me)
         return True
+
+    def _let_go(self, amussel_id: str, dock: int | None, now: int) -> None:
+        reply = self._command(m.DockingAction.UNDOCK, dock_index=dock)
+        if reply is not None and reply.ok:
+            self.let_go_ns[amussel_id] = now
+
+    def _requested_elsewhere(self, amussel_id: str) -> bool:
+        """Whether the aMussel's own open request is held by another aPad now."""
+        return any(
+            e.event.amussel_id == amussel_id
+            and e.event.request_id not in self.held
+            and not e.ended
+            and e.state not in (m.RequestState.OPEN, m.RequestState.FAILED)
+            for e in self.reg.entries.values()
+        )
+
+    def _held_for_adoption(self, now: int) -> None:
+        """Adopt the request of an aMussel held here once it comes free; let it go when it
+        does not within ``HOLD_FOR_ADOPTION_S`` or nobody asks for it any more."""
+        for amussel_id, (dock, since) in list(self.holding.items()):
+            if self._adopt(amussel_id, dock, now) is not None:
+                del self.holding[amussel_id]
+            elif now - since > HOLD_FOR_ADOPTION_S * NS or (
+                not self._requested_elsewhere(amussel_id) and not self._adoptable(amussel_id)
+            ):
+                del self.holding[amussel_id]
+                self._let_go(amussel_id, dock, now)
+
+    def _adoptable(self, amussel_id: str) -> bool:
+        return any(
+            e.event.amussel_id == amussel_id
+            and e.event.request_id not in self.held
+            and e.state in (m.RequestState.OPEN, m.RequestState.FAILED)
+            for e in self.reg.entries.values()
+        )
 
     def _adopt(self, amussel_id: str, dock: int, now: int) -> str | None:
         """An aMussel with an open request of its own floated into ``dock`` instead of the one

@@ -12,9 +12,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   bare filterpy predict + update of the same dimensions.
 * ``frame_to_command_ms`` (p50, with p50 and p99 inside) / ``frame_to_command_ms_p99``: from a camera frame's publication to the velocity
   command it causes, every vehicle service its own process, vs a bare Zenoh ping-pong round trip
-  between two processes. ``frame_to_command_ms_jpeg`` / ``vehicle_cpu_cores_jpeg``: the same
-  with JPEG frames (encoded by the camera, decoded by each detector) against raw frames in Zenoh
-  shared memory (the default), measured in the same run.
+  between two processes. ``frame_to_command_ms_raw`` / ``vehicle_cpu_cores_raw``: the same
+  with raw frames in Zenoh shared memory (the camera's ``encoding=raw``) against JPEG frames
+  (the default: encoded by the camera, decoded by each detector), measured in the same run.
 * ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps`` and
   ``vehicle_rss_mb``: the whole stack while docking
   (baseline: the machine's cores; for memory, a bare Python with the same imports per process).
@@ -258,7 +258,7 @@ def run_stack(
     speed: float = 1.0,
     measure_latency: bool = True,
     composed: bool = False,
-    encoding: str = "raw",
+    encoding: str = "jpeg",
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
@@ -633,24 +633,24 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note=f"{nproc} processes; baseline: {nproc} bare Pythons with the same imports",
     )
-    console.print("  vehicle stack with JPEG frames (the path before shared memory) ...")
+    console.print("  vehicle stack with raw frames in shared memory ...")
     jp = [
-        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, encoding="jpeg") for _ in range(runs)
+        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, encoding="raw") for _ in range(runs)
     ]
     jlat = [x for j in jp for x in j["latency_ms"]]
     if jlat:
-        out["frame_to_command_ms_jpeg"] = _p50_against(
+        out["frame_to_command_ms_raw"] = _p50_against(
             jlat,
             p[50],
-            "p50 with JPEG frames (encoded by the camera, decoded by each detector); "
-            "baseline: raw frames in shared memory, same run",
+            "p50 with raw frames in Zenoh shared memory (encoding=raw); "
+            "baseline: JPEG frames (the default), same run",
         )
-    out["vehicle_cpu_cores_jpeg"] = metric(
+    out["vehicle_cpu_cores_raw"] = metric(
         [j["cpu_cores"] for j in jp],
         "cores",
         cpu10,
         higher_is_better=False,
-        note="camera at 10 frames/s with JPEG frames; baseline: raw frames, same run",
+        note="camera at 10 frames/s with raw frames; baseline: JPEG frames, same run",
     )
     console.print("  vehicle stack composed in one process, 10 frames/s ...")
     comp = [
@@ -696,9 +696,9 @@ def run_all(quick: bool) -> dict[str, Any]:
     out["_profile"] = {
         "kernels_us": kernels,
         "hops_ms": s10["hops_ms"],
-        "hops_ms_jpeg": jp[-1]["hops_ms"] if jp else {},
+        "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "note": "kernels: median us per frame in one process; hops: median ms between the "
-        "stages' arrivals at one more subscriber on the router (raw frames, and JPEG frames)",
+        "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames)",
     }
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
@@ -730,10 +730,10 @@ def _table(result: dict[str, Any]) -> None:
     prof = result.get("_profile")
     if prof:
         p = Table(title="frame -> command: where the time goes")
-        for col in ("piece", "raw frames", "JPEG frames"):
+        for col in ("piece", "JPEG frames (default)", "raw frames"):
             p.add_column(col)
         for name, ms in prof["hops_ms"].items():
-            jms = prof["hops_ms_jpeg"].get(name)
+            jms = prof["hops_ms_raw"].get(name)
             p.add_row(name, f"{ms:.2f} ms", f"{jms:.2f} ms" if jms is not None else "-")
         for name, us in prof["kernels_us"].items():
             p.add_row(name, f"{us:.0f} us", "")
