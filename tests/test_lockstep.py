@@ -173,30 +173,35 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     assert attempt["time_to_dock_s"] > 0
 
 
+def _lockstep_sim(router: str, make_bus: Any, run_service: Any, **settings: Any) -> Any:
+    """A stepped lockstep simulator in a thread, and a way to step it (its reply's tick)."""
+    from swarmdock.services.sim.config import SimSettings
+    from swarmdock.services.sim.main import main as sim_main
+
+    conf = client_settings(
+        SimSettings, router, stepped=True, scenario="lake", sim_lockstep=True, **settings
+    )
+    svc = run_service("sim", conf, sim_main)
+    bus: Bus = make_bus()
+    key = svc.rt.keys.sim_step()
+    assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
+
+    def step(duration_s: float) -> m.ClockTick:
+        ask = m.SimStepRequest(**STAMP, duration_s=duration_s)
+        return bus.request(key, m.ClockTick, ask, timeout_s=30)
+
+    return svc, step
+
+
 def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_start(
     router: str, make_bus: Any, run_service: Any
 ) -> None:
     """A name in ``lockstep_services`` that never starts is said and dropped after the start
     timeout; the world then steps (no stall counted)."""
-    from swarmdock.services.sim.config import SimSettings
-    from swarmdock.services.sim.main import main as sim_main
-
-    settings = client_settings(
-        SimSettings,
-        router,
-        stepped=True,
-        scenario="lake",
-        sim_lockstep=True,
-        lockstep_services=["ghost"],
-        lockstep_start_timeout_s=1.0,
+    svc, step = _lockstep_sim(
+        router, make_bus, run_service, lockstep_services=["ghost"], lockstep_start_timeout_s=1.0
     )
-    svc = run_service("sim", settings, sim_main)
-    bus = make_bus()
-    key = svc.rt.keys.sim_step()
-    assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
-    ask = m.SimStepRequest(**STAMP, duration_s=0.5)
-    tick = bus.request(key, m.ClockTick, ask, timeout_s=30)
-    assert tick.sim_time_ns >= 500_000_000
+    assert step(0.5).sim_time_ns >= 500_000_000
     assert svc.rt.detail["lockstep_stalls"] == 0
     assert svc.rt.detail["lockstep_steps"] >= 1
 
@@ -204,25 +209,15 @@ def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_s
 def test_a_service_that_is_up_but_never_reports_costs_one_stall_not_one_a_step(
     router: str, make_bus: Any, run_service: Any
 ) -> None:
-    from swarmdock.services.sim.config import SimSettings
-    from swarmdock.services.sim.main import main as sim_main
-
     mute = make_bus()
     mute.declare_alive(Keys("swarmdock", "apad1").alive("mute"))  # alive, and silent
-    settings = client_settings(
-        SimSettings,
+    svc, step = _lockstep_sim(
         router,
-        stepped=True,
-        scenario="lake",
-        sim_lockstep=True,
+        make_bus,
+        run_service,
         lockstep_services=["mute"],
         lockstep_start_timeout_s=1.0,
         lockstep_timeout_s=1.0,
     )
-    svc = run_service("sim", settings, sim_main)
-    bus = make_bus()
-    key = svc.rt.keys.sim_step()
-    assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
-    tick = bus.request(key, m.ClockTick, m.SimStepRequest(**STAMP, duration_s=1.0), timeout_s=30)
-    assert tick.sim_time_ns >= 1_000_000_000
+    assert step(1.0).sim_time_ns >= 1_000_000_000
     assert svc.rt.detail["lockstep_stalls"] == 1  # said once, then no longer waited for

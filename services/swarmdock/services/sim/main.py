@@ -261,14 +261,16 @@ class Barrier:
                 )
             waiting = self.expected - self.gone
             now = time.monotonic()
+            own = self._own()  # this pass's counts, read once
             if self.before_start is None:
-                why = barrier_waits_for(t_ns, self.reports, waiting, self._own(), {})
+                why = barrier_waits_for(t_ns, self.reports, waiting, own, {})
+                missing = missing_messages(self.reports, waiting, own)
                 if why and "on their way" not in why:
                     pass  # a service is not up yet
-                elif not self._settled(now, missing_messages(self.reports, waiting, self._own())):
+                elif not self._settled(now, missing):
                     why = "the services' first reports to settle"
                 else:
-                    self.before_start = missing_messages(self.reports, waiting, self._own())
+                    self.before_start = missing
                     self.rt.log.info(
                         "lockstep: every service is up",
                         extra={
@@ -280,7 +282,7 @@ class Barrier:
                     )
                     continue
             else:
-                why = barrier_waits_for(t_ns, self.reports, waiting, self._own(), self.before_start)
+                why = barrier_waits_for(t_ns, self.reports, waiting, own, self.before_start)
             if not why:
                 self.steps += 1
                 self.wait_s += now - started
