@@ -65,3 +65,26 @@ def test_monte_carlo_summary_bands() -> None:
     far = next(b for b in s["bands"] if b["condition"] == "turbulent")
     assert (far["min_distance_m"], far["max_distance_m"], far["success_rate"]) == (10.0, 15.0, 1.0)
     assert [f["index"] for f in s["failures"]] == [2]
+
+
+def test_bench_memory_charges_each_import_to_its_package() -> None:
+    """`swarmdock bench memory`: fresh interpreters import a service as its process does; every
+    megabyte grown while importing is charged to one package (they add up to the total), the
+    network's model session is measured apart, and an unknown service is refused."""
+    cmd = [sys.executable, "-m", "swarmdock.tools", "bench", "memory"]
+    out = subprocess.run([*cmd, "docking", "nn", "--json"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert set(doc) == {"docking", "nn"}
+    for name, r in doc.items():
+        charged = sum(r["imports_mb"].values())
+        assert abs(charged - r["imports_total_mb"]) < 1.0, (name, charged, r["imports_total_mb"])
+        assert {"swarmdock", "zenoh", "pydantic"} <= set(r["imports_mb"])
+        assert r["total_mb"] >= r["interpreter_mb"] + r["imports_total_mb"]
+    assert (
+        "onnxruntime" in doc["nn"]["imports_mb"]
+        and "onnxruntime" not in doc["docking"]["imports_mb"]
+    )
+    assert doc["nn"]["model_session_mb"] > 0 and doc["docking"]["model_session_mb"] == 0
+    bad = subprocess.run([*cmd, "warp-drive"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "warp-drive" in bad.stderr

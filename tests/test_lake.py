@@ -159,3 +159,57 @@ def test_a_lake_video_and_its_truth_replay_frame_by_frame(tmp_path: Path) -> Non
     assert ok_a and ok_b and fb.shape == (640, 480, 3)
     turned = cv2.rotate(fb, cv2.ROTATE_90_CLOCKWISE).astype(int)
     assert np.abs(turned - fa.astype(int)).mean() < 4  # MJPG of the same frame, turned
+
+
+def _sky_over_water(sky_rows: int, seed: int = 1) -> np.ndarray:
+    h, w = 480, 640
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.uint8)
+    img[:sky_rows] = (215, 190, 170)  # sky (BGR)
+    img[sky_rows:] = (90, 60, 30)  # water with wave texture
+    waves = cv2.GaussianBlur(rng.normal(0, 60, (h - sky_rows, w)).astype(np.float32), (0, 0), 3)
+    img[sky_rows:] = np.clip(img[sky_rows:] + waves[..., None], 0, 255).astype(np.uint8)
+    return img
+
+
+def test_nn_roi_starts_above_the_horizon_and_takes_all_when_none_is_seen() -> None:
+    """The network's ROI follows the horizon (the shipped model's own limits: never more dropped
+    than it was trained on), takes the whole frame when the camera looks down at the water (no
+    horizon), and is the model's fixed share with roi_mode=fixed; mounted sideways the same."""
+    from swarmdock.services.nn.detector import ModelError, OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL
+
+    follow = OnnxDetector(SHIPPED_MODEL)
+    fixed = OnnxDetector(SHIPPED_MODEL, roi_mode="fixed")
+    assert 0 < follow.roi_drop_top <= follow.roi_drop_max < 1
+    for sky_rows in (40, 60, 120, 250):
+        img = _sky_over_water(sky_rows)
+        want = min(follow.roi_drop_max, max(0.0, sky_rows / 480 - 0.04))
+        assert abs(follow.roi_drop(img, m.Mounting.UPRIGHT) - want) < 0.015
+        raw = cv2.rotate(img, cv2.ROTATE_90_COUNTERCLOCKWISE)  # a cw90 mount of the same view
+        assert abs(follow.roi_drop(raw, m.Mounting.CW90) - want) < 0.015
+        assert fixed.roi_drop(img, m.Mounting.UPRIGHT) == fixed.roi_drop_top
+    water_only = _sky_over_water(0)
+    assert follow.roi_drop(water_only, m.Mounting.UPRIGHT) == 0.0  # a cap in its top rows stays
+    try:
+        OnnxDetector(SHIPPED_MODEL, roi_mode="sideways")
+    except ModelError as exc:
+        assert "roi_mode" in str(exc)
+    else:
+        raise AssertionError("an unknown roi_mode was accepted")
+
+
+def test_eval_detector_takes_nn_roi_settings_and_names_a_wrong_one(tmp_path: Path) -> None:
+    lake = tmp_path / "lake"
+    dataset.write(lake, 6, 23, "voc", progress=False, source="lake")
+    cmd = [sys.executable, "-m", "swarmdock.tools", "eval-detector", "--detector", "nn"]
+    cmd += ["--dataset", str(lake), "--json"]
+    runs = {}
+    for mode in ("horizon", "fixed"):
+        out = subprocess.run([*cmd, "--set", f"roi_mode={mode}"], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        runs[mode] = json.loads(out.stdout)
+    assert runs["horizon"]["frames"] == runs["fixed"]["frames"] == 6
+    for bad, word in (("roi_mode=sideways", "roi_mode"), ("hue_low=3", "hue_low")):
+        out = subprocess.run([*cmd, "--set", bad], capture_output=True, text=True)
+        assert out.returncode == 2 and word in out.stderr, out.stderr

@@ -450,10 +450,14 @@ def _add_objects(
                     ss,
                     sun_side,
                 )
-            hue = float(rng.choice([rng.uniform(-12, 4), rng.uniform(4, 16)]))
+            # crimson to orange-red plastic or tape
+            hue = float(rng.choice([rng.uniform(-18, 4), rng.uniform(4, 16)]))
             base = _hsv_bgr(hue % 360, float(rng.uniform(0.6, 1.0)), float(rng.uniform(0.55, 1.0)))
             side = (base * light * rng.uniform(0.55, 0.85)).astype(np.float32)
             top = (base * light * rng.uniform(0.85, 1.15)).astype(np.float32)
+            if rng.random() < 0.35:  # a wet, glossy top mirrors the sky: paler, greyer
+                sky = look.zenith * 0.5 + look.horizon * 0.5
+                top = (top * (1 - (g := rng.uniform(0.2, 0.7))) + sky * g).astype(np.float32)
             z_bot = z_neck - sub * cap_h
             # the reflection first: the cap mirrored in the water, dim and blurred by waves
             mirror = _poly(
@@ -683,6 +687,10 @@ def _lens(
             img = img + cv2.GaussianBlur(layer, (0, 0), r / 3 + 1)
     img = img * (1 - rng.uniform(0.0, 0.45) * _radius2(w, h))[..., None]
     gain = rng.uniform(0.6, 1.5) * _col(rng, (0.85, 0.9, 0.85), (1.15, 1.1, 1.15))
+    if rng.random() < 0.75:  # auto exposure: a camera meters the scene to a mid grey, ...
+        luma = float(np.mean(np.minimum(img, 1.0) @ np.array([0.114, 0.587, 0.299], np.float32)))
+        gain = gain / rng.uniform(0.8, 1.2) * rng.uniform(0.25, 0.45) / max(luma, 0.02)
+        gain = np.minimum(gain, 4.0)  # ... within the sensor's gain range
     img = np.clip(img * gain, 0, 1) ** rng.uniform(0.75, 1.3)
     noise = (noise_rng or rng).standard_normal(img.shape, dtype=np.float32)
     img = img + noise * rng.uniform(0.002, 0.03)

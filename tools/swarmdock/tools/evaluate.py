@@ -18,8 +18,8 @@ Definitions (also printed with ``--help``):
   ``swarmdock-dataset.json``: the camera twin or the lake camera), ``cross-domain`` otherwise.
 
 Several ``--dataset`` options are evaluated side by side (one ``--mounting`` for all, or one per
-set; a generated set knows its own mounting). ``--set KEY=VALUE`` overrides a hue parameter, as
-the hue service's settings do.
+set; a generated set knows its own mounting). ``--set KEY=VALUE`` overrides a detector parameter, as
+the service's settings do (hue: any of its parameters; nn: ``roi_mode``, ``horizon_margin_top``).
 """
 
 from __future__ import annotations
@@ -79,10 +79,25 @@ def make_detector(
 
         return detect_hue
     if kind == "nn":
-        from swarmdock.services.nn.detector import OnnxDetector
+        from swarmdock.services.nn.detector import ModelError, OnnxDetector
         from swarmdock.services.nn.params import SHIPPED_MODEL
 
-        net = OnnxDetector(model or SHIPPED_MODEL, threads=threads, score_threshold=0.05)
+        nn_keys = {"roi_mode": str, "horizon_margin_top": float}
+        unknown = set(hue_params or {}) - set(nn_keys)
+        if unknown:
+            raise ToolError(f"--set {sorted(unknown)[0]}: the nn takes {', '.join(nn_keys)}")
+        try:
+            kwargs = {k: nn_keys[k](v) for k, v in (hue_params or {}).items()}
+            net = OnnxDetector(
+                model or SHIPPED_MODEL,
+                threads=threads,
+                score_threshold=0.05,
+                **kwargs,
+            )
+        except ValueError as exc:  # a bad number, or ModelError (a bad roi_mode, a bad model)
+            raise ToolError(
+                f"--set: {exc}" if not isinstance(exc, ModelError) else str(exc)
+            ) from None
 
         def detect_nn(img: np.ndarray) -> list[RawBox]:
             return [(*d.box_raw_px, d.score) for d in net.detect_all(img, mounting)]
@@ -387,7 +402,8 @@ def entry(argv: list[str]) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="hue detector parameter (e.g. roi_mode=fixed, geometry=horizon); repeatable",
+        help="a detector parameter, repeatable: hue (e.g. roi_mode=fixed, geometry=horizon) or "
+        "nn (roi_mode=horizon|fixed, horizon_margin_top)",
     )
     parser.add_argument("--limit", type=int, help="evaluate only the first N images of each set")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -395,8 +411,6 @@ def entry(argv: list[str]) -> int:
     mountings = args.mounting or []
     if len(mountings) not in (0, 1, len(args.dataset)):
         parser.error("give --mounting once, or once per --dataset")
-    if args.settings and args.detector != "hue":
-        parser.error("--set is for the hue detector's parameters")
     results = []
     try:
         hue_params = _key_values(args.settings)

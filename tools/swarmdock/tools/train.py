@@ -22,8 +22,8 @@ service runs it like any YOLOv8/YOLO11 export (NMS on the host).
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
+import multiprocessing
 import time
 from pathlib import Path
 
@@ -50,19 +50,24 @@ def cbr(cin: int, cout: int, stride: int) -> nn.Sequential:
 
 
 class TinyDet(nn.Module):
-    def __init__(self) -> None:
+    """``width`` scales every stage's channels (1.0: 16-24-48-80-112, pyramid 56)."""
+
+    def __init__(self, width: float = 1.0) -> None:
         super().__init__()
-        self.s1 = cbr(3, 16, 2)
-        self.s2 = nn.Sequential(cbr(16, 24, 2), cbr(24, 24, 1))
-        self.s3 = nn.Sequential(cbr(24, 48, 2), cbr(48, 48, 1))
-        self.s4 = nn.Sequential(cbr(48, 80, 2), cbr(80, 80, 1))
-        self.s5 = nn.Sequential(cbr(80, 112, 2), cbr(112, 112, 1))
-        self.lat3, self.lat4, self.lat5 = (
-            nn.Conv2d(48, 56, 1),
-            nn.Conv2d(80, 56, 1),
-            nn.Conv2d(112, 56, 1),
+        c1, c2, c3, c4, c5, cp = (
+            max(8, int(round(c * width / 8)) * 8) for c in (16, 24, 48, 80, 112, 56)
         )
-        self.head = nn.Sequential(cbr(56, 56, 1), nn.Conv2d(56, 5, 1))
+        self.s1 = cbr(3, c1, 2)
+        self.s2 = nn.Sequential(cbr(c1, c2, 2), cbr(c2, c2, 1))
+        self.s3 = nn.Sequential(cbr(c2, c3, 2), cbr(c3, c3, 1))
+        self.s4 = nn.Sequential(cbr(c3, c4, 2), cbr(c4, c4, 1))
+        self.s5 = nn.Sequential(cbr(c4, c5, 2), cbr(c5, c5, 1))
+        self.lat3, self.lat4, self.lat5 = (
+            nn.Conv2d(c3, cp, 1),
+            nn.Conv2d(c4, cp, 1),
+            nn.Conv2d(c5, cp, 1),
+        )
+        self.head = nn.Sequential(cbr(cp, cp, 1), nn.Conv2d(cp, 5, 1))
         nn.init.constant_(self.head[1].bias[0], -4.0)  # start with low objectness everywhere
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -112,35 +117,85 @@ def _upright_sample(
     return upright(raw, mounting), [imaging.raw_box_to_upright_px(b, w, h, mounting) for b in boxes]
 
 
-def make_data(
-    twin_count: int, lake_count: int, seed: int, size: int
-) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Render frames from both sources, turn them upright, JPEG them as the wire does, crop a
-    random ROI and resize; boxes in input pixels."""
+#: frames per rendering job: each job has its own seed, so the set is the same whatever the
+#: number of worker processes
+CHUNK = 250
+
+
+def _prepare(
+    raw: np.ndarray,
+    bxs: list[Box],
+    quality: int,
+    mounting: Mounting,
+    size: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One training sample: JPEG-coded as on the wire, turned upright, cropped (a random share
+    of the top dropped; sometimes a zoomed-in window, so near caps cut by the frame's edge and
+    far caps at more pixels are seen), resized to ``size``, hue and saturation jittered inside
+    the red band; boxes in input pixels."""
+    _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+    up, ubx = _upright_sample(cv2.imdecode(buf, cv2.IMREAD_COLOR), bxs, mounting)
+    h, w = up.shape[:2]
+    drop = ROI_DROP_TOP if rng.random() < 0.3 else float(rng.uniform(0, ROI_TRAIN_MAX))
+    x0, y0, x1, y1 = 0, int(round(h * drop)), w, h
+    if rng.random() < 0.35:  # scale: a window of 45-100 % of the ROI's side
+        k = float(rng.uniform(0.45, 1.0))
+        cw, ch = int((x1 - x0) * k), int((y1 - y0) * k)
+        x0 = int(rng.integers(0, x1 - cw + 1))
+        y0 = y0 + int(rng.integers(0, y1 - y0 - ch + 1))
+        x1, y1 = x0 + cw, y0 + ch
+    crop = up[y0:y1, x0:x1]
+    sx, sy = size / crop.shape[1], size / crop.shape[0]
+    img = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
+    if rng.random() < 0.5:  # hue +-10 deg (OpenCV's hue is 0..180), saturation x0.75-1.15
+        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV).astype(np.int16)
+        hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-5, 6))) % 180
+        hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.75, 1.15), 0, 255)
+        img = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR)
+    arr = []
+    for bx0, by0, bx1, by1 in ubx:
+        cx0, cy0 = max(bx0, x0), max(by0, y0)
+        cx1, cy1 = min(bx1, x1), min(by1, y1)
+        if cx1 - cx0 >= 1 and cy1 - cy0 >= 1:  # a cap cut by the window is labelled as seen
+            arr.append([(cx0 - x0) * sx, (cy0 - y0) * sy, (cx1 - x0) * sx, (cy1 - y0) * sy])
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), np.array(arr, np.float32).reshape(-1, 4)
+
+
+def _render_chunk(job: tuple[str, int, int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    source, count, seed, size = job
     rng = np.random.default_rng(seed + 1)
-    frames = itertools.chain(  # a stream: the raw frames are never all in memory
-        ((raw, bxs, q, Mounting.CW90) for raw, bxs, q in generate(twin_count, seed)),
-        ((raw, bxs, q, Mounting.UPRIGHT) for raw, bxs, q in generate_lake(lake_count, seed)),
-    )
+    if source == "twin":
+        frames = (
+            (raw, bxs, q, Mounting.CW90) for raw, bxs, q in generate(count, seed, progress=False)
+        )
+    else:
+        frames = (
+            (raw, bxs, q, Mounting.UPRIGHT)
+            for raw, bxs, q in generate_lake(count, seed, progress=False)
+        )
+    return [_prepare(raw, bxs, q, mnt, size, rng) for raw, bxs, q, mnt in frames]
+
+
+def make_data(
+    twin_count: int, lake_count: int, seed: int, size: int, workers: int = 2
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Render frames from both sources in ``workers`` processes (chunks of ``CHUNK`` frames,
+    each seeded from ``seed``, its source and its index) and prepare them (``_prepare``)."""
+    jobs = []
+    for source, count, base in (("twin", twin_count, seed), ("lake", lake_count, seed + 500_000)):
+        for k, start in enumerate(range(0, count, CHUNK)):
+            jobs.append((source, min(CHUNK, count - start), base + 7919 * k, size))
     imgs = np.zeros((twin_count + lake_count, size, size, 3), np.uint8)
     boxes: list[np.ndarray] = []
-    for i, (raw, bxs, quality, mounting) in enumerate(frames):
-        _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
-        up, ubx = _upright_sample(cv2.imdecode(buf, cv2.IMREAD_COLOR), bxs, mounting)
-        h, w = up.shape[:2]
-        drop = ROI_DROP_TOP if rng.random() < 0.3 else float(rng.uniform(0, ROI_TRAIN_MAX))
-        y0 = int(round(h * drop))
-        crop = up[y0:]
-        sx, sy = size / w, size / crop.shape[0]
-        imgs[i] = cv2.cvtColor(
-            cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR), cv2.COLOR_BGR2RGB
-        )
-        arr = [
-            [x0 * sx, (by0 - y0) * sy, x1 * sx, (by1 - y0) * sy]
-            for x0, by0, x1, by1 in ubx
-            if by1 > y0
-        ]
-        boxes.append(np.array(arr, np.float32).reshape(-1, 4))
+    ctx = multiprocessing.get_context("spawn")  # torch's threads and fork do not mix
+    with ctx.Pool(workers) as pool, Progress(transient=True) as bar:
+        task = bar.add_task("rendering training frames", total=len(imgs))
+        for chunk in pool.imap(_render_chunk, jobs):
+            for img, bx in chunk:
+                imgs[len(boxes)] = img
+                boxes.append(bx)
+            bar.advance(task, len(chunk))
     return imgs, boxes
 
 
@@ -209,14 +264,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
     ap.add_argument("--size", type=int, default=288, help="input size (square), multiple of 32")
     ap.add_argument("--twin-count", type=int, default=2500, help="camera-twin training frames")
-    ap.add_argument("--lake-count", type=int, default=5000, help="lake-camera training frames")
+    ap.add_argument("--lake-count", type=int, default=10000, help="lake-camera training frames")
     ap.add_argument(
         "--seed", type=int, default=1000, help="training-set seed (keep it off eval seeds)"
     )
-    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=3e-3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2, help="torch threads for training")
+    ap.add_argument("--workers", type=int, default=2, help="processes rendering the frames")
+    ap.add_argument("--width", type=float, default=1.34, help="channel multiplier of the network")
     ap.add_argument(
         "--score-threshold",
         type=float,
@@ -228,10 +285,10 @@ def main() -> None:
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    imgs, boxes = make_data(args.twin_count, args.lake_count, args.seed, args.size)
+    imgs, boxes = make_data(args.twin_count, args.lake_count, args.seed, args.size, args.workers)
     print(f"rendered {len(imgs)} training frames in {time.time() - t0:.0f} s", flush=True)
     heat, reg, mask = targets(boxes, args.size)
-    net = TinyDet()
+    net = TinyDet(args.width)
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     steps = args.epochs * math.ceil(len(imgs) / args.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(
@@ -288,6 +345,7 @@ def main() -> None:
         "channels": "rgb",
         "scale": "0.00392156862745098",
         "roi_drop_top": str(ROI_DROP_TOP),
+        "roi_drop_max": str(ROI_TRAIN_MAX),
         "orientation": "upright",
         "score_threshold": str(args.score_threshold),
         "interpolation": "linear",
@@ -295,6 +353,7 @@ def main() -> None:
         "trained_on": f"swarmdock camera twin {args.twin_count} + lake camera "
         f"{args.lake_count} frames, seed {args.seed}",
         "epochs": str(args.epochs),
+        "width": str(args.width),
     }
     for k, v in meta.items():
         p = model.metadata_props.add()

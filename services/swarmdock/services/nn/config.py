@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 
@@ -16,3 +17,7 @@ class NnSettings(ServiceSettings):
     nms_iou: float = Field(default=0.45, gt=0.0, le=1.0)
     #: ROI like the hue detector; the model's own metadata (roi_drop_top) wins when present
     roi_drop_top: float = Field(default=0.25, ge=0.0, lt=1.0)
+    #: "horizon": the ROI starts just above the horizon found in each frame (all of it when
+    #: none is found), never dropping more than the model was trained on; "fixed": roi_drop_top
+    roi_mode: Literal["horizon", "fixed"] = "horizon"
+    horizon_margin_top: float = Field(default=0.04, ge=0.0, lt=1.0)

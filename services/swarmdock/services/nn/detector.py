@@ -24,6 +24,7 @@ import numpy as np
 import onnxruntime as ort
 from numpy.typing import NDArray
 
+from swarmdock.edge.horizon import estimate_horizon
 from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
@@ -53,6 +54,8 @@ class OnnxDetector:
         score_threshold: float | None = None,
         nms_iou: float = 0.45,
         roi_drop_top: float = 0.25,
+        roi_mode: str = "horizon",
+        horizon_margin_top: float = 0.04,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -77,6 +80,16 @@ class OnnxDetector:
             else float(meta.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         )
         self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
+        if roi_mode not in ("horizon", "fixed"):
+            raise ModelError(f"roi_mode={roi_mode!r}: horizon or fixed")
+        #: "horizon": the ROI starts ``horizon_margin_top`` above the horizon found in the frame
+        #: (all of the frame when none is found: the camera looks down at the water), never
+        #: dropping more than the model saw in training; "fixed": always ``roi_drop_top``. Only
+        #: a model trained on crops of varying height says so (metadata ``roi_drop_max``): any
+        #: other runs fixed whatever was asked (``roi_mode`` is the mode in effect)
+        self.roi_mode = roi_mode if "roi_drop_max" in meta else "fixed"
+        self.horizon_margin_top = horizon_margin_top
+        self.roi_drop_max = float(meta.get("roi_drop_max", self.roi_drop_top))
         #: "upright": the model was trained on world-upright crops, so each crop is turned
         #: upright first and any mounting works; "raw" (older models): the crop as mounted
         self.orientation = meta.get("orientation", "raw")
@@ -206,9 +219,19 @@ class OnnxDetector:
             )
         return res
 
+    def roi_drop(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> float:
+        """The share of the upright frame's top left out of this frame's ROI."""
+        if self.roi_mode == "fixed":
+            return self.roi_drop_top
+        found = estimate_horizon(frame_bgr, mounting)
+        if found is None:
+            return 0.0
+        up_h = imaging.upright_size(frame_bgr.shape[1], frame_bgr.shape[0], mounting)[1]
+        return min(self.roi_drop_max, max(0.0, found.top_px() / up_h - self.horizon_margin_top))
+
     def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
         h, w = frame_bgr.shape[:2]
-        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top)
+        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop(frame_bgr, mounting))
         crop = frame_bgr[y0:y1, x0:x1]
         cw, ch = x1 - x0, y1 - y0
         turned = self.orientation == "upright" and mounting != Mounting.UPRIGHT

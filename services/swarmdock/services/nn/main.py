@@ -19,6 +19,8 @@ def main(settings: NnSettings, rt: Runtime) -> None:
         score_threshold=settings.score_threshold,
         nms_iou=settings.nms_iou,
         roi_drop_top=settings.roi_drop_top,
+        roi_mode=settings.roi_mode,
+        horizon_margin_top=settings.horizon_margin_top,
     )
     rt.log.info(
         "model loaded",
@@ -27,6 +29,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
                 "model": str(settings.model_path),
                 "layout": detector.layout,
                 "input": [detector.input_h, detector.input_w],
+                "roi_mode": detector.roi_mode,  # fixed for a model not trained on varying crops
             }
         },
     )
