@@ -213,3 +213,19 @@ def test_eval_detector_takes_nn_roi_settings_and_names_a_wrong_one(tmp_path: Pat
     for bad, word in (("roi_mode=sideways", "roi_mode"), ("hue_low=3", "hue_low")):
         out = subprocess.run([*cmd, "--set", bad], capture_output=True, text=True)
         assert out.returncode == 2 and word in out.stderr, out.stderr
+    # a model that does not say it was trained on varying crops runs the fixed ROI, and says so
+    import onnx
+
+    from swarmdock.services.nn.params import SHIPPED_MODEL
+
+    model = onnx.load(str(SHIPPED_MODEL))
+    keep = [p for p in model.metadata_props if p.key != "roi_drop_max"]
+    del model.metadata_props[:]
+    model.metadata_props.extend(keep)
+    plain = tmp_path / "plain.onnx"
+    onnx.save(model, str(plain))
+    out = subprocess.run(
+        [*cmd, "--model", str(plain), "--set", "roi_mode=horizon"], capture_output=True, text=True
+    )
+    assert out.returncode == 0 and "roi_drop_max" in out.stderr, out.stderr
+    assert json.loads(out.stdout)["frames"] == 6

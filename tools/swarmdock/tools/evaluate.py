@@ -58,7 +58,7 @@ def make_detector(
     mounting: Mounting,
     model: Path | None = None,
     threads: int = 1,
-    hue_params: dict[str, str] | None = None,
+    overrides: dict[str, str] | None = None,
 ) -> DetectFn:
     if kind == "hue":
         from pydantic import ValidationError
@@ -67,7 +67,7 @@ def make_detector(
         from swarmdock.services.hue.params import HueParams
 
         try:
-            hue = HueDetector(HueParams(**(hue_params or {})))  # type: ignore[arg-type]
+            hue = HueDetector(HueParams(**(overrides or {})))  # type: ignore[arg-type]
         except ValidationError as exc:
             err = exc.errors()[0]
             key = ".".join(str(x) for x in err["loc"])
@@ -83,11 +83,11 @@ def make_detector(
         from swarmdock.services.nn.params import SHIPPED_MODEL
 
         nn_keys = {"roi_mode": str, "horizon_margin_top": float}
-        unknown = set(hue_params or {}) - set(nn_keys)
+        unknown = set(overrides or {}) - set(nn_keys)
         if unknown:
             raise ToolError(f"--set {sorted(unknown)[0]}: the nn takes {', '.join(nn_keys)}")
         try:
-            kwargs = {k: nn_keys[k](v) for k, v in (hue_params or {}).items()}
+            kwargs = {k: nn_keys[k](v) for k, v in (overrides or {}).items()}
             net = OnnxDetector(
                 model or SHIPPED_MODEL,
                 threads=threads,
@@ -98,6 +98,12 @@ def make_detector(
             raise ToolError(
                 f"--set: {exc}" if not isinstance(exc, ModelError) else str(exc)
             ) from None
+        if kwargs.get("roi_mode", net.roi_mode) != net.roi_mode:
+            print(
+                f"eval-detector: {net.path.name} has no roi_drop_max in its metadata (it was not "
+                "trained on crops of varying height): the fixed ROI is used",
+                file=sys.stderr,
+            )
 
         def detect_nn(img: np.ndarray) -> list[RawBox]:
             return [(*d.box_raw_px, d.score) for d in net.detect_all(img, mounting)]
@@ -413,7 +419,7 @@ def entry(argv: list[str]) -> int:
         parser.error("give --mounting once, or once per --dataset")
     results = []
     try:
-        hue_params = _key_values(args.settings)
+        overrides = _key_values(args.settings)
         threshold = 0.0
         if args.detector == "nn":
             threshold = (
@@ -430,7 +436,7 @@ def entry(argv: list[str]) -> int:
                     mounting=mounting,
                     model=args.model,
                     threads=args.threads,
-                    hue_params=hue_params,
+                    overrides=overrides,
                 )
             result = evaluate(
                 path,
