@@ -95,9 +95,16 @@ def test_the_live_dashboard_shows_one_apad_docking_in_a_browser(tmp_path: Path) 
         world = PacedWorld(stack)  # the services wait for the world's clock to start
         assert stack.wait_alive(90) == []
         assert stack.bus is not None
-        status = stack.bus.request(
-            stack.keys.service_status("dashboard"), m.ServiceStatus, timeout_s=5.0
-        )
+        # the dashboard is alive before its viewer is up (starting rerun's servers takes a
+        # while on a loaded machine): its status has the URL once the viewer can be opened
+        deadline = time.monotonic() + 60
+        while True:
+            status = stack.bus.request(
+                stack.keys.service_status("dashboard"), m.ServiceStatus, timeout_s=5.0
+            )
+            if "url" in status.detail or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
         url = str(status.detail["url"])  # what the dashboard logs for the operator
         assert url.startswith(f"http://127.0.0.1:{web_port}/?url=") and str(grpc_port) in url
         assert f"live dashboard: open {url}" in (tmp_path / "dashboard.log").read_text()
