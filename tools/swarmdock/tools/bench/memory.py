@@ -23,19 +23,27 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-#: service -> the module its process imports (as ``swarmdock <service>`` does)
-SERVICES = {
-    "sim": "swarmdock.services.sim.main",
-    "camera": "swarmdock.services.camera.main",
-    "hue": "swarmdock.services.hue.main",
-    "nn": "swarmdock.services.nn.main",
-    "fusion": "swarmdock.services.fusion.main",
-    "align": "swarmdock.services.align.main",
-    "docking": "swarmdock.services.docking.main",
-    "motion": "swarmdock.services.motion.main",
-    "charger": "swarmdock.services.charger.main",
-    "broker": "swarmdock.swarm.broker.main",
-}
+#: the vehicle services profiled by default (the aMussel host and the dashboard are not on it)
+VEHICLE = (
+    "sim",
+    "camera",
+    "hue",
+    "nn",
+    "fusion",
+    "align",
+    "docking",
+    "motion",
+    "charger",
+    "broker",
+)
+
+
+def _module(service: str) -> str:
+    """The module a service's process imports: the one ``swarmdock <service>`` runs."""
+    from swarmdock.tools.cli import COMMANDS
+
+    return COMMANDS[service].target.partition(":")[0]
+
 
 _PROBE = r"""
 import builtins, json, os, sys
@@ -96,7 +104,7 @@ MIB = 2**20
 def profile(service: str) -> dict[str, Any]:
     """One service's memory by import and start-up step, MiB."""
     out = subprocess.run(
-        [sys.executable, "-c", _PROBE, SERVICES[service], service],
+        [sys.executable, "-c", _PROBE, _module(service), service],
         capture_output=True,
         text=True,
         check=False,
@@ -151,7 +159,7 @@ def entry(argv: list[str]) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
-        "services", nargs="*", choices=[[], *SERVICES], help="default: every vehicle service"
+        "services", nargs="*", choices=[[], *VEHICLE], help="default: every vehicle service"
     )
     parser.add_argument("--top", type=int, default=5, help="imports named per service (table)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -160,7 +168,7 @@ def entry(argv: list[str]) -> int:
         print("swarmdock bench memory: reads /proc, Linux only", file=sys.stderr)
         return 2
     try:
-        result = run(args.services or list(SERVICES))
+        result = run(args.services or list(VEHICLE))
     except RuntimeError as exc:
         print(f"swarmdock bench memory: {exc}", file=sys.stderr)
         return 1
