@@ -79,6 +79,26 @@ def test_output_only_after_n_consecutive_detections_calm_and_turbulent() -> None
     assert [e.valid for e in feed(f, 6, start=6)] == [False] * 5 + [True]
 
 
+def test_the_track_follows_a_cap_that_swings_across_the_image_as_the_apad_turns() -> None:
+    # exact network detections of a cap swinging 0.15 -> 0.85 in 0.7 s (the aPad yawing, as
+    # in the lake videos): SPEC's variances are relative weights far above the detector's real
+    # scatter, so with a small process noise the track lagged the cap by up to 0.2
+    f = TrackingFilter()
+    xs = [0.15] * 10 + [0.15 + 0.7 * (k / 7) ** 2 for k in range(1, 8)]
+    lags = []
+    for k, x in enumerate(xs, 1):
+        f.add("nn", k * CYCLE - 5 * MS, x, 0.2)
+        est = f.step(k * CYCLE)
+        lags.append(abs(est.ex_norm - x))
+    assert est.valid
+    assert max(lags[10:]) < 0.05
+    slow = TrackingFilter(FilterParams(accel_noise=1.0))  # the old default: the test can fail
+    for k, x in enumerate(xs, 1):
+        slow.add("nn", k * CYCLE - 5 * MS, x, 0.2)
+        late = slow.step(k * CYCLE)
+    assert abs(late.ex_norm - xs[-1]) > 0.1
+
+
 def test_pan_movement_flagging_ignores_measurements() -> None:
     f = TrackingFilter(turbulent=True)
     for k in range(1, 6):

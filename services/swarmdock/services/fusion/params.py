@@ -15,8 +15,14 @@ class FilterParams(BaseModel):
     zeta_nn: float = Field(default=0.075, gt=0.0)  # (9)
     hue_var_slope: float = Field(default=0.5, ge=0.0)  # (10): 0.5 * (ey + 1) + 0.1
     hue_var_offset: float = Field(default=0.1, gt=0.0)
-    #: white-noise acceleration spectral density of the constant-velocity model (norm^2/s^3)
-    accel_noise: float = Field(default=1.0, gt=0.0)
+    #: white-noise acceleration spectral density of the constant-velocity model, in the units of
+    #: SPEC's variances (norm^2/s^3). Those variances (0.075 and up, a std of 0.27+) are relative
+    #: weights, some 100x the detectors' real scatter (~0.003-0.03 on the lake camera), and only
+    #: the ratio Q / R sets the gain: at 1.0 the track lagged a turning cap by up to 0.2 (fused
+    #: RMSE of ex 0.04-0.07 where the network alone had 0.002-0.005). 300 was chosen on our own
+    #: lake videos (`swarmdock replay`, README); 1000 follows the network a little closer and
+    #: smooths nothing
+    accel_noise: float = Field(default=300.0, gt=0.0)
     init_velocity_var: float = Field(default=0.5, gt=0.0)
     consecutive_calm: int = Field(default=6, ge=1)
     consecutive_turbulent: int = Field(default=3, ge=1)
