@@ -24,6 +24,7 @@ from swarmdock.edge.mounting import to_raw
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
+from swarmdock.sim.harbour import HarbourCamera, render_harbour
 from swarmdock.sim.lake import LakeCamera, render_lake
 from swarmdock.sim.render import Appearance, CameraModel, Renderer
 from swarmdock.tools.errors import ToolError
@@ -114,7 +115,11 @@ def random_scene(rng: np.random.Generator, *, index: int) -> m.SimWorldState:
     )
 
 
-SOURCES = ("twin", "lake")
+SOURCES = ("twin", "lake", "harbour")
+#: renderers no detector trains on: their sets are cross-domain for every shipped detector
+EVALUATION_ONLY = ("harbour",)
+#: the upright renderers (every source but the twin): their frame function and camera
+_UPRIGHT = {"lake": (render_lake, LakeCamera), "harbour": (render_harbour, HarbourCamera)}
 
 
 def _difficult(width_px: float, height_px: float, below_px: float) -> bool:
@@ -128,14 +133,17 @@ def generate_lake(  # type: ignore[no-untyped-def]
     mounting: m.Mounting = m.Mounting.UPRIGHT,
     difficult_below_px: float = 6.0,
     progress: bool = True,
+    source: str = "lake",
 ):
-    """Yield (frame, boxes, jpeg quality) from the lake camera (``swarmdock.sim.lake``), the
-    frame turned to ``mounting`` (its raw orientation; the lake camera renders upright)."""
+    """Yield (frame, boxes, jpeg quality) from an upright renderer (``source``: the lake
+    camera, ``swarmdock.sim.lake``, or the harbour camera, ``swarmdock.sim.harbour``), the
+    frame turned to ``mounting`` (its raw orientation)."""
+    render = _UPRIGHT[source][0]
     rng = np.random.default_rng(seed)
     with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task("rendering lake frames", total=count)
+        task = bar.add_task(f"rendering {source} frames", total=count)
         for _ in range(count):
-            up, lake_boxes = render_lake(rng)
+            up, lake_boxes = render(rng)
             raw = to_raw(up, mounting)
             rh, rw = raw.shape[:2]
             boxes = []
@@ -162,8 +170,10 @@ def write_lake_video(
     mounting: m.Mounting = m.Mounting.UPRIGHT,
     fps: float = 10.0,
     progress: bool = True,
+    source: str = "lake",
 ) -> tuple[Path, Path]:
-    """An approach recorded by the lake camera: ``out/approach.avi`` (MJPG, ``mounting``) and
+    """An approach recorded by ``source``'s camera (the lake or the harbour camera):
+    ``out/approach.avi`` (MJPG, ``mounting``) and
     ``out/truth.csv`` (``frame_index, visible, ex, ey, distance_m``; ex / ey world-upright).
 
     One scene per seed: the camera on a random mast, pitching and rolling with the waves; the
@@ -171,7 +181,8 @@ def write_lake_video(
     and turns away in the last 15 % of the frames, so the video has empty stretches before and
     after the approach."""
     if frames < 20:
-        raise ToolError("a lake video needs at least 20 frames")
+        raise ToolError("a video needs at least 20 frames")
+    render, camera = _UPRIGHT[source]
     pick = np.random.default_rng(seed)
     w, h = (640, 480)
     hfov = math.radians(float(pick.uniform(55, 85)))
@@ -193,11 +204,11 @@ def write_lake_video(
     rows = ["frame_index,visible,ex,ey,distance_m"]
     try:
         with Progress(disable=not progress, transient=True) as bar:
-            task = bar.add_task("rendering the lake video", total=frames)
+            task = bar.add_task(f"rendering the {source} video", total=frames)
             for k in range(frames):
                 t = k / fps
                 phase = 2 * math.pi * t / wave_period_s
-                cam = LakeCamera(
+                cam = camera(
                     w,
                     h,
                     focal,
@@ -215,7 +226,7 @@ def write_lake_video(
                 else:  # turning away after the approach
                     sweep = max(1, min(8, frames - 2 - turn_out))  # out of view by the end
                     bearing = aim + (out_bearing - aim) * min(1.0, (k - turn_out) / sweep)
-                img, caps = render_lake(
+                img, caps = render(
                     np.random.default_rng(seed),
                     camera=cam,
                     n_caps=0,
@@ -333,7 +344,7 @@ def write(
     frames = (
         generate(count, seed, progress=progress)
         if source == "twin"
-        else generate_lake(count, seed, mounting=mounting, progress=progress)
+        else generate_lake(count, seed, mounting=mounting, progress=progress, source=source)
     )
     for i, (raw, boxes, quality) in enumerate(frames):
         stem = f"{seed:06d}_{i:06d}"
@@ -485,7 +496,9 @@ def entry(argv: list[str]) -> int:
         description="Write a labelled set of frames with domain randomisation: from the camera "
         "twin (raw, sideways, as the docking simulator's camera sees them) or from the lake "
         "camera (a second renderer sharing no code with the twin: physically based water, "
-        "random mast, tilt, roll and lens; world-upright unless --mounting turns it). Pascal VOC "
+        "random mast, tilt, roll and lens; world-upright unless --mounting turns it) or from "
+        "the harbour camera (a third, for evaluation only: no detector trains on it, so its "
+        "figures are cross-domain; shares no code with either). Pascal VOC "
         "as LabelImg writes it "
         "(JPEGImages/, Annotations/, ImageSets/Main/ with train / val / trainval / test) or YOLO "
         "as Ultralytics reads it (images/ and labels/ per split, data.yaml, five columns; "
@@ -502,12 +515,12 @@ def entry(argv: list[str]) -> int:
         "--mounting",
         choices=[x.value for x in m.Mounting],
         default="upright",
-        help="lake source only: how the written frames are mounted (default upright)",
+        help="lake and harbour sources: how the written frames are mounted (default upright)",
     )
     parser.add_argument(
         "--video",
         action="store_true",
-        help="lake source only: write one approach video of --count frames (approach.avi, "
+        help="lake and harbour sources: write one approach video of --count frames (approach.avi, "
         "10 frames/s) and its per-frame truth (truth.csv: frame_index, visible, ex, ey, "
         "distance_m) instead of stills; `swarmdock replay` reads both",
     )
@@ -516,8 +529,8 @@ def entry(argv: list[str]) -> int:
     if args.count <= 0:
         parser.error("--count must be positive")
     if args.video:
-        if args.source != "lake":
-            parser.error("--video needs --source lake")
+        if args.source == "twin":
+            parser.error("--video needs --source lake or harbour")
         try:
             video, truth = write_lake_video(
                 args.out,
@@ -525,13 +538,14 @@ def entry(argv: list[str]) -> int:
                 args.seed,
                 mounting=m.Mounting(args.mounting),
                 progress=not args.quiet,
+                source=args.source,
             )
         except ToolError as exc:
             parser.error(str(exc))
         print(f"wrote {video} and {truth}", file=sys.stderr)
         return 0
     if args.source == "twin" and args.mounting != "upright":
-        parser.error("--mounting is for --source lake (the twin's frames are cw90)")
+        parser.error("--mounting is for --source lake or harbour (the twin's frames are cw90)")
     n = write(
         args.out,
         args.count,

@@ -14,8 +14,10 @@ Definitions (also printed with ``--help``):
   frames with a detection; ``recall`` = ``success_rate`` = correct non-empty / annotated non-empty;
 * ``bands``: the success rate by the distance of a frame's nearest annotated cap (0-2, 2-5,
   5-10, 10+ m) where the set records distances (ours do), else by the cap's width in pixels;
-* ``domain``: ``in-domain`` for a set made by one of the project's renderers (it carries a
-  ``swarmdock-dataset.json``: the camera twin or the lake camera), ``cross-domain`` otherwise.
+* ``domain``: ``in-domain`` for a set made by one of the renderers the network trains on (it
+  carries a ``swarmdock-dataset.json`` naming the camera twin or the lake camera),
+  ``cross-domain`` otherwise: other cameras' sets, and the harbour camera's, which no detector
+  trains on.
 
 Several ``--dataset`` options are evaluated side by side (one ``--mounting`` for all, or one per
 set; a generated set knows its own mounting). ``--set KEY=VALUE`` overrides a detector parameter, as
@@ -43,7 +45,7 @@ from rich.table import Table
 
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
-from swarmdock.tools.dataset import Box, Sample, read
+from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
 
@@ -445,7 +447,9 @@ def entry(argv: list[str]) -> int:
                 progress=not args.json,
                 limit=args.limit,
             )
-            result["domain"] = "in-domain" if meta else "cross-domain"
+            # a set of ours is in-domain unless its renderer is one no detector trains on
+            own = bool(meta) and meta.get("source") not in EVALUATION_ONLY
+            result["domain"] = "in-domain" if own else "cross-domain"
             result["source"] = str(meta.get("source", "other"))
             result["mounting"] = mounting.value
             result["detector"] = args.detector

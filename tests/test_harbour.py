@@ -1,0 +1,73 @@
+"""The harbour camera: the third renderer, for evaluation only (cross-domain for every detector)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from swarmdock.schemas import messages as m
+from swarmdock.sim import harbour, lake
+from swarmdock.sim.harbour import HarbourCamera, render_harbour
+from swarmdock.tools import dataset
+
+
+def _red_share(img: np.ndarray, b: harbour.HarbourBox) -> float:
+    crop = img[int(b.y_min) : int(math.ceil(b.y_max)), int(b.x_min) : int(math.ceil(b.x_max))]
+    hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV).reshape(-1, 3)
+    red = ((hsv[:, 0] <= 14) | (hsv[:, 0] >= 166)) & (hsv[:, 1] >= 60)
+    return float(red.mean())
+
+
+def test_harbour_caps_are_red_inside_their_boxes_after_the_lens_distorts_them() -> None:
+    rng = np.random.default_rng(5)
+    shares = []
+    for k in range(10):
+        # caps near the frame's edge, where the barrel distortion moves them most
+        cam = HarbourCamera(640, 480, 380.0, 0.5, math.radians(10), 0.0)
+        img, boxes = render_harbour(rng, camera=cam, n_caps=0, caps=[(2.5, 0.55 * (-1) ** k)])
+        assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+        for b in boxes:
+            assert 0 <= b.x_min < b.x_max <= 640 and 0 <= b.y_min < b.y_max <= 480
+            assert b.distance_m == 2.5
+            shares.append(_red_share(img, b))
+    assert len(shares) >= 8  # a cap at 2.5 m in view is labelled unless something covers it
+    assert float(np.median(shares)) > 0.3  # and its box is on it (red), not beside it
+
+
+def test_a_seed_renders_the_same_frame_and_the_renderer_shares_no_code_with_the_lake() -> None:
+    a, boxes_a = render_harbour(np.random.default_rng(77))
+    b, boxes_b = render_harbour(np.random.default_rng(77))
+    assert np.array_equal(a, b) and boxes_a == boxes_b
+    src = Path(harbour.__file__).read_text()
+    assert "swarmdock.sim.lake" not in src and "swarmdock.sim.render" not in src
+    assert "harbour" not in Path(lake.__file__).read_text()
+
+
+def test_harbour_sets_are_cross_domain_and_its_videos_replay(tmp_path: Path) -> None:
+    out = tmp_path / "harbour"
+    dataset.write(out, 6, 31, "voc", progress=False, source="harbour")
+    info = json.loads((out / dataset.INFO_FILE).read_text())
+    assert info["source"] == "harbour"
+    cmd = [sys.executable, "-m", "swarmdock.tools", "eval-detector", "--detector", "hue"]
+    doc = json.loads(
+        subprocess.run(
+            [*cmd, "--dataset", str(out), "--json"], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    assert (doc["domain"], doc["source"]) == ("cross-domain", "harbour")
+    from swarmdock.tools.replay import read_truth, replay
+
+    video, truth_csv = dataset.write_lake_video(
+        tmp_path / "v", 24, 4, progress=False, source="harbour"
+    )
+    truth = read_truth(truth_csv)
+    visible = [k for k, t in truth.items() if t.visible]
+    assert visible and visible[0] > 0 and visible[-1] < 23
+    frames, _ = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
+    assert [f["frame"] for f in frames] == list(range(24))
