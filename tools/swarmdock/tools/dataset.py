@@ -13,8 +13,10 @@ import json
 import math
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -119,7 +121,10 @@ SOURCES = ("twin", "lake", "harbour")
 #: renderers no detector trains on: their sets are cross-domain for every shipped detector
 EVALUATION_ONLY = ("harbour",)
 #: the upright renderers (every source but the twin): their frame function and camera
-_UPRIGHT = {"lake": (render_lake, LakeCamera), "harbour": (render_harbour, HarbourCamera)}
+_UPRIGHT: dict[str, tuple[Callable[..., tuple[Any, list[Any]]], Callable[..., Any]]] = {
+    "lake": (render_lake, LakeCamera),
+    "harbour": (render_harbour, HarbourCamera),
+}
 
 
 def _difficult(width_px: float, height_px: float, below_px: float) -> bool:
