@@ -357,6 +357,39 @@ def test_a_track_of_the_other_detector_alone_waits_for_the_preferred_one() -> No
     assert est.valid and g.corroborated
 
 
+def test_a_track_the_preferred_detector_stopped_seeing_lapses_though_they_once_agreed() -> None:
+    """Both detectors agree on the cap; it leaves the view and hue takes a red fender near
+    where the track was: once the network (reporting, finding nothing) has not seen the track
+    for ``preferred_lapse_cycles``, it is not valid; the lapse counts no longer once the network
+    sees it again."""
+    p = FilterParams()
+    f = TrackingFilter(p)
+    for k in range(1, 11):
+        f.add("hue", k * CYCLE - 5 * MS, 0.5, 0.0)
+        f.add("nn", k * CYCLE - 5 * MS, 0.51, 0.0)
+        est = f.step(k * CYCLE)
+    assert est.valid and f.corroborated
+    lapse = []
+    for k in range(11, 11 + p.preferred_lapse_cycles + 3):
+        f.heard_from("nn", k * CYCLE - 5 * MS)
+        f.add("hue", k * CYCLE - 5 * MS, 0.6, -0.1)  # the fender, inside the gate
+        lapse.append(f.step(k * CYCLE))
+    assert all(e.valid for e in lapse[: p.preferred_lapse_cycles])
+    assert not lapse[-1].valid and "preferred detector (nn)" in lapse[-1].reason
+    k = 11 + p.preferred_lapse_cycles + 3
+    f.add("hue", k * CYCLE - 5 * MS, 0.6, -0.1)
+    f.add("nn", k * CYCLE - 5 * MS, 0.61, -0.1)
+    assert f.step(k * CYCLE).valid
+    # with the network silent (stopped, crashed) for ``solo_after_s``, hue alone has the track
+    g = TrackingFilter(p)
+    for k in range(1, 11):
+        g.add("hue", k * CYCLE - 5 * MS, 0.5, 0.0)
+        g.add("nn", k * CYCLE - 5 * MS, 0.51, 0.0)
+        g.step(k * CYCLE)
+    ests = feed(g, int(p.solo_after_s / 0.1) + 2, start=11, hue=(0.5, 0.0))
+    assert not ests[p.preferred_lapse_cycles + 1].valid and ests[-1].valid
+
+
 def test_an_outlier_is_gated_and_the_track_stays() -> None:
     f = TrackingFilter()
     feed(f, 10, hue=(0.1, 0.0))

@@ -112,6 +112,7 @@ class _Cycle:
     last_z_before: tuple[float, float] | None = None
     corroborated_before: bool = False
     fused_sources_before: frozenset[str] = frozenset()
+    preferred_coast_before: int = 0
     sources: tuple[str, ...] = ()
 
 
@@ -165,6 +166,7 @@ class TrackingFilter:
         self.corroborated = False  # both detectors agreed on this track at least once
         self.fused_sources: set[str] = set()  # which detectors this track was built from
         self.coast = 0  # cycles since a measurement was fused
+        self.preferred_coast = 0  # cycles since the preferred detector's was
         self.ekf.x = np.zeros(4)
         self.ekf.P = np.eye(4)
 
@@ -245,6 +247,7 @@ class TrackingFilter:
         self.last_z = first.last_z_before
         self.corroborated = first.corroborated_before
         self.fused_sources = set(first.fused_sources_before)
+        self.preferred_coast = first.preferred_coast_before
         for j in range(idx, len(self.history)):
             self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
 
@@ -261,6 +264,7 @@ class TrackingFilter:
         cyc.last_z_before = self.last_z
         cyc.corroborated_before = self.corroborated
         cyc.fused_sources_before = frozenset(self.fused_sources)
+        cyc.preferred_coast_before = self.preferred_coast
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
@@ -277,6 +281,9 @@ class TrackingFilter:
                 )
             self.consecutive += 1
             self.coast = 0
+            preferred = p.prefer_on_disagreement
+            seen = any(("hue" if s == "ir" else s) == preferred for s in sources)
+            self.preferred_coast = 0 if seen else self.preferred_coast + 1
             self.last_z = z
             self.fused_sources.update("hue" if s == "ir" else s for s in sources)
             self.last_measurement_ns = cyc.t_ns
@@ -285,6 +292,7 @@ class TrackingFilter:
         else:
             self.consecutive = 0
             self.coast += 1
+            self.preferred_coast += 1
             if (
                 self.last_measurement_ns is not None
                 and (cyc.t_ns - self.last_measurement_ns) * 1e-9 > p.discontinuation_s
@@ -341,6 +349,16 @@ class TrackingFilter:
             p.corroborate
             and not self.corroborated
             and preferred not in self.fused_sources
+            and self._both_listening(t_ns)
+        )
+
+    def _preferred_lapsed(self, t_ns: int) -> bool:
+        """While both detectors report, the preferred one last saw this track more than
+        ``preferred_lapse_cycles`` ago: the other one holds it on something else."""
+        p = self.params
+        return (
+            p.corroborate
+            and self.preferred_coast > p.preferred_lapse_cycles
             and self._both_listening(t_ns)
         )
 
@@ -426,6 +444,11 @@ class TrackingFilter:
             reason = f"no detection for {self.coast} cycles"
         elif self._needs_corroboration(cyc.t_ns):
             reason = "seen by one detector alone while the preferred one sees nothing there"
+        elif self._preferred_lapsed(cyc.t_ns):
+            reason = (
+                f"the preferred detector ({self.params.prefer_on_disagreement}) has not seen "
+                f"it for {self.preferred_coast} cycles"
+            )
         elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
             reason = "estimate outside the image"
         return Estimate(

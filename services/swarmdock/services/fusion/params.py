@@ -58,3 +58,7 @@ class FilterParams(BaseModel):
     reliability_floor: float = Field(default=0.1, gt=0.0, le=1.0)
     #: a track is valid only while some source has seen the target within this many cycles
     max_coast_cycles: int = Field(default=10, ge=0)
+    #: while both detectors report, a track the preferred one has not seen for more than this
+    #: many cycles is not valid, however long ago they agreed on it: after the cap left the
+    #: view, hue held the track on a red fender for 1.8 s of a harbour video (README)
+    preferred_lapse_cycles: int = Field(default=5, ge=0)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -209,35 +210,50 @@ def docking_entry(argv: list[str]) -> int:
         help="distance bands to draw from: "
         + ", ".join(f"{i}={lo:g}-{hi:g} m" for i, (lo, hi) in enumerate(BANDS_M)),
     )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="trials run at once, each its own stack and router (lockstep results do not "
+        "depend on it; on 2 cores 2 jobs keep both busy)",
+    )
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
     rng = np.random.default_rng(args.seed)
     strata = [(c, BANDS_M[b]) for c in args.conditions for b in args.bands]
+    plans = []  # every trial drawn up front, in order: the same trials whatever --jobs
+    for i in range(args.trials):
+        cond, (lo, hi) = strata[i % len(strata)]
+        dist = float(rng.uniform(lo, hi))
+        plans.append((i, int(rng.integers(0, 2**31)), cond, dist, int(rng.integers(0, 4))))
     trials: list[Trial] = []
     console = Console(stderr=True)
-    with Progress(console=console, transient=args.json) as bar:
+
+    def one(plan: tuple[int, int, str, float, int]) -> Trial:
+        return run_trial(
+            *plan,
+            speed=args.speed,
+            timeout_s=args.timeout,
+            log_dir=args.logs,
+            lockstep=not args.paced,
+        )
+
+    with (
+        Progress(console=console, transient=args.json) as bar,
+        ThreadPoolExecutor(max_workers=args.jobs) as pool,
+    ):
         task = bar.add_task("docking trials", total=args.trials)
-        for i in range(args.trials):
-            cond, (lo, hi) = strata[i % len(strata)]
-            dist = float(rng.uniform(lo, hi))
-            t = run_trial(
-                i,
-                int(rng.integers(0, 2**31)),
-                cond,
-                dist,
-                int(rng.integers(0, 4)),
-                speed=args.speed,
-                timeout_s=args.timeout,
-                log_dir=args.logs,
-                lockstep=not args.paced,
-            )
+        for t in (f.result() for f in as_completed([pool.submit(one, p) for p in plans])):
             trials.append(t)
             bar.update(
                 task,
                 advance=1,
                 description=f"docking trials ({sum(x.outcome == 'docked' for x in trials)}/{len(trials)} docked)",
             )
+    trials.sort(key=lambda t: t.index)
     result = summarise(trials)
     result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
     if args.paced:
