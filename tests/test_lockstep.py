@@ -145,7 +145,8 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
 
 
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
-    """The issue's check, at one trial: the same command twice, byte for byte the same."""
+    """The issue's check, small: one trial, then two trials two at a time (``--jobs 2``): the
+    first trial's result is the same to the last digit, whatever ran beside it."""
     argv = [
         sys.executable,
         "-m",
@@ -164,9 +165,14 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
         "60",
         "--json",
     ]
-    runs = [subprocess.run(argv, capture_output=True, timeout=300, check=True) for _ in range(2)]
-    assert runs[0].stdout == runs[1].stdout, (runs[0].stdout, runs[1].stdout)
-    result = json.loads(runs[0].stdout)
+    runs = [
+        subprocess.run(cmd, capture_output=True, timeout=300, check=True)
+        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2"])
+    ]
+    alone, beside = (json.loads(r.stdout) for r in runs)
+    assert len(beside["attempts"]) == 2
+    assert json.dumps(alone["attempts"][0]) == json.dumps(beside["attempts"][0])
+    result = alone
     assert result["mode"] == "lockstep" and result["lockstep_stalls"] == 0
     (attempt,) = result["attempts"]
     assert attempt["outcome"] in {"docked", "failed", "timeout"}
