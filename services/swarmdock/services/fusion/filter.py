@@ -14,9 +14,10 @@ valid; the output becomes valid only after N consecutive cycles with a detection
 Beyond the paper, for cameras that are not the twin: each measurement is gated by its innovation
 (its distance from the predicted track); each source's variance is scaled by its
 measured reliability (the share of its recent measurements a confirmed track accepted); hue and
-network are averaged only when they agree, else the preferred source (the network) is taken; several
-cycles of gated-out measurements drop the track to re-acquire; and a track with no accepted
-detection for ``max_coast_cycles`` is not valid. Pure numpy + filterpy, no Zenoh.
+network are averaged only when they agree, else the preferred source (the network) is taken;
+several cycles of gated-out measurements drop the track to re-acquire; a track with no accepted
+detection for ``max_coast_cycles`` is not valid, nor one the preferred detector, while it
+reports, has not seen for ``preferred_lapse_cycles``. Pure numpy + filterpy, no Zenoh.
 """
 
 from __future__ import annotations
