@@ -53,7 +53,8 @@ class HarbourBox:
 
 @dataclass(frozen=True)
 class HarbourCamera:
-    """A pinhole at ``mast_m`` over the water, looking along +y, tilted down and rolled."""
+    """A pinhole at ``mast_m`` over the water, tilted down and rolled; at ``(x_m, y_m)`` and
+    turned ``yaw_rad`` to the right of +y (a video moves it through a fixed scene)."""
 
     width_px: int
     height_px: int
@@ -61,6 +62,9 @@ class HarbourCamera:
     mast_m: float
     tilt_rad: float  # looking down, positive
     roll_rad: float
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
 
     def axes(self) -> tuple[Img, Img, Img]:
         """Right, up and forward unit vectors of the camera in the world (z up)."""
@@ -71,12 +75,19 @@ class HarbourCamera:
         cr, sr = math.cos(self.roll_rad), math.sin(self.roll_rad)
         right = cr * right0 + sr * up0
         up = -sr * right0 + cr * up0
-        return right, up, fwd
+        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        turn = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        return turn @ right, turn @ up, turn @ fwd
+
+    def world(self, distance_m: float, bearing_rad: float) -> tuple[float, float]:
+        """The water point ``distance_m`` away at ``bearing_rad`` right of the camera's heading."""
+        a = self.yaw_rad + bearing_rad
+        return self.x_m + distance_m * math.sin(a), self.y_m + distance_m * math.cos(a)
 
     def to_px(self, xyz: Img) -> tuple[Img, Img, Img]:
         """World points [..., 3] -> (u px, v px, depth m); depth <= 0 is behind the camera."""
         right, up, fwd = self.axes()
-        rel = np.asarray(xyz, np.float64) - np.array([0.0, 0.0, self.mast_m])
+        rel = np.asarray(xyz, np.float64) - np.array([self.x_m, self.y_m, self.mast_m])
         zc = rel @ fwd
         safe = np.where(np.abs(zc) < 1e-6, 1e-6, zc)
         u = self.width_px / 2 + self.focal_px * (rel @ right) / safe
@@ -297,8 +308,8 @@ def _water(
     """Draw the water below the horizon; returns per-pixel distance (inf above the horizon)."""
     down = rays[..., 2] < -1e-4
     t = np.where(down, cam.mast_m / np.maximum(-rays[..., 2], 1e-4), 1e7)
-    gx = rays[..., 0] * t + offset_m[0]
-    gy = rays[..., 1] * t + offset_m[1]
+    gx = rays[..., 0] * t + offset_m[0] + cam.x_m
+    gy = rays[..., 1] * t + offset_m[1] + cam.y_m
     footprint = t / (cam.focal_px * ss)  # metres a pixel spans there
     dzx = np.zeros_like(t)
     dzy = np.zeros_like(t)
@@ -437,8 +448,9 @@ class _Painter:
             )
 
 
-def _amussel(p: _Painter, rng: np.random.Generator, d: float, bearing: float) -> HarbourBox | None:
-    x, y = d * math.sin(bearing), d * math.cos(bearing)
+def _amussel(
+    p: _Painter, rng: np.random.Generator, x: float, y: float, d: float
+) -> HarbourBox | None:
     body = _jitter(rng, _rgb(0.12, 0.12, 0.13), 0.5)
     hue = float(rng.uniform(-0.06, 0.1))  # red to orange-red
     cap = np.clip(_rgb(0.75 + 0.2 * rng.random(), 0.08 + max(0.0, hue) * 2.5, 0.06), 0, 1)
@@ -462,8 +474,9 @@ def _amussel(p: _Painter, rng: np.random.Generator, d: float, bearing: float) ->
     return HarbourBox(box[0], box[1], box[2], box[3], d)
 
 
-def _distractor(p: _Painter, rng: np.random.Generator, kind: str, d: float, bearing: float) -> None:
-    x, y = d * math.sin(bearing), d * math.cos(bearing)
+def _distractor(
+    p: _Painter, rng: np.random.Generator, kind: str, x: float, y: float, d: float
+) -> None:
     red = _jitter(rng, _rgb(0.85, float(rng.uniform(0.05, 0.45)), 0.05), 0.2)
     if kind == "buoy":  # a mooring sphere or can
         r = float(rng.uniform(0.2, 0.6))
@@ -637,8 +650,9 @@ def render_harbour(
     """One random frame (upright BGR uint8) and its caps' boxes.
 
     For a video, call it once per frame with a generator seeded the same each time (the same
-    scene), the aMussels' (distance m, bearing rad) in ``caps``, ``wave_offset_m`` moving the
-    waves and ``frame_rng`` for what changes every frame (the sensor noise)."""
+    scene, laid out around the origin), a ``camera`` moving through it, the aMussels' (distance
+    m, bearing rad) from that camera in ``caps``, ``wave_offset_m`` moving the waves and
+    ``frame_rng`` for what changes every frame (the sensor noise)."""
     cam = camera or random_camera(rng, landscape=landscape)
     wx = _weather(rng)
     ss = 1.0
@@ -651,29 +665,43 @@ def render_harbour(
     def own() -> np.random.Generator:  # each object its own looks, whatever the drawing order
         return np.random.default_rng(int(scene.integers(2**32)))
 
-    items = [(d, "cap", b, own()) for d, b in caps]
+    items = [(d, "cap", cam.world(d, b), own()) for d, b in caps]
+
+    def placed(d: float, bearing: float) -> tuple[float, float]:  # fixed in the scene
+        return d * math.sin(bearing), d * math.cos(bearing)
+
     if n_caps is None:
         n_caps = int(rng.choice([0, 1, 1, 2], p=[0.3, 0.4, 0.15, 0.15]))
     for _ in range(n_caps):
         d = float(np.exp(rng.uniform(math.log(0.5), math.log(15.0))))
-        items.append((d, "cap", float(rng.uniform(-0.6, 0.6)), own()))
+        items.append((d, "cap", placed(d, float(rng.uniform(-0.6, 0.6))), own()))
     kinds = ("buoy", "ring", "kayak", "cone", "flag", "fender", "weed")
     for _ in range(int(rng.integers(0, 7))):
         kind = kinds[int(rng.integers(0, len(kinds)))]
         d = float(np.exp(rng.uniform(math.log(2.0), math.log(60.0))))
-        items.append((d, kind, float(rng.uniform(-0.8, 0.8)), own()))
+        items.append((d, kind, placed(d, float(rng.uniform(-0.8, 0.8))), own()))
+    # distances from where the camera is now (a video moves it), far to near
+    items = [
+        (
+            math.hypot(xy[0] - cam.x_m, xy[1] - cam.y_m) if kind != "cap" or i >= len(caps) else d,
+            kind,
+            xy,
+            look,
+        )
+        for i, (d, kind, xy, look) in enumerate(items)
+    ]
     items.sort(key=lambda it: -it[0])
     big = cv2.resize(img, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
     painter = _Painter(big, cam, wx, 2.0)
     boxes: list[HarbourBox] = []
     drawn: list[tuple[HarbourBox, Img]] = []  # each cap and its pixels when drawn
-    for d, kind, bearing, look in items:
+    for d, kind, (x, y), look in items:
         if kind == "cap":
-            box = _amussel(painter, look, d, bearing)
+            box = _amussel(painter, look, x, y, d)
             if box is not None:
                 drawn.append((box, _patch(big, box, 2.0).copy()))
         else:
-            _distractor(painter, look, kind, d, bearing)
+            _distractor(painter, look, kind, x, y, d)
     if scene.random() < 0.35:
         _own_structure(big, scene, 2.0)
     # a cap that something nearer covered for the most part is not labelled

@@ -184,7 +184,9 @@ def write_lake_video(
     One scene per seed: the camera on a random mast, pitching and rolling with the waves; the
     aPad turns towards an aMussel that is out of view at first, closes from 8-14 m to 1-1.6 m,
     and turns away in the last 15 % of the frames, so the video has empty stretches before and
-    after the approach."""
+    after the approach. The harbour camera moves through its scene (buoys and fenders pass by
+    and swing across the image as it turns); the lake camera's scene keeps its place in the
+    image."""
     if frames < 20:
         raise ToolError("a video needs at least 20 frames")
     render, camera = _UPRIGHT[source]
@@ -213,14 +215,6 @@ def write_lake_video(
             for k in range(frames):
                 t = k / fps
                 phase = 2 * math.pi * t / wave_period_s
-                cam = camera(
-                    w,
-                    h,
-                    focal,
-                    mast,
-                    tilt + pitch_amp * math.sin(phase),
-                    0.6 * pitch_amp * math.sin(phase + 1.0),
-                )
                 d = start_m + (end_m - start_m) * k / (turn_out - 1) if k < turn_out else end_m
                 if k < turn_in:
                     bearing = out_bearing
@@ -231,6 +225,22 @@ def write_lake_video(
                 else:  # turning away after the approach
                     sweep = max(1, min(8, frames - 2 - turn_out))  # out of view by the end
                     bearing = aim + (out_bearing - aim) * min(1.0, (k - turn_out) / sweep)
+                attitude = (
+                    tilt + pitch_amp * math.sin(phase),
+                    0.6 * pitch_amp * math.sin(phase + 1.0),
+                )
+                if source == "harbour":
+                    # the camera moves through a fixed scene: along the line from where it
+                    # started to the aMussel, turned so the aMussel is at ``bearing``
+                    cap_x, cap_y = start_m * math.sin(out_bearing), start_m * math.cos(out_bearing)
+                    pose = {
+                        "x_m": cap_x - d * math.sin(out_bearing),
+                        "y_m": cap_y - d * math.cos(out_bearing),
+                        "yaw_rad": out_bearing - bearing,
+                    }
+                    cam = camera(w, h, focal, mast, *attitude, **pose)
+                else:  # the lake camera's scene is laid out around the camera in every frame
+                    cam = camera(w, h, focal, mast, *attitude)
                 img, caps = render(
                     np.random.default_rng(seed),
                     camera=cam,
