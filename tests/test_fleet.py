@@ -168,7 +168,9 @@ def swarm_view_drawn(img: np.ndarray) -> list[str]:
     from swarmdock.dashboards.recorder import _soc_color
 
     missing = []
-    if browser.colour_pixels(img, [40, 90, 200], tol=20) < 300:
+    # two discs, each partly under its docked aMussels: 268 pixels on a busy machine's run (at
+    # this tolerance the viewer's own blue widgets give none; at 28 they give ~970)
+    if browser.colour_pixels(img, [40, 90, 200], tol=20) < 150:
         missing.append("aPads on the map")
     if sum(browser.colour_pixels(img, _soc_color(x / 10), tol=12) for x in range(11)) < 40:
         missing.append("aMussels on the map")
