@@ -65,6 +65,15 @@ TRACK_COLOUR = [250, 220, 40]
 BOX_LINE_PX = {"hue": 2.0, "nn": 4.5}
 
 
+#: the detectors' offsets are markers (hue's larger, so the network's sits inside it where they
+#: agree), the track a line through them: once the track followed the detections closely, a
+#: track line drawn over detector lines hid them
+_MARKERS = {
+    "hue": (rr.components.MarkerShape.Circle, 4.0),
+    "nn": (rr.components.MarkerShape.Diamond, 2.5),
+}
+
+
 def _series_styles(rec: rr.RecordingStream) -> None:
     """Each source's offsets in its box colour (ex bright, ey darker), named in the legend, so
     the one offset plot reads like the paper's Figures 16 and 24."""
@@ -72,15 +81,19 @@ def _series_styles(rec: rr.RecordingStream) -> None:
         if source == "ir":
             continue
         for axis, shade in (("ex", 1.0), ("ey", 0.6)):
-            rec.log(
-                f"image_coords/{source}/{axis}",
-                rr.SeriesLines(
-                    colors=[[int(c * shade) for c in rgb]],
-                    names=[f"{source} {axis}"],
-                    widths=[2.5 if source == "track" else 1.5],
-                ),
-                static=True,
+            colour = [[int(c * shade) for c in rgb]]
+            name = [f"{source} {axis}"]
+            style: Any = (
+                rr.SeriesPoints(
+                    colors=colour,
+                    names=name,
+                    markers=[_MARKERS[source][0]],
+                    marker_sizes=[_MARKERS[source][1]],
+                )
+                if source in _MARKERS
+                else rr.SeriesLines(colors=colour, names=name, widths=[2.5])
             )
+            rec.log(f"image_coords/{source}/{axis}", style, static=True)
 
 
 def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int, int]] | None:
