@@ -99,6 +99,90 @@ def test_the_track_follows_a_cap_that_swings_across_the_image_as_the_apad_turns(
     assert abs(late.ex_norm - xs[-1]) > 0.1
 
 
+def test_the_turn_of_the_camera_moves_a_point_as_another_renderer_projects_it() -> None:
+    # the harbour camera (a renderer that shares no code with the fusion) looks at water points,
+    # then turns right by a few degrees: CameraGeometry.turned must land where it projects them
+    import math
+
+    from swarmdock.services.fusion.filter import CameraGeometry
+    from swarmdock.sim.harbour import HarbourCamera
+
+    for tilt in (0.0, 0.35):
+        before = HarbourCamera(640, 480, 450.0, 0.8, tilt, 0.0, yaw_rad=0.2)
+        geo = CameraGeometry(450.0, 640, 480, tilt)
+        for turn in (0.05, -0.12):
+            after = HarbourCamera(640, 480, 450.0, 0.8, tilt, 0.0, yaw_rad=0.2 + turn)
+            for dist, bearing in ((3.0, 0.1), (9.0, -0.3), (1.5, 0.25)):
+                xyz = np.array([*before.world(dist, bearing), 0.0])
+                (u0,), (v0,), _ = before.to_px(xyz[None])
+                (u1,), (v1,), _ = after.to_px(xyz[None])
+                ex, ey = geo.turned(u0 / 320 - 1, 1 - v0 / 240, turn)
+                assert ex == pytest.approx(u1 / 320 - 1, abs=1e-6)
+                assert ey == pytest.approx(1 - v1 / 240, abs=1e-6)
+                assert abs(u1 - u0) > 5  # it moved: the test can fail
+    del math
+
+
+def test_the_imu_turn_between_cycles_is_its_yaw_rate_integrated() -> None:
+    from swarmdock.services.fusion.filter import AttitudeHistory
+
+    hist = AttitudeHistory()
+    for k in range(21):  # 20 Hz, the rate ramping 0 -> 1 rad/s over the second
+        hist.add(k * 50_000_000, 0.0, 0.0, k / 20)
+    assert hist.yaw_change(0, 1_000_000_000) == pytest.approx(0.5)
+    assert hist.yaw_change(200_000_000, 300_000_000) == pytest.approx(0.025)
+    assert hist.yaw_change(1_000_000_000, 1_050_000_000) == pytest.approx(0.05)  # held
+    assert hist.yaw_change(1_000_000_000, 1_200_000_000) is None  # not covered
+    assert hist.yaw_change(300_000_000, 300_000_000) is None
+
+
+def test_a_coasting_track_follows_the_cap_the_apad_turns_away_from() -> None:
+    # both detectors lose the cap (a wave, glare) as the aPad starts to turn right (0 -> 0.5
+    # rad/s in 0.2 s): with the IMU's yaw rate the coasting track moves with the cap across the
+    # image for the 8 cycles of the gap; without, it stays where the cap was
+    from swarmdock.services.fusion.filter import CameraGeometry
+
+    geo = CameraGeometry(525.0, 480, 640, 0.26)
+
+    def rate(t: float) -> float:
+        return 0.5 * min(1.0, max(0.0, (t - 2.0) / 0.2))
+
+    def heading(t: float) -> float:  # the integral of rate
+        if t <= 2.2:
+            return 0.5 * max(0.0, t - 2.0) ** 2 / 0.4
+        return 0.05 + 0.5 * (t - 2.2)
+
+    def run(compensate: bool) -> list[float]:
+        c = FusionCycler(
+            TrackingFilter(FilterParams(), geometry=geo),
+            grace_s=0.05,
+            pitch_compensation=False,
+            focal_px=525.0,
+            up_height_px=640.0,
+            yaw_compensation=compensate,
+        )
+        cap = (0.5, 0.2)
+        errs = []
+        for k in range(1, 31):
+            t = k * 0.1
+            for j in (1, 2):  # the IMU at 20 Hz, a sample ahead of the frame's detections
+                ts = round(t + 0.05 * (j - 1), 3)
+                c.imu(int(ts * 1e9), roll_rad=0.0, pitch_rad=0.0, yaw_rate_radps=rate(ts))
+            cap = geo.turned(*cap, heading(t) - heading(t - 0.1))
+            seen = not 20 < k <= 28
+            for source in ("hue", "nn"):
+                d = _det(source, t, ex=cap[0], found=seen)
+                c.detection(d.model_copy(update={"ey_norm": cap[1] if seen else 0.0}))
+            (est,) = c.due(int((t + 0.01) * 1e9))
+            if 20 < k <= 28:
+                errs.append(abs(est.ex_norm - cap[0]))
+        assert c.yaw_compensated == (29 if compensate else 0)
+        return errs
+
+    assert max(run(True)) < 0.03
+    assert max(run(False)) > 0.1
+
+
 def test_pan_movement_flagging_ignores_measurements() -> None:
     f = TrackingFilter(turbulent=True)
     for k in range(1, 6):

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.sim import harbour, lake
@@ -69,5 +70,62 @@ def test_harbour_sets_are_cross_domain_and_its_videos_replay(tmp_path: Path) -> 
     truth = read_truth(truth_csv)
     visible = [k for k, t in truth.items() if t.visible]
     assert visible and visible[0] > 0 and visible[-1] < 23
-    frames, _ = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
+    frames, _, _ = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
     assert [f["frame"] for f in frames] == list(range(24))
+
+
+def test_a_harbour_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(tmp_path: Path) -> None:
+    """The IMU log and calibration written beside a video agree with its truth (the cap moves
+    across the image by the logged turn), and `replay --imu --config` uses them."""
+    from swarmdock.runtime.settings import load
+    from swarmdock.services.fusion.config import FusionSettings
+    from swarmdock.services.fusion.filter import AttitudeHistory
+    from swarmdock.tools.errors import ToolError
+    from swarmdock.tools.replay import read_imu, read_truth
+
+    d = tmp_path / "v"
+    video, truth_csv = dataset.write_lake_video(d, 24, 4, progress=False, source="harbour")
+    truth = read_truth(truth_csv)
+    settings = load(FusionSettings, file=d / "vehicle.toml", environ={}, service="fusion")
+    filt_geo = settings.geometry()
+    hist = AttitudeHistory(keep_s=10.0)
+    for row in read_imu(d / "imu.csv"):
+        hist.add(int(row.time_s * 1e9), row.roll_rad, row.pitch_rad, row.yaw_rate_radps)
+    checked = 0
+    for k in range(1, 24):
+        a, b = truth.get(k - 1), truth.get(k)
+        turn = hist.yaw_change((k - 1) * 100_000_000, k * 100_000_000)
+        if not (a and b and a.visible and b.visible) or turn is None or abs(turn) < 0.02:
+            continue
+        ex, _ = filt_geo.turned(a.ex, a.ey, turn)
+        # the turn explains the cap's move (the rest: the approach, the waves' pitch and roll)
+        assert abs(ex - b.ex) < 0.25 * abs(a.ex - b.ex), (k, a, b, ex)
+        checked += 1
+    assert checked >= 3
+    out = subprocess.run(
+        [
+            *(sys.executable, "-m", "swarmdock.tools", "replay", str(video)),
+            *("--mounting", "upright", "--truth", str(truth_csv), "--json"),
+            *("--imu", str(d / "imu.csv"), "--config", str(d / "vehicle.toml")),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    counts = json.loads(out.stdout)["fusion"]
+    assert counts["yaw_compensated"] >= 20 and counts["pitch_compensated"] > 0
+    bad = tmp_path / "imu.csv"
+    bad.write_text("time_s,roll_rad,pitch_rad,yaw_rate_radps\n0.1,0,0,0\n0.0,0,0,0\n")
+    with pytest.raises(ToolError, match=r"imu\.csv:3: time_s goes back"):
+        read_imu(bad)
+    bad.write_text("time_s,roll_rad,pitch_rad\n0.1,0,0\n")
+    with pytest.raises(ToolError, match=r"missing column.*yaw_rate_radps"):
+        read_imu(bad)
+    refused = subprocess.run(
+        [*(sys.executable, "-m", "swarmdock.tools", "replay", str(video), "--imu", str(bad))],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert refused.returncode == 2 and "yaw_rate_radps" in refused.stderr

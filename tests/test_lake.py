@@ -145,7 +145,7 @@ def test_a_lake_video_and_its_truth_replay_frame_by_frame(tmp_path: Path) -> Non
     visible = [k for k, t in truth.items() if t.visible]
     assert visible and visible[0] > 0 and visible[-1] < 39  # empty first and last frames
     assert all(-1 <= truth[k].ex <= 1 and -1 <= truth[k].ey <= 1 for k in visible)
-    frames, fps = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
+    frames, fps, _ = replay(video, mounting=m.Mounting.UPRIGHT, progress=False)
     assert [f["frame"] for f in frames] == list(range(40)) and fps == 10.0
     fig = figures(frames, truth, fps)
     assert fig["visible_frames"] == len(visible) and fig["empty_frames"] == 40 - len(visible)

@@ -178,8 +178,10 @@ def write_lake_video(
     source: str = "lake",
 ) -> tuple[Path, Path]:
     """An approach recorded by ``source``'s camera (the lake or the harbour camera):
-    ``out/approach.avi`` (MJPG, ``mounting``) and
-    ``out/truth.csv`` (``frame_index, visible, ex, ey, distance_m``; ex / ey world-upright).
+    ``out/approach.avi`` (MJPG, ``mounting``),
+    ``out/truth.csv`` (``frame_index, visible, ex, ey, distance_m``; ex / ey world-upright),
+    ``out/imu.csv`` (the IMU's log, 50 Hz: ``time_s, roll_rad, pitch_rad, yaw_rate_radps``) and
+    ``out/vehicle.toml`` (the camera's calibration as a vehicle file's fusion section).
 
     One scene per seed: the camera on a random mast, pitching and rolling with the waves; the
     aPad turns towards an aMussel that is out of view at first, closes from 8-14 m to 1-1.6 m,
@@ -204,6 +206,20 @@ def write_lake_video(
     out_bearing = (hfov / 2 + 0.4) * float(pick.choice([-1.0, 1.0]))
     aim = float(pick.uniform(-0.15, 0.15))
     turn_in, turn_out = int(frames * pick.uniform(0.1, 0.2)), int(frames * 0.85)
+    sweep = max(1, min(8, frames - 2 - turn_out))  # out of view by the end
+
+    def bearing_at(k: float) -> float:
+        """The aMussel's bearing right of the camera's heading at frame ``k`` (fractional); the
+        turns ease in and out (a hull's yaw rate has no steps, and the IMU log samples it)."""
+
+        def ease(u: float) -> float:
+            u = min(1.0, max(0.0, u))
+            return u * u * (3.0 - 2.0 * u)
+
+        if k < turn_out:  # turning towards it over 10 frames, then holding it
+            return out_bearing + (aim - out_bearing) * ease((k - turn_in) / 10)
+        return aim + (out_bearing - aim) * ease((k - turn_out) / sweep)  # and away
+
     out.mkdir(parents=True, exist_ok=True)
     video, truth = out / "approach.avi", out / "truth.csv"
     size = (w, h) if mounting == m.Mounting.UPRIGHT else (h, w)
@@ -216,15 +232,7 @@ def write_lake_video(
                 t = k / fps
                 phase = 2 * math.pi * t / wave_period_s
                 d = start_m + (end_m - start_m) * k / (turn_out - 1) if k < turn_out else end_m
-                if k < turn_in:
-                    bearing = out_bearing
-                elif k < turn_in + 10:  # turning towards it
-                    bearing = out_bearing + (aim - out_bearing) * (k - turn_in) / 10
-                elif k < turn_out:
-                    bearing = aim
-                else:  # turning away after the approach
-                    sweep = max(1, min(8, frames - 2 - turn_out))  # out of view by the end
-                    bearing = aim + (out_bearing - aim) * min(1.0, (k - turn_out) / sweep)
+                bearing = bearing_at(k)
                 attitude = (
                     tilt + pitch_amp * math.sin(phase),
                     0.6 * pitch_amp * math.sin(phase + 1.0),
@@ -262,6 +270,24 @@ def write_lake_video(
     finally:
         writer.release()
     truth.write_text("\n".join(rows) + "\n")
+    # what the aPad's IMU logged beside the video (50 Hz): the camera's wave pitch and roll,
+    # and its turn (the heading turns right as the aMussel's bearing goes left)
+    imu = ["time_s,roll_rad,pitch_rad,yaw_rate_radps"]
+    for j in range(int(frames / fps * 50) + 1):
+        t, dt = j / 50, 1e-3
+        phase = 2 * math.pi * t / wave_period_s
+        r = -(bearing_at((t + dt) * fps) - bearing_at((t - dt) * fps)) / (2 * dt)
+        imu.append(
+            f"{t:.3f},{0.6 * pitch_amp * math.sin(phase + 1.0):.6f},"
+            f"{pitch_amp * math.sin(phase):.6f},{r:.6f}"
+        )
+    (out / "imu.csv").write_text("\n".join(imu) + "\n")
+    # and the calibration of the camera that recorded it, for `swarmdock replay --config`
+    (out / "vehicle.toml").write_text(
+        f"# the {source} camera that recorded approach.avi (swarmdock replay --config)\n"
+        f"[services.fusion]\nfocal_px = {focal:.3f}\nup_width_px = {w}\n"
+        f"up_height_px = {h}\ncamera_tilt_rad = {tilt:.5f}\n"
+    )
     return video, truth
 
 
@@ -536,8 +562,9 @@ def entry(argv: list[str]) -> int:
         "--video",
         action="store_true",
         help="lake and harbour sources: write one approach video of --count frames (approach.avi, "
-        "10 frames/s) and its per-frame truth (truth.csv: frame_index, visible, ex, ey, "
-        "distance_m) instead of stills; `swarmdock replay` reads both",
+        "10 frames/s), its per-frame truth (truth.csv: frame_index, visible, ex, ey, "
+        "distance_m), the IMU's log (imu.csv) and the camera's calibration (vehicle.toml) "
+        "instead of stills; `swarmdock replay` reads them all",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -557,7 +584,7 @@ def entry(argv: list[str]) -> int:
             )
         except ToolError as exc:
             parser.error(str(exc))
-        print(f"wrote {video} and {truth}", file=sys.stderr)
+        print(f"wrote {video}, {truth}, imu.csv and vehicle.toml", file=sys.stderr)
         return 0
     if args.source == "twin" and args.mounting != "upright":
         parser.error("--mounting is for --source lake or harbour (the twin's frames are cw90)")

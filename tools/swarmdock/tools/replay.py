@@ -9,6 +9,14 @@ services would give with unlimited CPU; latency is the running stack's business 
 Truth CSV: a header row with at least ``frame_index``, ``visible``, ``ex``, ``ey`` (others are
 ignored); ``ex`` / ``ey`` normalised (-1..1), world-upright, as the detectors report them;
 ``visible`` 1 / 0 (or true / false).
+
+IMU CSV (what the aPad's IMU logged beside the video): a header row with at least ``time_s``
+(on the video's media timeline), ``roll_rad``, ``pitch_rad``, ``yaw_rate_radps`` (NED: clockwise
+positive), one row per sample, in time order. With it the fusion undoes the wave pitch and moves
+its track by the aPad's own turn, as the running service does with the live IMU.
+
+Vehicle file (``--config``): the fusion service's section of the aPad's vehicle file (its camera
+calibration, its filter settings) replaces the twin's defaults.
 """
 
 from __future__ import annotations
@@ -27,11 +35,11 @@ import cv2
 import numpy as np
 from rich.progress import Progress
 
+from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import detection_fields
+from swarmdock.runtime.settings import load
 from swarmdock.schemas import messages as m
-from swarmdock.services.fusion.cycle import FusionCycler
-from swarmdock.services.fusion.filter import TrackingFilter
-from swarmdock.services.fusion.params import FilterParams
+from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.nn.detector import OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL
@@ -70,6 +78,41 @@ def read_truth(path: Path) -> dict[int, Truth]:
     return out
 
 
+@dataclass(frozen=True)
+class ImuRow:
+    time_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rate_radps: float
+
+
+def read_imu(path: Path) -> list[ImuRow]:
+    """The IMU log; a clear error naming the file, row and column when it is wrong."""
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise ToolError(f"{path}: cannot read: {exc.strerror}") from None
+    if not rows:
+        raise ToolError(f"{path}: no rows")
+    need = ("time_s", "roll_rad", "pitch_rad", "yaw_rate_radps")
+    missing = set(need) - set(rows[0])
+    if missing:
+        raise ToolError(f"{path}: missing column(s) {', '.join(sorted(missing))}")
+    out: list[ImuRow] = []
+    for n, row in enumerate(rows, 2):
+        try:
+            values = [float(row[c]) for c in need]
+        except (ValueError, TypeError) as exc:
+            raise ToolError(f"{path}:{n}: {exc}") from None
+        if not all(math.isfinite(v) for v in values):
+            raise ToolError(f"{path}:{n}: not a finite number")
+        if out and values[0] < out[-1].time_s:
+            raise ToolError(f"{path}:{n}: time_s goes back ({values[0]} after {out[-1].time_s})")
+        out.append(ImuRow(*values))
+    return out
+
+
 def _det(d: m.Detection | None) -> dict[str, Any] | None:
     if d is None or not d.detected:
         return None
@@ -84,23 +127,22 @@ def replay(
     model: Path = SHIPPED_MODEL,
     condition: m.WaterCondition = m.WaterCondition.CALM,
     progress: bool = True,
-) -> tuple[list[dict[str, Any]], float]:
-    """One entry per frame of the file, in order (see the module doc), and the file's frame
-    rate."""
+    fusion: FusionSettings | None = None,
+    imu: list[ImuRow] | None = None,
+) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
+    """One entry per frame of the file, in order (see the module doc), the file's frame rate and
+    the fusion's counts (as the service's status has them). ``fusion``: the service's settings
+    (default: the twin's); ``imu``: the IMU's log."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
     hue, nn = HueDetector(), OnnxDetector(model)
-    cycler = FusionCycler(
-        TrackingFilter(FilterParams()),
-        grace_s=0.05,
-        pitch_compensation=False,
-        focal_px=525.0,
-        up_height_px=640.0,
-    )
+    settings = fusion or FusionSettings()
+    cycler = make_cycler(settings.model_copy(update={"pitch_compensation": imu is not None}))
     cycler.set_condition(condition)
+    imu_left = list(imu or [])[::-1]  # popped from the end, oldest first
     frames: list[dict[str, Any]] = []
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"replaying {video.name}", total=total)
@@ -129,6 +171,16 @@ def replay(
                 source_index=index,
                 media_time_s=index / fps,
             )
+            # the IMU as the service has it when this frame's detections come: up to a sample
+            # past the frame (the live IMU runs ahead of the detectors)
+            while imu_left and imu_left[-1].time_s <= index / fps + 0.06:
+                row = imu_left.pop()
+                cycler.imu(
+                    int(round(row.time_s * 1e9)) + 1,
+                    roll_rad=row.roll_rad,
+                    pitch_rad=row.pitch_rad,
+                    yaw_rate_radps=row.yaw_rate_radps,
+                )
             stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
             dets = {}
             for name, source, detector in (
@@ -157,7 +209,13 @@ def replay(
     cap.release()
     if not frames:
         raise ToolError(f"{video}: no frames could be read")
-    return frames, fps
+    counts = {
+        **cycler.filt.counts,
+        "pitch_compensated": cycler.compensated,
+        "yaw_compensated": cycler.yaw_compensated,
+        "self_masked": cycler.masked,
+    }
+    return frames, fps, counts
 
 
 def figures(frames: list[dict[str, Any]], truth: dict[int, Truth], fps: float) -> dict[str, Any]:
@@ -225,6 +283,18 @@ def entry(argv: list[str]) -> int:
         help="how the camera is mounted (default cw90, the aPad's sideways camera)",
     )
     parser.add_argument("--truth", type=Path, help="per-frame truth CSV")
+    parser.add_argument(
+        "--imu",
+        type=Path,
+        help="the IMU's log beside the video (CSV: time_s, roll_rad, pitch_rad, yaw_rate_radps): "
+        "the fusion undoes the wave pitch and follows the aPad's turns with it",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="the aPad's vehicle file: its [services.fusion] section (camera calibration, "
+        "filter) replaces the twin's defaults",
+    )
     parser.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ONNX detector")
     parser.add_argument(
         "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"
@@ -233,13 +303,24 @@ def entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         truth = read_truth(args.truth) if args.truth else None
+        imu = read_imu(args.imu) if args.imu else None
+        try:
+            fusion = (
+                load(FusionSettings, file=args.config, environ={}, service="fusion")
+                if args.config
+                else None
+            )
+        except SettingsError as exc:
+            raise ToolError(str(exc)) from None
         t0 = time.monotonic()
-        frames, fps = replay(
+        frames, fps, counts = replay(
             args.video,
             mounting=args.mounting,
             model=args.model,
             condition=args.condition,
             progress=sys.stderr.isatty(),
+            fusion=fusion,
+            imu=imu,
         )
         wall_s = time.monotonic() - t0
     except ToolError as exc:
@@ -250,6 +331,7 @@ def entry(argv: list[str]) -> int:
         "mounting": args.mounting.value,
         "fps": fps,
         "replay_frames_per_s": round(len(frames) / max(wall_s, 1e-9), 1),
+        "fusion": counts,
         "frames": frames,
     }
     if truth is not None:

@@ -1,11 +1,14 @@
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import Field
 
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.messages import BoxNorm
+from swarmdock.services.fusion.cycle import FusionCycler
+from swarmdock.services.fusion.filter import CameraGeometry, TrackingFilter
 from swarmdock.services.fusion.params import FilterParams
 
 
@@ -15,8 +18,16 @@ class FusionSettings(ServiceSettings):
     condition: Literal["auto", "calm", "turbulent"] = "auto"
     #: undo the camera's wave pitch (from the IMU, at each frame's capture time) before fusing
     pitch_compensation: bool = True
+    #: the camera in the upright image (the twin's defaults: 525 px, 480 x 640 upright); a
+    #: real aPad's come from its calibration, in its vehicle file
     focal_px: float = Field(default=525.0, gt=0.0)
+    up_width_px: float = Field(default=480.0, gt=0.0)
     up_height_px: float = Field(default=640.0, gt=0.0)
+    #: the mast's downward tilt (rad); the yaw compensation turns rays about the vertical
+    camera_tilt_rad: float = Field(default=math.radians(15.0), ge=-1.2, le=1.2)
+    #: move each cycle's prediction by the aPad's own turn since the cycle before (the IMU's
+    #: yaw rate, integrated between the frames' capture times)
+    yaw_compensation: bool = True
     #: run a cycle without a hue detection once the next one is overdue: the camera's observed
     #: frame period + the detector's observed latency + this grace, at most ``cycle_max_wait_s``
     cycle_grace_s: float = Field(default=0.05, ge=0.0)
@@ -25,3 +36,25 @@ class FusionSettings(ServiceSettings):
     #: a real mast sees): detections centred there are dropped before fusing; measure them once
     #: on the vehicle (an empty lake, the detectors' boxes) and put them in its config file
     self_mask: list[BoxNorm] = Field(default_factory=list, max_length=32)
+
+    def geometry(self) -> CameraGeometry:
+        return CameraGeometry(
+            self.focal_px, self.up_width_px, self.up_height_px, self.camera_tilt_rad
+        )
+
+
+def make_cycler(settings: FusionSettings) -> FusionCycler:
+    """The filter and its cycling as the service runs them (``swarmdock replay`` runs the same)."""
+    filt = TrackingFilter(
+        settings.filter, turbulent=settings.condition == "turbulent", geometry=settings.geometry()
+    )
+    return FusionCycler(
+        filt,
+        grace_s=settings.cycle_grace_s,
+        max_wait_s=settings.cycle_max_wait_s,
+        pitch_compensation=settings.pitch_compensation,
+        focal_px=settings.focal_px,
+        up_height_px=settings.up_height_px,
+        self_mask=settings.self_mask,
+        yaw_compensation=settings.yaw_compensation,
+    )

@@ -6,7 +6,9 @@ detection is overdue: later than the camera's observed frame period plus the det
 latency (the slowest of the last few) plus ``grace_s``, so a real camera whose frames come every
 ~103 ms and are detected ~60 ms later never gets an empty cycle wedged before each frame, and the
 filter still predicts, discontinues and reports honestly when frames stop. Network detections only add measurements (replayed into the cycle of their frame).
-Before fusing, the camera's wave pitch (from the IMU at each frame's capture time) is undone.
+Before fusing, the camera's wave pitch (from the IMU at each frame's capture time) is undone,
+and each cycle's prediction is moved by the aPad's own turn since the cycle before (the IMU's
+yaw rate, integrated), so a coasting track stays on a cap that sweeps across the image.
 """
 
 from __future__ import annotations
@@ -34,8 +36,12 @@ class FusionCycler:
         focal_px: float,
         up_height_px: float,
         self_mask: Sequence[BoxNorm] = (),
+        yaw_compensation: bool = False,
     ) -> None:
         self.filt = filt
+        #: move each cycle's prediction by the IMU's turn (the filter needs its geometry)
+        self.yaw_compensation = yaw_compensation and filt.geometry is not None
+        self.yaw_compensated = 0
         #: where the aPad sees itself (its dock prongs, its hull) in the upright image: a
         #: detection centred there is the vehicle, never the aMussel
         self.self_mask = list(self_mask)
@@ -58,8 +64,10 @@ class FusionCycler:
     def set_condition(self, condition: WaterCondition) -> None:
         self.filt.turbulent = condition == WaterCondition.TURBULENT
 
-    def imu(self, capture_ns: int, *, roll_rad: float, pitch_rad: float) -> None:
-        self.attitude.add(capture_ns, roll_rad, pitch_rad)
+    def imu(
+        self, capture_ns: int, *, roll_rad: float, pitch_rad: float, yaw_rate_radps: float = 0.0
+    ) -> None:
+        self.attitude.add(capture_ns, roll_rad, pitch_rad, yaw_rate_radps)
 
     def pan(self, angle_rad: float) -> None:
         self.pan_rad = angle_rad
@@ -115,6 +123,10 @@ class FusionCycler:
                 close_at = [anchor + self.cycle_ns]
         out = []
         for t_ns in close_at:
-            out.append(self.filt.step(t_ns))
+            turn = None
+            if self.yaw_compensation and self.last_t_ns is not None:
+                turn = self.attitude.yaw_change(self.last_t_ns, t_ns)
+                self.yaw_compensated += turn is not None
+            out.append(self.filt.step(t_ns, yaw_change_rad=turn or 0.0))
             self.last_t_ns = t_ns
         return out

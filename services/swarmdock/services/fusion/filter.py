@@ -53,18 +53,76 @@ def level_ey(
     return max(-1.0, min(1.0, -y_level_px / half))
 
 
+@dataclass(frozen=True)
+class CameraGeometry:
+    """What moving a track with the aPad's own turn needs: the upright image's size and focal
+    length, and the mast's downward tilt (calibration of the vehicle, not of the twin)."""
+
+    focal_px: float
+    up_width_px: float
+    up_height_px: float
+    tilt_rad: float
+
+    def turned(self, ex_norm: float, ey_norm: float, yaw_rad: float) -> tuple[float, float]:
+        """Where a point seen at (ex, ey) is seen after the camera turned ``yaw_rad`` to the
+        right (NED yaw, clockwise) about the vertical through it (the mast stands over the
+        hull's centre; a pure rotation, whatever the point's distance): the pixel's ray,
+        levelled by the tilt, turned the other way, tilted back and projected."""
+        hw, hh, f = self.up_width_px / 2.0, self.up_height_px / 2.0, self.focal_px
+        u, v = ex_norm * hw, -ey_norm * hh  # px right of and below the centre
+        ct, st = math.cos(self.tilt_rad), math.sin(self.tilt_rad)
+        x, y, z = u, v * ct + f * st, f * ct - v * st  # level frame: right, down, forward
+        cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+        x, z = x * cy - z * sy, x * sy + z * cy
+        v2, z2 = y * ct - z * st, y * st + z * ct
+        if z2 <= 1e-6:  # turned behind the camera: off the image, far to the side it went
+            return (-2.0 if yaw_rad > 0 else 2.0), ey_norm
+        return f * x / z2 / hw, -f * v2 / z2 / hh
+
+
 class AttitudeHistory:
-    """Recent hull roll / pitch samples, to look up the attitude at a frame's capture time."""
+    """Recent hull roll / pitch / yaw-rate samples, to look up the attitude at a frame's capture
+    time and how far the hull turned between two cycles."""
 
     def __init__(self, keep_s: float = 2.0) -> None:
         self.keep_ns = int(keep_s * 1e9)
-        self._samples: list[tuple[int, float, float]] = []  # (stamp, roll, pitch)
+        self._samples: list[tuple[int, float, float, float]] = []  # (stamp, roll, pitch, r)
 
-    def add(self, stamp_ns: int, roll_rad: float, pitch_rad: float) -> None:
-        self._samples.append((stamp_ns, roll_rad, pitch_rad))
-        self._samples.sort(key=lambda s: s[0])
+    def add(
+        self, stamp_ns: int, roll_rad: float, pitch_rad: float, yaw_rate_radps: float = 0.0
+    ) -> None:
+        if self._samples and stamp_ns < self._samples[-1][0]:
+            self._samples.append((stamp_ns, roll_rad, pitch_rad, yaw_rate_radps))
+            self._samples.sort(key=lambda s: s[0])
+        else:
+            self._samples.append((stamp_ns, roll_rad, pitch_rad, yaw_rate_radps))
         cutoff = self._samples[-1][0] - self.keep_ns
-        self._samples = [s for s in self._samples if s[0] >= cutoff]
+        if self._samples[0][0] < cutoff:
+            self._samples = [s for s in self._samples if s[0] >= cutoff]
+
+    def yaw_change(self, t0_ns: int, t1_ns: int) -> float | None:
+        """The hull's turn (rad, clockwise) from ``t0_ns`` to ``t1_ns``: the yaw rate, linear
+        between samples and held 100 ms past the ends, integrated; None when not covered."""
+        s = self._samples
+        slack = 100_000_000
+        if not s or t1_ns <= t0_ns or t0_ns < s[0][0] - slack or t1_ns > s[-1][0] + slack:
+            return None
+
+        def rate(t: int) -> float:
+            if t <= s[0][0]:
+                return s[0][3]
+            if t >= s[-1][0]:
+                return s[-1][3]
+            i = next(k for k in range(1, len(s)) if s[k][0] >= t)
+            (ta, *_, ra), (tb, *_, rb) = s[i - 1], s[i]
+            return ra + (rb - ra) * (t - ta) / (tb - ta) if tb > ta else rb
+
+        times = [t0_ns, *(x[0] for x in s if t0_ns < x[0] < t1_ns), t1_ns]
+        rates = [rate(t) for t in times]
+        return sum(
+            0.5 * (rates[k] + rates[k + 1]) * (times[k + 1] - times[k]) * 1e-9
+            for k in range(len(times) - 1)
+        )
 
     def camera_pitch(self, stamp_ns: int, pan_rad: float) -> float | None:
         """Hull attitude at ``stamp_ns`` (linear interpolation) along the camera's direction."""
@@ -115,6 +173,8 @@ class _Cycle:
     fused_sources_before: frozenset[str] = frozenset()
     preferred_coast_before: int = 0
     sources: tuple[str, ...] = ()
+    #: how far the aPad turned since the cycle before (rad, clockwise; from the IMU)
+    yaw_change_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -134,9 +194,17 @@ class Estimate:
 
 
 class TrackingFilter:
-    def __init__(self, params: FilterParams | None = None, *, turbulent: bool = False) -> None:
+    def __init__(
+        self,
+        params: FilterParams | None = None,
+        *,
+        turbulent: bool = False,
+        geometry: CameraGeometry | None = None,
+    ) -> None:
         self.params = params or FilterParams()
         self.turbulent = turbulent
+        #: with it, each cycle's prediction moves the track by the aPad's own turn (IMU)
+        self.geometry = geometry
         self.ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
         self.history: list[_Cycle] = []
         self.pending: list[Measurement] = []  # newer than the last cycle
@@ -224,11 +292,12 @@ class TrackingFilter:
         return "no cycle for its capture time"
 
     # --- cycles -----------------------------------------------------------------------------
-    def step(self, t_ns: int) -> Estimate:
-        """Run the cycle ending at ``t_ns`` (capture timeline) with the pending measurements."""
+    def step(self, t_ns: int, *, yaw_change_rad: float = 0.0) -> Estimate:
+        """Run the cycle ending at ``t_ns`` (capture timeline) with the pending measurements;
+        ``yaw_change_rad``: the aPad's turn since the cycle before (clockwise, from the IMU)."""
         mine = [m for m in self.pending if m.capture_ns <= t_ns]
         self.pending = [m for m in self.pending if m.capture_ns > t_ns]
-        cyc = _Cycle(t_ns, mine)
+        cyc = _Cycle(t_ns, mine, yaw_change_rad=yaw_change_rad)
         self.history.append(cyc)
         window_ns = int((self.params.replay_window_s + self.params.cycle_s) * 1e9)
         while len(self.history) > 1 and self.history[0].t_ns < t_ns - window_ns:
@@ -269,6 +338,8 @@ class TrackingFilter:
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
+            if cyc.yaw_change_rad and self.geometry is not None:
+                self._turn(cyc.yaw_change_rad)
         z, var, sources = self._combine(cyc.measurements)
         cyc.sources = sources
         if z is not None:
@@ -306,6 +377,16 @@ class TrackingFilter:
         F, Q = self._transition(round(dt, 6))
         self.ekf.F, self.ekf.Q = F, Q
         self.ekf.predict()
+
+    def _turn(self, yaw_rad: float) -> None:
+        """Move the track (and the gate's centre) with the aPad's own turn: a cap the camera
+        turns away from sweeps across the image, and a coasting constant-velocity track would
+        stay behind (a harbour video's track coasted 10 cycles where the cap had gone)."""
+        assert self.geometry is not None
+        x = self.ekf.x
+        x[0], x[1] = self.geometry.turned(float(x[0]), float(x[1]), yaw_rad)
+        if self.last_z is not None:
+            self.last_z = self.geometry.turned(*self.last_z, yaw_rad)
 
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """F and Q of the constant-velocity model for ``dt`` (built once per cycle length:

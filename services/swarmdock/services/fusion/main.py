@@ -9,9 +9,8 @@ from __future__ import annotations
 
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
-from swarmdock.services.fusion.config import FusionSettings
-from swarmdock.services.fusion.cycle import FusionCycler
-from swarmdock.services.fusion.filter import Estimate, TrackingFilter
+from swarmdock.services.fusion.config import FusionSettings, make_cycler
+from swarmdock.services.fusion.filter import Estimate
 
 
 def track_message(rt: Runtime, est: Estimate) -> m.Track:
@@ -32,16 +31,8 @@ def track_message(rt: Runtime, est: Estimate) -> m.Track:
 
 
 def main(settings: FusionSettings, rt: Runtime) -> None:
-    filt = TrackingFilter(settings.filter, turbulent=settings.condition == "turbulent")
-    cycler = FusionCycler(
-        filt,
-        grace_s=settings.cycle_grace_s,
-        max_wait_s=settings.cycle_max_wait_s,
-        pitch_compensation=settings.pitch_compensation,
-        focal_px=settings.focal_px,
-        up_height_px=settings.up_height_px,
-        self_mask=settings.self_mask,
-    )
+    cycler = make_cycler(settings)
+    filt = cycler.filt
     bus, k = rt.bus, rt.keys
     detections_in = [
         bus.subscribe(m.Detection, k.detection(source), latest_only=False)
@@ -62,7 +53,10 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             cycler.set_condition(water.message.condition)
         for s in imu_in.take():
             cycler.imu(
-                s.message.capture_ns, roll_rad=s.message.roll_rad, pitch_rad=s.message.pitch_rad
+                s.message.capture_ns,
+                roll_rad=s.message.roll_rad,
+                pitch_rad=s.message.pitch_rad,
+                yaw_rate_radps=s.message.yaw_rate_radps,
             )
         pan = pan_in.latest()
         if pan is not None:
@@ -76,6 +70,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             filt.counts,
             valid=filt.latest().valid if filt.history else False,
             pitch_compensated=cycler.compensated,
+            yaw_compensated=cycler.yaw_compensated,
             self_masked=cycler.masked,
         )
 
