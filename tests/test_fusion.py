@@ -120,7 +120,26 @@ def test_the_turn_of_the_camera_moves_a_point_as_another_renderer_projects_it() 
                 assert ex == pytest.approx(u1 / 320 - 1, abs=1e-6)
                 assert ey == pytest.approx(1 - v1 / 240, abs=1e-6)
                 assert abs(u1 - u0) > 5  # it moved: the test can fail
-    del math
+    # and the service's defaults are the camera twin's (its own projection, camera-relative)
+    from swarmdock.services.fusion.config import FusionSettings
+    from swarmdock.sim.render import CameraModel
+
+    cam, geo = CameraModel(), FusionSettings().geometry()
+    w, h = cam.up_size
+    for fwd, right in ((3.0, 0.4), (6.0, -1.0)):
+        for turn in (0.04, -0.1):
+            c, s_ = math.cos(turn), math.sin(turn)
+            a = cam.project(fwd, right, cam.mast_height_m, pitch_rad=cam.tilt_rad, roll_rad=0.0)
+            b = cam.project(
+                fwd * c + right * s_,
+                -fwd * s_ + right * c,
+                cam.mast_height_m,
+                pitch_rad=cam.tilt_rad,
+                roll_rad=0.0,
+            )
+            assert a is not None and b is not None
+            ex, ey = geo.turned(2 * a[0] / w - 1, 1 - 2 * a[1] / h, turn)
+            assert (ex, ey) == pytest.approx((2 * b[0] / w - 1, 1 - 2 * b[1] / h), abs=1e-6)
 
 
 def test_the_imu_turn_between_cycles_is_its_yaw_rate_integrated() -> None:

@@ -40,6 +40,7 @@ from swarmdock.runtime.frames import detection_fields
 from swarmdock.runtime.settings import load
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
+from swarmdock.services.fusion.filter import level_ey
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.nn.detector import OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL
@@ -193,6 +194,7 @@ def replay(
                 dets[name] = m.Detection(**stamp, **fields)
                 cycler.detection(dets[name], now_ns=t_ns)
             est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
+            pitch = cycler.attitude.camera_pitch(t_ns, 0.0) if imu is not None else None
             frames.append(
                 {
                     "frame": index,
@@ -200,6 +202,8 @@ def replay(
                     "track_reason": est.reason if est else "no cycle",
                     "ex": est.ex_norm if est and est.valid else None,
                     "ey": est.ey_norm if est and est.valid else None,
+                    # the fused ey is a level camera's (the wave pitch undone) when this is set
+                    "camera_pitch_rad": pitch,
                     "hue": _det(dets["hue"]),
                     "nn": _det(dets["nn"]),
                 }
@@ -218,10 +222,19 @@ def replay(
     return frames, fps, counts
 
 
-def figures(frames: list[dict[str, Any]], truth: dict[int, Truth], fps: float) -> dict[str, Any]:
+def figures(
+    frames: list[dict[str, Any]],
+    truth: dict[int, Truth],
+    fps: float,
+    *,
+    fusion: FusionSettings | None = None,
+) -> dict[str, Any]:
     """Per source (hue, nn, fused): RMSE of ex and ey where both the source and the truth have
     the cap, the share of visible frames it found, how often it claimed a cap while none was in
-    view, and (fused) the time to acquire after the cap first became visible."""
+    view, and (fused) the time to acquire after the cap first became visible. Where the fusion
+    undid the wave pitch (a frame's ``camera_pitch_rad``), its ey is compared with the truth's
+    as the same level camera would have seen it (``fusion``: its focal length and image)."""
+    cam = fusion or FusionSettings()
     out: dict[str, Any] = {"frames": len(frames), "visible_frames": 0}
     visible = [f for f in frames if f["frame"] in truth and truth[f["frame"]].visible]
     empty = [f for f in frames if f["frame"] in truth and not truth[f["frame"]].visible]
@@ -243,7 +256,15 @@ def figures(frames: list[dict[str, Any]], truth: dict[int, Truth], fps: float) -
             found += 1
             t = truth[f["frame"]]
             if not math.isnan(t.ex):
-                errs.append((p[0] - t.ex, p[1] - t.ey))
+                ey = t.ey
+                if source == "fused" and f.get("camera_pitch_rad") is not None:
+                    ey = level_ey(
+                        ey,
+                        f["camera_pitch_rad"],
+                        focal_px=cam.focal_px,
+                        up_height_px=cam.up_height_px,
+                    )
+                errs.append((p[0] - t.ex, p[1] - ey))
         false = sum(1 for f in empty if pick(f, source) is not None)
         out[source] = {
             "rmse_ex": math.sqrt(sum(e[0] ** 2 for e in errs) / len(errs)) if errs else None,
@@ -335,7 +356,7 @@ def entry(argv: list[str]) -> int:
         "frames": frames,
     }
     if truth is not None:
-        doc["figures"] = figures(frames, truth, fps)
+        doc["figures"] = figures(frames, truth, fps, fusion=fusion)
     if args.json:
         print(json.dumps(doc))
         return 0
