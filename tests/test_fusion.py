@@ -460,6 +460,29 @@ def test_a_track_of_the_other_detector_alone_waits_for_the_preferred_one() -> No
     assert est.valid and g.corroborated
 
 
+def test_a_track_of_the_other_detector_alone_yields_at_once_to_the_preferred_one() -> None:
+    """Hue holds a buoy at -0.3 while the network sees nothing; then the network finds the cap at
+    0.5 (hue does not): the track moves there at once instead of waiting out the regate cycles."""
+    f = TrackingFilter()
+    for k in range(1, 11):
+        f.heard_from("nn", k * CYCLE - 5 * MS)
+        f.add("hue", k * CYCLE - 5 * MS, -0.3, 0.0)
+        f.step(k * CYCLE)
+    f.heard_from("hue", 11 * CYCLE - 5 * MS)
+    f.add("nn", 11 * CYCLE - 5 * MS, 0.5, 0.1)
+    est = f.step(11 * CYCLE)
+    assert est.ex_norm == pytest.approx(0.5) and f.counts["handovers"] == 1
+    assert est.sources == ("nn",) and f.counts["regates"] == 0
+    # a track the network built is not handed over: its outlier is gated, the track stays
+    g = TrackingFilter()
+    for k in range(1, 11):
+        g.add("nn", k * CYCLE - 5 * MS, -0.3, 0.0)
+        g.step(k * CYCLE)
+    g.add("nn", 11 * CYCLE - 5 * MS, 0.5, 0.1)
+    assert g.step(11 * CYCLE).ex_norm == pytest.approx(-0.3, abs=0.05)
+    assert g.counts["handovers"] == 0
+
+
 def test_a_track_the_preferred_detector_stopped_seeing_lapses_though_they_once_agreed() -> None:
     """Both detectors agree on the cap; it leaves the view and hue takes a red fender near
     where the track was: once the network (reporting, finding nothing) has not seen the track

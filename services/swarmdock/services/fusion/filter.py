@@ -216,6 +216,7 @@ class TrackingFilter:
             "gated": 0,
             "disagreements": 0,
             "regates": 0,
+            "handovers": 0,
         }
         #: measured reliability per source (hue / ir / nn), 1 until a confirmed track judged it
         self.reliability: dict[str, float] = {}
@@ -422,17 +423,19 @@ class TrackingFilter:
         reach = p.gate_norm + p.gate_growth_norm * self.coast
         return math.hypot(m.ex_norm - self.last_z[0], m.ey_norm - self.last_z[1]) <= reach
 
-    def _needs_corroboration(self, t_ns: int) -> bool:
-        """A track only the non-preferred detector built, while the preferred one is reporting
-        and has not agreed with it, is not valid (a red buoy for hue, a prong for the network)."""
+    def _tentative_of_the_other(self) -> bool:
+        """Only the non-preferred detector built this track, and they never agreed on it."""
         p = self.params
-        preferred = p.prefer_on_disagreement
         return (
             p.corroborate
             and not self.corroborated
-            and preferred not in self.fused_sources
-            and self._both_listening(t_ns)
+            and p.prefer_on_disagreement not in (self.fused_sources)
         )
+
+    def _needs_corroboration(self, t_ns: int) -> bool:
+        """A track only the non-preferred detector built, while the preferred one is reporting
+        and has not agreed with it, is not valid (a red buoy for hue, a prong for the network)."""
+        return self._tentative_of_the_other() and self._both_listening(t_ns)
 
     def _preferred_lapsed(self, t_ns: int) -> bool:
         """While both detectors report, the preferred one last saw this track more than
@@ -490,7 +493,19 @@ class TrackingFilter:
                 for m, _ in cands:
                     self._judge(m.source, any(m is q for q, _ in passed))
             self.counts["gated"] += len(cands) - len(passed)
-            if not passed:
+            if (
+                not passed
+                and self._tentative_of_the_other()
+                and any(
+                    ("hue" if m.source == "ir" else m.source) == p.prefer_on_disagreement
+                    for m, _ in cands
+                )
+            ):
+                # a track the other detector alone built (hue on a buoy) yields at once to the
+                # preferred one's measurement elsewhere, without waiting out the regate cycles
+                self.counts["handovers"] += 1
+                self._reset_state()
+            elif not passed:
                 self.gated_run += 1
                 if self.gated_run < p.regate_cycles:
                     return None, 0.0, ()
