@@ -15,9 +15,12 @@ Beyond the paper, for cameras that are not the twin: each measurement is gated b
 (its distance from the predicted track); each source's variance is scaled by its
 measured reliability (the share of its recent measurements a confirmed track accepted); hue and
 network are averaged only when they agree, else the preferred source (the network) is taken;
-several cycles of gated-out measurements drop the track to re-acquire; a track with no accepted
-detection for ``max_coast_cycles`` is not valid, nor one the preferred detector, while it
-reports, has not seen for ``preferred_lapse_cycles``. Pure numpy + filterpy, no Zenoh.
+several cycles of gated-out measurements drop the track to re-acquire (at once, when only the
+other detector built it and the preferred one sees the target elsewhere); a track with no
+accepted detection for ``max_coast_cycles`` is not valid, nor one the preferred detector, while
+it reports, has not seen for ``preferred_lapse_cycles``. Each cycle's prediction moves with the
+aPad's own turn since the cycle before (from the IMU, given the camera's geometry). Pure numpy +
+filterpy, no Zenoh.
 """
 
 from __future__ import annotations
