@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -35,6 +36,16 @@ from numpy.typing import NDArray
 from swarmdock.services.fusion.params import FilterParams
 
 H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+_EYE2 = np.eye(2)
+
+
+def _h_jacobian(_x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return H
+
+
+def _hx(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    out: NDArray[np.float64] = H @ x
+    return out
 
 
 def hue_variance(ey_norm: float, params: FilterParams) -> float:
@@ -150,38 +161,43 @@ def fuse(
     return (ex, ey), zeta_hue * zeta_nn / w
 
 
-@dataclass(frozen=True)
-class Measurement:
+class Measurement(NamedTuple):
     source: str  # hue | nn | ir
     capture_ns: int
     ex_norm: float
     ey_norm: float
 
 
-@dataclass
+#: the filter's whole state before a cycle, to replay from there (one tuple: a cycle is a few
+#: tens of microseconds, and a field per item cost several of them)
+_State = tuple[
+    NDArray[np.float64],  # x
+    NDArray[np.float64],  # P
+    bool,  # initialised
+    int,  # consecutive
+    bool,  # confirmed
+    int | None,  # last_measurement_ns
+    dict[str, float],  # reliability
+    int,  # gated_run
+    int,  # coast
+    tuple[float, float] | None,  # last_z
+    bool,  # corroborated
+    frozenset[str],  # fused_sources
+    int,  # preferred_coast
+]
+
+
+@dataclass(slots=True)
 class _Cycle:
     t_ns: int
     measurements: list[Measurement] = field(default_factory=list)
-    x_before: NDArray[np.float64] | None = None
-    P_before: NDArray[np.float64] | None = None
-    initialised_before: bool = False
-    consecutive_before: int = 0
-    confirmed_before: bool = False
-    last_meas_before_ns: int | None = None
-    reliability_before: dict[str, float] = field(default_factory=dict)
-    gated_run_before: int = 0
-    coast_before: int = 0
-    last_z_before: tuple[float, float] | None = None
-    corroborated_before: bool = False
-    fused_sources_before: frozenset[str] = frozenset()
-    preferred_coast_before: int = 0
+    before: _State | None = None
     sources: tuple[str, ...] = ()
     #: how far the aPad turned since the cycle before (rad, clockwise; from the IMU)
     yaw_change_rad: float = 0.0
 
 
-@dataclass(frozen=True)
-class Estimate:
+class Estimate(NamedTuple):  # a NamedTuple: made every cycle, a third the cost of a dataclass
     t_ns: int
     valid: bool
     ex_norm: float
@@ -255,8 +271,14 @@ class TrackingFilter:
         self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
 
     def _both_listening(self, t_ns: int) -> bool:
-        window = int(self.params.solo_after_s * 1e9)
-        return all(t_ns - self.heard.get(s, -(2**62)) <= window for s in ("hue", "nn"))
+        window = self.params.solo_after_s * 1e9
+        heard = self.heard
+        return (
+            "hue" in heard
+            and "nn" in heard
+            and t_ns - heard["hue"] <= window
+            and t_ns - heard["nn"] <= window
+        )
 
     def add(
         self,
@@ -310,18 +332,25 @@ class TrackingFilter:
 
     def _replay_from(self, idx: int) -> None:
         first = self.history[idx]
-        assert first.x_before is not None and first.P_before is not None
-        self.ekf.x, self.ekf.P = first.x_before.copy(), first.P_before.copy()
-        self.initialised = first.initialised_before
-        self.consecutive = first.consecutive_before
-        self.confirmed = first.confirmed_before
-        self.last_measurement_ns = first.last_meas_before_ns
-        self.reliability = dict(first.reliability_before)
-        self.gated_run, self.coast = first.gated_run_before, first.coast_before
-        self.last_z = first.last_z_before
-        self.corroborated = first.corroborated_before
-        self.fused_sources = set(first.fused_sources_before)
-        self.preferred_coast = first.preferred_coast_before
+        assert first.before is not None
+        (
+            x,
+            P,
+            self.initialised,
+            self.consecutive,
+            self.confirmed,
+            self.last_measurement_ns,
+            reliability,
+            self.gated_run,
+            self.coast,
+            self.last_z,
+            self.corroborated,
+            fused_sources,
+            self.preferred_coast,
+        ) = first.before
+        self.ekf.x, self.ekf.P = x.copy(), P.copy()
+        self.reliability = dict(reliability)
+        self.fused_sources = set(fused_sources)
         for j in range(idx, len(self.history)):
             self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
 
@@ -330,15 +359,21 @@ class TrackingFilter:
 
     def _run(self, cyc: _Cycle, prev_t_ns: int | None) -> Estimate:
         p = self.params
-        cyc.x_before, cyc.P_before = self.ekf.x.copy(), self.ekf.P.copy()
-        cyc.initialised_before, cyc.consecutive_before = self.initialised, self.consecutive
-        cyc.confirmed_before, cyc.last_meas_before_ns = self.confirmed, self.last_measurement_ns
-        cyc.reliability_before = dict(self.reliability)
-        cyc.gated_run_before, cyc.coast_before = self.gated_run, self.coast
-        cyc.last_z_before = self.last_z
-        cyc.corroborated_before = self.corroborated
-        cyc.fused_sources_before = frozenset(self.fused_sources)
-        cyc.preferred_coast_before = self.preferred_coast
+        cyc.before = (  # x and P by reference: filterpy and _turn replace them, never write into them
+            self.ekf.x,
+            self.ekf.P,
+            self.initialised,
+            self.consecutive,
+            self.confirmed,
+            self.last_measurement_ns,
+            dict(self.reliability),
+            self.gated_run,
+            self.coast,
+            self.last_z,
+            self.corroborated,
+            frozenset(self.fused_sources),
+            self.preferred_coast,
+        )
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
@@ -352,16 +387,16 @@ class TrackingFilter:
                 self.ekf.P = np.diag([var, var, p.init_velocity_var, p.init_velocity_var])
                 self.initialised = True
             else:
-                self.ekf.update(
-                    np.array(z), HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=np.eye(2) * var
-                )
+                self.ekf.update(np.array(z), HJacobian=_h_jacobian, Hx=_hx, R=_EYE2 * var)
             self.consecutive += 1
             self.coast = 0
-            preferred = p.prefer_on_disagreement
-            seen = any(("hue" if s == "ir" else s) == preferred for s in sources)
+            seen = False
+            for s in sources:
+                s = "hue" if s == "ir" else s
+                seen = seen or s == p.prefer_on_disagreement
+                self.fused_sources.add(s)
             self.preferred_coast = 0 if seen else self.preferred_coast + 1
             self.last_z = z
-            self.fused_sources.update("hue" if s == "ir" else s for s in sources)
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
                 self.confirmed = True
@@ -388,7 +423,8 @@ class TrackingFilter:
         stay behind (a harbour video's track coasted 10 cycles where the cap had gone)."""
         assert self.geometry is not None
         x = self.ekf.x
-        x[0], x[1] = self.geometry.turned(float(x[0]), float(x[1]), yaw_rad)
+        ex, ey = self.geometry.turned(float(x[0]), float(x[1]), yaw_rad)
+        self.ekf.x = np.array([ex, ey, x[2], x[3]])  # a new array: cycles keep the old one
         if self.last_z is not None:
             self.last_z = self.geometry.turned(*self.last_z, yaw_rad)
 
@@ -472,10 +508,14 @@ class TrackingFilter:
         """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both), each
         source gated against the track, weighted by its reliability, fused only if they agree."""
         p = self.params
-        hue = max(
-            (m for m in ms if m.source in ("hue", "ir")), key=lambda m: m.capture_ns, default=None
-        )
-        nn = max((m for m in ms if m.source == "nn"), key=lambda m: m.capture_ns, default=None)
+        hue: Measurement | None = None
+        nn: Measurement | None = None
+        for m in ms:  # the newest of each source (the first of equals)
+            if m.source == "nn":
+                if nn is None or m.capture_ns > nn.capture_ns:
+                    nn = m
+            elif m.source in ("hue", "ir") and (hue is None or m.capture_ns > hue.capture_ns):
+                hue = m
         cands = [(m, self._variance(m)) for m in (hue, nn) if m is not None]
         if not cands:
             return None, 0.0, ()
@@ -491,10 +531,11 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
-            passed = [(m, v) for m, v in cands if self._gate(m)]
+            inside = [self._gate(m) for m, _ in cands]
+            passed = [c for c, ok in zip(cands, inside, strict=True) if ok]
             if self.confirmed:
-                for m, _ in cands:
-                    self._judge(m.source, any(m is q for q, _ in passed))
+                for (m, _), ok in zip(cands, inside, strict=True):
+                    self._judge(m.source, ok)
             self.counts["gated"] += len(cands) - len(passed)
             if (
                 not passed
