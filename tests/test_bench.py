@@ -23,6 +23,8 @@ METRICS = {
     "vehicle_cpu_cores_raw",
     "vehicle_cpu_cores",
     "vehicle_cpu_cores_30fps",
+    "stack_cpu_cores",
+    "vehicle_cpu_cores_composed",
     "vehicle_rss_mb",
     "sim_speedup",
 }
@@ -48,6 +50,8 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
         assert math.isfinite(entry["value"]) and entry["value"] > 0, name
         assert math.isfinite(entry["baseline"]) and entry["baseline"] > 0, name
         assert entry["unit"], name
+    # the vehicle's load leaves the simulator and the twin's rendering out of the whole stack's
+    assert doc["stack_cpu_cores"]["baseline"] < doc["stack_cpu_cores"]["value"]
 
 
 def test_monte_carlo_summary_bands() -> None:

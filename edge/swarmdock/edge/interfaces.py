@@ -54,6 +54,9 @@ class Camera(Device):
     #: True when frames arrive on their own (a real camera, a file): the service publishes each
     #: as it arrives instead of polling on a timer, which added up to a frame period of latency
     pushes: bool = False
+    #: CPU seconds this driver spent simulating (the twin's rendering): work a real vehicle's
+    #: camera does not do, reported so a benchmark can leave it out of the vehicle's load
+    sim_cpu_s: float = 0.0
 
     def wait_new(self, after_capture_ns: int, timeout_s: float) -> None:
         """Return once a frame newer than ``after_capture_ns`` is there, or after the timeout

@@ -5,6 +5,8 @@ simulator or the real aPad.
 
 from __future__ import annotations
 
+import time
+
 from swarmdock.edge.interfaces import (
     Camera,
     CameraFrame,
@@ -62,7 +64,9 @@ class SimCamera(Camera):
         world = self.feed.latest()
         if world is None:
             return None
+        t0 = time.thread_time()  # this thread's CPU: a lower bound (OpenCV may use others)
         out = self.renderer.render(world, channel=self.channel)
+        self.sim_cpu_s += time.thread_time() - t0
         return CameraFrame(out.raw, world.sim_time_ns, self.channel)
 
     def world(self) -> m.SimWorldState | None:

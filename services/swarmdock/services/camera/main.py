@@ -154,6 +154,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                         rt.log.info(f"mounting check: {verdict}")
             seq += 1
             rt.detail["frames"] = seq
+            rt.detail["sim_cpu_s"] = round(camera.sim_cpu_s, 4)
     finally:
         camera.disconnect()
         if pan is not None:

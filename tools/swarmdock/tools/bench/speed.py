@@ -15,9 +15,13 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   between two processes. ``frame_to_command_ms_raw`` / ``vehicle_cpu_cores_raw``: the same
   with raw frames in Zenoh shared memory (the camera's ``encoding=raw``) against JPEG frames
   (the default: encoded by the camera, decoded by each detector), measured in the same run.
-* ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps`` and
-  ``vehicle_rss_mb``: the whole stack while docking
-  (baseline: the machine's cores; for memory, a bare Python with the same imports per process).
+* ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps``: the vehicle's
+  services while docking, less the simulator's process and the camera twin's rendering (which
+  a real camera does not do; the camera reports its render CPU), baseline the machine's cores;
+  ``stack_cpu_cores``: everything, the simulator included (as this figure was until stop 24).
+  ``vehicle_cpu_cores_composed``: the same with every vehicle service in one process.
+  ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
+  per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
   as it goes, vs the bare physics alone.
 """
@@ -345,6 +349,15 @@ def run_stack(
             if not reply.ok:
                 raise StackError(reply.message)
             procs = [psutil.Process(p.pid) for p in stack.procs.values()]
+            sim_procs = [psutil.Process(p.pid) for n, p in stack.procs.items() if n == "sim"]
+
+            def twin_render_cpu_s() -> float:
+                """The camera twin's rendering so far (CPU s): simulation, not vehicle work."""
+                st = mission.bus.request(
+                    stack.keys.service_status("camera"), m.ServiceStatus, timeout_s=3.0
+                )
+                return float(st.detail.get("sim_cpu_s", 0.0)) if st is not None else 0.0
+
             # pan, acquire and start the approach before measuring
             mission.wait_until(
                 lambda _new: (
@@ -353,7 +366,9 @@ def run_stack(
                 ),
                 30.0,
             )
+            render0 = twin_render_cpu_s()
             cpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in procs)
+            simcpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs)
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
             with lock:
@@ -366,6 +381,10 @@ def run_stack(
                 rss.append(sum(p.memory_info().rss for p in procs) / 2**20)
             wall = time.monotonic() - wall0
             cpu = (sum(p.cpu_times().user + p.cpu_times().system for p in procs) - cpu0) / wall
+            simcpu = (
+                sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs) - simcpu0
+            ) / wall
+            render = (twin_render_cpu_s() - render0) / wall
             achieved = (clock.now_ns() - sim0) * 1e-9 / wall
             # sim seconds of camera stream the whole chain really processed per wall second
             effective = (hue_count[0] - hue0) / fps / wall
@@ -380,6 +399,12 @@ def run_stack(
     return {
         "latency_ms": lat,
         "cpu_cores": cpu,
+        # the vehicle's own load: less the simulator's process and the camera twin's rendering
+        # (a real camera delivers its frames; the render's CPU is a lower bound: OpenCV may use
+        # other threads, so this is an upper bound of the vehicle's)
+        "vehicle_cpu_cores": cpu - simcpu - render,
+        "sim_cpu_cores": simcpu,
+        "render_cpu_cores": render,
         "rss_mb": max(rss) if rss else 0.0,
         "speed": achieved,
         "effective_speed": min(achieved, effective),
@@ -580,17 +605,18 @@ def run_all(quick: bool) -> dict[str, Any]:
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
     runs = 1 if quick else 3
-    lat, ping, cpu10, cpu30, rss = [], [], [], [], []
+    lat, ping, cpu10, cpu30, rss, stack10 = [], [], [], [], [], []
     for i in range(runs):
         console.print(f"  vehicle stack at 10 frames/s, run {i + 1}/{runs} ...")
         s10 = run_stack(fps=10.0, duration_s=8.0 if quick else 20.0)
         lat += s10["latency_ms"]
         ping += s10["ping_ms"]
-        cpu10.append(s10["cpu_cores"])
+        cpu10.append(s10["vehicle_cpu_cores"])
+        stack10.append(s10["cpu_cores"])
         rss.append(s10["rss_mb"])
         console.print(f"  vehicle stack at 30 frames/s, run {i + 1}/{runs} ...")
         s30 = run_stack(fps=30.0, duration_s=6.0 if quick else 15.0, measure_latency=False)
-        cpu30.append(s30["cpu_cores"])
+        cpu30.append(s30["vehicle_cpu_cores"])
     if not lat:
         raise StackError("no frame-to-command latencies measured (did the approach start?)")
     p = {q: float(np.percentile(lat, q)) for q in (50, 99)}
@@ -616,6 +642,14 @@ def run_all(quick: bool) -> dict[str, Any]:
         [cores] * len(cpu10),
         higher_is_better=False,
         note="baseline: cores on this machine",
+    )
+    out["stack_cpu_cores"] = metric(
+        stack10,
+        "cores",
+        cpu10,
+        higher_is_better=False,
+        note="camera at 10 frames/s, with the simulator and the twin's rendering; "
+        "baseline: the vehicle alone, same runs",
     )
     out["vehicle_cpu_cores_30fps"] = metric(
         cpu30,
@@ -646,7 +680,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             "baseline: JPEG frames (the default), same run",
         )
     out["vehicle_cpu_cores_raw"] = metric(
-        [j["cpu_cores"] for j in jp],
+        [j["vehicle_cpu_cores"] for j in jp],
         "cores",
         cpu10,
         higher_is_better=False,
@@ -669,6 +703,14 @@ def run_all(quick: bool) -> dict[str, Any]:
         rss,
         higher_is_better=False,
         note=f"{comp[0]['processes']} processes (sim + one host); baseline: separate processes",
+    )
+    out["vehicle_cpu_cores_composed"] = metric(
+        [c["vehicle_cpu_cores"] for c in comp],
+        "cores",
+        cpu10,
+        higher_is_better=False,
+        note="camera at 10 frames/s, every vehicle service in one process; "
+        "baseline: separate processes",
     )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
