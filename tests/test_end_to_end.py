@@ -58,6 +58,12 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
                 result,
                 (tmp_path / "docking.log").read_text()[-3000:],
             )
+            # the live IMU reached the fusion: it undid the wave pitch and followed the turns
+            fusion = stack.bus.request(  # type: ignore[union-attr]
+                stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=5.0
+            )
+            assert fusion is not None
+            assert fusion.detail["yaw_compensated"] > 0 and fusion.detail["pitch_compensated"] > 0
             # the align service's measurement, not the pan timeout, ended the pan phase
             assert any("camera on dock 0" in e.message for e in mission.log), [
                 e.message for e in mission.log

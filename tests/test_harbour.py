@@ -74,7 +74,10 @@ def test_harbour_sets_are_cross_domain_and_its_videos_replay(tmp_path: Path) -> 
     assert [f["frame"] for f in frames] == list(range(24))
 
 
-def test_a_harbour_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize("source", ["harbour", "lake"])
+def test_a_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(
+    tmp_path: Path, source: str
+) -> None:
     """The IMU log and calibration written beside a video agree with its truth (the cap moves
     across the image by the logged turn), and `replay --imu --config` uses them."""
     from swarmdock.runtime.settings import load
@@ -84,7 +87,7 @@ def test_a_harbour_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(tmp_path
     from swarmdock.tools.replay import read_imu, read_truth
 
     d = tmp_path / "v"
-    video, truth_csv = dataset.write_lake_video(d, 24, 4, progress=False, source="harbour")
+    video, truth_csv = dataset.write_lake_video(d, 24, 4, progress=False, source=source)
     truth = read_truth(truth_csv)
     settings = load(FusionSettings, file=d / "vehicle.toml", environ={}, service="fusion")
     filt_geo = settings.geometry()

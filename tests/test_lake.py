@@ -40,6 +40,35 @@ def test_lake_frames_have_caps_red_inside_their_boxes() -> None:
     assert reds >= 8  # a cap is red in most frames (dusk, haze and blur dull some)
 
 
+def test_a_turned_lake_camera_sees_its_scene_move_the_other_way() -> None:
+    """The lake camera's background (sky, shore, water) seen by a level camera turned 0.05 rad
+    right is the straight view shifted left by ~f * 0.05 px: a video turns its camera in the
+    scene, and everything swings across the image as it would for a real aPad (the lens
+    effects, which stay put, are left out: they would hide the shift)."""
+    from swarmdock.sim import lake
+
+    turn, f = 0.05, 420.0
+    views = []
+    for yaw in (0.0, turn):
+        rng = np.random.default_rng(12)  # the draws of render_lake, up to the background
+        seed = int(rng.integers(0, 4))
+        if seed not in lake._TEX_CACHE:
+            lake._TEX_CACHE[seed] = lake._textures(np.random.default_rng(9000 + seed))
+        tex = [
+            np.roll(t, int(rng.integers(0, lake._TEX)), axis=int(rng.integers(0, 2)))
+            for t in lake._TEX_CACHE[seed]
+        ]
+        cam = LakeCamera(640, 480, f, 0.6, 0.0, 0.0, yaw_rad=yaw)
+        views.append(lake._water(cam, lake._look(rng), tex, rng, scale=2))
+    straight, turned = views  # at half resolution
+
+    def error(shift_px: int) -> float:
+        return float(np.abs(turned[:, 40:280] - straight[:, 40 + shift_px : 280 + shift_px]).mean())
+
+    best = min(range(-16, 17), key=error)
+    assert abs(best - f / 2 * math.tan(turn)) <= 1.5, best  # 10.5 px at half resolution
+
+
 def test_the_horizon_is_found_where_the_camera_puts_it() -> None:
     """On lake frames with a known camera: a found horizon lies at or above the true one (a
     shore's tree line is above the water's edge), rarely below it (a band of light on the water):

@@ -57,6 +57,9 @@ class LakeCamera:
     mast_m: float
     tilt_rad: float  # looking down, positive
     roll_rad: float
+    #: turned this far to the right of the world's +y (a video turns the camera in its scene;
+    #: stills look along +y)
+    yaw_rad: float = 0.0
 
     def basis(self) -> tuple[F32, F32, F32]:
         """World (x right, y forward, z up) vectors of the image's right, down and forward."""
@@ -64,11 +67,17 @@ class LakeCamera:
         fwd = np.array([0.0, math.cos(t), -math.sin(t)], np.float32)
         down = np.array([0.0, -math.sin(t), -math.cos(t)], np.float32)
         right = np.array([1.0, 0.0, 0.0], np.float32)
-        return (
+        out = (
             (math.cos(r) * right + math.sin(r) * down).astype(np.float32),
             (-math.sin(r) * right + math.cos(r) * down).astype(np.float32),
             fwd,
         )
+        if self.yaw_rad == 0.0:
+            return out
+        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        turn = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]], np.float32)
+        right_t, down_t, fwd_t = (turn @ v for v in out)
+        return right_t, down_t, fwd_t
 
     def project(self, pts: F32) -> tuple[F32, F32, F32]:
         """World points [N, 3] (lens at the origin) -> image x, y and depth."""

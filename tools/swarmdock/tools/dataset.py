@@ -187,8 +187,9 @@ def write_lake_video(
     aPad turns towards an aMussel that is out of view at first, closes from 8-14 m to 1-1.6 m,
     and turns away in the last 15 % of the frames, so the video has empty stretches before and
     after the approach. The harbour camera moves through its scene (buoys and fenders pass by
-    and swing across the image as it turns); the lake camera's scene keeps its place in the
-    image."""
+    and swing across the image as it turns); the lake camera turns in place in its scene (its
+    buoys, debris and shore swing across the image with the turns) while the aMussel comes
+    closer."""
     if frames < 20:
         raise ToolError("a video needs at least 20 frames")
     render, camera = _UPRIGHT[source]
@@ -247,13 +248,15 @@ def write_lake_video(
                         "yaw_rad": out_bearing - bearing,
                     }
                     cam = camera(w, h, focal, mast, *attitude, **pose)
-                else:  # the lake camera's scene is laid out around the camera in every frame
-                    cam = camera(w, h, focal, mast, *attitude)
+                    cap_at = (d, bearing)  # from the camera's heading
+                else:  # the lake camera turns in place in its scene; the aMussel comes closer
+                    cam = camera(w, h, focal, mast, *attitude, yaw_rad=out_bearing - bearing)
+                    cap_at = (d, out_bearing)  # from the scene's +y
                 img, caps = render(
                     np.random.default_rng(seed),
                     camera=cam,
                     n_caps=0,
-                    caps=[(d, bearing)],
+                    caps=[cap_at],
                     frame_rng=np.random.default_rng([seed, k]),
                     wave_offset_m=(0.05 * t, 0.3 * t),
                 )
