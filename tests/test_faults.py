@@ -36,6 +36,7 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
     assert {
         "future_stamped_command",
         "abort_wins",
+        "imu_glitch",
         "kill_docking",
         "oversized_payloads",
         "unauthenticated_command",

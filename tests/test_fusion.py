@@ -202,6 +202,39 @@ def test_a_coasting_track_follows_the_cap_the_apad_turns_away_from() -> None:
     assert max(run(False)) > 0.1
 
 
+def test_an_imu_spike_no_hull_could_turn_is_left_out_not_followed() -> None:
+    """One IMU sample at 40 rad/s (a glitch) among still ones: left out and counted, so the
+    track stays on the cap the detectors keep seeing; followed, it would leave the image."""
+    from swarmdock.services.fusion.filter import CameraGeometry
+
+    def run(max_rate: float) -> tuple[list[bool], FusionCycler]:
+        c = FusionCycler(
+            TrackingFilter(FilterParams(), geometry=CameraGeometry(525.0, 480, 640, 0.26)),
+            grace_s=0.05,
+            pitch_compensation=False,
+            focal_px=525.0,
+            up_height_px=640.0,
+            yaw_compensation=True,
+            max_yaw_rate_radps=max_rate,
+        )
+        valid = []
+        for k in range(1, 21):
+            t = k * 0.1
+            for j in (0, 1):
+                rate = 40.0 if (k, j) == (12, 0) else 0.0
+                c.imu(int((t + 0.05 * j) * 1e9), roll_rad=0.0, pitch_rad=0.0, yaw_rate_radps=rate)
+            c.detection(_det("hue", t, ex=0.1))
+            c.detection(_det("nn", t, ex=0.1))
+            (est,) = c.due(int((t + 0.01) * 1e9))
+            valid.append(est.valid)
+        return valid, c
+
+    kept, c = run(3.0)
+    assert all(kept[8:]) and c.imu_implausible == 1
+    followed, _ = run(100.0)  # the test can fail: a followed spike drops the track
+    assert not all(followed[8:])
+
+
 def test_pan_movement_flagging_ignores_measurements() -> None:
     f = TrackingFilter(turbulent=True)
     for k in range(1, 6):

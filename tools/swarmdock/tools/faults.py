@@ -193,13 +193,22 @@ def _halt_latency(bus: Bus, key: str, since_wall: float, timeout_s: float = 8.0)
 
 def _approach(mission: MissionClient, thrusters: Thrusters, timeout_s: float = 60.0) -> bool:
     """Command a docking and wait until the vehicle moves towards the aMussel."""
+    n0 = len(mission.log)
     reply = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
     if not reply.ok:
         return False
 
     def approaching(_new: list[m.DockingEvent]) -> bool:
+        # this attempt's approach: a state or thruster command left from the one before (an
+        # abort an instant ago) must not count, or a case would strike during the pan
+        began = any(
+            e.kind == m.DockingEventKind.PHASE_CHANGED and e.phase == m.DockingPhase.APPROACH
+            for e in mission.log[n0:]
+        )
         st = mission.last_state
-        return st is not None and st.phase == m.DockingPhase.APPROACH and thrusters.moving()
+        return (
+            began and st is not None and st.phase == m.DockingPhase.APPROACH and thrusters.moving()
+        )
 
     return mission.wait_until(approaching, timeout_s)
 
@@ -234,6 +243,8 @@ def vehicle_cases(
                 cases.append(_forged_clock_tick(stack, mission, thrusters))
                 say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             cases.append(_abort_wins(mission, thrusters))
+            say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
+            cases.append(_imu_glitch(stack, mission, thrusters))
             say(f"{cases[-1].name}: {'passed' if cases[-1].passed else 'FAILED'}")
             for service in [k for k in kills if k != "sim"]:
                 cases.append(_kill(stack, mission, thrusters, service))
@@ -362,6 +373,52 @@ def _abort_wins(mission: MissionClient, thrusters: Thrusters) -> Case:
     mission.abort()
     case.max_stop_latency_s = thrusters.stop_latency(since)
     case.passed = case.max_stop_latency_s is not None and case.max_stop_latency_s <= STOP_LIMIT_S
+    return case
+
+
+def _imu_glitch(stack: Stack, mission: MissionClient, thrusters: Thrusters) -> Case:
+    """Twenty IMU samples turning at 40 rad/s from outside, during an approach (a glitching
+    board, or a forger on the open bus): the fusion must leave them out, not move its track off
+    the image with them, and the approach must go on."""
+    case = Case("imu_glitch", runs=20)
+    if not _approach(mission, thrusters):
+        case.detail = "the approach never started"
+        return case
+    assert stack.bus is not None
+    pub = stack.bus.publisher(stack.keys.imu(), latest_only=False)
+    n0 = len(mission.log)
+    for _ in range(20):
+        now = mission.clock.now_ns()
+        pub.put(
+            m.ImuSample(
+                sender_id="faulty/motion",
+                capture_ns=now,
+                publish_ns=now,
+                roll_rad=0.0,
+                pitch_rad=0.0,
+                yaw_rad=0.0,
+                roll_rate_radps=0.0,
+                pitch_rate_radps=0.0,
+                yaw_rate_radps=40.0,
+                accel_x_mps2=0.0,
+                accel_y_mps2=0.0,
+                accel_z_mps2=-9.81,
+            )
+        )
+        time.sleep(0.05)
+    mission.wait_until(lambda _new: False, 1.0)  # the docking's events of the next second
+    st = stack.bus.request(stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=3.0)
+    left_out = int(st.detail.get("imu_implausible", 0)) if st is not None else 0
+    phase = mission.last_state.phase if mission.last_state is not None else None
+    changes = [e.message for e in mission.log[n0:] if e.kind == m.DockingEventKind.PHASE_CHANGED]
+    case.detail = (
+        f"fusion left out {left_out} of 20; docking phase after: "
+        f"{phase.value if phase else None}; phase changes: {changes or 'none'}"
+    )
+    case.passed = (
+        left_out >= 20 and phase == m.DockingPhase.APPROACH and not changes and thrusters.moving()
+    )
+    mission.abort()
     return case
 
 

@@ -217,6 +217,7 @@ def replay(
         **cycler.filt.counts,
         "pitch_compensated": cycler.compensated,
         "yaw_compensated": cycler.yaw_compensated,
+        "imu_implausible": cycler.imu_implausible,
         "self_masked": cycler.masked,
     }
     return frames, fps, counts

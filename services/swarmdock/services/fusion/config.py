@@ -28,6 +28,9 @@ class FusionSettings(ServiceSettings):
     #: move each cycle's prediction by the aPad's own turn since the cycle before (the IMU's
     #: yaw rate, integrated between the frames' capture times)
     yaw_compensation: bool = True
+    #: IMU samples turning faster than this are a glitch, not the hull (the aPad turns at
+    #: ~0.4 rad/s when docking, the recorded approaches at up to ~1.7): left out and counted
+    max_yaw_rate_radps: float = Field(default=3.0, gt=0.0, le=50.0)
     #: run a cycle without a hue detection once the next one is overdue: the camera's observed
     #: frame period + the detector's observed latency + this grace, at most ``cycle_max_wait_s``
     cycle_grace_s: float = Field(default=0.05, ge=0.0)
@@ -57,4 +60,5 @@ def make_cycler(settings: FusionSettings) -> FusionCycler:
         up_height_px=settings.up_height_px,
         self_mask=settings.self_mask,
         yaw_compensation=settings.yaw_compensation,
+        max_yaw_rate_radps=settings.max_yaw_rate_radps,
     )

@@ -37,11 +37,16 @@ class FusionCycler:
         up_height_px: float,
         self_mask: Sequence[BoxNorm] = (),
         yaw_compensation: bool = False,
+        max_yaw_rate_radps: float = 3.0,
     ) -> None:
         self.filt = filt
         #: move each cycle's prediction by the IMU's turn (the filter needs its geometry)
         self.yaw_compensation = yaw_compensation and filt.geometry is not None
         self.yaw_compensated = 0
+        #: IMU samples whose yaw rate no hull reaches (a glitch, a bad board): left out, so
+        #: one spike cannot throw the track off the image
+        self.max_yaw_rate_radps = max_yaw_rate_radps
+        self.imu_implausible = 0
         #: where the aPad sees itself (its dock prongs, its hull) in the upright image: a
         #: detection centred there is the vehicle, never the aMussel
         self.self_mask = list(self_mask)
@@ -66,8 +71,13 @@ class FusionCycler:
 
     def imu(
         self, capture_ns: int, *, roll_rad: float, pitch_rad: float, yaw_rate_radps: float = 0.0
-    ) -> None:
+    ) -> bool:
+        """Keep one IMU sample; False (and counted) when its yaw rate is not plausible."""
+        if abs(yaw_rate_radps) > self.max_yaw_rate_radps:
+            self.imu_implausible += 1
+            return False
         self.attitude.add(capture_ns, roll_rad, pitch_rad, yaw_rate_radps)
+        return True
 
     def pan(self, angle_rad: float) -> None:
         self.pan_rad = angle_rad

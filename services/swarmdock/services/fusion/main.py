@@ -7,6 +7,8 @@ messages between it and the bus.
 
 from __future__ import annotations
 
+import time
+
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
@@ -45,6 +47,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False, wakes=False)
     pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
     pub = bus.publisher(k.track(), latest_only=True)
+    warned_at = -1e9
     while not rt.stop.is_set():
         bus.wait(0.02)
         now_ns = rt.now_ns()
@@ -52,12 +55,21 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         if water is not None and settings.condition == "auto":
             cycler.set_condition(water.message.condition)
         for s in imu_in.take():
-            cycler.imu(
-                s.message.capture_ns,
-                roll_rad=s.message.roll_rad,
-                pitch_rad=s.message.pitch_rad,
-                yaw_rate_radps=s.message.yaw_rate_radps,
-            )
+            if (
+                not cycler.imu(
+                    s.message.capture_ns,
+                    roll_rad=s.message.roll_rad,
+                    pitch_rad=s.message.pitch_rad,
+                    yaw_rate_radps=s.message.yaw_rate_radps,
+                )
+                and time.monotonic() - warned_at > 5.0
+            ):  # one line per 5 s of a bad IMU
+                warned_at = time.monotonic()
+                rt.log.warning(
+                    f"IMU sample from {s.message.sender_id} left out: yaw rate "
+                    f"{s.message.yaw_rate_radps:+.2f} rad/s is beyond max_yaw_rate_radps="
+                    f"{settings.max_yaw_rate_radps} ({cycler.imu_implausible} so far)"
+                )
         pan = pan_in.latest()
         if pan is not None:
             cycler.pan(pan.message.angle_rad)
@@ -71,6 +83,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             valid=filt.latest().valid if filt.history else False,
             pitch_compensated=cycler.compensated,
             yaw_compensated=cycler.yaw_compensated,
+            imu_implausible=cycler.imu_implausible,
             self_masked=cycler.masked,
         )
 
