@@ -359,7 +359,8 @@ class TrackingFilter:
 
     def _run(self, cyc: _Cycle, prev_t_ns: int | None) -> Estimate:
         p = self.params
-        cyc.before = (  # x and P by reference: filterpy and _turn replace them, never write into them
+        # x and P by reference: filterpy and _turn replace them, never write into them
+        cyc.before = (
             self.ekf.x,
             self.ekf.P,
             self.initialised,
@@ -465,11 +466,8 @@ class TrackingFilter:
     def _tentative_of_the_other(self) -> bool:
         """Only the non-preferred detector built this track, and they never agreed on it."""
         p = self.params
-        return (
-            p.corroborate
-            and not self.corroborated
-            and p.prefer_on_disagreement not in (self.fused_sources)
-        )
+        preferred = p.prefer_on_disagreement
+        return p.corroborate and not self.corroborated and preferred not in self.fused_sources
 
     def _needs_corroboration(self, t_ns: int) -> bool:
         """A track only the non-preferred detector built, while the preferred one is reporting
