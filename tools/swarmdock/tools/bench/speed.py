@@ -18,7 +18,7 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
 * ``vehicle_cpu_cores`` (camera at 10 frames/s) / ``vehicle_cpu_cores_30fps``: the vehicle's
   services while docking, less the simulator's process and the camera twin's rendering (which
   a real camera does not do; the camera reports its render CPU), baseline the machine's cores;
-  ``stack_cpu_cores``: everything, the simulator included (as this figure was until stop 24).
+  ``stack_cpu_cores``: everything, the simulator included (what ``vehicle_cpu_cores`` was before stop 24).
   ``vehicle_cpu_cores_composed``: the same with every vehicle service in one process.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
