@@ -45,21 +45,15 @@ def test_a_turned_lake_camera_sees_its_scene_move_the_other_way() -> None:
     right is the straight view shifted left by ~f * 0.05 px: a video turns its camera in the
     scene, and everything swings across the image as it would for a real aPad (the lens
     effects, which stay put, are left out: they would hide the shift)."""
-    from swarmdock.sim import lake
+    from swarmdock.sim.lake import background, scene_textures
 
     turn, f = 0.05, 420.0
     views = []
     for yaw in (0.0, turn):
-        rng = np.random.default_rng(12)  # the draws of render_lake, up to the background
-        seed = int(rng.integers(0, 4))
-        if seed not in lake._TEX_CACHE:
-            lake._TEX_CACHE[seed] = lake._textures(np.random.default_rng(9000 + seed))
-        tex = [
-            np.roll(t, int(rng.integers(0, lake._TEX)), axis=int(rng.integers(0, 2)))
-            for t in lake._TEX_CACHE[seed]
-        ]
+        rng = np.random.default_rng(12)  # the same scene each time
+        tex = scene_textures(rng)
         cam = LakeCamera(640, 480, f, 0.6, 0.0, 0.0, yaw_rad=yaw)
-        views.append(lake._water(cam, lake._look(rng), tex, rng, scale=2))
+        views.append(background(rng, cam, tex)[1])
     straight, turned = views  # at half resolution
 
     def error(shift_px: int) -> float:

@@ -728,6 +728,30 @@ def random_camera(rng: np.random.Generator, *, landscape: bool | None = None) ->
     )
 
 
+def scene_textures(rng: np.random.Generator) -> list[F32]:
+    """A frame's wave textures: one of four cached sets, rolled (the first draws of a frame)."""
+    seed = int(rng.integers(0, 4))
+    if seed not in _TEX_CACHE:
+        _TEX_CACHE[seed] = _textures(np.random.default_rng(9000 + seed))
+    return [
+        np.roll(t, int(rng.integers(0, _TEX)), axis=int(rng.integers(0, 2)))
+        for t in _TEX_CACHE[seed]
+    ]
+
+
+def background(
+    rng: np.random.Generator,
+    cam: LakeCamera,
+    tex: list[F32],
+    *,
+    wave_offset_m: tuple[float, float] = (0.0, 0.0),
+) -> tuple[_Look, F32]:
+    """The frame's look and its background (sky, shore, water) at half resolution, before any
+    object or lens effect."""
+    look = _look(rng)
+    return look, _water(cam, look, tex, rng, scale=2, offset_m=wave_offset_m)
+
+
 def render_lake(
     rng: np.random.Generator,
     *,
@@ -743,16 +767,9 @@ def render_lake(
     For a video, call it once per frame with a generator seeded the same each time (the same
     scene), the aMussels' (distance, bearing) in ``caps``, ``wave_offset_m`` moving the waves,
     and ``frame_rng`` for what changes every frame (the sensor noise)."""
-    seed = int(rng.integers(0, 4))
-    if seed not in _TEX_CACHE:
-        _TEX_CACHE[seed] = _textures(np.random.default_rng(9000 + seed))
-    tex = [
-        np.roll(t, int(rng.integers(0, _TEX)), axis=int(rng.integers(0, 2)))
-        for t in _TEX_CACHE[seed]
-    ]
+    tex = scene_textures(rng)
     cam = camera or random_camera(rng, landscape=landscape)
-    look = _look(rng)
-    bg = _water(cam, look, tex, rng, scale=2, offset_m=wave_offset_m)
+    look, bg = background(rng, cam, tex, wave_offset_m=wave_offset_m)
     ss = 2  # supersampling of the objects
     img = cv2.resize(bg, (cam.width_px * ss, cam.height_px * ss), interpolation=cv2.INTER_LINEAR)
     if n_caps is None:

@@ -54,8 +54,9 @@ class Truth:
     ey: float
 
 
-def read_truth(path: Path) -> dict[int, Truth]:
-    """The per-frame truth; a clear error naming the file, row and column when it is wrong."""
+def _csv_rows(path: Path, need: tuple[str, ...]) -> list[dict[str, str]]:
+    """A CSV file's rows, refused with the file and the reason when unreadable, empty or
+    missing one of the ``need`` columns."""
     try:
         with path.open(newline="") as f:
             rows = list(csv.DictReader(f))
@@ -63,10 +64,15 @@ def read_truth(path: Path) -> dict[int, Truth]:
         raise ToolError(f"{path}: cannot read: {exc.strerror}") from None
     if not rows:
         raise ToolError(f"{path}: no rows")
-    need = {"frame_index", "visible", "ex", "ey"}
-    missing = need - set(rows[0])
+    missing = set(need) - set(rows[0])
     if missing:
         raise ToolError(f"{path}: missing column(s) {', '.join(sorted(missing))}")
+    return rows
+
+
+def read_truth(path: Path) -> dict[int, Truth]:
+    """The per-frame truth; a clear error naming the file, row and column when it is wrong."""
+    rows = _csv_rows(path, ("frame_index", "visible", "ex", "ey"))
     out: dict[int, Truth] = {}
     for n, row in enumerate(rows, 2):
         try:
@@ -89,17 +95,8 @@ class ImuRow:
 
 def read_imu(path: Path) -> list[ImuRow]:
     """The IMU log; a clear error naming the file, row and column when it is wrong."""
-    try:
-        with path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as exc:
-        raise ToolError(f"{path}: cannot read: {exc.strerror}") from None
-    if not rows:
-        raise ToolError(f"{path}: no rows")
     need = ("time_s", "roll_rad", "pitch_rad", "yaw_rate_radps")
-    missing = set(need) - set(rows[0])
-    if missing:
-        raise ToolError(f"{path}: missing column(s) {', '.join(sorted(missing))}")
+    rows = _csv_rows(path, need)
     out: list[ImuRow] = []
     for n, row in enumerate(rows, 2):
         try:
