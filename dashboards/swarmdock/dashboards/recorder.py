@@ -65,12 +65,13 @@ TRACK_COLOUR = [250, 220, 40]
 BOX_LINE_PX = {"hue": 2.0, "nn": 4.5}
 
 
-#: the detectors' offsets are markers (hue's larger, so the network's sits inside it where they
-#: agree), the track a line through them: once the track followed the detections closely, a
-#: track line drawn over detector lines hid them
+#: the detectors' offsets are markers, the track a line through them: once the track followed
+#: the detections closely, a track line drawn over detector lines hid them. Hue's cross pokes
+#: out of the network's diamond and the diamond shows between the cross's arms, so where they
+#: agree both stay visible whichever the viewer draws on top
 _MARKERS = {
-    "hue": (rr.components.MarkerShape.Circle, 4.0),
-    "nn": (rr.components.MarkerShape.Diamond, 2.5),
+    "hue": (rr.components.MarkerShape.Cross, 8.0),
+    "nn": (rr.components.MarkerShape.Diamond, 4.5),
 }
 
 
