@@ -141,6 +141,23 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
     assert seen == [(0, []), (100 * MS, [7])]
     last = latest()
     assert last is not None and last.sent.get("swarmdock/test/out") == 2
+    # the race a tick loses: another service of the loop, already at 200 ms, puts before this
+    # one has the tick; the simulator (the clock's sender) puts its reading of 150 ms between
+    # the steps. The first is held for the step after 200 ms, wherever the tick is
+    other = {**STAMP, "sender_id": "apad1/hue", "publish_ns": 200 * MS}
+    sim.put("swarmdock/test/in", m.ClockTick(**other, sim_time_ns=11, speed=1.0))
+    world = {**STAMP, "capture_ns": 150 * MS, "publish_ns": 150 * MS}
+    sim.put("swarmdock/test/in", m.ClockTick(**world, sim_time_ns=13, speed=1.0))
+    assert wait_for(
+        lambda: (
+            reported(100 * MS)
+            and latest().arrived.get("swarmdock/test/in", {}).get("swarmdock/test/in") == 3
+        )  # type: ignore[union-attr]
+    ), latest()
+    assert wait_for(lambda: reported(200 * MS)), latest()
+    assert seen[-1] == (200 * MS, [13])
+    assert wait_for(lambda: reported(300 * MS)), latest()
+    assert seen[-1] == (300 * MS, [11])
     done.set()
 
 

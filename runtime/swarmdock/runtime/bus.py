@@ -33,7 +33,7 @@ import zenoh.handlers
 import zenoh.shm
 
 from swarmdock.runtime.errors import BusError
-from swarmdock.runtime.lockstep import Counts, Reporter
+from swarmdock.runtime.lockstep import Counts, Reporter, step_of
 from swarmdock.runtime.log import kv
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.codec import decode, encode
@@ -218,6 +218,18 @@ class _Trimmer:
 TRIMMER = _Trimmer()
 
 
+#: an inbox's message: concrete key, payload, attachment, and (lockstep) its step and sender
+_Item = tuple[str, bytes, bytes | None, int, str]
+
+#: lockstep: how far ahead of a service's clock a sender's stamp may be and still be its step
+#: (a clock without its own bound)
+STEP_AHEAD_NS = 5_000_000_000
+
+
+def _step_and_sender(item: _Item) -> tuple[int, str]:
+    return item[3], item[4]
+
+
 class Inbox(Generic[M]):
     """Messages of one subscription, validated when taken."""
 
@@ -250,7 +262,7 @@ class Inbox(Generic[M]):
         self._frames = frames
         self._waker = waker
         self._counters = counters
-        self._queue: collections.deque[tuple[str, bytes, bytes | None, int]] = (
+        self._queue: collections.deque[_Item] = (
             collections.deque(maxlen=1)
             if latest_only and step_clock is None
             else collections.deque()
@@ -275,25 +287,37 @@ class Inbox(Generic[M]):
             return
         attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
         key = str(sample.key_expr)
-        tag = self._step_clock.now_ns() if self._step_clock is not None else 0
-        item = (key, sample.payload.to_bytes(), attachment, tag)
+        payload = sample.payload.to_bytes()
+        tag, sender = 0, ""
+        if self._step_clock is not None:
+            clock = self._step_clock
+            tag, sender = step_of(
+                (attachment or b"") if self._frames else payload,
+                clock.now_ns(),
+                getattr(clock, "owner", None),
+                getattr(clock, "max_jump_ns", STEP_AHEAD_NS),
+            )
+        item = (key, payload, attachment, tag, sender)
         with self._lock:
             if not self.latest_only and len(self._queue) >= MAX_QUEUE:
                 self._queue.popleft()
                 self._counters.rejected[self.key] += 1
                 self._counters.last_error = f"{self.key}: inbox full ({MAX_QUEUE}), oldest dropped"
             if self.latest_only and self._step_clock is not None:
-                # the newest of an earlier step (still to be taken) and the newest of this one
-                older = [x for x in self._queue if x[3] != tag][-1:]
+                # per step and sender the newest, of the last two steps (one still to be taken,
+                # one held): which sender's message is "the latest" of a step never depends on
+                # the order in which they arrived (see take)
+                kept = [x for x in self._queue if (x[3], x[4]) != (tag, sender)]
+                steps = sorted({x[3] for x in kept} | {tag})[-2:]
                 self._queue.clear()
-                self._queue.extend(older)
+                self._queue.extend(x for x in kept if x[3] in steps)
             self._queue.append(item)
         if self._counts is not None:
             self._counts.arrival(self.key, key)
         self._waker.notify()
 
-    def _decode(self, item: tuple[str, bytes, bytes | None, int]) -> Received[M] | None:
-        key, payload, attachment, _tag = item
+    def _decode(self, item: _Item) -> Received[M] | None:
+        key, payload, attachment, _tag, _sender = item
         self._counters.received[self.key] += 1
         try:
             if self._frames:
@@ -323,7 +347,9 @@ class Inbox(Generic[M]):
                 self._queue.clear()
             else:
                 now = self._step_clock.now_ns()
-                items = [x for x in self._queue if x[3] < now]
+                # in the order of their steps, and within a step by sender (each sender's own
+                # in the order it put them): arrival order across senders is the machine's
+                items = sorted((x for x in self._queue if x[3] < now), key=_step_and_sender)
                 held = [x for x in self._queue if x[3] >= now]
                 self._queue.clear()
                 self._queue.extend(held)

@@ -122,6 +122,9 @@ class BusClock(ManualClock):
         self._behind: list[int] = []
         #: lockstep simulation: a tick also wakes the service's bus waits, in the same step
         self.waker: Waker | None = None
+        #: the sender of the ticks (the simulator): what it puts belongs to the step it reaches
+        #: a service in (see swarmdock.runtime.lockstep.step_of)
+        self.owner: str | None = None
 
     def on_payload(self, payload: bytes) -> None:
         try:
@@ -129,6 +132,7 @@ class BusClock(ManualClock):
         except DecodeError:
             self.rejected += 1
             return
+        self.owner = tick.sender_id
         if self.waker is not None:
             waker = self.waker
             waker.notify_after(lambda: self.offer(tick.sim_time_ns, tick.speed))

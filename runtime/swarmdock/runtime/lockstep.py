@@ -8,8 +8,9 @@ Each side's part:
 * a service's :class:`Reporter` knows when every thread of it waits (on the clock or on the bus)
   and then says so on ``<ns>/sim/<vehicle>/lockstep/<service>`` with its counts and its next
   timer (:class:`~swarmdock.schemas.messages.LockstepReport`);
-* in a service, a message that arrives during a step is held until the next step (its inbox
-  tags it with the clock), so what a service sees never depends on which thread ran first;
+* in a service, a message put during a step is held until the next step (its inbox tags it
+  with the step it was put in, :func:`step_of`), so what a service sees never depends on which
+  thread ran first;
 * the simulator's barrier (:func:`barrier_waits_for`) compares the reports: every service at the
   step's time, and for every key each subscriber has received all that was put on it.
 
@@ -24,8 +25,37 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import zenoh
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from swarmdock.schemas.messages import LockstepReport
+
+
+class _Stamp(BaseModel):
+    """The two fields of any message's stamp a lockstep inbox reads at arrival."""
+
+    model_config = ConfigDict(extra="ignore")
+    sender_id: str = ""
+    publish_ns: int = 0
+
+
+def step_of(raw: bytes, now_ns: int, owner: str | None, ahead_ns: int) -> tuple[int, str]:
+    """The step a message was put in, and its sender, from its JSON stamp (``raw``) and the
+    receiving service's clock (``now_ns``).
+
+    The world's clock tick reaches the services one by one: a service already at the new step
+    can put a message that reaches another still at the old one. Tagged by the receiver's clock,
+    that message would be taken in the new step if it outran the tick and in the step after if
+    not; tagged by its sender's clock (its ``publish_ns``), it is always the step after. What
+    the clock's ``owner`` (the simulator) puts between steps is stamped with the world's time
+    ahead of the clock and belongs to the step it reached the service in, as does a stamp that
+    is no step of this run (a client on wall time, or none)."""
+    try:
+        stamp = _Stamp.model_validate_json(raw)
+    except ValidationError:
+        return now_ns, ""  # rejected, named, when taken
+    if stamp.sender_id != owner and now_ns < stamp.publish_ns <= now_ns + ahead_ns:
+        return stamp.publish_ns, stamp.sender_id
+    return now_ns, stamp.sender_id
 
 
 class Counts:
