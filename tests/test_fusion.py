@@ -73,10 +73,30 @@ def test_output_only_after_n_consecutive_detections_calm_and_turbulent() -> None
     assert [e.valid for e in calm] == [False] * 5 + [True, True]
     turb = feed(TrackingFilter(turbulent=True), 4)
     assert [e.valid for e in turb] == [False, False, True, True]
-    f = TrackingFilter()
+    f = TrackingFilter(FilterParams(confirm_max_gap_cycles=0))  # SPEC's rule
     feed(f, 4)
     f.step(5 * CYCLE)  # a gap resets the count before confirmation
     assert [e.valid for e in feed(f, 6, start=6)] == [False] * 5 + [True]
+
+
+def test_gaps_up_to_the_setting_do_not_break_the_run_to_confirmation() -> None:
+    # detections in cycles 1-3, 5, 7, 9 (every other cycle at the end, as the network in fog)
+    hits = {1, 2, 3, 5, 7, 9}
+    for gap, valid_from in ((0, None), (1, 9), (2, 9)):
+        f = TrackingFilter(FilterParams(confirm_max_gap_cycles=gap))
+        valid = []
+        for k in range(1, 12):
+            if k in hits:
+                f.add("nn", k * CYCLE - 5 * MS, 0.1, 0.2)
+            valid.append(f.step(k * CYCLE).valid)
+        first = next((k for k, v in enumerate(valid, 1) if v), None)
+        assert first == valid_from, gap
+    f = TrackingFilter(FilterParams(confirm_max_gap_cycles=1))
+    for k in range(1, 9):  # a gap of two cycles (4, 5) resets the run
+        if k not in (4, 5):
+            f.add("nn", k * CYCLE - 5 * MS, 0.1, 0.2)
+        f.step(k * CYCLE)
+    assert not f.confirmed and f.consecutive == 3
 
 
 def test_the_track_follows_a_cap_that_swings_across_the_image_as_the_apad_turns() -> None:

@@ -14,7 +14,7 @@ import pytest
 
 from swarmdock.sim.render import Renderer
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.replay import read_truth
+from swarmdock.tools.replay import Truth, figures, fused_vs_best, read_truth
 
 from .test_perception import scene
 
@@ -38,6 +38,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
                 "visible": int(gt is not None),
                 "ex": gt.centre_norm[0] if gt else "",
                 "ey": gt.centre_norm[1] if gt else "",
+                "distance_m": round(gt.distance_m, 3) if gt else "",
                 "note": "rendered",  # other columns are ignored
             }
         )
@@ -82,6 +83,10 @@ def test_replay_gives_every_frame_and_figures_against_the_truth(
     assert fig["hue"]["found_visible"] >= 20 and fig["hue"]["rmse_ex"] < 0.05
     assert fig["fused"]["claimed_while_empty"] == 0
     assert fig["fused"]["rmse_ex"] < 0.08
+    # the cap is within 5 m from the start of the approach
+    assert fig["fused"]["acquire_within_5m_s"] == fig["fused"]["acquire_s"]
+    best = fig["fused_vs_best"]
+    assert best["detector"] in {"hue", "nn"} and 0 < best["frames"] <= fig["visible_frames"]
     assert fig["fused"]["acquire_s"] is not None and fig["fused"]["acquire_s"] <= 1.0
 
 
@@ -100,3 +105,39 @@ def test_a_bad_truth_file_is_refused_with_the_reason(tmp_path: Path) -> None:
         timeout=60,
     )
     assert out.returncode == 2 and "cannot open as a video" in out.stderr
+
+
+def test_the_fused_track_is_held_to_the_best_detector_on_the_same_frames() -> None:
+    # nn is the better detector (0.01 against 0.1); the track is scored against it only where
+    # both have a position: frames 0-1, not the frame it coasts through (2) nor nn's frame 3
+    per_frame = {
+        "hue": {0: (0.1, 0.0), 1: (-0.1, 0.0)},
+        "nn": {0: (0.01, 0.0), 1: (-0.01, 0.0), 3: (0.5, 0.0)},
+        "fused": {0: (0.005, 0.0), 1: (0.005, 0.0), 2: (0.9, 0.0)},
+    }
+    got = fused_vs_best(per_frame)
+    assert got["detector"] == "hue"  # nn's frame 3 makes its own RMSE the larger
+    per_frame["nn"].pop(3)
+    got = fused_vs_best(per_frame)
+    assert (got["detector"], got["frames"]) == ("nn", 2)
+    assert got["detector_rmse_ex"] == pytest.approx(0.01)
+    assert got["fused_rmse_ex"] == pytest.approx(0.005)
+    assert got["ratio"] == pytest.approx(0.5)
+    assert fused_vs_best({"hue": {}, "nn": {}, "fused": {0: (0.1, 0.0)}})["detector"] is None
+
+
+def test_time_to_acquire_counts_from_the_cap_in_view_and_from_it_within_5_m() -> None:
+    # in view from frame 2 (at 10 m), within 5 m from frame 6; the track is valid from frame 5
+    truth = {
+        i: Truth(i >= 2, 0.0 if i >= 2 else float("nan"), 0.0, 12.0 - i if i < 6 else 4.0)
+        for i in range(10)
+    }
+    frames = [
+        {"frame": i, "track_valid": i >= 5, "ex": 0.0, "ey": 0.0, "hue": None, "nn": None}
+        for i in range(10)
+    ]
+    fig = figures(frames, truth, 10.0)
+    assert fig["fused"]["acquire_s"] == pytest.approx(0.3)
+    assert fig["fused"]["acquire_within_5m_s"] == 0.0
+    no_distance = {i: Truth(t.visible, t.ex, t.ey) for i, t in truth.items()}
+    assert "acquire_within_5m_s" not in figures(frames, no_distance, 10.0)["fused"]

@@ -8,7 +8,8 @@ services would give with unlimited CPU; latency is the running stack's business 
 
 Truth CSV: a header row with at least ``frame_index``, ``visible``, ``ex``, ``ey`` (others are
 ignored); ``ex`` / ``ey`` normalised (-1..1), world-upright, as the detectors report them;
-``visible`` 1 / 0 (or true / false).
+``visible`` 1 / 0 (or true / false). An optional ``distance_m`` (the cap's distance from the
+camera) adds the time to acquire once the cap is visible within 5 m (issue 12's target).
 
 IMU CSV (what the aPad's IMU logged beside the video): a header row with at least ``time_s``
 (on the video's media timeline), ``roll_rad``, ``pitch_rad``, ``yaw_rate_radps`` (NED: clockwise
@@ -27,6 +28,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +54,8 @@ class Truth:
     visible: bool
     ex: float
     ey: float
+    #: the cap's distance from the camera, NaN when the file has no ``distance_m`` column
+    distance_m: float = math.nan
 
 
 def _csv_rows(path: Path, need: tuple[str, ...]) -> list[dict[str, str]]:
@@ -79,7 +83,10 @@ def read_truth(path: Path) -> dict[int, Truth]:
             visible = row["visible"].strip().lower() in ("1", "true", "yes")
             ex = float(row["ex"]) if row["ex"].strip() else math.nan
             ey = float(row["ey"]) if row["ey"].strip() else math.nan
-            out[int(row["frame_index"])] = Truth(visible, ex, ey)
+            dist = (row.get("distance_m") or "").strip()
+            out[int(row["frame_index"])] = Truth(
+                visible, ex, ey, float(dist) if dist else math.nan
+            )
         except (ValueError, AttributeError) as exc:
             raise ToolError(f"{path}:{n}: {exc}") from None
     return out
@@ -220,6 +227,33 @@ def replay(
     return frames, fps, counts
 
 
+def _rmse(errors: Iterable[float]) -> float | None:
+    e = list(errors)
+    return math.sqrt(sum(x * x for x in e) / len(e)) if e else None
+
+
+def fused_vs_best(per_frame: Mapping[str, Mapping[int, tuple[float, float]]]) -> dict[str, Any]:
+    """The fused track against the best single detector (the lower RMSE of ex over its own
+    detections) on the frames where both have a position: the issue's "<= 0.8x the best
+    detector on the same frames". The track's RMSE over all its frames also counts the frames
+    it coasts through, which no detector is scored on."""
+    rmses = {s: _rmse(e[0] for e in per_frame[s].values()) for s in ("hue", "nn")}
+    scored = {s: r for s, r in rmses.items() if r is not None}
+    if not scored:
+        return {"detector": None, "frames": 0, "detector_rmse_ex": None, "fused_rmse_ex": None}
+    best = min(scored, key=lambda s: (scored[s], s))
+    both = sorted(set(per_frame[best]) & set(per_frame["fused"]))
+    det = _rmse(per_frame[best][i][0] for i in both)
+    fused = _rmse(per_frame["fused"][i][0] for i in both)
+    return {
+        "detector": best,
+        "frames": len(both),
+        "detector_rmse_ex": det,
+        "fused_rmse_ex": fused,
+        "ratio": fused / det if det and fused is not None else None,
+    }
+
+
 def figures(
     frames: list[dict[str, Any]],
     truth: dict[int, Truth],
@@ -244,8 +278,9 @@ def figures(
         d = f[source]
         return (d["ex"], d["ey"]) if d else None
 
+    per_frame: dict[str, dict[int, tuple[float, float]]] = {}
     for source in ("hue", "nn", "fused"):
-        errs = []
+        errs = per_frame[source] = {}
         found = 0
         for f in visible:
             p = pick(f, source)
@@ -262,29 +297,33 @@ def figures(
                         focal_px=cam.focal_px,
                         up_height_px=cam.up_height_px,
                     )
-                errs.append((p[0] - t.ex, p[1] - ey))
+                errs[f["frame"]] = (p[0] - t.ex, p[1] - ey)
         false = sum(1 for f in empty if pick(f, source) is not None)
         out[source] = {
-            "rmse_ex": math.sqrt(sum(e[0] ** 2 for e in errs) / len(errs)) if errs else None,
-            "rmse_ey": math.sqrt(sum(e[1] ** 2 for e in errs) / len(errs)) if errs else None,
+            "rmse_ex": _rmse(e[0] for e in errs.values()),
+            "rmse_ey": _rmse(e[1] for e in errs.values()),
             "found_visible": found,
             "claimed_while_empty": false,
         }
-    first_visible = min((f["frame"] for f in visible), default=None)
-    acquired = next(
-        (
-            f["frame"]
-            for f in frames
-            if first_visible is not None and f["frame"] >= first_visible and f["track_valid"]
-        ),
-        None,
-    )
-    out["fused"]["acquire_s"] = (
-        (acquired - first_visible) / fps
-        if acquired is not None and first_visible is not None
-        else None
-    )
+    out["fused_vs_best"] = fused_vs_best(per_frame)
+    out["fused"]["acquire_s"] = _acquire_s(frames, [f["frame"] for f in visible], fps)
+    near = [f["frame"] for f in visible if truth[f["frame"]].distance_m <= ACQUIRE_WITHIN_M]
+    if any(not math.isnan(truth[f["frame"]].distance_m) for f in visible):
+        out["fused"]["acquire_within_5m_s"] = _acquire_s(frames, near, fps)
     return out
+
+
+#: issue 12: "acquires within 2 s of the cap becoming visible within 5 m"
+ACQUIRE_WITHIN_M = 5.0
+
+
+def _acquire_s(frames: list[dict[str, Any]], visible: list[int], fps: float) -> float | None:
+    """From the first of the ``visible`` frames to the first valid track at or after it."""
+    if not visible:
+        return None
+    first = min(visible)
+    acquired = next((f["frame"] for f in frames if f["frame"] >= first and f["track_valid"]), None)
+    return (acquired - first) / fps if acquired is not None else None
 
 
 def entry(argv: list[str]) -> int:

@@ -9,7 +9,8 @@ were current; measurements older than the replay window are discarded (and count
 
 Heuristics: measurements taken while the pan moves are ignored; outputs outside [-1, 1] are not
 valid; the output becomes valid only after N consecutive cycles with a detection (N = 6 calm,
-3 turbulent); more than 3 s without any measurement flushes and re-initialises the filter.
+3 turbulent; ``confirm_max_gap_cycles`` lets gaps of that many cycles not break the run);
+more than 3 s without any measurement flushes and re-initialises the filter.
 
 Beyond the paper, for cameras that are not the twin: each measurement is gated by its innovation
 (its distance from the predicted track); each source's variance is scaled by its
@@ -402,8 +403,9 @@ class TrackingFilter:
             if self.consecutive >= self.required_consecutive:
                 self.confirmed = True
         else:
-            self.consecutive = 0
             self.coast += 1
+            if self.coast > p.confirm_max_gap_cycles:
+                self.consecutive = 0
             self.preferred_coast += 1
             if (
                 self.last_measurement_ns is not None
@@ -578,7 +580,7 @@ class TrackingFilter:
         if not self.initialised:
             reason = "no target"
         elif not self.confirmed:
-            reason = f"{self.consecutive}/{self.required_consecutive} consecutive detections"
+            reason = f"{self.consecutive}/{self.required_consecutive} detections in a row"
         elif self.coast > self.params.max_coast_cycles:
             reason = f"no detection for {self.coast} cycles"
         elif self._needs_corroboration(cyc.t_ns):

@@ -26,6 +26,12 @@ class FilterParams(BaseModel):
     init_velocity_var: float = Field(default=0.5, gt=0.0)
     consecutive_calm: int = Field(default=6, ge=1)
     consecutive_turbulent: int = Field(default=3, ge=1)
+    #: confirmation: a run of cycles without a detection this long or shorter does not reset
+    #: the N in a row (the M-of-N confirmation of radar trackers); 0 is SPEC's N consecutive.
+    #: In haze and fog the network finds a near cap in every other frame or so, and with 0 the
+    #: track waited 2.2-2.6 s for six in a row; with 2, 0-1.2 s, and no valid cycle while no
+    #: cap was in view on any of our eight videos (`swarmdock replay` figures in the README)
+    confirm_max_gap_cycles: int = Field(default=2, ge=0)
     discontinuation_s: float = Field(default=3.0, gt=0.0)
     #: late (network) measurements are replayed into the past cycle they belong to, up to this
     #: far back; older ones are discarded and counted
