@@ -84,9 +84,7 @@ def read_truth(path: Path) -> dict[int, Truth]:
             ex = float(row["ex"]) if row["ex"].strip() else math.nan
             ey = float(row["ey"]) if row["ey"].strip() else math.nan
             dist = (row.get("distance_m") or "").strip()
-            out[int(row["frame_index"])] = Truth(
-                visible, ex, ey, float(dist) if dist else math.nan
-            )
+            out[int(row["frame_index"])] = Truth(visible, ex, ey, float(dist) if dist else math.nan)
         except (ValueError, AttributeError) as exc:
             raise ToolError(f"{path}:{n}: {exc}") from None
     return out
