@@ -162,8 +162,10 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
 
 
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
-    """The issue's check, small: one trial, then two trials two at a time (``--jobs 2``): the
-    first trial's result is the same to the last digit, whatever ran beside it."""
+    """The issue's check, small: one trial, then two trials two at a time (``--jobs 2``) with
+    each trial's vehicle services in one process (``--composed``): the first trial's result is
+    the same to the last digit, whatever ran beside it and however the services share
+    processes."""
     argv = [
         sys.executable,
         "-m",
@@ -184,10 +186,10 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     ]
     runs = [
         subprocess.run(cmd, capture_output=True, timeout=300, check=True)
-        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2"])
+        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2", "--composed"])
     ]
     alone, beside = (json.loads(r.stdout) for r in runs)
-    assert len(beside["attempts"]) == 2
+    assert len(beside["attempts"]) == 2 and beside["composed"]
     assert json.dumps(alone["attempts"][0]) == json.dumps(beside["attempts"][0])
     result = alone
     assert result["mode"] == "lockstep" and result["lockstep_stalls"] == 0

@@ -61,6 +61,7 @@ def run_trial(
     timeout_s: float,
     log_dir: Path | None,
     lockstep: bool = True,
+    composed: bool = False,
 ) -> Trial:
     from swarmdock.schemas import messages as m
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
@@ -86,8 +87,12 @@ def run_trial(
         # every service of the trial reports its steps; hash order fixed as well
         env = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
     stalls = 0
+    wiring = sim_wiring()
+    if composed:  # every vehicle service in one process, the simulator in its own
+        for name, svc in wiring.services.items():
+            svc.process = None if name == "sim" else "vehicle"
     with Stack(
-        sim_wiring(),
+        wiring,
         services=TRIAL_SERVICES,
         service_args={"sim": sim_args},
         env=env,
@@ -187,7 +192,7 @@ def docking_entry(argv: list[str]) -> int:
         "bearing, heading, calm / turbulent water, drift, lighting, seed) with every "
         "vehicle service in the loop over Zenoh. In lockstep by default: the world waits for "
         "every service at each step, so the same --seed prints the same JSON, as fast as the "
-        "machine allows. Success rates come with 95%% Wilson intervals.",
+        "machine allows. Success rates come with 95 % Wilson intervals.",
     )
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
@@ -217,6 +222,12 @@ def docking_entry(argv: list[str]) -> int:
         help="trials run at once, each its own stack and router (lockstep results do not "
         "depend on it; on 2 cores 2 jobs keep both busy)",
     )
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="every vehicle service of a trial in one process (composition) instead of one "
+        "process each; in lockstep the results are the same",
+    )
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
@@ -239,6 +250,7 @@ def docking_entry(argv: list[str]) -> int:
             timeout_s=args.timeout,
             log_dir=args.logs,
             lockstep=not args.paced,
+            composed=args.composed,
         )
 
     with (
@@ -256,6 +268,8 @@ def docking_entry(argv: list[str]) -> int:
     trials.sort(key=lambda t: t.index)
     result = summarise(trials)
     result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
+    if args.composed:
+        result["composed"] = True
     if args.paced:
         result["speed"] = args.speed
     if args.json:
