@@ -52,6 +52,10 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
         assert entry["unit"], name
     # the vehicle's load leaves the simulator and the twin's rendering out of the whole stack's
     assert doc["stack_cpu_cores"]["baseline"] < doc["stack_cpu_cores"]["value"]
+    # and it is made of each process's, named
+    cores = doc["_profile"]["process_cpu_cores"]
+    assert {"camera", "hue", "nn", "fusion", "docking", "sim"} <= set(cores)
+    assert all(v > 0 for v in cores.values())
 
 
 def test_monte_carlo_summary_bands() -> None:

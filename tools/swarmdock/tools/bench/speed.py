@@ -348,7 +348,8 @@ def run_stack(
             reply = mission.request(m.DockingAction.DOCK, dock_index=0, amussel_id="amussel1")
             if not reply.ok:
                 raise StackError(reply.message)
-            procs = [psutil.Process(p.pid) for p in stack.procs.values()]
+            by_name = {n: psutil.Process(p.pid) for n, p in stack.procs.items()}
+            procs = list(by_name.values())
             sim_procs = [psutil.Process(p.pid) for n, p in stack.procs.items() if n == "sim"]
 
             def twin_render_cpu_s() -> float:
@@ -367,7 +368,7 @@ def run_stack(
                 30.0,
             )
             render0 = twin_render_cpu_s()
-            cpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in procs)
+            each0 = {n: sum(p.cpu_times()[:2]) for n, p in by_name.items()}
             simcpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs)
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
@@ -380,7 +381,8 @@ def run_stack(
                 time.sleep(0.5)
                 rss.append(sum(p.memory_info().rss for p in procs) / 2**20)
             wall = time.monotonic() - wall0
-            cpu = (sum(p.cpu_times().user + p.cpu_times().system for p in procs) - cpu0) / wall
+            each = {n: (sum(p.cpu_times()[:2]) - each0[n]) / wall for n, p in by_name.items()}
+            cpu = sum(each.values())
             simcpu = (
                 sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs) - simcpu0
             ) / wall
@@ -410,6 +412,8 @@ def run_stack(
         "effective_speed": min(achieved, effective),
         "ping_ms": ping,
         "processes": len(stack.procs),
+        #: cores per process (the camera's includes the twin's rendering)
+        "process_cpu_cores": {n: round(c, 3) for n, c in sorted(each.items())},
         "hops_ms": hops,
     }
 
@@ -739,8 +743,11 @@ def run_all(quick: bool) -> dict[str, Any]:
         "kernels_us": kernels,
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
+        "process_cpu_cores": s10["process_cpu_cores"],
         "note": "kernels: median us per frame in one process; hops: median ms between the "
-        "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames)",
+        "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
+        "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
+        "twin's rendering)",
     }
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
@@ -780,6 +787,13 @@ def _table(result: dict[str, Any]) -> None:
         for name, us in prof["kernels_us"].items():
             p.add_row(name, f"{us:.0f} us", "")
         Console().print(p)
+        cores = prof.get("process_cpu_cores") or {}
+        if cores:
+            c = Table(title="CPU per process at 10 frames/s (cores; camera with the rendering)")
+            for name in cores:
+                c.add_column(name)
+            c.add_row(*(f"{v:.3f}" for v in cores.values()))
+            Console().print(c)
 
 
 def entry(name: str, argv: list[str]) -> int:
