@@ -14,7 +14,7 @@ import pytest
 
 from swarmdock.sim.render import Renderer
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.replay import Truth, figures, fused_vs_best, read_truth
+from swarmdock.tools.replay import Truth, figures, fused_vs_best, print_figures, read_truth
 
 from .test_perception import scene
 
@@ -141,3 +141,24 @@ def test_time_to_acquire_counts_from_the_cap_in_view_and_from_it_within_5_m() ->
     assert fig["fused"]["acquire_within_5m_s"] == 0.0
     no_distance = {i: Truth(t.visible, t.ex, t.ey) for i, t in truth.items()}
     assert "acquire_within_5m_s" not in figures(frames, no_distance, 10.0)["fused"]
+
+
+def test_replay_prints_its_figures_as_a_table(capsys: pytest.CaptureFixture[str]) -> None:
+    truth = {i: Truth(True, 0.1, 0.0, 6.0 if i == 0 else 3.0) for i in range(4)}
+    frames = [
+        {
+            "frame": i,
+            "track_valid": i >= 1,
+            "ex": 0.1,
+            "ey": 0.0,
+            "hue": None,
+            "nn": {"ex": 0.12, "ey": 0.0},
+        }
+        for i in range(4)
+    ]
+    print_figures(figures(frames, truth, 10.0))
+    out = capsys.readouterr().out
+    assert "4 frames with the cap in view, 0 without" in out
+    assert "RMSE ex" in out and "0.0200" in out  # nn's error, in its row
+    assert "acquired 0.1 s after the cap came into view, 0.0 s after it came within 5 m" in out
+    assert "against nn's 0.0200 on the 3 frames both have: 0.00x" in out

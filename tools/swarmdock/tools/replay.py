@@ -35,7 +35,9 @@ from typing import Any
 
 import cv2
 import numpy as np
+from rich.console import Console
 from rich.progress import Progress
+from rich.table import Table
 
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import detection_fields
@@ -400,7 +402,44 @@ def entry(argv: list[str]) -> int:
         f"{args.video}: {len(frames)} frames at {fps:.1f} frames/s, replayed at "
         f"{doc['replay_frames_per_s']} frames/s; fused track valid in {valid}"
     )
-    for source, fig in (doc.get("figures") or {}).items():
-        if isinstance(fig, dict):
-            print(f"  {source:<6} {json.dumps(fig)}")
+    if "figures" in doc:
+        print_figures(doc["figures"])
     return 0
+
+
+def print_figures(fig: dict[str, Any]) -> None:
+    """The figures against the truth as a table, and the fused track against the best
+    detector on the same frames."""
+
+    def num(x: float | None, fmt: str = ".4f") -> str:
+        return "-" if x is None else format(x, fmt)
+
+    t = Table(
+        title=f"against the truth: {fig['visible_frames']} frames with the cap in view, "
+        f"{fig['empty_frames']} without"
+    )
+    for col in ("source", "RMSE ex", "RMSE ey", "found in view", "claimed, none in view"):
+        t.add_column(col, justify="right")
+    for source in ("hue", "nn", "fused"):
+        f = fig[source]
+        t.add_row(
+            source,
+            num(f["rmse_ex"]),
+            num(f["rmse_ey"]),
+            str(f["found_visible"]),
+            str(f["claimed_while_empty"]),
+        )
+    console = Console()
+    console.print(t)
+    fused = fig["fused"]
+    acquire = f"acquired {num(fused['acquire_s'], '.1f')} s after the cap came into view"
+    if "acquire_within_5m_s" in fused:
+        acquire += f", {num(fused['acquire_within_5m_s'], '.1f')} s after it came within 5 m"
+    console.print(acquire)
+    best = fig["fused_vs_best"]
+    if best["detector"] is not None:
+        console.print(
+            f"fused RMSE ex {num(best['fused_rmse_ex'])} against {best['detector']}'s "
+            f"{num(best['detector_rmse_ex'])} on the {best['frames']} frames both have: "
+            f"{num(best.get('ratio'), '.2f')}x"
+        )
