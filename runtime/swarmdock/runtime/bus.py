@@ -32,6 +32,7 @@ import zenoh.ext
 import zenoh.handlers
 import zenoh.shm
 
+from swarmdock.runtime.clock import BusClock
 from swarmdock.runtime.errors import BusError
 from swarmdock.runtime.lockstep import Counts, Reporter, step_of
 from swarmdock.runtime.log import kv
@@ -221,10 +222,6 @@ TRIMMER = _Trimmer()
 #: an inbox's message: concrete key, payload, attachment, and (lockstep) its step and sender
 _Item = tuple[str, bytes, bytes | None, int, str]
 
-#: lockstep: how far ahead of a service's clock a sender's stamp may be and still be its step
-#: (a clock without its own bound)
-STEP_AHEAD_NS = 5_000_000_000
-
 
 def _step_and_sender(item: _Item) -> tuple[int, str]:
     return item[3], item[4]
@@ -244,7 +241,7 @@ class Inbox(Generic[M]):
         frames: bool = False,
         too_new: Callable[[int], str] | None = None,
         counts: Counts | None = None,
-        step_clock: Any = None,
+        step_clock: BusClock | None = None,
         wakes: bool = True,
     ) -> None:
         self.model = model
@@ -294,8 +291,8 @@ class Inbox(Generic[M]):
             tag, sender = step_of(
                 (attachment or b"") if self._frames else payload,
                 clock.now_ns(),
-                getattr(clock, "owner", None),
-                getattr(clock, "max_jump_ns", STEP_AHEAD_NS),
+                clock.owner,
+                clock.max_jump_ns,
             )
         item = (key, payload, attachment, tag, sender)
         with self._lock:

@@ -240,7 +240,13 @@ def fused_vs_best(per_frame: Mapping[str, Mapping[int, tuple[float, float]]]) ->
     rmses = {s: _rmse(e[0] for e in per_frame[s].values()) for s in ("hue", "nn")}
     scored = {s: r for s, r in rmses.items() if r is not None}
     if not scored:
-        return {"detector": None, "frames": 0, "detector_rmse_ex": None, "fused_rmse_ex": None}
+        return {
+            "detector": None,
+            "frames": 0,
+            "detector_rmse_ex": None,
+            "fused_rmse_ex": None,
+            "ratio": None,
+        }
     best = min(scored, key=lambda s: (scored[s], s))
     both = sorted(set(per_frame[best]) & set(per_frame["fused"]))
     det = _rmse(per_frame[best][i][0] for i in both)

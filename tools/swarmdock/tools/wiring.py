@@ -143,6 +143,15 @@ def with_dashboard(wiring: Wiring, *, web_port: int, grpc_port: int) -> Wiring:
     return out
 
 
+def composed(wiring: Wiring, *, process: str = "vehicle") -> Wiring:
+    """``wiring`` with every service but the simulator in one process (composition), the
+    simulator in its own."""
+    out = wiring.model_copy(deep=True)
+    for name, svc in out.services.items():
+        svc.process = None if name == "sim" else process
+    return out
+
+
 _PLACEHOLDER = re.compile(r"<(\w+)>")
 
 

@@ -64,6 +64,7 @@ def run_trial(
     composed: bool = False,
 ) -> Trial:
     from swarmdock.schemas import messages as m
+    from swarmdock.tools import wiring as wiring_mod
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
 
     sim_args = [
@@ -87,12 +88,8 @@ def run_trial(
         # every service of the trial reports its steps; hash order fixed as well
         env = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
     stalls = 0
-    wiring = sim_wiring()
-    if composed:  # every vehicle service in one process, the simulator in its own
-        for name, svc in wiring.services.items():
-            svc.process = None if name == "sim" else "vehicle"
     with Stack(
-        wiring,
+        wiring_mod.composed(sim_wiring()) if composed else sim_wiring(),
         services=TRIAL_SERVICES,
         service_args={"sim": sim_args},
         env=env,

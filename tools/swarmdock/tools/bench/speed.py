@@ -272,6 +272,7 @@ def run_stack(
 
     from swarmdock.schemas import messages as m
     from swarmdock.tools.launcher import Stack, sim_wiring
+    from swarmdock.tools.wiring import composed as composed_wiring
 
     args = {
         "sim": [
@@ -287,10 +288,7 @@ def run_stack(
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
-    wiring = sim_wiring()
-    if composed:
-        for name, svc in wiring.services.items():
-            svc.process = None if name == "sim" else "vehicle"
+    wiring = composed_wiring(sim_wiring()) if composed else sim_wiring()
     with Stack(wiring, service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
@@ -350,7 +348,6 @@ def run_stack(
                 raise StackError(reply.message)
             by_name = {n: psutil.Process(p.pid) for n, p in stack.procs.items()}
             procs = list(by_name.values())
-            sim_procs = [psutil.Process(p.pid) for n, p in stack.procs.items() if n == "sim"]
 
             def twin_render_cpu_s() -> float:
                 """The camera twin's rendering so far (CPU s): simulation, not vehicle work."""
@@ -369,7 +366,6 @@ def run_stack(
             )
             render0 = twin_render_cpu_s()
             each0 = {n: sum(p.cpu_times()[:2]) for n, p in by_name.items()}
-            simcpu0 = sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs)
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
             with lock:
@@ -383,9 +379,7 @@ def run_stack(
             wall = time.monotonic() - wall0
             each = {n: (sum(p.cpu_times()[:2]) - each0[n]) / wall for n, p in by_name.items()}
             cpu = sum(each.values())
-            simcpu = (
-                sum(p.cpu_times().user + p.cpu_times().system for p in sim_procs) - simcpu0
-            ) / wall
+            simcpu = each.get("sim", 0.0)
             render = (twin_render_cpu_s() - render0) / wall
             achieved = (clock.now_ns() - sim0) * 1e-9 / wall
             # sim seconds of camera stream the whole chain really processed per wall second
