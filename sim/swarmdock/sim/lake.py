@@ -12,8 +12,8 @@ Each frame is a new random scene and camera:
   brown), sun glitter as a specular lobe widened by the unresolved slopes, foam on rough water;
 * **sky**: gradients for dawn, noon, dusk and overcast, clouds, haze, the sun's disc and halo;
   a shore with a tree line and structures at 30-600 m, fading into the haze;
-* **objects**: the aMussel (dark neck, red to orange-red cap with wear, wet highlight, partial
-  submersion, its reflection), red / orange / yellow buoys, boats, red and brown debris, lily
+* **objects**: the aMussel (dark neck, red to orange-red cap with wear, wet highlight, low to
+  standing tall out of the water, partial submersion, its reflection), red / orange / yellow buoys, boats, red and brown debris, lily
   pads (green and reddish), floats; the aPad's own prongs at the bottom;
 * **lens and sensor**: droplets, vignetting, flare, motion and focus blur, exposure, white
   balance and gamma drift, noise (JPEG is the caller's).
@@ -441,8 +441,12 @@ def _add_objects(
         if kind == "cap":
             neck_h = float(rng.choice([0.0, rng.uniform(0.0, 0.12)]))
             sub = float(rng.uniform(0, 0.4)) if neck_h == 0 else 0.0
-            cap_h = float(rng.uniform(0.025, 0.07))
             cap_r = float(rng.uniform(0.045, 0.075))
+            # how high the cap stands out of the water (its segment above the neck, and the
+            # buoyancy it surfaced with): half the caps low (0.2-0.8 diameters), half standing
+            # tall (0.6-1.3 diameters), where their lit side is most of what the camera sees
+            tall = rng.random() < 0.5
+            cap_h = float(2 * cap_r * rng.uniform(0.6, 1.3) if tall else rng.uniform(0.025, 0.07))
             z_neck = lens_z + neck_h
             if neck_h > 0:
                 neck = _col(rng, (0.02, 0.02, 0.02), (0.25, 0.25, 0.25)) * light

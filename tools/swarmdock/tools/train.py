@@ -277,7 +277,7 @@ def main() -> None:
     ap.add_argument(
         "--score-threshold",
         type=float,
-        default=0.45,
+        default=0.5,
         help="decision threshold written into the model's metadata (the service's default); "
         "choose it on your own held-out frames with `swarmdock eval-detector --threshold`",
     )

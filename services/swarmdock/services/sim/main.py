@@ -365,6 +365,18 @@ def run_lockstep(
                 or (settings.duration_s and loop0.world.t_s >= settings.duration_s)
             ):
                 break
+    rt.log.info(
+        "lockstep: done",
+        extra={
+            "fields": {
+                "sim_s": round(loop0.world.t_s, 2),
+                "wall_s": round(time.monotonic() - wall0, 2),
+                "steps": barrier.steps,
+                "barrier_wait_s": round(barrier.wait_s, 2),
+                "stalls": barrier.stalls,
+            }
+        },
+    )
 
 
 class StepBudget:
