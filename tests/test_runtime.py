@@ -113,7 +113,7 @@ def test_peer_to_peer_sessions_talk_directly() -> None:
         a.close()
 
 
-def spawn_service(service: str, router: str, vehicle: str, *extra: str) -> subprocess.Popen[str]:
+def spawn_service(service: str, router: str, vehicle: str) -> subprocess.Popen[str]:
     """A service as its own process, a client of the test's router."""
     cmd = [
         sys.executable,
@@ -126,7 +126,6 @@ def spawn_service(service: str, router: str, vehicle: str, *extra: str) -> subpr
         router,
         "--vehicle",
         vehicle,
-        *extra,
     ]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
@@ -142,34 +141,6 @@ def test_liveliness_follows_a_service_process(router: str, make_bus: Any) -> Non
         assert status.service == "motion" and status.pid == proc.pid
         os.kill(proc.pid, signal.SIGKILL)  # no goodbye: the TCP link closes
         assert watch.wait_for(keys.alive("motion"), present=False, timeout_s=15)
-    finally:
-        proc.kill()
-        proc.wait()
-
-
-def _thread_nice(pid: int) -> dict[int, int]:
-    """Each thread's nice value (field 19 of /proc/<pid>/task/<tid>/stat)."""
-    out = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        stat = (task / "stat").read_text()
-        out[int(task.name)] = int(stat.rsplit(")", 1)[1].split()[16])
-    return out
-
-
-@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
-def test_a_lower_cpu_priority_reaches_every_thread_of_the_service(
-    router: str, make_bus: Any
-) -> None:
-    watcher = make_bus()
-    keys = Keys("swarmdock", "apad9")
-    watch = watcher.watch_alive(keys.alive_all())
-    base = os.getpriority(os.PRIO_PROCESS, 0)
-    proc = spawn_service("charger", router, "apad9", "--set", "cpu_nice=6")
-    try:
-        assert watch.wait_for(keys.alive("charger"), present=True, timeout_s=30), proc.stderr
-        nice = _thread_nice(proc.pid)
-        assert len(nice) > 3  # the main thread, the service's and the bus session's
-        assert set(nice.values()) == {min(19, base + 6)}, nice
     finally:
         proc.kill()
         proc.wait()

@@ -9,7 +9,6 @@ SIGINT / SIGTERM (every declaration undeclared, the session closed).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import os
 import signal
@@ -19,7 +18,6 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -201,27 +199,8 @@ def _wait_either(ev: threading.Event, stop: threading.Event, timeout_s: float) -
 ServiceMain = Callable[[Any, Runtime], None]
 
 
-def lower_priority(increment: int, *, whole_process: bool) -> None:
-    """Lower the CPU priority by ``increment`` nice steps: of every thread of this process
-    (``whole_process``: a service alone in its process; imports may already have started
-    threads), else of the calling thread only (one of several services in a process). On Linux
-    a thread's nice value is its own and the threads it starts inherit it, so a service's later
-    threads (its bus session's among them) run at it too."""
-    if increment <= 0:
-        return
-    tasks = Path("/proc/self/task")
-    tids = [threading.get_native_id()]
-    if whole_process and tasks.is_dir():
-        tids = [int(t.name) for t in tasks.iterdir()]
-    for tid in tids:
-        with contextlib.suppress(OSError):  # a thread that has just ended
-            now = os.getpriority(os.PRIO_PROCESS, tid)
-            os.setpriority(os.PRIO_PROCESS, tid, min(19, now + increment))
-
-
 def run_service(name: str, settings: ServiceSettings, main: ServiceMain) -> int:
     """Run ``main`` until it returns or SIGINT / SIGTERM arrives; return the exit status."""
-    lower_priority(settings.cpu_nice, whole_process=True)
     log = setup(name, level=settings.log_level, as_json=settings.log_json)
     log.info(
         "settings",
@@ -325,7 +304,6 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
     def run_one(spec: ServiceSpec, settings: ServiceSettings) -> None:
         slog = logging.getLogger(f"swarmdock.{spec.name}")
         unit = f"{settings.vehicle_id}/{spec.name}"
-        lower_priority(settings.cpu_nice, whole_process=False)  # its threads inherit it
         try:
             with open_runtime(spec.name, settings, log=slog, stop=stop) as rt:
                 if not stop.is_set():

@@ -89,11 +89,6 @@ class ServiceSettings(BaseModel):
     #: lockstep simulation (on the sim clock): report to the simulator when this service has
     #: done its work for each step, so a seeded run is reproducible (``bench docking``)
     sim_lockstep: bool = False
-    #: how far below a default process this service's CPU priority is (a Unix nice increment,
-    #: applied as it starts, to its threads): on a small computer the detector that closes the
-    #: tracking cycle goes first and the slower consumers of the same frame take what is left.
-    #: It only orders work when the cores are full; it never throttles an idle machine
-    cpu_nice: int = Field(default=0, ge=0, le=19)
 
     @field_validator("namespace", "vehicle_id")
     @classmethod

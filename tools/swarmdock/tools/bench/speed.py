@@ -263,13 +263,11 @@ def run_stack(
     measure_latency: bool = True,
     composed: bool = False,
     encoding: str = "jpeg",
-    service_args: dict[str, list[str]] | None = None,
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
     (``swarmdock host``), the simulator apart. ``encoding``: how the camera's frames travel
-    to the detectors (raw in shared memory, or JPEG). ``service_args``: more command-line
-    arguments per service (``{"nn": ["--set", "cpu_nice=0"]}``)."""
+    to the detectors (raw in shared memory, or JPEG)."""
     import threading
 
     from swarmdock.schemas import messages as m
@@ -287,8 +285,6 @@ def run_stack(
         ],
         "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
-    for service, more in (service_args or {}).items():
-        args[service] = [*args.get(service, []), *more]
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
