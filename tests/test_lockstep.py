@@ -162,10 +162,10 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
 
 
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
-    """The issue's check, small: one trial, then two trials two at a time (``--jobs 2``) with
-    each trial's vehicle services in one process (``--composed``): the first trial's result is
-    the same to the last digit, whatever ran beside it and however the services share
-    processes."""
+    """The issue's check, small: one trial (the vehicle's services composed in one process,
+    lockstep's default), then two trials two at a time (``--jobs 2``) with every service its
+    own process (``--processes``): the first trial's result is the same to the last digit,
+    whatever ran beside it and however the services share processes."""
     argv = [
         sys.executable,
         "-m",
@@ -186,10 +186,10 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     ]
     runs = [
         subprocess.run(cmd, capture_output=True, timeout=300, check=True)
-        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2", "--composed"])
+        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2", "--processes"])
     ]
     alone, beside = (json.loads(r.stdout) for r in runs)
-    assert len(beside["attempts"]) == 2 and beside["composed"]
+    assert len(beside["attempts"]) == 2 and "composed" not in alone
     assert json.dumps(alone["attempts"][0]) == json.dumps(beside["attempts"][0])
     result = alone
     assert result["mode"] == "lockstep" and result["lockstep_stalls"] == 0
