@@ -40,6 +40,25 @@ def test_lake_frames_have_caps_red_inside_their_boxes() -> None:
     assert reds >= 8  # a cap is red in most frames (dusk, haze and blur dull some)
 
 
+def test_lake_caps_stand_from_low_to_tall_out_of_the_water() -> None:
+    """Other cameras show the cap as a cylinder standing out of the water (boxes about as tall
+    as wide): the lake camera draws both flat caps and tall ones, seen from a low, level mast
+    where a cap's height shows as itself."""
+    rng = np.random.default_rng(5)
+    shapes = []
+    for _ in range(30):
+        cam = LakeCamera(640, 480, 420.0, 0.3, 0.0, 0.0)
+        _, boxes = render_lake(rng, camera=cam, n_caps=1, caps=[(1.5, 0.0)])
+        shapes += [
+            (b.y_max - b.y_min) / (b.x_max - b.x_min)
+            for b in boxes
+            if b.x_max - b.x_min > 20 and b.x_min > 0 and b.x_max < 640  # near, whole
+        ]
+    assert len(shapes) >= 20
+    tall = sum(r > 0.9 for r in shapes) / len(shapes)
+    assert min(shapes) < 0.6 and tall >= 0.2, sorted(shapes)  # flat-only caps: ~5 % tall
+
+
 def test_a_turned_lake_camera_sees_its_scene_move_the_other_way() -> None:
     """The lake camera's background (sky, shore, water) seen by a level camera turned 0.05 rad
     right is the straight view shifted left by ~f * 0.05 px: a video turns its camera in the
