@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -331,12 +332,24 @@ def test_each_key_has_its_own_payload_limit(make_bus: Any) -> None:
     cmds = sub.subscribe(m.VelocityCommand, "t/limit/cmd", latest_only=False)
     logs = sub.subscribe(m.DataLogChunk, "t/limit/log", latest_only=False)
     padded = b"{" + b" " * 10_000 + b"}"  # 10 KB, and not a valid message either way
-    pub.session.put("t/limit/cmd", padded)
-    pub.session.put("t/limit/log", padded)
-    assert wait_for(lambda: sub.counters.rejected["t/limit/cmd"] > 0, 5)
+
+    def put_until(key: str, arrived: Callable[[], bool]) -> bool:
+        """A subscription reaches the router a moment after it is declared, and a put before
+        that reaches nobody: put again until it has arrived."""
+
+        def again() -> bool:
+            if arrived():
+                return True
+            pub.session.put(key, padded)
+            return False
+
+        return wait_for(again, 10, step_s=0.1)
+
+    assert put_until("t/limit/cmd", lambda: sub.counters.rejected["t/limit/cmd"] > 0)
     assert "over the limit of 4096" in sub.counters.last_error
-    assert wait_for(lambda: len(logs._queue) > 0, 5)  # under its limit: read (and refused then)
-    assert logs.take() == [] and sub.counters.rejected["t/limit/log"] == 1
+    # under its limit: read (and refused then, as no valid chunk)
+    assert put_until("t/limit/log", lambda: len(logs._queue) > 0)
+    assert logs.take() == [] and sub.counters.rejected["t/limit/log"] >= 1
     assert "DataLogChunk" in sub.counters.last_error
     assert cmds.take() == []
 
