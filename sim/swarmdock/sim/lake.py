@@ -13,8 +13,9 @@ Each frame is a new random scene and camera:
 * **sky**: gradients for dawn, noon, dusk and overcast, clouds, haze, the sun's disc and halo;
   a shore with a tree line and structures at 30-600 m, fading into the haze;
 * **objects**: the aMussel (dark neck, red to orange-red cap with wear, wet highlight, low to
-  standing tall out of the water, partial submersion, its reflection), red / orange / yellow buoys, boats, red and brown debris, lily
-  pads (green and reddish), floats; the aPad's own prongs at the bottom;
+  standing tall out of the water, partial submersion, its reflection), red / orange / yellow
+  buoys, boats, red and brown debris, lily pads (green and reddish), floats; the aPad's own
+  prongs at the bottom;
 * **lens and sensor**: droplets, vignetting, flare, motion and focus blur, exposure, white
   balance and gamma drift, noise (JPEG is the caller's).
 
