@@ -7,12 +7,11 @@ horizontal edges and cancels glitter, caps and prongs); a line through the agree
 the horizon (roll tilts it). With too few agreeing strips (the camera looks down at water, fog,
 night) there is no estimate and callers fall back to their fixed settings.
 
-Pure numpy + OpenCV; ~0.3 ms on a 640x480 frame.
+Pure numpy + OpenCV; ~0.9 ms on a 640x480 frame here (one core).
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import cv2
@@ -66,28 +65,27 @@ def estimate_horizon(
     after a ``texture_blur_px`` blur, which removes sensor noise), else the edge is a band of
     light on the water."""
     raw_h, raw_w = frame_bgr.shape[:2]
-    sideways = mounting != Mounting.UPRIGHT
-    w, h = imaging.upright_size(raw_w, raw_h, mounting)
-    scale = work_width_px / w
-    small_h = max(8, int(round(h * scale)))
-    size = (small_h, work_width_px) if sideways else (work_width_px, small_h)
-    small = upright(cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA), mounting)
-    grey = (small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)).astype(
-        np.float32
-    )
+    w = imaging.upright_size(raw_w, raw_h, mounting)[0]
+    # shrink by a whole factor (the last few rows and columns dropped): OpenCV's area average
+    # has a fast path for it, ~0.1 ms against ~0.3 ms for a fractional one
+    factor = max(1, min(round(w / work_width_px), raw_w // 8, raw_h // 8))
+    scale = 1.0 / factor
+    # grey before shrinking: the area average of one channel costs a third that of three
+    full = frame_bgr if frame_bgr.ndim == 2 else cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
+    cropped = full[: raw_h - raw_h % factor, : raw_w - raw_w % factor]
+    small = cv2.resize(cropped, (raw_w // factor, raw_h // factor), interpolation=cv2.INTER_AREA)
+    grey = upright(small, mounting).astype(np.float32)
     sh, sw = grey.shape
     grad = cv2.Sobel(cv2.GaussianBlur(grey, (0, 0), 1.0), cv2.CV_32F, 0, 1, ksize=3) / 8.0
     edges = np.linspace(0, sw, strips + 1).astype(int)
-    xs, ys = [], []
-    for a, b in itertools.pairwise(edges):
-        profile = np.abs(grad[2 : sh - 2, a:b].mean(axis=1))  # skip the border rows
-        k = int(np.argmax(profile))
-        if profile[k] >= min_contrast:
-            xs.append((a + b) / 2.0)
-            ys.append(k + 2.0)
-    if len(xs) < min_agreeing:
+    # each strip's mean gradient per row (the border rows skipped), all strips in one pass
+    profiles = np.abs(np.add.reduceat(grad[2 : sh - 2], edges[:-1], axis=1) / np.diff(edges))
+    rows_k = profiles.argmax(axis=0)
+    voting = profiles[rows_k, np.arange(strips)] >= min_contrast
+    if int(voting.sum()) < min_agreeing:
         return None
-    x, y = np.array(xs), np.array(ys)
+    x = ((edges[:-1] + edges[1:]) / 2.0)[voting]
+    y = rows_k[voting] + 2.0
     # every pair of votes proposes a line; the one most votes lie on wins (all pairs at once)
     i, j = np.triu_indices(len(x), 1)
     slopes = (y[j] - y[i]) / (x[j] - x[i])
@@ -99,7 +97,9 @@ def estimate_horizon(
     if n < min_agreeing:
         return None
     on_line = inliers[k] <= tolerance_px
-    slope, intercept = (float(v) for v in np.polyfit(x[on_line], y[on_line], 1))
+    xl, yl = x[on_line], y[on_line]  # least squares, closed form (np.polyfit's overhead)
+    slope = float(((xl - xl.mean()) * (yl - yl.mean())).sum() / ((xl - xl.mean()) ** 2).sum())
+    intercept = float(yl.mean() - slope * xl.mean())
     y_mid = intercept + slope * sw / 2
     if y_mid > max_row_fraction * sh:
         return None

@@ -1,7 +1,7 @@
 """The paper's hue-thresholding detector, on the raw (unrotated) frame.
 
-ROI crop -> HSV -> CLAHE on V -> two ``inRange`` for red around hue 0/180 -> connected
-components -> the largest blob that passes the heuristics (minimum size; no large blob high in
+ROI crop -> HSV -> CLAHE on V -> red around hue 0/180, saturated and bright (the paper's two
+``inRange``, computed a channel at a time) -> connected components -> the largest blob that passes the heuristics (minimum size; no large blob high in
 the image; a plausible aspect; perspective). The paper's ROI drops the upper 25 % of the upright
 image; by default the ROI instead starts just above the horizon found in the frame
 (``swarmdock.edge.horizon``), and the perspective checks count rows from that horizon over a
@@ -41,10 +41,10 @@ class HueDetector:
         self._clahe = cv2.createCLAHE(
             clipLimit=p.clahe_clip, tileGridSize=(p.clahe_tiles, p.clahe_tiles)
         )
-        self._lo1 = np.array([0, p.sat_min, p.val_min], np.uint8)
-        self._hi1 = np.array([p.hue_low_max, 255, 255], np.uint8)
-        self._lo2 = np.array([p.hue_high_min, p.sat_min, p.val_min], np.uint8)
-        self._hi2 = np.array([180, 255, 255], np.uint8)
+        # red: hue in [0, hue_low_max] or [hue_high_min, 180], as a table over the hue byte
+        hues = np.arange(256)
+        red = (hues <= p.hue_low_max) | ((hues >= p.hue_high_min) & (hues <= 180))
+        self._red_lut = np.where(red, 255, 0).astype(np.uint8)
         self._last_shape: tuple[int, int] = (-1, -1)
         self.horizon: Horizon | None = None  # of the last frame (horizon mode)
 
@@ -70,11 +70,16 @@ class HueDetector:
         hch, sch, vch = cv2.split(hsv)
         self._value = vch  # before CLAHE: the neck check compares raw brightness
         self._sat = sch  # the contrast check compares a blob's saturation with its ring
-        vch = self._clahe.apply(vch)
-        hsv = cv2.merge((hch, sch, vch))
-        m = cv2.bitwise_or(
-            cv2.inRange(hsv, self._lo1, self._hi1), cv2.inRange(hsv, self._lo2, self._hi2)
-        )
+        # the paper's two inRange on (H, S, CLAHE(V)), one channel at a time: the same mask
+        # for a third of the time, and CLAHE (the dearest step) only when a red, saturated
+        # pixel is there to keep
+        p = self.params
+        m = cv2.LUT(hch, self._red_lut)
+        if p.sat_min > 0:
+            cv2.bitwise_and(m, cv2.threshold(sch, p.sat_min - 1, 255, cv2.THRESH_BINARY)[1], m)
+        if p.val_min > 0 and cv2.countNonZero(m) > 0:
+            v_eq = self._clahe.apply(vch)
+            cv2.bitwise_and(m, cv2.threshold(v_eq, p.val_min - 1, 255, cv2.THRESH_BINARY)[1], m)
         return np.asarray(m, np.uint8), roi
 
     def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
@@ -224,9 +229,18 @@ class HueDetector:
         mounting: Mounting,
     ) -> BlobDetection | None:
         p = self.params
-        n, _labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        # components only inside the box around every mask pixel (sparse on water), by the
+        # block-based algorithm (BBDT): a third of the default's time, the same components
+        bx, by, bw_all, bh_all = cv2.boundingRect(m)
+        if bw_all == 0:
+            return None
+        n, _labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+            m[by : by + bh_all, bx : bx + bw_all], 8, cv2.CV_32S, cv2.CCL_GRANA
+        )
         if n <= 1:
             return None
+        stats[:, cv2.CC_STAT_LEFT] += bx
+        stats[:, cv2.CC_STAT_TOP] += by
         up_w, up_h = imaging.upright_size(w, h, mounting)
         order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
         passed: list[BlobDetection] = []
