@@ -213,6 +213,7 @@ class Renderer:
         )[:3600]
         self._noise = [self.rng.normal(0, 1, (h, w, 1)).astype(np.float32) for _ in range(4)]
         self._frame = 0
+        self._canvas = np.empty((h, w, 3), np.float32)  # render's work image, never returned
         self.template = dock_template()
         self.set_appearance(self.appearance)
 
@@ -250,17 +251,24 @@ class Renderer:
         horizon = h / 2 - f * math.tan(pitch) + (self._cols - w / 2) * math.tan(roll)  # (1, w)
         sky_mask = self._rows < horizon  # (h, w)
 
-        img = self._water.copy()
-        np.copyto(img, self._sky, where=sky_mask[..., None])
-        # waves: a drifting texture, stronger near the camera, only on the water
+        # rows above r0 are sky in every column, rows from r1 on water in every column: only
+        # the rows between need the per-pixel mask (a masked copy of the whole frame cost ~3 ms)
+        r0 = _row_clamp(math.floor(float(horizon.min())), h)
+        r1 = _row_clamp(math.ceil(float(horizon.max())) + 1, h)
+        img = self._canvas  # reused: a fresh 3.7 MB buffer a frame costs its page faults
+        img[:r0] = self._sky[:r0]
+        img[r1:] = self._water[r1:]
+        img[r0:r1] = np.where(sky_mask[r0:r1, :, None], self._sky[r0:r1], self._water[r0:r1])
+        # waves: a drifting texture, stronger near the camera, only on the water (the rows
+        # above r0 would only get +-0)
         ox = int((yaw_c / (2 * math.pi)) * 1024 * 4 + t_s * 9) % 512
         oy = int(t_s * 23 + world.wave_height_m * 40 * math.sin(t_s)) % 384
-        tex = self._texture[oy : oy + h, ox : ox + w]
-        depth_w = np.clip((self._rows - horizon) / (h - horizon.min() + 1), 0, 1)
+        tex = self._texture[oy + r0 : oy + h, ox : ox + w]
+        depth_w = np.clip((self._rows[r0:] - horizon) / (h - horizon.min() + 1), 0, 1)
         amp = a.wave_texture_strength * (0.4 + 0.6 * depth_w) * (1 + 4 * world.wave_height_m)
-        img += ((tex - 0.5) * amp * ~sky_mask)[..., None]
+        img[r0:] += ((tex - 0.5) * amp * ~sky_mask[r0:])[..., None]
         self._draw_shore(img, horizon, yaw_c)
-        self._draw_glare(img, horizon, yaw_c, t_s)
+        self._draw_glare(img, horizon, yaw_c, t_s, r0)
         truths: list[GroundTruth] = []
         items = self._scene_items(world, yaw_c, pitch, roll, t_s)
         for _, kind, payload in sorted(items, key=lambda it: -it[0]):
@@ -273,7 +281,7 @@ class Renderer:
         self._draw_dock(img, world)
         img += self._noise_u8[self._frame % 4] if a.noise_std > 0 else 0
         self._frame += 1
-        up = np.clip(img, 0, 255).astype(np.uint8)
+        up = np.clip(img, 0, 255, out=img).astype(np.uint8)
         if channel == "ir":
             up = self._to_ir(up, truths)
         raw = self._to_raw(up)
@@ -306,12 +314,21 @@ class Renderer:
         idx = ((az % (2 * math.pi)) / (2 * math.pi) * 3600).astype(int) % 3600
         height_px = 3 + 22 * self._shore_profile[idx]
         top = horizon - height_px[None, :]
-        band = (self._rows >= top) & (self._rows < horizon)
-        img[band] = np.array(self.appearance.shore_bgr, np.float32) * self._gain
+        # only the rows the shore can reach (a boolean assignment over the whole frame ~2 ms)
+        r0 = _row_clamp(math.floor(float(top.min())), self._h)
+        r1 = _row_clamp(math.ceil(float(horizon.max())) + 1, self._h)
+        band = (self._rows[r0:r1] >= top) & (self._rows[r0:r1] < horizon)
+        img[r0:r1][band] = np.array(self.appearance.shore_bgr, np.float32) * self._gain
 
     def _draw_glare(
-        self, img: NDArray[np.float32], horizon: NDArray[np.floating[Any]], yaw_c: float, t_s: float
+        self,
+        img: NDArray[np.float32],
+        horizon: NDArray[np.floating[Any]],
+        yaw_c: float,
+        t_s: float,
+        r0: int = 0,
     ) -> None:
+        """The sun's glare and glitter on the water (rows from ``r0``: above it, all sky)."""
         a = self.appearance
         rel = math.atan2(math.sin(a.sun_azimuth_rad - yaw_c), math.cos(a.sun_azimuth_rad - yaw_c))
         if abs(rel) > 1.2:
@@ -321,9 +338,10 @@ class Renderer:
         h0 = float(horizon.mean())
         cy = h0 + (h - h0) * (0.15 + 0.5 * min(1.0, a.sun_elevation_rad))
         sx, sy = 60 + 80 * a.sun_elevation_rad, 40 + 60 * a.sun_elevation_rad
-        g = np.exp(-(((self._cols - cx) / sx) ** 2) - ((self._rows - cy) / sy) ** 2)
-        g *= self._rows > horizon
-        img += (g * a.glare_strength)[..., None]
+        rows = self._rows[r0:]
+        g = np.exp(-(((self._cols - cx) / sx) ** 2) - ((rows - cy) / sy) ** 2)
+        g *= rows > horizon
+        img[r0:] += (g * a.glare_strength)[..., None]
         n = a.glitter_count
         if n > 0:
             rng = np.random.default_rng(int(t_s * 30) + 7)
@@ -567,3 +585,7 @@ class Renderer:
         xa, xb = max(0, x0), min(self._w, x0 + tw)
         if xb > xa:
             img[y0:, xa:xb] = tpl[:, xa - x0 : xb - x0].astype(np.float32) * gain
+
+
+def _row_clamp(row: int, height: int) -> int:
+    return min(max(row, 0), height)

@@ -324,9 +324,15 @@ def run_stack(
                 with lock:
                     reached[stage].setdefault(capture_ns, time.perf_counter())
 
+        #: each hue detection's own work in its process (s): the rest of the hop is the bus,
+        #: the decode and waiting for a core
+        hue_work_s: list[float] = []
+
         def on_hue(sample: Any) -> None:
             hue_count[0] += 1
-            seen("hue", json.loads(sample.payload.to_bytes())["capture_ns"])
+            det = json.loads(sample.payload.to_bytes())
+            seen("hue", det["capture_ns"])
+            hue_work_s.append(float(det.get("processing_s") or 0.0))
 
         def watch(stage: str, field: str) -> Callable[[Any], None]:
             return lambda sample: seen(stage, json.loads(sample.payload.to_bytes()).get(field, 0))
@@ -372,6 +378,7 @@ def run_stack(
                 latencies.clear()
                 for r in reached.values():
                     r.clear()
+                hue_work_s.clear()
             rss: list[float] = []
             while time.monotonic() - wall0 < duration_s:
                 time.sleep(0.5)
@@ -387,6 +394,8 @@ def run_stack(
             with lock:
                 lat = list(latencies)
                 hops = _hops(reached)
+                if hue_work_s:
+                    hops["hue detection's own work"] = statistics.median(hue_work_s) * 1e3
             ping = bench_pingpong(stack.endpoint, 200) if measure_latency else []
         finally:
             for s in subs:
