@@ -23,6 +23,7 @@ METRICS = {
     "vehicle_cpu_cores_raw",
     "vehicle_cpu_cores",
     "vehicle_cpu_cores_30fps",
+    "vehicle_cpu_cores_own_clock",
     "stack_cpu_cores",
     "vehicle_cpu_cores_composed",
     "vehicle_rss_mb",

@@ -110,3 +110,15 @@ def test_a_mission_wait_says_at_once_when_the_vehicle_cannot_act(make_bus: Any) 
     threading.Thread(target=clock_only, daemon=True).start()
     with pytest.raises(MissionError, match="no docking state"):  # the clock runs, docking is gone
         mc.wait_until(lambda _new: False, timeout_s=100.0)
+
+
+def test_up_on_wall_clocks_is_refused_where_it_cannot_hold() -> None:
+    # the world is stamped in wall time only in real time, on one simulated vehicle
+    for extra in (["--speed", "2"], ["--real"], ["--apads", "2"]):
+        out = subprocess.run(
+            [sys.executable, "-m", "swarmdock.tools", "up", "--wall-clock", *extra],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 2 and "--wall-clock" in out.stderr, (extra, out.stderr)

@@ -404,12 +404,13 @@ class World:
         )
 
     def snapshot(
-        self, *, apad_id: str, sender_id: str, now_ns: int, rig: int = 0
+        self, *, apad_id: str, sender_id: str, now_ns: int, rig: int = 0, epoch_ns: int = 0
     ) -> m.SimWorldState:
         """What aPad ``rig``'s camera sees: its own pose and pan, every aMussel (one docked at
-        another aPad is reported docked with no dock of this one, so it is not drawn here)."""
+        another aPad is reported docked with no dock of this one, so it is not drawn here).
+        ``epoch_ns``: the stamp of the world's time 0 (0, or a wall time: see SimLoop)."""
         r = self.rigs[rig]
-        t_ns = int(round(self.t_s * 1e9))
+        t_ns = int(round(self.t_s * 1e9)) + epoch_ns
         return m.SimWorldState(
             sender_id=sender_id,
             capture_ns=t_ns,

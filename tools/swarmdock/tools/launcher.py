@@ -557,6 +557,13 @@ def entry(argv: list[str]) -> int:
         help="simulation speed factor (sim only; default real time)",
     )
     parser.add_argument(
+        "--wall-clock",
+        action="store_true",
+        help="the simulated vehicle with every service on its own wall clock, as on the real "
+        "aPad: the simulator stamps its world in wall time and nobody follows the swarm "
+        "clock's ticks (real time only: not with --speed, --real or --apads)",
+    )
+    parser.add_argument(
         "--apads",
         type=int,
         default=1,
@@ -566,6 +573,11 @@ def entry(argv: list[str]) -> int:
         "agents), routers meshed as over WiFi; the shore router listens on --port",
     )
     args = parser.parse_args(argv)
+    if args.wall_clock and (args.real or args.apads > 1 or args.speed != 1.0):
+        parser.error(
+            "--wall-clock runs one simulated vehicle in real time: not with --real, "
+            "--apads or a --speed other than 1"
+        )
     log = setup("launcher")
     if args.apads > 1:
         if args.dashboard is not None:
@@ -578,6 +590,10 @@ def entry(argv: list[str]) -> int:
             doc = settings_mod.read_file(args.config)
             vehicle = str(doc.get("vehicle_id", "apad1"))
         wiring = wiring_mod.load(path)
+        sim_args = ["--speed", str(args.speed)]
+        if args.wall_clock:
+            wiring = wiring.model_copy(update={"clock": "wall"})
+            sim_args += ["--set", "world_epoch=wall"]
         if args.dashboard is not None:
             wiring = wiring_mod.with_dashboard(
                 wiring, web_port=args.dashboard, grpc_port=args.dashboard_grpc_port
@@ -590,7 +606,7 @@ def entry(argv: list[str]) -> int:
             namespace=args.namespace,
             vehicle_id=vehicle or "apad1",
             port=args.port,
-            service_args={"sim": ["--speed", str(args.speed)]},
+            service_args={"sim": sim_args},
             secure=args.secure,
             state_dir=args.state_dir or (Path("state") if args.real else None),
             listen=args.listen,

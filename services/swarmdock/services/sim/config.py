@@ -1,8 +1,8 @@
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.keys import check_id
@@ -29,6 +29,11 @@ class SimSettings(ServiceSettings):
     speed_ref_timeout_s: float = Field(default=0.5, gt=0.0)
     #: stepped mode: the world (and the clock) advance only when asked on <ns>/sim/<v>/step
     stepped: bool = False
+    #: what the world's time 0 is stamped as. "zero": the swarm clock's 0, the vehicle's
+    #: services follow the clock's ticks (``--clock sim``). "wall": the wall time the world
+    #: starts at, so the services run on their own wall clocks (``--clock wall``, as on a real
+    #: aPad) and receive no ticks; real time only (speed 1, not stepped, not in lockstep)
+    world_epoch: Literal["zero", "wall"] = "zero"
     #: stop after this much simulated time (0: run until stopped)
     duration_s: float = Field(default=0.0, ge=0.0)
     #: lockstep (``sim_lockstep``): the services the world waits for at each step (those of
@@ -45,3 +50,12 @@ class SimSettings(ServiceSettings):
     @classmethod
     def _ids(cls, value: list[str]) -> list[str]:
         return [check_id(v) for v in value]
+
+    @model_validator(mode="after")
+    def _wall_epoch_is_real_time(self) -> SimSettings:
+        if self.world_epoch == "wall" and (self.speed != 1.0 or self.stepped or self.sim_lockstep):
+            raise ValueError(
+                "world_epoch='wall' runs the world on the wall clock: it needs speed=1 and "
+                "neither stepped nor sim_lockstep"
+            )
+        return self

@@ -82,10 +82,13 @@ class SimLoop:
         #: the loop that also reports the aMussels (one report each, whichever aPad holds
         #: them) knows every aPad's vehicle id; the others leave it None
         self.vehicle_ids: list[str] | None = [vehicle_id] if rig == 0 else None
+        #: the stamp of the world's time 0: 0 on the swarm clock; a wall time when the
+        #: vehicle's services run on their own wall clocks (``world_epoch="wall"``)
+        self.epoch_ns = 0
 
     @property
     def t_ns(self) -> int:
-        return int(round(self.world.t_s * 1e9))
+        return int(round(self.world.t_s * 1e9)) + self.epoch_ns
 
     def stamp(self) -> dict[str, Any]:
         return {"sender_id": self.sender_id, "capture_ns": self.t_ns, "publish_ns": self.t_ns}
@@ -124,7 +127,11 @@ class SimLoop:
         t, s = w.t_s, self.stamp()
         if self._every["world"].due(t):
             out.world = w.snapshot(
-                apad_id=self.vehicle_id, sender_id=self.sender_id, now_ns=self.t_ns, rig=rig
+                apad_id=self.vehicle_id,
+                sender_id=self.sender_id,
+                now_ns=self.t_ns,
+                rig=rig,
+                epoch_ns=self.epoch_ns,
             )
         if self._every["imu"].due(t):
             out.imu = m.ImuSample.model_validate({**s, **w.imu(rig=rig)})

@@ -128,6 +128,10 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         run_lockstep(settings, rt, advance, clock_pub, budget)
         return
     dt, wall0 = settings.physics_dt_s, time.monotonic()
+    if settings.world_epoch == "wall":  # stamps on the wall clock: the world's 0 is now
+        epoch_ns = time.time_ns() - int(round(world.t_s * 1e9))
+        for h in hw:
+            h.loop.epoch_ns = epoch_ns
     while not rt.stop.is_set():
         if settings.stepped and not budget.wait_for_budget():
             continue

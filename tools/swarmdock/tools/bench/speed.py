@@ -20,6 +20,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   a real camera does not do; the camera reports its render CPU), baseline the machine's cores;
   ``stack_cpu_cores``: everything, the simulator included (what ``vehicle_cpu_cores`` was before stop 24).
   ``vehicle_cpu_cores_composed``: the same with every vehicle service in one process.
+  ``vehicle_cpu_cores_own_clock`` (and ``_30fps_own_clock``, full runs only): every vehicle
+  service on its own wall clock as on a real aPad, the simulator stamping the world on the
+  wall clock (``world_epoch=wall``), so no service receives the swarm clock's 50 Hz ticks.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
@@ -263,11 +266,14 @@ def run_stack(
     measure_latency: bool = True,
     composed: bool = False,
     encoding: str = "jpeg",
+    own_clock: bool = False,
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
     (``swarmdock host``), the simulator apart. ``encoding``: how the camera's frames travel
-    to the detectors (raw in shared memory, or JPEG)."""
+    to the detectors (raw in shared memory, or JPEG). ``own_clock``: every vehicle service
+    on its own wall clock, as on a real aPad (the world stamped on the wall clock, real time
+    only), so none of them receives the swarm clock's ticks."""
     import threading
 
     from swarmdock.schemas import messages as m
@@ -285,10 +291,16 @@ def run_stack(
         ],
         "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
+    if own_clock:
+        if speed != 1.0:
+            raise ValueError("own_clock runs in real time: speed must be 1")
+        args["sim"] += ["--set", "world_epoch=wall"]
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
     wiring = composed_wiring(sim_wiring()) if composed else sim_wiring()
+    if own_clock:
+        wiring = wiring.model_copy(update={"clock": "wall"})
     with Stack(wiring, service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
@@ -363,13 +375,15 @@ def run_stack(
                 return float(st.detail.get("sim_cpu_s", 0.0)) if st is not None else 0.0
 
             # pan, acquire and start the approach before measuring
-            mission.wait_until(
+            if not mission.wait_until(
                 lambda _new: (
                     mission.last_state is not None
                     and mission.last_state.phase == m.DockingPhase.APPROACH
                 ),
                 30.0,
-            )
+            ):
+                phase = mission.last_state.phase.value if mission.last_state else "no state"
+                raise StackError(f"the approach never started in 30 s ({phase}; logs in {logs})")
             render0 = twin_render_cpu_s()
             each0 = {n: sum(p.cpu_times()[:2]) for n, p in by_name.items()}
             sim0, wall0 = clock.now_ns(), time.monotonic()
@@ -719,6 +733,31 @@ def run_all(quick: bool) -> dict[str, Any]:
         note="camera at 10 frames/s, every vehicle service in one process; "
         "baseline: separate processes",
     )
+    console.print("  vehicle stack on its own wall clock (no swarm clock ticks), 10 frames/s ...")
+    own = [
+        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, own_clock=True) for _ in range(runs)
+    ]
+    out["vehicle_cpu_cores_own_clock"] = metric(
+        [o["vehicle_cpu_cores"] for o in own],
+        "cores",
+        cpu10,
+        higher_is_better=False,
+        note="camera at 10 frames/s, every vehicle service on its own wall clock as on a real "
+        "aPad (the world stamped on the wall clock: no 50 Hz ticks to each service); "
+        "baseline: the services on the swarm clock, same run",
+    )
+    if not quick:
+        own30 = [
+            run_stack(fps=30.0, duration_s=15.0, own_clock=True, measure_latency=False)
+            for _ in range(runs)
+        ]
+        out["vehicle_cpu_cores_30fps_own_clock"] = metric(
+            [o["vehicle_cpu_cores"] for o in own30],
+            "cores",
+            cpu30,
+            higher_is_better=False,
+            note="camera at 30 frames/s, own wall clocks; baseline: on the swarm clock",
+        )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
     speeds = []
