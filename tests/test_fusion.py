@@ -601,3 +601,23 @@ def test_a_track_is_not_valid_after_max_coast_cycles_without_a_detection() -> No
     assert f.initialised  # coasting: the state is kept until the discontinuation flush
     est = feed(f, 1, start=30, hue=(0.1, 0.0))[0]
     assert est.valid
+
+
+def test_fusion_leaves_scipy_stats_out_until_a_likelihood_is_asked_for() -> None:
+    """filterpy imports scipy.stats (~40 MiB resident) for likelihoods fusion never reads."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from swarmdock.services.fusion.filter import TrackingFilter\n"
+        "import filterpy.kalman\n"
+        "assert 'scipy.stats' not in sys.modules, 'scipy.stats imported'\n"
+        "from filterpy.stats import logpdf, gaussian\n"
+        "assert abs(logpdf(1.0, 0.0, 1.0) + 1.4189385) < 1e-6\n"
+        "assert abs(gaussian(0.0, 0.0, 1.0) - 0.3989423) < 1e-6\n"
+        "assert 'scipy.stats' in sys.modules\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
