@@ -57,6 +57,21 @@ def test_the_check_above_can_fail() -> None:
     assert out.stdout.strip() == "True"
 
 
+@pytest.mark.parametrize(
+    "module",
+    [
+        "swarmdock.services.motion.main",
+        "swarmdock.services.charger.main",
+        "swarmdock.services.docking.main",
+    ],
+)
+def test_services_with_no_pixels_load_no_numpy(module: str) -> None:
+    # ~10 MiB resident a process: the frame's type in the hardware interfaces is for mypy only
+    out = _python(f"import sys, {module}; print('numpy' in sys.modules)")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False", f"importing {module} loads numpy"
+
+
 def test_no_symbolic_links_in_the_tree() -> None:
     files = subprocess.run(
         ["git", "ls-files", "-s"], capture_output=True, text=True, cwd=ROOT, check=True

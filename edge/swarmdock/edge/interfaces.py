@@ -11,12 +11,14 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 from types import TracebackType
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING
 
 from swarmdock.edge.errors import StaleReading
 from swarmdock.schemas.messages import LatchState, Mounting
+
+if TYPE_CHECKING:  # numpy only for the frame's type: motion, charger and broker never load it
+    import numpy as np
+    from numpy.typing import NDArray
 
 
 class Device(abc.ABC):
