@@ -253,8 +253,8 @@ class Renderer:
 
         # rows above r0 are sky in every column, rows from r1 on water in every column: only
         # the rows between need the per-pixel mask (a masked copy of the whole frame cost ~3 ms)
-        r0 = _row_clamp(math.floor(float(horizon.min())), h)
-        r1 = _row_clamp(math.ceil(float(horizon.max())) + 1, h)
+        r0 = _row_clamp(np.floor(horizon.min()), h)
+        r1 = _row_clamp(np.ceil(horizon.max()) + 1, h)
         img = self._canvas  # reused: a fresh 3.7 MB buffer a frame costs its page faults
         img[:r0] = self._sky[:r0]
         img[r1:] = self._water[r1:]
@@ -315,8 +315,8 @@ class Renderer:
         height_px = 3 + 22 * self._shore_profile[idx]
         top = horizon - height_px[None, :]
         # only the rows the shore can reach (a boolean assignment over the whole frame ~2 ms)
-        r0 = _row_clamp(math.floor(float(top.min())), self._h)
-        r1 = _row_clamp(math.ceil(float(horizon.max())) + 1, self._h)
+        r0 = _row_clamp(np.floor(top.min()), self._h)
+        r1 = _row_clamp(np.ceil(horizon.max()) + 1, self._h)
         band = (self._rows[r0:r1] >= top) & (self._rows[r0:r1] < horizon)
         img[r0:r1][band] = np.array(self.appearance.shore_bgr, np.float32) * self._gain
 
@@ -587,5 +587,6 @@ class Renderer:
             img[y0:, xa:xb] = tpl[:, xa - x0 : xb - x0].astype(np.float32) * gain
 
 
-def _row_clamp(row: int, height: int) -> int:
-    return min(max(row, 0), height)
+def _row_clamp(row: float, height: int) -> int:
+    """A row index inside 0..height (a horizon far off the frame, even infinite, clamps)."""
+    return int(np.clip(row, 0, height))
