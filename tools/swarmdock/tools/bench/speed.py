@@ -629,7 +629,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     lat, ping, cpu10, cpu30, rss, stack10 = [], [], [], [], [], []
     for i in range(runs):
         console.print(f"  vehicle stack at 10 frames/s, run {i + 1}/{runs} ...")
-        s10 = run_stack(fps=10.0, duration_s=8.0 if quick else 20.0)
+        s10 = run_stack(fps=10.0, duration_s=5.0 if quick else 20.0)
         lat += s10["latency_ms"]
         ping += s10["ping_ms"]
         cpu10.append(s10["vehicle_cpu_cores"])
@@ -690,7 +690,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     )
     console.print("  vehicle stack with raw frames in shared memory ...")
     jp = [
-        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, encoding="raw") for _ in range(runs)
+        run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, encoding="raw") for _ in range(runs)
     ]
     jlat = [x for j in jp for x in j["latency_ms"]]
     if jlat:
@@ -709,7 +709,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     )
     console.print("  vehicle stack composed in one process, 10 frames/s ...")
     comp = [
-        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, composed=True) for _ in range(runs)
+        run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, composed=True) for _ in range(runs)
     ]
     clat = [x for c in comp for x in c["latency_ms"]]
     if clat:
@@ -735,7 +735,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     )
     console.print("  vehicle stack on its own wall clock (no swarm clock ticks), 10 frames/s ...")
     own = [
-        run_stack(fps=10.0, duration_s=8.0 if quick else 20.0, own_clock=True) for _ in range(runs)
+        run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, own_clock=True) for _ in range(runs)
     ]
     out["vehicle_cpu_cores_own_clock"] = metric(
         [o["vehicle_cpu_cores"] for o in own],
