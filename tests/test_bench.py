@@ -57,6 +57,11 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     cores = doc["_profile"]["process_cpu_cores"]
     assert {"camera", "hue", "nn", "fusion", "docking", "sim"} <= set(cores)
     assert all(v > 0 for v in cores.values())
+    # each target of the issues beside its figure, and whether this run met it
+    from swarmdock.tools.bench.speed import TARGETS
+
+    for name in TARGETS:
+        assert isinstance(doc[name]["target"]["met"], bool), name
 
 
 def test_monte_carlo_summary_bands() -> None:
@@ -97,3 +102,25 @@ def test_bench_memory_charges_each_import_to_its_package() -> None:
     assert doc["nn"]["model_session_mb"] > 0 and doc["docking"]["model_session_mb"] == 0
     bad = subprocess.run([*cmd, "warp-drive"], capture_output=True, text=True)
     assert bad.returncode == 2 and "warp-drive" in bad.stderr
+
+
+def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
+    from swarmdock.tools.bench.speed import TARGETS, with_targets
+
+    doc = with_targets(
+        {
+            "hue_fps": {"value": 350.0, "ratio": 1.01},
+            "fusion_cycle_us": {"value": 43.0, "ratio": 2.5},
+            "vehicle_rss_mb": {"value": 939.0, "ratio": 0.68},
+            "frame_to_command_ms": {"value": 12.5, "ratio": 24.0},
+            "nn_map50": {"value": 0.988, "ratio": None},
+            "_profile": {},
+        }
+    )
+    assert doc["hue_fps"]["target"] == {"on": "ratio", "op": ">=", "value": 0.95, "met": True}
+    assert doc["fusion_cycle_us"]["target"]["met"] is False  # 2.5x the bare filter
+    assert doc["vehicle_rss_mb"]["target"]["met"] is True
+    assert doc["frame_to_command_ms"]["target"]["met"] is False
+    assert doc["nn_map50"]["target"]["met"] is True  # on its value, not its missing ratio
+    assert "target" not in doc["_profile"]
+    assert set(TARGETS) <= METRICS | {"vehicle_rss_mb_composed"}  # every one is measured

@@ -27,6 +27,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
   as it goes, vs the bare physics alone.
+
+A metric with a target of issue 11 or 14 (:data:`TARGETS`) carries ``target``: what is compared
+(``value`` or ``ratio``), how, the bound and whether the run met it; the table prints it.
 """
 
 from __future__ import annotations
@@ -801,14 +804,48 @@ def run_all(quick: bool) -> dict[str, Any]:
     return out
 
 
+#: issue 14's and issue 11's speed and size targets: metric -> (what is compared, how, bound)
+TARGETS: dict[str, tuple[str, str, float]] = {
+    "hue_fps": ("ratio", ">=", 0.95),
+    "nn_fps": ("value", ">=", 100.0),
+    "nn_map50": ("value", ">=", 0.97),
+    "fusion_cycle_us": ("ratio", "<=", 2.0),
+    "frame_to_command_ms": ("value", "<=", 3.0),
+    "frame_to_command_ms_p99": ("value", "<=", 10.0),
+    "vehicle_cpu_cores": ("value", "<=", 0.3),
+    "vehicle_cpu_cores_30fps": ("value", "<=", 0.6),
+    "vehicle_rss_mb": ("value", "<=", 1000.0),
+    "vehicle_rss_mb_composed": ("value", "<=", 400.0),
+    "sim_speedup": ("value", ">=", 10.0),
+}
+
+
+def with_targets(result: dict[str, Any]) -> dict[str, Any]:
+    """Each metric that has a target gets ``target``: what is compared (its value or its
+    ratio), how, the bound, and whether this run met it."""
+    for name, (on, op, bound) in TARGETS.items():
+        r = result.get(name)
+        if not isinstance(r, dict) or r.get(on) is None:
+            continue
+        got = float(r[on])
+        r["target"] = {
+            "on": on,
+            "op": op,
+            "value": bound,
+            "met": got >= bound if op == ">=" else got <= bound,
+        }
+    return result
+
+
 def _table(result: dict[str, Any]) -> None:
     t = Table(title="swarmdock bench")
-    for col in ("metric", "value", "baseline", "ratio", "runs", "spread (min-max)"):
+    for col in ("metric", "value", "baseline", "ratio", "runs", "spread (min-max)", "target"):
         t.add_column(col)
     for name, r in result.items():
         if name.startswith("_"):
             continue
         sp = r.get("spread")
+        tg = r.get("target")
         t.add_row(
             name,
             f"{r['value']:.3g} {r['unit']}",
@@ -816,6 +853,9 @@ def _table(result: dict[str, Any]) -> None:
             f"{r['ratio']:.2f}" if r.get("ratio") else "-",
             str(r.get("runs", "")),
             f"{sp['min']:.3g}-{sp['max']:.3g}" if sp else "",
+            f"{tg['on']} {tg['op']} {tg['value']:g}: {'met' if tg['met'] else 'not met'}"
+            if tg
+            else "",
         )
     Console().print(t)
     prof = result.get("_profile")
@@ -847,7 +887,11 @@ def entry(name: str, argv: list[str]) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="a smoke run (under two minutes)")
     args = parser.parse_args(argv)
-    result = bench_render(60 if args.quick else 300) if name == "render" else run_all(args.quick)
+    result = (
+        bench_render(60 if args.quick else 300)
+        if name == "render"
+        else with_targets(run_all(args.quick))
+    )
     if args.json:
         print(json.dumps(result))
     else:
