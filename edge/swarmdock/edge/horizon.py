@@ -69,7 +69,6 @@ def estimate_horizon(
     # shrink by a whole factor (the last few rows and columns dropped): OpenCV's area average
     # has a fast path for it, ~0.1 ms against ~0.3 ms for a fractional one
     factor = max(1, min(round(w / work_width_px), raw_w // 8, raw_h // 8))
-    scale = 1.0 / factor
     # grey before shrinking: the area average of one channel costs a third that of three
     full = frame_bgr if frame_bgr.ndim == 2 else cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY)
     cropped = full[: raw_h - raw_h % factor, : raw_w - raw_w % factor]
@@ -111,5 +110,5 @@ def estimate_horizon(
     below = texture[(rows > 1.5) & (rows < band)]
     if above.size and below.size and np.median(above) > smoothness * np.median(below):
         return None
-    y_centre = y_mid / scale
+    y_centre = y_mid * factor
     return Horizon(y_centre_px=float(y_centre), slope=slope, width_px=w, agreeing=n)

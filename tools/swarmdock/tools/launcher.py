@@ -54,6 +54,13 @@ def real_wiring() -> Wiring:
     return wiring_mod.load(wiring_mod.REAL_WIRING)
 
 
+def on_wall_clocks(wiring: Wiring, sim_args: list[str]) -> tuple[Wiring, list[str]]:
+    """The simulated vehicle as the real one runs: every service on its own wall clock, the
+    simulator stamping its world in wall time (real time only: the simulator refuses
+    otherwise)."""
+    return wiring.model_copy(update={"clock": "wall"}), [*sim_args, "--set", "world_epoch=wall"]
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -592,8 +599,7 @@ def entry(argv: list[str]) -> int:
         wiring = wiring_mod.load(path)
         sim_args = ["--speed", str(args.speed)]
         if args.wall_clock:
-            wiring = wiring.model_copy(update={"clock": "wall"})
-            sim_args += ["--set", "world_epoch=wall"]
+            wiring, sim_args = on_wall_clocks(wiring, sim_args)
         if args.dashboard is not None:
             wiring = wiring_mod.with_dashboard(
                 wiring, web_port=args.dashboard, grpc_port=args.dashboard_grpc_port

@@ -129,7 +129,7 @@ def main(settings: SimSettings, rt: Runtime) -> None:
         return
     dt, wall0 = settings.physics_dt_s, time.monotonic()
     if settings.world_epoch == "wall":  # stamps on the wall clock: the world's 0 is now
-        epoch_ns = time.time_ns() - int(round(world.t_s * 1e9))
+        epoch_ns = time.time_ns() - hw[0].loop.t_ns  # (its epoch is still 0 here)
         for h in hw:
             h.loop.epoch_ns = epoch_ns
     while not rt.stop.is_set():

@@ -280,7 +280,7 @@ def run_stack(
     import threading
 
     from swarmdock.schemas import messages as m
-    from swarmdock.tools.launcher import Stack, sim_wiring
+    from swarmdock.tools.launcher import Stack, on_wall_clocks, sim_wiring
     from swarmdock.tools.wiring import composed as composed_wiring
 
     args = {
@@ -294,16 +294,14 @@ def run_stack(
         ],
         "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
-    if own_clock:
-        if speed != 1.0:
-            raise ValueError("own_clock runs in real time: speed must be 1")
-        args["sim"] += ["--set", "world_epoch=wall"]
+    if own_clock and speed != 1.0:
+        raise ValueError("own_clock runs in real time: speed must be 1")
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
     wiring = composed_wiring(sim_wiring()) if composed else sim_wiring()
     if own_clock:
-        wiring = wiring.model_copy(update={"clock": "wall"})
+        wiring, args["sim"] = on_wall_clocks(wiring, args["sim"])
     with Stack(wiring, service_args=args, log_dir=logs) as stack:
         missing = stack.wait_alive(90)
         if missing:
