@@ -27,6 +27,12 @@ def fuzz_examples(n: int) -> int:
     return n * FUZZ_X
 
 
+#: a test that loads both cores by itself (a whole fleet or vehicle of processes, a browser):
+#: under ``scripts/test`` (``pytest -n 2 --dist loadgroup``) these take turns on one worker, so
+#: two of them never share the machine while the other worker runs the rest
+heavy = pytest.mark.xdist_group("heavy")
+
+
 @pytest.fixture
 def router() -> Iterator[str]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"

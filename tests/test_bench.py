@@ -11,6 +11,8 @@ import pytest
 
 from swarmdock.tools.bench.montecarlo import Trial, summarise
 
+from .conftest import heavy
+
 METRICS = {
     "hue_fps",
     "nn_fps",
@@ -31,6 +33,7 @@ METRICS = {
 }
 
 
+@heavy
 @pytest.mark.timeout(400)
 def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     try:  # inside pytest's own limit, so a hang says where it hung

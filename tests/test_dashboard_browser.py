@@ -19,6 +19,7 @@ from swarmdock.tools import wiring as w
 from swarmdock.tools.launcher import Stack, free_port, sim_wiring
 
 from . import browser
+from .conftest import heavy
 
 
 def vehicle_view_drawn(img: np.ndarray) -> list[str]:
@@ -74,6 +75,7 @@ class PacedWorld:
         self.thread.join(15)
 
 
+@heavy
 @pytest.mark.timeout(400)
 def test_the_live_dashboard_shows_one_apad_docking_in_a_browser(tmp_path: Path) -> None:
     browser.chromium_or_skip()

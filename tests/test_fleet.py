@@ -24,7 +24,7 @@ from swarmdock.sim.world import World
 from swarmdock.tools.fleet import FleetLedger, run_fleet_demo
 
 from . import browser
-from .conftest import wait_for
+from .conftest import heavy, wait_for
 
 
 def _ev(rid: str, mid: str, state: m.RequestState, apad: str, epoch: int = 1) -> m.RequestEvent:
@@ -108,6 +108,7 @@ def test_one_world_gives_each_apad_its_own_hardware_and_one_status_per_amussel()
     assert len(outs[0].amussels) == 4 and outs[1].amussels == []  # reported once, not twice
 
 
+@heavy
 @pytest.mark.timeout(600)  # 20 processes on 2 cores: ~65-100 s here, more on a busy machine
 def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path) -> None:
     out = io.StringIO()

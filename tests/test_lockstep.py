@@ -9,6 +9,8 @@ import sys
 import threading
 from typing import Any
 
+import pytest
+
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.lockstep import barrier_waits_for, missing_messages, next_step_ns
 from swarmdock.runtime.service import Runtime
@@ -16,7 +18,7 @@ from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
-from .conftest import client_settings, wait_for
+from .conftest import client_settings, heavy, wait_for
 
 MS = 1_000_000
 STAMP: dict[str, Any] = {"sender_id": "apad1/test", "capture_ns": 0, "publish_ns": 0}
@@ -161,6 +163,8 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
     done.set()
 
 
+@heavy
+@pytest.mark.timeout(300)  # two lockstep trials of whole vehicles: ~45 s here
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     """The issue's check, small: one trial (the vehicle's services composed in one process,
     lockstep's default), then two trials two at a time (``--jobs 2``) with every service its

@@ -14,6 +14,8 @@ import pytest
 from swarmdock.tools import netns
 from swarmdock.tools.faults import lossy_wifi_case
 
+from .conftest import heavy
+
 WHY_NOT = netns.why_not()
 pytestmark = pytest.mark.skipif(bool(WHY_NOT), reason=WHY_NOT or "-")
 
@@ -22,6 +24,7 @@ pytestmark = pytest.mark.skipif(bool(WHY_NOT), reason=WHY_NOT or "-")
 LOSS = int(os.environ.get("SWARMDOCK_LOSS_PERCENT", "10"))
 
 
+@heavy
 @pytest.mark.timeout(600)  # ~80-100 s at 10 % loss; far longer at 20-30 %
 def test_lossy_links_and_a_long_partition_lose_no_request_and_never_double_claim(
     tmp_path: Path,
