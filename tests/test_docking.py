@@ -492,3 +492,116 @@ def test_a_restart_keeps_the_docks_and_ends_the_attempt_with_a_reason(tmp_path: 
     (tmp_path / "bad.sqlite").write_bytes(b"not a database at all" * 100)
     with pytest.raises(StoreError, match=r"bad\.sqlite"):
         StateStore(tmp_path / "bad.sqlite").load()
+
+
+class PlacedRig(Rig):
+    """A rig that knows where it is: the aPad at the origin heading north, the camera on the
+    attempt's dock, and where the aMussel asked for last reported itself."""
+
+    def __init__(self, **params: object) -> None:
+        super().__init__(**params)
+        self.fix: tuple[float, float] | None = None
+        self.fix_age_s = 0.0
+
+    def inputs(self) -> Inputs:
+        import dataclasses
+
+        from swarmdock.schemas.vehicle import dock_bearing_rad
+
+        inp = super().inputs()
+        s = st(self.t)
+        dock = self.mc.attempt.dock_index if self.mc.attempt else 0
+        assert inp.pan is not None
+        return dataclasses.replace(
+            inp,
+            pan=inp.pan.model_copy(update={"angle_rad": dock_bearing_rad(dock)}),
+            gps=m.GpsFix(**s, north_m=0.0, east_m=0.0, std_m=0.5),  # type: ignore[arg-type]
+            imu=imu_at(self.t, yaw_rad=0.0),
+            target_fix=None
+            if self.fix is None
+            else (*self.fix, int((self.t - self.fix_age_s) * S)),
+        )
+
+
+def imu_at(t_s: float, *, yaw_rad: float) -> m.ImuSample:
+    return m.ImuSample(
+        **st(t_s),  # type: ignore[arg-type]
+        roll_rad=0.0,
+        pitch_rad=0.0,
+        yaw_rad=yaw_rad,
+        roll_rate_radps=0.0,
+        pitch_rate_radps=0.0,
+        yaw_rate_radps=0.0,
+        accel_x_mps2=0.0,
+        accel_y_mps2=0.0,
+        accel_z_mps2=-9.81,
+    )
+
+
+def test_the_search_passes_over_a_target_where_the_amussel_asked_for_cannot_be() -> None:
+    rig = PlacedRig()
+    rig.fix = (-6.0, 0.0)  # the aMussel asked for is south; the camera on dock 1 looks east
+    rig.dock(1)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.1, 0.3)  # another aMussel, straight ahead of the camera
+    events = [e for _ in range(20) for e in rig.step().events]
+    assert rig.mc.phase == P.SEARCH
+    rejected = [e for e in events if e.kind == m.DockingEventKind.TARGET_REJECTED]
+    assert len(rejected) == 1 and "-8" in rejected[0].message  # -86 deg, said once
+    out = rig.step()
+    assert out.yaw_rate_radps == pytest.approx(CALM.r_search_radps)  # still turning
+    # the one asked for comes into view: east of the aPad, a little to the camera's right
+    rig.fix = (-1.0, 6.0)
+    rig.track = (True, 0.35, 0.3)
+    rig.step()
+    assert rig.mc.phase == P.APPROACH
+
+
+@pytest.mark.parametrize(
+    ("params", "fix", "age_s"),
+    [
+        ({"target_bearing_gate_rad": 0.0}, (-6.0, 0.0), 0.0),  # the check turned off
+        ({}, (-6.0, 0.0), 30.0),  # a position too old to judge by
+        ({}, (-1.0, 0.0), 0.0),  # too near for GPS to tell a bearing
+        ({}, None, 0.0),  # the aMussel never said where it is
+    ],
+)
+def test_the_bearing_check_stands_aside_when_it_cannot_judge(
+    params: dict[str, float], fix: tuple[float, float] | None, age_s: float
+) -> None:
+    rig = PlacedRig(**params)
+    rig.fix, rig.fix_age_s = fix, age_s
+    rig.dock(1)
+    rig.run_until(P.SEARCH)
+    rig.track = (True, 0.1, 0.3)
+    rig.step()
+    assert rig.mc.phase == P.APPROACH
+
+
+@pytest.mark.parametrize(("yaw", "rel"), [(0.0, 0.0), (0.3, 0.12), (-1.2, -0.15)])
+def test_the_bearing_check_reads_a_rendered_cap_where_its_position_puts_it(
+    yaw: float, rel: float
+) -> None:
+    """Sign and scale, checked on the camera twin and the real hue detector: a cap rendered
+    at a relative bearing is found at the ex the check turns back into that bearing."""
+    from swarmdock.services.hue.detector import HueDetector
+
+    from .test_perception import scene
+
+    north, east = 5.0 * math.cos(yaw + rel), 5.0 * math.sin(yaw + rel)
+    found = HueDetector().detect(
+        Renderer(seed=4).render(scene([(north, east)], yaw=yaw)).raw, m.Mounting.CW90
+    )
+    assert found is not None and (found.ex_norm > 0.1) == (rel > 0.1)
+    mc = DockingMachine()
+    s = st(1.0)
+    inp = Inputs(
+        int(1.0 * S),
+        m.Track(**s, valid=True, ex_norm=found.ex_norm, ey_norm=found.ey_norm),  # type: ignore[arg-type]
+        pan=m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=0, moving=False),  # type: ignore[arg-type]
+        gps=m.GpsFix(**s, north_m=0.0, east_m=0.0, std_m=0.0),  # type: ignore[arg-type]
+        imu=imu_at(1.0, yaw_rad=yaw),
+        target_fix=(north, east, int(1.0 * S)),
+    )
+    judged = mc.bearing_mismatch_rad(inp)
+    assert judged is not None and abs(judged[0]) < 0.03, judged

@@ -405,7 +405,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         "<ns>/amussel/<amussel>/status",
         "AMusselStatus",
         "sim, amussel agent",
-        "broker, charger (monitor), dashboard",
+        "broker, charger (monitor), docking (the target's bearing), dashboard",
         Delivery.LATEST,
     ),
     KeySpec(

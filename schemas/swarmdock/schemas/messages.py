@@ -173,6 +173,8 @@ class DockingEventKind(StrEnum):
     ATTEMPT_STARTED = "attempt_started"
     TARGET_FOUND = "target_found"
     TARGET_LOST = "target_lost"
+    #: a target seen where the aMussel asked for cannot be (by its reported position): not taken
+    TARGET_REJECTED = "target_rejected"
     LATCH_CLOSED = "latch_closed"
     DOCKED = "docked"
     GRASP_FAILED = "grasp_failed"

@@ -58,6 +58,8 @@ class Inputs:
     condition: WaterCondition = WaterCondition.CALM
     gps: GpsFix | None = None
     imu: ImuSample | None = None
+    #: the attempt's aMussel as it last reported itself: north, east (m) and when (ns)
+    target_fix: tuple[float, float, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,7 @@ class DockingMachine:
         self.reason = ""
         self.history: deque[tuple[float, DockingPhase]] = deque(maxlen=200)
         self._events: list[Event] = []
+        self._rejecting = False  # the search is passing over a target that is not the one
 
     # --- what survives a restart ---------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -342,18 +345,55 @@ class DockingMachine:
         out.pan = (dock, self.pan_offset_rad[dock])
         self._phase_since_s = now_s  # wait for the pan to move again
 
+    def bearing_mismatch_rad(self, inp: Inputs) -> tuple[float, float] | None:
+        """How far the track's bearing is from the one the attempt's aMussel's reported
+        position gives, and the gate it must be inside (rad); None when it cannot be judged
+        (no fresh position, fix or heading, or too near for the GPS to tell)."""
+        p, t, fix = self.p, inp.track, inp.target_fix
+        if p.target_bearing_gate_rad <= 0 or t is None or fix is None:
+            return None
+        if inp.gps is None or inp.imu is None or inp.pan is None:
+            return None
+        if (inp.now_ns - fix[2]) * 1e-9 > p.target_position_max_age_s:
+            return None
+        dn, de = fix[0] - inp.gps.north_m, fix[1] - inp.gps.east_m
+        dist_m = math.hypot(dn, de)
+        if dist_m < p.target_check_min_m:
+            return None
+        # bearings clockwise from north; the camera looks along the hull's heading + the pan
+        expected = math.atan2(de, dn) - inp.imu.yaw_rad - inp.pan.angle_rad
+        seen = math.atan(t.ex_norm * (p.up_width_px / 2) / p.focal_px)
+        off = math.atan2(math.sin(seen - expected), math.cos(seen - expected))
+        std_m = p.target_position_std_m + inp.gps.std_m
+        return off, p.target_bearing_gate_rad + math.atan2(2.0 * std_m, dist_m)
+
     def _search(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
-        if inp.track is not None and inp.track.valid:
+        t = inp.track if inp.track is not None and inp.track.valid else None
+        judged = self.bearing_mismatch_rad(inp) if t is not None else None
+        if t is not None and judged is not None and abs(judged[0]) > judged[1]:
+            if not self._rejecting:  # said once per target passed over, not every cycle
+                self._events.append(
+                    Event(
+                        DockingEventKind.TARGET_REJECTED,
+                        f"target at ex={t.ex_norm:+.2f} is {math.degrees(judged[0]):+.0f} deg "
+                        f"from where {self.attempt.amussel_id} reports itself: searching on",
+                    )
+                )
+            self._rejecting = True
+        elif t is not None:
+            self._rejecting = False
             self._events.append(
                 Event(
                     DockingEventKind.TARGET_FOUND,
-                    f"target at ex={inp.track.ex_norm:+.2f} ey={inp.track.ey_norm:+.2f}",
+                    f"target at ex={t.ex_norm:+.2f} ey={t.ey_norm:+.2f}",
                 )
             )
             self._goto(P.APPROACH, now_s, "approaching")
             self._approach(inp, now_s, out)
             return
+        else:
+            self._rejecting = False
         if now_s - self._phase_since_s > self.p.search_timeout_s:
             self._fail(now_s, f"no aMussel found in {self.p.search_timeout_s:.0f} s of search")
             return

@@ -35,6 +35,11 @@ class DockingService:
         self.gps_in = bus.subscribe(m.GpsFix, k.gps(), latest_only=True, wakes=False)
         self.imu: m.ImuSample | None = None
         self.gps: m.GpsFix | None = None
+        # where each aMussel says it is: the attempt's tells it apart from others in view
+        self.amussels_in = bus.subscribe(
+            m.AMusselStatus, k.amussel_status_all(), latest_only=False, wakes=False
+        )
+        self.amussel_fix: dict[str, tuple[float, float, int]] = {}
         self.align_in = bus.subscribe(
             m.PanAlignment, k.pan_alignment(), latest_only=True, wakes=False
         )
@@ -136,6 +141,11 @@ class DockingService:
         got_water = self.water_in.latest()
         if got_water is not None:
             self.condition = got_water.message.condition
+        for st in self.amussels_in.take():
+            a = st.message
+            if a.north_m is not None and a.east_m is not None:
+                self.amussel_fix[a.amussel_id] = (a.north_m, a.east_m, a.capture_ns)
+        attempt = self.machine.attempt
         alive = self.alive_here()
         missing = tuple(s for s in self.s.upstream if s not in alive)
         self.seen_alive |= alive
@@ -162,6 +172,7 @@ class DockingService:
             self.condition,
             gps=self.gps,
             imu=self.imu,
+            target_fix=self.amussel_fix.get(attempt.amussel_id) if attempt else None,
         )
 
     def alive_here(self) -> set[str]:

@@ -44,3 +44,17 @@ class MachineParams(BaseModel):
     goto_timeout_s: float = Field(default=600.0, gt=0.0)
     gps_max_age_s: float = Field(default=2.0, gt=0.0)
     imu_max_age_s: float = Field(default=0.5, gt=0.0)
+    #: the aMussel asked for, told apart from the others by the position it reports: a target
+    #: the search finds further than this from the bearing that position gives (plus the
+    #: angle its and the aPad's GPS errors subtend there) is another aMussel or a buoy, and the
+    #: search goes on. 0 turns the check off; it is skipped without a fresh position, a GPS fix
+    #: and a heading, and nearer than ``target_check_min_m``
+    target_bearing_gate_rad: float = Field(default=0.35, ge=0.0, le=3.2)
+    #: the error of an aMussel's own reported position (1 sigma, m): its GPS, and its drift
+    #: since the report
+    target_position_std_m: float = Field(default=1.5, ge=0.0)
+    target_position_max_age_s: float = Field(default=10.0, gt=0.0)
+    target_check_min_m: float = Field(default=1.5, ge=0.0)
+    #: the camera's focal length and the world-upright image's width (px): ex to a bearing
+    focal_px: float = Field(default=525.0, gt=0.0)
+    up_width_px: float = Field(default=480.0, gt=0.0)
