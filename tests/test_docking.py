@@ -605,3 +605,27 @@ def test_the_bearing_check_reads_a_rendered_cap_where_its_position_puts_it(
     )
     judged = mc.bearing_mismatch_rad(inp)
     assert judged is not None and abs(judged[0]) < 0.03, judged
+
+
+@pytest.mark.parametrize(("fix", "turn"), [((6.0, 1.0), -1.0), ((-6.0, 1.0), 1.0), (None, 1.0)])
+def test_the_search_turns_the_shorter_way_to_where_the_amussel_says_it_is(
+    fix: tuple[float, float] | None, turn: float
+) -> None:
+    rig = PlacedRig()
+    rig.fix = fix  # north of the aPad: anticlockwise from the camera on dock 1 (east)
+    rig.dock(1)
+    rig.run_until(P.SEARCH)
+    out = rig.step()
+    assert out.yaw_rate_radps == pytest.approx(turn * CALM.r_search_radps)
+    rig.fix = None if fix is None else (-fix[0], fix[1])  # it moved: the search keeps its way
+    assert rig.step().yaw_rate_radps == pytest.approx(turn * CALM.r_search_radps)
+    rig.track = (True, 0.0, 0.3)
+    rig.fix = None if fix is None else (0.0, 6.0)
+    rig.step()
+    assert rig.mc.phase == P.APPROACH
+    # lost during the approach: the new search chooses again, from where it is now
+    rig.fix = None if fix is None else (fix[0], 1.0)
+    rig.track = (False, 0.0, 0.0)
+    out = rig.step()
+    assert rig.mc.phase == P.SEARCH
+    assert out.yaw_rate_radps == pytest.approx(turn * CALM.r_search_radps)

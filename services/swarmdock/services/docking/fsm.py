@@ -126,6 +126,7 @@ class DockingMachine:
         self.history: deque[tuple[float, DockingPhase]] = deque(maxlen=200)
         self._events: list[Event] = []
         self._rejecting = False  # the search is passing over a target that is not the one
+        self._search_turn = 0.0  # this search's direction (+1 clockwise), chosen at its start
 
     # --- what survives a restart ---------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -345,12 +346,13 @@ class DockingMachine:
         out.pan = (dock, self.pan_offset_rad[dock])
         self._phase_since_s = now_s  # wait for the pan to move again
 
-    def bearing_mismatch_rad(self, inp: Inputs) -> tuple[float, float] | None:
-        """How far the track's bearing is from the one the attempt's aMussel's reported
-        position gives, and the gate it must be inside (rad); None when it cannot be judged
-        (no fresh position, fix or heading, or too near for the GPS to tell)."""
-        p, t, fix = self.p, inp.track, inp.target_fix
-        if p.target_bearing_gate_rad <= 0 or t is None or fix is None:
+    def expected_bearing_rad(self, inp: Inputs) -> tuple[float, float] | None:
+        """Where the attempt's aMussel should be, from the position it last reported: its
+        bearing from the camera's axis (clockwise, rad) and the gate a target found there must
+        be inside; None when it cannot be judged (no fresh position, fix, heading or pan, or
+        too near for the GPS to tell)."""
+        p, fix = self.p, inp.target_fix
+        if p.target_bearing_gate_rad <= 0 or fix is None:
             return None
         if inp.gps is None or inp.imu is None or inp.pan is None:
             return None
@@ -361,11 +363,21 @@ class DockingMachine:
         if dist_m < p.target_check_min_m:
             return None
         # bearings clockwise from north; the camera looks along the hull's heading + the pan
-        expected = math.atan2(de, dn) - inp.imu.yaw_rad - inp.pan.angle_rad
-        seen = math.atan(t.ex_norm * (p.up_width_px / 2) / p.focal_px)
-        off = math.atan2(math.sin(seen - expected), math.cos(seen - expected))
+        rel = math.atan2(de, dn) - inp.imu.yaw_rad - inp.pan.angle_rad
         std_m = p.target_position_std_m + inp.gps.std_m
-        return off, p.target_bearing_gate_rad + math.atan2(2.0 * std_m, dist_m)
+        return (
+            math.atan2(math.sin(rel), math.cos(rel)),
+            p.target_bearing_gate_rad + math.atan2(2.0 * std_m, dist_m),
+        )
+
+    def bearing_mismatch_rad(self, inp: Inputs) -> tuple[float, float] | None:
+        """How far the track's bearing is from the expected one, and the gate (rad)."""
+        expected = self.expected_bearing_rad(inp)
+        if expected is None or inp.track is None:
+            return None
+        seen = math.atan(inp.track.ex_norm * (self.p.up_width_px / 2) / self.p.focal_px)
+        off = seen - expected[0]
+        return math.atan2(math.sin(off), math.cos(off)), expected[1]
 
     def _search(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
@@ -397,7 +409,16 @@ class DockingMachine:
         if now_s - self._phase_since_s > self.p.search_timeout_s:
             self._fail(now_s, f"no aMussel found in {self.p.search_timeout_s:.0f} s of search")
             return
-        out.yaw_rate_radps = self.regulator().r_search_radps
+        out.yaw_rate_radps = self._search_yaw_rate(inp)
+
+    def _search_yaw_rate(self, inp: Inputs) -> float:
+        """r_search, the shorter way round to where the aMussel says it is, that way for the
+        whole search (a full turn if it is not there); clockwise, as the paper, without a
+        position to go by."""
+        if self._search_turn == 0.0:
+            expected = self.expected_bearing_rad(inp)
+            self._search_turn = -1.0 if expected is not None and expected[0] < 0 else 1.0
+        return self._search_turn * self.regulator().r_search_radps
 
     def _approach(self, inp: Inputs, now_s: float, out: Outputs) -> None:
         assert self.attempt is not None
@@ -405,7 +426,7 @@ class DockingMachine:
         if t is None or not t.valid or t.since_measurement_s > self.p.lost_after_s:
             self._events.append(Event(DockingEventKind.TARGET_LOST, t.reason if t else "no track"))
             self._goto(P.SEARCH, now_s, "target lost: searching again")
-            out.yaw_rate_radps = self.regulator().r_search_radps
+            out.yaw_rate_radps = self._search_yaw_rate(inp)
             return
         if now_s - self._phase_since_s > self.p.approach_timeout_s:
             self._fail(now_s, "approach took too long")
@@ -559,6 +580,8 @@ class DockingMachine:
             self._events.append(
                 Event(DockingEventKind.PHASE_CHANGED, f"{self.phase.value} -> {phase.value}: {why}")
             )
+            if phase == P.SEARCH:
+                self._search_turn = 0.0  # a new search chooses its way round again
         self.phase = phase
         self._phase_since_s = now_s
         self.reason = why
