@@ -29,6 +29,21 @@ def st(t_s: float) -> dict[str, object]:
     return {"sender_id": "apad1/t", "capture_ns": ns, "publish_ns": ns}
 
 
+def imu_at(t_s: float, *, yaw_rad: float) -> m.ImuSample:
+    return m.ImuSample(
+        **st(t_s),  # type: ignore[arg-type]
+        roll_rad=0.0,
+        pitch_rad=0.0,
+        yaw_rad=yaw_rad,
+        roll_rate_radps=0.0,
+        pitch_rate_radps=0.0,
+        yaw_rate_radps=0.0,
+        accel_x_mps2=0.0,
+        accel_y_mps2=0.0,
+        accel_z_mps2=-9.81,
+    )
+
+
 def test_guidance_laws_table_1() -> None:
     assert surge_ref_mps(0.0, CALM) == pytest.approx(0.25)
     assert surge_ref_mps(0.245, CALM) == pytest.approx(0.25 * math.exp(-0.5))
@@ -388,18 +403,7 @@ def test_goto_drives_to_the_point_and_stops_on_stale_gps() -> None:
         t += 0.1
         s = st(t)
         gps = m.GpsFix(**s, north_m=north, east_m=east, std_m=0.02, rtk=True)  # type: ignore[arg-type]
-        imu = m.ImuSample(
-            **s,
-            roll_rad=0,
-            pitch_rad=0,
-            yaw_rad=yaw,
-            roll_rate_radps=0,  # type: ignore[arg-type]
-            pitch_rate_radps=0,
-            yaw_rate_radps=0,
-            accel_x_mps2=0,
-            accel_y_mps2=0,
-            accel_z_mps2=-9.81,
-        )
+        imu = imu_at(t, yaw_rad=yaw)
         pan = m.PanState(**s, angle_rad=0.0, target_angle_rad=0.0, dock_index=0, moving=False)  # type: ignore[arg-type]
         out = mc.step(Inputs(int(t * S), None, {}, pan, None, (), gps=gps, imu=imu))
         if any(e.kind == m.DockingEventKind.ARRIVED for e in out.events):
@@ -521,21 +525,6 @@ class PlacedRig(Rig):
             if self.fix is None
             else (*self.fix, int((self.t - self.fix_age_s) * S)),
         )
-
-
-def imu_at(t_s: float, *, yaw_rad: float) -> m.ImuSample:
-    return m.ImuSample(
-        **st(t_s),  # type: ignore[arg-type]
-        roll_rad=0.0,
-        pitch_rad=0.0,
-        yaw_rad=yaw_rad,
-        roll_rate_radps=0.0,
-        pitch_rate_radps=0.0,
-        yaw_rate_radps=0.0,
-        accel_x_mps2=0.0,
-        accel_y_mps2=0.0,
-        accel_z_mps2=-9.81,
-    )
 
 
 def test_the_search_passes_over_a_target_where_the_amussel_asked_for_cannot_be() -> None:
