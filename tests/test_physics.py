@@ -184,3 +184,22 @@ def test_sim_loop_publishes_at_its_rates_and_its_speed_controller_times_out() ->
     assert counts == {"world": 11, "imu": 21, "gps": 3, "docks": 44}
     # no references for more than 0.5 s: the speed controller's watchdog zeroed them
     assert loop.world.nu_ref.tolist() == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_a_trials_decoy_is_another_amussel_away_from_the_one_asked_for(seed: int) -> None:
+    from swarmdock.sim import scenarios
+
+    plain = scenarios.trial(seed, distance_m=6.0, condition="calm")
+    with_decoy = scenarios.trial(seed, distance_m=6.0, condition="calm", decoy=True)
+    target, decoy = with_decoy.amussels
+    assert with_decoy.amussels[:1] == plain.amussels and decoy.amussel_id == "amussel2"
+    # the rest of the trial is drawn as without it: the same seeds give the same attempt
+    assert (with_decoy.apad_yaw_rad, with_decoy.distractors, with_decoy.env) == (
+        plain.apad_yaw_rad,
+        plain.distractors,
+        plain.env,
+    )
+    assert 1.5 <= math.hypot(decoy.north_m, decoy.east_m) <= 5.0
+    apart = math.atan2(decoy.east_m, decoy.north_m) - math.atan2(target.east_m, target.north_m)
+    assert abs(math.atan2(math.sin(apart), math.cos(apart))) >= math.pi / 3 - 1e-9

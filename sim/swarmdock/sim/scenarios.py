@@ -100,9 +100,11 @@ def lagoon(seed: int = 0) -> WorldConfig:
     )
 
 
-def trial(seed: int, *, distance_m: float, condition: str) -> WorldConfig:
+def trial(seed: int, *, distance_m: float, condition: str, decoy: bool = False) -> WorldConfig:
     """One Monte Carlo attempt: one aMussel at ``distance_m`` on a random bearing, a random
-    heading, drift and lighting; anchored in calm water, drifting in turbulent water."""
+    heading, drift and lighting; anchored in calm water, drifting in turbulent water.
+    ``decoy``: a second aMussel (``amussel2``, not asked for) 1.5-5 m away on a bearing at least
+    60 deg from the first, drawn from its own stream (the rest of the trial is unchanged)."""
     rng = np.random.default_rng(seed)
     b = float(rng.uniform(-math.pi, math.pi))
     env = environment(
@@ -110,19 +112,24 @@ def trial(seed: int, *, distance_m: float, condition: str) -> WorldConfig:
         sun_elevation_rad=float(rng.uniform(0.15, 1.3)),
         current_dir_rad=float(rng.uniform(-math.pi, math.pi)),
     )
+    rope_m = 0.3 if condition == "calm" else None
+    amussels = [
+        AMusselSpec(
+            "amussel1", distance_m * math.cos(b), distance_m * math.sin(b), soc=0.3, rope_m=rope_m
+        )
+    ]
+    if decoy:
+        other = np.random.default_rng([seed, 1])
+        bd = b + float(other.choice([-1.0, 1.0]) * other.uniform(math.pi / 3, math.pi))
+        rd = float(other.uniform(1.5, 5.0))
+        amussels.append(
+            AMusselSpec("amussel2", rd * math.cos(bd), rd * math.sin(bd), soc=0.6, rope_m=rope_m)
+        )
     return WorldConfig(
         env=env,
         seed=seed,
         apad_yaw_rad=float(rng.uniform(-math.pi, math.pi)),
-        amussels=[
-            AMusselSpec(
-                "amussel1",
-                distance_m * math.cos(b),
-                distance_m * math.sin(b),
-                soc=0.3,
-                rope_m=0.3 if condition == "calm" else None,
-            )
-        ],
+        amussels=amussels,
         distractors=_distractors(
             rng, int(rng.integers(0, 2)), int(rng.integers(0, 3)), radius_m=max(3.0, distance_m)
         ),

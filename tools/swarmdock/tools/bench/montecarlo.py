@@ -1,6 +1,6 @@
 """``swarmdock bench``: the benchmarks. They print their figures; no test asserts a time.
 
-* ``bench docking --trials N --seed S [--json]``: Monte Carlo docking attempts with every
+* ``bench docking --trials N --seed S [--decoy] [--json]``: Monte Carlo docking attempts with every
   vehicle service in the loop (separate processes over Zenoh), stratified over condition (calm /
   turbulent) and start-distance band; success rate with its Wilson interval and time to dock per
   band. By default in lockstep (:mod:`swarmdock.runtime.lockstep`): the world waits for every
@@ -62,11 +62,15 @@ def run_trial(
     log_dir: Path | None,
     lockstep: bool = True,
     composed: bool = False,
+    decoy: bool = False,
 ) -> Trial:
     from swarmdock.schemas import messages as m
     from swarmdock.tools import wiring as wiring_mod
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
 
+    scenario: dict[str, Any] = {"distance_m": distance_m, "condition": condition}
+    if decoy:
+        scenario["decoy"] = True
     sim_args = [
         "--scenario",
         "trial",
@@ -75,8 +79,7 @@ def run_trial(
         "--speed",
         str(speed),
         "--set",
-        "scenario_args="
-        + json.dumps({"distance_m": distance_m, "condition": condition}, separators=(",", ":")),
+        "scenario_args=" + json.dumps(scenario, separators=(",", ":")),
     ]
     env = None
     if lockstep:
@@ -118,6 +121,9 @@ def run_trial(
                 else:
                     r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
             outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
+            if outcome == "docked" and r.captured_amussel_id not in (None, "amussel1"):
+                # docked, but not the aMussel asked for (the decoy): not a success
+                outcome, message = "wrong_amussel", f"captured {r.captured_amussel_id}: {message}"
     return Trial(
         index,
         seed,
@@ -237,6 +243,13 @@ def docking_entry(argv: list[str]) -> int:
         help="every vehicle service its own process, as `swarmdock up` runs them: the default "
         "with --paced, where the layout changes the latencies and so the results",
     )
+    parser.add_argument(
+        "--decoy",
+        action="store_true",
+        help="a second aMussel in every trial (1.5-5 m away, at least 60 deg from the one "
+        "asked for): a docking counts only when the dock holds the one asked for "
+        "(outcome wrong_amussel otherwise)",
+    )
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
@@ -261,6 +274,7 @@ def docking_entry(argv: list[str]) -> int:
             log_dir=args.logs,
             lockstep=not args.paced,
             composed=composed,
+            decoy=args.decoy,
         )
 
     with (
@@ -278,6 +292,8 @@ def docking_entry(argv: list[str]) -> int:
     trials.sort(key=lambda t: t.index)
     result = summarise(trials)
     result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
+    if args.decoy:
+        result["decoy"] = True
     if args.paced and composed:  # in lockstep the JSON is the same either way
         result["composed"] = True
     if args.paced:
