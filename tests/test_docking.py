@@ -1,11 +1,13 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
 import pytest
 
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.vehicle import dock_bearing_rad
 from swarmdock.services.align.alignment import DockAligner
 from swarmdock.services.docking.fsm import DockingMachine, Inputs
 from swarmdock.services.docking.guidance import (
@@ -16,9 +18,12 @@ from swarmdock.services.docking.guidance import (
     yaw_rate_ref_radps,
 )
 from swarmdock.services.docking.params import MachineParams
+from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.motion.condition import ConditionSwitch
 from swarmdock.services.motion.watchdog import CommandWatchdog
 from swarmdock.sim.render import Renderer
+
+from .test_perception import scene
 
 P = m.DockingPhase
 S = 1_000_000_000
@@ -508,10 +513,6 @@ class PlacedRig(Rig):
         self.fix_age_s = 0.0
 
     def inputs(self) -> Inputs:
-        import dataclasses
-
-        from swarmdock.schemas.vehicle import dock_bearing_rad
-
         inp = super().inputs()
         s = st(self.t)
         dock = self.mc.attempt.dock_index if self.mc.attempt else 0
@@ -573,10 +574,6 @@ def test_the_bearing_check_reads_a_rendered_cap_where_its_position_puts_it(
 ) -> None:
     """Sign and scale, checked on the camera twin and the real hue detector: a cap rendered
     at a relative bearing is found at the ex the check turns back into that bearing."""
-    from swarmdock.services.hue.detector import HueDetector
-
-    from .test_perception import scene
-
     north, east = 5.0 * math.cos(yaw + rel), 5.0 * math.sin(yaw + rel)
     found = HueDetector().detect(
         Renderer(seed=4).render(scene([(north, east)], yaw=yaw)).raw, m.Mounting.CW90
@@ -618,3 +615,19 @@ def test_the_search_turns_the_shorter_way_to_where_the_amussel_says_it_is(
     out = rig.step()
     assert rig.mc.phase == P.SEARCH
     assert out.yaw_rate_radps == pytest.approx(turn * CALM.r_search_radps)
+
+
+def test_a_new_search_says_again_what_it_passes_over() -> None:
+    rig = PlacedRig()
+    rig.fix = (-6.0, 0.0)  # south; the camera on dock 1 looks east at another target
+    rig.track = (True, 0.1, 0.3)
+    said = []
+    for _ in range(2):  # the same wrong target, in two searches of two attempts
+        rig.dock(1)
+        out = rig.run_until(P.SEARCH)
+        events = out.events + [e for _ in range(5) for e in rig.step().events]
+        said.append(sum(e.kind == m.DockingEventKind.TARGET_REJECTED for e in events))
+        assert rig.mc.command(
+            m.DockingAction.ABORT, dock_index=None, amussel_id=None, now_s=rig.t
+        ).ok
+    assert said == [1, 1]

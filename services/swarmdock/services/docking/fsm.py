@@ -405,7 +405,7 @@ class DockingMachine:
             self._approach(inp, now_s, out)
             return
         else:
-            self._rejecting = False
+            self._rejecting = False  # nothing in view: the next target is a new one
         if now_s - self._phase_since_s > self.p.search_timeout_s:
             self._fail(now_s, f"no aMussel found in {self.p.search_timeout_s:.0f} s of search")
             return
@@ -580,8 +580,8 @@ class DockingMachine:
             self._events.append(
                 Event(DockingEventKind.PHASE_CHANGED, f"{self.phase.value} -> {phase.value}: {why}")
             )
-            if phase == P.SEARCH:
-                self._search_turn = 0.0  # a new search chooses its way round again
+            if phase == P.SEARCH:  # a new search chooses its way round again
+                self._search_turn, self._rejecting = 0.0, False
         self.phase = phase
         self._phase_since_s = now_s
         self.reason = why

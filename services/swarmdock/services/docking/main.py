@@ -145,7 +145,6 @@ class DockingService:
             a = st.message
             if a.north_m is not None and a.east_m is not None:
                 self.amussel_fix[a.amussel_id] = (a.north_m, a.east_m, a.capture_ns)
-        attempt = self.machine.attempt
         alive = self.alive_here()
         missing = tuple(s for s in self.s.upstream if s not in alive)
         self.seen_alive |= alive
@@ -172,7 +171,9 @@ class DockingService:
             self.condition,
             gps=self.gps,
             imu=self.imu,
-            target_fix=self.amussel_fix.get(attempt.amussel_id) if attempt else None,
+            target_fix=self.amussel_fix.get(attempt.amussel_id)
+            if (attempt := self.machine.attempt)
+            else None,
         )
 
     def alive_here(self) -> set[str]:

@@ -46,6 +46,8 @@ class Trial:
 
 #: the services of a docking trial: the vehicle's loop (the broker plays no part in one attempt)
 TRIAL_SERVICES = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "align", "docking")
+#: the aMussel a trial docks (``--decoy`` adds ``amussel2``, never asked for)
+ASKED = "amussel1"
 #: the simulated seconds one lockstep step request asks for
 STEP_CHUNK_S = 1.0
 
@@ -114,14 +116,14 @@ def run_trial(
 
                     mission.wait_ready()
                     r = mission.dock_stepped(
-                        "amussel1", dock_index, step, timeout_s=timeout_s, chunk_s=STEP_CHUNK_S
+                        ASKED, dock_index, step, timeout_s=timeout_s, chunk_s=STEP_CHUNK_S
                     )
                     status = bus.request(keys.service_status("sim"), m.ServiceStatus)
                     stalls = int(status.detail.get("lockstep_stalls", 0))
                 else:
-                    r = mission.dock("amussel1", dock_index, timeout_s=timeout_s)
+                    r = mission.dock(ASKED, dock_index, timeout_s=timeout_s)
             outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
-            if outcome == "docked" and r.captured_amussel_id not in (None, "amussel1"):
+            if outcome == "docked" and r.captured_amussel_id not in (None, ASKED):
                 # docked, but not the aMussel asked for (the decoy): not a success
                 outcome, message = "wrong_amussel", f"captured {r.captured_amussel_id}: {message}"
     return Trial(
