@@ -252,13 +252,24 @@ def test_eval_detector_takes_nn_roi_settings_and_names_a_wrong_one(tmp_path: Pat
         assert out.returncode == 0, out.stderr
         runs[mode] = json.loads(out.stdout)
     assert runs["horizon"]["frames"] == runs["fixed"]["frames"] == 6
-    for bad, word in (("roi_mode=sideways", "roi_mode"), ("hue_low=3", "hue_low")):
+    # the verifier is on by default and its threshold decides; off, the detector's own
+    out = subprocess.run([*cmd, "--set", "verify=false"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    alone = json.loads(out.stdout)
+    from swarmdock.services.nn.detector import BoxVerifier, OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+
+    assert runs["horizon"]["decision_threshold"] == BoxVerifier(SHIPPED_VERIFIER).score_threshold
+    assert alone["decision_threshold"] == OnnxDetector(SHIPPED_MODEL).score_threshold
+    for bad, word in (
+        ("roi_mode=sideways", "roi_mode"),
+        ("hue_low=3", "hue_low"),
+        ("verify=maybe", "verify"),
+    ):
         out = subprocess.run([*cmd, "--set", bad], capture_output=True, text=True)
         assert out.returncode == 2 and word in out.stderr, out.stderr
     # a model that does not say it was trained on varying crops runs the fixed ROI, and says so
     import onnx
-
-    from swarmdock.services.nn.params import SHIPPED_MODEL
 
     model = onnx.load(str(SHIPPED_MODEL))
     keep = [p for p in model.metadata_props if p.key != "roi_drop_max"]

@@ -14,8 +14,9 @@ from onnx import TensorProto, helper
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.config import SHIPPED_MODEL, NnSettings
-from swarmdock.services.nn.detector import ModelError, OnnxDetector
+from swarmdock.services.nn.detector import BoxVerifier, ModelError, OnnxDetector, verifier_patch
 from swarmdock.services.nn.main import main as nn_main
+from swarmdock.services.nn.params import SHIPPED_VERIFIER
 from swarmdock.sim.render import Renderer
 
 from .conftest import client_settings, frame_header, wait_for
@@ -82,6 +83,32 @@ def ssd_model(path: Path, boxes: np.ndarray, scores: np.ndarray, size: int = 64)
 FRAME = np.zeros((480, 640, 3), np.uint8)
 
 
+def red_verifier(path: Path, **meta: object) -> Path:
+    """A real verifier graph: a patch's score is the mean of its red channel."""
+    nodes = [
+        helper.make_node("Gather", ["patches", "red"], ["r"], axis=1),
+        helper.make_node("ReduceMean", ["r"], ["score"], axes=[1, 2], keepdims=0),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "red",
+        [helper.make_tensor_value_info("patches", TensorProto.FLOAT, ["n", 3, 8, 8])],
+        [helper.make_tensor_value_info("score", TensorProto.FLOAT, ["n"])],
+        initializer=[helper.make_tensor("red", TensorProto.INT64, [], [0])],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    for k, v in meta.items():
+        prop = model.metadata_props.add()
+        prop.key, prop.value = k, str(v)
+    onnx.save(model, str(path))
+    return path
+
+
+VERIFIER_META = dict(
+    patch_px=8, context=2.5, candidate_threshold=0.3, max_candidates=2, score_threshold=0.5
+)
+
+
 def test_yolov8_layout_is_decoded_with_nms(tmp_path: Path) -> None:
     # (cx, cy, w, h, score) columns: two overlapping boxes and one weak one
     preds = np.array(
@@ -126,6 +153,90 @@ def test_bad_models_are_reported(tmp_path: Path) -> None:
         OnnxDetector(tmp_path / "junk.onnx")
 
 
+def test_the_verifier_rescores_the_first_stage_candidates(tmp_path: Path) -> None:
+    # four well-apart boxes (cx, cy, w, h, score in input pixels: raw = 160 + 7.5 x, 7.5 y)
+    preds = np.array(
+        [[16, 48, 16, 48], [16, 48, 48, 16], [4, 4, 4, 4], [4, 4, 4, 4], [0.9, 0.8, 0.35, 0.25]],
+        np.float32,
+    )[None]
+    frame = np.zeros((480, 640, 3), np.uint8)
+    for cx, cy in ((16, 16), (16, 48), (48, 16)):  # red around all but the second box
+        x, y = int(160 + 7.5 * cx), int(7.5 * cy)
+        frame[y - 60 : y + 60, x - 60 : x + 60] = (0, 0, 255)
+    frame[330:350, 540:560] = (0, 0, 255)  # beside the second box, inside its patch
+    det = OnnxDetector(
+        yolo_model(tmp_path / "y.onnx", preds),
+        verifier=red_verifier(tmp_path / "v.onnx", **VERIFIER_META),
+    )
+    assert (det.score_threshold, det.stage1_threshold) == (0.5, 0.3)  # the verifier's own
+    (d,) = det.detect_all(frame, m.Mounting.CW90)
+    # the first box: all red, so the geometric mean of 0.9 and 1.0; the second's patch is
+    # mostly black (dropped under 0.5); the third (0.35, red) is past max_candidates = 2; the
+    # fourth (0.25) is under the candidate threshold
+    assert d.score == pytest.approx(np.sqrt(0.9 * 1.0), abs=1e-6)
+    assert d.box_raw_px == pytest.approx((160 + 14 * 7.5, 14 * 7.5, 160 + 18 * 7.5, 18 * 7.5))
+    second = BoxVerifier(tmp_path / "v.onnx").scores(
+        frame, [(160 + 46 * 7.5, 46 * 7.5, 160 + 50 * 7.5, 50 * 7.5)], m.Mounting.CW90
+    )
+    assert 0.0 < second[0] < 0.5  # the red square beside it shows in the patch, in part
+    # a caller's threshold wins over the verifier's
+    low = OnnxDetector(
+        yolo_model(tmp_path / "y.onnx", preds),
+        verifier=tmp_path / "v.onnx",
+        score_threshold=0.05,
+    )
+    assert [round(x.score, 3) for x in low.detect_all(frame, m.Mounting.CW90)] == [
+        pytest.approx(np.sqrt(0.9), abs=1e-3),
+        pytest.approx(np.sqrt(0.8 * float(second[0])), abs=1e-3),
+    ]
+
+
+def test_a_verifier_without_its_metadata_is_refused(tmp_path: Path) -> None:
+    meta = {k: v for k, v in VERIFIER_META.items() if k != "max_candidates"}
+    with pytest.raises(ModelError, match="no max_candidates"):
+        BoxVerifier(red_verifier(tmp_path / "v.onnx", **meta))
+    with pytest.raises(ModelError, match=r"verifier file .* does not exist"):
+        BoxVerifier(tmp_path / "none.onnx")
+
+
+def test_a_patch_is_the_same_in_every_mounting() -> None:
+    from swarmdock.edge.mounting import to_raw
+    from swarmdock.schemas import imaging
+
+    rng = np.random.default_rng(3)
+    up = rng.integers(0, 255, (480, 640, 3), np.uint8)
+    box_up = (300.0, 200.0, 340.0, 230.0)
+    want = verifier_patch(up, box_up, m.Mounting.UPRIGHT, size_px=40, context=2.5)
+    for mounting in (m.Mounting.CW90, m.Mounting.CCW90):
+        raw = to_raw(up, mounting)
+        rh, rw = raw.shape[:2]
+        box = imaging.upright_box_to_raw_px(box_up, rw, rh, mounting)
+        got = verifier_patch(raw, box, mounting, size_px=40, context=2.5)
+        assert np.array_equal(got, want), mounting
+
+
+def test_the_shipped_verifier_tells_caps_from_what_the_detector_mistakes() -> None:
+    """On lake-camera frames of a seed nothing trained on: the verifier scores the detector's
+    boxes on caps well above its boxes on anything else."""
+    from swarmdock.tools.dataset import generate_lake
+    from swarmdock.tools.evaluate import centre_hits
+
+    first = OnnxDetector(SHIPPED_MODEL, score_threshold=0.1)
+    second = BoxVerifier(SHIPPED_VERIFIER)
+    on_caps: list[float] = []
+    elsewhere: list[float] = []
+    for raw, caps, _ in generate_lake(60, 990_099, progress=False):
+        dets = first.detect_all(raw, m.Mounting.UPRIGHT)[: second.max_candidates]
+        scores = second.scores(raw, [d.box_raw_px for d in dets], m.Mounting.UPRIGHT)
+        for d, v in zip(dets, scores, strict=True):
+            if any(centre_hits(d.box_raw_px, c) for c in caps):
+                on_caps.append(float(v))
+            elif not any(centre_hits(d.box_raw_px, c, margin=1.0) for c in caps):
+                elsewhere.append(float(v))
+    assert len(on_caps) >= 10 and len(elsewhere) >= 10
+    assert np.median(on_caps) > 0.8 > 0.2 > np.median(elsewhere)
+
+
 def test_shipped_model_finds_a_rendered_aMussel() -> None:
     det = OnnxDetector(SHIPPED_MODEL)
     assert det.layout == "yolov8"
@@ -136,6 +247,11 @@ def test_shipped_model_finds_a_rendered_aMussel() -> None:
     x0, y0, x1, y1 = gt.box_norm
     assert x0 <= d.ex_norm <= x1 and y0 <= d.ey_norm <= y1
     assert det.detect(Renderer(seed=11).render(scene([])).raw, m.Mounting.CW90) is None
+    both = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER)
+    d2 = both.detect(out.raw, m.Mounting.CW90)
+    assert d2 is not None and d2.score >= both.score_threshold
+    assert x0 <= d2.ex_norm <= x1 and y0 <= d2.ey_norm <= y1
+    assert both.detect(Renderer(seed=11).render(scene([])).raw, m.Mounting.CW90) is None
 
 
 def test_service_processes_only_the_latest_frame(

@@ -21,7 +21,8 @@ Definitions (also printed with ``--help``):
 
 Several ``--dataset`` options are evaluated side by side (one ``--mounting`` for all, or one per
 set; a generated set knows its own mounting). ``--set KEY=VALUE`` overrides a detector parameter, as
-the service's settings do (hue: any of its parameters; nn: ``roi_mode``, ``horizon_margin_top``).
+the service's settings do (hue: any of its parameters; nn: ``roi_mode``, ``horizon_margin_top``,
+``verify``: the second look at its boxes, on unless ``false``; ``--verifier`` names another).
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def make_detector(
     *,
     mounting: Mounting,
     model: Path | None = None,
+    verifier: Path | None = None,
     threads: int = 1,
     overrides: dict[str, str] | None = None,
 ) -> DetectFn:
@@ -84,16 +86,22 @@ def make_detector(
         from swarmdock.services.nn.detector import ModelError, OnnxDetector
         from swarmdock.services.nn.params import SHIPPED_MODEL
 
-        nn_keys = {"roi_mode": str, "horizon_margin_top": float}
+        nn_keys: dict[str, Callable[[str], Any]] = {
+            "roi_mode": str,
+            "horizon_margin_top": float,
+            "verify": _flag,
+        }
         unknown = set(overrides or {}) - set(nn_keys)
         if unknown:
             raise ToolError(f"--set {sorted(unknown)[0]}: the nn takes {', '.join(nn_keys)}")
         try:
             kwargs = {k: nn_keys[k](v) for k, v in (overrides or {}).items()}
+            second = verifier_in_effect(verifier, bool(kwargs.pop("verify", True)))
             net = OnnxDetector(
                 model or SHIPPED_MODEL,
                 threads=threads,
                 score_threshold=0.05,
+                verifier=second,
                 **kwargs,
             )
         except ValueError as exc:  # a bad number, or ModelError (a bad roi_mode, a bad model)
@@ -114,12 +122,28 @@ def make_detector(
     raise ToolError(f"unknown detector {kind!r}: hue or nn")
 
 
-def model_threshold(model: Path | None) -> float:
-    """The decision threshold a model recommends (its metadata), else the default."""
+def _flag(value: str) -> bool:
+    if value.lower() in ("1", "true", "yes", "on"):
+        return True
+    if value.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"{value!r} is not true or false")
+
+
+def verifier_in_effect(verifier: Path | None, verify: bool) -> Path | None:
+    """The verifier the nn runs with: the one given, else the shipped one; none when off."""
+    from swarmdock.services.nn.params import SHIPPED_VERIFIER
+
+    return (verifier or SHIPPED_VERIFIER) if verify else None
+
+
+def model_threshold(model: Path | None, verifier: Path | None = None) -> float:
+    """The decision threshold the models recommend (the verifier's metadata when there is
+    one, else the detector's), else the default."""
     from swarmdock.services.nn.detector import OnnxDetector
     from swarmdock.services.nn.params import SHIPPED_MODEL
 
-    return OnnxDetector(model or SHIPPED_MODEL).score_threshold
+    return OnnxDetector(model or SHIPPED_MODEL, verifier=verifier).score_threshold
 
 
 @dataclass
@@ -128,9 +152,11 @@ class FrameResult:
     detections: list[RawBox]
 
 
-def _centre_hits(det: RawBox, box: Box) -> bool:
-    gx = max(3.0, 0.25 * (box.x_max - box.x_min))
-    gy = max(3.0, 0.25 * (box.y_max - box.y_min))
+def centre_hits(det: RawBox | tuple[float, ...], box: Box, *, margin: float = 0.25) -> bool:
+    """The detection's centre on the box grown by ``margin`` of its size on each side (at
+    least 3 px): a correct detection at the default."""
+    gx = max(3.0, margin * (box.x_max - box.x_min))
+    gy = max(3.0, margin * (box.y_max - box.y_min))
     cx, cy = (det[0] + det[2]) / 2, (det[1] + det[3]) / 2
     return box.x_min - gx <= cx <= box.x_max + gx and box.y_min - gy <= cy <= box.y_max + gy
 
@@ -203,7 +229,7 @@ def frame_metrics(
             continue
         c["annotated_nonempty"] += 1
         # any annotated aMussel counts, the difficult ones included: the detector found one
-        hit = next((b for b in r.sample.boxes if best is not None and _centre_hits(best, b)), None)
+        hit = next((b for b in r.sample.boxes if best is not None and centre_hits(best, b)), None)
         if best is None:
             c["missed_frames"] += 1
         elif hit is None:
@@ -390,12 +416,18 @@ def entry(argv: list[str]) -> int:
         help="VOC or YOLO dataset folder (repeat to compare sets side by side)",
     )
     parser.add_argument("--model", type=Path, help="ONNX model (nn; default: the shipped one)")
+    parser.add_argument(
+        "--verifier",
+        type=Path,
+        help="the nn's second look at its boxes, an ONNX verifier (default: the shipped one; "
+        "--set verify=false for the detector alone)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (nn)")
     parser.add_argument(
         "--threshold",
         type=float,
         help="score above which the nn's best box counts as a frame's detection (default: the "
-        "model's own score_threshold, else 0.35)",
+        "verifier's own score_threshold, without one the model's, else 0.35)",
     )
     parser.add_argument(
         "--mounting",
@@ -411,7 +443,7 @@ def entry(argv: list[str]) -> int:
         default=[],
         metavar="KEY=VALUE",
         help="a detector parameter, repeatable: hue (e.g. roi_mode=fixed, geometry=horizon) or "
-        "nn (roi_mode=horizon|fixed, horizon_margin_top)",
+        "nn (roi_mode=horizon|fixed, horizon_margin_top, verify=true|false)",
     )
     parser.add_argument("--limit", type=int, help="evaluate only the first N images of each set")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -424,8 +456,14 @@ def entry(argv: list[str]) -> int:
         overrides = _key_values(args.settings)
         threshold = 0.0
         if args.detector == "nn":
+            try:
+                verify = _flag(overrides.get("verify", "true"))
+            except ValueError as exc:
+                raise ToolError(f"--set verify: {exc}") from None
             threshold = (
-                args.threshold if args.threshold is not None else model_threshold(args.model)
+                args.threshold
+                if args.threshold is not None
+                else model_threshold(args.model, verifier_in_effect(args.verifier, verify))
             )
         detectors: dict[Mounting, DetectFn] = {}  # one per mounting: a model loads once
         for k, path in enumerate(args.dataset):
@@ -437,6 +475,7 @@ def entry(argv: list[str]) -> int:
                     args.detector,
                     mounting=mounting,
                     model=args.model,
+                    verifier=args.verifier,
                     threads=args.threads,
                     overrides=overrides,
                 )

@@ -47,7 +47,7 @@ from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import level_ey
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.nn.detector import OnnxDetector
-from swarmdock.services.nn.params import SHIPPED_MODEL
+from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.errors import ToolError
 
 
@@ -130,6 +130,7 @@ def replay(
     *,
     mounting: m.Mounting,
     model: Path = SHIPPED_MODEL,
+    verifier: Path | None = SHIPPED_VERIFIER,
     condition: m.WaterCondition = m.WaterCondition.CALM,
     progress: bool = True,
     fusion: FusionSettings | None = None,
@@ -137,13 +138,14 @@ def replay(
 ) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
-    (default: the twin's); ``imu``: the IMU's log."""
+    (default: the twin's); ``imu``: the IMU's log; ``verifier``: the nn's second look (None:
+    the detector alone)."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
-    hue, nn = HueDetector(), OnnxDetector(model)
+    hue, nn = HueDetector(), OnnxDetector(model, verifier=verifier)
     settings = fusion or FusionSettings()
     cycler = make_cycler(settings.model_copy(update={"pitch_compensation": imu is not None}))
     cycler.set_condition(condition)
@@ -361,6 +363,15 @@ def entry(argv: list[str]) -> int:
     )
     parser.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ONNX detector")
     parser.add_argument(
+        "--verifier",
+        type=Path,
+        default=SHIPPED_VERIFIER,
+        help="the nn's second look at its boxes (ONNX; default: the shipped one, as the service)",
+    )
+    parser.add_argument(
+        "--no-verifier", action="store_true", help="the nn's detector alone, without its verifier"
+    )
+    parser.add_argument(
         "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -381,6 +392,7 @@ def entry(argv: list[str]) -> int:
             args.video,
             mounting=args.mounting,
             model=args.model,
+            verifier=None if args.no_verifier else args.verifier,
             condition=args.condition,
             progress=sys.stderr.isatty(),
             fusion=fusion,

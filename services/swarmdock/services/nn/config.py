@@ -6,13 +6,18 @@ from typing import Literal
 from pydantic import Field
 
 from swarmdock.runtime.settings import ServiceSettings
-from swarmdock.services.nn.params import SHIPPED_MODEL
+from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 
 
 class NnSettings(ServiceSettings):
     model_path: Path = SHIPPED_MODEL
+    #: a second look at each candidate box on a patch at the camera's resolution (the model
+    #: card's verifier); its own metadata sets the decision threshold on the combined score
+    verify: bool = True
+    verifier_path: Path = SHIPPED_VERIFIER
     threads: int = Field(default=1, ge=1, le=64)
-    #: None: the model's own recommendation (its metadata), else 0.35
+    #: None: the models' own recommendation (the verifier's metadata, or without one the
+    #: detector's), else 0.35
     score_threshold: float | None = Field(default=None, ge=0.0, le=1.0)
     nms_iou: float = Field(default=0.45, gt=0.0, le=1.0)
     #: ROI like the hue detector; the model's own metadata (roi_drop_top) wins when present

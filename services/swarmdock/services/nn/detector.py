@@ -11,11 +11,18 @@ Output layouts understood (detected from the model's outputs, never assumed):
 Input size, layout (NCHW / NHWC), dtype (float32 / uint8) come from the model's input; the
 colour order and scaling from its metadata (``channels``: rgb|bgr, ``scale``, ``mean``,
 ``std``), with the Ultralytics defaults (RGB, 1/255) for float models without metadata.
+
+A **verifier** (:class:`BoxVerifier`, optional) takes a second look at each candidate box: a
+small classifier on a patch of the frame at the camera's own resolution around the box (the
+detector saw it shrunk to its input, a 10 px cap as ~4 px). A candidate's score becomes the
+geometric mean of both; the verifier's metadata says how many candidates it looks at, from
+which first-stage score, and the decision threshold on the combined score.
 """
 
 from __future__ import annotations
 
 import ast
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +52,78 @@ class BoxDetection:
     score: float
 
 
+def verifier_patch(
+    frame_bgr: NDArray[np.uint8],
+    box_raw_px: tuple[float, float, float, float],
+    mounting: Mounting,
+    *,
+    size_px: int,
+    context: float,
+) -> NDArray[np.uint8]:
+    """What a verifier sees of a candidate: a square of ``context`` times the box's longer side
+    (at least 16 px) centred on it, cut from the raw frame (edges replicated), turned
+    world-upright, resized to ``size_px`` and in RGB. Training cuts its patches with this too."""
+    x0, y0, x1, y1 = box_raw_px
+    side = int(round(max(16.0, context * max(x1 - x0, y1 - y0))))
+    # box edges are continuous coordinates, getRectSubPix's centre is in pixel centres
+    centre = ((x0 + x1) / 2 - 0.5, (y0 + y1) / 2 - 0.5)
+    patch = cv2.getRectSubPix(frame_bgr, (side, side), centre)
+    patch = upright(patch, mounting)
+    interp = cv2.INTER_AREA if side > size_px else cv2.INTER_LINEAR
+    patch = cv2.resize(patch, (size_px, size_px), interpolation=interp)
+    return np.asarray(cv2.cvtColor(patch, cv2.COLOR_BGR2RGB), np.uint8)
+
+
+class BoxVerifier:
+    """The second look (module docstring): an ONNX classifier from ``patches`` ``[N, 3, S, S]``
+    (RGB in [0, 1]) to ``score`` ``[N]`` in [0, 1], with its patch geometry and thresholds in
+    its metadata (``swarmdock.tools.train_verifier`` writes them)."""
+
+    def __init__(self, model_path: Path | str, *, threads: int = 1) -> None:
+        path = Path(model_path)
+        if not path.is_file():
+            raise ModelError(f"verifier file {path} does not exist")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        try:
+            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+            meta = self.session.get_modelmeta().custom_metadata_map
+            self.patch_px = int(meta["patch_px"])
+            self.context = float(meta["context"])
+            #: first-stage boxes below this are dropped unseen
+            self.candidate_threshold = float(meta["candidate_threshold"])
+            self.max_candidates = int(meta["max_candidates"])
+            #: the decision threshold on the combined score (chosen as its card says)
+            self.score_threshold = float(meta["score_threshold"])
+        except KeyError as exc:
+            raise ModelError(f"{path}: verifier metadata has no {exc.args[0]}") from None
+        except Exception as exc:  # onnxruntime raises its own untyped errors
+            raise ModelError(f"cannot load verifier {path}: {exc}") from None
+        self.path = path
+        self.input_name = self.session.get_inputs()[0].name
+
+    def scores(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        boxes_raw_px: list[tuple[float, float, float, float]],
+        mounting: Mounting,
+    ) -> NDArray[np.float32]:
+        """The verifier's score of each box, in one batch."""
+        if not boxes_raw_px:
+            return np.zeros(0, np.float32)
+        patches = np.stack(
+            [
+                verifier_patch(frame_bgr, b, mounting, size_px=self.patch_px, context=self.context)
+                for b in boxes_raw_px
+            ]
+        )
+        x = patches.transpose(0, 3, 1, 2).astype(np.float32) * np.float32(1.0 / 255.0)
+        out = self.session.run(None, {self.input_name: x})[0]
+        return np.asarray(out, np.float32).reshape(-1)
+
+
 class OnnxDetector:
     def __init__(
         self,
@@ -56,6 +135,7 @@ class OnnxDetector:
         roi_drop_top: float = 0.25,
         roi_mode: str = "horizon",
         horizon_margin_top: float = 0.04,
+        verifier: Path | str | None = None,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -72,12 +152,19 @@ class OnnxDetector:
         self.path = path
         self.nms_iou = nms_iou
         meta = self.session.get_modelmeta().custom_metadata_map
-        #: boxes below this score are dropped: the caller's, else the model's own (its card says
-        #: how it was chosen), else 0.35
-        self.score_threshold = (
-            score_threshold
-            if score_threshold is not None
+        self.verifier = BoxVerifier(verifier, threads=threads) if verifier is not None else None
+        #: boxes below this score are dropped: the caller's, else the verifier's own threshold
+        #: on the combined score, else the model's own (their cards say how each was chosen),
+        #: else 0.35
+        own = (
+            self.verifier.score_threshold
+            if self.verifier is not None
             else float(meta.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
+        )
+        self.score_threshold = score_threshold if score_threshold is not None else own
+        #: the first stage's own cut: with a verifier, its candidate threshold
+        self.stage1_threshold = (
+            self.verifier.candidate_threshold if self.verifier is not None else self.score_threshold
         )
         self.roi_drop_top = float(meta.get("roi_drop_top", roi_drop_top))
         if roi_mode not in ("horizon", "fixed"):
@@ -179,13 +266,13 @@ class OnnxDetector:
         if a.shape[0] != rows and (a.shape[1] == rows or a.shape[0] > a.shape[1]):
             a = a.T  # [N, 4 + classes]
         scores = a[4:].max(axis=0) if a.shape[0] > 5 else a[4]
-        keep = scores >= self.score_threshold
+        keep = scores >= self.stage1_threshold
         if not np.any(keep):
             return []
         cx, cy, w, h = a[0, keep], a[1, keep], a[2, keep], a[3, keep]
         s = scores[keep]
         boxes = np.stack([cx - w / 2, cy - h / 2, w, h], axis=1)
-        idx = cv2.dnn.NMSBoxes(boxes.tolist(), s.tolist(), self.score_threshold, self.nms_iou)
+        idx = cv2.dnn.NMSBoxes(boxes.tolist(), s.tolist(), self.stage1_threshold, self.nms_iou)
         return [
             (
                 float(boxes[i, 0]),
@@ -205,7 +292,7 @@ class OnnxDetector:
         n = int(np.asarray(outs.get("num_detections", [len(scores)])).reshape(-1)[0])
         res = []
         for i in range(min(n, len(scores))):
-            if scores[i] < self.score_threshold:
+            if scores[i] < self.stage1_threshold:
                 continue
             y0, x0, y1, x1 = boxes[i]
             res.append(
@@ -238,13 +325,23 @@ class OnnxDetector:
         if turned:
             crop = np.asarray(upright(crop, mounting), np.uint8)
         sx, sy = crop.shape[1] / self.input_w, crop.shape[0] / self.input_h
-        out = []
+        found = []
         for bx0, by0, bx1, by1, score in self.run(self.preprocess(crop)):
             scaled = (bx0 * sx, by0 * sy, bx1 * sx, by1 * sy)
             if turned:  # upright crop pixels back to the raw crop's
                 scaled = imaging.upright_box_to_raw_px(scaled, cw, ch, mounting)
             box = (x0 + scaled[0], y0 + scaled[1], x0 + scaled[2], y0 + scaled[3])
             box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
+            found.append((box, score))
+        if self.verifier is not None:
+            found = sorted(found, key=lambda f: -f[1])[: self.verifier.max_candidates]
+            second = self.verifier.scores(frame_bgr, [b for b, _ in found], mounting)
+            found = [
+                (b, math.sqrt(s1 * float(s2))) for (b, s1), s2 in zip(found, second, strict=True)
+            ]
+            found = [(b, s) for b, s in found if s >= self.score_threshold]
+        out = []
+        for box, score in found:
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
             out.append(
                 BoxDetection(box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2, score)

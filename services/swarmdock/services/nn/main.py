@@ -21,6 +21,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
         roi_drop_top=settings.roi_drop_top,
         roi_mode=settings.roi_mode,
         horizon_margin_top=settings.horizon_margin_top,
+        verifier=settings.verifier_path if settings.verify else None,
     )
     rt.log.info(
         "model loaded",
@@ -30,6 +31,8 @@ def main(settings: NnSettings, rt: Runtime) -> None:
                 "layout": detector.layout,
                 "input": [detector.input_h, detector.input_w],
                 "roi_mode": detector.roi_mode,  # fixed for a model not trained on varying crops
+                "verifier": str(settings.verifier_path) if settings.verify else None,
+                "score_threshold": detector.score_threshold,
             }
         },
     )
@@ -51,8 +54,9 @@ SPEC = ServiceSpec(
     NnSettings,
     main,
     description="Neural-network aMussel detector: any single-class ONNX "
-    "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU; "
-    "ships a trained model.",
+    "detector (YOLOv8/YOLO11 or TF OD API SSD layout) on the CPU, each candidate box "
+    "looked at again by a verifier on a full-resolution patch (verify=false: the detector "
+    "alone); ships both trained models.",
 )
 
 

@@ -88,8 +88,8 @@ after_session = rss()
 model = 0
 if sys.argv[2] == "nn":
     from swarmdock.services.nn.detector import OnnxDetector
-    from swarmdock.services.nn.params import SHIPPED_MODEL
-    detector = OnnxDetector(SHIPPED_MODEL)
+    from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+    detector = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER)
     model = rss() - after_session
 print(json.dumps({
     "interpreter": base, "imports": charged, "after_imports": after_imports,

@@ -131,9 +131,9 @@ def bench_nn(frames: list[np.ndarray], repeats: int, threads: int) -> dict[str, 
 
     from swarmdock.schemas.messages import Mounting
     from swarmdock.services.nn.detector import OnnxDetector
-    from swarmdock.services.nn.params import SHIPPED_MODEL
+    from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 
-    det = OnnxDetector(SHIPPED_MODEL, threads=threads)
+    det = OnnxDetector(SHIPPED_MODEL, threads=threads, verifier=SHIPPED_VERIFIER)  # the service's
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
@@ -152,7 +152,8 @@ def bench_nn(frames: list[np.ndarray], repeats: int, threads: int) -> dict[str, 
         "frames/s",
         base,
         higher_is_better=True,
-        note=f"{threads} thread(s), {det.input_w}x{det.input_h} input",
+        note=f"{threads} thread(s), {det.input_w}x{det.input_h} input, with its verifier; "
+        "the bare session: the detector alone",
     )
 
 
@@ -465,7 +466,7 @@ def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
     from swarmdock.schemas.codec import decode, encode
     from swarmdock.services.hue.detector import HueDetector
     from swarmdock.services.nn.detector import OnnxDetector
-    from swarmdock.services.nn.params import SHIPPED_MODEL
+    from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 
     def header(encoding: m.ImageEncoding) -> m.FrameHeader:
         return m.FrameHeader(
@@ -487,7 +488,7 @@ def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
     jpegs = [encode_jpeg(f) for f in frames]
     raws = [f.tobytes() for f in frames]
     hj, hr = header(m.ImageEncoding.JPEG), header(m.ImageEncoding.BGR8)
-    hue, nn = HueDetector(), OnnxDetector(SHIPPED_MODEL, threads=1)
+    hue, nn = HueDetector(), OnnxDetector(SHIPPED_MODEL, threads=1, verifier=SHIPPED_VERIFIER)
     det = m.Detection(
         sender_id="apad1/hue",
         capture_ns=1,

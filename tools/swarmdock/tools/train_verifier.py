@@ -1,0 +1,267 @@
+"""Train and export the shipped verifier, the network detector's second look (``train`` extra).
+
+    pip install -e ".[train]"        # torch==2.13.0, CPU build
+    python -m swarmdock.tools.train_verifier --out services/nn/models/amussel_verify.onnx
+
+The detector (``swarmdock.tools.train``) sees the frame shrunk to its 288 px input, where a
+10 px cap is ~4 px and a red board or buoy looks much like it. The verifier looks again at
+each of its candidate boxes on a patch of the frame at the camera's own resolution
+(``swarmdock.services.nn.detector.verifier_patch``: 2.5x the box's side, 40 px square).
+
+Its training set is mined, not drawn: frames from both of the detector's renderers (the
+camera twin and the lake camera, on seeds the detector never trained on) go through the
+shipped detector as the service runs it (JPEG-coded as on the wire, its horizon ROI, a low
+threshold), and each candidate is labelled by the truth: a cap when its centre is on a cap's
+box (grown as ``eval-detector`` scores a correct detection), not a cap when it is not within
+a cap's size of any cap; candidates in between are left out. Each cap's own box, jittered, adds two more positives
+(caps the detector missed, and boxes not quite centred). So the negatives are what the
+detector really fires on: buoys, debris, glare, the aPad's prongs.
+
+A small conv net (six conv / batch-norm / ReLU layers, three of stride 2, global average
+pooling, one logit) learns them with weighted binary cross-entropy, the detector's photometric
+augmentation, hue jitter inside the red band and mirror images. The export takes ``patches``
+``[N, 3, 40, 40]`` (RGB in [0, 1]) to ``score`` ``[N]``; its metadata carries the patch geometry,
+the candidate rule and the decision threshold on the combined score (the geometric mean of
+both stages), which ``swarmdock nn`` and ``eval-detector`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from rich.progress import Progress, TextColumn
+from torch import nn
+
+from swarmdock.schemas.messages import Mounting
+from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
+from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+from swarmdock.tools.dataset import generate, generate_lake
+from swarmdock.tools.evaluate import centre_hits
+from swarmdock.tools.train import CHUNK, augment, cbr
+
+PATCH_PX = 40
+CONTEXT = 2.5
+#: what the first stage hands on: boxes of at least this score, at most this many a frame
+#: (the best four: on the held-out sets the frame rates are those of eight, at half the
+#: worst-case time)
+CANDIDATE_THRESHOLD = 0.1
+MAX_CANDIDATES = 4
+#: mining's own first-stage cut and count, beyond the service's so the verifier sees more
+MINE_THRESHOLD = 0.05
+MINE_CANDIDATES = 8
+
+
+class Verifier(nn.Module):
+    def __init__(self, width: float = 1.0) -> None:
+        super().__init__()
+        c1, c2, c3 = (int(round(c * width)) for c in (24, 48, 96))
+        self.features = nn.Sequential(
+            cbr(3, c1, 1), cbr(c1, c1, 2), cbr(c1, c2, 1), cbr(c2, c2, 2), cbr(c2, c3, 1),
+            cbr(c3, c3, 2),
+        )  # fmt: skip
+        self.fc = nn.Linear(c3, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(self.features(x).mean(dim=(2, 3)))[:, 0]  # logits [N]
+
+
+class Scores(nn.Module):
+    def __init__(self, net: Verifier) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.net(x))
+
+
+def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    source, count, seed = job
+    net = OnnxDetector(SHIPPED_MODEL, threads=1, score_threshold=MINE_THRESHOLD)
+    rng = np.random.default_rng(seed + 3)
+    if source == "twin":
+        frames = ((r, b, q, Mounting.CW90) for r, b, q in generate(count, seed, progress=False))
+    else:
+        frames = (
+            (r, b, q, Mounting.UPRIGHT) for r, b, q in generate_lake(count, seed, progress=False)
+        )
+    patches, labels = [], []
+
+    def add(frame: np.ndarray, box: tuple[float, float, float, float], m: Mounting, y: int) -> None:
+        patches.append(verifier_patch(frame, box, m, size_px=PATCH_PX, context=CONTEXT))
+        labels.append(y)
+
+    for raw, caps, quality, mounting in frames:
+        _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
+        frame = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        for d in net.detect_all(frame, mounting)[:MINE_CANDIDATES]:
+            if any(centre_hits(d.box_raw_px, c) for c in caps):
+                add(frame, d.box_raw_px, mounting, 1)
+            elif not any(centre_hits(d.box_raw_px, c, margin=1.0) for c in caps):
+                add(frame, d.box_raw_px, mounting, 0)
+        for c in caps:  # the cap's own box, shifted and scaled a little
+            for _ in range(2):
+                side = max(c.x_max - c.x_min, c.y_max - c.y_min)
+                cx = (c.x_min + c.x_max) / 2 + rng.uniform(-0.2, 0.2) * side
+                cy = (c.y_min + c.y_max) / 2 + rng.uniform(-0.2, 0.2) * side
+                k = rng.uniform(0.8, 1.25) / 2
+                bw, bh = (c.x_max - c.x_min) * k, (c.y_max - c.y_min) * k
+                add(frame, (cx - bw, cy - bh, cx + bw, cy + bh), mounting, 1)
+    return (
+        np.array(patches, np.uint8).reshape(-1, PATCH_PX, PATCH_PX, 3),
+        np.array(labels, np.float32),
+    )
+
+
+def mine(
+    twin_count: int, lake_count: int, seed: int, workers: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidates of the shipped detector on freshly rendered frames, labelled (module doc)."""
+    jobs = [("lake", min(CHUNK, lake_count - s), seed + 7919 * k)
+            for k, s in enumerate(range(0, lake_count, CHUNK))]  # fmt: skip
+    jobs += [("twin", min(CHUNK, twin_count - s), seed + 1_000_000 + 7919 * k)
+             for k, s in enumerate(range(0, twin_count, CHUNK))]  # fmt: skip
+    patches, labels = [], []
+    ctx = multiprocessing.get_context("spawn")  # torch's threads and fork do not mix
+    with ctx.Pool(workers) as pool, Progress(transient=True) as bar:
+        task = bar.add_task("rendering and mining frames", total=twin_count + lake_count)
+        for (p, y), (_, count, _) in zip(pool.imap(_mine_chunk, jobs), jobs, strict=True):
+            patches.append(p)
+            labels.append(y)
+            bar.advance(task, count)
+    return np.concatenate(patches), np.concatenate(labels)
+
+
+def _hue_jitter(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Half the RGB patches' hue turned by up to 10 deg, saturation scaled by 0.75-1.15."""
+    out = x.copy()
+    for k in np.nonzero(rng.random(len(x)) < 0.5)[0]:
+        hsv = cv2.cvtColor(x[k], cv2.COLOR_RGB2HSV).astype(np.int16)
+        hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-5, 6))) % 180
+        hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.75, 1.15), 0, 255)
+        out[k] = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--out", type=Path, default=SHIPPED_VERIFIER)
+    ap.add_argument("--twin-count", type=int, default=1500, help="camera-twin frames to mine")
+    ap.add_argument("--lake-count", type=int, default=5000, help="lake-camera frames to mine")
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=3_000_000,
+        help="mining seed (off the detector's training seeds and every evaluation seed)",
+    )
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--width", type=float, default=1.0, help="channel multiplier")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads for training")
+    ap.add_argument("--workers", type=int, default=2, help="processes rendering and mining")
+    ap.add_argument(
+        "--score-threshold",
+        type=float,
+        default=0.6,
+        help="decision threshold on the combined score written into the metadata (the "
+        "service's default); choose it on held-out frames with `swarmdock eval-detector`",
+    )
+    args = ap.parse_args()
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.time()
+    patches, labels = mine(args.twin_count, args.lake_count, args.seed, args.workers)
+    print(
+        f"mined {len(labels)} patches ({int(labels.sum())} caps) from "
+        f"{args.twin_count + args.lake_count} frames in {time.time() - t0:.0f} s",
+        flush=True,
+    )
+    net = Verifier(args.width)
+    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    per_epoch = len(labels) // args.batch
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=args.lr, total_steps=args.epochs * per_epoch, pct_start=0.15
+    )
+    share = float(labels.mean())
+    pos_weight = torch.tensor((1 - share) / share)  # caps and not-caps weigh the same
+    with Progress(
+        *Progress.get_default_columns(), TextColumn("loss {task.fields[loss]:.4f}")
+    ) as bar:
+        task = bar.add_task("training", total=args.epochs * per_epoch, loss=float("nan"))
+        for epoch in range(args.epochs):
+            net.train()
+            perm = rng.permutation(len(labels))
+            total = 0.0
+            for s in range(per_epoch):
+                idx = perm[s * args.batch : (s + 1) * args.batch]
+                x = torch.from_numpy(_hue_jitter(patches[idx], rng)).permute(0, 3, 1, 2)
+                x = x.float() / 255.0
+                if rng.random() < 0.5:  # an upright mirror image is a valid view
+                    x = x.flip(3)
+                logits = net(augment(x))
+                loss = F.binary_cross_entropy_with_logits(
+                    logits, torch.from_numpy(labels[idx]), pos_weight=pos_weight
+                )
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += loss.item()
+                bar.update(task, advance=1, loss=loss.item())
+            bar.console.print(
+                f"epoch {epoch + 1}/{args.epochs} loss {total / per_epoch:.4f} "
+                f"({time.time() - t0:.0f} s)"
+            )
+    net.eval()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    torch.onnx.export(
+        Scores(net).eval(),
+        (torch.zeros(1, 3, PATCH_PX, PATCH_PX),),
+        str(args.out),
+        input_names=["patches"],
+        output_names=["score"],
+        dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
+        opset_version=17,
+        dynamo=False,
+    )
+    import onnx
+
+    model = onnx.load(str(args.out))
+    meta = {
+        "patch_px": str(PATCH_PX),
+        "context": str(CONTEXT),
+        "candidate_threshold": str(CANDIDATE_THRESHOLD),
+        "max_candidates": str(MAX_CANDIDATES),
+        "score_threshold": str(args.score_threshold),
+        "combine": "geometric_mean",
+        "detector": SHIPPED_MODEL.name,
+        "trained_on": f"candidates of {SHIPPED_MODEL.name} on camera twin {args.twin_count} + "
+        f"lake camera {args.lake_count} frames, seed {args.seed}",
+        "epochs": str(args.epochs),
+        "width": str(args.width),
+    }
+    for k, v in meta.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.save(model, str(args.out))
+    print(
+        f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, "
+        f"{sum(p.numel() for p in net.parameters())} parameters) in {time.time() - t0:.0f} s"
+    )
+    if not math.isfinite(total):
+        raise SystemExit("training diverged (loss is not finite)")
+
+
+if __name__ == "__main__":
+    main()
