@@ -763,15 +763,30 @@ def run_all(quick: bool) -> dict[str, Any]:
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
     speeds = []
+    stalled: list[float] = []
     for _ in range(runs):
         # the fastest pace at which the chain still processes the camera stream: sim seconds
-        # of frames the detectors really handled per wall second, best over a few paces
-        runs_at = [
-            run_stack(
-                fps=10.0, duration_s=6.0 if quick else 12.0, speed=pace, measure_latency=False
-            )
-            for pace in paces
-        ]
+        # of frames the detectors really handled per wall second, best over a few paces; a
+        # pace at which the search never confirmed the aMussel did not keep up (its count is
+        # in the note), and only when none did is the run an error
+        runs_at = []
+        for pace in paces:
+            try:
+                runs_at.append(
+                    run_stack(
+                        fps=10.0,
+                        duration_s=6.0 if quick else 12.0,
+                        speed=pace,
+                        measure_latency=False,
+                    )
+                )
+            except StackError as exc:
+                if "approach never started" not in str(exc):
+                    raise
+                stalled.append(pace)
+                console.print(f"    at {pace:g}x the chain did not keep up: {exc}")
+        if not runs_at:
+            raise StackError(f"the approach never started at any pace ({paces})")
         speeds.append(max(r["effective_speed"] for r in runs_at))
     phys = [bare_physics_speedup(10.0 if quick else 30.0) for _ in range(runs)]
     out["sim_speedup"] = metric(
@@ -781,7 +796,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=True,
         note="full stack with rendering at paces "
         + "/".join(f"{p:g}x" for p in paces)
-        + ", counting only the camera time the detectors processed; baseline: bare physics",
+        + ", counting only the camera time the detectors processed; baseline: bare physics"
+        + (f"; paces at which the approach never started: {sorted(stalled)}" if stalled else ""),
     )
     out["_profile"] = {
         "kernels_us": kernels,
