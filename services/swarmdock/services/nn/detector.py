@@ -52,6 +52,21 @@ class BoxDetection:
     score: float
 
 
+def _cpu_session(path: Path, threads: int, what: str) -> ort.InferenceSession:
+    """An onnxruntime CPU session on ``threads`` threads that never spin while idle."""
+    if not path.is_file():
+        raise ModelError(f"{what} file {path} does not exist")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    try:
+        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own untyped errors
+        raise ModelError(f"cannot load {what} {path}: {exc}") from None
+
+
 def verifier_patch(
     frame_bgr: NDArray[np.uint8],
     box_raw_px: tuple[float, float, float, float],
@@ -81,15 +96,9 @@ class BoxVerifier:
 
     def __init__(self, model_path: Path | str, *, threads: int = 1) -> None:
         path = Path(model_path)
-        if not path.is_file():
-            raise ModelError(f"verifier file {path} does not exist")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        self.session = _cpu_session(path, threads, "verifier")
+        meta = self.session.get_modelmeta().custom_metadata_map
         try:
-            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-            meta = self.session.get_modelmeta().custom_metadata_map
             self.patch_px = int(meta["patch_px"])
             self.context = float(meta["context"])
             #: first-stage boxes below this are dropped unseen
@@ -99,8 +108,8 @@ class BoxVerifier:
             self.score_threshold = float(meta["score_threshold"])
         except KeyError as exc:
             raise ModelError(f"{path}: verifier metadata has no {exc.args[0]}") from None
-        except Exception as exc:  # onnxruntime raises its own untyped errors
-            raise ModelError(f"cannot load verifier {path}: {exc}") from None
+        except ValueError as exc:
+            raise ModelError(f"{path}: verifier metadata: {exc}") from None
         self.path = path
         self.input_name = self.session.get_inputs()[0].name
 
@@ -138,17 +147,7 @@ class OnnxDetector:
         verifier: Path | str | None = None,
     ) -> None:
         path = Path(model_path)
-        if not path.is_file():
-            raise ModelError(f"model file {path} does not exist")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        try:
-            self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own untyped errors
-            raise ModelError(f"cannot load {path}: {exc}") from None
+        self.session = _cpu_session(path, threads, "model")
         self.path = path
         self.nms_iou = nms_iou
         meta = self.session.get_modelmeta().custom_metadata_map
