@@ -257,6 +257,38 @@ def loss_fn(
     return l_obj + l_off + 0.5 * l_size
 
 
+def export_onnx(
+    module: nn.Module,
+    dummy: torch.Tensor,
+    out: Path,
+    *,
+    inputs: list[str],
+    outputs: list[str],
+    meta: dict[str, str],
+    dynamic_axes: dict[str, dict[int, str]] | None = None,
+) -> None:
+    """``module`` to ONNX (opset 17, the TorchScript exporter) with ``meta`` as its metadata,
+    which the service reads."""
+    import onnx
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.onnx.export(
+        module,
+        (dummy,),
+        str(out),
+        input_names=inputs,
+        output_names=outputs,
+        dynamic_axes=dynamic_axes,
+        opset_version=17,
+        dynamo=False,
+    )
+    model = onnx.load(str(out))
+    for k, v in meta.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.save(model, str(out))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -324,21 +356,6 @@ def main() -> None:
                 f"({time.time() - t0:.0f} s)"
             )
     net.eval()
-    export = YoloLayout(net, args.size).eval()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    dummy = torch.zeros(1, 3, args.size, args.size)
-    torch.onnx.export(
-        export,
-        (dummy,),
-        str(args.out),
-        input_names=["images"],
-        output_names=["output0"],
-        opset_version=17,
-        dynamo=False,
-    )
-    import onnx
-
-    model = onnx.load(str(args.out))
     meta = {
         "layout": "yolov8",
         "names": "{0: 'amussel'}",
@@ -355,10 +372,14 @@ def main() -> None:
         "epochs": str(args.epochs),
         "width": str(args.width),
     }
-    for k, v in meta.items():
-        p = model.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.save(model, str(args.out))
+    export_onnx(
+        YoloLayout(net, args.size).eval(),
+        torch.zeros(1, 3, args.size, args.size),
+        args.out,
+        inputs=["images"],
+        outputs=["output0"],
+        meta=meta,
+    )
     print(
         f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s"
     )

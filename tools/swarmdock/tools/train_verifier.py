@@ -45,7 +45,7 @@ from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.dataset import generate, generate_lake
 from swarmdock.tools.evaluate import centre_hits
-from swarmdock.tools.train import CHUNK, augment, cbr
+from swarmdock.tools.train import CHUNK, augment, cbr, export_onnx
 
 PATCH_PX = 40
 CONTEXT = 2.5
@@ -224,20 +224,6 @@ def main() -> None:
                 f"({time.time() - t0:.0f} s)"
             )
     net.eval()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    torch.onnx.export(
-        Scores(net).eval(),
-        (torch.zeros(1, 3, PATCH_PX, PATCH_PX),),
-        str(args.out),
-        input_names=["patches"],
-        output_names=["score"],
-        dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
-        opset_version=17,
-        dynamo=False,
-    )
-    import onnx
-
-    model = onnx.load(str(args.out))
     meta = {
         "patch_px": str(PATCH_PX),
         "context": str(CONTEXT),
@@ -251,10 +237,15 @@ def main() -> None:
         "epochs": str(args.epochs),
         "width": str(args.width),
     }
-    for k, v in meta.items():
-        p = model.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.save(model, str(args.out))
+    export_onnx(
+        Scores(net).eval(),
+        torch.zeros(1, 3, PATCH_PX, PATCH_PX),
+        args.out,
+        inputs=["patches"],
+        outputs=["score"],
+        meta=meta,
+        dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
+    )
     print(
         f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, "
         f"{sum(p.numel() for p in net.parameters())} parameters) in {time.time() - t0:.0f} s"
