@@ -122,6 +122,20 @@ def _upright_sample(
 CHUNK = 250
 
 
+def jitter_hue_saturation(
+    img: np.ndarray, rng: np.random.Generator, *, rgb: bool = False
+) -> np.ndarray:
+    """Hue turned by up to 10 deg (OpenCV's hue is 0..180), saturation scaled by 0.75-1.15:
+    inside the red band, as caps vary. ``img`` is BGR, or RGB with ``rgb``."""
+    to_hsv, back = (
+        (cv2.COLOR_RGB2HSV, cv2.COLOR_HSV2RGB) if rgb else (cv2.COLOR_BGR2HSV, cv2.COLOR_HSV2BGR)
+    )
+    hsv = cv2.cvtColor(img, to_hsv).astype(np.int16)
+    hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-5, 6))) % 180
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.75, 1.15), 0, 255)
+    return np.asarray(cv2.cvtColor(hsv.astype(np.uint8), back))
+
+
 def _prepare(
     raw: np.ndarray,
     bxs: list[Box],
@@ -148,11 +162,8 @@ def _prepare(
     crop = up[y0:y1, x0:x1]
     sx, sy = size / crop.shape[1], size / crop.shape[0]
     img = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
-    if rng.random() < 0.5:  # hue +-10 deg (OpenCV's hue is 0..180), saturation x0.75-1.15
-        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV).astype(np.int16)
-        hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-5, 6))) % 180
-        hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.75, 1.15), 0, 255)
-        img = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2BGR)
+    if rng.random() < 0.5:
+        img = jitter_hue_saturation(img, rng)
     arr = []
     for bx0, by0, bx1, by1 in ubx:
         cx0, cy0 = max(bx0, x0), max(by0, y0)

@@ -45,7 +45,7 @@ from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.dataset import generate, generate_lake
 from swarmdock.tools.evaluate import centre_hits
-from swarmdock.tools.train import CHUNK, augment, cbr, export_onnx
+from swarmdock.tools.train import CHUNK, augment, cbr, export_onnx, jitter_hue_saturation
 
 PATCH_PX = 40
 CONTEXT = 2.5
@@ -143,10 +143,7 @@ def _hue_jitter(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Half the RGB patches' hue turned by up to 10 deg, saturation scaled by 0.75-1.15."""
     out = x.copy()
     for k in np.nonzero(rng.random(len(x)) < 0.5)[0]:
-        hsv = cv2.cvtColor(x[k], cv2.COLOR_RGB2HSV).astype(np.int16)
-        hsv[..., 0] = (hsv[..., 0] + int(rng.integers(-5, 6))) % 180
-        hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.75, 1.15), 0, 255)
-        out[k] = cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
+        out[k] = jitter_hue_saturation(x[k], rng, rgb=True)
     return out
 
 
