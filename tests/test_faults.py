@@ -43,7 +43,7 @@ def test_the_quick_fault_suite_passes_every_case() -> None:
     } <= set(names)
     for case in doc["cases"]:
         assert set(case) >= KEYS, case
-        assert case["passed"], case
+        assert case["passed"], json.dumps(case)  # in full: pytest cuts a dict short
         if case["name"].startswith("kill_") or case["name"] == "abort_wins":
             assert case["max_stop_latency_s"] is not None and case["max_stop_latency_s"] <= 1.5
     assert "JPEG is 4000x3000, header says 480x640" in json.dumps(doc)

@@ -315,7 +315,6 @@ class Inbox(Generic[M]):
 
     def _decode(self, item: _Item) -> Received[M] | None:
         key, payload, attachment, _tag, _sender = item
-        self._counters.received[self.key] += 1
         try:
             if self._frames:
                 if attachment is None:
@@ -334,6 +333,9 @@ class Inbox(Generic[M]):
             self._counters.last_error = f"{key}: {exc}"
             _log.warning("rejected payload", extra=kv(key=key, reason=str(exc)))
             return None
+        finally:
+            # counted last, so that a reader who sees it counted also sees its verdict
+            self._counters.received[self.key] += 1
 
     def take(self) -> list[Received[M]]:
         """Everything received since the last call (latest-only: at most one), valid ones only

@@ -143,6 +143,12 @@ class Thrusters:
         self.pump()
         return self.last is not None and any(abs(v) > 1e-6 for v in self.last)
 
+    def moved_since(self, since_wall: float) -> bool:
+        """Any non-zero reference since ``since_wall``: a window, not an instant, so that one
+        late command on a loaded machine (motion holds zero for it) is not read as a stop."""
+        self.pump()
+        return any(any(abs(v) > 1e-6 for v in refs) for t, refs in self.seen if t >= since_wall)
+
     def stop_latency(self, since_wall: float, timeout_s: float = 10.0) -> float | None:
         """Seconds from ``since_wall`` until the thrusters got zero and stayed there for 0.5 s."""
         deadline = time.monotonic() + timeout_s
@@ -406,18 +412,19 @@ def _imu_glitch(stack: Stack, mission: MissionClient, thrusters: Thrusters) -> C
             )
         )
         time.sleep(0.05)
+    after = time.monotonic()
     mission.wait_until(lambda _new: False, 1.0)  # the docking's events of the next second
     st = stack.bus.request(stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=3.0)
-    left_out = int(st.detail.get("imu_implausible", 0)) if st is not None else 0
+    left_out = int(st.detail.get("imu_implausible", 0))
     phase = mission.last_state.phase if mission.last_state is not None else None
     changes = [e.message for e in mission.log[n0:] if e.kind == m.DockingEventKind.PHASE_CHANGED]
+    moved = thrusters.moved_since(after)
     case.detail = (
         f"fusion left out {left_out} of 20; docking phase after: "
-        f"{phase.value if phase else None}; phase changes: {changes or 'none'}"
+        f"{phase.value if phase else None}; phase changes: {changes or 'none'}; "
+        f"thrusters {'moved' if moved else 'DID NOT MOVE'} in the second after"
     )
-    case.passed = (
-        left_out >= 20 and phase == m.DockingPhase.APPROACH and not changes and thrusters.moving()
-    )
+    case.passed = left_out >= 20 and phase == m.DockingPhase.APPROACH and not changes and moved
     mission.abort()
     return case
 
