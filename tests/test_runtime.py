@@ -293,8 +293,13 @@ def test_a_running_service_rejects_messages_from_the_far_future(motion_service: 
     received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
     router_bus.session.put(key, payload.encode())
     # wait for the rejection itself: a late message of an earlier test may be counted first
-    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
-    assert rt.bus.counters.received[key] > received
+    # (and for its count as received, which the bus makes last, after the verdict)
+    assert wait_for(
+        lambda: (
+            rt.bus.counters.rejected[key] > rejected and rt.bus.counters.received[key] > received
+        ),
+        5,
+    )
     assert "s in the future of this clock" in rt.bus.counters.last_error
 
 
