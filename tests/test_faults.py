@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from .conftest import heavy
+
 KEYS = {
     "name",
     "runs",
@@ -23,6 +25,7 @@ KEYS = {
 }
 
 
+@heavy  # a whole vehicle of processes, and stop latencies measured on it: never beside a fleet
 @pytest.mark.timeout(300)
 def test_the_quick_fault_suite_passes_every_case() -> None:
     out = subprocess.run(
