@@ -3,6 +3,8 @@ service's latest-frame-only behaviour over real Zenoh."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +153,24 @@ def test_bad_models_are_reported(tmp_path: Path) -> None:
     (tmp_path / "junk.onnx").write_bytes(b"not a model")
     with pytest.raises(ModelError, match="cannot load"):
         OnnxDetector(tmp_path / "junk.onnx")
+
+
+def test_the_service_refuses_a_bad_model_or_verifier_in_one_line(tmp_path: Path) -> None:
+    """As any refused setting: exit 2 and the file named, not a traceback (exit 1)."""
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    for setting, said in (
+        (f"verifier_path={tmp_path / 'missing.onnx'}", "verifier file"),
+        (f"model_path={tmp_path / 'junk.onnx'}", "cannot load model"),
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "swarmdock.tools", "nn", "--set", setting],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 2, out.stderr
+        assert said in out.stderr and str(tmp_path) in out.stderr
+        assert "Traceback" not in out.stderr
 
 
 def test_the_verifier_rescores_the_first_stage_candidates(tmp_path: Path) -> None:

@@ -10,7 +10,8 @@ SwarmdockError                 root (here, since the contract depends on nothing
 ├── RuntimeError_              swarmdock.runtime.errors: settings, bus, clock
 ├── EdgeError                  swarmdock.edge.errors: devices and serial links
 ├── SimError                   swarmdock.sim.errors: a world or scenario that cannot be built
-└── ToolError                  swarmdock.tools.errors: wiring files, datasets, tool arguments
+├── ToolError                  swarmdock.tools.errors: wiring files, datasets, tool arguments
+└── ModelError                 swarmdock.services.nn.detector: a model or verifier file
 """
 
 from __future__ import annotations

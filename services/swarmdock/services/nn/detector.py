@@ -34,13 +34,15 @@ from numpy.typing import NDArray
 from swarmdock.edge.horizon import estimate_horizon
 from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
 
 DEFAULT_SCORE_THRESHOLD = 0.35
 
 
-class ModelError(ValueError):
-    """A model file that cannot be loaded or whose layout is not understood."""
+class ModelError(SwarmdockError, ValueError):
+    """A model file that cannot be loaded or whose layout is not understood (a service says it
+    in one line and exits 2, as for any refused setting)."""
 
 
 @dataclass(frozen=True)
