@@ -22,6 +22,27 @@ def test_unknown_command_is_an_error(capsys: pytest.CaptureFixture[str]) -> None
     assert "unknown command 'frobnicate'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["demo", "--speed", "-1"], "--speed, --attempt-timeout and --timeout must be positive"),
+        (["demo", "--apads", "2", "--timeout", "nan"], "must be positive"),
+        (["demo", "--charge", "-5"], "--charge must be zero or more"),
+        (["bench", "docking", "--trials", "0"], "--trials must be at least 1"),
+        (["bench", "docking", "--speed", "0"], "--speed and --timeout must be positive"),
+    ],
+)
+def test_long_runs_refuse_impossible_numbers_before_starting(
+    argv: list[str], said: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Exit 2 and what was wrong, at once: not a traceback from a stack that could not start
+    (demo) or an empty table and exit 0 (bench docking)."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert said in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_subcommand_explains_itself(name: str) -> None:
     out = subprocess.run(

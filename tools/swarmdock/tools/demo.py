@@ -26,6 +26,7 @@ from rich.table import Table
 
 from swarmdock.dashboards.recorder import SwarmRecorder
 from swarmdock.runtime.connect import connect
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.tools.errors import StackError
 from swarmdock.tools.fleet import run_fleet_demo
@@ -176,6 +177,10 @@ def entry(argv: list[str]) -> int:
         help="with --apads: wall seconds before giving up (default 600)",
     )
     args = parser.parse_args(argv)
+    if not (args.speed > 0 and args.attempt_timeout > 0 and args.timeout > 0):  # nan too
+        parser.error("--speed, --attempt-timeout and --timeout must be positive")
+    if not args.charge_s >= 0:
+        parser.error("--charge must be zero or more")
     console = Console()
     if args.apads > 1:
         return _fleet(args, console)
@@ -190,7 +195,7 @@ def entry(argv: list[str]) -> int:
             attempt_timeout_s=args.attempt_timeout,
             console=console,
         )
-    except (RuntimeError, OSError) as exc:
+    except (SwarmdockError, RuntimeError, OSError) as exc:  # a stack that would not run
         console.print(f"[red]demo failed:[/] {exc}")
         return 1
     t = Table(title=f"docking summary ({s['docked']}/{s['total']} docked)")
@@ -228,7 +233,7 @@ def _fleet(args: argparse.Namespace, console: Console) -> int:
             timeout_s=args.timeout,
             console=console,
         )
-    except (RuntimeError, OSError) as exc:
+    except (SwarmdockError, RuntimeError, OSError) as exc:  # a stack that would not run
         console.print(f"[red]demo failed:[/] {exc}")
         return 1
     t = Table(title=f"swarm summary ({'ok' if s['ok'] else 'NOT done'}, {s['wall_s']} s wall)")

@@ -257,6 +257,10 @@ def docking_entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
+    if args.trials < 1:
+        parser.error("--trials must be at least 1")
+    if not (args.speed > 0 and args.timeout > 0):  # also refuses nan
+        parser.error("--speed and --timeout must be positive")
     composed = (args.layout or ("processes" if args.paced else "composed")) == "composed"
     rng = np.random.default_rng(args.seed)
     strata = [(c, BANDS_M[b]) for c in args.conditions for b in args.bands]
