@@ -30,6 +30,10 @@ def test_unknown_command_is_an_error(capsys: pytest.CaptureFixture[str]) -> None
         (["demo", "--charge", "-5"], "--charge must be zero or more"),
         (["bench", "docking", "--trials", "0"], "--trials must be at least 1"),
         (["bench", "docking", "--speed", "0"], "--speed and --timeout must be positive"),
+        (
+            ["eval-detector", "--detector", "nn", "--dataset", "x", "--threshold", "2"],
+            "a score, from 0 to 1",
+        ),
     ],
 )
 def test_long_runs_refuse_impossible_numbers_before_starting(
