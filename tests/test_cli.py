@@ -47,6 +47,34 @@ def test_long_runs_refuse_impossible_numbers_before_starting(
     assert said in capsys.readouterr().err
 
 
+def test_the_tools_that_talk_to_a_vehicle_say_when_none_answers() -> None:
+    """No router at --connect: one line naming the endpoint and an exit status, no traceback."""
+    from swarmdock.tools.launcher import free_port
+
+    nobody = f"tcp/127.0.0.1:{free_port()}"
+    for argv, code in ((["status"], 1), (["mission", "status"], 2)):
+        out = subprocess.run(
+            [sys.executable, "-m", "swarmdock.tools", *argv, "--connect", nobody],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == code, out.stderr
+        assert f"swarmdock {argv[0]}: " in out.stderr and nobody in out.stderr
+        assert "Traceback" not in out.stderr
+
+
+def test_status_says_so_when_the_router_answers_but_nothing_is_alive(router: str) -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", "status", "--connect", router],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "" and f"no live services under 'swarmdock' at {router}" in out.stderr
+
+
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_subcommand_explains_itself(name: str) -> None:
     out = subprocess.run(

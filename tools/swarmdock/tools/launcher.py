@@ -708,12 +708,18 @@ def _fleet_up(args: argparse.Namespace, log: Any) -> int:
 def status_entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock status",
-        description="List the live services of a swarm and ask each for its status.",
+        description="List the live services of a swarm and ask each for its status. Exit 0 "
+        "when the router answered (even with no service alive), 1 when no router answers at "
+        "--connect.",
     )
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     parser.add_argument("--namespace", default="swarmdock")
     args = parser.parse_args(argv)
-    bus = connect(args.connect)
+    try:
+        bus = connect(args.connect)
+    except SwarmdockError as exc:
+        print(f"swarmdock status: {exc} (is a vehicle up? `swarmdock up`)", file=sys.stderr)
+        return 1
     try:
         watch = bus.watch_alive(Keys(args.namespace).alive_all())
         time.sleep(0.5)  # liveliness history arrives asynchronously
@@ -736,6 +742,8 @@ def status_entry(argv: list[str]) -> int:
                 )
             except Exception as exc:
                 print(f"{vehicle:<10} {service:<10} alive, no status: {exc}")
+        if not watch.alive():
+            print(f"no live services under {args.namespace!r} at {args.connect}", file=sys.stderr)
     finally:
         bus.close()
     return 0

@@ -23,6 +23,7 @@ from swarmdock.runtime.clock import Clock
 from swarmdock.runtime.connect import connect, swarm_clock
 from swarmdock.runtime.errors import BusError
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.keys import Keys
 from swarmdock.schemas.vehicle import DOCK_INDICES
 from swarmdock.tools.errors import ToolError
@@ -365,7 +366,9 @@ _OUTCOMES = (
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock mission",
-        description="Send a mission command to a running aPad and wait for the outcome.",
+        description="Send a mission command to a running aPad and wait for the outcome. Exit "
+        "0 when it was done, 2 when it was refused, did not finish, or no router answers at "
+        "--connect.",
     )
     parser.add_argument("action", choices=["dock", "undock", "goto", "abort", "status"])
     parser.add_argument("--north", type=float, help="goto: metres north in the mission frame")
@@ -401,7 +404,7 @@ def entry(argv: list[str]) -> int:
                 if args.dock_index is None:
                     parser.error("undock needs --dock")
                 print(json.dumps(asdict(mc.undock(args.dock_index, timeout_s=args.timeout))))
-    except MissionError as exc:
+    except SwarmdockError as exc:  # refused, not finished, or no router at --connect
         print(f"swarmdock mission: {exc}", file=sys.stderr)
         return 2
     return 0
