@@ -3,6 +3,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -45,6 +46,16 @@ def test_long_runs_refuse_impossible_numbers_before_starting(
         main(argv)
     assert exc.value.code == 2
     assert said in capsys.readouterr().err
+
+
+def test_dataset_says_an_unwritable_out_before_rendering(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(SystemExit) as exc:
+        main(["dataset", "--source", "lake", "--out", str(tmp_path / "a-file" / "set")])
+    assert exc.value.code == 2
+    assert "cannot create it" in capsys.readouterr().err
 
 
 def test_the_tools_that_talk_to_a_vehicle_say_when_none_answers() -> None:

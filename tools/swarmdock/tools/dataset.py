@@ -573,6 +573,18 @@ def entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.count <= 0:
         parser.error("--count must be positive")
+    try:  # an unwritable --out is said before any frame is rendered
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"--out {args.out}: cannot create it: {exc.strerror or exc}")
+    try:
+        return _write(args, parser)
+    except OSError as exc:  # the disk filled, the folder went away
+        print(f"swarmdock dataset: writing {args.out} failed: {exc}", file=sys.stderr)
+        return 1
+
+
+def _write(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.video:
         if args.source == "twin":
             parser.error("--video needs --source lake or harbour")
