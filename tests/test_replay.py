@@ -98,6 +98,12 @@ def test_a_bad_truth_file_is_refused_with_the_reason(tmp_path: Path) -> None:
     bad.write_text("frame_index,visible,ex,ey\n0,1,left,0\n")
     with pytest.raises(ToolError, match=r"t\.csv:2"):
         read_truth(bad)
+    # a visibility it cannot read is not taken as "no cap in view"
+    bad.write_text("frame_index,visible,ex,ey\n0,1,0,0\n1,maybe,0,0\n")
+    with pytest.raises(ToolError, match=r"t\.csv:3: visible='maybe'"):
+        read_truth(bad)
+    bad.write_text("frame_index,visible,ex,ey\n0,Yes,0,0\n1,no,,\n")
+    assert [t.visible for t in read_truth(bad).values()] == [True, False]
     out = subprocess.run(
         [sys.executable, "-m", "swarmdock.tools", "replay", str(tmp_path / "none.avi")],
         capture_output=True,

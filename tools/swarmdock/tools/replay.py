@@ -8,7 +8,7 @@ services would give with unlimited CPU; latency is the running stack's business 
 
 Truth CSV: a header row with at least ``frame_index``, ``visible``, ``ex``, ``ey`` (others are
 ignored); ``ex`` / ``ey`` normalised (-1..1), world-upright, as the detectors report them;
-``visible`` 1 / 0 (or true / false). An optional ``distance_m`` (the cap's distance from the
+``visible`` 1 / 0 (or true / false, yes / no). An optional ``distance_m`` (the cap's distance from the
 camera) adds the time to acquire once the cap is visible within 5 m (issue 12's target).
 
 IMU CSV (what the aPad's IMU logged beside the video): a header row with at least ``time_s``
@@ -82,7 +82,10 @@ def read_truth(path: Path) -> dict[int, Truth]:
     out: dict[int, Truth] = {}
     for n, row in enumerate(rows, 2):
         try:
-            visible = row["visible"].strip().lower() in ("1", "true", "yes")
+            said = row["visible"].strip().lower()
+            if said not in ("1", "true", "yes", "0", "false", "no"):
+                raise ValueError(f"visible={row['visible']!r}: 1 / 0, true / false or yes / no")
+            visible = said in ("1", "true", "yes")
             ex = float(row["ex"]) if row["ex"].strip() else math.nan
             ey = float(row["ey"]) if row["ey"].strip() else math.nan
             dist = (row.get("distance_m") or "").strip()
