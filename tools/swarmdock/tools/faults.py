@@ -412,6 +412,7 @@ def _imu_glitch(stack: Stack, mission: MissionClient, thrusters: Thrusters) -> C
             )
         )
         time.sleep(0.05)
+    thrusters.pump()  # what came during the glitch is stamped now: before ``after``
     after = time.monotonic()
     mission.wait_until(lambda _new: False, 1.0)  # the docking's events of the next second
     st = stack.bus.request(stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=3.0)
