@@ -4,6 +4,8 @@ in threads against it. Multicast scouting is always off, so tests never meet eac
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -25,6 +27,16 @@ FUZZ_X = max(1, int(os.environ.get("SWARMDOCK_FUZZ_X", "1")))
 
 def fuzz_examples(n: int) -> int:
     return n * FUZZ_X
+
+
+def swarmdock_cli(*argv: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """``swarmdock ARGV...`` in a fresh interpreter, as a user runs it (its text output kept)."""
+    return subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", *argv],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
 
 
 #: a test that loads both cores by itself (a whole fleet or vehicle of processes, a browser):

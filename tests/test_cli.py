@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -9,6 +7,8 @@ from typing import Any
 import pytest
 
 from swarmdock.tools.cli import COMMANDS, main
+
+from .conftest import swarmdock_cli
 
 
 def test_help_lists_every_service_and_tool(capsys: pytest.CaptureFixture[str]) -> None:
@@ -64,62 +64,29 @@ def test_the_tools_that_talk_to_a_vehicle_say_when_none_answers() -> None:
 
     nobody = f"tcp/127.0.0.1:{free_port()}"
     for argv, code in ((["status"], 1), (["mission", "status"], 2)):
-        out = subprocess.run(
-            [sys.executable, "-m", "swarmdock.tools", *argv, "--connect", nobody],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out = swarmdock_cli(*argv, "--connect", nobody)
         assert out.returncode == code, out.stderr
         assert f"swarmdock {argv[0]}: " in out.stderr and nobody in out.stderr
         assert "Traceback" not in out.stderr
 
 
 def test_status_says_so_when_the_router_answers_but_nothing_is_alive(router: str) -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "status", "--connect", router],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = swarmdock_cli("status", "--connect", router)
     assert out.returncode == 0, out.stderr
     assert out.stdout == "" and f"no live services under 'swarmdock' at {router}" in out.stderr
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_subcommand_explains_itself(name: str) -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", name, "--help"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = swarmdock_cli(name, "--help")
     assert out.returncode == 0, out.stderr
     assert "usage:" in out.stdout
 
 
 def test_bad_settings_are_reported_before_starting() -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "motion", "--set", "rate_hz=-3"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = swarmdock_cli("motion", "--set", "rate_hz=-3")
     assert out.returncode == 2 and "rate_hz" in out.stderr
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "swarmdock.tools",
-            "fusion",
-            "--print-settings",
-            "--set",
-            "filter.discontinuation_s=2.5",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    out = swarmdock_cli("fusion", "--print-settings", "--set", "filter.discontinuation_s=2.5")
     assert out.returncode == 0 and '"discontinuation_s": 2.5' in out.stdout
 
 
@@ -179,10 +146,5 @@ def test_a_mission_wait_says_at_once_when_the_vehicle_cannot_act(make_bus: Any) 
 def test_up_on_wall_clocks_is_refused_where_it_cannot_hold() -> None:
     # the world is stamped in wall time only in real time, on one simulated vehicle
     for extra in (["--speed", "2"], ["--real"], ["--apads", "2"]):
-        out = subprocess.run(
-            [sys.executable, "-m", "swarmdock.tools", "up", "--wall-clock", *extra],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out = swarmdock_cli("up", "--wall-clock", *extra)
         assert out.returncode == 2 and "--wall-clock" in out.stderr, (extra, out.stderr)

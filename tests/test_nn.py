@@ -3,8 +3,6 @@ service's latest-frame-only behaviour over real Zenoh."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +19,7 @@ from swarmdock.services.nn.main import main as nn_main
 from swarmdock.services.nn.params import SHIPPED_VERIFIER
 from swarmdock.sim.render import Renderer
 
-from .conftest import client_settings, frame_header, wait_for
+from .conftest import client_settings, frame_header, swarmdock_cli, wait_for
 from .test_perception import scene
 
 
@@ -162,12 +160,7 @@ def test_the_service_refuses_a_bad_model_or_verifier_in_one_line(tmp_path: Path)
         (f"verifier_path={tmp_path / 'missing.onnx'}", "verifier file"),
         (f"model_path={tmp_path / 'junk.onnx'}", "cannot load model"),
     ):
-        out = subprocess.run(
-            [sys.executable, "-m", "swarmdock.tools", "nn", "--set", setting],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out = swarmdock_cli("nn", "--set", setting)
         assert out.returncode == 2, out.stderr
         assert said in out.stderr and str(tmp_path) in out.stderr
         assert "Traceback" not in out.stderr
