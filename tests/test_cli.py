@@ -31,6 +31,8 @@ def test_unknown_command_is_an_error(capsys: pytest.CaptureFixture[str]) -> None
         (["demo", "--charge", "-5"], "--charge must be zero or more"),
         (["bench", "docking", "--trials", "0"], "--trials must be at least 1"),
         (["bench", "docking", "--speed", "0"], "--speed and --timeout must be positive"),
+        (["scenario", "lake", "--speed", "0"], "--speed must be positive"),
+        (["eval-detector", "--detector", "hue", "--dataset", "x", "--limit", "-3"], "--limit"),
         (
             ["eval-detector", "--detector", "nn", "--dataset", "x", "--threshold", "2"],
             "a score, from 0 to 1",

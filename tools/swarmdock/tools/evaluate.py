@@ -451,6 +451,8 @@ def entry(argv: list[str]) -> int:
     mountings = args.mounting or []
     if len(mountings) not in (0, 1, len(args.dataset)):
         parser.error("give --mounting once, or once per --dataset")
+    if args.limit is not None and args.limit < 1:
+        parser.error("--limit must be at least 1")
     if args.threshold is not None and not 0.0 <= args.threshold <= 1.0:  # nan too
         parser.error(f"--threshold {args.threshold}: a score, from 0 to 1")
     results = []

@@ -253,6 +253,10 @@ def entry(argv: list[str]) -> int:
     parser.add_argument("--speed", type=float, default=3.0, help="sim seconds per wall second")
     parser.add_argument("--cycles", type=int, default=6, help="lagoon: dock/undock cycles")
     args = parser.parse_args(argv)
+    if not args.speed > 0:  # nan too
+        parser.error("--speed must be positive")
+    if args.cycles < 1:
+        parser.error("--cycles must be at least 1")
     out = args.out or Path("out/scenarios") / args.name
     out.mkdir(parents=True, exist_ok=True)
     console = Console()
