@@ -50,14 +50,25 @@ def test_long_runs_refuse_impossible_numbers_before_starting(
     assert said in capsys.readouterr().err
 
 
-def test_dataset_says_an_unwritable_out_before_rendering(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["dataset", "--source", "lake", "--out"], "--out"),
+        (["bench", "docking", "--trials", "1", "--logs"], "--logs"),
+        (["bench", "swarm", "--days", "0.01", "--record"], "--record"),
+        (["bench", "swarm", "--days", "0.01", "--plot"], "--plot"),
+    ],
+)
+def test_an_output_that_cannot_be_created_is_refused_before_the_work(
+    argv: list[str], flag: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """Not a traceback after the frames were rendered or the runs made (or, for a docking
+    trial's logs, a benchmark that never exited)."""
     (tmp_path / "a-file").write_text("")
     with pytest.raises(SystemExit) as exc:
-        main(["dataset", "--source", "lake", "--out", str(tmp_path / "a-file" / "set")])
+        main([*argv, str(tmp_path / "a-file" / "out" / "x.png")])
     assert exc.value.code == 2
-    assert "cannot create it" in capsys.readouterr().err
+    assert f"{flag} " in (err := capsys.readouterr().err) and "cannot create it" in err
 
 
 def test_the_tools_that_talk_to_a_vehicle_say_when_none_answers() -> None:

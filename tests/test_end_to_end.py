@@ -9,6 +9,7 @@ import sys
 import time
 
 import psutil
+import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.tools.launcher import RestartPolicy, Stack, free_port, sim_wiring
@@ -171,3 +172,14 @@ def test_launcher_stops_everything_on_ctrl_c() -> None:
         assert not alive
     finally:
         up.close()
+
+
+def test_a_stack_whose_start_fails_half_way_closes_what_it_opened(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``__exit__`` does not run when ``__enter__`` raises: the stack must close its router and
+    stop what it spawned itself (a benchmark whose trial failed so hung at exit)."""
+    (tmp_path / "a-file").write_text("")
+    stack = Stack(sim_wiring(), services=["sim", "motion"], log_dir=tmp_path / "a-file" / "logs")
+    with pytest.raises(OSError), stack:
+        pass
+    assert stack.bus is None  # the router's session is closed
+    assert all(p.poll() is not None for p in stack.procs.values())

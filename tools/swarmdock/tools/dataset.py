@@ -29,6 +29,7 @@ from swarmdock.schemas import messages as m
 from swarmdock.sim.harbour import HarbourCamera, render_harbour
 from swarmdock.sim.lake import LakeCamera, render_lake
 from swarmdock.sim.render import Appearance, CameraModel, Renderer
+from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
 
 CLASS_NAME = "amussel"
@@ -573,10 +574,7 @@ def entry(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.count <= 0:
         parser.error("--count must be positive")
-    try:  # an unwritable --out is said before any frame is rendered
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        parser.error(f"--out {args.out}: cannot create it: {exc.strerror or exc}")
+    make_dir(parser, args.out, "--out")  # before any frame is rendered
     try:
         return _write(args, parser)
     except OSError as exc:  # the disk filled, the folder went away

@@ -385,7 +385,14 @@ class Stack:
         return codes
 
     def __enter__(self) -> Stack:
-        self.start()
+        try:
+            self.start()
+        except BaseException:
+            # __exit__ is not called when __enter__ raises: without this, a start that failed
+            # half-way (a log folder it cannot create, a bad TLS file) left its router's session
+            # and the services already spawned running, and the caller's process never exited
+            self.stop()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

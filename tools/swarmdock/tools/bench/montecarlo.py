@@ -25,6 +25,8 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from swarmdock.tools.argcheck import make_dir
+
 BANDS_M = ((1.0, 4.0), (4.0, 5.0), (5.0, 10.0), (10.0, 15.0))
 CONDITIONS = ("calm", "turbulent")
 
@@ -261,6 +263,8 @@ def docking_entry(argv: list[str]) -> int:
         parser.error("--trials must be at least 1")
     if not (args.speed > 0 and args.timeout > 0):  # also refuses nan
         parser.error("--speed and --timeout must be positive")
+    if args.logs is not None:
+        make_dir(parser, args.logs, "--logs")
     composed = (args.layout or ("processes" if args.paced else "composed")) == "composed"
     rng = np.random.default_rng(args.seed)
     strata = [(c, BANDS_M[b]) for c in args.conditions for b in args.bands]

@@ -32,6 +32,7 @@ from swarmdock.swarm.amussel_model import AMusselParams
 from swarmdock.swarm.registry import Registry
 from swarmdock.swarm.swarmsim import SwarmSim, run
 from swarmdock.swarm.world import DockingModel, SwarmWorld
+from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.launcher import free_port
 
 SCHEDULERS = ("energy", "mdvrp", "auction", "none")
@@ -330,6 +331,10 @@ def swarm_entry(argv: list[str]) -> int:
     args = p.parse_args(argv)
     if args.days <= 0 or args.apads < 1 or args.amussels < 1 or args.step_s <= 0:
         p.error("--days, --step-s must be > 0 and --apads, --amussels >= 1")
+    if args.plot is not None:
+        make_dir(p, args.plot.parent, "--plot")
+    if args.record is not None:
+        make_dir(p, args.record, "--record")
     console = Console(stderr=True)
     results = []
     t0 = time.monotonic()
