@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from swarmdock.sim.render import Renderer
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.replay import Truth, figures, fused_vs_best, print_figures, read_truth
 
+from .conftest import swarmdock_cli
 from .test_perception import scene
 
 
@@ -168,3 +170,46 @@ def test_replay_prints_its_figures_as_a_table(capsys: pytest.CaptureFixture[str]
     assert "RMSE ex" in out and "0.0200" in out  # nn's error, in its row
     assert "acquired 0.1 s after the cap came into view, 0.0 s after it came within 5 m" in out
     assert "against nn's 0.0200 on the 3 frames both have: 0.00x" in out
+
+
+def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
+    recording: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """Issue 12's recording of a replay: every frame upright with both detectors' boxes, the
+    fused track and the truth, and their offsets over time (read back by rerun's own CLI)."""
+    video, truth = recording
+    rrd = tmp_path / "replays" / "approach.rrd"  # its folder is made for it
+    out = swarmdock_cli(
+        *("replay", str(video), "--mounting", "cw90", "--truth", str(truth)),
+        *("--rrd", str(rrd), "--json"),
+        timeout_s=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert (
+        json.loads(out.stdout)["recording"] == str(rrd) and f"wrote {rrd} (30 frames" in out.stderr
+    )
+    rerun = str(Path(sys.executable).with_name("rerun"))  # the CLI ships with rerun-sdk
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    verify = subprocess.run(
+        [rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run(
+        [rerun, "rrd", "print", "-vv", str(rrd)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert printed.returncode == 0, printed.stderr
+    for entity in (
+        "- /camera/image -",
+        "/camera/image/hue",
+        "/camera/image/nn",
+        "/camera/image/track",
+        "/camera/image/truth",
+        "/image_coords/track/ex",
+        "/image_coords/truth/ex",
+    ):
+        assert entity in printed.stdout, entity
+    assert "index_name: frame" in printed.stdout and "index_name: media_time" in printed.stdout

@@ -18,6 +18,12 @@ its track by the aPad's own turn, as the running service does with the live IMU.
 
 Vehicle file (``--config``): the fusion service's section of the aPad's vehicle file (its camera
 calibration, its filter settings) replaces the twin's defaults.
+
+Recording (``--rrd FILE``): a rerun recording of the replay, on the file's ``frame`` and
+``media_time`` timelines: each frame turned world-upright (``camera/image``, JPEG) with the hue
+and nn boxes and the fused track on it (``camera/image/{hue,nn,track}``, the shore dashboard's
+colours), the truth's point when one is given (``camera/image/truth``), and the offsets over
+time (``image_coords/{hue,nn,track,truth}/{ex,ey}``). Open it with ``rerun FILE``.
 """
 
 from __future__ import annotations
@@ -35,10 +41,13 @@ from typing import Any
 
 import cv2
 import numpy as np
+import rerun as rr
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from swarmdock.dashboards.recorder import BOX_LINE_PX, DETECTOR_COLOURS, TRACK_COLOUR
+from swarmdock.edge.mounting import upright
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import detection_fields
 from swarmdock.runtime.settings import load
@@ -48,6 +57,7 @@ from swarmdock.services.fusion.filter import level_ey
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.nn.detector import OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
 
 
@@ -337,6 +347,91 @@ def _acquire_s(frames: list[dict[str, Any]], visible: list[int], fps: float) -> 
     return (acquired - first) / fps if acquired is not None else None
 
 
+#: the truth's marker on the image and its series: white, under everything else
+TRUTH_COLOUR = [255, 255, 255]
+
+
+def record(
+    video: Path,
+    frames: list[dict[str, Any]],
+    fps: float,
+    mounting: m.Mounting,
+    out: Path,
+    *,
+    truth: Mapping[int, Truth] | None = None,
+    jpeg_quality: int = 80,
+) -> int:
+    """Write the replay's rerun recording to ``out`` (module doc); the file is read a second
+    time for its images, so the replay itself kept none. Returns the frames written."""
+    rec = rr.RecordingStream("swarmdock-replay")
+    rec.save(str(out))
+    cap = cv2.VideoCapture(str(video))
+    written = 0
+    try:
+        for f in frames:
+            ok, img = cap.read()
+            if not ok:
+                break
+            up = upright(np.asarray(img, np.uint8), mounting)
+            h, w = up.shape[:2]
+
+            def px(ex: float, ey: float, w: int = w, h: int = h) -> tuple[float, float]:
+                return (ex + 1.0) * w / 2, (1.0 - ey) * h / 2
+
+            rec.set_time("frame", sequence=int(f["frame"]))
+            rec.set_time("media_time", duration=f["frame"] / fps)
+            ok, jpeg = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), jpeg_quality])
+            if ok:
+                rec.log(
+                    "camera/image",
+                    rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"),
+                )
+            for name in ("hue", "nn"):
+                d = f[name]
+                if d is None or d["box"] is None:
+                    rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
+                    continue
+                b = d["box"]
+                (x0, y0), (x1, y1) = px(b["x_min"], b["y_max"]), px(b["x_max"], b["y_min"])
+                rec.log(
+                    f"camera/image/{name}",
+                    rr.Boxes2D(
+                        array=[[x0, y0, x1, y1]],
+                        array_format=rr.Box2DFormat.XYXY,
+                        colors=[DETECTOR_COLOURS[name]],
+                        labels=[f"{name} {d['score']:.2f}"],
+                        radii=[BOX_LINE_PX.get(name, 2.0)],
+                    ),
+                )
+                rec.log(f"image_coords/{name}/ex", rr.Scalars(d["ex"]))
+                rec.log(f"image_coords/{name}/ey", rr.Scalars(d["ey"]))
+            if f["track_valid"]:
+                rec.log(
+                    "camera/image/track",
+                    rr.Points2D([px(f["ex"], f["ey"])], radii=6.0, colors=[TRACK_COLOUR]),
+                )
+                rec.log("image_coords/track/ex", rr.Scalars(f["ex"]))
+                rec.log("image_coords/track/ey", rr.Scalars(f["ey"]))
+            else:
+                rec.log("camera/image/track", rr.Clear(recursive=False))
+            t = truth.get(f["frame"]) if truth is not None else None
+            if t is not None and t.visible and math.isfinite(t.ex) and math.isfinite(t.ey):
+                rec.log(
+                    "camera/image/truth",
+                    rr.Points2D([px(t.ex, t.ey)], radii=3.0, colors=[TRUTH_COLOUR]),
+                )
+                rec.log("image_coords/truth/ex", rr.Scalars(t.ex))
+                rec.log("image_coords/truth/ey", rr.Scalars(t.ey))
+            elif truth is not None:
+                rec.log("camera/image/truth", rr.Clear(recursive=False))
+            written += 1
+    finally:
+        cap.release()
+        rec.flush()
+        rec.disconnect()
+    return written
+
+
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock replay",
@@ -377,8 +472,17 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"
     )
+    parser.add_argument(
+        "--rrd",
+        type=Path,
+        metavar="FILE",
+        help="also write a rerun recording of the replay: the upright frames with both "
+        "detectors' boxes, the fused track and the truth, and their offsets over time",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    if args.rrd is not None:
+        make_dir(parser, args.rrd.parent, "--rrd")
     try:
         truth = read_truth(args.truth) if args.truth else None
         imu = read_imu(args.imu) if args.imu else None
@@ -415,6 +519,10 @@ def entry(argv: list[str]) -> int:
     }
     if truth is not None:
         doc["figures"] = figures(frames, truth, fps, fusion=fusion)
+    if args.rrd is not None:
+        doc["recording"] = str(args.rrd)
+        n = record(args.video, frames, fps, args.mounting, args.rrd, truth=truth)
+        print(f"wrote {args.rrd} ({n} frames; open it with `rerun {args.rrd}`)", file=sys.stderr)
     if args.json:
         print(json.dumps(doc))
         return 0
