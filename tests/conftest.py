@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -27,6 +28,17 @@ FUZZ_X = max(1, int(os.environ.get("SWARMDOCK_FUZZ_X", "1")))
 
 def fuzz_examples(n: int) -> int:
     return n * FUZZ_X
+
+
+def rerun_cli(*argv: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """rerun's own CLI (it ships with rerun-sdk; no analytics), to read a recording back."""
+    return subprocess.run(
+        [str(Path(sys.executable).with_name("rerun")), *argv],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+        timeout=timeout_s,
+    )
 
 
 def swarmdock_cli(*argv: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:

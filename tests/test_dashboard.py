@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +15,7 @@ from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
-from .conftest import frame_header, wait_for
+from .conftest import frame_header, rerun_cli, wait_for
 from .test_perception import scene
 
 
@@ -121,19 +118,9 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     assert "| 2 | closed | yes | amussel4 (42%) | 6.0 | 0.50 | 1.25 | - |" in rec._docks_shown
     rec.close()
     assert out.stat().st_size > 0
-    rerun = str(Path(sys.executable).with_name("rerun"))  # the CLI ships with rerun-sdk
-    env = {**os.environ, "RERUN_ANALYTICS": "0"}
-    verify = subprocess.run(
-        [rerun, "rrd", "verify", str(out)], capture_output=True, text=True, env=env, timeout=60
-    )
+    verify = rerun_cli("rrd", "verify", str(out))
     assert verify.returncode == 0, verify.stderr
-    printed = subprocess.run(
-        [rerun, "rrd", "print", "--verbose", str(out)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=60,
-    )
+    printed = rerun_cli("rrd", "print", "--verbose", str(out))
     assert printed.returncode == 0, printed.stderr
     for entity in (
         "/map/apad",
@@ -192,14 +179,7 @@ def test_bus_stamps_go_on_the_timeline_their_clock_belongs_to(tmp_path: Path) ->
     rec.log("wall", rr.Scalars(2.0))
     rec.flush()
     rec.disconnect()
-    rerun = str(Path(sys.executable).with_name("rerun"))
-    printed = subprocess.run(
-        [rerun, "rrd", "print", "-vv", str(out)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "RERUN_ANALYTICS": "0"},
-        timeout=60,
-    ).stdout
+    printed = rerun_cli("rrd", "print", "-vv", str(out)).stdout
     sim, wall = printed.split("- /sim -")[1].split("- /wall -")
     assert re.search(r"sim_time\s", sim) and "Duration(ns)" in sim and " time " not in sim
     assert re.search(r"\stime\s", wall) and "sim_time" not in wall

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +16,7 @@ from swarmdock.sim.render import Renderer
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.replay import Truth, figures, fused_vs_best, print_figures, read_truth
 
-from .conftest import swarmdock_cli
+from .conftest import rerun_cli, swarmdock_cli
 from .test_perception import scene
 
 
@@ -188,19 +187,9 @@ def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
     assert (
         json.loads(out.stdout)["recording"] == str(rrd) and f"wrote {rrd} (30 frames" in out.stderr
     )
-    rerun = str(Path(sys.executable).with_name("rerun"))  # the CLI ships with rerun-sdk
-    env = {**os.environ, "RERUN_ANALYTICS": "0"}
-    verify = subprocess.run(
-        [rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True, env=env, timeout=60
-    )
+    verify = rerun_cli("rrd", "verify", str(rrd))
     assert verify.returncode == 0, verify.stderr
-    printed = subprocess.run(
-        [rerun, "rrd", "print", "-vv", str(rrd)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=60,
-    )
+    printed = rerun_cli("rrd", "print", "-vv", str(rrd))
     assert printed.returncode == 0, printed.stderr
     for entity in (
         "- /camera/image -",

@@ -21,6 +21,8 @@ from swarmdock.swarm.policies import POLICIES, ApadView, RequestView
 from swarmdock.swarm.registry import Registry
 from swarmdock.swarm.world import DockingModel, SwarmWorld
 
+from .conftest import rerun_cli
+
 NS = 1_000_000_000
 REPO = Path(__file__).resolve().parents[1]
 
@@ -459,18 +461,8 @@ def test_bench_swarm_small_run_serves_requests_with_no_double_claim(tmp_path: Pa
     assert e["critical_battery_hours"] <= n["critical_battery_hours"]
     assert e["claim_latency_ms"]["n"] > 0
     # the swarm map, from what the vehicles reported, as a rerun recording rerun reads back
-    import os
-
-    rerun = str(Path(sys.executable).with_name("rerun"))
-    env = {**os.environ, "RERUN_ANALYTICS": "0"}
     rrd = tmp_path / "swarm-energy.rrd"
-    printed = subprocess.run(
-        [rerun, "rrd", "print", "--verbose", str(rrd)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=60,
-    )
+    printed = rerun_cli("rrd", "print", "--verbose", str(rrd))
     assert printed.returncode == 0, printed.stderr
     for entity in (
         "/swarm/map/apads",

@@ -97,6 +97,21 @@ def _series_styles(rec: rr.RecordingStream) -> None:
             rec.log(f"image_coords/{source}/{axis}", style, static=True)
 
 
+def detector_box(name: str, xyxy_px: tuple[float, float, float, float], score: float) -> rr.Boxes2D:
+    """A detector's box over the upright camera image, in its colour (``replay --rrd`` draws
+    them the same way)."""
+    return rr.Boxes2D(
+        array=[list(xyxy_px)],
+        array_format=rr.Box2DFormat.XYXY,
+        colors=[DETECTOR_COLOURS[name]],
+        labels=[f"{name} {score:.2f}"],
+        # both usually box the same cap: the network's thick outline under the hue detector's
+        # thin one, so each stays visible
+        radii=[BOX_LINE_PX.get(name, 2.0)],
+        draw_order=30.0 if name == "hue" else 20.0,
+    )
+
+
 def upright_jpeg(payload: bytes, mounting: m.Mounting) -> tuple[bytes, tuple[int, int]] | None:
     """A frame's JPEG turned world-upright (as an operator wants to see it), and its size; None
     when the bytes do not decode."""
@@ -189,19 +204,7 @@ class SwarmRecorder:
             return
         x0, y0 = self._px(d.box.x_min, d.box.y_max)
         x1, y1 = self._px(d.box.x_max, d.box.y_min)
-        self.rec.log(
-            path,
-            rr.Boxes2D(
-                array=[[x0, y0, x1, y1]],
-                array_format=rr.Box2DFormat.XYXY,
-                colors=[DETECTOR_COLOURS[name]],
-                labels=[f"{name} {d.score:.2f}"],
-                # both usually box the same cap: the network's thick outline under the hue
-                # detector's thin one, so each stays visible
-                radii=[BOX_LINE_PX.get(name, 2.0)],
-                draw_order=30.0 if name == "hue" else 20.0,
-            ),
-        )
+        self.rec.log(path, detector_box(name, (x0, y0, x1, y1), d.score))
 
     def _draw_track(self, t: m.Track) -> None:
         path = "camera/image/track"

@@ -46,7 +46,7 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from swarmdock.dashboards.recorder import BOX_LINE_PX, DETECTOR_COLOURS, TRACK_COLOUR
+from swarmdock.dashboards.recorder import TRACK_COLOUR, detector_box
 from swarmdock.edge.mounting import upright
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import detection_fields
@@ -393,16 +393,7 @@ def record(
                     continue
                 b = d["box"]
                 (x0, y0), (x1, y1) = px(b["x_min"], b["y_max"]), px(b["x_max"], b["y_min"])
-                rec.log(
-                    f"camera/image/{name}",
-                    rr.Boxes2D(
-                        array=[[x0, y0, x1, y1]],
-                        array_format=rr.Box2DFormat.XYXY,
-                        colors=[DETECTOR_COLOURS[name]],
-                        labels=[f"{name} {d['score']:.2f}"],
-                        radii=[BOX_LINE_PX.get(name, 2.0)],
-                    ),
-                )
+                rec.log(f"camera/image/{name}", detector_box(name, (x0, y0, x1, y1), d["score"]))
                 rec.log(f"image_coords/{name}/ex", rr.Scalars(d["ex"]))
                 rec.log(f"image_coords/{name}/ey", rr.Scalars(d["ey"]))
             if f["track_valid"]:
