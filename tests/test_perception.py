@@ -61,6 +61,10 @@ def test_mounting_transforms_roundtrip() -> None:
     # sideways camera: the raw frame's left edge is the world's top
     assert imaging.raw_to_norm(0.0, 240.0, 640, 480, m.Mounting.CW90) == pytest.approx((0.0, 1.0))
     assert imaging.roi_raw_px(640, 480, m.Mounting.CW90, 0.25) == (160, 0, 640, 480)
+    # normalised offsets (y up) back to the upright pixels they came from, as drawn
+    for x, y in ((0.0, 0.0), (120.0, 400.5), (480.0, 640.0)):
+        ex, ey = imaging.upright_px_to_norm(x, y, 480, 640)
+        assert imaging.norm_to_upright_px(ex, ey, 480, 640) == pytest.approx((x, y))
 
 
 @pytest.mark.parametrize(("north", "east"), [(1.5, 0.2), (3.0, -0.5), (6.0, 1.0)])

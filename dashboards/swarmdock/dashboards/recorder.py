@@ -29,7 +29,7 @@ from swarmdock.edge.mounting import upright
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.runtime.settings import ServiceSettings
-from swarmdock.schemas import KeyError_
+from swarmdock.schemas import KeyError_, imaging
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
@@ -193,8 +193,7 @@ class SwarmRecorder:
 
     def _px(self, ex: float, ey: float) -> tuple[float, float]:
         """Normalised world-upright coordinates -> pixels of the upright camera image."""
-        w, h = self._up_size
-        return (ex + 1.0) * w / 2, (1.0 - ey) * h / 2
+        return imaging.norm_to_upright_px(ex, ey, *self._up_size)
 
     def _draw_detection(self, name: str, d: m.Detection) -> None:
         """The detector's box over the upright camera image (cleared when it finds nothing)."""

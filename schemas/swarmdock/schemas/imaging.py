@@ -47,6 +47,14 @@ def upright_px_to_norm(
     return max(-1.0, min(1.0, ex)), max(-1.0, min(1.0, ey))
 
 
+def norm_to_upright_px(
+    ex: float, ey: float, up_width_px: int, up_height_px: int
+) -> tuple[float, float]:
+    """Normalised coordinates (y up) to upright pixels: the inverse of ``upright_px_to_norm``
+    inside the frame (for drawing a detection over the upright image)."""
+    return (ex + 1.0) * up_width_px / 2, (1.0 - ey) * up_height_px / 2
+
+
 def raw_to_norm(
     u_px: float, v_px: float, width_px: int, height_px: int, mounting: Mounting
 ) -> tuple[float, float]:

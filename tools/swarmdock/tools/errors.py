@@ -21,3 +21,7 @@ class WiringError(ToolError):
 
 class StackError(ToolError):
     """A service of a launched stack exited or never came alive."""
+
+
+class ApproachNotStarted(StackError):
+    """A benchmark's stack came up but its docking never began its approach in time."""

@@ -63,7 +63,9 @@ def make_detector(
     verifier: Path | None = None,
     threads: int = 1,
     overrides: dict[str, str] | None = None,
-) -> DetectFn:
+) -> tuple[DetectFn, float]:
+    """The detector as a function of a frame, and the decision threshold its card chose (the
+    nn's verifier's, else its model's; hue: 0, it scores nothing)."""
     if kind == "hue":
         from pydantic import ValidationError
 
@@ -81,7 +83,7 @@ def make_detector(
             d = hue.detect(img, mounting)
             return [] if d is None else [(*d.box_raw_px, d.score)]
 
-        return detect_hue
+        return detect_hue, 0.0
     if kind == "nn":
         from swarmdock.services.nn.detector import ModelError, OnnxDetector
         from swarmdock.services.nn.params import SHIPPED_MODEL
@@ -94,9 +96,14 @@ def make_detector(
         unknown = set(overrides or {}) - set(nn_keys)
         if unknown:
             raise ToolError(f"--set {sorted(unknown)[0]}: the nn takes {', '.join(nn_keys)}")
+        kwargs: dict[str, Any] = {}
+        for k, v in (overrides or {}).items():
+            try:
+                kwargs[k] = nn_keys[k](v)
+            except ValueError as exc:  # a bad number or flag
+                raise ToolError(f"--set {k}: {exc}") from None
+        second = verifier_in_effect(verifier, bool(kwargs.pop("verify", True)))
         try:
-            kwargs = {k: nn_keys[k](v) for k, v in (overrides or {}).items()}
-            second = verifier_in_effect(verifier, bool(kwargs.pop("verify", True)))
             net = OnnxDetector(
                 model or SHIPPED_MODEL,
                 threads=threads,
@@ -104,7 +111,7 @@ def make_detector(
                 verifier=second,
                 **kwargs,
             )
-        except ValueError as exc:  # a bad number, or ModelError (a bad roi_mode, a bad model)
+        except ValueError as exc:  # ModelError: a bad roi_mode, a bad model
             raise ToolError(
                 f"--set: {exc}" if not isinstance(exc, ModelError) else str(exc)
             ) from None
@@ -118,7 +125,7 @@ def make_detector(
         def detect_nn(img: np.ndarray) -> list[RawBox]:
             return [(*d.box_raw_px, d.score) for d in net.detect_all(img, mounting)]
 
-        return detect_nn
+        return detect_nn, net.own_threshold
     raise ToolError(f"unknown detector {kind!r}: hue or nn")
 
 
@@ -135,15 +142,6 @@ def verifier_in_effect(verifier: Path | None, verify: bool) -> Path | None:
     from swarmdock.services.nn.params import SHIPPED_VERIFIER
 
     return (verifier or SHIPPED_VERIFIER) if verify else None
-
-
-def model_threshold(model: Path | None, verifier: Path | None = None) -> float:
-    """The decision threshold the models recommend (the verifier's metadata when there is
-    one, else the detector's), else the default."""
-    from swarmdock.services.nn.detector import OnnxDetector
-    from swarmdock.services.nn.params import SHIPPED_MODEL
-
-    return OnnxDetector(model or SHIPPED_MODEL, verifier=verifier).score_threshold
 
 
 @dataclass
@@ -458,18 +456,8 @@ def entry(argv: list[str]) -> int:
     results = []
     try:
         overrides = _key_values(args.settings)
-        threshold = 0.0
-        if args.detector == "nn":
-            try:
-                verify = _flag(overrides.get("verify", "true"))
-            except ValueError as exc:
-                raise ToolError(f"--set verify: {exc}") from None
-            threshold = (
-                args.threshold
-                if args.threshold is not None
-                else model_threshold(args.model, verifier_in_effect(args.verifier, verify))
-            )
-        detectors: dict[Mounting, DetectFn] = {}  # one per mounting: a model loads once
+        #: one per mounting (a model loads once), each with its card's threshold
+        detectors: dict[Mounting, tuple[DetectFn, float]] = {}
         for k, path in enumerate(args.dataset):
             meta = read_info(path)
             given = mountings[k] if len(mountings) > 1 else (mountings or [None])[0]
@@ -483,9 +471,11 @@ def entry(argv: list[str]) -> int:
                     threads=args.threads,
                     overrides=overrides,
                 )
+            detect, own = detectors[mounting]
+            threshold = args.threshold if args.threshold is not None else own
             result = evaluate(
                 path,
-                detectors[mounting],
+                detect,
                 decision_threshold=threshold,
                 progress=not args.json,
                 limit=args.limit,

@@ -34,7 +34,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +51,7 @@ from swarmdock.edge.mounting import upright
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.frames import detection_fields
 from swarmdock.runtime.settings import load
+from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import level_ey
@@ -148,11 +149,13 @@ def replay(
     progress: bool = True,
     fusion: FusionSettings | None = None,
     imu: list[ImuRow] | None = None,
+    on_frame: Callable[[np.ndarray, float, dict[str, Any]], None] | None = None,
 ) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
     (default: the twin's); ``imu``: the IMU's log; ``verifier``: the nn's second look (None:
-    the detector alone)."""
+    the detector alone); ``on_frame(image, fps, entry)``: called with each frame as it is
+    replayed (a recording)."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
@@ -227,6 +230,8 @@ def replay(
                     "nn": _det(dets["nn"]),
                 }
             )
+            if on_frame is not None:
+                on_frame(image, fps, frames[-1])
             index += 1
             bar.advance(task)
     cap.release()
@@ -351,76 +356,78 @@ def _acquire_s(frames: list[dict[str, Any]], visible: list[int], fps: float) -> 
 TRUTH_COLOUR = [255, 255, 255]
 
 
-def record(
-    video: Path,
-    frames: list[dict[str, Any]],
-    fps: float,
-    mounting: m.Mounting,
-    out: Path,
-    *,
-    truth: Mapping[int, Truth] | None = None,
-    jpeg_quality: int = 80,
-) -> int:
-    """Write the replay's rerun recording to ``out`` (module doc); the file is read a second
-    time for its images, so the replay itself kept none. Returns the frames written."""
-    rec = rr.RecordingStream("swarmdock-replay")
-    rec.save(str(out))
-    cap = cv2.VideoCapture(str(video))
-    written = 0
-    try:
-        for f in frames:
-            ok, img = cap.read()
-            if not ok:
-                break
-            up = upright(np.asarray(img, np.uint8), mounting)
-            h, w = up.shape[:2]
+class ReplayRecording:
+    """The replay's rerun recording (module doc), written a frame at a time as the replay
+    reads the file, so the images are decoded once and none is kept."""
 
-            def px(ex: float, ey: float, w: int = w, h: int = h) -> tuple[float, float]:
-                return (ex + 1.0) * w / 2, (1.0 - ey) * h / 2
+    def __init__(
+        self,
+        out: Path,
+        *,
+        mounting: m.Mounting,
+        truth: Mapping[int, Truth] | None = None,
+        jpeg_quality: int = 80,
+    ) -> None:
+        self.rec = rr.RecordingStream("swarmdock-replay")
+        self.rec.save(str(out))
+        self.mounting, self.truth, self.quality = mounting, truth, jpeg_quality
+        self.frames = 0
 
-            rec.set_time("frame", sequence=int(f["frame"]))
-            rec.set_time("media_time", duration=f["frame"] / fps)
-            ok, jpeg = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), jpeg_quality])
-            if ok:
-                rec.log(
-                    "camera/image",
-                    rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"),
-                )
-            for name in ("hue", "nn"):
-                d = f[name]
-                if d is None or d["box"] is None:
-                    rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
-                    continue
-                b = d["box"]
-                (x0, y0), (x1, y1) = px(b["x_min"], b["y_max"]), px(b["x_max"], b["y_min"])
-                rec.log(f"camera/image/{name}", detector_box(name, (x0, y0, x1, y1), d["score"]))
-                rec.log(f"image_coords/{name}/ex", rr.Scalars(d["ex"]))
-                rec.log(f"image_coords/{name}/ey", rr.Scalars(d["ey"]))
-            if f["track_valid"]:
-                rec.log(
-                    "camera/image/track",
-                    rr.Points2D([px(f["ex"], f["ey"])], radii=6.0, colors=[TRACK_COLOUR]),
-                )
-                rec.log("image_coords/track/ex", rr.Scalars(f["ex"]))
-                rec.log("image_coords/track/ey", rr.Scalars(f["ey"]))
-            else:
-                rec.log("camera/image/track", rr.Clear(recursive=False))
-            t = truth.get(f["frame"]) if truth is not None else None
-            if t is not None and t.visible and math.isfinite(t.ex) and math.isfinite(t.ey):
-                rec.log(
-                    "camera/image/truth",
-                    rr.Points2D([px(t.ex, t.ey)], radii=3.0, colors=[TRUTH_COLOUR]),
-                )
-                rec.log("image_coords/truth/ex", rr.Scalars(t.ex))
-                rec.log("image_coords/truth/ey", rr.Scalars(t.ey))
-            elif truth is not None:
-                rec.log("camera/image/truth", rr.Clear(recursive=False))
-            written += 1
-    finally:
-        cap.release()
-        rec.flush()
-        rec.disconnect()
-    return written
+    def add(self, image: np.ndarray, fps: float, f: Mapping[str, Any]) -> None:
+        """One frame of the file (raw, as mounted), the file's frame rate and the frame's entry
+        of the replay's ``frames`` (``replay``'s ``on_frame``)."""
+        rec, up = self.rec, upright(image, self.mounting)
+        size = (up.shape[1], up.shape[0])
+        rec.set_time("frame", sequence=int(f["frame"]))
+        rec.set_time("media_time", duration=f["frame"] / fps)
+        ok, jpeg = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), self.quality])
+        if ok:
+            rec.log(
+                "camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg")
+            )
+        for name in ("hue", "nn"):
+            d = f[name]
+            if d is None or d["box"] is None:
+                rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
+                continue
+            b = d["box"]
+            x0, y0 = imaging.norm_to_upright_px(b["x_min"], b["y_max"], *size)
+            x1, y1 = imaging.norm_to_upright_px(b["x_max"], b["y_min"], *size)
+            rec.log(f"camera/image/{name}", detector_box(name, (x0, y0, x1, y1), d["score"]))
+            rec.log(f"image_coords/{name}/ex", rr.Scalars(d["ex"]))
+            rec.log(f"image_coords/{name}/ey", rr.Scalars(d["ey"]))
+        self._point(
+            "track", (f["ex"], f["ey"]) if f["track_valid"] else None, 6.0, TRACK_COLOUR, size
+        )
+        if self.truth is not None:
+            t = self.truth.get(f["frame"])
+            seen = t is not None and t.visible and math.isfinite(t.ex) and math.isfinite(t.ey)
+            self._point(
+                "truth", (t.ex, t.ey) if t is not None and seen else None, 3.0, TRUTH_COLOUR, size
+            )
+        self.frames += 1
+
+    def _point(
+        self,
+        name: str,
+        at: tuple[float, float] | None,
+        radius_px: float,
+        colour: list[int],
+        size: tuple[int, int],
+    ) -> None:
+        if at is None:
+            self.rec.log(f"camera/image/{name}", rr.Clear(recursive=False))
+            return
+        self.rec.log(
+            f"camera/image/{name}",
+            rr.Points2D([imaging.norm_to_upright_px(*at, *size)], radii=radius_px, colors=[colour]),
+        )
+        self.rec.log(f"image_coords/{name}/ex", rr.Scalars(at[0]))
+        self.rec.log(f"image_coords/{name}/ey", rr.Scalars(at[1]))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
 
 
 def entry(argv: list[str]) -> int:
@@ -485,19 +492,29 @@ def entry(argv: list[str]) -> int:
             )
         except SettingsError as exc:
             raise ToolError(str(exc)) from None
-        t0 = time.monotonic()
-        frames, fps, counts = replay(
-            args.video,
-            mounting=args.mounting,
-            model=args.model,
-            verifier=None if args.no_verifier else args.verifier,
-            condition=args.condition,
-            progress=sys.stderr.isatty(),
-            fusion=fusion,
-            imu=imu,
+        recording = (
+            ReplayRecording(args.rrd, mounting=args.mounting, truth=truth) if args.rrd else None
         )
+        t0 = time.monotonic()
+        try:
+            frames, fps, counts = replay(
+                args.video,
+                mounting=args.mounting,
+                model=args.model,
+                verifier=None if args.no_verifier else args.verifier,
+                condition=args.condition,
+                progress=sys.stderr.isatty(),
+                fusion=fusion,
+                imu=imu,
+                on_frame=recording.add if recording is not None else None,
+            )
+        finally:
+            if recording is not None:
+                recording.close()
         wall_s = time.monotonic() - t0
     except ToolError as exc:
+        if args.rrd is not None:
+            args.rrd.unlink(missing_ok=True)  # no half a recording of a replay that failed
         print(f"swarmdock replay: {exc}", file=sys.stderr)
         return 2
     doc: dict[str, Any] = {
@@ -510,10 +527,12 @@ def entry(argv: list[str]) -> int:
     }
     if truth is not None:
         doc["figures"] = figures(frames, truth, fps, fusion=fusion)
-    if args.rrd is not None:
+    if recording is not None:
         doc["recording"] = str(args.rrd)
-        n = record(args.video, frames, fps, args.mounting, args.rrd, truth=truth)
-        print(f"wrote {args.rrd} ({n} frames; open it with `rerun {args.rrd}`)", file=sys.stderr)
+        print(
+            f"wrote {args.rrd} ({recording.frames} frames; open it with `rerun {args.rrd}`)",
+            file=sys.stderr,
+        )
     if args.json:
         print(json.dumps(doc))
         return 0

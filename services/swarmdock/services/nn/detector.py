@@ -162,6 +162,8 @@ class OnnxDetector:
             if self.verifier is not None
             else float(meta.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         )
+        #: the decision threshold the models' cards chose, whatever the caller cuts at
+        self.own_threshold = own
         self.score_threshold = score_threshold if score_threshold is not None else own
         #: the first stage's own cut: with a verifier, its candidate threshold
         self.stage1_threshold = (

@@ -51,7 +51,7 @@ import psutil
 from rich.console import Console
 from rich.table import Table
 
-from swarmdock.tools.errors import StackError
+from swarmdock.tools.errors import ApproachNotStarted, StackError
 
 console = Console(stderr=True)
 
@@ -168,7 +168,7 @@ def bench_nn_map(count: int) -> float:
         dataset.write(Path(tmp), count, 424242, "voc", progress=False)  # never a training seed
         r = evaluate(
             Path(tmp),
-            make_detector("nn", mounting=Mounting.CW90),
+            make_detector("nn", mounting=Mounting.CW90)[0],
             decision_threshold=0.35,
             progress=False,
         )
@@ -385,7 +385,9 @@ def run_stack(
                 30.0,
             ):
                 phase = mission.last_state.phase.value if mission.last_state else "no state"
-                raise StackError(f"the approach never started in 30 s ({phase}; logs in {logs})")
+                raise ApproachNotStarted(
+                    f"the approach never started in 30 s ({phase}; logs in {logs})"
+                )
             render0 = twin_render_cpu_s()
             each0 = {n: sum(p.cpu_times()[:2]) for n, p in by_name.items()}
             sim0, wall0 = clock.now_ns(), time.monotonic()
@@ -780,13 +782,11 @@ def run_all(quick: bool) -> dict[str, Any]:
                         measure_latency=False,
                     )
                 )
-            except StackError as exc:
-                if "approach never started" not in str(exc):
-                    raise
+            except ApproachNotStarted as exc:
                 stalled.append(pace)
                 console.print(f"    at {pace:g}x the chain did not keep up: {exc}")
         if not runs_at:
-            raise StackError(f"the approach never started at any pace ({paces})")
+            raise ApproachNotStarted(f"the approach never started at any pace ({paces})")
         speeds.append(max(r["effective_speed"] for r in runs_at))
     phys = [bare_physics_speedup(10.0 if quick else 30.0) for _ in range(runs)]
     out["sim_speedup"] = metric(
