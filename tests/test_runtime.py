@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -28,6 +29,14 @@ from swarmdock.services.motion.main import main as motion_main
 from swarmdock.tools.launcher import free_port
 
 from .conftest import client_settings, fuzz_examples, wait_for
+
+
+def put_raw(bus: Bus, key: str, payload: bytes) -> None:
+    """Put raw bytes as an attacker would, but with BLOCK congestion control: under DROP a
+    loaded machine's Zenoh drops a message whose fragments do not fit the send queue within
+    a millisecond, and the test would wait for a payload that never left."""
+    bus.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
 
 STAMP = {"sender_id": "apad1/test", "capture_ns": 1, "publish_ns": 1}
 
@@ -197,7 +206,7 @@ def motion_service() -> Any:
     key = svc.rt.keys.velocity_cmd()
     # routes are set up asynchronously: probe until the service hears us
     assert wait_for(
-        lambda: router_bus.session.put(key, b"{}") or svc.rt.bus.counters.received[key] > 0, 10
+        lambda: put_raw(router_bus, key, b"{}") or svc.rt.bus.counters.received[key] > 0, 10
     )
     yield router_bus, svc
     svc.stop()
@@ -234,7 +243,7 @@ def test_a_running_service_rejects_malformed_commands_and_keeps_going(
     except DecodeError:
         valid = False
     received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
-    router_bus.session.put(key, payload)
+    put_raw(router_bus, key, payload)
     assert wait_for(lambda: rt.bus.counters.received[key] > received, 5)
     # a malformed payload is counted as rejected (with its reason), a valid one is not
     assert rt.bus.counters.rejected[key] == rejected + (0 if valid else 1)
@@ -291,7 +300,7 @@ def test_a_running_service_rejects_messages_from_the_far_future(motion_service: 
     forged = {**STAMP, "capture_ns": ahead_ns, "publish_ns": ahead_ns}
     payload = json.dumps({**forged, "surge_mps": 1.5, "sway_mps": 0.0, "yaw_rate_radps": 0.0})
     received, rejected = rt.bus.counters.received[key], rt.bus.counters.rejected[key]
-    router_bus.session.put(key, payload.encode())
+    put_raw(router_bus, key, payload.encode())
     # wait for the rejection itself: a late message of an earlier test may be counted first
     # (and for its count as received, which the bus makes last, after the verdict)
     assert wait_for(
@@ -310,7 +319,7 @@ def test_a_stamp_no_clock_can_hold_is_refused_by_name(motion_service: Any) -> No
     huge = {**STAMP, "capture_ns": 2**80, "publish_ns": 2**80}
     payload = json.dumps({**huge, "surge_mps": 1.5, "sway_mps": 0.0, "yaw_rate_radps": 0.0})
     rejected = rt.bus.counters.rejected[key]
-    router_bus.session.put(key, payload.encode())
+    put_raw(router_bus, key, payload.encode())
     assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
     assert "capture_ns" in rt.bus.counters.last_error
 
@@ -320,8 +329,8 @@ def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     rt: Runtime = svc.rt
     key = rt.keys.velocity_cmd()
     rejected = rt.bus.counters.rejected[key]
-    router_bus.session.put(key, b"{" + b" " * (3 * 1024 * 1024) + b"}")  # 3 MB for a command
-    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 5)
+    put_raw(router_bus, key, b"{" + b" " * (3 * 1024 * 1024) + b"}")  # 3 MB for a command
+    assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 15)
     assert "over the limit" in rt.bus.counters.last_error
     assert svc.thread.is_alive()
 
@@ -345,7 +354,7 @@ def test_each_key_has_its_own_payload_limit(make_bus: Any) -> None:
         def again() -> bool:
             if arrived():
                 return True
-            pub.session.put(key, padded)
+            put_raw(pub, key, padded)
             return False
 
         return wait_for(again, 10, step_s=0.1)

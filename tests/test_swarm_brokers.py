@@ -8,6 +8,7 @@ import contextlib
 import hashlib
 import itertools
 import math
+import signal
 import sqlite3
 import threading
 import time
@@ -385,7 +386,7 @@ def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restar
     link, (ep1, side1), (ep2, _side2) = two_sides(swarm)
     shore_db = swarm["tmp"] / "shore.sqlite"
     voters = ["apad1", "shore"]
-    # 2 passes a second, 8 chunks in flight: the 46 chunks take seconds, so the cut lands mid-way
+    # 1 pass a second, 8 chunks in flight: the 46 chunks take 6 s, so the cut lands mid-way
     start_broker(
         swarm,
         ep1,
@@ -393,7 +394,7 @@ def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restar
         voters=voters,
         datalog_accept="any",
         forward_retry_s=1.0,
-        rate_hz=2.0,
+        rate_hz=1.0,
     )
     up(swarm, side1, {"apad1"})
     size, chunk = 1_500_000, 32_768  # 46 chunks
@@ -414,7 +415,13 @@ def test_stored_logs_reach_the_shore_exactly_once_across_a_cut_link_and_a_restar
     time.sleep(2.0)
     link.heal()
     net.wait_for("more arrives after the heal", lambda: at_shore() > 10, 40)
-    net.kill(shore)  # the shore restarts mid-forward
+    # the shore hangs, then dies: what the aPad sent it meanwhile is never acknowledged, so
+    # the restarted shore must be sent it again (a plain kill could land between two passes,
+    # with nothing in flight, and lose nothing)
+    shore.send_signal(signal.SIGSTOP)
+    assert at_shore() < done["chunks"], "the forward ended before the shore hung: nothing to lose"
+    time.sleep(2.5)  # > forward_retry_s, and shorter than Zenoh's 10 s lease: still "alive"
+    net.kill(shore)
     start_broker(swarm, ep2, "shore", voters=voters)
 
     def forwarded() -> bool:

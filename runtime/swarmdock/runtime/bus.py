@@ -124,6 +124,18 @@ class Counters:
     received: collections.Counter[str] = field(default_factory=collections.Counter)
     rejected: collections.Counter[str] = field(default_factory=collections.Counter)
     last_error: str = ""
+    # Zenoh's threads and the service loop count the same key: ``c[k] += 1`` is a read and a
+    # write, and two of them at once lose one
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+
+    def reject(self, key: str, why: str) -> None:
+        with self._lock:
+            self.rejected[key] += 1
+            self.last_error = why
+
+    def receive(self, key: str) -> None:
+        with self._lock:
+            self.received[key] += 1
 
 
 class Waker:
@@ -274,10 +286,10 @@ class Inbox(Generic[M]):
         size = len(sample.payload)
         att_size = len(sample.attachment) if sample.attachment is not None else 0
         if size > limit or att_size > MAX_ATTACHMENT_BYTES:
-            self._counters.rejected[self.key] += 1
-            self._counters.last_error = (
+            self._counters.reject(
+                self.key,
                 f"{sample.key_expr}: payload of {size} bytes (attachment {att_size}) over the "
-                f"limit of {limit} ({MAX_ATTACHMENT_BYTES}): dropped unread"
+                f"limit of {limit} ({MAX_ATTACHMENT_BYTES}): dropped unread",
             )
             if size > 1024 * 1024:  # a big one: its reassembly buffers are worth giving back
                 TRIMMER.soon()
@@ -298,8 +310,9 @@ class Inbox(Generic[M]):
         with self._lock:
             if not self.latest_only and len(self._queue) >= MAX_QUEUE:
                 self._queue.popleft()
-                self._counters.rejected[self.key] += 1
-                self._counters.last_error = f"{self.key}: inbox full ({MAX_QUEUE}), oldest dropped"
+                self._counters.reject(
+                    self.key, f"{self.key}: inbox full ({MAX_QUEUE}), oldest dropped"
+                )
             if self.latest_only and self._step_clock is not None:
                 # per step and sender the newest, of the last two steps (one still to be taken,
                 # one held): which sender's message is "the latest" of a step never depends on
@@ -329,13 +342,12 @@ class Inbox(Generic[M]):
                 raise DecodeError(self.model.__name__, why)
             return Received(key, message, payload if self._frames else b"")
         except DecodeError as exc:
-            self._counters.rejected[self.key] += 1
-            self._counters.last_error = f"{key}: {exc}"
+            self._counters.reject(self.key, f"{key}: {exc}")
             _log.warning("rejected payload", extra=kv(key=key, reason=str(exc)))
             return None
         finally:
             # counted last, so that a reader who sees it counted also sees its verdict
-            self._counters.received[self.key] += 1
+            self._counters.receive(self.key)
 
     def take(self) -> list[Received[M]]:
         """Everything received since the last call (latest-only: at most one), valid ones only

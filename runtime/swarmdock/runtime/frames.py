@@ -118,8 +118,7 @@ def frame_stream(rt: Runtime, key: str) -> Iterator[tuple[FrameHeader, NDArray[n
         try:
             image = decode_image(got.message, got.payload)
         except DecodeError as exc:
-            rt.bus.counters.rejected[key] += 1
-            rt.bus.counters.last_error = str(exc)
+            rt.bus.counters.reject(key, str(exc))
             rt.log.warning("rejected frame", extra={"fields": {"key": key, "reason": str(exc)}})
             continue
         yield got.message, image
