@@ -14,7 +14,14 @@ import pytest
 
 from swarmdock.sim.render import Renderer
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.replay import Truth, figures, fused_vs_best, print_figures, read_truth
+from swarmdock.tools.replay import (
+    Truth,
+    figures,
+    figures_markdown,
+    fused_vs_best,
+    print_figures,
+    read_truth,
+)
 
 from .conftest import rerun_cli, swarmdock_cli
 from .test_perception import scene
@@ -163,12 +170,18 @@ def test_replay_prints_its_figures_as_a_table(capsys: pytest.CaptureFixture[str]
         }
         for i in range(4)
     ]
-    print_figures(figures(frames, truth, 10.0))
+    fig = figures(frames, truth, 10.0)
+    print_figures(fig)
     out = capsys.readouterr().out
     assert "4 frames with the cap in view, 0 without" in out
     assert "RMSE ex" in out and "0.0200" in out  # nn's error, in its row
     assert "acquired 0.1 s after the cap came into view, 0.0 s after it came within 5 m" in out
     assert "against nn's 0.0200 on the 3 frames both have: 0.00x" in out
+    # the recording's copy: the same rows as a markdown table
+    md = figures_markdown(fig).splitlines()
+    assert "| source | RMSE ex | RMSE ey | found in view | claimed, none in view |" in md
+    assert any(line.startswith("| nn | 0.0200 |") for line in md), md
+    assert md[-1] == "fused RMSE ex 0.0000 against nn's 0.0200 on the 3 frames both have: 0.00x"
 
 
 def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
@@ -199,6 +212,16 @@ def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
         "/camera/image/truth",
         "/image_coords/track/ex",
         "/image_coords/truth/ex",
+        "/replay/figures",  # the figures against the truth, as printed
     ):
         assert entity in printed.stdout, entity
     assert "index_name: frame" in printed.stdout and "index_name: media_time" in printed.stdout
+    # it opens laid out: the video, ex and ey over the frames, the figures
+    layout = rerun_cli("rrd", "print", "--verbose", str(rrd)).stdout
+    assert "/viewport@ViewportBlueprint:root_container" in layout
+    views = {
+        line.split(" - ")[1]
+        for line in layout.splitlines()
+        if "ViewBlueprint:class_identifier" in line
+    }
+    assert len(views) == 4, views

@@ -28,6 +28,34 @@ def swarm_map() -> rrb.Blueprint:
     return rrb.Blueprint(swarm_views(), collapse_panels=True)
 
 
+def replay() -> rrb.Blueprint:
+    """``swarmdock replay --rrd``: the video upright with both detectors' boxes, the track and
+    the truth on it; ex and ey of each over the frames; the figures against the truth."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(
+                origin="/camera/image", name="video (upright): hue, nn boxes; track, truth"
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin="/image_coords",
+                    contents=["$origin/*/ex"],
+                    name="ex (normalised): hue, nn, track, truth",
+                ),
+                rrb.TimeSeriesView(
+                    origin="/image_coords",
+                    contents=["$origin/*/ey"],
+                    name="ey (normalised): hue, nn, track, truth",
+                ),
+                rrb.TextDocumentView(origin="/replay/figures", name="figures against the truth"),
+                row_shares=[2, 2, 1],
+            ),
+            column_shares=[1, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
 def vehicle() -> rrb.Blueprint:
     """One aPad's docking (camera, the target's offset from each detector and the track
     overlaid, speed references, the docking phase as a state timeline and its log, a table of

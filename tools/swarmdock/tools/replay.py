@@ -23,7 +23,9 @@ Recording (``--rrd FILE``): a rerun recording of the replay, on the file's ``fra
 ``media_time`` timelines: each frame turned world-upright (``camera/image``, JPEG) with the hue
 and nn boxes and the fused track on it (``camera/image/{hue,nn,track}``, the shore dashboard's
 colours), the truth's point when one is given (``camera/image/truth``), and the offsets over
-time (``image_coords/{hue,nn,track,truth}/{ex,ey}``). Open it with ``rerun FILE``.
+time (``image_coords/{hue,nn,track,truth}/{ex,ey}``), with the figures against the truth as
+printed (``replay/figures``). It carries its layout (``dashboards.blueprints.replay``): open it
+with ``rerun FILE``.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from swarmdock.dashboards import blueprints
 from swarmdock.dashboards.recorder import TRACK_COLOUR, detector_box
 from swarmdock.edge.mounting import upright
 from swarmdock.runtime.errors import SettingsError
@@ -369,7 +372,7 @@ class ReplayRecording:
         jpeg_quality: int = 80,
     ) -> None:
         self.rec = rr.RecordingStream("swarmdock-replay")
-        self.rec.save(str(out))
+        self.rec.save(str(out), default_blueprint=blueprints.replay())
         self.mounting, self.truth, self.quality = mounting, truth, jpeg_quality
         self.frames = 0
 
@@ -424,6 +427,14 @@ class ReplayRecording:
         )
         self.rec.log(f"image_coords/{name}/ex", rr.Scalars(at[0]))
         self.rec.log(f"image_coords/{name}/ey", rr.Scalars(at[1]))
+
+    def add_figures(self, fig: dict[str, Any]) -> None:
+        """The figures against the truth, as the replay prints them (``replay/figures``)."""
+        self.rec.log(
+            "replay/figures",
+            rr.TextDocument(figures_markdown(fig), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
 
     def close(self) -> None:
         self.rec.flush()
@@ -508,6 +519,9 @@ def entry(argv: list[str]) -> int:
                 imu=imu,
                 on_frame=recording.add if recording is not None else None,
             )
+            fig = figures(frames, truth, fps, fusion=fusion) if truth is not None else None
+            if recording is not None and fig is not None:
+                recording.add_figures(fig)
         finally:
             if recording is not None:
                 recording.close()
@@ -525,8 +539,8 @@ def entry(argv: list[str]) -> int:
         "fusion": counts,
         "frames": frames,
     }
-    if truth is not None:
-        doc["figures"] = figures(frames, truth, fps, fusion=fusion)
+    if fig is not None:
+        doc["figures"] = fig
     if recording is not None:
         doc["recording"] = str(args.rrd)
         print(
@@ -546,39 +560,68 @@ def entry(argv: list[str]) -> int:
     return 0
 
 
+FIGURE_COLUMNS = ("source", "RMSE ex", "RMSE ey", "found in view", "claimed, none in view")
+
+
+def _num(x: float | None, fmt: str = ".4f") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def figure_rows(fig: dict[str, Any]) -> list[tuple[str, ...]]:
+    """The figures against the truth, a row per source (``FIGURE_COLUMNS``)."""
+    return [
+        (
+            source,
+            _num(fig[source]["rmse_ex"]),
+            _num(fig[source]["rmse_ey"]),
+            str(fig[source]["found_visible"]),
+            str(fig[source]["claimed_while_empty"]),
+        )
+        for source in ("hue", "nn", "fused")
+    ]
+
+
+def figure_title(fig: dict[str, Any]) -> str:
+    return (
+        f"against the truth: {fig['visible_frames']} frames with the cap in view, "
+        f"{fig['empty_frames']} without"
+    )
+
+
+def fused_lines(fig: dict[str, Any]) -> list[str]:
+    """When the fused track acquired, and how it compares with the best detector."""
+    fused = fig["fused"]
+    acquire = f"acquired {_num(fused['acquire_s'], '.1f')} s after the cap came into view"
+    if "acquire_within_5m_s" in fused:
+        acquire += f", {_num(fused['acquire_within_5m_s'], '.1f')} s after it came within 5 m"
+    lines = [acquire]
+    best = fig["fused_vs_best"]
+    if best["detector"] is not None:
+        lines.append(
+            f"fused RMSE ex {_num(best['fused_rmse_ex'])} against {best['detector']}'s "
+            f"{_num(best['detector_rmse_ex'])} on the {best['frames']} frames both have: "
+            f"{_num(best.get('ratio'), '.2f')}x"
+        )
+    return lines
+
+
+def figures_markdown(fig: dict[str, Any]) -> str:
+    """The same figures as ``print_figures``, as markdown (the recording's ``replay/figures``)."""
+    head = "| " + " | ".join(FIGURE_COLUMNS) + " |"
+    rule = "| " + " | ".join("---" for _ in FIGURE_COLUMNS) + " |"
+    rows = ["| " + " | ".join(r) + " |" for r in figure_rows(fig)]
+    return "\n".join([f"**{figure_title(fig)}**", "", head, rule, *rows, "", *fused_lines(fig)])
+
+
 def print_figures(fig: dict[str, Any]) -> None:
     """The figures against the truth as a table, and the fused track against the best
     detector on the same frames."""
-
-    def num(x: float | None, fmt: str = ".4f") -> str:
-        return "-" if x is None else format(x, fmt)
-
-    t = Table(
-        title=f"against the truth: {fig['visible_frames']} frames with the cap in view, "
-        f"{fig['empty_frames']} without"
-    )
-    for col in ("source", "RMSE ex", "RMSE ey", "found in view", "claimed, none in view"):
+    t = Table(title=figure_title(fig))
+    for col in FIGURE_COLUMNS:
         t.add_column(col, justify="right")
-    for source in ("hue", "nn", "fused"):
-        f = fig[source]
-        t.add_row(
-            source,
-            num(f["rmse_ex"]),
-            num(f["rmse_ey"]),
-            str(f["found_visible"]),
-            str(f["claimed_while_empty"]),
-        )
+    for row in figure_rows(fig):
+        t.add_row(*row)
     console = Console()
     console.print(t)
-    fused = fig["fused"]
-    acquire = f"acquired {num(fused['acquire_s'], '.1f')} s after the cap came into view"
-    if "acquire_within_5m_s" in fused:
-        acquire += f", {num(fused['acquire_within_5m_s'], '.1f')} s after it came within 5 m"
-    console.print(acquire)
-    best = fig["fused_vs_best"]
-    if best["detector"] is not None:
-        console.print(
-            f"fused RMSE ex {num(best['fused_rmse_ex'])} against {best['detector']}'s "
-            f"{num(best['detector_rmse_ex'])} on the {best['frames']} frames both have: "
-            f"{num(best.get('ratio'), '.2f')}x"
-        )
+    for line in fused_lines(fig):
+        console.print(line)
