@@ -73,6 +73,8 @@ def test_camera_service_publishes_a_video_over_zenoh(
     assert [g.message.seq for g in got] == sorted(g.message.seq for g in got)
     image = decode_image(header, got[-1].payload)
     assert image.shape == (480, 640, 3) and np.mean(image) > 20
+    # no JPEG copy is made while nobody takes it
+    assert svc.rt.detail.get("jpeg_copies", 0) == 0
     # a consumer of the JPEG copy (the shore) gets the same frames, encoded
     copies = bus.subscribe(
         m.FrameHeader, svc.rt.keys.frame_jpeg("rgb"), latest_only=False, frames=True
@@ -82,6 +84,7 @@ def test_camera_service_publishes_a_video_over_zenoh(
     assert jpegs[-1].message.encoding == m.ImageEncoding.JPEG
     small = decode_image(jpegs[-1].message, jpegs[-1].payload)
     assert small.shape == image.shape and len(jpegs[-1].payload) < image.nbytes / 3
+    assert svc.rt.detail["jpeg_copies"] >= len(jpegs)
 
 
 def test_a_camera_sends_jpeg_to_its_own_consumers_by_default(

@@ -386,3 +386,15 @@ def test_the_health_command_says_running_or_not(motion_service: Any) -> None:
     assert ok.returncode == 0 and ok.stdout.startswith("motion running"), ok.stderr
     missing = health("docking")
     assert missing.returncode == 1 and "no reply" in missing.stderr
+
+
+def test_a_publisher_knows_whether_anyone_listens(make_bus: Any) -> None:
+    """Work only a subscriber needs (the camera's JPEG copy) waits for one: ``matching`` is
+    false until a subscriber on the key exists, and false again once it is gone."""
+    pub, sub = make_bus(), make_bus()
+    out = pub.publisher("t/matching/jpeg", latest_only=True)
+    assert not out.matching()
+    inbox = sub.session.declare_subscriber("t/matching/jpeg", lambda _sample: None)
+    assert wait_for(out.matching, 10)
+    inbox.undeclare()
+    assert wait_for(lambda: not out.matching(), 10)

@@ -444,10 +444,10 @@ class Publisher(Generic[M]):
 
     def matching(self) -> bool:
         """Whether any subscriber matches this publisher now (work only it needs can wait)."""
-        try:
-            return bool(self._inner.matching_status)
+        try:  # (the status object itself is always truthy: its ``matching`` says)
+            return bool(self._inner.matching_status.matching)
         except (AttributeError, zenoh.ZError):
-            return True
+            return True  # an advanced publisher has no status: assume someone listens
 
 
 class DeferredQueries:

@@ -77,6 +77,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     seq = 0
     seen = {"loops": 0, "ended": False}
     pan_commands = 0
+    jpeg_copies = 0  # frames copied as JPEG for a consumer off the vehicle (none: no work)
     last_capture_ns = -1
     check = MountingCheck(camera.mounting) if settings.check_mounting else None
 
@@ -144,6 +145,8 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 jpeg_pub.put_frame(
                     header.model_copy(update={"encoding": m.ImageEncoding.JPEG}), jpeg
                 )
+                jpeg_copies += 1
+                rt.detail["jpeg_copies"] = jpeg_copies
             if check is not None and settings.channel == "rgb":
                 verdict = check.offer(frame.image)
                 if verdict is not None:
