@@ -28,6 +28,8 @@ METRICS = {
     "vehicle_cpu_cores_own_clock",
     "stack_cpu_cores",
     "vehicle_cpu_cores_composed",
+    "vehicle_cpu_cores_onboard",
+    "frame_to_command_ms_onboard",
     "vehicle_rss_mb",
     "sim_speedup",
 }
@@ -61,10 +63,11 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     assert {"camera", "hue", "nn", "fusion", "docking", "sim"} <= set(cores)
     assert all(v > 0 for v in cores.values())
     # each target of the issues beside its figure, and whether this run met it
-    from swarmdock.tools.bench.speed import TARGETS
+    from swarmdock.tools.bench.speed import FULL_ONLY, TARGETS
 
-    for name in TARGETS:
+    for name in TARGETS.keys() - FULL_ONLY:
         assert isinstance(doc[name]["target"]["met"], bool), name
+    assert not FULL_ONLY & set(doc)  # a quick run leaves them out
 
 
 def test_monte_carlo_summary_bands() -> None:

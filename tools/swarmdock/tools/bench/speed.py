@@ -23,6 +23,10 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   ``vehicle_cpu_cores_own_clock`` (and ``_30fps_own_clock``, full runs only): every vehicle
   service on its own wall clock as on a real aPad, the simulator stamping the world on the
   wall clock (``world_epoch=wall``), so no service receives the swarm clock's 50 Hz ticks.
+  ``vehicle_cpu_cores_onboard`` (and ``_30fps_onboard``, full runs only; with
+  ``frame_to_command_ms_onboard``): the three together, as a real aPad runs best (every
+  vehicle service in one process, raw frames in shared memory, own wall clocks), against the
+  default layout in the same run.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
@@ -762,6 +766,55 @@ def run_all(quick: bool) -> dict[str, Any]:
             higher_is_better=False,
             note="camera at 30 frames/s, own wall clocks; baseline: on the swarm clock",
         )
+    # the layout a real aPad runs best: one host process, raw frames in shared memory, its
+    # own wall clocks (each choice above alone, all three together here)
+    console.print("  vehicle stack as on board: composed, raw frames, own clocks, 10 frames/s ...")
+    board = [
+        run_stack(
+            fps=10.0,
+            duration_s=5.0 if quick else 20.0,
+            composed=True,
+            encoding="raw",
+            own_clock=True,
+        )
+        for _ in range(runs)
+    ]
+    blat = [x for b in board for x in b["latency_ms"]]
+    if blat:
+        out["frame_to_command_ms_onboard"] = _p50_against(
+            blat,
+            p[50],
+            "p50 as on board (one process, raw frames, own clocks); "
+            "baseline: separate processes, JPEG, swarm clock",
+        )
+    out["vehicle_cpu_cores_onboard"] = metric(
+        [b["vehicle_cpu_cores"] for b in board],
+        "cores",
+        cpu10,
+        higher_is_better=False,
+        note="camera at 10 frames/s as on board (one process, raw frames in shared memory, "
+        "own wall clocks); baseline: separate processes, JPEG, swarm clock, same run",
+    )
+    if not quick:
+        board30 = [
+            run_stack(
+                fps=30.0,
+                duration_s=15.0,
+                composed=True,
+                encoding="raw",
+                own_clock=True,
+                measure_latency=False,
+            )
+            for _ in range(runs)
+        ]
+        out["vehicle_cpu_cores_30fps_onboard"] = metric(
+            [b["vehicle_cpu_cores"] for b in board30],
+            "cores",
+            cpu30,
+            higher_is_better=False,
+            note="camera at 30 frames/s as on board; baseline: separate processes, JPEG, "
+            "swarm clock",
+        )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
     speeds = []
@@ -819,6 +872,9 @@ def run_all(quick: bool) -> dict[str, Any]:
     return out
 
 
+#: metrics that only a full run measures (``--quick`` leaves them out)
+FULL_ONLY = frozenset({"vehicle_cpu_cores_30fps_own_clock", "vehicle_cpu_cores_30fps_onboard"})
+
 #: issue 14's and issue 11's speed and size targets: metric -> (what is compared, how, bound)
 TARGETS: dict[str, tuple[str, str, float]] = {
     "hue_fps": ("ratio", ">=", 0.95),
@@ -829,6 +885,10 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "frame_to_command_ms_p99": ("value", "<=", 10.0),
     "vehicle_cpu_cores": ("value", "<=", 0.3),
     "vehicle_cpu_cores_30fps": ("value", "<=", 0.6),
+    # the same bounds for the layout a real aPad runs best (the issue leaves the layout open)
+    "frame_to_command_ms_onboard": ("value", "<=", 3.0),
+    "vehicle_cpu_cores_onboard": ("value", "<=", 0.3),
+    "vehicle_cpu_cores_30fps_onboard": ("value", "<=", 0.6),
     "vehicle_rss_mb": ("value", "<=", 1000.0),
     "vehicle_rss_mb_composed": ("value", "<=", 400.0),
     "sim_speedup": ("value", ">=", 10.0),
