@@ -111,7 +111,7 @@ def test_bench_memory_charges_each_import_to_its_package() -> None:
 
 
 def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
-    from swarmdock.tools.bench.speed import TARGETS, with_targets
+    from swarmdock.tools.bench.speed import FULL_ONLY, TARGETS, with_targets
 
     doc = with_targets(
         {
@@ -129,4 +129,5 @@ def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
     assert doc["frame_to_command_ms"]["target"]["met"] is False
     assert doc["nn_map50"]["target"]["met"] is True  # on its value, not its missing ratio
     assert "target" not in doc["_profile"]
-    assert set(TARGETS) <= METRICS | {"vehicle_rss_mb_composed"}  # every one is measured
+    # every one is measured (in full runs only, some)
+    assert set(TARGETS) <= METRICS | {"vehicle_rss_mb_composed"} | FULL_ONLY

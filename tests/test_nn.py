@@ -3,6 +3,9 @@ service's latest-frame-only behaviour over real Zenoh."""
 
 from __future__ import annotations
 
+import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -305,3 +308,60 @@ def test_service_processes_only_the_latest_frame(
     pub.put_frame(bad, jpeg)  # header and image disagree: rejected, service keeps running
     assert wait_for(lambda: rt.bus.counters.rejected[rt.keys.frame("rgb")] >= 1, 10)
     assert svc.thread.is_alive()
+
+
+def test_the_shipped_int8_detector_finds_what_the_float_one_finds() -> None:
+    """The service runs the trained model quantised to int8 (twice as fast): on lake-camera
+    frames of a seed nothing calibrated or trained on, it finds as many caps as the float model, its
+    best box where the float model's is, at about its score."""
+    from swarmdock.services.nn.params import TRAINED_MODEL
+    from swarmdock.tools.dataset import generate_lake
+
+    int8, fp32 = OnnxDetector(SHIPPED_MODEL), OnnxDetector(TRAINED_MODEL)
+    quantised = onnx.load(str(SHIPPED_MODEL))
+    assert any(n.op_type == "QuantizeLinear" for n in quantised.graph.node)
+    assert "int8" in {p.key: p.value for p in quantised.metadata_props}["quantization"]
+    assert int8.score_threshold == fp32.score_threshold  # the card's threshold, carried over
+    from swarmdock.tools.evaluate import centre_hits
+
+    found = {"int8": 0, "fp32": 0}
+    apart: list[float] = []  # where both fire: how far apart their centres are
+    for raw, caps, _ in generate_lake(40, 990_123, progress=False):
+        both = {
+            "int8": int8.detect(raw, m.Mounting.UPRIGHT),
+            "fp32": fp32.detect(raw, m.Mounting.UPRIGHT),
+        }
+        for name, d in both.items():
+            found[name] += d is not None and any(centre_hits(d.box_raw_px, c) for c in caps)
+        a, b = both["int8"], both["fp32"]
+        if a is not None and b is not None:
+            apart.append(math.hypot(a.ex_norm - b.ex_norm, a.ey_norm - b.ey_norm))
+            assert abs(a.score - b.score) < 0.1
+    assert found["fp32"] >= 15 and abs(found["int8"] - found["fp32"]) <= 2, found
+    assert len(apart) >= 15 and float(np.median(apart)) < 0.005 and max(apart) < 0.03, apart
+
+
+def test_quantize_writes_an_int8_model_the_detector_runs(tmp_path: Path) -> None:
+    """``python -m swarmdock.tools.quantize`` on a few calibration frames: an int8 model with
+    the trained model's metadata and a note of how it was made; a missing model is refused."""
+    from swarmdock.services.nn.params import TRAINED_MODEL
+    from swarmdock.tools.quantize import quantize
+
+    out = tmp_path / "det_int8.onnx"
+    assert quantize(TRAINED_MODEL, out, lake=2, twin=2, progress=False) == 4
+    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    trained = {p.key: p.value for p in onnx.load(str(TRAINED_MODEL)).metadata_props}
+    assert {k: meta[k] for k in trained} == trained
+    assert "x2" in meta["quantization"] and TRAINED_MODEL.name in meta["quantization"]
+    det = OnnxDetector(out)
+    assert det.layout == "yolov8" and det.roi_mode == OnnxDetector(TRAINED_MODEL).roi_mode
+
+    def tool(*argv: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "swarmdock.tools.quantize", *argv]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    bad = tool("--model", str(tmp_path / "none.onnx"), "--out", str(tmp_path / "x.onnx"))
+    assert bad.returncode == 2 and "does not exist" in bad.stderr, bad.stderr
+    none = tool("--lake-frames", "0", "--twin-frames", "0", "--out", str(tmp_path / "x.onnx"))
+    assert none.returncode == 2 and "at least one frame" in none.stderr, none.stderr
+    assert not (tmp_path / "x.onnx").exists()

@@ -37,7 +37,7 @@ from torch import nn
 from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
-from swarmdock.services.nn.params import SHIPPED_MODEL
+from swarmdock.services.nn.params import TRAINED_MODEL
 from swarmdock.tools.dataset import Box, generate, generate_lake
 
 STRIDE = 8
@@ -304,7 +304,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--out", type=Path, default=SHIPPED_MODEL)
+    ap.add_argument("--out", type=Path, default=TRAINED_MODEL)
     ap.add_argument("--size", type=int, default=288, help="input size (square), multiple of 32")
     ap.add_argument("--twin-count", type=int, default=2500, help="camera-twin training frames")
     ap.add_argument("--lake-count", type=int, default=10000, help="lake-camera training frames")

@@ -42,7 +42,7 @@ from torch import nn
 
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
-from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
 from swarmdock.tools.dataset import generate, generate_lake
 from swarmdock.tools.evaluate import centre_hits
 from swarmdock.tools.train import CHUNK, augment, cbr, export_onnx, jitter_hue_saturation
@@ -84,7 +84,7 @@ class Scores(nn.Module):
 
 def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
     source, count, seed = job
-    net = OnnxDetector(SHIPPED_MODEL, threads=1, score_threshold=MINE_THRESHOLD)
+    net = OnnxDetector(TRAINED_MODEL, threads=1, score_threshold=MINE_THRESHOLD)
     rng = np.random.default_rng(seed + 3)
     if source == "twin":
         frames = ((r, b, q, Mounting.CW90) for r, b, q in generate(count, seed, progress=False))
@@ -228,8 +228,8 @@ def main() -> None:
         "max_candidates": str(MAX_CANDIDATES),
         "score_threshold": str(args.score_threshold),
         "combine": "geometric_mean",
-        "detector": SHIPPED_MODEL.name,
-        "trained_on": f"candidates of {SHIPPED_MODEL.name} on camera twin {args.twin_count} + "
+        "detector": TRAINED_MODEL.name,
+        "trained_on": f"candidates of {TRAINED_MODEL.name} on camera twin {args.twin_count} + "
         f"lake camera {args.lake_count} frames, seed {args.seed}",
         "epochs": str(args.epochs),
         "width": str(args.width),

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det.onnx"
+#: what ``swarmdock.tools.train`` writes, in float (and what the verifier was trained behind)
+TRAINED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det.onnx"
+#: what the service runs by default: the trained model quantised to int8 by
+#: ``swarmdock.tools.quantize`` (twice as fast, the same in-domain figures: MODEL_CARD.md)
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det_int8.onnx"
 #: the second look at the detector's candidates (detector.BoxVerifier; its card: MODEL_CARD.md)
 SHIPPED_VERIFIER = Path(__file__).resolve().parent / "models" / "amussel_verify.onnx"
