@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -131,3 +133,25 @@ def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
     assert "target" not in doc["_profile"]
     # every one is measured (in full runs only, some)
     assert set(TARGETS) <= METRICS | {"vehicle_rss_mb_composed"} | FULL_ONLY
+
+
+def test_bench_docking_stops_with_one_line_when_a_service_dies_under_it(tmp_path: Path) -> None:
+    """A stack that breaks (here the network, given a model file that is not there) ends the
+    Monte Carlo with exit 1 and the service named, not a traceback and not a column of failed
+    trials."""
+    env = {**os.environ, "SWARMDOCK_MODEL_PATH": str(tmp_path / "missing.onnx")}
+    cmd = [sys.executable, "-m", "swarmdock.tools", "bench", "docking", "--trials", "2"]
+    out = subprocess.run(
+        [*cmd, "--seed", "1", "--bands", "0", "--conditions", "calm", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=env,
+    )
+    assert out.returncode == 1, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and out.stdout == ""
+    last = out.stderr.strip().splitlines()[-1]
+    # the process that died is named (a trial composes its services into one), and the
+    # service's own line says why
+    assert last.startswith("bench docking: ") and "exited" in last, last
+    assert "[nn] model file" in out.stderr and "missing.onnx does not exist" in out.stderr

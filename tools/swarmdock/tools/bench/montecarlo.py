@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from swarmdock.tools.argcheck import make_dir
+from swarmdock.tools.errors import StackError
 
 BANDS_M = ((1.0, 4.0), (4.0, 5.0), (5.0, 10.0), (10.0, 15.0))
 CONDITIONS = ("calm", "turbulent")
@@ -68,9 +70,9 @@ def run_trial(
     composed: bool = False,
     decoy: bool = False,
 ) -> Trial:
-    from swarmdock.schemas import messages as m
     from swarmdock.tools import wiring as wiring_mod
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
+    from swarmdock.tools.mission import MissionError
 
     scenario: dict[str, Any] = {"distance_m": distance_m, "condition": condition}
     if decoy:
@@ -106,24 +108,15 @@ def run_trial(
         if missing:
             outcome, duration_s, retries, message = "error", 0.0, 0, f"not alive: {missing}"
         else:
-            with stack.mission() as mission:
-                if lockstep:
-                    bus, keys = mission.bus, mission.keys
-
-                    def step(duration_s: float) -> None:
-                        ask = m.SimStepRequest(
-                            sender_id="bench", capture_ns=0, publish_ns=0, duration_s=duration_s
-                        )
-                        bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
-
-                    mission.wait_ready()
-                    r = mission.dock_stepped(
-                        ASKED, dock_index, step, timeout_s=timeout_s, chunk_s=STEP_CHUNK_S
-                    )
-                    status = bus.request(keys.service_status("sim"), m.ServiceStatus)
-                    stalls = int(status.detail.get("lockstep_stalls", 0))
-                else:
-                    r = mission.dock(ASKED, dock_index, timeout_s=timeout_s)
+            try:
+                r, stalls = _dock(stack, lockstep, dock_index, timeout_s)
+            except MissionError as exc:  # a service died under the trial: say which, and stop
+                dead = stack.dead()
+                raise StackError(
+                    f"trial {index} (seed {seed}): {exc}"
+                    + (f"; exited: {dead}" if dead else "")
+                    + (f" (logs in {log_dir})" if log_dir else " (its log lines above)")
+                ) from None
             outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
             if outcome == "docked" and r.captured_amussel_id not in (None, ASKED):
                 # docked, but not the aMussel asked for (the decoy): not a success
@@ -140,6 +133,32 @@ def run_trial(
         message[:120],
         stalls,
     )
+
+
+def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tuple[Any, int]:
+    """One trial's docking on a stack that came alive: the result and the lockstep stalls."""
+    from swarmdock.schemas import messages as m
+
+    stalls = 0
+    with stack.mission() as mission:
+        if lockstep:
+            bus, keys = mission.bus, mission.keys
+
+            def step(duration_s: float) -> None:
+                ask = m.SimStepRequest(
+                    sender_id="bench", capture_ns=0, publish_ns=0, duration_s=duration_s
+                )
+                bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
+
+            mission.wait_ready()
+            r = mission.dock_stepped(
+                ASKED, dock_index, step, timeout_s=timeout_s, chunk_s=STEP_CHUNK_S
+            )
+            status = bus.request(keys.service_status("sim"), m.ServiceStatus)
+            stalls = int(status.detail.get("lockstep_stalls", 0))
+        else:
+            r = mission.dock(ASKED, dock_index, timeout_s=timeout_s)
+    return r, stalls
 
 
 def wilson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -199,7 +218,9 @@ def docking_entry(argv: list[str]) -> int:
         "bearing, heading, calm / turbulent water, drift, lighting, seed) with every "
         "vehicle service in the loop over Zenoh. In lockstep by default: the world waits for "
         "every service at each step, so the same --seed prints the same JSON, as fast as the "
-        "machine allows. Success rates come with 95 % Wilson intervals.",
+        "machine allows. Success rates come with 95 % Wilson intervals. Exit 0 with the "
+        "figures (failed trials among them), 1 when a trial's stack broke (a service died: "
+        "named, and no figures), 2 on a bad argument.",
     )
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
@@ -292,13 +313,18 @@ def docking_entry(argv: list[str]) -> int:
         ThreadPoolExecutor(max_workers=args.jobs) as pool,
     ):
         task = bar.add_task("docking trials", total=args.trials)
-        for t in (f.result() for f in as_completed([pool.submit(one, p) for p in plans])):
-            trials.append(t)
-            bar.update(
-                task,
-                advance=1,
-                description=f"docking trials ({sum(x.outcome == 'docked' for x in trials)}/{len(trials)} docked)",
-            )
+        try:
+            for t in (f.result() for f in as_completed([pool.submit(one, p) for p in plans])):
+                trials.append(t)
+                bar.update(
+                    task,
+                    advance=1,
+                    description=f"docking trials ({sum(x.outcome == 'docked' for x in trials)}/{len(trials)} docked)",
+                )
+        except StackError as exc:  # the stack broke under a trial: the others would too
+            pool.shutdown(wait=True, cancel_futures=True)
+            print(f"bench docking: {exc}", file=sys.stderr)
+            return 1
     trials.sort(key=lambda t: t.index)
     result = summarise(trials)
     result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
