@@ -608,6 +608,27 @@ def _p50_against(latencies_ms: list[float], baseline_ms: float, note: str) -> di
     }
 
 
+def _layout_metrics(
+    out: dict[str, Any],
+    runs: list[dict[str, Any]],
+    *,
+    latency: tuple[str, float, str] | None,
+    cpu: tuple[str, list[float], str],
+) -> None:
+    """A vehicle layout's runs as metrics: its frame-to-command p50 against the default's
+    (``latency``: name, baseline p50, note; left out when no latency was measured) and its
+    CPU against the default's (``cpu``: name, baseline samples, note)."""
+    if latency is not None:
+        name, base_p50, note = latency
+        lat = [x for r in runs for x in r["latency_ms"]]
+        if lat:
+            out[name] = _p50_against(lat, base_p50, note)
+    name, base, note = cpu
+    out[name] = metric(
+        [r["vehicle_cpu_cores"] for r in runs], "cores", base, higher_is_better=False, note=note
+    )
+
+
 def run_all(quick: bool) -> dict[str, Any]:
     reps = 2 if quick else 5
     out: dict[str, Any] = {}
@@ -700,32 +721,40 @@ def run_all(quick: bool) -> dict[str, Any]:
     jp = [
         run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, encoding="raw") for _ in range(runs)
     ]
-    jlat = [x for j in jp for x in j["latency_ms"]]
-    if jlat:
-        out["frame_to_command_ms_raw"] = _p50_against(
-            jlat,
+    _layout_metrics(
+        out,
+        jp,
+        latency=(
+            "frame_to_command_ms_raw",
             p[50],
             "p50 with raw frames in Zenoh shared memory (encoding=raw); "
             "baseline: JPEG frames (the default), same run",
-        )
-    out["vehicle_cpu_cores_raw"] = metric(
-        [j["vehicle_cpu_cores"] for j in jp],
-        "cores",
-        cpu10,
-        higher_is_better=False,
-        note="camera at 10 frames/s with raw frames; baseline: JPEG frames, same run",
+        ),
+        cpu=(
+            "vehicle_cpu_cores_raw",
+            cpu10,
+            "camera at 10 frames/s with raw frames; baseline: JPEG frames, same run",
+        ),
     )
     console.print("  vehicle stack composed in one process, 10 frames/s ...")
     comp = [
         run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, composed=True) for _ in range(runs)
     ]
-    clat = [x for c in comp for x in c["latency_ms"]]
-    if clat:
-        out["frame_to_command_ms_composed"] = _p50_against(
-            clat,
+    _layout_metrics(
+        out,
+        comp,
+        latency=(
+            "frame_to_command_ms_composed",
             p[50],
             "p50 with every vehicle service in one process; baseline: separate processes",
-        )
+        ),
+        cpu=(
+            "vehicle_cpu_cores_composed",
+            cpu10,
+            "camera at 10 frames/s, every vehicle service in one process; "
+            "baseline: separate processes",
+        ),
+    )
     out["vehicle_rss_mb_composed"] = metric(
         [c["rss_mb"] for c in comp],
         "MB",
@@ -733,38 +762,36 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note=f"{comp[0]['processes']} processes (sim + one host); baseline: separate processes",
     )
-    out["vehicle_cpu_cores_composed"] = metric(
-        [c["vehicle_cpu_cores"] for c in comp],
-        "cores",
-        cpu10,
-        higher_is_better=False,
-        note="camera at 10 frames/s, every vehicle service in one process; "
-        "baseline: separate processes",
-    )
     console.print("  vehicle stack on its own wall clock (no swarm clock ticks), 10 frames/s ...")
     own = [
         run_stack(fps=10.0, duration_s=5.0 if quick else 20.0, own_clock=True) for _ in range(runs)
     ]
-    out["vehicle_cpu_cores_own_clock"] = metric(
-        [o["vehicle_cpu_cores"] for o in own],
-        "cores",
-        cpu10,
-        higher_is_better=False,
-        note="camera at 10 frames/s, every vehicle service on its own wall clock as on a real "
-        "aPad (the world stamped on the wall clock: no 50 Hz ticks to each service); "
-        "baseline: the services on the swarm clock, same run",
+    _layout_metrics(
+        out,
+        own,
+        latency=None,
+        cpu=(
+            "vehicle_cpu_cores_own_clock",
+            cpu10,
+            "camera at 10 frames/s, every vehicle service on its own wall clock as on a real "
+            "aPad (the world stamped on the wall clock: no 50 Hz ticks to each service); "
+            "baseline: the services on the swarm clock, same run",
+        ),
     )
     if not quick:
         own30 = [
             run_stack(fps=30.0, duration_s=15.0, own_clock=True, measure_latency=False)
             for _ in range(runs)
         ]
-        out["vehicle_cpu_cores_30fps_own_clock"] = metric(
-            [o["vehicle_cpu_cores"] for o in own30],
-            "cores",
-            cpu30,
-            higher_is_better=False,
-            note="camera at 30 frames/s, own wall clocks; baseline: on the swarm clock",
+        _layout_metrics(
+            out,
+            own30,
+            latency=None,
+            cpu=(
+                "vehicle_cpu_cores_30fps_own_clock",
+                cpu30,
+                "camera at 30 frames/s, own wall clocks; baseline: on the swarm clock",
+            ),
         )
     # the layout a real aPad runs best: one host process, raw frames in shared memory, its
     # own wall clocks (each choice above alone, all three together here)
@@ -779,21 +806,21 @@ def run_all(quick: bool) -> dict[str, Any]:
         )
         for _ in range(runs)
     ]
-    blat = [x for b in board for x in b["latency_ms"]]
-    if blat:
-        out["frame_to_command_ms_onboard"] = _p50_against(
-            blat,
+    _layout_metrics(
+        out,
+        board,
+        latency=(
+            "frame_to_command_ms_onboard",
             p[50],
             "p50 as on board (one process, raw frames, own clocks); "
             "baseline: separate processes, JPEG, swarm clock",
-        )
-    out["vehicle_cpu_cores_onboard"] = metric(
-        [b["vehicle_cpu_cores"] for b in board],
-        "cores",
-        cpu10,
-        higher_is_better=False,
-        note="camera at 10 frames/s as on board (one process, raw frames in shared memory, "
-        "own wall clocks); baseline: separate processes, JPEG, swarm clock, same run",
+        ),
+        cpu=(
+            "vehicle_cpu_cores_onboard",
+            cpu10,
+            "camera at 10 frames/s as on board (one process, raw frames in shared memory, "
+            "own wall clocks); baseline: separate processes, JPEG, swarm clock, same run",
+        ),
     )
     if not quick:
         board30 = [
@@ -807,13 +834,16 @@ def run_all(quick: bool) -> dict[str, Any]:
             )
             for _ in range(runs)
         ]
-        out["vehicle_cpu_cores_30fps_onboard"] = metric(
-            [b["vehicle_cpu_cores"] for b in board30],
-            "cores",
-            cpu30,
-            higher_is_better=False,
-            note="camera at 30 frames/s as on board; baseline: separate processes, JPEG, "
-            "swarm clock",
+        _layout_metrics(
+            out,
+            board30,
+            latency=None,
+            cpu=(
+                "vehicle_cpu_cores_30fps_onboard",
+                cpu30,
+                "camera at 30 frames/s as on board; baseline: separate processes, JPEG, "
+                "swarm clock",
+            ),
         )
     console.print("  simulation speed-up, full stack as fast as it goes ...")
     paces = (3.0, 6.0) if quick else (2.0, 4.0, 6.0, 10.0)
