@@ -60,17 +60,7 @@ def model_inputs(
 ) -> list[NDArray[np.generic]]:
     """The tensors the detector feeds its model for these frames (its own preprocessing)."""
     det = OnnxDetector(model, verifier=None)
-    seen: list[NDArray[np.generic]] = []
-    run = det.run
-
-    def record(tensor: NDArray[np.generic]) -> list[tuple[float, float, float, float, float]]:
-        seen.append(tensor.copy())
-        return run(tensor)
-
-    det.run = record  # type: ignore[method-assign]
-    for frame, mounting in frames:
-        det.detect_all(frame, mounting)
-    return seen
+    return [det.model_input(frame, mounting) for frame, mounting in frames]
 
 
 def quantize(
@@ -105,7 +95,8 @@ def quantize(
 
     with tempfile.TemporaryDirectory() as tmp:
         pre = Path(tmp) / "pre.onnx"
-        quant_pre_process(str(model), str(pre))
+        # (symbolic shape inference would need sympy; this model's shapes are all static)
+        quant_pre_process(str(model), str(pre), skip_symbolic_shape=True)
         with Progress(disable=not progress, transient=True) as bar:
             bar.add_task("calibrating and quantising", total=None)
             quantize_static(

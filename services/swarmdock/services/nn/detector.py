@@ -319,14 +319,28 @@ class OnnxDetector:
         up_h = imaging.upright_size(frame_bgr.shape[1], frame_bgr.shape[0], mounting)[1]
         return min(self.roi_drop_max, max(0.0, found.top_px() / up_h - self.horizon_margin_top))
 
-    def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
+    def _crop(
+        self, frame_bgr: NDArray[np.uint8], mounting: Mounting
+    ) -> tuple[NDArray[np.uint8], tuple[int, int, int, int], bool]:
+        """The frame's ROI as the model sees it (turned upright when the model is), the ROI's
+        raw pixels, and whether it was turned."""
         h, w = frame_bgr.shape[:2]
-        x0, y0, x1, y1 = imaging.roi_raw_px(w, h, mounting, self.roi_drop(frame_bgr, mounting))
-        crop = frame_bgr[y0:y1, x0:x1]
-        cw, ch = x1 - x0, y1 - y0
+        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop(frame_bgr, mounting))
+        crop = frame_bgr[roi[1] : roi[3], roi[0] : roi[2]]
         turned = self.orientation == "upright" and mounting != Mounting.UPRIGHT
         if turned:
             crop = np.asarray(upright(crop, mounting), np.uint8)
+        return crop, roi, turned
+
+    def model_input(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> NDArray[np.generic]:
+        """The tensor this detector feeds its model for a frame (what quantisation calibrates
+        on)."""
+        return self.preprocess(self._crop(frame_bgr, mounting)[0])
+
+    def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
+        h, w = frame_bgr.shape[:2]
+        crop, (x0, y0, x1, y1), turned = self._crop(frame_bgr, mounting)
+        cw, ch = x1 - x0, y1 - y0
         sx, sy = crop.shape[1] / self.input_w, crop.shape[0] / self.input_h
         found = []
         for bx0, by0, bx1, by1, score in self.run(self.preprocess(crop)):
