@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,30 @@ def rerun_cli(*argv: str, timeout_s: float = 60.0) -> subprocess.CompletedProces
         env={**os.environ, "RERUN_ANALYTICS": "0"},
         timeout=timeout_s,
     )
+
+
+def read_recording(
+    rrd: Path, entities: Iterable[str], *, flag: str = "--verbose", verify: bool = True
+) -> str:
+    """A recording as rerun's own CLI reads it back: ``rrd verify`` passes (with ``verify``),
+    ``rrd print FLAG`` lists each of ``entities``; the printout, for further checks."""
+    if verify:
+        checked = rerun_cli("rrd", "verify", str(rrd))
+        assert checked.returncode == 0, checked.stderr
+    printed = rerun_cli("rrd", "print", flag, str(rrd))
+    assert printed.returncode == 0, printed.stderr
+    for entity in entities:
+        assert entity in printed.stdout, entity
+    return printed.stdout
+
+
+def blueprint_views(printed: str) -> set[str]:
+    """The views of the blueprint a recording carries, from ``rerun rrd print --verbose``."""
+    return {
+        line.split(" - ")[1]
+        for line in printed.splitlines()
+        if "ViewBlueprint:class_identifier" in line
+    }
 
 
 def swarmdock_cli(*argv: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -15,7 +15,7 @@ from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.keys import Keys
 
-from .conftest import frame_header, rerun_cli, wait_for
+from .conftest import blueprint_views, frame_header, read_recording, rerun_cli, wait_for
 from .test_perception import scene
 
 
@@ -118,35 +118,29 @@ def test_recorder_writes_a_recording_rerun_can_read(tmp_path: Path, make_bus: An
     assert "| 2 | closed | yes | amussel4 (42%) | 6.0 | 0.50 | 1.25 | - |" in rec._docks_shown
     rec.close()
     assert out.stat().st_size > 0
-    verify = rerun_cli("rrd", "verify", str(out))
-    assert verify.returncode == 0, verify.stderr
-    printed = rerun_cli("rrd", "print", "--verbose", str(out))
-    assert printed.returncode == 0, printed.stderr
-    for entity in (
-        "/map/apad",
-        "/map/amussels",
-        "/image_coords/track/ex",
-        "/docking/log",  # phase changes with their reasons, and the docking events
-        "/docking/phase",  # the state timeline
-        "/camera/image",  # the upright picture, with the detectors' boxes and the track on it
-        "/camera/image/hue",
-        "/camera/image/track",
-        "/health/services",  # camera@apad1 up
-        "/health/events",
-        "/docks/table",
-        "/docks/2/energy_wh",
-    ):
-        assert entity in printed.stdout, entity
+    printed = read_recording(
+        out,
+        (
+            "/map/apad",
+            "/map/amussels",
+            "/image_coords/track/ex",
+            "/docking/log",  # phase changes with their reasons, and the docking events
+            "/docking/phase",  # the state timeline
+            "/camera/image",  # the upright picture, with the detectors' boxes and the track on it
+            "/camera/image/hue",
+            "/camera/image/track",
+            "/health/services",  # camera@apad1 up
+            "/health/events",
+            "/docks/table",
+            "/docks/2/energy_wh",
+        ),
+    )
     # the layout travels with the recording: a blueprint store with the viewport and its views
     # (12 on the docking tab, 4 on the swarm tab)
-    assert "/viewport@ViewportBlueprint:root_container" in printed.stdout
-    views = {
-        line.split(" - ")[1]
-        for line in printed.stdout.splitlines()
-        if "ViewBlueprint:class_identifier" in line
-    }
+    assert "/viewport@ViewportBlueprint:root_container" in printed
+    views = blueprint_views(printed)
     assert len(views) == 16, views
-    assert "/docking/phase@StateChange:state" in printed.stdout
+    assert "/docking/phase@StateChange:state" in printed
 
 
 def test_the_camera_is_shown_upright_whatever_its_mounting() -> None:

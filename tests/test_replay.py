@@ -23,7 +23,7 @@ from swarmdock.tools.replay import (
     read_truth,
 )
 
-from .conftest import rerun_cli, swarmdock_cli
+from .conftest import blueprint_views, read_recording, rerun_cli, swarmdock_cli
 from .test_perception import scene
 
 
@@ -200,28 +200,23 @@ def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
     assert (
         json.loads(out.stdout)["recording"] == str(rrd) and f"wrote {rrd} (30 frames" in out.stderr
     )
-    verify = rerun_cli("rrd", "verify", str(rrd))
-    assert verify.returncode == 0, verify.stderr
-    printed = rerun_cli("rrd", "print", "-vv", str(rrd))
-    assert printed.returncode == 0, printed.stderr
-    for entity in (
-        "- /camera/image -",
-        "/camera/image/hue",
-        "/camera/image/nn",
-        "/camera/image/track",
-        "/camera/image/truth",
-        "/image_coords/track/ex",
-        "/image_coords/truth/ex",
-        "/replay/figures",  # the figures against the truth, as printed
-    ):
-        assert entity in printed.stdout, entity
-    assert "index_name: frame" in printed.stdout and "index_name: media_time" in printed.stdout
+    printed = read_recording(
+        rrd,
+        (
+            "- /camera/image -",
+            "/camera/image/hue",
+            "/camera/image/nn",
+            "/camera/image/track",
+            "/camera/image/truth",
+            "/image_coords/track/ex",
+            "/image_coords/truth/ex",
+            "/replay/figures",  # the figures against the truth, as printed
+        ),
+        flag="-vv",
+    )
+    assert "index_name: frame" in printed and "index_name: media_time" in printed
     # it opens laid out: the video, ex and ey over the frames, the figures
     layout = rerun_cli("rrd", "print", "--verbose", str(rrd)).stdout
     assert "/viewport@ViewportBlueprint:root_container" in layout
-    views = {
-        line.split(" - ")[1]
-        for line in layout.splitlines()
-        if "ViewBlueprint:class_identifier" in line
-    }
+    views = blueprint_views(layout)
     assert len(views) == 4, views

@@ -56,10 +56,9 @@ def calibration_frames(
 
 
 def model_inputs(
-    model: Path, frames: Iterator[tuple[NDArray[np.uint8], m.Mounting]]
+    det: OnnxDetector, frames: Iterator[tuple[NDArray[np.uint8], m.Mounting]]
 ) -> list[NDArray[np.generic]]:
-    """The tensors the detector feeds its model for these frames (its own preprocessing)."""
-    det = OnnxDetector(model, verifier=None)
+    """The tensors ``det`` feeds its model for these frames (its own preprocessing)."""
     return [det.model_input(frame, mounting) for frame, mounting in frames]
 
 
@@ -82,8 +81,9 @@ def quantize(
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    tensors = model_inputs(model, calibration_frames(lake, twin, progress=progress))
-    name = OnnxDetector(model, verifier=None).input_name
+    det = OnnxDetector(model, verifier=None)
+    tensors = model_inputs(det, calibration_frames(lake, twin, progress=progress))
+    name = det.input_name
 
     class Reader(CalibrationDataReader):  # type: ignore[misc]
         def __init__(self) -> None:
