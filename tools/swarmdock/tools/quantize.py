@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from rich.progress import Progress
 
+from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.detector import ModelError, OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, TRAINED_MODEL
@@ -45,8 +46,7 @@ def calibration_frames(
     (as ``swarmdock dataset`` writes them and a JPEG camera sends them)."""
 
     def jpeg(frame: NDArray[np.uint8], quality: int) -> NDArray[np.uint8]:
-        ok, buf = cv2.imencode(".jpg", frame, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
-        assert ok
+        buf = np.frombuffer(encode_jpeg(frame, quality), np.uint8)
         return np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8)
 
     for frame, _boxes, quality in generate_lake(lake, LAKE_SEED, progress=progress):

@@ -52,7 +52,7 @@ from swarmdock.dashboards import blueprints
 from swarmdock.dashboards.recorder import TRACK_COLOUR, detector_box
 from swarmdock.edge.mounting import upright
 from swarmdock.runtime.errors import SettingsError
-from swarmdock.runtime.frames import detection_fields
+from swarmdock.runtime.frames import detection_fields, encode_jpeg
 from swarmdock.runtime.settings import load
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
@@ -383,11 +383,13 @@ class ReplayRecording:
         size = (up.shape[1], up.shape[0])
         rec.set_time("frame", sequence=int(f["frame"]))
         rec.set_time("media_time", duration=f["frame"] / fps)
-        ok, jpeg = cv2.imencode(".jpg", up, [int(cv2.IMWRITE_JPEG_QUALITY), self.quality])
-        if ok:
-            rec.log(
-                "camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg")
-            )
+        rec.log(
+            "camera/image",
+            rr.EncodedImage(
+                contents=encode_jpeg(np.ascontiguousarray(up), self.quality),
+                media_type="image/jpeg",
+            ),
+        )
         for name in ("hue", "nn"):
             d = f[name]
             if d is None or d["box"] is None:
