@@ -103,6 +103,56 @@ def test_a_camera_sends_jpeg_to_its_own_consumers_by_default(
     assert decode_image(got[-1].message, got[-1].payload).shape == (480, 640, 3)
 
 
+@pytest.mark.parametrize("estimate", [True, False])
+def test_the_camera_finds_each_frames_horizon_once_for_every_detector(
+    video: Path, router: str, make_bus: Any, run_service: Any, estimate: bool
+) -> None:
+    """The header carries the horizon the camera found in the frame (the detectors' ROIs follow
+    it), the same line each detector finds itself, so both detect the same; with
+    ``horizon=false`` it carries none and each detector estimates it again."""
+    from swarmdock.edge.horizon import ESTIMATE, estimate_horizon, of_header
+    from swarmdock.services.nn.detector import OnnxDetector
+    from swarmdock.services.nn.params import SHIPPED_MODEL
+
+    settings = client_settings(
+        CameraSettings,
+        router,
+        driver="video",
+        source=str(video),
+        pan_driver="none",
+        frame_rate_hz=20.0,
+        encoding="raw",  # the very pixels the camera looked at
+        horizon=estimate,
+    )
+    svc = run_service("camera", settings, camera_main)
+    frames = make_bus().subscribe(
+        m.FrameHeader, svc.rt.keys.frame("rgb"), latest_only=True, frames=True
+    )
+    got: list[Any] = []
+    assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 1, 15)
+    header, image = got[-1].message, decode_image(got[-1].message, got[-1].payload)
+    found = estimate_horizon(image, header.mounting)
+    assert found is not None  # the twin's frames show their horizon
+    if not estimate:
+        assert not header.horizon_estimated and header.horizon is None
+        assert of_header(header) == ESTIMATE
+        return
+    assert header.horizon_estimated and header.horizon == found.line()
+    assert of_header(header) == found
+    hue, nn = HueDetector(), OnnxDetector(SHIPPED_MODEL)
+    told = hue.detect(image, header.mounting, of_header(header))
+    assert told is not None and told == HueDetector().detect(image, header.mounting)
+    assert nn.detect_all(image, header.mounting, of_header(header)) == nn.detect_all(
+        image, header.mounting
+    )
+    # a header saying the camera found no horizon: the ROIs fall back, nothing is estimated
+    none = header.model_copy(update={"horizon": None})
+    assert of_header(none) is None
+    assert hue.roi_drop_top(image, header.mounting, None) == hue.params.roi_fallback_drop_top
+    assert hue.horizon is None
+    assert nn.roi_drop(image, header.mounting, None) == 0.0
+
+
 def _frames_until(cam: VideoCamera, done: Any, timeout_s: float = 10.0) -> list[Any]:
     seen: list[Any] = []
     import time

@@ -509,6 +509,47 @@ def test_an_apad_without_energy_to_share_refuses_a_claim(swarm: dict[str, Any]) 
     assert net.table(bus, ns, "apad1")["amussel1-r1"].state == m.RequestState.OPEN
 
 
+def test_an_apad_tells_the_swarm_its_status_once_a_period_not_once_a_pass(
+    swarm: dict[str, Any],
+) -> None:
+    """Four dock boards at 10 Hz wake the broker into a pass on each message; while nothing in
+    its plan changes, its status goes out over the WiFi once a period (``rate_hz``), not once
+    a pass (each one wakes every other broker of the swarm)."""
+    bus, ep = one_router(swarm)
+    ns = swarm["ns"]
+    start_broker(swarm, ep, "apad1", voters=["apad1"], rate_hz=2.0)
+    up(swarm, bus, {"apad1"})
+    keys = Keys(ns, "apad1")
+    heard: list[float] = []
+    sub = bus.session.declare_subscriber(
+        keys.apad_status(), lambda _s: heard.append(time.monotonic())
+    )
+    boards = [bus.publisher(keys.charge_status(d), latest_only=True) for d in range(4)]
+    before = net.status(bus, ns, "apad1").detail
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 3.0:
+        now = time.time_ns()
+        for d, board in enumerate(boards):
+            board.put(
+                m.ChargeStatus(
+                    sender_id="apad1/charger",
+                    capture_ns=now,
+                    publish_ns=now,
+                    dock_index=d,
+                    latch=m.LatchState.OPEN,
+                    charging=False,
+                )
+            )
+        time.sleep(0.1)
+    after = net.status(bus, ns, "apad1").detail
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    passes = after["passes"] - before["passes"]
+    sent = after["apad_statuses"] - before["apad_statuses"]
+    statuses = sum(t >= t0 for t in heard)
+    assert passes >= 20, passes  # the boards woke it (at most 20 passes a second)
+    assert 3 <= statuses <= 9 and sent <= 9, (statuses, sent, passes)  # ~2 a second
+
+
 def test_a_flapping_link_never_gives_one_request_to_two_apads(swarm: dict[str, Any]) -> None:
     """WiFi that comes and goes (cut for 0.2-2.5 s, up for 0.3-2 s, for 15 s) while both sides
     keep trying to claim six requests: claims lapse and move, but never overlap, and every

@@ -13,6 +13,7 @@ Pure numpy + OpenCV; ~0.9 ms on a 640x480 frame here (one core).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, TypeAlias
 
 import cv2
 import numpy as np
@@ -20,7 +21,10 @@ from numpy.typing import NDArray
 
 from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
-from swarmdock.schemas.messages import Mounting
+from swarmdock.schemas.messages import FrameHeader, HorizonLine, Mounting
+
+#: a detector's ``horizon`` argument when it is to find the horizon in the frame itself
+ESTIMATE: Literal["estimate"] = "estimate"
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,37 @@ class Horizon:
     def top_px(self) -> float:
         """The highest point of the line across the frame (smallest y)."""
         return min(self.y_at(0.0), self.y_at(float(self.width_px)))
+
+    def line(self) -> HorizonLine:
+        """As a frame header carries it."""
+        return HorizonLine(
+            y_centre_px=self.y_centre_px,
+            slope=self.slope,
+            width_px=self.width_px,
+            agreeing=self.agreeing,
+        )
+
+
+#: what a detector is told of a frame's horizon: the line, None (there is none), or ESTIMATE
+GivenHorizon: TypeAlias = "Horizon | Literal['estimate'] | None"
+
+
+def of_header(header: FrameHeader) -> GivenHorizon:
+    """The horizon a frame's header carries (None: the camera found none), or ``ESTIMATE``
+    when the camera made no estimate and the consumer has to."""
+    if not header.horizon_estimated:
+        return ESTIMATE
+    h = header.horizon
+    return None if h is None else Horizon(h.y_centre_px, h.slope, h.width_px, h.agreeing)
+
+
+def given_or_estimated(
+    given: GivenHorizon,
+    frame_bgr: NDArray[np.uint8],
+    mounting: Mounting,
+) -> Horizon | None:
+    """``given``, or the horizon estimated in the frame when it is ``ESTIMATE``."""
+    return estimate_horizon(frame_bgr, mounting) if isinstance(given, str) else given
 
 
 def estimate_horizon(

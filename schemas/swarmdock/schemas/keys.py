@@ -438,7 +438,8 @@ CATALOGUE: tuple[KeySpec, ...] = (
     ),
     KeySpec(
         _doc(_K.apad_status()),
-        "ApadStatus",
+        "ApadStatus (once per `rate_hz` period, and at once when the free docks, the job or "
+        "the queue change)",
         "broker",
         "broker (scheduler), dashboard",
         Delivery.LATEST,

@@ -71,6 +71,17 @@ class Mounting(StrEnum):
     CCW90 = "ccw90"
 
 
+class HorizonLine(BaseModel):
+    """A horizon in a world-upright frame: ``y = y_centre_px + slope * (x - width_px / 2)``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    y_centre_px: Annotated[float, Field(ge=-16384.0, le=16384.0)]
+    slope: Annotated[float, Field(ge=-1.0, le=1.0)]
+    width_px: Annotated[int, Field(gt=0, le=8192)]
+    #: image strips whose vote lies on the line
+    agreeing: Annotated[int, Field(ge=0, le=256)]
+
+
 class FrameHeader(Message):
     """Header of one camera frame; the image bytes travel as the Zenoh payload."""
 
@@ -87,6 +98,11 @@ class FrameHeader(Message):
     #: a recording's frame number (0-based) and media time, when the source is a file
     source_index: Annotated[int, Field(ge=0)] | None = None
     media_time_s: Annotated[float, Field(ge=0.0)] | None = None
+    #: the horizon the camera found in this frame, estimated once for every consumer (the
+    #: detectors' ROIs): ``horizon_estimated`` false when the camera made no estimate (each
+    #: consumer then makes its own); true with ``horizon`` None when no horizon stands out
+    horizon_estimated: bool = False
+    horizon: HorizonLine | None = None
 
 
 class BoxNorm(BaseModel):

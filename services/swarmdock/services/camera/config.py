@@ -29,6 +29,10 @@ class CameraSettings(ServiceSettings):
     #: something subscribes to it (the shore)
     encoding: Literal["raw", "jpeg"] = "jpeg"
     jpeg_quality: int = Field(default=85, ge=10, le=100)
+    #: find the horizon in each colour frame here, once, and send it in the frame's header to
+    #: every detector (each made its own estimate of the same frame before: ~1-2 ms a frame
+    #: each); false: the header carries none and each detector estimates it
+    horizon: bool = True
     #: frames older than this are not published (a stalled camera must not look alive)
     max_frame_age_s: float = Field(default=0.5, gt=0.0)
     pan_driver: Literal["sim", "serial", "none"] = "sim"

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from swarmdock.edge.errors import EdgeError
+from swarmdock.edge.horizon import estimate_horizon
 from swarmdock.edge.interfaces import Camera, PanDrive
 from swarmdock.edge.mounting import MountingCheck
 from swarmdock.runtime.frames import encode_jpeg
@@ -120,6 +121,9 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
             last_capture_ns = frame.capture_ns
             h, w = frame.image.shape[:2]
             image = np.ascontiguousarray(frame.image)
+            # once here for every detector (their ROIs follow it), on the frame before JPEG
+            estimate = settings.horizon and settings.channel == "rgb" and image.ndim == 3
+            horizon = estimate_horizon(image, camera.mounting) if estimate else None
             header = m.FrameHeader(
                 **rt.stamp(frame.capture_ns),
                 camera_id=settings.camera_id,
@@ -136,6 +140,8 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
                 dock_index=reading.dock_index if reading else 0,
                 source_index=frame.index,
                 media_time_s=frame.media_time_s,
+                horizon_estimated=estimate,
+                horizon=horizon.line() if horizon is not None else None,
             )
             jpeg = None if raw else encode_jpeg(image, settings.jpeg_quality)
             frame_pub.put_frame(header, image.tobytes() if jpeg is None else jpeg)

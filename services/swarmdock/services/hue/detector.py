@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from swarmdock.edge.horizon import Horizon, estimate_horizon
+from swarmdock.edge.horizon import ESTIMATE, GivenHorizon, Horizon, given_or_estimated
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.hue.params import HueParams
@@ -49,23 +49,32 @@ class HueDetector:
         self._last_shape: tuple[int, int] = (-1, -1)
         self.horizon: Horizon | None = None  # of the last frame (horizon mode)
 
-    def roi_drop_top(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> float:
-        """Share of the upright image above the ROI, for this frame."""
+    def roi_drop_top(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> float:
+        """Share of the upright image above the ROI, for this frame (``horizon``: the frame's,
+        when the camera found it already)."""
         p = self.params
         if p.roi_mode == "fixed":
             self.horizon = None
             return p.roi_drop_top
-        self.horizon = estimate_horizon(frame_bgr, mounting)
+        self.horizon = given_or_estimated(horizon, frame_bgr, mounting)
         if self.horizon is None:
             return p.roi_fallback_drop_top
         up_h = imaging.upright_size(frame_bgr.shape[1], frame_bgr.shape[0], mounting)[1]
         return min(0.9, max(0.0, self.horizon.top_px() / up_h - p.horizon_margin_top))
 
     def mask(
-        self, frame_bgr: NDArray[np.uint8], mounting: Mounting
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
     ) -> tuple[NDArray[np.uint8], tuple[int, int, int, int]]:
         h, w = frame_bgr.shape[:2]
-        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top(frame_bgr, mounting))
+        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop_top(frame_bgr, mounting, horizon))
         crop = frame_bgr[roi[1] : roi[3], roi[0] : roi[2]]
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         hch, sch, vch = cv2.split(hsv)
@@ -83,8 +92,15 @@ class HueDetector:
             cv2.bitwise_and(m, cv2.threshold(v_eq, p.val_min - 1, 255, cv2.THRESH_BINARY)[1], m)
         return np.asarray(m, np.uint8), roi
 
-    def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
-        m, roi = self.mask(frame_bgr, mounting)
+    def detect(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> BlobDetection | None:
+        """The best blob in a frame; ``horizon``: the frame's horizon when the camera found it
+        already (its header's), else the detector estimates it."""
+        m, roi = self.mask(frame_bgr, mounting, horizon)
         self._last_shape = m.shape[:2]
         return self._best_blob(m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting)
 

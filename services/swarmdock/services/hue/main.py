@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from swarmdock.edge.horizon import of_header
 from swarmdock.runtime.frames import detection_fields, frame_stream
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
@@ -23,7 +24,7 @@ def main(settings: HueSettings, rt: Runtime) -> None:
         found = (
             detector.detect_ir(image, header.mounting)
             if ir
-            else detector.detect(image, header.mounting)
+            else detector.detect(image, header.mounting, of_header(header))
         )
         pub.put(
             m.Detection(

@@ -31,7 +31,7 @@ import numpy as np
 import onnxruntime as ort
 from numpy.typing import NDArray
 
-from swarmdock.edge.horizon import estimate_horizon
+from swarmdock.edge.horizon import ESTIMATE, GivenHorizon, given_or_estimated
 from swarmdock.edge.mounting import upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.errors import SwarmdockError
@@ -309,23 +309,32 @@ class OnnxDetector:
             )
         return res
 
-    def roi_drop(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> float:
-        """The share of the upright frame's top left out of this frame's ROI."""
+    def roi_drop(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> float:
+        """The share of the upright frame's top left out of this frame's ROI (``horizon``: the
+        frame's, when the camera found it already)."""
         if self.roi_mode == "fixed":
             return self.roi_drop_top
-        found = estimate_horizon(frame_bgr, mounting)
+        found = given_or_estimated(horizon, frame_bgr, mounting)
         if found is None:
             return 0.0
         up_h = imaging.upright_size(frame_bgr.shape[1], frame_bgr.shape[0], mounting)[1]
         return min(self.roi_drop_max, max(0.0, found.top_px() / up_h - self.horizon_margin_top))
 
     def _crop(
-        self, frame_bgr: NDArray[np.uint8], mounting: Mounting
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
     ) -> tuple[NDArray[np.uint8], tuple[int, int, int, int], bool]:
         """The frame's ROI as the model sees it (turned upright when the model is), the ROI's
         raw pixels, and whether it was turned."""
         h, w = frame_bgr.shape[:2]
-        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop(frame_bgr, mounting))
+        roi = imaging.roi_raw_px(w, h, mounting, self.roi_drop(frame_bgr, mounting, horizon))
         crop = frame_bgr[roi[1] : roi[3], roi[0] : roi[2]]
         turned = self.orientation == "upright" and mounting != Mounting.UPRIGHT
         if turned:
@@ -337,9 +346,16 @@ class OnnxDetector:
         on)."""
         return self.preprocess(self._crop(frame_bgr, mounting)[0])
 
-    def detect_all(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> list[BoxDetection]:
+    def detect_all(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> list[BoxDetection]:
+        """Every box in a frame, best first; ``horizon``: the frame's horizon when the camera
+        found it already (its header's), else the detector estimates it."""
         h, w = frame_bgr.shape[:2]
-        crop, (x0, y0, x1, y1), turned = self._crop(frame_bgr, mounting)
+        crop, (x0, y0, x1, y1), turned = self._crop(frame_bgr, mounting, horizon)
         cw, ch = x1 - x0, y1 - y0
         sx, sy = crop.shape[1] / self.input_w, crop.shape[0] / self.input_h
         found = []
@@ -365,6 +381,11 @@ class OnnxDetector:
             )
         return sorted(out, key=lambda d: -d.score)
 
-    def detect(self, frame_bgr: NDArray[np.uint8], mounting: Mounting) -> BoxDetection | None:
-        found = self.detect_all(frame_bgr, mounting)
+    def detect(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> BoxDetection | None:
+        found = self.detect_all(frame_bgr, mounting, horizon)
         return found[0] if found else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+from swarmdock.edge.horizon import of_header
 from swarmdock.runtime.frames import detection_fields, frame_stream
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
@@ -39,7 +40,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
     pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True)
     for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("rgb")), 1):
         t0 = time.perf_counter()
-        found = detector.detect(image, header.mounting)
+        found = detector.detect(image, header.mounting, of_header(header))
         pub.put(
             m.Detection(
                 **rt.stamp(header.capture_ns),

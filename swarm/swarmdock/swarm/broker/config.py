@@ -22,6 +22,8 @@ class BrokerSettings(ServiceSettings):
     vote_timeout_s: float = Field(default=1.0, gt=0.0, le=30.0)
     #: SQLite file for votes, held claims, requests and data logs (None: in memory, forgotten)
     ledger: Path | None = None
+    #: a pass at least this often (and on any message, at most 20 a second); this aPad's
+    #: status goes to the swarm this often, and at once when its free docks or jobs change
     rate_hz: float = Field(default=2.0, gt=0.0, le=50.0)
     #: the swarm simulator's lockstep: do a pass only when the world asks (StepSync)
     lockstep: bool = False

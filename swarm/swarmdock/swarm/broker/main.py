@@ -120,6 +120,11 @@ class Broker:
         self.delivered_wh = 0.0
         self.last_pass_ns: int | None = None
         self.first_pass_ns: int | None = None
+        #: the last ApadStatus put: when, and what in it changes a plan at once
+        self.apad_sent_ns: int | None = None
+        self.apad_sent_plan: tuple[Any, ...] | None = None
+        self.apad_statuses = 0
+        self.passes = 0
         #: data logs on their way to ``forward_to``: (aMussel, log) -> upload
         self.forwards: dict[tuple[str, str], datalog.Upload] = {}
         #: requests whose approach docked another aMussel instead: the next approach drives
@@ -292,6 +297,7 @@ class Broker:
         now = self.rt.now_ns()
         dt_s = 0.0 if self.last_pass_ns is None else max(0.0, (now - self.last_pass_ns) / NS)
         self.last_pass_ns = now
+        self.passes += 1
         if self.first_pass_ns is None:
             self.first_pass_ns = now
         for r in inbox["requests"].take():
@@ -329,11 +335,13 @@ class Broker:
             self._held_for_adoption(now)
             self._progress(now)
             self._schedule(now, alive)
-            self._publish_apad()
+            self._publish_apad(now)
         self.rt.detail.update(
             requests=self.reg.counts(),
             held=sorted(self.held),
             energy_wh=round(self.energy_wh, 2),
+            passes=self.passes,
+            apad_statuses=self.apad_statuses,
             claims_won=self.stats.claims_won,
             claims_refused=self.stats.claims_refused,
             leases_lapsed=self.stats.leases_lapsed,
@@ -955,17 +963,30 @@ class Broker:
             return r.north_m, r.east_m
         return None
 
-    def _publish_apad(self) -> None:
+    def _publish_apad(self, now_ns: int) -> None:
+        """This aPad's status for the swarm: at once when its free docks, its job or its queue
+        changed, else once a period (``rate_hz``) for its position and energy. A pass runs on
+        every message that arrives (up to 20 a second with four dock boards at 10 Hz), and a
+        status per pass was that many puts over the WiFi, each waking every other broker."""
+        plan = (self._free_docks(), self.moving, sorted(self.held)[:64])
+        if (
+            self.apad_sent_ns is not None
+            and plan == self.apad_sent_plan
+            and now_ns - self.apad_sent_ns < NS / self.s.rate_hz
+        ):
+            return
+        self.apad_sent_ns, self.apad_sent_plan = now_ns, plan
+        self.apad_statuses += 1
         self.pub_apad.put(
             m.ApadStatus(
                 **self.rt.stamp(),
                 apad_id=self.me,
                 north_m=self.gps.north_m if self.gps else None,
                 east_m=self.gps.east_m if self.gps else None,
-                free_docks=self._free_docks(),
+                free_docks=plan[0],
                 energy_wh=round(self.energy_wh, 3),
                 busy_request=self.moving,
-                queue=sorted(self.held)[:64],
+                queue=plan[2],
             )
         )
 
