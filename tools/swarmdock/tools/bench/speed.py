@@ -627,6 +627,9 @@ def _layout_metrics(
     out[name] = metric(
         [r["vehicle_cpu_cores"] for r in runs], "cores", base, higher_is_better=False, note=note
     )
+    # a run whose detectors kept up with only part of the frames (latest-only: the rest were
+    # dropped) spends less: its CPU counts only beside the share it handled
+    out[name]["frames_handled"] = [round(min(1.0, r["effective_speed"]), 3) for r in runs]
 
 
 def run_all(quick: bool) -> dict[str, Any]:
