@@ -34,6 +34,13 @@ def video(tmp_path: Path) -> Path:
     return path
 
 
+def video_settings(router: str, video: Path, **sets: Any) -> CameraSettings:
+    """The camera service on the test video, with no pan."""
+    return client_settings(
+        CameraSettings, router, driver="video", source=str(video), pan_driver="none", **sets
+    )
+
+
 def test_a_video_file_is_a_camera(video: Path) -> None:
     cam = VideoCamera(str(video), mounting=m.Mounting.CW90)
     with cam:
@@ -53,12 +60,9 @@ def test_missing_video_is_reported() -> None:
 def test_camera_service_publishes_a_video_over_zenoh(
     video: Path, router: str, make_bus: Any, run_service: Any
 ) -> None:
-    settings = client_settings(
-        CameraSettings,
+    settings = video_settings(
         router,
-        driver="video",
-        source=str(video),
-        pan_driver="none",
+        video,
         frame_rate_hz=20.0,
         encoding="raw",
     )
@@ -90,9 +94,7 @@ def test_camera_service_publishes_a_video_over_zenoh(
 def test_a_camera_sends_jpeg_to_its_own_consumers_by_default(
     video: Path, router: str, make_bus: Any, run_service: Any
 ) -> None:
-    settings = client_settings(
-        CameraSettings, router, driver="video", source=str(video), pan_driver="none"
-    )
+    settings = video_settings(router, video)
     svc = run_service("camera", settings, camera_main)
     frames = make_bus().subscribe(
         m.FrameHeader, svc.rt.keys.frame("rgb"), latest_only=True, frames=True
@@ -114,12 +116,9 @@ def test_the_camera_finds_each_frames_horizon_once_for_every_detector(
     from swarmdock.services.nn.detector import OnnxDetector
     from swarmdock.services.nn.params import SHIPPED_MODEL
 
-    settings = client_settings(
-        CameraSettings,
+    settings = video_settings(
         router,
-        driver="video",
-        source=str(video),
-        pan_driver="none",
+        video,
         frame_rate_hz=20.0,
         encoding="raw",  # the very pixels the camera looked at
         horizon=estimate,
@@ -246,12 +245,9 @@ def test_the_mounting_check_finds_the_sky_and_names_a_wrong_setting() -> None:
 def test_the_camera_service_says_when_its_mounting_looks_wrong(
     video: Path, router: str, run_service: Any
 ) -> None:
-    settings = client_settings(
-        CameraSettings,
+    settings = video_settings(
         router,
-        driver="video",
-        source=str(video),
-        pan_driver="none",
+        video,
         frame_rate_hz=20.0,
         mounting="ccw90",  # the video is cw90 footage
     )
