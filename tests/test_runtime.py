@@ -398,3 +398,27 @@ def test_a_publisher_knows_whether_anyone_listens(make_bus: Any) -> None:
     assert wait_for(out.matching, 10)
     inbox.undeclare()
     assert wait_for(lambda: not out.matching(), 10)
+
+
+def test_only_a_waking_inbox_ends_the_loops_wait(make_bus: Any) -> None:
+    """A status the service reads on its own period (``wakes=False``: a dock board at 10 Hz)
+    does not end the loop's ``wait``; a message it acts on does, at once."""
+    import threading
+    import time
+
+    pub, svc = make_bus(), make_bus()
+    quiet = svc.subscribe(m.Heartbeat, "t/wakes/quiet", latest_only=False, wakes=False)
+    loud = svc.subscribe(m.Heartbeat, "t/wakes/loud", latest_only=False)
+    beat = m.Heartbeat(**STAMP, service="test", seq=0, state=m.ServiceState.RUNNING)
+    for inbox, key in ((quiet, "t/wakes/quiet"), (loud, "t/wakes/loud")):
+        out = pub.publisher(key, latest_only=False)
+        assert wait_for(out.matching, 10)
+        threading.Timer(0.3, out.put, (beat,)).start()
+        t0 = time.monotonic()
+        svc.wait(3.0)
+        waited = time.monotonic() - t0
+        assert wait_for(lambda inbox=inbox: inbox.pending() > 0, 10)  # it arrived either way
+        if inbox is quiet:
+            assert waited >= 2.9, waited  # slept through it
+        else:
+            assert waited < 2.5, waited  # woken by it

@@ -512,9 +512,10 @@ def test_an_apad_without_energy_to_share_refuses_a_claim(swarm: dict[str, Any]) 
 def test_an_apad_tells_the_swarm_its_status_once_a_period_not_once_a_pass(
     swarm: dict[str, Any],
 ) -> None:
-    """Four dock boards at 10 Hz wake the broker into a pass on each message; while nothing in
-    its plan changes, its status goes out over the WiFi once a period (``rate_hz``), not once
-    a pass (each one wakes every other broker of the swarm)."""
+    """Dock boards (four at 10 Hz) only refresh what the broker's next pass reads: they start
+    no pass of their own. A docking request does start one, but while nothing in its plan
+    changes, the aPad's status goes out over the WiFi once a period (``rate_hz``), not once a
+    pass (each one wakes every other broker of the swarm)."""
     bus, ep = one_router(swarm)
     ns = swarm["ns"]
     start_broker(swarm, ep, "apad1", voters=["apad1"], rate_hz=2.0)
@@ -525,10 +526,22 @@ def test_an_apad_tells_the_swarm_its_status_once_a_period_not_once_a_pass(
         keys.apad_status(), lambda _s: heard.append(time.monotonic())
     )
     boards = [bus.publisher(keys.charge_status(d), latest_only=True) for d in range(4)]
-    before = net.status(bus, ns, "apad1").detail
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 3.0:
-        now = time.time_ns()
+
+    def for_3_s(put: Any) -> tuple[int, int, int]:
+        """Passes, statuses sent and statuses heard while ``put`` runs every 0.1 s for 3 s."""
+        before = net.status(bus, ns, "apad1").detail
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            put(time.time_ns())
+            time.sleep(0.1)
+        after = net.status(bus, ns, "apad1").detail
+        return (
+            after["passes"] - before["passes"],
+            after["apad_statuses"] - before["apad_statuses"],
+            sum(t >= t0 for t in heard),
+        )
+
+    def board_states(now: int) -> None:
         for d, board in enumerate(boards):
             board.put(
                 m.ChargeStatus(
@@ -540,13 +553,14 @@ def test_an_apad_tells_the_swarm_its_status_once_a_period_not_once_a_pass(
                     charging=False,
                 )
             )
-        time.sleep(0.1)
-    after = net.status(bus, ns, "apad1").detail
+
+    passes, sent, statuses = for_3_s(board_states)
+    assert passes <= 12, passes  # ~2 a second: the boards started none
+    assert 3 <= statuses <= 9 and sent <= 9, (statuses, sent)
+    # the same request again and again (an aMussel repeating its ask): a pass each time
+    passes, sent, statuses = for_3_s(lambda _now: net.request(bus, ns, "amussel1", "amussel1-r1"))
     sub.undeclare()  # type: ignore[no-untyped-call]
-    passes = after["passes"] - before["passes"]
-    sent = after["apad_statuses"] - before["apad_statuses"]
-    statuses = sum(t >= t0 for t in heard)
-    assert passes >= 20, passes  # the boards woke it (at most 20 passes a second)
+    assert passes >= 15, passes
     assert 3 <= statuses <= 9 and sent <= 9, (statuses, sent, passes)  # ~2 a second
 
 

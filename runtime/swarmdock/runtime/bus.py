@@ -257,8 +257,8 @@ class Inbox(Generic[M]):
         wakes: bool = True,
     ) -> None:
         self.model = model
-        #: lockstep: a message held here asks for the next step at once (False: the service
-        #: reads this inbox at its own period, so the world need not stop for it)
+        #: a message here wakes the service's loop and, in lockstep, asks for the next step
+        #: at once (False: the service reads this inbox at its own period)
         self.wakes = wakes
         #: lockstep: the bus's counts of arrivals, and (in a service of the loop) the clock
         #: arrivals are tagged with: a message that arrives during a step is taken from the
@@ -324,7 +324,10 @@ class Inbox(Generic[M]):
             self._queue.append(item)
         if self._counts is not None:
             self._counts.arrival(self.key, key)
-        self._waker.notify()
+        if self.wakes or self._step_clock is not None:
+            # (lockstep wakes the loop for every arrival, as it always has: the step's
+            # reports are timed by it)
+            self._waker.notify()
 
     def _decode(self, item: _Item) -> Received[M] | None:
         key, payload, attachment, _tag, _sender = item
@@ -618,8 +621,10 @@ class Bus:
     ) -> Inbox[M]:
         """``history``: a ``zenoh.ext`` advanced subscriber that fetches the history of
         advanced publishers (also those that appear later) and recovers missed samples.
-        ``wakes=False``: the service reads this inbox on its own period (lockstep: a message
-        held on it does not make the world stop at the next physics step)."""
+        ``wakes=False``: the service reads this inbox on its own period: a message on it
+        does not wake the loop's ``wait`` (until stop 32 it did: four dock boards at 10 Hz
+        woke the docking loop and started 20 broker passes a second), and in lockstep a
+        message held on it does not make the world stop at the next physics step."""
         inbox: Inbox[M] = Inbox(
             model,
             key,

@@ -1103,10 +1103,19 @@ def main(settings: BrokerSettings, rt: Runtime) -> None:
             m.DockingRequest, keys.docking_request_all(), latest_only=False, history=True
         ),
         "events": bus.subscribe(m.RequestEvent, keys.request_event_all(), latest_only=False),
-        "amussels": bus.subscribe(m.AMusselStatus, keys.amussel_status_all(), latest_only=False),
-        "apads": bus.subscribe(m.ApadStatus, keys.apad_status_all(), latest_only=False),
-        "gps": bus.subscribe(m.GpsFix, keys.gps(), latest_only=True),
-        "charge": bus.subscribe(m.ChargeStatus, keys.charge_status_all(), latest_only=False),
+        # statuses that only refresh what a pass reads (a position, a charge, a dock board's
+        # state) wait for the next pass (``rate_hz``) instead of starting one: four dock
+        # boards at 10 Hz started 20 passes a second, and a swarm's aMussels one each
+        "amussels": bus.subscribe(
+            m.AMusselStatus, keys.amussel_status_all(), latest_only=False, wakes=False
+        ),
+        "apads": bus.subscribe(
+            m.ApadStatus, keys.apad_status_all(), latest_only=False, wakes=False
+        ),
+        "gps": bus.subscribe(m.GpsFix, keys.gps(), latest_only=True, wakes=False),
+        "charge": bus.subscribe(
+            m.ChargeStatus, keys.charge_status_all(), latest_only=False, wakes=False
+        ),
         "dock_events": bus.subscribe(m.DockingEvent, keys.docking_event(), latest_only=False),
         "datalog": bus.subscribe(
             m.DataLogChunk, f"{keys.namespace}/amussel/*/datalog", latest_only=False
