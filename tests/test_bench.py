@@ -65,7 +65,12 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     assert {"camera", "hue", "nn", "fusion", "docking", "sim"} <= set(cores)
     assert all(v > 0 for v in cores.values())
     # each layout's CPU says what share of the frames its detectors kept up with
-    for name in ("vehicle_cpu_cores_composed", "vehicle_cpu_cores_onboard"):
+    for name in (
+        "vehicle_cpu_cores",
+        "vehicle_cpu_cores_30fps",
+        "vehicle_cpu_cores_composed",
+        "vehicle_cpu_cores_onboard",
+    ):
         handled = doc[name]["frames_handled"]
         assert len(handled) == doc[name]["runs"] and all(0 < f <= 1 for f in handled), name
     # each target of the issues beside its figure, and whether this run met it

@@ -36,6 +36,14 @@ def encode_jpeg(image: NDArray[np.uint8], quality: int = 85) -> bytes:
     return bytes(buf.tobytes())
 
 
+def jpeg_round_trip(image: NDArray[np.uint8], quality: int) -> NDArray[np.uint8]:
+    """``image`` as a JPEG camera's consumer sees it: encoded at ``quality`` and decoded
+    (training, calibration and mining see the frames the wire carries)."""
+    buf = np.frombuffer(encode_jpeg(image, quality), np.uint8)
+    flag = cv2.IMREAD_COLOR if image.ndim == 3 else cv2.IMREAD_GRAYSCALE
+    return np.asarray(cv2.imdecode(buf, flag), np.uint8)
+
+
 _SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 
 

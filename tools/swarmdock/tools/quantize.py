@@ -20,12 +20,11 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from rich.progress import Progress
 
-from swarmdock.runtime.frames import encode_jpeg
+from swarmdock.runtime.frames import jpeg_round_trip
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.detector import ModelError, OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, TRAINED_MODEL
@@ -45,14 +44,10 @@ def calibration_frames(
     """Fresh frames of both renderers, through a JPEG round trip at each frame's own quality
     (as ``swarmdock dataset`` writes them and a JPEG camera sends them)."""
 
-    def jpeg(frame: NDArray[np.uint8], quality: int) -> NDArray[np.uint8]:
-        buf = np.frombuffer(encode_jpeg(frame, quality), np.uint8)
-        return np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8)
-
     for frame, _boxes, quality in generate_lake(lake, LAKE_SEED, progress=progress):
-        yield jpeg(frame, quality), m.Mounting.UPRIGHT
+        yield jpeg_round_trip(frame, quality), m.Mounting.UPRIGHT
     for frame, _boxes, quality in generate(twin, TWIN_SEED, progress=progress):
-        yield jpeg(frame, quality), m.Mounting.CW90
+        yield jpeg_round_trip(frame, quality), m.Mounting.CW90
 
 
 def model_inputs(

@@ -35,6 +35,7 @@ from rich.progress import Progress, TextColumn
 from torch import nn
 
 from swarmdock.edge.mounting import upright
+from swarmdock.runtime.frames import jpeg_round_trip
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.params import TRAINED_MODEL
@@ -148,8 +149,7 @@ def _prepare(
     of the top dropped; sometimes a zoomed-in window, so near caps cut by the frame's edge and
     far caps at more pixels are seen), resized to ``size``, hue and saturation jittered inside
     the red band; boxes in input pixels."""
-    _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
-    up, ubx = _upright_sample(cv2.imdecode(buf, cv2.IMREAD_COLOR), bxs, mounting)
+    up, ubx = _upright_sample(jpeg_round_trip(raw, quality), bxs, mounting)
     h, w = up.shape[:2]
     drop = ROI_DROP_TOP if rng.random() < 0.3 else float(rng.uniform(0, ROI_TRAIN_MAX))
     x0, y0, x1, y1 = 0, int(round(h * drop)), w, h

@@ -33,13 +33,13 @@ import multiprocessing
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 from rich.progress import Progress, TextColumn
 from torch import nn
 
+from swarmdock.runtime.frames import jpeg_round_trip
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
 from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
@@ -99,8 +99,7 @@ def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
         labels.append(y)
 
     for raw, caps, quality, mounting in frames:
-        _, buf = cv2.imencode(".jpg", raw, [int(cv2.IMWRITE_JPEG_QUALITY), quality])
-        frame = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        frame = jpeg_round_trip(raw, quality)
         for d in net.detect_all(frame, mounting)[:MINE_CANDIDATES]:
             if any(centre_hits(d.box_raw_px, c) for c in caps):
                 add(frame, d.box_raw_px, mounting, 1)

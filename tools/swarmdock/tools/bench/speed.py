@@ -627,9 +627,14 @@ def _layout_metrics(
     out[name] = metric(
         [r["vehicle_cpu_cores"] for r in runs], "cores", base, higher_is_better=False, note=note
     )
-    # a run whose detectors kept up with only part of the frames (latest-only: the rest were
-    # dropped) spends less: its CPU counts only beside the share it handled
-    out[name]["frames_handled"] = [round(min(1.0, r["effective_speed"]), 3) for r in runs]
+    out[name]["frames_handled"] = frames_handled(runs)
+
+
+def frames_handled(runs: list[dict[str, Any]]) -> list[float]:
+    """Per run, the share of the camera's frames its detectors handled. A run that kept up
+    with only part of them (latest-only: the rest were dropped) spends less, so its CPU
+    counts only beside this share."""
+    return [round(min(1.0, r["effective_speed"]), 3) for r in runs]
 
 
 def run_all(quick: bool) -> dict[str, Any]:
@@ -659,9 +664,11 @@ def run_all(quick: bool) -> dict[str, Any]:
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
     runs = 1 if quick else 3
     lat, ping, cpu10, cpu30, rss, stack10 = [], [], [], [], [], []
+    s10s, s30s = [], []
     for i in range(runs):
         console.print(f"  vehicle stack at 10 frames/s, run {i + 1}/{runs} ...")
         s10 = run_stack(fps=10.0, duration_s=5.0 if quick else 20.0)
+        s10s.append(s10)
         lat += s10["latency_ms"]
         ping += s10["ping_ms"]
         cpu10.append(s10["vehicle_cpu_cores"])
@@ -670,6 +677,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         console.print(f"  vehicle stack at 30 frames/s, run {i + 1}/{runs} ...")
         s30 = run_stack(fps=30.0, duration_s=6.0 if quick else 15.0, measure_latency=False)
         cpu30.append(s30["vehicle_cpu_cores"])
+        s30s.append(s30)
     if not lat:
         raise StackError("no frame-to-command latencies measured (did the approach start?)")
     p = {q: float(np.percentile(lat, q)) for q in (50, 99)}
@@ -696,6 +704,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note="baseline: cores on this machine",
     )
+    out["vehicle_cpu_cores"]["frames_handled"] = frames_handled(s10s)
     out["stack_cpu_cores"] = metric(
         stack10,
         "cores",
@@ -711,6 +720,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         higher_is_better=False,
         note="baseline: cores on this machine",
     )
+    out["vehicle_cpu_cores_30fps"]["frames_handled"] = frames_handled(s30s)
     nproc = s10["processes"]
     bare = bare_imports_rss_mb() * nproc
     out["vehicle_rss_mb"] = metric(
