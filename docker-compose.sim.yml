@@ -75,7 +75,7 @@ services:
 
   nn:
     <<: *service
-    command: ["nn", "--set", "threads=1"]
+    command: ["nn", "--set", "threads=1", "--set", "nice=10"]
     healthcheck:
       test: ["CMD", "swarmdock", "health", "nn"]
       interval: 10s
@@ -93,7 +93,7 @@ services:
 
   align:
     <<: *service
-    command: ["align"]
+    command: ["align", "--set", "nice=10"]
     healthcheck:
       test: ["CMD", "swarmdock", "health", "align"]
       interval: 10s

@@ -75,7 +75,7 @@ services:
 
   nn:
     <<: *service
-    command: ["nn", "--set", "threads=1", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
+    command: ["nn", "--set", "threads=1", "--set", "nice=10", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
     healthcheck:
       test: ["CMD", "swarmdock", "health", "nn", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-nn.key"]
@@ -95,7 +95,7 @@ services:
 
   align:
     <<: *service
-    command: ["align", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]
+    command: ["align", "--set", "nice=10", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]
     volumes: ["./certs:/etc/swarmdock/certs:ro"]
     healthcheck:
       test: ["CMD", "swarmdock", "health", "align", "--set", "zenoh.tls.certificate=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.pem", "--set", "zenoh.tls.private_key=/etc/swarmdock/certs/${VEHICLE:-apad1}-align.key"]

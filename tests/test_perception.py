@@ -11,6 +11,7 @@ import pytest
 
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
+from swarmdock.services.hue.clahe import clahe_at
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.hue.params import HueParams
 from swarmdock.sim.render import Appearance, Renderer
@@ -111,6 +112,52 @@ def test_hue_detector_finds_the_cap_under_random_appearance(seed: int) -> None:
     assert found is not None
     x0, y0, x1, y1 = gt.box_norm
     assert x0 - 0.01 <= found.ex_norm <= x1 + 0.01 and y0 - 0.01 <= found.ey_norm <= y1 + 0.01
+
+
+@pytest.mark.parametrize(("clip", "grid"), [(2.0, 8), (0.5, 3), (40.0, 16), (2.0, 1)])
+def test_clahe_at_the_kept_pixels_is_opencvs_clahe_there(clip: float, grid: int) -> None:
+    """The detector's sparse CLAHE, held to ``cv2.createCLAHE`` at every pixel: rendered value
+    planes cropped to sizes that are and are not multiples of the grid (OpenCV pads those),
+    random noise, and a flat plane (clipping redistributes nearly everything)."""
+    rng = np.random.default_rng(grid)
+    planes = []
+    for seed in range(3):
+        raw = (
+            Renderer(seed=seed, appearance=Appearance.random(rng))
+            .render(scene([(2.0 + seed, 0.1)]))
+            .raw
+        )
+        v = cv2.cvtColor(raw, cv2.COLOR_BGR2HSV)[:, :, 2]
+        planes += [v, v[137:, :], v[:, 211:], v[5:301, 3:483]]
+    planes += [rng.integers(0, 256, (97, 131), dtype=np.uint8), np.full((64, 48), 90, np.uint8)]
+    reference = cv2.createCLAHE(clipLimit=clip, tileGridSize=(grid, grid))
+    for v in planes:
+        v = np.ascontiguousarray(v)
+        ys, xs = np.nonzero(np.ones_like(v))
+        got = clahe_at(v, ys, xs, clip_limit=clip, grid=grid)
+        assert np.array_equal(got, reference.apply(v)[ys, xs]), v.shape
+    some = rng.choice(v.size, 50, replace=False)  # a few scattered pixels: only their tiles
+    ys, xs = np.unravel_index(some, v.shape)
+    assert np.array_equal(
+        clahe_at(v, ys, xs, clip_limit=clip, grid=grid), reference.apply(v)[ys, xs]
+    )
+
+
+def test_the_hue_mask_is_the_papers_dense_clahe_mask() -> None:
+    """Sparse (few red pixels) or dense (many), the mask is the paper's: CLAHE over the whole
+    ROI, thresholded, and-ed with the hue and saturation masks."""
+    det = HueDetector()
+    p = det.params
+    frames = [Renderer(seed=s).render(scene([(1.5 + s, 0.05 * s)])).raw for s in range(4)]
+    red = frames[0].copy()
+    red[200:, :] = (20, 20, 200)  # a red-tinted half: too many kept pixels for the sparse path
+    for raw in [*frames, red]:
+        got, roi = det.mask(raw, m.Mounting.CW90)
+        crop = raw[roi[1] : roi[3], roi[0] : roi[2]]
+        h, s, v = cv2.split(cv2.cvtColor(crop, cv2.COLOR_BGR2HSV))
+        want = (det._red_lut[h] > 0) & (s >= p.sat_min) & (det._clahe.apply(v) >= p.val_min)
+        assert np.array_equal(got > 0, want)
+    assert cv2.countNonZero(got) * 16 > got.size  # the red half took the dense path
 
 
 def test_hue_detector_on_empty_water_and_on_flat_debris() -> None:

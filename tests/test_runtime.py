@@ -422,3 +422,68 @@ def test_only_a_waking_inbox_ends_the_loops_wait(make_bus: Any) -> None:
             assert waited >= 2.9, waited  # slept through it
         else:
             assert waited < 2.5, waited  # woken by it
+
+
+def test_services_of_one_process_share_a_session_and_leave_it_one_by_one(router: str) -> None:
+    """Composition: buses with the same Zenoh settings share one session (what one publishes
+    reaches the other inside it); a bus that closes undeclares only its own entities, so the
+    others keep talking; other settings (another identity) get a session of their own."""
+    from swarmdock.runtime.connect import SharedSessions, connect
+
+    settings = ZenohSettings(mode="client", connect=[router])
+    shared = SharedSessions()
+    hue, fusion, docking = (connect(zenoh=settings, shared=shared) for _ in range(3))
+    # another identity's settings (here only another lease) make another session
+    another = settings.model_copy(update={"extra": {"transport/link/tx/lease": "10001"}})
+    other = connect(zenoh=another, shared=shared)
+    try:
+        assert hue.session is fusion.session is docking.session is not other.session
+        assert len(shared) == 2
+        inbox = fusion.subscribe(m.Heartbeat, "t/shared/hb", latest_only=False)
+        far = other.subscribe(m.Heartbeat, "t/shared/far", latest_only=False)
+        out = hue.publisher("t/shared/hb", latest_only=False)
+        out_far = hue.publisher("t/shared/far", latest_only=False)
+        assert wait_for(out_far.matching, 10)  # the other session's subscription came round
+        beat = m.Heartbeat(**STAMP, service="hue", seq=1, state=m.ServiceState.RUNNING)
+        out.put(beat)
+        out_far.put(beat)
+        assert wait_for(lambda: inbox.pending() == 1 and far.pending() == 1, 10)
+        hue.close()  # the publisher leaves: its declaration goes, the session stays
+        assert not hue.session.is_closed()
+        late = docking.publisher("t/shared/hb", latest_only=False)
+        late.put(beat.model_copy(update={"seq": 2}))
+        assert wait_for(lambda: inbox.pending() == 2, 10)
+        assert [r.message.seq for r in inbox.take()] == [1, 2]
+    finally:
+        for bus in (hue, fusion, docking, other):
+            bus.close()
+        shared.close()
+    assert hue.session.is_closed() and other.session.is_closed()
+
+
+def test_a_service_thread_takes_its_niceness_and_its_threads_inherit_it() -> None:
+    """``nice``: the calling thread's own (Linux schedules threads), not the process's."""
+    import logging
+    import threading
+
+    from swarmdock.runtime.service import set_thread_nice
+
+    seen: dict[str, int] = {}
+
+    def service() -> None:
+        assert set_thread_nice(7, logging.getLogger("test"))
+        seen["service"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        child = threading.Thread(
+            target=lambda: seen.update(
+                child=os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+            )
+        )
+        child.start()
+        child.join()
+
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    t = threading.Thread(target=service)
+    t.start()
+    t.join()
+    assert seen == {"service": 7, "child": 7}
+    assert os.getpriority(os.PRIO_PROCESS, 0) == before  # the main thread is untouched

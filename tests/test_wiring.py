@@ -169,6 +169,16 @@ def test_composed_services_declare_the_same_and_share_a_process(tmp_path: Path) 
         assert problems == []
         assert pids["hue"] == pids["nn"] == pids["align"] == stack.procs["perception"].pid
         assert pids["fusion"] == pids["docking"] != pids["hue"]
+        detail = {
+            s: stack.bus.request(stack.keys.service_status(s), m.ServiceStatus).detail
+            for s in ("hue", "nn", "align", "fusion", "docking", "camera")
+        }
+        # one Zenoh session a process (the same settings), each service's own declarations
+        assert detail["hue"]["zid"] == detail["nn"]["zid"] == detail["align"]["zid"]
+        assert detail["fusion"]["zid"] == detail["docking"]["zid"] != detail["hue"]["zid"]
+        assert detail["camera"]["zid"] not in (detail["hue"]["zid"], detail["fusion"]["zid"])
+        # the wiring's niceness, thread by thread in one process: nn and align yield to hue
+        assert (detail["nn"]["nice"], detail["align"]["nice"], detail["hue"]["nice"]) == (10, 10, 0)
         stack.restart("nn")  # a hosted service restarts with its process
         assert stack.wait_alive(60) == []
         codes = stack.stop()

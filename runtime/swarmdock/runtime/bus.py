@@ -528,8 +528,11 @@ QueryHandler = Callable[[bytes], Message]
 class Bus:
     """Typed publish / subscribe / request-reply / liveliness over one Zenoh session."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    def __init__(self, session: zenoh.Session, *, owns_session: bool = True) -> None:
         self.session = session
+        #: False: the session is shared with other services of this process (composition),
+        #: whose owner closes it; this bus undeclares only what it declared
+        self.owns_session = owns_session
         self.waker = Waker()
         self.counters = Counters()
         self._declared: list[Any] = []
@@ -833,5 +836,5 @@ class Bus:
             with contextlib.suppress(zenoh.ZError):  # already gone with its session
                 entity.undeclare()
         self._declared.clear()
-        if not self.session.is_closed():
+        if self.owns_session and not self.session.is_closed():
             self.session.close()  # type: ignore[no-untyped-call]

@@ -25,7 +25,7 @@ import zenoh
 from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.clock import BusClock, Clock, WallClock
-from swarmdock.runtime.connect import connect
+from swarmdock.runtime.connect import SharedSessions, connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
 from swarmdock.runtime.lockstep import Counts, Reporter
 from swarmdock.runtime.log import kv, setup
@@ -119,11 +119,19 @@ def open_runtime(
     log: logging.Logger | None = None,
     clock_timeout_s: float = 30.0,
     stop: threading.Event | None = None,
+    sessions: SharedSessions | None = None,
 ) -> Iterator[Runtime]:
-    """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit."""
+    """Connect a service (session, clock, liveliness, status, heartbeat); undo it all on exit.
+    ``sessions``: the process's shared sessions (composition), else a session of its own."""
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
-    bus = connect(zenoh=settings.zenoh)
+    bus = connect(zenoh=settings.zenoh, shared=sessions)
+    # after the session (whose runtime threads serve every service of a composed process),
+    # before this service's own threads (which inherit it)
+    if settings.nice:
+        set_thread_nice(settings.nice, log)
+    # what the kernel gives this service's thread (the status reports it)
+    nice = _thread_nice()
     if settings.sim_lockstep:  # counted (and delivered in order) from the first declaration
         bus.counts = Counts()
     try:
@@ -136,6 +144,8 @@ def open_runtime(
             clock = WallClock()
         bus.clock = clock
         rt = Runtime(name, settings, bus, clock, log, stop)
+        # which Zenoh session carries this service (shared by a composed process's services)
+        rt.detail.update(zid=str(bus.session.zid()), nice=nice)
         reporter = _lockstep(rt) if settings.sim_lockstep else None
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
         if isinstance(clock, BusClock) and not _wait_either(
@@ -171,6 +181,26 @@ def open_runtime(
     finally:
         bus.close()
         log.info("service down")
+
+
+def set_thread_nice(nice: int, log: logging.Logger) -> bool:
+    """Give the calling thread (and the threads it starts) the niceness ``nice`` (Linux: a
+    thread's id is a scheduling entity of its own). Raising it needs no privilege; a refusal
+    (lowering it, another OS) is logged and the service runs on as started."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+    except (OSError, AttributeError) as exc:
+        log.warning(f"nice={nice} not applied: {exc}")
+        return False
+    log.info("niceness set", extra=kv(nice=nice))
+    return True
+
+
+def _thread_nice() -> int | None:
+    try:
+        return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    except (OSError, AttributeError):
+        return None
 
 
 def _lockstep(rt: Runtime) -> Reporter | None:
@@ -283,10 +313,15 @@ class ServiceSpec:
         return run_service(self.name, settings, self.main)
 
 
-def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
-    """Several services in one process, each in its own thread with its own runtime (session,
-    liveliness, status), sharing one stop: SIGINT / SIGTERM stops all, and one that fails stops
-    the others (the process exits non-zero, so a supervisor restarts the unit whole)."""
+def run_services(
+    units: list[tuple[ServiceSpec, ServiceSettings]], *, share_sessions: bool = True
+) -> int:
+    """Several services in one process, each in its own thread with its own runtime
+    (liveliness, status, declarations), sharing one stop: SIGINT / SIGTERM stops all, and one
+    that fails stops the others (the process exits non-zero, so a supervisor restarts the unit
+    whole). ``share_sessions``: services with the same Zenoh settings share one session (see
+    :class:`~swarmdock.runtime.connect.SharedSessions`), else each opens its own."""
+    sessions = SharedSessions() if share_sessions else None
     names = "+".join(dict.fromkeys(spec.name for spec, _ in units))
     first = units[0][1]
     setup(names, level=first.log_level, as_json=first.log_json, by_logger=True)
@@ -305,7 +340,7 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
         slog = logging.getLogger(f"swarmdock.{spec.name}")
         unit = f"{settings.vehicle_id}/{spec.name}"
         try:
-            with open_runtime(spec.name, settings, log=slog, stop=stop) as rt:
+            with open_runtime(spec.name, settings, log=slog, stop=stop, sessions=sessions) as rt:
                 if not stop.is_set():
                     spec.main(settings, rt)
             status[unit] = 0
@@ -330,4 +365,6 @@ def run_services(units: list[tuple[ServiceSpec, ServiceSettings]]) -> int:
     while any(t.is_alive() for t in threads):
         for t in threads:
             t.join(timeout=0.2)
+    if sessions is not None:
+        sessions.close()
     return max(status.values(), default=1)

@@ -6,6 +6,13 @@ still talk only over the bus. What is shared is the interpreter (one copy of Pyt
 OpenCV, onnxruntime and Zenoh instead of one per service) and the stop: a signal stops all, and
 one that fails takes the unit down whole so a supervisor restarts it. The separate-process layout
 stays the default; a wiring file groups services with ``process = "<name>"``.
+
+Services whose Zenoh settings are the same share one Zenoh session: what one publishes reaches
+the others of the process inside the session, without the round trip through the router
+(~0.7 ms a hop on a 2-core VM; the frame -> command path has three). Each still declares its own
+keys, liveliness token and status, and undeclares them when it stops. ``--own-sessions`` gives
+each its own session (as separate processes have), e.g. to watch each one's link on the router.
+A service with its own TLS identity always has its own session.
 """
 
 from __future__ import annotations
@@ -48,9 +55,12 @@ def split_units(argv: list[str]) -> list[list[str]]:
 
 def entry(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: swarmdock host SERVICE [ARGS] -- SERVICE [ARGS] ...\n")
+        print("usage: swarmdock host [--own-sessions] SERVICE [ARGS] -- SERVICE [ARGS] ...\n")
         print(__doc__)
         return 0 if argv else 2
+    own_sessions = argv[0] == "--own-sessions"
+    if own_sessions:
+        argv = argv[1:]
     units: list[tuple[ServiceSpec, ServiceSettings]] = []
     for unit in split_units(argv):
         try:
@@ -66,7 +76,7 @@ def entry(argv: list[str]) -> int:
     if len(set(names)) != len(names):  # one service of several vehicles is fine (swarm sims)
         print(f"swarmdock host: a service twice in one process: {names}", file=sys.stderr)
         return 2
-    code = run_services(units)
+    code = run_services(units, share_sessions=not own_sessions)
     # every session is closed and every service thread has returned: leave without the
     # interpreter's finalisation, which can abort ("FATAL: exception not rethrown") while the
     # native pools of onnxruntime and Zenoh still wind down in several services at once

@@ -143,12 +143,22 @@ def with_dashboard(wiring: Wiring, *, web_port: int, grpc_port: int) -> Wiring:
     return out
 
 
-def composed(wiring: Wiring, *, process: str = "vehicle") -> Wiring:
+#: the on-board layout's second process: the services that take a frame's longest work and
+#: whose output the frame -> command path does not wait for (the network's detections only add
+#: measurements, the alignment only trims the pan), so they share no interpreter lock with it
+OFF_PATH = ("nn", "align")
+
+
+def composed(
+    wiring: Wiring, *, process: str = "vehicle", apart: Mapping[str, str] | None = None
+) -> Wiring:
     """``wiring`` with every service but the simulator in one process (composition), the
-    simulator in its own."""
+    simulator in its own; ``apart``: services put in another process instead (service ->
+    process name, e.g. ``{s: "perception" for s in OFF_PATH}``)."""
     out = wiring.model_copy(deep=True)
+    apart = apart or {}
     for name, svc in out.services.items():
-        svc.process = None if name == "sim" else process
+        svc.process = None if name == "sim" else apart.get(name, process)
     return out
 
 

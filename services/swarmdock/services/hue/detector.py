@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from swarmdock.edge.horizon import ESTIMATE, GivenHorizon, Horizon, given_or_estimated
 from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
+from swarmdock.services.hue.clahe import clahe_at
 from swarmdock.services.hue.params import HueParams
 
 
@@ -81,13 +82,23 @@ class HueDetector:
         self._value = vch  # before CLAHE: the neck check compares raw brightness
         self._sat = sch  # the contrast check compares a blob's saturation with its ring
         # the paper's two inRange on (H, S, CLAHE(V)), one channel at a time: the same mask
-        # for a third of the time, and CLAHE (the dearest step) only when a red, saturated
-        # pixel is there to keep
+        # for a third of the time, and CLAHE (the dearest step) only at the red, saturated
+        # pixels there are to keep (``clahe.clahe_at``), or over the whole ROI when they are many
         p = self.params
         m = cv2.LUT(hch, self._red_lut)
         if p.sat_min > 0:
             cv2.bitwise_and(m, cv2.threshold(sch, p.sat_min - 1, 255, cv2.THRESH_BINARY)[1], m)
-        if p.val_min > 0 and cv2.countNonZero(m) > 0:
+        kept = cv2.findNonZero(m) if p.val_min > 0 else None
+        if kept is not None and len(kept) * 16 <= m.size:
+            # few red, saturated pixels (water): CLAHE at those only, the same values
+            xy = kept.reshape(-1, 2)
+            xs, ys = xy[:, 0].astype(np.intp), xy[:, 1].astype(np.intp)
+            v_eq_px = clahe_at(
+                np.asarray(vch, np.uint8), ys, xs, clip_limit=p.clahe_clip, grid=p.clahe_tiles
+            )
+            dark = v_eq_px < p.val_min
+            m[ys[dark], xs[dark]] = 0
+        elif kept is not None:
             v_eq = self._clahe.apply(vch)
             cv2.bitwise_and(m, cv2.threshold(v_eq, p.val_min - 1, 255, cv2.THRESH_BINARY)[1], m)
         return np.asarray(m, np.uint8), roi

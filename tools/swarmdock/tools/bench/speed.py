@@ -24,9 +24,10 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   service on its own wall clock as on a real aPad, the simulator stamping the world on the
   wall clock (``world_epoch=wall``), so no service receives the swarm clock's 50 Hz ticks.
   ``vehicle_cpu_cores_onboard`` (and ``_30fps_onboard``, full runs only; with
-  ``frame_to_command_ms_onboard``): the three together, as a real aPad runs best (every
-  vehicle service in one process, raw frames in shared memory, own wall clocks), against the
-  default layout in the same run.
+  ``frame_to_command_ms_onboard``): the three together, as a real aPad runs best (the vehicle
+  composed in two processes: the frame -> command path in one, the network detector and the
+  alignment in the other, :data:`ONBOARD_APART`; raw frames in shared memory; own wall clocks),
+  against the default layout in the same run.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
@@ -56,8 +57,13 @@ from rich.console import Console
 from rich.table import Table
 
 from swarmdock.tools.errors import ApproachNotStarted, StackError
+from swarmdock.tools.wiring import OFF_PATH
 
 console = Console(stderr=True)
+
+#: as on board: the services off the frame -> command path in a process of their own, so the
+#: hue detection, the fusion and the docking share no interpreter lock with the network
+ONBOARD_APART = {s: "perception" for s in OFF_PATH}
 
 
 def _spread(samples: list[float]) -> dict[str, float]:
@@ -275,10 +281,12 @@ def run_stack(
     composed: bool = False,
     encoding: str = "jpeg",
     own_clock: bool = False,
+    apart: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
-    (``swarmdock host``), the simulator apart. ``encoding``: how the camera's frames travel
+    (``swarmdock host``), the simulator apart, and the services in ``apart`` in the processes
+    it names. ``encoding``: how the camera's frames travel
     to the detectors (raw in shared memory, or JPEG). ``own_clock``: every vehicle service
     on its own wall clock, as on a real aPad (the world stamped on the wall clock, real time
     only), so none of them receives the swarm clock's ticks."""
@@ -304,7 +312,7 @@ def run_stack(
     import tempfile
 
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-bench-"))
-    wiring = composed_wiring(sim_wiring()) if composed else sim_wiring()
+    wiring = composed_wiring(sim_wiring(), apart=apart) if composed else sim_wiring()
     if own_clock:
         wiring, args["sim"] = on_wall_clocks(wiring, args["sim"])
     with Stack(wiring, service_args=args, log_dir=logs) as stack:
@@ -806,8 +814,8 @@ def run_all(quick: bool) -> dict[str, Any]:
                 "camera at 30 frames/s, own wall clocks; baseline: on the swarm clock",
             ),
         )
-    # the layout a real aPad runs best: one host process, raw frames in shared memory, its
-    # own wall clocks (each choice above alone, all three together here)
+    # the layout a real aPad runs best: composed (the frame -> command path in one process,
+    # the services off it in a second), raw frames in shared memory, its own wall clocks
     console.print("  vehicle stack as on board: composed, raw frames, own clocks, 10 frames/s ...")
     board = [
         run_stack(
@@ -816,6 +824,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             composed=True,
             encoding="raw",
             own_clock=True,
+            apart=ONBOARD_APART,
         )
         for _ in range(runs)
     ]
@@ -825,14 +834,16 @@ def run_all(quick: bool) -> dict[str, Any]:
         latency=(
             "frame_to_command_ms_onboard",
             p[50],
-            "p50 as on board (one process, raw frames, own clocks); "
+            "p50 as on board (composed: the frame -> command path in one process, nn and align "
+            "in another; raw frames, own clocks); "
             "baseline: separate processes, JPEG, swarm clock",
         ),
         cpu=(
             "vehicle_cpu_cores_onboard",
             cpu10,
-            "camera at 10 frames/s as on board (one process, raw frames in shared memory, "
-            "own wall clocks); baseline: separate processes, JPEG, swarm clock, same run",
+            "camera at 10 frames/s as on board (composed in two processes, raw frames in "
+            "shared memory, own wall clocks); baseline: separate processes, JPEG, swarm clock, "
+            "same run",
         ),
     )
     if not quick:
@@ -843,6 +854,7 @@ def run_all(quick: bool) -> dict[str, Any]:
                 composed=True,
                 encoding="raw",
                 own_clock=True,
+                apart=ONBOARD_APART,
                 measure_latency=False,
             )
             for _ in range(runs)
