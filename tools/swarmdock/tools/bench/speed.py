@@ -304,6 +304,10 @@ def run_stack(
             str(speed),
             "--set",
             'scenario_args={"distance_m": 10.0}',
+            # a world state every physics step (50 Hz) when the camera reads faster than the
+            # default 30 Hz world: at 30 and 30 the camera met the same world twice about every
+            # third frame and skipped it, so a "30 frames/s" run handled ~20
+            *(["--set", "world_rate_hz=50"] if fps > 25 else []),
         ],
         "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
