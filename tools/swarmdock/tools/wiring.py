@@ -154,11 +154,12 @@ def composed(
 ) -> Wiring:
     """``wiring`` with every service but the simulator in one process (composition), the
     simulator in its own; ``apart``: services put in another process instead (service ->
-    process name, e.g. ``{s: "perception" for s in OFF_PATH}``)."""
+    process name, e.g. ``{s: "perception" for s in OFF_PATH}``, or ``{"sim": process}`` for
+    the simulator in the vehicle's)."""
     out = wiring.model_copy(deep=True)
     apart = apart or {}
     for name, svc in out.services.items():
-        svc.process = None if name == "sim" else apart.get(name, process)
+        svc.process = apart.get(name, None if name == "sim" else process)
     return out
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -98,7 +99,11 @@ def run_trial(
         env = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
     stalls = 0
     with Stack(
-        wiring_mod.composed(sim_wiring()) if composed else sim_wiring(),
+        # in lockstep the simulator joins the vehicle's process and session too: every step's
+        # tick and reports then stay inside one session (the same results, ~20 % less time)
+        wiring_mod.composed(sim_wiring(), apart={"sim": "vehicle"} if lockstep else None)
+        if composed
+        else sim_wiring(),
         services=TRIAL_SERVICES,
         service_args={"sim": sim_args},
         env=env,
@@ -246,9 +251,10 @@ def docking_entry(argv: list[str]) -> int:
     parser.add_argument(
         "--jobs",
         type=int,
-        default=1,
-        help="trials run at once, each its own stack and router (lockstep results do not "
-        "depend on it; on 2 cores 2 jobs keep both busy)",
+        help="trials run at once, each its own stack and router. Lockstep results do not "
+        "depend on it, and a lockstep trial waits on its own messages about half the time, so "
+        "the default there is twice the cores (8 trials on 2 cores: 75 s with 2 jobs, 66 s "
+        "with 4, 60 s with 8); paced results do, and the default there is 1",
     )
     layout = parser.add_mutually_exclusive_group()
     layout.add_argument(
@@ -256,9 +262,10 @@ def docking_entry(argv: list[str]) -> int:
         dest="layout",
         action="store_const",
         const="composed",
-        help="every vehicle service of a trial in one process (composition): the default in "
-        "lockstep, where the results do not depend on it and it saves the CPU of seven more "
-        "interpreters a trial (~12 %% less wall time with --jobs 2 on 2 cores)",
+        help="every vehicle service of a trial in one process on one Zenoh session "
+        "(composition; in lockstep the simulator with them): the default in lockstep, where "
+        "the results do not depend on it and it saves the CPU of nine more interpreters and "
+        "the router's hops",
     )
     layout.add_argument(
         "--processes",
@@ -278,6 +285,8 @@ def docking_entry(argv: list[str]) -> int:
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    if args.jobs is None:
+        args.jobs = 1 if args.paced else 2 * (os.cpu_count() or 1)
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
     if args.trials < 1:
