@@ -71,6 +71,21 @@ def test_an_output_that_cannot_be_created_is_refused_before_the_work(
     assert f"{flag} " in (err := capsys.readouterr().err) and "cannot create it" in err
 
 
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["host", "--own-sessions"], "no service given"),
+        (["host", "--own-sessions", "frobnicate"], "'frobnicate' is not a service"),
+        (["host", "motion", "--", "motion"], "a service twice in one process"),
+    ],
+)
+def test_host_refuses_what_it_cannot_run_by_name(
+    argv: list[str], said: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    assert said in capsys.readouterr().err
+
+
 def test_the_tools_that_talk_to_a_vehicle_say_when_none_answers() -> None:
     """No router at --connect: one line naming the endpoint and an exit status, no traceback."""
     from swarmdock.tools.launcher import free_port

@@ -89,10 +89,10 @@ class ServiceSettings(BaseModel):
     #: lockstep simulation (on the sim clock): report to the simulator when this service has
     #: done its work for each step, so a seeded run is reproducible (``bench docking``)
     sim_lockstep: bool = False
-    #: the niceness of the service's threads on its host (Linux, 0-19; 0 leaves them as
-    #: started): a service off the frame -> command path (the network detector, the
-    #: alignment) yields the shared cores to the one on it, so its work waits, not the hue
-    #: detection's
+    #: the niceness of the service's threads on its host (Linux, -20..19; 0 leaves them as
+    #: started; below the current one needs CAP_SYS_NICE): a service off the frame -> command
+    #: path (the network detector, the alignment) yields the shared cores to the one on it,
+    #: so its work waits, not the hue detection's
     nice: int = Field(default=0, ge=-20, le=19)
 
     @field_validator("namespace", "vehicle_id")

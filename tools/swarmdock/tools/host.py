@@ -61,6 +61,9 @@ def entry(argv: list[str]) -> int:
     own_sessions = argv[0] == "--own-sessions"
     if own_sessions:
         argv = argv[1:]
+    if not split_units(argv):
+        print("swarmdock host: no service given (see swarmdock host --help)", file=sys.stderr)
+        return 2
     units: list[tuple[ServiceSpec, ServiceSettings]] = []
     for unit in split_units(argv):
         try:
