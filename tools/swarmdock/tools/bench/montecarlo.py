@@ -71,6 +71,7 @@ def run_trial(
     composed: bool = False,
     decoy: bool = False,
 ) -> Trial:
+    from swarmdock.runtime.errors import ClockError
     from swarmdock.tools import wiring as wiring_mod
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
     from swarmdock.tools.mission import MissionError
@@ -115,7 +116,9 @@ def run_trial(
         else:
             try:
                 r, stalls = _dock(stack, lockstep, dock_index, timeout_s)
-            except MissionError as exc:  # a service died under the trial: say which, and stop
+            # a service died under the trial: say which, and stop (in lockstep the simulator
+            # shares its process, so the world's clock may be gone with it)
+            except (MissionError, ClockError) as exc:
                 dead = stack.dead()
                 raise StackError(
                     f"trial {index} (seed {seed}): {exc}"
