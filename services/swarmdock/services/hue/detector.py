@@ -88,17 +88,17 @@ class HueDetector:
         m = cv2.LUT(hch, self._red_lut)
         if p.sat_min > 0:
             cv2.bitwise_and(m, cv2.threshold(sch, p.sat_min - 1, 255, cv2.THRESH_BINARY)[1], m)
-        kept = cv2.findNonZero(m) if p.val_min > 0 else None
-        if kept is not None and len(kept) * 16 <= m.size:
+        kept = cv2.countNonZero(m) if p.val_min > 0 else 0
+        if kept > 0 and kept * 16 <= m.size:
             # few red, saturated pixels (water): CLAHE at those only, the same values
-            xy = kept.reshape(-1, 2)
+            xy = cv2.findNonZero(m).reshape(-1, 2)
             xs, ys = xy[:, 0].astype(np.intp), xy[:, 1].astype(np.intp)
             v_eq_px = clahe_at(
                 np.asarray(vch, np.uint8), ys, xs, clip_limit=p.clahe_clip, grid=p.clahe_tiles
             )
             dark = v_eq_px < p.val_min
             m[ys[dark], xs[dark]] = 0
-        elif kept is not None:
+        elif kept:
             v_eq = self._clahe.apply(vch)
             cv2.bitwise_and(m, cv2.threshold(v_eq, p.val_min - 1, 255, cv2.THRESH_BINARY)[1], m)
         return np.asarray(m, np.uint8), roi
