@@ -167,9 +167,10 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
 @pytest.mark.timeout(300)  # two lockstep trials of whole vehicles: ~45 s here
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     """The issue's check, small: one trial (the vehicle's services composed in one process,
-    lockstep's default), then two trials two at a time (``--jobs 2``) with every service its
-    own process (``--processes``): the first trial's result is the same to the last digit,
-    whatever ran beside it and however the services share processes."""
+    lockstep's default, forked from a warm interpreter), then two trials two at a time
+    (``--jobs 2``) with every service its own process (``--processes``), each a fresh
+    interpreter (``--no-prefork``): the first trial's result is the same to the last digit,
+    whatever ran beside it, however the services share processes and however they started."""
     argv = [
         sys.executable,
         "-m",
@@ -190,7 +191,10 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     ]
     runs = [
         subprocess.run(cmd, capture_output=True, timeout=300, check=True)
-        for cmd in (argv, [*argv[:6], "2", *argv[7:], "--jobs", "2", "--processes"])
+        for cmd in (
+            argv,
+            [*argv[:6], "2", *argv[7:], "--jobs", "2", "--processes", "--no-prefork"],
+        )
     ]
     alone, beside = (json.loads(r.stdout) for r in runs)
     assert len(beside["attempts"]) == 2 and "composed" not in alone

@@ -20,6 +20,7 @@ The services themselves are unchanged: the runtime hooks the clock's sleep and t
 from __future__ import annotations
 
 import collections
+import re
 import threading
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -38,6 +39,21 @@ class _Stamp(BaseModel):
     publish_ns: int = 0
 
 
+#: how :func:`~swarmdock.schemas.codec.encode` begins every message: the stamp's fields first,
+#: in the model's order (read here without parsing the rest: a world state is ~2 kB of JSON)
+_HEAD = re.compile(rb'\{"schema_version":1,"sender_id":"([A-Za-z0-9_.:/-]*)","capture_ns":\d+,'
+                   rb'"publish_ns":(\d+)[,}]')
+
+
+def _stamp_of(raw: bytes) -> tuple[str, int] | None:
+    """The sender and publish time of a message as our encoder writes it (None: anything else,
+    which then takes the full parse)."""
+    head = _HEAD.match(raw)
+    if head is None:
+        return None
+    return head.group(1).decode(), int(head.group(2))
+
+
 def step_of(raw: bytes, now_ns: int, owner: str | None, ahead_ns: int) -> tuple[int, str]:
     """The step a message was put in, and its sender, from its JSON stamp (``raw``) and the
     receiving service's clock (``now_ns``).
@@ -49,13 +65,18 @@ def step_of(raw: bytes, now_ns: int, owner: str | None, ahead_ns: int) -> tuple[
     the clock's ``owner`` (the simulator) puts between steps is stamped with the world's time
     ahead of the clock and belongs to the step it reached the service in, as does a stamp that
     is no step of this run (a client on wall time, or none)."""
-    try:
-        stamp = _Stamp.model_validate_json(raw)
-    except ValidationError:
-        return now_ns, ""  # rejected, named, when taken
-    if stamp.sender_id != owner and now_ns < stamp.publish_ns <= now_ns + ahead_ns:
-        return stamp.publish_ns, stamp.sender_id
-    return now_ns, stamp.sender_id
+    fast = _stamp_of(raw)
+    if fast is not None:
+        sender_id, publish_ns = fast
+    else:
+        try:
+            stamp = _Stamp.model_validate_json(raw)
+        except ValidationError:
+            return now_ns, ""  # rejected, named, when taken
+        sender_id, publish_ns = stamp.sender_id, stamp.publish_ns
+    if sender_id != owner and now_ns < publish_ns <= now_ns + ahead_ns:
+        return publish_ns, sender_id
+    return now_ns, sender_id
 
 
 class Counts:
@@ -162,7 +183,9 @@ class Reporter:
             deadlines = [d for _, d in self._waiting.values() if d is not None]
             on_messages = any(d is None for _, d in self._waiting.values())
         sent, arrived = self._counts.snapshot()
-        return LockstepReport(
+        # built from this service's own counts (valid by construction): not validated again
+        # (the simulator validates what it receives)
+        return LockstepReport.model_construct(
             **self._stamp(),
             service=self.service,
             sim_time_ns=now,

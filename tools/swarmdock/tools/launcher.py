@@ -38,6 +38,7 @@ from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.cli import COMMANDS
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient, MissionError
+from swarmdock.tools.prefork import ForkedProcess, Preforker
 from swarmdock.tools.wiring import Wiring
 
 #: the shore identity the launcher's mission client uses in secure mode
@@ -94,6 +95,10 @@ class RestartPolicy:
         return min(self.max_s, self.initial_s * 2.0 ** (len(recent) - 1))
 
 
+#: what every service process of a stack gets in its environment beside the caller's
+STACK_ENV = {"RERUN_ANALYTICS": "0"}
+
+
 class Stack:
     """An embedded router plus one process per service of a wiring file (or some of them)."""
 
@@ -115,8 +120,12 @@ class Stack:
         join: Sequence[str] = (),
         voters: Sequence[str] = (),
         config: Path | None = None,
+        prefork: Preforker | None = None,
     ) -> None:
         self.wiring = wiring
+        #: warm starts: processes forked from an interpreter that has imported the services
+        #: (when the environment is the zygote's; others start as usual)
+        self.prefork = prefork
         #: more endpoints for the vehicle's router (e.g. tcp/0.0.0.0:7447 for the WiFi) and
         #: other vehicles' / the shore's routers to join (router to router, as over WiFi)
         self.listen_extra = list(listen)
@@ -180,7 +189,7 @@ class Stack:
         self.common_args = list(common_args)
         self.log_dir = log_dir
         self.env = env
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.procs: dict[str, subprocess.Popen[bytes] | ForkedProcess] = {}
         self.restarts: dict[str, int] = {}
         self._restart_at: dict[str, float] = {}
         self._logs: list[IO[bytes]] = []
@@ -275,14 +284,22 @@ class Stack:
             self._spawn(unit)
 
     def _spawn(self, service: str) -> None:
-        env = {**os.environ, "RERUN_ANALYTICS": "0", **(self.env or {})}
+        env = {**os.environ, **STACK_ENV, **(self.env or {})}
+        argv = self.unit_command(service)
+        if self.prefork is not None and self.prefork.matches(env):
+            log = None
+            if self.log_dir is not None:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                log = str(self.log_dir / f"{service}.log")
+            self.procs[service] = self.prefork.spawn(argv[3:], log=log)
+            return
         out: Any = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.log_dir / f"{service}.log", "ab")  # noqa: SIM115 - closed in stop()
             self._logs.append(out)
         self.procs[service] = subprocess.Popen(
-            self.unit_command(service),
+            argv,
             stdout=out,
             stderr=subprocess.STDOUT if out else None,
             preexec_fn=_die_with_parent,
@@ -362,7 +379,7 @@ class Stack:
         return mission
 
     def dead(self) -> dict[str, int]:
-        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+        return {n: code for n, p in self.procs.items() if (code := p.poll()) is not None}
 
     def stop(self, timeout_s: float = 8.0) -> dict[str, int]:
         """SIGTERM every service, SIGKILL the ones still there after ``timeout_s``."""

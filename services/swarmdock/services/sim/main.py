@@ -229,7 +229,8 @@ class Barrier:
     def _own(self) -> m.LockstepReport:
         assert self.rt.bus.counts is not None
         sent, arrived = self.rt.bus.counts.snapshot()
-        return m.LockstepReport(
+        # the simulator's own counts, read on every pass: not validated (nothing received)
+        return m.LockstepReport.model_construct(
             **self.rt.stamp(), service=self.rt.name, sim_time_ns=0, sent=sent, arrived=arrived
         )
 

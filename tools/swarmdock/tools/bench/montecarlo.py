@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -55,6 +56,8 @@ TRIAL_SERVICES = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "
 ASKED = "amussel1"
 #: the simulated seconds one lockstep step request asks for
 STEP_CHUNK_S = 1.0
+#: a lockstep trial's environment: every service reports its steps; hash order fixed as well
+LOCKSTEP_ENV = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
 
 
 def run_trial(
@@ -70,6 +73,7 @@ def run_trial(
     lockstep: bool = True,
     composed: bool = False,
     decoy: bool = False,
+    prefork: Any = None,
 ) -> Trial:
     from swarmdock.runtime.errors import ClockError
     from swarmdock.tools import wiring as wiring_mod
@@ -90,14 +94,17 @@ def run_trial(
         "scenario_args=" + json.dumps(scenario, separators=(",", ":")),
     ]
     env = None
+    service_args = {"sim": sim_args}
     if lockstep:
+        # no service yields its core in lockstep: niceness orders work when the cores are short
+        # in real time (the wiring's nn and align); here it only slows each step (~8 %)
+        service_args.update({s: ["--set", "nice=0"] for s in TRIAL_SERVICES if s != "sim"})
         sim_args += [
             "--stepped",
             "--set",
             json_assignment("lockstep_services", [s for s in TRIAL_SERVICES if s != "sim"]),
         ]
-        # every service of the trial reports its steps; hash order fixed as well
-        env = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
+        env = LOCKSTEP_ENV
     stalls = 0
     with Stack(
         # in lockstep the simulator joins the vehicle's process and session too: every step's
@@ -106,9 +113,10 @@ def run_trial(
         if composed
         else sim_wiring(),
         services=TRIAL_SERVICES,
-        service_args={"sim": sim_args},
+        service_args=service_args,
         env=env,
         log_dir=log_dir / f"trial{index:04d}" if log_dir else None,
+        prefork=prefork,
     ) as stack:
         missing = stack.wait_alive(90)
         if missing:
@@ -285,6 +293,14 @@ def docking_entry(argv: list[str]) -> int:
         "asked for): a docking counts only when the dock holds the one asked for "
         "(outcome wrong_amussel otherwise)",
     )
+    parser.add_argument(
+        "--no-prefork",
+        dest="prefork",
+        action="store_false",
+        help="start every trial's processes as fresh interpreters: by default in lockstep they "
+        "fork from one that has imported the services once (~1.5 CPU s saved a process, the "
+        "same results)",
+    )
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
@@ -318,9 +334,23 @@ def docking_entry(argv: list[str]) -> int:
             lockstep=not args.paced,
             composed=composed,
             decoy=args.decoy,
+            prefork=prefork,
         )
 
+    from swarmdock.tools.launcher import STACK_ENV
+    from swarmdock.tools.prefork import Preforker, service_modules
+
+    # in lockstep every trial's processes fork from one interpreter that has imported the
+    # services (~1.5 CPU s a process saved; the same JSON); paced trials start as `up` does
+    prefork = (
+        None
+        if args.paced or not args.prefork
+        else Preforker(
+            {**os.environ, **STACK_ENV, **LOCKSTEP_ENV}, preload=service_modules(TRIAL_SERVICES)
+        )
+    )
     with (
+        prefork or contextlib.nullcontext(),
         Progress(console=console, transient=args.json) as bar,
         ThreadPoolExecutor(max_workers=args.jobs) as pool,
     ):

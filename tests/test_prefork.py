@@ -1,0 +1,79 @@
+"""Warm starts (:mod:`swarmdock.tools.prefork`): children forked from a zygote that imported
+the services behave as fresh ``python -m swarmdock.tools`` processes: their output, their exit
+status, a real service that runs until it is stopped, and a stack whose processes fork."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from swarmdock.tools.launcher import STACK_ENV, Stack, free_port, sim_wiring
+from swarmdock.tools.prefork import ForkedProcess, Preforker, service_modules
+
+ENV = {**os.environ, **STACK_ENV}
+
+
+@pytest.fixture(scope="module")
+def zygote() -> Preforker:
+    with Preforker(ENV, preload=service_modules(["charger"])) as z:
+        yield z
+
+
+def test_a_forked_command_writes_its_log_and_exits_with_its_own_status(
+    zygote: Preforker, tmp_path: Path
+) -> None:
+    ok, bad = tmp_path / "ok.log", tmp_path / "bad.log"
+    version = zygote.spawn(["--version"], log=str(ok))
+    unknown = zygote.spawn(["no-such-command"], log=str(bad))
+    assert version.wait(30) == 0 and unknown.wait(30) == 2
+    assert ok.read_text().startswith("swarmdock ")
+    assert "unknown command 'no-such-command'" in bad.read_text()
+    assert version.poll() == 0  # and it stays so
+
+
+def test_a_forked_service_runs_until_stopped_and_stops_cleanly(
+    zygote: Preforker, tmp_path: Path
+) -> None:
+    """A real service (the charger on the simulated driver, alone on a peer session) keeps
+    running, then stops on SIGTERM as it would started fresh."""
+    log = tmp_path / "charger.log"
+    argv = ["charger", "--mode", "peer", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    proc = zygote.spawn(argv, log=str(log))
+    with pytest.raises(subprocess.TimeoutExpired):
+        proc.wait(2.0)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(15) == 0, log.read_text()[-2000:]
+    text = log.read_text()
+    assert "[charger] service up" in text and "service down" in text
+    proc.kill()  # a reaped child is never signalled again (its pid may be someone else's)
+
+
+def test_only_a_request_with_the_zygotes_environment_is_forked(zygote: Preforker) -> None:
+    assert zygote.matches(zygote.env)
+    assert not zygote.matches({**zygote.env, "PYTHONHASHSEED": "123"})
+
+
+def test_a_stack_forks_its_processes_from_the_zygote_and_stops_them(tmp_path: Path) -> None:
+    """Its processes fork when the stack's environment is the zygote's (pytest changes its own
+    environment from test to test: this zygote is made in the test)."""
+    env = {**os.environ, **STACK_ENV}
+    with (
+        Preforker(env, preload=service_modules(["charger"])) as zygote,
+        Stack(
+            sim_wiring(),
+            services=["charger"],
+            service_args={"charger": ["--clock", "wall"]},  # no simulator here
+            log_dir=tmp_path,
+            prefork=zygote,
+        ) as stack,
+    ):
+        assert isinstance(stack.procs["charger"], ForkedProcess)
+        assert stack.wait_alive(60) == []
+        assert stack.dead() == {}
+    assert stack.procs["charger"].poll() == 0
+    assert "service up" in (tmp_path / "charger.log").read_text()
