@@ -64,6 +64,9 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
     cores = doc["_profile"]["process_cpu_cores"]
     assert {"camera", "hue", "nn", "fusion", "docking", "sim"} <= set(cores)
     assert all(v > 0 for v in cores.values())
+    # on board, frame -> command also by the vehicle's own stamps (frame header to command)
+    stamped = doc["_profile"]["onboard_stamped_ms"]
+    assert stamped["n"] > 0 and 0 < stamped["p50"] <= stamped["p99"], stamped
     # each layout's CPU says what share of the frames its detectors kept up with
     for name in (
         "vehicle_cpu_cores",

@@ -53,9 +53,17 @@ def test_a_forked_service_runs_until_stopped_and_stops_cleanly(
     proc.kill()  # a reaped child is never signalled again (its pid may be someone else's)
 
 
-def test_only_a_request_with_the_zygotes_environment_is_forked(zygote: Preforker) -> None:
+def test_only_a_request_with_the_zygotes_environment_is_forked(
+    zygote: Preforker, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Another environment (here the hash seed, which a running interpreter cannot take) is
+    started as usual, and said once, naming the variable."""
     assert zygote.matches(zygote.env)
-    assert not zygote.matches({**zygote.env, "PYTHONHASHSEED": "123"})
+    assert capsys.readouterr().err == ""
+    other = {**zygote.env, "PYTHONHASHSEED": "123"}
+    assert not zygote.matches(other) and not zygote.matches(other)
+    err = capsys.readouterr().err
+    assert err.count("warm starts:") == 1 and "PYTHONHASHSEED" in err, err
 
 
 def test_a_stack_forks_its_processes_from_the_zygote_and_stops_them(tmp_path: Path) -> None:
@@ -77,3 +85,18 @@ def test_a_stack_forks_its_processes_from_the_zygote_and_stops_them(tmp_path: Pa
         assert stack.dead() == {}
     assert stack.procs["charger"].poll() == 0
     assert "service up" in (tmp_path / "charger.log").read_text()
+
+
+def test_a_stack_whose_zygote_is_gone_starts_its_processes_as_usual(tmp_path: Path) -> None:
+    env = {**os.environ, **STACK_ENV}
+    zygote = Preforker(env, preload=service_modules([]))
+    zygote.close()
+    with Stack(
+        sim_wiring(),
+        services=["charger"],
+        service_args={"charger": ["--clock", "wall"]},
+        log_dir=tmp_path,
+        prefork=zygote,
+    ) as stack:
+        assert isinstance(stack.procs["charger"], subprocess.Popen)
+        assert stack.wait_alive(60) == []

@@ -38,7 +38,7 @@ from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.cli import COMMANDS
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient, MissionError
-from swarmdock.tools.prefork import ForkedProcess, Preforker
+from swarmdock.tools.prefork import ForkedProcess, Preforker, PreforkError
 from swarmdock.tools.wiring import Wiring
 
 #: the shore identity the launcher's mission client uses in secure mode
@@ -291,8 +291,9 @@ class Stack:
             if self.log_dir is not None:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
                 log = str(self.log_dir / f"{service}.log")
-            self.procs[service] = self.prefork.spawn(argv[3:], log=log)
-            return
+            with contextlib.suppress(PreforkError):  # gone under us: started as usual below
+                self.procs[service] = self.prefork.spawn(argv[3:], log=log)
+                return
         out: Any = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)

@@ -113,12 +113,30 @@ class Preforker:
         self._exits: dict[int, int] = {}
         self._next_id = 0
         self._gone = False
+        self._said: set[str] = set()
         self._reader = threading.Thread(target=self._read, name="prefork", daemon=True)
         self._reader.start()
 
     def matches(self, env: Mapping[str, str]) -> bool:
-        """Whether a child with this environment can be forked (else: start it as usual)."""
-        return not self._gone and dict(env) == self.env
+        """Whether a child with this environment can be forked (else: start it as usual; the
+        first time, said on stderr with the variables that differ)."""
+        if self._gone:
+            self._say_once("the zygote exited: processes start as fresh interpreters")
+            return False
+        differ = sorted(k for k in {*env, *self.env} if env.get(k) != self.env.get(k))
+        if differ:
+            self._say_once(
+                "a process's environment differs from the zygote's in "
+                + ", ".join(differ[:5])
+                + (f" (+{len(differ) - 5} more)" if len(differ) > 5 else "")
+                + ": it starts as a fresh interpreter"
+            )
+        return not differ
+
+    def _say_once(self, line: str) -> None:
+        if line not in self._said:
+            self._said.add(line)
+            print(f"swarmdock: warm starts: {line}", file=sys.stderr)
 
     def spawn(self, argv: Sequence[str], *, log: str | None = None) -> ForkedProcess:
         """A child running ``python -m swarmdock.tools *argv`` (output appended to ``log``, or

@@ -327,6 +327,10 @@ def run_stack(
         bus = mission.bus
         frame_seen: dict[int, float] = {}
         latencies: list[float] = []
+        #: own clocks only: each frame's publish to its command's publish, by the vehicle's own
+        #: wall-clock stamps (no hop to this process in it, and no delivery of a raw frame here)
+        frame_published: dict[int, int] = {}
+        stamped: list[float] = []
         lock = threading.Lock()
 
         def on_frame(sample: Any) -> None:  # header only: the capture time, received when
@@ -334,14 +338,19 @@ def run_stack(
                 head = json.loads(sample.attachment.to_bytes())
                 with lock:
                     frame_seen[head["capture_ns"]] = time.perf_counter()
+                    frame_published[head["capture_ns"]] = int(head["publish_ns"])
                 seen("frame", head["capture_ns"])
 
         def on_cmd(sample: Any) -> None:
-            cause = json.loads(sample.payload.to_bytes()).get("cause_capture_ns", 0)
+            cmd = json.loads(sample.payload.to_bytes())
+            cause = cmd.get("cause_capture_ns", 0)
             with lock:
                 t = frame_seen.pop(cause, None) if cause else None
                 if t is not None:
                     latencies.append((time.perf_counter() - t) * 1e3)
+                sent = frame_published.pop(cause, None) if cause else None
+                if sent is not None and own_clock:
+                    stamped.append((int(cmd["publish_ns"]) - sent) * 1e-6)
 
         hue_count = [0]
         #: per stage, when each frame (by capture time) reached this process: the profile
@@ -410,6 +419,7 @@ def run_stack(
             hue0 = hue_count[0]
             with lock:
                 latencies.clear()
+                stamped.clear()
                 for r in reached.values():
                     r.clear()
                 hue_work_s.clear()
@@ -427,6 +437,7 @@ def run_stack(
             effective = (hue_count[0] - hue0) / fps / wall
             with lock:
                 lat = list(latencies)
+                lat_stamped = list(stamped)
                 hops = _hops(reached)
                 if hue_work_s:
                     hops["hue detection's own work"] = statistics.median(hue_work_s) * 1e3
@@ -437,6 +448,7 @@ def run_stack(
             mission.close()
     return {
         "latency_ms": lat,
+        "latency_stamped_ms": lat_stamped,
         "cpu_cores": cpu,
         # the vehicle's own load: less the simulator's process and the camera twin's rendering
         # (a real camera delivers its frames; the render's CPU is a lower bound: OpenCV may use
@@ -453,6 +465,14 @@ def run_stack(
         "process_cpu_cores": {n: round(c, 3) for n, c in sorted(each.items())},
         "hops_ms": hops,
     }
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    """p50 and p99 of ``values`` (ms) and how many, for the profile."""
+    if not values:
+        return {"n": 0}
+    q = np.percentile(values, [50, 99])
+    return {"p50": round(float(q[0]), 3), "p99": round(float(q[1]), 3), "n": len(values)}
 
 
 def _hops(reached: dict[str, dict[int, float]]) -> dict[str, float]:
@@ -916,10 +936,14 @@ def run_all(quick: bool) -> dict[str, Any]:
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "process_cpu_cores": s10["process_cpu_cores"],
+        "onboard_stamped_ms": _percentiles([x for r in board for x in r["latency_stamped_ms"]]),
         "note": "kernels: median us per frame in one process; hops: median ms between the "
         "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
         "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
-        "twin's rendering)",
+        "twin's rendering); onboard_stamped_ms: the on-board runs' frame -> command by the "
+        "vehicle's own wall-clock stamps (the frame header's publish to the command's), "
+        "without the two hops to the measuring subscriber that frame_to_command_ms_onboard "
+        "counts (a raw frame reaches it later than a command does, so that one reads lower)",
     }
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
