@@ -12,10 +12,18 @@ from typing import Any
 import pytest
 
 from swarmdock.runtime.bus import Bus
-from swarmdock.runtime.lockstep import barrier_waits_for, missing_messages, next_step_ns
+from swarmdock.runtime.lockstep import (
+    _Stamp,
+    _stamp_of,
+    barrier_waits_for,
+    missing_messages,
+    next_step_ns,
+    step_of,
+)
 from swarmdock.runtime.service import Runtime
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import encode
 from swarmdock.schemas.keys import Keys
 
 from .conftest import client_settings, heavy, wait_for
@@ -254,3 +262,54 @@ def test_a_service_that_is_up_but_never_reports_costs_one_stall_not_one_a_step(
     )
     assert step(1.0).sim_time_ns >= 1_000_000_000
     assert svc.rt.detail["lockstep_stalls"] == 1  # said once, then no longer waited for
+
+
+def test_a_messages_step_is_read_from_its_stamp_alone_as_the_full_parse_reads_it() -> None:
+    """The stamp at the head of what our encoder writes is read without parsing the rest; any
+    other form (spaces, another order, an escape) takes the full parse, and both give the
+    same step and sender."""
+    now, ahead = 1_000_000_000, 5_000_000_000
+    ours = [
+        encode(
+            m.ClockTick(sender_id="sim", capture_ns=now, publish_ns=now, sim_time_ns=now, speed=1.0)
+        ),
+        encode(
+            m.PanCommand(
+                sender_id="apad1/docking",
+                capture_ns=1,
+                publish_ns=now + 1,
+                dock_index=2,
+                fine_offset_rad=0.1,
+            )
+        ),
+        encode(
+            m.PanCommand(
+                sender_id="apad1/docking",
+                capture_ns=1,
+                publish_ns=now + ahead + 1,
+                dock_index=2,
+                fine_offset_rad=0.1,
+            )
+        ),
+    ]
+    others = [
+        json.dumps(json.loads(ours[1]), indent=1).encode(),  # spaces
+        json.dumps(dict(reversed(json.loads(ours[1]).items()))).encode(),  # another order
+        ours[1].replace(b'"apad1/docking"', b'"apad1\\/docking"'),  # an escape: the same id
+        b"not json",
+    ]
+    for raw in ours:
+        assert _stamp_of(raw) is not None, raw
+    for raw in others:
+        assert _stamp_of(raw) is None, raw
+    for raw in ours + others:
+        for owner in (None, "sim", "apad1/docking"):
+            try:
+                ref = _Stamp.model_validate_json(raw)
+            except ValueError:
+                expected = (now, "")
+            else:
+                within = ref.sender_id != owner and now < ref.publish_ns <= now + ahead
+                expected = (ref.publish_ns if within else now, ref.sender_id)
+            assert step_of(raw, now, owner, ahead) == expected, (raw, owner)
+    assert step_of(ours[1], now, None, ahead) == (now + 1, "apad1/docking")  # the sender's step
