@@ -41,8 +41,10 @@ class _Stamp(BaseModel):
 
 #: how :func:`~swarmdock.schemas.codec.encode` begins every message: the stamp's fields first,
 #: in the model's order (read here without parsing the rest: a world state is ~2 kB of JSON)
-_HEAD = re.compile(rb'\{"schema_version":1,"sender_id":"([A-Za-z0-9_.:/-]*)","capture_ns":\d+,'
-                   rb'"publish_ns":(\d+)[,}]')
+_HEAD = re.compile(
+    rb'\{"schema_version":1,"sender_id":"([A-Za-z0-9_.:/-]*)","capture_ns":\d+,'
+    rb'"publish_ns":(\d+)[,}]'
+)
 
 
 def _stamp_of(raw: bytes) -> tuple[str, int] | None:
