@@ -4,17 +4,16 @@ status, a real service that runs until it is stopped, and a stack whose processe
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from swarmdock.tools.launcher import STACK_ENV, Stack, free_port, sim_wiring
+from swarmdock.tools.launcher import Stack, free_port, sim_wiring, stack_env
 from swarmdock.tools.prefork import ForkedProcess, Preforker, service_modules
 
-ENV = {**os.environ, **STACK_ENV}
+ENV = stack_env()
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +68,7 @@ def test_only_a_request_with_the_zygotes_environment_is_forked(
 def test_a_stack_forks_its_processes_from_the_zygote_and_stops_them(tmp_path: Path) -> None:
     """Its processes fork when the stack's environment is the zygote's (pytest changes its own
     environment from test to test: this zygote is made in the test)."""
-    env = {**os.environ, **STACK_ENV}
+    env = stack_env()
     with (
         Preforker(env, preload=service_modules(["charger"])) as zygote,
         Stack(
@@ -88,7 +87,7 @@ def test_a_stack_forks_its_processes_from_the_zygote_and_stops_them(tmp_path: Pa
 
 
 def test_a_stack_whose_zygote_is_gone_starts_its_processes_as_usual(tmp_path: Path) -> None:
-    env = {**os.environ, **STACK_ENV}
+    env = stack_env()
     zygote = Preforker(env, preload=service_modules([]))
     zygote.close()
     with Stack(

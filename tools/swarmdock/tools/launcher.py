@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import importlib
 import json
 import os
@@ -20,7 +19,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -38,7 +37,7 @@ from swarmdock.tools import wiring as wiring_mod
 from swarmdock.tools.cli import COMMANDS
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.mission import MissionClient, MissionError
-from swarmdock.tools.prefork import ForkedProcess, Preforker, PreforkError
+from swarmdock.tools.prefork import ForkedProcess, Preforker, PreforkError, die_with_parent
 from swarmdock.tools.wiring import Wiring
 
 #: the shore identity the launcher's mission client uses in secure mode
@@ -68,11 +67,6 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
 @dataclass
 class RestartPolicy:
     """When to restart a service that exited: after ``initial_s``, doubling up to ``max_s`` for
@@ -97,6 +91,11 @@ class RestartPolicy:
 
 #: what every service process of a stack gets in its environment beside the caller's
 STACK_ENV = {"RERUN_ANALYTICS": "0"}
+
+
+def stack_env(extra: Mapping[str, str] | None = None) -> dict[str, str]:
+    """A stack's service processes' environment: the caller's, :data:`STACK_ENV`, ``extra``."""
+    return {**os.environ, **STACK_ENV, **(extra or {})}
 
 
 class Stack:
@@ -284,7 +283,7 @@ class Stack:
             self._spawn(unit)
 
     def _spawn(self, service: str) -> None:
-        env = {**os.environ, **STACK_ENV, **(self.env or {})}
+        env = stack_env(self.env)
         argv = self.unit_command(service)
         if self.prefork is not None and self.prefork.matches(env):
             log = None
@@ -303,7 +302,7 @@ class Stack:
             argv,
             stdout=out,
             stderr=subprocess.STDOUT if out else None,
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
             env=env,
         )
 

@@ -51,7 +51,8 @@ class PreforkError(RuntimeError):
     """The zygote could not start a child (or is gone)."""
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
+    """In a child (between fork and exec, or after a fork): SIGTERM when its parent dies."""
     with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
@@ -101,7 +102,7 @@ class Preforker:
             [sys.executable, "-m", "swarmdock.tools.prefork", str(req_r), str(resp_w), *preload],
             pass_fds=(req_r, resp_w),
             env=self.env,
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
         )
         os.close(req_r)
         os.close(resp_w)
@@ -216,7 +217,7 @@ def _child(argv: list[str], log: str | None, fds: Sequence[int]) -> None:
         signal.set_wakeup_fd(-1)
         for sig in (signal.SIGCHLD, signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
-        _die_with_parent()
+        die_with_parent()
         if log is not None:
             out = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
             os.dup2(out, 1)

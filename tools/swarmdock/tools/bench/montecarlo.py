@@ -21,7 +21,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.console import Console
@@ -30,6 +30,9 @@ from rich.table import Table
 
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import StackError
+
+if TYPE_CHECKING:
+    from swarmdock.tools.prefork import Preforker
 
 BANDS_M = ((1.0, 4.0), (4.0, 5.0), (5.0, 10.0), (10.0, 15.0))
 CONDITIONS = ("calm", "turbulent")
@@ -73,7 +76,7 @@ def run_trial(
     lockstep: bool = True,
     composed: bool = False,
     decoy: bool = False,
-    prefork: Any = None,
+    prefork: Preforker | None = None,
 ) -> Trial:
     from swarmdock.runtime.errors import ClockError
     from swarmdock.tools import wiring as wiring_mod
@@ -298,7 +301,7 @@ def docking_entry(argv: list[str]) -> int:
         dest="prefork",
         action="store_false",
         help="start every trial's processes as fresh interpreters: by default in lockstep they "
-        "fork from one that has imported the services once (~1.5 CPU s saved a process, the "
+        "fork from one that has imported the services once (~1.4 CPU s saved a trial, the "
         "same results)",
     )
     parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
@@ -337,7 +340,7 @@ def docking_entry(argv: list[str]) -> int:
             prefork=prefork,
         )
 
-    from swarmdock.tools.launcher import STACK_ENV
+    from swarmdock.tools.launcher import stack_env
     from swarmdock.tools.prefork import Preforker, service_modules
 
     # in lockstep every trial's processes fork from one interpreter that has imported the
@@ -345,9 +348,7 @@ def docking_entry(argv: list[str]) -> int:
     prefork = (
         None
         if args.paced or not args.prefork
-        else Preforker(
-            {**os.environ, **STACK_ENV, **LOCKSTEP_ENV}, preload=service_modules(TRIAL_SERVICES)
-        )
+        else Preforker(stack_env(LOCKSTEP_ENV), preload=service_modules(TRIAL_SERVICES))
     )
     with (
         prefork or contextlib.nullcontext(),
