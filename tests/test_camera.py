@@ -225,6 +225,52 @@ def test_a_jpeg_bigger_than_its_header_is_refused_before_decoding() -> None:
         decode_image(header, b"\x00" * 100)
 
 
+def test_consumers_of_one_jpeg_in_a_process_share_one_decode() -> None:
+    import threading
+
+    from swarmdock.runtime.frames import SharedDecodes, encode_jpeg
+
+    raw = Renderer(seed=4).render(scene([(3.0, 0.1)])).raw
+    jpeg = encode_jpeg(raw)
+    shared = SharedDecodes()
+    # each subscriber holds its own copy of the payload: equal bytes, not the same object
+    copies = [bytes(bytearray(jpeg)) for _ in range(3)]
+    got: list[np.ndarray] = []
+    start = threading.Barrier(3)
+
+    def consume(payload: bytes) -> None:
+        start.wait()
+        img = shared.decode(payload, cv2.IMREAD_COLOR)
+        assert img is not None
+        got.append(img)
+
+    threads = [threading.Thread(target=consume, args=(c,)) for c in copies]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert (shared.decodes, shared.shared) == (1, 2)  # at once, and still decoded once
+    assert all(g is got[0] for g in got)
+    assert np.array_equal(got[0], cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR))
+    with pytest.raises(ValueError, match="read-only"):
+        got[0][0, 0] = 0  # shared: nobody may write into it
+
+    # other bytes (the next frame), and the same bytes read as grey, are decoded afresh
+    other = encode_jpeg(Renderer(seed=4).render(scene([(2.0, -0.1)])).raw)
+    assert not np.array_equal(shared.decode(other, cv2.IMREAD_COLOR), got[0])
+    grey = shared.decode(jpeg, cv2.IMREAD_GRAYSCALE)
+    assert grey is not None and grey.ndim == 2
+    assert shared.decodes == 3
+    # a payload that is no JPEG is not kept: asked again, it is tried again
+    assert shared.decode(b"\xff\xd8" + b"\x00" * 50, cv2.IMREAD_COLOR) is None
+    assert shared.decode(b"\xff\xd8" + b"\x00" * 50, cv2.IMREAD_COLOR) is None
+    assert shared.decodes == 5
+    # decode_image goes through the process's share: a frame's consumers get one image
+    header = frame_header(width_px=640, height_px=480)
+    first, second = decode_image(header, copies[0]), decode_image(header, copies[1])
+    assert first is second and not first.flags.writeable
+
+
 def test_the_mounting_check_finds_the_sky_and_names_a_wrong_setting() -> None:
     from swarmdock.edge.mounting import MountingCheck, sky_side, upright
 

@@ -3,6 +3,8 @@ FrameHeader), used by the camera, every detector, the dashboard and the tools al
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -68,10 +70,52 @@ def jpeg_size(payload: bytes) -> tuple[int, int] | None:
     return None
 
 
+class SharedDecodes:
+    """The last few JPEGs this process decoded, for its next consumer of the same bytes.
+
+    In a composed process the hue detector, the network and the alignment take the same frame
+    and each decoded it: ~3 ms of a core each here, for the same pixels. A JPEG's decode
+    depends only on its bytes, so a consumer whose payload equals one decoded already (the
+    bytes compared, not a header) gets that image, read-only (raw frames are read-only
+    views too, so no consumer writes into its frame). One lock: a second consumer of a frame
+    that is being decoded waits for that decode instead of doing it again."""
+
+    KEEP = 2  # frames of different streams (rgb, ir) in flight at once
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._last: OrderedDict[tuple[int, int], tuple[bytes, NDArray[np.uint8]]] = OrderedDict()
+        self.decodes = 0
+        self.shared = 0
+
+    def decode(self, payload: bytes, flags: int) -> NDArray[np.uint8] | None:
+        key = (len(payload), flags)
+        with self._lock:
+            hit = self._last.get(key)
+            if hit is not None and hit[0] == payload:
+                self.shared += 1
+                return hit[1]
+            decoded = cv2.imdecode(np.frombuffer(payload, np.uint8), flags)
+            self.decodes += 1
+            if decoded is None:
+                return None
+            img = np.asarray(decoded, np.uint8)
+            img.flags.writeable = False
+            self._last[key] = (bytes(payload), img)
+            self._last.move_to_end(key)
+            while len(self._last) > self.KEEP:
+                self._last.popitem(last=False)
+            return img
+
+
+#: the process's shared decodes (every :func:`decode_image` goes through it)
+DECODED = SharedDecodes()
+
+
 def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:
-    """The frame as an OpenCV image, or :class:`DecodeError` saying what is wrong. A JPEG whose
-    own size differs from its header's is refused before it is decoded (no decompression bomb
-    behind a small header)."""
+    """The frame as an OpenCV image (read-only), or :class:`DecodeError` saying what is wrong.
+    A JPEG whose own size differs from its header's is refused before it is decoded (no
+    decompression bomb behind a small header)."""
     if header.encoding == ImageEncoding.JPEG:
         size = jpeg_size(payload)
         if size is None:
@@ -83,9 +127,8 @@ def decode_image(header: FrameHeader, payload: bytes) -> NDArray[np.uint8]:
                 "FrameHeader",
                 f"JPEG is {size[0]}x{size[1]}, header says {header.width_px}x{header.height_px}",
             )
-        img = cv2.imdecode(
-            np.frombuffer(payload, np.uint8),
-            cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR,
+        img = DECODED.decode(
+            payload, cv2.IMREAD_GRAYSCALE if header.channel == "ir" else cv2.IMREAD_COLOR
         )
         if img is None:
             raise DecodeError("FrameHeader", f"{len(payload)} bytes are not a decodable JPEG")
