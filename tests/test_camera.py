@@ -91,17 +91,21 @@ def test_camera_service_publishes_a_video_over_zenoh(
     assert svc.rt.detail["jpeg_copies"] >= len(jpegs)
 
 
-def test_a_camera_sends_jpeg_to_its_own_consumers_by_default(
-    video: Path, router: str, make_bus: Any, run_service: Any
+@pytest.mark.parametrize(
+    ("sets", "encoding"),
+    [({}, m.ImageEncoding.BGR8), ({"encoding": "jpeg"}, m.ImageEncoding.JPEG)],
+)
+def test_a_camera_sends_raw_frames_to_its_own_consumers_by_default(
+    video: Path, router: str, make_bus: Any, run_service: Any, sets: dict[str, Any], encoding: Any
 ) -> None:
-    settings = video_settings(router, video)
+    settings = video_settings(router, video, **sets)
     svc = run_service("camera", settings, camera_main)
     frames = make_bus().subscribe(
         m.FrameHeader, svc.rt.keys.frame("rgb"), latest_only=True, frames=True
     )
     got: list[Any] = []
     assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 1, 15)
-    assert got[-1].message.encoding == m.ImageEncoding.JPEG
+    assert got[-1].message.encoding == encoding
     assert decode_image(got[-1].message, got[-1].payload).shape == (480, 640, 3)
 
 

@@ -22,12 +22,12 @@ class CameraSettings(ServiceSettings):
     #: upright by ``mounting`` (a wrong mounting setting, said at start-up)
     check_mounting: bool = True
     frame_rate_hz: float = Field(default=10.0, gt=0.0, le=120.0)
-    #: how frames travel to the vehicle's own consumers: "jpeg" (the default: what the
-    #: detectors were trained and tuned on) or "raw" (BGR8 / MONO8 in Zenoh shared memory: no
-    #: encoding, no decoding; not yet the default: with it the two-aPad demo caught the wrong
-    #: aMussel in a loop in 2 of 5 runs); a JPEG copy goes on <frame key>/jpeg whenever
-    #: something subscribes to it (the shore)
-    encoding: Literal["raw", "jpeg"] = "jpeg"
+    #: how frames travel to the vehicle's own consumers: "raw" (the default since stop 35:
+    #: BGR8 / MONO8 in Zenoh shared memory, no encoding, no decoding; a consumer on another
+    #: host gets the same ~0.9 MB a frame over its link) or "jpeg" (each consumer decodes; for
+    #: detectors that run off the vehicle); a JPEG copy goes on <frame key>/jpeg whenever
+    #: something subscribes to it (the shore, recordings)
+    encoding: Literal["raw", "jpeg"] = "raw"
     jpeg_quality: int = Field(default=85, ge=10, le=100)
     #: find the horizon in each colour frame here, once, and send it in the frame's header to
     #: every detector (each made its own estimate of the same frame before: ~1-2 ms a frame
