@@ -487,3 +487,34 @@ def test_a_service_thread_takes_its_niceness_and_its_threads_inherit_it() -> Non
     t.join()
     assert seen == {"service": 7, "child": 7}
     assert os.getpriority(os.PRIO_PROCESS, 0) == before  # the main thread is untouched
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to pin to one")
+def test_a_service_runs_on_the_cpus_it_is_given_and_its_threads_with_it(
+    router: str, run_service: Any
+) -> None:
+    """``cpus``: the service's thread and the threads it starts run only there (Zenoh's own
+    too when its session is the process's first: not so in this test process); a CPU the host
+    lacks is said and the service runs unpinned."""
+    import threading
+
+    def idle(_settings: Any, rt: Runtime) -> None:
+        rt.stop.wait()
+
+    cpu = max(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    pinned = run_service("hue", client_settings(MotionSettings, router, cpus=[cpu]), idle)
+    assert pinned.rt is not None and pinned.rt.detail["cpus"] == [cpu]
+    # the threads it started (its own, its heartbeat, its status queries) are there
+    mine = threading.get_native_id()
+    others = [
+        int(t)
+        for t in os.listdir(f"/proc/{os.getpid()}/task")
+        if int(t) != mine and os.sched_getaffinity(int(t)) == {cpu}
+    ]
+    assert len(others) >= 3, others
+    assert os.sched_getaffinity(0) == before  # the caller's thread is untouched
+    lacking = run_service("nn", client_settings(MotionSettings, router, cpus=[4096]), idle)
+    assert lacking.rt is not None and lacking.rt.detail["cpus"] == sorted(before)
+    with pytest.raises(ValueError, match="0 or more"):
+        MotionSettings(cpus=[-1])

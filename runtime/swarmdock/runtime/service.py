@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -125,6 +125,9 @@ def open_runtime(
     ``sessions``: the process's shared sessions (composition), else a session of its own."""
     log = log or logging.getLogger(f"swarmdock.{name}")
     keys = Keys(settings.namespace, settings.vehicle_id)
+    # before the session: the threads Zenoh starts for it inherit the affinity
+    if settings.cpus:
+        set_thread_cpus(settings.cpus, log)
     bus = connect(zenoh=settings.zenoh, shared=sessions)
     # after the session (whose runtime threads serve every service of a composed process),
     # before this service's own threads (which inherit it)
@@ -145,7 +148,7 @@ def open_runtime(
         bus.clock = clock
         rt = Runtime(name, settings, bus, clock, log, stop)
         # which Zenoh session carries this service (shared by a composed process's services)
-        rt.detail.update(zid=str(bus.session.zid()), nice=nice)
+        rt.detail.update(zid=str(bus.session.zid()), nice=nice, cpus=_thread_cpus())
         reporter = _lockstep(rt) if settings.sim_lockstep else None
         bus.serve(keys.service_status(name), lambda _payload: rt.status())
         if isinstance(clock, BusClock) and not _wait_either(
@@ -194,6 +197,26 @@ def set_thread_nice(nice: int, log: logging.Logger) -> bool:
         return False
     log.info("niceness set", extra=kv(nice=nice))
     return True
+
+
+def set_thread_cpus(cpus: Sequence[int], log: logging.Logger) -> bool:
+    """Run the calling thread (and the threads it starts) on ``cpus`` only (Linux affinity, a
+    thread's own); a CPU this host lacks, or another OS, is logged and the thread runs on as
+    started."""
+    try:
+        os.sched_setaffinity(threading.get_native_id(), set(cpus))
+    except (OSError, AttributeError, ValueError) as exc:
+        log.warning(f"cpus={list(cpus)} not applied: {exc}")
+        return False
+    log.info("cpu affinity set", extra=kv(cpus=list(cpus)))
+    return True
+
+
+def _thread_cpus() -> list[int] | None:
+    try:
+        return sorted(os.sched_getaffinity(threading.get_native_id()))
+    except (OSError, AttributeError):
+        return None
 
 
 def _thread_nice() -> int | None:

@@ -94,6 +94,19 @@ class ServiceSettings(BaseModel):
     #: path (the network detector, the alignment) yields the shared cores to the one on it,
     #: so its work waits, not the hue detection's
     nice: int = Field(default=0, ge=-20, le=19)
+    #: the CPUs the service's threads run on (Linux affinity, CPU numbers; empty: any). Set
+    #: before its Zenoh session opens, so a session's own threads share it (in a composed
+    #: process, those of the service that opened it). On board, the frame -> command path on
+    #: one core and the services off it on another keep the network's work off the hue
+    #: detection's core; a CPU this host lacks is said and the service runs unpinned
+    cpus: list[int] = Field(default_factory=list)
+
+    @field_validator("cpus")
+    @classmethod
+    def _cpus(cls, value: list[int]) -> list[int]:
+        if any(c < 0 for c in value):
+            raise ValueError(f"CPU numbers are 0 or more, got {value}")
+        return sorted(set(value))
 
     @field_validator("namespace", "vehicle_id")
     @classmethod

@@ -26,8 +26,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   ``vehicle_cpu_cores_onboard`` (and ``_30fps_onboard``, full runs only; with
   ``frame_to_command_ms_onboard``): the three together, as a real aPad runs best (the vehicle
   composed in two processes: the frame -> command path in one, the network detector and the
-  alignment in the other, :data:`ONBOARD_APART`; raw frames in shared memory; own wall clocks),
-  against the default layout in the same run.
+  alignment in the other, :data:`ONBOARD_APART`, each on a CPU of its own where there are two,
+  :func:`onboard_cpus`; raw frames in shared memory; own wall clocks), against the JPEG layout
+  in the same run.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
@@ -64,6 +65,14 @@ console = Console(stderr=True)
 #: as on board: the services off the frame -> command path in a process of their own, so the
 #: hue detection, the fusion and the docking share no interpreter lock with the network
 ONBOARD_APART = {s: "perception" for s in OFF_PATH}
+
+
+def onboard_cpus(services: list[str]) -> dict[str, list[int]] | None:
+    """As on board, on a host of two or more CPUs: the frame -> command path's services on
+    CPU 0, those off it on CPU 1 (``cpus``, each service's affinity); None on one CPU."""
+    if len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0):
+        return None
+    return {s: [1] if s in OFF_PATH else [0] for s in services}
 
 
 def _spread(samples: list[float]) -> dict[str, float]:
@@ -282,6 +291,7 @@ def run_stack(
     encoding: str = "jpeg",
     own_clock: bool = False,
     apart: dict[str, str] | None = None,
+    cpus: dict[str, list[int]] | None = None,
 ) -> dict[str, Any]:
     """Run the whole vehicle on an approach; return latencies (ms), CPU (cores), RSS (MB) and
     the achieved simulation speed. ``composed``: every vehicle service in one process
@@ -289,14 +299,15 @@ def run_stack(
     it names. ``encoding``: how the camera's frames travel
     to the detectors (raw in shared memory, or JPEG). ``own_clock``: every vehicle service
     on its own wall clock, as on a real aPad (the world stamped on the wall clock, real time
-    only), so none of them receives the swarm clock's ticks."""
+    only), so none of them receives the swarm clock's ticks. ``cpus``: services' CPU
+    affinity (their ``cpus`` setting), e.g. :func:`onboard_cpus`."""
     import threading
 
     from swarmdock.schemas import messages as m
-    from swarmdock.tools.launcher import Stack, on_wall_clocks, sim_wiring
+    from swarmdock.tools.launcher import Stack, json_assignment, on_wall_clocks, sim_wiring
     from swarmdock.tools.wiring import composed as composed_wiring
 
-    args = {
+    args: dict[str, list[str]] = {
         "sim": [
             "--scenario",
             "ahead",
@@ -311,6 +322,8 @@ def run_stack(
         ],
         "camera": ["--set", f"frame_rate_hz={fps}", "--set", f"encoding={encoding}"],
     }
+    for service, its_cpus in (cpus or {}).items():  # each service's CPU affinity
+        args.setdefault(service, []).extend(["--set", json_assignment("cpus", its_cpus)])
     if own_clock and speed != 1.0:
         raise ValueError("own_clock runs in real time: speed must be 1")
     import tempfile
@@ -840,7 +853,15 @@ def run_all(quick: bool) -> dict[str, Any]:
         )
     # the layout a real aPad runs best: composed (the frame -> command path in one process,
     # the services off it in a second), raw frames in shared memory, its own wall clocks
-    console.print("  vehicle stack as on board: composed, raw frames, own clocks, 10 frames/s ...")
+    # and, on two CPUs or more, the path on one CPU and the services off it on another
+    from swarmdock.tools.launcher import sim_wiring
+
+    board_cpus = onboard_cpus([s for s in sim_wiring().services if s != "sim"])
+    console.print(
+        "  vehicle stack as on board: composed, raw frames, own clocks"
+        + (", path and perception on CPUs 0 and 1" if board_cpus else "")
+        + ", 10 frames/s ..."
+    )
     board = [
         run_stack(
             fps=10.0,
@@ -849,6 +870,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             encoding="raw",
             own_clock=True,
             apart=ONBOARD_APART,
+            cpus=board_cpus,
         )
         for _ in range(runs)
     ]
@@ -859,7 +881,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             "frame_to_command_ms_onboard",
             p[50],
             "p50 as on board (composed: the frame -> command path in one process, nn and align "
-            "in another; raw frames, own clocks); "
+            "in another, on CPUs 0 and 1 where there are two; raw frames, own clocks); "
             "baseline: separate processes, JPEG, swarm clock",
         ),
         cpu=(
@@ -879,6 +901,7 @@ def run_all(quick: bool) -> dict[str, Any]:
                 encoding="raw",
                 own_clock=True,
                 apart=ONBOARD_APART,
+                cpus=board_cpus,
                 measure_latency=False,
             )
             for _ in range(runs)
