@@ -68,9 +68,9 @@ ONBOARD_APART = {s: "perception" for s in OFF_PATH}
 
 
 def onboard_cpus(services: list[str]) -> dict[str, list[int]] | None:
-    """As on board, on a host of two or more CPUs: the frame -> command path's services on
-    CPU 0, those off it on CPU 1 (``cpus``, each service's affinity); None on one CPU."""
-    if len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0):
+    """As on board, where this process may run on CPUs 0 and 1: the frame -> command path's
+    services on CPU 0, those off it on CPU 1 (``cpus``, each service's affinity); else None."""
+    if not {0, 1} <= os.sched_getaffinity(0):
         return None
     return {s: [1] if s in OFF_PATH else [0] for s in services}
 
