@@ -4,7 +4,6 @@ FrameHeader), used by the camera, every detector, the dashboard and the tools al
 from __future__ import annotations
 
 import threading
-from collections import OrderedDict
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -71,27 +70,26 @@ def jpeg_size(payload: bytes) -> tuple[int, int] | None:
 
 
 class SharedDecodes:
-    """The last few JPEGs this process decoded, for its next consumer of the same bytes.
+    """The last JPEG this process decoded in each colour mode, for its next consumer of the
+    same bytes.
 
     In a composed process the hue detector, the network and the alignment take the same frame
     and each decoded it: ~3 ms of a core each here, for the same pixels. A JPEG's decode
-    depends only on its bytes, so a consumer whose payload equals one decoded already (the
+    depends only on its bytes, so a consumer whose payload equals the last one decoded (the
     bytes compared, not a header) gets that image, read-only (raw frames are read-only
     views too, so no consumer writes into its frame). One lock: a second consumer of a frame
     that is being decoded waits for that decode instead of doing it again."""
 
-    KEEP = 2  # frames of different streams (rgb, ir) in flight at once
-
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._last: OrderedDict[tuple[int, int], tuple[bytes, NDArray[np.uint8]]] = OrderedDict()
+        #: per imdecode flag (colour frames, grey IR frames): the last payload and its image
+        self._last: dict[int, tuple[bytes, NDArray[np.uint8]]] = {}
         self.decodes = 0
         self.shared = 0
 
     def decode(self, payload: bytes, flags: int) -> NDArray[np.uint8] | None:
-        key = (len(payload), flags)
         with self._lock:
-            hit = self._last.get(key)
+            hit = self._last.get(flags)
             if hit is not None and hit[0] == payload:
                 self.shared += 1
                 return hit[1]
@@ -101,10 +99,7 @@ class SharedDecodes:
                 return None
             img = np.asarray(decoded, np.uint8)
             img.flags.writeable = False
-            self._last[key] = (bytes(payload), img)
-            self._last.move_to_end(key)
-            while len(self._last) > self.KEEP:
-                self._last.popitem(last=False)
+            self._last[flags] = (bytes(payload), img)
             return img
 
 
