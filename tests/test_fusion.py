@@ -5,7 +5,7 @@ import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.cycle import FusionCycler
-from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance
+from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance, scatter_std
 from swarmdock.services.fusion.params import FilterParams
 
 MS = 1_000_000
@@ -255,6 +255,88 @@ def test_an_imu_spike_no_hull_could_turn_is_left_out_not_followed() -> None:
     assert not all(followed[8:])
 
 
+def _jittery_track(params: FilterParams, noise: float) -> tuple[float, float, float]:
+    """The fused track's and the detector's RMSE of ex against a cap gliding across the image
+    (the last 60 of 80 cycles) when the network's detections scatter by ``noise``, and that
+    scatter as the filter measured it (-1: not measured)."""
+    rng = np.random.default_rng(3)
+    f = TrackingFilter(params)
+    errs, raw = [], []
+    for k in range(1, 81):
+        t = k * 0.1
+        truth = np.array([0.5 * np.sin(0.4 * t), 0.2 + 0.05 * np.cos(0.3 * t)])
+        z = truth + rng.normal(0, noise, 2)
+        f.add("nn", k * CYCLE - 5 * MS, float(z[0]), float(z[1]))
+        est = f.step(k * CYCLE)
+        if k > 20:
+            assert est.valid
+            errs.append(est.ex_norm - truth[0])
+            raw.append(z[0] - truth[0])
+    std = scatter_std(f.scatter["nn"]) if "nn" in f.scatter else None
+    rmse = lambda e: float(np.sqrt(np.mean(np.square(e))))  # noqa: E731
+    return rmse(errs), rmse(raw), std if std is not None else -1.0
+
+
+def test_a_detector_that_scatters_is_smoothed_not_followed() -> None:
+    # a real camera's detector jitters by pixels where ours on our renderers scatter ~0.001:
+    # the filter measures each source's scatter and weighs it down, so the track averages the
+    # jitter instead of following it (issue 12: fused <= 0.8x the best detector)
+    fused, detector, scatter = _jittery_track(FilterParams(), 0.02)
+    followed, _, _ = _jittery_track(FilterParams(scatter_window=0), 0.02)
+    assert 0.015 < scatter < 0.025  # what it measured: the detector's 0.02
+    assert fused < 0.8 * detector
+    assert followed > 0.85 * detector  # without it, the track follows the jitter
+    # a precise detector is followed as before, to the bit
+    f_on, f_off = TrackingFilter(), TrackingFilter(FilterParams(scatter_window=0))
+    rng = np.random.default_rng(1)
+    for k in range(1, 41):
+        z = (0.3 + 0.01 * k + rng.normal(0, 0.0005), 0.1 + rng.normal(0, 0.0005))
+        for f in (f_on, f_off):
+            f.add("nn", k * CYCLE - 5 * MS, *z)
+            f.step(k * CYCLE)
+    assert f_on.scatter["nn"][8] == 1.0
+    assert f_on.ekf.x.tolist() == f_off.ekf.x.tolist()
+
+
+def test_the_apads_own_turn_is_not_taken_for_scatter() -> None:
+    # exact detections of a cap the aPad sweeps across the image by turning left (the yaw
+    # rate 0 -> -0.4 rad/s in 3 s): with the IMU the stored measurements move with the turn
+    # and the scatter stays ~0; taken as they come, the sweep's curve reads as jitter
+    from swarmdock.services.fusion.filter import CameraGeometry
+
+    geo = CameraGeometry(525.0, 480, 640, 0.26)
+
+    def rate(t: float) -> float:
+        return -0.4 * min(1.0, t / 3.0)
+
+    def measured(compensate: bool) -> float:
+        c = FusionCycler(
+            TrackingFilter(FilterParams(), geometry=geo),
+            grace_s=0.05,
+            pitch_compensation=False,
+            focal_px=525.0,
+            up_height_px=640.0,
+            yaw_compensation=compensate,
+        )
+        cap = (-0.9, 0.2)
+        for k in range(1, 31):
+            t = k * 0.1
+            for j in (1, 2):  # the IMU at 20 Hz, a sample ahead of the frame's detections
+                ts = round(t + 0.05 * (j - 1), 3)
+                c.imu(int(ts * 1e9), roll_rad=0.0, pitch_rad=0.0, yaw_rate_radps=rate(ts))
+            cap = geo.turned(*cap, 0.05 * (rate(t - 0.1) + rate(t)))  # the turn since
+            for source in ("hue", "nn"):
+                c.detection(_det(source, t, ex=cap[0]).model_copy(update={"ey_norm": cap[1]}))
+            c.due(int((t + 0.01) * 1e9))
+        assert -0.9 < cap[0] < 0.9  # still in view
+        std = scatter_std(c.filt.scatter["nn"])
+        assert std is not None
+        return std
+
+    assert measured(True) < 0.0005
+    assert measured(False) > 4 * measured(True)
+
+
 def test_pan_movement_flagging_ignores_measurements() -> None:
     f = TrackingFilter(turbulent=True)
     for k in range(1, 6):
@@ -308,6 +390,7 @@ def test_late_network_measurement_is_replayed_not_fused_as_current() -> None:
     late.add("nn", 10 * CYCLE - 5 * MS, 0.52, -0.3)  # the last one, after its cycle ran
     assert late.counts["replays"] == 10
     np.testing.assert_allclose(late.ekf.x, on_time.ekf.x, atol=1e-12)
+    assert late.scatter == on_time.scatter  # the measured scatter is replayed too
     assert not np.allclose(naive.ekf.x, on_time.ekf.x, atol=1e-4)
 
 

@@ -14,7 +14,9 @@ more than 3 s without any measurement flushes and re-initialises the filter.
 
 Beyond the paper, for cameras that are not the twin: each measurement is gated by its innovation
 (its distance from the predicted track); each source's variance is scaled by its
-measured reliability (the share of its recent measurements a confirmed track accepted); hue and
+measured reliability (the share of its recent measurements a confirmed track accepted) and by
+its measured scatter (``_note_scatter``: a detector that jitters more than the ones the process
+noise was chosen for is smoothed, not followed); hue and
 network are averaged only when they agree, else the preferred source (the network) is taken;
 several cycles of gated-out measurements drop the track to re-acquire (at once, when only the
 other detector built it and the preferred one sees the target elsewhere); a track with no
@@ -162,6 +164,34 @@ def fuse(
     return (ex, ey), zeta_hue * zeta_nn / w
 
 
+#: one source's measured scatter, flat (made for every source every cycle; a NamedTuple cost
+#: twice as much): its last two measurements (capture time, ex, ey; oldest first, time 0 for
+#: none), how many residuals it has seen, their running mean (the source's std per axis, in
+#: normalised units) and what its variance is multiplied by. See ``TrackingFilter._note_scatter``
+Scatter = tuple[int, float, float, int, float, float, int, float, float]
+NO_SCATTER: Scatter = (0, 0.0, 0.0, 0, 0.0, 0.0, 0, 0.0, 1.0)
+#: white noise of std s on each axis puts the middle of three evenly spaced points off their
+#: chord by a normal of std s * sqrt(1.5) per axis, whatever the target's steady motion; the
+#: sum of the two axes' absolute offsets then has the mean 2 * sqrt(1.5) * sqrt(2 / pi) * s.
+#: Unevenly spaced (one cycle and two), the factor is 2 % larger: not corrected
+_CHORD = 1.0 / (2.0 * math.sqrt(1.5) * math.sqrt(2.0 / math.pi))
+
+
+def scatter_turned(sc: Scatter, geometry: CameraGeometry, yaw_rad: float) -> Scatter:
+    """``sc`` with its stored measurements moved by the aPad's turn (as the track is)."""
+    t0, x0, y0, t1, x1, y1, n, mean, scale = sc
+    if t0:
+        x0, y0 = geometry.turned(x0, y0, yaw_rad)
+    if t1:
+        x1, y1 = geometry.turned(x1, y1, yaw_rad)
+    return (t0, x0, y0, t1, x1, y1, n, mean, scale)
+
+
+def scatter_std(sc: Scatter) -> float | None:
+    """The source's scatter (normalised units, a std per axis), None until it has a few."""
+    return sc[7] if sc[6] >= 8 else None
+
+
 class Measurement(NamedTuple):
     source: str  # hue | nn | ir
     capture_ns: int
@@ -185,6 +215,7 @@ _State = tuple[
     bool,  # corroborated
     frozenset[str],  # fused_sources
     int,  # preferred_coast
+    dict[str, Scatter],  # scatter
 ]
 
 
@@ -240,6 +271,19 @@ class TrackingFilter:
         }
         #: measured reliability per source (hue / ir / nn), 1 until a confirmed track judged it
         self.reliability: dict[str, float] = {}
+        #: measured scatter per source (hue / ir / nn), of the measurements fused
+        self.scatter: dict[str, Scatter] = {}
+        #: three of a source's measurements this close make a chord (half a cycle of slack);
+        #: 0: no scatter measured
+        p = self.params
+        self._scatter_span_ns = (
+            int((p.scatter_span_cycles + 0.5) * p.cycle_s * 1e9) if p.scatter_window else 0
+        )
+        self._scatter_consts = (
+            p.scatter_ref_norm,
+            1.0 / max(1, p.scatter_window),
+            p.scatter_scale_max,
+        )
         #: the newest capture time each source reported on (found or not): who is listening
         self.heard: dict[str, int] = {}
         self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # F, Q per cycle length
@@ -254,7 +298,9 @@ class TrackingFilter:
         self.gated_run = 0  # cycles in a row whose every measurement the gate refused
         self.last_z: tuple[float, float] | None = None  # the last fused measurement
         self.corroborated = False  # both detectors agreed on this track at least once
-        self.fused_sources: set[str] = set()  # which detectors this track was built from
+        #: which detectors this track was built from (replaced, never changed in place: a
+        #: cycle's state keeps it without a copy)
+        self.fused_sources: frozenset[str] = frozenset()
         self.coast = 0  # cycles since a measurement was fused
         self.preferred_coast = 0  # cycles since the preferred detector's was
         self.ekf.x = np.zeros(4)
@@ -294,7 +340,9 @@ class TrackingFilter:
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
             return "taken while the pan was moving"
-        self.heard_from(source, capture_ns)
+        key = "hue" if source == "ir" else source  # heard_from, inline: every detection
+        heard = self.heard
+        heard[key] = max(capture_ns, heard.get(key, capture_ns))
         meas = Measurement(source, capture_ns, ex_norm, ey_norm)
         if not self.history or capture_ns > self.history[-1].t_ns:
             self.pending.append(meas)
@@ -323,7 +371,10 @@ class TrackingFilter:
         """Run the cycle ending at ``t_ns`` (capture timeline) with the pending measurements;
         ``yaw_change_rad``: the aPad's turn since the cycle before (clockwise, from the IMU)."""
         mine = [m for m in self.pending if m.capture_ns <= t_ns]
-        self.pending = [m for m in self.pending if m.capture_ns > t_ns]
+        if len(mine) == len(self.pending):  # all of them (nearly every cycle)
+            self.pending = []
+        else:
+            self.pending = [m for m in self.pending if m.capture_ns > t_ns]
         cyc = _Cycle(t_ns, mine, yaw_change_rad=yaw_change_rad)
         self.history.append(cyc)
         window_ns = int((self.params.replay_window_s + self.params.cycle_s) * 1e9)
@@ -348,10 +399,12 @@ class TrackingFilter:
             self.corroborated,
             fused_sources,
             self.preferred_coast,
+            scatter,
         ) = first.before
         self.ekf.x, self.ekf.P = x.copy(), P.copy()
+        self.scatter = dict(scatter)
         self.reliability = dict(reliability)
-        self.fused_sources = set(fused_sources)
+        self.fused_sources = fused_sources
         for j in range(idx, len(self.history)):
             self._run(self.history[j], self.history[j - 1].t_ns if j > 0 else None)
 
@@ -373,14 +426,18 @@ class TrackingFilter:
             self.coast,
             self.last_z,
             self.corroborated,
-            frozenset(self.fused_sources),
+            self.fused_sources,
             self.preferred_coast,
+            dict(self.scatter),
         )
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
             self._predict(dt)
             if cyc.yaw_change_rad and self.geometry is not None:
                 self._turn(cyc.yaw_change_rad)
+        if cyc.yaw_change_rad and self.geometry is not None and self.scatter:
+            g, yaw = self.geometry, cyc.yaw_change_rad
+            self.scatter = {s: scatter_turned(sc, g, yaw) for s, sc in self.scatter.items()}
         z, var, sources = self._combine(cyc.measurements)
         cyc.sources = sources
         if z is not None:
@@ -396,7 +453,8 @@ class TrackingFilter:
             for s in sources:
                 s = "hue" if s == "ir" else s
                 seen = seen or s == p.prefer_on_disagreement
-                self.fused_sources.add(s)
+                if s not in self.fused_sources:
+                    self.fused_sources = self.fused_sources | {s}
             self.preferred_coast = 0 if seen else self.preferred_coast + 1
             self.last_z = z
             self.last_measurement_ns = cyc.t_ns
@@ -451,11 +509,47 @@ class TrackingFilter:
         return F, Q
 
     def _variance(self, m: Measurement) -> float:
-        """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared."""
+        """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared
+        and multiplied by its measured scatter's scale."""
         p = self.params
-        base = p.zeta_nn if m.source == "nn" else hue_variance(m.ey_norm, p)
-        rel = max(p.reliability_floor, self.reliability.get(m.source, 1.0))
-        return base / rel**2
+        if m.source == "nn":
+            base = p.zeta_nn
+        else:  # hue_variance, inline
+            base = p.hue_var_slope * (m.ey_norm + 1.0) + p.hue_var_offset
+        rel = self.reliability.get(m.source, 1.0)
+        if rel < p.reliability_floor:
+            rel = p.reliability_floor
+        sc = self.scatter.get(m.source)
+        return base / (rel * rel) * (sc[8] if sc is not None else 1.0)
+
+    def _note_scatter(self, *ms: Measurement) -> None:
+        """The measurements the cycle fuses join their sources' scatter: how far each lies
+        from the chord through the source's two before it (all three within the span; the
+        aPad's turn taken out by :func:`scatter_turned`), in a running mean over about
+        ``scatter_window`` of them, each clipped at 3x the mean so far (a detector that jumps
+        to another object, or a manoeuvre, moves it by little). Inline arithmetic, no list, no
+        sort: it runs for every source every cycle."""
+        span_ns = self._scatter_span_ns
+        if not span_ns:
+            return
+        scatter, (ref, inv_window_floor, most) = self.scatter, self._scatter_consts
+        for m in ms:
+            t_ns, ex, ey = m.capture_ns, m.ex_norm, m.ey_norm
+            t0, x0, y0, t1, x1, y1, n, mean, scale = scatter.get(m.source, NO_SCATTER)
+            if 0 < t0 < t1 < t_ns and t_ns - t0 <= span_ns:
+                w = (t_ns - t1) / (t_ns - t0)
+                v = 1.0 - w
+                off = (abs(x1 - w * x0 - v * ex) + abs(y1 - w * y0 - v * ey)) * _CHORD
+                n += 1
+                if n > 8 and off > 3.0 * mean and off > 3.0 * ref:
+                    off = 3.0 * (mean if mean > ref else ref)
+                mean += (off - mean) * (1.0 / n if 1.0 / n > inv_window_floor else inv_window_floor)
+                scale = 1.0 if n < 8 or mean <= ref else min(most, (mean / ref) ** 2)
+                scatter[m.source] = (t1, x1, y1, t_ns, ex, ey, n, mean, scale)
+            elif 0 < t1 < t_ns and t_ns - t1 <= span_ns:
+                scatter[m.source] = (t1, x1, y1, t_ns, ex, ey, n, mean, scale)
+            else:
+                scatter[m.source] = (0, 0.0, 0.0, t_ns, ex, ey, n, mean, scale)
 
     def _gate(self, m: Measurement) -> bool:
         """True when ``m`` is within the gate around the last fused measurement."""
@@ -531,7 +625,14 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
-            inside = [self._gate(m) for m, _ in cands]
+            last = self.last_z
+            if last is None:
+                inside = [True] * len(cands)
+            else:  # _gate, once for both
+                reach = p.gate_norm + p.gate_growth_norm * self.coast
+                inside = [
+                    math.hypot(m.ex_norm - last[0], m.ey_norm - last[1]) <= reach for m, _ in cands
+                ]
             passed = [c for c, ok in zip(cands, inside, strict=True) if ok]
             if self.confirmed:
                 for (m, _), ok in zip(cands, inside, strict=True):
@@ -565,12 +666,15 @@ class TrackingFilter:
             else:
                 self.corroborated = True
                 z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
+                self._note_scatter(h, n)
                 return z, var, (h.source, "nn")
         m, v = cands[0]
+        self._note_scatter(m)
         return (m.ex_norm, m.ey_norm), v, (m.source,)
 
     def _estimate(self, cyc: _Cycle) -> Estimate:
-        x, P = self.ekf.x, self.ekf.P
+        ex, ey, vx, vy = self.ekf.x.tolist()  # floats at once, not numpy scalars one by one
+        P = self.ekf.P
         since = (
             (cyc.t_ns - self.last_measurement_ns) * 1e-9
             if self.last_measurement_ns is not None
@@ -590,17 +694,17 @@ class TrackingFilter:
                 f"the preferred detector ({self.params.prefer_on_disagreement}) has not seen "
                 f"it for {self.preferred_coast} cycles"
             )
-        elif not (-1.0 <= x[0] <= 1.0 and -1.0 <= x[1] <= 1.0):
+        elif not (-1.0 <= ex <= 1.0 and -1.0 <= ey <= 1.0):
             reason = "estimate outside the image"
         return Estimate(
             cyc.t_ns,
             reason == "",
-            min(1.0, max(-1.0, float(x[0]))),
-            min(1.0, max(-1.0, float(x[1]))),
-            float(x[2]),
-            float(x[3]),
-            float(P[0, 0]),
-            float(P[1, 1]),
+            min(1.0, max(-1.0, ex)),
+            min(1.0, max(-1.0, ey)),
+            vx,
+            vy,
+            P.item(0, 0),
+            P.item(1, 1),
             cyc.sources,
             self.consecutive,
             min(since, 1e6),

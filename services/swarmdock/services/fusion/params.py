@@ -62,6 +62,19 @@ class FilterParams(BaseModel):
     #: of a confirmed track (weight of each new outcome); its variance is divided by it squared
     reliability_rate: float = Field(default=0.1, gt=0.0, le=1.0)
     reliability_floor: float = Field(default=0.1, gt=0.0, le=1.0)
+    #: each source's measured scatter: how far the middle of each three of its fused
+    #: measurements (within ``scatter_span_cycles``, the aPad's turn taken out) lies from the
+    #: chord through the other two, in a running mean over about ``scatter_window`` of them,
+    #: each clipped at 3x the mean so far (0: not measured). SPEC's variances only weigh the
+    #: sources against each other, and ``accel_noise`` was chosen for detectors that scatter
+    #: ~0.001 (ours on our renderers' videos: medians 0.0009-0.0019, at most 0.0036). A source
+    #: that scatters more than ``scatter_ref_norm`` has its variance multiplied by
+    #: (scatter / ref)^2, up to ``scatter_scale_max``: the track then smooths a jittery
+    #: detector instead of following it. At or below the reference nothing changes
+    scatter_window: int = Field(default=16, ge=0, le=256)
+    scatter_span_cycles: int = Field(default=3, ge=1)
+    scatter_ref_norm: float = Field(default=0.003, gt=0.0)
+    scatter_scale_max: float = Field(default=100.0, ge=1.0)
     #: a track is valid only while some source has seen the target within this many cycles
     max_coast_cycles: int = Field(default=10, ge=0)
     #: while both detectors report, a track the preferred one has not seen for more than this
