@@ -220,3 +220,40 @@ def test_replay_writes_a_rerun_recording_that_rerun_reads_back(
     assert "/viewport@ViewportBlueprint:root_container" in layout
     views = blueprint_views(layout)
     assert len(views) == 4, views
+
+
+def test_the_fusion_alone_on_a_replays_detections_gives_the_replay(
+    recording: tuple[Path, Path],
+) -> None:
+    from swarmdock.schemas.messages import Mounting
+    from swarmdock.tools.replay import refuse, replay
+
+    video, _truth = recording
+    detections: list = []
+    frames, fps, counts = replay(
+        video, mounting=Mounting.CW90, progress=False, detections=detections
+    )
+    assert len(detections) == len(frames) == 30
+    again, again_counts = refuse(detections, fps)
+    assert again == frames and again_counts == counts
+
+
+def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
+    recording: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from swarmdock.schemas.messages import Mounting
+    from swarmdock.tools.bench import fusion as bench_fusion
+
+    video, _truth = recording
+    result = bench_fusion.run(
+        [video.parent], jitters=[0.0, 0.03], seeds=[1], mounting=Mounting.CW90, progress=False
+    )
+    clean, jittered = result["videos"][0]["rows"]
+    # as rendered the detectors scatter below the reference: the same track either way
+    assert clean["ratio"] is not None and clean["ratio"] == clean["ratio_without_scatter"]
+    # jittered, the measured scatter weighs them down and the track smooths what it followed
+    assert jittered["ratio"] < jittered["ratio_without_scatter"]
+    assert [s["jitter"] for s in result["summary"]] == [0.0, 0.03]
+    # a directory that is no recording: exit 2, naming what it lacks
+    out = swarmdock_cli("bench", "fusion", str(tmp_path))
+    assert out.returncode == 2 and "approach.avi" in out.stderr

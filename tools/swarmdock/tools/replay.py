@@ -142,6 +142,76 @@ def _det(d: m.Detection | None) -> dict[str, Any] | None:
     return {"ex": d.ex_norm, "ey": d.ey_norm, "score": d.score, "box": box}
 
 
+class FusionReplay:
+    """The fusion service's core on one recording's detections, frame by frame, with the IMU's
+    log as the service has it: what :func:`replay` runs behind the detectors, and what
+    :func:`refuse` runs again on detections kept from a replay (``bench fusion``)."""
+
+    def __init__(
+        self,
+        fps: float,
+        *,
+        fusion: FusionSettings | None = None,
+        imu: list[ImuRow] | None = None,
+        condition: m.WaterCondition = m.WaterCondition.CALM,
+    ) -> None:
+        settings = fusion or FusionSettings()
+        self.fps = fps
+        self.cycler = make_cycler(
+            settings.model_copy(update={"pitch_compensation": imu is not None})
+        )
+        self.cycler.set_condition(condition)
+        self._imu = imu is not None
+        self._imu_left = list(imu or [])[::-1]  # popped from the end, oldest first
+
+    def frame(self, index: int, dets: Mapping[str, m.Detection]) -> dict[str, Any]:
+        """Frame ``index``'s detections (stamped at its media time) through the fusion: the
+        frame's entry of :func:`replay`."""
+        t_ns = frame_ns(index, self.fps)
+        cycler = self.cycler
+        # the IMU as the service has it when this frame's detections come: up to a sample
+        # past the frame (the live IMU runs ahead of the detectors)
+        while self._imu_left and self._imu_left[-1].time_s <= index / self.fps + 0.06:
+            row = self._imu_left.pop()
+            cycler.imu(
+                int(round(row.time_s * 1e9)) + 1,
+                roll_rad=row.roll_rad,
+                pitch_rad=row.pitch_rad,
+                yaw_rate_radps=row.yaw_rate_radps,
+            )
+        for det in dets.values():
+            cycler.detection(det, now_ns=t_ns)
+        est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
+        pitch = cycler.attitude.camera_pitch(t_ns, 0.0) if self._imu else None
+        return {
+            "frame": index,
+            "track_valid": bool(est and est.valid),
+            "track_reason": est.reason if est else "no cycle",
+            "ex": est.ex_norm if est and est.valid else None,
+            "ey": est.ey_norm if est and est.valid else None,
+            # the fused ey is a level camera's (the wave pitch undone) when this is set
+            "camera_pitch_rad": pitch,
+            "hue": _det(dets.get("hue")),
+            "nn": _det(dets.get("nn")),
+        }
+
+    def counts(self) -> dict[str, int]:
+        """The fusion's counts, as the service's status has them."""
+        cycler = self.cycler
+        return {
+            **cycler.filt.counts,
+            "pitch_compensated": cycler.compensated,
+            "yaw_compensated": cycler.yaw_compensated,
+            "imu_implausible": cycler.imu_implausible,
+            "self_masked": cycler.masked,
+        }
+
+
+def frame_ns(index: int, fps: float) -> int:
+    """A file's frame ``index`` on its media timeline (never 0)."""
+    return int(round(index / fps * 1e9)) + 1
+
+
 def replay(
     video: Path,
     *,
@@ -153,22 +223,21 @@ def replay(
     fusion: FusionSettings | None = None,
     imu: list[ImuRow] | None = None,
     on_frame: Callable[[np.ndarray, float, dict[str, Any]], None] | None = None,
+    detections: list[dict[str, m.Detection]] | None = None,
 ) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
     (default: the twin's); ``imu``: the IMU's log; ``verifier``: the nn's second look (None:
     the detector alone); ``on_frame(image, fps, entry)``: called with each frame as it is
-    replayed (a recording)."""
+    replayed (a recording); ``detections``: each frame's detections are appended to it (to
+    fuse again with :func:`refuse`)."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
     hue, nn = HueDetector(), OnnxDetector(model, verifier=verifier)
-    settings = fusion or FusionSettings()
-    cycler = make_cycler(settings.model_copy(update={"pitch_compensation": imu is not None}))
-    cycler.set_condition(condition)
-    imu_left = list(imu or [])[::-1]  # popped from the end, oldest first
+    fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
     frames: list[dict[str, Any]] = []
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"replaying {video.name}", total=total)
@@ -178,7 +247,7 @@ def replay(
             if not ok:
                 break
             image = np.asarray(img, np.uint8)
-            t_ns = int(round(index / fps * 1e9)) + 1  # the file's media time (never 0)
+            t_ns = frame_ns(index, fps)
             h, w = image.shape[:2]
             header = m.FrameHeader(
                 sender_id="replay/camera",
@@ -197,16 +266,6 @@ def replay(
                 source_index=index,
                 media_time_s=index / fps,
             )
-            # the IMU as the service has it when this frame's detections come: up to a sample
-            # past the frame (the live IMU runs ahead of the detectors)
-            while imu_left and imu_left[-1].time_s <= index / fps + 0.06:
-                row = imu_left.pop()
-                cycler.imu(
-                    int(round(row.time_s * 1e9)) + 1,
-                    roll_rad=row.roll_rad,
-                    pitch_rad=row.pitch_rad,
-                    yaw_rate_radps=row.yaw_rate_radps,
-                )
             stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
             dets = {}
             for name, source, detector in (
@@ -217,22 +276,9 @@ def replay(
                 found = detector.detect(image, mounting)
                 fields = detection_fields(source, header, found, time.perf_counter() - t0)
                 dets[name] = m.Detection(**stamp, **fields)
-                cycler.detection(dets[name], now_ns=t_ns)
-            est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
-            pitch = cycler.attitude.camera_pitch(t_ns, 0.0) if imu is not None else None
-            frames.append(
-                {
-                    "frame": index,
-                    "track_valid": bool(est and est.valid),
-                    "track_reason": est.reason if est else "no cycle",
-                    "ex": est.ex_norm if est and est.valid else None,
-                    "ey": est.ey_norm if est and est.valid else None,
-                    # the fused ey is a level camera's (the wave pitch undone) when this is set
-                    "camera_pitch_rad": pitch,
-                    "hue": _det(dets["hue"]),
-                    "nn": _det(dets["nn"]),
-                }
-            )
+            if detections is not None:
+                detections.append(dets)
+            frames.append(fuser.frame(index, dets))
             if on_frame is not None:
                 on_frame(image, fps, frames[-1])
             index += 1
@@ -240,14 +286,22 @@ def replay(
     cap.release()
     if not frames:
         raise ToolError(f"{video}: no frames could be read")
-    counts = {
-        **cycler.filt.counts,
-        "pitch_compensated": cycler.compensated,
-        "yaw_compensated": cycler.yaw_compensated,
-        "imu_implausible": cycler.imu_implausible,
-        "self_masked": cycler.masked,
-    }
-    return frames, fps, counts
+    return frames, fps, fuser.counts()
+
+
+def refuse(
+    detections: list[dict[str, m.Detection]],
+    fps: float,
+    *,
+    fusion: FusionSettings | None = None,
+    imu: list[ImuRow] | None = None,
+    condition: m.WaterCondition = m.WaterCondition.CALM,
+) -> tuple[list[dict[str, Any]], dict[str, int]]:
+    """The fusion alone, again, on a replay's detections (``detections`` of :func:`replay`,
+    each frame's in the file's order): the entries and counts :func:`replay` would give with
+    these settings."""
+    fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
+    return [fuser.frame(i, dets) for i, dets in enumerate(detections)], fuser.counts()
 
 
 def _rmse(errors: Iterable[float]) -> float | None:
