@@ -65,6 +65,10 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             )
             assert fusion is not None
             assert fusion.detail["yaw_compensated"] > 0 and fusion.detail["pitch_compensated"] > 0
+            # it measured each detector's scatter: the twin's are precise, weighed as before
+            scatter = fusion.detail["scatter"]
+            assert {"hue", "nn"} <= set(scatter), scatter
+            assert all(0 <= s["std"] < 0.05 and s["scale"] >= 1.0 for s in scatter.values())
             # the align service's measurement, not the pan timeout, ended the pan phase
             assert any("camera on dock 0" in e.message for e in mission.log), [
                 e.message for e in mission.log

@@ -522,10 +522,19 @@ class TrackingFilter:
         sc = self.scatter.get(m.source)
         return base / (rel * rel) * (sc[8] if sc is not None else 1.0)
 
+    def scatter_report(self) -> dict[str, dict[str, float]]:
+        """Per source, its measured scatter (a std, normalised units) and the factor on its
+        variance, once measured (the service's status: what a real camera's detectors do)."""
+        return {
+            s: {"std": round(sc[7], 5), "scale": round(sc[8], 2)}
+            for s, sc in self.scatter.items()
+            if sc[6] >= 8
+        }
+
     def _note_scatter(self, *ms: Measurement) -> None:
-        """The measurements the cycle fuses join their sources' scatter: how far each lies
-        from the chord through the source's two before it (all three within the span; the
-        aPad's turn taken out by :func:`scatter_turned`), in a running mean over about
+        """The measurements the cycle fuses join their sources' scatter: how far the middle of
+        a source's last three lies from the chord through the other two (all three within the
+        span; the aPad's turn taken out by :func:`scatter_turned`), in a running mean over about
         ``scatter_window`` of them, each clipped at 3x the mean so far (a detector that jumps
         to another object, or a manoeuvre, moves it by little). Inline arithmetic, no list, no
         sort: it runs for every source every cycle."""

@@ -85,6 +85,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             yaw_compensated=cycler.yaw_compensated,
             imu_implausible=cycler.imu_implausible,
             self_masked=cycler.masked,
+            scatter=filt.scatter_report(),
         )
 
 
