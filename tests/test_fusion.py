@@ -5,7 +5,13 @@ import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.cycle import FusionCycler
-from swarmdock.services.fusion.filter import TrackingFilter, fuse, hue_variance, scatter_std
+from swarmdock.services.fusion.filter import (
+    CameraGeometry,
+    TrackingFilter,
+    fuse,
+    hue_variance,
+    scatter_std,
+)
 from swarmdock.services.fusion.params import FilterParams
 
 MS = 1_000_000
@@ -175,6 +181,18 @@ def test_the_imu_turn_between_cycles_is_its_yaw_rate_integrated() -> None:
     assert hist.yaw_change(300_000_000, 300_000_000) is None
 
 
+def _turning_cycler(geometry: CameraGeometry, compensate: bool) -> FusionCycler:
+    """The fusion's cycling on the twin's camera, following the aPad's turns or not."""
+    return FusionCycler(
+        TrackingFilter(FilterParams(), geometry=geometry),
+        grace_s=0.05,
+        pitch_compensation=False,
+        focal_px=525.0,
+        up_height_px=640.0,
+        yaw_compensation=compensate,
+    )
+
+
 def test_a_coasting_track_follows_the_cap_the_apad_turns_away_from() -> None:
     # both detectors lose the cap (a wave, glare) as the aPad starts to turn right (0 -> 0.5
     # rad/s in 0.2 s): with the IMU's yaw rate the coasting track moves with the cap across the
@@ -192,14 +210,7 @@ def test_a_coasting_track_follows_the_cap_the_apad_turns_away_from() -> None:
         return 0.05 + 0.5 * (t - 2.2)
 
     def run(compensate: bool) -> list[float]:
-        c = FusionCycler(
-            TrackingFilter(FilterParams(), geometry=geo),
-            grace_s=0.05,
-            pitch_compensation=False,
-            focal_px=525.0,
-            up_height_px=640.0,
-            yaw_compensation=compensate,
-        )
+        c = _turning_cycler(geo, compensate)
         cap = (0.5, 0.2)
         errs = []
         for k in range(1, 31):
@@ -310,14 +321,7 @@ def test_the_apads_own_turn_is_not_taken_for_scatter() -> None:
         return -0.4 * min(1.0, t / 3.0)
 
     def measured(compensate: bool) -> float:
-        c = FusionCycler(
-            TrackingFilter(FilterParams(), geometry=geo),
-            grace_s=0.05,
-            pitch_compensation=False,
-            focal_px=525.0,
-            up_height_px=640.0,
-            yaw_compensation=compensate,
-        )
+        c = _turning_cycler(geo, compensate)
         cap = (-0.9, 0.2)
         for k in range(1, 31):
             t = k * 0.1
