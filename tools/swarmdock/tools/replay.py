@@ -207,6 +207,15 @@ class FusionReplay:
         }
 
 
+def fusion_settings(config: Path) -> FusionSettings:
+    """The fusion section of a vehicle file (its camera calibration, its filter), or
+    :class:`ToolError` saying what is wrong with it."""
+    try:
+        return load(FusionSettings, file=config, environ={}, service="fusion")
+    except SettingsError as exc:
+        raise ToolError(str(exc)) from None
+
+
 def frame_ns(index: int, fps: float) -> int:
     """A file's frame ``index`` on its media timeline (never 0)."""
     return int(round(index / fps * 1e9)) + 1
@@ -551,14 +560,7 @@ def entry(argv: list[str]) -> int:
     try:
         truth = read_truth(args.truth) if args.truth else None
         imu = read_imu(args.imu) if args.imu else None
-        try:
-            fusion = (
-                load(FusionSettings, file=args.config, environ={}, service="fusion")
-                if args.config
-                else None
-            )
-        except SettingsError as exc:
-            raise ToolError(str(exc)) from None
+        fusion = fusion_settings(args.config) if args.config else None
         recording = (
             ReplayRecording(args.rrd, mounting=args.mounting, truth=truth) if args.rrd else None
         )

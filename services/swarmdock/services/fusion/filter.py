@@ -187,9 +187,13 @@ def scatter_turned(sc: Scatter, geometry: CameraGeometry, yaw_rad: float) -> Sca
     return (t0, x0, y0, t1, x1, y1, n, mean, scale)
 
 
+#: residuals a source's scatter needs before it counts (and before one is clipped)
+SCATTER_WARMUP = 8
+
+
 def scatter_std(sc: Scatter) -> float | None:
     """The source's scatter (normalised units, a std per axis), None until it has a few."""
-    return sc[7] if sc[6] >= 8 else None
+    return sc[7] if sc[6] >= SCATTER_WARMUP else None
 
 
 class Measurement(NamedTuple):
@@ -340,9 +344,7 @@ class TrackingFilter:
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
             return "taken while the pan was moving"
-        key = "hue" if source == "ir" else source  # heard_from, inline: every detection
-        heard = self.heard
-        heard[key] = max(capture_ns, heard.get(key, capture_ns))
+        self.heard_from(source, capture_ns)
         meas = Measurement(source, capture_ns, ex_norm, ey_norm)
         if not self.history or capture_ns > self.history[-1].t_ns:
             self.pending.append(meas)
@@ -512,23 +514,18 @@ class TrackingFilter:
         """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared
         and multiplied by its measured scatter's scale."""
         p = self.params
-        if m.source == "nn":
-            base = p.zeta_nn
-        else:  # hue_variance, inline
-            base = p.hue_var_slope * (m.ey_norm + 1.0) + p.hue_var_offset
-        rel = self.reliability.get(m.source, 1.0)
-        if rel < p.reliability_floor:
-            rel = p.reliability_floor
+        base = p.zeta_nn if m.source == "nn" else hue_variance(m.ey_norm, p)
+        rel = max(p.reliability_floor, self.reliability.get(m.source, 1.0))
         sc = self.scatter.get(m.source)
-        return base / (rel * rel) * (sc[8] if sc is not None else 1.0)
+        return base / rel**2 * (sc[8] if sc is not None else 1.0)
 
     def scatter_report(self) -> dict[str, dict[str, float]]:
         """Per source, its measured scatter (a std, normalised units) and the factor on its
         variance, once measured (the service's status: what a real camera's detectors do)."""
         return {
-            s: {"std": round(sc[7], 5), "scale": round(sc[8], 2)}
+            s: {"std": round(std, 5), "scale": round(sc[8], 2)}
             for s, sc in self.scatter.items()
-            if sc[6] >= 8
+            if (std := scatter_std(sc)) is not None
         }
 
     def _note_scatter(self, *ms: Measurement) -> None:
@@ -550,10 +547,10 @@ class TrackingFilter:
                 v = 1.0 - w
                 off = (abs(x1 - w * x0 - v * ex) + abs(y1 - w * y0 - v * ey)) * _CHORD
                 n += 1
-                if n > 8 and off > 3.0 * mean and off > 3.0 * ref:
+                if n > SCATTER_WARMUP and off > 3.0 * mean and off > 3.0 * ref:
                     off = 3.0 * (mean if mean > ref else ref)
                 mean += (off - mean) * (1.0 / n if 1.0 / n > inv_window_floor else inv_window_floor)
-                scale = 1.0 if n < 8 or mean <= ref else min(most, (mean / ref) ** 2)
+                scale = 1.0 if n < SCATTER_WARMUP or mean <= ref else min(most, (mean / ref) ** 2)
                 scatter[m.source] = (t1, x1, y1, t_ns, ex, ey, n, mean, scale)
             elif 0 < t1 < t_ns and t_ns - t1 <= span_ns:
                 scatter[m.source] = (t1, x1, y1, t_ns, ex, ey, n, mean, scale)
@@ -634,14 +631,7 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
-            last = self.last_z
-            if last is None:
-                inside = [True] * len(cands)
-            else:  # _gate, once for both
-                reach = p.gate_norm + p.gate_growth_norm * self.coast
-                inside = [
-                    math.hypot(m.ex_norm - last[0], m.ey_norm - last[1]) <= reach for m, _ in cands
-                ]
+            inside = [self._gate(m) for m, _ in cands]
             passed = [c for c, ok in zip(cands, inside, strict=True) if ok]
             if self.confirmed:
                 for (m, _), ok in zip(cands, inside, strict=True):

@@ -8,7 +8,9 @@ replay --imu --config`` uses them). The detectors run once per video; the fusion
 their detections as they came, and again with seeded white noise of each ``--jitter`` std
 (normalised units, on ex and ey of every detection, each ``--seeds`` seed a draw) added to both
 detectors', each time with every source's measured scatter weighing its variance (the fusion's
-default) and without (``filter.scatter_window=0``, the fusion before stop 36).
+default) and without (``filter.scatter_window=0``, the fusion before stop 36). A draw depends
+on its seed, the jitter and the directory's place in the list: the same command prints the
+same figures.
 
 Why the jitter: our renderers' detectors land within ~0.6 px of the truth (an RMSE of ex of
 ~0.002), which leaves a filter nothing to smooth; a real camera's detectors jitter by pixels.
@@ -30,12 +32,17 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from swarmdock.runtime.errors import SettingsError
-from swarmdock.runtime.settings import load
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.replay import figures, read_imu, read_truth, refuse, replay
+from swarmdock.tools.replay import (
+    figures,
+    fusion_settings,
+    read_imu,
+    read_truth,
+    refuse,
+    replay,
+)
 
 #: the issue's bound on fused / best detector
 TARGET_RATIO = 0.8
@@ -73,16 +80,6 @@ def jittered(
     return out
 
 
-def _fusion_of(directory: Path) -> FusionSettings:
-    config = directory / "vehicle.toml"
-    if not config.exists():
-        return FusionSettings()
-    try:
-        return load(FusionSettings, file=config, environ={}, service="fusion")
-    except SettingsError as exc:
-        raise ToolError(str(exc)) from None
-
-
 def run(
     directories: list[Path],
     *,
@@ -104,7 +101,8 @@ def run(
                 )
             truth = read_truth(truth_csv)
             imu = read_imu(d / "imu.csv") if (d / "imu.csv").exists() else None
-            fusion = _fusion_of(d)
+            config = d / "vehicle.toml"
+            fusion = fusion_settings(config) if config.exists() else FusionSettings()
             without = fusion.model_copy(
                 update={"filter": fusion.filter.model_copy(update={"scatter_window": 0})}
             )
