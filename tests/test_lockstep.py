@@ -13,6 +13,7 @@ import pytest
 
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.lockstep import (
+    OwnCounts,
     _Stamp,
     _stamp_of,
     barrier_waits_for,
@@ -67,6 +68,33 @@ def test_barrier_waits_for_every_report_and_every_message() -> None:
         arrived={"ns/sim/a/world": {"ns/sim/a/world": 2}},
     )
     assert barrier_waits_for(100 * MS, {"camera": cam_all, "hue": hue_all}, both, own) == ""
+
+
+def test_the_barrier_sees_a_key_first_put_late_and_the_simulators_own_counts() -> None:
+    """The routes are looked up per set of keys put so far: a key that appears after many
+    passes (a service's first detection) is still waited for where a subscription takes it, and
+    the simulator's own side needs no report, only its counts."""
+    hue = report("hue", 100 * MS, arrived={"ns/a/frame": {"ns/a/frame": 1}})
+    fusion = report("fusion", 100 * MS, arrived={"ns/a/det/*": {}})
+    reports = {"hue": hue, "fusion": fusion}
+    own = OwnCounts("sim", {"ns/a/frame": 1}, {})
+    for _ in range(3):  # the same keys, pass after pass
+        assert missing_messages(reports, {"hue", "fusion"}, own) == {}
+    reports["hue"] = report(
+        "hue", 100 * MS, sent={"ns/a/det/hue": 1}, arrived={"ns/a/frame": {"ns/a/frame": 1}}
+    )
+    assert missing_messages(reports, {"hue", "fusion"}, own) == {
+        ("fusion", "ns/a/det/*", "ns/a/det/hue"): 1
+    }
+    assert "ns/a/det/hue still on their way" in barrier_waits_for(
+        100 * MS, reports, {"hue", "fusion"}, own
+    )
+    reports["fusion"] = report("fusion", 100 * MS, arrived={"ns/a/det/*": {"ns/a/det/hue": 1}})
+    assert barrier_waits_for(100 * MS, reports, {"hue", "fusion"}, own) == ""
+    # the simulator's own frame that hue has not had yet is waited for too
+    assert missing_messages(reports, {"hue", "fusion"}, own._replace(sent={"ns/a/frame": 2})) == {
+        ("hue", "ns/a/frame", "ns/a/frame"): 1
+    }
 
 
 def test_next_step_is_the_earliest_timer_or_at_once_for_held_messages() -> None:

@@ -23,7 +23,7 @@ import collections
 import re
 import threading
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import zenoh
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -112,6 +112,10 @@ class Counts:
             return dict(self.sent), {s: dict(c) for s, c in self.arrived.items()}
 
 
+#: what a report says: clock time, next timer, messages held, counts sent and arrived
+_State = tuple[int, int | None, int, dict[str, int], dict[str, dict[str, int]]]
+
+
 class Reporter:
     """One service's side: reports when every one of its threads waits at the current clock
     time (a thread counts once it first waits; a service's threads all wait on its clock or its
@@ -176,6 +180,10 @@ class Reporter:
     # --- the reporting thread ------------------------------------------------------------------
     def snapshot(self) -> LockstepReport | None:
         """The report now, or None while a thread of the service is busy."""
+        state = self._state()
+        return self._report(state) if state is not None else None
+
+    def _state(self) -> _State | None:
         with self._cond:
             now = self._now_ns()
             if not self._threads or len(self._waiting) < len(self._threads):
@@ -185,20 +193,25 @@ class Reporter:
             deadlines = [d for _, d in self._waiting.values() if d is not None]
             on_messages = any(d is None for _, d in self._waiting.values())
         sent, arrived = self._counts.snapshot()
+        next_ns = min(deadlines) if deadlines else None
+        return now, next_ns, self._held() if on_messages else 0, sent, arrived
+
+    def _report(self, state: _State) -> LockstepReport:
+        now, next_ns, pending, sent, arrived = state
         # built from this service's own counts (valid by construction): not validated again
         # (the simulator validates what it receives)
         return LockstepReport.model_construct(
             **self._stamp(),
             service=self.service,
             sim_time_ns=now,
-            next_ns=min(deadlines) if deadlines else None,
-            pending=self._held() if on_messages else 0,
+            next_ns=next_ns,
+            pending=pending,
             sent=sent,
             arrived=arrived,
         )
 
     def _run(self) -> None:
-        last: tuple[Any, ...] | None = None
+        last: _State | None = None
         while True:
             with self._cond:
                 if not self._dirty and not self._closed:
@@ -206,14 +219,14 @@ class Reporter:
                 if self._closed:
                     return
                 again, self._dirty = not self._dirty, False
-            report = self.snapshot()
-            if report is None:
+            state = self._state()
+            if state is None:
                 continue
-            said = (report.sim_time_ns, report.next_ns, report.pending, report.sent, report.arrived)
-            if said != last or again:
-                self._publish(report)
+            # the report is built only when it is said (most wake-ups change nothing)
+            if state != last or again:
+                self._publish(self._report(state))
                 self.reports += 1
-                last = said
+                last = state
 
 
 _MATCH: dict[tuple[str, str], bool] = {}
@@ -228,24 +241,63 @@ def _matches(subscription: str, key: str) -> bool:
     return got
 
 
+#: the keys put so far (in the order first put) -> per subscription, the ones it takes: the
+#: barrier asks on every pass, and after the first steps the keys no longer change, so each
+#: pass looks a subscription up once instead of testing it against every key
+_ROUTES: dict[tuple[str, ...], dict[str, tuple[str, ...]]] = {}
+
+
+def _keys_taken(keys: tuple[str, ...], subscription: str) -> tuple[str, ...]:
+    table = _ROUTES.get(keys)
+    if table is None:
+        if len(_ROUTES) > 256:  # keys that keep changing (a test's many runs): stay small
+            _ROUTES.clear()
+        table = _ROUTES[keys] = {}
+    taken = table.get(subscription)
+    if taken is None:
+        taken = table[subscription] = tuple(k for k in keys if _matches(subscription, k))
+    return taken
+
+
 Route = tuple[str, str, str]  # (service, its subscription, a concrete key)
 
 
+class Counted(Protocol):
+    """What the barrier reads of one side: a service's report, or the simulator's own counts."""
+
+    @property
+    def service(self) -> str: ...
+    @property
+    def sent(self) -> Mapping[str, int]: ...
+    @property
+    def arrived(self) -> Mapping[str, Mapping[str, int]]: ...
+
+
+class OwnCounts(NamedTuple):
+    """The simulator's own side, read on every pass of the barrier (no report to build)."""
+
+    service: str
+    sent: dict[str, int]
+    arrived: dict[str, dict[str, int]]
+
+
 def missing_messages(
-    reports: Mapping[str, LockstepReport], expected: set[str], own: LockstepReport
+    reports: Mapping[str, LockstepReport], expected: set[str], own: Counted
 ) -> dict[Route, int]:
     """Per route, how many messages put on the key (by an expected service or the simulator,
     ``own``) have not reached that subscription."""
-    sides = [own, *(reports[s] for s in sorted(expected) if s in reports)]
+    sides: list[Counted] = [own, *(reports[s] for s in sorted(expected) if s in reports)]
     sent: collections.Counter[str] = collections.Counter()
     for r in sides:
         sent.update(r.sent)
+    keys = tuple(sent)
     out: dict[Route, int] = {}
     for r in sides:
         for subscription, got in r.arrived.items():
-            for key, n in sent.items():
+            for key in _keys_taken(keys, subscription):
                 # a key may also carry messages from outside the loop (a mission client)
-                if got.get(key, 0) < n and _matches(subscription, key):
+                n = sent[key]
+                if got.get(key, 0) < n:
                     out[(r.service, subscription, key)] = n - got.get(key, 0)
     return out
 
@@ -254,7 +306,7 @@ def barrier_waits_for(
     t_ns: int,
     reports: Mapping[str, LockstepReport],
     expected: set[str],
-    own: LockstepReport,
+    own: Counted,
     before_start: Mapping[Route, int] | None = None,
 ) -> str:
     """What the barrier for step ``t_ns`` still waits for ('' when nothing): a report of each

@@ -18,7 +18,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from swarmdock.runtime.errors import SettingsError
-from swarmdock.runtime.lockstep import Route, barrier_waits_for, missing_messages, next_step_ns
+from swarmdock.runtime.lockstep import (
+    OwnCounts,
+    Route,
+    barrier_waits_for,
+    missing_messages,
+    next_step_ns,
+)
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.schemas.codec import decode
@@ -214,25 +220,31 @@ class Barrier:
         self.before_start: dict[Route, int] | None = None
         self._said: tuple[tuple[Route, int], ...] = ()
         self._said_at = 0.0
+        #: a liveliness key -> this vehicle's service it names (None: another's, or not ours)
+        self._service_of: dict[str, str | None] = {}
 
     def _alive(self) -> set[str]:
         out = set()
         for key in self.alive.alive():
-            try:
-                vid, service = self.rt.keys.parse_alive(key)
-            except KeyError_:
-                continue
-            if vid == self.rt.keys.vehicle_id:
+            service = self._service_of.get(key, "")
+            if service == "":
+                try:
+                    vid, service = self.rt.keys.parse_alive(key)
+                except KeyError_:
+                    service = None
+                else:
+                    service = service if vid == self.rt.keys.vehicle_id else None
+                if len(self._service_of) > 1024:  # tokens that keep changing: stay small
+                    self._service_of.clear()
+                self._service_of[key] = service  # parsed once: asked on every pass
+            if service is not None:
                 out.add(service)
         return out
 
-    def _own(self) -> m.LockstepReport:
+    def _own(self) -> OwnCounts:
         assert self.rt.bus.counts is not None
         sent, arrived = self.rt.bus.counts.snapshot()
-        # the simulator's own counts, read on every pass: not validated (nothing received)
-        return m.LockstepReport.model_construct(
-            **self.rt.stamp(), service=self.rt.name, sim_time_ns=0, sent=sent, arrived=arrived
-        )
+        return OwnCounts(self.rt.name, sent, arrived)
 
     def _settled(self, now: float, missing: dict[Route, int]) -> bool:
         """At the start: every service has reported at the first step and what has not reached
