@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from swarmdock.tools.launcher import Stack, free_port, sim_wiring, stack_env
-from swarmdock.tools.prefork import ForkedProcess, Preforker, service_modules
+from swarmdock.tools.prefork import Children, ForkedProcess, Preforker, service_modules
 
 ENV = stack_env()
 
@@ -99,3 +99,49 @@ def test_a_stack_whose_zygote_is_gone_starts_its_processes_as_usual(tmp_path: Pa
     ) as stack:
         assert isinstance(stack.procs["charger"], subprocess.Popen)
         assert stack.wait_alive(60) == []
+
+
+NS_LAST_PID = Path("/proc/sys/kernel/ns_last_pid")
+
+
+def test_a_child_given_an_earlier_childs_pid_is_not_taken_for_exited(
+    zygote: Preforker, tmp_path: Path
+) -> None:
+    """The kernel hands a reaped child's pid to a later process. A 500-trial Monte Carlo run
+    (stop 37) forked a trial's process with the pid of one that had exited, read it as exited
+    at once with that one's status 0 ("service 'sim' exited with status 0 during start-up"),
+    tore the stack down under it and lost 42 minutes of trials. Here the kernel is asked for
+    the reuse (``ns_last_pid``, as checkpoint/restore tools do) and the second child must run."""
+    try:
+        NS_LAST_PID.write_text(NS_LAST_PID.read_text())
+    except OSError as exc:
+        pytest.skip(f"cannot choose the next pid here ({exc}): needs root")
+    argv = ["charger", "--mode", "peer", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    for _ in range(20):  # another process may take the pid between the write and the fork
+        first = zygote.spawn(["--version"], log=str(tmp_path / "first.log"))
+        assert first.wait(30) == 0
+        NS_LAST_PID.write_text(str(first.pid - 1))
+        second = zygote.spawn(argv, log=str(tmp_path / "second.log"))
+        if second.pid == first.pid:
+            break
+        second.terminate()
+        second.wait(15)
+    else:
+        pytest.skip("the kernel never gave the pid again")
+    with pytest.raises(subprocess.TimeoutExpired):
+        second.wait(2.0)
+    assert second.poll() is None and first.poll() == 0
+    second.send_signal(signal.SIGTERM)
+    assert second.wait(15) == 0, (tmp_path / "second.log").read_text()[-2000:]
+
+
+def test_an_exit_is_the_childs_that_held_the_pid_then(zygote: Preforker) -> None:
+    """The bookkeeping alone: the same pid twice, each exit to its own child."""
+    children = Children()
+    old = children.started(ForkedProcess(zygote, 4242, ["swarmdock"]))
+    children.exited(4242, 0)
+    new = children.started(ForkedProcess(zygote, 4242, ["swarmdock"]))
+    assert (old.exit_code, new.exit_code) == (0, None)
+    children.exited(4242, 3)
+    children.exited(4242, 5)  # said again (or a pid not ours): nothing to record
+    assert (old.exit_code, new.exit_code) == (0, 3)

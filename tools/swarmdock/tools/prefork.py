@@ -65,15 +65,17 @@ class ForkedProcess:
         self.pid = pid
         self.args = args
         self.returncode: int | None = None
+        #: its exit code, once the zygote has said (set by the owner's reader)
+        self.exit_code: int | None = None
 
     def poll(self) -> int | None:
         if self.returncode is None:
-            self.returncode = self._owner._exit_of(self.pid, 0.0)
+            self.returncode = self._owner._exit_of(self, 0.0)
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
         if self.returncode is None:
-            code = self._owner._exit_of(self.pid, timeout)
+            code = self._owner._exit_of(self, timeout)
             if code is None:
                 raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
             self.returncode = code
@@ -89,6 +91,29 @@ class ForkedProcess:
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
+
+
+class Children:
+    """Which child of the zygote a pid is now, and what each one exited with.
+
+    The kernel reuses a pid once its process is reaped (``pid_max`` is 32768 here, and every
+    thread takes one too), so an exit is the process's that held the pid when the zygote
+    reaped it, never the pid's: a long Monte Carlo run forks hundreds of children, and a
+    child that got an earlier one's pid read as exited at once with that one's status. The
+    zygote says a child's pid before it can say that child's exit, and the reader takes its
+    lines in order, so the pid names the right child whenever an exit arrives."""
+
+    def __init__(self) -> None:
+        self._live: dict[int, ForkedProcess] = {}
+
+    def started(self, proc: ForkedProcess) -> ForkedProcess:
+        self._live[proc.pid] = proc  # a reused pid: the child before it was reaped already
+        return proc
+
+    def exited(self, pid: int, code: int) -> None:
+        proc = self._live.pop(pid, None)
+        if proc is not None:  # (a pid not ours, or said twice: nothing to record)
+            proc.exit_code = code
 
 
 class Preforker:
@@ -111,7 +136,8 @@ class Preforker:
         self._lock = threading.Lock()
         self._cond = threading.Condition()
         self._answers: dict[int, dict[str, Any]] = {}
-        self._exits: dict[int, int] = {}
+        self._asked: dict[int, list[str]] = {}
+        self._children = Children()
         self._next_id = 0
         self._gone = False
         self._said: set[str] = set()
@@ -145,6 +171,8 @@ class Preforker:
         with self._lock:
             self._next_id += 1
             rid = self._next_id
+            with self._cond:
+                self._asked[rid] = ["swarmdock", *argv]
             try:
                 self._req.write(json.dumps({"id": rid, "argv": list(argv), "log": log}) + "\n")
             except OSError as exc:
@@ -157,19 +185,20 @@ class Preforker:
             answer = self._answers.pop(rid)
         if "error" in answer:
             raise PreforkError(str(answer["error"]))
-        return ForkedProcess(self, int(answer["pid"]), ["swarmdock", *argv])
+        proc: ForkedProcess = answer["proc"]
+        return proc
 
-    def _exit_of(self, pid: int, timeout_s: float | None) -> int | None:
+    def _exit_of(self, proc: ForkedProcess, timeout_s: float | None) -> int | None:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         with self._cond:
-            while pid not in self._exits:
+            while proc.exit_code is None:
                 if self._gone:
                     return -int(signal.SIGKILL)  # with the zygote gone, its children die too
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0:
                     return None
                 self._cond.wait(0.5 if left is None else min(left, 0.5))
-            return self._exits[pid]
+            return proc.exit_code
 
     def _read(self) -> None:
         for line in self._resp:
@@ -179,9 +208,16 @@ class Preforker:
                 continue
             with self._cond:
                 if "status" in msg:
-                    self._exits[int(msg["pid"])] = os.waitstatus_to_exitcode(int(msg["status"]))
+                    code = os.waitstatus_to_exitcode(int(msg["status"]))
+                    self._children.exited(int(msg["pid"]), code)
                 else:
-                    self._answers[int(msg["id"])] = msg
+                    rid = int(msg["id"])
+                    args = self._asked.pop(rid, ["swarmdock"])
+                    if "pid" in msg:  # in the reader, before any exit it may say next
+                        msg["proc"] = self._children.started(
+                            ForkedProcess(self, int(msg["pid"]), args)
+                        )
+                    self._answers[rid] = msg
                 self._cond.notify_all()
         with self._cond:
             self._gone = True
