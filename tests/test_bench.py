@@ -148,9 +148,9 @@ def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
 
 
 def test_bench_docking_stops_with_one_line_when_a_service_dies_under_it(tmp_path: Path) -> None:
-    """A stack that breaks (here the network, given a model file that is not there) ends the
-    Monte Carlo with exit 1 and the service named, not a traceback and not a column of failed
-    trials."""
+    """A stack that breaks (here the network, given a model file that is not there), and
+    breaks again when its trial runs once more, ends the Monte Carlo with exit 1 and the
+    service named, not a traceback and not a column of failed trials."""
     env = {**os.environ, "SWARMDOCK_MODEL_PATH": str(tmp_path / "missing.onnx")}
     cmd = [sys.executable, "-m", "swarmdock.tools", "bench", "docking", "--trials", "2"]
     out = subprocess.run(
@@ -167,3 +167,6 @@ def test_bench_docking_stops_with_one_line_when_a_service_dies_under_it(tmp_path
     # service's own line says why
     assert last.startswith("bench docking: ") and "exited" in last, last
     assert "[nn] model file" in out.stderr and "missing.onnx does not exist" in out.stderr
+    # before it stops, the broken trial ran once more on a fresh stack (a broken service
+    # breaks that one too; a fault of the machine would have passed)
+    assert "; running it again on a fresh stack" in out.stderr, out.stderr[-2000:]

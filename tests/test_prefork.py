@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.tools.launcher import Stack, free_port, sim_wiring, stack_env
 from swarmdock.tools.prefork import Children, ForkedProcess, Preforker, service_modules
 
@@ -145,3 +146,29 @@ def test_an_exit_is_the_childs_that_held_the_pid_then(zygote: Preforker) -> None
     children.exited(4242, 3)
     children.exited(4242, 5)  # said again (or a pid not ours): nothing to record
     assert (old.exit_code, new.exit_code) == (0, 3)
+
+
+def test_a_stack_whose_picked_port_is_taken_before_its_router_binds_takes_another(
+    tmp_path: Path,
+) -> None:
+    """The port a stack picks is free when picked, and may be another connection's by the time
+    its router binds it (trials start eight at a time): the router takes another port and the
+    stack comes up on it. A port given by the caller is never changed."""
+    import socket
+
+    stack = Stack(
+        sim_wiring(),
+        services=["charger"],
+        service_args={"charger": ["--clock", "wall"]},
+        log_dir=tmp_path,
+    )
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", stack.port))
+        taken.listen()
+        picked = stack.port
+        with stack:
+            assert stack.port != picked and stack.endpoint.endswith(f":{stack.port}")
+            assert stack.wait_alive(60) == []
+        given = Stack(sim_wiring(), services=["charger"], port=picked)
+        with pytest.raises(SwarmdockError, match="Address already in use"):
+            given.start()

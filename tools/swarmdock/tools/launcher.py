@@ -27,7 +27,7 @@ from typing import IO, Any
 from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.connect import connect, swarm_clock
-from swarmdock.runtime.errors import ClockError
+from swarmdock.runtime.errors import BusError, ClockError
 from swarmdock.runtime.log import setup
 from swarmdock.runtime.settings import TlsSettings, ZenohSettings
 from swarmdock.schemas.errors import KeyError_, SwarmdockError
@@ -59,6 +59,10 @@ def on_wall_clocks(wiring: Wiring, sim_args: list[str]) -> tuple[Wiring, list[st
     simulator stamping its world in wall time (real time only: the simulator refuses
     otherwise)."""
     return wiring.model_copy(update={"clock": "wall"}), [*sim_args, "--set", "world_epoch=wall"]
+
+
+#: routers tried on ports picked afresh before a stack gives up (see :meth:`Stack.start`)
+PORT_ATTEMPTS = 5
 
 
 def free_port() -> int:
@@ -138,6 +142,8 @@ class Stack:
         self.services = list(services or wiring.services)
         self.keys = Keys(namespace, vehicle_id)
         self.port = port or free_port()
+        #: the port was picked here (free a moment ago): the router may take another one
+        self._picked_port = not port
         #: a certificate folder (scripts/make-certs): TLS with mutual authentication for every
         #: link, and the router's access control generated from the wiring
         self.secure = secure
@@ -269,18 +275,33 @@ class Stack:
                 members=[f"{v}-router" for v in self.voters if v != self.keys.vehicle_id],
             )
             acl.write_text(json.dumps(doc, indent=2) + "\n")
-        self.bus = connect(
-            zenoh=ZenohSettings(
+        self.bus = bus = self._open_router(acl)
+        self.watch = bus.watch_alive(self.keys.alive_all())
+        for unit in self.units:
+            self._spawn(unit)
+
+    def _open_router(self, acl: Path | None) -> Bus:
+        def router() -> ZenohSettings:
+            return ZenohSettings(
                 mode="router",
                 listen=[self.endpoint, *self.listen_extra],
                 connect=self.join,
                 tls=self.tls("router"),
                 access_control=acl,
             )
-        )
-        self.watch = self.bus.watch_alive(self.keys.alive_all())
-        for unit in self.units:
-            self._spawn(unit)
+
+        for _ in range(PORT_ATTEMPTS - 1):
+            try:
+                return connect(zenoh=router())
+            except BusError as exc:
+                # a port found free when the stack was made can be taken before the router
+                # binds it (by another connection's own port: trials run eight at a time)
+                taken = "Address already in use" in str(exc) and f":{self.port}" in str(exc)
+                if not (self._picked_port and taken):
+                    raise
+                self.port = free_port()
+                self.endpoint = self.endpoint.rsplit(":", 1)[0] + f":{self.port}"
+        return connect(zenoh=router())
 
     def _spawn(self, service: str) -> None:
         env = stack_env(self.env)

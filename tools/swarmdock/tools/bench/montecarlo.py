@@ -238,8 +238,9 @@ def docking_entry(argv: list[str]) -> int:
         "vehicle service in the loop over Zenoh. In lockstep by default: the world waits for "
         "every service at each step, so the same --seed prints the same JSON, as fast as the "
         "machine allows. Success rates come with 95 % Wilson intervals. Exit 0 with the "
-        "figures (failed trials among them), 1 when a trial's stack broke (a service died: "
-        "named, and no figures), 2 on a bad argument.",
+        "figures (failed trials among them), 1 when a trial's stack broke twice (a service "
+        "died: named, and no figures; a stack that breaks once is said and its trial run "
+        "again on a fresh one), 2 on a bad argument.",
     )
     parser.add_argument("--trials", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
@@ -328,17 +329,33 @@ def docking_entry(argv: list[str]) -> int:
     trials: list[Trial] = []
     console = Console(stderr=True)
 
+    #: trials whose stack broke once and that ran again on a fresh stack (see ``one``)
+    restarted: list[str] = []
+
     def one(plan: tuple[int, int, str, float, int]) -> Trial:
-        return run_trial(
-            *plan,
-            speed=args.speed,
-            timeout_s=args.timeout,
-            log_dir=args.logs,
-            lockstep=not args.paced,
-            composed=composed,
-            decoy=args.decoy,
-            prefork=prefork,
-        )
+        def attempt() -> Trial:
+            return run_trial(
+                *plan,
+                speed=args.speed,
+                timeout_s=args.timeout,
+                log_dir=args.logs,
+                lockstep=not args.paced,
+                composed=composed,
+                decoy=args.decoy,
+                prefork=prefork,
+            )
+
+        # a trial whose stack breaks runs once more on a fresh one before the run stops: a
+        # fault of the machine (a port, a process) passes and keeps the other trials' hours,
+        # a broken service breaks it again. In lockstep the second run gives what the first
+        # would have (the trial's seed decides it); it is said, and named in the JSON
+        try:
+            return attempt()
+        except StackError as exc:
+            why = f"trial {plan[0]} (seed {plan[1]}): {exc}"
+            console.print(f"bench docking: {why}; running it again on a fresh stack")
+            restarted.append(why)
+            return attempt()
 
     from swarmdock.tools.launcher import stack_env
     from swarmdock.tools.prefork import Preforker, service_modules
@@ -371,6 +388,8 @@ def docking_entry(argv: list[str]) -> int:
     trials.sort(key=lambda t: t.index)
     result = summarise(trials)
     result.update(seed=args.seed, mode="paced" if args.paced else "lockstep")
+    if restarted:  # (absent when none: a clean run's JSON is what it always was)
+        result["stacks_restarted"] = sorted(restarted)
     if args.decoy:
         result["decoy"] = True
     if args.paced and composed:  # in lockstep the JSON is the same either way
