@@ -112,28 +112,24 @@ def test_a_child_given_an_earlier_childs_pid_is_not_taken_for_exited(
     (stop 37) forked a trial's process with the pid of one that had exited, read it as exited
     at once with that one's status 0 ("service 'sim' exited with status 0 during start-up"),
     tore the stack down under it and lost 42 minutes of trials. Here the kernel is asked for
-    the reuse (``ns_last_pid``, as checkpoint/restore tools do) and the second child must run."""
+    the reuse (``ns_last_pid``, as checkpoint/restore tools do); the second child exits 2, and
+    that, not the first one's 0, must be its status."""
     try:
         NS_LAST_PID.write_text(NS_LAST_PID.read_text())
     except OSError as exc:
         pytest.skip(f"cannot choose the next pid here ({exc}): needs root")
-    argv = ["charger", "--mode", "peer", "--listen", f"tcp/127.0.0.1:{free_port()}"]
-    for _ in range(20):  # another process may take the pid between the write and the fork
+    for _ in range(50):  # another process may take the pid between the write and the fork
         first = zygote.spawn(["--version"], log=str(tmp_path / "first.log"))
         assert first.wait(30) == 0
         NS_LAST_PID.write_text(str(first.pid - 1))
-        second = zygote.spawn(argv, log=str(tmp_path / "second.log"))
+        second = zygote.spawn(["no-such-command"], log=str(tmp_path / "second.log"))
         if second.pid == first.pid:
             break
-        second.terminate()
-        second.wait(15)
+        assert second.wait(30) == 2
     else:
         pytest.skip("the kernel never gave the pid again")
-    with pytest.raises(subprocess.TimeoutExpired):
-        second.wait(2.0)
-    assert second.poll() is None and first.poll() == 0
-    second.send_signal(signal.SIGTERM)
-    assert second.wait(15) == 0, (tmp_path / "second.log").read_text()[-2000:]
+    assert second.wait(30) == 2 and first.poll() == 0
+    assert "unknown command" in (tmp_path / "second.log").read_text()
 
 
 def test_an_exit_is_the_childs_that_held_the_pid_then(zygote: Preforker) -> None:
