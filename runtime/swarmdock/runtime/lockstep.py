@@ -178,12 +178,8 @@ class Reporter:
             self._cond.notify_all()
 
     # --- the reporting thread ------------------------------------------------------------------
-    def snapshot(self) -> LockstepReport | None:
-        """The report now, or None while a thread of the service is busy."""
-        state = self._state()
-        return self._report(state) if state is not None else None
-
     def _state(self) -> _State | None:
+        """What the report would say now, or None while a thread of the service is busy."""
         with self._cond:
             now = self._now_ns()
             if not self._threads or len(self._waiting) < len(self._threads):
