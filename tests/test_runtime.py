@@ -414,14 +414,17 @@ def test_only_a_waking_inbox_ends_the_loops_wait(make_bus: Any) -> None:
         out = pub.publisher(key, latest_only=False)
         assert wait_for(out.matching, 10)
         threading.Timer(0.3, out.put, (beat,)).start()
+        # the quiet one sleeps the whole 3 s; the loud one's 30 s end at its arrival (a loaded
+        # machine may take seconds to deliver it: a shorter bound failed now and then in CI)
+        timeout_s = 3.0 if inbox is quiet else 30.0
         t0 = time.monotonic()
-        svc.wait(3.0)
+        svc.wait(timeout_s)
         waited = time.monotonic() - t0
         assert wait_for(lambda inbox=inbox: inbox.pending() > 0, 10)  # it arrived either way
         if inbox is quiet:
             assert waited >= 2.9, waited  # slept through it
         else:
-            assert waited < 2.5, waited  # woken by it
+            assert waited < 25.0, waited  # woken by it
 
 
 def test_services_of_one_process_share_a_session_and_leave_it_one_by_one(router: str) -> None:
