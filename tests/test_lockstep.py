@@ -199,6 +199,53 @@ def test_a_service_holds_what_arrives_during_a_step_and_says_when_it_is_done(
     done.set()
 
 
+def _poller(settings: ServiceSettings, rt: Runtime) -> None:
+    """A loop as docking's: a short wait on the bus, then a look at the clock; counts its wakes."""
+    rt.detail["wakes"] = 0
+    while not rt.stop.is_set():
+        rt.bus.wait(0.01)
+        rt.detail["wakes"] += 1
+
+
+def test_in_lockstep_a_short_wait_on_the_bus_ends_only_on_a_tick_or_idle_wait(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    """Nothing a service of the loop waits for moves without a tick or a message, which wake it
+    (the next step came at once), so its own 10 ms timeout does not wake it 100 times a
+    second: at most once per ``IDLE_WAIT_S`` while the world stands still."""
+    import time
+
+    from swarmdock.runtime.lockstep import IDLE_WAIT_S
+
+    sim: Bus = make_bus()
+    keys = Keys("swarmdock", "apad1")
+    clock = sim.publisher(keys.clock(), latest_only=False)
+    up = threading.Event()
+
+    def tick(t_ns: int) -> None:
+        clock.put(m.ClockTick(**STAMP, sim_time_ns=t_ns, speed=1.0))
+
+    def ticking() -> None:  # the first tick said until the service has it (it starts on it)
+        while not up.wait(0.05):
+            tick(0)
+
+    threading.Thread(target=ticking, daemon=True).start()
+    settings = client_settings(ServiceSettings, router, clock="sim", sim_lockstep=True)
+    svc = run_service("poller", settings, _poller)
+    up.set()
+    assert svc.rt is not None
+    rt, detail = svc.rt, svc.rt.detail
+    assert wait_for(lambda: "wakes" in detail, 20)
+    tick(MS)
+    assert wait_for(lambda: rt.clock.now_ns() == MS, 20)
+    time.sleep(0.2)  # the tick said until the service started is behind it
+    before, t0 = detail["wakes"], time.monotonic()
+    time.sleep(1.0)  # the world stands still
+    wakes, waited_s = detail["wakes"] - before, time.monotonic() - t0
+    assert wakes <= waited_s / IDLE_WAIT_S + 2, (wakes, waited_s)  # 10 ms: ~100 wakes
+    assert wakes >= 1, wakes  # it still looks now and then (and would see its stop)
+
+
 @heavy
 @pytest.mark.timeout(300)  # two lockstep trials of whole vehicles: ~45 s here
 def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:

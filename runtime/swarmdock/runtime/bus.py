@@ -34,7 +34,7 @@ import zenoh.shm
 
 from swarmdock.runtime.clock import BusClock
 from swarmdock.runtime.errors import BusError
-from swarmdock.runtime.lockstep import Counts, Reporter, step_of
+from swarmdock.runtime.lockstep import IDLE_WAIT_S, Counts, Reporter, step_of
 from swarmdock.runtime.log import kv
 from swarmdock.runtime.settings import ZenohSettings
 from swarmdock.schemas.codec import decode, encode
@@ -163,6 +163,7 @@ class Waker:
             if not self._flag:
                 if lockstep is not None:
                     lockstep.wait_begins(None)
+                    timeout_s = max(timeout_s, IDLE_WAIT_S)  # a tick or a message wakes it
                 self._cond.wait(timeout_s)
                 if lockstep is not None:
                     lockstep.wait_ends()

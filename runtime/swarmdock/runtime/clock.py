@@ -13,6 +13,7 @@ import threading
 import time
 from typing import TYPE_CHECKING, Protocol
 
+from swarmdock.runtime.lockstep import IDLE_WAIT_S
 from swarmdock.schemas.codec import decode
 from swarmdock.schemas.errors import DecodeError
 from swarmdock.schemas.messages import ClockTick
@@ -95,9 +96,11 @@ class ManualClock:
             while self._t_ns < t_ns and self.epoch == epoch:
                 if stop.is_set():
                     return False
-                if self.lockstep is not None:
+                if self.lockstep is None:
+                    self._cond.wait(0.05)
+                else:  # a tick wakes it (see lockstep.IDLE_WAIT_S)
                     self.lockstep.wait_begins(t_ns)
-                self._cond.wait(0.05)
+                    self._cond.wait(IDLE_WAIT_S)
                 if self.lockstep is not None:
                     self.lockstep.wait_ends()
         return not stop.is_set()

@@ -30,6 +30,13 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from swarmdock.schemas.messages import LockstepReport
 
+#: the longest a thread of a service in the loop waits on the wall clock before it looks again.
+#: In lockstep nothing it waits for moves without a tick or a message, and both wake it, so a
+#: service's own short timeout (docking's 10 ms: ~100 wake-ups a second) only woke it, and its
+#: reporter, for nothing: with 8 trials at once on 2 cores a trial's ~600 steps take ~45 s of
+#: wall time, ~75 ms a step. It bounds how soon a thread sees its service stop.
+IDLE_WAIT_S = 0.1
+
 
 class _Stamp(BaseModel):
     """The two fields of any message's stamp a lockstep inbox reads at arrival."""

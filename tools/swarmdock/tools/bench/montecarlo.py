@@ -268,8 +268,9 @@ def docking_entry(argv: list[str]) -> int:
         type=int,
         help="trials run at once, each its own stack and router. Lockstep results do not "
         "depend on it, and a lockstep trial waits on its own messages about half the time, so "
-        "the default there is twice the cores (8 trials on 2 cores: 75 s with 2 jobs, 66 s "
-        "with 4, 60 s with 8); paced results do, and the default there is 1",
+        "the default there is twice the cores (24 trials on 2 cores: 126 s with 3 jobs, "
+        "109-118 s with 4, 107-145 s with 6 or 8: more at once costs each trial more CPU); "
+        "paced results do, and the default there is 1",
     )
     layout = parser.add_mutually_exclusive_group()
     layout.add_argument(
