@@ -124,8 +124,11 @@ class Stack:
         voters: Sequence[str] = (),
         config: Path | None = None,
         prefork: Preforker | None = None,
+        logs_kept: bool = True,
     ) -> None:
         self.wiring = wiring
+        #: whether ``log_dir`` outlives the stack (an error names its files only then)
+        self.logs_kept = logs_kept
         #: warm starts: processes forked from an interpreter that has imported the services
         #: (when the environment is the zygote's; others start as usual)
         self.prefork = prefork
@@ -376,7 +379,11 @@ class Stack:
                     raise StackError(
                         f"service {service!r} exited with status "
                         f"{self.procs[unit].returncode} during start-up"
-                        + (f" (see {self.log_dir / (unit + '.log')})" if self.log_dir else "")
+                        + (
+                            f" (see {self.log_dir / (unit + '.log')})"
+                            if self.log_dir and self.logs_kept
+                            else ""
+                        )
                     )
         return missing
 

@@ -18,6 +18,7 @@ import json
 import os
 import statistics
 import sys
+import tempfile
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -63,6 +64,10 @@ STEP_CHUNK_S = 1.0
 LOCKSTEP_ENV = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
 
 
+#: the lines of each service log a trial whose stack broke prints (without ``--logs``)
+TAIL_LINES = 30
+
+
 def run_trial(
     index: int,
     seed: int,
@@ -77,6 +82,56 @@ def run_trial(
     composed: bool = False,
     decoy: bool = False,
     prefork: Preforker | None = None,
+) -> Trial:
+    """One docking attempt on a stack of its own. Its services' logs go to
+    ``log_dir/trialNNNN``, or without ``log_dir`` to a temporary directory: hundreds of trials
+    stay quiet (the band's 20 000 lines), and a trial whose stack breaks prints the last
+    :data:`TAIL_LINES` of each (a lockstep trial gives the same run again with ``--logs``)."""
+    kw: dict[str, Any] = dict(
+        speed=speed,
+        timeout_s=timeout_s,
+        lockstep=lockstep,
+        composed=composed,
+        decoy=decoy,
+        prefork=prefork,
+    )
+    if log_dir is not None:
+        return _trial(
+            index, seed, condition, distance_m, dock_index, log_dir / f"trial{index:04d}", **kw
+        )
+    with tempfile.TemporaryDirectory(prefix=f"swarmdock-trial{index:04d}-") as tmp:
+        try:
+            return _trial(
+                index, seed, condition, distance_m, dock_index, Path(tmp), kept=False, **kw
+            )
+        except StackError:
+            _print_tails(Path(tmp), index)
+            raise
+
+
+def _print_tails(trial_dir: Path, index: int) -> None:
+    for path in sorted(trial_dir.glob("*.log")):
+        lines = path.read_text(errors="replace").splitlines()[-TAIL_LINES:]
+        print(f"--- trial {index}: the last {len(lines)} lines of {path.name}", file=sys.stderr)
+        for line in lines:
+            print(line, file=sys.stderr)
+
+
+def _trial(
+    index: int,
+    seed: int,
+    condition: str,
+    distance_m: float,
+    dock_index: int,
+    trial_dir: Path,
+    *,
+    speed: float,
+    timeout_s: float,
+    lockstep: bool,
+    composed: bool,
+    decoy: bool,
+    prefork: Preforker | None,
+    kept: bool = True,
 ) -> Trial:
     from swarmdock.runtime.errors import ClockError
     from swarmdock.tools import wiring as wiring_mod
@@ -118,8 +173,9 @@ def run_trial(
         services=TRIAL_SERVICES,
         service_args=service_args,
         env=env,
-        log_dir=log_dir / f"trial{index:04d}" if log_dir else None,
+        log_dir=trial_dir,
         prefork=prefork,
+        logs_kept=kept,
     ) as stack:
         missing = stack.wait_alive(90)
         if missing:
@@ -134,7 +190,7 @@ def run_trial(
                 raise StackError(
                     f"trial {index} (seed {seed}): {exc}"
                     + (f"; exited: {dead}" if dead else "")
-                    + (f" (logs in {log_dir})" if log_dir else " (its log lines above)")
+                    + (f" (logs in {trial_dir})" if kept else " (its log lines above)")
                 ) from None
             outcome, duration_s, retries, message = r.outcome, r.duration_s, r.retries, r.message
             if outcome == "docked" and r.captured_amussel_id not in (None, ASKED):
@@ -306,7 +362,12 @@ def docking_entry(argv: list[str]) -> int:
         "fork from one that has imported the services once (~1.4 CPU s saved a trial, the "
         "same results)",
     )
-    parser.add_argument("--logs", type=Path, help="keep every trial's service logs here")
+    parser.add_argument(
+        "--logs",
+        type=Path,
+        help="keep every trial's service logs here (DIR/trialNNNN/); without it they live only "
+        "as long as their trial, and a trial whose stack breaks prints their last lines",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.jobs is None:
