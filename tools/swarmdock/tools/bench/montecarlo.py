@@ -19,6 +19,7 @@ import os
 import statistics
 import sys
 import tempfile
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -68,6 +69,29 @@ LOCKSTEP_ENV = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
 TAIL_LINES = 30
 
 
+@contextlib.contextmanager
+def _trial_logs(log_dir: Path | None, index: int) -> Iterator[tuple[Path, bool]]:
+    """Where a trial's services log, and whether it is kept: ``log_dir/trialNNNN``, or without
+    ``log_dir`` a temporary directory: hundreds of trials stay quiet (the band's 20 000 lines),
+    and a trial whose stack breaks prints the last :data:`TAIL_LINES` of each log (a lockstep
+    trial gives the same run again with ``--logs``)."""
+    if log_dir is not None:
+        yield log_dir / f"trial{index:04d}", True
+        return
+    with tempfile.TemporaryDirectory(prefix=f"swarmdock-trial{index:04d}-") as tmp:
+        try:
+            yield Path(tmp), False
+        except StackError:
+            for path in sorted(Path(tmp).glob("*.log")):
+                lines = path.read_text(errors="replace").splitlines()[-TAIL_LINES:]
+                print(
+                    f"--- trial {index}: the last {len(lines)} lines of {path.name}",
+                    file=sys.stderr,
+                )
+                print("\n".join(lines), file=sys.stderr)
+            raise
+
+
 def run_trial(
     index: int,
     seed: int,
@@ -82,56 +106,6 @@ def run_trial(
     composed: bool = False,
     decoy: bool = False,
     prefork: Preforker | None = None,
-) -> Trial:
-    """One docking attempt on a stack of its own. Its services' logs go to
-    ``log_dir/trialNNNN``, or without ``log_dir`` to a temporary directory: hundreds of trials
-    stay quiet (the band's 20 000 lines), and a trial whose stack breaks prints the last
-    :data:`TAIL_LINES` of each (a lockstep trial gives the same run again with ``--logs``)."""
-    kw: dict[str, Any] = dict(
-        speed=speed,
-        timeout_s=timeout_s,
-        lockstep=lockstep,
-        composed=composed,
-        decoy=decoy,
-        prefork=prefork,
-    )
-    if log_dir is not None:
-        return _trial(
-            index, seed, condition, distance_m, dock_index, log_dir / f"trial{index:04d}", **kw
-        )
-    with tempfile.TemporaryDirectory(prefix=f"swarmdock-trial{index:04d}-") as tmp:
-        try:
-            return _trial(
-                index, seed, condition, distance_m, dock_index, Path(tmp), kept=False, **kw
-            )
-        except StackError:
-            _print_tails(Path(tmp), index)
-            raise
-
-
-def _print_tails(trial_dir: Path, index: int) -> None:
-    for path in sorted(trial_dir.glob("*.log")):
-        lines = path.read_text(errors="replace").splitlines()[-TAIL_LINES:]
-        print(f"--- trial {index}: the last {len(lines)} lines of {path.name}", file=sys.stderr)
-        for line in lines:
-            print(line, file=sys.stderr)
-
-
-def _trial(
-    index: int,
-    seed: int,
-    condition: str,
-    distance_m: float,
-    dock_index: int,
-    trial_dir: Path,
-    *,
-    speed: float,
-    timeout_s: float,
-    lockstep: bool,
-    composed: bool,
-    decoy: bool,
-    prefork: Preforker | None,
-    kept: bool = True,
 ) -> Trial:
     from swarmdock.runtime.errors import ClockError
     from swarmdock.tools import wiring as wiring_mod
@@ -164,19 +138,22 @@ def _trial(
         ]
         env = LOCKSTEP_ENV
     stalls = 0
-    with Stack(
-        # in lockstep the simulator joins the vehicle's process and session too: every step's
-        # tick and reports then stay inside one session (the same results, ~20 % less time)
-        wiring_mod.composed(sim_wiring(), apart={"sim": "vehicle"} if lockstep else None)
-        if composed
-        else sim_wiring(),
-        services=TRIAL_SERVICES,
-        service_args=service_args,
-        env=env,
-        log_dir=trial_dir,
-        prefork=prefork,
-        logs_kept=kept,
-    ) as stack:
+    with (
+        _trial_logs(log_dir, index) as (trial_dir, kept),
+        Stack(
+            # in lockstep the simulator joins the vehicle's process and session too: every step's
+            # tick and reports then stay inside one session (the same results, ~20 % less time)
+            wiring_mod.composed(sim_wiring(), apart={"sim": "vehicle"} if lockstep else None)
+            if composed
+            else sim_wiring(),
+            services=TRIAL_SERVICES,
+            service_args=service_args,
+            env=env,
+            log_dir=trial_dir,
+            prefork=prefork,
+            logs_kept=kept,
+        ) as stack,
+    ):
         missing = stack.wait_alive(90)
         if missing:
             outcome, duration_s, retries, message = "error", 0.0, 0, f"not alive: {missing}"
@@ -188,7 +165,7 @@ def _trial(
             except (MissionError, ClockError) as exc:
                 dead = stack.dead()
                 raise StackError(
-                    f"trial {index} (seed {seed}): {exc}"
+                    str(exc)
                     + (f"; exited: {dead}" if dead else "")
                     + (f" (logs in {trial_dir})" if kept else " (its log lines above)")
                 ) from None
@@ -411,13 +388,17 @@ def docking_entry(argv: list[str]) -> int:
         # fault of the machine (a port, a process) passes and keeps the other trials' hours,
         # a broken service breaks it again. In lockstep the second run gives what the first
         # would have (the trial's seed decides it); it is said, and named in the JSON
+        trial = f"trial {plan[0]} (seed {plan[1]})"
         try:
             return attempt()
         except StackError as exc:
-            why = f"trial {plan[0]} (seed {plan[1]}): {exc}"
+            why = f"{trial}: {exc}"
             console.print(f"bench docking: {why}; running it again on a fresh stack")
             restarted.append(why)
+        try:
             return attempt()
+        except StackError as exc:
+            raise StackError(f"{trial}: {exc}") from None
 
     from swarmdock.tools.launcher import stack_env
     from swarmdock.tools.prefork import Preforker, service_modules
