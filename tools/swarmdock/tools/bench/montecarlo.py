@@ -393,7 +393,8 @@ def docking_entry(argv: list[str]) -> int:
             return attempt()
         except StackError as exc:
             why = f"{trial}: {exc}"
-            console.print(f"bench docking: {why}; running it again on a fresh stack")
+            # one plain line, as the last one is (a rich console wraps it at its width)
+            print(f"bench docking: {why}; running it again on a fresh stack", file=sys.stderr)
             restarted.append(why)
         try:
             return attempt()
