@@ -16,6 +16,7 @@ import pytest
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 from swarmdock.runtime.bus import Bus, open_session
+from swarmdock.runtime.connect import SharedSessions
 from swarmdock.runtime.service import Runtime, open_runtime
 from swarmdock.runtime.settings import ServiceSettings, ZenohSettings
 from swarmdock.schemas import messages as m
@@ -113,7 +114,11 @@ class ServiceThread:
     """A service's ``main`` running in a thread with a real runtime (bus on the router)."""
 
     def __init__(
-        self, name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]
+        self,
+        name: str,
+        settings: ServiceSettings,
+        main: Callable[[Any, Runtime], None],
+        sessions: SharedSessions | None = None,
     ) -> None:
         self.ready = threading.Event()
         self.error: BaseException | None = None
@@ -121,7 +126,7 @@ class ServiceThread:
 
         def run() -> None:
             try:
-                with open_runtime(name, settings) as rt:
+                with open_runtime(name, settings, sessions=sessions) as rt:
                     self.rt = rt
                     self.ready.set()
                     main(settings, rt)
@@ -149,9 +154,13 @@ def run_service() -> Iterator[Callable[..., ServiceThread]]:
     started: list[ServiceThread] = []
 
     def start(
-        name: str, settings: ServiceSettings, main: Callable[[Any, Runtime], None]
+        name: str,
+        settings: ServiceSettings,
+        main: Callable[[Any, Runtime], None],
+        sessions: SharedSessions | None = None,
     ) -> ServiceThread:
-        s = ServiceThread(name, settings, main)
+        """``sessions``: a composed process's shared sessions (else a session of its own)."""
+        s = ServiceThread(name, settings, main, sessions)
         started.append(s)
         return s
 

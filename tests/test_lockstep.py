@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.connect import SharedSessions
 from swarmdock.runtime.lockstep import (
     OwnCounts,
     _Stamp,
@@ -291,15 +292,22 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     assert attempt["time_to_dock_s"] > 0
 
 
-def _lockstep_sim(router: str, make_bus: Any, run_service: Any, **settings: Any) -> Any:
-    """A stepped lockstep simulator in a thread, and a way to step it (its reply's tick)."""
+def _lockstep_sim(
+    router: str,
+    make_bus: Any,
+    run_service: Any,
+    sessions: SharedSessions | None = None,
+    **settings: Any,
+) -> Any:
+    """A stepped lockstep simulator in a thread, and a way to step it (its reply's tick);
+    ``sessions``: the session it shares with services composed beside it."""
     from swarmdock.services.sim.config import SimSettings
     from swarmdock.services.sim.main import main as sim_main
 
     conf = client_settings(
         SimSettings, router, stepped=True, scenario="lake", sim_lockstep=True, **settings
     )
-    svc = run_service("sim", conf, sim_main)
+    svc = run_service("sim", conf, sim_main, sessions)
     bus: Bus = make_bus()
     key = svc.rt.keys.sim_step()
     assert wait_for(lambda: bool(list(bus.session.get(key, timeout=0.5))), 10)  # served
@@ -309,6 +317,46 @@ def _lockstep_sim(router: str, make_bus: Any, run_service: Any, **settings: Any)
         return bus.request(key, m.ClockTick, ask, timeout_s=30)
 
     return svc, step
+
+
+def test_a_service_on_the_simulators_own_session_hands_its_reports_over_at_the_same_steps(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    """Composed as a lockstep trial runs them (the simulator and a service on one session),
+    the service's reports skip the bus (no encode, put and decode for each of a trial's
+    ~7 600); apart, they go over it. The world steps the same either way."""
+    runs = {}
+    for composed in (True, False):
+        sessions = SharedSessions() if composed else None
+        try:
+            svc, step = _lockstep_sim(
+                router, make_bus, run_service, sessions, lockstep_services=["ticker"]
+            )
+            conf = client_settings(ServiceSettings, router, clock="sim", sim_lockstep=True)
+            ticker = run_service("ticker", conf, _ticker, sessions)
+            ends = [step(0.25).sim_time_ns for _ in range(4)]
+            runs[composed] = (
+                ends,
+                [t for t, _ in ticker.rt.detail["seen"]],
+                dict(svc.rt.detail["lockstep_reports"]),
+                svc.rt.detail["lockstep_steps"],
+            )
+            ticker.stop()
+            svc.stop()
+        finally:
+            if sessions is not None:
+                sessions.close()
+    (ends, seen, taken, steps), (ends_apart, seen_apart, taken_apart, steps_apart) = (
+        runs[True],
+        runs[False],
+    )
+    assert ends == ends_apart and ends[-1] >= 1_000_000_000
+    assert seen == seen_apart and len(seen) >= 10  # its 10 Hz timer, at the same times
+    assert steps == steps_apart
+    # one report at least for every step, handed over (before the simulator's barrier was up
+    # the service may have said a first one on the bus)
+    assert taken["handed_over"] >= steps and taken["on_the_bus"] <= 2, taken
+    assert taken_apart["handed_over"] == 0 and taken_apart["on_the_bus"] >= steps, taken_apart
 
 
 def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_start(

@@ -232,6 +232,64 @@ class Reporter:
                 last = state
 
 
+class LocalBarriers:
+    """Barriers that listen on a Zenoh session of this process, so that a reporter on the same
+    session hands its report over as it is instead of through the bus: a composed lockstep
+    trial (the simulator and every service on one session) says ~7 600 reports, and each
+    costs a JSON encode, a put, a callback and a validated decode. The reports are the same
+    objects the bus would carry; a reporter on another session (another process, another
+    host) still says them on the bus, and the barrier takes both."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        #: id of the session -> (the barrier's key expression, what takes a report)
+        self._by_session: dict[int, list[tuple[str, Callable[[LockstepReport], None]]]] = {}
+
+    def serve(
+        self, session: object, key_expr: str, deliver: Callable[[LockstepReport], None]
+    ) -> Callable[[], None]:
+        """Take reports said on ``session`` for keys in ``key_expr``; returns the undo."""
+        entry = (key_expr, deliver)
+        with self._lock:
+            self._by_session.setdefault(id(session), []).append(entry)
+
+        def undo() -> None:
+            with self._lock:
+                served = self._by_session.get(id(session), [])
+                if entry in served:
+                    served.remove(entry)
+                if not served:
+                    self._by_session.pop(id(session), None)
+
+        return undo
+
+    def for_key(self, session: object, key: str) -> Callable[[LockstepReport], None] | None:
+        """What takes a report said on ``session`` at ``key`` in this process, if anything."""
+        with self._lock:
+            served = self._by_session.get(id(session))
+            if not served:
+                return None
+            return next((d for expr, d in served if _matches(expr, key)), None)
+
+
+#: this process's barriers (the simulator's, when it shares its session with the services)
+LOCAL_BARRIERS = LocalBarriers()
+
+
+def report_publisher(
+    session: object, key: str, put: Callable[[LockstepReport], None]
+) -> Callable[[LockstepReport], None]:
+    """How a reporter says a report at ``key``: to a barrier on its own session in this
+    process when there is one (looked up at each report: the simulator may come up after the
+    service), else on the bus (``put``)."""
+
+    def publish(report: LockstepReport) -> None:
+        deliver = LOCAL_BARRIERS.for_key(session, key)
+        (deliver or put)(report)
+
+    return publish
+
+
 _MATCH: dict[tuple[str, str], bool] = {}
 
 

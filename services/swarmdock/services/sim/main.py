@@ -12,6 +12,7 @@ machine allows.
 from __future__ import annotations
 
 import argparse
+import collections
 import threading
 import time
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ from typing import Any
 
 from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.lockstep import (
+    LOCAL_BARRIERS,
     OwnCounts,
     Route,
     barrier_waits_for,
@@ -205,6 +207,12 @@ class Barrier:
         self.inbox = rt.bus.subscribe(
             m.LockstepReport, rt.keys.sim_lockstep_all(), latest_only=False
         )
+        #: reports handed over in this process (services on the simulator's own session)
+        self.local: collections.deque[m.LockstepReport] = collections.deque()
+        self._local_services: set[str] = set()
+        #: reports taken each way (status: ``lockstep_reports``)
+        self.taken = {"handed_over": 0, "on_the_bus": 0}
+        self.close = LOCAL_BARRIERS.serve(rt.bus.session, rt.keys.sim_lockstep_all(), self._take)
         self.alive = rt.bus.watch_alive(rt.keys.alive_all())
         self.expected = set(settings.lockstep_services) - {rt.name}
         self.reports: dict[str, m.LockstepReport] = {}
@@ -222,6 +230,24 @@ class Barrier:
         self._said_at = 0.0
         #: a liveliness key -> this vehicle's service it names (None: another's, or not ours)
         self._service_of: dict[str, str | None] = {}
+
+    def _take(self, report: m.LockstepReport) -> None:
+        self.local.append(report)
+        self.rt.bus.waker.notify()
+
+    def _take_reports(self) -> None:
+        for got in self.inbox.take():
+            # a service that hands its reports over no longer says them on the bus (one said
+            # there before the barrier was up could arrive after a newer one handed over)
+            if got.message.service in self.expected - self._local_services:
+                self.reports[got.message.service] = got.message
+                self.taken["on_the_bus"] += 1
+        while self.local:
+            r = self.local.popleft()
+            if r.service in self.expected:
+                self._local_services.add(r.service)
+                self.reports[r.service] = r
+                self.taken["handed_over"] += 1
 
     def _alive(self) -> set[str]:
         out = set()
@@ -264,9 +290,7 @@ class Barrier:
         limit_s = self.start_timeout_s if self.steps == 0 else self.timeout_s
         said_at = started
         while not self.rt.stop.is_set():
-            for got in self.inbox.take():
-                if got.message.service in self.expected:
-                    self.reports[got.message.service] = got.message
+            self._take_reports()
             alive = self._alive()
             self.seen |= alive & self.expected
             gone = (self.seen - alive) - self.gone
@@ -348,6 +372,20 @@ def run_lockstep(
     """The lockstep loop: at each wait the clock ticks and every service does its work for
     that time; then the world runs (commands read once) up to the next service's timer."""
     barrier = Barrier(settings, rt)
+    try:
+        _run_lockstep(settings, rt, advance, clock_pub, budget, barrier)
+    finally:
+        barrier.close()
+
+
+def _run_lockstep(
+    settings: SimSettings,
+    rt: Runtime,
+    advance: Advance,
+    clock_pub: Any,
+    budget: StepBudget,
+    barrier: Barrier,
+) -> None:
     loop0 = advance.hw[0].loop
     rt.detail["lockstep_waiting_for"] = sorted(barrier.expected)
     wall0 = time.monotonic()
@@ -361,6 +399,7 @@ def run_lockstep(
             lockstep_steps=barrier.steps,
             lockstep_stalls=barrier.stalls,
             lockstep_wait_s=round(barrier.wait_s, 2),
+            lockstep_reports=dict(barrier.taken),
         )
         if advance.duration_reached(settings.duration_s):
             break
