@@ -119,6 +119,10 @@ COMMANDS: dict[str, Command] = {
     "eval-detector": Command(
         "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
     ),
+    "calibrate-hue": Command(
+        "swarmdock.tools.calibrate:entry",
+        "fit the hue detector's thresholds to labelled frames of your own camera",
+    ),
     "bench": Command(
         "swarmdock.tools.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"
     ),

@@ -389,7 +389,8 @@ def _print_table(name: str, results: list[dict[str, Any]]) -> None:
     Console(width=max(100, 44 + 20 * len(results))).print(t)
 
 
-def _key_values(pairs: list[str]) -> dict[str, str]:
+def key_values(pairs: list[str]) -> dict[str, str]:
+    """``--set KEY=VALUE`` options as a dict (the value still a string: the model parses it)."""
     out = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
@@ -455,7 +456,7 @@ def entry(argv: list[str]) -> int:
         parser.error(f"--threshold {args.threshold}: a score, from 0 to 1")
     results = []
     try:
-        overrides = _key_values(args.settings)
+        overrides = key_values(args.settings)
         #: one per mounting (a model loads once), each with its card's threshold
         detectors: dict[Mounting, tuple[DetectFn, float]] = {}
         for k, path in enumerate(args.dataset):

@@ -1,0 +1,103 @@
+"""``swarmdock calibrate-hue`` on real frames of our lake camera, run as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from swarmdock.services.hue.config import HueSettings
+from swarmdock.tools import dataset
+
+HUE_SHIFT = 20  # OpenCV hue units (40 deg): red caps turn orange, out of the default band
+
+
+def calibrate_hue(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", "calibrate-hue", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def orange_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """40 lake-camera frames seen through a camera whose colours turn red caps orange (every
+    pixel's hue turned by :data:`HUE_SHIFT`): the defaults, chosen for red, miss them."""
+    root = tmp_path_factory.mktemp("orange")
+    assert dataset.entry(["--source", "lake", "--out", str(root), "--count", "40", "--seed",
+                          "991177", "--quiet"]) == 0  # fmt: skip
+    for path in sorted((root / "JPEGImages").glob("*.jpg")):
+        hsv = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2HSV)
+        hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + HUE_SHIFT) % 180).astype(np.uint8)
+        cv2.imwrite(str(path), cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    return root
+
+
+def test_calibration_finds_the_caps_of_a_camera_the_defaults_miss_and_writes_a_vehicle_section(
+    orange_set: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "hue.toml"
+    r = calibrate_hue(
+        "--dataset", str(orange_set), "--trials", "15", "--seed", "3", "--out", str(out), "--json",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    (row,) = result["sets"]
+    default, calibrated = row["held_out_default"], row["held_out_calibrated"]
+    # frames the search never saw: the defaults find (almost) no orange cap, the fit does
+    assert row["held_out_default"]["frames"] == 20 and row["calibration_default"]["frames"] == 20
+    assert calibrated["success_rate"] >= default["success_rate"] + 0.2, row
+    assert result["better_on_held_out"] and result["params"]["hue_low_max"] > 12
+    # the file is a vehicle file's section the hue service reads, with the chosen values
+    section = tomllib.loads(out.read_text())["services"]["hue"]
+    settings = HueSettings(**section)
+    assert {k: getattr(settings.params, k) for k in section["params"]} == pytest.approx(
+        result["params"]
+    )
+    # the same frames and seed give the same parameters
+    again = calibrate_hue("--dataset", str(orange_set), "--trials", "15", "--seed", "3", "--json")
+    assert json.loads(again.stdout)["params"] == result["params"]
+
+
+def test_a_held_fixed_setting_is_not_searched_and_nothing_better_writes_nothing(
+    orange_set: Path, tmp_path: Path
+) -> None:
+    """With the red band held at the defaults' (``--set``), nothing finds the orange caps: exit
+    1, said, and no file."""
+    out = tmp_path / "hue.toml"
+    r = calibrate_hue(
+        "--dataset", str(orange_set), "--trials", "4", "--seed", "3", "--json", "--out", str(out),
+        "--set", "hue_low_max=8", "--set", "hue_high_min=168", "--set", "sat_min=250",
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    result = json.loads(r.stdout)
+    assert result["params"]["hue_low_max"] == 8 and result["params"]["sat_min"] == 250
+    assert not result["better_on_held_out"] and not out.exists()
+    assert "nothing better than the defaults on the held-out frames" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["--dataset", "/nonexistent/set"], "--dataset /nonexistent/set: no such folder"),
+        (["--trials", "0"], "--trials must be at least 1"),
+        (["--holdout", "1"], "--holdout must be between 0 and 1"),
+        (["--set", "sat_min=lots"], "--set sat_min:"),
+        (["--set", "no_such_key=1"], "--set no_such_key:"),
+    ],
+)
+def test_bad_arguments_are_refused_in_one_line_with_exit_2(
+    orange_set: Path, args: list[str], said: str
+) -> None:
+    base = [] if "--dataset" in args else ["--dataset", str(orange_set)]
+    r = calibrate_hue(*base, *args)
+    assert r.returncode == 2 and said in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
