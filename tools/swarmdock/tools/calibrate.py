@@ -33,6 +33,7 @@ import numpy as np
 
 from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.errors import ToolError
+from swarmdock.tools.evaluate import add_mounting_option, mounting_of
 
 #: what the search may change, with its range: (kind, low, high) for "int" / "float", or
 #: ("choice", options). Everything else (the lens and mast calibration: ``focal_px``,
@@ -75,20 +76,15 @@ class Figures:
         return self.success_rate - fp_weight * self.false_positive_rate
 
 
-def load_set(path: Path, mounting: Mounting | None, limit: int | None) -> LabelledSet:
+def load_set(path: Path, mounting: Mounting, limit: int | None) -> LabelledSet:
     from swarmdock.tools.dataset import DatasetError, read
-    from swarmdock.tools.dataset import info as read_info
 
-    if not path.is_dir():
-        raise ToolError(f"--dataset {path}: no such folder")
     try:
         samples = read(path)[:limit]
     except DatasetError as exc:
         raise ToolError(f"--dataset {path}: {exc}") from None
     if len(samples) < 2:
         raise ToolError(f"--dataset {path}: {len(samples)} annotated image(s); at least 2")
-    if mounting is None:  # a generated set says how it is mounted; others are upright
-        mounting = Mounting(str(read_info(path).get("mounting", Mounting.UPRIGHT.value)))
     images = []
     for s in samples:
         img = cv2.imread(str(s.image_path))
@@ -262,18 +258,10 @@ def vehicle_section(result: dict[str, Any]) -> str:
 
 
 def _fixed(pairs: list[str]) -> dict[str, Any]:
-    from pydantic import ValidationError
-
-    from swarmdock.services.hue.params import HueParams
-    from swarmdock.tools.evaluate import key_values
+    from swarmdock.tools.evaluate import hue_params, key_values
 
     raw = key_values(pairs)
-    try:
-        parsed = HueParams(**raw)  # type: ignore[arg-type]
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        key = ".".join(str(x) for x in err["loc"])
-        raise ToolError(f"--set {key}: {err['msg']}") from None
+    parsed = hue_params(raw)
     return {k: getattr(parsed, k) for k in raw}
 
 
@@ -291,13 +279,7 @@ def entry(argv: list[str]) -> int:
         help="a labelled set of your camera's frames, VOC or YOLO (repeat: several sets, "
         "weighed alike)",
     )
-    parser.add_argument(
-        "--mounting",
-        choices=[m.value for m in Mounting],
-        action="append",
-        help="how the frames are mounted: once for every set or once per --dataset (default: "
-        "what a generated set records, else upright)",
-    )
+    add_mounting_option(parser)
     parser.add_argument("--trials", type=int, default=100, help="parameter sets tried (100)")
     parser.add_argument("--seed", type=int, default=0, help="the search's and the split's seed")
     parser.add_argument(
@@ -341,16 +323,14 @@ def entry(argv: list[str]) -> int:
     mountings = args.mounting or []
     if len(mountings) not in (0, 1, len(args.dataset)):
         parser.error("give --mounting once, or once per --dataset")
+    missing = next((p for p in args.dataset if not p.is_dir()), None)
+    if missing is not None:
+        print(f"calibrate-hue: --dataset {missing}: no such folder", file=sys.stderr)
+        return 2
     try:
         fixed = _fixed(args.set)
         sets = [
-            load_set(
-                p,
-                Mounting(mountings[i] if len(mountings) > 1 else mountings[0])
-                if mountings
-                else None,
-                args.limit,
-            )
+            load_set(p, mounting_of(p, i, mountings), args.limit)
             for i, p in enumerate(args.dataset)
         ]
         result = _run(args, sets, fixed)

@@ -36,7 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -49,6 +49,9 @@ from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
+
+if TYPE_CHECKING:
+    from swarmdock.services.hue.params import HueParams
 
 #: (x0, y0, x1, y1, score) in raw-frame pixels
 RawBox = tuple[float, float, float, float, float]
@@ -67,17 +70,9 @@ def make_detector(
     """The detector as a function of a frame, and the decision threshold its card chose (the
     nn's verifier's, else its model's; hue: 0, it scores nothing)."""
     if kind == "hue":
-        from pydantic import ValidationError
-
         from swarmdock.services.hue.detector import HueDetector
-        from swarmdock.services.hue.params import HueParams
 
-        try:
-            hue = HueDetector(HueParams(**(overrides or {})))  # type: ignore[arg-type]
-        except ValidationError as exc:
-            err = exc.errors()[0]
-            key = ".".join(str(x) for x in err["loc"])
-            raise ToolError(f"--set {key}: {err['msg']}") from None
+        hue = HueDetector(hue_params(overrides or {}))
 
         def detect_hue(img: np.ndarray) -> list[RawBox]:
             d = hue.detect(img, mounting)
@@ -127,6 +122,37 @@ def make_detector(
 
         return detect_nn, net.own_threshold
     raise ToolError(f"unknown detector {kind!r}: hue or nn")
+
+
+def hue_params(overrides: dict[str, str]) -> HueParams:
+    """The hue detector's parameters with ``--set`` overrides (strings, parsed by the model); a
+    bad one is refused naming it."""
+    from pydantic import ValidationError
+
+    from swarmdock.services.hue.params import HueParams
+
+    try:
+        return HueParams(**overrides)  # type: ignore[arg-type]
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(x) for x in err["loc"])
+        raise ToolError(f"--set {key}: {err['msg']}") from None
+
+
+def add_mounting_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--mounting",
+        choices=[m.value for m in Mounting],
+        action="append",
+        help="how the frames are mounted: once for every set or once per --dataset (default: "
+        "what a generated set records, else cw90, the camera twin's)",
+    )
+
+
+def mounting_of(path: Path, index: int, given: list[str]) -> Mounting:
+    """The mounting of the ``index``-th ``--dataset`` (see :func:`add_mounting_option`)."""
+    chosen = given[index] if len(given) > 1 else (given[0] if given else None)
+    return Mounting(chosen or str(read_info(path).get("mounting", "cw90")))
 
 
 def _flag(value: str) -> bool:
@@ -428,13 +454,7 @@ def entry(argv: list[str]) -> int:
         help="score above which the nn's best box counts as a frame's detection (default: the "
         "verifier's own score_threshold, without one the model's, else 0.35)",
     )
-    parser.add_argument(
-        "--mounting",
-        choices=[m.value for m in Mounting],
-        action="append",
-        help="how the frames are mounted: once for every set or once per --dataset (default: "
-        "what a generated set records, else cw90, the camera twin's)",
-    )
+    add_mounting_option(parser)
     parser.add_argument(
         "--set",
         dest="settings",
@@ -461,8 +481,7 @@ def entry(argv: list[str]) -> int:
         detectors: dict[Mounting, tuple[DetectFn, float]] = {}
         for k, path in enumerate(args.dataset):
             meta = read_info(path)
-            given = mountings[k] if len(mountings) > 1 else (mountings or [None])[0]
-            mounting = Mounting(given or str(meta.get("mounting", "cw90")))
+            mounting = mounting_of(path, k, mountings)
             if mounting not in detectors:
                 detectors[mounting] = make_detector(
                     args.detector,
