@@ -101,3 +101,41 @@ def test_bad_arguments_are_refused_in_one_line_with_exit_2(
     r = calibrate_hue(*base, *args)
     assert r.returncode == 2 and said in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+def calibrate_nn(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", "calibrate-nn", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_the_networks_threshold_is_chosen_on_the_cameras_own_frames(
+    orange_set: Path, tmp_path: Path
+) -> None:
+    """The shipped network and verifier score orange caps lower than the red ones it learnt:
+    on that camera's frames a lower threshold than the card's finds more of the held-out caps,
+    and it is written as the nn's vehicle-file section; what a false alarm costs moves the
+    choice (``--fp-weight``)."""
+    from swarmdock.services.nn.config import NnSettings
+
+    out = tmp_path / "nn.toml"
+    r = calibrate_nn("--dataset", str(orange_set), "--seed", "0", "--json", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    chosen = result["params"]["score_threshold"]
+    by_threshold = result["calibration_by_threshold"]
+    assert chosen < result["default_threshold"]
+    assert by_threshold[f"{chosen:g}"] == max(by_threshold.values())
+    (row,) = result["sets"]
+    assert row["held_out_calibrated"]["success_rate"] > row["held_out_default"]["success_rate"]
+    section = tomllib.loads(out.read_text())["services"]["nn"]
+    assert NnSettings(**section).score_threshold == chosen
+    # a false alarm at the lowest threshold weighs three times as much: that threshold scores less
+    costly = calibrate_nn("--dataset", str(orange_set), "--seed", "0", "--json", "--fp-weight", "3")
+    by_costly = json.loads(costly.stdout)["calibration_by_threshold"]
+    assert by_costly["0.2"] < by_threshold["0.2"]
+    bad = calibrate_nn("--dataset", str(orange_set), "--thresholds", "0.5", "1.5")
+    assert bad.returncode == 2 and "--thresholds: scores, from 0 to 1" in bad.stderr

@@ -1,17 +1,21 @@
-"""``swarmdock calibrate-hue``: the hue detector's thresholds fitted to labelled frames of one's
-own camera.
+"""``swarmdock calibrate-hue`` and ``calibrate-nn``: a detector fitted to labelled frames of
+one's own camera.
 
-The defaults were chosen on the camera twin; another camera, lens, water and light move the
-red band, the saturation and brightness floors and the shape checks. Given labelled frames (VOC
-or YOLO, as ``eval-detector`` reads them), each set is split by a seeded draw into a
-calibration part and a held-out part; Optuna's TPE sampler (seeded, one process: the same
-frames and seed give the same parameters) searches the parameters of
-:data:`SEARCH_SPACE` for the best mean over the sets of *success rate - fp_weight x
-false-positive rate* on the calibration parts (``eval-detector``'s definitions), starting from
-the defaults; the held-out parts then say whether that holds on frames the search never saw.
-The parameters are written as a ``[services.hue.params]`` section of a vehicle file
-(``swarmdock up --config``, ``swarmdock hue --config``) only when they beat the defaults on the
-held-out frames.
+The defaults were chosen on our renderers; another camera, lens, water and light move what
+separates a cap from the rest. Given labelled frames (VOC or YOLO, as ``eval-detector`` reads
+them), each set is split by a seeded draw into a calibration part and a held-out part. The
+objective is the model card's rule: the mean over the sets of *success rate - fp_weight x
+false-positive rate* (``eval-detector``'s definitions) on the calibration parts; the held-out
+parts then say whether the result holds on frames the search never saw, and a vehicle file's
+section (``swarmdock up --config``, ``swarmdock <service> --config``) is written only when it
+beats the defaults there.
+
+* ``calibrate-hue``: Optuna's TPE sampler (seeded, one process: the same frames and seed give
+  the same parameters) searches the hue parameters of :data:`SEARCH_SPACE`, starting from the
+  defaults; writes ``[services.hue.params]``.
+* ``calibrate-nn``: the network's decision threshold (``score_threshold``), swept over
+  ``--thresholds`` on its scores of every frame (the network and its verifier run once a frame);
+  writes ``[services.nn]``.
 
 Exit 0: calibrated and better on the held-out frames (written with ``--out``); 1: nothing
 better than the defaults on the held-out frames (nothing written); 2: a bad argument or set.
@@ -31,6 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import add_mounting_option, mounting_of
@@ -187,14 +192,33 @@ def calibrate(
     study.optimize(objective, n_trials=trials)
     chosen = {**fixed, **study.best_trial.params}
     base = dict(fixed)
+    result = summary(
+        sets,
+        parts,
+        lambda s, idx: (figures(base, s, idx), figures(chosen, s, idx)),
+        fp_weight=fp_weight,
+    )
+    params = {k: _plain(v) for k, v in sorted(chosen.items())}
+    return {"trials": trials, "seed": seed, "holdout": holdout, **result, "params": params}
+
+
+Scorer = Callable[["LabelledSet", list[int]], tuple["Figures", "Figures"]]
+
+
+def summary(
+    sets: list[LabelledSet],
+    parts: list[tuple[list[int], list[int]]],
+    score: Scorer,
+    *,
+    fp_weight: float,
+) -> dict[str, Any]:
+    """Defaults against calibrated on each set's two parts (``score``: both figures on some of a
+    set's frames), and whether the calibrated ones are better on the held-out frames."""
     per_set = []
     for s, (cal, held) in zip(sets, parts, strict=True):
         row: dict[str, Any] = {"dataset": str(s.path), "mounting": s.mounting.value}
         for part, idx in (("calibration", cal), ("held_out", held)):
-            if not idx:
-                continue
-            for name, p in (("default", base), ("calibrated", chosen)):
-                f = figures(p, s, idx)
+            for name, f in zip(("default", "calibrated"), score(s, idx), strict=True):
                 row[f"{part}_{name}"] = {
                     "frames": f.frames,
                     "success_rate": round(f.success_rate, 4),
@@ -203,27 +227,17 @@ def calibrate(
                 }
         per_set.append(row)
 
-    def mean_of(key: str) -> float | None:
-        vals = [r[key]["objective"] for r in per_set if key in r]
-        return round(float(np.mean(vals)), 4) if vals else None
+    def mean_of(key: str) -> float:
+        return round(float(np.mean([r[key]["objective"] for r in per_set])), 4)
 
-    held_default, held_calibrated = mean_of("held_out_default"), mean_of("held_out_calibrated")
     return {
-        "trials": trials,
-        "seed": seed,
-        "holdout": holdout,
         "fp_weight": fp_weight,
         "objective": f"mean over the sets of success_rate - {fp_weight:g} x false_positive_rate",
         "calibration_default": mean_of("calibration_default"),
         "calibration_calibrated": mean_of("calibration_calibrated"),
-        "held_out_default": held_default,
-        "held_out_calibrated": held_calibrated,
-        "better_on_held_out": (
-            held_default is not None
-            and held_calibrated is not None
-            and held_calibrated > held_default
-        ),
-        "params": {k: _plain(v) for k, v in sorted(chosen.items())},
+        "held_out_default": mean_of("held_out_default"),
+        "held_out_calibrated": mean_of("held_out_calibrated"),
+        "better_on_held_out": mean_of("held_out_calibrated") > mean_of("held_out_default"),
         "sets": per_set,
     }
 
@@ -244,14 +258,15 @@ def _toml_value(v: Any) -> str:
     return json.dumps(str(v))  # a TOML basic string is a JSON string
 
 
-def vehicle_section(result: dict[str, Any]) -> str:
-    """The chosen parameters as a vehicle file's ``[services.hue.params]`` section."""
+def vehicle_section(tool: str, section: str, result: dict[str, Any]) -> str:
+    """The chosen parameters as a vehicle file's ``section`` (``services.hue.params``, ...)."""
+    how = f"seed {result['seed']}" + (f", {result['trials']} trials" if "trials" in result else "")
     lines = [
-        "# swarmdock calibrate-hue: "
+        f"# swarmdock {tool}: "
         + ", ".join(str(s["dataset"]) for s in result["sets"])
-        + f" (seed {result['seed']}, {result['trials']} trials); {result['objective']}: held-out "
+        + f" ({how}); {result['objective']}: held-out "
         f"{result['held_out_default']} (defaults) -> {result['held_out_calibrated']}",
-        "[services.hue.params]",
+        f"[{section}]",
     ]
     lines += [f"{k} = {_toml_value(v)}" for k, v in result["params"].items()]
     return "\n".join(lines) + "\n"
@@ -265,10 +280,76 @@ def _fixed(pairs: list[str]) -> dict[str, Any]:
     return {k: getattr(parsed, k) for k in raw}
 
 
-def entry(argv: list[str]) -> int:
+#: the decision thresholds ``calibrate-nn`` tries by default: 0.20 to 0.90 by 0.05 (the model
+#: card's rule looked at 0.30-0.80)
+THRESHOLDS = tuple(round(0.2 + 0.05 * i, 2) for i in range(15))
+
+
+def nn_results(data: LabelledSet, detect: Callable[[np.ndarray], list[Any]]) -> list[Any]:
+    """Every frame's candidate boxes with their scores (the threshold is applied after)."""
+    from swarmdock.tools.evaluate import FrameResult
+
+    return [FrameResult(s, detect(img)) for s, img in zip(data.samples, data.images, strict=True)]
+
+
+def threshold_figures(results: list[Any], indices: list[int], threshold: float) -> Figures:
+    from swarmdock.tools.evaluate import frame_metrics
+
+    m = frame_metrics([results[i] for i in indices], decision_threshold=threshold, bands=False)
+    return Figures(m["success_rate"], m["false_positive_rate"], len(indices))
+
+
+def calibrate_threshold(
+    sets: list[LabelledSet],
+    results: list[list[Any]],
+    *,
+    thresholds: tuple[float, ...],
+    own: float,
+    seed: int,
+    holdout: float,
+    fp_weight: float,
+) -> dict[str, Any]:
+    """The threshold with the best objective on the calibration parts (a tie goes to the one
+    nearest the model's own), against the model's own threshold."""
+    parts = [split(len(s.samples), holdout, seed + k) for k, s in enumerate(sets)]
+    by_set = {id(s): r for s, r in zip(sets, results, strict=True)}
+
+    def mean_objective(t: float) -> float:
+        return float(
+            np.mean(
+                [
+                    threshold_figures(r, cal, t).objective(fp_weight)
+                    for r, (cal, _) in zip(results, parts, strict=True)
+                ]
+            )
+        )
+
+    scores = {t: mean_objective(t) for t in thresholds}
+    best = max(thresholds, key=lambda t: (round(scores[t], 9), -abs(t - own)))
+    result = summary(
+        sets,
+        parts,
+        lambda s, idx: (
+            threshold_figures(by_set[id(s)], idx, own),
+            threshold_figures(by_set[id(s)], idx, best),
+        ),
+        fp_weight=fp_weight,
+    )
+    return {
+        "seed": seed,
+        "holdout": holdout,
+        "default_threshold": round(own, 4),
+        "calibration_by_threshold": {f"{t:g}": round(v, 4) for t, v in scores.items()},
+        **result,
+        "params": {"score_threshold": best},
+    }
+
+
+def _parser(tool: str, summary_line: str, section: str) -> argparse.ArgumentParser:
+    """The options both tools take."""
     parser = argparse.ArgumentParser(
-        prog="swarmdock calibrate-hue",
-        description=(__doc__ or "").split("\n\n", 1)[1],
+        prog=f"swarmdock {tool}",
+        description=summary_line + "\n\n" + (__doc__ or "").split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
@@ -280,7 +361,6 @@ def entry(argv: list[str]) -> int:
         "weighed alike)",
     )
     add_mounting_option(parser)
-    parser.add_argument("--trials", type=int, default=100, help="parameter sets tried (100)")
     parser.add_argument("--seed", type=int, default=0, help="the search's and the split's seed")
     parser.add_argument(
         "--holdout",
@@ -295,6 +375,71 @@ def entry(argv: list[str]) -> int:
         help="what a false-positive frame costs against a found cap (1: the model card's rule; "
         "raise it where a false alarm is worse than a miss)",
     )
+    parser.add_argument("--limit", type=int, help="use only the first N images of each set")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help=f"write the [{section}] section here when it beats the defaults on the held-out "
+        "frames",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def _check(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if not 0.0 < args.holdout < 1.0:
+        parser.error("--holdout must be between 0 and 1 (exclusive)")
+    if not (args.fp_weight >= 0 and math.isfinite(args.fp_weight)):
+        parser.error("--fp-weight must be a number >= 0")
+    if args.limit is not None and args.limit < 2:
+        parser.error("--limit must be at least 2")
+    if len(args.mounting or []) not in (0, 1, len(args.dataset)):
+        parser.error("give --mounting once, or once per --dataset")
+
+
+def _sets(tool: str, args: argparse.Namespace) -> list[LabelledSet]:
+    missing = next((p for p in args.dataset if not p.is_dir()), None)
+    if missing is not None:
+        raise ToolError(f"--dataset {missing}: no such folder")
+    return [
+        load_set(p, mounting_of(p, i, args.mounting or []), args.limit)
+        for i, p in enumerate(args.dataset)
+    ]
+
+
+def _finish(tool: str, section: str, args: argparse.Namespace, result: dict[str, Any]) -> int:
+    """Print the result; write the section when it is better on the held-out frames."""
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print(tool, section, result)
+    if not result["better_on_held_out"]:
+        print(
+            f"{tool}: nothing better than the defaults on the held-out frames"
+            + ("; nothing written" if args.out else ""),
+            file=sys.stderr,
+        )
+        return 1
+    if args.out is not None:
+        try:
+            args.out.write_text(vehicle_section(tool, section, result))
+        except OSError as exc:
+            print(f"{tool}: --out {args.out}: {exc.strerror}", file=sys.stderr)
+            return 2
+        print(f"{tool}: wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+HUE_SECTION = "services.hue.params"
+
+
+def entry(argv: list[str]) -> int:
+    tool = "calibrate-hue"
+    parser = _parser(
+        tool, "The hue detector's thresholds fitted to labelled frames of one's own camera.",
+        HUE_SECTION,
+    )  # fmt: skip
+    parser.add_argument("--trials", type=int, default=100, help="parameter sets tried (100)")
     parser.add_argument(
         "--set",
         action="append",
@@ -303,59 +448,105 @@ def entry(argv: list[str]) -> int:
         help="a hue parameter held fixed, not searched (your lens's focal_px, camera_tilt_rad, "
         "cap_above_camera_m, roi_mode...)",
     )
-    parser.add_argument("--limit", type=int, help="use only the first N images of each set")
-    parser.add_argument(
-        "--out",
-        type=Path,
-        help="write the [services.hue.params] section here when it beats the defaults on the "
-        "held-out frames",
-    )
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error("--trials must be at least 1")
-    if not 0.0 < args.holdout < 1.0:
-        parser.error("--holdout must be between 0 and 1 (exclusive)")
-    if not (args.fp_weight >= 0 and math.isfinite(args.fp_weight)):
-        parser.error("--fp-weight must be a number >= 0")
-    if args.limit is not None and args.limit < 2:
-        parser.error("--limit must be at least 2")
-    mountings = args.mounting or []
-    if len(mountings) not in (0, 1, len(args.dataset)):
-        parser.error("give --mounting once, or once per --dataset")
-    missing = next((p for p in args.dataset if not p.is_dir()), None)
-    if missing is not None:
-        print(f"calibrate-hue: --dataset {missing}: no such folder", file=sys.stderr)
-        return 2
+    _check(parser, args)
     try:
         fixed = _fixed(args.set)
-        sets = [
-            load_set(p, mounting_of(p, i, mountings), args.limit)
-            for i, p in enumerate(args.dataset)
-        ]
-        result = _run(args, sets, fixed)
+        result = _run(args, _sets(tool, args), fixed)
     except ToolError as exc:
-        print(f"calibrate-hue: {exc}", file=sys.stderr)
+        print(f"{tool}: {exc}", file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(result))
-    else:
-        _print(result)
-    if not result["better_on_held_out"]:
-        print(
-            "calibrate-hue: nothing better than the defaults on the held-out frames"
-            + ("; nothing written" if args.out else ""),
-            file=sys.stderr,
-        )
-        return 1
-    if args.out is not None:
-        try:
-            args.out.write_text(vehicle_section(result))
-        except OSError as exc:
-            print(f"calibrate-hue: --out {args.out}: {exc.strerror}", file=sys.stderr)
-            return 2
-        print(f"calibrate-hue: wrote {args.out}", file=sys.stderr)
-    return 0
+    return _finish(tool, HUE_SECTION, args, result)
+
+
+NN_SECTION = "services.nn"
+
+
+def entry_nn(argv: list[str]) -> int:
+    tool = "calibrate-nn"
+    parser = _parser(
+        tool, "The network's decision threshold chosen on labelled frames of one's own camera.",
+        NN_SECTION,
+    )  # fmt: skip
+    parser.add_argument("--model", type=Path, help="ONNX model (default: the shipped one)")
+    parser.add_argument(
+        "--verifier", type=Path, help="the second look at its boxes (default: the shipped one)"
+    )
+    parser.add_argument(
+        "--no-verifier", action="store_true", help="the detector alone (verify = false)"
+    )
+    parser.add_argument(
+        "--thresholds",
+        type=float,
+        nargs="+",
+        default=list(THRESHOLDS),
+        help="the thresholds tried (default 0.2 to 0.9 by 0.05)",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (1)")
+    args = parser.parse_args(argv)
+    _check(parser, args)
+    if not all(0.0 <= t <= 1.0 for t in args.thresholds):  # nan too
+        parser.error("--thresholds: scores, from 0 to 1")
+    if args.threads < 1:
+        parser.error("--threads must be at least 1")
+    try:
+        result = _run_nn(args, _sets(tool, args))
+    except (ToolError, SwarmdockError, OSError) as exc:
+        print(f"{tool}: {exc}", file=sys.stderr)
+        return 2
+    return _finish(tool, NN_SECTION, args, result)
+
+
+def _run_nn(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from swarmdock.tools.evaluate import make_detector
+
+    overrides = {"verify": "false"} if args.no_verifier else {}
+    detectors: dict[Mounting, tuple[Callable[[np.ndarray], list[Any]], float]] = {}
+    results = []
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("the network on every frame", total=sum(len(s.images) for s in sets))
+        for s in sets:
+            if s.mounting not in detectors:  # (a model loads once per mounting)
+                detectors[s.mounting] = make_detector(
+                    "nn",
+                    mounting=s.mounting,
+                    model=args.model,
+                    verifier=args.verifier,
+                    threads=args.threads,
+                    overrides=overrides,
+                )
+            detect = detectors[s.mounting][0]
+
+            def counted(img: np.ndarray, detect: Any = detect) -> list[Any]:
+                bar.advance(task)
+                return list(detect(img))
+
+            results.append(nn_results(s, counted))
+    own = next(iter(detectors.values()))[1]
+    result = calibrate_threshold(
+        sets,
+        results,
+        thresholds=tuple(sorted(set(args.thresholds))),
+        own=own,
+        seed=args.seed,
+        holdout=args.holdout,
+        fp_weight=args.fp_weight,
+    )
+    # the threshold belongs to the model and verifier it was chosen for
+    chosen = dict(result["params"])
+    if args.model is not None:
+        chosen["model_path"] = str(args.model.resolve())
+    if args.no_verifier:
+        chosen["verify"] = False
+    elif args.verifier is not None:
+        chosen["verifier_path"] = str(args.verifier.resolve())
+    result["params"] = chosen
+    return result
 
 
 def _run(
@@ -385,18 +576,16 @@ def _run(
         )
 
 
-def _print(result: dict[str, Any]) -> None:
+def _print(tool: str, section: str, result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title=f"hue calibration: {result['objective']}")
+    t = Table(title=f"{tool}: {result['objective']}")
     for col in ("set", "part", "frames", "defaults: success / FP", "calibrated: success / FP"):
         t.add_column(col)
     for s in result["sets"]:
         for part in ("calibration", "held_out"):
-            d, c = s.get(f"{part}_default"), s.get(f"{part}_calibrated")
-            if d is None or c is None:
-                continue
+            d, c = s[f"{part}_default"], s[f"{part}_calibrated"]
             t.add_row(
                 Path(s["dataset"]).name,
                 part.replace("_", "-"),
@@ -405,4 +594,5 @@ def _print(result: dict[str, Any]) -> None:
                 f"{c['success_rate']:.1%} / {c['false_positive_rate']:.1%}",
             )
     Console().print(t)
-    print(vehicle_section(result), end="")  # as written: rich would wrap its comment line
+    if result["better_on_held_out"]:  # as it is written (rich would wrap its comment line)
+        print(vehicle_section(tool, section, result), end="")

@@ -123,6 +123,10 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.calibrate:entry",
         "fit the hue detector's thresholds to labelled frames of your own camera",
     ),
+    "calibrate-nn": Command(
+        "swarmdock.tools.calibrate:entry_nn",
+        "choose the network's decision threshold on labelled frames of your own camera",
+    ),
     "bench": Command(
         "swarmdock.tools.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"
     ),
