@@ -18,13 +18,21 @@ from swarmdock.tools import dataset
 HUE_SHIFT = 20  # OpenCV hue units (40 deg): red caps turn orange, out of the default band
 
 
-def calibrate_hue(*args: str) -> subprocess.CompletedProcess[str]:
+def swarmdock(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "calibrate-hue", *args],
+        [sys.executable, "-m", "swarmdock.tools", *args],
         capture_output=True,
         text=True,
         timeout=300,
     )
+
+
+def calibrate_hue(*args: str) -> subprocess.CompletedProcess[str]:
+    return swarmdock("calibrate-hue", *args)
+
+
+def calibrate_nn(*args: str) -> subprocess.CompletedProcess[str]:
+    return swarmdock("calibrate-nn", *args)
 
 
 @pytest.fixture(scope="module")
@@ -101,15 +109,6 @@ def test_bad_arguments_are_refused_in_one_line_with_exit_2(
     r = calibrate_hue(*base, *args)
     assert r.returncode == 2 and said in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
-
-
-def calibrate_nn(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "calibrate-nn", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def test_the_networks_threshold_is_chosen_on_the_cameras_own_frames(
