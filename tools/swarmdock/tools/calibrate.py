@@ -107,7 +107,7 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
     return sorted(int(i) for i in order[n_held:]), sorted(int(i) for i in order[:n_held])
 
 
-def figures(params: dict[str, Any], data: LabelledSet, indices: list[int]) -> Figures:
+def hue_figures(params: dict[str, Any], data: LabelledSet, indices: list[int]) -> Figures:
     """The hue detector with ``params`` on some frames of a set, scored as ``eval-detector``
     scores it."""
     from swarmdock.services.hue.detector import HueDetector
@@ -154,7 +154,7 @@ def defaults_in_space(fixed: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def calibrate(
+def search_hue(
     sets: list[LabelledSet],
     *,
     trials: int,
@@ -173,7 +173,7 @@ def calibrate(
         return float(
             np.mean(
                 [
-                    figures(params, s, cal).objective(fp_weight)
+                    hue_figures(params, s, cal).objective(fp_weight)
                     for s, (cal, _) in zip(sets, parts, strict=True)
                 ]
             )
@@ -195,7 +195,7 @@ def calibrate(
     result = summary(
         sets,
         parts,
-        lambda s, idx: (figures(base, s, idx), figures(chosen, s, idx)),
+        lambda s, idx: (hue_figures(base, s, idx), hue_figures(chosen, s, idx)),
         fp_weight=fp_weight,
     )
     params = {k: _plain(v) for k, v in sorted(chosen.items())}
@@ -565,7 +565,7 @@ def _run(
                 task, advance=1, description=f"calibrating the hue detector (best {best[0]:.3f})"
             )
 
-        return calibrate(
+        return search_hue(
             sets,
             trials=args.trials,
             seed=args.seed,
