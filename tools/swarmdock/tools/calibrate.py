@@ -37,6 +37,7 @@ import numpy as np
 
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting
+from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import add_mounting_option, mounting_of
 
@@ -103,7 +104,7 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
     """Calibration and held-out indices of a set of ``n`` frames (a seeded draw, so frames of
     one video or one scene spread over both parts; at least one frame in each)."""
     order = np.random.default_rng(seed).permutation(n)
-    n_held = min(n - 1, max(1, round(n * holdout))) if holdout > 0 else 0
+    n_held = min(n - 1, max(1, round(n * holdout)))
     return sorted(int(i) for i in order[n_held:]), sorted(int(i) for i in order[:n_held])
 
 
@@ -195,14 +196,15 @@ def search_hue(
     result = summary(
         sets,
         parts,
-        lambda s, idx: (hue_figures(base, s, idx), hue_figures(chosen, s, idx)),
+        lambda k, idx: (hue_figures(base, sets[k], idx), hue_figures(chosen, sets[k], idx)),
         fp_weight=fp_weight,
     )
     params = {k: _plain(v) for k, v in sorted(chosen.items())}
     return {"trials": trials, "seed": seed, "holdout": holdout, **result, "params": params}
 
 
-Scorer = Callable[["LabelledSet", list[int]], tuple["Figures", "Figures"]]
+#: both figures (defaults, calibrated) on some frames (indices) of the k-th set
+Scorer = Callable[[int, list[int]], tuple["Figures", "Figures"]]
 
 
 def summary(
@@ -215,10 +217,10 @@ def summary(
     """Defaults against calibrated on each set's two parts (``score``: both figures on some of a
     set's frames), and whether the calibrated ones are better on the held-out frames."""
     per_set = []
-    for s, (cal, held) in zip(sets, parts, strict=True):
+    for k, (s, (cal, held)) in enumerate(zip(sets, parts, strict=True)):
         row: dict[str, Any] = {"dataset": str(s.path), "mounting": s.mounting.value}
         for part, idx in (("calibration", cal), ("held_out", held)):
-            for name, f in zip(("default", "calibrated"), score(s, idx), strict=True):
+            for name, f in zip(("default", "calibrated"), score(k, idx), strict=True):
                 row[f"{part}_{name}"] = {
                     "frames": f.frames,
                     "success_rate": round(f.success_rate, 4),
@@ -312,7 +314,6 @@ def calibrate_threshold(
     """The threshold with the best objective on the calibration parts (a tie goes to the one
     nearest the model's own), against the model's own threshold."""
     parts = [split(len(s.samples), holdout, seed + k) for k, s in enumerate(sets)]
-    by_set = {id(s): r for s, r in zip(sets, results, strict=True)}
 
     def mean_objective(t: float) -> float:
         return float(
@@ -329,9 +330,9 @@ def calibrate_threshold(
     result = summary(
         sets,
         parts,
-        lambda s, idx: (
-            threshold_figures(by_set[id(s)], idx, own),
-            threshold_figures(by_set[id(s)], idx, best),
+        lambda k, idx: (
+            threshold_figures(results[k], idx, own),
+            threshold_figures(results[k], idx, best),
         ),
         fp_weight=fp_weight,
     )
@@ -397,12 +398,12 @@ def _check(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
         parser.error("give --mounting once, or once per --dataset")
 
 
-def _sets(tool: str, args: argparse.Namespace) -> list[LabelledSet]:
+def _sets(args: argparse.Namespace) -> list[LabelledSet]:
     missing = next((p for p in args.dataset if not p.is_dir()), None)
     if missing is not None:
         raise ToolError(f"--dataset {missing}: no such folder")
     return [
-        load_set(p, mounting_of(p, i, args.mounting or []), args.limit)
+        load_set(p, mounting_of(i, args.mounting or [], read_info(p)), args.limit)
         for i, p in enumerate(args.dataset)
     ]
 
@@ -454,7 +455,7 @@ def entry(argv: list[str]) -> int:
     _check(parser, args)
     try:
         fixed = _fixed(args.set)
-        result = _run(args, _sets(tool, args), fixed)
+        result = _run(args, _sets(args), fixed)
     except ToolError as exc:
         print(f"{tool}: {exc}", file=sys.stderr)
         return 2
@@ -492,7 +493,7 @@ def entry_nn(argv: list[str]) -> int:
     if args.threads < 1:
         parser.error("--threads must be at least 1")
     try:
-        result = _run_nn(args, _sets(tool, args))
+        result = _run_nn(args, _sets(args))
     except (ToolError, SwarmdockError, OSError) as exc:
         print(f"{tool}: {exc}", file=sys.stderr)
         return 2

@@ -149,10 +149,11 @@ def add_mounting_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def mounting_of(path: Path, index: int, given: list[str]) -> Mounting:
-    """The mounting of the ``index``-th ``--dataset`` (see :func:`add_mounting_option`)."""
+def mounting_of(index: int, given: list[str], meta: dict[str, object]) -> Mounting:
+    """The mounting of the ``index``-th ``--dataset``, whose ``swarmdock-dataset.json`` says
+    ``meta`` (see :func:`add_mounting_option`)."""
     chosen = given[index] if len(given) > 1 else (given[0] if given else None)
-    return Mounting(chosen or str(read_info(path).get("mounting", "cw90")))
+    return Mounting(chosen or str(meta.get("mounting", "cw90")))
 
 
 def _flag(value: str) -> bool:
@@ -481,7 +482,7 @@ def entry(argv: list[str]) -> int:
         detectors: dict[Mounting, tuple[DetectFn, float]] = {}
         for k, path in enumerate(args.dataset):
             meta = read_info(path)
-            mounting = mounting_of(path, k, mountings)
+            mounting = mounting_of(k, mountings, meta)
             if mounting not in detectors:
                 detectors[mounting] = make_detector(
                     args.detector,

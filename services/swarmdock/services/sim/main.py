@@ -212,7 +212,7 @@ class Barrier:
         self._local_services: set[str] = set()
         #: reports taken each way (status: ``lockstep_reports``)
         self.taken = {"handed_over": 0, "on_the_bus": 0}
-        self.close = LOCAL_BARRIERS.serve(rt.bus.session, rt.keys.sim_lockstep_all(), self._take)
+        self._unserve = LOCAL_BARRIERS.serve(rt.bus.session, rt.keys.sim_lockstep_all(), self._take)
         self.alive = rt.bus.watch_alive(rt.keys.alive_all())
         self.expected = set(settings.lockstep_services) - {rt.name}
         self.reports: dict[str, m.LockstepReport] = {}
@@ -231,6 +231,10 @@ class Barrier:
         #: a liveliness key -> this vehicle's service it names (None: another's, or not ours)
         self._service_of: dict[str, str | None] = {}
 
+    def close(self) -> None:
+        """No longer take reports handed over in the process."""
+        self._unserve()
+
     def _take(self, report: m.LockstepReport) -> None:
         self.local.append(report)
         self.rt.bus.waker.notify()
@@ -239,8 +243,9 @@ class Barrier:
         for got in self.inbox.take():
             # a service that hands its reports over no longer says them on the bus (one said
             # there before the barrier was up could arrive after a newer one handed over)
-            if got.message.service in self.expected - self._local_services:
-                self.reports[got.message.service] = got.message
+            service = got.message.service
+            if service in self.expected and service not in self._local_services:
+                self.reports[service] = got.message
                 self.taken["on_the_bus"] += 1
         while self.local:
             r = self.local.popleft()
