@@ -106,6 +106,17 @@ class ManualClock:
         return not stop.is_set()
 
 
+#: the last tick decoded in this process, with its bytes: in a composed process every
+#: service's clock receives each tick (eight decodes of the same bytes a step in a lockstep
+#: trial); ticks are only read, never changed, so the clocks share one
+_last_tick: tuple[bytes, ClockTick] | None = None
+
+
+def _remember_tick(payload: bytes, tick: ClockTick) -> None:
+    global _last_tick
+    _last_tick = (payload, tick)
+
+
 class BusClock(ManualClock):
     """Follows the simulator's ticks. Fed by a Zenoh subscriber callback (decoding a tiny JSON
     and notifying a condition; it never blocks)."""
@@ -130,11 +141,16 @@ class BusClock(ManualClock):
         self.owner: str | None = None
 
     def on_payload(self, payload: bytes) -> None:
-        try:
-            tick = decode(ClockTick, payload)
-        except DecodeError:
-            self.rejected += 1
-            return
+        last = _last_tick  # one read: another clock's callback may replace it meanwhile
+        if last is not None and last[0] == payload:
+            tick = last[1]
+        else:
+            try:
+                tick = decode(ClockTick, payload)
+            except DecodeError:
+                self.rejected += 1
+                return
+            _remember_tick(payload, tick)
         self.owner = tick.sender_id
         if self.waker is not None:
             waker = self.waker

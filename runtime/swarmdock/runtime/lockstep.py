@@ -180,9 +180,13 @@ class Reporter:
             self._waiting.pop(threading.get_ident(), None)
 
     def poke(self) -> None:
+        """Something reached the service: its counts changed. The reporting thread is woken
+        only while every thread of the service waits (a busy service reports once it waits:
+        ``wait_begins`` wakes it then; most arrivals find the service busy)."""
         with self._cond:
             self._dirty = True
-            self._cond.notify_all()
+            if self._threads and len(self._waiting) >= len(self._threads):
+                self._cond.notify_all()
 
     # --- the reporting thread ------------------------------------------------------------------
     def _state(self) -> _State | None:

@@ -230,13 +230,15 @@ class Renderer:
         gain = np.array(a.gain_bgr, np.float32)
         self._sky = np.broadcast_to((sky * gain)[:, None, :], (h, w, 3)).astype(np.float32)
         self._water = np.broadcast_to((water * gain)[:, None, :], (h, w, 3)).astype(np.float32)
+        #: the water's colour per row (the same in every column): rows of the frame are summed
+        #: from it, not read from the 3.7 MB image above
+        self._water_rows = np.ascontiguousarray(self._water[:, 0, :])
         self._gain = gain
         self._noise_u8 = [np.clip(n * a.noise_std, -40, 40) for n in self._noise]
 
     # ------------------------------------------------------------------------------------------
     def render(self, world: SimWorldState, *, channel: str = "rgb") -> Rendered:
         cam = self.camera
-        a = self.appearance
         h, w = self._h, self._w
         pan = world.pan_angle_rad
         yaw_c = world.apad.yaw_rad + pan
@@ -257,18 +259,8 @@ class Renderer:
         r1 = _row_clamp(np.ceil(horizon.max()) + 1, h)
         img = self._canvas  # reused: a fresh 3.7 MB buffer a frame costs its page faults
         img[:r0] = self._sky[:r0]
-        img[r1:] = self._water[r1:]
-        img[r0:r1] = np.where(sky_mask[r0:r1, :, None], self._sky[r0:r1], self._water[r0:r1])
-        # waves: a drifting texture, stronger near the camera, only on the water (the rows
-        # above r0 would only get +-0)
-        ox = int((yaw_c / (2 * math.pi)) * 1024 * 4 + t_s * 9) % 512
-        oy = int(t_s * 23 + world.wave_height_m * 40 * math.sin(t_s)) % 384
-        tex = self._texture[oy + r0 : oy + h, ox : ox + w]
-        depth_w = np.clip((self._rows[r0:] - horizon) / (h - horizon.min() + 1), 0, 1)
-        amp = a.wave_texture_strength * (0.4 + 0.6 * depth_w) * (1 + 4 * world.wave_height_m)
-        img[r0:] += ((tex - 0.5) * amp * ~sky_mask[r0:])[..., None]
+        self._draw_water(img, world, horizon, sky_mask, yaw_c, t_s, r0, r1)
         self._draw_shore(img, horizon, yaw_c)
-        self._draw_glare(img, horizon, yaw_c, t_s, r0)
         truths: list[GroundTruth] = []
         items = self._scene_items(world, yaw_c, pitch, roll, t_s)
         for _, kind, payload in sorted(items, key=lambda it: -it[0]):
@@ -279,13 +271,96 @@ class Renderer:
             else:
                 self._draw_flat(img, *payload)  # type: ignore[arg-type]
         self._draw_dock(img, world)
-        img += self._noise_u8[self._frame % 4] if a.noise_std > 0 else 0
+        up = self._to_u8(img, self._frame % 4)
         self._frame += 1
-        up = np.clip(img, 0, 255, out=img).astype(np.uint8)
         if channel == "ir":
             up = self._to_ir(up, truths)
         raw = self._to_raw(up)
         return Rendered(raw, truths)
+
+    # the frame's per-pixel float work in bands of rows that stay in the cache (whole-frame
+    # passes over 3.7 MB float images were memory-bound: ~10 ms a frame against ~7). Each pixel
+    # gets the same float operations in the same order as whole-frame numpy did, so the frames
+    # are bit for bit the ones the datasets and the kept Monte Carlo runs were made with.
+    def _draw_water(
+        self,
+        img: NDArray[np.float32],
+        world: SimWorldState,
+        horizon: NDArray[np.float32],
+        sky_mask: NDArray[np.bool_],
+        yaw_c: float,
+        t_s: float,
+        r0: int,
+        r1: int,
+    ) -> None:
+        """Rows from ``r0``: sky or water (per pixel up to ``r1``), the waves (a drifting
+        texture, stronger near the camera, only on the water: the rows above ``r0`` would get
+        only +-0) and the sun's glare and glitter."""
+        a, h, w = self.appearance, self._h, self._w
+        ox = int((yaw_c / (2 * math.pi)) * 1024 * 4 + t_s * 9) % 512
+        oy = int(t_s * 23 + world.wave_height_m * 40 * math.sin(t_s)) % 384
+        depth_scale = h - horizon.min() + 1
+        wave_gain = 1 + 4 * world.wave_height_m
+        glare = self._glare(horizon, yaw_c)
+        for c0 in range(r0, h, _BAND_ROWS):
+            c1 = min(h, c0 + _BAND_ROWS)
+            rows = self._rows[c0:c1]
+            tex = self._texture[oy + c0 : oy + c1, ox : ox + w]
+            depth_w = _clip((rows - horizon) / depth_scale, 0, 1)
+            amp = a.wave_texture_strength * (0.4 + 0.6 * depth_w) * wave_gain
+            waves = (tex - 0.5) * amp
+            if c0 < r1:  # rows from r1 on are water in every column: their mask is all 1
+                waves = waves * ~sky_mask[c0:c1]
+            mid = min(max(r1, c0), c1)  # rows c0..mid need the mask, mid..c1 are water
+            if mid > c0:
+                band = img[c0:mid]
+                band[:] = np.where(
+                    sky_mask[c0:mid, :, None], self._sky[c0:mid], self._water[c0:mid]
+                )
+                cv2.add(band, _three(waves[: mid - c0]), dst=band)
+            if c1 > mid:  # water + waves, a channel at a time from the row's colour
+                wr, wv = self._water_rows[mid:c1], waves[mid - c0 :]
+                cv2.merge([wv + wr[:, k : k + 1] for k in range(3)], dst=img[mid:c1])
+            if glare is not None:
+                cx, cy, sx, sy = glare
+                g = np.exp(-(((self._cols - cx) / sx) ** 2) - ((rows - cy) / sy) ** 2)
+                g *= rows > horizon
+                glow = np.asarray(g * a.glare_strength, np.float32)  # float32 already: no copy
+                cv2.add(img[c0:c1], _three(glow), dst=img[c0:c1])
+        if glare is not None and a.glitter_count > 0:
+            n, (cx, cy, sx, sy) = a.glitter_count, glare
+            rng = np.random.default_rng(int(t_s * 30) + 7)
+            xs = np.clip(rng.normal(cx, sx * 1.2, n), 0, w - 1).astype(int)
+            ys = np.clip(rng.normal(cy, sy * 1.2, n), 0, h - 1).astype(int)
+            keep = ys > horizon[0, xs]
+            img[ys[keep], xs[keep]] = 255.0
+
+    def _glare(
+        self, horizon: NDArray[np.float32], yaw_c: float
+    ) -> tuple[float, float, float, float] | None:
+        """The sun's glare on the water: its centre and spread (px), None when out of view."""
+        a = self.appearance
+        rel = math.atan2(math.sin(a.sun_azimuth_rad - yaw_c), math.cos(a.sun_azimuth_rad - yaw_c))
+        if abs(rel) > 1.2:
+            return None
+        f, w, h = self.camera.focal_px, self._w, self._h
+        cx = w / 2 + f * math.tan(rel)
+        h0 = float(horizon.mean())
+        cy = h0 + (h - h0) * (0.15 + 0.5 * min(1.0, a.sun_elevation_rad))
+        return cx, cy, 60 + 80 * a.sun_elevation_rad, 40 + 60 * a.sun_elevation_rad
+
+    def _to_u8(self, img: NDArray[np.float32], noise_index: int) -> U8:
+        """The float frame with the sensor's noise, clipped and cast (truncated) to 8 bits."""
+        up = np.empty(img.shape, np.uint8)
+        noise = self._noise_u8[noise_index] if self.appearance.noise_std > 0 else None
+        for c0 in range(0, self._h, _BAND_ROWS):
+            c1 = min(self._h, c0 + _BAND_ROWS)
+            band = img[c0:c1]
+            if noise is not None:
+                cv2.add(band, _three(noise[c0:c1, :, 0]), dst=band)
+            _clip(band, 0, 255)
+            up[c0:c1] = band  # numpy's float -> uint8 cast truncates, as astype does
+        return up
 
     def _to_raw(self, up: U8) -> U8:
         if self.camera.mounting == Mounting.CW90:
@@ -319,36 +394,6 @@ class Renderer:
         r1 = _row_clamp(np.ceil(horizon.max()) + 1, self._h)
         band = (self._rows[r0:r1] >= top) & (self._rows[r0:r1] < horizon)
         img[r0:r1][band] = np.array(self.appearance.shore_bgr, np.float32) * self._gain
-
-    def _draw_glare(
-        self,
-        img: NDArray[np.float32],
-        horizon: NDArray[np.floating[Any]],
-        yaw_c: float,
-        t_s: float,
-        r0: int = 0,
-    ) -> None:
-        """The sun's glare and glitter on the water (rows from ``r0``: above it, all sky)."""
-        a = self.appearance
-        rel = math.atan2(math.sin(a.sun_azimuth_rad - yaw_c), math.cos(a.sun_azimuth_rad - yaw_c))
-        if abs(rel) > 1.2:
-            return
-        f, w, h = self.camera.focal_px, self._w, self._h
-        cx = w / 2 + f * math.tan(rel)
-        h0 = float(horizon.mean())
-        cy = h0 + (h - h0) * (0.15 + 0.5 * min(1.0, a.sun_elevation_rad))
-        sx, sy = 60 + 80 * a.sun_elevation_rad, 40 + 60 * a.sun_elevation_rad
-        rows = self._rows[r0:]
-        g = np.exp(-(((self._cols - cx) / sx) ** 2) - ((rows - cy) / sy) ** 2)
-        g *= rows > horizon
-        img[r0:] += (g * a.glare_strength)[..., None]
-        n = a.glitter_count
-        if n > 0:
-            rng = np.random.default_rng(int(t_s * 30) + 7)
-            xs = np.clip(rng.normal(cx, sx * 1.2, n), 0, w - 1).astype(int)
-            ys = np.clip(rng.normal(cy, sy * 1.2, n), 0, h - 1).astype(int)
-            keep = ys > horizon[0, xs]
-            img[ys[keep], xs[keep]] = 255.0
 
     def _scene_items(
         self, world: SimWorldState, yaw_c: float, pitch: float, roll: float, t_s: float
@@ -585,6 +630,23 @@ class Renderer:
         xa, xb = max(0, x0), min(self._w, x0 + tw)
         if xb > xa:
             img[y0:, xa:xb] = tpl[:, xa - x0 : xb - x0].astype(np.float32) * gain
+
+
+#: rows in each band of the per-pixel passes (a band of the three-channel float image is 480 kB)
+_BAND_ROWS = 64
+
+
+def _clip(a: NDArray[np.float32], lo: float, hi: float) -> NDArray[np.float32]:
+    """``np.clip(a, lo, hi, out=a)`` without its wrappers (~10 us a call, and the bands make
+    many calls): the same values."""
+    np.maximum(a, lo, out=a)
+    return np.minimum(a, hi, out=a)
+
+
+def _three(plane: NDArray[np.float32]) -> NDArray[np.float32]:
+    """One float plane on the three channels, contiguous (the sums above are then plain
+    element-wise ones, ~5x faster than numpy's broadcast of a channel)."""
+    return np.asarray(cv2.merge([plane, plane, plane]), np.float32)
 
 
 def _row_clamp(row: float, height: int) -> int:
