@@ -139,14 +139,18 @@ class Reporter:
         publish: Callable[[LockstepReport], None],
         stamp: Callable[[], dict[str, Any]],
         held: Callable[[], int],
+        local: Callable[[], Callable[[LockstepReport], None] | None] | None = None,
     ) -> None:
         self.service = service
         self._now_ns = now_ns
         self._counts = counts
         self._publish = publish
+        #: what takes a report in this process now (a barrier on the same session), if any
+        self._local = local
         self._stamp = stamp
         self._held = held
         self._cond = threading.Condition()
+        self._last: _State | None = None  # the last report said
         self._threads: set[int] = set()
         #: thread -> (clock time it began waiting at, its deadline or None: any message)
         self._waiting: dict[int, tuple[int, int | None]] = {}
@@ -173,20 +177,41 @@ class Reporter:
             self._threads.add(me)
             self._waiting[me] = (self._now_ns(), deadline_ns)
             self._dirty = True
-            self._cond.notify_all()
+            if not self._hand_over():
+                self._cond.notify_all()
 
     def wait_ends(self) -> None:
         with self._cond:
             self._waiting.pop(threading.get_ident(), None)
 
     def poke(self) -> None:
-        """Something reached the service: its counts changed. The reporting thread is woken
-        only while every thread of the service waits (a busy service reports once it waits:
-        ``wait_begins`` wakes it then; most arrivals find the service busy)."""
+        """Something reached the service: its counts changed. Said only while every thread of
+        the service waits (a busy service reports once it waits: ``wait_begins`` says it then;
+        most arrivals find the service busy)."""
         with self._cond:
             self._dirty = True
-            if self._threads and len(self._waiting) >= len(self._threads):
+            all_wait = bool(self._threads) and len(self._waiting) >= len(self._threads)
+            if all_wait and not self._hand_over():
                 self._cond.notify_all()
+
+    def _hand_over(self, again: bool = False) -> bool:
+        """With ``_cond`` held: when a barrier of this process takes the reports, give it this
+        one at once, in the thread that changed it (no wake-up of the reporting thread: in a
+        composed lockstep trial that thread was ~9 % of the CPU). False: there is none, the
+        reporting thread says it on the bus (a put must not run under the waits' locks).
+
+        Lock order: a service's waker or clock, then this, then the counts, the inboxes and
+        the barrier's waker, which take no other lock; reports stay in order under ``_cond``."""
+        deliver = self._local() if self._local is not None else None
+        if deliver is None:
+            return False
+        self._dirty = False
+        state = self._state()
+        if state is not None and (state != self._last or again):
+            deliver(self._report(state))
+            self.reports += 1
+            self._last = state
+        return True
 
     # --- the reporting thread ------------------------------------------------------------------
     def _state(self) -> _State | None:
@@ -218,7 +243,6 @@ class Reporter:
         )
 
     def _run(self) -> None:
-        last: _State | None = None
         while True:
             with self._cond:
                 if not self._dirty and not self._closed:
@@ -226,14 +250,16 @@ class Reporter:
                 if self._closed:
                     return
                 again, self._dirty = not self._dirty, False
+                if self._hand_over(again):
+                    continue
             state = self._state()
             if state is None:
                 continue
             # the report is built only when it is said (most wake-ups change nothing)
-            if state != last or again:
+            if state != self._last or again:
                 self._publish(self._report(state))
                 self.reports += 1
-                last = state
+                self._last = state
 
 
 class LocalBarriers:
@@ -288,10 +314,14 @@ def report_publisher(
     service), else on the bus (``put``)."""
 
     def publish(report: LockstepReport) -> None:
-        deliver = LOCAL_BARRIERS.for_key(session, key)
-        (deliver or put)(report)
+        (local_barrier(session, key) or put)(report)
 
     return publish
+
+
+def local_barrier(session: object, key: str) -> Callable[[LockstepReport], None] | None:
+    """What takes a report said on ``session`` at ``key`` in this process now, if anything."""
+    return LOCAL_BARRIERS.for_key(session, key)
 
 
 _MATCH: dict[tuple[str, str], bool] = {}

@@ -27,7 +27,7 @@ from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.clock import BusClock, Clock, WallClock
 from swarmdock.runtime.connect import SharedSessions, connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
-from swarmdock.runtime.lockstep import Counts, Reporter, report_publisher
+from swarmdock.runtime.lockstep import Counts, Reporter, local_barrier, report_publisher
 from swarmdock.runtime.log import kv, setup
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.errors import SwarmdockError
@@ -236,7 +236,16 @@ def _lockstep(rt: Runtime) -> Reporter | None:
     key = rt.keys.sim_lockstep(rt.name)
     pub = bus.publisher(key, latest_only=False, counted=False)
     publish = report_publisher(bus.session, key, pub.put)
-    reporter = Reporter(rt.name, clock.now_ns, bus.counts, publish, rt.stamp, bus.held)
+    session = bus.session
+    reporter = Reporter(
+        rt.name,
+        clock.now_ns,
+        bus.counts,
+        publish,
+        rt.stamp,
+        bus.held,
+        local=lambda: local_barrier(session, key),
+    )
     bus.lockstep = clock.lockstep = reporter
     clock.waker = bus.waker
     reporter.start()
