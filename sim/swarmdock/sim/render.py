@@ -306,7 +306,7 @@ class Renderer:
             c1 = min(h, c0 + _BAND_ROWS)
             rows = self._rows[c0:c1]
             tex = self._texture[oy + c0 : oy + c1, ox : ox + w]
-            depth_w = _clip((rows - horizon) / depth_scale, 0, 1)
+            depth_w = np.clip((rows - horizon) / depth_scale, 0, 1)
             amp = a.wave_texture_strength * (0.4 + 0.6 * depth_w) * wave_gain
             waves = (tex - 0.5) * amp
             if c0 < r1:  # rows from r1 on are water in every column: their mask is all 1
@@ -358,7 +358,7 @@ class Renderer:
             band = img[c0:c1]
             if noise is not None:
                 cv2.add(band, _three(noise[c0:c1, :, 0]), dst=band)
-            _clip(band, 0, 255)
+            np.clip(band, 0, 255, out=band)
             up[c0:c1] = band  # numpy's float -> uint8 cast truncates, as astype does
         return up
 
@@ -634,13 +634,6 @@ class Renderer:
 
 #: rows in each band of the per-pixel passes (a band of the three-channel float image is 480 kB)
 _BAND_ROWS = 64
-
-
-def _clip(a: NDArray[np.float32], lo: float, hi: float) -> NDArray[np.float32]:
-    """``np.clip(a, lo, hi, out=a)`` without its wrappers (~10 us a call, and the bands make
-    many calls): the same values."""
-    np.maximum(a, lo, out=a)
-    return np.minimum(a, hi, out=a)
 
 
 def _three(plane: NDArray[np.float32]) -> NDArray[np.float32]:
