@@ -294,8 +294,15 @@ class Barrier:
         started = time.monotonic()
         limit_s = self.start_timeout_s if self.steps == 0 else self.timeout_s
         said_at = started
+        woke = True
         while not self.rt.stop.is_set():
             self._take_reports()
+            if woke and self.before_start is not None and not self._all_at(t_ns):
+                # a report came, and another is still due at this step: nothing else to look
+                # at yet (~12 reports a step each wake this loop). A service that left is
+                # found on the first pass that no report woke
+                woke = self.rt.bus.wait(0.02)
+                continue
             alive = self._alive()
             self.seen |= alive & self.expected
             gone = (self.seen - alive) - self.gone
@@ -363,8 +370,20 @@ class Barrier:
             if now - said_at > 0.5:
                 again()
                 said_at = now
-            self.rt.bus.wait(0.02)
+            woke = self.rt.bus.wait(0.02)
         return t_ns + 1
+
+    def _all_at(self, t_ns: int) -> bool:
+        """Every service waited for has reported at step ``t_ns`` (what it reported is then
+        checked in full)."""
+        reports = self.reports
+        for service in self.expected:
+            if service in self.gone:
+                continue
+            r = reports.get(service)
+            if r is None or r.sim_time_ns != t_ns:
+                return False
+        return True
 
 
 def run_lockstep(
