@@ -287,22 +287,31 @@ class Barrier:
 
     #: wall seconds of unchanged reports at the start before the world begins
     SETTLE_S = 1.0
+    #: the longest the barrier goes without a full pass (liveliness, stalls) while reports
+    #: keep waking it
+    FULL_PASS_S = 0.1
 
     def wait(self, t_ns: int, again: Any) -> int:
         """Wait at step ``t_ns``; return the time of the next wait. ``again()`` says the step's
         clock tick again now and then (a service that came up late takes it)."""
         started = time.monotonic()
         limit_s = self.start_timeout_s if self.steps == 0 else self.timeout_s
-        said_at = started
+        said_at = full_at = started
         woke = True
         while not self.rt.stop.is_set():
             self._take_reports()
-            if woke and self.before_start is not None and not self._all_at(t_ns):
+            if (
+                woke
+                and self.before_start is not None
+                and time.monotonic() - full_at < self.FULL_PASS_S
+                and not self._all_at(t_ns)
+            ):
                 # a report came, and another is still due at this step: nothing else to look
-                # at yet (~12 reports a step each wake this loop). A service that left is
-                # found on the first pass that no report woke
+                # at yet (~12 reports a step each wake this loop). A service that left, or a
+                # stall, is found on the first pass that no report woke, or within FULL_PASS_S
                 woke = self.rt.bus.wait(0.02)
                 continue
+            full_at = time.monotonic()
             alive = self._alive()
             self.seen |= alive & self.expected
             gone = (self.seen - alive) - self.gone
