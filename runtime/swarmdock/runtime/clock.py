@@ -112,11 +112,6 @@ class ManualClock:
 _last_tick: tuple[bytes, ClockTick] | None = None
 
 
-def _remember_tick(payload: bytes, tick: ClockTick) -> None:
-    global _last_tick
-    _last_tick = (payload, tick)
-
-
 class BusClock(ManualClock):
     """Follows the simulator's ticks. Fed by a Zenoh subscriber callback (decoding a tiny JSON
     and notifying a condition; it never blocks)."""
@@ -141,6 +136,7 @@ class BusClock(ManualClock):
         self.owner: str | None = None
 
     def on_payload(self, payload: bytes) -> None:
+        global _last_tick
         last = _last_tick  # one read: another clock's callback may replace it meanwhile
         if last is not None and last[0] == payload:
             tick = last[1]
@@ -150,7 +146,7 @@ class BusClock(ManualClock):
             except DecodeError:
                 self.rejected += 1
                 return
-            _remember_tick(payload, tick)
+            _last_tick = (payload, tick)
         self.owner = tick.sender_id
         if self.waker is not None:
             waker = self.waker

@@ -144,7 +144,7 @@ class Reporter:
         self.service = service
         self._now_ns = now_ns
         self._counts = counts
-        self._publish = publish
+        self._publish = publish  # on the bus, when no barrier of this process takes it
         #: what takes a report in this process now (a barrier on the same session), if any
         self._local = local
         self._stamp = stamp
@@ -304,19 +304,6 @@ class LocalBarriers:
 
 #: this process's barriers (the simulator's, when it shares its session with the services)
 LOCAL_BARRIERS = LocalBarriers()
-
-
-def report_publisher(
-    session: object, key: str, put: Callable[[LockstepReport], None]
-) -> Callable[[LockstepReport], None]:
-    """How a reporter says a report at ``key``: to a barrier on its own session in this
-    process when there is one (looked up at each report: the simulator may come up after the
-    service), else on the bus (``put``)."""
-
-    def publish(report: LockstepReport) -> None:
-        (local_barrier(session, key) or put)(report)
-
-    return publish
 
 
 def local_barrier(session: object, key: str) -> Callable[[LockstepReport], None] | None:

@@ -27,7 +27,7 @@ from swarmdock.runtime.bus import Bus
 from swarmdock.runtime.clock import BusClock, Clock, WallClock
 from swarmdock.runtime.connect import SharedSessions, connect
 from swarmdock.runtime.errors import ClockError, RuntimeError_
-from swarmdock.runtime.lockstep import Counts, Reporter, local_barrier, report_publisher
+from swarmdock.runtime.lockstep import Counts, Reporter, local_barrier
 from swarmdock.runtime.log import kv, setup
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.schemas.errors import SwarmdockError
@@ -235,13 +235,12 @@ def _lockstep(rt: Runtime) -> Reporter | None:
         return None
     key = rt.keys.sim_lockstep(rt.name)
     pub = bus.publisher(key, latest_only=False, counted=False)
-    publish = report_publisher(bus.session, key, pub.put)
     session = bus.session
     reporter = Reporter(
         rt.name,
         clock.now_ns,
         bus.counts,
-        publish,
+        pub.put,
         rt.stamp,
         bus.held,
         local=lambda: local_barrier(session, key),

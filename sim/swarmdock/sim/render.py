@@ -229,10 +229,9 @@ class Renderer:
         )
         gain = np.array(a.gain_bgr, np.float32)
         self._sky = np.broadcast_to((sky * gain)[:, None, :], (h, w, 3)).astype(np.float32)
-        self._water = np.broadcast_to((water * gain)[:, None, :], (h, w, 3)).astype(np.float32)
-        #: the water's colour per row (the same in every column): rows of the frame are summed
-        #: from it, not read from the 3.7 MB image above
-        self._water_rows = np.ascontiguousarray(self._water[:, 0, :])
+        #: the water's colour per row (the same in every column): the frame's water rows are
+        #: summed from it, no full image of it is kept
+        self._water_rows = np.ascontiguousarray(water * gain, np.float32)
         self._gain = gain
         self._noise_u8 = [np.clip(n * a.noise_std, -40, 40) for n in self._noise]
 
@@ -315,7 +314,7 @@ class Renderer:
             if mid > c0:
                 band = img[c0:mid]
                 band[:] = np.where(
-                    sky_mask[c0:mid, :, None], self._sky[c0:mid], self._water[c0:mid]
+                    sky_mask[c0:mid, :, None], self._sky[c0:mid], self._water_rows[c0:mid, None, :]
                 )
                 cv2.add(band, _three(waves[: mid - c0]), dst=band)
             if c1 > mid:  # water + waves, a channel at a time from the row's colour
@@ -457,7 +456,7 @@ class Renderer:
                 0,
                 -20,
                 20,
-                (self._water[int(min(y, self._h - 1)), 0]).tolist(),
+                (self._water_rows[int(min(y, self._h - 1))]).tolist(),
                 -1,
             )
 
@@ -514,7 +513,7 @@ class Renderer:
         # reflection: a dim, smeared, less saturated copy below the water line
         refl = a.reflection_strength
         if refl > 0 and not docked:
-            water_col = self._water[int(np.clip(p_wl[1], 0, self._h - 1)), 0]
+            water_col = self._water_rows[int(np.clip(p_wl[1], 0, self._h - 1))]
             col = (1 - refl) * water_col + refl * 0.55 * np.array(
                 a.cap_bgr, np.float32
             ) * self._gain
