@@ -68,6 +68,8 @@ class ManualClock:
         self.epoch = 0
         #: lockstep simulation: told whenever a thread sleeps on this clock, and until when
         self.lockstep: Reporter | None = None
+        #: lockstep: each sleeping thread's deadline (a tick short of every one wakes none)
+        self._sleepers: dict[int, int] = {}
 
     @property
     def speed(self) -> float:
@@ -78,10 +80,21 @@ class ManualClock:
 
     def set_ns(self, t_ns: int, speed: float | None = None) -> None:
         with self._cond:
+            moved = t_ns > self._t_ns
             self._t_ns = max(self._t_ns, t_ns)  # never backwards
             if speed is not None:
                 self._speed = speed
-            self._cond.notify_all()
+            lockstep = self.lockstep
+            if lockstep is None:
+                self._cond.notify_all()
+                return
+            # lockstep: a sleeper whose deadline is still ahead would only wake to say it
+            # waits at the new time (40 ticks a simulated second; the camera's deadline comes
+            # every fourth). Its reporter says so for it (Reporter._state), and wakes none
+            if not self._sleepers or min(self._sleepers.values()) <= self._t_ns:
+                self._cond.notify_all()
+            if moved:
+                lockstep.poke()
 
     def reset_ns(self, t_ns: int) -> None:
         """Set the clock back: a new epoch; every sleeper wakes (its deadline was in the old one)."""
@@ -98,9 +111,12 @@ class ManualClock:
                     return False
                 if self.lockstep is None:
                     self._cond.wait(0.05)
-                else:  # a tick wakes it (see lockstep.IDLE_WAIT_S)
+                else:  # a tick at its deadline wakes it (see lockstep.IDLE_WAIT_S)
+                    me = threading.get_ident()
+                    self._sleepers[me] = t_ns
                     self.lockstep.wait_begins(t_ns)
                     self._cond.wait(IDLE_WAIT_S)
+                    self._sleepers.pop(me, None)
                 if self.lockstep is not None:
                     self.lockstep.wait_ends()
         return not stop.is_set()

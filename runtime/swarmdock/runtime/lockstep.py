@@ -220,8 +220,10 @@ class Reporter:
             now = self._now_ns()
             if not self._threads or len(self._waiting) < len(self._threads):
                 return None
-            if any(t0 != now for t0, _ in self._waiting.values()):
-                return None  # a thread has not yet seen this step
+            if any(t0 != now and (d is None or d <= now) for t0, d in self._waiting.values()):
+                # a thread has not yet seen this step (one asleep on the clock until later has:
+                # nothing wakes it before its deadline, and the clock does not wake it)
+                return None
             deadlines = [d for _, d in self._waiting.values() if d is not None]
             on_messages = any(d is None for _, d in self._waiting.values())
         sent, arrived = self._counts.snapshot()

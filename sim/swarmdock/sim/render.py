@@ -233,7 +233,9 @@ class Renderer:
         #: summed from it, no full image of it is kept
         self._water_rows = np.ascontiguousarray(water * gain, np.float32)
         self._gain = gain
-        self._noise_u8 = [np.clip(n * a.noise_std, -40, 40) for n in self._noise]
+        #: the sensor's noise on the three channels already (adding a plane merged to three
+        #: channels for each band cost 0.5 ms a frame)
+        self._noise_u8 = [_three(np.clip(n[:, :, 0] * a.noise_std, -40, 40)) for n in self._noise]
 
     # ------------------------------------------------------------------------------------------
     def render(self, world: SimWorldState, *, channel: str = "rgb") -> Rendered:
@@ -356,7 +358,7 @@ class Renderer:
             c1 = min(self._h, c0 + _BAND_ROWS)
             band = img[c0:c1]
             if noise is not None:
-                cv2.add(band, _three(noise[c0:c1, :, 0]), dst=band)
+                cv2.add(band, noise[c0:c1], dst=band)
             np.clip(band, 0, 255, out=band)
             up[c0:c1] = band  # numpy's float -> uint8 cast truncates, as astype does
         return up
