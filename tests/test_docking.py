@@ -3,6 +3,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -23,6 +24,7 @@ from swarmdock.services.motion.condition import ConditionSwitch
 from swarmdock.services.motion.watchdog import CommandWatchdog
 from swarmdock.sim.render import Renderer
 
+from .conftest import client_settings, frame_header, wait_for
 from .test_perception import scene
 
 P = m.DockingPhase
@@ -339,10 +341,9 @@ def test_machine_follows_the_condition_unless_forced() -> None:
     assert forced.regulator() == CALM
 
 
-@pytest.mark.parametrize("pan_error_rad", [-0.05, -0.02, 0.0, 0.03, 0.06])
-def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
-    r = Renderer(seed=2)
-    world = m.SimWorldState(
+def pan_world(pan_error_rad: float) -> m.SimWorldState:
+    """The twin's world with the pan on dock 1, ``pan_error_rad`` off its preset."""
+    return m.SimWorldState(
         sender_id="t",
         capture_ns=0,
         publish_ns=0,
@@ -358,7 +359,12 @@ def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
         seed=0,
         sim_time_ns=0,
     )
-    frame = r.render(world).raw
+
+
+@pytest.mark.parametrize("pan_error_rad", [-0.05, -0.02, 0.0, 0.03, 0.06])
+def test_sift_alignment_measures_the_pan_error(pan_error_rad: float) -> None:
+    r = Renderer(seed=2)
+    frame = r.render(pan_world(pan_error_rad)).raw
     found = DockAligner(r.template).measure(frame, m.Mounting.CW90)
     assert found is not None and found.matches >= 8
     assert found.offset_rad == pytest.approx(-pan_error_rad, abs=0.004)
@@ -463,6 +469,87 @@ def test_align_gate_measures_only_a_settled_pan_for_a_while_after_each_command()
     assert not g.admit(6100 * ms, pan_moving=False, dock_index=1)  # still moving
     g.pan(7000 * ms, dock_index=1, target_rad=1.57, moving=False, commands=2)
     assert g.admit(7100 * ms, pan_moving=False, dock_index=1)
+    g.docking(False)  # docking left its pan phase: no SIFT, window or not
+    assert not g.admit(7400 * ms, pan_moving=False, dock_index=1)
+    g.docking(None)  # a docking state that does not say: the window alone decides
+    assert g.admit(7700 * ms, pan_moving=False, dock_index=1)
+    g.docking(True)
+    assert g.admit(8000 * ms, pan_moving=False, dock_index=1)
+
+
+def test_the_align_service_measures_only_while_docking_takes_the_alignment(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    from swarmdock.runtime.frames import encode_jpeg
+    from swarmdock.services.align.config import AlignSettings
+    from swarmdock.services.align.main import main as align_main
+
+    svc = run_service("align", client_settings(AlignSettings, router), align_main)
+    rt = svc.rt
+    bus = make_bus()
+    out = bus.subscribe(m.PanAlignment, rt.keys.pan_alignment(), latest_only=False)
+    pan_pub = bus.publisher(rt.keys.pan_state(), latest_only=False)
+    state_pub = bus.publisher(rt.keys.docking_state(), latest_only=True)
+    frame_pub = bus.publisher(rt.keys.frame("rgb"), latest_only=True)
+    raw = Renderer(seed=2).render(pan_world(0.03)).raw
+    jpeg = encode_jpeg(raw)
+    frame_key = rt.keys.frame("rgb")
+    ms = 1_000_000
+    got: list[m.PanAlignment] = []
+
+    def frame(seq: int) -> None:
+        """Frame ``seq`` (captured at seq x 300 ms), once the service has taken it (put again
+        only until its subscription is up: a frame put twice could be measured late)."""
+        seen = rt.bus.counters.received[frame_key]
+        header = frame_header(
+            capture_ns=seq * 300 * ms, publish_ns=seq * 300 * ms, seq=seq, dock_index=1
+        )
+        header = header.model_copy(update={"height_px": raw.shape[0], "width_px": raw.shape[1]})
+        frame_pub.put_frame(header, jpeg)
+        while seq == 1 and not wait_for(lambda: rt.bus.counters.received[frame_key] > seen, 0.5):
+            frame_pub.put_frame(header, jpeg)
+        assert wait_for(lambda: rt.bus.counters.received[frame_key] > seen, 10)
+
+    def says(aligning: bool | None) -> None:
+        state = m.DockingState(
+            sender_id="apad1/docking", capture_ns=1, publish_ns=1, phase="pan", aligning=aligning
+        )  # type: ignore[arg-type]
+        assert wait_for(
+            lambda: state_pub.put(state) or rt.detail.get("docking_aligning", "-") == aligning, 10
+        )
+
+    def alignment_of(seq: int) -> m.PanAlignment:
+        assert wait_for(
+            lambda: (
+                bool(got.extend(a.message for a in out.take()))
+                or any(a.capture_ns == seq * 300 * ms for a in got)
+            ),
+            10,
+        )
+        return next(a for a in got if a.capture_ns == seq * 300 * ms)
+
+    rest = m.PanState(
+        sender_id="apad1/camera",
+        capture_ns=1,
+        publish_ns=1,
+        angle_rad=math.pi / 2 + 0.03,
+        target_angle_rad=math.pi / 2,
+        dock_index=1,
+        moving=False,
+    )  # type: ignore[arg-type]
+    assert wait_for(lambda: pan_pub.put(rest) or rt.bus.counters.received[rt.keys.pan_state()] > 0)
+    frame(1)  # no docking state heard: the window alone decides
+    a = alignment_of(1)
+    assert a.found and a.offset_rad == pytest.approx(-0.03, abs=0.004)
+    says(False)  # docking left its pan phase
+    for seq in (2, 3, 4):
+        frame(seq)
+    says(True)
+    frame(5)
+    assert alignment_of(5).found
+    # the frames taken while docking did not want it were never measured (the service works
+    # through its frames in order: a measurement of one would have come before frame 5's)
+    assert [x.capture_ns // (300 * ms) for x in got] == [1, 5]
 
 
 def test_the_watchdog_zeroes_at_once_when_the_commander_goes() -> None:

@@ -73,6 +73,11 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             assert any("camera on dock 0" in e.message for e in mission.log), [
                 e.message for e in mission.log
             ]
+            # and it followed docking out of that phase: no SIFT while docked
+            align = stack.bus.request(  # type: ignore[union-attr]
+                stack.keys.service_status("align"), m.ServiceStatus, timeout_s=5.0
+            )
+            assert align is not None and align.detail["docking_aligning"] is False, align
             kinds = [e.kind for e in mission.log]
             assert (
                 m.DockingEventKind.TARGET_FOUND in kinds

@@ -311,7 +311,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.docking_state()),
         "DockingState",
         "docking",
-        "mission, scheduler, dashboard",
+        "mission, scheduler, dashboard, align (`aligning`: measures only then)",
         Delivery.LATEST,
     ),
     KeySpec(

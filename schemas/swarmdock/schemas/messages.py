@@ -182,6 +182,9 @@ class DockingState(Message):
     condition: WaterCondition = WaterCondition.CALM
     occupied_docks: dict[str, Id] = Field(default_factory=dict)
     reason: str = Field(default="", max_length=300)
+    #: whether docking now takes the align service's fine-alignment (its pan phase, with
+    #: alignment on): the align service's SIFT runs only then. None: not said (measure as if so)
+    aligning: bool | None = None
 
 
 class DockingEventKind(StrEnum):

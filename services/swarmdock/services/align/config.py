@@ -16,6 +16,10 @@ class AlignSettings(ServiceSettings):
     #: measurements per second at most, and only this long after the pan came to rest
     rate_hz: float = Field(default=5.0, gt=0.0, le=30.0)
     window_s: float = Field(default=4.0, gt=0.0, le=60.0)
+    #: measure only while the docking service says it takes the alignment (its state's
+    #: ``aligning``: the pan phase of an attempt), once it has said so either way; off: every
+    #: settled frame of the window, whatever docking does
+    follow_docking: bool = True
     focal_px: float = Field(default=525.0, gt=0.0)
     strip_fraction: float = Field(default=0.22, gt=0.0, le=1.0)
     min_matches: int = Field(default=8, ge=2)

@@ -36,10 +36,17 @@ def main(settings: AlignSettings, rt: Runtime) -> None:
     gate = MeasureGate(rate_hz=settings.rate_hz, window_s=settings.window_s)
     frame_in = rt.bus.subscribe(m.FrameHeader, rt.keys.frame("rgb"), latest_only=True, frames=True)
     pan_in = rt.bus.subscribe(m.PanState, rt.keys.pan_state(), latest_only=False, wakes=False)
+    docking_in = rt.bus.subscribe(
+        m.DockingState, rt.keys.docking_state(), latest_only=True, wakes=False
+    )
     pub = rt.bus.publisher(rt.keys.pan_alignment(), latest_only=True)
     measured = 0
     while not rt.stop.is_set():
         rt.bus.wait(0.05)
+        got_state = docking_in.latest()
+        if got_state is not None and settings.follow_docking:
+            gate.docking(got_state.message.aligning)
+            rt.detail["docking_aligning"] = got_state.message.aligning
         for p in pan_in.take():
             s = p.message
             gate.pan(

@@ -117,6 +117,7 @@ class DockingService:
             condition=mc.condition,
             occupied_docks={str(d): mid for d, mid in mc.occupied.items()},
             reason=mc.reason[:300],
+            aligning=self.s.align and mc.phase == m.DockingPhase.PAN,
         )
 
     def gather(self, now_ns: int) -> Inputs:
