@@ -288,6 +288,8 @@ class TrackingFilter:
             1.0 / max(1, p.scatter_window),
             p.scatter_scale_max,
         )
+        #: how far back cycles are kept for a replay (ns; read every cycle)
+        self._history_ns = int((p.replay_window_s + p.cycle_s) * 1e9)
         #: the newest capture time each source reported on (found or not): who is listening
         self.heard: dict[str, int] = {}
         self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # F, Q per cycle length
@@ -378,11 +380,12 @@ class TrackingFilter:
         else:
             self.pending = [m for m in self.pending if m.capture_ns > t_ns]
         cyc = _Cycle(t_ns, mine, yaw_change_rad=yaw_change_rad)
-        self.history.append(cyc)
-        window_ns = int((self.params.replay_window_s + self.params.cycle_s) * 1e9)
-        while len(self.history) > 1 and self.history[0].t_ns < t_ns - window_ns:
-            self.history.pop(0)
-        return self._run(cyc, self.history[-2].t_ns if len(self.history) > 1 else None)
+        history = self.history
+        history.append(cyc)
+        oldest_ns = t_ns - self._history_ns
+        while len(history) > 1 and history[0].t_ns < oldest_ns:
+            history.pop(0)
+        return self._run(cyc, history[-2].t_ns if len(history) > 1 else None)
 
     def _replay_from(self, idx: int) -> None:
         first = self.history[idx]
@@ -631,12 +634,23 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
-            inside = [self._gate(m) for m, _ in cands]
-            passed = [c for c, ok in zip(cands, inside, strict=True) if ok]
-            if self.confirmed:
-                for (m, _), ok in zip(cands, inside, strict=True):
-                    self._judge(m.source, ok)
-            self.counts["gated"] += len(cands) - len(passed)
+            # each candidate gated (and judged, once confirmed) in one pass: _gate and _judge
+            # inline, as this runs for every source every cycle
+            passed = []
+            last_z, judge = self.last_z, self.confirmed
+            reach = p.gate_norm + p.gate_growth_norm * self.coast
+            rate, reliability = p.reliability_rate, self.reliability
+            for c in cands:
+                m = c[0]
+                ok = last_z is None or (
+                    math.hypot(m.ex_norm - last_z[0], m.ey_norm - last_z[1]) <= reach
+                )
+                if ok:
+                    passed.append(c)
+                if judge:
+                    reliability[m.source] = (1 - rate) * reliability.get(m.source, 1.0) + rate * ok
+            if len(passed) < len(cands):
+                self.counts["gated"] += len(cands) - len(passed)
             if (
                 not passed
                 and self._tentative_of_the_other()
