@@ -87,7 +87,9 @@ SPEC = ServiceSpec(
     AlignSettings,
     main,
     description="Pan fine-alignment: finds the dock housing (SIFT + FLANN against a template "
-    "image) in frames taken with the pan at rest and publishes the correction.",
+    "image) in frames taken with the pan at rest, while the docking service aligns the pan "
+    "(its state's 'aligning'; follow_docking=false: whenever the pan settled), and publishes "
+    "the correction.",
 )
 
 
