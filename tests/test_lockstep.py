@@ -283,6 +283,9 @@ def test_bench_docking_in_lockstep_gives_one_json_for_one_seed() -> None:
     alone, beside = (json.loads(r.stdout) for r in runs)
     # without --logs the services' log lines stay out of the run's output (the band: 20 000)
     assert all(b"service up" not in r.stderr for r in runs), runs[0].stderr[-2000:]
+    # stderr is no terminal here: no bar, but a plain line says how far it is, and at the end
+    assert b"bench docking: 1/1 trials done (" in runs[0].stderr, runs[0].stderr[-2000:]
+    assert b"bench docking: 2/2 trials done (" in runs[1].stderr, runs[1].stderr[-2000:]
     assert len(beside["attempts"]) == 2 and "composed" not in alone
     assert json.dumps(alone["attempts"][0]) == json.dumps(beside["attempts"][0])
     result = alone

@@ -19,6 +19,7 @@ import os
 import statistics
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -263,6 +264,14 @@ def summarise(trials: list[Trial]) -> dict[str, Any]:
     }
 
 
+#: how often a run whose stderr is no terminal says how far it is (wall seconds)
+PLAIN_PROGRESS_S = 30.0
+
+
+def _min_s(seconds: float) -> str:
+    return f"{int(seconds // 60)} min {int(seconds % 60)} s"
+
+
 def docking_entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock bench docking",
@@ -417,14 +426,28 @@ def docking_entry(argv: list[str]) -> int:
         ThreadPoolExecutor(max_workers=args.jobs) as pool,
     ):
         task = bar.add_task("docking trials", total=args.trials)
+        # on a log file or a pipe rich draws no bar: a plain line now and then, and at the end
+        plain, started = not console.is_terminal, time.monotonic()
+        said = started
         try:
             for t in (f.result() for f in as_completed([pool.submit(one, p) for p in plans])):
                 trials.append(t)
+                docked = sum(x.outcome == "docked" for x in trials)
                 bar.update(
-                    task,
-                    advance=1,
-                    description=f"docking trials ({sum(x.outcome == 'docked' for x in trials)}/{len(trials)} docked)",
+                    task, advance=1, description=f"docking trials ({docked}/{len(trials)} docked)"
                 )
+                now = time.monotonic()
+                if plain and (now - said >= PLAIN_PROGRESS_S or len(trials) == args.trials):
+                    said = now
+                    done, left_s = len(trials), (now - started) / len(trials)
+                    left_s *= args.trials - done
+                    print(
+                        f"bench docking: {done}/{args.trials} trials done ({docked} docked) in "
+                        f"{_min_s(now - started)}"
+                        + (f", ~{_min_s(left_s)} left" if done < args.trials else ""),
+                        file=sys.stderr,
+                        flush=True,
+                    )
         except StackError as exc:  # the stack broke under a trial: the others would too
             pool.shutdown(wait=True, cancel_futures=True)
             print(f"bench docking: {exc}", file=sys.stderr)
