@@ -634,23 +634,14 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
-            # each candidate gated (and judged, once confirmed) in one pass: _gate and _judge
-            # inline, as this runs for every source every cycle
             passed = []
-            last_z, judge = self.last_z, self.confirmed
-            reach = p.gate_norm + p.gate_growth_norm * self.coast
-            rate, reliability = p.reliability_rate, self.reliability
-            for c in cands:
-                m = c[0]
-                ok = last_z is None or (
-                    math.hypot(m.ex_norm - last_z[0], m.ey_norm - last_z[1]) <= reach
-                )
+            for c in cands:  # each candidate gated, and judged once the track is confirmed
+                ok = self._gate(c[0])
                 if ok:
                     passed.append(c)
-                if judge:
-                    reliability[m.source] = (1 - rate) * reliability.get(m.source, 1.0) + rate * ok
-            if len(passed) < len(cands):
-                self.counts["gated"] += len(cands) - len(passed)
+                if self.confirmed:
+                    self._judge(c[0].source, ok)
+            self.counts["gated"] += len(cands) - len(passed)
             if (
                 not passed
                 and self._tentative_of_the_other()
