@@ -106,7 +106,11 @@ def test_a_camera_sends_raw_frames_to_its_own_consumers_by_default(
     got: list[Any] = []
     assert wait_for(lambda: bool(got.extend(frames.take())) or len(got) >= 1, 15)
     assert got[-1].message.encoding == encoding
+    # the image is still Zenoh's buffer (a frame a consumer skips is never copied out of it);
+    # read, it is copied once into bytes
+    assert not isinstance(got[-1].raw, bytes)
     assert decode_image(got[-1].message, got[-1].payload).shape == (480, 640, 3)
+    assert isinstance(got[-1].raw, bytes) and got[-1].payload is got[-1].raw
 
 
 @pytest.mark.parametrize("estimate", [True, False])

@@ -12,9 +12,12 @@ from typing import Any
 import pytest
 
 from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.clock import ManualClock
 from swarmdock.runtime.connect import SharedSessions
 from swarmdock.runtime.lockstep import (
+    Counts,
     OwnCounts,
+    Reporter,
     _Stamp,
     _stamp_of,
     barrier_waits_for,
@@ -108,6 +111,63 @@ def test_next_step_is_the_earliest_timer_or_at_once_for_held_messages() -> None:
     assert next_step_ns(0, {"fusion": report("fusion", 0)}, 100 * MS) == 100 * MS
     reports["fusion"] = report("fusion", 0, pending=1)
     assert next_step_ns(0, reports, 100 * MS) == 1
+
+
+def test_a_report_asleep_on_the_clock_holds_for_every_step_before_its_deadline() -> None:
+    own = report("sim", 0)
+    cam = report("camera", 100 * MS, next_ns=200 * MS, asleep=True)
+    for t_ns in (100 * MS, 120 * MS, 199 * MS):
+        assert barrier_waits_for(t_ns, {"camera": cam}, {"camera"}, own) == ""
+    # at its deadline it works: a report of that step is waited for
+    assert barrier_waits_for(200 * MS, {"camera": cam}, {"camera"}, own).startswith("camera: at")
+    # a service that also waits for messages (not asleep) reports every step
+    awake = report("camera", 100 * MS, next_ns=200 * MS)
+    assert barrier_waits_for(120 * MS, {"camera": awake}, {"camera"}, own).startswith("camera")
+    # asleep or not, what was put for it has to have reached it
+    fed = report("camera", 100 * MS, next_ns=200 * MS, asleep=True, arrived={"ns/w": {}})
+    own_put = OwnCounts("sim", {"ns/w": 1}, {})
+    assert "on their way" in barrier_waits_for(120 * MS, {"camera": fed}, {"camera"}, own_put)
+
+
+def test_a_service_asleep_on_the_clock_says_nothing_for_the_ticks_before_its_deadline() -> None:
+    """A reporter with a barrier in the process: the clock's ticks short of the one thread's
+    deadline tell the barrier nothing; a message reaching the service does, and so does the
+    tick at its deadline."""
+    clock, counts = ManualClock(), Counts()
+    told: list[Reporter] = []
+    reporter = Reporter(
+        "camera",
+        clock.now_ns,
+        counts,
+        publish=lambda r: None,
+        stamp=lambda: dict(STAMP),
+        held=lambda: 0,
+        local=lambda: told.append,
+    )
+    clock.lockstep = reporter
+    stop = threading.Event()
+    asleep = threading.Thread(target=clock.sleep_until_ns, args=(100 * MS, stop), daemon=True)
+    asleep.start()
+    wait_for(lambda: bool(told), timeout_s=5.0)
+    first = reporter.pull(fresh=True)
+    assert first is not None and first.asleep and first.next_ns == 100 * MS
+    told.clear()
+    for t_ns in (20 * MS, 40 * MS, 60 * MS):
+        clock.set_ns(t_ns)
+    assert told == [] and asleep.is_alive()
+    counts.arrival("ns/w", "ns/w")  # the world's state reached it: its counts changed
+    assert told == [reporter]
+    again = reporter.pull()
+    assert (
+        again is not None
+        and again.sim_time_ns == 60 * MS
+        and again.arrived == {"ns/w": {"ns/w": 1}}
+    )
+    told.clear()
+    clock.set_ns(100 * MS)  # its deadline: it wakes, and is told of
+    asleep.join(timeout=5.0)
+    assert not asleep.is_alive() and told
+    stop.set()
 
 
 def _ticker(settings: ServiceSettings, rt: Runtime) -> None:
@@ -356,10 +416,11 @@ def test_a_service_on_the_simulators_own_session_hands_its_reports_over_at_the_s
     assert ends == ends_apart and ends[-1] >= 1_000_000_000
     assert seen == seen_apart and len(seen) >= 10  # its 10 Hz timer, at the same times
     assert steps == steps_apart
-    # one report at least for every step, handed over (before the simulator's barrier was up
-    # the service may have said a first one on the bus)
-    assert taken["handed_over"] >= steps and taken["on_the_bus"] <= 2, taken
-    assert taken_apart["handed_over"] == 0 and taken_apart["on_the_bus"] >= steps, taken_apart
+    # its reports read by the barrier (before the barrier was up the service may have said a
+    # first one on the bus); it sleeps on the clock between its timers, so fewer than a step
+    # each (asleep: see test_a_service_asleep_on_the_clock_says_nothing_for_the_ticks...)
+    assert taken["handed_over"] >= 1 and taken["on_the_bus"] <= 2, taken
+    assert taken_apart["handed_over"] == 0 and taken_apart["on_the_bus"] >= 1, taken_apart
 
 
 def test_the_lockstep_world_waits_for_a_service_that_never_came_up_only_at_the_start(

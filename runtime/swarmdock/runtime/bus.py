@@ -175,7 +175,19 @@ class Waker:
 class Received(Generic[M]):
     key: str
     message: M
-    payload: bytes = b""  # the raw payload, for frames (the message is then the header)
+    #: the raw payload, for frames (the message is then the header): bytes, or Zenoh's own
+    #: buffer until :attr:`payload` is first read (a frame its consumer skips, as the pan
+    #: alignment skips most, is never copied out: ~0.9 MB each)
+    raw: Any = b""
+
+    @property
+    def payload(self) -> bytes:
+        raw = self.raw
+        if isinstance(raw, bytes):
+            return raw
+        data: bytes = raw.to_bytes()
+        object.__setattr__(self, "raw", data)  # copied once, however often it is read
+        return data
 
 
 #: the largest payload a subscription takes: a raw 1080p BGR frame for frames, far more than any
@@ -233,7 +245,8 @@ TRIMMER = _Trimmer()
 
 
 #: an inbox's message: concrete key, payload, attachment, and (lockstep) its step and sender
-_Item = tuple[str, bytes, bytes | None, int, str]
+#: (key, payload: a frame's may still be Zenoh's buffer, attachment, step, sender)
+_Item = tuple[str, "bytes | zenoh.ZBytes", bytes | None, int, str]
 
 
 def _step_and_sender(item: _Item) -> tuple[int, str]:
@@ -297,12 +310,19 @@ class Inbox(Generic[M]):
             return
         attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
         key = str(sample.key_expr)
-        payload = sample.payload.to_bytes()
+        # a frame's image stays in Zenoh's buffer until read (a latest-only inbox holds a few;
+        # a lossless one copies at once, so that its queue never pins shared memory)
+        payload: bytes | zenoh.ZBytes
+        if self._frames and self.latest_only:
+            payload, stamped = sample.payload, attachment or b""
+        else:
+            payload = data = sample.payload.to_bytes()
+            stamped = (attachment or b"") if self._frames else data
         tag, sender = 0, ""
         if self._step_clock is not None:
             clock = self._step_clock
             tag, sender = step_of(
-                (attachment or b"") if self._frames else payload,
+                stamped,
                 clock.now_ns(),
                 clock.owner,
                 clock.max_jump_ns,
@@ -337,14 +357,14 @@ class Inbox(Generic[M]):
                 if attachment is None:
                     raise DecodeError(self.model.__name__, "frame without header attachment")
                 message = decode(self.model, attachment)
-                if not payload:
+                if len(payload) == 0:
                     raise DecodeError(self.model.__name__, "frame without image bytes")
-            else:
-                message = decode(self.model, payload)
+            else:  # a message's payload is always copied on arrival
+                message = decode(self.model, payload if isinstance(payload, bytes) else b"")
             why = self._too_new(message.publish_ns) if self._too_new else ""
             if why:
                 raise DecodeError(self.model.__name__, why)
-            return Received(key, message, payload if self._frames else b"")
+            return Received(key, message, payload) if self._frames else Received(key, message)
         except DecodeError as exc:
             self._counters.reject(self.key, f"{key}: {exc}")
             _log.warning("rejected payload", extra=kv(key=key, reason=str(exc)))

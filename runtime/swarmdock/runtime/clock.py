@@ -94,7 +94,7 @@ class ManualClock:
             if not self._sleepers or min(self._sleepers.values()) <= self._t_ns:
                 self._cond.notify_all()
             if moved:
-                lockstep.poke()
+                lockstep.ticked()
 
     def reset_ns(self, t_ns: int) -> None:
         """Set the clock back: a new epoch; every sleeper wakes (its deadline was in the old one)."""

@@ -98,29 +98,38 @@ class Counts:
         self.arrived: dict[str, collections.Counter[str]] = {}
         #: called after each arrival (the reporter's wake-up)
         self.on_change: Callable[[], None] | None = None
+        #: the last snapshot, while nothing was counted since (a service reports several
+        #: times between two of its puts or arrivals: the same dicts, not copied again; they
+        #: are only read)
+        self._snapshot: tuple[dict[str, int], dict[str, dict[str, int]]] | None = None
 
     def put(self, key: str) -> None:
         with self._lock:
             self.sent[key] += 1
+            self._snapshot = None
 
     def subscribed(self, subscription: str) -> None:
         """A subscription of this bus (reported from the start, before anything reaches it)."""
         with self._lock:
             self.arrived.setdefault(subscription, collections.Counter())
+            self._snapshot = None
 
     def arrival(self, subscription: str, key: str) -> None:
         with self._lock:
             self.arrived.setdefault(subscription, collections.Counter())[key] += 1
+            self._snapshot = None
         if self.on_change is not None:
             self.on_change()
 
     def snapshot(self) -> tuple[dict[str, int], dict[str, dict[str, int]]]:
         with self._lock:
-            return dict(self.sent), {s: dict(c) for s, c in self.arrived.items()}
+            if self._snapshot is None:
+                self._snapshot = dict(self.sent), {s: dict(c) for s, c in self.arrived.items()}
+            return self._snapshot
 
 
-#: what a report says: clock time, next timer, messages held, counts sent and arrived
-_State = tuple[int, int | None, int, dict[str, int], dict[str, dict[str, int]]]
+#: what a report says: clock time, next timer, messages held, counts sent and arrived, asleep
+_State = tuple[int, int | None, int, dict[str, int], dict[str, dict[str, int]], bool]
 
 
 class Reporter:
@@ -139,13 +148,14 @@ class Reporter:
         publish: Callable[[LockstepReport], None],
         stamp: Callable[[], dict[str, Any]],
         held: Callable[[], int],
-        local: Callable[[], Callable[[LockstepReport], None] | None] | None = None,
+        local: Callable[[], Callable[[Reporter], None] | None] | None = None,
     ) -> None:
         self.service = service
         self._now_ns = now_ns
         self._counts = counts
         self._publish = publish  # on the bus, when no barrier of this process takes it
-        #: what takes a report in this process now (a barrier on the same session), if any
+        #: what a change of this service is told to in this process now (a barrier on the same
+        #: session, which then reads the report itself: :meth:`pull`), if anything
         self._local = local
         self._stamp = stamp
         self._held = held
@@ -184,6 +194,23 @@ class Reporter:
         with self._cond:
             self._waiting.pop(threading.get_ident(), None)
 
+    def ticked(self) -> None:
+        """The clock moved. A service whose last report says it sleeps on the clock until later
+        does nothing before then: that report holds for this step (:func:`at_step`), and none
+        is said (camera, motion and charger sleep through ~3 steps in 4 of a trial)."""
+        with self._cond:
+            last, now = self._last, self._now_ns()
+            if (
+                last is not None
+                and last[5]
+                and self._waiting
+                and len(self._waiting) >= len(self._threads)
+                and all(d is not None and d > now for _, d in self._waiting.values())
+                and min(d for _, d in self._waiting.values() if d is not None) == last[1]
+            ):
+                return
+        self.poke()
+
     def poke(self) -> None:
         """Something reached the service: its counts changed. Said only while every thread of
         the service waits (a busy service reports once it waits: ``wait_begins`` says it then;
@@ -195,23 +222,35 @@ class Reporter:
                 self._cond.notify_all()
 
     def _hand_over(self, again: bool = False) -> bool:
-        """With ``_cond`` held: when a barrier of this process takes the reports, give it this
-        one at once, in the thread that changed it (no wake-up of the reporting thread: in a
-        composed lockstep trial that thread was ~9 % of the CPU). False: there is none, the
-        reporting thread says it on the bus (a put must not run under the waits' locks).
+        """With ``_cond`` held: when a barrier of this process takes the reports, tell it that
+        this service changed, in the thread that changed it (no wake-up of the reporting
+        thread: in a composed lockstep trial that thread was ~9 % of the CPU); the barrier
+        reads the report on its next pass (:meth:`pull`), so a burst of changes (a step's
+        tick and its readings reach a service one after another) builds one report, not one
+        each. False: there is none, the reporting thread says it on the bus (a put must not
+        run under the waits' locks).
 
         Lock order: a service's waker or clock, then this, then the counts, the inboxes and
-        the barrier's waker, which take no other lock; reports stay in order under ``_cond``."""
-        deliver = self._local() if self._local is not None else None
-        if deliver is None:
+        the barrier's waker, which take no other lock (the barrier's pull takes this, then
+        the counts and the inboxes, holding none)."""
+        changed = self._local() if self._local is not None else None
+        if changed is None:
             return False
         self._dirty = False
-        state = self._state()
-        if state is not None and (state != self._last or again):
-            deliver(self._report(state))
+        changed(self)
+        return True
+
+    def pull(self, *, fresh: bool = False) -> LockstepReport | None:
+        """A barrier of this process reads the report: None while a thread of the service is
+        busy, or when it says nothing new (``fresh``: the barrier has none of this service yet,
+        a simulator started again in the process, so the last one is said again)."""
+        with self._cond:
+            state = self._state()
+            if state is None or (state == self._last and not fresh):
+                return None
             self.reports += 1
             self._last = state
-        return True
+            return self._report(state)
 
     # --- the reporting thread ------------------------------------------------------------------
     def _state(self) -> _State | None:
@@ -228,10 +267,11 @@ class Reporter:
             on_messages = any(d is None for _, d in self._waiting.values())
         sent, arrived = self._counts.snapshot()
         next_ns = min(deadlines) if deadlines else None
-        return now, next_ns, self._held() if on_messages else 0, sent, arrived
+        asleep = next_ns is not None and not on_messages
+        return now, next_ns, self._held() if on_messages else 0, sent, arrived, asleep
 
     def _report(self, state: _State) -> LockstepReport:
-        now, next_ns, pending, sent, arrived = state
+        now, next_ns, pending, sent, arrived, asleep = state
         # built from this service's own counts (valid by construction): not validated again
         # (the simulator validates what it receives)
         return LockstepReport.model_construct(
@@ -240,6 +280,7 @@ class Reporter:
             sim_time_ns=now,
             next_ns=next_ns,
             pending=pending,
+            asleep=asleep,
             sent=sent,
             arrived=arrived,
         )
@@ -264,26 +305,36 @@ class Reporter:
                 self._last = state
 
 
+#: what a barrier of this process is told when a reporter on its session has changed
+Changed = Callable[[Reporter], None]
+
+
 class LocalBarriers:
     """Barriers that listen on a Zenoh session of this process, so that a reporter on the same
-    session hands its report over as it is instead of through the bus: a composed lockstep
-    trial (the simulator and every service on one session) says ~7 600 reports, and each
-    costs a JSON encode, a put, a callback and a validated decode. The reports are the same
-    objects the bus would carry; a reporter on another session (another process, another
-    host) still says them on the bus, and the barrier takes both."""
+    session is read by the barrier itself instead of saying its reports on the bus: a
+    composed lockstep trial (the simulator and every service on one session) changes ~8 400
+    times, and a report on the bus costs a JSON encode, a put, a callback and a validated
+    decode. The reports read are the same objects the bus would carry; a reporter on another
+    session (another process, another host) still says them on the bus, and the barrier
+    takes both."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        #: id of the session -> (the barrier's key expression, what takes a report)
-        self._by_session: dict[int, list[tuple[str, Callable[[LockstepReport], None]]]] = {}
+        #: id of the session -> (the barrier's key expression, what is told of a change)
+        self._by_session: dict[int, list[tuple[str, Changed]]] = {}
+        #: (session id, key) -> (the version it was looked up at, its answer): every change
+        #: of every reporter asks, and the answer changes only with serve / undo
+        self._found: dict[tuple[int, str], tuple[int, Changed | None]] = {}
+        self._version = 0
 
-    def serve(
-        self, session: object, key_expr: str, deliver: Callable[[LockstepReport], None]
-    ) -> Callable[[], None]:
-        """Take reports said on ``session`` for keys in ``key_expr``; returns the undo."""
-        entry = (key_expr, deliver)
+    def serve(self, session: object, key_expr: str, changed: Changed) -> Callable[[], None]:
+        """Be told of changes of reporters on ``session`` for keys in ``key_expr``; returns
+        the undo."""
+        entry = (key_expr, changed)
         with self._lock:
             self._by_session.setdefault(id(session), []).append(entry)
+            self._version += 1
+            self._found.clear()
 
         def undo() -> None:
             with self._lock:
@@ -292,24 +343,31 @@ class LocalBarriers:
                     served.remove(entry)
                 if not served:
                     self._by_session.pop(id(session), None)
+                self._version += 1
+                self._found.clear()
 
         return undo
 
-    def for_key(self, session: object, key: str) -> Callable[[LockstepReport], None] | None:
-        """What takes a report said on ``session`` at ``key`` in this process, if anything."""
+    def for_key(self, session: object, key: str) -> Changed | None:
+        """What is told of a change of a reporter on ``session`` at ``key`` in this process,
+        if anything."""
+        hit = self._found.get((id(session), key))
+        if hit is not None and hit[0] == self._version:
+            return hit[1]
         with self._lock:
-            served = self._by_session.get(id(session))
-            if not served:
-                return None
-            return next((d for expr, d in served if _matches(expr, key)), None)
+            served = self._by_session.get(id(session)) or []
+            found = next((d for expr, d in served if _matches(expr, key)), None)
+            self._found[(id(session), key)] = (self._version, found)
+            return found
 
 
 #: this process's barriers (the simulator's, when it shares its session with the services)
 LOCAL_BARRIERS = LocalBarriers()
 
 
-def local_barrier(session: object, key: str) -> Callable[[LockstepReport], None] | None:
-    """What takes a report said on ``session`` at ``key`` in this process now, if anything."""
+def local_barrier(session: object, key: str) -> Changed | None:
+    """What is told of a change of a reporter on ``session`` at ``key`` in this process now,
+    if anything."""
     return LOCAL_BARRIERS.for_key(session, key)
 
 
@@ -386,6 +444,18 @@ def missing_messages(
     return out
 
 
+def at_step(report: LockstepReport, t_ns: int) -> bool:
+    """Whether a service's report says it has done its work for step ``t_ns``: it reported at
+    that time, or it sleeps on the clock past it (asleep since an earlier step, nothing of it
+    moves before its deadline; what reaches it meanwhile changes its counts, and those are
+    reported)."""
+    if report.sim_time_ns == t_ns:
+        return True
+    return (
+        report.asleep and report.next_ns is not None and report.sim_time_ns < t_ns < report.next_ns
+    )
+
+
 def barrier_waits_for(
     t_ns: int,
     reports: Mapping[str, LockstepReport],
@@ -401,7 +471,7 @@ def barrier_waits_for(
         r = reports.get(service)
         if r is None:
             return f"{service}: no report yet"
-        if r.sim_time_ns != t_ns:
+        if not at_step(r, t_ns):
             return f"{service}: at {r.sim_time_ns * 1e-9:.3f} s"
     lost = before_start or {}
     for route, n in missing_messages(reports, expected, own).items():

@@ -605,6 +605,9 @@ class LockstepReport(Message):
     #: messages that arrived during this step, held until the next one, for a service that
     #: wakes on messages (it wants the next step soon)
     pending: Annotated[int, Field(ge=0)] = 0
+    #: every thread of it sleeps on the clock until ``next_ns``: nothing but that tick wakes it,
+    #: so the report holds for every step before then (no report is said for each of them)
+    asleep: bool = False
     sent: dict[str, Annotated[int, Field(ge=0)]] = Field(default_factory=dict, max_length=500)
     #: per subscription (its key expression): arrivals per concrete key
     arrived: dict[str, dict[str, Annotated[int, Field(ge=0)]]] = Field(

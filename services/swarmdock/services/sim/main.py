@@ -12,7 +12,6 @@ machine allows.
 from __future__ import annotations
 
 import argparse
-import collections
 import threading
 import time
 from dataclasses import dataclass
@@ -22,7 +21,9 @@ from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.lockstep import (
     LOCAL_BARRIERS,
     OwnCounts,
+    Reporter,
     Route,
+    at_step,
     barrier_waits_for,
     missing_messages,
     next_step_ns,
@@ -207,8 +208,10 @@ class Barrier:
         self.inbox = rt.bus.subscribe(
             m.LockstepReport, rt.keys.sim_lockstep_all(), latest_only=False
         )
-        #: reports handed over in this process (services on the simulator's own session)
-        self.local: collections.deque[m.LockstepReport] = collections.deque()
+        #: reporters in this process (services on the simulator's own session) that changed
+        #: since the last pass: the barrier reads their reports itself
+        self._changed: dict[int, Reporter] = {}
+        self._changed_lock = threading.Lock()
         self._local_services: set[str] = set()
         #: reports taken each way (status: ``lockstep_reports``)
         self.taken = {"handed_over": 0, "on_the_bus": 0}
@@ -235,8 +238,9 @@ class Barrier:
         """No longer take reports handed over in the process."""
         self._unserve()
 
-    def _take(self, report: m.LockstepReport) -> None:
-        self.local.append(report)
+    def _take(self, reporter: Reporter) -> None:
+        with self._changed_lock:
+            self._changed[id(reporter)] = reporter
         self.rt.bus.waker.notify()
 
     def _take_reports(self) -> None:
@@ -247,11 +251,18 @@ class Barrier:
             if service in self.expected and service not in self._local_services:
                 self.reports[service] = got.message
                 self.taken["on_the_bus"] += 1
-        while self.local:
-            r = self.local.popleft()
-            if r.service in self.expected:
-                self._local_services.add(r.service)
-                self.reports[r.service] = r
+        if not self._changed:
+            return
+        with self._changed_lock:
+            changed, self._changed = list(self._changed.values()), {}
+        for reporter in changed:
+            service = reporter.service
+            if service not in self.expected:
+                continue
+            self._local_services.add(service)
+            r = reporter.pull(fresh=service not in self.reports)
+            if r is not None:
+                self.reports[service] = r
                 self.taken["handed_over"] += 1
 
     def _alive(self) -> set[str]:
@@ -390,7 +401,7 @@ class Barrier:
             if service in self.gone:
                 continue
             r = reports.get(service)
-            if r is None or r.sim_time_ns != t_ns:
+            if r is None or not at_step(r, t_ns):
                 return False
         return True
 

@@ -31,6 +31,7 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from swarmdock.services.camera.config import CameraSettings
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import StackError
 
@@ -60,8 +61,11 @@ class Trial:
 TRIAL_SERVICES = ("sim", "camera", "motion", "charger", "hue", "nn", "fusion", "align", "docking")
 #: the aMussel a trial docks (``--decoy`` adds ``amussel2``, never asked for)
 ASKED = "amussel1"
-#: the simulated seconds one lockstep step request asks for
-STEP_CHUNK_S = 1.0
+#: the simulated seconds one lockstep step request asks for: the world runs on to the end of
+#: the chunk in which the trial ends (half a chunk a trial on average, for nothing)
+STEP_CHUNK_S = 0.25
+#: the camera's frame rate in a trial: its default (the trial's wiring sets none)
+TRIAL_FRAME_RATE_HZ = float(CameraSettings.model_fields["frame_rate_hz"].default)
 #: a lockstep trial's environment: every service reports its steps; hash order fixed as well
 LOCKSTEP_ENV = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
 
@@ -136,6 +140,12 @@ def run_trial(
             "--stepped",
             "--set",
             json_assignment("lockstep_services", [s for s in TRIAL_SERVICES if s != "sim"]),
+            # the camera twin is a trial's only reader of the world state, and in lockstep it
+            # renders at its own frame times, where a state at its rate is put in the same
+            # step: the 30 Hz default's other two thirds were encoded, put and never read
+            # (the same JSON, ~3 % less CPU)
+            "--set",
+            f"world_rate_hz={TRIAL_FRAME_RATE_HZ:g}",
         ]
         env = LOCKSTEP_ENV
     stalls = 0
