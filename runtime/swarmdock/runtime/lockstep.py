@@ -240,7 +240,7 @@ class Reporter:
         changed(self)
         return True
 
-    def pull(self, *, fresh: bool = False) -> LockstepReport | None:
+    def pull(self, *, fresh: bool = False) -> StepReport | None:
         """A barrier of this process reads the report: None while a thread of the service is
         busy, or when it says nothing new (``fresh``: the barrier has none of this service yet,
         a simulator started again in the process, so the last one is said again)."""
@@ -250,7 +250,7 @@ class Reporter:
                 return None
             self.reports += 1
             self._last = state
-            return self._report(state)
+            return StepReport(self.service, *state)
 
     # --- the reporting thread ------------------------------------------------------------------
     def _state(self) -> _State | None:
@@ -314,9 +314,9 @@ class LocalBarriers:
     session is read by the barrier itself instead of saying its reports on the bus: a
     composed lockstep trial (the simulator and every service on one session) changes ~8 400
     times, and a report on the bus costs a JSON encode, a put, a callback and a validated
-    decode. The reports read are the same objects the bus would carry; a reporter on another
-    session (another process, another host) still says them on the bus, and the barrier
-    takes both."""
+    decode. What it reads says what the bus's report would (:class:`StepReport`); a reporter
+    on another session (another process, another host) still says its reports on the bus,
+    and the barrier takes both."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -415,6 +415,35 @@ class Counted(Protocol):
     def arrived(self) -> Mapping[str, Mapping[str, int]]: ...
 
 
+class Reported(Counted, Protocol):
+    """What the barrier reads of a service's report: a
+    :class:`~swarmdock.schemas.messages.LockstepReport` off the bus, or a :class:`StepReport`
+    read in the process."""
+
+    @property
+    def sim_time_ns(self) -> int: ...
+    @property
+    def next_ns(self) -> int | None: ...
+    @property
+    def pending(self) -> int: ...
+    @property
+    def asleep(self) -> bool: ...
+
+
+class StepReport(NamedTuple):
+    """A report as a barrier of the same process reads it (:meth:`Reporter.pull`): what a
+    :class:`~swarmdock.schemas.messages.LockstepReport` says, without building the message
+    (~5 000 a trial; a message cost ~10 us each)."""
+
+    service: str
+    sim_time_ns: int
+    next_ns: int | None
+    pending: int
+    sent: dict[str, int]
+    arrived: dict[str, dict[str, int]]
+    asleep: bool
+
+
 class OwnCounts(NamedTuple):
     """The simulator's own side, read on every pass of the barrier (no report to build)."""
 
@@ -424,7 +453,7 @@ class OwnCounts(NamedTuple):
 
 
 def missing_messages(
-    reports: Mapping[str, LockstepReport], expected: set[str], own: Counted
+    reports: Mapping[str, Reported], expected: set[str], own: Counted
 ) -> dict[Route, int]:
     """Per route, how many messages put on the key (by an expected service or the simulator,
     ``own``) have not reached that subscription."""
@@ -444,7 +473,7 @@ def missing_messages(
     return out
 
 
-def at_step(report: LockstepReport, t_ns: int) -> bool:
+def at_step(report: Reported, t_ns: int) -> bool:
     """Whether a service's report says it has done its work for step ``t_ns``: it reported at
     that time, or it sleeps on the clock past it (asleep since an earlier step, nothing of it
     moves before its deadline; what reaches it meanwhile changes its counts, and those are
@@ -458,7 +487,7 @@ def at_step(report: LockstepReport, t_ns: int) -> bool:
 
 def barrier_waits_for(
     t_ns: int,
-    reports: Mapping[str, LockstepReport],
+    reports: Mapping[str, Reported],
     expected: set[str],
     own: Counted,
     before_start: Mapping[Route, int] | None = None,
@@ -480,7 +509,7 @@ def barrier_waits_for(
     return ""
 
 
-def next_step_ns(t_ns: int, reports: Mapping[str, LockstepReport], max_step_ns: int) -> int:
+def next_step_ns(t_ns: int, reports: Mapping[str, Reported], max_step_ns: int) -> int:
     """When the world next has to wait: the earliest timer of any service, the next physics
     step when a service holds messages for it, and at most ``max_step_ns`` ahead."""
     out = t_ns + max_step_ns

@@ -21,6 +21,7 @@ from swarmdock.runtime.errors import SettingsError
 from swarmdock.runtime.lockstep import (
     LOCAL_BARRIERS,
     OwnCounts,
+    Reported,
     Reporter,
     Route,
     at_step,
@@ -218,7 +219,7 @@ class Barrier:
         self._unserve = LOCAL_BARRIERS.serve(rt.bus.session, rt.keys.sim_lockstep_all(), self._take)
         self.alive = rt.bus.watch_alive(rt.keys.alive_all())
         self.expected = set(settings.lockstep_services) - {rt.name}
-        self.reports: dict[str, m.LockstepReport] = {}
+        self.reports: dict[str, Reported] = {}
         self.seen: set[str] = set()
         self.gone: set[str] = set()
         self.timeout_s = settings.lockstep_timeout_s

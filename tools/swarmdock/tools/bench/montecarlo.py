@@ -66,8 +66,14 @@ ASKED = "amussel1"
 STEP_CHUNK_S = 0.25
 #: the camera's frame rate in a trial: its default (the trial's wiring sets none)
 TRIAL_FRAME_RATE_HZ = float(CameraSettings.model_fields["frame_rate_hz"].default)
-#: a lockstep trial's environment: every service reports its steps; hash order fixed as well
-LOCKSTEP_ENV = {"SWARMDOCK_SIM_LOCKSTEP": "true", "PYTHONHASHSEED": "0"}
+#: a lockstep trial's environment: every service reports its steps; hash order fixed as well;
+#: OpenCV on one thread (trials run side by side, one a core: its pool of a thread a core only
+#: woke, yielded and switched, ~2 % of a trial's CPU; the frames are the same)
+LOCKSTEP_ENV = {
+    "SWARMDOCK_SIM_LOCKSTEP": "true",
+    "PYTHONHASHSEED": "0",
+    "OPENCV_FOR_THREADS_NUM": "1",
+}
 
 
 #: the lines of each service log a trial whose stack broke prints (without ``--logs``)
