@@ -39,17 +39,20 @@ METRICS = {
 
 @heavy
 @pytest.mark.timeout(400)
-def test_bench_all_quick_reports_every_metric_with_its_baseline() -> None:
+def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) -> None:
     try:  # inside pytest's own limit, so a hang says where it hung
         out = subprocess.run(
             [sys.executable, "-m", "swarmdock.tools", "bench", "all", "--quick", "--json"],
             capture_output=True,
             text=True,
             timeout=360,
+            env={**os.environ, "TMPDIR": str(tmp_path)},
         )
     except subprocess.TimeoutExpired as exc:
         pytest.fail(f"bench all --quick still running after 360 s: {str(exc.stderr)[-2000:]}")
     assert out.returncode == 0, out.stderr[-3000:]
+    # a run that went well leaves none of its stacks' logs behind
+    assert not list(tmp_path.glob("swarmdock-*")), sorted(p.name for p in tmp_path.iterdir())
     doc = json.loads(out.stdout)
     assert set(doc) >= METRICS
     for name in METRICS:

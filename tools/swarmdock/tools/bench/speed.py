@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -459,6 +460,9 @@ def run_stack(
             for s in subs:
                 s.undeclare()  # type: ignore[no-untyped-call]
             mission.close()
+    # the services' logs are kept where a run failed (its error names the folder), not after
+    # one that went well (every `bench all` left eight folders of logs in the temp dir)
+    shutil.rmtree(logs, ignore_errors=True)
     return {
         "latency_ms": lat,
         "latency_stamped_ms": lat_stamped,
