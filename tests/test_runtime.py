@@ -208,6 +208,10 @@ def motion_service() -> Any:
     assert wait_for(
         lambda: put_raw(router_bus, key, b"{}") or svc.rt.bus.counters.received[key] > 0, 10
     )
+    # probes still on their way would be turned down during a test, their error its last: a
+    # fence after them (one publisher's puts arrive in order), turned down with its own name
+    put_raw(router_bus, key, b"[1]")
+    assert wait_for(lambda: "Input should be an object" in svc.rt.bus.counters.last_error, 10)
     yield router_bus, svc
     svc.stop()
     router_bus.close()
@@ -333,6 +337,35 @@ def test_an_oversized_payload_is_dropped_unread(motion_service: Any) -> None:
     assert wait_for(lambda: rt.bus.counters.rejected[key] > rejected, 15)
     assert "over the limit" in rt.bus.counters.last_error
     assert svc.thread.is_alive()
+
+
+def test_a_subscription_undeclared_takes_no_more_and_the_others_go_on(make_bus: Any) -> None:
+    """A client sharing a session (the bench's mission on the router's) leaves it as it found
+    it: its subscriptions undeclared, the session's own still served."""
+    from swarmdock.schemas import messages as m
+
+    pub, sub = make_bus(), make_bus()
+    mine = sub.subscribe(m.ClockTick, "t/unsub/a", latest_only=False)
+    theirs = sub.subscribe(m.ClockTick, "t/unsub/a", latest_only=False)
+    tick = pub.publisher("t/unsub/a", latest_only=False)
+    stamp = {"sender_id": "t/x", "capture_ns": 0, "publish_ns": 0}
+    got: list[Any] = []
+    assert wait_for(
+        lambda: tick.put(m.ClockTick(**stamp, sim_time_ns=1, speed=1.0))
+        or bool(got.extend(mine.take()))
+        or bool(got),
+        10,
+    )
+    sub.unsubscribe(mine)
+    sub.unsubscribe(mine)  # twice: nothing more to do
+    tick.put(m.ClockTick(**stamp, sim_time_ns=2, speed=1.0))
+    later: list[int] = []
+    assert wait_for(
+        lambda: bool(later.extend(r.message.sim_time_ns for r in theirs.take())) or 2 in later,
+        10,
+    )
+    # the one put after it was undeclared never reached it (earlier ones may still be queued)
+    assert 2 not in [r.message.sim_time_ns for r in mine.take()]
 
 
 def test_each_key_has_its_own_payload_limit(make_bus: Any) -> None:

@@ -682,6 +682,18 @@ class Bus:
         self._note(DeclarationKind.SUBSCRIBER, key)
         return inbox
 
+    def unsubscribe(self, inbox: Inbox[Any]) -> None:
+        """Undeclare one subscription of this bus (a client sharing a session leaves it as it
+        found it)."""
+        if inbox in self._inboxes:
+            self._inboxes.remove(inbox)
+        if inbox._sub is not None:
+            if inbox._sub in self._declared:
+                self._declared.remove(inbox._sub)
+            with contextlib.suppress(zenoh.ZError):  # already gone with its session
+                inbox._sub.undeclare()
+            inbox._sub = None
+
     def _too_new(self, publish_ns: int) -> str:
         clock = self.clock
         if clock is None:

@@ -26,6 +26,7 @@ from typing import IO, Any
 
 from swarmdock.runtime import settings as settings_mod
 from swarmdock.runtime.bus import Bus
+from swarmdock.runtime.clock import Clock
 from swarmdock.runtime.connect import connect, swarm_clock
 from swarmdock.runtime.errors import BusError, ClockError
 from swarmdock.runtime.log import setup
@@ -387,17 +388,40 @@ class Stack:
                     )
         return missing
 
-    def mission(self, *, clock_timeout_s: float = 10.0) -> MissionClient:
-        """A mission client on its own session to this stack's router, on the swarm clock."""
-        bus = connect(
-            zenoh=ZenohSettings(mode="client", connect=[self.endpoint], tls=self.tls(OPERATOR))
+    def mission(
+        self,
+        *,
+        clock_timeout_s: float = 10.0,
+        clock: Clock | None = None,
+        on_router: bool = False,
+    ) -> MissionClient:
+        """A mission client on its own session to this stack's router, on the swarm clock.
+
+        ``clock``: the mission's clock instead (a lockstep trial sets it from its step
+        replies, so the swarm clock's ~40 ticks a simulated second need not reach it);
+        ``on_router``: on the router's own session in this process, not a session of its own
+        (whose link to the router carried each message a second time); plain stacks only, a
+        secure one's access control names the operator's session."""
+        if on_router and (self.secure is not None or self.bus is None):
+            raise ValueError(
+                "a mission on the router's session: only on a started, plain stack (a secure "
+                "one's access control would be bypassed)"
+            )
+        bus = (
+            self.bus
+            if on_router and self.bus is not None
+            else connect(
+                zenoh=ZenohSettings(mode="client", connect=[self.endpoint], tls=self.tls(OPERATOR))
+            )
         )
         try:
-            clock = swarm_clock(bus, self.keys, self.clock, timeout_s=clock_timeout_s)
+            if clock is None:
+                clock = swarm_clock(bus, self.keys, self.clock, timeout_s=clock_timeout_s)
         except ClockError:
-            bus.close()
+            if not on_router:
+                bus.close()
             raise
-        mission = MissionClient(bus, self.keys, clock, owns_bus=True)
+        mission = MissionClient(bus, self.keys, clock, owns_bus=not on_router)
         if "docking" in self.services:
             try:
                 mission.wait_ready()

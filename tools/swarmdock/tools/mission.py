@@ -81,6 +81,9 @@ class MissionClient:
     def close(self) -> None:
         if self._owns_bus:
             self.bus.close()
+            return
+        for inbox in (self.events, self.state_in, self.mussels, self.charge_in):
+            self.bus.unsubscribe(inbox)  # on a session it shares: its own subscriptions only
 
     def __enter__(self) -> MissionClient:
         return self

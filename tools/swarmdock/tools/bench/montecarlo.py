@@ -206,10 +206,14 @@ def run_trial(
 
 def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tuple[Any, int]:
     """One trial's docking on a stack that came alive: the result and the lockstep stalls."""
+    from swarmdock.runtime.clock import ManualClock
     from swarmdock.schemas import messages as m
 
     stalls = 0
-    with stack.mission() as mission:
+    # in lockstep the world moves only on this process's step requests: their replies set the
+    # mission's clock (the swarm clock's ticks need not reach it), on the router's session
+    clock = ManualClock() if lockstep else None
+    with stack.mission(clock=clock, on_router=lockstep) as mission:
         if lockstep:
             bus, keys = mission.bus, mission.keys
 
@@ -217,7 +221,9 @@ def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tupl
                 ask = m.SimStepRequest(
                     sender_id="bench", capture_ns=0, publish_ns=0, duration_s=duration_s
                 )
-                bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
+                tick = bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
+                assert clock is not None
+                clock.set_ns(tick.sim_time_ns)
 
             mission.wait_ready()
             r = mission.dock_stepped(
@@ -436,14 +442,18 @@ def docking_entry(argv: list[str]) -> int:
         if args.paced or not args.prefork
         else Preforker(stack_env(LOCKSTEP_ENV), preload=service_modules(TRIAL_SERVICES))
     )
+    # on a log file or a pipe rich draws no bar: a plain line now and then, and at the end
+    plain = not console.is_terminal
     with (
         prefork or contextlib.nullcontext(),
-        Progress(console=console, transient=args.json) as bar,
+        # a trial takes seconds: the bar is drawn twice a second, not rich's ten times (and
+        # not at all where it is not shown: its thread redrew it for nothing, ~10 % of this
+        # process's CPU in a long run)
+        Progress(console=console, transient=args.json, refresh_per_second=2, disable=plain) as bar,
         ThreadPoolExecutor(max_workers=args.jobs) as pool,
     ):
         task = bar.add_task("docking trials", total=args.trials)
-        # on a log file or a pipe rich draws no bar: a plain line now and then, and at the end
-        plain, started = not console.is_terminal, time.monotonic()
+        started = time.monotonic()
         said = started
         try:
             for t in (f.result() for f in as_completed([pool.submit(one, p) for p in plans])):
