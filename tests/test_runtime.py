@@ -351,9 +351,11 @@ def test_a_subscription_undeclared_takes_no_more_and_the_others_go_on(make_bus: 
     stamp = {"sender_id": "t/x", "capture_ns": 0, "publish_ns": 0}
     got: list[Any] = []
     assert wait_for(
-        lambda: tick.put(m.ClockTick(**stamp, sim_time_ns=1, speed=1.0))
-        or bool(got.extend(mine.take()))
-        or bool(got),
+        lambda: (
+            tick.put(m.ClockTick(**stamp, sim_time_ns=1, speed=1.0))
+            or bool(got.extend(mine.take()))
+            or bool(got)
+        ),
         10,
     )
     sub.unsubscribe(mine)
