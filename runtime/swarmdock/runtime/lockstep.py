@@ -12,7 +12,9 @@ Each side's part:
   with the step it was put in, :func:`step_of`), so what a service sees never depends on which
   thread ran first;
 * the simulator's barrier (:func:`barrier_waits_for`) compares the reports: every service at the
-  step's time, and for every key each subscriber has received all that was put on it.
+  step's time (or asleep on its clock past it: :func:`at_step`), and for every key each
+  subscriber has received all that was put on it; a service on the barrier's own session is
+  not said on the bus: the barrier reads its report (:meth:`Reporter.pull`).
 
 The services themselves are unchanged: the runtime hooks the clock's sleep and the bus's wait.
 """
