@@ -223,7 +223,7 @@ class Reporter:
             if all_wait and not self._hand_over():
                 self._cond.notify_all()
 
-    def _hand_over(self, again: bool = False) -> bool:
+    def _hand_over(self) -> bool:
         """With ``_cond`` held: when a barrier of this process takes the reports, tell it that
         this service changed, in the thread that changed it (no wake-up of the reporting
         thread: in a composed lockstep trial that thread was ~9 % of the CPU); the barrier
@@ -295,7 +295,7 @@ class Reporter:
                 if self._closed:
                     return
                 again, self._dirty = not self._dirty, False
-                if self._hand_over(again):
+                if self._hand_over():  # the barrier reads it (a repeat: nothing new to read)
                     continue
             state = self._state()
             if state is None:
