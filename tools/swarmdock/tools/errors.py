@@ -8,6 +8,8 @@ ToolError               a tool refused its input (under SwarmdockError)
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from swarmdock.schemas.errors import SwarmdockError
 
 
@@ -24,4 +26,9 @@ class StackError(ToolError):
 
 
 class ApproachNotStarted(StackError):
-    """A benchmark's stack came up but its docking never began its approach in time."""
+    """A benchmark's stack came up but its docking never began its approach in time
+    (``logs``: the folder its services' logs were kept in, if any)."""
+
+    def __init__(self, message: str, logs: Path | None = None) -> None:
+        super().__init__(message)
+        self.logs = logs

@@ -425,7 +425,7 @@ def run_stack(
             ):
                 phase = mission.last_state.phase.value if mission.last_state else "no state"
                 raise ApproachNotStarted(
-                    f"the approach never started in 30 s ({phase}; logs in {logs})"
+                    f"the approach never started in 30 s ({phase}; logs in {logs})", logs
                 )
             render0 = twin_render_cpu_s()
             each0 = {n: sum(p.cpu_times()[:2]) for n, p in by_name.items()}
@@ -942,8 +942,14 @@ def run_all(quick: bool) -> dict[str, Any]:
                     )
                 )
             except ApproachNotStarted as exc:
+                # expected at a pace the chain cannot keep up with: said, its logs not kept
                 stalled.append(pace)
-                console.print(f"    at {pace:g}x the chain did not keep up: {exc}")
+                if exc.logs is not None:
+                    shutil.rmtree(exc.logs, ignore_errors=True)
+                console.print(
+                    f"    at {pace:g}x the chain did not keep up: the approach never started "
+                    "in 30 s"
+                )
         if not runs_at:
             raise ApproachNotStarted(f"the approach never started at any pace ({paces})")
         speeds.append(max(r["effective_speed"] for r in runs_at))
