@@ -212,8 +212,8 @@ def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tupl
     stalls = 0
     # in lockstep the world moves only on this process's step requests: their replies set the
     # mission's clock (the swarm clock's ticks need not reach it), on the router's session
-    clock = ManualClock() if lockstep else None
-    with stack.mission(clock=clock, on_router=lockstep) as mission:
+    stepped = ManualClock()
+    with stack.mission(clock=stepped if lockstep else None, on_router=lockstep) as mission:
         if lockstep:
             bus, keys = mission.bus, mission.keys
 
@@ -222,8 +222,7 @@ def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tupl
                     sender_id="bench", capture_ns=0, publish_ns=0, duration_s=duration_s
                 )
                 tick = bus.request(keys.sim_step(), m.ClockTick, ask, timeout_s=600)
-                assert clock is not None
-                clock.set_ns(tick.sim_time_ns)
+                stepped.set_ns(tick.sim_time_ns)
 
             mission.wait_ready()
             r = mission.dock_stepped(
