@@ -346,8 +346,10 @@ def calibrate_threshold(
     }
 
 
-def _parser(tool: str, summary_line: str, section: str) -> argparse.ArgumentParser:
-    """The options both tools take."""
+def _parser(
+    tool: str, summary_line: str, section: str, *, holdout: float = 0.5
+) -> argparse.ArgumentParser:
+    """The options the calibrating tools take."""
     parser = argparse.ArgumentParser(
         prog=f"swarmdock {tool}",
         description=summary_line + "\n\n" + (__doc__ or "").split("\n\n", 1)[1],
@@ -366,8 +368,8 @@ def _parser(tool: str, summary_line: str, section: str) -> argparse.ArgumentPars
     parser.add_argument(
         "--holdout",
         type=float,
-        default=0.5,
-        help="share of each set kept out of the search, to check the result on (0.5)",
+        default=holdout,
+        help=f"share of each set kept out of the search, to check the result on ({holdout:g})",
     )
     parser.add_argument(
         "--fp-weight",
@@ -408,19 +410,32 @@ def _sets(args: argparse.Namespace) -> list[LabelledSet]:
     ]
 
 
-def _finish(tool: str, section: str, args: argparse.Namespace, result: dict[str, Any]) -> int:
-    """Print the result; write the section when it is better on the held-out frames."""
+def _finish(
+    tool: str,
+    section: str,
+    args: argparse.Namespace,
+    result: dict[str, Any],
+    *,
+    force: bool = False,
+) -> int:
+    """Print the result; write the section when it is better on the held-out frames (or
+    anyway, with ``force``: the exit code still says it was not)."""
     if args.json:
         print(json.dumps(result))
     else:
         _print(tool, section, result)
+    code = 0
     if not result["better_on_held_out"]:
         print(
             f"{tool}: nothing better than the defaults on the held-out frames"
-            + ("; nothing written" if args.out else ""),
+            + (
+                ("; written anyway (--force)" if force else "; nothing written") if args.out else ""
+            ),
             file=sys.stderr,
         )
-        return 1
+        if not force:
+            return 1
+        code = 1
     if args.out is not None:
         try:
             args.out.write_text(vehicle_section(tool, section, result))
@@ -428,7 +443,7 @@ def _finish(tool: str, section: str, args: argparse.Namespace, result: dict[str,
             print(f"{tool}: --out {args.out}: {exc.strerror}", file=sys.stderr)
             return 2
         print(f"{tool}: wrote {args.out}", file=sys.stderr)
-    return 0
+    return code
 
 
 HUE_SECTION = "services.hue.params"

@@ -127,6 +127,10 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.calibrate:entry_nn",
         "choose the network's decision threshold on labelled frames of your own camera",
     ),
+    "finetune-nn": Command(
+        "swarmdock.tools.finetune:entry",
+        "fine-tune the network on labelled frames of your own camera (needs torch)",
+    ),
     "bench": Command(
         "swarmdock.tools.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"
     ),

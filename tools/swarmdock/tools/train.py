@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
+from rich.console import Console
 from rich.progress import Progress, TextColumn
 from torch import nn
 
@@ -300,6 +301,126 @@ def export_onnx(
     onnx.save(model, str(out))
 
 
+def fit(
+    net: TinyDet,
+    imgs: np.ndarray,
+    boxes: list[np.ndarray],
+    *,
+    epochs: int,
+    lr: float,
+    batch: int,
+    size: int,
+    frozen_bn: bool = False,
+    pct_start: float = 0.15,
+    t0: float | None = None,
+) -> None:
+    """Train ``net`` on prepared samples (``_prepare``): AdamW on a one-cycle schedule, mirror
+    images and :func:`augment` per batch, a progress bar and a line per epoch. ``frozen_bn``
+    keeps the batch-norm statistics (and so a loaded model's fused layers) as they are: what a
+    fine-tune on a few hundred frames needs."""
+    t0 = time.time() if t0 is None else t0
+    heat, reg, mask = targets(boxes, size)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    steps = epochs * math.ceil(len(imgs) / batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=lr, total_steps=steps, pct_start=pct_start
+    )
+    x_all = torch.from_numpy(imgs).permute(0, 3, 1, 2)  # uint8 NCHW
+    with Progress(
+        *Progress.get_default_columns(),
+        TextColumn("loss {task.fields[loss]:.4f}"),
+        console=Console(stderr=True),
+    ) as bar:
+        task = bar.add_task("training", total=steps, loss=float("nan"))
+        for epoch in range(epochs):
+            net.train()
+            if frozen_bn:
+                for mod in net.modules():
+                    if isinstance(mod, nn.BatchNorm2d):
+                        mod.eval()
+            perm = torch.randperm(len(imgs))
+            total = 0.0
+            for s in range(0, len(imgs), batch):
+                idx = perm[s : s + batch]
+                x = x_all[idx].float() / 255.0
+                h, r, mk = heat[idx], reg[idx], mask[idx]
+                if torch.rand(1).item() < 0.5:  # an upright mirror image is a valid view
+                    x, h, r, mk = x.flip(3), h.flip(2), r.flip(3), mk.flip(2)
+                    r = r.clone()
+                    r[:, 0] = torch.where(mk > 0, 1.0 - r[:, 0] - 1e-3, r[:, 0])
+                x = augment(x)
+                loss = loss_fn(net(x.clamp(0, 1)), h, r, mk)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += loss.item() * len(idx)
+                bar.update(task, advance=1, loss=loss.item())
+            bar.console.print(
+                f"epoch {epoch + 1}/{epochs} loss {total / len(imgs):.4f} "
+                f"({time.time() - t0:.0f} s)"
+            )
+    net.eval()
+
+
+class NotOurModel(ValueError):
+    """An ONNX detector that :func:`load_onnx` cannot put back into a :class:`TinyDet`."""
+
+
+def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
+    """A detector this script exported, back as a :class:`TinyDet` (in eval mode), and its
+    metadata. The export folds each batch norm into the convolution before it, so the weights
+    go to the convolutions and each batch norm becomes the identity plus that convolution's
+    bias (train it with ``frozen_bn``, or its batch statistics replace the folded ones)."""
+    import onnx
+    from onnx import numpy_helper
+
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # onnx raises its own DecodeError, OSError, ...
+        raise NotOurModel(f"{path}: not a readable ONNX model ({exc})") from None
+    meta = {p.key: p.value for p in model.metadata_props}
+    if "width" not in meta or meta.get("layout") != "yolov8":
+        raise NotOurModel(
+            f"{path}: not a detector made by swarmdock.tools.train (its metadata has no "
+            "'width', or its layout is not yolov8); only those can be fine-tuned"
+        )
+    net = TinyDet(float(meta["width"]))
+    modules = dict(net.named_modules())
+    weights = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    loaded = set()
+    for node in model.graph.node:
+        if node.op_type != "Conv":
+            continue
+        name = (
+            node.name.split("/")[-2] if node.name.count("/") >= 2 else ""
+        )  # /net/s2/s2.0/s2.0.0/Conv
+        conv = modules.get(name)
+        if not isinstance(conv, nn.Conv2d) or len(node.input) < 3:
+            raise NotOurModel(f"{path}: convolution {node.name!r} is not one of TinyDet's")
+        w, b = (torch.from_numpy(weights[k].copy()) for k in node.input[1:3])
+        if w.shape != conv.weight.shape:
+            raise NotOurModel(
+                f"{path}: {node.name!r} has shape {tuple(w.shape)}, not {tuple(conv.weight.shape)}"
+            )
+        with torch.no_grad():
+            conv.weight.copy_(w)
+            if conv.bias is not None:
+                conv.bias.copy_(b)
+            else:  # folded: the batch norm after it (cbr: conv, bn, relu) carries the bias
+                parent, idx = name.rsplit(".", 1)
+                bn = modules[parent][int(idx) + 1]  # type: ignore[index]
+                bn.running_mean.zero_()
+                bn.running_var.fill_(1.0)
+                bn.weight.fill_(math.sqrt(1.0 + bn.eps))
+                bn.bias.copy_(b)
+        loaded.add(name)
+    expected = {n for n, mod in modules.items() if isinstance(mod, nn.Conv2d)}
+    if loaded != expected:
+        raise NotOurModel(f"{path}: convolutions missing: {sorted(expected - loaded)}")
+    return net.eval(), meta
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -330,43 +451,8 @@ def main() -> None:
     t0 = time.time()
     imgs, boxes = make_data(args.twin_count, args.lake_count, args.seed, args.size, args.workers)
     print(f"rendered {len(imgs)} training frames in {time.time() - t0:.0f} s", flush=True)
-    heat, reg, mask = targets(boxes, args.size)
     net = TinyDet(args.width)
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
-    steps = args.epochs * math.ceil(len(imgs) / args.batch)
-    sched = torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=args.lr, total_steps=steps, pct_start=0.15
-    )
-    x_all = torch.from_numpy(imgs).permute(0, 3, 1, 2)  # uint8 NCHW
-    with Progress(
-        *Progress.get_default_columns(), TextColumn("loss {task.fields[loss]:.4f}")
-    ) as bar:
-        task = bar.add_task("training", total=steps, loss=float("nan"))
-        for epoch in range(args.epochs):
-            net.train()
-            perm = torch.randperm(len(imgs))
-            total = 0.0
-            for s in range(0, len(imgs), args.batch):
-                idx = perm[s : s + args.batch]
-                x = x_all[idx].float() / 255.0
-                h, r, mk = heat[idx], reg[idx], mask[idx]
-                if torch.rand(1).item() < 0.5:  # an upright mirror image is a valid view
-                    x, h, r, mk = x.flip(3), h.flip(2), r.flip(3), mk.flip(2)
-                    r = r.clone()
-                    r[:, 0] = torch.where(mk > 0, 1.0 - r[:, 0] - 1e-3, r[:, 0])
-                x = augment(x)
-                loss = loss_fn(net(x.clamp(0, 1)), h, r, mk)
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                sched.step()
-                total += loss.item() * len(idx)
-                bar.update(task, advance=1, loss=loss.item())
-            bar.console.print(
-                f"epoch {epoch + 1}/{args.epochs} loss {total / len(imgs):.4f} "
-                f"({time.time() - t0:.0f} s)"
-            )
-    net.eval()
+    fit(net, imgs, boxes, epochs=args.epochs, lr=args.lr, batch=args.batch, size=args.size, t0=t0)
     meta = {
         "layout": "yolov8",
         "names": "{0: 'amussel'}",

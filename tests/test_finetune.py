@@ -1,0 +1,120 @@
+"""``swarmdock finetune-nn``: the shipped network trained further on a camera's own labelled
+frames (real torch, the real shipped model, real onnxruntime on rendered harbour frames)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from swarmdock.schemas.messages import Mounting
+from swarmdock.services.nn.config import NnSettings
+from swarmdock.services.nn.detector import OnnxDetector
+from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
+from swarmdock.tools import dataset
+from swarmdock.tools.train import YoloLayout, load_onnx
+
+
+def finetune_nn(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", "finetune-nn", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def harbour_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Ten frames of the harbour camera (which no detector trains on)."""
+    root = tmp_path_factory.mktemp("harbour")
+    assert dataset.entry(["--source", "harbour", "--out", str(root), "--count", "10", "--seed",
+                          "464646", "--quiet"]) == 0  # fmt: skip
+    return root
+
+
+def test_the_trained_model_loads_back_from_its_onnx_file_as_the_network_it_was() -> None:
+    """The export folds each batch norm into its convolution; loaded back, the network gives
+    the ONNX file's outputs on a real frame's input."""
+    net, meta = load_onnx(TRAINED_MODEL)
+    assert meta["layout"] == "yolov8" and float(meta["width"]) > 0
+    frame = next(f for f, boxes, _q in dataset.generate(20, 5150, progress=False)
+                 if any(not b.difficult for b in boxes))  # fmt: skip
+    x = OnnxDetector(TRAINED_MODEL, verifier=None).model_input(frame, Mounting.CW90)
+    want = ort.InferenceSession(str(TRAINED_MODEL)).run(None, {"images": x})[0]
+    with torch.no_grad():
+        got = YoloLayout(net, x.shape[-1]).eval()(torch.from_numpy(x)).numpy()
+    assert got.shape == want.shape
+    assert np.abs(got - want).max() < 1e-3
+    assert np.ptp(want[0, 4]) > 0.1  # a cap scores high somewhere: not a comparison of zeros
+
+
+def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_out_frames(
+    harbour_set: Path, tmp_path: Path
+) -> None:
+    def run(*extra: str) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
+        r = finetune_nn(
+            "--dataset", str(harbour_set), "--epochs", "1", "--repeat", "1", "--rehearsal", "1",
+            "--threads", "1", "--workers", "1", "--holdout", "0.5", "--model-out",
+            str(model_out), "--out", str(section), "--int8-frames", "2", "--json", *extra,
+        )  # fmt: skip
+        assert r.returncode in (0, 1), r.stderr
+        return r, json.loads(r.stdout)
+
+    model_out, section = tmp_path / "mine.onnx", tmp_path / "nn.toml"
+    float_model = tmp_path / "mine_float.onnx"
+    r, result = run()
+    assert bool(result["written"]) == result["better_on_held_out"] == (r.returncode == 0)
+    assert "10 frames" not in result["finetuned_on"] and "(5 frames)" in result["finetuned_on"]
+    (row,) = result["sets"]
+    for part in ("calibration", "held_out"):
+        for who in ("default", "calibrated"):
+            figures = row[f"{part}_{who}"]
+            assert figures["frames"] == 5 and 0.0 <= figures["map50"] <= 1.0
+    assert "7 samples" in r.stderr  # 5 frames x 1 + 1 + 1 rehearsal
+    if r.returncode == 1:
+        assert not model_out.exists() and not section.exists()
+        assert "nothing better" in r.stderr
+        r, result = run("--force")  # written anyway; the exit code still says it is not better
+        assert r.returncode == 1 and "written anyway" in r.stderr
+    assert result["written"] == [str(model_out), str(float_model)]
+    for path in (model_out, float_model):  # both run in the service's detector
+        assert OnnxDetector(path, verifier=SHIPPED_VERIFIER).own_threshold > 0
+        assert "x1, 1 epochs" in meta_of(path)["finetuned_on"]
+    assert "int8" in meta_of(model_out)["quantization"]
+    assert "quantization" not in meta_of(float_model)
+    nn = tomllib.loads(section.read_text())["services"]["nn"]
+    assert Path(nn["model_path"]) == model_out.resolve()
+    assert Path(NnSettings(**nn).model_path) == model_out.resolve()  # what the service reads
+
+
+def meta_of(path: Path) -> dict[str, str]:
+    import onnx
+
+    return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+
+
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["--base", str(SHIPPED_VERIFIER)], "not a detector made by swarmdock.tools.train"),
+        (["--epochs", "0"], "--epochs must be at least 1"),
+        (["--rehearsal", "-1"], "--rehearsal must be 0 or more"),
+        (["--lr", "nan"], "--lr must be a positive number"),
+    ],
+)
+def test_a_bad_base_model_or_argument_is_refused_in_one_line_with_exit_2(
+    harbour_set: Path, tmp_path: Path, args: list[str], said: str
+) -> None:
+    r = finetune_nn("--dataset", str(harbour_set), "--model-out", str(tmp_path / "m.onnx"), *args)
+    assert r.returncode == 2 and said in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "m.onnx").exists()

@@ -1,0 +1,352 @@
+"""``swarmdock finetune-nn``: the network fine-tuned on labelled frames of one's own camera
+(needs the ``train`` extra: torch).
+
+The shipped network was trained on our renderers only; on another camera it finds fewer caps
+and fires on more look-alikes (the README's cross-domain tables). ``calibrate-nn`` moves its
+threshold; this goes further and trains it on the user's frames. Each ``--dataset`` is split by
+a seeded draw (``calibrate``'s split) into a part to train on and a held-out part. The trained
+model (``--base``, the float model the shipped int8 one was made from) is loaded back from its
+ONNX file (``train.load_onnx``), its batch norms frozen, and trained a few epochs at a low
+learning rate on the training part (each frame ``--repeat`` times, with the training recipe's
+crops, zooms, hue jitter and photometric augmentation) mixed with ``--rehearsal`` fresh frames
+of each of our renderers, so that it keeps what it knew (the camera twin's docking needs it).
+
+The fine-tuned model is quantised to int8 as the shipped one is (``quantize``; ``--float``
+keeps it float). Both the network the service runs by default (``--model``: the shipped int8
+model, with its verifier) and the fine-tuned one (with the same verifier, at the model card's
+threshold) are then scored on both parts with ``eval-detector``'s definitions; the objective is
+``calibrate``'s (success rate - fp_weight x false-positive rate, mean over the sets), with
+mAP@0.5 beside it. Only when the fine-tuned model is better on the held-out frames is it written
+(``--model-out``) and, with ``--out``, a vehicle file's ``[services.nn]`` section naming it.
+
+Exit 0: better on the held-out frames (written); 1: not better (nothing written, unless
+``--force``); 2: a bad argument, set or model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmdock.schemas.errors import SwarmdockError
+from swarmdock.tools.calibrate import (
+    NN_SECTION,
+    Figures,
+    LabelledSet,
+    _check,
+    _finish,
+    _parser,
+    _sets,
+    nn_results,
+    split,
+    summary,
+    threshold_figures,
+)
+from swarmdock.tools.errors import ToolError
+
+TOOL = "finetune-nn"
+#: the rehearsal frames' seeds: off every training and evaluation seed of the model card
+REHEARSAL_SEED = 3_100_000
+
+
+def _map50(results: list[Any], indices: list[int]) -> float:
+    from swarmdock.tools.evaluate import coco_map
+
+    return coco_map([results[i] for i in indices])[0]
+
+
+def _scores(
+    sets: list[LabelledSet], model: Path | None, verifier: Path | None, threads: int, what: str
+) -> tuple[list[list[Any]], float]:
+    """Every frame's candidate boxes from one model (its verifier's threshold)."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from swarmdock.tools.evaluate import make_detector
+
+    results, own = [], 0.0
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(what, total=sum(len(s.images) for s in sets))
+        for s in sets:
+            detect, own = make_detector(
+                "nn", mounting=s.mounting, model=model, verifier=verifier, threads=threads
+            )
+
+            def counted(img: np.ndarray, detect: Any = detect) -> list[Any]:
+                bar.advance(task)
+                return list(detect(img))
+
+            results.append(nn_results(s, counted))
+    return results, own
+
+
+def training_samples(
+    sets: list[LabelledSet], parts: list[list[int]], *, repeat: int, size: int, seed: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The training parts' frames, each ``repeat`` times through the training recipe's
+    preparation (JPEG round trip, upright, random crop and zoom, hue jitter; ``train._prepare``)."""
+    from swarmdock.tools.train import _prepare
+
+    rng = np.random.default_rng(seed)
+    imgs, boxes = [], []
+    for s, idx in zip(sets, parts, strict=True):
+        for i in idx:
+            for _ in range(repeat):
+                img, bx = _prepare(
+                    s.images[i],
+                    s.samples[i].boxes,
+                    int(rng.integers(70, 96)),
+                    s.mounting,
+                    size,
+                    rng,
+                )
+                imgs.append(img)
+                boxes.append(bx)
+    return imgs, boxes
+
+
+def base_network(path: Path) -> tuple[Any, dict[str, str]]:
+    """The model to start from, as a network, and its metadata (a clear error when it is not
+    one of our training's)."""
+    from swarmdock.tools.train import NotOurModel, load_onnx
+
+    try:
+        return load_onnx(path)
+    except NotOurModel as exc:
+        raise ToolError(f"--base {exc}") from None
+
+
+def input_size(meta: dict[str, str]) -> int:
+    return int(meta.get("imgsz", "[288, 288]").strip("[]").split(",")[0])
+
+
+def finetune(
+    net: Any,
+    meta: dict[str, str],
+    imgs: list[np.ndarray],
+    boxes: list[np.ndarray],
+    out: Path,
+    *,
+    epochs: int,
+    lr: float,
+    seed: int,
+    note: str,
+) -> None:
+    """``net`` trained further on the prepared samples (batch norms frozen), written to
+    ``out`` with ``meta`` and ``finetuned_on``."""
+    import torch
+
+    from swarmdock.tools.train import YoloLayout, export_onnx, fit
+
+    size = input_size(meta)
+    torch.manual_seed(seed)
+    fit(
+        net,
+        np.stack(imgs),
+        boxes,
+        epochs=epochs,
+        lr=lr,
+        batch=32,
+        size=size,
+        frozen_bn=True,
+        pct_start=0.1,
+    )
+    export_onnx(
+        YoloLayout(net, size).eval(),
+        torch.zeros(1, 3, size, size),
+        out,
+        inputs=["images"],
+        outputs=["output0"],
+        meta={**meta, "finetuned_on": note},
+    )
+
+
+def float_beside(model_out: Path) -> Path:
+    """Where the float model goes beside an int8 ``--model-out``."""
+    return model_out.with_name(model_out.stem + "_float" + model_out.suffix)
+
+
+def _options(parser: argparse.ArgumentParser) -> None:
+    from swarmdock.services.nn.params import TRAINED_MODEL
+
+    parser.add_argument(
+        "--model-out",
+        type=Path,
+        required=True,
+        help="where the fine-tuned ONNX model goes, quantised to int8 as the shipped one is "
+        "(written only when it is better on the held-out frames; the float model beside it, "
+        "NAME_float.onnx, is the --base of a later fine-tune)",
+    )
+    parser.add_argument(
+        "--float",
+        action="store_true",
+        help="write the float model only (no int8 quantisation; ~1.4x slower a frame)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write the model (and --out) even when it is not better on the held-out frames "
+        "(the exit code still says so: 1)",
+    )
+    parser.add_argument(
+        "--int8-frames",
+        type=int,
+        metavar="N",
+        help="calibrate the int8 quantisation on N fresh frames of each of our renderers "
+        "(default: the quantize tool's, 150 lake and 100 twin)",
+    )
+    parser.add_argument(
+        "--base",
+        type=Path,
+        default=TRAINED_MODEL,
+        help="the float model to start from (default: the one the shipped int8 model was "
+        "made from); only a model made by swarmdock's training can be fine-tuned",
+    )
+    parser.add_argument(
+        "--model",
+        type=Path,
+        help="the model to beat (default: the shipped one, as the nn service runs it)",
+    )
+    parser.add_argument(
+        "--verifier", type=Path, help="the second look at the boxes (default: the shipped one)"
+    )
+    parser.add_argument("--epochs", type=int, default=5, help="passes over the samples (5)")
+    parser.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (5e-4)")
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="samples made from each training frame, each with its own crop and jitter (3)",
+    )
+    parser.add_argument(
+        "--rehearsal",
+        type=int,
+        default=600,
+        help="fresh frames of each of our renderers (camera twin, lake camera) mixed in, so the "
+        "model keeps what it knew (600 each; 0: none)",
+    )
+    parser.add_argument("--threads", type=int, default=2, help="torch and onnxruntime threads (2)")
+    parser.add_argument(
+        "--workers", type=int, default=2, help="processes rendering the rehearsal frames (2)"
+    )
+
+
+def entry(argv: list[str]) -> int:
+    parser = _parser(
+        TOOL,
+        "The network fine-tuned on labelled frames of one's own camera (needs torch: "
+        "pip install -e '.[train]').",
+        NN_SECTION,
+        holdout=0.3,
+    )
+    parser.description = (
+        (parser.description or "").split("\n\n")[0] + "\n\n" + ((__doc__ or "").split("\n\n", 1)[1])
+    )
+    _options(parser)
+    args = parser.parse_args(argv)
+    _check(parser, args)
+    for name in ("epochs", "repeat", "threads", "workers"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1")
+    if args.int8_frames is not None and args.int8_frames < 1:
+        parser.error("--int8-frames must be at least 1")
+    if args.rehearsal < 0:
+        parser.error("--rehearsal must be 0 or more")
+    if not args.lr > 0:
+        parser.error("--lr must be a positive number")
+    try:
+        import torch  # noqa: F401  (said before anything is read)
+    except ModuleNotFoundError:
+        print(f"{TOOL}: needs torch (pip install -e '.[train]')", file=sys.stderr)
+        return 2
+    try:
+        result = _run(args, _sets(args))
+    except (ToolError, SwarmdockError, OSError) as exc:
+        print(f"{TOOL}: {exc}", file=sys.stderr)
+        return 2
+    return _finish(TOOL, NN_SECTION, args, result, force=args.force)
+
+
+def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
+    import shutil
+
+    import torch
+
+    from swarmdock.tools.train import make_data
+
+    torch.set_num_threads(args.threads)
+    t0 = time.time()
+    net, meta = base_network(args.base)
+    size = input_size(meta)
+    parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
+    imgs, boxes = training_samples(
+        sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
+    )
+    if args.rehearsal:
+        r_imgs, r_boxes = make_data(
+            args.rehearsal, args.rehearsal, REHEARSAL_SEED + args.seed, size, args.workers
+        )
+        imgs += list(r_imgs)
+        boxes += r_boxes
+    print(
+        f"{TOOL}: {len(imgs)} samples ({sum(len(p[0]) for p in parts)} of your frames x "
+        f"{args.repeat}, {2 * args.rehearsal} rehearsal) in {time.time() - t0:.0f} s",
+        file=sys.stderr,
+    )
+    note = (
+        ", ".join(f"{s.path} ({len(p[0])} frames)" for s, p in zip(sets, parts, strict=True))
+        + f" x{args.repeat}, {args.epochs} epochs, lr {args.lr:g}, rehearsal "
+        f"{args.rehearsal} + {args.rehearsal}, seed {args.seed}"
+    )
+    with tempfile.TemporaryDirectory(prefix="swarmdock-finetune-") as tmp:
+        tuned = float_model = Path(tmp) / "finetuned.onnx"
+        finetune(
+            net, meta, imgs, boxes, tuned, epochs=args.epochs, lr=args.lr, seed=args.seed,
+            note=note,
+        )  # fmt: skip
+        if not args.float:  # as the shipped model is made (the quantize tool's recipe)
+            from swarmdock.tools.quantize import quantize
+
+            tuned = Path(tmp) / "finetuned_int8.onnx"
+            counts = (
+                {}
+                if args.int8_frames is None
+                else {"lake": args.int8_frames, "twin": args.int8_frames}
+            )
+            with contextlib.redirect_stdout(sys.stderr):  # its calibrator prints: --json is ours
+                quantize(float_model, tuned, progress=sys.stderr.isatty(), **counts)
+        old, own_old = _scores(sets, args.model, args.verifier, args.threads, "the model now")
+        new, own_new = _scores(sets, tuned, args.verifier, args.threads, "the fine-tuned model")
+
+        def score(k: int, idx: list[int]) -> tuple[Figures, Figures]:
+            return threshold_figures(old[k], idx, own_old), threshold_figures(new[k], idx, own_new)
+
+        result = summary(sets, parts, score, fp_weight=args.fp_weight)
+        for k, row in enumerate(result["sets"]):  # mAP@0.5 beside each part's rates
+            for part, idx in zip(("calibration", "held_out"), parts[k], strict=True):
+                row[f"{part}_default"]["map50"] = round(_map50(old[k], idx), 4)
+                row[f"{part}_calibrated"]["map50"] = round(_map50(new[k], idx), 4)
+        written = [args.model_out]
+        keep = bool(result["better_on_held_out"]) or args.force
+        if keep:
+            args.model_out.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(tuned, args.model_out)
+            if tuned != float_model:  # the float one too: the --base of a later fine-tune
+                written.append(float_beside(args.model_out))
+                shutil.copyfile(float_model, written[-1])
+    result.update(
+        seed=args.seed,
+        holdout=args.holdout,
+        seconds=round(time.time() - t0, 1),
+        finetuned_on=note,
+        params={"model_path": str(args.model_out.resolve())},
+        written=[str(p) for p in written] if keep else [],
+    )
+    return result
