@@ -22,16 +22,19 @@ from .conftest import client_settings, frame_header, wait_for
 from .test_perception import scene
 
 
-@pytest.fixture
-def video(tmp_path: Path) -> Path:
-    path = tmp_path / "dock.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 20.0, (640, 480))
+def write_video(path: Path, fps: float) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (640, 480))
     assert writer.isOpened()
     r = Renderer(seed=3)
     for i in range(10):
         writer.write(r.render(scene([(2.0 + 0.05 * i, 0.1)])).raw)
     writer.release()
     return path
+
+
+@pytest.fixture
+def video(tmp_path: Path) -> Path:
+    return write_video(tmp_path / "dock.avi", 20.0)
 
 
 def video_settings(router: str, video: Path, **sets: Any) -> CameraSettings:
@@ -194,10 +197,14 @@ def test_end_of_file_loops_or_holds(video: Path) -> None:
         assert held[-1].capture_ns > held[0].capture_ns
 
 
-def test_a_pushing_camera_wakes_its_reader_on_each_new_frame(video: Path) -> None:
+def test_a_pushing_camera_wakes_its_reader_on_each_new_frame(tmp_path: Path) -> None:
     """The service waits for the driver's next frame instead of polling on a timer (which
-    added up to a frame period of latency): every frame of the file is seen in order."""
+    added up to a frame period of latency): every frame of the file is seen in order. The file
+    plays at 5 frames/s: the driver keeps the newest frame only, so a reader held up for a
+    frame period by a loaded machine would miss one (at 20 frames/s, 50 ms: it did, once in a
+    CI run with the suite on both cores)."""
     assert VideoCamera.pushes
+    video = write_video(tmp_path / "slow.avi", 5.0)
     with VideoCamera(str(video), end_of_file="stop") as cam:
         seen: list[int] = []
         last, wakeups = -1, 0

@@ -20,6 +20,7 @@ from swarmdock.services.nn.config import NnSettings
 from swarmdock.services.nn.detector import OnnxDetector
 from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
 from swarmdock.tools import dataset
+from swarmdock.tools.calibrate import _print
 from swarmdock.tools.train import YoloLayout, load_onnx
 
 
@@ -58,7 +59,7 @@ def test_the_trained_model_loads_back_from_its_onnx_file_as_the_network_it_was()
 
 
 def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_out_frames(
-    harbour_set: Path, tmp_path: Path
+    harbour_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: Any
 ) -> None:
     def run(*extra: str) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
         r = finetune_nn(
@@ -80,6 +81,13 @@ def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_o
             figures = row[f"{part}_{who}"]
             assert figures["frames"] == 5 and 0.0 <= figures["map50"] <= 1.0
     assert "7 samples" in r.stderr  # 5 frames x 1 + 1 + 1 rehearsal
+    monkeypatch.setenv("COLUMNS", "200")
+    _print("finetune-nn", "services.nn", result)  # the table without --json: mAP beside
+    held = row["held_out_calibrated"]
+    assert (
+        f"{held['success_rate']:.1%} / {held['false_positive_rate']:.1%} / {held['map50']:.3f}"
+        in capsys.readouterr().out
+    )
     if r.returncode == 1:
         assert not model_out.exists() and not section.exists()
         assert "nothing better" in r.stderr

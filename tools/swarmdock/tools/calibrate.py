@@ -596,19 +596,22 @@ def _print(tool: str, section: str, result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    def figures(f: dict[str, Any]) -> str:
+        text = f"{f['success_rate']:.1%} / {f['false_positive_rate']:.1%}"
+        return text + (f" / {f['map50']:.3f}" if "map50" in f else "")
+
+    maps = " / mAP@0.5" if "map50" in result["sets"][0]["held_out_default"] else ""
     t = Table(title=f"{tool}: {result['objective']}")
-    for col in ("set", "part", "frames", "defaults: success / FP", "calibrated: success / FP"):
+    for col in ("set", "part", "frames", f"defaults: success / FP{maps}",
+                f"calibrated: success / FP{maps}"):  # fmt: skip
         t.add_column(col)
     for s in result["sets"]:
         for part in ("calibration", "held_out"):
             d, c = s[f"{part}_default"], s[f"{part}_calibrated"]
             t.add_row(
-                Path(s["dataset"]).name,
-                part.replace("_", "-"),
-                str(d["frames"]),
-                f"{d['success_rate']:.1%} / {d['false_positive_rate']:.1%}",
-                f"{c['success_rate']:.1%} / {c['false_positive_rate']:.1%}",
-            )
+                Path(s["dataset"]).name, part.replace("_", "-"), str(d["frames"]), figures(d),
+                figures(c),
+            )  # fmt: skip
     Console().print(t)
     if result["better_on_held_out"]:  # as it is written (rich would wrap its comment line)
         print(vehicle_section(tool, section, result), end="")
