@@ -515,25 +515,34 @@ def entry_nn(argv: list[str]) -> int:
     return _finish(tool, NN_SECTION, args, result)
 
 
-def _run_nn(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
+def network_results(
+    sets: list[LabelledSet],
+    *,
+    model: Path | None,
+    verifier: Path | None,
+    threads: int,
+    overrides: dict[str, str] | None = None,
+    what: str = "the network on every frame",
+) -> tuple[list[list[Any]], float]:
+    """Every frame's candidate boxes from one network (a progress bar on stderr), and the
+    decision threshold its card chose."""
     from rich.console import Console
     from rich.progress import Progress
 
     from swarmdock.tools.evaluate import make_detector
 
-    overrides = {"verify": "false"} if args.no_verifier else {}
     detectors: dict[Mounting, tuple[Callable[[np.ndarray], list[Any]], float]] = {}
     results = []
     with Progress(console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task("the network on every frame", total=sum(len(s.images) for s in sets))
+        task = bar.add_task(what, total=sum(len(s.images) for s in sets))
         for s in sets:
             if s.mounting not in detectors:  # (a model loads once per mounting)
                 detectors[s.mounting] = make_detector(
                     "nn",
                     mounting=s.mounting,
-                    model=args.model,
-                    verifier=args.verifier,
-                    threads=args.threads,
+                    model=model,
+                    verifier=verifier,
+                    threads=threads,
                     overrides=overrides,
                 )
             detect = detectors[s.mounting][0]
@@ -543,7 +552,17 @@ def _run_nn(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]
                 return list(detect(img))
 
             results.append(nn_results(s, counted))
-    own = next(iter(detectors.values()))[1]
+    return results, next(iter(detectors.values()))[1]
+
+
+def _run_nn(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
+    results, own = network_results(
+        sets,
+        model=args.model,
+        verifier=args.verifier,
+        threads=args.threads,
+        overrides={"verify": "false"} if args.no_verifier else {},
+    )
     result = calibrate_threshold(
         sets,
         results,

@@ -44,7 +44,7 @@ from swarmdock.tools.calibrate import (
     _finish,
     _parser,
     _sets,
-    nn_results,
+    network_results,
     split,
     summary,
     threshold_figures,
@@ -60,31 +60,6 @@ def _map50(results: list[Any], indices: list[int]) -> float:
     from swarmdock.tools.evaluate import coco_map
 
     return coco_map([results[i] for i in indices])[0]
-
-
-def _scores(
-    sets: list[LabelledSet], model: Path | None, verifier: Path | None, threads: int, what: str
-) -> tuple[list[list[Any]], float]:
-    """Every frame's candidate boxes from one model (its verifier's threshold)."""
-    from rich.console import Console
-    from rich.progress import Progress
-
-    from swarmdock.tools.evaluate import make_detector
-
-    results, own = [], 0.0
-    with Progress(console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task(what, total=sum(len(s.images) for s in sets))
-        for s in sets:
-            detect, own = make_detector(
-                "nn", mounting=s.mounting, model=model, verifier=verifier, threads=threads
-            )
-
-            def counted(img: np.ndarray, detect: Any = detect) -> list[Any]:
-                bar.advance(task)
-                return list(detect(img))
-
-            results.append(nn_results(s, counted))
-    return results, own
 
 
 def training_samples(
@@ -322,8 +297,14 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
             )
             with contextlib.redirect_stdout(sys.stderr):  # its calibrator prints: --json is ours
                 quantize(float_model, tuned, progress=sys.stderr.isatty(), **counts)
-        old, own_old = _scores(sets, args.model, args.verifier, args.threads, "the model now")
-        new, own_new = _scores(sets, tuned, args.verifier, args.threads, "the fine-tuned model")
+        old, own_old = network_results(
+            sets, model=args.model, verifier=args.verifier, threads=args.threads,
+            what="the model now",
+        )  # fmt: skip
+        new, own_new = network_results(
+            sets, model=tuned, verifier=args.verifier, threads=args.threads,
+            what="the fine-tuned model",
+        )  # fmt: skip
 
         def score(k: int, idx: list[int]) -> tuple[Figures, Figures]:
             return threshold_figures(old[k], idx, own_old), threshold_figures(new[k], idx, own_new)
