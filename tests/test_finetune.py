@@ -58,6 +58,30 @@ def test_the_trained_model_loads_back_from_its_onnx_file_as_the_network_it_was()
     assert np.ptp(want[0, 4]) > 0.1  # a cap scores high somewhere: not a comparison of zeros
 
 
+def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> None:
+    """Its scores of real patches (a rendered frame's cap and its surroundings) are the ONNX
+    file's."""
+    from swarmdock.services.nn.detector import verifier_patch
+    from swarmdock.tools.train_verifier import CONTEXT, PATCH_PX, Scores, load_verifier
+
+    net, meta = load_verifier(SHIPPED_VERIFIER)
+    assert int(meta["patch_px"]) == PATCH_PX
+    frame, boxes = next((f, b) for f, b, _q in dataset.generate(20, 5151, progress=False)
+                        if any(not x.difficult for x in b))  # fmt: skip
+    cap = next(b for b in boxes if not b.difficult)
+    w = cap.x_max - cap.x_min
+    patches = np.stack([
+        verifier_patch(frame, (cap.x_min + dx, cap.y_min, cap.x_max + dx, cap.y_max),
+                       Mounting.CW90, size_px=PATCH_PX, context=CONTEXT)
+        for dx in (0.0, 3 * w, -3 * w, 6 * w)
+    ]).astype(np.float32).transpose(0, 3, 1, 2) / 255.0  # fmt: skip
+    want = ort.InferenceSession(str(SHIPPED_VERIFIER)).run(None, {"patches": patches})[0]
+    with torch.no_grad():
+        got = Scores(net).eval()(torch.from_numpy(patches)).numpy()
+    assert np.abs(got - want).max() < 1e-4
+    assert np.ptp(want) > 0.1  # the cap and the water around it score apart
+
+
 def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_out_frames(
     harbour_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: Any
 ) -> None:
@@ -65,13 +89,14 @@ def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_o
         r = finetune_nn(
             "--dataset", str(harbour_set), "--epochs", "1", "--repeat", "1", "--rehearsal", "1",
             "--threads", "1", "--workers", "1", "--holdout", "0.5", "--model-out",
-            str(model_out), "--out", str(section), "--int8-frames", "2", "--json", *extra,
+            str(model_out), "--out", str(section), "--int8-frames", "2", "--verifier-epochs", "1",
+            "--json", *extra,
         )  # fmt: skip
         assert r.returncode in (0, 1), r.stderr
         return r, json.loads(r.stdout)
 
     model_out, section = tmp_path / "mine.onnx", tmp_path / "nn.toml"
-    float_model = tmp_path / "mine_float.onnx"
+    float_model, verifier = tmp_path / "mine_float.onnx", tmp_path / "mine_verify.onnx"
     r, result = run()
     assert bool(result["written"]) == result["better_on_held_out"] == (r.returncode == 0)
     assert "10 frames" not in result["finetuned_on"] and "(5 frames)" in result["finetuned_on"]
@@ -93,15 +118,19 @@ def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_o
         assert "nothing better" in r.stderr
         r, result = run("--force")  # written anyway; the exit code still says it is not better
         assert r.returncode == 1 and "written anyway" in r.stderr
-    assert result["written"] == [str(model_out), str(float_model)]
+    assert result["written"] == [str(model_out), str(float_model), str(verifier)]
     for path in (model_out, float_model):  # both run in the service's detector
-        assert OnnxDetector(path, verifier=SHIPPED_VERIFIER).own_threshold > 0
+        assert OnnxDetector(path, verifier=verifier).own_threshold > 0
         assert "x1, 1 epochs" in meta_of(path)["finetuned_on"]
+    assert meta_of(verifier)["detector"] == "finetuned.onnx"  # mined behind the float one
+    assert "the verifier fine-tuned on" in r.stderr
     assert "int8" in meta_of(model_out)["quantization"]
     assert "quantization" not in meta_of(float_model)
     nn = tomllib.loads(section.read_text())["services"]["nn"]
     assert Path(nn["model_path"]) == model_out.resolve()
-    assert Path(NnSettings(**nn).model_path) == model_out.resolve()  # what the service reads
+    settings = NnSettings(**nn)  # what the service reads
+    assert Path(settings.model_path) == model_out.resolve()
+    assert Path(str(settings.verifier_path)) == verifier.resolve()
 
 
 def meta_of(path: Path) -> dict[str, str]:
@@ -114,7 +143,9 @@ def meta_of(path: Path) -> dict[str, str]:
     ("args", "said"),
     [
         (["--base", str(SHIPPED_VERIFIER)], "not a detector made by swarmdock.tools.train"),
+        (["--verifier", str(TRAINED_MODEL)], "not a verifier made by"),
         (["--epochs", "0"], "--epochs must be at least 1"),
+        (["--verifier-epochs", "-1"], "--verifier-epochs must be 0 or more"),
         (["--rehearsal", "-1"], "--rehearsal must be 0 or more"),
         (["--lr", "nan"], "--lr must be a positive number"),
     ],

@@ -12,12 +12,16 @@ crops, zooms, hue jitter and photometric augmentation) mixed with ``--rehearsal`
 of each of our renderers, so that it keeps what it knew (the camera twin's docking needs it).
 
 The fine-tuned model is quantised to int8 as the shipped one is (``quantize``; ``--float``
-keeps it float). Both the network the service runs by default (``--model``: the shipped int8
-model, with its verifier) and the fine-tuned one (with the same verifier, at the model card's
-threshold) are then scored on both parts with ``eval-detector``'s definitions; the objective is
+keeps it float). Its verifier is then trained further too (``--verifier-epochs``; 0 keeps it):
+on what the fine-tuned detector fires on in the training frames, labelled by their truth as
+``train_verifier`` mines its renderers' frames, with the shipped detector's candidates on the
+rehearsal frames mixed in, its batch norms frozen. Both the network the service runs by
+default (``--model``: the shipped int8 model, with its verifier) and the fine-tuned one (with
+its verifier, at the model card's threshold) are then scored on both parts with ``eval-detector``'s definitions; the objective is
 ``calibrate``'s (success rate - fp_weight x false-positive rate, mean over the sets), with
 mAP@0.5 beside it. Only when the fine-tuned model is better on the held-out frames is it written
-(``--model-out``) and, with ``--out``, a vehicle file's ``[services.nn]`` section naming it.
+(``--model-out``; beside it ``NAME_float.onnx`` and ``NAME_verify.onnx``) and, with ``--out``, a
+vehicle file's ``[services.nn]`` section naming them.
 
 Exit 0: better on the held-out frames (written); 1: not better (nothing written, unless
 ``--force``); 2: a bad argument, set or model.
@@ -54,6 +58,8 @@ from swarmdock.tools.errors import ToolError
 TOOL = "finetune-nn"
 #: the rehearsal frames' seeds: off every training and evaluation seed of the model card
 REHEARSAL_SEED = 3_100_000
+#: the verifier's fine-tune: a third of its training's peak learning rate
+VERIFIER_LR = 1e-3
 
 
 def _map50(results: list[Any], indices: list[int]) -> float:
@@ -143,9 +149,97 @@ def finetune(
     )
 
 
+def base_verifier(path: Path) -> tuple[Any, dict[str, str]]:
+    """The verifier to start from, as a network, and its metadata (a clear error when it is
+    not one of our training's)."""
+    from swarmdock.tools.train import NotOurModel
+    from swarmdock.tools.train_verifier import load_verifier
+
+    try:
+        return load_verifier(path)
+    except NotOurModel as exc:
+        raise ToolError(f"--verifier {exc}") from None
+
+
+def finetune_verifier(
+    net: Any,
+    meta: dict[str, str],
+    detector: Path,
+    sets: list[LabelledSet],
+    parts: list[list[int]],
+    out: Path,
+    *,
+    rehearsal: int,
+    epochs: int,
+    lr: float,
+    seed: int,
+    workers: int,
+    note: str,
+) -> int:
+    """The verifier trained further on what the fine-tuned ``detector`` fires on in the
+    training parts' frames (labelled by their truth, as ``train_verifier`` mines its
+    renderers' frames), with candidates of the shipped detector on ``rehearsal`` fresh frames of
+    each renderer mixed in; batch norms frozen. Written to ``out``; returns the patch count."""
+    from swarmdock.services.nn.detector import OnnxDetector
+    from swarmdock.tools.train import export_onnx
+    from swarmdock.tools.train_verifier import (
+        MINE_THRESHOLD,
+        PATCH_PX,
+        Scores,
+        fit_verifier,
+        mine,
+        mine_frame,
+    )
+
+    rng = np.random.default_rng(seed)
+    det = OnnxDetector(detector, threads=1, score_threshold=MINE_THRESHOLD)
+    patches: list[np.ndarray] = []
+    labels: list[int] = []
+    for s, idx in zip(sets, parts, strict=True):
+        for i in idx:
+            mine_frame(det, s.images[i], s.samples[i].boxes, s.mounting, rng, patches, labels)
+    x = np.array(patches, np.uint8).reshape(-1, PATCH_PX, PATCH_PX, 3)
+    y = np.array(labels, np.float32)
+    if rehearsal:
+        rx, ry = mine(rehearsal, rehearsal, REHEARSAL_SEED + 500_000 + seed, workers)
+        x, y = np.concatenate([x, rx]), np.concatenate([y, ry])
+    if not 0 < y.sum() < len(y):
+        raise ToolError("the verifier needs both caps and look-alikes among its patches")
+    import torch
+
+    torch.manual_seed(seed)
+    fit_verifier(net, x, y, epochs=epochs, lr=lr, batch=128, rng=rng, frozen_bn=True)
+    export_onnx(
+        Scores(net).eval(),
+        torch.zeros(1, 3, PATCH_PX, PATCH_PX),
+        out,
+        inputs=["patches"],
+        outputs=["score"],
+        meta={**meta, "detector": detector.name, "finetuned_on": note},
+        dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
+    )
+    return len(y)
+
+
+def verifier_beside(model_out: Path) -> Path:
+    """Where the fine-tuned verifier goes beside ``--model-out``."""
+    return model_out.with_name(model_out.stem + "_verify" + model_out.suffix)
+
+
 def float_beside(model_out: Path) -> Path:
     """Where the float model goes beside an int8 ``--model-out``."""
     return model_out.with_name(model_out.stem + "_float" + model_out.suffix)
+
+
+def section(args: argparse.Namespace) -> dict[str, str]:
+    """What the nn service is told to run: the fine-tuned model, and its verifier (the
+    fine-tuned one, or the one given)."""
+    out = {"model_path": str(args.model_out.resolve())}
+    if args.verifier_epochs:
+        out["verifier_path"] = str(verifier_beside(args.model_out).resolve())
+    elif args.verifier is not None:
+        out["verifier_path"] = str(args.verifier.resolve())
+    return out
 
 
 def _options(parser: argparse.ArgumentParser) -> None:
@@ -163,6 +257,13 @@ def _options(parser: argparse.ArgumentParser) -> None:
         "--float",
         action="store_true",
         help="write the float model only (no int8 quantisation; ~1.4x slower a frame)",
+    )
+    parser.add_argument(
+        "--verifier-epochs",
+        type=int,
+        default=4,
+        help="passes of the verifier's own fine-tune on what the fine-tuned detector fires on "
+        "in your frames (4; 0: keep the verifier as it is)",
     )
     parser.add_argument(
         "--force",
@@ -227,6 +328,8 @@ def entry(argv: list[str]) -> int:
     _options(parser)
     args = parser.parse_args(argv)
     _check(parser, args)
+    if args.verifier_epochs < 0:
+        parser.error("--verifier-epochs must be 0 or more")
     for name in ("epochs", "repeat", "threads", "workers"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be at least 1")
@@ -260,6 +363,10 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
     t0 = time.time()
     net, meta = base_network(args.base)
     size = input_size(meta)
+    if args.verifier_epochs:  # read before anything is rendered: a bad one is said at once
+        from swarmdock.services.nn.params import SHIPPED_VERIFIER
+
+        v_net, v_meta = base_verifier(args.verifier or SHIPPED_VERIFIER)
     parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
     imgs, boxes = training_samples(
         sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
@@ -297,12 +404,21 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
             )
             with contextlib.redirect_stdout(sys.stderr):  # its calibrator prints: --json is ours
                 quantize(float_model, tuned, progress=sys.stderr.isatty(), **counts)
+        tuned_verifier = args.verifier
+        if args.verifier_epochs:
+            tuned_verifier = Path(tmp) / "finetuned_verify.onnx"
+            n = finetune_verifier(
+                v_net, v_meta, float_model, sets, [p[0] for p in parts],
+                tuned_verifier, rehearsal=args.rehearsal, epochs=args.verifier_epochs,
+                lr=VERIFIER_LR, seed=args.seed, workers=args.workers, note=note,
+            )  # fmt: skip
+            print(f"{TOOL}: the verifier fine-tuned on {n} patches", file=sys.stderr)
         old, own_old = network_results(
             sets, model=args.model, verifier=args.verifier, threads=args.threads,
             what="the model now",
         )  # fmt: skip
         new, own_new = network_results(
-            sets, model=tuned, verifier=args.verifier, threads=args.threads,
+            sets, model=tuned, verifier=tuned_verifier, threads=args.threads,
             what="the fine-tuned model",
         )  # fmt: skip
 
@@ -322,12 +438,15 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
             if tuned != float_model:  # the float one too: the --base of a later fine-tune
                 written.append(float_beside(args.model_out))
                 shutil.copyfile(float_model, written[-1])
+            if tuned_verifier is not None and tuned_verifier != args.verifier:
+                written.append(verifier_beside(args.model_out))
+                shutil.copyfile(tuned_verifier, written[-1])
     result.update(
         seed=args.seed,
         holdout=args.holdout,
         seconds=round(time.time() - t0, 1),
         finetuned_on=note,
-        params={"model_path": str(args.model_out.resolve())},
+        params=section(args),
         written=[str(p) for p in written] if keep else [],
     )
     return result

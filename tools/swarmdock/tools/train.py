@@ -26,6 +26,7 @@ import math
 import multiprocessing
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -367,46 +368,46 @@ class NotOurModel(ValueError):
     """An ONNX detector that :func:`load_onnx` cannot put back into a :class:`TinyDet`."""
 
 
-def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
-    """A detector this script exported, back as a :class:`TinyDet` (in eval mode), and its
-    metadata. The export folds each batch norm into the convolution before it, so the weights
-    go to the convolutions and each batch norm becomes the identity plus that convolution's
-    bias (train it with ``frozen_bn``, or its batch statistics replace the folded ones)."""
+def read_onnx(path: Path) -> tuple[Any, dict[str, str]]:
+    """An ONNX model and its metadata, or :class:`NotOurModel` naming the file."""
     import onnx
-    from onnx import numpy_helper
 
     try:
         model = onnx.load(str(path))
     except Exception as exc:  # onnx raises its own DecodeError, OSError, ...
         raise NotOurModel(f"{path}: not a readable ONNX model ({exc})") from None
-    meta = {p.key: p.value for p in model.metadata_props}
-    if "width" not in meta or meta.get("layout") != "yolov8":
-        raise NotOurModel(
-            f"{path}: not a detector made by swarmdock.tools.train (its metadata has no "
-            "'width', or its layout is not yolov8); only those can be fine-tuned"
-        )
-    net = TinyDet(float(meta["width"]))
+    return model, {p.key: p.value for p in model.metadata_props}
+
+
+def load_weights(net: nn.Module, model: Any, path: Path) -> nn.Module:
+    """Put an exported model's weights back into ``net``, the module it was exported from, and
+    return it in eval mode. The export folds each batch norm into the convolution before it, so
+    the weights go to the convolutions (and linear layers) and each batch norm becomes the
+    identity plus that convolution's bias: train it with its batch norms frozen (``fit``'s
+    ``frozen_bn``), or its batch statistics replace the folded ones."""
+    from onnx import numpy_helper
+
     modules = dict(net.named_modules())
     weights = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    kinds = {"Conv": nn.Conv2d, "Gemm": nn.Linear}
     loaded = set()
     for node in model.graph.node:
-        if node.op_type != "Conv":
+        if node.op_type not in kinds:
             continue
-        name = (
-            node.name.split("/")[-2] if node.name.count("/") >= 2 else ""
-        )  # /net/s2/s2.0/s2.0.0/Conv
-        conv = modules.get(name)
-        if not isinstance(conv, nn.Conv2d) or len(node.input) < 3:
-            raise NotOurModel(f"{path}: convolution {node.name!r} is not one of TinyDet's")
+        # /net/s2/s2.0/s2.0.0/Conv -> s2.0.0 (the layer's path in the exported module's net)
+        name = node.name.split("/")[-2] if node.name.count("/") >= 2 else ""
+        layer = modules.get(name)
+        if not isinstance(layer, kinds[node.op_type]) or len(node.input) < 3:
+            raise NotOurModel(f"{path}: layer {node.name!r} is not one of {type(net).__name__}'s")
         w, b = (torch.from_numpy(weights[k].copy()) for k in node.input[1:3])
-        if w.shape != conv.weight.shape:
+        if w.shape != layer.weight.shape:
             raise NotOurModel(
-                f"{path}: {node.name!r} has shape {tuple(w.shape)}, not {tuple(conv.weight.shape)}"
+                f"{path}: {node.name!r} has shape {tuple(w.shape)}, not {tuple(layer.weight.shape)}"
             )
         with torch.no_grad():
-            conv.weight.copy_(w)
-            if conv.bias is not None:
-                conv.bias.copy_(b)
+            layer.weight.copy_(w)
+            if layer.bias is not None:
+                layer.bias.copy_(b)
             else:  # folded: the batch norm after it (cbr: conv, bn, relu) carries the bias
                 parent, idx = name.rsplit(".", 1)
                 bn = modules[parent][int(idx) + 1]  # type: ignore[index]
@@ -415,10 +416,24 @@ def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
                 bn.weight.fill_(math.sqrt(1.0 + bn.eps))
                 bn.bias.copy_(b)
         loaded.add(name)
-    expected = {n for n, mod in modules.items() if isinstance(mod, nn.Conv2d)}
+    expected = {n for n, mod in modules.items() if isinstance(mod, (nn.Conv2d, nn.Linear))}
     if loaded != expected:
-        raise NotOurModel(f"{path}: convolutions missing: {sorted(expected - loaded)}")
-    return net.eval(), meta
+        raise NotOurModel(f"{path}: layers missing: {sorted(expected - loaded)}")
+    return net.eval()
+
+
+def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
+    """A detector this script exported, back as a :class:`TinyDet` (eval mode; see
+    :func:`load_weights`), and its metadata."""
+    model, meta = read_onnx(path)
+    if "width" not in meta or meta.get("layout") != "yolov8":
+        raise NotOurModel(
+            f"{path}: not a detector made by swarmdock.tools.train (its metadata has no "
+            "'width', or its layout is not yolov8); only those can be fine-tuned"
+        )
+    net = TinyDet(float(meta["width"]))
+    load_weights(net, model, path)
+    return net, meta
 
 
 def main() -> None:

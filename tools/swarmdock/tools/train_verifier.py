@@ -32,10 +32,12 @@ import math
 import multiprocessing
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from rich.console import Console
 from rich.progress import Progress, TextColumn
 from torch import nn
 
@@ -45,7 +47,16 @@ from swarmdock.services.nn.detector import OnnxDetector, verifier_patch
 from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
 from swarmdock.tools.dataset import generate, generate_lake
 from swarmdock.tools.evaluate import centre_hits
-from swarmdock.tools.train import CHUNK, augment, cbr, export_onnx, jitter_hue_saturation
+from swarmdock.tools.train import (
+    CHUNK,
+    NotOurModel,
+    augment,
+    cbr,
+    export_onnx,
+    jitter_hue_saturation,
+    load_weights,
+    read_onnx,
+)
 
 PATCH_PX = 40
 CONTEXT = 2.5
@@ -82,6 +93,38 @@ class Scores(nn.Module):
         return torch.sigmoid(self.net(x))
 
 
+def mine_frame(
+    net: OnnxDetector,
+    frame: np.ndarray,
+    caps: list[Any],
+    mounting: Mounting,
+    rng: np.random.Generator,
+    patches: list[np.ndarray],
+    labels: list[int],
+) -> None:
+    """One frame's labelled patches (module doc): the detector's candidates, a cap when on a
+    cap's box, not one when not within a cap's size of any; and each cap's own box, jittered,
+    twice."""
+
+    def add(box: tuple[float, float, float, float], y: int) -> None:
+        patches.append(verifier_patch(frame, box, mounting, size_px=PATCH_PX, context=CONTEXT))
+        labels.append(y)
+
+    for d in net.detect_all(frame, mounting)[:MINE_CANDIDATES]:
+        if any(centre_hits(d.box_raw_px, c) for c in caps):
+            add(d.box_raw_px, 1)
+        elif not any(centre_hits(d.box_raw_px, c, margin=1.0) for c in caps):
+            add(d.box_raw_px, 0)
+    for c in caps:  # the cap's own box, shifted and scaled a little
+        for _ in range(2):
+            side = max(c.x_max - c.x_min, c.y_max - c.y_min)
+            cx = (c.x_min + c.x_max) / 2 + rng.uniform(-0.2, 0.2) * side
+            cy = (c.y_min + c.y_max) / 2 + rng.uniform(-0.2, 0.2) * side
+            k = rng.uniform(0.8, 1.25) / 2
+            bw, bh = (c.x_max - c.x_min) * k, (c.y_max - c.y_min) * k
+            add((cx - bw, cy - bh, cx + bw, cy + bh), 1)
+
+
 def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
     source, count, seed = job
     net = OnnxDetector(TRAINED_MODEL, threads=1, score_threshold=MINE_THRESHOLD)
@@ -92,27 +135,10 @@ def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
         frames = (
             (r, b, q, Mounting.UPRIGHT) for r, b, q in generate_lake(count, seed, progress=False)
         )
-    patches, labels = [], []
-
-    def add(frame: np.ndarray, box: tuple[float, float, float, float], m: Mounting, y: int) -> None:
-        patches.append(verifier_patch(frame, box, m, size_px=PATCH_PX, context=CONTEXT))
-        labels.append(y)
-
+    patches: list[np.ndarray] = []
+    labels: list[int] = []
     for raw, caps, quality, mounting in frames:
-        frame = jpeg_round_trip(raw, quality)
-        for d in net.detect_all(frame, mounting)[:MINE_CANDIDATES]:
-            if any(centre_hits(d.box_raw_px, c) for c in caps):
-                add(frame, d.box_raw_px, mounting, 1)
-            elif not any(centre_hits(d.box_raw_px, c, margin=1.0) for c in caps):
-                add(frame, d.box_raw_px, mounting, 0)
-        for c in caps:  # the cap's own box, shifted and scaled a little
-            for _ in range(2):
-                side = max(c.x_max - c.x_min, c.y_max - c.y_min)
-                cx = (c.x_min + c.x_max) / 2 + rng.uniform(-0.2, 0.2) * side
-                cy = (c.y_min + c.y_max) / 2 + rng.uniform(-0.2, 0.2) * side
-                k = rng.uniform(0.8, 1.25) / 2
-                bw, bh = (c.x_max - c.x_min) * k, (c.y_max - c.y_min) * k
-                add(frame, (cx - bw, cy - bh, cx + bw, cy + bh), mounting, 1)
+        mine_frame(net, jpeg_round_trip(raw, quality), caps, mounting, rng, patches, labels)
     return (
         np.array(patches, np.uint8).reshape(-1, PATCH_PX, PATCH_PX, 3),
         np.array(labels, np.float32),
@@ -144,6 +170,84 @@ def _hue_jitter(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     for k in np.nonzero(rng.random(len(x)) < 0.5)[0]:
         out[k] = jitter_hue_saturation(x[k], rng, rgb=True)
     return out
+
+
+def fit_verifier(
+    net: Verifier,
+    patches: np.ndarray,
+    labels: np.ndarray,
+    *,
+    epochs: int,
+    lr: float,
+    batch: int,
+    rng: np.random.Generator,
+    frozen_bn: bool = False,
+    t0: float | None = None,
+) -> float:
+    """Train ``net`` on labelled patches (weighted binary cross-entropy, hue jitter, mirror
+    images, the detector's augmentation); the last epoch's mean loss. ``frozen_bn`` as
+    ``train.fit``'s."""
+    t0 = time.time() if t0 is None else t0
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    per_epoch = max(1, len(labels) // batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=lr, total_steps=epochs * per_epoch, pct_start=0.15
+    )
+    share = float(labels.mean())
+    pos_weight = torch.tensor((1 - share) / share)  # caps and not-caps weigh the same
+    total = 0.0
+    with Progress(
+        *Progress.get_default_columns(),
+        TextColumn("loss {task.fields[loss]:.4f}"),
+        console=Console(stderr=True),
+    ) as bar:
+        task = bar.add_task("training the verifier", total=epochs * per_epoch, loss=float("nan"))
+        for epoch in range(epochs):
+            net.train()
+            if frozen_bn:
+                for mod in net.modules():
+                    if isinstance(mod, nn.BatchNorm2d):
+                        mod.eval()
+            perm = rng.permutation(len(labels))
+            total = 0.0
+            for s in range(per_epoch):
+                idx = perm[s * batch : (s + 1) * batch]
+                x = torch.from_numpy(_hue_jitter(patches[idx], rng)).permute(0, 3, 1, 2)
+                x = x.float() / 255.0
+                if rng.random() < 0.5:  # an upright mirror image is a valid view
+                    x = x.flip(3)
+                logits = net(augment(x))
+                loss = F.binary_cross_entropy_with_logits(
+                    logits, torch.from_numpy(labels[idx]), pos_weight=pos_weight
+                )
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                sched.step()
+                total += loss.item()
+                bar.update(task, advance=1, loss=loss.item())
+            bar.console.print(
+                f"verifier epoch {epoch + 1}/{epochs} loss {total / per_epoch:.4f} "
+                f"({time.time() - t0:.0f} s)"
+            )
+    net.eval()
+    return total / per_epoch
+
+
+def load_verifier(path: Path) -> tuple[Verifier, dict[str, str]]:
+    """A verifier this script exported, back as a :class:`Verifier` (eval mode), and its
+    metadata (``train.load_weights``)."""
+    model, meta = read_onnx(path)
+    if "patch_px" not in meta or "width" not in meta:
+        raise NotOurModel(
+            f"{path}: not a verifier made by swarmdock.tools.train_verifier (its metadata has "
+            "no 'patch_px' or 'width')"
+        )
+    if int(meta["patch_px"]) != PATCH_PX or float(meta.get("context", CONTEXT)) != CONTEXT:
+        raise NotOurModel(f"{path}: its patches are not {PATCH_PX} px at {CONTEXT}x context")
+    net = Verifier(float(meta["width"]))
+    load_weights(net, model, path)
+    return net, meta
 
 
 def main() -> None:
@@ -184,41 +288,9 @@ def main() -> None:
         flush=True,
     )
     net = Verifier(args.width)
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
-    per_epoch = len(labels) // args.batch
-    sched = torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=args.lr, total_steps=args.epochs * per_epoch, pct_start=0.15
+    total = fit_verifier(
+        net, patches, labels, epochs=args.epochs, lr=args.lr, batch=args.batch, rng=rng, t0=t0
     )
-    share = float(labels.mean())
-    pos_weight = torch.tensor((1 - share) / share)  # caps and not-caps weigh the same
-    with Progress(
-        *Progress.get_default_columns(), TextColumn("loss {task.fields[loss]:.4f}")
-    ) as bar:
-        task = bar.add_task("training", total=args.epochs * per_epoch, loss=float("nan"))
-        for epoch in range(args.epochs):
-            net.train()
-            perm = rng.permutation(len(labels))
-            total = 0.0
-            for s in range(per_epoch):
-                idx = perm[s * args.batch : (s + 1) * args.batch]
-                x = torch.from_numpy(_hue_jitter(patches[idx], rng)).permute(0, 3, 1, 2)
-                x = x.float() / 255.0
-                if rng.random() < 0.5:  # an upright mirror image is a valid view
-                    x = x.flip(3)
-                logits = net(augment(x))
-                loss = F.binary_cross_entropy_with_logits(
-                    logits, torch.from_numpy(labels[idx]), pos_weight=pos_weight
-                )
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                sched.step()
-                total += loss.item()
-                bar.update(task, advance=1, loss=loss.item())
-            bar.console.print(
-                f"epoch {epoch + 1}/{args.epochs} loss {total / per_epoch:.4f} "
-                f"({time.time() - t0:.0f} s)"
-            )
     net.eval()
     meta = {
         "patch_px": str(PATCH_PX),
