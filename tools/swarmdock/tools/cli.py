@@ -116,6 +116,10 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.dataset:entry",
         "write a labelled image set (Pascal VOC or YOLO) from the simulator",
     ),
+    "frames": Command(
+        "swarmdock.tools.frames:entry",
+        "a recording's frames as a set to label (VOC), pre-labelled by the network",
+    ),
     "eval-detector": Command(
         "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
     ),

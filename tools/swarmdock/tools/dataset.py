@@ -119,8 +119,9 @@ def random_scene(rng: np.random.Generator, *, index: int) -> m.SimWorldState:
 
 
 SOURCES = ("twin", "lake", "harbour")
-#: renderers no detector trains on: their sets are cross-domain for every shipped detector
-EVALUATION_ONLY = ("harbour",)
+#: sources no detector trains on: their sets are cross-domain for every shipped detector (the
+#: harbour camera; a recording's frames, ``swarmdock frames``)
+EVALUATION_ONLY = ("harbour", "recording")
 #: the upright renderers (every source but the twin): their frame function and camera
 _UPRIGHT: dict[str, tuple[Callable[..., tuple[Any, list[Any]]], Callable[..., Any]]] = {
     "lake": (render_lake, LakeCamera),
@@ -330,12 +331,14 @@ def voc_corners(b: Box, w: int, h: int) -> tuple[int, int, int, int]:
     )
 
 
-def _voc_xml(name: str, w: int, h: int, boxes: list[Box], folder: str) -> str:
+def _voc_xml(
+    name: str, w: int, h: int, boxes: list[Box], folder: str, *, database: str = "swarmdock-sim"
+) -> str:
     root = ET.Element("annotation")
     ET.SubElement(root, "folder").text = folder
     ET.SubElement(root, "filename").text = name
     ET.SubElement(root, "path").text = name
-    ET.SubElement(ET.SubElement(root, "source"), "database").text = "swarmdock-sim"
+    ET.SubElement(ET.SubElement(root, "source"), "database").text = database
     size = ET.SubElement(root, "size")
     for tag, size_val in (("width", w), ("height", h), ("depth", 3)):
         ET.SubElement(size, tag).text = str(size_val)
@@ -419,14 +422,7 @@ def write(
     info = {"source": source, "mounting": "cw90" if source == "twin" else mounting.value}
     (out / INFO_FILE).write_text(json.dumps({**info, "seed": seed, "count": count}) + "\n")
     if fmt == "voc":
-        sets = out / "ImageSets" / "Main"
-        sets.mkdir(parents=True, exist_ok=True)
-        lists = {**splits, "trainval": splits["train"] + splits["val"]}
-        for name, stems in lists.items():
-            (sets / f"{name}.txt").write_text("".join(n + "\n" for n in stems))
-            (sets / f"{CLASS_NAME}_{name}.txt").write_text(
-                "".join(f"{n} {' 1' if present[n] else '-1'}\n" for n in stems)
-            )
+        write_voc_lists(out, splits, present)
     else:
         (out / "data.yaml").write_text(
             "# the camera twin's aMussel caps (swarmdock dataset); no `path:`, so the splits are\n"
@@ -435,6 +431,18 @@ def write(
             f"nc: 1\nnames:\n  0: {CLASS_NAME}\n"
         )
     return sum(len(v) for v in splits.values())
+
+
+def write_voc_lists(out: Path, splits: dict[str, list[str]], present: dict[str, bool]) -> None:
+    """VOC's ImageSets/Main lists: each split, trainval, and the per-class ones (1: a cap)."""
+    sets = out / "ImageSets" / "Main"
+    sets.mkdir(parents=True, exist_ok=True)
+    lists = {**splits, "trainval": splits["train"] + splits["val"]}
+    for name, stems in lists.items():
+        (sets / f"{name}.txt").write_text("".join(n + "\n" for n in stems))
+        (sets / f"{CLASS_NAME}_{name}.txt").write_text(
+            "".join(f"{n} {' 1' if present[n] else '-1'}\n" for n in stems)
+        )
 
 
 class DatasetError(ToolError, ValueError):
