@@ -140,13 +140,13 @@ def test_voc_corners_are_one_based_inside_the_image_and_truncated_at_the_border(
 ) -> None:
     import xml.etree.ElementTree as ET
 
-    from swarmdock.tools.dataset import _voc_xml, voc_corners
+    from swarmdock.tools.dataset import voc_corners, voc_xml
 
     w, h = 480, 640
     assert voc_corners(Box(0.0, 0.0, 10.0, 5.0), w, h) == (1, 1, 10, 5)
     assert voc_corners(Box(-3.2, 630.4, 481.0, 650.0), w, h) == (1, 631, w, h)
     doc = ET.fromstring(
-        _voc_xml("x.jpg", w, h, [Box(-3.2, 630.4, 481.0, 650.0), Box(5.5, 7.0, 9.2, 12.0)], "J")
+        voc_xml("x.jpg", w, h, [Box(-3.2, 630.4, 481.0, 650.0), Box(5.5, 7.0, 9.2, 12.0)], "J")
     )
     objs = doc.findall("object")
     assert [o.findtext("truncated") for o in objs] == ["1", "0"]

@@ -331,7 +331,7 @@ def voc_corners(b: Box, w: int, h: int) -> tuple[int, int, int, int]:
     )
 
 
-def _voc_xml(
+def voc_xml(
     name: str, w: int, h: int, boxes: list[Box], folder: str, *, database: str = "swarmdock-sim"
 ) -> str:
     root = ET.Element("annotation")
@@ -407,7 +407,7 @@ def write(
         ann_dir.mkdir(parents=True, exist_ok=True)
         (img_dir / f"{stem}.jpg").write_bytes(encode_jpeg(raw, quality))
         if fmt == "voc":
-            (ann_dir / f"{stem}.xml").write_text(_voc_xml(f"{stem}.jpg", w, h, boxes, img_dir.name))
+            (ann_dir / f"{stem}.xml").write_text(voc_xml(f"{stem}.jpg", w, h, boxes, img_dir.name))
         else:
             lines = [
                 f"0 {(b.x_min + b.x_max) / 2 / w:.6f} {(b.y_min + b.y_max) / 2 / h:.6f} "

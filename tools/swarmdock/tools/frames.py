@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from swarmdock.schemas.messages import Mounting
-from swarmdock.tools.dataset import INFO_FILE, Box, _voc_xml, split_of, write_voc_lists
+from swarmdock.tools.dataset import INFO_FILE, Box, split_of, voc_xml, write_voc_lists
 from swarmdock.tools.errors import ToolError
 
 SOURCE = "recording"
@@ -86,7 +86,7 @@ def extract(
                 ):
                     raise OSError(f"cannot write {img_dir / (stem + '.jpg')}")
                 (ann_dir / f"{stem}.xml").write_text(
-                    _voc_xml(
+                    voc_xml(
                         f"{stem}.jpg", w, h, boxes, img_dir.name, database="swarmdock-recording"
                     )
                 )
