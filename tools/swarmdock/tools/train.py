@@ -302,6 +302,16 @@ def export_onnx(
     onnx.save(model, str(out))
 
 
+def train_mode(net: nn.Module, *, frozen_bn: bool) -> None:
+    """``net`` in training mode, its batch norms kept in eval mode (their running statistics
+    used and left alone) when ``frozen_bn``."""
+    net.train()
+    if frozen_bn:
+        for mod in net.modules():
+            if isinstance(mod, nn.BatchNorm2d):
+                mod.eval()
+
+
 def fit(
     net: TinyDet,
     imgs: np.ndarray,
@@ -334,11 +344,7 @@ def fit(
     ) as bar:
         task = bar.add_task("training", total=steps, loss=float("nan"))
         for epoch in range(epochs):
-            net.train()
-            if frozen_bn:
-                for mod in net.modules():
-                    if isinstance(mod, nn.BatchNorm2d):
-                        mod.eval()
+            train_mode(net, frozen_bn=frozen_bn)
             perm = torch.randperm(len(imgs))
             total = 0.0
             for s in range(0, len(imgs), batch):

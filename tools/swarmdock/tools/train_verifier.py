@@ -56,6 +56,7 @@ from swarmdock.tools.train import (
     jitter_hue_saturation,
     load_weights,
     read_onnx,
+    train_mode,
 )
 
 PATCH_PX = 40
@@ -203,11 +204,7 @@ def fit_verifier(
     ) as bar:
         task = bar.add_task("training the verifier", total=epochs * per_epoch, loss=float("nan"))
         for epoch in range(epochs):
-            net.train()
-            if frozen_bn:
-                for mod in net.modules():
-                    if isinstance(mod, nn.BatchNorm2d):
-                        mod.eval()
+            train_mode(net, frozen_bn=frozen_bn)
             perm = rng.permutation(len(labels))
             total = 0.0
             for s in range(per_epoch):
