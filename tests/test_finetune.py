@@ -133,6 +133,34 @@ def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_o
     assert Path(str(settings.verifier_path)) == verifier.resolve()
 
 
+def test_a_verifier_with_nothing_to_tell_apart_is_kept_as_it_is(
+    harbour_set: Path, tmp_path: Path
+) -> None:
+    """Frames labelled empty (every cap's box deleted) and no rehearsal: the verifier's patches
+    hold no caps, so it is kept, said so, and the section names the one the model runs with."""
+    import shutil
+    import xml.etree.ElementTree as ET
+
+    empty = tmp_path / "empty"
+    shutil.copytree(harbour_set, empty)
+    for xml in (empty / "Annotations").glob("*.xml"):
+        tree = ET.parse(xml)
+        for obj in tree.getroot().findall("object"):
+            tree.getroot().remove(obj)
+        tree.write(xml)
+    model_out, section = tmp_path / "m.onnx", tmp_path / "nn.toml"
+    r = finetune_nn(
+        "--dataset", str(empty), "--epochs", "1", "--repeat", "1", "--rehearsal", "0",
+        "--verifier-epochs", "1", "--float", "--threads", "1", "--force", "--model-out",
+        str(model_out), "--out", str(section), "--json",
+    )  # fmt: skip
+    assert r.returncode in (0, 1), r.stderr
+    assert "the verifier is kept as it is" in r.stderr
+    result = json.loads(r.stdout)
+    assert result["written"] == [str(model_out)]  # float: no int8 beside it; no verifier
+    assert "verifier_path" not in tomllib.loads(section.read_text())["services"]["nn"]
+
+
 def meta_of(path: Path) -> dict[str, str]:
     import onnx
 

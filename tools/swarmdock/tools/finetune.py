@@ -179,7 +179,8 @@ def finetune_verifier(
     """The verifier trained further on what the fine-tuned ``detector`` fires on in the
     training parts' frames (labelled by their truth, as ``train_verifier`` mines its
     renderers' frames), with candidates of the shipped detector on ``rehearsal`` fresh frames of
-    each renderer mixed in; batch norms frozen. Written to ``out``; returns the patch count."""
+    each renderer mixed in; batch norms frozen. Written to ``out``; returns the patch count, 0
+    (nothing written) when the patches hold no caps or no look-alikes."""
     from swarmdock.services.nn.detector import OnnxDetector
     from swarmdock.tools.train import export_onnx
     from swarmdock.tools.train_verifier import (
@@ -203,8 +204,8 @@ def finetune_verifier(
     if rehearsal:
         rx, ry = mine(rehearsal, rehearsal, REHEARSAL_SEED + 500_000 + seed, workers)
         x, y = np.concatenate([x, rx]), np.concatenate([y, ry])
-    if not 0 < y.sum() < len(y):
-        raise ToolError("the verifier needs both caps and look-alikes among its patches")
+    if not 0 < y.sum() < len(y):  # nothing to tell apart: the caller keeps the verifier
+        return 0
     import torch
 
     torch.manual_seed(seed)
@@ -231,11 +232,11 @@ def float_beside(model_out: Path) -> Path:
     return model_out.with_name(model_out.stem + "_float" + model_out.suffix)
 
 
-def section(args: argparse.Namespace) -> dict[str, str]:
+def section(args: argparse.Namespace, *, tuned_verifier_written: bool) -> dict[str, str]:
     """What the nn service is told to run: the fine-tuned model, and its verifier (the
     fine-tuned one, or the one given)."""
     out = {"model_path": str(args.model_out.resolve())}
-    if args.verifier_epochs:
+    if tuned_verifier_written:
         out["verifier_path"] = str(verifier_beside(args.model_out).resolve())
     elif args.verifier is not None:
         out["verifier_path"] = str(args.verifier.resolve())
@@ -412,7 +413,15 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
                 tuned_verifier, rehearsal=args.rehearsal, epochs=args.verifier_epochs,
                 lr=VERIFIER_LR, seed=args.seed, workers=args.workers, note=note,
             )  # fmt: skip
-            print(f"{TOOL}: the verifier fine-tuned on {n} patches", file=sys.stderr)
+            if n:
+                print(f"{TOOL}: the verifier fine-tuned on {n} patches", file=sys.stderr)
+            else:
+                tuned_verifier = args.verifier
+                print(
+                    f"{TOOL}: the verifier is kept as it is: the patches of your frames hold no "
+                    "caps or no look-alikes to tell apart (--rehearsal adds our renderers')",
+                    file=sys.stderr,
+                )
         old, own_old = network_results(
             sets, model=args.model, verifier=args.verifier, threads=args.threads,
             what="the model now",
@@ -446,7 +455,7 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
         holdout=args.holdout,
         seconds=round(time.time() - t0, 1),
         finetuned_on=note,
-        params=section(args),
+        params=section(args, tuned_verifier_written=tuned_verifier != args.verifier),
         written=[str(p) for p in written] if keep else [],
     )
     return result
