@@ -150,6 +150,7 @@ def test_each_target_says_what_it_compares_and_whether_the_run_met_it() -> None:
     assert set(TARGETS) <= METRICS | {"vehicle_rss_mb_composed"} | FULL_ONLY
 
 
+@heavy  # two trials' stacks, one after the other
 def test_bench_docking_stops_with_one_line_when_a_service_dies_under_it(tmp_path: Path) -> None:
     """A stack that breaks (here the network, given a model file that is not there), and
     breaks again when its trial runs once more, ends the Monte Carlo with exit 1 and the

@@ -14,9 +14,10 @@ import pytest
 from swarmdock.schemas import messages as m
 from swarmdock.tools.launcher import RestartPolicy, Stack, free_port, sim_wiring
 
-from .conftest import wait_for
+from .conftest import heavy, wait_for
 
 
+@heavy  # a whole vehicle of processes that must keep up at 3x real time: never beside a fleet
 def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
     args = {
         "sim": [

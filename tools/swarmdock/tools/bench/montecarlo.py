@@ -118,7 +118,7 @@ def run_trial(
     decoy: bool = False,
     prefork: Preforker | None = None,
 ) -> Trial:
-    from swarmdock.runtime.errors import ClockError
+    from swarmdock.runtime.errors import BusError, ClockError
     from swarmdock.tools import wiring as wiring_mod
     from swarmdock.tools.launcher import Stack, json_assignment, sim_wiring
     from swarmdock.tools.mission import MissionError
@@ -178,9 +178,14 @@ def run_trial(
             try:
                 r, stalls = _dock(stack, lockstep, dock_index, timeout_s)
             # a service died under the trial: say which, and stop (in lockstep the simulator
-            # shares its process, so the world's clock may be gone with it)
-            except (MissionError, ClockError) as exc:
+            # shares its process, so the world's clock may be gone with it, and a step asked
+            # of it finds no one to answer: BusError, before the launcher has seen it exit)
+            except (MissionError, ClockError, BusError) as exc:
                 dead = stack.dead()
+                deadline = time.monotonic() + 3.0
+                while not dead and time.monotonic() < deadline:  # its session went first
+                    time.sleep(0.05)
+                    dead = stack.dead()
                 raise StackError(
                     str(exc)
                     + (f"; exited: {dead}" if dead else "")
