@@ -23,6 +23,8 @@ from swarmdock.tools import dataset
 from swarmdock.tools.calibrate import _print
 from swarmdock.tools.train import YoloLayout, load_onnx
 
+from .conftest import heavy
+
 
 def finetune_nn(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
@@ -82,6 +84,7 @@ def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> N
     assert np.ptp(want) > 0.1  # the cap and the water around it score apart
 
 
+@heavy  # torch training, rendering and onnxruntime on both cores
 def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_out_frames(
     harbour_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: Any
 ) -> None:
@@ -133,6 +136,7 @@ def test_fine_tuning_writes_the_model_and_its_section_only_when_better_on_held_o
     assert Path(str(settings.verifier_path)) == verifier.resolve()
 
 
+@heavy  # torch training and onnxruntime
 def test_a_verifier_with_nothing_to_tell_apart_is_kept_as_it_is(
     harbour_set: Path, tmp_path: Path
 ) -> None:

@@ -22,6 +22,8 @@ from swarmdock.schemas.keys import Keys
 from swarmdock.tools import wiring as w
 from swarmdock.tools.launcher import free_port, sim_wiring
 
+from .conftest import heavy
+
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["apad1-router", "apad2-router", "apad2-broker", "operator"] + [
     f"apad1-{s}" for s in sim_wiring().services
@@ -176,6 +178,7 @@ def test_the_acl_grants_each_service_exactly_its_wiring() -> None:
     assert doc["default_permission"] == "deny"
 
 
+@heavy  # a whole vehicle docking at 3x real time: never beside another heavy test
 def test_a_whole_vehicle_runs_secure_and_docks(certs: Path, tmp_path: Path) -> None:
     from swarmdock.tools.launcher import Stack
 

@@ -14,6 +14,8 @@ from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.detector import OnnxDetector
 from swarmdock.tools import dataset
 
+from .conftest import heavy
+
 
 def run(module: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
@@ -28,6 +30,7 @@ def meta_of(path: Path) -> dict[str, str]:
     return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
 
 
+@heavy  # both training scripts: torch and rendering
 def test_the_detector_and_its_verifier_train_and_export_as_the_service_reads_them(
     tmp_path: Path,
 ) -> None:
