@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -23,16 +22,11 @@ from swarmdock.tools import dataset
 from swarmdock.tools.calibrate import _print
 from swarmdock.tools.train import YoloLayout, load_onnx
 
-from .conftest import heavy
+from .conftest import heavy, swarmdock_cli
 
 
 def finetune_nn(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "finetune-nn", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return swarmdock_cli("finetune-nn", *args, timeout_s=300)
 
 
 @pytest.fixture(scope="module")

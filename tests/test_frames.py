@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -14,14 +13,11 @@ import pytest
 from swarmdock.tools import dataset
 from swarmdock.tools.evaluate import centre_hits
 
+from .conftest import swarmdock_cli
+
 
 def frames(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "frames", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return swarmdock_cli("frames", *args, timeout_s=120)
 
 
 @pytest.fixture
@@ -62,11 +58,8 @@ def test_a_recording_becomes_a_prelabelled_set_the_tools_read(
     assert seen > 0 and found >= seen - 1
     listed = (out / "ImageSets" / "Main" / "trainval.txt").read_text().split()
     assert len(listed) + len((out / "ImageSets" / "Main" / "test.txt").read_text().split()) == 6
-    ev = subprocess.run(
-        [sys.executable, "-m", "swarmdock.tools", "eval-detector", "--detector", "hue",
-         "--dataset", str(out), "--json"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    ev = swarmdock_cli("eval-detector", "--detector", "hue", "--dataset", str(out), "--json",
+                       timeout_s=120)  # fmt: skip
     assert ev.returncode == 0, ev.stderr
     row = json.loads(ev.stdout)  # one set: its figures alone
     assert row["domain"] == "cross-domain" and row["mounting"] == "cw90" and row["frames"] == 6

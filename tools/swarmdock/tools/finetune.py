@@ -30,10 +30,12 @@ Exit 0: better on the held-out frames (written); 1: not better (nothing written,
 from __future__ import annotations
 
 import argparse
+import ast
 import contextlib
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -93,19 +95,22 @@ def training_samples(
     return imgs, boxes
 
 
-def base_network(path: Path) -> tuple[Any, dict[str, str]]:
-    """The model to start from, as a network, and its metadata (a clear error when it is not
-    one of our training's)."""
-    from swarmdock.tools.train import NotOurModel, load_onnx
+def load_base(
+    loader: Callable[[Path], tuple[Any, dict[str, str]]], path: Path, option: str
+) -> tuple[Any, dict[str, str]]:
+    """A network to start from (``train.load_onnx``, ``train_verifier.load_verifier``) and its
+    metadata; a clear error naming ``option`` when it is not one of our training's."""
+    from swarmdock.tools.train import NotOurModel
 
     try:
-        return load_onnx(path)
+        return loader(path)
     except NotOurModel as exc:
-        raise ToolError(f"--base {exc}") from None
+        raise ToolError(f"{option} {exc}") from None
 
 
 def input_size(meta: dict[str, str]) -> int:
-    return int(meta.get("imgsz", "[288, 288]").strip("[]").split(",")[0])
+    """The square input side, as the nn service reads it from the metadata."""
+    return int(ast.literal_eval(meta.get("imgsz", "[288, 288]"))[0])
 
 
 def finetune(
@@ -115,6 +120,7 @@ def finetune(
     boxes: list[np.ndarray],
     out: Path,
     *,
+    size: int,
     epochs: int,
     lr: float,
     seed: int,
@@ -126,7 +132,6 @@ def finetune(
 
     from swarmdock.tools.train import YoloLayout, export_onnx, fit
 
-    size = input_size(meta)
     torch.manual_seed(seed)
     fit(
         net,
@@ -147,18 +152,6 @@ def finetune(
         outputs=["output0"],
         meta={**meta, "finetuned_on": note},
     )
-
-
-def base_verifier(path: Path) -> tuple[Any, dict[str, str]]:
-    """The verifier to start from, as a network, and its metadata (a clear error when it is
-    not one of our training's)."""
-    from swarmdock.tools.train import NotOurModel
-    from swarmdock.tools.train_verifier import load_verifier
-
-    try:
-        return load_verifier(path)
-    except NotOurModel as exc:
-        raise ToolError(f"--verifier {exc}") from None
 
 
 def finetune_verifier(
@@ -362,12 +355,15 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
 
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    net, meta = base_network(args.base)
+    from swarmdock.tools.train import load_onnx
+    from swarmdock.tools.train_verifier import load_verifier
+
+    net, meta = load_base(load_onnx, args.base, "--base")
     size = input_size(meta)
     if args.verifier_epochs:  # read before anything is rendered: a bad one is said at once
         from swarmdock.services.nn.params import SHIPPED_VERIFIER
 
-        v_net, v_meta = base_verifier(args.verifier or SHIPPED_VERIFIER)
+        v_net, v_meta = load_base(load_verifier, args.verifier or SHIPPED_VERIFIER, "--verifier")
     parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
     imgs, boxes = training_samples(
         sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
@@ -391,8 +387,8 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="swarmdock-finetune-") as tmp:
         tuned = float_model = Path(tmp) / "finetuned.onnx"
         finetune(
-            net, meta, imgs, boxes, tuned, epochs=args.epochs, lr=args.lr, seed=args.seed,
-            note=note,
+            net, meta, imgs, boxes, tuned, size=size, epochs=args.epochs, lr=args.lr,
+            seed=args.seed, note=note,
         )  # fmt: skip
         if not args.float:  # as the shipped model is made (the quantize tool's recipe)
             from swarmdock.tools.quantize import quantize

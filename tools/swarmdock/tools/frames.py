@@ -15,6 +15,7 @@ Exit 0: written; 1: writing failed; 2: a bad argument or a video that cannot be 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -59,20 +60,21 @@ def extract(
     ann_dir.mkdir(parents=True, exist_ok=True)
     splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     present: dict[str, bool] = {}
-    stem0, written, boxes_n, index = video.stem, 0, 0, 0
+    written, boxes_n = 0, 0
     try:
         with Progress(console=Console(stderr=True), disable=not progress, transient=True) as bar:
             task = bar.add_task(f"frames of {video.name}", total=total)
-            while limit is None or written < limit:
-                ok, got = cap.read()
+            for index in itertools.count():
+                if (limit is not None and written >= limit) or not cap.grab():
+                    break
+                bar.advance(task)
+                if index % every:
+                    continue  # grabbed, not decoded
+                ok, got = cap.retrieve()
                 if not ok:
                     break
                 frame = np.asarray(got, np.uint8)
-                bar.advance(task)
-                if index % every:
-                    index += 1
-                    continue
-                stem = f"{stem0}_{index:06d}"
+                stem = f"{video.stem}_{index:06d}"
                 boxes = []
                 if detect is not None:
                     boxes = [
@@ -92,7 +94,7 @@ def extract(
                 )
                 splits[split_of(written)].append(stem)
                 present[stem] = bool(boxes)
-                written, boxes_n, index = written + 1, boxes_n + len(boxes), index + 1
+                written, boxes_n = written + 1, boxes_n + len(boxes)
     finally:
         cap.release()
     if not written:
