@@ -70,6 +70,9 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     # on board, frame -> command also by the vehicle's own stamps (frame header to command)
     stamped = doc["_profile"]["onboard_stamped_ms"]
     assert stamped["n"] > 0 and 0 < stamped["p50"] <= stamped["p99"], stamped
+    assert stamped["p50"] == pytest.approx(doc["frame_to_command_ms_onboard"]["value"], abs=1e-3)
+    assert doc["_profile"]["onboard_observer_ms"]["n"] > 0
+    assert "hue detection -> track" in doc["_profile"]["hops_onboard_ms"]
     # each layout's CPU says what share of the frames its detectors kept up with
     for name in (
         "vehicle_cpu_cores",
@@ -85,6 +88,33 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     for name in TARGETS.keys() - FULL_ONLY:
         assert isinstance(doc[name]["target"]["met"], bool), name
     assert not FULL_ONLY & set(doc)  # a quick run leaves them out
+
+
+def test_frame_to_command_pairs_each_frame_with_its_first_command_only() -> None:
+    """Docking steps again on its own period with the last track, so several commands name one
+    frame; one that reaches the measuring subscriber before its frame did must not pair the
+    frame with a later repeat (that read as 34-55 ms stalls, a few a run)."""
+    from swarmdock.tools.bench.speed import first_command_latencies
+
+    frames: dict[int, float] = {}
+    commands: dict[int, float] = {}
+    for stage, capture_ns, t_s in [  # arrivals in order, first arrival kept (as run_stack does)
+        ("frame", 1, 0.000),
+        ("cmd", 1, 0.004),
+        ("cmd", 1, 0.050),  # docking's periodic step, same cause
+        ("cmd", 2, 0.103),  # its command first: the frame reached the subscriber late
+        ("frame", 2, 0.105),
+        ("cmd", 2, 0.140),  # a repeat, after the frame
+        ("frame", 3, 0.200),  # no command yet when the run ends
+    ]:
+        (frames if stage == "frame" else commands).setdefault(capture_ns, t_s)
+    lat, before = first_command_latencies(frames, commands)
+    assert lat == pytest.approx([4.0]) and before == 1
+    # the vehicle's own stamps (ns)
+    lat_ns, before_ns = first_command_latencies(
+        {1: 1_000_000, 2: 2_000_000}, {1: 4_500_000, 2: 5_000_000}, scale=1e-6
+    )
+    assert lat_ns == pytest.approx([3.5, 3.0]) and before_ns == 0
 
 
 def test_monte_carlo_summary_bands() -> None:

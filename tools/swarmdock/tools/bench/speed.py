@@ -339,43 +339,23 @@ def run_stack(
             raise StackError(f"not alive: {missing} (logs in {logs})")
         mission = stack.mission()
         bus = mission.bus
-        frame_seen: dict[int, float] = {}
-        latencies: list[float] = []
-        #: own clocks only: each frame's publish to its command's publish, by the vehicle's own
-        #: wall-clock stamps (no hop to this process in it, and no delivery of a raw frame here)
-        frame_published: dict[int, int] = {}
-        stamped: list[float] = []
         lock = threading.Lock()
-
-        def on_frame(sample: Any) -> None:  # header only: the capture time, received when
-            if sample.attachment is not None:
-                head = json.loads(sample.attachment.to_bytes())
-                with lock:
-                    frame_seen[head["capture_ns"]] = time.perf_counter()
-                    frame_published[head["capture_ns"]] = int(head["publish_ns"])
-                seen("frame", head["capture_ns"])
-
-        def on_cmd(sample: Any) -> None:
-            cmd = json.loads(sample.payload.to_bytes())
-            cause = cmd.get("cause_capture_ns", 0)
-            with lock:
-                t = frame_seen.pop(cause, None) if cause else None
-                if t is not None:
-                    latencies.append((time.perf_counter() - t) * 1e3)
-                sent = frame_published.pop(cause, None) if cause else None
-                if sent is not None and own_clock:
-                    stamped.append((int(cmd["publish_ns"]) - sent) * 1e-6)
-
         hue_count = [0]
-        #: per stage, when each frame (by capture time) reached this process: the profile
+        #: per stage, when each frame (by capture time) first reached this process: the
+        #: latencies (the frame to the first command it caused) and the profile
         reached: dict[str, dict[int, float]] = {
             s: {} for s in ("frame", "hue", "nn", "track", "cmd")
         }
+        #: own clocks only: when each stage published each frame's message, by the vehicle's
+        #: own stamps (ns): the profile without this process's delivery in it
+        stamps: dict[str, dict[int, int]] = {s: {} for s in reached}
 
-        def seen(stage: str, capture_ns: int) -> None:
+        def seen(stage: str, capture_ns: int, publish_ns: int = 0) -> None:
             if capture_ns:
                 with lock:
                     reached[stage].setdefault(capture_ns, time.perf_counter())
+                    if publish_ns:
+                        stamps[stage].setdefault(capture_ns, int(publish_ns))
 
         #: each hue detection's own work in its process (s): the rest of the hop is the bus,
         #: the decode and waiting for a core
@@ -384,15 +364,23 @@ def run_stack(
         def on_hue(sample: Any) -> None:
             hue_count[0] += 1
             det = json.loads(sample.payload.to_bytes())
-            seen("hue", det["capture_ns"])
+            seen("hue", det["capture_ns"], det["publish_ns"])
             hue_work_s.append(float(det.get("processing_s") or 0.0))
 
         def watch(stage: str, field: str) -> Callable[[Any], None]:
-            return lambda sample: seen(stage, json.loads(sample.payload.to_bytes()).get(field, 0))
+            def on(sample: Any) -> None:
+                msg = json.loads(sample.payload.to_bytes())
+                seen(stage, msg.get(field, 0), msg.get("publish_ns", 0))
+
+            return on
+
+        def on_frame(sample: Any) -> None:  # header only: the capture time, received when
+            if sample.attachment is not None:
+                head = json.loads(sample.attachment.to_bytes())
+                seen("frame", head["capture_ns"], head["publish_ns"])
 
         subs = [
             bus.session.declare_subscriber(stack.keys.frame("rgb"), on_frame),
-            bus.session.declare_subscriber(stack.keys.velocity_cmd(), on_cmd),
             bus.session.declare_subscriber(stack.keys.detection("hue"), on_hue),
             bus.session.declare_subscriber(stack.keys.detection("nn"), watch("nn", "capture_ns")),
             bus.session.declare_subscriber(stack.keys.track(), watch("track", "capture_ns")),
@@ -432,9 +420,7 @@ def run_stack(
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
             with lock:
-                latencies.clear()
-                stamped.clear()
-                for r in reached.values():
+                for r in (*reached.values(), *stamps.values()):
                     r.clear()
                 hue_work_s.clear()
             rss: list[float] = []
@@ -450,9 +436,14 @@ def run_stack(
             # sim seconds of camera stream the whole chain really processed per wall second
             effective = (hue_count[0] - hue0) / fps / wall
             with lock:
-                lat = list(latencies)
-                lat_stamped = list(stamped)
+                lat, cmd_first = first_command_latencies(reached["frame"], reached["cmd"])
+                lat_stamped = (
+                    first_command_latencies(stamps["frame"], stamps["cmd"], scale=1e-6)[0]
+                    if own_clock
+                    else []
+                )
                 hops = _hops(reached)
+                hops_stamped = _hops(stamps, scale=1e-6) if own_clock else {}
                 if hue_work_s:
                     hops["hue detection's own work"] = statistics.median(hue_work_s) * 1e3
             ping = bench_pingpong(stack.endpoint, 200) if measure_latency else []
@@ -464,7 +455,13 @@ def run_stack(
     # one that went well (every `bench all` left eight folders of logs in the temp dir)
     shutil.rmtree(logs, ignore_errors=True)
     return {
+        #: each frame to the first command it caused, by this process's arrivals
         "latency_ms": lat,
+        #: frames whose first command reached this process before the frame did: left out of
+        #: latency_ms (this subscriber was late, not the vehicle)
+        "command_first": cmd_first,
+        #: own clocks only: the same by the vehicle's own stamps (the frame header's publish
+        #: to the command's), without the hops to this process
         "latency_stamped_ms": lat_stamped,
         "cpu_cores": cpu,
         # the vehicle's own load: less the simulator's process and the camera twin's rendering
@@ -481,7 +478,31 @@ def run_stack(
         #: cores per process (the camera's includes the twin's rendering)
         "process_cpu_cores": {n: round(c, 3) for n, c in sorted(each.items())},
         "hops_ms": hops,
+        #: own clocks only: the same hops by the vehicle's own publication stamps
+        "hops_stamped_ms": hops_stamped,
+        "_stamps": {k: dict(v) for k, v in stamps.items()},
     }
+
+
+def first_command_latencies(
+    frames: dict[int, float], commands: dict[int, float], *, scale: float = 1e3
+) -> tuple[list[float], int]:
+    """Each frame's time (ms) to the first velocity command that names it as its cause, both
+    by capture time -> when seen (s, or ns with ``scale`` 1e-6); and how many frames were seen
+    after their command (left out). Only the first command counts: docking steps again on its
+    own period with the last track, so later commands repeat a frame's cause, and a command
+    that arrived before its frame must not pair with one of those (it read as 34-55 ms stalls,
+    a few a run, at the phase of docking's period)."""
+    out, before = [], 0
+    for capture_ns, t_cmd in commands.items():
+        t_frame = frames.get(capture_ns)
+        if t_frame is None:
+            continue
+        if t_cmd < t_frame:
+            before += 1
+            continue
+        out.append((t_cmd - t_frame) * scale)
+    return out, before
 
 
 def _percentiles(values: list[float]) -> dict[str, float]:
@@ -492,13 +513,14 @@ def _percentiles(values: list[float]) -> dict[str, float]:
     return {"p50": round(float(q[0]), 3), "p99": round(float(q[1]), 3), "n": len(values)}
 
 
-def _hops(reached: dict[str, dict[int, float]]) -> dict[str, float]:
+def _hops(reached: dict[str, dict[int, Any]], scale: float = 1e3) -> dict[str, float]:
     """Median ms of each hop of the frame -> command path, over the frames that made it all the
-    way (as seen by one more subscriber on the same router: each stage's arrival here)."""
+    way (as seen by one more subscriber on the same router: each stage's arrival here; or by
+    the stages' own publication stamps, ns, with ``scale`` 1e-6)."""
     hops: dict[str, list[float]] = {
         "camera -> hue detection": [],
         "camera -> nn detection": [],
-        "last detection -> track": [],
+        "hue detection -> track": [],
         "track -> velocity command": [],
     }
     for c, t_cmd in reached["cmd"].items():
@@ -508,9 +530,10 @@ def _hops(reached: dict[str, dict[int, float]]) -> dict[str, float]:
             continue
         hops["camera -> hue detection"].append(h - f)
         hops["camera -> nn detection"].append(n - f)
-        hops["last detection -> track"].append(t - max(h, n))
+        # the track closes on hue's detection; the network's only adds a measurement later
+        hops["hue detection -> track"].append(t - h)
         hops["track -> velocity command"].append(t_cmd - t)
-    return {k: statistics.median(v) * 1e3 for k, v in hops.items() if v}
+    return {k: statistics.median(v) * scale for k, v in hops.items() if v}
 
 
 def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
@@ -663,13 +686,15 @@ def _layout_metrics(
     *,
     latency: tuple[str, float, str] | None,
     cpu: tuple[str, list[float], str],
+    stamped: bool = False,
 ) -> None:
     """A vehicle layout's runs as metrics: its frame-to-command p50 against the default's
-    (``latency``: name, baseline p50, note; left out when no latency was measured) and its
-    CPU against the default's (``cpu``: name, baseline samples, note)."""
+    (``latency``: name, baseline p50, note; left out when no latency was measured; ``stamped``:
+    by the vehicle's own stamps, on own clocks) and its CPU against the default's (``cpu``:
+    name, baseline samples, note)."""
     if latency is not None:
         name, base_p50, note = latency
-        lat = [x for r in runs for x in r["latency_ms"]]
+        lat = [x for r in runs for x in r["latency_stamped_ms" if stamped else "latency_ms"]]
         if lat:
             out[name] = _p50_against(lat, base_p50, note)
     name, base, note = cpu
@@ -885,9 +910,11 @@ def run_all(quick: bool) -> dict[str, Any]:
             "frame_to_command_ms_onboard",
             p[50],
             "p50 as on board (composed: the frame -> command path in one process, nn and align "
-            "in another, on CPUs 0 and 1 where there are two; raw frames, own clocks); "
-            "baseline: separate processes, JPEG, swarm clock",
+            "in another, on CPUs 0 and 1 where there are two; raw frames, own clocks), by the "
+            "vehicle's own stamps (the frame header's publish to the command's); baseline: "
+            "separate processes, JPEG, swarm clock, by one more subscriber",
         ),
+        stamped=True,
         cpu=(
             "vehicle_cpu_cores_onboard",
             cpu10,
@@ -969,14 +996,20 @@ def run_all(quick: bool) -> dict[str, Any]:
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "process_cpu_cores": s10["process_cpu_cores"],
+        "hops_onboard_ms": board[-1]["hops_stamped_ms"],
         "onboard_stamped_ms": _percentiles([x for r in board for x in r["latency_stamped_ms"]]),
+        "onboard_observer_ms": _percentiles([x for r in board for x in r["latency_ms"]]),
+        "onboard_command_first": sum(r["command_first"] for r in board),
         "note": "kernels: median us per frame in one process; hops: median ms between the "
         "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
+        "hops_onboard_ms: the last on-board run's, by the stages' own publication stamps; "
         "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
         "twin's rendering); onboard_stamped_ms: the on-board runs' frame -> command by the "
-        "vehicle's own wall-clock stamps (the frame header's publish to the command's), "
-        "without the two hops to the measuring subscriber that frame_to_command_ms_onboard "
-        "counts (a raw frame reaches it later than a command does, so that one reads lower)",
+        "vehicle's own wall-clock stamps (the frame header's publish to the command's: "
+        "frame_to_command_ms_onboard's samples); onboard_observer_ms: the same runs timed by "
+        "one more subscriber on the router, as the other layouts are (a raw frame reaches it "
+        "later than a command does, so it reads lower; onboard_command_first: frames it saw "
+        "only after their command, left out)",
     }
     out["_machine"] = {
         "cpus": psutil.cpu_count(),
