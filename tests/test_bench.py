@@ -32,6 +32,7 @@ METRICS = {
     "vehicle_cpu_cores_composed",
     "vehicle_cpu_cores_onboard",
     "frame_to_command_ms_onboard",
+    "frame_to_command_ms_onboard_p99",
     "vehicle_rss_mb",
     "sim_speedup",
 }

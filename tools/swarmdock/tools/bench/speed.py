@@ -24,11 +24,12 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   service on its own wall clock as on a real aPad, the simulator stamping the world on the
   wall clock (``world_epoch=wall``), so no service receives the swarm clock's 50 Hz ticks.
   ``vehicle_cpu_cores_onboard`` (and ``_30fps_onboard``, full runs only; with
-  ``frame_to_command_ms_onboard``): the three together, as a real aPad runs best (the vehicle
+  ``frame_to_command_ms_onboard`` and ``_p99``): the three together, as a real aPad runs best (the vehicle
   composed in two processes: the frame -> command path in one, the network detector and the
   alignment in the other, :data:`ONBOARD_APART`, each on a CPU of its own where there are two,
-  :func:`onboard_cpus`; raw frames in shared memory; own wall clocks), against the JPEG layout
-  in the same run.
+  the camera's thread beside the perception, :func:`onboard_cpus`; raw frames in shared
+  memory; own wall clocks), timed by the vehicle's own stamps, against the JPEG layout in the
+  same run.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
@@ -48,7 +49,7 @@ import statistics
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -68,12 +69,20 @@ console = Console(stderr=True)
 ONBOARD_APART = {s: "perception" for s in OFF_PATH}
 
 
+#: on CPU 1 with the perception: the camera's publication goes on after it has woken the hue
+#: detection (its delivery to the network's process; the twin's rendering), and on the path's
+#: core it took that core from the detection it had just woken (stop 44, 3 pairs of on-board
+#: runs: p50 by the vehicle's stamps 3.54-3.66 ms against 3.83-3.94)
+BESIDE_PERCEPTION = ("camera",)
+
+
 def onboard_cpus(services: list[str]) -> dict[str, list[int]] | None:
     """As on board, where this process may run on CPUs 0 and 1: the frame -> command path's
-    services on CPU 0, those off it on CPU 1 (``cpus``, each service's affinity); else None."""
+    services on CPU 0, those off it and the camera on CPU 1 (``cpus``, each service's
+    affinity); else None."""
     if not {0, 1} <= os.sched_getaffinity(0):
         return None
-    return {s: [1] if s in OFF_PATH else [0] for s in services}
+    return {s: [1] if s in OFF_PATH or s in BESIDE_PERCEPTION else [0] for s in services}
 
 
 def _spread(samples: list[float]) -> dict[str, float]:
@@ -485,7 +494,7 @@ def run_stack(
 
 
 def first_command_latencies(
-    frames: dict[int, float], commands: dict[int, float], *, scale: float = 1e3
+    frames: Mapping[int, float], commands: Mapping[int, float], *, scale: float = 1e3
 ) -> tuple[list[float], int]:
     """Each frame's time (ms) to the first velocity command that names it as its cause, both
     by capture time -> when seen (s, or ns with ``scale`` 1e-6); and how many frames were seen
@@ -923,6 +932,16 @@ def run_all(quick: bool) -> dict[str, Any]:
             "same run",
         ),
     )
+    board_lat = [x for r in board for x in r["latency_stamped_ms"]]
+    if board_lat:  # issue 14's p99 bound, as on board
+        p99 = float(np.percentile(board_lat, 99))
+        out["frame_to_command_ms_onboard_p99"] = {
+            **_p50_against(board_lat, p[99], ""),
+            "value": p99,
+            "ratio": p99 / p[99],
+            "note": "p99 as on board, by the vehicle's own stamps; baseline: the default "
+            "layout's p99 (separate processes, JPEG, swarm clock, by one more subscriber)",
+        }
     if not quick:
         board30 = [
             run_stack(
@@ -1036,6 +1055,7 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "vehicle_cpu_cores_30fps": ("value", "<=", 0.6),
     # the same bounds for the layout a real aPad runs best (the issue leaves the layout open)
     "frame_to_command_ms_onboard": ("value", "<=", 3.0),
+    "frame_to_command_ms_onboard_p99": ("value", "<=", 10.0),
     "vehicle_cpu_cores_onboard": ("value", "<=", 0.3),
     "vehicle_cpu_cores_30fps_onboard": ("value", "<=", 0.6),
     "vehicle_rss_mb": ("value", "<=", 1000.0),
