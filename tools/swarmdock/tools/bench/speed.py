@@ -429,8 +429,10 @@ def run_stack(
             sim0, wall0 = clock.now_ns(), time.monotonic()
             hue0 = hue_count[0]
             with lock:
-                for r in (*reached.values(), *stamps.values()):
+                for r in reached.values():
                     r.clear()
+                for st in stamps.values():
+                    st.clear()
                 hue_work_s.clear()
             rss: list[float] = []
             while time.monotonic() - wall0 < duration_s:
