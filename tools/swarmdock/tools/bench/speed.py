@@ -32,8 +32,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   same run.
   ``vehicle_rss_mb``: the whole stack's memory (for memory, a bare Python with the same imports
   per process).
-* ``sim_speedup``: simulated seconds per wall second of the full stack with rendering, as fast
-  as it goes, vs the bare physics alone.
+* ``sim_speedup``: simulated seconds per wall second of the full stack with rendering (the
+  default layout: separate processes, raw frames), as fast as it goes, vs the bare physics
+  alone.
 
 A metric with a target of issue 11 or 14 (:data:`TARGETS`) carries ``target``: what is compared
 (``value`` or ``ratio``), how, the bound and whether the run met it; the table prints it.
@@ -987,6 +988,10 @@ def run_all(quick: bool) -> dict[str, Any]:
                         duration_s=6.0 if quick else 12.0,
                         speed=pace,
                         measure_latency=False,
+                        # the vehicle's default frames (raw, since stop 35; JPEG is the
+                        # baseline of the latency and CPU rows, and cost this ~18 %: 7.3 against
+                        # 8.3-9.1x at a 10x pace, stop 44)
+                        encoding="raw",
                     )
                 )
             except ApproachNotStarted as exc:
@@ -1007,7 +1012,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         "x real time",
         phys,
         higher_is_better=True,
-        note="full stack with rendering at paces "
+        note="full stack with rendering (separate processes, raw frames) at paces "
         + "/".join(f"{p:g}x" for p in paces)
         + ", counting only the camera time the detectors processed; baseline: bare physics"
         + (f"; paces at which the approach never started: {sorted(stalled)}" if stalled else ""),
