@@ -499,6 +499,60 @@ def test_services_of_one_process_share_a_session_and_leave_it_one_by_one(router:
     assert hue.session.is_closed() and other.session.is_closed()
 
 
+def test_a_local_first_publisher_reaches_each_subscriber_once_in_the_session_and_beyond(
+    router: str,
+) -> None:
+    """``local_first`` on a shared session: two publishers (the session's own subscribers, then
+    everyone else's) and still one copy of each message and of each raw frame (in shared
+    memory) for a subscriber in the session and one in another session; on a session of its
+    own it is one publisher as before."""
+    import time
+
+    import numpy as np
+
+    from swarmdock.runtime.connect import SharedSessions, connect
+    from swarmdock.runtime.frames import decode_image
+
+    from .conftest import frame_header
+
+    settings = ZenohSettings(mode="client", connect=[router])
+    shared = SharedSessions()
+    hue, fusion = (connect(zenoh=settings, shared=shared) for _ in range(2))
+    far = connect(zenoh=settings)  # another process's, as the network's
+    try:
+        near_in = fusion.subscribe(m.Heartbeat, "t/lf/hb", latest_only=False)
+        far_in = far.subscribe(m.Heartbeat, "t/lf/hb", latest_only=False)
+        near_frames = fusion.subscribe(m.FrameHeader, "t/lf/rgb", latest_only=False, frames=True)
+        far_frames = far.subscribe(m.FrameHeader, "t/lf/rgb", latest_only=False, frames=True)
+        # declared after the others on the same link: once it hears, they have come round
+        far_probe = far.subscribe(m.Heartbeat, "t/lf/probe", latest_only=False)
+        out = hue.publisher("t/lf/hb", latest_only=False, local_first=True)
+        frames = hue.publisher("t/lf/rgb", latest_only=False, local_first=True, shared_memory=True)
+        probe = hue.publisher("t/lf/probe", latest_only=False)
+        beat = m.Heartbeat(**STAMP, service="hue", seq=0, state=m.ServiceState.RUNNING)
+        assert wait_for(lambda: (probe.put(beat), far_probe.pending() > 0)[1], 10)
+        for seq in range(1, 6):
+            out.put(beat.model_copy(update={"seq": seq}))
+        image = np.arange(480 * 640 * 3, dtype=np.uint32).astype(np.uint8).reshape(480, 640, 3)
+        header = frame_header(encoding=m.ImageEncoding.BGR8, seq=7)
+        frames.put_frame(header, image.tobytes())
+        assert wait_for(lambda: near_in.pending() >= 5 and far_in.pending() >= 5, 10)
+        assert wait_for(lambda: near_frames.pending() >= 1 and far_frames.pending() >= 1, 10)
+        time.sleep(0.3)  # a duplicate, were there one, has had time to come
+        assert [r.message.seq for r in near_in.take()] == [1, 2, 3, 4, 5]
+        assert [r.message.seq for r in far_in.take()] == [1, 2, 3, 4, 5]
+        for inbox in (near_frames, far_frames):
+            got = inbox.take()
+            assert len(got) == 1 and got[0].message.seq == 7
+            assert np.array_equal(decode_image(got[0].message, got[0].payload), image)
+        alone = far.publisher("t/lf/alone", latest_only=True, local_first=True)
+        assert alone._local is None  # its session is its own: nothing to reach first
+    finally:
+        for bus in (hue, fusion, far):
+            bus.close()
+        shared.close()
+
+
 def test_a_service_thread_takes_its_niceness_and_its_threads_inherit_it() -> None:
     """``nice``: the calling thread's own (Linux schedules threads), not the process's."""
     import logging

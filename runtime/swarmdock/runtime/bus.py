@@ -443,9 +443,17 @@ class SharedFrames:
 
 class Publisher(Generic[M]):
     def __init__(
-        self, inner: Any, key: str, counts: Counts | None = None, shm: SharedFrames | None = None
+        self,
+        inner: Any,
+        key: str,
+        counts: Counts | None = None,
+        shm: SharedFrames | None = None,
+        local: Any = None,
     ) -> None:
+        #: ``local``: the publisher to this session's own subscribers, put first; ``inner``
+        #: then goes to the others only (see :meth:`Bus.publisher`'s ``local_first``)
         self._inner = inner
+        self._local = local
         self.key = key
         self._counts = counts
         self._shm = shm
@@ -453,7 +461,10 @@ class Publisher(Generic[M]):
     def put(self, message: M) -> None:
         if self._counts is not None:
             self._counts.put(self.key)
-        self._inner.put(encode(message))
+        data = encode(message)
+        if self._local is not None:
+            self._local.put(data)
+        self._inner.put(data)
 
     def put_frame(self, header: FrameHeader, image: bytes) -> None:
         """A frame: its header as the attachment, its image bytes as the payload. Raw images go
@@ -464,12 +475,23 @@ class Publisher(Generic[M]):
         payload: Any = None
         if self._shm is not None and header.encoding != ImageEncoding.JPEG:
             payload = self._shm.buffer(image)
-        self._inner.put(image if payload is None else payload, attachment=encode(header))
+        attachment = encode(header)
+        if self._local is None:
+            self._inner.put(image if payload is None else payload, attachment=attachment)
+            return
+        # one buffer for both puts: the same shared memory reaches both
+        data = zenoh.ZBytes(image if payload is None else payload)
+        self._local.put(data, attachment=attachment)
+        self._inner.put(data, attachment=attachment)
 
     def matching(self) -> bool:
         """Whether any subscriber matches this publisher now (work only it needs can wait)."""
         try:  # (the status object itself is always truthy: its ``matching`` says)
-            return bool(self._inner.matching_status.matching)
+            return any(
+                bool(p.matching_status.matching)
+                for p in (self._inner, self._local)
+                if p is not None
+            )
         except (AttributeError, zenoh.ZError):
             return True  # an advanced publisher has no status: assume someone listens
 
@@ -592,11 +614,18 @@ class Bus:
         history: int = 0,
         counted: bool = True,
         shared_memory: bool = False,
+        local_first: bool = False,
     ) -> Publisher[Any]:
         """``history`` > 0: a ``zenoh.ext`` advanced publisher that keeps that many samples for
         late joiners and sends heartbeats so subscribers detect and recover missed samples.
-        Lockstep: every publisher is reliable (the barrier waits for each message counted)."""
+        Lockstep: every publisher is reliable (the barrier waits for each message counted).
+        ``local_first``: on a session shared with other services of this process, each
+        message reaches them before it is sent off the process (two publishers, this
+        session's and the rest's): with a subscriber elsewhere too, a put reached one in the
+        session in ~60-80 us, and in ~25 us when it went to the session alone (stop 44). For the
+        frame -> command path; not in lockstep, which waits for every message anyway."""
         counts = self.counts if counted else None
+        local_first = local_first and not self.owns_session and self.counts is None
         if self.counts is not None:
             latest_only = False
         if history > 0:
@@ -617,21 +646,28 @@ class Bus:
             self._declared.append(inner)
             self._note(DeclarationKind.PUBLISHER, key)
             return Publisher(inner, key, counts)
+        options: dict[str, Any] = dict(
+            congestion_control=(
+                zenoh.CongestionControl.DROP if latest_only else zenoh.CongestionControl.BLOCK
+            ),
+            reliability=zenoh.Reliability.BEST_EFFORT
+            if latest_only
+            else zenoh.Reliability.RELIABLE,
+        )
+        local: Any = None
         try:
-            inner = self.session.declare_publisher(
-                key,
-                congestion_control=(
-                    zenoh.CongestionControl.DROP if latest_only else zenoh.CongestionControl.BLOCK
-                ),
-                reliability=zenoh.Reliability.BEST_EFFORT
-                if latest_only
-                else zenoh.Reliability.RELIABLE,
-            )
+            if local_first:
+                local = self.session.declare_publisher(
+                    key, allowed_destination=zenoh.Locality.SESSION_LOCAL, **options
+                )
+                self._declared.append(local)
+                options["allowed_destination"] = zenoh.Locality.REMOTE
+            inner = self.session.declare_publisher(key, **options)
         except zenoh.ZError as exc:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
         self._note(DeclarationKind.PUBLISHER, key)
-        return Publisher(inner, key, counts, SharedFrames() if shared_memory else None)
+        return Publisher(inner, key, counts, SharedFrames() if shared_memory else None, local)
 
     def subscribe(
         self,

@@ -10,8 +10,11 @@ stays the default; a wiring file groups services with ``process = "<name>"``.
 Services whose Zenoh settings are the same share one Zenoh session: what one publishes reaches
 the others of the process inside the session, without the round trip through the router
 (~0.7 ms a hop on a 2-core VM; the frame -> command path has three). Each still declares its own
-keys, liveliness token and status, and undeclares them when it stops. ``--own-sessions`` gives
-each its own session (as separate processes have), e.g. to watch each one's link on the router.
+keys, liveliness token and status, and undeclares them when it stops. The frame -> command
+path's publishers (frames, detections, the track, the velocity command) reach the others of
+the session before anything leaves the process (``Bus.publisher``'s ``local_first``).
+``--own-sessions`` gives each its own session (as separate processes have), e.g. to watch each
+one's link on the router.
 A service with its own TLS identity always has its own session.
 """
 

@@ -67,7 +67,7 @@ def main(settings: CameraSettings, rt: Runtime) -> None:
     pan = make_pan(settings, rt)
     raw = settings.encoding == "raw"
     frame_pub = rt.bus.publisher(
-        rt.keys.frame(settings.channel), latest_only=True, shared_memory=raw
+        rt.keys.frame(settings.channel), latest_only=True, shared_memory=raw, local_first=True
     )
     jpeg_pub = rt.bus.publisher(rt.keys.frame_jpeg(settings.channel), latest_only=True)
     pan_pub = rt.bus.publisher(rt.keys.pan_state(), latest_only=True)

@@ -51,7 +51,7 @@ class DockingService:
         self.seen_alive: set[str] = set()
         self.condition = m.WaterCondition.CALM
         self.alive = bus.watch_alive(k.alive_all())
-        self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True)
+        self.vel_pub = bus.publisher(k.velocity_cmd(), latest_only=True, local_first=True)
         self.latch_pubs = [bus.publisher(k.latch_cmd(i), latest_only=False) for i in DOCK_INDICES]
         self.pan_pub = bus.publisher(k.pan_cmd(), latest_only=False)
         self.event_pub = bus.publisher(k.docking_event(), latest_only=False)

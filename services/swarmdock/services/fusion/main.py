@@ -46,7 +46,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     )
     imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False, wakes=False)
     pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
-    pub = bus.publisher(k.track(), latest_only=True)
+    pub = bus.publisher(k.track(), latest_only=True, local_first=True)
     warned_at = -1e9
     while not rt.stop.is_set():
         bus.wait(0.02)

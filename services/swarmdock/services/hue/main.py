@@ -16,7 +16,7 @@ def main(settings: HueSettings, rt: Runtime) -> None:
     detector = HueDetector(settings.params)
     ir = settings.mode == "ir"
     source = m.DetectionSource.IR if ir else m.DetectionSource.HUE
-    pub = rt.bus.publisher(rt.keys.detection(source.value), latest_only=True)
+    pub = rt.bus.publisher(rt.keys.detection(source.value), latest_only=True, local_first=True)
     for count, (header, image) in enumerate(
         frame_stream(rt, rt.keys.frame("ir" if ir else "rgb")), 1
     ):

@@ -37,7 +37,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
             }
         },
     )
-    pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True)
+    pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True, local_first=True)
     for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("rgb")), 1):
         t0 = time.perf_counter()
         found = detector.detect(image, header.mounting, of_header(header))
