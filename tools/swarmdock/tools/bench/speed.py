@@ -24,9 +24,9 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   service on its own wall clock as on a real aPad, the simulator stamping the world on the
   wall clock (``world_epoch=wall``), so no service receives the swarm clock's 50 Hz ticks.
   ``vehicle_cpu_cores_onboard`` (and ``_30fps_onboard``, full runs only; with
-  ``frame_to_command_ms_onboard`` and ``_p99``): the three together, as a real aPad runs best (the vehicle
-  composed in two processes: the frame -> command path in one, the network detector and the
-  alignment in the other, :data:`ONBOARD_APART`, each on a CPU of its own where there are two,
+  ``frame_to_command_ms_onboard`` and ``_p99``): the three together, as a real aPad runs best
+  (the vehicle composed in two processes: the frame -> command path in one, the network
+  detector and the alignment in the other, :data:`ONBOARD_APART`, each on a CPU of its own where there are two,
   the camera's thread beside the perception, :func:`onboard_cpus`; raw frames in shared
   memory; own wall clocks), timed by the vehicle's own stamps, against the JPEG layout in the
   same run.
@@ -492,7 +492,6 @@ def run_stack(
         "hops_ms": hops,
         #: own clocks only: the same hops by the vehicle's own publication stamps
         "hops_stamped_ms": hops_stamped,
-        "_stamps": {k: dict(v) for k, v in stamps.items()},
     }
 
 
