@@ -737,7 +737,15 @@ def test_after_another_amussel_was_caught_instead_the_next_approach_drives_up_to
         lambda: net.state_of(bus, ns, "apad1", "amussel5-r1") == m.RequestState.FAILED,
         10,
     )
-    assert net.claim(bus, ns, "apad1", "amussel5-r1").ok
+
+    def claimed() -> bool:
+        # the request can reopen while the broker still lets the stranger go: it refuses a
+        # claim then (a refusal changes nothing), and takes it once the undock is done
+        reply = net.claim(bus, ns, "apad1", "amussel5-r1")
+        assert reply.ok or reply.reason == "busy releasing an aMussel", reply
+        return reply.ok
+
+    net.wait_for("claimed again once the stranger is let go", claimed, 10)
     goto = net.wait_for(
         "a drive up to amussel5",
         lambda: next((c for _, c in vehicles.commands if c.action == m.DockingAction.GOTO), None),
