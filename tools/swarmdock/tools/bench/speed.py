@@ -1111,13 +1111,17 @@ def _table(result: dict[str, Any]) -> None:
     prof = result.get("_profile")
     if prof:
         p = Table(title="frame -> command: where the time goes")
-        for col in ("piece", "JPEG frames (default)", "raw frames"):
+        cols = ("piece", "JPEG frames (baseline)", "raw frames", "on board, own stamps")
+        for col in cols:
             p.add_column(col)
+        board = prof.get("hops_onboard_ms") or {}
         for name, ms in prof["hops_ms"].items():
-            jms = prof["hops_ms_raw"].get(name)
-            p.add_row(name, f"{ms:.2f} ms", f"{jms:.2f} ms" if jms is not None else "-")
+            other = (prof["hops_ms_raw"].get(name), board.get(name))
+            p.add_row(
+                name, f"{ms:.2f} ms", *(f"{v:.2f} ms" if v is not None else "-" for v in other)
+            )
         for name, us in prof["kernels_us"].items():
-            p.add_row(name, f"{us:.0f} us", "")
+            p.add_row(name, f"{us:.0f} us", "", "")
         Console().print(p)
         cores = prof.get("process_cpu_cores") or {}
         if cores:
