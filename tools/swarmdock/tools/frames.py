@@ -116,9 +116,7 @@ def extract(
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock frames",
-        description=(__doc__ or "").split("\n\n", 1)[0]
-        + "\n\n"
-        + (__doc__ or "").split("\n\n", 1)[1],
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("video", type=Path, help="a recording (any file OpenCV reads)")

@@ -287,8 +287,7 @@ def main() -> None:
     net = Verifier(args.width)
     total = fit_verifier(
         net, patches, labels, epochs=args.epochs, lr=args.lr, batch=args.batch, rng=rng, t0=t0
-    )
-    net.eval()
+    )  # (it leaves the net in eval mode)
     meta = {
         "patch_px": str(PATCH_PX),
         "context": str(CONTEXT),

@@ -938,8 +938,9 @@ def run_all(quick: bool) -> dict[str, Any]:
     if board_lat:  # issue 14's p99 bound, as on board
         p99 = float(np.percentile(board_lat, 99))
         out["frame_to_command_ms_onboard_p99"] = {
-            **_p50_against(board_lat, p[99], ""),
+            **out["frame_to_command_ms_onboard"],
             "value": p99,
+            "baseline": p[99],
             "ratio": p99 / p[99],
             "note": "p99 as on board, by the vehicle's own stamps; baseline: the default "
             "layout's p99 (separate processes, JPEG, swarm clock, by one more subscriber)",
@@ -1022,7 +1023,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "process_cpu_cores": s10["process_cpu_cores"],
         "hops_onboard_ms": board[-1]["hops_stamped_ms"],
-        "onboard_stamped_ms": _percentiles([x for r in board for x in r["latency_stamped_ms"]]),
+        "onboard_stamped_ms": _percentiles(board_lat),
         "onboard_observer_ms": _percentiles([x for r in board for x in r["latency_ms"]]),
         "onboard_command_first": sum(r["command_first"] for r in board),
         "note": "kernels: median us per frame in one process; hops: median ms between the "
