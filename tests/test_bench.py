@@ -74,6 +74,9 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     assert stamped["p50"] == pytest.approx(doc["frame_to_command_ms_onboard"]["value"], abs=1e-3)
     assert doc["_profile"]["onboard_observer_ms"]["n"] > 0
     assert "hue detection -> track" in doc["_profile"]["hops_onboard_ms"]
+    # each piece of the path hot, and once more as a stage at 10 frames/s does it: woken
+    kernels, cold = doc["_profile"]["kernels_us"], doc["_profile"]["kernels_cold_us"]
+    assert set(cold) == set(kernels) and all(v > 0 for v in cold.values()), cold
     # each layout's CPU says what share of the frames its detectors kept up with
     for name in (
         "vehicle_cpu_cores",

@@ -547,9 +547,8 @@ def _hops(reached: dict[str, dict[int, Any]], scale: float = 1e3) -> dict[str, f
     return {k: statistics.median(v) * scale for k, v in hops.items() if v}
 
 
-def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
-    """Median microseconds of each piece of work on the frame -> command path, in one process:
-    what the hops above are made of."""
+def _kernel_work(frames: list[np.ndarray]) -> dict[str, Callable[[int], object]]:
+    """Each piece of work on the frame -> command path, as a call on frame ``i``."""
     from swarmdock.runtime.frames import decode_image, encode_jpeg
     from swarmdock.schemas import messages as m
     from swarmdock.schemas.codec import decode, encode
@@ -602,7 +601,37 @@ def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
         "nn detection (1 thread)": lambda i: nn.detect(frames[i], m.Mounting.CW90),
         "detection encode + decode (JSON, validated)": lambda i: decode(m.Detection, wire),
     }
-    out = {}
+    for fn in work.values():  # loaded and warmed once, so neither figure is a first call
+        fn(0)
+    return work
+
+
+#: a stage on the path sleeps between frames: one period of the camera at 10 frames/s
+IDLE_S = 0.1
+
+
+def bench_kernels_cold(frames: list[np.ndarray], samples: int) -> dict[str, float]:
+    """Median microseconds of each piece of :func:`bench_kernels` done once after
+    :data:`IDLE_S` asleep, as each stage of the path does it at 10 frames/s: what the
+    machine's wake-up (its caches, and on a VM the idle vCPU's) adds to the hot figure.
+    On this 2-core VM a header's encode took 1.8 us hot and ~125 us after 100 ms asleep
+    (stop 45): why the hops in the stack are many times the pieces they are made of."""
+    work, out = _kernel_work(frames), {}
+    for name, fn in work.items():
+        per = []
+        for k in range(samples):
+            time.sleep(IDLE_S)
+            t0 = time.perf_counter()
+            fn(k % len(frames))
+            per.append((time.perf_counter() - t0) * 1e6)
+        out[name] = statistics.median(per)
+    return out
+
+
+def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
+    """Median microseconds of each piece of work on the frame -> command path, in one process,
+    hot (one after another): what the hops above are made of."""
+    work, out = _kernel_work(frames), {}
     for name, fn in work.items():
         per = []
         for _ in range(repeats):
@@ -745,6 +774,8 @@ def run_all(quick: bool) -> dict[str, Any]:
     }
     console.print("  the frame -> command path's pieces, one by one ...")
     kernels = bench_kernels(frames[:30], reps)
+    console.print("  the same pieces, each after 100 ms asleep ...")
+    kernels_cold = bench_kernels_cold(frames[:30], 5 if quick else 15)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
     runs = 1 if quick else 3
@@ -1019,6 +1050,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     )
     out["_profile"] = {
         "kernels_us": kernels,
+        "kernels_cold_us": kernels_cold,
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "process_cpu_cores": s10["process_cpu_cores"],
@@ -1026,7 +1058,9 @@ def run_all(quick: bool) -> dict[str, Any]:
         "onboard_stamped_ms": _percentiles(board_lat),
         "onboard_observer_ms": _percentiles([x for r in board for x in r["latency_ms"]]),
         "onboard_command_first": sum(r["command_first"] for r in board),
-        "note": "kernels: median us per frame in one process; hops: median ms between the "
+        "note": "kernels: median us per frame in one process, one after another; "
+        "kernels_cold_us: the same, each done once after 100 ms asleep (as a stage of the path "
+        "at 10 frames/s); hops: median ms between the "
         "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
         "hops_onboard_ms: the last on-board run's, by the stages' own publication stamps; "
         "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
@@ -1121,8 +1155,10 @@ def _table(result: dict[str, Any]) -> None:
             p.add_row(
                 name, f"{ms:.2f} ms", *(f"{v:.2f} ms" if v is not None else "-" for v in other)
             )
+        cold = prof.get("kernels_cold_us") or {}
         for name, us in prof["kernels_us"].items():
-            p.add_row(name, f"{us:.0f} us", "", "")
+            after = f"{cold[name]:.0f} us after 100 ms asleep" if name in cold else ""
+            p.add_row(name, f"{us:.0f} us", "", after)
         Console().print(p)
         cores = prof.get("process_cpu_cores") or {}
         if cores:
