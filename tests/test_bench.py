@@ -74,6 +74,11 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     assert stamped["p50"] == pytest.approx(doc["frame_to_command_ms_onboard"]["value"], abs=1e-3)
     assert doc["_profile"]["onboard_observer_ms"]["n"] > 0
     assert "hue detection -> track" in doc["_profile"]["hops_onboard_ms"]
+    # each latency row with its runs' spread (one run each in a quick bench)
+    for name in ("frame_to_command_ms", "frame_to_command_ms_onboard"):
+        row = doc[name]
+        assert row["runs"] == len(row["run_values"]) == 1 and row["samples"] > 0, row
+        assert row["spread"]["min"] <= row["spread"]["median"] <= row["spread"]["max"], row
     # each piece of the path hot, and once more as a stage at 10 frames/s does it: woken
     kernels, cold = doc["_profile"]["kernels_us"], doc["_profile"]["kernels_cold_us"]
     assert set(cold) == set(kernels) and all(v > 0 for v in cold.values()), cold
@@ -92,6 +97,21 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     for name in TARGETS.keys() - FULL_ONLY:
         assert isinstance(doc[name]["target"]["met"], bool), name
     assert not FULL_ONLY & set(doc)  # a quick run leaves them out
+
+
+def test_a_latency_metric_gives_each_runs_own_percentile_and_their_spread() -> None:
+    from swarmdock.tools.bench.speed import _p50_against, run_spread
+
+    by_run = [[1.0, 2.0, 3.0], [], [4.0, 6.0], [2.0]]
+    got = run_spread(by_run, 50)
+    assert got == {
+        "runs": 3,
+        "spread": {"median": 2.0, "min": 2.0, "max": 5.0},
+        "run_values": [2.0, 5.0, 2.0],
+    }
+    m = _p50_against(by_run, 1.0, "note")
+    assert m["value"] == 2.5 and m["samples"] == 6 and m["runs"] == 3
+    assert m["spread"] == got["spread"]
 
 
 def test_frame_to_command_pairs_each_frame_with_its_first_command_only() -> None:

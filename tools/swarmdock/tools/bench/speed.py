@@ -704,15 +704,27 @@ def bench_render(frames: int) -> dict[str, Any]:
     }
 
 
-def _p50_against(latencies_ms: list[float], baseline_ms: float, note: str) -> dict[str, Any]:
-    """A latency metric: the p50 of ``latencies_ms`` against another path's p50 (same run)."""
-    q = {k: float(np.percentile(latencies_ms, k)) for k in (50, 99)}
+def run_spread(by_run: list[list[float]], q: float) -> dict[str, Any]:
+    """How far apart the runs of a latency metric are: each run's own ``q``-th percentile, and
+    their median, min and max (the value itself pools every run's samples). On this 2-core
+    VM one on-board run's p50 differed from the next by up to 40 % on the same code (stop
+    45: 3.13-4.50 ms in 15 runs of 20 s), so a figure without its runs' spread says little."""
+    per = [float(np.percentile(r, q)) for r in by_run if r]
+    return {"runs": len(per), "spread": _spread(per), "run_values": [round(v, 3) for v in per]}
+
+
+def _p50_against(by_run: list[list[float]], baseline_ms: float, note: str) -> dict[str, Any]:
+    """A latency metric: the p50 of every run's samples (``by_run``) against another path's p50
+    (same run), with the runs' spread."""
+    pooled = [x for r in by_run for x in r]
+    q = {k: float(np.percentile(pooled, k)) for k in (50, 99)}
     return {
         "value": q[50],
         "unit": "ms",
         "baseline": baseline_ms,
         "ratio": q[50] / baseline_ms,
-        "runs": len(latencies_ms),
+        **run_spread(by_run, 50),
+        "samples": len(pooled),
         "higher_is_better": False,
         "note": note,
         "p50": q[50],
@@ -734,9 +746,9 @@ def _layout_metrics(
     name, baseline samples, note)."""
     if latency is not None:
         name, base_p50, note = latency
-        lat = [x for r in runs for x in r["latency_stamped_ms" if stamped else "latency_ms"]]
-        if lat:
-            out[name] = _p50_against(lat, base_p50, note)
+        by_run = [r["latency_stamped_ms" if stamped else "latency_ms"] for r in runs]
+        if any(by_run):
+            out[name] = _p50_against(by_run, base_p50, note)
     name, base, note = cpu
     out[name] = metric(
         [r["vehicle_cpu_cores"] for r in runs], "cores", base, higher_is_better=False, note=note
@@ -804,8 +816,9 @@ def run_all(quick: bool) -> dict[str, Any]:
             "unit": "ms",
             "baseline": b[q],
             "ratio": p[q] / b[q],
-            "runs": len(lat),
-            "baseline_runs": len(ping),
+            **run_spread([r["latency_ms"] for r in s10s], q),
+            "samples": len(lat),
+            "baseline_samples": len(ping),
             "higher_is_better": False,
             "note": f"p{q}, camera publication -> velocity command, {s10['processes']} processes; "
             "baseline: Zenoh ping-pong RTT",
@@ -933,6 +946,9 @@ def run_all(quick: bool) -> dict[str, Any]:
         + (", path and perception on CPUs 0 and 1" if board_cpus else "")
         + ", 10 frames/s ..."
     )
+    # more runs than the other layouts': its p50 is issue 14's tightest bound, and one run's
+    # differed from the next by up to 40 % here (stop 45: their scatter ~10 %); over 6 runs
+    # the figure's standard error is ~4 % of it, over 3 ~6 %
     board = [
         run_stack(
             fps=10.0,
@@ -943,7 +959,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             apart=ONBOARD_APART,
             cpus=board_cpus,
         )
-        for _ in range(runs)
+        for _ in range(1 if quick else 6)
     ]
     _layout_metrics(
         out,
@@ -973,6 +989,7 @@ def run_all(quick: bool) -> dict[str, Any]:
             "value": p99,
             "baseline": p[99],
             "ratio": p99 / p[99],
+            **run_spread([r["latency_stamped_ms"] for r in board], 99),
             "note": "p99 as on board, by the vehicle's own stamps; baseline: the default "
             "layout's p99 (separate processes, JPEG, swarm clock, by one more subscriber)",
         }
