@@ -1,7 +1,9 @@
 """``swarmdock bench all`` and ``bench render``: every speed figure, each beside a bare-library
 baseline measured in the same run, so ratios stay comparable on a noisy shared machine.
 
-Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus the spread):
+Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus the spread over
+``runs``; a latency row pools its runs' ``samples`` and gives each run's own percentile,
+``run_values``):
 
 * ``hue_fps``: our hue detector on 640x480 frames, one core, vs a bare OpenCV pipeline of the
   paper's steps (crop, HSV, CLAHE, two inRange, largest connected component) on the same frames.
@@ -1172,11 +1174,16 @@ def _table(result: dict[str, Any]) -> None:
             p.add_row(
                 name, f"{ms:.2f} ms", *(f"{v:.2f} ms" if v is not None else "-" for v in other)
             )
+        Console().print(p)
+        k = Table(
+            title="its pieces in one process: one after another, and each after 100 ms asleep"
+        )
+        for col in ("piece", "hot", "after 100 ms asleep"):
+            k.add_column(col)
         cold = prof.get("kernels_cold_us") or {}
         for name, us in prof["kernels_us"].items():
-            after = f"{cold[name]:.0f} us after 100 ms asleep" if name in cold else ""
-            p.add_row(name, f"{us:.0f} us", "", after)
-        Console().print(p)
+            k.add_row(name, f"{us:.0f} us", f"{cold[name]:.0f} us" if name in cold else "-")
+        Console().print(k)
         cores = prof.get("process_cpu_cores") or {}
         if cores:
             c = Table(title="CPU per process at 10 frames/s (cores; camera with the rendering)")
