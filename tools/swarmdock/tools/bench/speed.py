@@ -630,6 +630,61 @@ def bench_kernels_cold(frames: list[np.ndarray], samples: int) -> dict[str, floa
     return out
 
 
+def _handoff_us(cpus: tuple[int, int] | None, samples: int, idle_s: float) -> float:
+    """Median us from one thread's notify (after ``idle_s`` asleep) to the waiting thread's
+    wake, the two on ``cpus`` (notifier's, waiter's; None: where the kernel puts them)."""
+    import threading
+
+    cond, box, waits = threading.Condition(), [0], []
+
+    def waiter() -> None:
+        if cpus is not None:
+            os.sched_setaffinity(threading.get_native_id(), {cpus[1]})
+        with cond:
+            for _ in range(samples):
+                while not box[0]:
+                    cond.wait()
+                waits.append(time.perf_counter_ns() - box[0])
+                box[0] = 0
+
+    me, was = threading.get_native_id(), os.sched_getaffinity(0)
+    t = threading.Thread(target=waiter, daemon=True)
+    t.start()
+    try:
+        if cpus is not None:
+            os.sched_setaffinity(me, {cpus[0]})
+        for _ in range(samples):
+            time.sleep(idle_s)
+            with cond:
+                box[0] = time.perf_counter_ns()
+                cond.notify()
+            while box[0]:  # taken before the next
+                time.sleep(0.001)
+    finally:
+        os.sched_setaffinity(me, was)
+        t.join(5.0)
+    return statistics.median(waits) / 1e3
+
+
+def bench_handoff(samples: int) -> dict[str, dict[str, float]]:
+    """What one hand-off between two threads costs (us), as the path makes several a frame
+    (the camera's put to Zenoh's callback thread, to the hue detection's loop, and on through
+    the fusion and docking): after :data:`IDLE_S` asleep, as at 10 frames/s, on one CPU and
+    (where this process may run on CPUs 0 and 1) across the two; and hot, 0.5 ms apart.
+    Stop 45 here: ~89-98 us on one CPU after the sleep, ~218-252 across; 0.5 ms apart ~24-32
+    and ~127 (an idle vCPU halts at once here: `haltpoll` with `guest_halt_poll_ns=0`)."""
+    pairs = {"one CPU": (0, 0)}
+    if {0, 1} <= os.sched_getaffinity(0):
+        pairs["CPU 0 to CPU 1"] = (0, 1)
+    return {
+        name: {
+            "hot": _handoff_us(cpus, samples, 0.0005),
+            "after 100 ms asleep": _handoff_us(cpus, samples, IDLE_S),
+        }
+        for name, cpus in pairs.items()
+    }
+
+
 def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
     """Median microseconds of each piece of work on the frame -> command path, in one process,
     hot (one after another): what the hops above are made of."""
@@ -790,6 +845,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     kernels = bench_kernels(frames[:30], reps)
     console.print("  the same pieces, each after 100 ms asleep ...")
     kernels_cold = bench_kernels_cold(frames[:30], 5 if quick else 15)
+    handoff = bench_handoff(5 if quick else 30)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
     runs = 1 if quick else 3
@@ -1070,6 +1126,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     out["_profile"] = {
         "kernels_us": kernels,
         "kernels_cold_us": kernels_cold,
+        "handoff_us": handoff,
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
         "process_cpu_cores": s10["process_cpu_cores"],
@@ -1079,7 +1136,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         "onboard_command_first": sum(r["command_first"] for r in board),
         "note": "kernels: median us per frame in one process, one after another; "
         "kernels_cold_us: the same, each done once after 100 ms asleep (as a stage of the path "
-        "at 10 frames/s); hops: median ms between the "
+        "at 10 frames/s); handoff_us: one thread's notify to another's wake; hops: median ms "
+        "between the "
         "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
         "hops_onboard_ms: the last on-board run's, by the stages' own publication stamps; "
         "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
@@ -1183,6 +1241,12 @@ def _table(result: dict[str, Any]) -> None:
         cold = prof.get("kernels_cold_us") or {}
         for name, us in prof["kernels_us"].items():
             k.add_row(name, f"{us:.0f} us", f"{cold[name]:.0f} us" if name in cold else "-")
+        for name, us in (prof.get("handoff_us") or {}).items():
+            k.add_row(
+                f"a hand-off between two threads, {name}",
+                f"{us['hot']:.0f} us",
+                f"{us['after 100 ms asleep']:.0f} us",
+            )
         Console().print(k)
         cores = prof.get("process_cpu_cores") or {}
         if cores:
