@@ -549,8 +549,14 @@ def _hops(reached: dict[str, dict[int, Any]], scale: float = 1e3) -> dict[str, f
     return {k: statistics.median(v) * scale for k, v in hops.items() if v}
 
 
-def _kernel_work(frames: list[np.ndarray]) -> dict[str, Callable[[int], object]]:
-    """Each piece of work on the frame -> command path, as a call on frame ``i``."""
+#: each piece of work on the frame -> command path, as a call on frame ``i`` of the set it
+#: was made for (:func:`kernel_work`)
+Kernels = dict[str, Callable[[int], object]]
+
+
+def kernel_work(frames: list[np.ndarray]) -> Kernels:
+    """Each piece of work on the frame -> command path on ``frames``, loaded and warmed once
+    (the detectors' models), for :func:`bench_kernels` and :func:`bench_kernels_cold`."""
     from swarmdock.runtime.frames import decode_image, encode_jpeg
     from swarmdock.schemas import messages as m
     from swarmdock.schemas.codec import decode, encode
@@ -612,34 +618,33 @@ def _kernel_work(frames: list[np.ndarray]) -> dict[str, Callable[[int], object]]
 IDLE_S = 0.1
 
 
-def bench_kernels_cold(frames: list[np.ndarray], samples: int) -> dict[str, float]:
+def bench_kernels_cold(work: Kernels, n_frames: int, samples: int) -> dict[str, float]:
     """Median microseconds of each piece of :func:`bench_kernels` done once after
     :data:`IDLE_S` asleep, as each stage of the path does it at 10 frames/s: what the
     machine's wake-up (its caches, and on a VM the idle vCPU's) adds to the hot figure.
     On this 2-core VM a header's encode took 1.8 us hot and ~125 us after 100 ms asleep
     (stop 45): why the hops in the stack are many times the pieces they are made of."""
-    work, out = _kernel_work(frames), {}
+    out = {}
     for name, fn in work.items():
         per = []
         for k in range(samples):
             time.sleep(IDLE_S)
             t0 = time.perf_counter()
-            fn(k % len(frames))
+            fn(k % n_frames)
             per.append((time.perf_counter() - t0) * 1e6)
         out[name] = statistics.median(per)
     return out
 
 
-def _handoff_us(cpus: tuple[int, int] | None, samples: int, idle_s: float) -> float:
+def _handoff_us(cpus: tuple[int, int], samples: int, idle_s: float) -> float:
     """Median us from one thread's notify (after ``idle_s`` asleep) to the waiting thread's
-    wake, the two on ``cpus`` (notifier's, waiter's; None: where the kernel puts them)."""
+    wake, the two on ``cpus`` (the notifier's, the waiter's)."""
     import threading
 
     cond, box, waits = threading.Condition(), [0], []
 
     def waiter() -> None:
-        if cpus is not None:
-            os.sched_setaffinity(threading.get_native_id(), {cpus[1]})
+        os.sched_setaffinity(threading.get_native_id(), {cpus[1]})
         with cond:
             for _ in range(samples):
                 while not box[0]:
@@ -651,8 +656,7 @@ def _handoff_us(cpus: tuple[int, int] | None, samples: int, idle_s: float) -> fl
     t = threading.Thread(target=waiter, daemon=True)
     t.start()
     try:
-        if cpus is not None:
-            os.sched_setaffinity(me, {cpus[0]})
+        os.sched_setaffinity(me, {cpus[0]})
         for _ in range(samples):
             time.sleep(idle_s)
             with cond:
@@ -685,17 +689,17 @@ def bench_handoff(samples: int) -> dict[str, dict[str, float]]:
     }
 
 
-def bench_kernels(frames: list[np.ndarray], repeats: int) -> dict[str, float]:
+def bench_kernels(work: Kernels, n_frames: int, repeats: int) -> dict[str, float]:
     """Median microseconds of each piece of work on the frame -> command path, in one process,
-    hot (one after another): what the hops above are made of."""
-    work, out = _kernel_work(frames), {}
+    hot (one after another over ``n_frames``): what the hops above are made of."""
+    out = {}
     for name, fn in work.items():
         per = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            for i in range(len(frames)):
+            for i in range(n_frames):
                 fn(i)
-            per.append((time.perf_counter() - t0) / len(frames) * 1e6)
+            per.append((time.perf_counter() - t0) / n_frames * 1e6)
         out[name] = statistics.median(per)
     return out
 
@@ -842,9 +846,11 @@ def run_all(quick: bool) -> dict[str, Any]:
         "note": "held-out seed 424242; baseline: the paper's chosen SSD",
     }
     console.print("  the frame -> command path's pieces, one by one ...")
-    kernels = bench_kernels(frames[:30], reps)
+    few = frames[:30]
+    work = kernel_work(few)  # (the models loaded once for both)
+    kernels = bench_kernels(work, len(few), reps)
     console.print("  the same pieces, each after 100 ms asleep ...")
-    kernels_cold = bench_kernels_cold(frames[:30], 5 if quick else 15)
+    kernels_cold = bench_kernels_cold(work, len(few), 5 if quick else 15)
     handoff = bench_handoff(5 if quick else 30)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
