@@ -82,6 +82,8 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     # each piece of the path hot, and once more as a stage at 10 frames/s does it: woken
     kernels, cold = doc["_profile"]["kernels_us"], doc["_profile"]["kernels_cold_us"]
     assert set(cold) == set(kernels) and all(v > 0 for v in cold.values()), cold
+    busy = doc["_profile"]["kernels_busy_us"]
+    assert set(busy) == set(kernels) and all(v > 0 for v in busy.values()), busy
     handoff = doc["_profile"]["handoff_us"]
     assert handoff["one CPU"].keys() == {"hot", "after 100 ms asleep"}, handoff
     assert all(v > 0 for each in handoff.values() for v in each.values()), handoff

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,47 @@ def test_the_trained_model_loads_back_from_its_onnx_file_as_the_network_it_was()
     assert got.shape == want.shape
     assert np.abs(got - want).max() < 1e-3
     assert np.ptp(want[0, 4]) > 0.1  # a cap scores high somewhere: not a comparison of zeros
+
+
+def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) -> None:
+    """``train --from-onnx``: the same weights at another size; at the file's own size the
+    outputs are the file's, at a smaller one the detector still finds a real cap, and the size
+    it was trained at is kept in the metadata."""
+    import onnx
+
+    from swarmdock.tools.train import reexport
+
+    meta0 = {p.key: p.value for p in onnx.load(str(TRAINED_MODEL)).metadata_props}
+    size0 = int(meta0["imgsz"].strip("[]").split(",")[0])
+    same, small = tmp_path / "same.onnx", tmp_path / "small.onnx"
+    assert reexport(TRAINED_MODEL, same, size0)["trained_at"] == meta0.get("trained_at", "")
+    frame, boxes = next((f, b) for f, b, _q in dataset.generate(20, 5152, progress=False)
+                        if any(not x.difficult for x in b))  # fmt: skip
+    x = OnnxDetector(TRAINED_MODEL, verifier=None).model_input(frame, Mounting.CW90)
+    want = ort.InferenceSession(str(TRAINED_MODEL)).run(None, {"images": x})[0]
+    got = ort.InferenceSession(str(same)).run(None, {"images": x})[0]
+    assert np.abs(got - want).max() < 1e-3
+
+    r = subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools.train", "--from-onnx", str(TRAINED_MODEL),
+         "--size", "256", "--out", str(small)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    det = OnnxDetector(small, verifier=None)
+    assert (det.input_h, det.input_w) == (256, 256)
+    assert {p.key: p.value for p in onnx.load(str(small)).metadata_props}["imgsz"] == "[256, 256]"
+    found = det.detect(frame, Mounting.CW90)
+    cap = next(b for b in boxes if not b.difficult)
+    assert found is not None
+    cx = (found.box_raw_px[0] + found.box_raw_px[2]) / 2
+    assert cap.x_min - 3 <= cx <= cap.x_max + 3, (found, cap)
+    # a size the grid cannot take, and a file that is not a detector: exit 2, said
+    for args in (["--size", "100"], ["--from-onnx", str(SHIPPED_VERIFIER)]):
+        argv = ["--from-onnx", str(TRAINED_MODEL), "--size", "320", "--out", str(small), *args]
+        r = subprocess.run([sys.executable, "-m", "swarmdock.tools.train", *argv],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert r.returncode == 2 and ("multiple of 32" in r.stderr or "not a detector" in r.stderr)
 
 
 def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> None:

@@ -245,15 +245,19 @@ def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
     from swarmdock.tools.bench import fusion as bench_fusion
 
     video, _truth = recording
+    # three draws: on this 24-frame approach one draw can go either way (stop 46: at 0.03 the
+    # network at 384 px made seed 1's 0.893 against 0.892); their median at 0.05 (~16 px)
+    # shows what the scatter does, as the README's seven videos do at 0.01-0.02
     result = bench_fusion.run(
-        [video.parent], jitters=[0.0, 0.03], seeds=[1], mounting=Mounting.CW90, progress=False
-    )
+        [video.parent], jitters=[0.0, 0.05], seeds=[1, 2, 3], mounting=Mounting.CW90,
+        progress=False,
+    )  # fmt: skip
     clean, jittered = result["videos"][0]["rows"]
     # as rendered the detectors scatter below the reference: the same track either way
     assert clean["ratio"] is not None and clean["ratio"] == clean["ratio_without_scatter"]
     # jittered, the measured scatter weighs them down and the track smooths what it followed
     assert jittered["ratio"] < jittered["ratio_without_scatter"]
-    assert [s["jitter"] for s in result["summary"]] == [0.0, 0.03]
+    assert [s["jitter"] for s in result["summary"]] == [0.0, 0.05]
     # a directory that is no recording: exit 2, naming what it lacks
     out = swarmdock_cli("bench", "fusion", str(tmp_path))
     assert out.returncode == 2 and "approach.avi" in out.stderr

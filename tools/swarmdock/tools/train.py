@@ -17,6 +17,9 @@ are drawn per batch.
 The export wraps the decoding so the ONNX model has the Ultralytics YOLOv8 output layout,
 ``[1, 4 + classes, N]`` with (cx, cy, w, h) in input pixels and per-class scores; the detector
 service runs it like any YOLOv8/YOLO11 export (NMS on the host).
+
+``--from-onnx MODEL --size N --out OUT`` trains nothing: it exports a trained model's weights
+again at another input size (the shipped model since stop 46: trained at 288 px, run at 384).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import argparse
 import math
 import multiprocessing
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -442,6 +446,27 @@ def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
     return net, meta
 
 
+def reexport(src: Path, out: Path, size: int) -> dict[str, str]:
+    """A detector this script trained, exported again at another input ``size``: the network
+    is fully convolutional (its head one cell per stride-8 square), so the same weights run on
+    a finer grid of the same ROI, and a far cap covers more cells (stop 46: trained at 288 px,
+    shipped at 384). Training's zoomed crops (45-100 % windows resized to the input) showed it
+    caps up to ~2.2x the size a 288 px ROI gives, so 384 (1.33x) stays inside what it saw.
+    ``src`` and ``out`` may be one file. Returns the metadata written."""
+    net, meta = load_onnx(src)
+    was = meta.get("trained_at", meta.get("imgsz", "[288, 288]"))
+    meta = {**meta, "imgsz": f"[{size}, {size}]", "trained_at": was}
+    export_onnx(
+        YoloLayout(net, size).eval(),
+        torch.zeros(1, 3, size, size),
+        out,
+        inputs=["images"],
+        outputs=["output0"],
+        meta=meta,
+    )
+    return meta
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -466,7 +491,23 @@ def main() -> None:
         help="decision threshold written into the model's metadata (the service's default); "
         "choose it on your own held-out frames with `swarmdock eval-detector --threshold`",
     )
+    ap.add_argument(
+        "--from-onnx",
+        type=Path,
+        metavar="MODEL",
+        help="train nothing: export MODEL's weights again at --size (see reexport)",
+    )
     args = ap.parse_args()
+    if args.from_onnx is not None:
+        if args.size % 32:
+            ap.error(f"--size {args.size}: a multiple of 32")
+        try:
+            reexport(args.from_onnx, args.out, args.size)
+        except (NotOurModel, OSError, ValueError) as exc:
+            print(f"train: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+        print(f"exported {args.out} at {args.size} px from {args.from_onnx}")
+        return
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()

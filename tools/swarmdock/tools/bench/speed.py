@@ -618,17 +618,35 @@ def kernel_work(frames: list[np.ndarray]) -> Kernels:
 IDLE_S = 0.1
 
 
-def bench_kernels_cold(work: Kernels, n_frames: int, samples: int) -> dict[str, float]:
+def _busy_wait(duration_s: float) -> None:
+    """Spin on the clock: the thread, and its vCPU, never idle."""
+    end = time.perf_counter() + duration_s
+    while time.perf_counter() < end:
+        pass
+
+
+def bench_kernels_cold(
+    work: Kernels, n_frames: int, samples: int, *, busy: bool = False
+) -> dict[str, float]:
     """Median microseconds of each piece of :func:`bench_kernels` done once after
     :data:`IDLE_S` asleep, as each stage of the path does it at 10 frames/s: what the
     machine's wake-up (its caches, and on a VM the idle vCPU's) adds to the hot figure.
     On this 2-core VM a header's encode took 1.8 us hot and ~125 us after 100 ms asleep
-    (stop 45): why the hops in the stack are many times the pieces they are made of."""
+    (stop 45): why the hops in the stack are many times the pieces they are made of.
+
+    ``busy``: the same wait spent spinning instead of asleep, so the CPU never idles. Stop 46
+    here: a header's encode + decode ~12 us after 30 ms of spinning against ~220 us after
+    30 ms asleep (~15 us either way after 10 ms), and a 200 Hz timer thread on the same CPU
+    kept nothing warm: what the sleep costs is the CPU given up for that long (on this VM,
+    to whatever else the host runs there), not the wake-up itself."""
     out = {}
     for name, fn in work.items():
         per = []
         for k in range(samples):
-            time.sleep(IDLE_S)
+            if busy:
+                _busy_wait(IDLE_S)
+            else:
+                time.sleep(IDLE_S)
             t0 = time.perf_counter()
             fn(k % n_frames)
             per.append((time.perf_counter() - t0) * 1e6)
@@ -851,6 +869,8 @@ def run_all(quick: bool) -> dict[str, Any]:
     kernels = bench_kernels(work, len(few), reps)
     console.print("  the same pieces, each after 100 ms asleep ...")
     kernels_cold = bench_kernels_cold(work, len(few), 5 if quick else 15)
+    console.print("  the same pieces, each after 100 ms spinning (the CPU never idle) ...")
+    kernels_busy = bench_kernels_cold(work, len(few), 3 if quick else 10, busy=True)
     handoff = bench_handoff(5 if quick else 30)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
@@ -1132,6 +1152,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     out["_profile"] = {
         "kernels_us": kernels,
         "kernels_cold_us": kernels_cold,
+        "kernels_busy_us": kernels_busy,
         "handoff_us": handoff,
         "hops_ms": s10["hops_ms"],
         "hops_ms_raw": jp[-1]["hops_ms"] if jp else {},
@@ -1142,7 +1163,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         "onboard_command_first": sum(r["command_first"] for r in board),
         "note": "kernels: median us per frame in one process, one after another; "
         "kernels_cold_us: the same, each done once after 100 ms asleep (as a stage of the path "
-        "at 10 frames/s); handoff_us: one thread's notify to another's wake; hops: median ms "
+        "at 10 frames/s); kernels_busy_us: the same after 100 ms spinning instead (the CPU "
+        "never idle: what the sleep's cost is made of); handoff_us: one thread's notify to another's wake; hops: median ms "
         "between the "
         "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
         "hops_onboard_ms: the last on-board run's, by the stages' own publication stamps; "
@@ -1240,18 +1262,25 @@ def _table(result: dict[str, Any]) -> None:
             )
         Console().print(p)
         k = Table(
-            title="its pieces in one process: one after another, and each after 100 ms asleep"
+            title="its pieces in one process: one after another, and each after 100 ms asleep "
+            "or spinning"
         )
-        for col in ("piece", "hot", "after 100 ms asleep"):
+        for col in ("piece", "hot", "after 100 ms asleep", "after 100 ms spinning"):
             k.add_column(col)
         cold = prof.get("kernels_cold_us") or {}
+        busy = prof.get("kernels_busy_us") or {}
         for name, us in prof["kernels_us"].items():
-            k.add_row(name, f"{us:.0f} us", f"{cold[name]:.0f} us" if name in cold else "-")
+            k.add_row(
+                name,
+                f"{us:.0f} us",
+                *(f"{d[name]:.0f} us" if name in d else "-" for d in (cold, busy)),
+            )
         for name, us in (prof.get("handoff_us") or {}).items():
             k.add_row(
                 f"a hand-off between two threads, {name}",
                 f"{us['hot']:.0f} us",
                 f"{us['after 100 ms asleep']:.0f} us",
+                "-",
             )
         Console().print(k)
         cores = prof.get("process_cpu_cores") or {}
