@@ -35,31 +35,18 @@ def calibrate_nn(*args: str) -> subprocess.CompletedProcess[str]:
     return swarmdock("calibrate-nn", *args)
 
 
-def _orange(root: Path, count: int) -> Path:
-    """``count`` lake-camera frames seen through a camera whose colours turn red caps orange
-    (every pixel's hue turned by :data:`HUE_SHIFT`): the defaults, chosen for red, miss them."""
-    assert dataset.entry(["--source", "lake", "--out", str(root), "--count", str(count),
-                          "--seed", "991177", "--quiet"]) == 0  # fmt: skip
+@pytest.fixture(scope="module")
+def orange_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """40 lake-camera frames seen through a camera whose colours turn red caps orange (every
+    pixel's hue turned by :data:`HUE_SHIFT`): the defaults, chosen for red, miss them."""
+    root = tmp_path_factory.mktemp("orange")
+    assert dataset.entry(["--source", "lake", "--out", str(root), "--count", "40", "--seed",
+                          "991177", "--quiet"]) == 0  # fmt: skip
     for path in sorted((root / "JPEGImages").glob("*.jpg")):
         hsv = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2HSV)
         hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + HUE_SHIFT) % 180).astype(np.uint8)
         cv2.imwrite(str(path), cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
     return root
-
-
-@pytest.fixture(scope="module")
-def orange_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """40 frames of that camera."""
-    return _orange(tmp_path_factory.mktemp("orange"), 40)
-
-
-@pytest.fixture(scope="module")
-def orange_set_60(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """60 frames of it (the first 40 are :func:`orange_set`'s): the network's threshold is
-    checked on 30 held-out frames, since among 20 (3 of them empty) one false alarm weighed a
-    third (stop 46: the network at 384 px found 90 % of those caps at the lower threshold,
-    against 60 %, and fired on one of the 3)."""
-    return _orange(tmp_path_factory.mktemp("orange60"), 60)
 
 
 def test_calibration_finds_the_caps_of_a_camera_the_defaults_miss_and_writes_a_vehicle_section(
@@ -125,7 +112,7 @@ def test_bad_arguments_are_refused_in_one_line_with_exit_2(
 
 
 def test_the_networks_threshold_is_chosen_on_the_cameras_own_frames(
-    orange_set_60: Path, tmp_path: Path
+    orange_set: Path, tmp_path: Path
 ) -> None:
     """The shipped network and verifier score orange caps lower than the red ones it learnt:
     on that camera's frames a lower threshold than the card's finds more of the held-out caps,
@@ -134,7 +121,7 @@ def test_the_networks_threshold_is_chosen_on_the_cameras_own_frames(
     from swarmdock.services.nn.config import NnSettings
 
     out = tmp_path / "nn.toml"
-    r = calibrate_nn("--dataset", str(orange_set_60), "--seed", "0", "--json", "--out", str(out))
+    r = calibrate_nn("--dataset", str(orange_set), "--seed", "0", "--json", "--out", str(out))
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout)
     chosen = result["params"]["score_threshold"]
@@ -146,10 +133,8 @@ def test_the_networks_threshold_is_chosen_on_the_cameras_own_frames(
     section = tomllib.loads(out.read_text())["services"]["nn"]
     assert NnSettings(**section).score_threshold == chosen
     # a false alarm at the lowest threshold weighs three times as much: that threshold scores less
-    costly = calibrate_nn(
-        "--dataset", str(orange_set_60), "--seed", "0", "--json", "--fp-weight", "3"
-    )
+    costly = calibrate_nn("--dataset", str(orange_set), "--seed", "0", "--json", "--fp-weight", "3")
     by_costly = json.loads(costly.stdout)["calibration_by_threshold"]
     assert by_costly["0.2"] < by_threshold["0.2"]
-    bad = calibrate_nn("--dataset", str(orange_set_60), "--thresholds", "0.5", "1.5")
+    bad = calibrate_nn("--dataset", str(orange_set), "--thresholds", "0.5", "1.5")
     assert bad.returncode == 2 and "--thresholds: scores, from 0 to 1" in bad.stderr

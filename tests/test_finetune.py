@@ -58,7 +58,8 @@ def test_the_trained_model_loads_back_from_its_onnx_file_as_the_network_it_was()
 def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) -> None:
     """``train --from-onnx``: the same weights at another size; at the file's own size the
     outputs are the file's, at a smaller one the detector still finds a real cap, and the size
-    it was trained at is kept in the metadata."""
+    it was trained at is kept in the metadata; the 384 px model shipped beside the default is
+    the default's weights on that grid."""
     import onnx
 
     from swarmdock.tools.train import reexport
@@ -66,7 +67,8 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
     meta0 = {p.key: p.value for p in onnx.load(str(TRAINED_MODEL)).metadata_props}
     size0 = int(meta0["imgsz"].strip("[]").split(",")[0])
     same, small = tmp_path / "same.onnx", tmp_path / "small.onnx"
-    assert reexport(TRAINED_MODEL, same, size0)["trained_at"] == meta0.get("trained_at", "")
+    written = reexport(TRAINED_MODEL, same, size0)
+    assert written["trained_at"] == meta0.get("trained_at", meta0["imgsz"])
     frame, boxes = next((f, b) for f, b, _q in dataset.generate(20, 5152, progress=False)
                         if any(not x.difficult for x in b))  # fmt: skip
     x = OnnxDetector(TRAINED_MODEL, verifier=None).model_input(frame, Mounting.CW90)
@@ -88,6 +90,13 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
     assert found is not None
     cx = (found.box_raw_px[0] + found.box_raw_px[2]) / 2
     assert cap.x_min - 3 <= cx <= cap.x_max + 3, (found, cap)
+    from swarmdock.services.nn.params import SHIPPED_MODEL_384
+
+    det384 = OnnxDetector(SHIPPED_MODEL_384, verifier=None)
+    assert (det384.input_h, det384.input_w) == (384, 384)
+    meta384 = {p.key: p.value for p in onnx.load(str(SHIPPED_MODEL_384)).metadata_props}
+    assert meta384["trained_at"] == meta0.get("trained_at", meta0["imgsz"])
+    assert det384.detect(frame, Mounting.CW90) is not None
     # a size the grid cannot take, and a file that is not a detector: exit 2, said
     for args in (["--size", "100"], ["--from-onnx", str(SHIPPED_VERIFIER)]):
         argv = ["--from-onnx", str(TRAINED_MODEL), "--size", "320", "--out", str(small), *args]

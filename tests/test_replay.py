@@ -245,9 +245,9 @@ def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
     from swarmdock.tools.bench import fusion as bench_fusion
 
     video, _truth = recording
-    # three draws: on this 24-frame approach one draw can go either way (stop 46: at 0.03 the
-    # network at 384 px made seed 1's 0.893 against 0.892); their median at 0.05 (~16 px)
-    # shows what the scatter does, as the README's seven videos do at 0.01-0.02
+    # three draws: on this 24-frame approach one draw can go either way (stop 46: at 0.03,
+    # with the 384 px network's detections, seed 1 gave 0.893 against 0.892); their median at
+    # 0.05 (~16 px) shows what the scatter does, as the README's seven videos do at 0.01-0.02
     result = bench_fusion.run(
         [video.parent], jitters=[0.0, 0.05], seeds=[1, 2, 3], mounting=Mounting.CW90,
         progress=False,

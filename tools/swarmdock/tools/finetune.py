@@ -130,7 +130,7 @@ def finetune(
     ``out`` with ``meta`` and ``finetuned_on``."""
     import torch
 
-    from swarmdock.tools.train import YoloLayout, export_onnx, fit
+    from swarmdock.tools.train import export_detector, fit
 
     torch.manual_seed(seed)
     fit(
@@ -144,14 +144,7 @@ def finetune(
         frozen_bn=True,
         pct_start=0.1,
     )
-    export_onnx(
-        YoloLayout(net, size).eval(),
-        torch.zeros(1, 3, size, size),
-        out,
-        inputs=["images"],
-        outputs=["output0"],
-        meta={**meta, "finetuned_on": note},
-    )
+    export_detector(net, size, out, {**meta, "finetuned_on": note})
 
 
 def finetune_verifier(

@@ -446,6 +446,19 @@ def load_onnx(path: Path) -> tuple[TinyDet, dict[str, str]]:
     return net, meta
 
 
+def export_detector(net: TinyDet, size: int, out: Path, meta: dict[str, str]) -> None:
+    """The detector ``net`` to ONNX at a ``size`` px input, as the service reads it (the YOLOv8
+    layout, ``images`` -> ``output0``) with ``meta``."""
+    export_onnx(
+        YoloLayout(net, size).eval(),
+        torch.zeros(1, 3, size, size),
+        out,
+        inputs=["images"],
+        outputs=["output0"],
+        meta=meta,
+    )
+
+
 def reexport(src: Path, out: Path, size: int) -> dict[str, str]:
     """A detector this script trained, exported again at another input ``size``: the network
     is fully convolutional (its head one cell per stride-8 square), so the same weights run on
@@ -456,14 +469,7 @@ def reexport(src: Path, out: Path, size: int) -> dict[str, str]:
     net, meta = load_onnx(src)
     was = meta.get("trained_at", meta.get("imgsz", "[288, 288]"))
     meta = {**meta, "imgsz": f"[{size}, {size}]", "trained_at": was}
-    export_onnx(
-        YoloLayout(net, size).eval(),
-        torch.zeros(1, 3, size, size),
-        out,
-        inputs=["images"],
-        outputs=["output0"],
-        meta=meta,
-    )
+    export_detector(net, size, out, meta)
     return meta
 
 
@@ -531,14 +537,7 @@ def main() -> None:
         "epochs": str(args.epochs),
         "width": str(args.width),
     }
-    export_onnx(
-        YoloLayout(net, args.size).eval(),
-        torch.zeros(1, 3, args.size, args.size),
-        args.out,
-        inputs=["images"],
-        outputs=["output0"],
-        meta=meta,
-    )
+    export_detector(net, args.size, args.out, meta)
     print(
         f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB) in {time.time() - t0:.0f} s"
     )
