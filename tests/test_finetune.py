@@ -97,12 +97,17 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
     meta384 = {p.key: p.value for p in onnx.load(str(SHIPPED_MODEL_384)).metadata_props}
     assert meta384["trained_at"] == meta0.get("trained_at", meta0["imgsz"])
     assert det384.detect(frame, Mounting.CW90) is not None
-    # a size the grid cannot take, and a file that is not a detector: exit 2, said
-    for args in (["--size", "100"], ["--from-onnx", str(SHIPPED_VERIFIER)]):
-        argv = ["--from-onnx", str(TRAINED_MODEL), "--size", "320", "--out", str(small), *args]
+    # a size the grid cannot take, a file that is not a detector, and no --out (which would
+    # have been the shipped float model): exit 2, said
+    for args, said in (
+        (["--size", "100", "--out", str(small)], "multiple of 32"),
+        (["--from-onnx", str(SHIPPED_VERIFIER), "--out", str(small)], "not a detector"),
+        ([], "--from-onnx needs --out"),
+    ):
+        argv = ["--from-onnx", str(TRAINED_MODEL), "--size", "320", *args]
         r = subprocess.run([sys.executable, "-m", "swarmdock.tools.train", *argv],
                            capture_output=True, text=True, timeout=120)  # fmt: skip
-        assert r.returncode == 2 and ("multiple of 32" in r.stderr or "not a detector" in r.stderr)
+        assert r.returncode == 2 and said in r.stderr, r.stderr
 
 
 def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> None:

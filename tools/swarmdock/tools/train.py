@@ -19,7 +19,8 @@ The export wraps the decoding so the ONNX model has the Ultralytics YOLOv8 outpu
 service runs it like any YOLOv8/YOLO11 export (NMS on the host).
 
 ``--from-onnx MODEL --size N --out OUT`` trains nothing: it exports a trained model's weights
-again at another input size (the shipped model since stop 46: trained at 288 px, run at 384).
+again at another input size (``amussel_det_int8_384.onnx``, shipped beside the default since
+stop 46: trained at 288 px, run at 384).
 """
 
 from __future__ import annotations
@@ -463,7 +464,7 @@ def reexport(src: Path, out: Path, size: int) -> dict[str, str]:
     """A detector this script trained, exported again at another input ``size``: the network
     is fully convolutional (its head one cell per stride-8 square), so the same weights run on
     a finer grid of the same ROI, and a far cap covers more cells (stop 46: trained at 288 px,
-    shipped at 384). Training's zoomed crops (45-100 % windows resized to the input) showed it
+    shipped beside the default at 384). Training's zoomed crops (45-100 % windows resized to the input) showed it
     caps up to ~2.2x the size a 288 px ROI gives, so 384 (1.33x) stays inside what it saw.
     ``src`` and ``out`` may be one file. Returns the metadata written."""
     net, meta = load_onnx(src)
@@ -477,7 +478,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--out", type=Path, default=TRAINED_MODEL)
+    ap.add_argument(
+        "--out", type=Path, help=f"the ONNX file to write (training: default {TRAINED_MODEL.name})"
+    )
     ap.add_argument("--size", type=int, default=288, help="input size (square), multiple of 32")
     ap.add_argument("--twin-count", type=int, default=2500, help="camera-twin training frames")
     ap.add_argument("--lake-count", type=int, default=10000, help="lake-camera training frames")
@@ -505,6 +508,8 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.from_onnx is not None:
+        if args.out is None:  # (never the shipped float model by default)
+            ap.error("--from-onnx needs --out")
         if args.size % 32:
             ap.error(f"--size {args.size}: a multiple of 32")
         try:
@@ -514,6 +519,7 @@ def main() -> None:
             raise SystemExit(2) from None
         print(f"exported {args.out} at {args.size} px from {args.from_onnx}")
         return
+    args.out = args.out or TRAINED_MODEL
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()

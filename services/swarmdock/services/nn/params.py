@@ -11,7 +11,8 @@ TRAINED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det.onnx"
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det_int8.onnx"
 #: the second look at the detector's candidates (detector.BoxVerifier; its card: MODEL_CARD.md)
 SHIPPED_VERIFIER = Path(__file__).resolve().parent / "models" / "amussel_verify.onnx"
-#: the same int8 weights at a 384 px input instead of 288 (stop 46, MODEL_CARD.md "Run at 384
-#: px"): better boxes on every set, 1.5x the time a frame; opt-in (``model_path``) where the
-#: CPU allows it: as the default it took the on-board vehicle past its 0.6 cores at 30 frames/s
+#: the same int8 weights at a 384 px input instead of 288 (stop 46, MODEL_CARD.md "The same
+#: weights at 384 px"): better boxes on every set but one, 1.5x the time a frame; opt-in
+#: (``model_path``) where the CPU allows: as the default it took the on-board vehicle past its
+#: 0.6 cores at 30 frames/s
 SHIPPED_MODEL_384 = Path(__file__).resolve().parent / "models" / "amussel_det_int8_384.onnx"
