@@ -638,7 +638,8 @@ def bench_kernels_cold(
     here: a header's encode + decode ~12 us after 30 ms of spinning against ~220 us after
     30 ms asleep (~15 us either way after 10 ms), and a 200 Hz timer thread on the same CPU
     kept nothing warm: what the sleep costs is the CPU given up for that long (on this VM,
-    to whatever else the host runs there), not the wake-up itself."""
+    to whatever else the host runs there), not the wake-up itself. After 100 ms even a
+    spinning thread lost it at times (67 us once, 284 us in a `bench all` run)."""
     out = {}
     for name, fn in work.items():
         per = []
