@@ -18,7 +18,7 @@ import torch
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.config import NnSettings
 from swarmdock.services.nn.detector import OnnxDetector
-from swarmdock.services.nn.params import SHIPPED_VERIFIER, TRAINED_MODEL
+from swarmdock.services.nn.params import SHIPPED_MODEL_384, SHIPPED_VERIFIER, TRAINED_MODEL
 from swarmdock.tools import dataset
 from swarmdock.tools.calibrate import _print
 from swarmdock.tools.train import YoloLayout, load_onnx
@@ -62,10 +62,11 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
     the default's weights on that grid."""
     import onnx
 
+    from swarmdock.tools.finetune import input_size
     from swarmdock.tools.train import reexport
 
     meta0 = {p.key: p.value for p in onnx.load(str(TRAINED_MODEL)).metadata_props}
-    size0 = int(meta0["imgsz"].strip("[]").split(",")[0])
+    size0 = input_size(meta0)
     same, small = tmp_path / "same.onnx", tmp_path / "small.onnx"
     written = reexport(TRAINED_MODEL, same, size0)
     assert written["trained_at"] == meta0.get("trained_at", meta0["imgsz"])
@@ -90,8 +91,6 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
     assert found is not None
     cx = (found.box_raw_px[0] + found.box_raw_px[2]) / 2
     assert cap.x_min - 3 <= cx <= cap.x_max + 3, (found, cap)
-    from swarmdock.services.nn.params import SHIPPED_MODEL_384
-
     det384 = OnnxDetector(SHIPPED_MODEL_384, verifier=None)
     assert (det384.input_h, det384.input_w) == (384, 384)
     meta384 = {p.key: p.value for p in onnx.load(str(SHIPPED_MODEL_384)).metadata_props}

@@ -464,8 +464,9 @@ def reexport(src: Path, out: Path, size: int) -> dict[str, str]:
     """A detector this script trained, exported again at another input ``size``: the network
     is fully convolutional (its head one cell per stride-8 square), so the same weights run on
     a finer grid of the same ROI, and a far cap covers more cells (stop 46: trained at 288 px,
-    shipped beside the default at 384). Training's zoomed crops (45-100 % windows resized to the input) showed it
-    caps up to ~2.2x the size a 288 px ROI gives, so 384 (1.33x) stays inside what it saw.
+    shipped beside the default at 384). Training's zoomed crops (45-100 % windows resized to
+    the input) showed it caps up to ~2.2x the size a 288 px ROI gives, so 384 (1.33x) stays
+    inside what it saw.
     ``src`` and ``out`` may be one file. Returns the metadata written."""
     net, meta = load_onnx(src)
     was = meta.get("trained_at", meta.get("imgsz", "[288, 288]"))

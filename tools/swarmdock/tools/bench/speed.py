@@ -626,7 +626,11 @@ def _busy_wait(duration_s: float) -> None:
 
 
 def bench_kernels_cold(
-    work: Kernels, n_frames: int, samples: int, *, busy: bool = False
+    work: Kernels,
+    n_frames: int,
+    samples: int,
+    *,
+    wait: Callable[[float], None] = time.sleep,
 ) -> dict[str, float]:
     """Median microseconds of each piece of :func:`bench_kernels` done once after
     :data:`IDLE_S` asleep, as each stage of the path does it at 10 frames/s: what the
@@ -634,7 +638,7 @@ def bench_kernels_cold(
     On this 2-core VM a header's encode took 1.8 us hot and ~125 us after 100 ms asleep
     (stop 45): why the hops in the stack are many times the pieces they are made of.
 
-    ``busy``: the same wait spent spinning instead of asleep, so the CPU never idles. Stop 46
+    ``wait=_busy_wait``: the same wait spent spinning instead of asleep, so the CPU never idles. Stop 46
     here: a header's encode + decode ~12 us after 30 ms of spinning against ~220 us after
     30 ms asleep (~15 us either way after 10 ms), and a 200 Hz timer thread on the same CPU
     kept nothing warm: what the sleep costs is the CPU given up for that long (on this VM,
@@ -644,10 +648,7 @@ def bench_kernels_cold(
     for name, fn in work.items():
         per = []
         for k in range(samples):
-            if busy:
-                _busy_wait(IDLE_S)
-            else:
-                time.sleep(IDLE_S)
+            wait(IDLE_S)
             t0 = time.perf_counter()
             fn(k % n_frames)
             per.append((time.perf_counter() - t0) * 1e6)
@@ -871,7 +872,7 @@ def run_all(quick: bool) -> dict[str, Any]:
     console.print("  the same pieces, each after 100 ms asleep ...")
     kernels_cold = bench_kernels_cold(work, len(few), 5 if quick else 15)
     console.print("  the same pieces, each after 100 ms spinning (the CPU never idle) ...")
-    kernels_busy = bench_kernels_cold(work, len(few), 3 if quick else 10, busy=True)
+    kernels_busy = bench_kernels_cold(work, len(few), 3 if quick else 10, wait=_busy_wait)
     handoff = bench_handoff(5 if quick else 30)
     console.print("  fusion filter ...")
     out["fusion_cycle_us"] = bench_fusion(300 if quick else 3000, reps)
@@ -1165,9 +1166,8 @@ def run_all(quick: bool) -> dict[str, Any]:
         "note": "kernels: median us per frame in one process, one after another; "
         "kernels_cold_us: the same, each done once after 100 ms asleep (as a stage of the path "
         "at 10 frames/s); kernels_busy_us: the same after 100 ms spinning instead (the CPU "
-        "never idle: what the sleep's cost is made of); handoff_us: one thread's notify to another's wake; hops: median ms "
-        "between the "
-        "stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
+        "never idle: what the sleep's cost is made of); handoff_us: one thread's notify to "
+        "another's wake; hops: median ms between the stages' arrivals at one more subscriber on the router (JPEG frames, and raw frames); "
         "hops_onboard_ms: the last on-board run's, by the stages' own publication stamps; "
         "process_cpu_cores: each process of the 10 frames/s run (the camera's with the "
         "twin's rendering); onboard_stamped_ms: the on-board runs' frame -> command by the "
