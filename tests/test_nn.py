@@ -13,11 +13,20 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper
+from pydantic import ValidationError
 
 from swarmdock.runtime.frames import encode_jpeg
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.config import SHIPPED_MODEL, NnSettings
-from swarmdock.services.nn.detector import BoxVerifier, ModelError, OnnxDetector, verifier_patch
+from swarmdock.services.nn.detector import (
+    BoxVerifier,
+    Candidate,
+    ModelError,
+    OnnxDetector,
+    Persistence,
+    StreamDetector,
+    verifier_patch,
+)
 from swarmdock.services.nn.main import main as nn_main
 from swarmdock.services.nn.params import SHIPPED_VERIFIER
 from swarmdock.sim.render import Renderer
@@ -365,3 +374,72 @@ def test_quantize_writes_an_int8_model_the_detector_runs(tmp_path: Path) -> None
     none = tool("--lake-frames", "0", "--twin-frames", "0", "--out", str(tmp_path / "x.onnx"))
     assert none.returncode == 2 and "at least one frame" in none.stderr, none.stderr
     assert not (tmp_path / "x.onnx").exists()
+
+
+def _cand(x: float, score: float, stage1: float, w: float = 0.04) -> Candidate:
+    box = (x - w / 2, -0.02, x + w / 2, 0.02)
+    return Candidate((0.0, 0.0, 1.0, 1.0), box, x, 0.0, score, stage1)
+
+
+def test_persistence_keeps_a_doubted_candidate_only_at_the_same_place_frames_in_a_row() -> None:
+    keep = Persistence(3, alone_threshold=0.5, score_threshold=0.6)
+    doubted = _cand(0.2, score=0.4, stage1=0.7)
+    assert keep.step([doubted]) == [] and keep.step([doubted]) == []
+    assert keep.step([doubted]) == [doubted]  # the third frame in a row
+    # a box that drifts by less than its width is the same place; one far off is not
+    assert keep.step([_cand(0.23, 0.4, 0.7)]) != []
+    assert keep.step([_cand(0.6, 0.4, 0.7)]) == []
+    # an accepted candidate is the frame's own decision, never "kept"; it still counts as seen
+    keep.reset()
+    accepted = _cand(0.2, score=0.8, stage1=0.9)
+    assert keep.step([accepted]) == [] and keep.step([accepted]) == []
+    assert keep.step([accepted, doubted]) == [doubted]
+    # a first stage too weak to have reported it alone breaks the run
+    keep.reset()
+    weak = _cand(0.2, score=0.4, stage1=0.45)
+    assert [keep.step(c) for c in ([doubted], [weak], [doubted])] == [[], [], []]
+    with pytest.raises(ValueError, match="at least 2"):
+        Persistence(1, alone_threshold=0.5, score_threshold=0.6)
+
+
+def test_stream_detector_keeps_a_doubted_rendered_cap_and_forgets_on_a_new_view() -> None:
+    # the verifier made to doubt every box (a threshold no combined score reaches): only
+    # persistence can answer, on real frames through the real models
+    doubting = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER, score_threshold=0.999)
+    cap = Renderer(seed=11).render(scene([(2.0, 0.3)])).raw
+    empty = Renderer(seed=11).render(scene([])).raw
+    (c,) = [c for c in doubting.candidates(cap, m.Mounting.CW90) if c.stage1 >= 0.5]
+    assert c.score < 0.999 and doubting.detect(cap, m.Mounting.CW90) is None
+    stream = StreamDetector(doubting, 3)
+    t = iter(range(0, 100_000_000_000, 100_000_000))
+
+    def run(*frames: Any, **view: Any) -> list[bool]:
+        return [
+            stream.detect(f, m.Mounting.CW90, capture_ns=next(t), **view) is not None
+            for f in frames
+        ]
+
+    assert run(cap, cap, cap, cap) == [False, False, True, True]
+    found = stream.detect(cap, m.Mounting.CW90, capture_ns=next(t))
+    assert found is not None and (found.ex_norm, found.score) == (c.ex_norm, c.score)
+    assert stream.persisted == 3
+    assert run(empty, cap, cap, cap) == [False, False, False, True]  # an empty frame breaks it
+    assert run(cap, pan_moving=True) == [False]  # the pan moves: nothing is remembered
+    assert run(cap, cap, cap) == [False, False, True]
+    assert run(cap, dock_index=2) == [False]  # another dock's view
+    assert run(cap, cap, dock_index=2) == [False, True]
+    next(t), next(t), next(t), next(t), next(t), next(t)  # a stalled camera: 0.7 s without frames
+    assert run(cap, cap, cap, dock_index=2) == [False, False, True]
+    off = StreamDetector(doubting, 0)
+    assert off.persistence is None
+    assert not any(off.detect(cap, m.Mounting.CW90, capture_ns=i) for i in range(1, 6))
+    # with the shipped thresholds the frame's own decision answers, as detect does
+    shipped = StreamDetector(OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER), 3)
+    own = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER).detect(cap, m.Mounting.CW90)
+    assert shipped.detect(cap, m.Mounting.CW90, capture_ns=1) == own and shipped.persisted == 0
+
+
+def test_persist_frames_is_off_or_a_run_of_at_least_two() -> None:
+    assert NnSettings().persist_frames == 3 and NnSettings(persist_frames=0).persist_frames == 0
+    with pytest.raises(ValidationError, match="0 \\(off\\) or at least 2"):
+        NnSettings(persist_frames=1)

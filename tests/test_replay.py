@@ -235,6 +235,8 @@ def test_the_fusion_alone_on_a_replays_detections_gives_the_replay(
     )
     assert len(detections) == len(frames) == 30
     again, again_counts = refuse(detections, fps)
+    # less whether the network's detection persisted: a fact of the detector, not given to it
+    assert all(f.pop("nn_persisted") is False for f in frames)
     assert again == frames and again_counts == counts
 
 
@@ -261,3 +263,46 @@ def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
     # a directory that is no recording: exit 2, naming what it lacks
     out = swarmdock_cli("bench", "fusion", str(tmp_path))
     assert out.returncode == 2 and "approach.avi" in out.stderr
+
+
+def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path) -> None:
+    """The harbour camera's video 8 (seed 8): a white band over a dark body, a cap neither
+    training renderer draws. Its first stage finds it, its verifier doubts it in most frames:
+    frame by frame the track never confirms; with the nn's persistence (the default) it does,
+    on the cap, and still never while no cap is in view."""
+    from swarmdock.schemas import messages as m
+    from swarmdock.tools import dataset
+    from swarmdock.tools.replay import fusion_settings, read_imu, replay
+
+    video, truth_csv = dataset.write_lake_video(
+        tmp_path / "h8", 60, 8, progress=False, source="harbour"
+    )
+    truth = read_truth(truth_csv)
+    # as a vehicle replays it: with its IMU log and calibration (the aPad turns fast at the end)
+    imu, fusion = (
+        read_imu(tmp_path / "h8" / "imu.csv"),
+        fusion_settings(tmp_path / "h8" / "vehicle.toml"),
+    )
+    runs = {
+        k: replay(
+            video,
+            mounting=m.Mounting.UPRIGHT,
+            progress=False,
+            persist_frames=k,
+            imu=imu,
+            fusion=fusion,
+        )[0]
+        for k in (0, 3)
+    }
+    assert not any(f["nn_persisted"] for f in runs[0])
+    assert not any(f["track_valid"] for f in runs[0])  # frame by frame: never a track
+    persisted = [f for f in runs[3] if f["nn_persisted"]]
+    assert len(persisted) >= 5
+    for f in persisted:  # each one on the cap
+        t = truth[f["frame"]]
+        assert t.visible and abs(f["nn"]["ex"] - t.ex) < 0.1, (f["frame"], f["nn"], t)
+    valid = [f for f in runs[3] if f["track_valid"]]
+    assert valid and all(truth[f["frame"]].visible for f in valid)
+    assert figures(runs[3], truth, 10.0, fusion=fusion)["fused"]["acquire_s"] is not None
+    bad = swarmdock_cli("replay", str(video), "--persist-frames", "1")
+    assert bad.returncode == 2 and "--persist-frames 1: 0 (off) or 2 to 30" in bad.stderr

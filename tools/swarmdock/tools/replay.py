@@ -38,6 +38,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -59,10 +60,14 @@ from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import level_ey
 from swarmdock.services.hue.detector import HueDetector
-from swarmdock.services.nn.detector import OnnxDetector
+from swarmdock.services.nn.config import NnSettings
+from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
+
+#: the nn service's default (its setting ``persist_frames``)
+PERSIST_FRAMES: int = NnSettings.model_fields["persist_frames"].default
 
 
 @dataclass(frozen=True)
@@ -233,19 +238,22 @@ def replay(
     imu: list[ImuRow] | None = None,
     on_frame: Callable[[np.ndarray, float, dict[str, Any]], None] | None = None,
     detections: list[dict[str, m.Detection]] | None = None,
+    persist_frames: int = PERSIST_FRAMES,
 ) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
     (default: the twin's); ``imu``: the IMU's log; ``verifier``: the nn's second look (None:
     the detector alone); ``on_frame(image, fps, entry)``: called with each frame as it is
     replayed (a recording); ``detections``: each frame's detections are appended to it (to
-    fuse again with :func:`refuse`)."""
+    fuse again with :func:`refuse`); ``persist_frames``: the nn service's setting (0: each
+    frame's own decision, as on stills)."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
-    hue, nn = HueDetector(), OnnxDetector(model, verifier=verifier)
+    hue = HueDetector()
+    nn = StreamDetector(OnnxDetector(model, verifier=verifier), persist_frames)
     fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
     frames: list[dict[str, Any]] = []
     with Progress(disable=not progress, transient=True) as bar:
@@ -277,17 +285,20 @@ def replay(
             )
             stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
             dets = {}
-            for name, source, detector in (
-                ("hue", m.DetectionSource.HUE, hue),
-                ("nn", m.DetectionSource.NN, nn),
+            persisted = nn.persisted
+            for name, source, detect in (
+                ("hue", m.DetectionSource.HUE, partial(hue.detect, image, mounting)),
+                ("nn", m.DetectionSource.NN, partial(nn.detect, image, mounting, capture_ns=t_ns)),
             ):
                 t0 = time.perf_counter()
-                found = detector.detect(image, mounting)
+                found = detect()
                 fields = detection_fields(source, header, found, time.perf_counter() - t0)
                 dets[name] = m.Detection(**stamp, **fields)
             if detections is not None:
                 detections.append(dets)
             frames.append(fuser.frame(index, dets))
+            # the network's detection is a candidate its verifier doubted that persisted
+            frames[-1]["nn_persisted"] = nn.persisted > persisted
             if on_frame is not None:
                 on_frame(image, fps, frames[-1])
             index += 1
@@ -308,7 +319,7 @@ def refuse(
 ) -> tuple[list[dict[str, Any]], dict[str, int]]:
     """The fusion alone, again, on a replay's detections (``detections`` of :func:`replay`,
     each frame's in the file's order): the entries and counts :func:`replay` would give with
-    these settings."""
+    these settings, less each entry's ``nn_persisted`` (the detector's, not in a detection)."""
     fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
     return [fuser.frame(i, dets) for i, dets in enumerate(detections)], fuser.counts()
 
@@ -544,6 +555,15 @@ def entry(argv: list[str]) -> int:
         "--no-verifier", action="store_true", help="the nn's detector alone, without its verifier"
     )
     parser.add_argument(
+        "--persist-frames",
+        type=int,
+        default=PERSIST_FRAMES,
+        metavar="N",
+        help="a candidate the verifier doubted counts when the first stage alone found it at "
+        f"the same place in N frames in a row (the nn service's persist_frames, default "
+        f"{PERSIST_FRAMES}; 0: each frame's own decision)",
+    )
+    parser.add_argument(
         "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"
     )
     parser.add_argument(
@@ -555,6 +575,8 @@ def entry(argv: list[str]) -> int:
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    if args.persist_frames == 1 or not 0 <= args.persist_frames <= 30:
+        parser.error(f"--persist-frames {args.persist_frames}: 0 (off) or 2 to 30")
     if args.rrd is not None:
         make_dir(parser, args.rrd.parent, "--rrd")
     try:
@@ -576,6 +598,7 @@ def entry(argv: list[str]) -> int:
                 fusion=fusion,
                 imu=imu,
                 on_frame=recording.add if recording is not None else None,
+                persist_frames=args.persist_frames,
             )
             fig = figures(frames, truth, fps, fusion=fusion) if truth is not None else None
             if recording is not None and fig is not None:

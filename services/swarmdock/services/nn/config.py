@@ -3,7 +3,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from swarmdock.runtime.settings import ServiceSettings
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
@@ -26,3 +26,14 @@ class NnSettings(ServiceSettings):
     #: none is found), never dropping more than the model was trained on; "fixed": roi_drop_top
     roi_mode: Literal["horizon", "fixed"] = "horizon"
     horizon_margin_top: float = Field(default=0.04, ge=0.0, lt=1.0)
+    #: on the camera's stream, a candidate the verifier doubted still counts when the first
+    #: stage alone would have reported it at the same place in this many frames in a row
+    #: (this one included; the model card, "Persistence"); 0: each frame's own decision only
+    persist_frames: int = Field(default=3, ge=0, le=30)
+
+    @field_validator("persist_frames")
+    @classmethod
+    def _two_or_off(cls, v: int) -> int:
+        if v == 1:
+            raise ValueError("1 frame is no persistence: 0 (off) or at least 2")
+        return v

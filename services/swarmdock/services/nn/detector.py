@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ast
 import math
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,17 @@ class BoxDetection:
     ex_norm: float
     ey_norm: float
     score: float
+
+
+@dataclass(frozen=True)
+class Candidate(BoxDetection):
+    """A first-stage box with its decision score (``score``: combined with the verifier's, when
+    there is one) and the first stage's own (``stage1``)."""
+
+    stage1: float
+
+    def detection(self) -> BoxDetection:
+        return BoxDetection(self.box_raw_px, self.box_norm, self.ex_norm, self.ey_norm, self.score)
 
 
 def _cpu_session(path: Path, threads: int, what: str) -> ort.InferenceSession:
@@ -164,6 +176,8 @@ class OnnxDetector:
         )
         #: the decision threshold the models' cards chose, whatever the caller cuts at
         self.own_threshold = own
+        #: the threshold the detector's card chose for it alone (without the verifier)
+        self.alone_threshold = float(meta.get("score_threshold", DEFAULT_SCORE_THRESHOLD))
         self.score_threshold = score_threshold if score_threshold is not None else own
         #: the first stage's own cut: with a verifier, its candidate threshold
         self.stage1_threshold = (
@@ -346,14 +360,15 @@ class OnnxDetector:
         on)."""
         return self.preprocess(self._crop(frame_bgr, mounting)[0])
 
-    def detect_all(
+    def candidates(
         self,
         frame_bgr: NDArray[np.uint8],
         mounting: Mounting,
         horizon: GivenHorizon = ESTIMATE,
-    ) -> list[BoxDetection]:
-        """Every box in a frame, best first; ``horizon``: the frame's horizon when the camera
-        found it already (its header's), else the detector estimates it."""
+    ) -> list[Candidate]:
+        """Every first-stage box the decision looks at (with a verifier, its ``max_candidates``
+        best), with both scores, best combined score first; ``horizon``: the frame's horizon
+        when the camera found it already (its header's), else the detector estimates it."""
         h, w = frame_bgr.shape[:2]
         crop, (x0, y0, x1, y1), turned = self._crop(frame_bgr, mounting, horizon)
         cw, ch = x1 - x0, y1 - y0
@@ -365,21 +380,37 @@ class OnnxDetector:
                 scaled = imaging.upright_box_to_raw_px(scaled, cw, ch, mounting)
             box = (x0 + scaled[0], y0 + scaled[1], x0 + scaled[2], y0 + scaled[3])
             box = (max(0.0, box[0]), max(0.0, box[1]), min(float(w), box[2]), min(float(h), box[3]))
-            found.append((box, score))
+            found.append((box, score, score))
         if self.verifier is not None:
             found = sorted(found, key=lambda f: -f[1])[: self.verifier.max_candidates]
-            second = self.verifier.scores(frame_bgr, [b for b, _ in found], mounting)
+            second = self.verifier.scores(frame_bgr, [b for b, _, _ in found], mounting)
             found = [
-                (b, math.sqrt(s1 * float(s2))) for (b, s1), s2 in zip(found, second, strict=True)
+                (b, s1, math.sqrt(s1 * float(s2)))
+                for (b, s1, _), s2 in zip(found, second, strict=True)
             ]
-            found = [(b, s) for b, s in found if s >= self.score_threshold]
         out = []
-        for box, score in found:
+        for box, stage1, score in found:
             norm = imaging.raw_box_to_norm(box, w, h, mounting)
             out.append(
-                BoxDetection(box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2, score)
+                Candidate(
+                    box, norm, (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2, score, stage1
+                )
             )
-        return sorted(out, key=lambda d: -d.score)
+        return sorted(out, key=lambda c: -c.score)
+
+    def detect_all(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> list[BoxDetection]:
+        """Every box in a frame at or above the decision threshold, best first (``horizon`` as
+        for :meth:`candidates`)."""
+        return [
+            c.detection()
+            for c in self.candidates(frame_bgr, mounting, horizon)
+            if c.score >= self.score_threshold
+        ]
 
     def detect(
         self,
@@ -389,3 +420,105 @@ class OnnxDetector:
     ) -> BoxDetection | None:
         found = self.detect_all(frame_bgr, mounting, horizon)
         return found[0] if found else None
+
+
+def _near(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> bool:
+    """Two normalised boxes at the same place: centres apart by at most the wider's width and
+    the taller's height (and 0.05 either way, for tiny far caps)."""
+    dx = abs((a[0] + a[2]) - (b[0] + b[2])) / 2
+    dy = abs((a[1] + a[3]) - (b[1] + b[3])) / 2
+    return dx <= max(a[2] - a[0], b[2] - b[0], 0.05) and dy <= max(a[3] - a[1], b[3] - b[1], 0.05)
+
+
+class Persistence:
+    """On a stream of frames, the candidates the verifier doubted that persist.
+
+    A verifier learns the caps its training renderers drew; a cap that looks otherwise (a white
+    band over a dark body, in the harbour camera's video 8) can get a confident first stage and
+    a doubting verifier in most frames, and then never a track. A candidate under the decision
+    threshold is kept when the first stage alone would have reported it (``stage1`` at or
+    above the detector's own threshold) and it did so at the same place (:func:`_near`) in each
+    of the ``frames - 1`` frames before. A single frame's doubt (a still, a glint, a buoy
+    passing) still drops it, and fusion's N-in-a-row rule comes on top. Pure: the caller says
+    when the view changes (:meth:`reset`)."""
+
+    def __init__(self, frames: int, *, alone_threshold: float, score_threshold: float) -> None:
+        if frames < 2:
+            raise ValueError(f"persist_frames={frames}: at least 2 (0 turns it off)")
+        self.frames = frames
+        self.alone_threshold = alone_threshold
+        self.score_threshold = score_threshold
+        self._past: deque[list[tuple[float, float, float, float]]] = deque(maxlen=frames - 1)
+
+    def reset(self) -> None:
+        """A new view (the pan moved, another dock, a gap in the stream): nothing persists."""
+        self._past.clear()
+
+    def step(self, candidates: list[Candidate]) -> list[Candidate]:
+        """This frame's doubted candidates that persisted, best first; remembers the frame."""
+        strong = [c for c in candidates if c.stage1 >= self.alone_threshold]
+        full = len(self._past) == self._past.maxlen
+        kept = [
+            c
+            for c in strong
+            if c.score < self.score_threshold
+            and full
+            and all(any(_near(c.box_norm, b) for b in past) for past in self._past)
+        ]
+        self._past.append([c.box_norm for c in strong])
+        return sorted(kept, key=lambda c: -c.score)
+
+
+class StreamDetector:
+    """An :class:`OnnxDetector` on one camera's stream of frames: its detections, and when there
+    are none, a doubted candidate that persisted (:class:`Persistence`; ``persist_frames`` 0:
+    the frame's own decision only, as on stills)."""
+
+    #: a gap between frames after which nothing persists (a stalled camera, dropped frames)
+    MAX_GAP_NS = 500_000_000
+
+    def __init__(self, detector: OnnxDetector, persist_frames: int) -> None:
+        self.detector = detector
+        self.persistence = (
+            Persistence(
+                persist_frames,
+                alone_threshold=detector.alone_threshold,
+                score_threshold=detector.score_threshold,
+            )
+            if persist_frames and detector.verifier is not None
+            else None
+        )
+        self._view: tuple[int, int] | None = None  # (dock, capture ns) of the frame before
+        #: how many frames were answered by a persisted candidate
+        self.persisted = 0
+
+    def detect(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+        *,
+        capture_ns: int,
+        dock_index: int = 0,
+        pan_moving: bool = False,
+    ) -> BoxDetection | None:
+        cands = self.detector.candidates(frame_bgr, mounting, horizon)
+        best = next((c for c in cands if c.score >= self.detector.score_threshold), None)
+        if self.persistence is None:
+            return best.detection() if best is not None else None
+        prev, self._view = self._view, (dock_index, capture_ns)
+        if (
+            pan_moving
+            or prev is None
+            or prev[0] != dock_index
+            or not 0 < capture_ns - prev[1] <= self.MAX_GAP_NS
+        ):
+            self.persistence.reset()
+        # the pan's own motion moves everything in the image: nothing of it is remembered
+        kept = [] if pan_moving else self.persistence.step(cands)
+        if best is not None:
+            return best.detection()
+        if kept:
+            self.persisted += 1
+            return kept[0].detection()
+        return None

@@ -10,11 +10,11 @@ from swarmdock.runtime.frames import detection_fields, frame_stream
 from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.nn.config import NnSettings
-from swarmdock.services.nn.detector import OnnxDetector
+from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 
 
 def main(settings: NnSettings, rt: Runtime) -> None:
-    detector = OnnxDetector(
+    onnx = OnnxDetector(
         settings.model_path,
         threads=settings.threads,
         score_threshold=settings.score_threshold,
@@ -24,23 +24,32 @@ def main(settings: NnSettings, rt: Runtime) -> None:
         horizon_margin_top=settings.horizon_margin_top,
         verifier=settings.verifier_path if settings.verify else None,
     )
+    detector = StreamDetector(onnx, settings.persist_frames)
     rt.log.info(
         "model loaded",
         extra={
             "fields": {
                 "model": str(settings.model_path),
-                "layout": detector.layout,
-                "input": [detector.input_h, detector.input_w],
-                "roi_mode": detector.roi_mode,  # fixed for a model not trained on varying crops
+                "layout": onnx.layout,
+                "input": [onnx.input_h, onnx.input_w],
+                "roi_mode": onnx.roi_mode,  # fixed for a model not trained on varying crops
                 "verifier": str(settings.verifier_path) if settings.verify else None,
-                "score_threshold": detector.score_threshold,
+                "score_threshold": onnx.score_threshold,
+                "persist_frames": settings.persist_frames if detector.persistence else 0,
             }
         },
     )
     pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True, local_first=True)
     for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("rgb")), 1):
         t0 = time.perf_counter()
-        found = detector.detect(image, header.mounting, of_header(header))
+        found = detector.detect(
+            image,
+            header.mounting,
+            of_header(header),
+            capture_ns=header.capture_ns,
+            dock_index=header.dock_index,
+            pan_moving=header.pan_moving,
+        )
         pub.put(
             m.Detection(
                 **rt.stamp(header.capture_ns),
@@ -48,6 +57,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
             )
         )
         rt.detail["frames"] = count
+        rt.detail["persisted"] = detector.persisted
 
 
 SPEC = ServiceSpec(
