@@ -443,3 +443,52 @@ def test_persist_frames_is_off_or_a_run_of_at_least_two() -> None:
     assert NnSettings().persist_frames == 3 and NnSettings(persist_frames=0).persist_frames == 0
     with pytest.raises(ValidationError, match="0 \\(off\\) or at least 2"):
         NnSettings(persist_frames=1)
+
+
+def test_the_service_publishes_a_doubted_cap_once_it_persists(
+    router: str, make_bus: Any, run_service: Any
+) -> None:
+    """Over real Zenoh, frame by frame: a verifier made to doubt every box (a threshold no
+    combined score reaches) and the default persist_frames; the header's capture time, pan
+    and dock decide what persists."""
+    settings = client_settings(NnSettings, router, score_threshold=0.999)
+    svc = run_service("nn", settings, nn_main)
+    rt = svc.rt
+    bus = make_bus()
+    dets = bus.subscribe(m.Detection, rt.keys.detection("nn"), latest_only=False)
+    pub = bus.publisher(rt.keys.frame("rgb"), latest_only=True)
+    jpeg = encode_jpeg(Renderer(seed=11).render(scene([(2.0, 0.3)])).raw)
+    # until the service listens: one frame again and again (another dock's: it is forgotten)
+    warm = frame_header(capture_ns=1, seq=0, dock_index=3)
+    assert wait_for(lambda: pub.put_frame(warm, jpeg) or bool(dets.take()), 15, step_s=0.3)
+    seq = iter(range(1, 1000))
+
+    def detected(**view: Any) -> bool:
+        """One frame 100 ms after the one before, and the service's answer for it."""
+        n = next(seq)
+        header = frame_header(capture_ns=n * 100_000_000, seq=n, **view)
+        frames = rt.detail.get("frames", 0)
+        # a latest-only publisher may drop a put on a loaded machine: again until it is taken
+        assert wait_for(
+            lambda: rt.detail.get("frames", 0) > frames or pub.put_frame(header, jpeg) or False,
+            15,
+            step_s=1.0,
+        )
+        got: list[m.Detection] = []
+        seen: list[int] = []
+
+        def answered() -> bool:
+            for d in dets.take():
+                seen.append(d.message.frame_seq)
+                if d.message.frame_seq == n:
+                    got.append(d.message)
+            return bool(got)
+
+        assert wait_for(answered, 15), (n, seen, frames, dict(rt.detail))
+        return got[0].detected
+
+    assert [detected() for _ in range(4)] == [False, False, True, True]
+    assert detected(pan_moving=True) is False
+    assert [detected() for _ in range(3)] == [False, False, True]
+    assert [detected(dock_index=1) for _ in range(3)] == [False, False, True]
+    assert rt.detail["persisted"] == 4
