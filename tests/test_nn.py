@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import onnx
 import pytest
@@ -381,36 +382,46 @@ def _cand(x: float, score: float, stage1: float, w: float = 0.04) -> Candidate:
     return Candidate((0.0, 0.0, 1.0, 1.0), box, x, 0.0, score, stage1)
 
 
-def test_persistence_keeps_a_doubted_candidate_only_at_the_same_place_frames_in_a_row() -> None:
+def test_persistence_keeps_a_doubted_candidate_that_goes_on_a_run_the_verifier_vouched_for() -> (
+    None
+):
     keep = Persistence(3, alone_threshold=0.5, score_threshold=0.6)
-    doubted = _cand(0.2, score=0.4, stage1=0.7)
-    assert keep.step([doubted]) == [] and keep.step([doubted]) == []
-    assert keep.step([doubted]) == [doubted]  # the third frame in a row
-    # a box that drifts by less than its width is the same place; one far off is not
+    doubted, accepted = _cand(0.2, score=0.4, stage1=0.7), _cand(0.2, score=0.8, stage1=0.9)
+    # a run the verifier never accepted (a far buoy the first stage likes): never kept
+    assert [keep.step([doubted]) for _ in range(5)] == [[]] * 5
+    # once it accepts the run's box, the doubted frames after it go on the run
+    assert keep.step([accepted]) == []  # the frame's own decision, never "kept"
+    assert keep.step([doubted]) == [doubted] and keep.step([doubted]) == [doubted]
+    # a box that drifts by less than its width is the same run; one far off is not
     assert keep.step([_cand(0.23, 0.4, 0.7)]) != []
     assert keep.step([_cand(0.6, 0.4, 0.7)]) == []
-    # an accepted candidate is the frame's own decision, never "kept"; it still counts as seen
+    # the run broke there: the vouching is gone with it
+    assert [keep.step([doubted]) for _ in range(4)] == [[]] * 4
+    # a run must last the frames asked for, vouched or not
     keep.reset()
-    accepted = _cand(0.2, score=0.8, stage1=0.9)
-    assert keep.step([accepted]) == [] and keep.step([accepted]) == []
-    assert keep.step([accepted, doubted]) == [doubted]
+    assert keep.step([accepted]) == [] and keep.step([doubted]) == []
+    assert keep.step([doubted]) == [doubted]
     # a first stage too weak to have reported it alone breaks the run
     keep.reset()
     weak = _cand(0.2, score=0.4, stage1=0.45)
-    assert [keep.step(c) for c in ([doubted], [weak], [doubted])] == [[], [], []]
+    steps = ([accepted], [doubted], [weak], [doubted], [doubted], [doubted])
+    assert [keep.step(c) for c in steps] == [[]] * 6
     with pytest.raises(ValueError, match="at least 2"):
         Persistence(1, alone_threshold=0.5, score_threshold=0.6)
 
 
 def test_stream_detector_keeps_a_doubted_rendered_cap_and_forgets_on_a_new_view() -> None:
-    # the verifier made to doubt every box (a threshold no combined score reaches): only
-    # persistence can answer, on real frames through the real models
-    doubting = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER, score_threshold=0.999)
-    cap = Renderer(seed=11).render(scene([(2.0, 0.3)])).raw
+    # real frames through the real models: the same cap at 2.2 m (combined score ~0.94) and at
+    # 2.0 m (~0.83) seen by a verifier whose threshold (0.9) accepts the one and doubts the other
+    thr = 0.9
+    det = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER, score_threshold=thr)
+    hi = Renderer(seed=11).render(scene([(2.2, 0.3)])).raw
+    lo = Renderer(seed=11).render(scene([(2.0, 0.3)])).raw
     empty = Renderer(seed=11).render(scene([])).raw
-    (c,) = [c for c in doubting.candidates(cap, m.Mounting.CW90) if c.stage1 >= 0.5]
-    assert c.score < 0.999 and doubting.detect(cap, m.Mounting.CW90) is None
-    stream = StreamDetector(doubting, 3)
+    (c,) = [c for c in det.candidates(lo, m.Mounting.CW90) if c.stage1 >= det.alone_threshold]
+    assert c.score < thr and det.detect(lo, m.Mounting.CW90) is None
+    assert det.detect(hi, m.Mounting.CW90) is not None
+    stream = StreamDetector(det, 3)
     t = iter(range(0, 100_000_000_000, 100_000_000))
 
     def run(*frames: Any, **view: Any) -> list[bool]:
@@ -419,24 +430,31 @@ def test_stream_detector_keeps_a_doubted_rendered_cap_and_forgets_on_a_new_view(
             for f in frames
         ]
 
-    assert run(cap, cap, cap, cap) == [False, False, True, True]
-    found = stream.detect(cap, m.Mounting.CW90, capture_ns=next(t))
+    assert run(lo, lo, lo, lo) == [False] * 4  # never vouched for
+    assert run(hi, lo, lo) == [True, True, True]
+    found = stream.detect(lo, m.Mounting.CW90, capture_ns=next(t))
     assert found is not None and (found.ex_norm, found.score) == (c.ex_norm, c.score)
     assert stream.persisted == 3
-    assert run(empty, cap, cap, cap) == [False, False, False, True]  # an empty frame breaks it
-    assert run(cap, pan_moving=True) == [False]  # the pan moves: nothing is remembered
-    assert run(cap, cap, cap) == [False, False, True]
-    assert run(cap, dock_index=2) == [False]  # another dock's view
-    assert run(cap, cap, dock_index=2) == [False, True]
+    assert run(empty, lo, lo, lo) == [False] * 4  # an empty frame ends the run
+    assert run(hi, lo, lo, pan_moving=True) == [True, False, False]  # the pan moves
+    assert run(lo, lo, lo) == [False] * 3  # a new view: nothing vouched for
+    assert run(hi, lo) == [True, True]  # the run of three goes on, now vouched for
+    assert run(lo, pan_moving=True) == [False]
+    assert run(hi, lo, lo) == [True, False, True]  # a run must last 3 frames of the new view
+    assert run(lo, dock_index=2) == [False]  # another dock's view
+    assert run(hi, lo, lo, dock_index=2) == [True, True, True]
     next(t), next(t), next(t), next(t), next(t), next(t)  # a stalled camera: 0.7 s without frames
-    assert run(cap, cap, cap, dock_index=2) == [False, False, True]
-    off = StreamDetector(doubting, 0)
+    assert run(lo, lo, lo, dock_index=2) == [False] * 3
+    off = StreamDetector(det, 0)
     assert off.persistence is None
-    assert not any(off.detect(cap, m.Mounting.CW90, capture_ns=i) for i in range(1, 6))
+    assert [
+        off.detect(f, m.Mounting.CW90, capture_ns=i) is not None
+        for i, f in enumerate((hi, lo, lo, lo), 1)
+    ] == [True, False, False, False]
     # with the shipped thresholds the frame's own decision answers, as detect does
     shipped = StreamDetector(OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER), 3)
-    own = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER).detect(cap, m.Mounting.CW90)
-    assert shipped.detect(cap, m.Mounting.CW90, capture_ns=1) == own and shipped.persisted == 0
+    own = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER).detect(lo, m.Mounting.CW90)
+    assert shipped.detect(lo, m.Mounting.CW90, capture_ns=1) == own and shipped.persisted == 0
 
 
 def test_persist_frames_is_off_or_a_run_of_at_least_two() -> None:
@@ -445,25 +463,31 @@ def test_persist_frames_is_off_or_a_run_of_at_least_two() -> None:
         NnSettings(persist_frames=1)
 
 
-def test_the_service_publishes_a_doubted_cap_once_it_persists(
+def test_the_service_publishes_a_doubted_cap_that_goes_on_a_vouched_run(
     router: str, make_bus: Any, run_service: Any
 ) -> None:
-    """Over real Zenoh, frame by frame: a verifier made to doubt every box (a threshold no
-    combined score reaches) and the default persist_frames; the header's capture time, pan
-    and dock decide what persists."""
-    settings = client_settings(NnSettings, router, score_threshold=0.999)
+    """Over real Zenoh, frame by frame, the default persist_frames: the same cap at 2.2 m and
+    at 2.0 m, with a decision threshold (0.9) that accepts the one and doubts the other (as
+    JPEG too: checked first); the header's capture time, pan and dock decide what goes on."""
+    thr = 0.9
+    hi, lo = (encode_jpeg(Renderer(seed=11).render(scene([(d, 0.3)])).raw) for d in (2.2, 2.0))
+    det = OnnxDetector(SHIPPED_MODEL, verifier=SHIPPED_VERIFIER, score_threshold=thr)
+    for jpeg, accepted in ((hi, True), (lo, False)):
+        image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        (c,) = [c for c in det.candidates(image, m.Mounting.CW90) if c.stage1 >= 0.5]
+        assert (c.score >= thr) is accepted
+    settings = client_settings(NnSettings, router, score_threshold=thr)
     svc = run_service("nn", settings, nn_main)
     rt = svc.rt
     bus = make_bus()
     dets = bus.subscribe(m.Detection, rt.keys.detection("nn"), latest_only=False)
     pub = bus.publisher(rt.keys.frame("rgb"), latest_only=True)
-    jpeg = encode_jpeg(Renderer(seed=11).render(scene([(2.0, 0.3)])).raw)
     # until the service listens: one frame again and again (another dock's: it is forgotten)
     warm = frame_header(capture_ns=1, seq=0, dock_index=3)
-    assert wait_for(lambda: pub.put_frame(warm, jpeg) or bool(dets.take()), 15, step_s=0.3)
+    assert wait_for(lambda: pub.put_frame(warm, hi) or bool(dets.take()), 15, step_s=0.3)
     seq = iter(range(1, 1000))
 
-    def detected(**view: Any) -> bool:
+    def detected(jpeg: bytes, **view: Any) -> bool:
         """One frame 100 ms after the one before, and the service's answer for it."""
         n = next(seq)
         header = frame_header(capture_ns=n * 100_000_000, seq=n, **view)
@@ -475,20 +499,16 @@ def test_the_service_publishes_a_doubted_cap_once_it_persists(
             step_s=1.0,
         )
         got: list[m.Detection] = []
-        seen: list[int] = []
 
         def answered() -> bool:
-            for d in dets.take():
-                seen.append(d.message.frame_seq)
-                if d.message.frame_seq == n:
-                    got.append(d.message)
+            got.extend(d.message for d in dets.take() if d.message.frame_seq == n)
             return bool(got)
 
-        assert wait_for(answered, 15), (n, seen, frames, dict(rt.detail))
+        assert wait_for(answered, 15), n
         return got[0].detected
 
-    assert [detected() for _ in range(4)] == [False, False, True, True]
-    assert detected(pan_moving=True) is False
-    assert [detected() for _ in range(3)] == [False, False, True]
-    assert [detected(dock_index=1) for _ in range(3)] == [False, False, True]
-    assert rt.detail["persisted"] == 4
+    assert [detected(f) for f in (lo, lo, lo, hi, lo)] == [False, False, False, True, True]
+    assert detected(lo, pan_moving=True) is False
+    assert [detected(f) for f in (lo, lo, hi, lo)] == [False, False, True, True]
+    assert [detected(f, dock_index=1) for f in (lo, hi, lo)] == [False, True, True]
+    assert rt.detail["persisted"] == 3

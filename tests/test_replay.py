@@ -267,9 +267,10 @@ def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
 
 def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path) -> None:
     """The harbour camera's video 8 (seed 8): a white band over a dark body, a cap neither
-    training renderer draws. Its first stage finds it, its verifier doubts it in most frames:
-    frame by frame the track never confirms; with the nn's persistence (the default) it does,
-    on the cap, and still never while no cap is in view."""
+    training renderer draws. Its first stage finds it, its verifier doubts it in most frames
+    and accepts it in a few: frame by frame the track never confirms; with the nn's
+    persistence (the default: doubted frames that go on a run the verifier vouched for) it
+    does, on the cap, and still never while no cap is in view."""
     from swarmdock.schemas import messages as m
     from swarmdock.tools import dataset
     from swarmdock.tools.replay import fusion_settings, read_imu, replay

@@ -431,16 +431,20 @@ def _near(a: tuple[float, float, float, float], b: tuple[float, float, float, fl
 
 
 class Persistence:
-    """On a stream of frames, the candidates the verifier doubted that persist.
+    """On a stream of frames, the candidates the verifier doubted that continue a run it vouched
+    for.
 
     A verifier learns the caps its training renderers drew; a cap that looks otherwise (a white
     band over a dark body, in the harbour camera's video 8) can get a confident first stage and
-    a doubting verifier in most frames, and then never a track. A candidate under the decision
-    threshold is kept when the first stage alone would have reported it (``stage1`` at or
-    above the detector's own threshold) and it did so at the same place (:func:`_near`) in each
-    of the ``frames - 1`` frames before. A single frame's doubt (a still, a glint, a buoy
-    passing) still drops it, and fusion's N-in-a-row rule comes on top. Pure: the caller says
-    when the view changes (:meth:`reset`)."""
+    a doubting verifier in most frames, and then never a track. A *run* is the first stage
+    finding a box (``stage1`` at or above the detector's own threshold, what it alone would
+    have reported) at the same place (:func:`_near`) frame after frame; a run is *vouched for*
+    once the verifier has accepted its box in one of its frames. A candidate under the decision
+    threshold is kept when it continues a vouched run that has lasted ``frames`` frames (this
+    one included). A run the verifier never accepted (a far buoy the first stage likes, in
+    harbour video 13) stays dropped however long it lasts, and a single frame's doubt still
+    drops a box; fusion's N-in-a-row rule comes on top. Pure: the caller says when the view
+    changes (:meth:`reset`)."""
 
     def __init__(self, frames: int, *, alone_threshold: float, score_threshold: float) -> None:
         if frames < 2:
@@ -448,24 +452,31 @@ class Persistence:
         self.frames = frames
         self.alone_threshold = alone_threshold
         self.score_threshold = score_threshold
-        self._past: deque[list[tuple[float, float, float, float]]] = deque(maxlen=frames - 1)
+        #: the frames before: each strong box and whether its run is vouched for
+        self._past: deque[list[tuple[tuple[float, float, float, float], bool]]] = deque(
+            maxlen=frames - 1
+        )
 
     def reset(self) -> None:
-        """A new view (the pan moved, another dock, a gap in the stream): nothing persists."""
+        """A new view (the pan moved, another dock, a gap in the stream): no run goes on."""
         self._past.clear()
 
     def step(self, candidates: list[Candidate]) -> list[Candidate]:
-        """This frame's doubted candidates that persisted, best first; remembers the frame."""
-        strong = [c for c in candidates if c.stage1 >= self.alone_threshold]
+        """This frame's doubted candidates that continue a vouched run, best first; remembers
+        the frame."""
+        before = self._past[-1] if self._past else []
         full = len(self._past) == self._past.maxlen
-        kept = [
-            c
-            for c in strong
-            if c.score < self.score_threshold
-            and full
-            and all(any(_near(c.box_norm, b) for b in past) for past in self._past)
-        ]
-        self._past.append([c.box_norm for c in strong])
+        now, kept = [], []
+        for c in candidates:
+            if c.stage1 < self.alone_threshold:
+                continue
+            accepted = c.score >= self.score_threshold
+            vouched = accepted or any(v and _near(c.box_norm, b) for b, v in before)
+            now.append((c.box_norm, vouched))
+            lasted = full and all(any(_near(c.box_norm, b) for b, _ in f) for f in self._past)
+            if not accepted and vouched and lasted:
+                kept.append(c)
+        self._past.append(now)
         return sorted(kept, key=lambda c: -c.score)
 
 
