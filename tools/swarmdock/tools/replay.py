@@ -297,7 +297,7 @@ def replay(
             if detections is not None:
                 detections.append(dets)
             frames.append(fuser.frame(index, dets))
-            # the network's detection is a candidate its verifier doubted that persisted
+            # the network's detection is a box its verifier doubted, on a vouched run
             frames[-1]["nn_persisted"] = nn.persisted > persisted
             if on_frame is not None:
                 on_frame(image, fps, frames[-1])
@@ -559,9 +559,10 @@ def entry(argv: list[str]) -> int:
         type=int,
         default=PERSIST_FRAMES,
         metavar="N",
-        help="a candidate the verifier doubted counts when the first stage alone found it at "
-        f"the same place in N frames in a row (the nn service's persist_frames, default "
-        f"{PERSIST_FRAMES}; 0: each frame's own decision)",
+        help="a box the verifier doubted counts when it goes on a run of N frames (the first "
+        "stage alone finding it at the same place) that the verifier accepted in one of its "
+        f"frames (the nn service's persist_frames, default {PERSIST_FRAMES}; 0: each frame's "
+        "own decision)",
     )
     parser.add_argument(
         "--condition", type=m.WaterCondition, choices=list(m.WaterCondition), default="calm"

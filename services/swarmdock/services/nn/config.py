@@ -26,9 +26,10 @@ class NnSettings(ServiceSettings):
     #: none is found), never dropping more than the model was trained on; "fixed": roi_drop_top
     roi_mode: Literal["horizon", "fixed"] = "horizon"
     horizon_margin_top: float = Field(default=0.04, ge=0.0, lt=1.0)
-    #: on the camera's stream, a candidate the verifier doubted still counts when the first
-    #: stage alone would have reported it at the same place in this many frames in a row
-    #: (this one included; the model card, "Persistence"); 0: each frame's own decision only
+    #: on the camera's stream, a box the verifier doubted still counts when it goes on a run
+    #: (the first stage alone finding it at the same place frame after frame) that the
+    #: verifier accepted in one of its frames and that has lasted this many frames (this one
+    #: included; the model card, "Persistence"); 0: each frame's own decision only
     persist_frames: int = Field(default=3, ge=0, le=30)
 
     @field_validator("persist_frames")

@@ -482,8 +482,8 @@ class Persistence:
 
 class StreamDetector:
     """An :class:`OnnxDetector` on one camera's stream of frames: its detections, and when there
-    are none, a doubted candidate that persisted (:class:`Persistence`; ``persist_frames`` 0:
-    the frame's own decision only, as on stills)."""
+    are none, a doubted candidate that goes on a vouched run (:class:`Persistence`;
+    ``persist_frames`` 0, or no verifier: the frame's own decision only, as on stills)."""
 
     #: a gap between frames after which nothing persists (a stalled camera, dropped frames)
     MAX_GAP_NS = 500_000_000
