@@ -41,6 +41,25 @@ def test_harbour_caps_are_red_inside_their_boxes_after_the_lens_distorts_them() 
     assert float(np.median(shares)) > 0.3  # and its box is on it (red), not beside it
 
 
+def test_a_cap_cut_by_the_frames_edge_close_up_is_labelled_where_it_is_in_view() -> None:
+    # close up at the edge, part of the cap lies beyond the frame (and the strong barrel's
+    # fold), where the box's edge has no inverse; until stop 48 it went unlabelled (4 of 10
+    # here), so a replay counted the detector that found it as a false track
+    rng = np.random.default_rng(5)
+    boxes, shares = [], []
+    for k in range(10):
+        cam = HarbourCamera(640, 480, 380.0, 0.5, math.radians(10), 0.0)
+        img, found = render_harbour(rng, camera=cam, n_caps=0, caps=[(0.8, 0.6 * (-1) ** k)])
+        assert len(found) == 1
+        b = found[0]
+        assert 0 <= b.x_min < b.x_max <= 640 and 0 <= b.y_min < b.y_max <= 480
+        assert (b.x_max < 160) if k % 2 else (b.x_min > 480)  # on the side it is on
+        boxes.append(b)
+        shares.append(_red_share(img, b))
+    assert sum(b.x_min == 0 or b.x_max == 640 for b in boxes) >= 5  # most of them cut
+    assert float(np.median(shares)) > 0.3  # on the cap (red), not beside it
+
+
 def test_a_seed_renders_the_same_frame_and_the_renderer_shares_no_code_with_the_lake() -> None:
     a, boxes_a = render_harbour(np.random.default_rng(77))
     b, boxes_b = render_harbour(np.random.default_rng(77))

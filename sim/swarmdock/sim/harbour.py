@@ -554,7 +554,8 @@ def _own_structure(img: Img, rng: np.random.Generator, ss: float) -> None:
 
 def _distort_box(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | None:
     """Where the lens's distortion (``_sensor``) moves a box: its edge points, the inverse of
-    the remap found by fixed-point iteration (None where it has none: far outside the frame)."""
+    the remap found by fixed-point iteration; where an edge point has none, the output pixels
+    filled from the box (None where there are none: outside the frame)."""
     xs = np.linspace(box.x_min, box.x_max, 5)
     ys = np.linspace(box.y_min, box.y_max, 5)
     edge = np.array(
@@ -568,7 +569,7 @@ def _distort_box(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | Non
     for _ in range(30):
         no = ns / np.maximum(0.3, 1 + k1 * (no**2).sum(1, keepdims=True))
     if np.abs(no * (1 + k1 * (no**2).sum(1, keepdims=True)) - ns).max() > 1e-4:
-        return None
+        return _distort_box_by_pixels(box, w, h, k1)
     px = no * (w / 2) + [w / 2, h / 2]
     return HarbourBox(
         float(px[:, 0].min()),
@@ -576,6 +577,25 @@ def _distort_box(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | Non
         float(px[:, 0].max()),
         float(px[:, 1].max()),
         box.distance_m,
+    )
+
+
+def _distort_box_by_pixels(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | None:
+    """The box of the output pixels that ``_sensor``'s remap fills from inside ``box``.
+
+    For a box whose edge has no inverse (a cap near the frame's edge or corner close up, part
+    of it beyond the frame or the strong barrel's fold): its pixels in view are still labelled.
+    Before stop 48 such a cap went unlabelled while it was plainly in view."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
+    f = 1 + k1 * (nx * nx + ny * ny)
+    sx, sy = nx * f * (w / 2) + w / 2, ny * f * (w / 2) + h / 2
+    inside = (sx >= box.x_min) & (sx <= box.x_max) & (sy >= box.y_min) & (sy <= box.y_max)
+    ys, xs = np.nonzero(inside)
+    if xs.size == 0:
+        return None
+    return HarbourBox(
+        float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1), box.distance_m
     )
 
 
