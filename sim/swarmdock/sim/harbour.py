@@ -588,9 +588,11 @@ def _distort_box_by_pixels(box: HarbourBox, w: int, h: int, k1: float) -> Harbou
     Before stop 48 such a cap went unlabelled while it was plainly in view."""
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
-    f = 1 + k1 * (nx * nx + ny * ny)
+    r2 = nx * nx + ny * ny
+    f = 1 + k1 * r2
     sx, sy = nx * f * (w / 2) + w / 2, ny * f * (w / 2) + h / 2
     inside = (sx >= box.x_min) & (sx <= box.x_max) & (sy >= box.y_min) & (sy <= box.y_max)
+    inside &= 1 + 3 * k1 * r2 > 0  # not past the fold, where the corners mirror what is inside
     ys, xs = np.nonzero(inside)
     if xs.size == 0:
         return None
