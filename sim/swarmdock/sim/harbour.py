@@ -580,15 +580,21 @@ def _distort_box(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | Non
     )
 
 
+def _lens_grid(w: int, h: int) -> tuple[Img, Img, Img]:
+    """Each output pixel's place from the frame's centre (in half-widths) and its radius
+    squared: where ``_sensor``'s distortion samples it from."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
+    return nx, ny, nx * nx + ny * ny
+
+
 def _distort_box_by_pixels(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | None:
     """The box of the output pixels that ``_sensor``'s remap fills from inside ``box``.
 
     For a box whose edge has no inverse (a cap near the frame's edge or corner close up, part
     of it beyond the frame or the strong barrel's fold): its pixels in view are still labelled.
     Before stop 48 such a cap went unlabelled while it was plainly in view."""
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
-    r2 = nx * nx + ny * ny
+    nx, ny, r2 = _lens_grid(w, h)
     f = 1 + k1 * r2
     sx, sy = nx * f * (w / 2) + w / 2, ny * f * (w / 2) + h / 2
     inside = (sx >= box.x_min) & (sx <= box.x_max) & (sy >= box.y_min) & (sy <= box.y_max)
@@ -607,9 +613,7 @@ def _sensor(
     """Lens and sensor of a cheap camera: distortion (``k1``), colour fringes, Bayer demosaic,
     noise, sharpening, vignetting, exposure and white balance."""
     h, w = img.shape[:2]
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
-    r2 = nx * nx + ny * ny
+    nx, ny, r2 = _lens_grid(w, h)
     out = np.empty_like(img)
     ca = float(rng.uniform(0.0, 0.004))  # lateral chromatic aberration
     for ch, extra in ((0, ca), (1, 0.0), (2, -ca)):
