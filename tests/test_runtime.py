@@ -462,6 +462,44 @@ def test_only_a_waking_inbox_ends_the_loops_wait(make_bus: Any) -> None:
             assert waited < 25.0, waited  # woken by it
 
 
+def test_a_bus_closes_while_another_thread_is_publishing_on_it(make_bus: Any) -> None:
+    """A service stops (its bus closes) while a thread of its own still puts. Undeclaring a
+    publisher that a put holds raised ``RuntimeError: Already borrowed`` (zenoh-python), so
+    close failed and left the session open: 40 of 40 tries before stop 48, and once in the
+    suite's teardown. Now close waits the put out, and the thread's later puts are dropped."""
+    import threading
+    import time
+
+    listener = make_bus()
+    inbox = listener.subscribe(m.Heartbeat, "t/closing", latest_only=False)
+    beat = m.Heartbeat(**STAMP, service="test", seq=0, state=m.ServiceState.RUNNING)
+    for _ in range(3):
+        bus = make_bus()
+        out = bus.publisher("t/closing", latest_only=False)
+        assert wait_for(out.matching, 10)
+        stop, errors = threading.Event(), []
+
+        def spin(out: Any = out, stop: threading.Event = stop, errors: list[str] = errors) -> None:
+            while not stop.is_set():
+                try:
+                    out.put(beat)
+                except Exception as exc:  # whatever it was, the test reports it
+                    errors.append(repr(exc))
+                    return
+
+        thread = threading.Thread(target=spin)
+        thread.start()
+        assert wait_for(lambda: inbox.pending() > 0, 10)  # the puts are flowing
+        time.sleep(0.02)
+        bus.close()  # raised before
+        assert bus.session.is_closed()
+        time.sleep(0.02)  # the thread goes on putting on the closed bus
+        stop.set()
+        thread.join(10)
+        assert not thread.is_alive() and errors == []
+        inbox.take()  # the next round's puts are its own
+
+
 def test_services_of_one_process_share_a_session_and_leave_it_one_by_one(router: str) -> None:
     """Composition: buses with the same Zenoh settings share one session (what one publishes
     reaches the other inside it); a bus that closes undeclares only its own entities, so the

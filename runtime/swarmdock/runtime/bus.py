@@ -16,7 +16,6 @@ is logged (with its reason) and dropped there and can never kill a Zenoh thread 
 from __future__ import annotations
 
 import collections
-import contextlib
 import ctypes
 import ctypes.util
 import json
@@ -441,7 +440,34 @@ class SharedFrames:
             return None
 
 
+#: how long :meth:`Bus.close` waits for another thread's put to let go of a publisher
+UNDECLARE_PATIENCE_S = 1.0
+
+
+def _undeclare(entity: Any) -> None:
+    """Undeclare one Zenoh entity. A put in another thread holds the publisher for as long as
+    it runs, and undeclaring it then raises ``RuntimeError("Already borrowed")`` (zenoh-python's
+    binding): that close used to fail, leaving the session open. Wait for the put to end."""
+    deadline = time.monotonic() + UNDECLARE_PATIENCE_S
+    while True:
+        try:
+            entity.undeclare()
+            return
+        except zenoh.ZError:  # already gone with its session
+            return
+        except RuntimeError as exc:
+            if "borrow" not in str(exc) or time.monotonic() > deadline:
+                _log.warning(
+                    "cannot undeclare", extra=kv(entity=type(entity).__name__, reason=str(exc))
+                )
+                return
+            time.sleep(0.001)
+
+
 class Publisher(Generic[M]):
+    """A typed publisher. Once its bus is closed, a put is dropped: a service's other thread
+    may still be publishing while the service stops, and the message would be lost anyway."""
+
     def __init__(
         self,
         inner: Any,
@@ -449,6 +475,7 @@ class Publisher(Generic[M]):
         counts: Counts | None = None,
         shm: SharedFrames | None = None,
         local: Any = None,
+        closed: threading.Event | None = None,
     ) -> None:
         #: ``local``: the publisher to this session's own subscribers, put first; ``inner``
         #: then goes to the others only (see :meth:`Bus.publisher`'s ``local_first``)
@@ -457,32 +484,49 @@ class Publisher(Generic[M]):
         self.key = key
         self._counts = counts
         self._shm = shm
+        self._closed = closed
+
+    def _gone(self) -> bool:
+        """The bus is closed (its publishers undeclared, or about to be)."""
+        return self._closed is not None and self._closed.is_set()
 
     def put(self, message: M) -> None:
+        if self._gone():
+            return
         if self._counts is not None:
             self._counts.put(self.key)
         data = encode(message)
-        if self._local is not None:
-            self._local.put(data)
-        self._inner.put(data)
+        try:
+            if self._local is not None:
+                self._local.put(data)
+            self._inner.put(data)
+        except zenoh.ZError:
+            if not self._gone():  # undeclared under it by the bus's close: dropped
+                raise
 
     def put_frame(self, header: FrameHeader, image: bytes) -> None:
         """A frame: its header as the attachment, its image bytes as the payload. Raw images go
         through the bus's shared memory (a consumer on this host maps them, no socket copy);
         a consumer on another host gets the same bytes over the network."""
+        if self._gone():
+            return
         if self._counts is not None:
             self._counts.put(self.key)
         payload: Any = None
         if self._shm is not None and header.encoding != ImageEncoding.JPEG:
             payload = self._shm.buffer(image)
         attachment = encode(header)
-        if self._local is None:
-            self._inner.put(image if payload is None else payload, attachment=attachment)
-            return
-        # one buffer for both puts: the same shared memory reaches both
-        data = zenoh.ZBytes(image if payload is None else payload)
-        self._local.put(data, attachment=attachment)
-        self._inner.put(data, attachment=attachment)
+        try:
+            if self._local is None:
+                self._inner.put(image if payload is None else payload, attachment=attachment)
+                return
+            # one buffer for both puts: the same shared memory reaches both
+            data = zenoh.ZBytes(image if payload is None else payload)
+            self._local.put(data, attachment=attachment)
+            self._inner.put(data, attachment=attachment)
+        except zenoh.ZError:
+            if not self._gone():
+                raise
 
     def matching(self) -> bool:
         """Whether any subscriber matches this publisher now (work only it needs can wait)."""
@@ -645,7 +689,7 @@ class Bus:
                 raise BusError(f"cannot declare advanced publisher on {key!r}: {exc}") from None
             self._declared.append(inner)
             self._note(DeclarationKind.PUBLISHER, key)
-            return Publisher(inner, key, counts)
+            return Publisher(inner, key, counts, closed=self._closed)
         options: dict[str, Any] = dict(
             congestion_control=(
                 zenoh.CongestionControl.DROP if latest_only else zenoh.CongestionControl.BLOCK
@@ -667,7 +711,8 @@ class Bus:
             raise BusError(f"cannot declare publisher on {key!r}: {exc}") from None
         self._declared.append(inner)
         self._note(DeclarationKind.PUBLISHER, key)
-        return Publisher(inner, key, counts, SharedFrames() if shared_memory else None, local)
+        shm = SharedFrames() if shared_memory else None
+        return Publisher(inner, key, counts, shm, local, closed=self._closed)
 
     def subscribe(
         self,
@@ -726,8 +771,7 @@ class Bus:
         if inbox._sub is not None:
             if inbox._sub in self._declared:
                 self._declared.remove(inbox._sub)
-            with contextlib.suppress(zenoh.ZError):  # already gone with its session
-                inbox._sub.undeclare()
+            _undeclare(inbox._sub)
             inbox._sub = None
 
     def _too_new(self, publish_ns: int) -> str:
@@ -902,8 +946,7 @@ class Bus:
         with self._query_cond:
             self._query_cond.notify_all()
         for entity in reversed(self._declared):
-            with contextlib.suppress(zenoh.ZError):  # already gone with its session
-                entity.undeclare()
+            _undeclare(entity)
         self._declared.clear()
         if self.owns_session and not self.session.is_closed():
             self.session.close()  # type: ignore[no-untyped-call]
