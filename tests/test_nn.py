@@ -459,8 +459,10 @@ def test_stream_detector_keeps_a_doubted_rendered_cap_and_forgets_on_a_new_view(
 
 def test_persist_frames_is_off_or_a_run_of_at_least_two() -> None:
     assert NnSettings().persist_frames == 3 and NnSettings(persist_frames=0).persist_frames == 0
-    with pytest.raises(ValidationError, match="0 \\(off\\) or at least 2"):
-        NnSettings(persist_frames=1)
+    for bad in (1, -1, 31):
+        with pytest.raises(ValidationError, match="0 \\(off\\) or 2 to 30"):
+            NnSettings(persist_frames=bad)
+    assert NnSettings(persist_frames=30).persist_frames == 30
 
 
 def test_the_service_publishes_a_doubted_cap_that_goes_on_a_vouched_run(

@@ -306,4 +306,4 @@ def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path)
     assert valid and all(truth[f["frame"]].visible for f in valid)
     assert figures(runs[3], truth, 10.0, fusion=fusion)["fused"]["acquire_s"] is not None
     bad = swarmdock_cli("replay", str(video), "--persist-frames", "1")
-    assert bad.returncode == 2 and "--persist-frames 1: 0 (off) or 2 to 30" in bad.stderr
+    assert bad.returncode == 2 and "--persist-frames 1: 1 frame is no persistence" in bad.stderr

@@ -60,7 +60,7 @@ from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import level_ey
 from swarmdock.services.hue.detector import HueDetector
-from swarmdock.services.nn.config import NnSettings
+from swarmdock.services.nn.config import NnSettings, persist_frames_problem
 from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.argcheck import make_dir
@@ -576,8 +576,9 @@ def entry(argv: list[str]) -> int:
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    if args.persist_frames == 1 or not 0 <= args.persist_frames <= 30:
-        parser.error(f"--persist-frames {args.persist_frames}: 0 (off) or 2 to 30")
+    why = persist_frames_problem(args.persist_frames)
+    if why is not None:
+        parser.error(f"--persist-frames {args.persist_frames}: {why}")
     if args.rrd is not None:
         make_dir(parser, args.rrd.parent, "--rrd")
     try:

@@ -30,11 +30,25 @@ class NnSettings(ServiceSettings):
     #: (the first stage alone finding it at the same place frame after frame) that the
     #: verifier accepted in one of its frames and that has lasted this many frames (this one
     #: included; the model card, "Persistence"); 0: each frame's own decision only
-    persist_frames: int = Field(default=3, ge=0, le=30)
+    persist_frames: int = 3
 
     @field_validator("persist_frames")
     @classmethod
     def _two_or_off(cls, v: int) -> int:
-        if v == 1:
-            raise ValueError("1 frame is no persistence: 0 (off) or at least 2")
+        why = persist_frames_problem(v)
+        if why is not None:
+            raise ValueError(why)
         return v
+
+
+#: a run of more frames than this would outlast the 0.5 s that starts every run again
+PERSIST_FRAMES_MAX = 30
+
+
+def persist_frames_problem(frames: int) -> str | None:
+    """What is wrong with ``persist_frames`` (the setting's and ``replay``'s check), or None."""
+    if frames == 1:
+        return "1 frame is no persistence: 0 (off) or 2 to 30"
+    if not 0 <= frames <= PERSIST_FRAMES_MAX:
+        return f"{frames} frames: 0 (off) or 2 to {PERSIST_FRAMES_MAX}"
+    return None
