@@ -41,14 +41,14 @@ class NnSettings(ServiceSettings):
         return v
 
 
-#: a run of more frames than this would outlast the 0.5 s that starts every run again
+#: the longest run ``persist_frames`` may ask for (3 s of frames at 10 frames/s)
 PERSIST_FRAMES_MAX = 30
 
 
 def persist_frames_problem(frames: int) -> str | None:
     """What is wrong with ``persist_frames`` (the setting's and ``replay``'s check), or None."""
     if frames == 1:
-        return "1 frame is no persistence: 0 (off) or 2 to 30"
+        return f"1 frame is no persistence: 0 (off) or 2 to {PERSIST_FRAMES_MAX}"
     if not 0 <= frames <= PERSIST_FRAMES_MAX:
         return f"{frames} frames: 0 (off) or 2 to {PERSIST_FRAMES_MAX}"
     return None
