@@ -27,6 +27,7 @@ Boxes are upright pixels around the cap (its part above the water), with the dis
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -580,12 +581,17 @@ def _distort_box(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | Non
     )
 
 
+@functools.lru_cache(maxsize=4)
 def _lens_grid(w: int, h: int) -> tuple[Img, Img, Img]:
     """Each output pixel's place from the frame's centre (in half-widths) and its radius
-    squared: where ``_sensor``'s distortion samples it from."""
+    squared: where ``_sensor``'s distortion samples it from. The same for every frame of a
+    size, so built once (read-only: callers share it)."""
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     nx, ny = (xx - w / 2) / (w / 2), (yy - h / 2) / (w / 2)
-    return nx, ny, nx * nx + ny * ny
+    grid = (nx, ny, nx * nx + ny * ny)
+    for a in grid:
+        a.flags.writeable = False
+    return grid
 
 
 def _distort_box_by_pixels(box: HarbourBox, w: int, h: int, k1: float) -> HarbourBox | None:

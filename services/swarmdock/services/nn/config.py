@@ -50,5 +50,5 @@ def persist_frames_problem(frames: int) -> str | None:
     if frames == 1:
         return f"1 frame is no persistence: 0 (off) or 2 to {PERSIST_FRAMES_MAX}"
     if not 0 <= frames <= PERSIST_FRAMES_MAX:
-        return f"{frames} frames: 0 (off) or 2 to {PERSIST_FRAMES_MAX}"
+        return f"0 (off) or 2 to {PERSIST_FRAMES_MAX}"
     return None
