@@ -109,14 +109,24 @@ def test_the_shipped_weights_export_again_at_another_input_size(tmp_path: Path) 
         assert r.returncode == 2 and said in r.stderr, r.stderr
 
 
-def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> None:
-    """Its scores of real patches (a rendered frame's cap and its surroundings) are the ONNX
-    file's."""
+def test_the_verifier_loads_back_from_its_onnx_file_as_the_networks_it_was() -> None:
+    """The shipped verifier is a pair: its two members load back as networks whose lower score
+    of real patches (a rendered frame's cap and its surroundings) is the ONNX file's."""
     from swarmdock.services.nn.detector import verifier_patch
-    from swarmdock.tools.train_verifier import CONTEXT, PATCH_PX, Scores, load_verifier
+    from swarmdock.tools.train import NotOurModel
+    from swarmdock.tools.train_verifier import (
+        CONTEXT,
+        PATCH_PX,
+        Scores,
+        load_verifier,
+        load_verifiers,
+    )
 
-    net, meta = load_verifier(SHIPPED_VERIFIER)
-    assert int(meta["patch_px"]) == PATCH_PX
+    nets = load_verifiers(SHIPPED_VERIFIER)
+    assert len(nets) == 2 and all(int(meta["patch_px"]) == PATCH_PX for _n, meta in nets)
+    assert nets[0][1]["trained_on"] != nets[1][1]["trained_on"]
+    with pytest.raises(NotOurModel, match="a verifier pair"):
+        load_verifier(SHIPPED_VERIFIER)
     frame, boxes = next((f, b) for f, b, _q in dataset.generate(20, 5151, progress=False)
                         if any(not x.difficult for x in b))  # fmt: skip
     cap = next(b for b in boxes if not b.difficult)
@@ -128,8 +138,9 @@ def test_the_verifier_loads_back_from_its_onnx_file_as_the_network_it_was() -> N
     ]).astype(np.float32).transpose(0, 3, 1, 2) / 255.0  # fmt: skip
     want = ort.InferenceSession(str(SHIPPED_VERIFIER)).run(None, {"patches": patches})[0]
     with torch.no_grad():
-        got = Scores(net).eval()(torch.from_numpy(patches)).numpy()
-    assert np.abs(got - want).max() < 1e-4
+        each = [Scores(net).eval()(torch.from_numpy(patches)).numpy() for net, _m in nets]
+    assert np.abs(np.minimum(*each) - want).max() < 1e-4
+    assert np.abs(each[0] - each[1]).max() > 1e-3  # two networks, not one twice
     assert np.ptp(want) > 0.1  # the cap and the water around it score apart
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from swarmdock.edge.horizon import estimate_horizon
 from swarmdock.schemas import messages as m
@@ -19,6 +20,7 @@ from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.hue.params import HueParams
 from swarmdock.sim.lake import LakeCamera, random_camera, render_lake
 from swarmdock.tools import dataset
+from swarmdock.tools.errors import ToolError
 
 
 def test_lake_frames_have_caps_red_inside_their_boxes() -> None:
@@ -282,3 +284,48 @@ def test_eval_detector_takes_nn_roi_settings_and_names_a_wrong_one(tmp_path: Pat
     )
     assert out.returncode == 0 and "roi_drop_max" in out.stderr, out.stderr
     assert json.loads(out.stdout)["frames"] == 6
+
+
+def test_a_round_float_is_drawn_round_and_a_drum_square() -> None:
+    """The lake camera can draw its ball buoys as spheres (``ball_share``): an arc above the
+    waterline, unlike the squat drum, the cap's own shape (a harbour video's round orange float
+    made a track: the shipped detector had never seen one, the verifier pair's second member
+    had)."""
+    from swarmdock.sim.lake import _cylinder, _sphere
+
+    cam = LakeCamera(640, 480, 500.0, 1.0, 0.05, 0.0)
+    colour = np.array([0.1, 0.2, 0.9], np.float32)
+
+    def silhouette(draw: str) -> tuple[float, float]:
+        img = np.full((480, 640, 3), 0.5, np.float32)
+        if draw == "ball":
+            _sphere(img, cam, 0.0, 4.0, -1.0 + 0.6 * 0.3, 0.3, colour, 1, 1.0)
+        else:
+            _cylinder(img, cam, 0.0, 4.0, -1.0, -1.0 + 1.6 * 0.3, 0.3, colour, colour, 1, 1.0)
+        red = (img[..., 2] - img[..., 1]) > 0.2
+        ys, xs = np.nonzero(red)
+        assert len(xs) > 500, draw  # in view, and large
+        box = (xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1)
+        # how much of its box it fills, and whether its top rows are narrower than its widest
+        top = red[ys.min() : ys.min() + 3].sum(axis=1).max()
+        return len(xs) / box, top / (xs.max() - xs.min() + 1)
+
+    ball_fill, ball_top = silhouette("ball")
+    drum_fill, drum_top = silhouette("drum")
+    assert ball_fill < 0.88 < drum_fill, (ball_fill, drum_fill)
+    assert ball_top < 0.5 < drum_top, (ball_top, drum_top)
+
+
+def test_round_balls_change_only_the_balls() -> None:
+    """The share of round balls moves no random draw: the same caps in the same boxes, and the
+    frames differ only where a ball is drawn (a few of them); 0 is the shipped training frames."""
+    differ = 0
+    for seed in range(12):
+        drums, drum_boxes = render_lake(np.random.default_rng(seed))
+        balls, ball_boxes = render_lake(np.random.default_rng(seed), ball_share=0.25)
+        assert ball_boxes == drum_boxes
+        differ += not np.array_equal(drums, balls)
+    assert 0 < differ < 12
+    frames = dataset.generate_lake(1, 3, progress=False, source="harbour", ball_share=0.25)
+    with pytest.raises(ToolError, match="lake camera's"):
+        next(iter(frames))

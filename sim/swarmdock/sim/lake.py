@@ -392,6 +392,48 @@ def _cylinder(
     return p_all
 
 
+def _sphere(
+    img: F32,
+    cam: LakeCamera,
+    x: float,
+    y: float,
+    zc: float,
+    radius: float,
+    colour: F32,
+    ss: int,
+    lit: float,
+) -> None:
+    """A ball floating with its centre at ``zc`` (lens at height 0): a round silhouette (cut
+    at the waterline), darker towards the limb and the side away from the sun, with a
+    highlight (``ball_share``: the shipped detector's camera drew every ball as a squat drum,
+    the cap's own shape; the verifier's second member saw a quarter of the buoys round)."""
+    px, py, depth = cam.project(np.array([[x, y, zc]], np.float32))
+    if float(depth[0]) < 0.05:
+        return
+    r_px = cam.focal_px * radius / float(depth[0]) * ss
+    cx, cy = float(px[0]) * ss, float(py[0]) * ss
+    # the waterline's row at the ball: the projection of its rim on the water, straight below
+    _, wy, _ = cam.project(np.array([[x, y, zc - 0.6 * radius]], np.float32))
+    water_row = int(round(float(wy[0]) * ss + 0.3 * r_px))
+    if r_px < 0.5 or cx + r_px < 0 or cx - r_px > img.shape[1] or cy - r_px > img.shape[0]:
+        return
+    x0, x1 = max(0, int(cx - r_px) - 1), min(img.shape[1], int(cx + r_px) + 2)
+    y0, y1 = max(0, int(cy - r_px) - 1), min(img.shape[0], int(cy + r_px) + 2, water_row)
+    if x1 <= x0 or y1 <= y0:
+        return
+    yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+    dx, dy = (xx + 0.5 - cx) / r_px, (yy + 0.5 - cy) / r_px
+    rr = dx * dx + dy * dy
+    cover = np.clip((1.0 - np.sqrt(rr)) * r_px + 0.5, 0.0, 1.0)  # antialiased edge
+    nz = np.sqrt(np.clip(1.0 - rr, 0.0, 1.0))  # the surface normal towards the camera
+    side = 1.0 if lit > 0 else -1.0
+    shade = 0.55 + 0.45 * np.clip(0.6 * nz + 0.5 * side * dx - 0.45 * dy, 0.0, 1.0)
+    spec = np.clip(1.0 - 6.0 * ((dx - 0.35 * side) ** 2 + (dy + 0.4) ** 2), 0.0, 1.0) ** 2
+    ball = colour[None, None, :] * shade[..., None] + 0.5 * spec[..., None]
+    roi = img[y0:y1, x0:x1]
+    roi[:] = roi * (1.0 - cover[..., None]) + ball * cover[..., None]
+
+
 def _add_objects(
     img: F32,
     cam: LakeCamera,
@@ -400,8 +442,13 @@ def _add_objects(
     ss: int,
     n_caps: int,
     caps: Sequence[tuple[float, float]] = (),
+    ball_share: float = 0.0,
 ) -> list[LakeBox]:
     """Distractors and aMussels, far to near; returns the caps' boxes (upright px).
+
+    ``ball_share``: the share of buoys drawn as round balls; the rest of the first half are
+    squat drums, the second half cans with poles (0: every one of that half a drum, as the
+    shipped detector's training frames; the random draws are the same whatever the share).
 
     ``caps``: aMussels at given (distance m, bearing rad) besides the ``n_caps`` random ones; when
     given (a video), every object draws its looks from its own generator, so a scene stays the
@@ -528,7 +575,10 @@ def _add_objects(
             r = float(rng.uniform(0.12, 0.4))
             hue = float(rng.choice([0, 8, 15, 25, 45, 55])) + float(rng.uniform(-5, 5))
             colour = _hsv_bgr(hue % 360, float(rng.uniform(0.6, 1.0)), 0.9) * light
-            if rng.random() < 0.5:  # ball
+            u = rng.random()
+            if u < ball_share:  # ball: a mooring buoy or float, round from every side
+                _sphere(img, cam, x, y, lens_z + 0.6 * r, r, colour, ss, sun_side)
+            elif u < 0.5:  # a squat drum
                 _cylinder(
                     img, cam, x, y, lens_z, lens_z + 1.6 * r, r, colour, colour * 1.2, ss, sun_side
                 )
@@ -766,8 +816,10 @@ def render_lake(
     caps: Sequence[tuple[float, float]] = (),
     frame_rng: np.random.Generator | None = None,
     wave_offset_m: tuple[float, float] = (0.0, 0.0),
+    ball_share: float = 0.0,
 ) -> tuple[U8, list[LakeBox]]:
-    """One random frame (upright BGR uint8) and its caps' boxes.
+    """One random frame (upright BGR uint8) and its caps' boxes (``ball_share``: of the
+    buoys, drawn round: ``_add_objects``).
 
     For a video, call it once per frame with a generator seeded the same each time (the same
     scene), the aMussels' (distance, bearing) in ``caps``, ``wave_offset_m`` moving the waves,
@@ -779,7 +831,7 @@ def render_lake(
     img = cv2.resize(bg, (cam.width_px * ss, cam.height_px * ss), interpolation=cv2.INTER_LINEAR)
     if n_caps is None:
         n_caps = int(rng.choice([0, 1, 1, 2, 3], p=[0.3, 0.35, 0.15, 0.12, 0.08]))
-    boxes = _add_objects(img, cam, look, rng, ss, n_caps, caps)
+    boxes = _add_objects(img, cam, look, rng, ss, n_caps, caps, ball_share)
     _prongs(img, rng, ss)
     img = cv2.resize(img, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
     sx, sy, sz = cam.project((look.sun_dir * 1000)[None].astype(np.float32))

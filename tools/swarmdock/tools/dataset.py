@@ -9,6 +9,7 @@ objects too small to be fairly required), which the mAP evaluation ignores, as V
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -141,11 +142,17 @@ def generate_lake(  # type: ignore[no-untyped-def]
     difficult_below_px: float = 6.0,
     progress: bool = True,
     source: str = "lake",
+    ball_share: float = 0.0,
 ):
     """Yield (frame, boxes, jpeg quality) from an upright renderer (``source``: the lake
     camera, ``swarmdock.sim.lake``, or the harbour camera, ``swarmdock.sim.harbour``), the
-    frame turned to ``mounting`` (its raw orientation)."""
+    frame turned to ``mounting`` (its raw orientation); ``ball_share``: the lake camera's
+    buoys drawn round (``render_lake``)."""
     render = _UPRIGHT[source][0]
+    if ball_share:
+        if source != "lake":
+            raise ToolError(f"ball_share is the lake camera's, not the {source} camera's")
+        render = functools.partial(render, ball_share=ball_share)
     rng = np.random.default_rng(seed)
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"rendering {source} frames", total=count)

@@ -37,7 +37,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -95,11 +95,13 @@ def training_samples(
     return imgs, boxes
 
 
-def load_base(
-    loader: Callable[[Path], tuple[Any, dict[str, str]]], path: Path, option: str
-) -> tuple[Any, dict[str, str]]:
-    """A network to start from (``train.load_onnx``, ``train_verifier.load_verifier``) and its
-    metadata; a clear error naming ``option`` when it is not one of our training's."""
+T = TypeVar("T")
+
+
+def load_base(loader: Callable[[Path], T], path: Path, option: str) -> T:
+    """A network to start from and its metadata (``train.load_onnx``; or
+    ``train_verifier.load_verifiers``: each of a pair's members); a clear error naming
+    ``option`` when it is not one of our training's."""
     from swarmdock.tools.train import NotOurModel
 
     try:
@@ -148,8 +150,7 @@ def finetune(
 
 
 def finetune_verifier(
-    net: Any,
-    meta: dict[str, str],
+    nets: list[tuple[Any, dict[str, str]]],
     detector: Path,
     sets: list[LabelledSet],
     parts: list[list[int]],
@@ -161,12 +162,15 @@ def finetune_verifier(
     seed: int,
     workers: int,
     note: str,
+    pair_threshold: float | None = None,
 ) -> int:
     """The verifier trained further on what the fine-tuned ``detector`` fires on in the
     training parts' frames (labelled by their truth, as ``train_verifier`` mines its
     renderers' frames), with candidates of the shipped detector on ``rehearsal`` fresh frames of
-    each renderer mixed in; batch norms frozen. Written to ``out``; returns the patch count, 0
-    (nothing written) when the patches hold no caps or no look-alikes."""
+    each renderer mixed in; batch norms frozen. ``nets``: the verifier, or a pair's two
+    members (``train_verifier.load_verifiers``), each trained on the same patches and paired
+    again at ``pair_threshold``. Written to ``out``; returns the patch count, 0 (nothing
+    written) when the patches hold no caps or no look-alikes."""
     from swarmdock.services.nn.detector import OnnxDetector
     from swarmdock.tools.train import export_onnx
     from swarmdock.tools.train_verifier import (
@@ -192,19 +196,32 @@ def finetune_verifier(
         x, y = np.concatenate([x, rx]), np.concatenate([y, ry])
     if not 0 < y.sum() < len(y):  # nothing to tell apart: the caller keeps the verifier
         return 0
+    import onnx
     import torch
 
-    torch.manual_seed(seed)
-    fit_verifier(net, x, y, epochs=epochs, lr=lr, batch=128, rng=rng, frozen_bn=True)
-    export_onnx(
-        Scores(net).eval(),
-        torch.zeros(1, 3, PATCH_PX, PATCH_PX),
-        out,
-        inputs=["patches"],
-        outputs=["score"],
-        meta={**meta, "detector": detector.name, "finetuned_on": note},
-        dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
-    )
+    from swarmdock.tools.verifier_pair import pair
+
+    written = []
+    for k, (net, meta) in enumerate(nets):
+        torch.manual_seed(seed + k)
+        fit_verifier(net, x, y, epochs=epochs, lr=lr, batch=128, rng=rng, frozen_bn=True)
+        one = out if len(nets) == 1 else out.with_name(f"{out.stem}.member{k}{out.suffix}")
+        export_onnx(
+            Scores(net).eval(),
+            torch.zeros(1, 3, PATCH_PX, PATCH_PX),
+            one,
+            inputs=["patches"],
+            outputs=["score"],
+            meta={**meta, "detector": detector.name, "finetuned_on": note},
+            dynamic_axes={"patches": {0: "n"}, "score": {0: "n"}},
+        )
+        written.append(one)
+    if len(nets) == 2:
+        assert pair_threshold is not None, "a pair is paired again at its own threshold"
+        members = [onnx.load(str(p)) for p in written]
+        onnx.save(pair(*members, threshold=pair_threshold), str(out))
+        for p in written:
+            p.unlink()
     return len(y)
 
 
@@ -349,14 +366,19 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     t0 = time.time()
     from swarmdock.tools.train import load_onnx
-    from swarmdock.tools.train_verifier import load_verifier
+    from swarmdock.tools.train_verifier import load_verifiers
 
     net, meta = load_base(load_onnx, args.base, "--base")
     size = input_size(meta)
     if args.verifier_epochs:  # read before anything is rendered: a bad one is said at once
         from swarmdock.services.nn.params import SHIPPED_VERIFIER
+        from swarmdock.tools.train import read_onnx
+        from swarmdock.tools.verifier_pair import is_pair
 
-        v_net, v_meta = load_base(load_verifier, args.verifier or SHIPPED_VERIFIER, "--verifier")
+        v_path = args.verifier or SHIPPED_VERIFIER
+        v_nets = load_base(load_verifiers, v_path, "--verifier")
+        v_meta = read_onnx(v_path)[1]
+        v_pair = float(v_meta["score_threshold"]) if is_pair(v_meta) else None
     parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
     imgs, boxes = training_samples(
         sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
@@ -398,9 +420,10 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
         if args.verifier_epochs:
             tuned_verifier = Path(tmp) / "finetuned_verify.onnx"
             n = finetune_verifier(
-                v_net, v_meta, float_model, sets, [p[0] for p in parts],
+                v_nets, float_model, sets, [p[0] for p in parts],
                 tuned_verifier, rehearsal=args.rehearsal, epochs=args.verifier_epochs,
                 lr=VERIFIER_LR, seed=args.seed, workers=args.workers, note=note,
+                pair_threshold=v_pair,
             )  # fmt: skip
             if n:
                 print(f"{TOOL}: the verifier fine-tuned on {n} patches", file=sys.stderr)

@@ -180,8 +180,10 @@ def _prepare(
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), np.array(arr, np.float32).reshape(-1, 4)
 
 
-def _render_chunk(job: tuple[str, int, int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
-    source, count, seed, size = job
+def _render_chunk(
+    job: tuple[str, int, int, int, float],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    source, count, seed, size, ball_share = job
     rng = np.random.default_rng(seed + 1)
     if source == "twin":
         frames = (
@@ -190,20 +192,31 @@ def _render_chunk(job: tuple[str, int, int, int]) -> list[tuple[np.ndarray, np.n
     else:
         frames = (
             (raw, bxs, q, Mounting.UPRIGHT)
-            for raw, bxs, q in generate_lake(count, seed, progress=False)
+            for raw, bxs, q in generate_lake(count, seed, progress=False, ball_share=ball_share)
         )
     return [_prepare(raw, bxs, q, mnt, size, rng) for raw, bxs, q, mnt in frames]
 
 
+def balls_note(share: float) -> str:
+    """What a model's ``trained_on`` adds for a lake camera with round balls."""
+    return f", {share:g} of its buoys round" if share else ""
+
+
 def make_data(
-    twin_count: int, lake_count: int, seed: int, size: int, workers: int = 2
+    twin_count: int,
+    lake_count: int,
+    seed: int,
+    size: int,
+    workers: int = 2,
+    ball_share: float = 0.0,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Render frames from both sources in ``workers`` processes (chunks of ``CHUNK`` frames,
-    each seeded from ``seed``, its source and its index) and prepare them (``_prepare``)."""
+    each seeded from ``seed``, its source and its index) and prepare them (``_prepare``);
+    ``ball_share``: the lake camera's buoys drawn round (``render_lake``)."""
     jobs = []
     for source, count, base in (("twin", twin_count, seed), ("lake", lake_count, seed + 500_000)):
         for k, start in enumerate(range(0, count, CHUNK)):
-            jobs.append((source, min(CHUNK, count - start), base + 7919 * k, size))
+            jobs.append((source, min(CHUNK, count - start), base + 7919 * k, size, ball_share))
     imgs = np.zeros((twin_count + lake_count, size, size, 3), np.uint8)
     boxes: list[np.ndarray] = []
     ctx = multiprocessing.get_context("spawn")  # torch's threads and fork do not mix
@@ -495,6 +508,13 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="processes rendering the frames")
     ap.add_argument("--width", type=float, default=1.34, help="channel multiplier of the network")
     ap.add_argument(
+        "--lake-ball-share",
+        type=float,
+        default=0.0,
+        help="share of the lake camera's buoys drawn as round balls (0: the shipped detector's "
+        "frames, every ball a squat drum; the verifier pair's second member was mined on 0.25)",
+    )
+    ap.add_argument(
         "--score-threshold",
         type=float,
         default=0.5,
@@ -520,11 +540,20 @@ def main() -> None:
             raise SystemExit(2) from None
         print(f"exported {args.out} at {args.size} px from {args.from_onnx}")
         return
+    if not 0.0 <= args.lake_ball_share <= 0.5:
+        ap.error(f"--lake-ball-share {args.lake_ball_share}: 0 to 0.5 (half the buoys are cans)")
     args.out = args.out or TRAINED_MODEL
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     t0 = time.time()
-    imgs, boxes = make_data(args.twin_count, args.lake_count, args.seed, args.size, args.workers)
+    imgs, boxes = make_data(
+        args.twin_count,
+        args.lake_count,
+        args.seed,
+        args.size,
+        args.workers,
+        ball_share=args.lake_ball_share,
+    )
     print(f"rendered {len(imgs)} training frames in {time.time() - t0:.0f} s", flush=True)
     net = TinyDet(args.width)
     fit(net, imgs, boxes, epochs=args.epochs, lr=args.lr, batch=args.batch, size=args.size, t0=t0)
@@ -540,7 +569,7 @@ def main() -> None:
         "interpolation": "linear",
         "imgsz": f"[{args.size}, {args.size}]",
         "trained_on": f"swarmdock camera twin {args.twin_count} + lake camera "
-        f"{args.lake_count} frames, seed {args.seed}",
+        f"{args.lake_count} frames, seed {args.seed}" + balls_note(args.lake_ball_share),
         "epochs": str(args.epochs),
         "width": str(args.width),
     }

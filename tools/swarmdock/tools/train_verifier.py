@@ -51,6 +51,7 @@ from swarmdock.tools.train import (
     CHUNK,
     NotOurModel,
     augment,
+    balls_note,
     cbr,
     export_onnx,
     jitter_hue_saturation,
@@ -58,6 +59,7 @@ from swarmdock.tools.train import (
     read_onnx,
     train_mode,
 )
+from swarmdock.tools.verifier_pair import PairError, is_pair, members
 
 PATCH_PX = 40
 CONTEXT = 2.5
@@ -126,15 +128,16 @@ def mine_frame(
             add((cx - bw, cy - bh, cx + bw, cy + bh), 1)
 
 
-def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
-    source, count, seed = job
-    net = OnnxDetector(TRAINED_MODEL, threads=1, score_threshold=MINE_THRESHOLD)
+def _mine_chunk(job: tuple[str, int, int, str, float]) -> tuple[np.ndarray, np.ndarray]:
+    source, count, seed, detector, ball_share = job
+    net = OnnxDetector(detector, threads=1, score_threshold=MINE_THRESHOLD)
     rng = np.random.default_rng(seed + 3)
     if source == "twin":
         frames = ((r, b, q, Mounting.CW90) for r, b, q in generate(count, seed, progress=False))
     else:
         frames = (
-            (r, b, q, Mounting.UPRIGHT) for r, b, q in generate_lake(count, seed, progress=False)
+            (r, b, q, Mounting.UPRIGHT)
+            for r, b, q in generate_lake(count, seed, progress=False, ball_share=ball_share)
         )
     patches: list[np.ndarray] = []
     labels: list[int] = []
@@ -147,18 +150,26 @@ def _mine_chunk(job: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mine(
-    twin_count: int, lake_count: int, seed: int, workers: int = 2
+    twin_count: int,
+    lake_count: int,
+    seed: int,
+    workers: int = 2,
+    *,
+    detector: Path = TRAINED_MODEL,
+    ball_share: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Candidates of the shipped detector on freshly rendered frames, labelled (module doc)."""
-    jobs = [("lake", min(CHUNK, lake_count - s), seed + 7919 * k)
+    """Candidates of ``detector`` (the shipped float one) on freshly rendered frames, labelled
+    (module doc); ``ball_share``: the lake camera's buoys drawn round (``render_lake``)."""
+    det, b = str(detector), ball_share
+    jobs = [("lake", min(CHUNK, lake_count - s), seed + 7919 * k, det, b)
             for k, s in enumerate(range(0, lake_count, CHUNK))]  # fmt: skip
-    jobs += [("twin", min(CHUNK, twin_count - s), seed + 1_000_000 + 7919 * k)
+    jobs += [("twin", min(CHUNK, twin_count - s), seed + 1_000_000 + 7919 * k, det, b)
              for k, s in enumerate(range(0, twin_count, CHUNK))]  # fmt: skip
     patches, labels = [], []
     ctx = multiprocessing.get_context("spawn")  # torch's threads and fork do not mix
     with ctx.Pool(workers) as pool, Progress(transient=True) as bar:
         task = bar.add_task("rendering and mining frames", total=twin_count + lake_count)
-        for (p, y), (_, count, _) in zip(pool.imap(_mine_chunk, jobs), jobs, strict=True):
+        for (p, y), (_, count, *_) in zip(pool.imap(_mine_chunk, jobs), jobs, strict=True):
             patches.append(p)
             labels.append(y)
             bar.advance(task, count)
@@ -235,6 +246,25 @@ def load_verifier(path: Path) -> tuple[Verifier, dict[str, str]]:
     """A verifier this script exported, back as a :class:`Verifier` (eval mode), and its
     metadata (``train.load_weights``)."""
     model, meta = read_onnx(path)
+    if is_pair(meta):
+        raise NotOurModel(f"{path}: a verifier pair, not one verifier (load_verifiers)")
+    return _verifier_of(model, meta, path)
+
+
+def load_verifiers(path: Path) -> list[tuple[Verifier, dict[str, str]]]:
+    """The verifier in ``path`` as networks to train: itself, or a pair's two members
+    (``verifier_pair``), each with its own metadata."""
+    model, meta = read_onnx(path)
+    if not is_pair(meta):
+        return [_verifier_of(model, meta, path)]
+    try:
+        singles = members(model)
+    except PairError as exc:
+        raise NotOurModel(f"{path}: {exc}") from None
+    return [_verifier_of(m, {p.key: p.value for p in m.metadata_props}, path) for m in singles]
+
+
+def _verifier_of(model: Any, meta: dict[str, str], path: Path) -> tuple[Verifier, dict[str, str]]:
     if "patch_px" not in meta or "width" not in meta:
         raise NotOurModel(
             f"{path}: not a verifier made by swarmdock.tools.train_verifier (its metadata has "
@@ -264,6 +294,19 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--width", type=float, default=1.0, help="channel multiplier")
+    ap.add_argument(
+        "--detector",
+        type=Path,
+        default=TRAINED_MODEL,
+        help="the float detector whose candidates are mined (default: the shipped one)",
+    )
+    ap.add_argument(
+        "--lake-ball-share",
+        type=float,
+        default=0.0,
+        help="share of the lake camera's buoys drawn as round balls (0, the default, as the "
+        "shipped detector's frames; the pair's second member was mined on 0.25)",
+    )
     ap.add_argument("--threads", type=int, default=2, help="torch threads for training")
     ap.add_argument("--workers", type=int, default=2, help="processes rendering and mining")
     ap.add_argument(
@@ -274,11 +317,22 @@ def main() -> None:
         "service's default); choose it on held-out frames with `swarmdock eval-detector`",
     )
     args = ap.parse_args()
+    if not 0.0 <= args.lake_ball_share <= 0.5:
+        ap.error(f"--lake-ball-share {args.lake_ball_share}: 0 to 0.5 (half the buoys are cans)")
+    if not args.detector.is_file():
+        ap.error(f"--detector {args.detector}: no such file")
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     t0 = time.time()
-    patches, labels = mine(args.twin_count, args.lake_count, args.seed, args.workers)
+    patches, labels = mine(
+        args.twin_count,
+        args.lake_count,
+        args.seed,
+        args.workers,
+        detector=args.detector,
+        ball_share=args.lake_ball_share,
+    )
     print(
         f"mined {len(labels)} patches ({int(labels.sum())} caps) from "
         f"{args.twin_count + args.lake_count} frames in {time.time() - t0:.0f} s",
@@ -295,9 +349,10 @@ def main() -> None:
         "max_candidates": str(MAX_CANDIDATES),
         "score_threshold": str(args.score_threshold),
         "combine": "geometric_mean",
-        "detector": TRAINED_MODEL.name,
-        "trained_on": f"candidates of {TRAINED_MODEL.name} on camera twin {args.twin_count} + "
-        f"lake camera {args.lake_count} frames, seed {args.seed}",
+        "detector": args.detector.name,
+        "trained_on": f"candidates of {args.detector.name} on camera twin {args.twin_count} + "
+        f"lake camera {args.lake_count} frames, seed {args.seed}"
+        + balls_note(args.lake_ball_share),
         "epochs": str(args.epochs),
         "width": str(args.width),
     }
