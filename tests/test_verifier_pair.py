@@ -14,7 +14,7 @@ import pytest
 
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.nn.detector import BoxVerifier, OnnxDetector, verifier_patch
-from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
+from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER, SHIPPED_VERIFIER_SINGLE
 from swarmdock.tools import dataset
 from swarmdock.tools.verifier_pair import PairError, is_pair, members, pair
 
@@ -57,6 +57,9 @@ def test_the_shipped_pair_scores_the_lower_of_its_members_and_pairs_again_the_sa
     # each member carries its own metadata back, and the service reads the pair's
     assert {p.key: p.value for p in a.metadata_props}["trained_on"] == meta["a.trained_on"]
     assert BoxVerifier(SHIPPED_VERIFIER).score_threshold == float(meta["score_threshold"])
+    # the first member is shipped alone too (for the 384 px model), at its own threshold
+    assert np.array_equal(_scores(SHIPPED_VERIFIER_SINGLE, x), sa)
+    assert BoxVerifier(SHIPPED_VERIFIER_SINGLE).score_threshold == 0.6
 
 
 def test_a_pair_refuses_members_that_cut_their_patches_differently_or_a_pair(
