@@ -12,7 +12,8 @@ crops, zooms, hue jitter and photometric augmentation) mixed with ``--rehearsal`
 of each of our renderers, so that it keeps what it knew (the camera twin's docking needs it).
 
 The fine-tuned model is quantised to int8 as the shipped one is (``quantize``; ``--float``
-keeps it float). Its verifier is then trained further too (``--verifier-epochs``; 0 keeps it):
+keeps it float). Its verifier is then trained further too (``--verifier-epochs``; 0 keeps it;
+a verifier pair, as shipped, has each member trained on the same patches and is paired again):
 on what the fine-tuned detector fires on in the training frames, labelled by their truth as
 ``train_verifier`` mines its renderers' frames, with the shipped detector's candidates on the
 rehearsal frames mixed in, its batch norms frozen. Both the network the service runs by
