@@ -122,7 +122,8 @@ def test_the_verifier_loads_back_from_its_onnx_file_as_the_networks_it_was() -> 
         load_verifiers,
     )
 
-    nets = load_verifiers(SHIPPED_VERIFIER)
+    nets, threshold = load_verifiers(SHIPPED_VERIFIER)
+    assert threshold is not None and 0 < threshold < 1  # the pair's own, to pair them again
     assert len(nets) == 2 and all(int(meta["patch_px"]) == PATCH_PX for _n, meta in nets)
     assert nets[0][1]["trained_on"] != nets[1][1]["trained_on"]
     with pytest.raises(NotOurModel, match="a verifier pair"):

@@ -373,13 +373,8 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
     size = input_size(meta)
     if args.verifier_epochs:  # read before anything is rendered: a bad one is said at once
         from swarmdock.services.nn.params import SHIPPED_VERIFIER
-        from swarmdock.tools.train import read_onnx
-        from swarmdock.tools.verifier_pair import is_pair
 
-        v_path = args.verifier or SHIPPED_VERIFIER
-        v_nets = load_base(load_verifiers, v_path, "--verifier")
-        v_meta = read_onnx(v_path)[1]
-        v_pair = float(v_meta["score_threshold"]) if is_pair(v_meta) else None
+        v_nets, v_pair = load_base(load_verifiers, args.verifier or SHIPPED_VERIFIER, "--verifier")
     parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
     imgs, boxes = training_samples(
         sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed

@@ -59,7 +59,7 @@ from swarmdock.tools.train import (
     read_onnx,
     train_mode,
 )
-from swarmdock.tools.verifier_pair import PairError, is_pair, members
+from swarmdock.tools.verifier_pair import PairError, is_pair, members, meta_of
 
 PATCH_PX = 40
 CONTEXT = 2.5
@@ -251,17 +251,19 @@ def load_verifier(path: Path) -> tuple[Verifier, dict[str, str]]:
     return _verifier_of(model, meta, path)
 
 
-def load_verifiers(path: Path) -> list[tuple[Verifier, dict[str, str]]]:
+def load_verifiers(path: Path) -> tuple[list[tuple[Verifier, dict[str, str]]], float | None]:
     """The verifier in ``path`` as networks to train: itself, or a pair's two members
-    (``verifier_pair``), each with its own metadata."""
+    (``verifier_pair``), each with its own metadata; and the pair's decision threshold (None for
+    one verifier), at which the members are paired again."""
     model, meta = read_onnx(path)
     if not is_pair(meta):
-        return [_verifier_of(model, meta, path)]
+        return [_verifier_of(model, meta, path)], None
     try:
         singles = members(model)
     except PairError as exc:
         raise NotOurModel(f"{path}: {exc}") from None
-    return [_verifier_of(m, {p.key: p.value for p in m.metadata_props}, path) for m in singles]
+    nets = [_verifier_of(m, meta_of(m), path) for m in singles]
+    return nets, float(meta["score_threshold"])
 
 
 def _verifier_of(model: Any, meta: dict[str, str], path: Path) -> tuple[Verifier, dict[str, str]]:

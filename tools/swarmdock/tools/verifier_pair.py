@@ -39,7 +39,8 @@ def is_pair(meta: dict[str, str]) -> bool:
     return meta.get(PAIR_KEY) == PAIR_RULE
 
 
-def _meta(model: Any) -> dict[str, str]:
+def meta_of(model: Any) -> dict[str, str]:
+    """An ONNX model's metadata as a dict."""
     return {p.key: p.value for p in model.metadata_props}
 
 
@@ -48,7 +49,7 @@ def pair(a: Any, b: Any, *, threshold: float) -> Any:
     is the lower of the two; ``threshold`` is the pair's decision threshold."""
     from onnx import checker, compose, helper
 
-    ma, mb = _meta(a), _meta(b)
+    ma, mb = meta_of(a), meta_of(b)
     for model, m, name in ((a, ma, "first"), (b, mb, "second")):
         if is_pair(m):
             raise PairError(f"the {name} verifier is a pair already: pair single verifiers")
@@ -98,7 +99,7 @@ def members(model: Any) -> list[Any]:
     its own metadata), in the order they were paired."""
     from onnx import helper
 
-    meta = _meta(model)
+    meta = meta_of(model)
     if not is_pair(meta):
         raise PairError("not a verifier pair (its metadata has no pair = 'min')")
     g = model.graph
