@@ -127,6 +127,10 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.calibrate:entry",
         "fit the hue detector's thresholds to labelled frames of your own camera",
     ),
+    "train-hue-scorer": Command(
+        "swarmdock.tools.train_hue_scorer:entry",
+        "train the hue detector's learned blob selection on labelled frames (needs torch)",
+    ),
     "calibrate-nn": Command(
         "swarmdock.tools.calibrate:entry_nn",
         "choose the network's decision threshold on labelled frames of your own camera",

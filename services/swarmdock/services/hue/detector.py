@@ -24,6 +24,14 @@ from swarmdock.schemas import imaging
 from swarmdock.schemas.messages import Mounting
 from swarmdock.services.hue.clahe import clahe_at
 from swarmdock.services.hue.params import HueParams
+from swarmdock.services.hue.scorer import (
+    MAX_CANDIDATES,
+    Geometry,
+    blob_features,
+    median_u8,
+    ring_stats,
+    scorer_at,
+)
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,8 @@ class HueDetector:
         self._red_lut = np.where(red, 255, 0).astype(np.uint8)
         self._last_shape: tuple[int, int] = (-1, -1)
         self.horizon: Horizon | None = None  # of the last frame (horizon mode)
+        # the learned selection's model, loaded now so that a bad file stops the start
+        self._scorer = scorer_at(p.scorer_path) if p.selection == "learned" else None
 
     def roi_drop_top(
         self,
@@ -113,7 +123,26 @@ class HueDetector:
         already (its header's), else the detector estimates it."""
         m, roi = self.mask(frame_bgr, mounting, horizon)
         self._last_shape = m.shape[:2]
-        return self._best_blob(m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting)
+        return self._best_blob(
+            m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting, learned=True
+        )
+
+    def candidates(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        mounting: Mounting,
+        horizon: GivenHorizon = ESTIMATE,
+    ) -> tuple[list[BlobDetection], list[list[float]]]:
+        """The largest blobs of the frame's mask with their rows of ``scorer.FEATURES``, as
+        the learned selection sees them (``swarmdock train-hue-scorer`` learns from these)."""
+        m, roi = self.mask(frame_bgr, mounting, horizon)
+        self._last_shape = m.shape[:2]
+        comps = _components(m)
+        if comps is None:
+            return [], []
+        labels, offset, stats, order = comps
+        w, h = frame_bgr.shape[1], frame_bgr.shape[0]
+        return self.candidate_rows(m, labels, offset, stats, order, roi, w, h, mounting)
 
     def detect_ir(self, frame: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
         grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
@@ -123,7 +152,8 @@ class HueDetector:
         crop = grey[roi[1] : roi[3], roi[0] : roi[2]]
         _, m = cv2.threshold(crop, self.params.ir_threshold, 255, cv2.THRESH_BINARY)
         self._last_shape = (-1, -1)  # no neck check in IR
-        return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting)
+        # no colour in IR: the rules choose, whatever the selection
+        return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting, learned=False)
 
     def _tilt_rad(self, up_height_px: int) -> float:
         """The camera's tilt below level at this frame: from the horizon seen in it when there
@@ -221,6 +251,25 @@ class HueDetector:
         v = getattr(self, "_value", None)
         if v is None or v.shape[:2] != self._last_shape:
             return True  # IR mode or no value image: nothing to judge with
+        below, side, size = self._neck_strips(v, blob_roi, mounting)
+        if size < self.params.neck_min_width_px or below.size == 0 or side.size == 0:
+            return True
+        return float(np.median(below)) < self.params.neck_darkness * float(np.median(side))
+
+    def _neck_ratio(
+        self, v: NDArray[np.uint8], blob_roi: tuple[int, int, int, int], mounting: Mounting
+    ) -> float:
+        """The median brightness just below the blob over the water's beside it (1: unknown)."""
+        below, side, _ = self._neck_strips(v, blob_roi, mounting)
+        if below.size == 0 or side.size == 0:
+            return 1.0
+        return median_u8(below) / max(median_u8(side), 1.0)
+
+    @staticmethod
+    def _neck_strips(
+        v: NDArray[np.uint8], blob_roi: tuple[int, int, int, int], mounting: Mounting
+    ) -> tuple[NDArray[np.uint8], NDArray[np.uint8], int]:
+        """The brightness just below the blob (upright), beside it, and the blob's width."""
         x, y, bw, bh = blob_roi
         # upright "below" is +raw x for CW90, -raw x for CCW90, +raw y when upright
         if mounting == Mounting.UPRIGHT:
@@ -244,9 +293,7 @@ class HueDetector:
                     v[y + bh : y + bh + size, x : x + bw].ravel(),
                 ]
             )
-        if size < self.params.neck_min_width_px or below.size == 0 or side.size == 0:
-            return True
-        return float(np.median(below)) < self.params.neck_darkness * float(np.median(side))
+        return below, side, size
 
     def _best_blob(
         self,
@@ -255,61 +302,203 @@ class HueDetector:
         w: int,
         h: int,
         mounting: Mounting,
+        *,
+        learned: bool,
     ) -> BlobDetection | None:
         p = self.params
-        # components only inside the box around every mask pixel (sparse on water), by the
-        # block-based algorithm (BBDT): a third of the default's time, the same components
-        bx, by, bw_all, bh_all = cv2.boundingRect(m)
-        if bw_all == 0:
+        comps = _components(m)
+        if comps is None:
             return None
-        n, _labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-            m[by : by + bh_all, bx : bx + bw_all], 8, cv2.CV_32S, cv2.CCL_GRANA
-        )
-        if n <= 1:
-            return None
-        stats[:, cv2.CC_STAT_LEFT] += bx
-        stats[:, cv2.CC_STAT_TOP] += by
+        labels, offset, stats, order = comps
+        if learned and self._scorer is not None:
+            return self._learned_blob(m, labels, offset, stats, order, roi, w, h, mounting)
         up_w, up_h = imaging.upright_size(w, h, mounting)
-        order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
         passed: list[BlobDetection] = []
-        for k in order[:12]:  # the largest few; everything after is smaller still
+        for k in order[:MAX_CANDIDATES]:  # the largest few; everything after is smaller still
             x, y, bw, bh, area = (int(v) for v in stats[k, :5])
             if area < p.min_area_px:
                 break
-            box = (
-                float(x + roi[0]),
-                float(y + roi[1]),
-                float(x + roi[0] + bw),
-                float(y + roi[1] + bh),
-            )
-            norm = imaging.raw_box_to_norm(box, w, h, mounting)
-            ex, ey = (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2
-            width_up = (norm[2] - norm[0]) * up_w / 2
-            height_up = (norm[3] - norm[1]) * up_h / 2
-            aspect = height_up / max(width_up, 1e-6)
-            if area > p.max_area_high_px and ey > p.high_ey:
-                continue  # a very large blob high in the image: not an aMussel
-            if width_up >= 4 and not p.min_aspect <= aspect <= p.max_aspect:
-                continue  # flat debris, or a long streak of glare
-            if p.geometry_checks:
-                if p.geometry == "calibrated":
-                    if not self._plausible(ey, width_up, aspect, up_h):
-                        continue
-                else:
-                    box_up = imaging.raw_box_to_upright_px(box, w, h, mounting)
-                    if not self._plausible_horizon(box_up, up_w, up_h):
-                        continue
-            if p.neck_check and not self._dark_below((x, y, bw, bh), mounting):
-                continue
-            if p.min_sat_contrast > 0 and not self._stands_out(m, (x, y, bw, bh)):
-                continue
-            passed.append(
-                BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh))))
-            )
+            cand = self._candidate((x, y, bw, bh, area), roi, w, h, mounting)
+            if self._passes(cand, m, (x, y, bw, bh), up_w, up_h, w, h, mounting):
+                passed.append(cand)
         for cand in passed:
             if not any(_reflection_of(cand, other) for other in passed if other is not cand):
                 return cand
         return None
+
+    def _candidate(
+        self,
+        stat: tuple[int, int, int, int, int],
+        roi: tuple[int, int, int, int],
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> BlobDetection:
+        """A component (ROI pixels: x, y, width, height, area) as a detection in the frame."""
+        x, y, bw, bh, area = stat
+        box = (
+            float(x + roi[0]),
+            float(y + roi[1]),
+            float(x + roi[0] + bw),
+            float(y + roi[1] + bh),
+        )
+        norm = imaging.raw_box_to_norm(box, w, h, mounting)
+        ex, ey = (norm[0] + norm[2]) / 2, (norm[1] + norm[3]) / 2
+        return BlobDetection(box, norm, ex, ey, area, float(min(1.0, area / max(1.0, bw * bh))))
+
+    def _passes(
+        self,
+        cand: BlobDetection,
+        m: NDArray[np.uint8],
+        blob_roi: tuple[int, int, int, int],
+        up_w: int,
+        up_h: int,
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> bool:
+        """Every check of the rules (the paper's two heuristics and ours)."""
+        p, norm = self.params, cand.box_norm
+        width_up = (norm[2] - norm[0]) * up_w / 2
+        height_up = (norm[3] - norm[1]) * up_h / 2
+        aspect = height_up / max(width_up, 1e-6)
+        if cand.area_px > p.max_area_high_px and cand.ey_norm > p.high_ey:
+            return False  # a very large blob high in the image: not an aMussel
+        if width_up >= 4 and not p.min_aspect <= aspect <= p.max_aspect:
+            return False  # flat debris, or a long streak of glare
+        if p.geometry_checks:
+            if p.geometry == "calibrated":
+                if not self._plausible(cand.ey_norm, width_up, aspect, up_h):
+                    return False
+            else:
+                box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)
+                if not self._plausible_horizon(box_up, up_w, up_h):
+                    return False
+        if p.neck_check and not self._dark_below(blob_roi, mounting):
+            return False
+        return not (p.min_sat_contrast > 0 and not self._stands_out(m, blob_roi))
+
+    def _learned_blob(
+        self,
+        m: NDArray[np.uint8],
+        labels: NDArray[np.int32],
+        offset: tuple[int, int],
+        stats: NDArray[np.int32],
+        order: NDArray[np.intp],
+        roi: tuple[int, int, int, int],
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> BlobDetection | None:
+        """The best-scored of the largest blobs, when it scores the threshold (scorer.py)."""
+        cands, rows = self.candidate_rows(m, labels, offset, stats, order, roi, w, h, mounting)
+        if not cands:
+            return None
+        assert self._scorer is not None
+        prob = self._scorer.probability(np.asarray(rows, np.float64))
+        best = int(np.argmax(prob))
+        p = self.params
+        floor = self._scorer.threshold if p.score_min is None else p.score_min
+        if prob[best] < floor:
+            return None
+        c = cands[best]
+        return BlobDetection(
+            c.box_raw_px, c.box_norm, c.ex_norm, c.ey_norm, c.area_px, float(prob[best])
+        )
+
+    def candidate_rows(
+        self,
+        m: NDArray[np.uint8],
+        labels: NDArray[np.int32],
+        offset: tuple[int, int],
+        stats: NDArray[np.int32],
+        order: NDArray[np.intp],
+        roi: tuple[int, int, int, int],
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> tuple[list[BlobDetection], list[list[float]]]:
+        """The largest blobs and their rows of ``scorer.FEATURES`` (the trainer reads these)."""
+        p = self.params
+        up_w, up_h = imaging.upright_size(w, h, mounting)
+        sat = np.asarray(self._sat, np.uint8)
+        val = np.asarray(self._value, np.uint8)
+        geometry = Geometry(
+            (p.cap_width_min_m + p.cap_width_max_m) / 2,
+            math.sqrt(p.mast_min_m * p.mast_max_m),
+            p.focal_max_widths,
+        )
+        picked: list[tuple[int, tuple[int, int, int, int, int], BlobDetection, bool]] = []
+        for k in order[:MAX_CANDIDATES]:
+            x, y, bw, bh, area = (int(v) for v in stats[k, :5])
+            if area < p.min_area_px:
+                break
+            cand = self._candidate((x, y, bw, bh, area), roi, w, h, mounting)
+            ok = self._passes(cand, m, (x, y, bw, bh), up_w, up_h, w, h, mounting)
+            picked.append((int(k), (x, y, bw, bh, area), cand, ok))
+        if not picked:
+            return [], []
+        largest = picked[0][1][4]
+        rows: list[list[float]] = []
+        for rank, (k, (x, y, bw, bh, area), cand, ok) in enumerate(picked):
+            inside = (
+                labels[y - offset[1] : y - offset[1] + bh, x - offset[0] : x - offset[0] + bw] == k
+            )
+            vals = val[y : y + bh, x : x + bw][inside]
+            roi_h, roi_w = m.shape[:2]
+            at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
+            box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)
+            base = (
+                None
+                if self.horizon is None
+                else box_up[3] - self.horizon.y_at((box_up[0] + box_up[2]) / 2)
+            )
+            below = any(_reflection_of(cand, other[2]) for other in picked if other[2] is not cand)
+            rows.append(
+                blob_features(
+                    area_px=area,
+                    width_up_px=box_up[2] - box_up[0],
+                    height_up_px=box_up[3] - box_up[1],
+                    fill=area / max(1, bw * bh),
+                    ey_norm=cand.ey_norm,
+                    base_below_horizon_px=base,
+                    up_w=up_w,
+                    up_h=up_h,
+                    rules_pass=ok,
+                    sat=ring_stats(sat, inside, (x, y, bw, bh)),
+                    val=ring_stats(val, inside, (x, y, bw, bh)),
+                    val_std=float(vals.std()) if vals.size else 0.0,
+                    neck_ratio=self._neck_ratio(val, (x, y, bw, bh), mounting),
+                    at_edge=at_edge,
+                    rank=rank,
+                    area_largest_px=largest,
+                    below_another=below,
+                    n_candidates=len(picked),
+                    geometry=geometry,
+                )
+            )
+        return [c[2] for c in picked], rows
+
+
+def _components(
+    m: NDArray[np.uint8],
+) -> tuple[NDArray[np.int32], tuple[int, int], NDArray[np.int32], NDArray[np.intp]] | None:
+    """The mask's components: labels (of the window at ``offset``), stats in ROI pixels and
+    the labels by area, largest first; None when the mask is empty."""
+    # components only inside the box around every mask pixel (sparse on water), by the
+    # block-based algorithm (BBDT): a third of the default's time, the same components
+    bx, by, bw_all, bh_all = cv2.boundingRect(m)
+    if bw_all == 0:
+        return None
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        m[by : by + bh_all, bx : bx + bw_all], 8, cv2.CV_32S, cv2.CCL_GRANA
+    )
+    if n <= 1:
+        return None
+    stats[:, cv2.CC_STAT_LEFT] += bx
+    stats[:, cv2.CC_STAT_TOP] += by
+    order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
+    return np.asarray(labels, np.int32), (bx, by), np.asarray(stats, np.int32), order
 
 
 def _reflection_of(cand: BlobDetection, other: BlobDetection) -> bool:

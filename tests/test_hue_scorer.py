@@ -1,0 +1,190 @@
+"""The hue detector's learned blob selection (``selection = "learned"``) and the tool that
+trains it, ``swarmdock train-hue-scorer``, on frames our renderers draw."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarmdock.schemas import messages as m
+from swarmdock.services.hue.detector import HueDetector
+from swarmdock.services.hue.params import HueParams
+from swarmdock.services.hue.scorer import FEATURES, SHIPPED_SCORER, BlobScorer, ScorerError
+from swarmdock.sim.render import Appearance, Renderer
+from swarmdock.tools import dataset
+from swarmdock.tools.evaluate import FrameResult, frame_metrics
+
+from .conftest import heavy, swarmdock_cli
+from .test_perception import scene
+
+LEARNED = HueParams(selection="learned")
+
+
+@pytest.fixture(scope="module")
+def lake_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """80 fresh frames of the lake camera: red and orange distractors beside the caps (seed
+    apart from the shipped scorer's training sets and the README's evaluation sets)."""
+    root = tmp_path_factory.mktemp("lake")
+    assert dataset.entry(["--source", "lake", "--out", str(root), "--count", "80", "--seed",
+                          "626262", "--quiet"]) == 0  # fmt: skip
+    return root
+
+
+def figures(params: HueParams, root: Path) -> dict[str, float]:
+    import cv2
+
+    det = HueDetector(params)
+    results = []
+    for s in dataset.read(root):
+        d = det.detect(cv2.imread(str(s.image_path)), m.Mounting.UPRIGHT)
+        results.append(FrameResult(s, [] if d is None else [(*d.box_raw_px, d.score)]))
+    return frame_metrics(results, decision_threshold=0.0, bands=False)
+
+
+def test_the_shipped_scorer_loads_and_scores_probabilities() -> None:
+    scorer = BlobScorer.load(SHIPPED_SCORER)
+    assert tuple(scorer.spec.features) == FEATURES and 0 < scorer.threshold < 1
+    rows = np.zeros((3, len(FEATURES)))
+    rows[1, FEATURES.index("rules_pass")] = 1.0
+    p = scorer.probability(rows)
+    assert p.shape == (3,) and np.all((p > 0) & (p < 1))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_learned_selection_finds_the_twins_cap_under_random_appearance(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    r = Renderer(seed=seed, appearance=Appearance.random(rng))
+    north, east = float(rng.uniform(1.0, 5.0)), float(rng.uniform(-0.3, 0.3))
+    out = r.render(scene([(north, east * north)]))
+    (gt,) = out.truths
+    found = HueDetector(LEARNED).detect(out.raw, m.Mounting.CW90)
+    assert found is not None and found.score >= BlobScorer.load(SHIPPED_SCORER).threshold
+    x0, y0, x1, y1 = gt.box_norm
+    assert x0 - 0.01 <= found.ex_norm <= x1 + 0.01 and y0 - 0.01 <= found.ey_norm <= y1 + 0.01
+
+
+def test_the_learned_selection_beats_the_rules_among_distractors(lake_set: Path) -> None:
+    """On lake frames the rules' largest plausible blob is often a red float, and they fire on
+    over a quarter of the empty frames; the scorer fires on far fewer, and its success less
+    false alarms (the rule it was trained for) is clearly higher. On these 80 frames: 62.9 %
+    found at 28.6 % false alarms, against 57.1 % at 8.6 %."""
+    rules, learned = figures(HueParams(), lake_set), figures(LEARNED, lake_set)
+
+    def objective(f: dict[str, float]) -> float:
+        return f["success_rate"] - f["false_positive_rate"]
+
+    assert learned["false_positive_rate"] <= rules["false_positive_rate"] / 2, (rules, learned)
+    assert objective(learned) >= objective(rules) + 0.1, (rules, learned)
+
+
+def test_the_rules_stay_the_default_and_ir_ignores_the_selection() -> None:
+    assert HueParams().selection == "rules"
+    frame = np.zeros((480, 640), np.uint8)
+    frame[300:320, 300:320] = 250
+    found = HueDetector(LEARNED).detect_ir(frame, m.Mounting.UPRIGHT)
+    assert found is not None and found.score == pytest.approx(1.0)  # the rules' fill score
+
+
+@pytest.mark.parametrize(
+    ("content", "said"),
+    [
+        ("not json", "not JSON"),
+        ('{"format": "swarmdock-hue-scorer/1"}', "not a hue scorer: features"),
+        (
+            json.dumps(
+                {
+                    "format": "swarmdock-hue-scorer/1",
+                    "features": ["a", "b"],
+                    "networks": [
+                        {
+                            "mean": [0, 0],
+                            "scale": [1, 1],
+                            "layers": [{"weight": [[1, 1]], "bias": [0]}],
+                        }
+                    ],
+                    "threshold": 0.5,
+                }
+            ),
+            "made for the features ['a', 'b']",
+        ),
+        (
+            json.dumps(
+                {
+                    "format": "swarmdock-hue-scorer/1",
+                    "features": list(FEATURES),
+                    "networks": [
+                        {
+                            "mean": [0.0],
+                            "scale": [1.0],
+                            "layers": [{"weight": [[1.0]], "bias": [0]}],
+                        }
+                    ],
+                    "threshold": 0.5,
+                }
+            ),
+            "mean and scale need",
+        ),
+    ],
+)
+def test_a_bad_scorer_file_is_refused_naming_the_file_when_the_detector_starts(
+    tmp_path: Path, content: str, said: str
+) -> None:
+    path = tmp_path / "scorer.json"
+    path.write_text(content)
+    with pytest.raises(ScorerError) as err:
+        HueDetector(HueParams(selection="learned", scorer_path=str(path)))
+    assert str(path) in str(err.value) and said in str(err.value)
+    with pytest.raises(ScorerError, match="cannot read the hue scorer"):
+        BlobScorer.load(tmp_path / "missing.json")
+
+
+@heavy  # torch training on rendered frames
+def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_path: Path) -> None:
+    out = tmp_path / "scorer.json"
+    r = swarmdock_cli(
+        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(out), "--members", "2",
+        "--epochs", "300", "--hidden", "8", "--seed", "4", "--quiet", "--json",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    (row,) = result["sets"]
+    assert row["training"]["frames"] == 56 and row["held_out"]["frames"] == 24
+    assert result["rows_on_caps"] > 10 and result["rows"] > result["rows_on_caps"]
+    written = json.loads(out.read_text())
+    assert len(written["networks"]) == 2 and written["threshold"] == result["threshold"]
+    assert written["meta"]["datasets"] == [str(lake_set)]
+    # the detector runs it, and on its own training frames it beats the rules
+    fitted = figures(HueParams(selection="learned", scorer_path=str(out)), lake_set)
+    rules = figures(HueParams(), lake_set)
+    assert fitted["success_rate"] - fitted["false_positive_rate"] > (
+        rules["success_rate"] - rules["false_positive_rate"]
+    )
+    # the same frames and seed give the same file
+    again = tmp_path / "again.json"
+    r2 = swarmdock_cli(
+        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(again), "--members", "2",
+        "--epochs", "300", "--hidden", "8", "--seed", "4", "--quiet",
+    )  # fmt: skip
+    assert r2.returncode == 0, r2.stderr
+    assert json.loads(again.read_text())["networks"] == written["networks"]
+
+
+@pytest.mark.parametrize(
+    ("args", "said"),
+    [
+        (["--dataset", "/nonexistent/set"], "/nonexistent/set"),
+        (["--members", "0"], "--members >= 1"),
+        (["--holdout", "1"], "0 < --holdout < 1"),
+        (["--set", "sat_min=lots"], "--set sat_min:"),
+    ],
+)
+def test_train_hue_scorer_refuses_bad_arguments_with_exit_2(
+    lake_set: Path, tmp_path: Path, args: list[str], said: str
+) -> None:
+    base = [] if "--dataset" in args else ["--dataset", str(lake_set)]
+    r = swarmdock_cli("train-hue-scorer", *base, *args, "--out", str(tmp_path / "s.json"))
+    assert r.returncode == 2 and said in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "s.json").exists()
