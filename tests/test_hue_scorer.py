@@ -21,6 +21,7 @@ from .conftest import heavy, swarmdock_cli
 from .test_perception import scene
 
 LEARNED = HueParams(selection="learned")
+RULES = HueParams(selection="rules")
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +72,7 @@ def test_the_learned_selection_beats_the_rules_among_distractors(lake_set: Path)
     over a quarter of the empty frames; the scorer fires on far fewer, and its success less
     false alarms (the rule it was trained for) is clearly higher. On these 80 frames: 62.9 %
     found at 28.6 % false alarms, against 57.1 % at 8.6 %."""
-    rules, learned = figures(HueParams(), lake_set), figures(LEARNED, lake_set)
+    rules, learned = figures(RULES, lake_set), figures(LEARNED, lake_set)
 
     def objective(f: dict[str, float]) -> float:
         return f["success_rate"] - f["false_positive_rate"]
@@ -80,8 +81,8 @@ def test_the_learned_selection_beats_the_rules_among_distractors(lake_set: Path)
     assert objective(learned) >= objective(rules) + 0.1, (rules, learned)
 
 
-def test_the_rules_stay_the_default_and_ir_ignores_the_selection() -> None:
-    assert HueParams().selection == "rules"
+def test_the_learned_selection_is_the_default_and_ir_ignores_it() -> None:
+    assert HueParams().selection == "learned"
     frame = np.zeros((480, 640), np.uint8)
     frame[300:320, 300:320] = 250
     found = HueDetector(LEARNED).detect_ir(frame, m.Mounting.UPRIGHT)
@@ -158,7 +159,7 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
     assert written["meta"]["datasets"] == [str(lake_set)]
     # the detector runs it, and on its own training frames it beats the rules
     fitted = figures(HueParams(selection="learned", scorer_path=str(out)), lake_set)
-    rules = figures(HueParams(), lake_set)
+    rules = figures(RULES, lake_set)
     assert fitted["success_rate"] - fitted["false_positive_rate"] > (
         rules["success_rate"] - rules["false_positive_rate"]
     )

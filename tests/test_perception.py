@@ -165,10 +165,11 @@ def test_hue_detector_on_empty_water_and_on_flat_debris() -> None:
     assert det.detect(Renderer(seed=2).render(scene([])).raw, m.Mounting.CW90) is None
     near_debris = Renderer(seed=2).render(scene([], debris=[(1.2, 0.1)])).raw
     assert det.detect(near_debris, m.Mounting.CW90) is None  # flat, too small for a cap there
-    assert (
-        HueDetector(HueParams(geometry_checks=False)).detect(near_debris, m.Mounting.CW90)
-        is not None
-    )
+    # the rules' perspective checks are what reject it there: without them the rules take it
+    rules = HueParams(selection="rules")
+    assert HueDetector(rules).detect(near_debris, m.Mounting.CW90) is None
+    unchecked = rules.model_copy(update={"geometry_checks": False})
+    assert HueDetector(unchecked).detect(near_debris, m.Mounting.CW90) is not None
 
 
 def test_hue_detector_ignores_the_sky_strip_and_prefers_the_cap_over_its_reflection() -> None:

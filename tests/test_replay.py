@@ -307,3 +307,25 @@ def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path)
     assert figures(runs[3], truth, 10.0, fusion=fusion)["fused"]["acquire_s"] is not None
     bad = swarmdock_cli("replay", str(video), "--persist-frames", "1")
     assert bad.returncode == 2 and "--persist-frames 1: 1 frame is no persistence" in bad.stderr
+
+
+def test_replay_runs_the_hue_detector_a_vehicle_file_sets(
+    recording: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """``--config``'s ``[services.hue.params]`` (what ``calibrate-hue`` writes) is the hue
+    detector the replay runs: a smallest blob larger than any cap finds nothing; a bad value
+    is said."""
+    video, truth = recording
+    config = tmp_path / "vehicle.toml"
+    config.write_text("[services.hue.params]\nmin_area_px = 100000\n")
+    r = swarmdock_cli(
+        "replay", str(video), "--mounting", "cw90", "--truth", str(truth), "--config",
+        str(config), "--json", timeout_s=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["figures"]["hue"]["found_visible"] == 0
+    assert doc["figures"]["nn"]["found_visible"] >= 20  # the network is not the hue's to set
+    config.write_text("[services.hue.params]\nselection = 'guess'\n")
+    bad = swarmdock_cli("replay", str(video), "--mounting", "cw90", "--config", str(config))
+    assert bad.returncode == 2 and "params.selection" in bad.stderr, bad.stderr

@@ -59,7 +59,9 @@ from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import level_ey
+from swarmdock.services.hue.config import HueSettings
 from swarmdock.services.hue.detector import HueDetector
+from swarmdock.services.hue.params import HueParams
 from swarmdock.services.nn.config import NnSettings, persist_frames_problem
 from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
@@ -221,6 +223,15 @@ def fusion_settings(config: Path) -> FusionSettings:
         raise ToolError(str(exc)) from None
 
 
+def hue_params_of(config: Path) -> HueParams:
+    """The hue detector's parameters in a vehicle file (``[services.hue.params]``, as
+    ``calibrate-hue`` writes them), or :class:`ToolError` saying what is wrong with it."""
+    try:
+        return load(HueSettings, file=config, environ={}, service="hue").params
+    except SettingsError as exc:
+        raise ToolError(str(exc)) from None
+
+
 def frame_ns(index: int, fps: float) -> int:
     """A file's frame ``index`` on its media timeline (never 0)."""
     return int(round(index / fps * 1e9)) + 1
@@ -239,6 +250,7 @@ def replay(
     on_frame: Callable[[np.ndarray, float, dict[str, Any]], None] | None = None,
     detections: list[dict[str, m.Detection]] | None = None,
     persist_frames: int = PERSIST_FRAMES,
+    hue_params: HueParams | None = None,
 ) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
@@ -246,13 +258,14 @@ def replay(
     the detector alone); ``on_frame(image, fps, entry)``: called with each frame as it is
     replayed (a recording); ``detections``: each frame's detections are appended to it (to
     fuse again with :func:`refuse`); ``persist_frames``: the nn service's setting (0: each
-    frame's own decision, as on stills)."""
+    frame's own decision, as on stills); ``hue_params``: the hue detector's (default: the
+    service's defaults)."""
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
-    hue = HueDetector()
+    hue = HueDetector(hue_params)
     nn = StreamDetector(OnnxDetector(model, verifier=verifier), persist_frames)
     fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
     frames: list[dict[str, Any]] = []
@@ -542,7 +555,8 @@ def entry(argv: list[str]) -> int:
         "--config",
         type=Path,
         help="the aPad's vehicle file: its [services.fusion] section (camera calibration, "
-        "filter) replaces the twin's defaults",
+        "filter) replaces the twin's defaults, and its [services.hue.params] the hue "
+        "detector's (as calibrate-hue writes them)",
     )
     parser.add_argument("--model", type=Path, default=SHIPPED_MODEL, help="ONNX detector")
     parser.add_argument(
@@ -585,6 +599,7 @@ def entry(argv: list[str]) -> int:
         truth = read_truth(args.truth) if args.truth else None
         imu = read_imu(args.imu) if args.imu else None
         fusion = fusion_settings(args.config) if args.config else None
+        hue_params = hue_params_of(args.config) if args.config else None
         recording = (
             ReplayRecording(args.rrd, mounting=args.mounting, truth=truth) if args.rrd else None
         )
@@ -601,6 +616,7 @@ def entry(argv: list[str]) -> int:
                 imu=imu,
                 on_frame=recording.add if recording is not None else None,
                 persist_frames=args.persist_frames,
+                hue_params=hue_params,
             )
             fig = figures(frames, truth, fps, fusion=fusion) if truth is not None else None
             if recording is not None and fig is not None:

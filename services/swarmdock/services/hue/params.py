@@ -71,10 +71,11 @@ class HueParams(BaseModel):
     #: a cap's mean saturation exceeds the median of the ring around it by at least this much
     #: (0 = off): red-tinted water at dusk and dull red pads fail it
     min_sat_contrast: float = Field(default=0.0, ge=0.0, le=255.0)
-    #: which blob is the cap: "rules" (the largest that passes every check above, the
-    #: paper's way) or "learned" (each of the largest blobs scored by a small model trained
-    #: on our renderers' frames, ``scorer.py``; the best one when it scores ``score_min``)
-    selection: Literal["rules", "learned"] = "rules"
+    #: which blob is the cap: "learned" (each of the largest blobs scored by a small model
+    #: trained on our renderers' frames, ``scorer.py``, the checks above among its inputs;
+    #: the best one when it scores ``score_min``; the default since stop 51) or "rules"
+    #: (the largest that passes every check, the paper's way)
+    selection: Literal["rules", "learned"] = "learned"
     #: learned selection: the scorer's JSON file ("" = the shipped one)
     scorer_path: str = ""
     #: learned selection: the lowest score that is a detection (None = the file's threshold)
