@@ -180,12 +180,13 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
         (["--members", "0"], "--members >= 1"),
         (["--holdout", "1"], "0 < --holdout < 1"),
         (["--set", "sat_min=lots"], "--set sat_min:"),
+        (["--out", "/proc/no/scorer.json"], "--out /proc/no: cannot create it"),
     ],
 )
 def test_train_hue_scorer_refuses_bad_arguments_with_exit_2(
     lake_set: Path, tmp_path: Path, args: list[str], said: str
 ) -> None:
     base = [] if "--dataset" in args else ["--dataset", str(lake_set)]
-    r = swarmdock_cli("train-hue-scorer", *base, *args, "--out", str(tmp_path / "s.json"))
+    r = swarmdock_cli("train-hue-scorer", *base, "--out", str(tmp_path / "s.json"), *args)
     assert r.returncode == 2 and said in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "s.json").exists()

@@ -133,8 +133,10 @@ def test_horizon_roi_keeps_a_cap_in_the_upper_quarter() -> None:
     waves = cv2.GaussianBlur(rng.normal(0, 60, (h - 60, w)).astype(np.float32), (0, 0), 3)
     img[60:] = np.clip(img[60:] + waves[..., None], 0, 255).astype(np.uint8)
     cv2.rectangle(img, (300, 90), (316, 100), (20, 20, 220), -1)  # a red cap at row ~95 (< 120)
-    fixed = HueDetector(HueParams(roi_mode="fixed", geometry_checks=False))
-    follow = HueDetector(HueParams(geometry_checks=False))
+    # the ROI is what is tested: the rules choose the blob (the learned selection doubts a
+    # flat painted rectangle, rightly: no cap looks like one)
+    fixed = HueDetector(HueParams(roi_mode="fixed", geometry_checks=False, selection="rules"))
+    follow = HueDetector(HueParams(geometry_checks=False, selection="rules"))
     assert fixed.detect(img, m.Mounting.UPRIGHT) is None
     d = follow.detect(img, m.Mounting.UPRIGHT)
     assert d is not None and 295 <= (d.box_raw_px[0] + d.box_raw_px[2]) / 2 <= 320

@@ -4,8 +4,10 @@ labelled frames (``swarmdock.services.hue.scorer``).
 Every frame of every ``--dataset`` goes through the hue detector's mask once; each of its
 largest blobs becomes a row of ``scorer.FEATURES``, labelled 1 when its centre lies on a cap
 (``eval-detector``'s rule: the box grown by 25 %) and 0 otherwise (a blob on a difficult cap
-only is left out: neither answer is wrong there). A small network (``--hidden`` ReLU units, 0
-for a logistic regression) learns them in PyTorch, full batch, seeded. The frames are split
+only is left out: neither answer is wrong there). ``--members`` small networks (``--hidden``
+ReLU units, 0 for a logistic regression; seeds ``--seed``, +1000, ...) learn them in PyTorch,
+full batch, and the detector averages their logits (one network's choice varies with its seed
+more than the ensemble's). The frames are split
 by a seeded draw per set into a training part and a held-out part; the threshold is the one
 with the best mean over the sets of *success - fp_weight x false-positive rate* (the
 detector's frame-level figures with the best blob of each frame) on the training part, and
@@ -26,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from swarmdock.schemas.errors import SwarmdockError
+from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import add_mounting_option, centre_hits, mounting_of
 
@@ -261,6 +264,14 @@ def entry(argv: list[str]) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args(argv)
+    make_dir(parser, args.out.parent, "--out")  # before the work, not after it
+    try:
+        import torch  # noqa: F401  (said before any frame is read)
+    except ModuleNotFoundError:
+        print(
+            "swarmdock train-hue-scorer: needs torch (pip install -e '.[train]')", file=sys.stderr
+        )
+        return 2
     try:
         if args.hidden < 0 or args.epochs < 1 or args.members < 1 or not 0 < args.holdout < 1:
             raise ToolError("--hidden >= 0, --epochs >= 1, --members >= 1 and 0 < --holdout < 1")
@@ -282,7 +293,7 @@ def entry(argv: list[str]) -> int:
             members=args.members,
             weight_decay=args.weight_decay,
         )
-    except (ToolError, SwarmdockError) as exc:
+    except (ToolError, SwarmdockError, OSError) as exc:
         print(f"swarmdock train-hue-scorer: {exc}", file=sys.stderr)
         return 2
     spec = result.pop("scorer")
@@ -300,10 +311,13 @@ def entry(argv: list[str]) -> int:
     }
     for row, path in zip(meta["sets"], args.dataset, strict=True):
         row["dataset"] = str(path)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(spec.model_copy(update={"meta": meta}).model_dump(), indent=1) + "\n"
-    )
+    try:
+        args.out.write_text(
+            json.dumps(spec.model_copy(update={"meta": meta}).model_dump(), indent=1) + "\n"
+        )
+    except OSError as exc:
+        print(f"swarmdock train-hue-scorer: --out {args.out}: {exc}", file=sys.stderr)
+        return 2
     summary = {"out": str(args.out), "threshold": result["threshold"], **meta}
     if args.json:
         print(json.dumps(summary))

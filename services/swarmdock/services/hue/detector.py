@@ -1,9 +1,10 @@
 """The paper's hue-thresholding detector, on the raw (unrotated) frame.
 
 ROI crop -> HSV -> CLAHE on V -> red around hue 0/180, saturated and bright (the paper's two
-``inRange``, computed a channel at a time) -> connected components -> the largest blob that
-passes the heuristics (minimum size; no large blob high in the image; a plausible aspect;
-perspective). The paper's ROI drops the upper 25 % of the upright
+``inRange``, computed a channel at a time) -> connected components -> by default the blob a
+small learned model scores best among the largest (``scorer.py``: the checks below are among
+its inputs), else (``selection = "rules"``) the largest blob that passes the heuristics
+(minimum size; no large blob high in the image; a plausible aspect; perspective). The paper's ROI drops the upper 25 % of the upright
 image; by default the ROI instead starts just above the horizon found in the frame
 (``swarmdock.edge.horizon``), and the perspective checks count rows from that horizon over a
 range of mast heights and lenses, so no camera calibration is needed. The legacy IR mode
