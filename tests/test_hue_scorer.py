@@ -3,6 +3,7 @@ trains it, ``swarmdock train-hue-scorer``, on frames our renderers draw."""
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -12,7 +13,13 @@ import pytest
 from swarmdock.schemas import messages as m
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.hue.params import HueParams
-from swarmdock.services.hue.scorer import FEATURES, SHIPPED_SCORER, BlobScorer, ScorerError
+from swarmdock.services.hue.scorer import (
+    FEATURES,
+    SHIPPED_SCORER,
+    BlobScorer,
+    ScorerError,
+    ScorerFile,
+)
 from swarmdock.sim.render import Appearance, Renderer
 from swarmdock.tools import dataset
 from swarmdock.tools.evaluate import FrameResult, frame_metrics
@@ -52,6 +59,39 @@ def test_the_shipped_scorer_loads_and_scores_probabilities() -> None:
     rows[1, FEATURES.index("rules_pass")] = 1.0
     p = scorer.probability(rows)
     assert p.shape == (3,) and np.all((p > 0) & (p < 1))
+
+
+@pytest.mark.parametrize("hidden", [True, False])
+def test_the_ensemble_folded_into_one_network_scores_what_its_members_do(hidden: bool) -> None:
+    """The detector runs the members as one network (standardisation folded in, the first
+    layers side by side); the file's members, one by one, give the same probabilities."""
+    rng = np.random.default_rng(3)
+    n = len(FEATURES)
+
+    def net() -> dict[str, object]:
+        dims = [n, 6, 1] if hidden else [n, 1]
+        layers = [
+            {"weight": rng.normal(0, 1, (o, i)).tolist(), "bias": rng.normal(0, 1, o).tolist()}
+            for i, o in itertools.pairwise(dims)
+        ]
+        return {
+            "mean": rng.normal(0, 1, n).tolist(),
+            "scale": rng.uniform(0.5, 2, n).tolist(),
+            "layers": layers,
+        }
+
+    spec = ScorerFile.model_validate(
+        {
+            "format": "swarmdock-hue-scorer/1",
+            "features": list(FEATURES),
+            "networks": [net() for _ in range(3)],
+            "threshold": 0.5,
+        }
+    )
+    scorer = BlobScorer(spec)
+    x = rng.normal(0, 2, (50, n))
+    assert np.allclose(scorer.probability(x), scorer.members_probability(x), rtol=0, atol=1e-12)
+    assert 0.05 < float(np.mean(scorer.probability(x) > 0.5)) < 0.95  # not all one answer
 
 
 @pytest.mark.parametrize("seed", range(4))

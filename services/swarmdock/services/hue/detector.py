@@ -30,7 +30,7 @@ from swarmdock.services.hue.scorer import (
     Geometry,
     blob_features,
     median_u8,
-    ring_stats,
+    ring_median,
     scorer_at,
 )
 
@@ -444,8 +444,11 @@ class HueDetector:
         for rank, (k, (x, y, bw, bh, area), cand, ok) in enumerate(picked):
             inside = (
                 labels[y - offset[1] : y - offset[1] + bh, x - offset[0] : x - offset[0] + bw] == k
+            ).view(np.uint8)  # a mask OpenCV takes (a component is never empty)
+            sat_mean = cv2.mean(sat[y : y + bh, x : x + bw], inside)[0]
+            val_mean, val_std = (
+                float(v[0, 0]) for v in cv2.meanStdDev(val[y : y + bh, x : x + bw], mask=inside)
             )
-            vals = val[y : y + bh, x : x + bw][inside]
             roi_h, roi_w = m.shape[:2]
             at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
             box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)
@@ -466,9 +469,9 @@ class HueDetector:
                     up_w=up_w,
                     up_h=up_h,
                     rules_pass=ok,
-                    sat=ring_stats(sat, inside, (x, y, bw, bh)),
-                    val=ring_stats(val, inside, (x, y, bw, bh)),
-                    val_std=float(vals.std()) if vals.size else 0.0,
+                    sat=(sat_mean, ring_median(sat, (x, y, bw, bh))),
+                    val=(val_mean, ring_median(val, (x, y, bw, bh))),
+                    val_std=val_std,
                     neck_ratio=self._neck_ratio(val, (x, y, bw, bh), mounting),
                     at_edge=at_edge,
                     rank=rank,

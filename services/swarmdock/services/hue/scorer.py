@@ -141,6 +141,7 @@ class BlobScorer:
             )
             for net in spec.networks
         ]
+        self._folded = self._fold()
 
     @classmethod
     def load(cls, path: Path) -> BlobScorer:
@@ -160,6 +161,16 @@ class BlobScorer:
 
     def probability(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """Each row's probability of lying on a cap (the networks' mean logit)."""
+        if self._folded is None:
+            return self.members_probability(x)
+        w1, b1, w2, b2 = self._folded
+        z = np.asarray(x, np.float64) @ w1.T + b1
+        if w2 is not None:
+            z = np.maximum(z, 0.0) @ w2.T + b2
+        return _sigmoid(z[:, 0])
+
+    def members_probability(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The same, network by network as the file has them (what the folded form is held to)."""
         logit = np.zeros(len(x))
         for mean, scale, layers in self._nets:
             z = (np.asarray(x, np.float64) - mean) / scale
@@ -168,8 +179,39 @@ class BlobScorer:
                 if i < len(layers) - 1:
                     z = np.maximum(z, 0.0)
             logit += z[:, 0]
-        logit = np.clip(logit / len(self._nets), -40.0, 40.0)
-        return np.asarray(1.0 / (1.0 + np.exp(-logit)), np.float64)
+        return _sigmoid(logit / len(self._nets))
+
+    def _fold(self) -> tuple[Any, Any, Any, Any] | None:
+        """The ensemble as one network: each member's standardisation folded into its first
+        layer, the first layers side by side, the second ones averaged; a frame's blobs then
+        cost two products instead of ten (the same function; rounding aside). None where the
+        members are not all one or two layers deep."""
+        depths = {len(layers) for _, _, layers in self._nets}
+        if depths not in ({1}, {2}):
+            return None
+        k = len(self._nets)
+        firsts = []
+        for mean, scale, layers in self._nets:
+            w, b = layers[0]
+            w_std = w / scale
+            firsts.append((w_std, b - w_std @ mean))
+        if depths == {1}:
+            return (
+                sum(w for w, _ in firsts) / k,
+                sum(b for _, b in firsts) / k,
+                None,
+                None,
+            )
+        w1 = np.vstack([w for w, _ in firsts])
+        b1 = np.concatenate([b for _, b in firsts])
+        w2 = np.hstack([layers[1][0] for _, _, layers in self._nets]) / k
+        b2 = np.asarray([sum(float(layers[1][1][0]) for _, _, layers in self._nets) / k])
+        return w1, b1, w2, b2
+
+
+def _sigmoid(logit: NDArray[np.float64]) -> NDArray[np.float64]:
+    z = np.clip(logit, -40.0, 40.0)
+    return np.asarray(1.0 / (1.0 + np.exp(-z)), np.float64)
 
 
 _CACHE: dict[str, BlobScorer] = {}
@@ -202,28 +244,25 @@ def median_u8(values: NDArray[np.uint8]) -> float:
     return (lo + hi) / 2
 
 
-def ring_stats(
-    plane: NDArray[np.uint8], inside: NDArray[np.bool_], box: tuple[int, int, int, int]
-) -> tuple[float, float]:
-    """(mean inside the blob, median of the ring around its box) of one channel."""
+def ring_median(plane: NDArray[np.uint8], box: tuple[int, int, int, int]) -> float:
+    """The median of one channel over the ring around a blob's box (a pad of half its size),
+    from histograms: the window's less the box's (no mask, no copy of the ring); the box's
+    own mean when the ring is empty."""
     x, y, bw, bh = box
     pad = max(2, (bw + bh) // 2)
     ya, yb = max(0, y - pad), min(plane.shape[0], y + bh + pad)
     xa, xb = max(0, x - pad), min(plane.shape[1], x + bw + pad)
     in_box = plane[y : y + bh, x : x + bw]
-    blob = in_box[inside]
-    mean_in = float(blob.mean()) if blob.size else 0.0
-    # the ring's histogram: the window's less the box's (no mask, no copy of the ring)
     ring = np.bincount(plane[ya:yb, xa:xb].ravel(), minlength=256) - np.bincount(
         in_box.ravel(), minlength=256
     )
     n = int(ring.sum())
     if n == 0:
-        return mean_in, mean_in
+        return float(in_box.mean())
     counts = np.cumsum(ring)
     lo = int(np.searchsorted(counts, (n - 1) // 2, side="right"))
     hi = int(np.searchsorted(counts, n // 2, side="right"))
-    return mean_in, (lo + hi) / 2
+    return (lo + hi) / 2
 
 
 def blob_features(
