@@ -59,6 +59,10 @@ SEARCH_SPACE: dict[str, tuple[Any, ...]] = {
     "width_ratio_max": ("float", 1.3, 4.0),
     "min_height_excess": ("float", 0.0, 0.4),
     "min_sat_contrast": ("float", 0.0, 80.0),
+    # which blob is the cap (stop 51): the learned scorer's or the rules' choice, and the
+    # score from which the scorer's best blob is a detection
+    "selection": ("choice", ("learned", "rules")),
+    "score_min": ("float", 0.3, 0.95),
 }
 
 
@@ -151,6 +155,10 @@ def defaults_in_space(fixed: dict[str, Any]) -> dict[str, Any]:
         if name in fixed:
             continue
         v = getattr(base, name)
+        if name == "score_min" and v is None:  # the scorer's own threshold
+            from swarmdock.services.hue.scorer import scorer_at
+
+            v = scorer_at(base.scorer_path).threshold
         out[name] = v if spec[0] == "choice" else min(max(v, spec[1]), spec[2])
     return out
 
