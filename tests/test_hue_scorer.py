@@ -20,12 +20,10 @@ from swarmdock.services.hue.scorer import (
     ScorerError,
     ScorerFile,
 )
-from swarmdock.sim.render import Appearance, Renderer
 from swarmdock.tools import dataset
 from swarmdock.tools.evaluate import FrameResult, frame_metrics
 
 from .conftest import heavy, swarmdock_cli
-from .test_perception import scene
 
 LEARNED = HueParams(selection="learned")
 RULES = HueParams(selection="rules")
@@ -92,19 +90,6 @@ def test_the_ensemble_folded_into_one_network_scores_what_its_members_do(hidden:
     x = rng.normal(0, 2, (50, n))
     assert np.allclose(scorer.probability(x), scorer.members_probability(x), rtol=0, atol=1e-12)
     assert 0.05 < float(np.mean(scorer.probability(x) > 0.5)) < 0.95  # not all one answer
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_the_learned_selection_finds_the_twins_cap_under_random_appearance(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    r = Renderer(seed=seed, appearance=Appearance.random(rng))
-    north, east = float(rng.uniform(1.0, 5.0)), float(rng.uniform(-0.3, 0.3))
-    out = r.render(scene([(north, east * north)]))
-    (gt,) = out.truths
-    found = HueDetector(LEARNED).detect(out.raw, m.Mounting.CW90)
-    assert found is not None and found.score >= BlobScorer.load(SHIPPED_SCORER).threshold
-    x0, y0, x1, y1 = gt.box_norm
-    assert x0 - 0.01 <= found.ex_norm <= x1 + 0.01 and y0 - 0.01 <= found.ey_norm <= y1 + 0.01
 
 
 def test_the_learned_selection_beats_the_rules_among_distractors(lake_set: Path) -> None:

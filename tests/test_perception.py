@@ -101,14 +101,15 @@ def test_renderer_is_reproducible_and_bounded() -> None:
     assert ir.ndim == 2 and ir.max() > 200
 
 
+@pytest.mark.parametrize("selection", ["learned", "rules"])
 @pytest.mark.parametrize("seed", range(6))
-def test_hue_detector_finds_the_cap_under_random_appearance(seed: int) -> None:
+def test_hue_detector_finds_the_cap_under_random_appearance(seed: int, selection: str) -> None:
     rng = np.random.default_rng(seed)
     r = Renderer(seed=seed, appearance=Appearance.random(rng))
     north, east = float(rng.uniform(1.0, 5.0)), float(rng.uniform(-0.3, 0.3))
     out = r.render(scene([(north, east * north)]))
     (gt,) = out.truths
-    found = HueDetector().detect(out.raw, m.Mounting.CW90)
+    found = HueDetector(HueParams(selection=selection)).detect(out.raw, m.Mounting.CW90)
     assert found is not None
     x0, y0, x1, y1 = gt.box_norm
     assert x0 - 0.01 <= found.ex_norm <= x1 + 0.01 and y0 - 0.01 <= found.ey_norm <= y1 + 0.01

@@ -141,9 +141,8 @@ class HueDetector:
         comps = _components(m)
         if comps is None:
             return [], []
-        labels, offset, stats, order = comps
         w, h = frame_bgr.shape[1], frame_bgr.shape[0]
-        return self.candidate_rows(m, labels, offset, stats, order, roi, w, h, mounting)
+        return self.candidate_rows(m, comps, roi, w, h, mounting)
 
     def detect_ir(self, frame: NDArray[np.uint8], mounting: Mounting) -> BlobDetection | None:
         grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
@@ -310,9 +309,9 @@ class HueDetector:
         comps = _components(m)
         if comps is None:
             return None
-        labels, offset, stats, order = comps
         if learned and self._scorer is not None:
-            return self._learned_blob(m, labels, offset, stats, order, roi, w, h, mounting)
+            return self._learned_blob(m, comps, roi, w, h, mounting)
+        stats, order = comps.stats, comps.order
         up_w, up_h = imaging.upright_size(w, h, mounting)
         passed: list[BlobDetection] = []
         for k in order[:MAX_CANDIDATES]:  # the largest few; everything after is smaller still
@@ -382,17 +381,14 @@ class HueDetector:
     def _learned_blob(
         self,
         m: NDArray[np.uint8],
-        labels: NDArray[np.int32],
-        offset: tuple[int, int],
-        stats: NDArray[np.int32],
-        order: NDArray[np.intp],
+        comps: Components,
         roi: tuple[int, int, int, int],
         w: int,
         h: int,
         mounting: Mounting,
     ) -> BlobDetection | None:
         """The best-scored of the largest blobs, when it scores the threshold (scorer.py)."""
-        cands, rows = self.candidate_rows(m, labels, offset, stats, order, roi, w, h, mounting)
+        cands, rows = self.candidate_rows(m, comps, roi, w, h, mounting)
         if not cands:
             return None
         assert self._scorer is not None
@@ -410,10 +406,7 @@ class HueDetector:
     def candidate_rows(
         self,
         m: NDArray[np.uint8],
-        labels: NDArray[np.int32],
-        offset: tuple[int, int],
-        stats: NDArray[np.int32],
-        order: NDArray[np.intp],
+        comps: Components,
         roi: tuple[int, int, int, int],
         w: int,
         h: int,
@@ -421,6 +414,7 @@ class HueDetector:
     ) -> tuple[list[BlobDetection], list[list[float]]]:
         """The largest blobs and their rows of ``scorer.FEATURES`` (the trainer reads these)."""
         p = self.params
+        labels, offset, stats, order = comps.labels, comps.offset, comps.stats, comps.order
         up_w, up_h = imaging.upright_size(w, h, mounting)
         sat = np.asarray(self._sat, np.uint8)
         val = np.asarray(self._value, np.uint8)
@@ -484,11 +478,19 @@ class HueDetector:
         return [c[2] for c in picked], rows
 
 
-def _components(
-    m: NDArray[np.uint8],
-) -> tuple[NDArray[np.int32], tuple[int, int], NDArray[np.int32], NDArray[np.intp]] | None:
-    """The mask's components: labels (of the window at ``offset``), stats in ROI pixels and
-    the labels by area, largest first; None when the mask is empty."""
+@dataclass(frozen=True)
+class Components:
+    """The mask's components: ``labels`` of the window at ``offset`` (ROI pixels), ``stats``
+    in ROI pixels, and the labels by area, largest first (``order``)."""
+
+    labels: NDArray[np.int32]
+    offset: tuple[int, int]
+    stats: NDArray[np.int32]
+    order: NDArray[np.intp]
+
+
+def _components(m: NDArray[np.uint8]) -> Components | None:
+    """The mask's components; None when the mask is empty."""
     # components only inside the box around every mask pixel (sparse on water), by the
     # block-based algorithm (BBDT): a third of the default's time, the same components
     bx, by, bw_all, bh_all = cv2.boundingRect(m)
@@ -502,7 +504,7 @@ def _components(
     stats[:, cv2.CC_STAT_LEFT] += bx
     stats[:, cv2.CC_STAT_TOP] += by
     order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
-    return np.asarray(labels, np.int32), (bx, by), np.asarray(stats, np.int32), order
+    return Components(np.asarray(labels, np.int32), (bx, by), np.asarray(stats, np.int32), order)
 
 
 def _reflection_of(cand: BlobDetection, other: BlobDetection) -> bool:
