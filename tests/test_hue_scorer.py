@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from swarmdock.schemas import messages as m
 from swarmdock.services.hue.detector import HueDetector
@@ -161,10 +162,22 @@ def test_a_bad_scorer_file_is_refused_naming_the_file_when_the_detector_starts(
     path = tmp_path / "scorer.json"
     path.write_text(content)
     with pytest.raises(ScorerError) as err:
-        HueDetector(HueParams(selection="learned", scorer_path=str(path)))
+        BlobScorer.load(path)
     assert str(path) in str(err.value) and said in str(err.value)
+    # as a setting: refused where settings are checked, with the same words
+    with pytest.raises(ValidationError) as bad:
+        HueParams(selection="learned", scorer_path=str(path))
+    assert str(path) in str(bad.value) and said in str(bad.value)
+    HueParams(selection="rules", scorer_path=str(path))  # not read when not used
     with pytest.raises(ScorerError, match="cannot read the hue scorer"):
         BlobScorer.load(tmp_path / "missing.json")
+
+
+def test_the_hue_service_refuses_a_scorer_it_cannot_read_in_one_line(tmp_path: Path) -> None:
+    r = swarmdock_cli("hue", "--set", f"params.scorer_path={tmp_path / 'none.json'}")
+    assert r.returncode == 2, r.stderr
+    assert "invalid HueSettings: params" in r.stderr and "cannot read the hue scorer" in r.stderr
+    assert "Traceback" not in r.stderr
 
 
 @heavy  # torch training on rendered frames

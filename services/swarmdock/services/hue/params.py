@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class HueParams(BaseModel):
@@ -82,3 +82,16 @@ class HueParams(BaseModel):
     score_min: float | None = Field(default=None, ge=0.0, le=1.0)
     #: IR mode: intensity threshold of the reflective tape
     ir_threshold: int = Field(default=200, ge=0, le=255)
+
+    @model_validator(mode="after")
+    def _scorer_loads(self) -> HueParams:
+        """A learned selection whose scorer file cannot be used is a bad setting, said where
+        settings are checked (a service's start, ``--set``), not a crash later."""
+        if self.selection == "learned":
+            from swarmdock.services.hue.scorer import ScorerError, scorer_at
+
+            try:
+                scorer_at(self.scorer_path)
+            except ScorerError as exc:
+                raise ValueError(str(exc)) from None
+        return self
