@@ -113,6 +113,10 @@ def test_a_held_fixed_setting_is_not_searched_and_nothing_better_writes_nothing(
         (["--holdout", "1"], "--holdout must be between 0 and 1"),
         (["--set", "sat_min=lots"], "--set sat_min:"),
         (["--set", "no_such_key=1"], "--set no_such_key:"),
+        (
+            ["--set", "scorer_path=/no/scorer.json"],
+            "--set scorer_path: /no/scorer.json: cannot read",
+        ),
     ],
 )
 def test_bad_arguments_are_refused_in_one_line_with_exit_2(

@@ -135,8 +135,10 @@ def hue_params(overrides: dict[str, str]) -> HueParams:
         return HueParams(**overrides)  # type: ignore[arg-type]
     except ValidationError as exc:
         err = exc.errors()[0]
-        key = ".".join(str(x) for x in err["loc"])
-        raise ToolError(f"--set {key}: {err['msg']}") from None
+        # a check of the whole model (the scorer file) names no one field: the settings given
+        key = ".".join(str(x) for x in err["loc"]) or ", ".join(sorted(overrides)) or "(defaults)"
+        msg = err["msg"].removeprefix("Value error, ")
+        raise ToolError(f"--set {key}: {msg}") from None
 
 
 def add_mounting_option(parser: argparse.ArgumentParser) -> None:
