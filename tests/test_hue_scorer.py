@@ -215,7 +215,7 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
     ("args", "said"),
     [
         (["--dataset", "/nonexistent/set"], "/nonexistent/set"),
-        (["--members", "0"], "--members >= 1"),
+        (["--members", "0"], "--members and --threads >= 1"),
         (["--holdout", "1"], "0 < --holdout < 1"),
         (["--set", "sat_min=lots"], "--set sat_min:"),
         (["--out", "/proc/no/scorer.json"], "--out /proc/no: cannot create it"),

@@ -95,12 +95,22 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
 
 
 def fit(
-    x: np.ndarray, y: np.ndarray, *, hidden: int, epochs: int, seed: int, weight_decay: float
+    x: np.ndarray,
+    y: np.ndarray,
+    *,
+    hidden: int,
+    epochs: int,
+    seed: int,
+    weight_decay: float,
+    threads: int = 2,
 ) -> dict[str, Any]:
     """The network's parameters as ``scorer.ScorerFile`` keeps them (standardised inputs)."""
     import torch
 
     torch.manual_seed(seed)
+    # the sums' order follows the thread count, and a small change compounds over the steps:
+    # the same frames, seed and threads give the same file, bit for bit
+    torch.set_num_threads(threads)
     mean = x.mean(axis=0)
     scale = x.std(axis=0)
     scale[scale < 1e-6] = 1.0
@@ -164,6 +174,7 @@ def train(
     fp_weight: float,
     members: int = 1,
     weight_decay: float = 1e-3,
+    threads: int = 2,
 ) -> dict[str, Any]:
     """Fit on the training parts; choose the threshold there; figures on both parts."""
     from swarmdock.services.hue.scorer import FEATURES, BlobScorer, Network, ScorerFile
@@ -186,6 +197,7 @@ def train(
             epochs=epochs,
             seed=seed + 1000 * k,
             weight_decay=weight_decay,
+            threads=threads,
         )
         for k in range(members)
     ]
@@ -249,6 +261,12 @@ def entry(argv: list[str]) -> int:
         "--members", type=int, default=5, help="networks (seeds) whose logits are averaged"
     )
     parser.add_argument("--weight-decay", type=float, default=1e-3, help="Adam's weight decay")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=2,
+        help="torch's threads (the result depends on them: 2 made the shipped scorer)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--holdout", type=float, default=0.3, help="share of each set held out")
     parser.add_argument(
@@ -273,8 +291,14 @@ def entry(argv: list[str]) -> int:
         )
         return 2
     try:
-        if args.hidden < 0 or args.epochs < 1 or args.members < 1 or not 0 < args.holdout < 1:
-            raise ToolError("--hidden >= 0, --epochs >= 1, --members >= 1 and 0 < --holdout < 1")
+        if (
+            args.hidden < 0
+            or min(args.epochs, args.members, args.threads) < 1
+            or not 0 < args.holdout < 1
+        ):
+            raise ToolError(
+                "--hidden >= 0, --epochs, --members and --threads >= 1, and 0 < --holdout < 1"
+            )
         from swarmdock.tools.calibrate import _fixed
         from swarmdock.tools.dataset import info as read_info
 
@@ -292,6 +316,7 @@ def entry(argv: list[str]) -> int:
             fp_weight=args.fp_weight,
             members=args.members,
             weight_decay=args.weight_decay,
+            threads=args.threads,
         )
     except (ToolError, SwarmdockError, OSError) as exc:
         print(f"swarmdock train-hue-scorer: {exc}", file=sys.stderr)
@@ -304,6 +329,7 @@ def entry(argv: list[str]) -> int:
         "epochs": args.epochs,
         "members": args.members,
         "weight_decay": args.weight_decay,
+        "threads": args.threads,
         "seed": args.seed,
         "holdout": args.holdout,
         "fp_weight": args.fp_weight,
@@ -311,6 +337,8 @@ def entry(argv: list[str]) -> int:
     }
     for row, path in zip(meta["sets"], args.dataset, strict=True):
         row["dataset"] = str(path)
+        # how a generated set was made (source, seed, count, mounting): the recipe, not a path
+        row["made_by"] = read_info(path)
     try:
         args.out.write_text(
             json.dumps(spec.model_copy(update={"meta": meta}).model_dump(), indent=1) + "\n"

@@ -438,10 +438,15 @@ class HueDetector:
         for rank, (k, (x, y, bw, bh, area), cand, ok) in enumerate(picked):
             inside = (
                 labels[y - offset[1] : y - offset[1] + bh, x - offset[0] : x - offset[0] + bw] == k
-            ).view(np.uint8)  # a mask OpenCV takes (a component is never empty)
-            sat_mean = cv2.mean(sat[y : y + bh, x : x + bw], inside)[0]
-            val_mean, val_std = (
-                float(v[0, 0]) for v in cv2.meanStdDev(val[y : y + bh, x : x + bw], mask=inside)
+            )
+            # numpy's mean and spread, not OpenCV's (1e-14 apart): the shipped scorer was
+            # trained on these exact values, and its training is only reproduced from them
+            sat_in = sat[y : y + bh, x : x + bw][inside]
+            val_in = val[y : y + bh, x : x + bw][inside]
+            sat_mean, val_mean, val_std = (
+                float(sat_in.mean()),
+                float(val_in.mean()),
+                float(val_in.std()),
             )
             roi_h, roi_w = m.shape[:2]
             at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
