@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ import numpy as np
 
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.tools.argcheck import make_dir
+from swarmdock.tools.calibrate import split
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import add_mounting_option, centre_hits, mounting_of
 
@@ -36,13 +38,13 @@ from swarmdock.tools.evaluate import add_mounting_option, centre_hits, mounting_
 THRESHOLDS = tuple(round(0.025 * i, 3) for i in range(2, 40))
 
 
+@dataclass
 class FrameRows:
     """One frame's candidate rows, which of them lie on a cap, and whether it has a cap."""
 
-    def __init__(self, rows: list[list[float]], on_cap: list[int | None], kind: str) -> None:
-        self.rows = rows
-        self.on_cap = on_cap  # 1 on a cap, 0 not, None on a difficult cap only
-        self.kind = kind  # "cap", "empty" or "difficult" (difficult caps only: not counted)
+    rows: list[list[float]]
+    on_cap: list[int | None]  # 1 on a cap, 0 not, None on a difficult cap only
+    kind: str  # "cap", "empty" or "difficult" (difficult caps only: not counted)
 
 
 def collect(
@@ -86,12 +88,6 @@ def collect(
             out.append(FrameRows(rows, on, kind))
             bar.advance(task)
     return out
-
-
-def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
-    from swarmdock.tools.calibrate import split as seeded_split
-
-    return seeded_split(n, holdout, seed)
 
 
 def fit(

@@ -58,8 +58,14 @@ class HueDetector:
         self._red_lut = np.where(red, 255, 0).astype(np.uint8)
         self._last_shape: tuple[int, int] = (-1, -1)
         self.horizon: Horizon | None = None  # of the last frame (horizon mode)
-        # the learned selection's model, loaded now so that a bad file stops the start
+        # the learned selection's model (HueParams has checked that it loads) and the horizon
+        # geometry its features measure against, both fixed with the parameters
         self._scorer = scorer_at(p.scorer_path) if p.selection == "learned" else None
+        self._geometry = Geometry(
+            (p.cap_width_min_m + p.cap_width_max_m) / 2,
+            math.sqrt(p.mast_min_m * p.mast_max_m),
+            p.focal_max_widths,
+        )
 
     def roi_drop_top(
         self,
@@ -125,7 +131,7 @@ class HueDetector:
         m, roi = self.mask(frame_bgr, mounting, horizon)
         self._last_shape = m.shape[:2]
         return self._best_blob(
-            m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting, learned=True
+            m, roi, frame_bgr.shape[1], frame_bgr.shape[0], mounting, colour=True
         )
 
     def candidates(
@@ -153,7 +159,7 @@ class HueDetector:
         _, m = cv2.threshold(crop, self.params.ir_threshold, 255, cv2.THRESH_BINARY)
         self._last_shape = (-1, -1)  # no neck check in IR
         # no colour in IR: the rules choose, whatever the selection
-        return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting, learned=False)
+        return self._best_blob(np.asarray(m, np.uint8), roi, w, h, mounting, colour=False)
 
     def _tilt_rad(self, up_height_px: int) -> float:
         """The camera's tilt below level at this frame: from the horizon seen in it when there
@@ -303,28 +309,43 @@ class HueDetector:
         h: int,
         mounting: Mounting,
         *,
-        learned: bool,
+        colour: bool,
     ) -> BlobDetection | None:
-        p = self.params
+        """The cap's blob: the learned selection's where it runs (it needs colour), else the
+        first of the largest that passes the rules and is no other's reflection."""
         comps = _components(m)
         if comps is None:
             return None
-        if learned and self._scorer is not None:
+        if colour and self._scorer is not None:
             return self._learned_blob(m, comps, roi, w, h, mounting)
-        stats, order = comps.stats, comps.order
-        up_w, up_h = imaging.upright_size(w, h, mounting)
-        passed: list[BlobDetection] = []
-        for k in order[:MAX_CANDIDATES]:  # the largest few; everything after is smaller still
-            x, y, bw, bh, area = (int(v) for v in stats[k, :5])
-            if area < p.min_area_px:
-                break
-            cand = self._candidate((x, y, bw, bh, area), roi, w, h, mounting)
-            if self._passes(cand, m, (x, y, bw, bh), up_w, up_h, w, h, mounting):
-                passed.append(cand)
+        passed = [b.detection for b in self._largest(m, comps, roi, w, h, mounting) if b.passes]
         for cand in passed:
             if not any(_reflection_of(cand, other) for other in passed if other is not cand):
                 return cand
         return None
+
+    def _largest(
+        self,
+        m: NDArray[np.uint8],
+        comps: Components,
+        roi: tuple[int, int, int, int],
+        w: int,
+        h: int,
+        mounting: Mounting,
+    ) -> list[_Blob]:
+        """The largest few components (everything after is smaller still), each with the
+        rules' verdict."""
+        p = self.params
+        up_w, up_h = imaging.upright_size(w, h, mounting)
+        out: list[_Blob] = []
+        for k in comps.order[:MAX_CANDIDATES]:
+            x, y, bw, bh, area = (int(v) for v in comps.stats[k, :5])
+            if area < p.min_area_px:
+                break
+            cand = self._candidate((x, y, bw, bh, area), roi, w, h, mounting)
+            ok = self._passes(cand, m, (x, y, bw, bh), up_w, up_h, w, h, mounting)
+            out.append(_Blob(int(k), (x, y, bw, bh), cand, ok))
+        return out
 
     def _candidate(
         self,
@@ -413,29 +434,19 @@ class HueDetector:
         mounting: Mounting,
     ) -> tuple[list[BlobDetection], list[list[float]]]:
         """The largest blobs and their rows of ``scorer.FEATURES`` (the trainer reads these)."""
-        p = self.params
-        labels, offset, stats, order = comps.labels, comps.offset, comps.stats, comps.order
+        labels, offset = comps.labels, comps.offset
         up_w, up_h = imaging.upright_size(w, h, mounting)
+        roi_h, roi_w = m.shape[:2]
         sat = np.asarray(self._sat, np.uint8)
         val = np.asarray(self._value, np.uint8)
-        geometry = Geometry(
-            (p.cap_width_min_m + p.cap_width_max_m) / 2,
-            math.sqrt(p.mast_min_m * p.mast_max_m),
-            p.focal_max_widths,
-        )
-        picked: list[tuple[int, tuple[int, int, int, int, int], BlobDetection, bool]] = []
-        for k in order[:MAX_CANDIDATES]:
-            x, y, bw, bh, area = (int(v) for v in stats[k, :5])
-            if area < p.min_area_px:
-                break
-            cand = self._candidate((x, y, bw, bh, area), roi, w, h, mounting)
-            ok = self._passes(cand, m, (x, y, bw, bh), up_w, up_h, w, h, mounting)
-            picked.append((int(k), (x, y, bw, bh, area), cand, ok))
+        picked = self._largest(m, comps, roi, w, h, mounting)
         if not picked:
             return [], []
-        largest = picked[0][1][4]
+        largest = picked[0].detection.area_px
         rows: list[list[float]] = []
-        for rank, (k, (x, y, bw, bh, area), cand, ok) in enumerate(picked):
+        for rank, blob in enumerate(picked):
+            k, (x, y, bw, bh), cand = blob.label, blob.roi_box, blob.detection
+            area = cand.area_px
             inside = (
                 labels[y - offset[1] : y - offset[1] + bh, x - offset[0] : x - offset[0] + bw] == k
             )
@@ -448,7 +459,6 @@ class HueDetector:
                 float(val_in.mean()),
                 float(val_in.std()),
             )
-            roi_h, roi_w = m.shape[:2]
             at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
             box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)
             base = (
@@ -456,7 +466,9 @@ class HueDetector:
                 if self.horizon is None
                 else box_up[3] - self.horizon.y_at((box_up[0] + box_up[2]) / 2)
             )
-            below = any(_reflection_of(cand, other[2]) for other in picked if other[2] is not cand)
+            below = any(
+                _reflection_of(cand, other.detection) for other in picked if other is not blob
+            )
             rows.append(
                 blob_features(
                     area_px=area,
@@ -467,7 +479,7 @@ class HueDetector:
                     base_below_horizon_px=base,
                     up_w=up_w,
                     up_h=up_h,
-                    rules_pass=ok,
+                    rules_pass=blob.passes,
                     sat=(sat_mean, ring_median(sat, (x, y, bw, bh))),
                     val=(val_mean, ring_median(val, (x, y, bw, bh))),
                     val_std=val_std,
@@ -477,10 +489,21 @@ class HueDetector:
                     area_largest_px=largest,
                     below_another=below,
                     n_candidates=len(picked),
-                    geometry=geometry,
+                    geometry=self._geometry,
                 )
             )
-        return [c[2] for c in picked], rows
+        return [b.detection for b in picked], rows
+
+
+@dataclass(frozen=True)
+class _Blob:
+    """One of the largest components: its label, its box in ROI pixels (x, y, width,
+    height), as a detection, and whether the rules pass it."""
+
+    label: int
+    roi_box: tuple[int, int, int, int]
+    detection: BlobDetection
+    passes: bool
 
 
 @dataclass(frozen=True)

@@ -234,14 +234,20 @@ class Geometry:
     focal_max_widths: float
 
 
-def median_u8(values: NDArray[np.uint8]) -> float:
-    """``np.median`` of 8-bit values, from their histogram (exact; a few times faster on the
-    small arrays a blob gives, where numpy's sort and overhead dominate)."""
-    n = values.size
-    counts = np.cumsum(np.bincount(values.ravel(), minlength=256))
+def _histogram_median(hist: NDArray[np.int64]) -> float:
+    """The median of the values a 256-bin histogram counts (``np.median``'s, exactly: the
+    middle value, or the mean of the two middle ones)."""
+    n = int(hist.sum())
+    counts = np.cumsum(hist)
     lo = int(np.searchsorted(counts, (n - 1) // 2, side="right"))
     hi = int(np.searchsorted(counts, n // 2, side="right"))
     return (lo + hi) / 2
+
+
+def median_u8(values: NDArray[np.uint8]) -> float:
+    """``np.median`` of 8-bit values, from their histogram (exact; a few times faster on the
+    small arrays a blob gives, where numpy's sort and overhead dominate)."""
+    return _histogram_median(np.bincount(values.ravel(), minlength=256))
 
 
 def ring_median(plane: NDArray[np.uint8], box: tuple[int, int, int, int]) -> float:
@@ -256,13 +262,9 @@ def ring_median(plane: NDArray[np.uint8], box: tuple[int, int, int, int]) -> flo
     ring = np.bincount(plane[ya:yb, xa:xb].ravel(), minlength=256) - np.bincount(
         in_box.ravel(), minlength=256
     )
-    n = int(ring.sum())
-    if n == 0:
+    if not ring.any():
         return float(in_box.mean())
-    counts = np.cumsum(ring)
-    lo = int(np.searchsorted(counts, (n - 1) // 2, side="right"))
-    hi = int(np.searchsorted(counts, n // 2, side="right"))
-    return (lo + hi) / 2
+    return _histogram_median(ring)
 
 
 def blob_features(
