@@ -123,6 +123,10 @@ COMMANDS: dict[str, Command] = {
     "eval-detector": Command(
         "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
     ),
+    "eval-compare": Command(
+        "swarmdock.tools.eval_compare:entry",
+        "two eval-detector runs on the same frames, frame by frame (McNemar)",
+    ),
     "calibrate-hue": Command(
         "swarmdock.tools.calibrate:entry",
         "fit the hue detector's thresholds to labelled frames of your own camera",

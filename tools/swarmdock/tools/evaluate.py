@@ -49,6 +49,7 @@ from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
+from swarmdock.tools.stats import wilson
 
 if TYPE_CHECKING:
     from swarmdock.services.hue.params import HueParams
@@ -221,10 +222,51 @@ def band_metrics(results: list[FrameResult], *, decision_threshold: float) -> di
     return out
 
 
+#: what a frame's decision was, against its truth (``frame_outcome``)
+OUTCOMES = (
+    "correct",
+    "missed",
+    "wrong_location",
+    "correct_empty",
+    "false_positive",
+    "difficult_only",
+)
+
+
+def frame_outcome(
+    r: FrameResult, *, decision_threshold: float
+) -> tuple[str, RawBox | None, Box | None]:
+    """One frame's outcome (one of :data:`OUTCOMES`), its decision (the best detection at or
+    above the threshold) and the annotated box that decision hit."""
+    best = max(
+        (d for d in r.detections if d[4] >= decision_threshold),
+        key=lambda d: d[4],
+        default=None,
+    )
+    hard = [b for b in r.sample.boxes if not b.difficult]
+    if r.sample.boxes and not hard:
+        return "difficult_only", best, None
+    if not hard:
+        return ("correct_empty" if best is None else "false_positive"), best, None
+    # any annotated aMussel counts, the difficult ones included: the detector found one
+    hit = next((b for b in r.sample.boxes if best is not None and centre_hits(best, b)), None)
+    if best is None:
+        return "missed", None, None
+    if hit is None:
+        return "wrong_location", best, None
+    return "correct", best, hit
+
+
+def _ci(successes: int, trials: int) -> list[float]:
+    low, high = wilson(successes, trials)
+    return [round(low, 4), round(high, 4)]
+
+
 def frame_metrics(
     results: list[FrameResult], *, decision_threshold: float, bands: bool = True
 ) -> dict[str, Any]:
-    """The paper's breakdown; a frame's decision is its best detection above the threshold."""
+    """The paper's breakdown; a frame's decision is its best detection above the threshold.
+    The rates carry their 95 % Wilson intervals (``*_95ci``)."""
     c = dict(
         frames=len(results),
         annotated_nonempty=0,
@@ -240,29 +282,23 @@ def frame_metrics(
     )
     errors: list[float] = []
     for r in results:
-        best = max(
-            (d for d in r.detections if d[4] >= decision_threshold),
-            key=lambda d: d[4],
-            default=None,
-        )
-        hard = [b for b in r.sample.boxes if not b.difficult]
-        if r.sample.boxes and not hard:
+        outcome, best, hit = frame_outcome(r, decision_threshold=decision_threshold)
+        if outcome == "difficult_only":
             c["difficult_only"] += 1
             continue
         c["detected_nonempty" if best is not None else "detected_empty"] += 1
-        if not hard:
+        if outcome in ("correct_empty", "false_positive"):
             c["annotated_empty"] += 1
             c["correct_empty" if best is None else "false_positive_frames"] += 1
             continue
         c["annotated_nonempty"] += 1
-        # any annotated aMussel counts, the difficult ones included: the detector found one
-        hit = next((b for b in r.sample.boxes if best is not None and centre_hits(best, b)), None)
-        if best is None:
+        if outcome == "missed":
             c["missed_frames"] += 1
-        elif hit is None:
+        elif outcome == "wrong_location":
             c["missed_frames"] += 1
             c["wrong_location_frames"] += 1
         else:
+            assert best is not None and hit is not None
             c["correct_nonempty"] += 1
             w, h = r.sample.width_px, r.sample.height_px
             dx = ((best[0] + best[2]) - (hit.x_min + hit.x_max)) / w  # normalised units (2/size)
@@ -273,11 +309,13 @@ def frame_metrics(
     out["success_rate"] = (
         c["correct_nonempty"] / c["annotated_nonempty"] if c["annotated_nonempty"] else 0.0
     )
+    out["success_rate_95ci"] = _ci(c["correct_nonempty"], c["annotated_nonempty"])
     out["recall"] = out["success_rate"]
     out["precision"] = c["correct_nonempty"] / with_detection if with_detection else 0.0
     out["false_positive_rate"] = (
         c["false_positive_frames"] / c["annotated_empty"] if c["annotated_empty"] else 0.0
     )
+    out["false_positive_rate_95ci"] = _ci(c["false_positive_frames"], c["annotated_empty"])
     out["centre_error_norm"] = (
         {
             "mean": float(np.mean(errors)),
@@ -372,7 +410,19 @@ def evaluate(
     out["map50"], out["map50_95"] = coco_map(results)
     out["fps"] = len(samples) / busy_s if busy_s > 0 else 0.0
     out["dataset"] = str(dataset)
+    # each frame's outcome by its image's path in the set: what `eval-compare` pairs
+    out["frame_outcomes"] = {
+        _image_key(dataset, r.sample): frame_outcome(r, decision_threshold=decision_threshold)[0]
+        for r in results
+    }
     return out
+
+
+def _image_key(dataset: Path, s: Sample) -> str:
+    try:
+        return s.image_path.relative_to(dataset).as_posix()
+    except ValueError:  # a set whose list names images elsewhere
+        return s.image_path.as_posix()
 
 
 _ROWS = (
@@ -397,7 +447,11 @@ def _print_table(name: str, results: list[dict[str, Any]]) -> None:
     for key in _ROWS:
         t.add_row(key, *(str(r[key]) for r in results))
     for key in _RATES:
-        t.add_row(key, *(f"{r[key]:.4f}" for r in results))
+        cells = []
+        for r in results:
+            ci = r.get(f"{key}_95ci")
+            cells.append(f"{r[key]:.4f}" + (f" ({ci[0]:.2f}-{ci[1]:.2f})" if ci else ""))
+        t.add_row(key + (" (95 % interval)" if f"{key}_95ci" in results[0] else ""), *cells)
     labels = [k for k in results[0]["bands"] if k != "by"]
     for r in results[1:]:
         labels += [k for k in r["bands"] if k != "by" and k not in labels]

@@ -34,6 +34,7 @@ from rich.table import Table
 from swarmdock.services.camera.config import CameraSettings
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import StackError
+from swarmdock.tools.stats import wilson
 
 if TYPE_CHECKING:
     from swarmdock.tools.prefork import Preforker
@@ -238,14 +239,6 @@ def _dock(stack: Any, lockstep: bool, dock_index: int, timeout_s: float) -> tupl
         else:
             r = mission.dock(ASKED, dock_index, timeout_s=timeout_s)
     return r, stalls
-
-
-def wilson(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
-    """The Wilson score interval of a success rate (scipy's binomial test)."""
-    from scipy.stats import binomtest
-
-    ci = binomtest(successes, trials).proportion_ci(confidence_level=confidence, method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def summarise(trials: list[Trial]) -> dict[str, Any]:

@@ -1,0 +1,119 @@
+"""eval-detector's per-frame outcomes and intervals, and eval-compare's paired test, on real
+runs of the hue detector over rendered frames."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from swarmdock.tools import dataset
+from swarmdock.tools.errors import ToolError
+from swarmdock.tools.eval_compare import compare_outcomes, verdict
+from swarmdock.tools.stats import mcnemar, wilson
+
+
+def test_wilson_and_mcnemar_known_values() -> None:
+    low, high = wilson(30, 44)  # the foreign stills' 30 of 44 caps
+    assert (round(low, 3), round(high, 3)) == (0.534, 0.800)
+    assert wilson(0, 0) == (0.0, 1.0)
+    assert wilson(0, 32)[0] == 0.0 and 0.10 < wilson(0, 32)[1] < 0.11  # none of 32 is not 0 %
+    a = [True] * 20 + [True] * 7 + [False] * 3 + [False] * 5
+    b = [True] * 20 + [False] * 7 + [True] * 3 + [False] * 5
+    p = mcnemar(a, b)
+    assert (p.both, p.only_a, p.only_b, p.neither, p.frames) == (20, 7, 3, 5, 35)
+    assert p.p_value == pytest.approx(0.34375)  # 2 * P(X >= 7), X ~ Bin(10, 1/2)
+    assert mcnemar([True, False], [True, False]).p_value == 1.0
+    assert mcnemar([True] * 9, [False] * 9).p_value == pytest.approx(2 / 2**9)
+    with pytest.raises(ValueError, match="same frames"):
+        mcnemar([True], [True, False])
+
+
+def test_compare_outcomes_pairs_frames_and_refuses_other_sets() -> None:
+    a = {
+        "1.jpg": "correct",
+        "2.jpg": "missed",
+        "3.jpg": "false_positive",
+        "4.jpg": "difficult_only",
+    }
+    b = {
+        "1.jpg": "wrong_location",
+        "2.jpg": "correct",
+        "3.jpg": "correct_empty",
+        "4.jpg": "difficult_only",
+    }
+    found, fired = compare_outcomes(a, b)
+    assert (found.only_a, found.only_b, found.frames) == (1, 1, 2)
+    assert (fired.only_a, fired.only_b, fired.frames) == (1, 0, 1)
+    assert "as many" in verdict(found, what="caps found", good=True)
+    assert "better: B" in verdict(fired, what="empty frames firing", good=False)
+    with pytest.raises(ToolError, match="different frames"):
+        compare_outcomes(a, {"1.jpg": "correct"})
+    with pytest.raises(ToolError, match="labelled differently"):
+        compare_outcomes({"1.jpg": "correct"}, {"1.jpg": "correct_empty"})
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarmdock.tools", *args], capture_output=True, text=True
+    )
+
+
+def test_two_real_runs_compared_frame_by_frame(tmp_path: Path) -> None:
+    data = tmp_path / "set"
+    dataset.write(data, 24, 515, "voc", progress=False)
+    runs = {}
+    # B misses the paler caps: it wants a saturation of 200
+    for name, setting in (("default", "selection=learned"), ("strict", "sat_min=200")):
+        out = _cli(
+            "eval-detector", "--detector", "hue", "--dataset", str(data),
+            "--set", setting, "--json",
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        doc = json.loads(out.stdout)
+        n = doc["annotated_nonempty"]
+        assert doc["success_rate_95ci"] == [round(x, 4) for x in wilson(doc["correct_nonempty"], n)]
+        assert len(doc["frame_outcomes"]) == doc["frames"] == 24
+        outcomes = list(doc["frame_outcomes"].values())
+        assert outcomes.count("correct") == doc["correct_nonempty"]
+        assert outcomes.count("false_positive") == doc["false_positive_frames"]
+        runs[name] = tmp_path / f"{name}.json"
+        runs[name].write_text(out.stdout)
+    cmp = _cli("eval-compare", str(runs["default"]), str(runs["strict"]), "--json")
+    assert cmp.returncode == 0, cmp.stderr
+    (row,) = json.loads(cmp.stdout)["sets"]
+    a, b = (json.loads(runs[k].read_text()) for k in ("default", "strict"))
+    caps = row["caps_found"]
+    assert (
+        caps["a"]["count"] == a["correct_nonempty"] and caps["b"]["count"] == b["correct_nonempty"]
+    )
+    assert caps["a"]["of"] == a["annotated_nonempty"]
+    paired = caps["paired"]
+    assert paired["both"] + paired["only_a"] == a["correct_nonempty"]
+    assert paired["only_a"] > paired["only_b"] and 0.0 < paired["p_value"] < 1.0
+    assert caps["verdict"].startswith(f"A {paired['only_a'] - paired['only_b']} more caps found")
+    assert row["empty_frames_firing"]["a"]["count"] == a["false_positive_frames"]
+    table = _cli("eval-compare", str(runs["default"]), str(runs["strict"]))
+    assert table.returncode == 0 and "caps found" in table.stdout and "p =" in table.stdout
+
+
+def test_bad_files_are_refused_naming_what_is_wrong(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.json"
+    junk.write_text("{not json")
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"dataset": "x", "success_rate": 0.5}))  # before frame_outcomes
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"dataset": "y", "frame_outcomes": {"9.jpg": "missed"}}))
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"dataset": "x", "frame_outcomes": {"1.jpg": "correct"}}))
+    for a, b, says in (
+        (junk, good, "not JSON"),
+        (old, good, "without frame_outcomes"),
+        (tmp_path / "missing.json", good, "cannot read"),
+        (good, other, "different frames"),
+    ):
+        out = _cli("eval-compare", str(a), str(b))
+        assert out.returncode == 2 and says in out.stderr, (says, out.stderr)

@@ -1,0 +1,203 @@
+"""``swarmdock eval-compare A.json B.json``: two detector runs on the same frames, frame by frame.
+
+Each file is what ``swarmdock eval-detector --json`` printed (one set or several). Sets are
+paired by their path and mounting (or, when each file holds one set, with each other), and
+their frames by image. For the frames with a cap it counts where both found it, only A, only B
+or neither; for the empty frames, where each fired. The exact McNemar test (a binomial test on
+the frames where exactly one of the two succeeded or fired) says how likely a split at least as
+uneven is if neither detector were better: a p-value under 0.05 is a difference that chance
+alone rarely makes. On a few dozen frames a difference of two or three frames is usually
+chance; the rates' 95 % Wilson intervals show the same.
+
+Exit status: 0 compared; 2 a file that cannot be read, is not eval-detector's JSON (or predates
+its ``frame_outcomes``, stop 52), or sets whose frames or labels do not match.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from swarmdock.tools.errors import ToolError
+from swarmdock.tools.evaluate import OUTCOMES
+from swarmdock.tools.stats import Paired, mcnemar, wilson
+
+#: outcomes of a frame with a cap, and of an empty one (difficult-only frames count in neither)
+WITH_CAP = frozenset({"correct", "missed", "wrong_location"})
+EMPTY = frozenset({"correct_empty", "false_positive"})
+#: p under this is called a difference
+ALPHA = 0.05
+
+
+def read_runs(path: Path) -> list[dict[str, Any]]:
+    """The per-set results in an eval-detector JSON file."""
+    try:
+        doc = json.loads(path.read_text())
+    except OSError as exc:
+        raise ToolError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ToolError(f"{path}: not JSON ({exc})") from None
+    runs = doc.get("datasets", [doc]) if isinstance(doc, dict) else None
+    if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
+        raise ToolError(f"{path}: not the JSON of swarmdock eval-detector --json")
+    for r in runs:
+        outcomes = r.get("frame_outcomes")
+        if "dataset" not in r or not isinstance(outcomes, dict):
+            raise ToolError(
+                f"{path}: a set without frame_outcomes (run swarmdock eval-detector --json "
+                "again: its JSON has them since stop 52)"
+            )
+        bad = sorted({str(v) for v in outcomes.values()} - set(OUTCOMES))
+        if bad:
+            raise ToolError(f"{path}: {r['dataset']}: unknown frame outcome {bad[0]!r}")
+    return runs
+
+
+def pair_runs(
+    a: list[dict[str, Any]], b: list[dict[str, Any]]
+) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+    def key(r: dict[str, Any]) -> tuple[str, str]:
+        return str(r["dataset"]), str(r.get("mounting", ""))
+
+    by_key = {key(r): r for r in b}
+    pairs = [(r, by_key[key(r)]) for r in a if key(r) in by_key]
+    if not pairs and len(a) == len(b) == 1:
+        pairs = [(a[0], b[0])]  # one set each, found at different paths
+    if not pairs:
+        raise ToolError(
+            "no set in both files (sets pair by path and mounting): "
+            f"A has {sorted(map(key, a))}, B has {sorted(map(key, b))}"
+        )
+    return pairs
+
+
+def compare_outcomes(a: dict[str, str], b: dict[str, str]) -> tuple[Paired, Paired]:
+    """(caps found, empty frames firing), paired frame by frame."""
+    if set(a) != set(b):
+        only = sorted(set(a) ^ set(b))
+        raise ToolError(
+            f"the two runs hold different frames ({len(only)} in one only, e.g. {only[0]!r}): "
+            "compare runs on the same set (and the same --limit)"
+        )
+    found_a, found_b, fired_a, fired_b = [], [], [], []
+    for image in sorted(a):
+        oa, ob = a[image], b[image]
+        if oa == "difficult_only" and ob == "difficult_only":
+            continue
+        if oa in WITH_CAP and ob in WITH_CAP:
+            found_a.append(oa == "correct")
+            found_b.append(ob == "correct")
+        elif oa in EMPTY and ob in EMPTY:
+            fired_a.append(oa == "false_positive")
+            fired_b.append(ob == "false_positive")
+        else:
+            raise ToolError(
+                f"{image}: labelled differently in the two runs ({oa} against {ob}): "
+                "the sets' annotations differ"
+            )
+    return mcnemar(found_a, found_b), mcnemar(fired_a, fired_b)
+
+
+def _rate(yes: int, n: int) -> dict[str, Any]:
+    low, high = wilson(yes, n)
+    return {"count": yes, "of": n, "rate": yes / n if n else 0.0, "rate_95ci": [low, high]}
+
+
+def verdict(p: Paired, *, what: str, good: bool) -> str:
+    """One line on a paired split (``good``: more yes is better)."""
+    if p.only_a == p.only_b:
+        return f"the same {what}" if p.only_a == 0 else f"as many {what} each way"
+    more = "A" if p.only_a > p.only_b else "B"
+    diff = abs(p.only_a - p.only_b)
+    better = more if good else ("B" if more == "A" else "A")
+    sure = "a difference" if p.p_value < ALPHA else "within chance"
+    return f"{more} {diff} more {what} (p = {p.p_value:.3g}: {sure}; better: {better})"
+
+
+def compare(a_path: Path, b_path: Path) -> list[dict[str, Any]]:
+    out = []
+    for ra, rb in pair_runs(read_runs(a_path), read_runs(b_path)):
+        found, fired = compare_outcomes(ra["frame_outcomes"], rb["frame_outcomes"])
+        out.append(
+            {
+                "dataset": ra["dataset"],
+                "dataset_b": rb["dataset"],
+                "mounting": ra.get("mounting"),
+                "caps_found": {
+                    "a": _rate(found.both + found.only_a, found.frames),
+                    "b": _rate(found.both + found.only_b, found.frames),
+                    "paired": asdict(found),
+                    "verdict": verdict(found, what="caps found", good=True),
+                },
+                "empty_frames_firing": {
+                    "a": _rate(fired.both + fired.only_a, fired.frames),
+                    "b": _rate(fired.both + fired.only_b, fired.frames),
+                    "paired": asdict(fired),
+                    "verdict": verdict(fired, what="empty frames firing", good=False),
+                },
+                "map50": {"a": ra.get("map50"), "b": rb.get("map50")},
+            }
+        )
+    return out
+
+
+def _print(rows: list[dict[str, Any]], a: Path, b: Path) -> None:
+    console = Console(width=110)
+    console.print(f"A: {a}\nB: {b}")
+    for r in rows:
+        t = Table(title=f"{Path(r['dataset']).name or r['dataset']} ({r['mounting']})")
+        for col in ("", "A", "B", "both", "A only", "B only", "neither", "p"):
+            t.add_column(col, justify="left" if not col else "right")
+        for name, key in (
+            ("caps found", "caps_found"),
+            ("empty frames firing", "empty_frames_firing"),
+        ):
+            x = r[key]
+            p = x["paired"]
+            cells = [
+                f"{s['count']}/{s['of']} ({s['rate_95ci'][0]:.2f}-{s['rate_95ci'][1]:.2f})"
+                for s in (x["a"], x["b"])
+            ]
+            t.add_row(
+                name,
+                *cells,
+                *(str(p[k]) for k in ("both", "only_a", "only_b", "neither")),
+                f"{p['p_value']:.3g}",
+            )
+        console.print(t)
+        console.print(f"  caps: {r['caps_found']['verdict']}")
+        console.print(f"  empty frames: {r['empty_frames_firing']['verdict']}")
+        m = r["map50"]
+        if m["a"] is not None and m["b"] is not None:
+            console.print(
+                f"  mAP@0.5: A {m['a']:.3f}, B {m['b']:.3f} (untested: no frame-by-frame verdict)"
+            )
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock eval-compare",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("a", type=Path, metavar="A.json", help="eval-detector --json of run A")
+    parser.add_argument("b", type=Path, metavar="B.json", help="eval-detector --json of run B")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    try:
+        rows = compare(args.a, args.b)
+    except ToolError as exc:
+        print(f"swarmdock eval-compare: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"a": str(args.a), "b": str(args.b), "sets": rows}))
+    else:
+        _print(rows, args.a, args.b)
+    return 0
