@@ -77,6 +77,14 @@ def test_calibration_finds_the_caps_of_a_camera_the_defaults_miss_and_writes_a_v
     assert row["held_out_default"]["frames"] == 20 and row["calibration_default"]["frames"] == 20
     assert calibrated["success_rate"] >= default["success_rate"] + 0.2, row
     assert result["better_on_held_out"] and result["params"]["hue_low_max"] > 12
+    # the held-out frames paired: the caps the fit found and the defaults did not, and the test
+    found = result["held_out_paired"]["caps_found"]
+    with_cap = sum(found[k] for k in ("both", "only_a", "only_b", "neither"))
+    assert found["only_a"] + found["both"] == round(default["success_rate"] * with_cap)
+    assert found["only_b"] + found["both"] == round(calibrated["success_rate"] * with_cap)
+    assert found["only_b"] > found["only_a"] and 0.0 < found["p_value"] < 1.0
+    assert result["held_out_paired_verdict"] in ("better", "a trade", "within chance")
+    assert "held-out frames, defaults -> calibrated: " in r.stderr
     # the file is a vehicle file's section the hue service reads, with the chosen values
     section = tomllib.loads(out.read_text())["services"]["hue"]
     settings = HueSettings(**section)
@@ -86,6 +94,21 @@ def test_calibration_finds_the_caps_of_a_camera_the_defaults_miss_and_writes_a_v
     # the same frames and seed give the same parameters
     again = calibrate_hue("--dataset", str(orange_set), "--trials", "15", "--seed", "3", "--json")
     assert json.loads(again.stdout)["params"] == result["params"]
+
+
+def test_paired_verdicts() -> None:
+    from swarmdock.tools.calibrate import paired_verdict
+    from swarmdock.tools.stats import Paired
+
+    none = Paired(10, 0, 0, 10, 1.0)
+    more = Paired(10, 0, 12, 10, 0.0005)  # b finds 12 caps more, or fires on 12 frames more
+    less = Paired(10, 12, 0, 10, 0.0005)
+    few = Paired(10, 1, 3, 10, 0.625)
+    assert paired_verdict(more, none) == "better"  # more caps found
+    assert paired_verdict(none, less) == "better"  # fewer empty frames firing
+    assert paired_verdict(more, more) == "a trade"
+    assert paired_verdict(less, none) == "worse" == paired_verdict(none, more)
+    assert paired_verdict(few, few) == "within chance"
 
 
 def test_a_held_fixed_setting_is_not_searched_and_nothing_better_writes_nothing(

@@ -8,7 +8,10 @@ objective is the model card's rule: the mean over the sets of *success rate - fp
 false-positive rate* (``eval-detector``'s definitions) on the calibration parts; the held-out
 parts then say whether the result holds on frames the search never saw, and a vehicle file's
 section (``swarmdock up --config``, ``swarmdock <service> --config``) is written only when it
-beats the defaults there.
+beats the defaults there. The held-out frames are also paired, defaults against calibrated
+(``held_out_paired``: the exact McNemar test of ``swarmdock eval-compare``), and the verdict
+said in a line (``held_out_paired_verdict``: better, worse, a trade or within chance): on a
+hundred held-out frames a better objective is often chance.
 
 * ``calibrate-hue``: Optuna's TPE sampler (seeded, one process: the same frames and seed give
   the same parameters) searches the hue parameters of :data:`SEARCH_SPACE`, starting from the
@@ -28,7 +31,7 @@ import json
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +43,7 @@ from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import add_mounting_option, mounting_of
+from swarmdock.tools.stats import ALPHA, Paired
 
 #: what the search may change, with its range: (kind, low, high) for "int" / "float", or
 #: ("choice", options). Everything else (the lens and mast calibration: ``focal_px``,
@@ -81,6 +85,9 @@ class Figures:
     success_rate: float
     false_positive_rate: float
     frames: int
+    #: each frame's outcome (``evaluate.OUTCOMES``), in the order of the indices scored: what
+    #: pairs the defaults' frames with the calibrated ones' (``summary``)
+    outcomes: tuple[str, ...] = ()
 
     def objective(self, fp_weight: float) -> float:
         return self.success_rate - fp_weight * self.false_positive_rate
@@ -117,7 +124,7 @@ def hue_figures(params: dict[str, Any], data: LabelledSet, indices: list[int]) -
     scores it."""
     from swarmdock.services.hue.detector import HueDetector
     from swarmdock.services.hue.params import HueParams
-    from swarmdock.tools.evaluate import FrameResult, frame_metrics
+    from swarmdock.tools.evaluate import FrameResult
 
     det = HueDetector(HueParams(**params))
     results = []
@@ -126,8 +133,15 @@ def hue_figures(params: dict[str, Any], data: LabelledSet, indices: list[int]) -
         results.append(
             FrameResult(data.samples[i], [] if d is None else [(*d.box_raw_px, d.score)])
         )
-    m = frame_metrics(results, decision_threshold=0.0, bands=False)
-    return Figures(m["success_rate"], m["false_positive_rate"], len(indices))
+    return figures_of(results, 0.0)
+
+
+def figures_of(results: list[Any], threshold: float) -> Figures:
+    from swarmdock.tools.evaluate import frame_metrics, frame_outcome
+
+    m = frame_metrics(results, decision_threshold=threshold, bands=False)
+    outcomes = tuple(frame_outcome(r, decision_threshold=threshold)[0] for r in results)
+    return Figures(m["success_rate"], m["false_positive_rate"], len(results), outcomes)
 
 
 def suggest(trial: Any, fixed: dict[str, Any]) -> dict[str, Any]:
@@ -224,11 +238,19 @@ def summary(
 ) -> dict[str, Any]:
     """Defaults against calibrated on each set's two parts (``score``: both figures on some of a
     set's frames), and whether the calibrated ones are better on the held-out frames."""
+    from swarmdock.tools.eval_compare import compare_outcomes
+
     per_set = []
+    #: the held-out frames of every set, the defaults' outcome and the calibrated one's
+    held_pairs: tuple[dict[str, str], dict[str, str]] = ({}, {})
     for k, (s, (cal, held)) in enumerate(zip(sets, parts, strict=True)):
         row: dict[str, Any] = {"dataset": str(s.path), "mounting": s.mounting.value}
         for part, idx in (("calibration", cal), ("held_out", held)):
-            for name, f in zip(("default", "calibrated"), score(k, idx), strict=True):
+            both = score(k, idx)
+            if part == "held_out":
+                for side, f in zip(held_pairs, both, strict=True):
+                    side.update({f"{k}:{i}": o for i, o in zip(idx, f.outcomes, strict=True)})
+            for name, f in zip(("default", "calibrated"), both, strict=True):
                 row[f"{part}_{name}"] = {
                     "frames": f.frames,
                     "success_rate": round(f.success_rate, 4),
@@ -240,6 +262,7 @@ def summary(
     def mean_of(key: str) -> float:
         return round(float(np.mean([r[key]["objective"] for r in per_set])), 4)
 
+    found, fired = compare_outcomes(*held_pairs)
     return {
         "fp_weight": fp_weight,
         "objective": f"mean over the sets of success_rate - {fp_weight:g} x false_positive_rate",
@@ -248,8 +271,40 @@ def summary(
         "held_out_default": mean_of("held_out_default"),
         "held_out_calibrated": mean_of("held_out_calibrated"),
         "better_on_held_out": mean_of("held_out_calibrated") > mean_of("held_out_default"),
+        # the held-out frames of all sets paired, the defaults (a) against the calibrated
+        # (b): on a few hundred frames a better objective can be chance (eval-compare's test)
+        "held_out_paired": {"caps_found": asdict(found), "empty_frames_firing": asdict(fired)},
+        "held_out_paired_verdict": paired_verdict(found, fired),
         "sets": per_set,
     }
+
+
+def paired_verdict(found: Paired, fired: Paired) -> str:
+    """What the held-out frames say of b (calibrated) against a (defaults), by more than chance
+    (p < 0.05): "better" (more caps found or fewer empty frames firing, and not the reverse on
+    the other), "worse", "a trade" (better on one, worse on the other) or "within chance"."""
+    gain = (found.only_b > found.only_a and found.p_value < ALPHA) or (
+        fired.only_a > fired.only_b and fired.p_value < ALPHA
+    )
+    loss = (found.only_a > found.only_b and found.p_value < ALPHA) or (
+        fired.only_b > fired.only_a and fired.p_value < ALPHA
+    )
+    if gain and loss:
+        return "a trade"
+    return "better" if gain else "worse" if loss else "within chance"
+
+
+def paired_line(result: dict[str, Any]) -> str:
+    """The held-out frames' paired figures in one line (defaults -> calibrated)."""
+    p = result["held_out_paired"]
+    found, fired = p["caps_found"], p["empty_frames_firing"]
+    caps = found["only_b"] - found["only_a"]
+    empty = fired["only_b"] - fired["only_a"]
+    return (
+        f"held-out frames, defaults -> calibrated: {caps:+d} caps found (p = "
+        f"{found['p_value']:.3g}), {empty:+d} empty frames firing (p = {fired['p_value']:.3g})"
+        + f": {result['held_out_paired_verdict']}"
+    )
 
 
 def _plain(v: Any) -> Any:
@@ -303,10 +358,7 @@ def nn_results(data: LabelledSet, detect: Callable[[np.ndarray], list[Any]]) -> 
 
 
 def threshold_figures(results: list[Any], indices: list[int], threshold: float) -> Figures:
-    from swarmdock.tools.evaluate import frame_metrics
-
-    m = frame_metrics([results[i] for i in indices], decision_threshold=threshold, bands=False)
-    return Figures(m["success_rate"], m["false_positive_rate"], len(indices))
+    return figures_of([results[i] for i in indices], threshold)
 
 
 def calibrate_threshold(
@@ -433,6 +485,20 @@ def _finish(
     else:
         _print(tool, section, result)
     code = 0
+    print(f"{tool}: {paired_line(result)}", file=sys.stderr)
+    verdict = result["held_out_paired_verdict"]
+    if result["better_on_held_out"] and verdict == "within chance":
+        print(
+            f"{tool}: better on the held-out frames by the objective, but within chance on "
+            "them: label more frames (caps and empty water) to be sure",
+            file=sys.stderr,
+        )
+    elif result["better_on_held_out"] and verdict == "a trade":
+        print(
+            f"{tool}: on the held-out frames a trade: more caps found and more empty frames "
+            "firing, or fewer of both, each beyond chance (--fp-weight sets the exchange)",
+            file=sys.stderr,
+        )
     if not result["better_on_held_out"]:
         print(
             f"{tool}: nothing better than the defaults on the held-out frames"

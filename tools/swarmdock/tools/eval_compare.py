@@ -27,13 +27,11 @@ from rich.table import Table
 
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import OUTCOMES
-from swarmdock.tools.stats import Paired, mcnemar, wilson
+from swarmdock.tools.stats import ALPHA, Paired, mcnemar, wilson
 
 #: outcomes of a frame with a cap, and of an empty one (difficult-only frames count in neither)
 WITH_CAP = frozenset({"correct", "missed", "wrong_location"})
 EMPTY = frozenset({"correct_empty", "false_positive"})
-#: p under this is called a difference
-ALPHA = 0.05
 
 
 def read_runs(path: Path) -> list[dict[str, Any]]:
@@ -149,7 +147,7 @@ def compare(a_path: Path, b_path: Path) -> list[dict[str, Any]]:
 
 
 def _print(rows: list[dict[str, Any]], a: Path, b: Path) -> None:
-    console = Console(width=110)
+    console = Console(width=140)
     console.print(f"A: {a}\nB: {b}")
     for r in rows:
         t = Table(title=f"{Path(r['dataset']).name or r['dataset']} ({r['mounting']})")

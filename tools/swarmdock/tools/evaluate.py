@@ -14,6 +14,11 @@ Definitions (also printed with ``--help``):
   frames with a detection; ``recall`` = ``success_rate`` = correct non-empty / annotated non-empty;
 * ``bands``: the success rate by the distance of a frame's nearest annotated cap (0-2, 2-5,
   5-10, 10+ m) where the set records distances (ours do), else by the cap's width in pixels;
+* ``success_rate_95ci``, ``false_positive_rate_95ci``: the rates' 95 % Wilson intervals (on a
+  few dozen frames one frame moves a rate by several points);
+* ``frame_outcomes``: each frame's outcome by its image's path in the set (``correct``,
+  ``missed``, ``wrong_location``, ``correct_empty``, ``false_positive``, ``difficult_only``):
+  ``swarmdock eval-compare A.json B.json`` pairs two runs frame by frame;
 * ``domain``: ``in-domain`` for a set made by one of the renderers the network trains on (it
   carries a ``swarmdock-dataset.json`` naming the camera twin or the lake camera),
   ``cross-domain`` otherwise: other cameras' sets, and the harbour camera's, which no detector
