@@ -13,7 +13,8 @@ import pytest
 from swarmdock.tools import dataset
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.eval_compare import compare_outcomes, verdict
-from swarmdock.tools.stats import mcnemar, wilson
+from swarmdock.tools.evaluate import FrameResult, ap_matches, coco_map
+from swarmdock.tools.stats import average_precision, mcnemar, paired_ap_difference, wilson
 
 
 def test_wilson_and_mcnemar_known_values() -> None:
@@ -30,6 +31,31 @@ def test_wilson_and_mcnemar_known_values() -> None:
     assert mcnemar([True] * 9, [False] * 9).p_value == pytest.approx(2 / 2**9)
     with pytest.raises(ValueError, match="same frames"):
         mcnemar([True], [True, False])
+
+
+def test_average_precision_is_cocos_and_its_paired_interval() -> None:
+    box, far = dataset.Box(100, 100, 120, 116), dataset.Box(300, 300, 303, 302, difficult=True)
+
+    def frame(*dets: tuple[float, float, float, float, float], boxes=(box,)) -> FrameResult:  # type: ignore[no-untyped-def]
+        return FrameResult(dataset.Sample(Path("x.jpg"), 640, 480, list(boxes)), list(dets))
+
+    hit, near, off = (100, 100, 120, 116, 0.9), (104, 103, 124, 119, 0.6), (400, 400, 420, 410, 0.7)
+    on_far = (300, 300, 303, 302, 0.95)  # on a difficult box: ignored, as COCO's crowd
+    frames = [
+        frame(hit, off), frame(near), frame(off), frame(), frame(hit, hit),
+        frame(on_far, boxes=(box, far)), frame(off, boxes=()), frame((101, 99, 119, 117, 0.3)),
+    ] * 3  # fmt: skip
+    matches = [ap_matches(f) for f in frames]
+    assert average_precision(matches) == pytest.approx(coco_map(frames)[0], abs=1e-9)
+    assert ap_matches(frame(hit, hit)) == (1, [(0.9, 1), (0.9, 0)])  # one box, one match
+    assert ap_matches(frame(on_far, boxes=(box, far))) == (1, [])
+    same = paired_ap_difference(matches, matches, resamples=200)
+    assert same.difference == 0.0 and (same.low, same.high) == (0.0, 0.0)
+    assert not same.beyond_chance
+    blind = [(n, []) for n, _ in matches]  # B finds nothing: AP 0, beyond chance
+    worse = paired_ap_difference(matches, blind, resamples=200)
+    assert worse.b == 0.0 and worse.high < 0 and worse.beyond_chance
+    assert paired_ap_difference(matches, blind, resamples=200) == worse  # seeded
 
 
 def test_compare_outcomes_pairs_frames_and_refuses_other_sets() -> None:
@@ -80,6 +106,8 @@ def test_two_real_runs_compared_frame_by_frame(tmp_path: Path) -> None:
         outcomes = list(doc["frame_outcomes"].values())
         assert outcomes.count("correct") == doc["correct_nonempty"]
         assert outcomes.count("false_positive") == doc["false_positive_frames"]
+        matches = [doc["frame_matches"][k] for k in doc["frame_outcomes"]]
+        assert average_precision(matches) == pytest.approx(doc["map50"], abs=1e-5)
         runs[name] = tmp_path / f"{name}.json"
         runs[name].write_text(out.stdout)
     cmp = _cli("eval-compare", str(runs["default"]), str(runs["strict"]), "--json")
@@ -96,6 +124,10 @@ def test_two_real_runs_compared_frame_by_frame(tmp_path: Path) -> None:
     assert paired["only_a"] > paired["only_b"] and 0.0 < paired["p_value"] < 1.0
     assert caps["verdict"].startswith(f"A {paired['only_a'] - paired['only_b']} more caps found")
     assert row["empty_frames_firing"]["a"]["count"] == a["false_positive_frames"]
+    m = row["map50"]
+    assert (m["a"], m["b"]) == (a["map50"], b["map50"])
+    low, high = m["interval"]["difference_95ci"]
+    assert low <= m["interval"]["difference"] <= high
     table = _cli("eval-compare", str(runs["default"]), str(runs["strict"]))
     assert table.returncode == 0 and "caps found" in table.stdout and "p =" in table.stdout
 
@@ -107,6 +139,16 @@ def test_bad_files_are_refused_naming_what_is_wrong(tmp_path: Path) -> None:
     old.write_text(json.dumps({"dataset": "x", "success_rate": 0.5}))  # before frame_outcomes
     other = tmp_path / "other.json"
     other.write_text(json.dumps({"dataset": "y", "frame_outcomes": {"9.jpg": "missed"}}))
+    mangled = tmp_path / "mangled.json"
+    mangled.write_text(
+        json.dumps(
+            {
+                "dataset": "x",
+                "frame_outcomes": {"1.jpg": "correct"},
+                "frame_matches": {"1.jpg": [1, [[0.9, 7]]]},
+            }
+        )
+    )
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"dataset": "x", "frame_outcomes": {"1.jpg": "correct"}}))
     for a, b, says in (
@@ -114,6 +156,7 @@ def test_bad_files_are_refused_naming_what_is_wrong(tmp_path: Path) -> None:
         (old, good, "without frame_outcomes"),
         (tmp_path / "missing.json", good, "cannot read"),
         (good, other, "different frames"),
+        (mangled, good, "bad frame_matches (1.jpg: a count below 0 or a match other"),
     ):
         out = _cli("eval-compare", str(a), str(b))
         assert out.returncode == 2 and says in out.stderr, (says, out.stderr)

@@ -7,7 +7,8 @@ or neither; for the empty frames, where each fired. The exact McNemar test (a bi
 the frames where exactly one of the two succeeded or fired) says how likely a split at least as
 uneven is if neither detector were better: a p-value under 0.05 is a difference that chance
 alone rarely makes. On a few dozen frames a difference of two or three frames is usually
-chance; the rates' 95 % Wilson intervals show the same.
+chance; the rates' 95 % Wilson intervals show the same. For mAP@0.5 the frames are resampled
+together (a paired bootstrap, 2000 draws, seeded) for a 95 % interval of B - A.
 
 Exit status: 0 compared; 2 a file that cannot be read, is not eval-detector's JSON (or predates
 its ``frame_outcomes``, stop 52), or sets whose frames or labels do not match.
@@ -27,7 +28,14 @@ from rich.table import Table
 
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.evaluate import OUTCOMES
-from swarmdock.tools.stats import ALPHA, Paired, mcnemar, wilson
+from swarmdock.tools.stats import (
+    ALPHA,
+    Matches,
+    Paired,
+    mcnemar,
+    paired_ap_difference,
+    wilson,
+)
 
 #: outcomes of a frame with a cap, and of an empty one (difficult-only frames count in neither)
 WITH_CAP = frozenset({"correct", "missed", "wrong_location"})
@@ -55,7 +63,26 @@ def read_runs(path: Path) -> list[dict[str, Any]]:
         bad = sorted({str(v) for v in outcomes.values()} - set(OUTCOMES))
         if bad:
             raise ToolError(f"{path}: {r['dataset']}: unknown frame outcome {bad[0]!r}")
+        if "frame_matches" in r:
+            r["frame_matches"] = _matches(path, r)
     return runs
+
+
+def _matches(path: Path, run: dict[str, Any]) -> dict[str, Matches]:
+    """A run's ``frame_matches`` checked: {image: (boxes, [(score, 0 or 1), ...])}."""
+    raw = run["frame_matches"]
+    try:
+        if not isinstance(raw, dict):
+            raise TypeError("not an object")
+        out: dict[str, Matches] = {}
+        for image, (n, found) in raw.items():
+            pairs = [(float(sc), int(tp)) for sc, tp in found]
+            if int(n) < 0 or any(tp not in (0, 1) for _, tp in pairs):
+                raise ValueError(f"{image}: a count below 0 or a match other than 0 or 1")
+            out[str(image)] = (int(n), pairs)
+        return out
+    except (TypeError, ValueError) as exc:
+        raise ToolError(f"{path}: {run['dataset']}: bad frame_matches ({exc})") from None
 
 
 def pair_runs(
@@ -140,9 +167,30 @@ def compare(a_path: Path, b_path: Path) -> list[dict[str, Any]]:
                     "paired": asdict(fired),
                     "verdict": verdict(fired, what="empty frames firing", good=False),
                 },
-                "map50": {"a": ra.get("map50"), "b": rb.get("map50")},
+                "map50": _map50(ra, rb),
             }
         )
+    return out
+
+
+def _map50(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, Any]:
+    """Both runs' mAP@0.5 and, where both carry their matches, the paired bootstrap's 95 %
+    interval of B - A (the frames resampled together)."""
+    out: dict[str, Any] = {"a": ra.get("map50"), "b": rb.get("map50")}
+    ma, mb = ra.get("frame_matches"), rb.get("frame_matches")
+    if ma is None or mb is None:
+        out["interval"] = None  # a run from before stop 52's frame_matches
+        return out
+    images = sorted(ra["frame_outcomes"])  # the same in both (compare_outcomes checked)
+    if set(ma) != set(images) or set(mb) != set(images):
+        raise ToolError(f"{ra['dataset']}: frame_matches and frame_outcomes hold other frames")
+    d = paired_ap_difference([ma[i] for i in images], [mb[i] for i in images])
+    out["interval"] = {
+        "difference": round(d.difference, 4),
+        "difference_95ci": [round(d.low, 4), round(d.high, 4)],
+        "resamples": d.resamples,
+        "beyond_chance": d.beyond_chance,
+    }
     return out
 
 
@@ -174,8 +222,16 @@ def _print(rows: list[dict[str, Any]], a: Path, b: Path) -> None:
         console.print(f"  empty frames: {r['empty_frames_firing']['verdict']}")
         m = r["map50"]
         if m["a"] is not None and m["b"] is not None:
+            iv = m["interval"]
             console.print(
-                f"  mAP@0.5: A {m['a']:.3f}, B {m['b']:.3f} (untested: no frame-by-frame verdict)"
+                f"  mAP@0.5: A {m['a']:.3f}, B {m['b']:.3f}"
+                + (
+                    " (no interval: a run without frame_matches)"
+                    if iv is None
+                    else f", B - A {iv['difference']:+.3f} (95 % interval "
+                    f"{iv['difference_95ci'][0]:+.3f} to {iv['difference_95ci'][1]:+.3f}: "
+                    + ("a difference)" if iv["beyond_chance"] else "within chance)")
+                )
             )
 
 

@@ -19,6 +19,8 @@ Definitions (also printed with ``--help``):
 * ``frame_outcomes``: each frame's outcome by its image's path in the set (``correct``,
   ``missed``, ``wrong_location``, ``correct_empty``, ``false_positive``, ``difficult_only``):
   ``swarmdock eval-compare A.json B.json`` pairs two runs frame by frame;
+* ``frame_matches``: each frame's detections matched to its boxes at IoU 0.5 as COCO matches
+  them (what ``eval-compare`` resamples for an interval of the mAP@0.5 difference);
 * ``domain``: ``in-domain`` for a set made by one of the renderers the network trains on (it
   carries a ``swarmdock-dataset.json`` naming the camera twin or the lake camera),
   ``cross-domain`` otherwise: other cameras' sets, and the harbour camera's, which no detector
@@ -387,6 +389,48 @@ def coco_map(results: list[FrameResult]) -> tuple[float, float]:
     return max(0.0, float(ev.stats[1])), max(0.0, float(ev.stats[0]))
 
 
+def _iou(d: RawBox, b: Box, *, crowd: bool) -> float:
+    """COCO's box overlap: over the union, or over the detection's area for a crowd box."""
+    iw = min(d[2], b.x_max) - max(d[0], b.x_min)
+    ih = min(d[3], b.y_max) - max(d[1], b.y_min)
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    inter = iw * ih
+    area_d = (d[2] - d[0]) * (d[3] - d[1])
+    union = area_d if crowd else area_d + (b.x_max - b.x_min) * (b.y_max - b.y_min) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def ap_matches(
+    r: FrameResult, *, iou_min: float = 0.5, max_dets: int = 100
+) -> tuple[int, list[tuple[float, int]]]:
+    """One frame's detections matched to its truth as ``COCOeval`` matches them at one IoU
+    (best first; each to the unmatched box it overlaps most, difficult boxes as crowd regions
+    whose detections are ignored): the frame's count of boxes that count, and (score, 1 for a
+    true positive or 0) per detection that counts. :func:`stats.average_precision` of every
+    frame's matches is ``coco_map``'s mAP@0.5; ``eval-compare`` resamples frames with them."""
+    gts = sorted(r.sample.boxes, key=lambda b: b.difficult)  # the boxes that count first
+    matched = [False] * len(gts)
+    out: list[tuple[float, int]] = []
+    for d in sorted(r.detections, key=lambda d: -d[4])[:max_dets]:
+        best, m = min(iou_min, 1 - 1e-10), -1
+        for g, b in enumerate(gts):
+            if matched[g] and not b.difficult:
+                continue
+            if m > -1 and not gts[m].difficult and b.difficult:
+                break  # matched a box that counts: no crowd region after it
+            iou = _iou(d, b, crowd=b.difficult)
+            if iou < best:
+                continue
+            best, m = iou, g
+        if m == -1:
+            out.append((float(d[4]), 0))
+        elif not gts[m].difficult:
+            matched[m] = True
+            out.append((float(d[4]), 1))
+    return sum(not b.difficult for b in gts), out
+
+
 def evaluate(
     dataset: Path,
     detect: DetectFn,
@@ -419,6 +463,12 @@ def evaluate(
     out["frame_outcomes"] = {
         _image_key(dataset, r.sample): frame_outcome(r, decision_threshold=decision_threshold)[0]
         for r in results
+    }
+    # and each frame's detections matched at IoU 0.5: [boxes that count, [[score, tp], ...]]
+    out["frame_matches"] = {
+        _image_key(dataset, r.sample): [n, [[round(sc, 6), tp] for sc, tp in found]]
+        for r in results
+        for n, found in [ap_matches(r)]
     }
     return out
 

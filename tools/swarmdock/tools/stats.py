@@ -7,7 +7,10 @@ A figure on a few dozen frames moves by several points with one frame: 30 of 44 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 #: a p-value under this is called a difference, over it "within chance"
 ALPHA = 0.05
@@ -56,3 +59,95 @@ def mcnemar(a: list[bool], b: list[bool]) -> Paired:
 
         p = float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
     return Paired(both, only_a, only_b, neither, min(1.0, p))
+
+
+#: a frame's detections matched to its truth: (boxes that count, [(score, 1 if a true positive
+#: else 0), ...]) (``evaluate.ap_matches``)
+Matches = tuple[int, Sequence[tuple[float, int]]]
+
+#: COCO's 101 recall points
+_RECALLS = np.linspace(0.0, 1.0, 101)
+
+
+def _ap(tp: np.ndarray, weight: np.ndarray, n_gt: float) -> float:
+    """COCO's interpolated average precision of detections in score order (``tp`` 1 or 0),
+    each counted ``weight`` times, against ``n_gt`` boxes."""
+    if n_gt <= 0:
+        return float("nan")
+    tps = np.cumsum(weight * tp)
+    fps = np.cumsum(weight * (1 - tp))
+    recall = tps / n_gt
+    precision = tps / (tps + fps + np.spacing(1))
+    precision = np.maximum.accumulate(precision[::-1])[::-1]  # the envelope from the right
+    at = np.searchsorted(recall, _RECALLS, side="left")
+    q = np.zeros(len(_RECALLS))
+    inside = at < len(precision)
+    q[inside] = precision[at[inside]]
+    return float(q.mean())
+
+
+def _flatten(frames: Sequence[Matches]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every detection in COCO's order (frames in order, then by score, stable): tp, the frame
+    it is in, and each frame's count of boxes."""
+    scores, tps, owner = [], [], []
+    for k, (_, found) in enumerate(frames):
+        for score, tp in found:
+            scores.append(score)
+            tps.append(tp)
+            owner.append(k)
+    order = np.argsort(-np.asarray(scores, np.float64), kind="mergesort")
+    n_gt = np.asarray([n for n, _ in frames], np.float64)
+    return (
+        np.asarray(tps, np.float64)[order],
+        np.asarray(owner, np.int64)[order],
+        n_gt,
+        order,
+    )
+
+
+def average_precision(frames: Sequence[Matches]) -> float:
+    """COCO's AP at the IoU the matches were made at (``coco_map``'s mAP@0.5 for one class)."""
+    tp, _, n_gt, _ = _flatten(frames)
+    return max(0.0, _ap(tp, np.ones_like(tp), float(n_gt.sum())))
+
+
+@dataclass(frozen=True)
+class ApDifference:
+    """B's average precision minus A's on the same frames, with a 95 % interval from
+    resampling the frames (the paired bootstrap: both detectors' detections of a frame go in
+    or out together)."""
+
+    a: float
+    b: float
+    low: float
+    high: float
+    resamples: int
+
+    @property
+    def difference(self) -> float:
+        return self.b - self.a
+
+    @property
+    def beyond_chance(self) -> bool:
+        return self.low > 0 or self.high < 0
+
+
+def paired_ap_difference(
+    a: Sequence[Matches], b: Sequence[Matches], *, resamples: int = 2000, seed: int = 0
+) -> ApDifference:
+    """How sure a difference of AP is (seeded: the same frames give the same interval)."""
+    if len(a) != len(b):
+        raise ValueError(f"paired frames: {len(a)} against {len(b)}")
+    tp_a, own_a, gt_a, _ = _flatten(a)
+    tp_b, own_b, gt_b, _ = _flatten(b)
+    counts = np.random.default_rng(seed).multinomial(len(a), np.full(len(a), 1 / len(a)), resamples)
+    diffs = []
+    for c in counts.astype(np.float64):
+        ap_a = _ap(tp_a, c[own_a], float(c @ gt_a))
+        ap_b = _ap(tp_b, c[own_b], float(c @ gt_b))
+        if not (np.isnan(ap_a) or np.isnan(ap_b)):
+            diffs.append(ap_b - ap_a)
+    low, high = np.percentile(diffs, [2.5, 97.5]) if diffs else (float("nan"), float("nan"))
+    return ApDifference(
+        average_precision(a), average_precision(b), float(low), float(high), len(diffs)
+    )
