@@ -60,12 +60,17 @@ def test_the_shipped_scorer_loads_and_scores_probabilities() -> None:
     assert p.shape == (3,) and np.all((p > 0) & (p < 1))
 
 
-@pytest.mark.parametrize("hidden", [True, False])
-def test_the_ensemble_folded_into_one_network_scores_what_its_members_do(hidden: bool) -> None:
+@pytest.mark.parametrize(("hidden", "subset"), [(True, False), (False, False), (True, True)])
+def test_the_ensemble_folded_into_one_network_scores_what_its_members_do(
+    hidden: bool, subset: bool
+) -> None:
     """The detector runs the members as one network (standardisation folded in, the first
-    layers side by side); the file's members, one by one, give the same probabilities."""
-    rng = np.random.default_rng(3)
-    n = len(FEATURES)
+    layers side by side); the file's members, one by one, give the same probabilities. A
+    scorer that reads only some features (``--without``) gives the same whatever the others
+    hold."""
+    rng = np.random.default_rng(4 if subset else 3)  # weights that give both answers
+    features = [f for f in FEATURES if not subset or f not in ("rules_pass", "flat_excess")]
+    n = len(features)
 
     def net() -> dict[str, object]:
         dims = [n, 6, 1] if hidden else [n, 1]
@@ -82,15 +87,20 @@ def test_the_ensemble_folded_into_one_network_scores_what_its_members_do(hidden:
     spec = ScorerFile.model_validate(
         {
             "format": "swarmdock-hue-scorer/1",
-            "features": list(FEATURES),
+            "features": features,
             "networks": [net() for _ in range(3)],
             "threshold": 0.5,
         }
     )
     scorer = BlobScorer(spec)
-    x = rng.normal(0, 2, (50, n))
+    x = rng.normal(0, 2, (50, len(FEATURES)))
     assert np.allclose(scorer.probability(x), scorer.members_probability(x), rtol=0, atol=1e-12)
     assert 0.05 < float(np.mean(scorer.probability(x) > 0.5)) < 0.95  # not all one answer
+    other = x.copy()
+    other[:, FEATURES.index("rules_pass")] += 1.0
+    same = np.allclose(scorer.probability(other), scorer.probability(x), rtol=0, atol=1e-12)
+    assert same == subset
+    assert np.allclose(scorer.members_probability(other), scorer.probability(other), atol=1e-12)
 
 
 def test_the_learned_selection_beats_the_rules_among_distractors(lake_set: Path) -> None:
@@ -211,6 +221,24 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
     assert json.loads(again.read_text())["networks"] == written["networks"]
 
 
+def test_a_scorer_trained_without_a_feature_never_reads_it(lake_set: Path, tmp_path: Path) -> None:
+    out = tmp_path / "scorer.json"
+    r = swarmdock_cli(
+        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(out), "--members", "1",
+        "--epochs", "200", "--hidden", "4", "--without", "rules_pass", "--quiet", "--json",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    written = json.loads(out.read_text())
+    assert "rules_pass" not in written["features"] and len(written["features"]) == len(FEATURES) - 1
+    assert written["meta"]["without"] == ["rules_pass"]
+    scorer = BlobScorer.load(out)
+    rows = np.random.default_rng(0).normal(0, 1, (20, len(FEATURES)))
+    flipped = rows.copy()
+    flipped[:, FEATURES.index("rules_pass")] = 1 - flipped[:, FEATURES.index("rules_pass")]
+    assert np.array_equal(scorer.probability(rows), scorer.probability(flipped))
+    assert figures(HueParams(selection="learned", scorer_path=str(out)), lake_set)["frames"] > 0
+
+
 @pytest.mark.parametrize(
     ("args", "said"),
     [
@@ -219,6 +247,7 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
         (["--holdout", "1"], "0 < --holdout < 1"),
         (["--set", "sat_min=lots"], "--set sat_min:"),
         (["--out", "/proc/no/scorer.json"], "--out /proc/no: cannot create it"),
+        (["--without", "hue_mean"], "--without hue_mean: not a feature; they are log_area_px"),
     ],
 )
 def test_train_hue_scorer_refuses_bad_arguments_with_exit_2(

@@ -171,17 +171,21 @@ def train(
     members: int = 1,
     weight_decay: float = 1e-3,
     threads: int = 2,
+    without: tuple[str, ...] = (),
 ) -> dict[str, Any]:
-    """Fit on the training parts; choose the threshold there; figures on both parts."""
+    """Fit on the training parts; choose the threshold there; figures on both parts.
+    ``without``: features the networks do not read."""
     from swarmdock.services.hue.scorer import FEATURES, BlobScorer, Network, ScorerFile
 
+    features = [f for f in FEATURES if f not in without]
+    columns = [FEATURES.index(f) for f in features]
     parts = [split(len(s), holdout, seed + k) for k, s in enumerate(sets)]
     xs, ys = [], []
     for s, (tr, _) in zip(sets, parts, strict=True):
         for i in tr:
             for row, on in zip(s[i].rows, s[i].on_cap, strict=True):
                 if on is not None:
-                    xs.append(row)
+                    xs.append([row[c] for c in columns])
                     ys.append(on)
     if not ys or sum(ys) == 0 or sum(ys) == len(ys):
         raise ToolError("the training frames need blobs both on caps and off them")
@@ -199,7 +203,7 @@ def train(
     ]
     spec = ScorerFile(
         format="swarmdock-hue-scorer/1",
-        features=list(FEATURES),
+        features=features,
         networks=[Network(**{k: md[k] for k in ("mean", "scale", "layers")}) for md in models],
         threshold=0.5,
     )
@@ -275,6 +279,14 @@ def entry(argv: list[str]) -> int:
         metavar="KEY=VALUE",
         help="a hue parameter the mask is made with (as eval-detector's --set)",
     )
+    parser.add_argument(
+        "--without",
+        action="append",
+        default=[],
+        metavar="FEATURE",
+        help="a feature of scorer.FEATURES the networks do not read (repeatable), e.g. "
+        "rules_pass, whose checks hold the camera's calibration",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args(argv)
@@ -295,8 +307,17 @@ def entry(argv: list[str]) -> int:
             raise ToolError(
                 "--hidden >= 0, --epochs, --members and --threads >= 1, and 0 < --holdout < 1"
             )
+        from swarmdock.services.hue.scorer import FEATURES
         from swarmdock.tools.calibrate import _fixed
         from swarmdock.tools.dataset import info as read_info
+
+        unknown = sorted(set(args.without) - set(FEATURES))
+        if unknown:
+            raise ToolError(
+                f"--without {unknown[0]}: not a feature; they are {', '.join(FEATURES)}"
+            )
+        if set(FEATURES) <= set(args.without):
+            raise ToolError("--without: every feature left out; the networks need one")
 
         fixed = _fixed(args.set)
         sets = []
@@ -313,6 +334,7 @@ def entry(argv: list[str]) -> int:
             members=args.members,
             weight_decay=args.weight_decay,
             threads=args.threads,
+            without=tuple(args.without),
         )
     except (ToolError, SwarmdockError, OSError) as exc:
         print(f"swarmdock train-hue-scorer: {exc}", file=sys.stderr)
@@ -329,6 +351,7 @@ def entry(argv: list[str]) -> int:
         "seed": args.seed,
         "holdout": args.holdout,
         "fp_weight": args.fp_weight,
+        **({"without": sorted(args.without)} if args.without else {}),
         **{k: v for k, v in result.items() if k != "threshold"},
     }
     for row, path in zip(meta["sets"], args.dataset, strict=True):

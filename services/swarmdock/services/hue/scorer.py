@@ -120,14 +120,22 @@ class ScorerFile(BaseModel):
 
 
 class BlobScorer:
-    """Probability that a blob is the cap, for a matrix of :data:`FEATURES` rows."""
+    """Probability that a blob is the cap, for a matrix of :data:`FEATURES` rows (a scorer may
+    read only some of them: ``swarmdock train-hue-scorer --without``)."""
 
     def __init__(self, spec: ScorerFile, source: str = "<memory>") -> None:
-        if tuple(spec.features) != FEATURES:
+        if (
+            not spec.features
+            or len(set(spec.features)) != len(spec.features)
+            or not set(spec.features) <= set(FEATURES)
+        ):
             raise ScorerError(
                 f"{source}: made for the features {spec.features}, this detector computes "
-                f"{list(FEATURES)}: train it again (swarmdock train-hue-scorer)"
+                f"{list(FEATURES)} (a scorer reads some of them, each once): train it again "
+                "(swarmdock train-hue-scorer)"
             )
+        #: the columns of a FEATURES row that the networks read, in their order
+        self._columns = np.asarray([FEATURES.index(f) for f in spec.features], np.intp)
         self.spec = spec
         self.threshold = spec.threshold
         self._nets = [
@@ -172,8 +180,9 @@ class BlobScorer:
     def members_probability(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """The same, network by network as the file has them (what the folded form is held to)."""
         logit = np.zeros(len(x))
+        x = np.asarray(x, np.float64)[:, self._columns]
         for mean, scale, layers in self._nets:
-            z = (np.asarray(x, np.float64) - mean) / scale
+            z = (x - mean) / scale
             for i, (w, b) in enumerate(layers):
                 z = z @ w.T + b
                 if i < len(layers) - 1:
@@ -194,7 +203,10 @@ class BlobScorer:
         for mean, scale, layers in self._nets:
             w, b = layers[0]
             w_std = w / scale
-            firsts.append((w_std, b - w_std @ mean))
+            # read from whole FEATURES rows: a column the scorer does not read weighs 0
+            w_full = np.zeros((w.shape[0], len(FEATURES)))
+            w_full[:, self._columns] = w_std
+            firsts.append((w_full, b - w_std @ mean))
         if depths == {1}:
             return (
                 sum(w for w, _ in firsts) / k,
