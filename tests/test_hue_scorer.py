@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -190,13 +191,18 @@ def test_the_hue_service_refuses_a_scorer_it_cannot_read_in_one_line(tmp_path: P
     assert "Traceback" not in r.stderr
 
 
+def train_scorer(lake_set: Path, out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """``swarmdock train-hue-scorer`` on the lake frames, small and quiet."""
+    return swarmdock_cli(
+        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(out), "--quiet", *args
+    )
+
+
 @heavy  # torch training on rendered frames
 def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_path: Path) -> None:
     out = tmp_path / "scorer.json"
-    r = swarmdock_cli(
-        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(out), "--members", "2",
-        "--epochs", "300", "--hidden", "8", "--seed", "4", "--quiet", "--json",
-    )  # fmt: skip
+    small = ("--members", "2", "--epochs", "300", "--hidden", "8", "--seed", "4")
+    r = train_scorer(lake_set, out, *small, "--json")
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout)
     (row,) = result["sets"]
@@ -213,19 +219,17 @@ def test_train_hue_scorer_writes_a_scorer_the_detector_runs(lake_set: Path, tmp_
     )
     # the same frames and seed give the same file
     again = tmp_path / "again.json"
-    r2 = swarmdock_cli(
-        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(again), "--members", "2",
-        "--epochs", "300", "--hidden", "8", "--seed", "4", "--quiet",
-    )  # fmt: skip
+    r2 = train_scorer(lake_set, again, *small)
     assert r2.returncode == 0, r2.stderr
     assert json.loads(again.read_text())["networks"] == written["networks"]
 
 
+@heavy  # torch training on rendered frames
 def test_a_scorer_trained_without_a_feature_never_reads_it(lake_set: Path, tmp_path: Path) -> None:
     out = tmp_path / "scorer.json"
-    r = swarmdock_cli(
-        "train-hue-scorer", "--dataset", str(lake_set), "--out", str(out), "--members", "1",
-        "--epochs", "200", "--hidden", "4", "--without", "rules_pass", "--quiet", "--json",
+    r = train_scorer(
+        lake_set, out, "--members", "1", "--epochs", "200", "--hidden", "4",
+        "--without", "rules_pass", "--json",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     written = json.loads(out.read_text())
