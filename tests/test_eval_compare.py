@@ -14,7 +14,13 @@ from swarmdock.tools import dataset
 from swarmdock.tools.errors import ToolError
 from swarmdock.tools.eval_compare import compare_outcomes, verdict
 from swarmdock.tools.evaluate import FrameResult, ap_matches, coco_map
-from swarmdock.tools.stats import average_precision, mcnemar, paired_ap_difference, wilson
+from swarmdock.tools.stats import (
+    ap_interval,
+    average_precision,
+    mcnemar,
+    paired_ap_difference,
+    wilson,
+)
 
 
 def test_wilson_and_mcnemar_known_values() -> None:
@@ -56,6 +62,9 @@ def test_average_precision_is_cocos_and_its_paired_interval() -> None:
     worse = paired_ap_difference(matches, blind, resamples=200)
     assert worse.b == 0.0 and worse.high < 0 and worse.beyond_chance
     assert paired_ap_difference(matches, blind, resamples=200) == worse  # seeded
+    low, high = ap_interval(matches, resamples=300)
+    assert 0.0 < low < average_precision(matches) < high <= 1.0
+    assert ap_interval([(1, [(0.9, 1)])] * 5) == (1.0, 1.0)  # every frame right: no doubt
 
 
 def test_compare_outcomes_pairs_frames_and_refuses_other_sets() -> None:
@@ -108,6 +117,7 @@ def test_two_real_runs_compared_frame_by_frame(tmp_path: Path) -> None:
         assert outcomes.count("false_positive") == doc["false_positive_frames"]
         matches = [doc["frame_matches"][k] for k in doc["frame_outcomes"]]
         assert average_precision(matches) == pytest.approx(doc["map50"], abs=1e-5)
+        assert doc["map50_95ci"][0] <= doc["map50"] <= doc["map50_95ci"][1]
         runs[name] = tmp_path / f"{name}.json"
         runs[name].write_text(out.stdout)
     cmp = _cli("eval-compare", str(runs["default"]), str(runs["strict"]), "--json")

@@ -15,7 +15,8 @@ Definitions (also printed with ``--help``):
 * ``bands``: the success rate by the distance of a frame's nearest annotated cap (0-2, 2-5,
   5-10, 10+ m) where the set records distances (ours do), else by the cap's width in pixels;
 * ``success_rate_95ci``, ``false_positive_rate_95ci``: the rates' 95 % Wilson intervals (on a
-  few dozen frames one frame moves a rate by several points);
+  few dozen frames one frame moves a rate by several points); ``map50_95ci``: mAP@0.5's, from
+  resampling the frames (a bootstrap, 1000 draws, seeded);
 * ``frame_outcomes``: each frame's outcome by its image's path in the set (``correct``,
   ``missed``, ``wrong_location``, ``correct_empty``, ``false_positive``, ``difficult_only``):
   ``swarmdock eval-compare A.json B.json`` pairs two runs frame by frame;
@@ -56,7 +57,7 @@ from swarmdock.schemas.messages import Mounting
 from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.stats import wilson
+from swarmdock.tools.stats import ap_interval, wilson
 
 if TYPE_CHECKING:
     from swarmdock.services.hue.params import HueParams
@@ -457,6 +458,10 @@ def evaluate(
             bar.advance(task)
     out = frame_metrics(results, decision_threshold=decision_threshold)
     out["map50"], out["map50_95"] = coco_map(results)
+    matches = [ap_matches(r) for r in results]
+    # how far the frames alone move it: the bootstrap over them (1000 draws, seeded)
+    low, high = ap_interval(matches)
+    out["map50_95ci"] = [round(low, 4), round(high, 4)]
     out["fps"] = len(samples) / busy_s if busy_s > 0 else 0.0
     out["dataset"] = str(dataset)
     # each frame's outcome by its image's path in the set: what `eval-compare` pairs
@@ -467,8 +472,7 @@ def evaluate(
     # and each frame's detections matched at IoU 0.5: [boxes that count, [[score, tp], ...]]
     out["frame_matches"] = {
         _image_key(dataset, r.sample): [n, [[round(sc, 6), tp] for sc, tp in found]]
-        for r in results
-        for n, found in [ap_matches(r)]
+        for r, (n, found) in zip(results, matches, strict=True)
     }
     return out
 

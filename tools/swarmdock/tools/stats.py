@@ -132,17 +132,39 @@ class ApDifference:
         return self.low > 0 or self.high < 0
 
 
+def _resample_counts(n: int, resamples: int, seed: int) -> np.ndarray:
+    """How often each of ``n`` frames is drawn, per bootstrap resample (seeded)."""
+    return np.random.default_rng(seed).multinomial(n, np.full(n, 1 / n), resamples).astype(float)
+
+
+def ap_interval(
+    frames: Sequence[Matches], *, resamples: int = 1000, seed: int = 0
+) -> tuple[float, float]:
+    """A 95 % interval of the AP from resampling the frames (the bootstrap; seeded)."""
+    if not frames:
+        return float("nan"), float("nan")
+    tp, owner, n_gt, _ = _flatten(frames)
+    aps = [
+        ap
+        for c in _resample_counts(len(frames), resamples, seed)
+        if not np.isnan(ap := _ap(tp, c[owner], float(c @ n_gt)))
+    ]
+    if not aps:
+        return float("nan"), float("nan")
+    low, high = np.percentile(aps, [2.5, 97.5])
+    return max(0.0, float(low)), float(high)
+
+
 def paired_ap_difference(
     a: Sequence[Matches], b: Sequence[Matches], *, resamples: int = 2000, seed: int = 0
 ) -> ApDifference:
     """How sure a difference of AP is (seeded: the same frames give the same interval)."""
-    if len(a) != len(b):
-        raise ValueError(f"paired frames: {len(a)} against {len(b)}")
+    if len(a) != len(b) or not a:
+        raise ValueError(f"paired frames, at least one: {len(a)} against {len(b)}")
     tp_a, own_a, gt_a, _ = _flatten(a)
     tp_b, own_b, gt_b, _ = _flatten(b)
-    counts = np.random.default_rng(seed).multinomial(len(a), np.full(len(a), 1 / len(a)), resamples)
     diffs = []
-    for c in counts.astype(np.float64):
+    for c in _resample_counts(len(a), resamples, seed):
         ap_a = _ap(tp_a, c[own_a], float(c @ gt_a))
         ap_b = _ap(tp_b, c[own_b], float(c @ gt_b))
         if not (np.isnan(ap_a) or np.isnan(ap_b)):
