@@ -390,18 +390,6 @@ def coco_map(results: list[FrameResult]) -> tuple[float, float]:
     return max(0.0, float(ev.stats[1])), max(0.0, float(ev.stats[0]))
 
 
-def _iou(d: RawBox, b: Box, *, crowd: bool) -> float:
-    """COCO's box overlap: over the union, or over the detection's area for a crowd box."""
-    iw = min(d[2], b.x_max) - max(d[0], b.x_min)
-    ih = min(d[3], b.y_max) - max(d[1], b.y_min)
-    if iw <= 0 or ih <= 0:
-        return 0.0
-    inter = iw * ih
-    area_d = (d[2] - d[0]) * (d[3] - d[1])
-    union = area_d if crowd else area_d + (b.x_max - b.x_min) * (b.y_max - b.y_min) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def ap_matches(
     r: FrameResult, *, iou_min: float = 0.5, max_dets: int = 100
 ) -> tuple[int, list[tuple[float, int]]]:
@@ -410,26 +398,39 @@ def ap_matches(
     whose detections are ignored): the frame's count of boxes that count, and (score, 1 for a
     true positive or 0) per detection that counts. :func:`stats.average_precision` of every
     frame's matches is ``coco_map``'s mAP@0.5; ``eval-compare`` resamples frames with them."""
+    from pycocotools import mask as coco_mask
+
     gts = sorted(r.sample.boxes, key=lambda b: b.difficult)  # the boxes that count first
+    dets = sorted(r.detections, key=lambda d: -d[4])[:max_dets]
+    counted = sum(not b.difficult for b in gts)
+    if not gts:
+        return 0, [(float(d[4]), 0) for d in dets]
+    if not dets:
+        return counted, []
+    # COCO's own overlaps: over the union, or over the detection's area for a crowd box
+    ious = coco_mask.iou(
+        np.asarray([[d[0], d[1], d[2] - d[0], d[3] - d[1]] for d in dets], np.float64),
+        np.asarray([[b.x_min, b.y_min, b.x_max - b.x_min, b.y_max - b.y_min] for b in gts]),
+        [int(b.difficult) for b in gts],
+    )
     matched = [False] * len(gts)
     out: list[tuple[float, int]] = []
-    for d in sorted(r.detections, key=lambda d: -d[4])[:max_dets]:
+    for di, d in enumerate(dets):
         best, m = min(iou_min, 1 - 1e-10), -1
         for g, b in enumerate(gts):
             if matched[g] and not b.difficult:
                 continue
             if m > -1 and not gts[m].difficult and b.difficult:
                 break  # matched a box that counts: no crowd region after it
-            iou = _iou(d, b, crowd=b.difficult)
-            if iou < best:
+            if ious[di, g] < best:
                 continue
-            best, m = iou, g
+            best, m = float(ious[di, g]), g
         if m == -1:
             out.append((float(d[4]), 0))
         elif not gts[m].difficult:
             matched[m] = True
             out.append((float(d[4]), 1))
-    return sum(not b.difficult for b in gts), out
+    return counted, out
 
 
 def evaluate(

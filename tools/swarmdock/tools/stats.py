@@ -86,7 +86,7 @@ def _ap(tp: np.ndarray, weight: np.ndarray, n_gt: float) -> float:
     return float(q.mean())
 
 
-def _flatten(frames: Sequence[Matches]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _flatten(frames: Sequence[Matches]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every detection in COCO's order (frames in order, then by score, stable): tp, the frame
     it is in, and each frame's count of boxes."""
     scores, tps, owner = [], [], []
@@ -101,13 +101,12 @@ def _flatten(frames: Sequence[Matches]) -> tuple[np.ndarray, np.ndarray, np.ndar
         np.asarray(tps, np.float64)[order],
         np.asarray(owner, np.int64)[order],
         n_gt,
-        order,
     )
 
 
 def average_precision(frames: Sequence[Matches]) -> float:
     """COCO's AP at the IoU the matches were made at (``coco_map``'s mAP@0.5 for one class)."""
-    tp, _, n_gt, _ = _flatten(frames)
+    tp, _, n_gt = _flatten(frames)
     return max(0.0, _ap(tp, np.ones_like(tp), float(n_gt.sum())))
 
 
@@ -143,7 +142,7 @@ def ap_interval(
     """A 95 % interval of the AP from resampling the frames (the bootstrap; seeded)."""
     if not frames:
         return float("nan"), float("nan")
-    tp, owner, n_gt, _ = _flatten(frames)
+    tp, owner, n_gt = _flatten(frames)
     aps = [
         ap
         for c in _resample_counts(len(frames), resamples, seed)
@@ -161,8 +160,8 @@ def paired_ap_difference(
     """How sure a difference of AP is (seeded: the same frames give the same interval)."""
     if len(a) != len(b) or not a:
         raise ValueError(f"paired frames, at least one: {len(a)} against {len(b)}")
-    tp_a, own_a, gt_a, _ = _flatten(a)
-    tp_b, own_b, gt_b, _ = _flatten(b)
+    tp_a, own_a, gt_a = _flatten(a)
+    tp_b, own_b, gt_b = _flatten(b)
     diffs = []
     for c in _resample_counts(len(a), resamples, seed):
         ap_a = _ap(tp_a, c[own_a], float(c @ gt_a))
