@@ -233,3 +233,31 @@ def test_bench_docking_stops_with_one_line_when_a_service_dies_under_it(tmp_path
     # before it stops, the broken trial ran once more on a fresh stack (a broken service
     # breaks that one too; a fault of the machine would have passed)
     assert "; running it again on a fresh stack" in out.stderr, out.stderr[-2000:]
+
+
+def test_bench_horizon_counts_every_frame_against_the_cameras_true_horizon(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A few seeded frames of each of our cameras: every frame with its horizon in view is
+    found within, above, below or missed, the JSON says so, and the same seed gives the same
+    counts. The lake frames' seed shows a horizon (found within 3 %), so an estimate that never
+    finds one fails here."""
+    from swarmdock.tools.bench import horizon
+
+    assert horizon.entry(["--frames", "10", "--seed", "777", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["sources"]) == {"lake", "harbour"}
+    for counts in result["sources"].values():
+        parts = sum(counts[k] for k in ("within", "above", "below", "missed"))
+        assert counts["in_view"] == parts
+        assert counts["in_view"] + counts["out_of_view"] <= 10
+        assert 0 <= counts["caps_cut_by_the_roi"] <= counts["caps_in_frames_with_a_line"]
+    lake = result["sources"]["lake"]
+    assert lake["within"] >= 1
+    again = horizon.run(["lake"], 10, 777, progress=False)["sources"]["lake"]
+    assert {k: v for k, v in again.items() if not k.startswith("ms_")} == {
+        k: v for k, v in lake.items() if not k.startswith("ms_")
+    }
+    with pytest.raises(SystemExit) as bad:
+        horizon.entry(["--frames", "0"])
+    assert bad.value.code == 2

@@ -10,13 +10,14 @@ import sys
 def entry(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(
-            "usage: swarmdock bench {docking,all,render,swarm,memory,fusion} [options]\n\n"
+            "usage: swarmdock bench {docking,all,render,swarm,memory,fusion,horizon} [options]\n\n"
             "  docking   Monte Carlo docking attempts, all services in the loop\n"
             "  all       every speed figure beside its bare-library baseline\n"
             "  render    camera-twin rendering FPS and bare-physics speed-up\n"
             "  swarm     swarm-level simulation: every scheduler over D simulated days\n"
             "  memory    each service's resident memory by import and start-up step\n"
-            "  fusion    fused track against the best detector on recorded approaches\n\n"
+            "  fusion    fused track against the best detector on recorded approaches\n"
+            "  horizon   the horizon estimate against our cameras' true horizons\n\n"
             "swarmdock bench <name> --help for each one's options."
         )
         return 0
@@ -33,6 +34,10 @@ def entry(argv: list[str]) -> int:
         from swarmdock.tools.bench import fusion
 
         return fusion.entry(rest)
+    if name == "horizon":
+        from swarmdock.tools.bench import horizon
+
+        return horizon.entry(rest)
     if name == "memory":
         from swarmdock.tools.bench import memory
 
@@ -43,7 +48,7 @@ def entry(argv: list[str]) -> int:
         return speed.entry(name, rest)
     print(
         f"swarmdock bench: unknown benchmark {name!r} "
-        "(docking, all, render, swarm, memory, fusion)",
+        "(docking, all, render, swarm, memory, fusion, horizon)",
         file=sys.stderr,
     )
     return 2
