@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarmdock.tools import dataset
@@ -16,9 +17,11 @@ from swarmdock.tools.eval_compare import compare_outcomes, verdict
 from swarmdock.tools.evaluate import FrameResult, ap_matches, coco_map
 from swarmdock.tools.stats import (
     ap_interval,
+    ap_runs_difference,
     average_precision,
     mcnemar,
     paired_ap_difference,
+    rate_runs_difference,
     wilson,
 )
 
@@ -140,6 +143,35 @@ def test_two_real_runs_compared_frame_by_frame(tmp_path: Path) -> None:
     assert low <= m["interval"]["difference"] <= high
     table = _cli("eval-compare", str(runs["default"]), str(runs["strict"]))
     assert table.returncode == 0 and "caps found" in table.stdout and "p =" in table.stdout
+    # several runs a side (here each run twice: the seeds agree, so the frames decide)
+    many = _cli(
+        "eval-compare", "--a", str(runs["default"]), "--a", str(runs["default"]),
+        "--b", str(runs["strict"]), "--b", str(runs["strict"]), "--json",
+    )  # fmt: skip
+    assert many.returncode == 0, many.stderr
+    (mrow,) = json.loads(many.stdout)["sets"]
+    mcaps = mrow["caps_found"]
+    assert mcaps["a_runs"] == [a["correct_nonempty"]] * 2
+    assert mcaps["b_runs"] == [b["correct_nonempty"]] * 2
+    assert mcaps["difference"] == b["correct_nonempty"] - a["correct_nonempty"]
+    low, high = mcaps["difference_95ci"]
+    assert low <= mcaps["difference"] <= high and mcaps["difference"] < 0
+    one = _cli("eval-compare", "--a", str(runs["default"]), "--b", str(runs["strict"]), "--json")
+    (orow,) = json.loads(one.stdout)["sets"]
+    assert orow["map50"]["difference_95ci"] == m["interval"]["difference_95ci"]
+    shown = _cli("eval-compare", "--a", str(runs["default"]), "--b", str(runs["strict"]))
+    assert (
+        shown.returncode == 0
+        and "A's runs" in shown.stdout
+        and "over frames and runs" in (shown.stdout)
+    )
+    for bad in (
+        ["--a", str(runs["default"])],
+        [str(runs["default"]), "--a", str(runs["default"]), "--b", str(runs["strict"])],
+        [str(runs["default"])],
+    ):
+        out = _cli("eval-compare", *bad)
+        assert out.returncode == 2 and "eval-compare: error" in out.stderr, (bad, out.stderr)
 
 
 def test_bad_files_are_refused_naming_what_is_wrong(tmp_path: Path) -> None:
@@ -170,3 +202,30 @@ def test_bad_files_are_refused_naming_what_is_wrong(tmp_path: Path) -> None:
     ):
         out = _cli("eval-compare", str(a), str(b))
         assert out.returncode == 2 and says in out.stderr, (says, out.stderr)
+
+
+def test_several_runs_a_side_count_the_seeds_spread() -> None:
+    """B's mean less A's over frames and runs: identical runs differ by nothing, a sweeping
+    change is beyond chance, and a side whose runs disagree widens the interval. One run a side
+    is the paired bootstrap of the frames, draw for draw."""
+    rng = np.random.default_rng(5)
+    base = rng.random(120) < 0.6
+    near = base ^ (rng.random(120) < 0.05)  # another seed: a few frames the other way
+    far = base ^ (rng.random(120) < 0.4)
+    same = rate_runs_difference([base, base], [base, base])
+    assert (same.difference, same.low, same.high, same.beyond_chance) == (0.0, 0.0, 0.0, False)
+    none = [False] * 40
+    sweep = rate_runs_difference([none, none], [[True] * 40, [True] * 30 + [False] * 10])
+    assert sweep.beyond_chance and sweep.low > 0.5
+    assert sweep.b_runs == (1.0, 0.75) and sweep.b == pytest.approx(0.875)
+    steady = rate_runs_difference([base, base], [near, near])
+    spread = rate_runs_difference([base, base], [near, far])
+    assert spread.high - spread.low > steady.high - steady.low
+    with pytest.raises(ValueError, match="same frames"):
+        rate_runs_difference([base], [base[:-1]])
+    frames_a = [(1, [(0.9, 1), (0.4, 0)]), (0, [(0.8, 0)]), (2, [(0.7, 1)]), (1, [])] * 6
+    frames_b = [(1, [(0.9, 1)]), (0, []), (2, [(0.7, 1), (0.6, 1)]), (1, [(0.3, 1)])] * 6
+    one = ap_runs_difference([frames_a], [frames_b])
+    classic = paired_ap_difference(frames_a, frames_b)
+    assert (one.a, one.b) == (classic.a, classic.b)
+    assert (one.low, one.high) == (classic.low, classic.high)

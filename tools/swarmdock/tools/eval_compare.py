@@ -10,6 +10,13 @@ alone rarely makes. On a few dozen frames a difference of two or three frames is
 chance; the rates' 95 % Wilson intervals show the same. For mAP@0.5 the frames are resampled
 together (a paired bootstrap, 2000 draws, seeded) for a 95 % interval of B - A.
 
+Several runs a side (``--a A1.json --a A2.json --b B1.json --b B2.json``: a retraining's seeds,
+say) are compared by their means instead: for caps found, empty frames firing and mAP@0.5, each
+run's figure, B's mean less A's, and a 95 % interval from a bootstrap that draws the frames and,
+apart, each side's runs (``stats.RunsDifference``). One training run a side cannot tell a
+change from a seed (two seeds of one recipe differ as much as the changes of stop 52 did); this
+counts that spread. Two or three runs a side measure it only roughly: give more where you can.
+
 Exit status: 0 compared; 2 a file that cannot be read, is not eval-detector's JSON (or predates
 its ``frame_outcomes``, stop 52), or sets whose frames or labels do not match.
 """
@@ -32,8 +39,11 @@ from swarmdock.tools.stats import (
     ALPHA,
     Matches,
     Paired,
+    RunsDifference,
+    ap_runs_difference,
     mcnemar,
     paired_ap_difference,
+    rate_runs_difference,
     wilson,
 )
 
@@ -194,6 +204,152 @@ def _map50(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def group_sets(files: list[list[dict[str, Any]]]) -> list[list[dict[str, Any]]]:
+    """The sets that every file holds, each as its runs in file order (sets pair by path and
+    mounting, or, when every file holds one set, with each other)."""
+
+    def key(r: dict[str, Any]) -> tuple[str, str]:
+        return str(r["dataset"]), str(r.get("mounting", ""))
+
+    keyed = [{key(r): r for r in runs} for runs in files]
+    common = [k for k in keyed[0] if all(k in other for other in keyed[1:])]
+    if common:
+        return [[by_key[k] for by_key in keyed] for k in common]
+    if all(len(runs) == 1 for runs in files):
+        return [[runs[0] for runs in files]]
+    raise ToolError(
+        "no set in every file (sets pair by path and mounting): "
+        + "; ".join(str(sorted(k)) for k in keyed)
+    )
+
+
+def _yes_per_frame(
+    runs: list[dict[str, Any]],
+) -> tuple[list[str], list[list[bool]], list[list[bool]]]:
+    """The frames in order, and each run's caps found (frames with a cap) and firing (empty
+    frames), every run checked to hold the same frames, labelled alike."""
+    first = runs[0]["frame_outcomes"]
+    for r in runs[1:]:
+        compare_outcomes(first, r["frame_outcomes"])  # the same frames and labels, or it says
+    images = sorted(first)
+    cap = [i for i in images if first[i] in WITH_CAP]
+    empty = [i for i in images if first[i] in EMPTY]
+    found = [[r["frame_outcomes"][i] == "correct" for i in cap] for r in runs]
+    fired = [[r["frame_outcomes"][i] == "false_positive" for i in empty] for r in runs]
+    return images, found, fired
+
+
+def _runs_row(d: RunsDifference, *, what: str, good: bool, scale: float) -> dict[str, Any]:
+    """One figure over several runs a side; ``scale`` turns a run's figure into the row's
+    unit (frames for a rate; 1 for mAP, said as higher or lower)."""
+    diff, low, high = d.difference, d.low, d.high
+    if diff == 0 and low == high == 0:
+        line = f"the same {what} on average"
+    else:
+        more = "B" if diff > 0 else "A"
+        better = more if good else ("A" if more == "B" else "B")
+        sure = "a difference" if d.beyond_chance else "within chance"
+        amount = f"{abs(diff) * scale:.3g}"
+        said = f"{more} {amount} more {what}" if scale != 1 else f"{more}'s {what} {amount} higher"
+        line = (
+            f"{said} on average (95 % interval of B - A {low * scale:+.3g} to "
+            f"{high * scale:+.3g} over frames and runs: {sure}; better: {better})"
+        )
+    return {
+        "a_runs": [round(v * scale, 4) for v in d.a_runs],
+        "b_runs": [round(v * scale, 4) for v in d.b_runs],
+        "difference": round(diff * scale, 4),
+        "difference_95ci": [round(low * scale, 4), round(high * scale, 4)],
+        "resamples": d.resamples,
+        "beyond_chance": d.beyond_chance,
+        "verdict": line,
+    }
+
+
+def compare_many(a_paths: list[Path], b_paths: list[Path]) -> list[dict[str, Any]]:
+    """Several runs a side: each set's figures by run, and B's mean less A's with an interval
+    over the frames and the runs."""
+    files = [read_runs(p) for p in (*a_paths, *b_paths)]
+    out = []
+    for runs in group_sets(files):
+        images, found, fired = _yes_per_frame(runs)
+        k = len(a_paths)
+        n_cap, n_empty = len(found[0]), len(fired[0])
+        row: dict[str, Any] = {
+            "dataset": runs[0]["dataset"],
+            "mounting": runs[0].get("mounting"),
+            "runs": {"a": k, "b": len(b_paths)},
+            "caps_found": {"of": n_cap}
+            | (
+                _runs_row(
+                    rate_runs_difference(found[:k], found[k:]),
+                    what="caps found",
+                    good=True,
+                    scale=n_cap,
+                )
+                if n_cap
+                else {}
+            ),
+            "empty_frames_firing": {"of": n_empty}
+            | (
+                _runs_row(
+                    rate_runs_difference(fired[:k], fired[k:]),
+                    what="empty frames firing",
+                    good=False,
+                    scale=n_empty,
+                )
+                if n_empty
+                else {}
+            ),
+            "map50": None,
+        }
+        if all("frame_matches" in r for r in runs):
+            for r in runs:
+                if set(r["frame_matches"]) != set(images):
+                    raise ToolError(
+                        f"{r['dataset']}: frame_matches and frame_outcomes hold other frames"
+                    )
+            matches = [[r["frame_matches"][i] for i in images] for r in runs]
+            row["map50"] = _runs_row(
+                ap_runs_difference(matches[:k], matches[k:]), what="mAP@0.5", good=True, scale=1
+            )
+        out.append(row)
+    return out
+
+
+def _print_many(rows: list[dict[str, Any]], a: list[Path], b: list[Path]) -> None:
+    console = Console(width=140)
+    console.print("A: " + ", ".join(map(str, a)) + "\nB: " + ", ".join(map(str, b)))
+    for r in rows:
+        t = Table(title=f"{Path(r['dataset']).name or r['dataset']} ({r['mounting']})")
+        for col in ("", "of", "A's runs", "B's runs", "B - A", "95 % interval"):
+            t.add_column(col, justify="left" if not col else "right")
+        for name, key in (
+            ("caps found", "caps_found"),
+            ("empty frames firing", "empty_frames_firing"),
+            ("mAP@0.5", "map50"),
+        ):
+            x = r[key]
+            if not x or "a_runs" not in x:
+                continue
+            t.add_row(
+                name,
+                str(x.get("of", "")),
+                ", ".join(f"{v:.4g}" for v in x["a_runs"]),
+                ", ".join(f"{v:.4g}" for v in x["b_runs"]),
+                f"{x['difference']:+.3g}",
+                f"{x['difference_95ci'][0]:+.3g} to {x['difference_95ci'][1]:+.3g}",
+            )
+        console.print(t)
+        for name, key in (("caps", "caps_found"), ("empty frames", "empty_frames_firing")):
+            if "verdict" in r[key]:
+                console.print(f"  {name}: {r[key]['verdict']}")
+        if r["map50"] is not None:
+            console.print(f"  mAP@0.5: {r['map50']['verdict']}")
+        else:
+            console.print("  mAP@0.5: no interval (a run without frame_matches)")
+
+
 def _print(rows: list[dict[str, Any]], a: Path, b: Path) -> None:
     console = Console(width=140)
     console.print(f"A: {a}\nB: {b}")
@@ -241,17 +397,48 @@ def entry(argv: list[str]) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("a", type=Path, metavar="A.json", help="eval-detector --json of run A")
-    parser.add_argument("b", type=Path, metavar="B.json", help="eval-detector --json of run B")
+    parser.add_argument(
+        "files",
+        type=Path,
+        nargs="*",
+        metavar="A.json B.json",
+        help="eval-detector --json of run A, then of run B (one run a side, frame by frame)",
+    )
+    parser.add_argument(
+        "--a",
+        dest="runs_a",
+        type=Path,
+        action="append",
+        metavar="A.json",
+        help="one run of A (repeat for several runs a side: a retraining's seeds); with --b",
+    )
+    parser.add_argument(
+        "--b", dest="runs_b", type=Path, action="append", metavar="B.json", help="one run of B"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
+    many = bool(args.runs_a or args.runs_b)
+    if many and args.files:
+        parser.error("give A.json B.json, or --a ... --b ..., not both")
+    if many and not (args.runs_a and args.runs_b):
+        parser.error("--a and --b: at least one run each")
+    if not many and len(args.files) != 2:
+        parser.error(f"two files, A.json B.json (got {len(args.files)}), or --a ... --b ...")
     try:
-        rows = compare(args.a, args.b)
+        rows = compare_many(args.runs_a, args.runs_b) if many else compare(*args.files)
     except ToolError as exc:
         print(f"swarmdock eval-compare: {exc}", file=sys.stderr)
         return 2
+    if many:
+        a = [str(x) for x in args.runs_a]
+        b = [str(x) for x in args.runs_b]
+        if args.json:
+            print(json.dumps({"a": a, "b": b, "sets": rows}))
+        else:
+            _print_many(rows, args.runs_a, args.runs_b)
+        return 0
     if args.json:
-        print(json.dumps({"a": str(args.a), "b": str(args.b), "sets": rows}))
+        print(json.dumps({"a": str(args.files[0]), "b": str(args.files[1]), "sets": rows}))
     else:
-        _print(rows, args.a, args.b)
+        _print(rows, *args.files)
     return 0

@@ -7,7 +7,7 @@ A figure on a few dozen frames moves by several points with one frame: 30 of 44 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,4 +171,114 @@ def paired_ap_difference(
     low, high = np.percentile(diffs, [2.5, 97.5]) if diffs else (float("nan"), float("nan"))
     return ApDifference(
         average_precision(a), average_precision(b), float(low), float(high), len(diffs)
+    )
+
+
+@dataclass(frozen=True)
+class RunsDifference:
+    """Several runs a side on the same frames (a retraining's seeds, say): each run's figure,
+    B's mean minus A's, and a 95 % interval that counts both noises. Each of its resamples
+    draws the frames (together, for every run) and, apart, each side's runs (as many as it has,
+    with replacement), so a difference must stand out of how far one seed lies from another as
+    well as out of which frames were labelled. With one run a side it is the paired bootstrap
+    of the frames alone; with two or three it underrates the seeds' spread (they are few to
+    measure it from), so the more runs a side, the fairer the interval."""
+
+    a_runs: tuple[float, ...]
+    b_runs: tuple[float, ...]
+    low: float
+    high: float
+    resamples: int
+
+    @property
+    def a(self) -> float:
+        return float(np.mean(self.a_runs))
+
+    @property
+    def b(self) -> float:
+        return float(np.mean(self.b_runs))
+
+    @property
+    def difference(self) -> float:
+        return self.b - self.a
+
+    @property
+    def beyond_chance(self) -> bool:
+        return self.low > 0 or self.high < 0
+
+
+#: one run's figure from how often each frame is drawn (nan when the draw leaves it undefined)
+_RunFigure = Callable[[np.ndarray], float]
+
+
+def _runs_difference(
+    a: Sequence[_RunFigure], b: Sequence[_RunFigure], n_frames: int, resamples: int, seed: int
+) -> RunsDifference:
+    if not a or not b or n_frames < 1:
+        raise ValueError(f"at least one run a side and a frame: {len(a)}, {len(b)}, {n_frames}")
+    ones = np.ones(n_frames)
+    runs = np.random.default_rng([seed, 1])  # the runs' draws: apart from the frames'
+    diffs = []
+    for c in _resample_counts(n_frames, resamples, seed):
+        pick_a = runs.integers(len(a), size=len(a))
+        pick_b = runs.integers(len(b), size=len(b))
+        seen: dict[tuple[str, int], float] = {}
+        for side, runs_of, picks in (("a", a, pick_a), ("b", b, pick_b)):
+            for k in set(picks.tolist()):
+                seen[side, k] = runs_of[k](c)
+        va = [seen["a", int(k)] for k in pick_a]
+        vb = [seen["b", int(k)] for k in pick_b]
+        if not (np.isnan(va).any() or np.isnan(vb).any()):
+            diffs.append(float(np.mean(vb) - np.mean(va)))
+    low, high = np.percentile(diffs, [2.5, 97.5]) if diffs else (float("nan"), float("nan"))
+    return RunsDifference(
+        tuple(f(ones) for f in a), tuple(f(ones) for f in b), float(low), float(high), len(diffs)
+    )
+
+
+def rate_runs_difference(
+    a: Sequence[Sequence[bool]],
+    b: Sequence[Sequence[bool]],
+    *,
+    resamples: int = 2000,
+    seed: int = 0,
+) -> RunsDifference:
+    """A rate (caps found, empty frames firing) over several runs a side, each run a yes or no
+    per frame, the frames in the same order in every run (seeded)."""
+    lengths = {len(r) for r in (*a, *b)}
+    if len(lengths) != 1:
+        raise ValueError(f"every run needs the same frames: lengths {sorted(lengths)}")
+    n = lengths.pop()
+
+    def figure(yes: Sequence[bool]) -> _RunFigure:
+        v = np.asarray(yes, np.float64)
+        return lambda c: float(c @ v / c.sum()) if c.sum() > 0 else float("nan")
+
+    return _runs_difference([figure(r) for r in a], [figure(r) for r in b], n, resamples, seed)
+
+
+def ap_runs_difference(
+    a: Sequence[Sequence[Matches]],
+    b: Sequence[Sequence[Matches]],
+    *,
+    resamples: int = 2000,
+    seed: int = 0,
+) -> RunsDifference:
+    """AP (``average_precision``) over several runs a side, each run's matches per frame in
+    the same frame order (seeded)."""
+    lengths = {len(r) for r in (*a, *b)}
+    if len(lengths) != 1:
+        raise ValueError(f"every run needs the same frames: lengths {sorted(lengths)}")
+
+    def figure(frames: Sequence[Matches]) -> _RunFigure:
+        tp, owner, n_gt = _flatten(frames)
+
+        def ap(c: np.ndarray) -> float:
+            value = _ap(tp, c[owner], float(c @ n_gt))
+            return value if np.isnan(value) else max(0.0, value)
+
+        return ap
+
+    return _runs_difference(
+        [figure(r) for r in a], [figure(r) for r in b], lengths.pop(), resamples, seed
     )
