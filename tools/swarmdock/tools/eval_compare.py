@@ -274,35 +274,22 @@ def compare_many(a_paths: list[Path], b_paths: list[Path]) -> list[dict[str, Any
     for runs in group_sets(files):
         images, found, fired = _yes_per_frame(runs)
         k = len(a_paths)
-        n_cap, n_empty = len(found[0]), len(fired[0])
         row: dict[str, Any] = {
             "dataset": runs[0]["dataset"],
             "mounting": runs[0].get("mounting"),
             "runs": {"a": k, "b": len(b_paths)},
-            "caps_found": {"of": n_cap}
-            | (
-                _runs_row(
-                    rate_runs_difference(found[:k], found[k:]),
-                    what="caps found",
-                    good=True,
-                    scale=n_cap,
-                )
-                if n_cap
-                else {}
-            ),
-            "empty_frames_firing": {"of": n_empty}
-            | (
-                _runs_row(
-                    rate_runs_difference(fired[:k], fired[k:]),
-                    what="empty frames firing",
-                    good=False,
-                    scale=n_empty,
-                )
-                if n_empty
-                else {}
-            ),
             "map50": None,
         }
+        for key, what, yes, good in (
+            ("caps_found", "caps found", found, True),
+            ("empty_frames_firing", "empty frames firing", fired, False),
+        ):
+            n = len(yes[0])
+            row[key] = {"of": n} | (
+                _runs_row(rate_runs_difference(yes[:k], yes[k:]), what=what, good=good, scale=n)
+                if n
+                else {}
+            )
         if all("frame_matches" in r for r in runs):
             for r in runs:
                 if set(r["frame_matches"]) != set(images):

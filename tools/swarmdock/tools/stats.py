@@ -110,8 +110,19 @@ def average_precision(frames: Sequence[Matches]) -> float:
     return max(0.0, _ap(tp, np.ones_like(tp), float(n_gt.sum())))
 
 
+class _Interval:
+    """``low`` and ``high``: a 95 % interval of B - A; beyond chance when it leaves out 0."""
+
+    low: float
+    high: float
+
+    @property
+    def beyond_chance(self) -> bool:
+        return self.low > 0 or self.high < 0
+
+
 @dataclass(frozen=True)
-class ApDifference:
+class ApDifference(_Interval):
     """B's average precision minus A's on the same frames, with a 95 % interval from
     resampling the frames (the paired bootstrap: both detectors' detections of a frame go in
     or out together)."""
@@ -125,10 +136,6 @@ class ApDifference:
     @property
     def difference(self) -> float:
         return self.b - self.a
-
-    @property
-    def beyond_chance(self) -> bool:
-        return self.low > 0 or self.high < 0
 
 
 def _resample_counts(n: int, resamples: int, seed: int) -> np.ndarray:
@@ -175,7 +182,7 @@ def paired_ap_difference(
 
 
 @dataclass(frozen=True)
-class RunsDifference:
+class RunsDifference(_Interval):
     """Several runs a side on the same frames (a retraining's seeds, say): each run's figure,
     B's mean minus A's, and a 95 % interval that counts both noises. Each of its resamples
     draws the frames (together, for every run) and, apart, each side's runs (as many as it has,
@@ -201,10 +208,6 @@ class RunsDifference:
     @property
     def difference(self) -> float:
         return self.b - self.a
-
-    @property
-    def beyond_chance(self) -> bool:
-        return self.low > 0 or self.high < 0
 
 
 #: one run's figure from how often each frame is drawn (nan when the draw leaves it undefined)
