@@ -143,6 +143,10 @@ COMMANDS: dict[str, Command] = {
         "swarmdock.tools.finetune:entry",
         "fine-tune the network on labelled frames of your own camera (needs torch)",
     ),
+    "soup-nn": Command(
+        "swarmdock.tools.soup:entry",
+        "average several fine-tunes of the network into one (a model soup)",
+    ),
     "bench": Command(
         "swarmdock.tools.bench:entry", "benchmarks (docking Monte Carlo, speed figures)"
     ),
