@@ -115,6 +115,15 @@ def pair_runs(
 
 def compare_outcomes(a: dict[str, str], b: dict[str, str]) -> tuple[Paired, Paired]:
     """(caps found, empty frames firing), paired frame by frame."""
+    found_a, found_b, fired_a, fired_b = _split(a, b)
+    return mcnemar(found_a, found_b), mcnemar(fired_a, fired_b)
+
+
+def _split(
+    a: dict[str, str], b: dict[str, str]
+) -> tuple[list[bool], list[bool], list[bool], list[bool]]:
+    """Two runs' caps found and empty frames firing, frame by frame in image order (the frames
+    with a cap, then the empty ones); refused when their frames or labels differ."""
     if set(a) != set(b):
         only = sorted(set(a) ^ set(b))
         raise ToolError(
@@ -137,7 +146,7 @@ def compare_outcomes(a: dict[str, str], b: dict[str, str]) -> tuple[Paired, Pair
                 f"{image}: labelled differently in the two runs ({oa} against {ob}): "
                 "the sets' annotations differ"
             )
-    return mcnemar(found_a, found_b), mcnemar(fired_a, fired_b)
+    return found_a, found_b, fired_a, fired_b
 
 
 def _rate(yes: int, n: int) -> dict[str, Any]:
@@ -192,9 +201,7 @@ def _map50(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, Any]:
         out["interval"] = None  # a run from before stop 52's frame_matches
         return out
     images = sorted(ra["frame_outcomes"])  # the same in both (compare_outcomes checked)
-    if set(ma) != set(images) or set(mb) != set(images):
-        raise ToolError(f"{ra['dataset']}: frame_matches and frame_outcomes hold other frames")
-    d = paired_ap_difference([ma[i] for i in images], [mb[i] for i in images])
+    d = paired_ap_difference(_in_order(ra, images), _in_order(rb, images))
     out["interval"] = {
         "difference": round(d.difference, 4),
         "difference_95ci": [round(d.low, 4), round(d.high, 4)],
@@ -202,6 +209,15 @@ def _map50(ra: dict[str, Any], rb: dict[str, Any]) -> dict[str, Any]:
         "beyond_chance": d.beyond_chance,
     }
     return out
+
+
+def _in_order(run: dict[str, Any], images: list[str]) -> list[Matches]:
+    """A run's ``frame_matches`` in ``images``' order; refused when they hold other frames than
+    its ``frame_outcomes``."""
+    matches = run["frame_matches"]
+    if set(matches) != set(images):
+        raise ToolError(f"{run['dataset']}: frame_matches and frame_outcomes hold other frames")
+    return [matches[i] for i in images]
 
 
 def group_sets(files: list[list[dict[str, Any]]]) -> list[list[dict[str, Any]]]:
@@ -227,16 +243,14 @@ def _yes_per_frame(
     runs: list[dict[str, Any]],
 ) -> tuple[list[str], list[list[bool]], list[list[bool]]]:
     """The frames in order, and each run's caps found (frames with a cap) and firing (empty
-    frames), every run checked to hold the same frames, labelled alike."""
+    frames), every run checked against the first to hold the same frames, labelled alike."""
     first = runs[0]["frame_outcomes"]
-    for r in runs[1:]:
-        compare_outcomes(first, r["frame_outcomes"])  # the same frames and labels, or it says
-    images = sorted(first)
-    cap = [i for i in images if first[i] in WITH_CAP]
-    empty = [i for i in images if first[i] in EMPTY]
-    found = [[r["frame_outcomes"][i] == "correct" for i in cap] for r in runs]
-    fired = [[r["frame_outcomes"][i] == "false_positive" for i in empty] for r in runs]
-    return images, found, fired
+    found, fired = [], []
+    for r in runs:
+        _, found_r, _, fired_r = _split(first, r["frame_outcomes"])
+        found.append(found_r)
+        fired.append(fired_r)
+    return sorted(first), found, fired
 
 
 def _runs_row(d: RunsDifference, *, what: str, good: bool, scale: float) -> dict[str, Any]:
@@ -291,12 +305,7 @@ def compare_many(a_paths: list[Path], b_paths: list[Path]) -> list[dict[str, Any
                 else {}
             )
         if all("frame_matches" in r for r in runs):
-            for r in runs:
-                if set(r["frame_matches"]) != set(images):
-                    raise ToolError(
-                        f"{r['dataset']}: frame_matches and frame_outcomes hold other frames"
-                    )
-            matches = [[r["frame_matches"][i] for i in images] for r in runs]
+            matches = [_in_order(r, images) for r in runs]
             row["map50"] = _runs_row(
                 ap_runs_difference(matches[:k], matches[k:]), what="mAP@0.5", good=True, scale=1
             )

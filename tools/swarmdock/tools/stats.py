@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -161,26 +162,6 @@ def ap_interval(
     return max(0.0, float(low)), float(high)
 
 
-def paired_ap_difference(
-    a: Sequence[Matches], b: Sequence[Matches], *, resamples: int = 2000, seed: int = 0
-) -> ApDifference:
-    """How sure a difference of AP is (seeded: the same frames give the same interval)."""
-    if len(a) != len(b) or not a:
-        raise ValueError(f"paired frames, at least one: {len(a)} against {len(b)}")
-    tp_a, own_a, gt_a = _flatten(a)
-    tp_b, own_b, gt_b = _flatten(b)
-    diffs = []
-    for c in _resample_counts(len(a), resamples, seed):
-        ap_a = _ap(tp_a, c[own_a], float(c @ gt_a))
-        ap_b = _ap(tp_b, c[own_b], float(c @ gt_b))
-        if not (np.isnan(ap_a) or np.isnan(ap_b)):
-            diffs.append(ap_b - ap_a)
-    low, high = np.percentile(diffs, [2.5, 97.5]) if diffs else (float("nan"), float("nan"))
-    return ApDifference(
-        average_precision(a), average_precision(b), float(low), float(high), len(diffs)
-    )
-
-
 @dataclass(frozen=True)
 class RunsDifference(_Interval):
     """Several runs a side on the same frames (a retraining's seeds, say): each run's figure,
@@ -215,28 +196,54 @@ _RunFigure = Callable[[np.ndarray], float]
 
 
 def _runs_difference(
-    a: Sequence[_RunFigure], b: Sequence[_RunFigure], n_frames: int, resamples: int, seed: int
+    a: Sequence[Sequence[Any]],
+    b: Sequence[Sequence[Any]],
+    figure: Callable[[Sequence[Any]], _RunFigure],
+    resamples: int,
+    seed: int,
 ) -> RunsDifference:
-    if not a or not b or n_frames < 1:
-        raise ValueError(f"at least one run a side and a frame: {len(a)}, {len(b)}, {n_frames}")
+    """The bootstrap of ``RunsDifference`` over runs of per-frame values, ``figure`` making
+    each run's figure of the frames' draw counts."""
+    lengths = {len(r) for r in (*a, *b)}
+    if not a or not b or len(lengths) != 1 or 0 in lengths:
+        raise ValueError(
+            f"at least one run a side, all of the same frames, at least one: {len(a)} and "
+            f"{len(b)} runs, frames {sorted(lengths)}"
+        )
+    n_frames = lengths.pop()
+    fa, fb = [figure(r) for r in a], [figure(r) for r in b]
     ones = np.ones(n_frames)
     runs = np.random.default_rng([seed, 1])  # the runs' draws: apart from the frames'
     diffs = []
     for c in _resample_counts(n_frames, resamples, seed):
-        pick_a = runs.integers(len(a), size=len(a))
-        pick_b = runs.integers(len(b), size=len(b))
-        seen: dict[tuple[str, int], float] = {}
-        for side, runs_of, picks in (("a", a, pick_a), ("b", b, pick_b)):
-            for k in set(picks.tolist()):
-                seen[side, k] = runs_of[k](c)
-        va = [seen["a", int(k)] for k in pick_a]
-        vb = [seen["b", int(k)] for k in pick_b]
+        pick_a = runs.integers(len(fa), size=len(fa))
+        pick_b = runs.integers(len(fb), size=len(fb))
+        # each run drawn once or more is worked out once
+        va_k = {k: fa[k](c) for k in set(pick_a.tolist())}
+        vb_k = {k: fb[k](c) for k in set(pick_b.tolist())}
+        va = [va_k[int(k)] for k in pick_a]
+        vb = [vb_k[int(k)] for k in pick_b]
         if not (np.isnan(va).any() or np.isnan(vb).any()):
             diffs.append(float(np.mean(vb) - np.mean(va)))
     low, high = np.percentile(diffs, [2.5, 97.5]) if diffs else (float("nan"), float("nan"))
     return RunsDifference(
-        tuple(f(ones) for f in a), tuple(f(ones) for f in b), float(low), float(high), len(diffs)
+        tuple(f(ones) for f in fa), tuple(f(ones) for f in fb), float(low), float(high), len(diffs)
     )
+
+
+def _rate_figure(yes: Sequence[bool]) -> _RunFigure:
+    v = np.asarray(yes, np.float64)
+    return lambda c: float(c @ v / c.sum()) if c.sum() > 0 else float("nan")
+
+
+def _ap_figure(frames: Sequence[Matches]) -> _RunFigure:
+    tp, owner, n_gt = _flatten(frames)
+
+    def ap(c: np.ndarray) -> float:
+        value = _ap(tp, c[owner], float(c @ n_gt))
+        return value if np.isnan(value) else max(0.0, value)
+
+    return ap
 
 
 def rate_runs_difference(
@@ -248,16 +255,7 @@ def rate_runs_difference(
 ) -> RunsDifference:
     """A rate (caps found, empty frames firing) over several runs a side, each run a yes or no
     per frame, the frames in the same order in every run (seeded)."""
-    lengths = {len(r) for r in (*a, *b)}
-    if len(lengths) != 1:
-        raise ValueError(f"every run needs the same frames: lengths {sorted(lengths)}")
-    n = lengths.pop()
-
-    def figure(yes: Sequence[bool]) -> _RunFigure:
-        v = np.asarray(yes, np.float64)
-        return lambda c: float(c @ v / c.sum()) if c.sum() > 0 else float("nan")
-
-    return _runs_difference([figure(r) for r in a], [figure(r) for r in b], n, resamples, seed)
+    return _runs_difference(a, b, _rate_figure, resamples, seed)
 
 
 def ap_runs_difference(
@@ -269,19 +267,13 @@ def ap_runs_difference(
 ) -> RunsDifference:
     """AP (``average_precision``) over several runs a side, each run's matches per frame in
     the same frame order (seeded)."""
-    lengths = {len(r) for r in (*a, *b)}
-    if len(lengths) != 1:
-        raise ValueError(f"every run needs the same frames: lengths {sorted(lengths)}")
+    return _runs_difference(a, b, _ap_figure, resamples, seed)
 
-    def figure(frames: Sequence[Matches]) -> _RunFigure:
-        tp, owner, n_gt = _flatten(frames)
 
-        def ap(c: np.ndarray) -> float:
-            value = _ap(tp, c[owner], float(c @ n_gt))
-            return value if np.isnan(value) else max(0.0, value)
-
-        return ap
-
-    return _runs_difference(
-        [figure(r) for r in a], [figure(r) for r in b], lengths.pop(), resamples, seed
-    )
+def paired_ap_difference(
+    a: Sequence[Matches], b: Sequence[Matches], *, resamples: int = 2000, seed: int = 0
+) -> ApDifference:
+    """How sure a difference of AP is: one run a side, the frames resampled together (seeded:
+    the same frames give the same interval)."""
+    d = ap_runs_difference([a], [b], resamples=resamples, seed=seed)
+    return ApDifference(d.a, d.b, d.low, d.high, d.resamples)
