@@ -15,7 +15,14 @@ from swarmdock.services.nn.params import TRAINED_MODEL
 from swarmdock.tools.soup import soup
 
 
-def _linear(path: Path, weight: np.ndarray, bias: np.ndarray, *, op: str = "Gemm") -> Path:
+def _linear(
+    path: Path,
+    weight: np.ndarray,
+    bias: np.ndarray,
+    *,
+    op: str = "Gemm",
+    meta: dict[str, str] | None = None,
+) -> Path:
     """A one-node model y = x W^T + b (or another op for a graph that differs)."""
     x = helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1, weight.shape[1]])
     y = helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1, weight.shape[0]])
@@ -28,7 +35,7 @@ def _linear(path: Path, weight: np.ndarray, bias: np.ndarray, *, op: str = "Gemm
     graph = helper.make_graph([node], "g", [x], [y], inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
-    helper.set_model_props(model, {"width": "1.0"})
+    helper.set_model_props(model, {"width": "1.0", **(meta or {})})
     onnx.save(model, str(path))
     return path
 
@@ -59,6 +66,19 @@ def test_a_soup_is_the_mean_of_its_models_weights(tmp_path: Path) -> None:
     assert np.allclose(_run(out, x), np.mean([_run(p, x) for p in paths], axis=0), atol=1e-5)
     meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
     assert meta["width"] == "1.0" and meta["soup"] == "uniform soup of m0.onnx, m1.onnx, m2.onnx"
+
+
+def test_metadata_that_differs_between_the_models_keeps_every_value(tmp_path: Path) -> None:
+    w, b = np.ones((3, 4), np.float32), np.zeros(3, np.float32)
+    paths = [
+        _linear(tmp_path / f"m{k}.onnx", w, b, meta={"finetuned_on": f"lake, seed {k}"})
+        for k in range(3)
+    ]
+    _linear(tmp_path / "m3.onnx", w, b, meta={"finetuned_on": "lake, seed 0", "extra": "x"})
+    meta = {p.key: p.value for p in soup([*paths, tmp_path / "m3.onnx"]).metadata_props}
+    assert meta["finetuned_on"] == "lake, seed 0 | lake, seed 1 | lake, seed 2 | lake, seed 0"
+    assert meta["width"] == "1.0"  # the same in all: kept as it is
+    assert meta["extra"] == " |  |  | x"  # a key only some models have: the others' are empty
 
 
 def test_the_shipped_network_souped_with_itself_is_itself() -> None:

@@ -9,7 +9,9 @@ README's record, docs/record/detection.md, "Stop 53").
 
 The inputs are float ONNX files of one graph (``finetune-nn`` writes ``NAME_float.onnx``);
 every float initializer is averaged, anything else (shapes, indices) must be equal in all of
-them. The first file's metadata is kept, with ``soup`` naming the inputs. ``--int8 FILE``
+them. The first file's metadata is kept, with ``soup`` naming the inputs; a key whose value
+differs between them (each fine-tune's ``finetuned_on`` names its seed) holds every input's
+value, in their order, joined by `` | ``. ``--int8 FILE``
 also quantises the soup as the shipped model is made (``swarmdock.tools.quantize``).
 
 Exit 0 written; 2 a file that cannot be read, is not ONNX, or holds another graph.
@@ -64,12 +66,27 @@ def soup(paths: list[Path]) -> Any:
             init.CopyFrom(numpy_helper.from_array(mean, init.name))
         elif any(not np.array_equal(a, arrays[0]) for a in arrays):
             raise ToolError(f"{init.name}: a non-float weight that differs between the models")
-    entry = next((p for p in base.metadata_props if p.key == "soup"), None)
-    if entry is None:
-        entry = base.metadata_props.add()
-        entry.key = "soup"
-    entry.value = "uniform soup of " + ", ".join(p.name for p in paths)
+    _merge_metadata(base, models[1:])
+    _set_metadata(base, "soup", "uniform soup of " + ", ".join(p.name for p in paths))
     return base
+
+
+def _set_metadata(model: Any, key: str, value: str) -> None:
+    entry = next((p for p in model.metadata_props if p.key == key), None)
+    if entry is None:
+        entry = model.metadata_props.add()
+        entry.key = key
+    entry.value = value
+
+
+def _merge_metadata(base: Any, others: list[Any]) -> None:
+    """Keys whose values differ between the models hold all of them: the soup is all of them."""
+    tables = [{p.key: p.value for p in m.metadata_props} for m in [base, *others]]
+    keys = list(dict.fromkeys(k for t in tables for k in t))
+    for key in keys:
+        values = [t.get(key, "") for t in tables]
+        if len(set(values)) > 1:
+            _set_metadata(base, key, " | ".join(values))
 
 
 def entry(argv: list[str]) -> int:
