@@ -16,11 +16,12 @@ from swarmdock.services.hue.config import HueSettings
 from swarmdock.tools import dataset
 
 HUE_SHIFT = 20  # OpenCV hue units (40 deg): red caps turn orange, out of the default band
-#: the network's camera turns them less (32 deg). At 40 the verifier pair's second member,
+#: the network's camera turns them less (24 deg). At 40 the verifier pair's second member,
 #: which learnt round orange floats as look-alikes, scores the caps down at every threshold,
 #: so on 20 held-out frames no threshold finds more of them (the model card's "The verifier
-#: pair" measures it on 600 frames)
-NN_HUE_SHIFT = 16
+#: pair" measures it on 600 frames); since stop 54's detector and pair, at 32-56 deg the
+#: defaults already find as many of the 20 held-out caps as any threshold does
+NN_HUE_SHIFT = 12
 
 
 def swarmdock(*args: str) -> subprocess.CompletedProcess[str]:

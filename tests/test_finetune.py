@@ -226,6 +226,38 @@ def test_a_verifier_with_nothing_to_tell_apart_is_kept_as_it_is(
     assert "verifier_path" not in tomllib.loads(section.read_text())["services"]["nn"]
 
 
+@heavy  # torch training and onnxruntime
+def test_epochs_0_keeps_the_detector_and_fine_tunes_its_verifier_alone(
+    harbour_set: Path, tmp_path: Path
+) -> None:
+    """``--epochs 0``: the detector written is the --base, weight for weight; the verifier is
+    mined behind it (its metadata names it) and trained further."""
+    import onnx
+    from onnx import numpy_helper
+
+    model_out, section = tmp_path / "m.onnx", tmp_path / "nn.toml"
+    r = finetune_nn(
+        "--dataset", str(harbour_set), "--epochs", "0", "--rehearsal", "0", "--holdout", "0.5",
+        "--verifier-epochs", "1", "--float", "--threads", "1", "--force", "--model-out",
+        str(model_out), "--out", str(section), "--json",
+    )  # fmt: skip
+    assert r.returncode in (0, 1), r.stderr
+    assert "samples" not in r.stderr and "the verifier fine-tuned on" in r.stderr
+    verifier = tmp_path / "m_verify.onnx"
+    assert json.loads(r.stdout)["written"] == [str(model_out), str(verifier)]
+    kept, base = onnx.load(str(model_out)), onnx.load(str(TRAINED_MODEL))
+    for a, b in zip(kept.graph.initializer, base.graph.initializer, strict=True):
+        assert np.array_equal(numpy_helper.to_array(a), numpy_helper.to_array(b)), a.name
+    assert meta_of(verifier)["detector"] == TRAINED_MODEL.name
+    assert "the verifier alone behind amussel_det.onnx" in meta_of(verifier)["a.finetuned_on"]
+    shipped = onnx.load(str(SHIPPED_VERIFIER)).graph.initializer
+    tuned = onnx.load(str(verifier)).graph.initializer
+    assert any(
+        not np.array_equal(numpy_helper.to_array(a), numpy_helper.to_array(b))
+        for a, b in zip(tuned, shipped, strict=True)
+    )
+
+
 def meta_of(path: Path) -> dict[str, str]:
     import onnx
 
@@ -237,7 +269,8 @@ def meta_of(path: Path) -> dict[str, str]:
     [
         (["--base", str(SHIPPED_VERIFIER)], "not a detector made by swarmdock.tools.train"),
         (["--verifier", str(TRAINED_MODEL)], "not a verifier made by"),
-        (["--epochs", "0"], "--epochs must be at least 1"),
+        (["--epochs", "-1"], "--epochs must be 0 or more"),
+        (["--epochs", "0", "--verifier-epochs", "0"], "nothing to fine-tune"),
         (["--verifier-epochs", "-1"], "--verifier-epochs must be 0 or more"),
         (["--rehearsal", "-1"], "--rehearsal must be 0 or more"),
         (["--lr", "nan"], "--lr must be a positive number"),

@@ -267,11 +267,22 @@ def test_bench_fusion_smooths_a_jittered_detector_and_says_what_is_missing(
 
 def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path) -> None:
     """The harbour camera's video 8 (seed 8): a white band over a dark body, a cap neither
-    training renderer draws. Its first stage finds it, its verifier doubts it in most frames
+    training renderer draws. Its first stage finds it, a verifier doubts it in most frames
     and accepts it in a few: frame by frame the track never confirms; with the nn's
     persistence (the default: doubted frames that go on a run the verifier vouched for) it
-    does, on the cap, and still never while no cap is in view."""
+    does, on the cap, and still never while no cap is in view. The verifier is the shipped
+    pair at a stricter threshold (0.75 for its 0.55): since stop 54 the pair, fine-tuned behind
+    the new detector, accepts this cap frame by frame at its own, so it no longer makes the
+    case (at 0.7-0.8 it does again)."""
+    import onnx
+
     from swarmdock.schemas import messages as m
+    from swarmdock.services.nn.params import SHIPPED_VERIFIER
+
+    strict = onnx.load(str(SHIPPED_VERIFIER))
+    (entry,) = [p for p in strict.metadata_props if p.key == "score_threshold"]
+    entry.value = "0.75"
+    onnx.save(strict, str(tmp_path / "strict_verify.onnx"))
     from swarmdock.tools import dataset
     from swarmdock.tools.replay import fusion_settings, read_imu, replay
 
@@ -292,6 +303,7 @@ def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path)
             persist_frames=k,
             imu=imu,
             fusion=fusion,
+            verifier=tmp_path / "strict_verify.onnx",
         )[0]
         for k in (0, 3)
     }

@@ -57,8 +57,12 @@ def test_the_shipped_pair_scores_the_lower_of_its_members_and_pairs_again_the_sa
     # each member carries its own metadata back, and the service reads the pair's
     assert {p.key: p.value for p in a.metadata_props}["trained_on"] == meta["a.trained_on"]
     assert BoxVerifier(SHIPPED_VERIFIER).score_threshold == float(meta["score_threshold"])
-    # the first member is shipped alone too (for the 384 px model), at its own threshold
-    assert np.array_equal(_scores(SHIPPED_VERIFIER_SINGLE, x), sa)
+    # the first member as it was before stop 54 fine-tuned the pair is shipped alone too (for
+    # the 384 px model), at its own threshold: the same training, without the fine-tune
+    single = {p.key: p.value for p in onnx.load(str(SHIPPED_VERIFIER_SINGLE)).metadata_props}
+    assert single["trained_on"] == meta["a.trained_on"] and "finetuned_on" not in single
+    assert "behind the stop-54 soup" in meta["a.finetuned_on"]
+    assert not np.array_equal(_scores(SHIPPED_VERIFIER_SINGLE, x), sa)
     assert BoxVerifier(SHIPPED_VERIFIER_SINGLE).score_threshold == 0.6
 
 

@@ -24,6 +24,10 @@ mAP@0.5 beside it. Only when the fine-tuned model is better on the held-out fram
 (``--model-out``; beside it ``NAME_float.onnx`` and ``NAME_verify.onnx``) and, with ``--out``, a
 vehicle file's ``[services.nn]`` section naming them.
 
+``--epochs 0`` keeps the detector as ``--base`` has it and fine-tunes its verifier alone, on
+what that detector fires on (stop 54 fine-tuned the shipped pair behind the shipped detector's
+new weights this way).
+
 Exit 0: better on the held-out frames (written); 1: not better (nothing written, unless
 ``--force``); 2: a bad argument, set or model.
 """
@@ -298,7 +302,13 @@ def _options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--verifier", type=Path, help="the second look at the boxes (default: the shipped one)"
     )
-    parser.add_argument("--epochs", type=int, default=5, help="passes over the samples (5)")
+    parser.add_argument(
+        "--epochs",
+        type=int,
+        default=5,
+        help="passes over the samples (5; 0: keep the detector as --base has it and fine-tune "
+        "its verifier alone)",
+    )
     parser.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (5e-4)")
     parser.add_argument(
         "--repeat",
@@ -335,9 +345,13 @@ def entry(argv: list[str]) -> int:
     _check(parser, args)
     if args.verifier_epochs < 0:
         parser.error("--verifier-epochs must be 0 or more")
-    for name in ("epochs", "repeat", "threads", "workers"):
+    for name in ("repeat", "threads", "workers"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be at least 1")
+    if args.epochs < 0:
+        parser.error("--epochs must be 0 or more")
+    if args.epochs == 0 and args.verifier_epochs == 0:
+        parser.error("--epochs 0 and --verifier-epochs 0: nothing to fine-tune")
     if args.int8_frames is not None and args.int8_frames < 1:
         parser.error("--int8-frames must be at least 1")
     if args.rehearsal < 0:
@@ -376,31 +390,39 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
 
         v_nets, v_pair = load_base(load_verifiers, args.verifier or SHIPPED_VERIFIER, "--verifier")
     parts = [split(len(s.samples), args.holdout, args.seed + k) for k, s in enumerate(sets)]
-    imgs, boxes = training_samples(
-        sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
-    )
-    if args.rehearsal:
-        r_imgs, r_boxes = make_data(
-            args.rehearsal, args.rehearsal, REHEARSAL_SEED + args.seed, size, args.workers
+    if args.epochs:
+        imgs, boxes = training_samples(
+            sets, [p[0] for p in parts], repeat=args.repeat, size=size, seed=args.seed
         )
-        imgs += list(r_imgs)
-        boxes += r_boxes
-    print(
-        f"{TOOL}: {len(imgs)} samples ({sum(len(p[0]) for p in parts)} of your frames x "
-        f"{args.repeat}, {2 * args.rehearsal} rehearsal) in {time.time() - t0:.0f} s",
-        file=sys.stderr,
-    )
+        if args.rehearsal:
+            r_imgs, r_boxes = make_data(
+                args.rehearsal, args.rehearsal, REHEARSAL_SEED + args.seed, size, args.workers
+            )
+            imgs += list(r_imgs)
+            boxes += r_boxes
+        print(
+            f"{TOOL}: {len(imgs)} samples ({sum(len(p[0]) for p in parts)} of your frames x "
+            f"{args.repeat}, {2 * args.rehearsal} rehearsal) in {time.time() - t0:.0f} s",
+            file=sys.stderr,
+        )
     note = (
         ", ".join(f"{s.path} ({len(p[0])} frames)" for s, p in zip(sets, parts, strict=True))
-        + f" x{args.repeat}, {args.epochs} epochs, lr {args.lr:g}, rehearsal "
-        f"{args.rehearsal} + {args.rehearsal}, seed {args.seed}"
+        + (
+            f" x{args.repeat}, {args.epochs} epochs, lr {args.lr:g}"
+            if args.epochs
+            else f", the verifier alone behind {args.base.name}"
+        )
+        + f", rehearsal {args.rehearsal} + {args.rehearsal}, seed {args.seed}"
     )
     with tempfile.TemporaryDirectory(prefix="swarmdock-finetune-") as tmp:
         tuned = float_model = Path(tmp) / "finetuned.onnx"
-        finetune(
-            net, meta, imgs, boxes, tuned, size=size, epochs=args.epochs, lr=args.lr,
-            seed=args.seed, note=note,
-        )  # fmt: skip
+        if args.epochs:
+            finetune(
+                net, meta, imgs, boxes, tuned, size=size, epochs=args.epochs, lr=args.lr,
+                seed=args.seed, note=note,
+            )  # fmt: skip
+        else:  # the detector kept as it is: its verifier is mined behind it
+            tuned = float_model = args.base
         if not args.float:  # as the shipped model is made (the quantize tool's recipe)
             from swarmdock.tools.quantize import quantize
 

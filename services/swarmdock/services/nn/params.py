@@ -12,8 +12,9 @@ SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "amussel_det_int8.o
 #: the second look at the detector's candidates (detector.BoxVerifier; its card: MODEL_CARD.md):
 #: since stop 50 a pair of verifiers (a box needs both, ``swarmdock.tools.verifier_pair``)
 SHIPPED_VERIFIER = Path(__file__).resolve().parent / "models" / "amussel_verify.onnx"
-#: the pair's first member alone (the stop-29 verifier): the one to run behind the 384 px
-#: model, where the in-domain rule scores it above the pair (MODEL_CARD.md "The verifier pair")
+#: the pair's first member alone as it was before stop 54 fine-tuned the pair (the stop-29
+#: verifier): the one to run behind the 384 px model, where the in-domain rule scores it above
+#: the pair (MODEL_CARD.md "The verifier pair")
 SHIPPED_VERIFIER_SINGLE = Path(__file__).resolve().parent / "models" / "amussel_verify_single.onnx"
 #: the same int8 weights at a 384 px input instead of 288 (stop 46, MODEL_CARD.md "The same
 #: weights at 384 px"): better boxes on every set but one, 1.5x the time a frame; opt-in
