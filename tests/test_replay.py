@@ -278,13 +278,13 @@ def test_a_cap_the_verifier_doubts_gets_a_track_when_it_persists(tmp_path: Path)
 
     from swarmdock.schemas import messages as m
     from swarmdock.services.nn.params import SHIPPED_VERIFIER
+    from swarmdock.tools import dataset
+    from swarmdock.tools.replay import fusion_settings, read_imu, replay
 
     strict = onnx.load(str(SHIPPED_VERIFIER))
     (entry,) = [p for p in strict.metadata_props if p.key == "score_threshold"]
     entry.value = "0.75"
     onnx.save(strict, str(tmp_path / "strict_verify.onnx"))
-    from swarmdock.tools import dataset
-    from swarmdock.tools.replay import fusion_settings, read_imu, replay
 
     video, truth_csv = dataset.write_lake_video(
         tmp_path / "h8", 60, 8, progress=False, source="harbour"

@@ -415,8 +415,8 @@ def _run(args: argparse.Namespace, sets: list[LabelledSet]) -> dict[str, Any]:
         + f", rehearsal {args.rehearsal} + {args.rehearsal}, seed {args.seed}"
     )
     with tempfile.TemporaryDirectory(prefix="swarmdock-finetune-") as tmp:
-        tuned = float_model = Path(tmp) / "finetuned.onnx"
         if args.epochs:
+            tuned = float_model = Path(tmp) / "finetuned.onnx"
             finetune(
                 net, meta, imgs, boxes, tuned, size=size, epochs=args.epochs, lr=args.lr,
                 seed=args.seed, note=note,
