@@ -433,6 +433,65 @@ def test_pitch_compensation_recovers_the_level_camera_view() -> None:
     del w
 
 
+def test_roll_and_pitch_compensation_recover_the_level_camera_view() -> None:
+    """The twin's camera and the harbour camera (independent code) seen at a wave's pitch and
+    roll: levelled, every point is where the camera at its mount's tilt saw it."""
+    import math
+
+    import numpy as np
+
+    from swarmdock.services.fusion.filter import AttitudeHistory, level
+    from swarmdock.sim.harbour import HarbourCamera
+    from swarmdock.sim.render import CameraModel
+
+    cam = CameraModel()
+    w, h = cam.up_size
+
+    def norm(px: tuple[float, float]) -> tuple[float, float]:
+        return 2.0 * px[0] / w - 1.0, 1.0 - 2.0 * px[1] / h
+
+    harbour = HarbourCamera(w, h, cam.focal_px, cam.mast_height_m, cam.tilt_rad, 0.0)
+    for fwd, right in ((3.0, 0.0), (2.0, 0.6), (6.0, -1.5)):
+        for pitch, roll in ((0.0, 0.04), (0.03, -0.05), (-0.04, 0.02)):
+            still = cam.project(fwd, right, cam.mast_height_m, pitch_rad=cam.tilt_rad, roll_rad=0)
+            moved = cam.project(
+                fwd, right, cam.mast_height_m, pitch_rad=cam.tilt_rad + pitch, roll_rad=roll
+            )
+            assert still is not None and moved is not None
+            got = level(
+                *norm(moved[:2]), pitch, roll, focal_px=cam.focal_px, up_width_px=w, up_height_px=h
+            )
+            assert got == pytest.approx(norm(still[:2]), abs=1e-9)
+            # the harbour camera's roll turns the image the same way (the lake camera's the
+            # other way: its videos log the roll with the twin's sign, see write_lake_video)
+            other = HarbourCamera(w, h, cam.focal_px, cam.mast_height_m, cam.tilt_rad + pitch, roll)
+            u, v, _ = other.to_px(np.array([right, fwd, 0.0]))
+            u0, v0, _ = harbour.to_px(np.array([right, fwd, 0.0]))
+            got = level(
+                *norm((float(u), float(v))),
+                pitch,
+                roll,
+                focal_px=cam.focal_px,
+                up_width_px=w,
+                up_height_px=h,
+            )
+            assert got == pytest.approx(norm((float(u0), float(v0))), abs=1e-6)
+    # without roll, on the centre column, it is the pitch compensation alone
+    assert level(0.0, -0.3, 0.05, 0.0, focal_px=cam.focal_px, up_width_px=w, up_height_px=h)[
+        1
+    ] == pytest.approx(
+        __import__("swarmdock.services.fusion.filter", fromlist=["level_ey"]).level_ey(
+            -0.3, 0.05, focal_px=cam.focal_px, up_height_px=h
+        )
+    )
+    hist = AttitudeHistory()
+    hist.add(0, 0.0, 0.0)
+    hist.add(100_000_000, 0.02, 0.04)
+    assert hist.camera_attitude(50_000_000, 0.0) == pytest.approx((0.02, 0.01))
+    # the camera panned to starboard: the hull's roll is its pitch, the hull's pitch its roll
+    assert hist.camera_attitude(50_000_000, math.pi / 2) == pytest.approx((0.01, -0.02))
+
+
 # -- the cycling, as a pure class ------------------------------------------------------------
 
 

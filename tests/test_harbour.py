@@ -124,6 +124,37 @@ def test_a_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(
         assert abs(ex - b.ex) < 0.25 * abs(a.ex - b.ex), (k, a, b, ex)
         checked += 1
     assert checked >= 3
+    # the logged roll has the twin's sign (the fusion undoes it): levelled by the logged
+    # attitude, the cap wanders less between frames without a turn than with the roll's sign
+    # turned (as the lake camera's videos logged it before stop 55)
+    from swarmdock.services.fusion.filter import level
+
+    def wander(sign: float) -> float:
+        total = 0.0
+        for k in range(1, 24):
+            a, b = truth.get(k - 1), truth.get(k)
+            turn = hist.yaw_change((k - 1) * 100_000_000, k * 100_000_000)
+            if not (a and b and a.visible and b.visible) or turn is None or abs(turn) > 0.003:
+                continue
+            ends = []
+            for t, at in ((k - 1, a), (k, b)):
+                att = hist.camera_attitude(t * 100_000_000, 0.0)
+                assert att is not None
+                ends.append(
+                    level(
+                        at.ex,
+                        at.ey,
+                        att[0],
+                        sign * att[1],
+                        focal_px=settings.focal_px,
+                        up_width_px=settings.up_width_px,
+                        up_height_px=settings.up_height_px,
+                    )[0]
+                )
+            total += abs(ends[1] - ends[0])
+        return total
+
+    assert wander(1.0) < wander(-1.0)
     out = subprocess.run(
         [
             *(sys.executable, "-m", "swarmdock.tools", "replay", str(video)),

@@ -284,13 +284,18 @@ def write_lake_video(
     truth.write_text("\n".join(rows) + "\n")
     # what the aPad's IMU logged beside the video (50 Hz): the camera's wave pitch and roll,
     # and its turn (the heading turns right as the aMussel's bearing goes left)
+    # The roll as the twin's IMU gives it: positive turns the image's content clockwise (the
+    # twin's and the harbour camera's roll); the lake camera's own roll turns it the other way
+    # (until stop 55 its videos logged the lake camera's value, so a fusion that undid the
+    # roll doubled it there)
+    roll_sign = -1.0 if source == "lake" else 1.0
     imu = ["time_s,roll_rad,pitch_rad,yaw_rate_radps"]
     for j in range(int(frames / fps * 50) + 1):
         t, dt = j / 50, 1e-3
         phase = 2 * math.pi * t / wave_period_s
         r = -(bearing_at((t + dt) * fps) - bearing_at((t - dt) * fps)) / (2 * dt)
         imu.append(
-            f"{t:.3f},{0.6 * pitch_amp * math.sin(phase + 1.0):.6f},"
+            f"{t:.3f},{roll_sign * 0.6 * pitch_amp * math.sin(phase + 1.0):.6f},"
             f"{pitch_amp * math.sin(phase):.6f},{r:.6f}"
         )
     (out / "imu.csv").write_text("\n".join(imu) + "\n")

@@ -58,7 +58,7 @@ from swarmdock.runtime.settings import load
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
-from swarmdock.services.fusion.filter import level_ey
+from swarmdock.services.fusion.filter import level, level_ey
 from swarmdock.services.hue.config import HueSettings
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.hue.params import HueParams
@@ -189,15 +189,17 @@ class FusionReplay:
         for det in dets.values():
             cycler.detection(det, now_ns=t_ns)
         est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
-        pitch = cycler.attitude.camera_pitch(t_ns, 0.0) if self._imu else None
+        att = cycler.attitude.camera_attitude(t_ns, 0.0) if self._imu else None
         return {
             "frame": index,
             "track_valid": bool(est and est.valid),
             "track_reason": est.reason if est else "no cycle",
             "ex": est.ex_norm if est and est.valid else None,
             "ey": est.ey_norm if est and est.valid else None,
-            # the fused ey is a level camera's (the wave pitch undone) when this is set
-            "camera_pitch_rad": pitch,
+            # the fused ex / ey are a level camera's (the wave pitch, and the roll when
+            # ``camera_roll_rad`` is set, undone) when this is set
+            "camera_pitch_rad": att[0] if att else None,
+            "camera_roll_rad": att[1] if att and cycler.roll_compensation else None,
             "hue": _det(dets.get("hue")),
             "nn": _det(dets.get("nn")),
         }
@@ -405,15 +407,25 @@ def figures(
             found += 1
             t = truth[f["frame"]]
             if not math.isnan(t.ex):
-                ey = t.ey
-                if source == "fused" and f.get("camera_pitch_rad") is not None:
+                ex, ey = t.ex, t.ey
+                if source == "fused" and f.get("camera_roll_rad") is not None:
+                    ex, ey = level(
+                        ex,
+                        ey,
+                        f["camera_pitch_rad"],
+                        f["camera_roll_rad"],
+                        focal_px=cam.focal_px,
+                        up_width_px=cam.up_width_px,
+                        up_height_px=cam.up_height_px,
+                    )
+                elif source == "fused" and f.get("camera_pitch_rad") is not None:
                     ey = level_ey(
                         ey,
                         f["camera_pitch_rad"],
                         focal_px=cam.focal_px,
                         up_height_px=cam.up_height_px,
                     )
-                errs[f["frame"]] = (p[0] - t.ex, p[1] - ey)
+                errs[f["frame"]] = (p[0] - ex, p[1] - ey)
         false = sum(1 for f in empty if pick(f, source) is not None)
         out[source] = {
             "rmse_ex": _rmse(e[0] for e in errs.values()),

@@ -18,6 +18,10 @@ class FusionSettings(ServiceSettings):
     condition: Literal["auto", "calm", "turbulent"] = "auto"
     #: undo the camera's wave pitch (from the IMU, at each frame's capture time) before fusing
     pitch_compensation: bool = True
+    #: and its roll (the image turned about its centre), so the track is in the frame of the
+    #: camera at its mount's tilt: a cap's image wanders sideways with the roll, which the
+    #: track would otherwise follow as motion
+    roll_compensation: bool = True
     #: the camera in the upright image (the twin's defaults: 525 px, 480 x 640 upright); a
     #: real aPad's come from its calibration, in its vehicle file
     focal_px: float = Field(default=525.0, gt=0.0)
@@ -58,6 +62,8 @@ def make_cycler(settings: FusionSettings) -> FusionCycler:
         pitch_compensation=settings.pitch_compensation,
         focal_px=settings.focal_px,
         up_height_px=settings.up_height_px,
+        up_width_px=settings.up_width_px,
+        roll_compensation=settings.roll_compensation,
         self_mask=settings.self_mask,
         yaw_compensation=settings.yaw_compensation,
         max_yaw_rate_radps=settings.max_yaw_rate_radps,

@@ -6,7 +6,8 @@ detection is overdue: later than the camera's observed frame period plus the det
 latency (the slowest of the last few) plus ``grace_s``, so a real camera whose frames come every
 ~103 ms and are detected ~60 ms later never gets an empty cycle wedged before each frame, and the
 filter still predicts, discontinues and reports honestly when frames stop. Network detections only add measurements (replayed into the cycle of their frame).
-Before fusing, the camera's wave pitch (from the IMU at each frame's capture time) is undone,
+Before fusing, the camera's wave pitch and roll (from the IMU at each frame's capture time) are
+undone,
 and each cycle's prediction is moved by the aPad's own turn since the cycle before (the IMU's
 yaw rate, integrated), so a coasting track stays on a cap that sweeps across the image.
 """
@@ -17,7 +18,13 @@ import collections
 from collections.abc import Sequence
 
 from swarmdock.schemas.messages import BoxNorm, Detection, WaterCondition
-from swarmdock.services.fusion.filter import AttitudeHistory, Estimate, TrackingFilter, level_ey
+from swarmdock.services.fusion.filter import (
+    AttitudeHistory,
+    Estimate,
+    TrackingFilter,
+    level,
+    level_ey,
+)
 
 #: the detector sources whose frames set the cycle (the network is late and sparser)
 CLOCK_SOURCES = frozenset({"hue", "ir"})
@@ -35,6 +42,8 @@ class FusionCycler:
         pitch_compensation: bool,
         focal_px: float,
         up_height_px: float,
+        up_width_px: float = 0.0,
+        roll_compensation: bool = False,
         self_mask: Sequence[BoxNorm] = (),
         yaw_compensation: bool = False,
         max_yaw_rate_radps: float = 3.0,
@@ -59,7 +68,9 @@ class FusionCycler:
         self._last_frame_ns: int | None = None
         self._anchor_ns: int | None = None
         self.pitch_compensation = pitch_compensation
-        self.focal_px, self.up_height_px = focal_px, up_height_px
+        #: undo the camera's roll too (needs the image's width)
+        self.roll_compensation = roll_compensation and pitch_compensation and up_width_px > 0
+        self.focal_px, self.up_height_px, self.up_width_px = focal_px, up_height_px, up_width_px
         self.attitude = AttitudeHistory()
         self.pan_rad = 0.0
         self.compensated = 0
@@ -82,15 +93,26 @@ class FusionCycler:
     def pan(self, angle_rad: float) -> None:
         self.pan_rad = angle_rad
 
-    def ey_of(self, d: Detection) -> float:
-        """The detection's ey as a level camera would have seen it (when the IMU allows)."""
+    def level_of(self, d: Detection) -> tuple[float, float]:
+        """The detection's (ex, ey) as the camera at its mount's tilt, without the waves' pitch
+        (and roll, with ``roll_compensation``), would have seen it, when the IMU allows."""
         if not self.pitch_compensation:
-            return d.ey_norm
-        pitch = self.attitude.camera_pitch(d.capture_ns, self.pan_rad)
-        if pitch is None:
-            return d.ey_norm
+            return d.ex_norm, d.ey_norm
+        att = self.attitude.camera_attitude(d.capture_ns, self.pan_rad)
+        if att is None:
+            return d.ex_norm, d.ey_norm
         self.compensated += 1
-        return level_ey(d.ey_norm, pitch, focal_px=self.focal_px, up_height_px=self.up_height_px)
+        if not self.roll_compensation:  # the pitch alone, on ey alone
+            ey = level_ey(d.ey_norm, att[0], focal_px=self.focal_px, up_height_px=self.up_height_px)
+            return d.ex_norm, ey
+        return level(
+            d.ex_norm,
+            d.ey_norm,
+            *att,
+            focal_px=self.focal_px,
+            up_width_px=self.up_width_px,
+            up_height_px=self.up_height_px,
+        )
 
     def _in_self_mask(self, ex: float, ey: float) -> bool:
         return any(b.x_min <= ex <= b.x_max and b.y_min <= ey <= b.y_max for b in self.self_mask)
@@ -109,7 +131,7 @@ class FusionCycler:
         if d.detected and self._in_self_mask(d.ex_norm, d.ey_norm):
             self.masked += 1
         elif d.detected:
-            self.filt.add(source, d.capture_ns, d.ex_norm, self.ey_of(d), pan_moving=d.pan_moving)
+            self.filt.add(source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving)
         if source not in CLOCK_SOURCES:
             return
         if now_ns is not None and now_ns >= d.capture_ns:

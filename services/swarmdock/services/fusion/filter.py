@@ -70,6 +70,36 @@ def level_ey(
     return max(-1.0, min(1.0, -y_level_px / half))
 
 
+def level(
+    ex_norm: float,
+    ey_norm: float,
+    camera_pitch_rad: float,
+    camera_roll_rad: float,
+    *,
+    focal_px: float,
+    up_width_px: float,
+    up_height_px: float,
+) -> tuple[float, float]:
+    """Where the camera at its mount's tilt, without the waves' pitch and roll, would have seen
+    the point seen at (ex, ey): the roll about the optical axis undone first (the image turned
+    back about its centre: a cap 150 px below the centre moves ~3 px sideways a degree of roll,
+    which a track would otherwise follow as motion), then the pitch (the pixel's ray turned by
+    it and projected again; :func:`level_ey` on ey alone when there is no roll and the point is
+    on the centre column). ``camera_roll_rad``: positive turns the image's content clockwise
+    about its centre (the twin's and the harbour camera's sign; see :meth:`AttitudeHistory.
+    camera_attitude`)."""
+    hw, hh, f = up_width_px / 2.0, up_height_px / 2.0, focal_px
+    x, y = ex_norm * hw, -ey_norm * hh  # px right of and below the centre
+    cr, sr = math.cos(camera_roll_rad), math.sin(camera_roll_rad)
+    x, y = x * cr + y * sr, -x * sr + y * cr
+    cp, sp = math.cos(camera_pitch_rad), math.sin(camera_pitch_rad)
+    z = f * cp - y * sp
+    if z <= 1e-6:  # turned behind the level camera: at the bottom edge, where it went
+        return max(-1.0, min(1.0, ex_norm)), -1.0
+    xl, yl = f * x / z, f * (y * cp + f * sp) / z
+    return max(-1.0, min(1.0, xl / hw)), max(-1.0, min(1.0, -yl / hh))
+
+
 @dataclass(frozen=True)
 class CameraGeometry:
     """What moving a track with the aPad's own turn needs: the upright image's size and focal
@@ -143,6 +173,13 @@ class AttitudeHistory:
 
     def camera_pitch(self, stamp_ns: int, pan_rad: float) -> float | None:
         """Hull attitude at ``stamp_ns`` (linear interpolation) along the camera's direction."""
+        att = self.camera_attitude(stamp_ns, pan_rad)
+        return None if att is None else att[0]
+
+    def camera_attitude(self, stamp_ns: int, pan_rad: float) -> tuple[float, float] | None:
+        """The camera's wave pitch (positive looking further down) and roll about its optical
+        axis at ``stamp_ns`` (the hull's, linear between samples, seen along the direction the
+        pan turned the camera to), as the twin's camera applies them; None when not covered."""
         s = self._samples
         if not s or stamp_ns < s[0][0] - 100_000_000 or stamp_ns > s[-1][0] + 100_000_000:
             return None
@@ -151,7 +188,8 @@ class AttitudeHistory:
         w = 0.0 if after[0] == before[0] else (stamp_ns - before[0]) / (after[0] - before[0])
         roll = before[1] + w * (after[1] - before[1])
         pitch = before[2] + w * (after[2] - before[2])
-        return pitch * math.cos(pan_rad) + roll * math.sin(pan_rad)
+        c, s_ = math.cos(pan_rad), math.sin(pan_rad)
+        return pitch * c + roll * s_, roll * c - pitch * s_
 
 
 def fuse(
