@@ -20,7 +20,9 @@ class FusionSettings(ServiceSettings):
     pitch_compensation: bool = True
     #: and its roll (the image turned about its centre), so the track is in the frame of the
     #: camera at its mount's tilt: a cap's image wanders sideways with the roll, which the
-    #: track would otherwise follow as motion
+    #: track would otherwise follow as motion. The IMU's signs are the twin's: pitch positive
+    #: tilts the camera looking ahead down, roll positive turns the image clockwise (NED's are
+    #: both the other way; README, "From the simulator to the real aPad")
     roll_compensation: bool = True
     #: the camera in the upright image (the twin's defaults: 525 px, 480 x 640 upright); a
     #: real aPad's come from its calibration, in its vehicle file
