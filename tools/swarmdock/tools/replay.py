@@ -12,9 +12,13 @@ ignored); ``ex`` / ``ey`` normalised (-1..1), world-upright, as the detectors re
 camera) adds the time to acquire once the cap is visible within 5 m (issue 12's target).
 
 IMU CSV (what the aPad's IMU logged beside the video): a header row with at least ``time_s``
-(on the video's media timeline), ``roll_rad``, ``pitch_rad``, ``yaw_rate_radps`` (NED: clockwise
-positive), one row per sample, in time order. With it the fusion undoes the wave pitch and moves
-its track by the aPad's own turn, as the running service does with the live IMU.
+(on the video's media timeline), ``roll_rad``, ``pitch_rad``, ``yaw_rate_radps``, one row per
+sample, in time order, in the twin's signs (pitch positive tilts the camera looking ahead down,
+roll positive turns the upright image clockwise, the yaw rate clockwise positive as NED's).
+With it the fusion undoes the wave pitch and roll and moves its track by the aPad's own turn,
+as the running service does with the live IMU; and the replay checks the log's signs against
+the detections' motion (``imu_check`` in the JSON, a line before the table, a warning when a
+sign looks turned: :mod:`swarmdock.tools.imu_check`).
 
 Vehicle file (``--config``): the fusion service's section of the aPad's vehicle file (its camera
 calibration, its filter settings) replaces the twin's defaults.
@@ -67,6 +71,7 @@ from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
+from swarmdock.tools.imu_check import imu_check
 
 #: the nn service's default (its setting ``persist_frames``)
 PERSIST_FRAMES: int = NnSettings.model_fields["persist_frames"].default
@@ -561,7 +566,9 @@ def entry(argv: list[str]) -> int:
         "--imu",
         type=Path,
         help="the IMU's log beside the video (CSV: time_s, roll_rad, pitch_rad, yaw_rate_radps): "
-        "the fusion undoes the wave pitch and follows the aPad's turns with it",
+        "the fusion undoes the wave pitch and roll and follows the aPad's turns with it, and "
+        "the replay checks the log's signs against the detections' motion (a warning when "
+        "one looks turned)",
     )
     parser.add_argument(
         "--config",
@@ -631,6 +638,7 @@ def entry(argv: list[str]) -> int:
                 hue_params=hue_params,
             )
             fig = figures(frames, truth, fps, fusion=fusion) if truth is not None else None
+            check = imu_check(frames, imu, fps, fusion=fusion) if imu is not None else None
             if recording is not None and fig is not None:
                 recording.add_figures(fig)
         finally:
@@ -652,6 +660,10 @@ def entry(argv: list[str]) -> int:
     }
     if fig is not None:
         doc["figures"] = fig
+    if check is not None:
+        doc["imu_check"] = check
+        if not check["verdict"].startswith(("ok", "too few")):
+            print(f"swarmdock replay: warning: {check['verdict']}", file=sys.stderr)
     if recording is not None:
         doc["recording"] = str(args.rrd)
         print(
@@ -666,6 +678,12 @@ def entry(argv: list[str]) -> int:
         f"{args.video}: {len(frames)} frames at {fps:.1f} frames/s, replayed at "
         f"{doc['replay_frames_per_s']} frames/s; fused track valid in {valid}"
     )
+    if check is not None:
+        wander = ", ".join(f"{k} {v:.2f}" for k, v in check["wander_px"].items())
+        print(
+            f"IMU check ({check['detector']}, {check['pairs']} pairs of frames): "
+            f"{check['verdict']}" + (f"; px a frame off: {wander}" if wander else "")
+        )
     if "figures" in doc:
         print_figures(doc["figures"])
     return 0

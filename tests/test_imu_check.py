@@ -1,0 +1,68 @@
+"""The IMU's signs checked against a recording (``swarmdock replay --imu``'s ``imu_check``): a
+rendered lake approach, its real replay (both detectors, onnxruntime), and its IMU log as
+written, then with one sign turned, as a board that reports the other way round would."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from swarmdock.schemas import messages as m
+from swarmdock.tools import dataset
+from swarmdock.tools.imu_check import imu_check
+from swarmdock.tools.replay import ImuRow, fusion_settings, read_imu, replay
+
+Approach = tuple[Path, list[dict[str, Any]], float]
+
+
+@pytest.fixture(scope="module")
+def approach(tmp_path_factory: pytest.TempPathFactory) -> Approach:
+    d = tmp_path_factory.mktemp("imu") / "v"
+    video, _ = dataset.write_lake_video(d, 60, 4, progress=False)
+    frames, fps, _ = replay(
+        video,
+        mounting=m.Mounting.UPRIGHT,
+        progress=False,
+        fusion=fusion_settings(d / "vehicle.toml"),
+        imu=read_imu(d / "imu.csv"),
+    )
+    return d, frames, fps
+
+
+def _turned(rows: list[ImuRow], field: str) -> list[ImuRow]:
+    return [dataclasses.replace(r, **{field: -getattr(r, field)}) for r in rows]
+
+
+def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
+    approach: Approach,
+) -> None:
+    d, frames, fps = approach
+    settings = fusion_settings(d / "vehicle.toml")
+    imu = read_imu(d / "imu.csv")
+    ok = imu_check(frames, imu, fps, fusion=settings)
+    assert ok["pairs"] >= 30 and ok["detector"] == "nn"
+    assert ok["verdict"].startswith("ok"), ok
+    w = ok["wander_px"]
+    # the logged turn explains most of the cap's motion across the image
+    assert w["as logged"] < 0.5 * w["without the IMU"]
+    assert ok["confirmed"]["pitch"] and ok["confirmed"]["yaw rate"]
+    pitch = imu_check(frames, _turned(imu, "pitch_rad"), fps, fusion=settings)
+    assert pitch["verdict"].startswith("the IMU's pitch looks turned"), pitch
+    yaw = imu_check(frames, _turned(imu, "yaw_rate_radps"), fps, fusion=settings)
+    assert yaw["verdict"].startswith("the IMU's yaw rate looks turned"), yaw
+    # this camera rolls too little to tell the roll's sign: said, and not blamed on another axis
+    roll = imu_check(frames, _turned(imu, "roll_rad"), fps, fusion=settings)
+    assert roll["verdict"].startswith("ok") and "roll" in roll["verdict"], roll
+    assert not ok["confirmed"]["roll"]
+
+
+def test_a_log_that_does_not_cover_the_video_gives_no_verdict(
+    approach: Approach,
+) -> None:
+    d, frames, fps = approach
+    late = [dataclasses.replace(r, time_s=r.time_s + 600.0) for r in read_imu(d / "imu.csv")]
+    out = imu_check(frames, late, fps, fusion=fusion_settings(d / "vehicle.toml"))
+    assert out["verdict"] == "too few frames" and out["pairs"] == 0
