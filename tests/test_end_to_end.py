@@ -70,6 +70,10 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             scatter = fusion.detail["scatter"]
             assert {"hue", "nn"} <= set(scatter), scatter
             assert all(0 <= s["std"] < 0.05 and s["scale"] >= 1.0 for s in scatter.values())
+            # it checked the IMU's signs against the detections: the twin's blame none
+            check = fusion.detail["imu_check"]
+            assert check["detector"] in ("hue", "nn") and check["pairs"] > 0, check
+            assert not check["verdict"].startswith("the IMU's"), check
             # the align service's measurement, not the pan timeout, ended the pan phase
             assert any("camera on dock 0" in e.message for e in mission.log), [
                 e.message for e in mission.log

@@ -13,23 +13,25 @@ import pytest
 from swarmdock.schemas import messages as m
 from swarmdock.tools import dataset
 from swarmdock.tools.imu_check import imu_check
-from swarmdock.tools.replay import ImuRow, fusion_settings, read_imu, replay
+from swarmdock.tools.replay import FusionReplay, ImuRow, fusion_settings, read_imu, replay
 
-Approach = tuple[Path, list[dict[str, Any]], float]
+Approach = tuple[Path, list[dict[str, Any]], float, list[dict[str, m.Detection]]]
 
 
 @pytest.fixture(scope="module")
 def approach(tmp_path_factory: pytest.TempPathFactory) -> Approach:
     d = tmp_path_factory.mktemp("imu") / "v"
     video, _ = dataset.write_lake_video(d, 60, 4, progress=False)
+    detections: list[dict[str, m.Detection]] = []
     frames, fps, _ = replay(
         video,
         mounting=m.Mounting.UPRIGHT,
         progress=False,
         fusion=fusion_settings(d / "vehicle.toml"),
         imu=read_imu(d / "imu.csv"),
+        detections=detections,
     )
-    return d, frames, fps
+    return d, frames, fps, detections
 
 
 def _turned(rows: list[ImuRow], field: str) -> list[ImuRow]:
@@ -39,7 +41,7 @@ def _turned(rows: list[ImuRow], field: str) -> list[ImuRow]:
 def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
     approach: Approach,
 ) -> None:
-    d, frames, fps = approach
+    d, frames, fps, _ = approach
     settings = fusion_settings(d / "vehicle.toml")
     imu = read_imu(d / "imu.csv")
     ok = imu_check(frames, imu, fps, fusion=settings)
@@ -62,7 +64,23 @@ def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
 def test_a_log_that_does_not_cover_the_video_gives_no_verdict(
     approach: Approach,
 ) -> None:
-    d, frames, fps = approach
+    d, frames, fps, _ = approach
     late = [dataclasses.replace(r, time_s=r.time_s + 600.0) for r in read_imu(d / "imu.csv")]
     out = imu_check(frames, late, fps, fusion=fusion_settings(d / "vehicle.toml"))
     assert out["verdict"] == "too few frames" and out["pairs"] == 0
+
+
+def test_the_running_fusion_checks_the_signs_too(approach: Approach) -> None:
+    """The fusion service's own cycler, fed the replay's detections with the IMU as it comes
+    live: its ``imu_check`` (the status' detail) agrees, and names a turned yaw rate."""
+    d, _, fps, detections = approach
+    settings = fusion_settings(d / "vehicle.toml")
+    imu = read_imu(d / "imu.csv")
+    for rows, verdict in ((imu, "ok"), (_turned(imu, "yaw_rate_radps"), "the IMU's yaw rate")):
+        fuser = FusionReplay(fps, fusion=settings, imu=rows)
+        for k, dets in enumerate(detections):
+            fuser.frame(k, dets)
+        signs = fuser.cycler.imu_signs
+        assert signs is not None
+        report = signs.report()
+        assert report["pairs"] >= 30 and report["verdict"].startswith(verdict), report

@@ -194,6 +194,7 @@ class FusionReplay:
         for det in dets.values():
             cycler.detection(det, now_ns=t_ns)
         est = next((e for e in cycler.due(t_ns) if e.t_ns == t_ns), None)
+        cycler.check_imu()
         att = cycler.attitude.camera_attitude(t_ns, 0.0) if self._imu else None
         return {
             "frame": index,

@@ -25,6 +25,7 @@ from swarmdock.services.fusion.filter import (
     level,
     level_ey,
 )
+from swarmdock.services.fusion.imu_signs import ImuSignCheck
 
 #: the detector sources whose frames set the cycle (the network is late and sparser)
 CLOCK_SOURCES = frozenset({"hue", "ir"})
@@ -72,6 +73,11 @@ class FusionCycler:
         self.roll_compensation = roll_compensation and pitch_compensation and up_width_px > 0
         self.focal_px, self.up_height_px, self.up_width_px = focal_px, up_height_px, up_width_px
         self.attitude = AttitudeHistory()
+        #: the IMU's signs checked against the detections' motion (the status' ``imu_check``)
+        self.imu_signs = (
+            ImuSignCheck(filt.geometry) if pitch_compensation and filt.geometry else None
+        )
+        self._imu_pending: list[tuple[str, int, float, float, bool]] = []
         self.pan_rad = 0.0
         self.compensated = 0
         self.last_t_ns: int | None = None
@@ -114,6 +120,19 @@ class FusionCycler:
             up_height_px=self.up_height_px,
         )
 
+    def check_imu(self) -> None:
+        """Hand the detections since the last call to the IMU's sign check (the service calls
+        it once the cycle's track is out)."""
+        if self.imu_signs is None:
+            return
+        pending, self._imu_pending = self._imu_pending, []
+        for source, capture_ns, ex, ey, usable in pending:
+            if not usable:
+                self.imu_signs.forget(source)
+                continue
+            att = self.attitude.camera_attitude(capture_ns, self.pan_rad)
+            self.imu_signs.add(source, capture_ns, ex, ey, att, self.attitude.yaw_change)
+
     def _in_self_mask(self, ex: float, ey: float) -> bool:
         return any(b.x_min <= ex <= b.x_max and b.y_min <= ey <= b.y_max for b in self.self_mask)
 
@@ -132,12 +151,20 @@ class FusionCycler:
             self.masked += 1
         elif d.detected:
             self.filt.add(source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving)
+        if self.imu_signs is not None:  # checked after the cycle (off the frame's path)
+            usable = (
+                d.detected and not d.pan_moving and not self._in_self_mask(d.ex_norm, d.ey_norm)
+            )
+            self._imu_pending.append((source, d.capture_ns, d.ex_norm, d.ey_norm, usable))
         if source not in CLOCK_SOURCES:
             return
         if now_ns is not None and now_ns >= d.capture_ns:
             self._lags_ns.append(now_ns - d.capture_ns)
         if self._last_frame_ns is not None and d.capture_ns > self._last_frame_ns:
             self._periods_ns.append(d.capture_ns - self._last_frame_ns)
+            if self.imu_signs is not None:  # consecutive frames: within 1.5 frame periods
+                period = sorted(self._periods_ns)[len(self._periods_ns) // 2]
+                self.imu_signs.max_gap_ns = int(1.5 * period)
         self._last_frame_ns = max(d.capture_ns, self._last_frame_ns or d.capture_ns)
         if self.last_t_ns is None or d.capture_ns > self.last_t_ns:
             self._close_at.append(d.capture_ns)

@@ -48,6 +48,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
     pub = bus.publisher(k.track(), latest_only=True, local_first=True)
     warned_at = -1e9
+    imu_verdict = ""
     while not rt.stop.is_set():
         bus.wait(0.02)
         now_ns = rt.now_ns()
@@ -78,6 +79,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
                 cycler.detection(got.message, now_ns=now_ns)
         for est in cycler.due(rt.now_ns()):
             pub.put(track_message(rt, est))
+        cycler.check_imu()
         rt.detail.update(
             filt.counts,
             valid=filt.latest().valid if filt.history else False,
@@ -87,6 +89,12 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             self_masked=cycler.masked,
             scatter=filt.scatter_report(),
         )
+        if cycler.imu_signs is not None:
+            check = rt.detail["imu_check"] = cycler.imu_signs.report()
+            verdict = check["verdict"]
+            if verdict != imu_verdict and verdict.startswith("the IMU's"):
+                rt.log.warning(f"IMU check: {verdict} (fix the board's signs: README)")
+            imu_verdict = verdict
 
 
 SPEC = ServiceSpec(

@@ -1,0 +1,166 @@
+"""Does the IMU's log explain what the camera saw? Its signs checked against the detections.
+
+The fusion undoes the waves' pitch and roll and follows the aPad's turns with the IMU
+(``pitch_compensation``, ``roll_compensation``, ``yaw_compensation``), in the twin's signs
+(README, "From the simulator to the real aPad"). A board that reports one of them the other way
+round makes the fusion double that motion instead of undoing it, and nothing else says so.
+Each pair of consecutive frames where a detector found the cap gives a prediction: the first
+frame's detection levelled by the attitude at its capture and turned by the aPad's turn since
+should land where the second frame's, levelled, is. How far it lands off (px, each pair clipped
+at a tenth of the image's width: a detector that jumps to another object counts no more than
+that) is measured with the log as it is, with each of its three signs turned, and without the
+IMU; the cap's own motion (the approach) is in every variant alike. A turned sign that lands at
+least a fifth closer is named; an axis whose turned sign lands within a tenth of the log as it
+is (the camera hardly rolls, the aPad never turns) cannot show its sign, and the verdict says so.
+
+Pure: :func:`pair_offsets` and :func:`judge` for one recording (``swarmdock replay --imu``,
+``tools/imu_check.py``), :class:`ImuSignCheck` for the running service (its status).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from typing import Any
+
+from swarmdock.services.fusion.filter import CameraGeometry, level
+
+#: pairs of frames a verdict needs
+MIN_PAIRS = 8
+#: a turned sign that lands this much closer than the log as it is: that sign is wrong
+BETTER_BY = 0.8
+#: a turned sign that lands less than this much further off: the recording cannot tell
+CONFIRMED_BY = 1.1
+#: each pair's distance is clipped at this share of the image's width
+CLIP = 0.1
+#: the running check judges again after this many new pairs
+REPORT_EVERY = 10
+
+#: (name, pitch sign, roll sign, yaw sign, use the IMU)
+VARIANTS: tuple[tuple[str, float, float, float, bool], ...] = (
+    ("as logged", 1.0, 1.0, 1.0, True),
+    ("pitch turned", -1.0, 1.0, 1.0, True),
+    ("roll turned", 1.0, -1.0, 1.0, True),
+    ("yaw rate turned", 1.0, 1.0, -1.0, True),
+    ("without the IMU", 0.0, 0.0, 0.0, False),
+)
+
+Point = tuple[float, float]
+Attitude = tuple[float, float]  # the camera's (pitch, roll), as AttitudeHistory gives it
+
+
+def pair_offsets(
+    a: Point, b: Point, att_a: Attitude, att_b: Attitude, turn_rad: float, g: CameraGeometry
+) -> list[float]:
+    """For each of :data:`VARIANTS`, how far (px, clipped) detection ``a`` (ex, ey) levelled
+    and turned lands from the next frame's ``b`` levelled."""
+    hw, hh = g.up_width_px / 2.0, g.up_height_px / 2.0
+    clip_px = CLIP * g.up_width_px
+    kw = {"focal_px": g.focal_px, "up_width_px": g.up_width_px, "up_height_px": g.up_height_px}
+    out = []
+    for _, sp, sr, sy, with_imu in VARIANTS:
+        pa, pb = a, b
+        if with_imu:
+            pa = level(*a, sp * att_a[0], sr * att_a[1], **kw)
+            pb = level(*b, sp * att_b[0], sr * att_b[1], **kw)
+            pa = g.turned(*pa, sy * turn_rad)
+        out.append(min(clip_px, math.hypot((pb[0] - pa[0]) * hw, (pb[1] - pa[1]) * hh)))
+    return out
+
+
+def judge(offsets: list[list[float]]) -> dict[str, Any]:
+    """The verdict on pairs' :func:`pair_offsets`: each variant's mean (``wander_px``), which
+    axes the pairs confirm, and ``ok`` (with the axes they cannot tell), ``too few frames``,
+    or what looks wrong."""
+    out: dict[str, Any] = {"pairs": len(offsets), "wander_px": {}}
+    if len(offsets) < MIN_PAIRS:
+        out["verdict"] = "too few frames"
+        return out
+    w = out["wander_px"]
+    for k, (name, *_) in enumerate(VARIANTS):
+        w[name] = round(sum(o[k] for o in offsets) / len(offsets), 3)
+    logged = w["as logged"]
+    ratios = {
+        name.removesuffix(" turned"): w[name] / logged if logged > 0 else 1.0
+        for name, *_ in VARIANTS[1:4]
+    }
+    out["confirmed"] = {axis: r > CONFIRMED_BY for axis, r in ratios.items()}
+    wrong = [axis for axis, r in ratios.items() if r < BETTER_BY]
+    untold = [axis for axis, r in ratios.items() if BETTER_BY <= r <= CONFIRMED_BY]
+    if wrong:
+        best = min(w[f"{axis} turned"] for axis in wrong)
+        out["verdict"] = (
+            f"the IMU's {' and '.join(wrong)} {'looks' if len(wrong) == 1 else 'look'} turned: "
+            f"the detections land {best:.2f} px a frame off with "
+            f"{'it' if len(wrong) == 1 else 'them'} turned against {logged:.2f} as logged"
+        )
+    elif w["without the IMU"] < BETTER_BY * logged:
+        out["verdict"] = (
+            f"the IMU's log does not explain the detections' motion ({logged:.2f} px a frame "
+            f"with it, {w['without the IMU']:.2f} without): its times, the camera's "
+            "calibration (focal_px, camera_tilt_rad) or its signs"
+        )
+    else:
+        out["verdict"] = "ok"
+        if untold:
+            out["verdict"] += (
+                f" (this recording cannot tell the {' or the '.join(untold)}'s sign: it moves "
+                "too little on it)"
+            )
+    return out
+
+
+class ImuSignCheck:
+    """The same check on a running service's detections: each source's last detection with
+    the attitude at its capture, paired with its next one when that is the next frame's, over
+    the last ``window`` pairs of the source with the most."""
+
+    def __init__(self, geometry: CameraGeometry, *, window: int = 300) -> None:
+        self.geometry = geometry
+        self._last: dict[str, tuple[int, Point, Attitude]] = {}
+        self._pairs: dict[str, collections.deque[list[float]]] = {}
+        self.window = window
+        #: pairs added so far, and the report as of ``_reported_at`` of them (judged again
+        #: every ``REPORT_EVERY`` pairs, not on every status update)
+        self.added = 0
+        self._reported_at = -1
+        self._report: dict[str, Any] = {}
+        #: the longest gap between two captures that are consecutive frames (ns): set from
+        #: the camera's observed frame period by the caller
+        self.max_gap_ns = 150_000_000
+
+    def add(
+        self, source: str, capture_ns: int, ex: float, ey: float, att: Attitude | None, turn: Any
+    ) -> None:
+        """One detection (found) with the camera's attitude at its capture (None: not known)
+        and ``turn(t0_ns, t1_ns)``: the aPad's turn between two capture times, or None."""
+        if att is None:
+            self._last.pop(source, None)
+            return
+        last = self._last.get(source)
+        self._last[source] = (capture_ns, (ex, ey), att)
+        if last is None or not 0 < capture_ns - last[0] <= self.max_gap_ns:
+            return
+        turn_rad = turn(last[0], capture_ns)
+        if turn_rad is None:
+            return
+        pairs = self._pairs.setdefault(source, collections.deque(maxlen=self.window))
+        pairs.append(pair_offsets(last[1], (ex, ey), last[2], att, turn_rad, self.geometry))
+        self.added += 1
+
+    def forget(self, source: str) -> None:
+        """The source's next detection does not follow its last (a frame without the cap)."""
+        self._last.pop(source, None)
+
+    def report(self) -> dict[str, Any]:
+        """:func:`judge` on the source with the most pairs (the network on a tie), with it;
+        judged again once ``REPORT_EVERY`` pairs came since the last time."""
+        if self._reported_at >= 0 and self.added - self._reported_at < REPORT_EVERY:
+            return self._report
+        self._reported_at = self.added
+        if not self._pairs:
+            self._report = {"detector": None, **judge([])}
+        else:
+            source = max(self._pairs, key=lambda s: (len(self._pairs[s]), s == "nn"))
+            self._report = {"detector": source, **judge(list(self._pairs[source]))}
+        return self._report
