@@ -31,6 +31,8 @@ from swarmdock.services.fusion.imu_signs import ImuSignCheck
 CLOCK_SOURCES = frozenset({"hue", "ir"})
 #: how many recent frames the period and latency estimates look back over
 _RECENT = 20
+#: detections waiting for the IMU's sign check (it runs while the service is idle)
+_IMU_BACKLOG = 200
 
 
 class FusionCycler:
@@ -122,7 +124,8 @@ class FusionCycler:
 
     def check_imu(self) -> None:
         """Hand the detections since the last call to the IMU's sign check (the service calls
-        it once the cycle's track is out)."""
+        it while idle, off the frame -> command path; the detections wait until then, and
+        those beyond the last ``_IMU_BACKLOG`` are dropped from the check, not from fusing)."""
         if self.imu_signs is None:
             return
         pending, self._imu_pending = self._imu_pending, []
@@ -156,6 +159,9 @@ class FusionCycler:
                 d.detected and not d.pan_moving and not self._in_self_mask(d.ex_norm, d.ey_norm)
             )
             self._imu_pending.append((source, d.capture_ns, d.ex_norm, d.ey_norm, usable))
+            if len(self._imu_pending) > _IMU_BACKLOG:  # never idle: the oldest go unchecked
+                self._imu_pending = self._imu_pending[-_IMU_BACKLOG // 2 :]
+                self.imu_signs.forget()
         if source not in CLOCK_SOURCES:
             return
         if now_ns is not None and now_ns >= d.capture_ns:

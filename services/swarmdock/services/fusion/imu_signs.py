@@ -148,9 +148,13 @@ class ImuSignCheck:
         pairs.append(pair_offsets(last[1], (ex, ey), last[2], att, turn_rad, self.geometry))
         self.added += 1
 
-    def forget(self, source: str) -> None:
-        """The source's next detection does not follow its last (a frame without the cap)."""
-        self._last.pop(source, None)
+    def forget(self, source: str | None = None) -> None:
+        """The source's next detection does not follow its last (a frame without the cap);
+        None: every source's (detections went unchecked)."""
+        if source is None:
+            self._last.clear()
+        else:
+            self._last.pop(source, None)
 
     def report(self) -> dict[str, Any]:
         """:func:`judge` on the source with the most pairs (the network on a tie), with it;

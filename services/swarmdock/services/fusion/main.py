@@ -50,7 +50,8 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     warned_at = -1e9
     imu_verdict = ""
     while not rt.stop.is_set():
-        bus.wait(0.02)
+        if not bus.wait(0.02):  # idle: the IMU's sign check, off the frame -> command path
+            cycler.check_imu()
         now_ns = rt.now_ns()
         water = water_in.latest()
         if water is not None and settings.condition == "auto":
@@ -79,7 +80,6 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
                 cycler.detection(got.message, now_ns=now_ns)
         for est in cycler.due(rt.now_ns()):
             pub.put(track_message(rt, est))
-        cycler.check_imu()
         rt.detail.update(
             filt.counts,
             valid=filt.latest().valid if filt.history else False,
