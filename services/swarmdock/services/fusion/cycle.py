@@ -7,9 +7,9 @@ latency (the slowest of the last few) plus ``grace_s``, so a real camera whose f
 ~103 ms and are detected ~60 ms later never gets an empty cycle wedged before each frame, and the
 filter still predicts, discontinues and reports honestly when frames stop. Network detections only add measurements (replayed into the cycle of their frame).
 Before fusing, the camera's wave pitch and roll (from the IMU at each frame's capture time) are
-undone,
-and each cycle's prediction is moved by the aPad's own turn since the cycle before (the IMU's
-yaw rate, integrated), so a coasting track stays on a cap that sweeps across the image.
+undone, and each cycle's prediction is moved by the aPad's own turn since the cycle before (the
+IMU's yaw rate, integrated), so a coasting track stays on a cap that sweeps across the image.
+While idle, the service checks the IMU's signs against the detections' motion (``imu_signs``).
 """
 
 from __future__ import annotations
@@ -79,7 +79,8 @@ class FusionCycler:
         self.imu_signs = (
             ImuSignCheck(filt.geometry) if pitch_compensation and filt.geometry else None
         )
-        self._imu_pending: list[tuple[str, int, float, float, bool]] = []
+        #: (source, capture, ex, ey, pan at arrival, usable) of the detections not yet checked
+        self._imu_pending: list[tuple[str, int, float, float, float, bool]] = []
         self.pan_rad = 0.0
         self.compensated = 0
         self.last_t_ns: int | None = None
@@ -129,11 +130,11 @@ class FusionCycler:
         if self.imu_signs is None:
             return
         pending, self._imu_pending = self._imu_pending, []
-        for source, capture_ns, ex, ey, usable in pending:
+        for source, capture_ns, ex, ey, pan_rad, usable in pending:
             if not usable:
                 self.imu_signs.forget(source)
                 continue
-            att = self.attitude.camera_attitude(capture_ns, self.pan_rad)
+            att = self.attitude.camera_attitude(capture_ns, pan_rad)
             self.imu_signs.add(source, capture_ns, ex, ey, att, self.attitude.yaw_change)
 
     def _in_self_mask(self, ex: float, ey: float) -> bool:
@@ -158,7 +159,8 @@ class FusionCycler:
             usable = (
                 d.detected and not d.pan_moving and not self._in_self_mask(d.ex_norm, d.ey_norm)
             )
-            self._imu_pending.append((source, d.capture_ns, d.ex_norm, d.ey_norm, usable))
+            entry = (source, d.capture_ns, d.ex_norm, d.ey_norm, self.pan_rad, usable)
+            self._imu_pending.append(entry)
             if len(self._imu_pending) > _IMU_BACKLOG:  # never idle: the oldest go unchecked
                 self._imu_pending = self._imu_pending[-_IMU_BACKLOG // 2 :]
                 self.imu_signs.forget()
