@@ -166,8 +166,12 @@ def test_a_videos_imu_log_moves_the_cap_as_the_renderer_drew_it(
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
-    counts = json.loads(out.stdout)["fusion"]
+    doc = json.loads(out.stdout)
+    counts = doc["fusion"]
     assert counts["yaw_compensated"] >= 20 and counts["pitch_compensated"] > 0
+    # and it checked the log's signs: as written they blame no axis, and no warning is said
+    assert doc["imu_check"]["verdict"].startswith(("ok", "too few frames")), doc["imu_check"]
+    assert "looks turned" not in out.stderr
     bad = tmp_path / "imu.csv"
     bad.write_text("time_s,roll_rad,pitch_rad,yaw_rate_radps\n0.1,0,0,0\n0.0,0,0,0\n")
     with pytest.raises(ToolError, match=r"imu\.csv:3: time_s goes back"):

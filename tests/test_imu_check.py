@@ -84,3 +84,32 @@ def test_the_running_fusion_checks_the_signs_too(approach: Approach) -> None:
         assert signs is not None
         report = signs.report()
         assert report["pairs"] >= 30 and report["verdict"].startswith(verdict), report
+
+
+def test_replay_warns_of_a_turned_sign_and_still_succeeds(approach: Approach) -> None:
+    """``swarmdock replay --imu`` as a user runs it: the check in its JSON, the warning on
+    stderr, exit 0 (the replay itself went well)."""
+    import json
+    import subprocess
+    import sys
+
+    d, *_ = approach
+    turned = d / "imu_yaw_turned.csv"
+    rows = _turned(read_imu(d / "imu.csv"), "yaw_rate_radps")
+    turned.write_text(
+        "time_s,roll_rad,pitch_rad,yaw_rate_radps\n"
+        + "".join(f"{r.time_s},{r.roll_rad},{r.pitch_rad},{r.yaw_rate_radps}\n" for r in rows)
+    )
+    out = subprocess.run(
+        [
+            *(sys.executable, "-m", "swarmdock.tools", "replay", str(d / "approach.avi")),
+            *("--mounting", "upright", "--imu", str(turned), "--config", str(d / "vehicle.toml")),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["imu_check"]["verdict"].startswith("the IMU's yaw rate")
+    assert "warning: the IMU's yaw rate looks turned" in out.stderr
