@@ -50,15 +50,18 @@ def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
     w = ok["wander_px"]
     # the logged turn explains most of the cap's motion across the image
     assert w["as logged"] < 0.5 * w["without the IMU"]
-    assert ok["confirmed"]["pitch"] and ok["confirmed"]["yaw rate"]
+    # each axis judged on the pairs where its sign moves the landing by a pixel or more
+    assert ok["confirmed"] == {"pitch": True, "roll": True, "yaw rate": True}, ok
+    assert ok["informative_pairs"]["roll"] >= 8
     pitch = imu_check(frames, _turned(imu, "pitch_rad"), fps, fusion=settings)
     assert pitch["verdict"].startswith("the IMU's pitch looks turned"), pitch
     yaw = imu_check(frames, _turned(imu, "yaw_rate_radps"), fps, fusion=settings)
     assert yaw["verdict"].startswith("the IMU's yaw rate looks turned"), yaw
-    # this camera rolls too little to tell the roll's sign: said, and not blamed on another axis
+    # this camera rolls a degree or so: a turned roll is named, or said to be untold, and
+    # never blamed on another axis
     roll = imu_check(frames, _turned(imu, "roll_rad"), fps, fusion=settings)
-    assert roll["verdict"].startswith("ok") and "roll" in roll["verdict"], roll
-    assert not ok["confirmed"]["roll"]
+    assert "roll" in roll["verdict"], roll
+    assert not roll["verdict"].startswith(("the IMU's pitch", "the IMU's yaw")), roll
 
 
 def test_a_log_that_does_not_cover_the_video_gives_no_verdict(

@@ -9,9 +9,11 @@ frame's detection levelled by the attitude at its capture and turned by the aPad
 should land where the second frame's, levelled, is. How far it lands off (px, each pair clipped
 at a tenth of the image's width: a detector that jumps to another object counts no more than
 that) is measured with the log as it is, with each of its three signs turned, and without the
-IMU; the cap's own motion (the approach) is in every variant alike. A turned sign that lands at
-least a fifth closer is named; an axis whose turned sign lands within a tenth of the log as it
-is (the camera hardly rolls, the aPad never turns) cannot show its sign, and the verdict says so.
+IMU; the cap's own motion (the approach) is in every variant alike. Each axis is judged on the
+pairs where turning its sign moves the landing by a pixel or more (a roll of a tenth of a
+degree tells nothing). A turned sign that lands at least a fifth closer is named; an axis
+whose turned sign lands within a tenth of the log as it is (the camera hardly rolls, the aPad
+never turns) cannot show its sign, and the verdict says so.
 
 Pure: :func:`pair_offsets` and :func:`judge` for one recording (``swarmdock replay --imu``,
 ``tools/imu_check.py``), :class:`ImuSignCheck` for the running service (its status).
@@ -21,7 +23,7 @@ from __future__ import annotations
 
 import collections
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 from swarmdock.services.fusion.filter import CameraGeometry, level
 
@@ -35,6 +37,8 @@ CONFIRMED_BY = 1.1
 CLIP = 0.1
 #: the running check judges again after this many new pairs
 REPORT_EVERY = 10
+#: an axis is judged on the pairs where turning its sign moves the landing this far (px)
+INFORMATIVE_PX = 1.0
 
 #: (name, pitch sign, roll sign, yaw sign, use the IMU)
 VARIANTS: tuple[tuple[str, float, float, float, bool], ...] = (
@@ -49,50 +53,73 @@ Point = tuple[float, float]
 Attitude = tuple[float, float]  # the camera's (pitch, roll), as AttitudeHistory gives it
 
 
+class PairOffsets(NamedTuple):
+    """One pair of frames: how far (px, clipped) the first detection, levelled and turned,
+    lands from the second's for each of :data:`VARIANTS` (``off``), and how far turning each
+    axis's sign moves that landing (``influence``: pitch, roll, yaw rate; px): a pair where an
+    axis hardly moved tells nothing about its sign."""
+
+    off: tuple[float, ...]
+    influence: tuple[float, float, float]
+
+
 def pair_offsets(
     a: Point, b: Point, att_a: Attitude, att_b: Attitude, turn_rad: float, g: CameraGeometry
-) -> list[float]:
-    """For each of :data:`VARIANTS`, how far (px, clipped) detection ``a`` (ex, ey) levelled
-    and turned lands from the next frame's ``b`` levelled."""
+) -> PairOffsets:
+    """:class:`PairOffsets` of detection ``a`` (ex, ey) and the next frame's ``b``."""
     hw, hh = g.up_width_px / 2.0, g.up_height_px / 2.0
     clip_px = CLIP * g.up_width_px
     kw = {"focal_px": g.focal_px, "up_width_px": g.up_width_px, "up_height_px": g.up_height_px}
-    out = []
+    off, miss = [], []
     for _, sp, sr, sy, with_imu in VARIANTS:
         pa, pb = a, b
         if with_imu:
             pa = level(*a, sp * att_a[0], sr * att_a[1], **kw)
             pb = level(*b, sp * att_b[0], sr * att_b[1], **kw)
             pa = g.turned(*pa, sy * turn_rad)
-        out.append(min(clip_px, math.hypot((pb[0] - pa[0]) * hw, (pb[1] - pa[1]) * hh)))
-    return out
+        dx, dy = (pb[0] - pa[0]) * hw, (pb[1] - pa[1]) * hh
+        miss.append((dx, dy))
+        off.append(min(clip_px, math.hypot(dx, dy)))
+    (x0, y0), turned = miss[0], miss[1:4]
+    influence = tuple(math.hypot(x - x0, y - y0) for x, y in turned)
+    return PairOffsets(tuple(off), (influence[0], influence[1], influence[2]))
 
 
-def judge(offsets: list[list[float]]) -> dict[str, Any]:
-    """The verdict on pairs' :func:`pair_offsets`: each variant's mean (``wander_px``), which
-    axes the pairs confirm, and ``ok`` (with the axes they cannot tell), ``too few frames``,
-    or what looks wrong."""
-    out: dict[str, Any] = {"pairs": len(offsets), "wander_px": {}}
-    if len(offsets) < MIN_PAIRS:
+def judge(pairs: list[PairOffsets]) -> dict[str, Any]:
+    """The verdict on pairs' :class:`PairOffsets`: each variant's mean over them
+    (``wander_px``); per axis, the turned sign against the log as it is on the pairs where
+    that axis moved the landing by at least :data:`INFORMATIVE_PX` (all of them when those are
+    too few), which axes that confirms; and ``ok`` (with the axes it cannot tell), ``too few
+    frames``, or what looks wrong."""
+    out: dict[str, Any] = {"pairs": len(pairs), "wander_px": {}}
+    if len(pairs) < MIN_PAIRS:
         out["verdict"] = "too few frames"
         return out
     w = out["wander_px"]
     for k, (name, *_) in enumerate(VARIANTS):
-        w[name] = round(sum(o[k] for o in offsets) / len(offsets), 3)
+        w[name] = round(sum(p.off[k] for p in pairs) / len(pairs), 3)
     logged = w["as logged"]
-    ratios = {
-        name.removesuffix(" turned"): w[name] / logged if logged > 0 else 1.0
-        for name, *_ in VARIANTS[1:4]
-    }
+    axes: dict[str, tuple[float, float, int]] = {}  # axis: turned, as logged, pairs used
+    for i, (name, *_) in enumerate(VARIANTS[1:4]):
+        told = [p for p in pairs if p.influence[i] >= INFORMATIVE_PX]
+        used = told if len(told) >= MIN_PAIRS else pairs
+        axes[name.removesuffix(" turned")] = (
+            sum(p.off[i + 1] for p in used) / len(used),
+            sum(p.off[0] for p in used) / len(used),
+            len(told),
+        )
+    ratios = {axis: t / lg if lg > 0 else 1.0 for axis, (t, lg, _) in axes.items()}
+    out["informative_pairs"] = {axis: n for axis, (_, _, n) in axes.items()}
     out["confirmed"] = {axis: r > CONFIRMED_BY for axis, r in ratios.items()}
     wrong = [axis for axis, r in ratios.items() if r < BETTER_BY]
     untold = [axis for axis, r in ratios.items() if BETTER_BY <= r <= CONFIRMED_BY]
     if wrong:
-        best = min(w[f"{axis} turned"] for axis in wrong)
+        worst = min(wrong, key=lambda axis: ratios[axis])
+        turned, as_logged, _ = axes[worst]
         out["verdict"] = (
             f"the IMU's {' and '.join(wrong)} {'looks' if len(wrong) == 1 else 'look'} turned: "
-            f"the detections land {best:.2f} px a frame off with "
-            f"{'it' if len(wrong) == 1 else 'them'} turned against {logged:.2f} as logged"
+            f"the detections land {turned:.2f} px a frame off with the {worst}'s sign turned "
+            f"against {as_logged:.2f} as logged"
         )
     elif w["without the IMU"] < BETTER_BY * logged:
         out["verdict"] = (
@@ -118,7 +145,7 @@ class ImuSignCheck:
     def __init__(self, geometry: CameraGeometry, *, window: int = 300) -> None:
         self.geometry = geometry
         self._last: dict[str, tuple[int, Point, Attitude]] = {}
-        self._pairs: dict[str, collections.deque[list[float]]] = {}
+        self._pairs: dict[str, collections.deque[PairOffsets]] = {}
         self.window = window
         #: pairs added so far, and the report as of ``_reported_at`` of them (judged again
         #: every ``REPORT_EVERY`` pairs, not on every status update)
