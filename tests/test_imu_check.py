@@ -1,6 +1,8 @@
-"""The IMU's signs checked against a recording (``swarmdock replay --imu``'s ``imu_check``): a
-rendered lake approach, its real replay (both detectors, onnxruntime), and its IMU log as
-written, then with one sign turned, as a board that reports the other way round would."""
+"""The IMU's signs checked against a recording (``swarmdock replay --imu``'s ``imu_check``, the
+fusion service's own check, which its status has live): a rendered lake approach, its real
+replay (both detectors, onnxruntime), and its IMU log as written, then with one sign turned,
+as a board that reports the other way round would (the fusion run again on the same
+detections: :func:`~swarmdock.tools.replay.refuse`)."""
 
 from __future__ import annotations
 
@@ -12,8 +14,7 @@ import pytest
 
 from swarmdock.schemas import messages as m
 from swarmdock.tools import dataset
-from swarmdock.tools.imu_check import imu_check
-from swarmdock.tools.replay import FusionReplay, ImuRow, fusion_settings, read_imu, replay
+from swarmdock.tools.replay import ImuRow, fusion_settings, read_imu, refuse, replay
 
 Approach = tuple[Path, list[dict[str, Any]], float, list[dict[str, m.Detection]]]
 
@@ -38,13 +39,19 @@ def _turned(rows: list[ImuRow], field: str) -> list[ImuRow]:
     return [dataclasses.replace(r, **{field: -getattr(r, field)}) for r in rows]
 
 
+def imu_check(approach: Approach, imu: list[ImuRow]) -> dict[str, Any]:
+    """The fusion's check of ``imu`` on the approach's detections."""
+    d, _, fps, detections = approach
+    counts = refuse(detections, fps, fusion=fusion_settings(d / "vehicle.toml"), imu=imu)[1]
+    check: dict[str, Any] = counts["imu_check"]
+    return check
+
+
 def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
     approach: Approach,
 ) -> None:
-    d, frames, fps, _ = approach
-    settings = fusion_settings(d / "vehicle.toml")
-    imu = read_imu(d / "imu.csv")
-    ok = imu_check(frames, imu, fps, fusion=settings)
+    imu = read_imu(approach[0] / "imu.csv")
+    ok = imu_check(approach, imu)
     assert ok["pairs"] >= 30 and ok["detector"] == "nn"
     assert ok["verdict"].startswith("ok"), ok
     w = ok["wander_px"]
@@ -53,13 +60,13 @@ def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
     # each axis judged on the pairs where its sign moves the landing by a pixel or more
     assert ok["confirmed"] == {"pitch": True, "roll": True, "yaw rate": True}, ok
     assert ok["informative_pairs"]["roll"] >= 8
-    pitch = imu_check(frames, _turned(imu, "pitch_rad"), fps, fusion=settings)
+    pitch = imu_check(approach, _turned(imu, "pitch_rad"))
     assert pitch["verdict"].startswith("the IMU's pitch looks turned"), pitch
-    yaw = imu_check(frames, _turned(imu, "yaw_rate_radps"), fps, fusion=settings)
+    yaw = imu_check(approach, _turned(imu, "yaw_rate_radps"))
     assert yaw["verdict"].startswith("the IMU's yaw rate looks turned"), yaw
     # this camera rolls a degree or so: a turned roll is named, or said to be untold, and
     # never blamed on another axis
-    roll = imu_check(frames, _turned(imu, "roll_rad"), fps, fusion=settings)
+    roll = imu_check(approach, _turned(imu, "roll_rad"))
     assert "roll" in roll["verdict"], roll
     assert not roll["verdict"].startswith(("the IMU's pitch", "the IMU's yaw")), roll
 
@@ -67,26 +74,11 @@ def test_the_log_as_written_explains_the_motion_and_a_turned_sign_is_named(
 def test_a_log_that_does_not_cover_the_video_gives_no_verdict(
     approach: Approach,
 ) -> None:
-    d, frames, fps, _ = approach
-    late = [dataclasses.replace(r, time_s=r.time_s + 600.0) for r in read_imu(d / "imu.csv")]
-    out = imu_check(frames, late, fps, fusion=fusion_settings(d / "vehicle.toml"))
+    late = [
+        dataclasses.replace(r, time_s=r.time_s + 600.0) for r in read_imu(approach[0] / "imu.csv")
+    ]
+    out = imu_check(approach, late)
     assert out["verdict"] == "too few frames" and out["pairs"] == 0
-
-
-def test_the_running_fusion_checks_the_signs_too(approach: Approach) -> None:
-    """The fusion service's own cycler, fed the replay's detections with the IMU as it comes
-    live: its ``imu_check`` (the status' detail) agrees, and names a turned yaw rate."""
-    d, _, fps, detections = approach
-    settings = fusion_settings(d / "vehicle.toml")
-    imu = read_imu(d / "imu.csv")
-    for rows, verdict in ((imu, "ok"), (_turned(imu, "yaw_rate_radps"), "the IMU's yaw rate")):
-        fuser = FusionReplay(fps, fusion=settings, imu=rows)
-        for k, dets in enumerate(detections):
-            fuser.frame(k, dets)
-        signs = fuser.cycler.imu_signs
-        assert signs is not None
-        report = signs.report()
-        assert report["pairs"] >= 30 and report["verdict"].startswith(verdict), report
 
 
 def test_replay_warns_of_a_turned_sign_and_still_succeeds(approach: Approach) -> None:

@@ -18,7 +18,7 @@ roll positive turns the upright image clockwise, the yaw rate clockwise positive
 With it the fusion undoes the wave pitch and roll and moves its track by the aPad's own turn,
 as the running service does with the live IMU; and the replay checks the log's signs against
 the detections' motion (``imu_check`` in the JSON, a line before the table, a warning when a
-sign looks turned: :mod:`swarmdock.tools.imu_check`).
+sign looks turned: :mod:`swarmdock.services.fusion.imu_signs`, as the service does live).
 
 Vehicle file (``--config``): the fusion service's section of the aPad's vehicle file (its camera
 calibration, its filter settings) replaces the twin's defaults.
@@ -62,7 +62,7 @@ from swarmdock.runtime.settings import load
 from swarmdock.schemas import imaging
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
-from swarmdock.services.fusion.filter import level, level_ey
+from swarmdock.services.fusion.filter import level_seen
 from swarmdock.services.hue.config import HueSettings
 from swarmdock.services.hue.detector import HueDetector
 from swarmdock.services.hue.params import HueParams
@@ -71,7 +71,6 @@ from swarmdock.services.nn.detector import OnnxDetector, StreamDetector
 from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.argcheck import make_dir
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.imu_check import imu_check
 
 #: the nn service's default (its setting ``persist_frames``)
 PERSIST_FRAMES: int = NnSettings.model_fields["persist_frames"].default
@@ -210,16 +209,20 @@ class FusionReplay:
             "nn": _det(dets.get("nn")),
         }
 
-    def counts(self) -> dict[str, int]:
-        """The fusion's counts, as the service's status has them."""
+    def counts(self) -> dict[str, Any]:
+        """The fusion's counts, as the service's status has them; with the IMU's log, its
+        ``imu_check`` too (the status' check of the log's signs, on every frame's detections)."""
         cycler = self.cycler
-        return {
+        out: dict[str, Any] = {
             **cycler.filt.counts,
             "pitch_compensated": cycler.compensated,
             "yaw_compensated": cycler.yaw_compensated,
             "imu_implausible": cycler.imu_implausible,
             "self_masked": cycler.masked,
         }
+        if self._imu and cycler.imu_signs is not None:
+            out["imu_check"] = cycler.imu_signs.report(fresh=True)
+        return out
 
 
 def fusion_settings(config: Path) -> FusionSettings:
@@ -259,7 +262,7 @@ def replay(
     detections: list[dict[str, m.Detection]] | None = None,
     persist_frames: int = PERSIST_FRAMES,
     hue_params: HueParams | None = None,
-) -> tuple[list[dict[str, Any]], float, dict[str, int]]:
+) -> tuple[list[dict[str, Any]], float, dict[str, Any]]:
     """One entry per frame of the file, in order (see the module doc), the file's frame rate and
     the fusion's counts (as the service's status has them). ``fusion``: the service's settings
     (default: the twin's); ``imu``: the IMU's log; ``verifier``: the nn's second look (None:
@@ -337,7 +340,7 @@ def refuse(
     fusion: FusionSettings | None = None,
     imu: list[ImuRow] | None = None,
     condition: m.WaterCondition = m.WaterCondition.CALM,
-) -> tuple[list[dict[str, Any]], dict[str, int]]:
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The fusion alone, again, on a replay's detections (``detections`` of :func:`replay`,
     each frame's in the file's order): the entries and counts :func:`replay` would give with
     these settings, less each entry's ``nn_persisted`` (the detector's, not in a detection)."""
@@ -414,21 +417,14 @@ def figures(
             t = truth[f["frame"]]
             if not math.isnan(t.ex):
                 ex, ey = t.ex, t.ey
-                if source == "fused" and f.get("camera_roll_rad") is not None:
-                    ex, ey = level(
+                if source == "fused" and f.get("camera_pitch_rad") is not None:
+                    ex, ey = level_seen(
                         ex,
                         ey,
                         f["camera_pitch_rad"],
-                        f["camera_roll_rad"],
+                        f.get("camera_roll_rad"),
                         focal_px=cam.focal_px,
                         up_width_px=cam.up_width_px,
-                        up_height_px=cam.up_height_px,
-                    )
-                elif source == "fused" and f.get("camera_pitch_rad") is not None:
-                    ey = level_ey(
-                        ey,
-                        f["camera_pitch_rad"],
-                        focal_px=cam.focal_px,
                         up_height_px=cam.up_height_px,
                     )
                 errs[f["frame"]] = (p[0] - ex, p[1] - ey)
@@ -639,7 +635,6 @@ def entry(argv: list[str]) -> int:
                 hue_params=hue_params,
             )
             fig = figures(frames, truth, fps, fusion=fusion) if truth is not None else None
-            check = imu_check(frames, imu, fps, fusion=fusion) if imu is not None else None
             if recording is not None and fig is not None:
                 recording.add_figures(fig)
         finally:
@@ -651,6 +646,7 @@ def entry(argv: list[str]) -> int:
             args.rrd.unlink(missing_ok=True)  # no half a recording of a replay that failed
         print(f"swarmdock replay: {exc}", file=sys.stderr)
         return 2
+    check = counts.pop("imu_check", None)
     doc: dict[str, Any] = {
         "video": str(args.video),
         "mounting": args.mounting.value,

@@ -18,13 +18,7 @@ import collections
 from collections.abc import Sequence
 
 from swarmdock.schemas.messages import BoxNorm, Detection, WaterCondition
-from swarmdock.services.fusion.filter import (
-    AttitudeHistory,
-    Estimate,
-    TrackingFilter,
-    level,
-    level_ey,
-)
+from swarmdock.services.fusion.filter import AttitudeHistory, Estimate, TrackingFilter, level_seen
 from swarmdock.services.fusion.imu_signs import ImuSignCheck
 
 #: the detector sources whose frames set the cycle (the network is late and sparser)
@@ -111,13 +105,11 @@ class FusionCycler:
         if att is None:
             return d.ex_norm, d.ey_norm
         self.compensated += 1
-        if not self.roll_compensation:  # the pitch alone, on ey alone
-            ey = level_ey(d.ey_norm, att[0], focal_px=self.focal_px, up_height_px=self.up_height_px)
-            return d.ex_norm, ey
-        return level(
+        return level_seen(
             d.ex_norm,
             d.ey_norm,
-            *att,
+            att[0],
+            att[1] if self.roll_compensation else None,
             focal_px=self.focal_px,
             up_width_px=self.up_width_px,
             up_height_px=self.up_height_px,
@@ -130,6 +122,8 @@ class FusionCycler:
         if self.imu_signs is None:
             return
         pending, self._imu_pending = self._imu_pending, []
+        if self._periods_ns:  # consecutive frames: within 1.5 of the camera's frame periods
+            self.imu_signs.max_gap_ns = int(1.5 * self._period_ns())
         for source, capture_ns, ex, ey, pan_rad, usable in pending:
             if not usable:
                 self.imu_signs.forget(source)
@@ -140,9 +134,13 @@ class FusionCycler:
     def _in_self_mask(self, ex: float, ey: float) -> bool:
         return any(b.x_min <= ex <= b.x_max and b.y_min <= ey <= b.y_max for b in self.self_mask)
 
+    def _period_ns(self) -> int:
+        """The camera's observed frame period (the median of the recent ones; 0: none yet)."""
+        return sorted(self._periods_ns)[len(self._periods_ns) // 2] if self._periods_ns else 0
+
     def wait_ns(self) -> int:
         """How long after the last cycle a missing frame's detection is overdue."""
-        period = sorted(self._periods_ns)[len(self._periods_ns) // 2] if self._periods_ns else 0
+        period = self._period_ns()
         lag = max(self._lags_ns, default=0)
         wait = max(period, self.cycle_ns) + lag + self.grace_ns
         return min(wait, max(self.max_wait_ns, self.cycle_ns + self.grace_ns))
@@ -151,14 +149,13 @@ class FusionCycler:
         """Hand in one detection (``now_ns``: when it arrived, on the swarm clock)."""
         source = d.source.value
         self.filt.heard_from(source, d.capture_ns)  # it looked at this frame, found or not
-        if d.detected and self._in_self_mask(d.ex_norm, d.ey_norm):
+        masked = d.detected and self._in_self_mask(d.ex_norm, d.ey_norm)
+        if masked:
             self.masked += 1
         elif d.detected:
             self.filt.add(source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving)
         if self.imu_signs is not None:  # checked after the cycle (off the frame's path)
-            usable = (
-                d.detected and not d.pan_moving and not self._in_self_mask(d.ex_norm, d.ey_norm)
-            )
+            usable = d.detected and not d.pan_moving and not masked
             entry = (source, d.capture_ns, d.ex_norm, d.ey_norm, self.pan_rad, usable)
             self._imu_pending.append(entry)
             if len(self._imu_pending) > _IMU_BACKLOG:  # never idle: the oldest go unchecked
@@ -170,9 +167,6 @@ class FusionCycler:
             self._lags_ns.append(now_ns - d.capture_ns)
         if self._last_frame_ns is not None and d.capture_ns > self._last_frame_ns:
             self._periods_ns.append(d.capture_ns - self._last_frame_ns)
-            if self.imu_signs is not None:  # consecutive frames: within 1.5 frame periods
-                period = sorted(self._periods_ns)[len(self._periods_ns) // 2]
-                self.imu_signs.max_gap_ns = int(1.5 * period)
         self._last_frame_ns = max(d.capture_ns, self._last_frame_ns or d.capture_ns)
         if self.last_t_ns is None or d.capture_ns > self.last_t_ns:
             self._close_at.append(d.capture_ns)

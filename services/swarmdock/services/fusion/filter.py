@@ -100,6 +100,34 @@ def level(
     return max(-1.0, min(1.0, xl / hw)), max(-1.0, min(1.0, -yl / hh))
 
 
+def level_seen(
+    ex_norm: float,
+    ey_norm: float,
+    camera_pitch_rad: float,
+    camera_roll_rad: float | None,
+    *,
+    focal_px: float,
+    up_width_px: float,
+    up_height_px: float,
+) -> tuple[float, float]:
+    """:func:`level` with the roll, or the pitch alone on ey (:func:`level_ey`) when
+    ``camera_roll_rad`` is None (``roll_compensation`` off): what fusion fuses, and what the
+    replay scores its track against."""
+    if camera_roll_rad is None:
+        return ex_norm, level_ey(
+            ey_norm, camera_pitch_rad, focal_px=focal_px, up_height_px=up_height_px
+        )
+    return level(
+        ex_norm,
+        ey_norm,
+        camera_pitch_rad,
+        camera_roll_rad,
+        focal_px=focal_px,
+        up_width_px=up_width_px,
+        up_height_px=up_height_px,
+    )
+
+
 @dataclass(frozen=True)
 class CameraGeometry:
     """What moving a track with the aPad's own turn needs: the upright image's size and focal

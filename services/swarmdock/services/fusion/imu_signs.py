@@ -15,14 +15,16 @@ degree tells nothing). A turned sign that lands at least a fifth closer is named
 whose turned sign lands within a tenth of the log as it is (the camera hardly rolls, the aPad
 never turns) cannot show its sign, and the verdict says so.
 
-Pure: :func:`pair_offsets` and :func:`judge` for one recording (``swarmdock replay --imu``,
-``tools/imu_check.py``), :class:`ImuSignCheck` for the running service (its status).
+Pure: :class:`ImuSignCheck`, which the fusion service runs on its live detections (its
+status' ``imu_check``) and ``swarmdock replay --imu`` on a recording's, through the same
+:class:`~swarmdock.services.fusion.cycle.FusionCycler`.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from swarmdock.services.fusion.filter import CameraGeometry, level
@@ -157,7 +159,13 @@ class ImuSignCheck:
         self.max_gap_ns = 150_000_000
 
     def add(
-        self, source: str, capture_ns: int, ex: float, ey: float, att: Attitude | None, turn: Any
+        self,
+        source: str,
+        capture_ns: int,
+        ex: float,
+        ey: float,
+        att: Attitude | None,
+        turn: Callable[[int, int], float | None],
     ) -> None:
         """One detection (found) with the camera's attitude at its capture (None: not known)
         and ``turn(t0_ns, t1_ns)``: the aPad's turn between two capture times, or None."""
@@ -183,10 +191,11 @@ class ImuSignCheck:
         else:
             self._last.pop(source, None)
 
-    def report(self) -> dict[str, Any]:
+    def report(self, *, fresh: bool = False) -> dict[str, Any]:
         """:func:`judge` on the source with the most pairs (the network on a tie), with it;
-        judged again once ``REPORT_EVERY`` pairs came since the last time."""
-        if self._reported_at >= 0 and self.added - self._reported_at < REPORT_EVERY:
+        judged again once ``REPORT_EVERY`` pairs came since the last time (``fresh``: now)."""
+        recent = self._reported_at >= 0 and self.added - self._reported_at < REPORT_EVERY
+        if recent and not (fresh and self.added != self._reported_at):
             return self._report
         self._reported_at = self.added
         if not self._pairs:
