@@ -261,3 +261,35 @@ def test_bench_horizon_counts_every_frame_against_the_cameras_true_horizon(
     with pytest.raises(SystemExit) as bad:
         horizon.entry(["--frames", "0"])
     assert bad.value.code == 2
+
+
+@heavy
+@pytest.mark.timeout(300)
+def test_bench_capture_times_each_detection_from_its_frames_capture(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The real vehicle's camera, hue and network on a recording with an aMussel in every
+    frame: both detectors answer frames and find the cap (so the mounting reached them), each
+    detection's latency holds the detector's own work, and a file that is not a video is
+    refused before anything starts (exit 2, naming it). No timing is asserted."""
+    from swarmdock.tools.bench import capture
+
+    from .test_camera import write_video
+
+    video = write_video(tmp_path / "approach.avi", 10.0)
+    argv = [str(video), "--mounting", "cw90", "--warmup", "1", "--seconds", "3", "--json"]
+    assert capture.entry(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["video_fps"] == 10.0 and result["frames_published"] > 0
+    assert set(result["detectors"]) == {"hue", "nn"}
+    for fig in result["detectors"].values():
+        assert fig["detections"] > 0 and fig["found"] > 0
+        lat, work = fig["capture_to_detection_ms"], fig["own_work_ms"]
+        assert 0 < work["p50"] <= lat["p50"] <= fig["capture_to_arrival_ms"]["p50"]
+        assert fig["target"]["met"] == (lat["p50"] <= capture.TARGET_P50_MS)
+    not_video = tmp_path / "notes.avi"
+    not_video.write_text("not a video")
+    with pytest.raises(SystemExit) as bad:
+        capture.entry([str(not_video)])
+    assert bad.value.code == 2
+    assert "notes.avi: OpenCV cannot read a frame" in capsys.readouterr().err

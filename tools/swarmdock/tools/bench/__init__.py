@@ -10,14 +10,15 @@ import sys
 def entry(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(
-            "usage: swarmdock bench {docking,all,render,swarm,memory,fusion,horizon} [options]\n\n"
+            "usage: swarmdock bench {docking,all,render,swarm,memory,fusion,horizon,capture} [options]\n\n"
             "  docking   Monte Carlo docking attempts, all services in the loop\n"
             "  all       every speed figure beside its bare-library baseline\n"
             "  render    camera-twin rendering FPS and bare-physics speed-up\n"
             "  swarm     swarm-level simulation: every scheduler over D simulated days\n"
             "  memory    each service's resident memory by import and start-up step\n"
             "  fusion    fused track against the best detector on recorded approaches\n"
-            "  horizon   the horizon estimate against our cameras' true horizons\n\n"
+            "  horizon   the horizon estimate against our cameras' true horizons\n"
+            "  capture   capture -> detection latency on a recording, as the real aPad runs\n\n"
             "swarmdock bench <name> --help for each one's options."
         )
         return 0
@@ -38,6 +39,10 @@ def entry(argv: list[str]) -> int:
         from swarmdock.tools.bench import horizon
 
         return horizon.entry(rest)
+    if name == "capture":
+        from swarmdock.tools.bench import capture
+
+        return capture.entry(rest)
     if name == "memory":
         from swarmdock.tools.bench import memory
 
@@ -48,7 +53,7 @@ def entry(argv: list[str]) -> int:
         return speed.entry(name, rest)
     print(
         f"swarmdock bench: unknown benchmark {name!r} "
-        "(docking, all, render, swarm, memory, fusion, horizon)",
+        "(docking, all, render, swarm, memory, fusion, horizon, capture)",
         file=sys.stderr,
     )
     return 2

@@ -1,0 +1,331 @@
+"""``swarmdock bench capture``: capture -> detection latency on a recording, as a real aPad runs.
+
+Issue 12's target is a capture -> detection p50 of at most 15 ms at 10 frames/s. This starts
+what ``swarmdock up --real --services camera hue nn`` starts (the real vehicle's wiring, each
+service its own process around an embedded router, on the wall clock), with the camera's
+video driver playing VIDEO at its own frame rate (looping at its end) and no pan board, lets
+it run ``--warmup`` seconds, then measures for ``--seconds``:
+
+* by the vehicle's own stamps: each detection's publication less its frame's capture time
+  (the video driver stamps a frame as it is decoded, as a real camera's driver does), so the
+  figure holds the camera service's horizon estimate and frame hand-over, the detector's
+  wake-up, decode and work, and its message;
+* the same as one more subscriber on the router receives it (what another process, such as
+  the fusion, can see at the earliest);
+* the detector's own work on the frame (its ``processing_s``), the detections that found a
+  cap, the frames the camera published and each process's CPU.
+
+One machine, so both stamps are on one wall clock. The figures are this machine's and this
+file's: on a shared 2-core machine they move from run to run, so give them with the machine's
+load. Exit 0 measured, 1 when the stack broke or no detection came, 2 a bad argument or a file
+that is not a video.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import psutil
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from swarmdock.schemas import messages as m
+from swarmdock.tools.errors import StackError
+
+#: issue 12's bound on the capture -> detection p50 (ms)
+TARGET_P50_MS = 15.0
+DETECTORS = ("hue", "nn")
+MOUNTINGS = tuple(x.value for x in m.Mounting)
+
+
+def probe_video(path: Path) -> tuple[float, int]:
+    """The file's frame rate and frame count; ValueError naming what is wrong."""
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    cap = cv2.VideoCapture(str(path))
+    try:
+        ok, _ = cap.read() if cap.isOpened() else (False, None)
+        if not ok:
+            raise ValueError(f"{path}: OpenCV cannot read a frame from it (not a video?)")
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    finally:
+        cap.release()
+    if fps <= 0:
+        raise ValueError(f"{path}: the file gives no frame rate")
+    return fps, count
+
+
+def _pcts(ms: list[float]) -> dict[str, float | None]:
+    if not ms:
+        return {"p50": None, "p95": None, "p99": None}
+    p50, p95, p99 = np.percentile(np.asarray(ms), [50, 95, 99])
+    return {"p50": round(float(p50), 2), "p95": round(float(p95), 2), "p99": round(float(p99), 2)}
+
+
+def summarise(
+    samples: list[tuple[int, int, int, float, bool]], *, target_ms: float = TARGET_P50_MS
+) -> dict[str, Any]:
+    """One detector's figures from its samples: (capture_ns, publish_ns, arrival_ns,
+    processing_s, detected) per detection message."""
+    stamped = [(p - c) * 1e-6 for c, p, _a, _w, _d in samples]
+    arrived = [(a - c) * 1e-6 for c, _p, a, _w, _d in samples]
+    work = [w * 1e3 for *_x, w, _d in samples]
+    out: dict[str, Any] = {
+        "detections": len(samples),
+        "found": sum(1 for *_x, d in samples if d),
+        "capture_to_detection_ms": _pcts(stamped),
+        "capture_to_arrival_ms": _pcts(arrived),
+        "own_work_ms": _pcts(work),
+    }
+    p50 = out["capture_to_detection_ms"]["p50"]
+    out["target"] = {
+        "what": "capture_to_detection_ms p50",
+        "bound": target_ms,
+        "met": p50 is not None and p50 <= target_ms,
+    }
+    return out
+
+
+def run(
+    video: Path,
+    *,
+    mounting: str = "upright",
+    seconds: float = 30.0,
+    warmup_s: float = 5.0,
+    detectors: tuple[str, ...] = DETECTORS,
+    encoding: str = "raw",
+    config: Path | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Measure; raises :class:`StackError` when a service exits or never comes up."""
+    from swarmdock.tools.launcher import Stack, json_assignment, real_wiring
+
+    fps, count = probe_video(video)
+    camera_args = [
+        ("driver", "video"),
+        ("source", str(video.resolve())),
+        ("mounting", mounting),
+        ("pan_driver", "none"),
+        ("end_of_file", "loop"),
+        ("encoding", encoding),
+    ]
+    service_args = {"camera": [a for k, v in camera_args for a in ("--set", json_assignment(k, v))]}
+    logs = Path(tempfile.mkdtemp(prefix="swarmdock-capture-"))
+    samples: dict[str, list[tuple[int, int, int, float, bool]]] = {d: [] for d in detectors}
+    lock = threading.Lock()
+    measuring = threading.Event()
+
+    def on_detection(detector: str) -> Any:
+        def on(sample: Any) -> None:
+            arrival_ns = time.time_ns()
+            if not measuring.is_set():
+                return
+            msg = json.loads(sample.payload.to_bytes())
+            with lock:
+                samples[detector].append(
+                    (
+                        int(msg["capture_ns"]),
+                        int(msg["publish_ns"]),
+                        arrival_ns,
+                        float(msg.get("processing_s") or 0.0),
+                        bool(msg.get("detected")),
+                    )
+                )
+
+        return on
+
+    services = ["camera", *detectors]
+    stack = Stack(
+        real_wiring(), services=services, service_args=service_args, config=config, log_dir=logs
+    )
+    ok = False
+    try:
+        with stack:
+            missing = stack.wait_alive(60)
+            if missing:
+                raise StackError(f"not alive after 60 s: {', '.join(missing)} (logs in {logs})")
+            assert stack.bus is not None
+            session = stack.bus.session
+            subs = [
+                session.declare_subscriber(stack.keys.detection(d), on_detection(d))
+                for d in detectors
+            ]
+            try:
+                procs = {n: psutil.Process(p.pid) for n, p in stack.procs.items()}
+
+                def frames_published() -> int:
+                    st = stack.bus.request(  # type: ignore[union-attr]
+                        stack.keys.service_status("camera"), m.ServiceStatus, timeout_s=3.0
+                    )
+                    return int(st.detail.get("frames", 0)) if st is not None else 0
+
+                time.sleep(warmup_s)
+                frames0 = frames_published()
+                cpu0 = {n: sum(p.cpu_times()[:2]) for n, p in procs.items()}
+                load0 = psutil.cpu_times()
+                wall0 = time.monotonic()
+                measuring.set()
+                with Progress(
+                    disable=not progress, transient=True, console=Console(stderr=True)
+                ) as bar:
+                    task = bar.add_task("measuring", total=seconds)
+                    while (left := seconds - (time.monotonic() - wall0)) > 0:
+                        time.sleep(min(0.5, left))
+                        bar.update(task, completed=min(seconds, time.monotonic() - wall0))
+                        dead = stack.dead()
+                        if dead:
+                            raise StackError(
+                                "exited while measuring: "
+                                + ", ".join(f"{s} (status {c})" for s, c in dead.items())
+                                + f" (logs in {logs})"
+                            )
+                measuring.clear()
+                wall = time.monotonic() - wall0
+                frames = frames_published() - frames0
+                cpu = {
+                    n: round((sum(p.cpu_times()[:2]) - cpu0[n]) / wall, 3) for n, p in procs.items()
+                }
+                load1 = psutil.cpu_times()
+            finally:
+                for s in subs:
+                    s.undeclare()  # type: ignore[no-untyped-call]
+        ok = True
+    finally:
+        if ok:  # the logs stay where a run failed (its error names the folder)
+            shutil.rmtree(logs, ignore_errors=True)
+    busy = (sum(load1) - load1.idle) - (sum(load0) - load0.idle)
+    total = sum(load1) - sum(load0)
+    with lock:
+        per = {d: summarise(samples[d]) for d in detectors}
+    return {
+        "video": str(video),
+        "video_fps": round(fps, 3),
+        "video_frames": count,
+        "mounting": mounting,
+        "encoding": encoding,
+        "seconds": round(wall, 1),
+        "warmup_s": warmup_s,
+        "frames_published": frames,
+        "frames_per_s": round(frames / wall, 2),
+        "process_cpu_cores": cpu,
+        "machine_busy_share": round(busy / total, 3) if total > 0 else None,
+        "machine_cpus": psutil.cpu_count(),
+        "detectors": per,
+    }
+
+
+def _table(result: dict[str, Any]) -> None:
+    table = Table(
+        title=f"capture -> detection, {Path(result['video']).name} at "
+        f"{result['video_fps']:g} frames/s, {result['seconds']:g} s "
+        f"({result['frames_published']} frames; machine {result['machine_busy_share']:.0%} busy)"
+    )
+    table.add_column("ms (p50 / p95 / p99)")
+    for d in result["detectors"]:
+        table.add_column(d, justify="right")
+
+    def cell(fig: dict[str, float | None]) -> str:
+        return " / ".join("-" if v is None else f"{v:.1f}" for v in fig.values())
+
+    rows = (
+        ("capture -> detection (the vehicle's stamps)", "capture_to_detection_ms"),
+        ("capture -> arrival at one more subscriber", "capture_to_arrival_ms"),
+        ("  of which the detector's own work", "own_work_ms"),
+    )
+    per = result["detectors"]
+    for label, key in rows:
+        table.add_row(label, *(cell(r[key]) for r in per.values()))
+    table.add_row(
+        "detections (found a cap)", *(f"{r['detections']} ({r['found']})" for r in per.values())
+    )
+    table.add_row(
+        f"target: p50 <= {TARGET_P50_MS:g} ms",
+        *("met" if r["target"]["met"] else "not met" for r in per.values()),
+    )
+    table.add_row(
+        "CPU (cores)",
+        *(str(result["process_cpu_cores"].get(d, "-")) for d in per),
+    )
+    Console().print(table)
+    print(f"camera: {result['process_cpu_cores'].get('camera')} cores")
+
+
+def entry(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="swarmdock bench capture",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("video", type=Path, help="the recording (any file OpenCV reads)")
+    parser.add_argument(
+        "--mounting",
+        choices=MOUNTINGS,
+        default="upright",
+        help="how the camera that recorded it was mounted (upright)",
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=30.0, help="how long to measure, after the warm-up (30)"
+    )
+    parser.add_argument(
+        "--warmup", type=float, default=5.0, help="seconds of frames before measuring (5)"
+    )
+    parser.add_argument(
+        "--detector",
+        action="append",
+        choices=DETECTORS,
+        help="a detector to run (repeat; default both)",
+    )
+    parser.add_argument(
+        "--encoding",
+        choices=("raw", "jpeg"),
+        default="raw",
+        help="how frames travel to the detectors (raw: shared memory, the vehicle's default)",
+    )
+    parser.add_argument(
+        "--config", type=Path, help="a vehicle file the services read (their calibration)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    if args.seconds <= 0 or args.warmup < 0:
+        parser.error("--seconds must be above 0 and --warmup at least 0")
+    if args.config is not None and not args.config.is_file():
+        parser.error(f"--config {args.config}: no such file")
+    try:
+        probe_video(args.video)
+    except ValueError as exc:
+        parser.error(str(exc))
+    detectors = tuple(dict.fromkeys(args.detector or DETECTORS))
+    try:
+        result = run(
+            args.video,
+            mounting=args.mounting,
+            seconds=args.seconds,
+            warmup_s=args.warmup,
+            detectors=detectors,
+            encoding=args.encoding,
+            config=args.config,
+            progress=sys.stderr.isatty(),
+        )
+    except StackError as exc:
+        print(f"swarmdock bench capture: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _table(result)
+    if not any(r["detections"] for r in result["detectors"].values()):
+        print("swarmdock bench capture: no detection arrived while measuring", file=sys.stderr)
+        return 1
+    return 0
