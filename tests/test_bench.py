@@ -270,8 +270,9 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
 ) -> None:
     """The real vehicle's camera, hue and network on a recording with an aMussel in every
     frame: both detectors answer frames and find the cap (so the mounting reached them), each
-    detection's latency holds the detector's own work, and a file that is not a video is
-    refused before anything starts (exit 2, naming it). No timing is asserted."""
+    detection's latency holds the detector's own work, the composed layout puts the camera and
+    hue in one process, and a file that is not a video is refused before anything starts (exit
+    2, naming it). No timing is asserted."""
     from swarmdock.tools.bench import capture
 
     from .test_camera import write_video
@@ -287,6 +288,13 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
         lat, work = fig["capture_to_detection_ms"], fig["own_work_ms"]
         assert 0 < work["p50"] <= lat["p50"] <= fig["capture_to_arrival_ms"]["p50"]
         assert fig["target"]["met"] == (lat["p50"] <= capture.TARGET_P50_MS)
+    assert result["wiring"] == "apad-real" and len(result["processes"]) == 3  # one each
+    # issue 14's on-board layout: the camera and hue share a process
+    argv = [str(video), "--mounting", "cw90", "--warmup", "1", "--seconds", "2", "--composed"]
+    assert capture.entry([*argv, "--detector", "hue", "--json"]) == 0
+    composed = json.loads(capsys.readouterr().out)
+    assert list(composed["processes"].values()) == [["camera", "hue"]]
+    assert composed["detectors"]["hue"]["found"] > 0
     not_video = tmp_path / "notes.avi"
     not_video.write_text("not a video")
     with pytest.raises(SystemExit) as bad:

@@ -15,6 +15,10 @@ it run ``--warmup`` seconds, then measures for ``--seconds``:
 * the detector's own work on the frame (its ``processing_s``), the detections that found a
   cap, the frames the camera published and each process's CPU.
 
+``--composed`` runs the layout that issue 14's on-board figures use instead (camera and hue
+in one process, on one Zenoh session, the network in another); ``--wiring FILE`` your own
+vehicle's wiring (its ``process = ...`` groups too).
+
 One machine, so both stamps are on one wall clock. The figures are this machine's and this
 file's: on a shared 2-core machine they move from run to run, so give them with the machine's
 load. Exit 0 measured, 1 when the stack broke or no detection came, 2 a bad argument or a file
@@ -41,7 +45,8 @@ from rich.progress import Progress
 from rich.table import Table
 
 from swarmdock.schemas import messages as m
-from swarmdock.tools.errors import StackError
+from swarmdock.tools.errors import StackError, WiringError
+from swarmdock.tools.wiring import Wiring
 
 #: issue 12's bound on the capture -> detection p50 (ms)
 TARGET_P50_MS = 15.0
@@ -107,10 +112,16 @@ def run(
     detectors: tuple[str, ...] = DETECTORS,
     encoding: str = "raw",
     config: Path | None = None,
+    wiring: Wiring | None = None,
+    composed: bool = False,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Measure; raises :class:`StackError` when a service exits or never comes up."""
+    """Measure; raises :class:`StackError` when a service exits or never comes up.
+    ``wiring``: the vehicle's (default the real aPad's); ``composed``: its services in the
+    on-board processes of issue 14 (:data:`~swarmdock.tools.bench.speed.ONBOARD_APART`)."""
+    from swarmdock.tools.bench.speed import ONBOARD_APART
     from swarmdock.tools.launcher import Stack, json_assignment, real_wiring
+    from swarmdock.tools.wiring import composed as composed_wiring
 
     fps, count = probe_video(video)
     camera_args = [
@@ -147,9 +158,10 @@ def run(
         return on
 
     services = ["camera", *detectors]
-    stack = Stack(
-        real_wiring(), services=services, service_args=service_args, config=config, log_dir=logs
-    )
+    wiring = wiring or real_wiring()
+    if composed:
+        wiring = composed_wiring(wiring, apart=ONBOARD_APART)
+    stack = Stack(wiring, services=services, service_args=service_args, config=config, log_dir=logs)
     ok = False
     try:
         with stack:
@@ -215,6 +227,8 @@ def run(
         "video_frames": count,
         "mounting": mounting,
         "encoding": encoding,
+        "wiring": wiring.name,
+        "processes": {unit: list(names) for unit, names in stack.units.items()},
         "seconds": round(wall, 1),
         "warmup_s": warmup_s,
         "frames_published": frames,
@@ -229,7 +243,9 @@ def run(
 def _table(result: dict[str, Any]) -> None:
     table = Table(
         title=f"capture -> detection, {Path(result['video']).name} at "
-        f"{result['video_fps']:g} frames/s, {result['seconds']:g} s "
+        f"{result['video_fps']:g} frames/s, processes "
+        + " | ".join("+".join(v) for v in result["processes"].values())
+        + f", {result['seconds']:g} s "
         f"({result['frames_published']} frames; machine {result['machine_busy_share']:.0%} busy)"
     )
     table.add_column("ms (p50 / p95 / p99)")
@@ -254,12 +270,15 @@ def _table(result: dict[str, Any]) -> None:
         f"target: p50 <= {TARGET_P50_MS:g} ms",
         *("met" if r["target"]["met"] else "not met" for r in per.values()),
     )
-    table.add_row(
-        "CPU (cores)",
-        *(str(result["process_cpu_cores"].get(d, "-")) for d in per),
-    )
     Console().print(table)
-    print(f"camera: {result['process_cpu_cores'].get('camera')} cores")
+    cpu = result["process_cpu_cores"]
+    print(
+        "CPU (cores): "
+        + ", ".join(
+            f"{unit} {cpu.get(unit, '-')}" + (f" ({'+'.join(names)})" if names != [unit] else "")
+            for unit, names in result["processes"].items()
+        )
+    )
 
 
 def entry(argv: list[str]) -> int:
@@ -296,6 +315,14 @@ def entry(argv: list[str]) -> int:
     parser.add_argument(
         "--config", type=Path, help="a vehicle file the services read (their calibration)"
     )
+    parser.add_argument(
+        "--wiring", type=Path, help="the vehicle's wiring file (default: the real aPad's)"
+    )
+    parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="camera and hue in one process, the network in another (issue 14's on-board layout)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.seconds <= 0 or args.warmup < 0:
@@ -307,6 +334,17 @@ def entry(argv: list[str]) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     detectors = tuple(dict.fromkeys(args.detector or DETECTORS))
+    wiring = None
+    if args.wiring is not None:
+        from swarmdock.tools import wiring as wiring_mod
+
+        try:
+            wiring = wiring_mod.load(args.wiring)
+        except WiringError as exc:
+            parser.error(str(exc))
+        lacking = [s for s in ("camera", *detectors) if s not in wiring.services]
+        if lacking:
+            parser.error(f"--wiring {args.wiring}: no service {', '.join(lacking)}")
     try:
         result = run(
             args.video,
@@ -316,6 +354,8 @@ def entry(argv: list[str]) -> int:
             detectors=detectors,
             encoding=args.encoding,
             config=args.config,
+            wiring=wiring,
+            composed=args.composed,
             progress=sys.stderr.isatty(),
         )
     except StackError as exc:
