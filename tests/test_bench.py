@@ -284,7 +284,7 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
     assert result["video_fps"] == 10.0 and result["frames_published"] > 0
     assert set(result["detectors"]) == {"hue", "nn"}
     for fig in result["detectors"].values():
-        assert fig["detections"] > 0 and fig["found"] > 0
+        assert fig["detections"] > 0 and fig["found"] > 0 and fig["malformed"] == 0
         lat, work = fig["capture_to_detection_ms"], fig["own_work_ms"]
         assert 0 < work["p50"] <= lat["p50"] <= fig["capture_to_arrival_ms"]["p50"]
         assert fig["target"]["met"] == (lat["p50"] <= capture.TARGET_P50_MS)

@@ -135,6 +135,7 @@ def run(
     service_args = {"camera": [a for k, v in camera_args for a in ("--set", json_assignment(k, v))]}
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-capture-"))
     samples: dict[str, list[tuple[int, int, int, float, bool]]] = {d: [] for d in detectors}
+    malformed = dict.fromkeys(detectors, 0)
     lock = threading.Lock()
     measuring = threading.Event()
 
@@ -143,17 +144,21 @@ def run(
             arrival_ns = time.time_ns()
             if not measuring.is_set():
                 return
-            msg = json.loads(sample.payload.to_bytes())
-            with lock:
-                samples[detector].append(
-                    (
-                        int(msg["capture_ns"]),
-                        int(msg["publish_ns"]),
-                        arrival_ns,
-                        float(msg.get("processing_s") or 0.0),
-                        bool(msg.get("detected")),
-                    )
+            try:
+                msg = json.loads(sample.payload.to_bytes())
+                row = (
+                    int(msg["capture_ns"]),
+                    int(msg["publish_ns"]),
+                    arrival_ns,
+                    float(msg.get("processing_s") or 0.0),
+                    bool(msg.get("detected")),
                 )
+            except (ValueError, KeyError, TypeError, AttributeError):
+                with lock:  # not a detection (another publisher on the key): counted, left out
+                    malformed[detector] += 1
+                return
+            with lock:
+                samples[detector].append(row)
 
         return on
 
@@ -220,7 +225,7 @@ def run(
     busy = (sum(load1) - load1.idle) - (sum(load0) - load0.idle)
     total = sum(load1) - sum(load0)
     with lock:
-        per = {d: summarise(samples[d]) for d in detectors}
+        per = {d: {**summarise(samples[d]), "malformed": malformed[d]} for d in detectors}
     return {
         "video": str(video),
         "video_fps": round(fps, 3),
