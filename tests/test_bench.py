@@ -35,6 +35,8 @@ METRICS = {
     "frame_to_command_ms_onboard_p99",
     "vehicle_rss_mb",
     "sim_speedup",
+    "capture_to_detection_ms_hue",
+    "capture_to_detection_ms_nn",
 }
 
 
@@ -96,6 +98,9 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     ):
         handled = doc[name]["frames_handled"]
         assert len(handled) == doc[name]["runs"] and all(0 < f <= 1 for f in handled), name
+    # issue 12's capture -> detection on a recording holds each detector's own work on it
+    for name in ("capture_to_detection_ms_hue", "capture_to_detection_ms_nn"):
+        assert doc[name]["samples"] > 0 and doc[name]["ratio"] >= 1.0, doc[name]
     # each target of the issues beside its figure, and whether this run met it
     from swarmdock.tools.bench.speed import FULL_ONLY, TARGETS
 

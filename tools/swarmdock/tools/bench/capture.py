@@ -115,10 +115,13 @@ def run(
     wiring: Wiring | None = None,
     composed: bool = False,
     progress: bool = False,
+    keep_samples: bool = False,
 ) -> dict[str, Any]:
     """Measure; raises :class:`StackError` when a service exits or never comes up.
     ``wiring``: the vehicle's (default the real aPad's); ``composed``: its services in the
-    on-board processes of issue 14 (:data:`~swarmdock.tools.bench.speed.ONBOARD_APART`)."""
+    on-board processes of issue 14 (:data:`~swarmdock.tools.bench.speed.ONBOARD_APART`);
+    ``keep_samples``: each detector's every capture -> detection (ms) in ``samples_ms`` too
+    (``bench all`` pools several runs' samples)."""
     from swarmdock.tools.bench.speed import ONBOARD_APART
     from swarmdock.tools.launcher import Stack, json_assignment, real_wiring
     from swarmdock.tools.wiring import composed as composed_wiring
@@ -226,6 +229,9 @@ def run(
     total = sum(load1) - sum(load0)
     with lock:
         per = {d: {**summarise(samples[d]), "malformed": malformed[d]} for d in detectors}
+        if keep_samples:
+            for d in detectors:
+                per[d]["samples_ms"] = [(p - c) * 1e-6 for c, p, *_rest in samples[d]]
     return {
         "video": str(video),
         "video_fps": round(fps, 3),

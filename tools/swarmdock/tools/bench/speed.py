@@ -37,8 +37,11 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
 * ``sim_speedup``: simulated seconds per wall second of the full stack with rendering (the
   default layout: separate processes, raw frames), as fast as it goes, vs the bare physics
   alone.
+* ``capture_to_detection_ms_hue`` / ``_nn`` (issue 12): ``bench capture`` on a lake-camera
+  approach rendered for the run: each detection's publication less its frame's capture, the
+  real wiring's camera, hue and nn each its own process, against the detector's own work.
 
-A metric with a target of issue 11 or 14 (:data:`TARGETS`) carries ``target``: what is compared
+A metric with a target of issue 11, 12 or 14 (:data:`TARGETS`) carries ``target``: what is compared
 (``value`` or ``ratio``), how, the bound and whether the run met it; the table prints it.
 """
 
@@ -1151,6 +1154,7 @@ def run_all(quick: bool) -> dict[str, Any]:
         + ", counting only the camera time the detectors processed; baseline: bare physics"
         + (f"; paces at which the approach never started: {sorted(stalled)}" if stalled else ""),
     )
+    bench_capture_latency(out, quick)
     out["_profile"] = {
         "kernels_us": kernels,
         "kernels_cold_us": kernels_cold,
@@ -1187,10 +1191,46 @@ def run_all(quick: bool) -> dict[str, Any]:
     return out
 
 
+def bench_capture_latency(out: dict[str, Any], quick: bool) -> None:
+    """Issue 12's capture -> detection at 10 frames/s: ``bench capture`` (the real wiring's
+    camera, hue and nn, each its own process) on a lake-camera approach rendered here, a few
+    runs pooled; baseline: each detector's own work on the frame in the same runs."""
+    import tempfile
+
+    from swarmdock.tools.bench import capture
+    from swarmdock.tools.dataset import write_lake_video
+
+    console.print("  capture -> detection on a recording (issue 12) ...")
+    frames = 60 if quick else 150
+    with tempfile.TemporaryDirectory(prefix="swarmdock-bench-video-") as tmp:
+        video, _truth = write_lake_video(Path(tmp), frames, 8, progress=False)
+        runs = [
+            capture.run(
+                video,
+                seconds=5.0 if quick else 20.0,
+                warmup_s=2.0 if quick else 5.0,
+                keep_samples=True,
+            )
+            for _ in range(1 if quick else 3)
+        ]
+    for d in capture.DETECTORS:
+        by_run = [r["detectors"][d]["samples_ms"] for r in runs]
+        own = statistics.median(r["detectors"][d]["own_work_ms"]["p50"] or 0.0 for r in runs)
+        if any(by_run):
+            out[f"capture_to_detection_ms_{d}"] = _p50_against(
+                by_run,
+                own,
+                f"{d}: a lake-camera approach ({frames} frames, seed 8) played by the video "
+                "driver at 10 frames/s through the real wiring's camera, hue and nn (one process "
+                "each, raw frames), by the vehicle's stamps (the detection's publication less "
+                "the frame's capture); baseline: the detector's own work on the frame, same runs",
+            )
+
+
 #: metrics that only a full run measures (``--quick`` leaves them out)
 FULL_ONLY = frozenset({"vehicle_cpu_cores_30fps_own_clock", "vehicle_cpu_cores_30fps_onboard"})
 
-#: issue 14's and issue 11's speed and size targets: metric -> (what is compared, how, bound)
+#: issues 14's, 11's and 12's speed and size targets: metric -> (what is compared, how, bound)
 TARGETS: dict[str, tuple[str, str, float]] = {
     "hue_fps": ("ratio", ">=", 0.95),
     "nn_fps": ("value", ">=", 100.0),
@@ -1208,6 +1248,9 @@ TARGETS: dict[str, tuple[str, str, float]] = {
     "vehicle_rss_mb": ("value", "<=", 1000.0),
     "vehicle_rss_mb_composed": ("value", "<=", 400.0),
     "sim_speedup": ("value", ">=", 10.0),
+    # issue 12: capture -> detection p50 at 10 frames/s, on a recording
+    "capture_to_detection_ms_hue": ("value", "<=", 15.0),
+    "capture_to_detection_ms_nn": ("value", "<=", 15.0),
 }
 
 
