@@ -306,3 +306,25 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
         capture.entry([str(not_video)])
     assert bad.value.code == 2
     assert "notes.avi: OpenCV cannot read a frame" in capsys.readouterr().err
+
+
+def test_bench_capture_counts_what_is_not_a_detection_and_keeps_the_rest() -> None:
+    """Another publisher on a detection key (bytes, JSON without the stamps, stamps of the
+    wrong type) is left out of the figures, not fatal; a detection's stamps are read."""
+    from swarmdock.tools.bench.capture import sample_of, summarise
+
+    good = json.dumps(
+        {"capture_ns": 1_000_000, "publish_ns": 9_000_000, "processing_s": 0.002, "detected": True}
+    ).encode()
+    assert sample_of(good, 10_000_000) == (1_000_000, 9_000_000, 10_000_000, 0.002, True)
+    for bad in (
+        b"\xff\x00",
+        b"[1, 2]",
+        b'{"capture_ns": 1}',
+        b'{"capture_ns": "x", "publish_ns": 2}',
+        b"null",
+    ):
+        assert sample_of(bad, 0) is None, bad
+    fig = summarise([sample_of(good, 10_000_000)])  # type: ignore[list-item]
+    assert fig["capture_to_detection_ms"]["p50"] == 8.0 and fig["found"] == 1
+    assert fig["target"]["met"]

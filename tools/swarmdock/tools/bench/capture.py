@@ -72,6 +72,26 @@ def probe_video(path: Path) -> tuple[float, int]:
     return fps, count
 
 
+#: one detection as measured: (capture_ns, publish_ns, arrival_ns, processing_s, detected)
+Sample = tuple[int, int, int, float, bool]
+
+
+def sample_of(payload: bytes, arrival_ns: int) -> Sample | None:
+    """A detection message's stamps and work, or None when the payload is not one."""
+    try:
+        msg = json.loads(payload)
+        capture_ns, publish_ns = int(msg["capture_ns"]), int(msg["publish_ns"])
+        return (
+            capture_ns,
+            publish_ns,
+            arrival_ns,
+            float(msg.get("processing_s") or 0.0),
+            bool(msg.get("detected")),
+        )
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
 def _pcts(ms: list[float]) -> dict[str, float | None]:
     if not ms:
         return {"p50": None, "p95": None, "p99": None}
@@ -79,9 +99,7 @@ def _pcts(ms: list[float]) -> dict[str, float | None]:
     return {"p50": round(float(p50), 2), "p95": round(float(p95), 2), "p99": round(float(p99), 2)}
 
 
-def summarise(
-    samples: list[tuple[int, int, int, float, bool]], *, target_ms: float = TARGET_P50_MS
-) -> dict[str, Any]:
+def summarise(samples: list[Sample], *, target_ms: float = TARGET_P50_MS) -> dict[str, Any]:
     """One detector's figures from its samples: (capture_ns, publish_ns, arrival_ns,
     processing_s, detected) per detection message."""
     stamped = [(p - c) * 1e-6 for c, p, _a, _w, _d in samples]
@@ -137,7 +155,7 @@ def run(
     ]
     service_args = {"camera": [a for k, v in camera_args for a in ("--set", json_assignment(k, v))]}
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-capture-"))
-    samples: dict[str, list[tuple[int, int, int, float, bool]]] = {d: [] for d in detectors}
+    samples: dict[str, list[Sample]] = {d: [] for d in detectors}
     malformed = dict.fromkeys(detectors, 0)
     lock = threading.Lock()
     measuring = threading.Event()
@@ -147,21 +165,12 @@ def run(
             arrival_ns = time.time_ns()
             if not measuring.is_set():
                 return
-            try:
-                msg = json.loads(sample.payload.to_bytes())
-                row = (
-                    int(msg["capture_ns"]),
-                    int(msg["publish_ns"]),
-                    arrival_ns,
-                    float(msg.get("processing_s") or 0.0),
-                    bool(msg.get("detected")),
-                )
-            except (ValueError, KeyError, TypeError, AttributeError):
-                with lock:  # not a detection (another publisher on the key): counted, left out
-                    malformed[detector] += 1
-                return
+            row = sample_of(sample.payload.to_bytes(), arrival_ns)
             with lock:
-                samples[detector].append(row)
+                if row is None:  # not a detection (another publisher on the key): counted
+                    malformed[detector] += 1
+                else:
+                    samples[detector].append(row)
 
         return on
 
