@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import cv2
 import pytest
@@ -20,7 +21,9 @@ from swarmdock.tools.replay import (
     figures_markdown,
     fused_vs_best,
     print_figures,
+    print_summary,
     read_truth,
+    summary,
 )
 
 from .conftest import blueprint_views, read_recording, rerun_cli, swarmdock_cli
@@ -96,6 +99,13 @@ def test_replay_gives_every_frame_and_figures_against_the_truth(
     best = fig["fused_vs_best"]
     assert best["detector"] in {"hue", "nn"} and 0 < best["frames"] <= fig["visible_frames"]
     assert fig["fused"]["acquire_s"] is not None and fig["fused"]["acquire_s"] <= 1.0
+    # what needs no truth, as the frames have it
+    sm = doc["summary"]
+    assert sm["found"]["hue"] == sum(f["hue"] is not None for f in frames) >= 20
+    assert sm["track_valid"] == sum(f["track_valid"] for f in frames)
+    first = next(f["frame"] for f in frames if f["track_valid"])
+    assert (sm["first_valid_frame"], sm["first_valid_s"]) == (first, first / doc["fps"])
+    assert sum(sm["not_valid_because"].values()) == len(frames) - sm["track_valid"]
 
 
 def test_a_bad_truth_file_is_refused_with_the_reason(tmp_path: Path) -> None:
@@ -341,3 +351,42 @@ def test_replay_runs_the_hue_detector_a_vehicle_file_sets(
     config.write_text("[services.hue.params]\nselection = 'guess'\n")
     bad = swarmdock_cli("replay", str(video), "--mounting", "cw90", "--config", str(config))
     assert bad.returncode == 2 and "params.selection" in bad.stderr, bad.stderr
+
+
+def test_a_replay_without_a_truth_says_what_each_part_found(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Per detector the frames it found something in, the two together and how far apart,
+    the track's first and longest valid run, and why it was not valid with its counts as N."""
+
+    def frame(i: int, valid: bool, reason: str, hue: bool, nn: bool) -> dict[str, Any]:
+        return {
+            "frame": i,
+            "track_valid": valid,
+            "track_reason": reason,
+            "hue": {"ex": 0.10, "ey": 0.0} if hue else None,
+            "nn": {"ex": 0.13, "ey": 0.04} if nn else None,
+        }
+
+    frames = [
+        frame(0, False, "no target", False, False),
+        frame(1, False, "1/6 detections in a row", True, False),
+        frame(2, False, "2/6 detections in a row", True, True),
+        frame(3, True, "", True, True),
+        frame(4, True, "", False, True),
+        frame(5, False, "no detection for 11 cycles", False, False),
+        frame(6, True, "", True, True),
+    ]
+    sm = summary(frames, 10.0)
+    assert sm["found"] == {"hue": 4, "nn": 4} and sm["found_by_both"] == 3
+    assert sm["apart_median_norm"] == 0.05
+    assert (sm["track_valid"], sm["first_valid_frame"], sm["first_valid_s"]) == (3, 3, 0.3)
+    assert sm["longest_valid_run"] == 2
+    assert sm["not_valid_because"] == {
+        "N/N detections in a row": 2,
+        "no target": 1,
+        "no detection for N cycles": 1,
+    }
+    print_summary(sm)
+    out = capsys.readouterr().out
+    assert "first at frame 3, 0.3 s" in out and "not valid: N/N detections in a row" in out

@@ -1,6 +1,8 @@
 """``swarmdock replay VIDEO``: the perception and fusion of the vehicle on a recording, as fast
 as the machine allows and in lockstep (every frame through both detectors and the filter, none
-dropped), with per-detector and fused figures against a per-frame truth when one is given.
+dropped), with per-detector and fused figures against a per-frame truth when one is given, and
+without one what each part found (:func:`summary`: each detector's frames, both and how far
+apart, the fused track's first and longest valid run, why it was not valid).
 
 It runs the services' own cores (hue detector, ONNX detector, the fusion service's
 ``FusionCycler``) on the file's frames at their media time, so the result is the one the running
@@ -38,6 +40,7 @@ import argparse
 import csv
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -544,6 +547,72 @@ class ReplayRecording:
         self.rec.disconnect()
 
 
+#: the reasons for a track not valid that the summary names (the rest are counted as "other")
+SUMMARY_REASONS = 5
+
+
+def summary(frames: list[dict[str, Any]], fps: float) -> dict[str, Any]:
+    """What a replay shows without a truth (a user's own recording): per detector, the frames it
+    found something in; both, and how far apart they were (normalised image units, median);
+    the fused track's valid frames, the first (index and media time) and the longest valid
+    run; and why the track was not valid, by reason (its counts as N), the commonest first."""
+    found = {s: [f for f in frames if f[s] is not None] for s in ("hue", "nn")}
+    both = [f for f in frames if f["hue"] is not None and f["nn"] is not None]
+    apart = sorted(
+        math.hypot(f["hue"]["ex"] - f["nn"]["ex"], f["hue"]["ey"] - f["nn"]["ey"]) for f in both
+    )
+    valid = [f["frame"] for f in frames if f["track_valid"]]
+    longest = run = 0
+    last = None
+    for k in valid:
+        run = run + 1 if last is not None and k == last + 1 else 1
+        longest, last = max(longest, run), k
+    reasons: dict[str, int] = {}
+    for f in frames:
+        if not f["track_valid"]:
+            # a reason's counts vary ("3/6 detections in a row"): one line for all of them
+            why = re.sub(r"\d+", "N", f["track_reason"])
+            reasons[why] = reasons.get(why, 0) + 1
+    ranked = sorted(reasons.items(), key=lambda kv: -kv[1])
+    named = dict(ranked[:SUMMARY_REASONS])
+    if len(ranked) > SUMMARY_REASONS:
+        named["other"] = sum(n for _r, n in ranked[SUMMARY_REASONS:])
+    return {
+        "frames": len(frames),
+        "found": {s: len(v) for s, v in found.items()},
+        "found_by_both": len(both),
+        "apart_median_norm": round(apart[len(apart) // 2], 4) if apart else None,
+        "track_valid": len(valid),
+        "first_valid_frame": valid[0] if valid else None,
+        "first_valid_s": round(valid[0] / fps, 2) if valid else None,
+        "longest_valid_run": longest,
+        "not_valid_because": named,
+    }
+
+
+def print_summary(sm: dict[str, Any]) -> None:
+    t = Table(title="what each part found (no truth needed)")
+    t.add_column("")
+    t.add_column("frames", justify="right")
+    t.add_row("hue found something", str(sm["found"]["hue"]))
+    t.add_row("nn found something", str(sm["found"]["nn"]))
+    apart = sm["apart_median_norm"]
+    t.add_row(
+        "both" + (f" (median {apart:.4f} apart, normalised)" if apart is not None else ""),
+        str(sm["found_by_both"]),
+    )
+    first = sm["first_valid_frame"]
+    t.add_row(
+        "fused track valid"
+        + (f" (first at frame {first}, {sm['first_valid_s']:g} s)" if first is not None else ""),
+        str(sm["track_valid"]),
+    )
+    t.add_row("  its longest valid run", str(sm["longest_valid_run"]))
+    for why, n in sm["not_valid_because"].items():
+        t.add_row(f"  not valid: {why}", str(n))
+    Console().print(t)
+
+
 def entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock replay",
@@ -653,6 +722,7 @@ def entry(argv: list[str]) -> int:
         "fps": fps,
         "replay_frames_per_s": round(len(frames) / max(wall_s, 1e-9), 1),
         "fusion": counts,
+        "summary": summary(frames, fps),
         "frames": frames,
     }
     if fig is not None:
@@ -681,6 +751,7 @@ def entry(argv: list[str]) -> int:
             f"IMU check ({check['detector']}, {check['pairs']} pairs of frames): "
             f"{check['verdict']}" + (f"; px a frame off: {wander}" if wander else "")
         )
+    print_summary(doc["summary"])
     if "figures" in doc:
         print_figures(doc["figures"])
     return 0
