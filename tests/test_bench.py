@@ -275,8 +275,8 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
 ) -> None:
     """The real vehicle's camera, hue and network on a recording with an aMussel in every
     frame: both detectors answer frames and find the cap (so the mounting reached them), each
-    detection's latency holds the detector's own work, the composed layout puts the camera and
-    hue in one process, and a file that is not a video is refused before anything starts (exit
+    detection's latency holds the detector's own work, the composed layout puts the camera,
+    hue and the fusion (``--track``) in one process and the track is timed, and a file that is not a video is refused before anything starts (exit
     2, naming it). No timing is asserted."""
     from swarmdock.tools.bench import capture
 
@@ -295,11 +295,15 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
         assert fig["target"]["met"] == (lat["p50"] <= capture.TARGET_P50_MS)
     assert result["wiring"] == "apad-real" and len(result["processes"]) == 3  # one each
     # issue 14's on-board layout: the camera and hue share a process
+    # with the fusion's track timed too
     argv = [str(video), "--mounting", "cw90", "--warmup", "1", "--seconds", "2", "--composed"]
-    assert capture.entry([*argv, "--detector", "hue", "--json"]) == 0
+    assert capture.entry([*argv, "--detector", "hue", "--track", "--json"]) == 0
     composed = json.loads(capsys.readouterr().out)
-    assert list(composed["processes"].values()) == [["camera", "hue"]]
+    assert list(composed["processes"].values()) == [["camera", "hue", "fusion"]]
     assert composed["detectors"]["hue"]["found"] > 0
+    track = composed["track"]
+    assert track["frames"] > 0 and track["malformed"] == 0
+    assert track["capture_to_track_ms"]["p50"] <= track["capture_to_arrival_ms"]["p50"]
     not_video = tmp_path / "notes.avi"
     not_video.write_text("not a video")
     with pytest.raises(SystemExit) as bad:

@@ -15,7 +15,9 @@ it run ``--warmup`` seconds, then measures for ``--seconds``:
 * the detector's own work on the frame (its ``processing_s``), the detections that found a
   cap, the frames the camera published and each process's CPU.
 
-``--composed`` runs the layout that issue 14's on-board figures use instead (camera and hue
+``--track`` adds the fusion and times its track too: each frame's first track less the frame's
+capture (what docking steers by). ``--composed`` runs the layout that issue 14's on-board
+figures use instead (camera and hue
 in one process, on one Zenoh session, the network in another); ``--wiring FILE`` your own
 vehicle's wiring (its ``process = ...`` groups too).
 
@@ -134,12 +136,14 @@ def run(
     composed: bool = False,
     progress: bool = False,
     keep_samples: bool = False,
+    track: bool = False,
 ) -> dict[str, Any]:
     """Measure; raises :class:`StackError` when a service exits or never comes up.
     ``wiring``: the vehicle's (default the real aPad's); ``composed``: its services in the
     on-board processes of issue 14 (:data:`~swarmdock.tools.bench.speed.ONBOARD_APART`);
     ``keep_samples``: each detector's every capture -> detection (ms) in ``samples_ms`` too
-    (``bench all`` pools several runs' samples)."""
+    (``bench all`` pools several runs' samples); ``track``: the fusion too, and its track timed
+    (``track`` in the result)."""
     from swarmdock.tools.bench.speed import ONBOARD_APART
     from swarmdock.tools.launcher import Stack, json_assignment, real_wiring
     from swarmdock.tools.wiring import composed as composed_wiring
@@ -157,6 +161,10 @@ def run(
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-capture-"))
     samples: dict[str, list[Sample]] = {d: [] for d in detectors}
     malformed = dict.fromkeys(detectors, 0)
+    #: the fusion's first track for each frame (by its capture time): (publish_ns, arrival_ns,
+    #: valid); a replayed cycle's second track for the same frame is left out
+    tracks: dict[int, tuple[int, int, bool]] = {}
+    tracks_malformed = [0]
     lock = threading.Lock()
     measuring = threading.Event()
 
@@ -174,7 +182,22 @@ def run(
 
         return on
 
-    services = ["camera", *detectors]
+    def on_track(sample: Any) -> None:
+        arrival_ns = time.time_ns()
+        if not measuring.is_set():
+            return
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+            key, row = int(msg["capture_ns"]), (int(msg["publish_ns"]), arrival_ns)
+            valid = bool(msg["valid"])
+        except (ValueError, KeyError, TypeError, AttributeError):
+            with lock:
+                tracks_malformed[0] += 1
+            return
+        with lock:
+            tracks.setdefault(key, (*row, valid))
+
+    services = ["camera", *detectors, *(["fusion"] if track else [])]
     wiring = wiring or real_wiring()
     if composed:
         wiring = composed_wiring(wiring, apart=ONBOARD_APART)
@@ -191,6 +214,8 @@ def run(
                 session.declare_subscriber(stack.keys.detection(d), on_detection(d))
                 for d in detectors
             ]
+            if track:
+                subs.append(session.declare_subscriber(stack.keys.track(), on_track))
             try:
                 procs = {n: psutil.Process(p.pid) for n, p in stack.procs.items()}
 
@@ -241,7 +266,19 @@ def run(
         if keep_samples:
             for d in detectors:
                 per[d]["samples_ms"] = [(p - c) * 1e-6 for c, p, *_rest in samples[d]]
+    out: dict[str, Any] = {}
+    if track:
+        with lock:
+            rows = [(c, p, a, v) for c, (p, a, v) in tracks.items()]
+        out["track"] = {
+            "frames": len(rows),
+            "valid": sum(1 for *_x, v in rows if v),
+            "capture_to_track_ms": _pcts([(p - c) * 1e-6 for c, p, _a, _v in rows]),
+            "capture_to_arrival_ms": _pcts([(a - c) * 1e-6 for c, _p, a, _v in rows]),
+            "malformed": tracks_malformed[0],
+        }
     return {
+        **out,
         "video": str(video),
         "video_fps": round(fps, 3),
         "video_frames": count,
@@ -291,6 +328,12 @@ def _table(result: dict[str, Any]) -> None:
         *("met" if r["target"]["met"] else "not met" for r in per.values()),
     )
     Console().print(table)
+    tr = result.get("track")
+    if tr is not None:
+        print(
+            f"track (fusion): {tr['frames']} frames, {tr['valid']} valid; capture -> track "
+            f"p50 / p95 / p99 {cell(tr['capture_to_track_ms'])} ms"
+        )
     cpu = result["process_cpu_cores"]
     print(
         "CPU (cores): "
@@ -343,6 +386,11 @@ def entry(argv: list[str]) -> int:
         action="store_true",
         help="camera and hue in one process, the network in another (issue 14's on-board layout)",
     )
+    parser.add_argument(
+        "--track",
+        action="store_true",
+        help="the fusion too: each frame's first track timed from the frame's capture",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     if args.seconds <= 0 or args.warmup < 0:
@@ -362,7 +410,8 @@ def entry(argv: list[str]) -> int:
             wiring = wiring_mod.load(args.wiring)
         except WiringError as exc:
             parser.error(str(exc))
-        lacking = [s for s in ("camera", *detectors) if s not in wiring.services]
+        need = ("camera", *detectors, *(["fusion"] if args.track else []))
+        lacking = [s for s in need if s not in wiring.services]
         if lacking:
             parser.error(f"--wiring {args.wiring}: no service {', '.join(lacking)}")
     try:
@@ -376,6 +425,7 @@ def entry(argv: list[str]) -> int:
             config=args.config,
             wiring=wiring,
             composed=args.composed,
+            track=args.track,
             progress=sys.stderr.isatty(),
         )
     except StackError as exc:
