@@ -101,6 +101,7 @@ def test_bench_all_quick_reports_every_metric_with_its_baseline(tmp_path: Path) 
     # issue 12's capture -> detection on a recording holds each detector's own work on it
     for name in ("capture_to_detection_ms_hue", "capture_to_detection_ms_nn"):
         assert doc[name]["samples"] > 0 and doc[name]["ratio"] >= 1.0, doc[name]
+    assert doc["capture_to_track_ms"]["samples"] > 0  # and the fusion's track, from the same runs
     # each target of the issues beside its figure, and whether this run met it
     from swarmdock.tools.bench.speed import FULL_ONLY, TARGETS
 

@@ -277,6 +277,8 @@ def run(
             "capture_to_arrival_ms": _pcts([(a - c) * 1e-6 for c, _p, a, _v in rows]),
             "malformed": tracks_malformed[0],
         }
+        if keep_samples:
+            out["track"]["samples_ms"] = [(p - c) * 1e-6 for c, p, _a, _v in rows]
     return {
         **out,
         "video": str(video),

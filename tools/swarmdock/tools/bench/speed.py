@@ -39,7 +39,8 @@ Metrics (``value``, ``unit``, ``baseline``, ``ratio`` = value / baseline, plus t
   alone.
 * ``capture_to_detection_ms_hue`` / ``_nn`` (issue 12): ``bench capture`` on a lake-camera
   approach rendered for the run: each detection's publication less its frame's capture, the
-  real wiring's camera, hue and nn each its own process, against the detector's own work.
+  real wiring's camera, hue and nn each its own process, against the detector's own work;
+  ``capture_to_track_ms``: the same runs' fusion, each frame's first track, against hue's.
 
 A metric with a target of issue 11, 12 or 14 (:data:`TARGETS`) carries ``target``: what is compared
 (``value`` or ``ratio``), how, the bound and whether the run met it; the table prints it.
@@ -1192,9 +1193,10 @@ def run_all(quick: bool) -> dict[str, Any]:
 
 
 def bench_capture_latency(out: dict[str, Any], quick: bool) -> None:
-    """Issue 12's capture -> detection at 10 frames/s: ``bench capture`` (the real wiring's
-    camera, hue and nn, each its own process) on a lake-camera approach rendered here, a few
-    runs pooled; baseline: each detector's own work on the frame in the same runs."""
+    """Issue 12's capture -> detection at 10 frames/s: ``bench capture --track`` (the real
+    wiring's camera, hue, nn and fusion, each its own process) on a lake-camera approach
+    rendered here, a few runs pooled; baseline: each detector's own work on the frame in the
+    same runs (the track's: hue's capture -> detection)."""
     import tempfile
 
     from swarmdock.tools.bench import capture
@@ -1210,6 +1212,7 @@ def bench_capture_latency(out: dict[str, Any], quick: bool) -> None:
                 seconds=5.0 if quick else 20.0,
                 warmup_s=2.0 if quick else 5.0,
                 keep_samples=True,
+                track=True,
             )
             for _ in range(1 if quick else 3)
         ]
@@ -1221,10 +1224,20 @@ def bench_capture_latency(out: dict[str, Any], quick: bool) -> None:
                 by_run,
                 own,
                 f"{d}: a lake-camera approach ({frames} frames, seed 8) played by the video "
-                "driver at 10 frames/s through the real wiring's camera, hue and nn (one process "
-                "each, raw frames), by the vehicle's stamps (the detection's publication less "
+                "driver at 10 frames/s through the real wiring's camera, hue, nn and fusion (one "
+                "process each, raw frames), by the vehicle's stamps (the detection's publication less "
                 "the frame's capture); baseline: the detector's own work on the frame, same runs",
             )
+    by_run = [r["track"]["samples_ms"] for r in runs]
+    hue_ms = out.get("capture_to_detection_ms_hue", {}).get("value")
+    if any(by_run) and hue_ms:
+        out["capture_to_track_ms"] = _p50_against(
+            by_run,
+            hue_ms,
+            "the same runs with the fusion (its own process): each frame's first track less the "
+            "frame's capture, what docking steers by; baseline: hue's capture -> detection (the "
+            "track closes on it)",
+        )
 
 
 #: metrics that only a full run measures (``--quick`` leaves them out)
