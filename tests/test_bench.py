@@ -315,12 +315,26 @@ def test_bench_capture_times_each_detection_from_its_frames_capture(
 
 def test_bench_capture_counts_what_is_not_a_detection_and_keeps_the_rest() -> None:
     """Another publisher on a detection key (bytes, JSON without the stamps, stamps of the
-    wrong type) is left out of the figures, not fatal; a detection's stamps are read."""
-    from swarmdock.tools.bench.capture import sample_of, summarise
+    wrong type) is left out of the figures, not fatal; a detection's stamps are read, and a
+    track is not taken for a detection."""
+    from swarmdock.schemas import messages as msgs
+    from swarmdock.schemas.codec import encode
+    from swarmdock.tools.bench.capture import sample_of, summarise, track_of
 
-    good = json.dumps(
-        {"capture_ns": 1_000_000, "publish_ns": 9_000_000, "processing_s": 0.002, "detected": True}
-    ).encode()
+    good = encode(
+        msgs.Detection(
+            sender_id="apad1/hue",
+            capture_ns=1_000_000,
+            publish_ns=9_000_000,
+            source=msgs.DetectionSource.HUE,
+            frame_seq=3,
+            detected=True,
+            ex_norm=0.1,
+            ey_norm=0.2,
+            score=0.9,
+            processing_s=0.002,
+        )
+    )
     assert sample_of(good, 10_000_000) == (1_000_000, 9_000_000, 10_000_000, 0.002, True)
     for bad in (
         b"\xff\x00",
@@ -330,6 +344,7 @@ def test_bench_capture_counts_what_is_not_a_detection_and_keeps_the_rest() -> No
         b"null",
     ):
         assert sample_of(bad, 0) is None, bad
+    assert track_of(good) is None and sample_of(b"", 0) is None
     fig = summarise([sample_of(good, 10_000_000)])  # type: ignore[list-item]
     assert fig["capture_to_detection_ms"]["p50"] == 8.0 and fig["found"] == 1
     assert fig["target"]["met"]

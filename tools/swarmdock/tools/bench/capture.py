@@ -47,6 +47,8 @@ from rich.progress import Progress
 from rich.table import Table
 
 from swarmdock.schemas import messages as m
+from swarmdock.schemas.codec import decode
+from swarmdock.schemas.errors import DecodeError
 from swarmdock.tools.errors import StackError, WiringError
 from swarmdock.tools.wiring import Wiring
 
@@ -56,21 +58,25 @@ DETECTORS = ("hue", "nn")
 MOUNTINGS = tuple(x.value for x in m.Mounting)
 
 
+class NotAVideo(ValueError):
+    """The file named is not one OpenCV can play."""
+
+
 def probe_video(path: Path) -> tuple[float, int]:
-    """The file's frame rate and frame count; ValueError naming what is wrong."""
+    """The file's frame rate and frame count; :class:`NotAVideo` naming what is wrong."""
     if not path.is_file():
-        raise ValueError(f"{path}: no such file")
+        raise NotAVideo(f"{path}: no such file")
     cap = cv2.VideoCapture(str(path))
     try:
         ok, _ = cap.read() if cap.isOpened() else (False, None)
         if not ok:
-            raise ValueError(f"{path}: OpenCV cannot read a frame from it (not a video?)")
+            raise NotAVideo(f"{path}: OpenCV cannot read a frame from it (not a video?)")
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
     finally:
         cap.release()
     if fps <= 0:
-        raise ValueError(f"{path}: the file gives no frame rate")
+        raise NotAVideo(f"{path}: the file gives no frame rate")
     return fps, count
 
 
@@ -79,18 +85,19 @@ Sample = tuple[int, int, int, float, bool]
 
 
 def sample_of(payload: bytes, arrival_ns: int) -> Sample | None:
-    """A detection message's stamps and work, or None when the payload is not one."""
+    """A detection message's stamps and work, or None when the payload is not a valid one."""
     try:
-        msg = json.loads(payload)
-        capture_ns, publish_ns = int(msg["capture_ns"]), int(msg["publish_ns"])
-        return (
-            capture_ns,
-            publish_ns,
-            arrival_ns,
-            float(msg.get("processing_s") or 0.0),
-            bool(msg.get("detected")),
-        )
-    except (ValueError, KeyError, TypeError, AttributeError):
+        d = decode(m.Detection, payload)
+    except DecodeError:
+        return None
+    return (d.capture_ns, d.publish_ns, arrival_ns, d.processing_s, d.detected)
+
+
+def track_of(payload: bytes) -> m.Track | None:
+    """A track message, or None when the payload is not a valid one."""
+    try:
+        return decode(m.Track, payload)
+    except DecodeError:
         return None
 
 
@@ -160,11 +167,11 @@ def run(
     service_args = {"camera": [a for k, v in camera_args for a in ("--set", json_assignment(k, v))]}
     logs = Path(tempfile.mkdtemp(prefix="swarmdock-capture-"))
     samples: dict[str, list[Sample]] = {d: [] for d in detectors}
-    malformed = dict.fromkeys(detectors, 0)
+    #: per detector, and for the track: messages on the key that were not valid ones
+    malformed = dict.fromkeys([*detectors, "track"], 0)
     #: the fusion's first track for each frame (by its capture time): (publish_ns, arrival_ns,
     #: valid); a replayed cycle's second track for the same frame is left out
     tracks: dict[int, tuple[int, int, bool]] = {}
-    tracks_malformed = [0]
     lock = threading.Lock()
     measuring = threading.Event()
 
@@ -186,16 +193,12 @@ def run(
         arrival_ns = time.time_ns()
         if not measuring.is_set():
             return
-        try:
-            msg = json.loads(sample.payload.to_bytes())
-            key, row = int(msg["capture_ns"]), (int(msg["publish_ns"]), arrival_ns)
-            valid = bool(msg["valid"])
-        except (ValueError, KeyError, TypeError, AttributeError):
-            with lock:
-                tracks_malformed[0] += 1
-            return
+        t = track_of(sample.payload.to_bytes())
         with lock:
-            tracks.setdefault(key, (*row, valid))
+            if t is None:
+                malformed["track"] += 1
+            else:
+                tracks.setdefault(t.capture_ns, (t.publish_ns, arrival_ns, t.valid))
 
     services = ["camera", *detectors, *(["fusion"] if track else [])]
     wiring = wiring or real_wiring()
@@ -275,7 +278,7 @@ def run(
             "valid": sum(1 for *_x, v in rows if v),
             "capture_to_track_ms": _pcts([(p - c) * 1e-6 for c, p, _a, _v in rows]),
             "capture_to_arrival_ms": _pcts([(a - c) * 1e-6 for c, _p, a, _v in rows]),
-            "malformed": tracks_malformed[0],
+            "malformed": malformed["track"],
         }
         if keep_samples:
             out["track"]["samples_ms"] = [(p - c) * 1e-6 for c, p, _a, _v in rows]
@@ -399,10 +402,6 @@ def entry(argv: list[str]) -> int:
         parser.error("--seconds must be above 0 and --warmup at least 0")
     if args.config is not None and not args.config.is_file():
         parser.error(f"--config {args.config}: no such file")
-    try:
-        probe_video(args.video)
-    except ValueError as exc:
-        parser.error(str(exc))
     detectors = tuple(dict.fromkeys(args.detector or DETECTORS))
     wiring = None
     if args.wiring is not None:
@@ -430,6 +429,8 @@ def entry(argv: list[str]) -> int:
             track=args.track,
             progress=sys.stderr.isatty(),
         )
+    except NotAVideo as exc:  # checked before anything starts
+        parser.error(str(exc))
     except StackError as exc:
         print(f"swarmdock bench capture: {exc}", file=sys.stderr)
         return 1
