@@ -74,6 +74,16 @@ def test_short_docking_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-
             check = fusion.detail["imu_check"]
             assert check["detector"] in ("hue", "nn") and check["pairs"] > 0, check
             assert not check["verdict"].startswith("the IMU's"), check
+
+            # and it leaves out the docked aMussel the camera now faces: held at dock 0, it
+            # moves with the aPad (the dock board's latch, through the charger, says so)
+            def held_left_out() -> int:
+                st = stack.bus.request(  # type: ignore[union-attr]
+                    stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=5.0
+                )
+                return int(st.detail["imu_check_held"]) if st is not None else 0
+
+            assert wait_for(lambda: held_left_out() > 0, 15), fusion.detail
             # the align service's measurement, not the pan timeout, ended the pan phase
             assert any("camera on dock 0" in e.message for e in mission.log), [
                 e.message for e in mission.log

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -767,3 +769,63 @@ def test_fusion_leaves_scipy_stats_out_until_a_likelihood_is_asked_for() -> None
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+# -- the IMU's sign check, live ----------------------------------------------------------------
+
+
+def _held_amussel_check(holding: list[int], pan_rad: float) -> tuple[dict[str, object], int]:
+    """The service's cycler (the twin's camera) while the aPad turns at 0.3 rad/s and pitches
+    with the waves, and the camera, panned to ``pan_rad``, sees an aMussel that stays put in
+    the image: one held at the dock it faces moves with the aPad. The IMU is as logged."""
+    from swarmdock.services.fusion.config import FusionSettings, make_cycler
+
+    cycler = make_cycler(FusionSettings())
+    cycler.pan(pan_rad)
+    cycler.docks_holding(holding)
+    for k in range(400):  # 8 s of IMU at 50 Hz
+        t_ns = k * 20_000_000
+        cycler.imu(t_ns, roll_rad=0.0, pitch_rad=0.03 * np.sin(k / 12), yaw_rate_radps=0.3)
+    for k in range(1, 70):  # 10 frames/s of a cap that does not move in the image
+        cycler.detection(_det("hue", k / 10, ex=0.05), now_ns=int(k / 10 * 1e9) + 5_000_000)
+        cycler.due(int(k / 10 * 1e9) + 6_000_000)
+        cycler.check_imu()
+    assert cycler.imu_signs is not None
+    return cycler.imu_signs.report(fresh=True), cycler.imu_check_held
+
+
+def test_an_amussel_held_at_the_dock_the_camera_faces_is_no_test_of_the_imu() -> None:
+    from swarmdock.services.fusion.imu_signs import is_bad
+
+    # a free cap that stayed put while the IMU says the aPad turned: the IMU is to blame
+    free, held_count = _held_amussel_check([], 0.0)
+    assert is_bad(str(free["kind"])), free
+    assert held_count == 0
+    # the camera faces dock 1 (pi/2), whose latch holds an aMussel: its detections are left out
+    held, held_count = _held_amussel_check([1], math.pi / 2 + 0.1)
+    assert held["kind"] == "too few frames" and held_count == 69, held
+    # an aMussel held at another dock is out of this camera's view: the check goes on
+    other, held_count = _held_amussel_check([3], math.pi / 2)
+    assert is_bad(str(other["kind"])) and held_count == 0, other
+
+
+def test_the_service_logs_a_bad_verdict_once_not_each_time_its_figures_change() -> None:
+    from swarmdock.services.fusion.imu_signs import VerdictNews
+
+    def report(kind: str, verdict: str) -> dict[str, object]:
+        return {"kind": kind, "verdict": verdict}
+
+    news = VerdictNews()
+    assert news.update(report("too few frames", "too few frames")) is None
+    assert news.update(report("ok", "ok")) is None  # nothing was wrong before
+    first = news.update(report("unexplained", "the IMU's log does not explain (0.50 px)"))
+    assert first == (
+        True,
+        "IMU check: the IMU's log does not explain (0.50 px) (fix the board's signs: README)",
+    )
+    # judged again with other figures: the same kind, nothing new to say
+    assert news.update(report("unexplained", "the IMU's log does not explain (0.52 px)")) is None
+    turned = news.update(report("turned: roll", "the IMU's roll looks turned: 3 px"))
+    assert turned is not None and turned[0] and "roll looks turned" in turned[1]
+    again = news.update(report("ok", "ok"))
+    assert again == (False, "IMU check: ok again")

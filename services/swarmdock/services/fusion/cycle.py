@@ -9,15 +9,19 @@ filter still predicts, discontinues and reports honestly when frames stop. Netwo
 Before fusing, the camera's wave pitch and roll (from the IMU at each frame's capture time) are
 undone, and each cycle's prediction is moved by the aPad's own turn since the cycle before (the
 IMU's yaw rate, integrated), so a coasting track stays on a cap that sweeps across the image.
-While idle, the service checks the IMU's signs against the detections' motion (``imu_signs``).
+While idle, the service checks the IMU's signs against the detections' motion (``imu_signs``),
+leaving out what the camera sees while it faces a dock that holds an aMussel: that one moves with
+the aPad, so its detections stay put while the IMU says the aPad turns and pitches.
 """
 
 from __future__ import annotations
 
 import collections
-from collections.abc import Sequence
+import math
+from collections.abc import Iterable, Sequence
 
 from swarmdock.schemas.messages import BoxNorm, Detection, WaterCondition
+from swarmdock.schemas.vehicle import DOCK_SPACING_RAD, dock_bearing_rad
 from swarmdock.services.fusion.filter import AttitudeHistory, Estimate, TrackingFilter, level_seen
 from swarmdock.services.fusion.imu_signs import ImuSignCheck
 
@@ -76,6 +80,11 @@ class FusionCycler:
         #: (source, capture, ex, ey, pan at arrival, usable) of the detections not yet checked
         self._imu_pending: list[tuple[str, int, float, float, float, bool]] = []
         self.pan_rad = 0.0
+        #: docks whose latch is not open (the dock boards'): an aMussel held there turns and
+        #: pitches with the aPad, so the camera facing it sees it stay put
+        self.held_docks: frozenset[int] = frozenset()
+        #: detections left out of the IMU's check because the camera faced such a dock
+        self.imu_check_held = 0
         self.compensated = 0
         self.last_t_ns: int | None = None
         self._close_at: list[int] = []
@@ -95,6 +104,19 @@ class FusionCycler:
 
     def pan(self, angle_rad: float) -> None:
         self.pan_rad = angle_rad
+
+    def docks_holding(self, docks: Iterable[int]) -> None:
+        """The docks whose latch is not open: what the camera sees facing one of them is the
+        aMussel held there (or nothing), never a test of the IMU."""
+        self.held_docks = frozenset(docks)
+
+    def facing_held_dock(self) -> bool:
+        """The camera's pan is nearer a holding dock's bearing than half the docks' spacing."""
+        for dock in self.held_docks:
+            off = self.pan_rad - dock_bearing_rad(dock)
+            if abs(math.atan2(math.sin(off), math.cos(off))) < DOCK_SPACING_RAD / 2:
+                return True
+        return False
 
     def level_of(self, d: Detection) -> tuple[float, float]:
         """The detection's (ex, ey) as the camera at its mount's tilt, without the waves' pitch
@@ -155,7 +177,9 @@ class FusionCycler:
         elif d.detected:
             self.filt.add(source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving)
         if self.imu_signs is not None:  # checked after the cycle (off the frame's path)
-            usable = d.detected and not d.pan_moving and not masked
+            held = d.detected and self.facing_held_dock()
+            self.imu_check_held += held
+            usable = d.detected and not d.pan_moving and not masked and not held
             entry = (source, d.capture_ns, d.ex_norm, d.ey_norm, self.pan_rad, usable)
             self._imu_pending.append(entry)
             if len(self._imu_pending) > _IMU_BACKLOG:  # never idle: the oldest go unchecked

@@ -95,7 +95,7 @@ def judge(pairs: list[PairOffsets]) -> dict[str, Any]:
     frames``, or what looks wrong."""
     out: dict[str, Any] = {"pairs": len(pairs), "wander_px": {}}
     if len(pairs) < MIN_PAIRS:
-        out["verdict"] = "too few frames"
+        out["verdict"] = out["kind"] = "too few frames"
         return out
     w = out["wander_px"]
     for k, (name, *_) in enumerate(VARIANTS):
@@ -118,25 +118,54 @@ def judge(pairs: list[PairOffsets]) -> dict[str, Any]:
     if wrong:
         worst = min(wrong, key=lambda axis: ratios[axis])
         turned, as_logged, _ = axes[worst]
+        out["kind"] = f"turned: {', '.join(wrong)}"
         out["verdict"] = (
             f"the IMU's {' and '.join(wrong)} {'looks' if len(wrong) == 1 else 'look'} turned: "
             f"the detections land {turned:.2f} px a frame off with the {worst}'s sign turned "
             f"against {as_logged:.2f} as logged"
         )
     elif w["without the IMU"] < BETTER_BY * logged:
+        out["kind"] = "unexplained"
         out["verdict"] = (
             f"the IMU's log does not explain the detections' motion ({logged:.2f} px a frame "
             f"with it, {w['without the IMU']:.2f} without): its times, the camera's "
             "calibration (focal_px, camera_tilt_rad) or its signs"
         )
     else:
-        out["verdict"] = "ok"
+        out["verdict"] = out["kind"] = "ok"
         if untold:
             out["verdict"] += (
                 f" (this recording cannot tell the {' or the '.join(untold)}'s sign: it moves "
                 "too little on it)"
             )
     return out
+
+
+def is_bad(kind: str) -> bool:
+    """A verdict ``kind`` that blames the IMU (a turned sign, or motion it does not explain)."""
+    return kind.startswith("turned") or kind == "unexplained"
+
+
+class VerdictNews:
+    """What a running service logs of its check: a warning when the verdict turns bad or
+    blames other axes, a line when it is ok again, and nothing while it stays the same kind.
+    The check is judged again every few pairs and each judgement's figures differ, so a line
+    per new verdict text was a warning every second."""
+
+    def __init__(self) -> None:
+        self.kind = ""
+
+    def update(self, report: dict[str, Any]) -> tuple[bool, str] | None:
+        """(a warning?, the line) when ``report``'s kind differs from the last one's."""
+        kind = str(report.get("kind", ""))
+        was, self.kind = self.kind, kind
+        if kind == was:
+            return None
+        if is_bad(kind):
+            return True, f"IMU check: {report['verdict']} (fix the board's signs: README)"
+        if kind == "ok" and is_bad(was):
+            return False, f"IMU check: {report['verdict']} again"
+        return None
 
 
 class ImuSignCheck:

@@ -13,6 +13,7 @@ from swarmdock.runtime.service import Runtime, ServiceSpec
 from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.config import FusionSettings, make_cycler
 from swarmdock.services.fusion.filter import Estimate
+from swarmdock.services.fusion.imu_signs import VerdictNews
 
 
 def track_message(rt: Runtime, est: Estimate) -> m.Track:
@@ -46,9 +47,12 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     )
     imu_in = bus.subscribe(m.ImuSample, k.imu(), latest_only=False, wakes=False)
     pan_in = bus.subscribe(m.PanState, k.pan_state(), latest_only=True, wakes=False)
+    # which docks hold an aMussel: the camera facing one sees it move with the aPad
+    charge_in = bus.subscribe(m.ChargeStatus, k.charge_status_all(), latest_only=False, wakes=False)
+    holding: dict[int, bool] = {}
     pub = bus.publisher(k.track(), latest_only=True, local_first=True)
     warned_at = -1e9
-    imu_verdict = ""
+    imu_news = VerdictNews()
     while not rt.stop.is_set():
         if not bus.wait(0.02):  # idle: the IMU's sign check, off the frame -> command path
             cycler.check_imu()
@@ -75,6 +79,11 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
         pan = pan_in.latest()
         if pan is not None:
             cycler.pan(pan.message.angle_rad)
+        charge = charge_in.take()
+        for c in charge:
+            holding[c.message.dock_index] = c.message.latch != m.LatchState.OPEN
+        if charge:
+            cycler.docks_holding(d for d, held in holding.items() if held)
         for inbox in detections_in:
             for got in inbox.take():
                 cycler.detection(got.message, now_ns=now_ns)
@@ -87,14 +96,14 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
             yaw_compensated=cycler.yaw_compensated,
             imu_implausible=cycler.imu_implausible,
             self_masked=cycler.masked,
+            imu_check_held=cycler.imu_check_held,
             scatter=filt.scatter_report(),
         )
         if cycler.imu_signs is not None:
             check = rt.detail["imu_check"] = cycler.imu_signs.report()
-            verdict = check["verdict"]
-            if verdict != imu_verdict and verdict.startswith("the IMU's"):
-                rt.log.warning(f"IMU check: {verdict} (fix the board's signs: README)")
-            imu_verdict = verdict
+            news = imu_news.update(check)
+            if news is not None:
+                (rt.log.warning if news[0] else rt.log.info)(news[1])
 
 
 SPEC = ServiceSpec(
