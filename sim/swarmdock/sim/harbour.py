@@ -449,6 +449,17 @@ class _Painter:
             )
 
 
+def _as_drawn(box: HarbourBox, ss: float) -> HarbourBox:
+    """A cap's box (:meth:`_Painter.cylinder`'s geometry) where its pixels are, in continuous
+    coordinates (a pixel spans [k, k + 1)): OpenCV draws a vertex at its pixel's centre, half a
+    painter's pixel right of and below the point (to stop 56 the labels sat that 0.25 px up and
+    left of the cap)."""
+    half = 0.5 / ss
+    return HarbourBox(
+        box.x_min + half, box.y_min + half, box.x_max + half, box.y_max + half, box.distance_m
+    )
+
+
 def _amussel(
     p: _Painter, rng: np.random.Generator, x: float, y: float, d: float
 ) -> HarbourBox | None:
@@ -745,7 +756,7 @@ def render_harbour(
     img = cv2.resize(big, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
     k1 = float(rng.uniform(-0.25, 0.02))  # mostly barrel
     out = _sensor(img, rng, frame_rng, k1)
-    moved = [_distort_box(b, cam.width_px, cam.height_px, k1) for b in boxes]
+    moved = [_distort_box(_as_drawn(b, painter.ss), cam.width_px, cam.height_px, k1) for b in boxes]
     keep = [
         b
         for b in moved

@@ -559,8 +559,12 @@ def _add_objects(
                     -1,
                     cv2.LINE_AA,
                 )
-            x0, y0 = poly[:, 0].min() / ss, poly[:, 1].min() / ss
-            x1, y1 = poly[:, 0].max() / ss, poly[:, 1].max() / ss
+            # the label where the cap is drawn: OpenCV puts an integer vertex at its pixel's
+            # centre, half a pixel (of the supersampled image) right of and below the point
+            # in continuous coordinates, where the pixel spans [k, k + 1) (to stop 56 the
+            # labels sat that 0.25 px up and left of the cap)
+            x0, y0 = (poly[:, 0].min() + 0.5) / ss, (poly[:, 1].min() + 0.5) / ss
+            x1, y1 = (poly[:, 0].max() + 0.5) / ss, (poly[:, 1].max() + 0.5) / ss
             if x1 > 0 and y1 > 0 and x0 < cam.width_px and y0 < cam.height_px:
                 boxes.append(
                     LakeBox(

@@ -572,15 +572,22 @@ class Renderer:
             )
         visible = 1.0
         y_top, y_bot = cy - ry, cy + ry
+        # the label where the rim's ellipse is drawn: OpenCV centres it on the pixel
+        # ``centre`` (continuous coordinates: that pixel spans [k, k + 1)) and fills ``axes``
+        # pixels either side (to stop 56 the label was the unrounded ellipse, ~0.5 px up and
+        # left of the drawing and off by up to half a pixel more in each frame); the waterline
+        # cut restores whole rows from ``cut`` down
+        drawn_top, drawn_bot = centre[1] - axes[1], centre[1] + axes[1] + 1
         if keep is not None and cut_y < y_bot:
             cut = int(np.clip(cut_y, y0, y1))
             img[cut:y1, x0:x1] = keep[cut - y0 :, :]
             visible = float(np.clip((cut_y - y_top) / max(1e-6, 2 * ry), 0, 1))
-            y_bot = max(y_top, cut_y)
+            drawn_bot = max(drawn_top, min(drawn_bot, cut))
         if visible <= 0.05:
             return None
-        bx0, bx1 = max(0.0, x - rx), min(float(self._w), x + rx)
-        by0, by1 = max(0.0, y_top), min(float(self._h), y_bot)
+        bx0 = max(0.0, float(centre[0] - axes[0]))
+        bx1 = min(float(self._w), float(centre[0] + axes[0] + 1))
+        by0, by1 = max(0.0, float(drawn_top)), min(float(self._h), float(drawn_bot))
         if bx1 - bx0 < 1 or by1 - by0 < 1:
             return None
         return self._truth(mus.amussel_id, (bx0, by0, bx1, by1), fwd, visible)
