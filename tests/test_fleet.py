@@ -130,6 +130,14 @@ def test_two_apads_dock_two_amussels_each_from_one_request_stream(tmp_path: Path
         assert len(set(docked[apad])) >= 2, out.getvalue()
         assert set(released[apad]) >= set(docked[apad]) - {docked[apad][-1]}
     assert s["double_claims"] == [] and s["double_docked"] == [] and s["unconfirmed"] == []
+    # each aPad's services say what they did: saw, found, tracked, moved
+    health: dict[str, dict[str, object]] = s["vehicles"]  # type: ignore[assignment]
+    for apad in ("apad1", "apad2"):
+        row = health[apad]
+        for k in ("camera.frames", "hue.found", "nn.found", "fusion.valid_cycles"):
+            assert isinstance(row[k], int) and row[k] > 0, (apad, row)
+        assert row["hue.frames"] >= row["hue.found"], row  # type: ignore[operator]
+        assert row["motion.turned_rad"] > 0.5 and row["motion.farthest_from_start_m"] > 0.5, row  # type: ignore[operator]
     # every docking was the world's truth, under the aPad whose broker said so
     seen = set(s["seen_docked"])  # type: ignore[call-overload]
     assert {f"{a}/{mid}" for a, mids in docked.items() for mid in mids} <= seen

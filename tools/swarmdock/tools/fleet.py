@@ -316,6 +316,36 @@ def _lost(tables: dict[str, dict[str, m.RequestEvent]]) -> list[str]:
     return sorted(set(lost))
 
 
+#: what each aPad's services say of their work, for the summary (and printed when a demo
+#: fails: which aPad saw nothing, tracked nothing or never moved)
+HEALTH: dict[str, tuple[str, ...]] = {
+    "camera": ("frames",),
+    "hue": ("frames", "found"),
+    "nn": ("frames", "found"),
+    "fusion": ("valid_cycles",),
+    "docking": ("phase",),
+    "motion": ("farthest_from_start_m", "turned_rad", "watchdog_tripped"),
+}
+
+
+def vehicle_health(bus: Any, fleet: Fleet, *, timeout_s: float = 3.0) -> dict[str, dict[str, Any]]:
+    """Each aPad's :data:`HEALTH` figures from its services' statuses (a service that does not
+    answer: ``None`` for its figures)."""
+    out: dict[str, dict[str, Any]] = {}
+    for vid in fleet.apads:
+        keys = Keys(fleet.shore.keys.namespace, vid)
+        row: dict[str, Any] = {}
+        for service, fields in HEALTH.items():
+            try:
+                st = bus.request(keys.service_status(service), m.ServiceStatus, timeout_s=timeout_s)
+                detail = st.detail
+            except SwarmdockError:
+                detail = {}
+            row.update({f"{service}.{f}": detail.get(f) for f in fields})
+        out[vid] = row
+    return out
+
+
 def run_fleet_demo(
     *,
     n_apads: int,
@@ -408,6 +438,12 @@ def run_fleet_demo(
             for st in truth.take():
                 ledger.on_status(st.message)
             logs = _wait_for_logs_at_shore(bus, fleet, ledger, timeout_s=30.0)
+            health = vehicle_health(bus, fleet)
+            if not ledger.done(fleet.apads, per_apad, release=True):
+                console.print("  each aPad's services at the end:")
+                for vid, row in health.items():
+                    figures = ", ".join(f"{k} {v}" for k, v in row.items())
+                    console.print(f"    {vid}: {figures}")
             # a request published a moment ago may not have reached every broker: ask again
             lost = _lost(_tables(bus, fleet))
             for _ in range(3):
@@ -432,6 +468,7 @@ def run_fleet_demo(
         **{k: v for k, v in asdict(ledger).items() if not k.startswith("_") and k != "seen_docked"},
         "unconfirmed": ledger.unconfirmed(),
         "datalogs": logs,
+        "vehicles": health,
         "requests_lost": lost,
         "seen_docked": sorted(f"{a}/{mid}" for a, mid in ledger.seen_docked),
         "wall_s": round(time.monotonic() - t0, 1),

@@ -53,6 +53,7 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
     pub = bus.publisher(k.track(), latest_only=True, local_first=True)
     warned_at = -1e9
     imu_news = VerdictNews()
+    valid_cycles = 0  # track cycles docking could steer by (the status': tracking at all?)
     while not rt.stop.is_set():
         if not bus.wait(0.02):  # idle: the IMU's sign check, off the frame -> command path
             cycler.check_imu()
@@ -89,9 +90,11 @@ def main(settings: FusionSettings, rt: Runtime) -> None:
                 cycler.detection(got.message, now_ns=now_ns)
         for est in cycler.due(rt.now_ns()):
             pub.put(track_message(rt, est))
+            valid_cycles += est.valid
         rt.detail.update(
             filt.counts,
             valid=filt.latest().valid if filt.history else False,
+            valid_cycles=valid_cycles,
             pitch_compensated=cycler.compensated,
             yaw_compensated=cycler.yaw_compensated,
             imu_implausible=cycler.imu_implausible,

@@ -17,6 +17,7 @@ def main(settings: HueSettings, rt: Runtime) -> None:
     ir = settings.mode == "ir"
     source = m.DetectionSource.IR if ir else m.DetectionSource.HUE
     pub = rt.bus.publisher(rt.keys.detection(source.value), latest_only=True, local_first=True)
+    found_frames = 0  # frames where it found a cap (the status': is it seeing anything?)
     for count, (header, image) in enumerate(
         frame_stream(rt, rt.keys.frame("ir" if ir else "rgb")), 1
     ):
@@ -32,7 +33,8 @@ def main(settings: HueSettings, rt: Runtime) -> None:
                 **detection_fields(source, header, found, time.perf_counter() - t0),
             )
         )
-        rt.detail["frames"] = count
+        found_frames += found is not None
+        rt.detail.update(frames=count, found=found_frames)
 
 
 SPEC = ServiceSpec(

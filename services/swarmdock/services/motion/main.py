@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 
 from pydantic import ValidationError
 
@@ -43,6 +44,10 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
     commander_seen = False
     last_reason = None
     last_imu_ns = last_gps_ns = -1
+    # did the aPad move at all (the status'): the farthest fix from the first (a path's length
+    # would add up the GPS's noise) and the yaw rate's magnitude integrated
+    farthest_m = turned_rad = 0.0
+    first_fix: tuple[float, float] | None = None
     driver.connect()
     try:
         for now_ns in rt.ticks(settings.rate_hz):
@@ -73,6 +78,8 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                 continue
             try:  # a reading the contract refuses is dropped with its reason, never fatal
                 if imu is not None and imu.stamp_ns != last_imu_ns:
+                    if 0 < imu.stamp_ns - last_imu_ns < 1_000_000_000:
+                        turned_rad += abs(imu.yaw_rate_radps) * (imu.stamp_ns - last_imu_ns) * 1e-9
                     last_imu_ns = imu.stamp_ns
                     fields = {k: v for k, v in dataclasses.asdict(imu).items() if k != "stamp_ns"}
                     imu_pub.put(m.ImuSample(**rt.stamp(imu.stamp_ns), **fields))
@@ -99,6 +106,11 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
                         )
                 if gps is not None and gps.stamp_ns != last_gps_ns:
                     last_gps_ns = gps.stamp_ns
+                    first_fix = first_fix or (gps.north_m, gps.east_m)
+                    farthest_m = max(
+                        farthest_m,
+                        math.hypot(gps.north_m - first_fix[0], gps.east_m - first_fix[1]),
+                    )
                     gps_pub.put(
                         m.GpsFix(
                             **rt.stamp(gps.stamp_ns),
@@ -111,7 +123,12 @@ def main(settings: MotionSettings, rt: Runtime) -> None:
             except ValidationError as exc:
                 rt.log.warning("motion reading rejected", extra={"fields": {"reason": str(exc)}})
                 rt.bus.counters.last_error = f"motion reading rejected: {exc}"
-            rt.detail.update(watchdog_tripped=watchdog.tripped, refused_commands=watchdog.refused)
+            rt.detail.update(
+                watchdog_tripped=watchdog.tripped,
+                refused_commands=watchdog.refused,
+                farthest_from_start_m=round(farthest_m, 2),
+                turned_rad=round(turned_rad, 2),
+            )
     finally:
         with contextlib.suppress(EdgeError):
             driver.send_speed_refs(0.0, 0.0, 0.0)  # leave the vehicle stopped

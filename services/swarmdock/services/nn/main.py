@@ -40,6 +40,7 @@ def main(settings: NnSettings, rt: Runtime) -> None:
         },
     )
     pub = rt.bus.publisher(rt.keys.detection("nn"), latest_only=True, local_first=True)
+    found_frames = 0  # frames where it found a cap (the status': is it seeing anything?)
     for count, (header, image) in enumerate(frame_stream(rt, rt.keys.frame("rgb")), 1):
         t0 = time.perf_counter()
         found = detector.detect(
@@ -56,8 +57,8 @@ def main(settings: NnSettings, rt: Runtime) -> None:
                 **detection_fields(m.DetectionSource.NN, header, found, time.perf_counter() - t0),
             )
         )
-        rt.detail["frames"] = count
-        rt.detail["persisted"] = detector.persisted
+        found_frames += found is not None
+        rt.detail.update(frames=count, found=found_frames, persisted=detector.persisted)
 
 
 SPEC = ServiceSpec(
