@@ -356,7 +356,7 @@ CATALOGUE: tuple[KeySpec, ...] = (
         _doc(_K.charge_status(0)).replace("/0/", "/<dock>/"),
         "ChargeStatus",
         "charger",
-        "docking, broker, dashboard",
+        "docking, fusion, broker, dashboard",
         Delivery.LATEST,
     ),
     KeySpec(

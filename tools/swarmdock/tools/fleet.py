@@ -328,7 +328,7 @@ HEALTH: dict[str, tuple[str, ...]] = {
 }
 
 
-def vehicle_health(bus: Any, fleet: Fleet, *, timeout_s: float = 3.0) -> dict[str, dict[str, Any]]:
+def vehicle_health(bus: Any, fleet: Fleet, *, timeout_s: float = 2.0) -> dict[str, dict[str, Any]]:
     """Each aPad's :data:`HEALTH` figures from its services' statuses (a service that does not
     answer: ``None`` for its figures)."""
     out: dict[str, dict[str, Any]] = {}
