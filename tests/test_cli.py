@@ -176,3 +176,37 @@ def test_up_on_wall_clocks_is_refused_where_it_cannot_hold() -> None:
     for extra in (["--speed", "2"], ["--real"], ["--apads", "2"]):
         out = swarmdock_cli("up", "--wall-clock", *extra)
         assert out.returncode == 2 and "--wall-clock" in out.stderr, (extra, out.stderr)
+
+
+def test_status_shows_what_each_service_says_of_its_work(router: str) -> None:
+    """A real fusion service on the router: ``status --detail`` prints its own figures under
+    its line (what the README's bring-up tells a user to check), ``--json`` all of it."""
+    import json
+    import subprocess
+    import sys
+
+    from .conftest import wait_for
+
+    fusion = subprocess.Popen(
+        [sys.executable, "-m", "swarmdock.tools", "fusion", "--connect", router, "--clock", "wall"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        assert wait_for(lambda: "fusion" in swarmdock_cli("status", "--connect", router).stdout, 30)
+        out = swarmdock_cli("status", "--connect", router, "--detail", "--service", "fusion")
+        assert out.returncode == 0, out.stderr
+        lines = out.stdout.splitlines()
+        assert lines[0].split()[:3] == ["apad1", "fusion", "running"], out.stdout
+        shown = {ln.split(":")[0].strip() for ln in lines[1:]}
+        assert {"valid_cycles", "imu_check", "imu_check_held", "cpus", "nice"} <= shown, shown
+        rows = json.loads(swarmdock_cli("status", "--connect", router, "--json").stdout)
+        assert [r["service"] for r in rows] == ["fusion"], rows
+        assert rows[0]["status"]["detail"]["valid_cycles"] == 0
+        # a service that is not alive: said on stderr, still exit 0 (the router answered)
+        none = swarmdock_cli("status", "--connect", router, "--service", "docking")
+        assert none.returncode == 0 and none.stdout == ""
+        assert "none of docking is alive" in none.stderr
+    finally:
+        fusion.terminate()
+        fusion.wait(timeout=10)

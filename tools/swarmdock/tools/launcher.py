@@ -784,18 +784,35 @@ def _fleet_up(args: argparse.Namespace, log: Any) -> int:
 def status_entry(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="swarmdock status",
-        description="List the live services of a swarm and ask each for its status. Exit 0 "
-        "when the router answered (even with no service alive), 1 when no router answers at "
-        "--connect.",
+        description="List the live services of a swarm and ask each for its status: one line "
+        "each (state, uptime, pid, messages rejected), with --detail what each says of its own "
+        "work (frames, caps found, valid track cycles, the IMU check, the mounting check, cpus "
+        "and nice, ...), with --json all of it as one JSON list. Exit 0 when the router "
+        "answered (even with no service alive), 1 when no router answers at --connect.",
     )
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     parser.add_argument("--namespace", default="swarmdock")
+    parser.add_argument(
+        "--service",
+        action="append",
+        metavar="NAME",
+        help="only this service (repeat for more); default: every live one",
+    )
+    parser.add_argument(
+        "--detail", action="store_true", help="each service's own figures under its line"
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="one JSON list: vehicle, service and the whole status reply (or the error)",
+    )
     args = parser.parse_args(argv)
     try:
         bus = connect(args.connect)
     except SwarmdockError as exc:
         print(f"swarmdock status: {exc} (is a vehicle up? `swarmdock up`)", file=sys.stderr)
         return 1
+    rows: list[dict[str, Any]] = []
     try:
         watch = bus.watch_alive(Keys(args.namespace).alive_all())
         time.sleep(0.5)  # liveliness history arrives asynchronously
@@ -804,7 +821,10 @@ def status_entry(argv: list[str]) -> int:
             try:
                 vehicle, service = keys.parse_alive(token)
             except KeyError_ as exc:
-                print(f"?          {token}: {exc}")
+                if not args.json:
+                    print(f"?          {token}: {exc}")
+                continue
+            if args.service and service not in args.service:
                 continue
             try:
                 st = bus.request(
@@ -812,14 +832,30 @@ def status_entry(argv: list[str]) -> int:
                     ServiceStatus,
                     timeout_s=1.0,
                 )
-                print(
-                    f"{vehicle:<10} {service:<10} {st.state.value:<9} up {st.uptime_s:7.1f} s  "
-                    f"pid {st.pid}  rejected {sum(st.rejected.values())}"
-                )
             except Exception as exc:
-                print(f"{vehicle:<10} {service:<10} alive, no status: {exc}")
+                rows.append({"vehicle": vehicle, "service": service, "error": str(exc)})
+                if not args.json:
+                    print(f"{vehicle:<10} {service:<10} alive, no status: {exc}")
+                continue
+            rows.append({"vehicle": vehicle, "service": service, "status": st.model_dump()})
+            if args.json:
+                continue
+            print(
+                f"{vehicle:<10} {service:<10} {st.state.value:<9} up {st.uptime_s:7.1f} s  "
+                f"pid {st.pid}  rejected {sum(st.rejected.values())}"
+            )
+            if args.detail:
+                if st.last_error:
+                    print(f"{'':21} last_error: {st.last_error}")
+                for k, v in sorted(st.detail.items()):
+                    shown = v if isinstance(v, str) else json.dumps(v, default=str)
+                    print(f"{'':21} {k}: {shown}")
+        if args.json:
+            print(json.dumps(rows, indent=2, default=str))
         if not watch.alive():
             print(f"no live services under {args.namespace!r} at {args.connect}", file=sys.stderr)
+        elif args.service and not rows:
+            print(f"none of {', '.join(args.service)} is alive at {args.connect}", file=sys.stderr)
     finally:
         bus.close()
     return 0
