@@ -22,7 +22,7 @@ from swarmdock.schemas.keys import Keys
 from swarmdock.tools import wiring as w
 from swarmdock.tools.launcher import free_port, sim_wiring
 
-from .conftest import heavy
+from .conftest import heavy, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["apad1-router", "apad2-router", "apad2-broker", "operator"] + [
@@ -210,6 +210,17 @@ def test_a_whole_vehicle_runs_secure_and_docks(certs: Path, tmp_path: Path) -> N
         for service in stack.services:  # each one answers its status through the ACL
             st = stack.bus.request(stack.keys.service_status(service), m.ServiceStatus, timeout_s=5)
             assert st.state == m.ServiceState.RUNNING
+
+        # the ACL lets the dock boards' status reach the fusion too (its IMU check leaves out
+        # the aMussel now held in front of the camera): no silently missing input
+        def held_left_out() -> int:
+            assert stack.bus is not None
+            st = stack.bus.request(
+                stack.keys.service_status("fusion"), m.ServiceStatus, timeout_s=5
+            )
+            return int(st.detail.get("imu_check_held", 0))
+
+        assert wait_for(lambda: held_left_out() > 0, 15)
 
 
 def test_secure_mode_names_missing_certificates(tmp_path: Path) -> None:
