@@ -707,14 +707,52 @@ def test_a_track_the_preferred_detector_stopped_seeing_lapses_though_they_once_a
     f.add("hue", k * CYCLE - 5 * MS, 0.6, -0.1)
     f.add("nn", k * CYCLE - 5 * MS, 0.61, -0.1)
     assert f.step(k * CYCLE).valid
-    # with the network silent (stopped, crashed) for ``solo_after_s``, hue alone has the track
+    # the network silent (stopped, crashed, starved): no evidence that it does not see the
+    # track, so hue keeps it; after ``solo_after_s`` hue holds it alone anyway (to stop 56 the
+    # track lapsed in between, from the sixth cycle to the twentieth)
     g = TrackingFilter(p)
     for k in range(1, 11):
         g.add("hue", k * CYCLE - 5 * MS, 0.5, 0.0)
         g.add("nn", k * CYCLE - 5 * MS, 0.51, 0.0)
         g.step(k * CYCLE)
     ests = feed(g, int(p.solo_after_s / 0.1) + 2, start=11, hue=(0.5, 0.0))
-    assert not ests[p.preferred_lapse_cycles + 1].valid and ests[-1].valid
+    assert all(e.valid for e in ests), [e.reason for e in ests]
+
+
+def test_a_network_that_looks_at_few_frames_does_not_lapse_a_track_it_sees() -> None:
+    # a loaded onboard computer: the network answers one frame in eight (its loop takes the
+    # latest frame), and finds the cap in each; hue answers every frame
+    p = FilterParams()
+    f = TrackingFilter(p)
+    ests = []
+    for k in range(1, 60):
+        f.add("hue", k * CYCLE - 5 * MS, 0.5, 0.0)
+        if k % 8 == 1:
+            f.add("nn", k * CYCLE - 5 * MS, 0.51, 0.0)
+        ests.append(f.step(k * CYCLE))
+    valid = [e.valid for e in ests]
+    assert all(valid[10:]), [e.reason for e in ests if not e.valid]
+
+
+def test_a_network_too_late_to_be_fused_does_not_hold_hues_track_invalid_for_ever() -> None:
+    # starved of the CPU, the network's answers come 1.5 s after their frames, beyond the
+    # replay window: none of them can be fused. It is as good as silent, so after
+    # ``solo_after_s`` the hue detector holds the track alone (to stop 56 the network counted as
+    # listening and the track waited for its corroboration for ever: "seen by one detector
+    # alone while the preferred one sees nothing there")
+    p = FilterParams()
+    f = TrackingFilter(p)
+    lag = 15  # cycles
+    ests = []
+    for k in range(1, 80):
+        f.add("hue", k * CYCLE - 5 * MS, 0.5, 0.0)
+        if k > lag:
+            f.add("nn", (k - lag) * CYCLE - 5 * MS, 0.51, 0.0)
+        ests.append(f.step(k * CYCLE))
+    assert f.counts["discarded_too_late"] > 0
+    first = next(i for i, e in enumerate(ests) if e.valid)
+    assert first * 0.1 <= p.solo_after_s + 1.0, [e.reason for e in ests[:first]]
+    assert all(e.valid for e in ests[first:]), [e.reason for e in ests[first:]]
 
 
 def test_an_outlier_is_gated_and_the_track_stays() -> None:

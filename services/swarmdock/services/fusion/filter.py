@@ -285,6 +285,7 @@ _State = tuple[
     bool,  # corroborated
     frozenset[str],  # fused_sources
     int,  # preferred_coast
+    int | None,  # preferred_seen_ns
     dict[str, Scatter],  # scatter
 ]
 
@@ -375,6 +376,8 @@ class TrackingFilter:
         self.fused_sources: frozenset[str] = frozenset()
         self.coast = 0  # cycles since a measurement was fused
         self.preferred_coast = 0  # cycles since the preferred detector's was
+        #: the cycle (capture time) in which the preferred detector's measurement was last fused
+        self.preferred_seen_ns: int | None = None
         self.ekf.x = np.zeros(4)
         self.ekf.P = np.eye(4)
 
@@ -385,7 +388,16 @@ class TrackingFilter:
 
     # --- input ------------------------------------------------------------------------------
     def heard_from(self, source: str, capture_ns: int) -> None:
-        """``source`` reported on the frame captured at ``capture_ns`` (a detection or none)."""
+        """``source`` reported on the frame captured at ``capture_ns`` (a detection or none),
+        in time to be fused. A report older than the replay window tells nothing of the track:
+        its detection would be discarded, so a detector that falls that far behind (starved of
+        the CPU) counts as silent, and after ``solo_after_s`` the other one holds a track alone.
+        Before, it counted as listening while none of its detections was fused, and the hue
+        detector's track waited for its corroboration for ever."""
+        if self.history and capture_ns <= self.history[-1].t_ns - int(
+            self.params.replay_window_s * 1e9
+        ):
+            return
         key = "hue" if source == "ir" else source
         self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
 
@@ -470,6 +482,7 @@ class TrackingFilter:
             self.corroborated,
             fused_sources,
             self.preferred_coast,
+            self.preferred_seen_ns,
             scatter,
         ) = first.before
         self.ekf.x, self.ekf.P = x.copy(), P.copy()
@@ -499,6 +512,7 @@ class TrackingFilter:
             self.corroborated,
             self.fused_sources,
             self.preferred_coast,
+            self.preferred_seen_ns,
             dict(self.scatter),
         )
         if self.initialised:
@@ -527,6 +541,8 @@ class TrackingFilter:
                 if s not in self.fused_sources:
                     self.fused_sources = self.fused_sources | {s}
             self.preferred_coast = 0 if seen else self.preferred_coast + 1
+            if seen:
+                self.preferred_seen_ns = cyc.t_ns
             self.last_z = z
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
@@ -647,13 +663,21 @@ class TrackingFilter:
 
     def _preferred_lapsed(self, t_ns: int) -> bool:
         """While both detectors report, the preferred one last saw this track more than
-        ``preferred_lapse_cycles`` ago: the other one holds it on something else."""
+        ``preferred_lapse_cycles`` ago, and it has looked at frames that far past its last
+        sighting and not seen it there: the other one holds it on something else. A preferred
+        detector that looks at fewer frames (slower, behind) is no evidence until it has looked;
+        before, a network answering one frame in six lapsed a track it saw in every one."""
         p = self.params
-        return (
+        if not (
             p.corroborate
             and self.preferred_coast > p.preferred_lapse_cycles
             and self._both_listening(t_ns)
-        )
+        ):
+            return False
+        seen, looked = self.preferred_seen_ns, self.heard.get(p.prefer_on_disagreement)
+        if seen is None or looked is None:
+            return True
+        return looked - seen >= (p.preferred_lapse_cycles - 0.5) * p.cycle_s * 1e9
 
     def _prefer(self, cands: list[tuple[Measurement, float]]) -> list[tuple[Measurement, float]]:
         """Of hue and network that disagree, the preferred one; the other, counted against its
