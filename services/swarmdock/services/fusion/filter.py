@@ -387,6 +387,12 @@ class TrackingFilter:
         return p.consecutive_turbulent if self.turbulent else p.consecutive_calm
 
     # --- input ------------------------------------------------------------------------------
+    def _beyond_replay_window(self, capture_ns: int) -> bool:
+        """A frame this old is past replaying: a measurement of it would be discarded."""
+        return bool(self.history) and capture_ns <= self.history[-1].t_ns - int(
+            self.params.replay_window_s * 1e9
+        )
+
     def heard_from(self, source: str, capture_ns: int) -> None:
         """``source`` reported on the frame captured at ``capture_ns`` (a detection or none),
         in time to be fused. A report older than the replay window tells nothing of the track:
@@ -394,9 +400,7 @@ class TrackingFilter:
         the CPU) counts as silent, and after ``solo_after_s`` the other one holds a track alone.
         Before, it counted as listening while none of its detections was fused, and the hue
         detector's track waited for its corroboration for ever."""
-        if self.history and capture_ns <= self.history[-1].t_ns - int(
-            self.params.replay_window_s * 1e9
-        ):
+        if self._beyond_replay_window(capture_ns):
             return
         key = "hue" if source == "ir" else source
         self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
@@ -430,8 +434,7 @@ class TrackingFilter:
             self.pending.append(meas)
             return ""
         # it belongs to a cycle already run: replay from there, if it is still in the window
-        oldest_ok = self.history[-1].t_ns - int(self.params.replay_window_s * 1e9)
-        if capture_ns <= oldest_ok or capture_ns <= self.history[0].t_ns - int(
+        if self._beyond_replay_window(capture_ns) or capture_ns <= self.history[0].t_ns - int(
             self.params.cycle_s * 1e9
         ):
             self.counts["discarded_too_late"] += 1
