@@ -123,6 +123,10 @@ COMMANDS: dict[str, Command] = {
     "eval-detector": Command(
         "swarmdock.tools.evaluate:entry", "evaluate a detector on a labelled dataset"
     ),
+    "eval-tracking": Command(
+        "swarmdock.tools.eval_tracking:entry",
+        "the fused track on short sequences made from labelled stills of any camera",
+    ),
     "eval-compare": Command(
         "swarmdock.tools.eval_compare:entry",
         "two eval-detector runs on the same frames, frame by frame (McNemar)",

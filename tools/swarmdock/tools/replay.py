@@ -43,7 +43,7 @@ import math
 import re
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -279,61 +279,126 @@ def replay(
         raise ToolError(f"{video}: cannot open as a video")
     fps = cap.get(cv2.CAP_PROP_FPS) or 10.0
     total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
-    hue = HueDetector(hue_params)
-    nn = StreamDetector(OnnxDetector(model, verifier=verifier), persist_frames)
-    fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
-    frames: list[dict[str, Any]] = []
-    with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task(f"replaying {video.name}", total=total)
-        index = 0
+
+    def read() -> Iterator[np.ndarray]:
         while True:
             ok, img = cap.read()
             if not ok:
-                break
-            image = np.asarray(img, np.uint8)
-            t_ns = frame_ns(index, fps)
-            h, w = image.shape[:2]
-            header = m.FrameHeader(
-                sender_id="replay/camera",
-                capture_ns=t_ns,
-                publish_ns=t_ns,
-                camera_id="replay",
-                seq=index,
-                channel="rgb",
-                encoding=m.ImageEncoding.BGR8,
-                width_px=w,
-                height_px=h,
+                return
+            yield np.asarray(img, np.uint8)
+
+    try:
+        with Progress(disable=not progress, transient=True) as bar:
+            task = bar.add_task(f"replaying {video.name}", total=total)
+            frames, counts = replay_frames(
+                read(),
+                fps,
                 mounting=mounting,
-                pan_angle_rad=0.0,
-                pan_moving=False,
-                dock_index=0,
-                source_index=index,
-                media_time_s=index / fps,
+                detectors=ReplayDetectors(
+                    model=model,
+                    verifier=verifier,
+                    persist_frames=persist_frames,
+                    hue_params=hue_params,
+                ),
+                condition=condition,
+                fusion=fusion,
+                imu=imu,
+                on_frame=on_frame,
+                detections=detections,
+                advance=lambda: bar.advance(task),
             )
-            stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
-            dets = {}
-            persisted = nn.persisted
-            for name, source, detect in (
-                ("hue", m.DetectionSource.HUE, partial(hue.detect, image, mounting)),
-                ("nn", m.DetectionSource.NN, partial(nn.detect, image, mounting, capture_ns=t_ns)),
-            ):
-                t0 = time.perf_counter()
-                found = detect()
-                fields = detection_fields(source, header, found, time.perf_counter() - t0)
-                dets[name] = m.Detection(**stamp, **fields)
-            if detections is not None:
-                detections.append(dets)
-            frames.append(fuser.frame(index, dets))
-            # the network's detection is a box its verifier doubted, on a vouched run
-            frames[-1]["nn_persisted"] = nn.persisted > persisted
-            if on_frame is not None:
-                on_frame(image, fps, frames[-1])
-            index += 1
-            bar.advance(task)
-    cap.release()
+    finally:
+        cap.release()
     if not frames:
         raise ToolError(f"{video}: no frames could be read")
-    return frames, fps, fuser.counts()
+    return frames, fps, counts
+
+
+class ReplayDetectors:
+    """The two detectors as the services run them (the network with its persistence), loaded
+    once and used for one frame sequence at a time (:meth:`fresh`: the persistence's memory
+    of the sequence before forgotten)."""
+
+    def __init__(
+        self,
+        *,
+        model: Path = SHIPPED_MODEL,
+        verifier: Path | None = SHIPPED_VERIFIER,
+        persist_frames: int = PERSIST_FRAMES,
+        hue_params: HueParams | None = None,
+    ) -> None:
+        self.hue = HueDetector(hue_params)
+        self._onnx = OnnxDetector(model, verifier=verifier)
+        self._persist_frames = persist_frames
+        self.nn = StreamDetector(self._onnx, persist_frames)
+
+    def fresh(self) -> ReplayDetectors:
+        """These detectors with nothing remembered of an earlier sequence (the hue detector
+        keeps nothing between frames; the network's persistence does)."""
+        self.nn = StreamDetector(self._onnx, self._persist_frames)
+        return self
+
+
+def replay_frames(
+    images: Iterable[np.ndarray],
+    fps: float,
+    *,
+    mounting: m.Mounting,
+    detectors: ReplayDetectors,
+    condition: m.WaterCondition = m.WaterCondition.CALM,
+    fusion: FusionSettings | None = None,
+    imu: list[ImuRow] | None = None,
+    on_frame: Callable[[np.ndarray, float, dict[str, Any]], None] | None = None,
+    detections: list[dict[str, m.Detection]] | None = None,
+    advance: Callable[[], object] | None = None,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """:func:`replay`'s work on any sequence of frames (BGR, as the camera gives them) at
+    ``fps``: each frame's entry, and the fusion's counts. ``advance``: called after each
+    frame (a progress bar)."""
+    hue, nn = detectors.hue, detectors.nn
+    fuser = FusionReplay(fps, fusion=fusion, imu=imu, condition=condition)
+    frames: list[dict[str, Any]] = []
+    for index, image in enumerate(images):
+        t_ns = frame_ns(index, fps)
+        h, w = image.shape[:2]
+        header = m.FrameHeader(
+            sender_id="replay/camera",
+            capture_ns=t_ns,
+            publish_ns=t_ns,
+            camera_id="replay",
+            seq=index,
+            channel="rgb",
+            encoding=m.ImageEncoding.BGR8,
+            width_px=w,
+            height_px=h,
+            mounting=mounting,
+            pan_angle_rad=0.0,
+            pan_moving=False,
+            dock_index=0,
+            source_index=index,
+            media_time_s=index / fps,
+        )
+        stamp: dict[str, Any] = {"sender_id": "replay", "capture_ns": t_ns, "publish_ns": t_ns}
+        dets = {}
+        persisted = nn.persisted
+        for name, source, detect in (
+            ("hue", m.DetectionSource.HUE, partial(hue.detect, image, mounting)),
+            ("nn", m.DetectionSource.NN, partial(nn.detect, image, mounting, capture_ns=t_ns)),
+        ):
+            t0 = time.perf_counter()
+            found = detect()
+            fields = detection_fields(source, header, found, time.perf_counter() - t0)
+            dets[name] = m.Detection(**stamp, **fields)
+        if detections is not None:
+            detections.append(dets)
+        frames.append(fuser.frame(index, dets))
+        # the network's detection is a box its verifier doubted, on a vouched run
+        frames[-1]["nn_persisted"] = nn.persisted > persisted
+        if on_frame is not None:
+            on_frame(image, fps, frames[-1])
+        if advance is not None:
+            advance()
+    return frames, fuser.counts()
 
 
 def refuse(
