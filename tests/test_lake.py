@@ -331,3 +331,34 @@ def test_round_balls_change_only_the_balls() -> None:
     frames = dataset.generate_lake(1, 3, progress=False, source="harbour", ball_share=0.25)
     with pytest.raises(ToolError, match="lake camera's"):
         next(iter(frames))
+
+
+def test_slabs_are_wide_flat_unlabelled_look_alikes(tmp_path: Path) -> None:
+    """The lake camera's floating boards and pucks (``slabs``): never labelled as caps, wide
+    and flat where drawn; 0 draws nothing (the frames of every set made before them); the
+    dataset tool takes them for lake stills only and records them."""
+    for seed in range(8):
+        plain = render_lake(np.random.default_rng(seed))
+        assert np.array_equal(plain[0], render_lake(np.random.default_rng(seed), slabs=0)[0])
+        _img, boxes = render_lake(np.random.default_rng(seed), n_caps=0, slabs=4)
+        assert boxes == []
+    from swarmdock.sim.lake import _cylinder
+
+    cam = LakeCamera(640, 480, 500.0, 1.0, 0.05, 0.0)
+    img = np.full((480, 640, 3), 0.5, np.float32)
+    colour = np.array([0.1, 0.2, 0.8], np.float32)
+    _cylinder(img, cam, 0.0, 4.0, -1.0, -1.0 + 0.03, 0.25, colour * 0.7, colour, 1, 1.0)
+    ys, xs = np.nonzero((img[..., 2] - img[..., 1]) > 0.2)
+    assert len(xs) > 100 and (xs.max() - xs.min() + 1) > 3 * (ys.max() - ys.min() + 1)
+    root = tmp_path / "slabs"
+    assert (
+        dataset.entry(
+            ["--source", "lake", "--out", str(root), "--count", "2", "--slabs", "3", "--quiet"]
+        )
+        == 0
+    )
+    assert json.loads((root / "swarmdock-dataset.json").read_text())["slabs"] == 3
+    with pytest.raises(SystemExit):
+        dataset.entry(
+            ["--source", "harbour", "--out", str(tmp_path / "h"), "--count", "2", "--slabs", "3"]
+        )

@@ -443,8 +443,14 @@ def _add_objects(
     n_caps: int,
     caps: Sequence[tuple[float, float]] = (),
     ball_share: float = 0.0,
+    slabs: int = 0,
 ) -> list[LakeBox]:
     """Distractors and aMussels, far to near; returns the caps' boxes (upright px).
+
+    ``slabs``: up to this many floating boards and pucks besides (0-``slabs``, a scene's draw):
+    red-brown to orange flat cylinders two to six times a cap's radius and a fraction of its
+    height, the look-alike the shipped network's card names (0: none and no draw for them, so
+    every frame is the one it was before they existed).
 
     ``ball_share``: the share of buoys drawn as round balls; the rest of the first half are
     squat drums, the second half cans with poles (0: every one of that half a drum, as the
@@ -475,6 +481,9 @@ def _add_objects(
         for _ in range(int(count)):
             d = float(np.exp(rng.uniform(math.log(lo), math.log(hi))))
             items.append((d, kind, d, float(rng.uniform(-0.7, 0.7)), own()))
+    for _ in range(int(rng.integers(0, slabs + 1)) if slabs else 0):
+        d = float(np.exp(rng.uniform(math.log(0.8), math.log(14.0))))
+        items.append((d, "slab", d, float(rng.uniform(-0.6, 0.6)), own()))
     items.sort(key=lambda it: -it[0])
     boxes = []
     lens_z = -cam.mast_m  # the water's height relative to the lens
@@ -613,6 +622,27 @@ def _add_objects(
                     ss,
                     sun_side,
                 )
+        elif kind == "slab":  # a floating board or puck: wide, thin, red-brown to orange
+            r = float(rng.uniform(0.12, 0.35))
+            top = _hsv_bgr(
+                float(rng.uniform(-12, 32)) % 360,
+                float(rng.uniform(0.45, 0.95)),
+                float(rng.uniform(0.3, 0.85)),
+            )
+            height = float(rng.uniform(0.012, 0.05))
+            _cylinder(
+                img,
+                cam,
+                x,
+                y,
+                lens_z,
+                lens_z + height,
+                r,
+                top * 0.7 * light,
+                top * light,
+                ss,
+                sun_side,
+            )
         elif kind == "boat":
             ln, hgt = float(rng.uniform(3, 10)), float(rng.uniform(0.5, 2))
             hull = (
@@ -821,9 +851,10 @@ def render_lake(
     frame_rng: np.random.Generator | None = None,
     wave_offset_m: tuple[float, float] = (0.0, 0.0),
     ball_share: float = 0.0,
+    slabs: int = 0,
 ) -> tuple[U8, list[LakeBox]]:
     """One random frame (upright BGR uint8) and its caps' boxes (``ball_share``: of the
-    buoys, drawn round: ``_add_objects``).
+    buoys, drawn round; ``slabs``: floating boards and pucks: ``_add_objects``).
 
     For a video, call it once per frame with a generator seeded the same each time (the same
     scene), the aMussels' (distance, bearing) in ``caps``, ``wave_offset_m`` moving the waves,
@@ -835,7 +866,7 @@ def render_lake(
     img = cv2.resize(bg, (cam.width_px * ss, cam.height_px * ss), interpolation=cv2.INTER_LINEAR)
     if n_caps is None:
         n_caps = int(rng.choice([0, 1, 1, 2, 3], p=[0.3, 0.35, 0.15, 0.12, 0.08]))
-    boxes = _add_objects(img, cam, look, rng, ss, n_caps, caps, ball_share)
+    boxes = _add_objects(img, cam, look, rng, ss, n_caps, caps, ball_share, slabs)
     _prongs(img, rng, ss)
     img = cv2.resize(img, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
     sx, sy, sz = cam.project((look.sun_dir * 1000)[None].astype(np.float32))

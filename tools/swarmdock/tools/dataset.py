@@ -143,16 +143,19 @@ def generate_lake(  # type: ignore[no-untyped-def]
     progress: bool = True,
     source: str = "lake",
     ball_share: float = 0.0,
+    slabs: int = 0,
 ):
     """Yield (frame, boxes, jpeg quality) from an upright renderer (``source``: the lake
     camera, ``swarmdock.sim.lake``, or the harbour camera, ``swarmdock.sim.harbour``), the
     frame turned to ``mounting`` (its raw orientation); ``ball_share``: the lake camera's
-    buoys drawn round (``render_lake``)."""
+    buoys drawn round, ``slabs``: its floating boards and pucks (``render_lake``)."""
     render = _UPRIGHT[source][0]
-    if ball_share:
+    if ball_share or slabs:
         if source != "lake":
-            raise ToolError(f"ball_share is the lake camera's, not the {source} camera's")
-        render = functools.partial(render, ball_share=ball_share)
+            raise ToolError(
+                f"ball_share and slabs are the lake camera's, not the {source} camera's"
+            )
+        render = functools.partial(render, ball_share=ball_share, slabs=slabs)
     rng = np.random.default_rng(seed)
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task(f"rendering {source} frames", total=count)
@@ -387,8 +390,10 @@ def write(
     progress: bool = True,
     source: str = "twin",
     mounting: m.Mounting = m.Mounting.UPRIGHT,
+    slabs: int = 0,
 ) -> int:
-    """Write a dataset; return the number of images written.
+    """Write a dataset; return the number of images written (``slabs``: the lake camera's
+    floating boards and pucks, up to this many a frame).
 
     VOC as LabelImg writes it (JPEGImages/, Annotations/, ImageSets/Main/{train,val,trainval,
     test}.txt and the per-class lists). YOLO as Ultralytics reads it (images/<split>/,
@@ -404,7 +409,9 @@ def write(
     frames = (
         generate(count, seed, progress=progress)
         if source == "twin"
-        else generate_lake(count, seed, mounting=mounting, progress=progress, source=source)
+        else generate_lake(
+            count, seed, mounting=mounting, progress=progress, source=source, slabs=slabs
+        )
     )
     for i, (raw, boxes, quality) in enumerate(frames):
         stem = f"{seed:06d}_{i:06d}"
@@ -431,7 +438,12 @@ def write(
             (ann_dir / f"{stem}.difficult").write_text(flags)
         splits[split].append(stem)
         present[stem] = any(not b.difficult for b in boxes)
-    info = {"source": source, "mounting": "cw90" if source == "twin" else mounting.value}
+    info: dict[str, object] = {
+        "source": source,
+        "mounting": "cw90" if source == "twin" else mounting.value,
+    }
+    if slabs:
+        info["slabs"] = slabs
     (out / INFO_FILE).write_text(json.dumps({**info, "seed": seed, "count": count}) + "\n")
     if fmt == "voc":
         write_voc_lists(out, splits, present)
@@ -590,10 +602,21 @@ def entry(argv: list[str]) -> int:
         "distance_m), the IMU's log (imu.csv) and the camera's calibration (vehicle.toml) "
         "instead of stills; `swarmdock replay` reads them all",
     )
+    parser.add_argument(
+        "--slabs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="lake source, stills: up to N floating boards and pucks a frame besides the other "
+        "distractors (red-brown to orange, wide and flat: the network's look-alikes; default 0, "
+        "the frames as before they existed)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.count <= 0:
         parser.error("--count must be positive")
+    if args.slabs < 0 or (args.slabs and (args.source != "lake" or args.video)):
+        parser.error("--slabs N: 0 or more, for --source lake stills")
     make_dir(parser, args.out, "--out")  # before any frame is rendered
     try:
         return _write(args, parser)
@@ -629,6 +652,7 @@ def _write(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         progress=not args.quiet,
         source=args.source,
         mounting=m.Mounting(args.mounting),
+        slabs=args.slabs,
     )
     print(f"wrote {n} images ({args.format}) to {args.out}", file=sys.stderr)
     return 0
