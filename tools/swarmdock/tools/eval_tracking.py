@@ -39,7 +39,7 @@ import json
 import math
 import statistics
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,7 +57,14 @@ from swarmdock.schemas.messages import Mounting, WaterCondition
 from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
-from swarmdock.tools.evaluate import WIDTH_BANDS_PX, add_mounting_option, centre_hits, mounting_of
+from swarmdock.tools.evaluate import (
+    DISTANCE_BANDS_M,
+    WIDTH_BANDS_PX,
+    add_mounting_option,
+    band_label,
+    centre_hits,
+    mounting_of,
+)
 from swarmdock.tools.replay import ReplayDetectors, replay_frames
 from swarmdock.tools.stats import wilson
 
@@ -98,8 +105,9 @@ class Shake:
         dx = self.sway_px * math.sin(2 * math.pi * self.sway_hz * t_s + p[0]) + jitter[0]
         dy = self.bob_px * math.sin(2 * math.pi * self.bob_hz * t_s + p[1]) + jitter[1]
         roll = self.roll_deg * math.sin(2 * math.pi * self.roll_hz * t_s + p[2])
-        a = cv2.getRotationMatrix2D((w / 2, h / 2), roll, 1.0)
-        a[:, 2] += (dx, dy)
+        a = np.asarray(cv2.getRotationMatrix2D((w / 2, h / 2), roll, 1.0), np.float64)
+        a[0, 2] += dx
+        a[1, 2] += dy
         return a
 
 
@@ -151,7 +159,7 @@ def sequence(
             ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
             if not ok:  # pragma: no cover - OpenCV encodes any 8-bit image
                 raise ToolError("OpenCV could not encode a frame as JPEG")
-            frame = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            frame = np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8)
         yield (
             np.ascontiguousarray(to_raw(frame, mounting)),
             [moved_box(b, a, raw_size, mounting) for b in boxes],
@@ -238,8 +246,11 @@ def score_still(
         out[f"{source}_on_cap"] = sum(
             1 for e in entries if _on_a_cap(e[source], boxes_at[e["frame"]], raw_size, mounting)
         )
-    widest = max(b.x_max - b.x_min for b in sample.boxes if not b.difficult)
-    out["width_px"] = round(float(widest), 1)
+    hard = [b for b in sample.boxes if not b.difficult]
+    # the nearest cap's width in the upright image, and its distance where the set records it
+    out["width_px"] = round(max(_upright_width(b, raw_size, mounting) for b in hard), 1)
+    distances = [b.distance_m for b in hard if b.distance_m is not None]
+    out["distance_m"] = min(distances) if len(distances) == len(hard) else None
     return out
 
 
@@ -253,11 +264,17 @@ def _rate(hits: int, n: int) -> dict[str, Any]:
     }
 
 
-def _band(width_px: float) -> str:
-    for lo, hi in WIDTH_BANDS_PX:
-        if lo <= width_px < hi:
-            return f"{lo:g}+ px" if math.isinf(hi) else f"{lo:g}-{hi:g} px"
-    return "other"
+def _upright_width(box: Box, raw_size: tuple[int, int], mounting: Mounting) -> float:
+    x0, _y0, x1, _y1 = imaging.raw_box_to_upright_px(
+        (box.x_min, box.y_min, box.x_max, box.y_max), raw_size[0], raw_size[1], mounting
+    )
+    return x1 - x0
+
+
+def _band(value: float, by_distance: bool) -> str:
+    """The still's band, as ``eval-detector`` labels them (by distance, else by width)."""
+    unit, bands = ("m", DISTANCE_BANDS_M) if by_distance else ("px", WIDTH_BANDS_PX)
+    return next((band_label(lo, hi, unit) for lo, hi in bands if lo <= value < hi), "other")
 
 
 def summarise(stills: list[dict[str, Any]], *, fps: float, within_s: float) -> dict[str, Any]:
@@ -266,9 +283,11 @@ def summarise(stills: list[dict[str, Any]], *, fps: float, within_s: float) -> d
     caps = [s for s in stills if s["kind"] == "cap"]
     acquired = [s for s in caps if s["acquire_s"] is not None]
     times = [s["acquire_s"] for s in acquired]
+    by_distance = bool(caps) and all(s["distance_m"] is not None for s in caps)
     bands: dict[str, dict[str, Any]] = {}
     for s in caps:
-        b = bands.setdefault(_band(s["width_px"]), {"stills": 0, "acquired": 0})
+        key = s["distance_m"] if by_distance else s["width_px"]
+        b = bands.setdefault(_band(key, by_distance), {"stills": 0, "acquired": 0})
         b["stills"] += 1
         b["acquired"] += s["acquire_s"] is not None
     frames = sum(s["frames"] for s in caps)
@@ -295,7 +314,7 @@ def summarise(stills: list[dict[str, Any]], *, fps: float, within_s: float) -> d
             src: (sum(s[f"{src}_on_cap"] for s in caps) / frames) if frames else None
             for src in ("hue", "nn")
         },
-        "bands": {"by": "width_px", **bands},
+        "bands": {"by": "distance_m" if by_distance else "width_px", **bands},
         "fps": fps,
     }
 
@@ -361,7 +380,7 @@ def print_results(results: list[dict[str, Any]]) -> None:
     table.add_column("")
     for r in results:
         table.add_column(f"{Path(r['dataset']).name}\n{r['domain']}, {r['mounting']}")
-    rows = [
+    rows: list[tuple[str, Callable[[dict[str, Any]], str]]] = [
         (
             "stills (empty / with a cap / difficult only)",
             lambda r: f"{r['empty_stills']} / {r['cap_stills']} / {r['difficult_only_stills']}",
@@ -385,6 +404,12 @@ def print_results(results: list[dict[str, Any]]) -> None:
             lambda r: "-" if r["acquire_s_median"] is None else f"{r['acquire_s_median']:.2f}",
         ),
         ("stills with a valid track elsewhere", lambda r: str(r["track_elsewhere_stills"])),
+        (
+            "acquired by the cap's band",
+            lambda r: "; ".join(
+                f"{k} {v['acquired']}/{v['stills']}" for k, v in r["bands"].items() if k != "by"
+            ),
+        ),
         (
             "frames with the cap found, hue / nn",
             lambda r: " / ".join(

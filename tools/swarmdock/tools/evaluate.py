@@ -201,7 +201,7 @@ DISTANCE_BANDS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, 10.0), (10.0, float("inf")))
 WIDTH_BANDS_PX = ((40.0, float("inf")), (15.0, 40.0), (6.0, 15.0), (0.0, 6.0))
 
 
-def _band_label(lo: float, hi: float, unit: str) -> str:
+def band_label(lo: float, hi: float, unit: str) -> str:
     return f"{lo:g}+ {unit}" if hi == float("inf") else f"{lo:g}-{hi:g} {unit}"
 
 
@@ -215,7 +215,7 @@ def band_metrics(results: list[FrameResult], *, decision_threshold: float) -> di
     out: dict[str, Any] = {"by": "distance_m" if by_distance else "width_px"}
     bands = DISTANCE_BANDS_M if by_distance else WIDTH_BANDS_PX
     for lo, hi in bands:
-        label = _band_label(lo, hi, "m" if by_distance else "px")
+        label = band_label(lo, hi, "m" if by_distance else "px")
         chosen = []
         for r in nonempty:
             hard = [b for b in r.sample.boxes if not b.difficult]
