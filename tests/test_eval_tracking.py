@@ -29,7 +29,7 @@ def _red_centre(raw: np.ndarray) -> tuple[float, float]:
 @pytest.mark.parametrize("mounting", [Mounting.UPRIGHT, Mounting.CW90])
 def test_the_moved_truth_follows_the_moved_image(mounting: Mounting) -> None:
     """Each frame's box sits where the frame's warp put the cap: the red disk's centroid in the
-    frame (measured, not computed) within 0.3 px of the moved box's centre, in 12 frames of a
+    frame (measured, not computed) within 0.1 px of the moved box's centre, in 12 frames of a
     camera that bobs, sways and rolls; for an upright and a sideways still."""
     up = np.full((480, 640, 3), (120, 110, 90), np.uint8)
     cx, cy, r = 430.0, 300.0, 14
@@ -50,7 +50,7 @@ def test_the_moved_truth_follows_the_moved_image(mounting: Mounting) -> None:
     ):
         mx, my = _red_centre(frame)
         bx, by = (moved.x_min + moved.x_max) / 2, (moved.y_min + moved.y_max) / 2
-        assert abs(mx - bx) < 0.3 and abs(my - by) < 0.3, (mx, my, bx, by)
+        assert abs(mx - bx) < 0.1 and abs(my - by) < 0.1, (mx, my, bx, by)
         moved_far = max(moved_far, abs(bx - (rb[0] + rb[2]) / 2) + abs(by - (rb[1] + rb[3]) / 2))
     assert moved_far > 2.0  # the camera did move the cap
 

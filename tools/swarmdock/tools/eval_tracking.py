@@ -118,9 +118,12 @@ def moved_box(box: Box, a: np.ndarray, raw_size: tuple[int, int], mounting: Moun
     x0, y0, x1, y1 = imaging.raw_box_to_upright_px(
         (box.x_min, box.y_min, box.x_max, box.y_max), w, h, mounting
     )
-    corners = np.array([[x0, y0, 1], [x1, y0, 1], [x0, y1, 1], [x1, y1, 1]], np.float64) @ a.T
-    ux0, uy0 = corners.min(axis=0)
-    ux1, uy1 = corners.max(axis=0)
+    # OpenCV's warp maps pixel centres, which sit at k + 0.5 in the boxes' continuous pixels
+    corners = np.array([[x0, y0, 1], [x1, y0, 1], [x0, y1, 1], [x1, y1, 1]], np.float64)
+    corners[:, :2] -= 0.5
+    moved = corners @ a.T + 0.5
+    ux0, uy0 = moved.min(axis=0)
+    ux1, uy1 = moved.max(axis=0)
     rx0, ry0, rx1, ry1 = imaging.upright_box_to_raw_px(
         (float(ux0), float(uy0), float(ux1), float(uy1)), w, h, mounting
     )
