@@ -103,6 +103,18 @@ def test_json_is_one_object(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     root = tmp_path / "twin"
     assert dataset.entry(["--out", str(root), "--count", "3", "--seed", "11"]) == 0
     capsys.readouterr()
-    assert eval_tracking.entry(["--dataset", str(root), "--frames", "4", "--json"]) == 0
+    videos = tmp_path / "videos"
+    argv = ["--dataset", str(root), "--frames", "4", "--json", "--videos", str(videos)]
+    assert eval_tracking.entry(argv) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["stills"] == 3 and doc["mounting"] == "cw90" and len(doc["per_still"]) == 3
+    # each sequence written as `replay` reads a recording: its frames, and its truth per frame
+    from swarmdock.tools.replay import read_truth, replay
+
+    for still in doc["per_still"]:
+        out = videos / "twin" / Path(still["image"]).stem
+        truth = read_truth(out / "truth.csv")
+        assert sorted(truth) == [0, 1, 2, 3]
+        assert all(t.visible == (still["kind"] == "cap") for t in truth.values())
+        frames, fps, _ = replay(out / "approach.avi", mounting=Mounting.CW90, progress=False)
+        assert len(frames) == 4 and fps == 10.0

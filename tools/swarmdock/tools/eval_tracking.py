@@ -189,6 +189,45 @@ def _on_a_cap(
     return any(centre_hits(point, b) for b in boxes)
 
 
+class SequenceWriter:
+    """A still's sequence as ``swarmdock replay`` reads a recording: ``approach.avi`` (MJPG,
+    the frames as the chain saw them, in the still's mounting) and ``truth.csv``
+    (``frame_index, visible, ex, ey``: the nearest cap not marked difficult, the widest in the
+    upright image; ``visible`` 0 where there is none)."""
+
+    def __init__(
+        self, out: Path, fps: float, raw_size: tuple[int, int], mounting: Mounting
+    ) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.video = out / "approach.avi"
+        self.truth = out / "truth.csv"
+        self._raw_size, self._mounting = raw_size, mounting
+        self._writer = cv2.VideoWriter(
+            str(self.video), cv2.VideoWriter.fourcc(*"MJPG"), fps, raw_size
+        )
+        if not self._writer.isOpened():
+            raise ToolError(f"{self.video}: OpenCV cannot write an MJPG video there")
+        self._rows = ["frame_index,visible,ex,ey"]
+
+    def add(self, frame: np.ndarray, boxes: list[Box]) -> None:
+        self._writer.write(frame)
+        hard = [b for b in boxes if not b.difficult]
+        k = len(self._rows) - 1
+        if not hard:
+            self._rows.append(f"{k},0,,")
+            return
+        w, h = self._raw_size
+        b = max(hard, key=lambda b: _upright_width(b, self._raw_size, self._mounting))
+        x0, y0, x1, y1 = imaging.raw_box_to_norm(
+            (b.x_min, b.y_min, b.x_max, b.y_max), w, h, self._mounting
+        )
+        self._rows.append(f"{k},1,{(x0 + x1) / 2:.6f},{(y0 + y1) / 2:.6f}")
+
+    def close(self) -> None:
+        self._writer.release()
+        self.truth.write_text("\n".join(self._rows) + "\n")
+
+
 def kind_of(sample: Sample) -> str:
     """``empty``, ``cap`` (a box not marked difficult) or ``difficult_only``."""
     if not sample.boxes:
@@ -207,13 +246,21 @@ def score_still(
     condition: WaterCondition,
     jpeg_quality: int | None,
     noise_std: float,
+    video_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """One still's sequence through the chain, and what it made of it."""
+    """One still's sequence through the chain, and what it made of it; with ``video_dir``,
+    the sequence also written there for ``swarmdock replay`` (:class:`SequenceWriter`)."""
     img = cv2.imread(str(sample.image_path))
     if img is None:
         raise ToolError(f"{sample.image_path}: cannot read image")
     raw_size = (img.shape[1], img.shape[0])
     boxes_at: list[list[Box]] = []
+
+    writer = (
+        SequenceWriter(video_dir / sample.image_path.stem, fps, raw_size, mounting)
+        if video_dir is not None
+        else None
+    )
 
     def images() -> Iterator[np.ndarray]:
         rng = np.random.default_rng(seed)
@@ -228,11 +275,17 @@ def score_still(
             jpeg_quality=jpeg_quality,
         ):
             boxes_at.append(boxes)
+            if writer is not None:
+                writer.add(frame, boxes)
             yield frame
 
-    entries, _counts = replay_frames(
-        images(), fps, mounting=mounting, detectors=detectors.fresh(), condition=condition
-    )
+    try:
+        entries, _counts = replay_frames(
+            images(), fps, mounting=mounting, detectors=detectors.fresh(), condition=condition
+        )
+    finally:
+        if writer is not None:
+            writer.close()
     kind = kind_of(sample)
     out: dict[str, Any] = {"image": sample.image_path.name, "kind": kind, "frames": len(entries)}
     valid = [e for e in entries if e["track_valid"]]
@@ -336,6 +389,7 @@ def evaluate_set(
     within_s: float,
     limit: int | None,
     progress: bool,
+    video_dir: Path | None = None,
 ) -> dict[str, Any]:
     samples = read(dataset)[:limit]
     if not samples:
@@ -355,6 +409,7 @@ def evaluate_set(
                     condition=condition,
                     jpeg_quality=jpeg_quality,
                     noise_std=noise_std,
+                    video_dir=video_dir,
                 )
             )
             bar.advance(task)
@@ -473,6 +528,13 @@ def entry(argv: list[str]) -> int:
         "--no-verifier", action="store_true", help="the network without its second look"
     )
     parser.add_argument("--limit", type=int, help="only the first N stills of each set")
+    parser.add_argument(
+        "--videos",
+        type=Path,
+        metavar="DIR",
+        help="also write each still's sequence there (DIR/<set>/<still>/approach.avi and "
+        "truth.csv), for `swarmdock replay --truth ... --rrd ...` to step through",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
     mountings = args.mounting or []
@@ -512,6 +574,7 @@ def entry(argv: list[str]) -> int:
                     within_s=args.within_s,
                     limit=args.limit,
                     progress=not args.json,
+                    video_dir=args.videos / path.name if args.videos else None,
                 )
             )
     except (SwarmdockError, ValueError, OSError) as exc:
