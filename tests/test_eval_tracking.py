@@ -68,12 +68,8 @@ def test_a_set_of_stills_through_the_chain(tmp_path: Path) -> None:
         root,
         ReplayDetectors(),
         Mounting.UPRIGHT,
-        frames=12,
-        fps=10.0,
-        seed=1,
-        condition=WaterCondition.TURBULENT,  # 3 frames in a row make a track
-        jpeg_quality=90,
-        noise_std=2.0,
+        # 3 frames in a row make a track in turbulent water
+        eval_tracking.Sequences(frames=12, seed=1, condition=WaterCondition.TURBULENT),
         within_s=2.0,
         limit=None,
         progress=False,

@@ -235,21 +235,30 @@ def kind_of(sample: Sample) -> str:
     return "cap" if any(not b.difficult for b in sample.boxes) else "difficult_only"
 
 
+@dataclass(frozen=True)
+class Sequences:
+    """How each still becomes a sequence, and how the filter takes it (the CLI's options)."""
+
+    frames: int = 30
+    fps: float = 10.0
+    seed: int = 0
+    condition: WaterCondition = WaterCondition.CALM
+    jpeg_quality: int | None = 90
+    noise_std: float = 2.0
+
+
 def score_still(
     sample: Sample,
     detectors: ReplayDetectors,
     mounting: Mounting,
-    *,
-    frames: int,
-    fps: float,
+    spec: Sequences,
     seed: int,
-    condition: WaterCondition,
-    jpeg_quality: int | None,
-    noise_std: float,
     video_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """One still's sequence through the chain, and what it made of it; with ``video_dir``,
-    the sequence also written there for ``swarmdock replay`` (:class:`SequenceWriter`)."""
+    """One still's sequence (its camera's motion seeded by ``seed``) through the chain, and
+    what it made of it; with ``video_dir``, the sequence also written there for ``swarmdock
+    replay`` (:class:`SequenceWriter`)."""
+    fps = spec.fps
     img = cv2.imread(str(sample.image_path))
     if img is None:
         raise ToolError(f"{sample.image_path}: cannot read image")
@@ -268,11 +277,11 @@ def score_still(
             img,
             sample.boxes,
             mounting,
-            frames=frames,
+            frames=spec.frames,
             fps=fps,
             rng=rng,
-            noise_std=noise_std,
-            jpeg_quality=jpeg_quality,
+            noise_std=spec.noise_std,
+            jpeg_quality=spec.jpeg_quality,
         ):
             boxes_at.append(boxes)
             if writer is not None:
@@ -281,7 +290,7 @@ def score_still(
 
     try:
         entries, _counts = replay_frames(
-            images(), fps, mounting=mounting, detectors=detectors.fresh(), condition=condition
+            images(), fps, mounting=mounting, detectors=detectors.fresh(), condition=spec.condition
         )
     finally:
         if writer is not None:
@@ -379,13 +388,8 @@ def evaluate_set(
     dataset: Path,
     detectors: ReplayDetectors,
     mounting: Mounting,
+    spec: Sequences,
     *,
-    frames: int,
-    fps: float,
-    seed: int,
-    condition: WaterCondition,
-    jpeg_quality: int | None,
-    noise_std: float,
     within_s: float,
     limit: int | None,
     progress: bool,
@@ -403,13 +407,9 @@ def evaluate_set(
                     sample,
                     detectors,
                     mounting,
-                    frames=frames,
-                    fps=fps,
-                    seed=seed * 100_003 + k,  # each still its own camera motion
-                    condition=condition,
-                    jpeg_quality=jpeg_quality,
-                    noise_std=noise_std,
-                    video_dir=video_dir,
+                    spec,
+                    spec.seed * 100_003 + k,  # each still its own camera motion
+                    video_dir,
                 )
             )
             bar.advance(task)
@@ -420,7 +420,7 @@ def evaluate_set(
         "domain": "in-domain" if own else "cross-domain",
         "source": str(meta.get("source", "other")),
         "mounting": mounting.value,
-        **summarise(stills, fps=fps, within_s=within_s),
+        **summarise(stills, fps=spec.fps, within_s=within_s),
         "per_still": stills,
     }
 
@@ -558,6 +558,14 @@ def entry(argv: list[str]) -> int:
             model=args.model or SHIPPED_MODEL,
             verifier=None if args.no_verifier else SHIPPED_VERIFIER,
         )
+        spec = Sequences(
+            frames=args.frames,
+            fps=args.fps,
+            seed=args.seed,
+            condition=WaterCondition(args.condition),
+            jpeg_quality=args.jpeg_quality or None,
+            noise_std=args.noise_std,
+        )
         for k, path in enumerate(args.dataset):
             mounting = mounting_of(k, mountings, read_info(path))
             results.append(
@@ -565,12 +573,7 @@ def entry(argv: list[str]) -> int:
                     path,
                     detectors,
                     mounting,
-                    frames=args.frames,
-                    fps=args.fps,
-                    seed=args.seed,
-                    condition=WaterCondition(args.condition),
-                    jpeg_quality=args.jpeg_quality or None,
-                    noise_std=args.noise_std,
+                    spec,
                     within_s=args.within_s,
                     limit=args.limit,
                     progress=not args.json,
