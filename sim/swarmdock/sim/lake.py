@@ -448,8 +448,8 @@ def _add_objects(
     """Distractors and aMussels, far to near; returns the caps' boxes (upright px).
 
     ``slabs``: up to this many floating boards and pucks besides (0-``slabs``, a scene's draw):
-    red-brown to orange flat cylinders two to six times a cap's radius and a fraction of its
-    height, the look-alike the shipped network's card names (0: none and no draw for them, so
+    red-brown to orange flat cylinders of 12-35 cm radius (a cap's is 4.5-7.5) and 1.2-5 cm
+    high, the look-alike the shipped network's card names (0: none and no draw for them, so
     every frame is the one it was before they existed).
 
     ``ball_share``: the share of buoys drawn as round balls; the rest of the first half are
