@@ -9,6 +9,7 @@ from swarmdock.schemas import messages as m
 from swarmdock.services.fusion.cycle import FusionCycler
 from swarmdock.services.fusion.filter import (
     CameraGeometry,
+    Estimate,
     TrackingFilter,
     fuse,
     hue_variance,
@@ -659,6 +660,37 @@ def test_a_track_of_the_other_detector_alone_waits_for_the_preferred_one() -> No
         g.add("nn", k * CYCLE - 5 * MS, 0.11, 0.01) if k == 7 else None
         est = g.step(k * CYCLE)
     assert est.valid and g.corroborated
+
+
+def test_a_lone_network_track_at_middling_scores_waits_while_hue_looks() -> None:
+    """The network alone on a look-alike (a red board) at 0.55 a frame, while hue looks at the
+    same frames and sees nothing there, makes no valid track (``solo_min_score``); at 0.8 it
+    does; with hue silent for ``solo_after_s`` it does at 0.55; once hue agrees, the scores
+    before no longer count; 0 turns the rule off."""
+
+    def run(
+        score: float, *, hue_looks: bool = True, agree_at: int | None = None, bar: float = 0.6
+    ) -> tuple[TrackingFilter, list[Estimate]]:
+        f = TrackingFilter(FilterParams(solo_min_score=bar))
+        ests = []
+        for k in range(1, 31):
+            t = k * CYCLE - 5 * MS
+            if hue_looks:
+                f.heard_from("hue", t)
+            if agree_at is not None and k >= agree_at:
+                f.add("hue", t, 0.2, -0.3)
+            f.add("nn", t, 0.2, -0.3, score=score)
+            ests.append(f.step(k * CYCLE))
+        return f, ests
+
+    _, ests = run(0.55)
+    assert not any(e.valid for e in ests)
+    assert "mean score 0.55" in ests[-1].reason
+    assert all(e.valid for e in run(0.8)[1][10:])
+    assert all(e.valid for e in run(0.55, hue_looks=False)[1][10:])
+    g, ests = run(0.55, agree_at=15)
+    assert not ests[13].valid and ests[-1].valid and g.corroborated
+    assert all(e.valid for e in run(0.55, bar=0.0)[1][10:])
 
 
 def test_a_track_of_the_other_detector_alone_yields_at_once_to_the_preferred_one() -> None:

@@ -175,7 +175,9 @@ class FusionCycler:
         if masked:
             self.masked += 1
         elif d.detected:
-            self.filt.add(source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving)
+            self.filt.add(
+                source, d.capture_ns, *self.level_of(d), pan_moving=d.pan_moving, score=d.score
+            )
         if self.imu_signs is not None:  # checked after the cycle (off the frame's path)
             held = d.detected and self.facing_held_dock()
             self.imu_check_held += held

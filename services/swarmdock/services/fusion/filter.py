@@ -267,6 +267,7 @@ class Measurement(NamedTuple):
     capture_ns: int
     ex_norm: float
     ey_norm: float
+    score: float | None = None  # the detector's confidence, where it gives one
 
 
 #: the filter's whole state before a cycle, to replay from there (one tuple: a cycle is a few
@@ -287,6 +288,7 @@ _State = tuple[
     int,  # preferred_coast
     int | None,  # preferred_seen_ns
     dict[str, Scatter],  # scatter
+    tuple[float, int],  # preferred_scores
 ]
 
 
@@ -378,6 +380,9 @@ class TrackingFilter:
         self.preferred_coast = 0  # cycles since the preferred detector's was
         #: the cycle (capture time) in which the preferred detector's measurement was last fused
         self.preferred_seen_ns: int | None = None
+        #: the sum and count of the preferred detector's scores fused into this track before
+        #: the detectors agreed on it (``solo_min_score``)
+        self.preferred_scores: tuple[float, int] = (0.0, 0)
         self.ekf.x = np.zeros(4)
         self.ekf.P = np.eye(4)
 
@@ -423,13 +428,15 @@ class TrackingFilter:
         ey_norm: float,
         *,
         pan_moving: bool = False,
+        score: float | None = None,
     ) -> str:
-        """Offer a detection; returns "" when taken, else why it was not."""
+        """Offer a detection (``score``: the detector's confidence in it, where it gives one);
+        returns "" when taken, else why it was not."""
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
             return "taken while the pan was moving"
         self.heard_from(source, capture_ns)
-        meas = Measurement(source, capture_ns, ex_norm, ey_norm)
+        meas = Measurement(source, capture_ns, ex_norm, ey_norm, score)
         if not self.history or capture_ns > self.history[-1].t_ns:
             self.pending.append(meas)
             return ""
@@ -487,6 +494,7 @@ class TrackingFilter:
             self.preferred_coast,
             self.preferred_seen_ns,
             scatter,
+            self.preferred_scores,
         ) = first.before
         self.ekf.x, self.ekf.P = x.copy(), P.copy()
         self.scatter = dict(scatter)
@@ -517,6 +525,7 @@ class TrackingFilter:
             self.preferred_coast,
             self.preferred_seen_ns,
             dict(self.scatter),
+            self.preferred_scores,
         )
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
@@ -526,7 +535,7 @@ class TrackingFilter:
         if cyc.yaw_change_rad and self.geometry is not None and self.scatter:
             g, yaw = self.geometry, cyc.yaw_change_rad
             self.scatter = {s: scatter_turned(sc, g, yaw) for s, sc in self.scatter.items()}
-        z, var, sources = self._combine(cyc.measurements)
+        z, var, sources, preferred_score = self._combine(cyc.measurements)
         cyc.sources = sources
         if z is not None:
             if not self.initialised:
@@ -546,6 +555,9 @@ class TrackingFilter:
             self.preferred_coast = 0 if seen else self.preferred_coast + 1
             if seen:
                 self.preferred_seen_ns = cyc.t_ns
+                if preferred_score is not None and not self.corroborated:
+                    total, n = self.preferred_scores
+                    self.preferred_scores = (total + preferred_score, n + 1)
             self.last_z = z
             self.last_measurement_ns = cyc.t_ns
             if self.consecutive >= self.required_consecutive:
@@ -664,6 +676,20 @@ class TrackingFilter:
         and has not agreed with it, is not valid (a red buoy for hue, a prong for the network)."""
         return self._tentative_of_the_other() and self._both_listening(t_ns)
 
+    def _weak_alone(self, t_ns: int) -> float | None:
+        """The mean score of a track the preferred detector built alone, while the other one
+        reports and has never agreed with it, when that mean is under ``solo_min_score``: a
+        look-alike the network keeps finding (a red board, a puck) at a middling score would
+        otherwise become the track. None when the rule does not apply."""
+        p = self.params
+        total, n = self.preferred_scores
+        if not (p.corroborate and p.solo_min_score > 0 and n and not self.corroborated):
+            return None
+        mean = total / n
+        if mean >= p.solo_min_score or not self._both_listening(t_ns):
+            return None
+        return mean
+
     def _preferred_lapsed(self, t_ns: int) -> bool:
         """While both detectors report, the preferred one last saw this track more than
         ``preferred_lapse_cycles`` ago, and it has looked at frames that far past its last
@@ -700,9 +726,10 @@ class TrackingFilter:
 
     def _combine(
         self, ms: list[Measurement]
-    ) -> tuple[tuple[float, float] | None, float, tuple[str, ...]]:
+    ) -> tuple[tuple[float, float] | None, float, tuple[str, ...], float | None]:
         """The cycle's measurement and variance: the three cases of SPEC (hue, nn, both), each
-        source gated against the track, weighted by its reliability, fused only if they agree."""
+        source gated against the track, weighted by its reliability, fused only if they agree;
+        with the sources fused and the preferred one's score, when it was one of them."""
         p = self.params
         hue: Measurement | None = None
         nn: Measurement | None = None
@@ -714,7 +741,7 @@ class TrackingFilter:
                 hue = m
         cands = [(m, self._variance(m)) for m in (hue, nn) if m is not None]
         if not cands:
-            return None, 0.0, ()
+            return None, 0.0, (), None
         if (
             self.initialised
             and p.corroborate
@@ -750,7 +777,7 @@ class TrackingFilter:
             elif not passed:
                 self.gated_run += 1
                 if self.gated_run < p.regate_cycles:
-                    return None, 0.0, ()
+                    return None, 0.0, (), None
                 self.counts["regates"] += 1  # the track lost its target: start over
                 self._reset_state()
             else:
@@ -764,10 +791,12 @@ class TrackingFilter:
                 self.corroborated = True
                 z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
                 self._note_scatter(h, n)
-                return z, var, (h.source, "nn")
+                preferred = n if p.prefer_on_disagreement == "nn" else h
+                return z, var, (h.source, "nn"), preferred.score
         m, v = cands[0]
         self._note_scatter(m)
-        return (m.ex_norm, m.ey_norm), v, (m.source,)
+        own = ("hue" if m.source == "ir" else m.source) == p.prefer_on_disagreement
+        return (m.ex_norm, m.ey_norm), v, (m.source,), m.score if own else None
 
     def _estimate(self, cyc: _Cycle) -> Estimate:
         ex, ey, vx, vy = self.ekf.x.tolist()  # floats at once, not numpy scalars one by one
@@ -786,6 +815,11 @@ class TrackingFilter:
             reason = f"no detection for {self.coast} cycles"
         elif self._needs_corroboration(cyc.t_ns):
             reason = "seen by one detector alone while the preferred one sees nothing there"
+        elif (weak := self._weak_alone(cyc.t_ns)) is not None:
+            reason = (
+                f"seen by the {self.params.prefer_on_disagreement} detector alone at a mean "
+                f"score {weak:.2f}, under solo_min_score {self.params.solo_min_score:g}"
+            )
         elif self._preferred_lapsed(cyc.t_ns):
             reason = (
                 f"the preferred detector ({self.params.prefer_on_disagreement}) has not seen "

@@ -81,3 +81,10 @@ class FilterParams(BaseModel):
     #: many cycles is not valid, however long ago they agreed on it: after the cap left the
     #: view, hue held the track on a red fender for 1.8 s of a harbour video (README)
     preferred_lapse_cycles: int = Field(default=5, ge=0)
+    #: while both detectors report, a track the preferred one built alone (the other never
+    #: agreed with it) is valid only when the preferred one's mean score on it reaches this
+    #: (0: off). The network's look-alikes on other cameras' water (a red board, a puck) make
+    #: tracks at middling scores in every frame; its lone tracks on caps score higher. Chosen
+    #: on the lake camera's stills (`eval-tracking`, stop 58): the lowest mean of a true lone
+    #: track there was 0.62, its two false tracks' 0.53 and 0.60
+    solo_min_score: float = Field(default=0.6, ge=0.0, le=1.0)
