@@ -21,7 +21,8 @@ network are averaged only when they agree, else the preferred source (the networ
 several cycles of gated-out measurements drop the track to re-acquire (at once, when only the
 other detector built it and the preferred one sees the target elsewhere); a track with no
 accepted detection for ``max_coast_cycles`` is not valid, nor one the preferred detector, while
-it reports, has not seen for ``preferred_lapse_cycles``. Each cycle's prediction moves with the
+it reports, has not seen for ``preferred_lapse_cycles``, nor one it built alone, while the other
+reports and never agreed, at a mean score under ``solo_min_score``. Each cycle's prediction moves with the
 aPad's own turn since the cycle before (from the IMU, given the camera's geometry). Pure numpy +
 filterpy, no Zenoh.
 """
