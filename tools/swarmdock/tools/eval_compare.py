@@ -43,8 +43,8 @@ from swarmdock.tools.stats import (
     ap_runs_difference,
     mcnemar,
     paired_ap_difference,
+    rate,
     rate_runs_difference,
-    wilson,
 )
 
 #: outcomes of a frame with a cap, and of an empty one (difficult-only frames count in neither)
@@ -149,11 +149,6 @@ def _split(
     return found_a, found_b, fired_a, fired_b
 
 
-def _rate(yes: int, n: int) -> dict[str, Any]:
-    low, high = wilson(yes, n)
-    return {"count": yes, "of": n, "rate": yes / n if n else 0.0, "rate_95ci": [low, high]}
-
-
 def verdict(p: Paired, *, what: str, good: bool) -> str:
     """One line on a paired split (``good``: more yes is better)."""
     if p.only_a == p.only_b:
@@ -175,14 +170,14 @@ def compare(a_path: Path, b_path: Path) -> list[dict[str, Any]]:
                 "dataset_b": rb["dataset"],
                 "mounting": ra.get("mounting"),
                 "caps_found": {
-                    "a": _rate(found.both + found.only_a, found.frames),
-                    "b": _rate(found.both + found.only_b, found.frames),
+                    "a": rate(found.both + found.only_a, found.frames),
+                    "b": rate(found.both + found.only_b, found.frames),
                     "paired": asdict(found),
                     "verdict": verdict(found, what="caps found", good=True),
                 },
                 "empty_frames_firing": {
-                    "a": _rate(fired.both + fired.only_a, fired.frames),
-                    "b": _rate(fired.both + fired.only_b, fired.frames),
+                    "a": rate(fired.both + fired.only_a, fired.frames),
+                    "b": rate(fired.both + fired.only_b, fired.frames),
                     "paired": asdict(fired),
                     "verdict": verdict(fired, what="empty frames firing", good=False),
                 },

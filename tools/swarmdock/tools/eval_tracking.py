@@ -54,6 +54,7 @@ from swarmdock.edge.mounting import to_raw, upright
 from swarmdock.schemas import imaging
 from swarmdock.schemas.errors import SwarmdockError
 from swarmdock.schemas.messages import Mounting, WaterCondition
+from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
 from swarmdock.tools.dataset import EVALUATION_ONLY, Box, Sample, read
 from swarmdock.tools.dataset import info as read_info
 from swarmdock.tools.errors import ToolError
@@ -66,7 +67,7 @@ from swarmdock.tools.evaluate import (
     mounting_of,
 )
 from swarmdock.tools.replay import ReplayDetectors, replay_frames
-from swarmdock.tools.stats import wilson
+from swarmdock.tools.stats import rate
 
 
 @dataclass(frozen=True)
@@ -319,16 +320,6 @@ def score_still(
     return out
 
 
-def _rate(hits: int, n: int) -> dict[str, Any]:
-    low, high = wilson(hits, n) if n else (0.0, 1.0)
-    return {
-        "count": hits,
-        "of": n,
-        "rate": hits / n if n else None,
-        "ci95": [round(low, 4), round(high, 4)],
-    }
-
-
 def _upright_width(box: Box, raw_size: tuple[int, int], mounting: Mounting) -> float:
     x0, _y0, x1, _y1 = imaging.raw_box_to_upright_px(
         (box.x_min, box.y_min, box.x_max, box.y_max), raw_size[0], raw_size[1], mounting
@@ -362,16 +353,16 @@ def summarise(stills: list[dict[str, Any]], *, fps: float, within_s: float) -> d
         "cap_stills": len(caps),
         "difficult_only_stills": sum(1 for s in stills if s["kind"] == "difficult_only"),
         # issue 12: no valid track while no cap is in view
-        "empty_with_valid_track": _rate(sum(1 for s in empty if s["valid_frames"]), len(empty)),
+        "empty_with_valid_track": rate(sum(1 for s in empty if s["valid_frames"]), len(empty)),
         "valid_frames_while_empty": sum(s["valid_frames"] for s in empty),
         "empty_frames": sum(s["frames"] for s in empty),
         "empty_claimed": {
             src: sum(1 for s in empty if s[f"{src}_frames"]) for src in ("hue", "nn")
         },
-        "acquired": _rate(len(acquired), len(caps)),
+        "acquired": rate(len(acquired), len(caps)),
         "acquired_within": {
             "s": within_s,
-            **_rate(sum(1 for t in times if t <= within_s), len(caps)),
+            **rate(sum(1 for t in times if t <= within_s), len(caps)),
         },
         "acquire_s_median": statistics.median(times) if times else None,
         "track_elsewhere_stills": sum(1 for s in caps if s["valid_elsewhere"]),
@@ -426,9 +417,9 @@ def evaluate_set(
 
 
 def _pct(r: dict[str, Any]) -> str:
-    if r["rate"] is None:
+    if not r["of"]:
         return "-"
-    lo, hi = r["ci95"]
+    lo, hi = r["rate_95ci"]
     return f"{r['count']}/{r['of']} ({100 * r['rate']:.1f} %, {100 * lo:.0f}-{100 * hi:.0f})"
 
 
@@ -552,8 +543,6 @@ def entry(argv: list[str]) -> int:
         parser.error("--limit must be at least 1")
     results = []
     try:
-        from swarmdock.services.nn.params import SHIPPED_MODEL, SHIPPED_VERIFIER
-
         detectors = ReplayDetectors(
             model=args.model or SHIPPED_MODEL,
             verifier=None if args.no_verifier else SHIPPED_VERIFIER,

@@ -46,6 +46,12 @@ class Paired:
         return self.both + self.only_a + self.only_b + self.neither
 
 
+def rate(yes: int, n: int) -> dict[str, Any]:
+    """``yes`` of ``n``, its rate (0 for none) and the rate's 95 % Wilson interval."""
+    low, high = wilson(yes, n)
+    return {"count": yes, "of": n, "rate": yes / n if n else 0.0, "rate_95ci": [low, high]}
+
+
 def mcnemar(a: list[bool], b: list[bool]) -> Paired:
     """The exact McNemar test (a binomial test on the frames where exactly one says yes)."""
     if len(a) != len(b):

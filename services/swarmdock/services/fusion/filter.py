@@ -263,6 +263,12 @@ def scatter_std(sc: Scatter) -> float | None:
     return sc[7] if sc[6] >= SCATTER_WARMUP else None
 
 
+def detector_of(source: str) -> str:
+    """The detector a source is: the IR channel is the hue detector's (its frame clock, its
+    corroboration), so the two count as one."""
+    return "hue" if source == "ir" else source
+
+
 class Measurement(NamedTuple):
     source: str  # hue | nn | ir
     capture_ns: int
@@ -408,7 +414,7 @@ class TrackingFilter:
         detector's track waited for its corroboration for ever."""
         if self._beyond_replay_window(capture_ns):
             return
-        key = "hue" if source == "ir" else source
+        key = detector_of(source)
         self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
 
     def _both_listening(self, t_ns: int) -> bool:
@@ -549,7 +555,7 @@ class TrackingFilter:
             self.coast = 0
             seen = False
             for s in sources:
-                s = "hue" if s == "ir" else s
+                s = detector_of(s)
                 seen = seen or s == p.prefer_on_disagreement
                 if s not in self.fused_sources:
                     self.fused_sources = self.fused_sources | {s}
@@ -766,10 +772,7 @@ class TrackingFilter:
             if (
                 not passed
                 and self._tentative_of_the_other()
-                and any(
-                    ("hue" if m.source == "ir" else m.source) == p.prefer_on_disagreement
-                    for m, _ in cands
-                )
+                and any(detector_of(m.source) == p.prefer_on_disagreement for m, _ in cands)
             ):
                 # a track the other detector alone built (hue on a buoy) yields at once to the
                 # preferred one's measurement elsewhere, without waiting out the regate cycles
@@ -796,7 +799,7 @@ class TrackingFilter:
                 return z, var, (h.source, "nn"), preferred.score
         m, v = cands[0]
         self._note_scatter(m)
-        own = ("hue" if m.source == "ir" else m.source) == p.prefer_on_disagreement
+        own = detector_of(m.source) == p.prefer_on_disagreement
         return (m.ex_norm, m.ey_norm), v, (m.source,), m.score if own else None
 
     def _estimate(self, cyc: _Cycle) -> Estimate:
