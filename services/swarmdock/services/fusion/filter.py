@@ -52,6 +52,20 @@ def _hx(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def constant_velocity(
+    dt_s: float, accel_noise: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """F and Q of the constant-velocity model on [ex, ey, vx, vy] over ``dt_s``, white
+    acceleration noise of intensity ``accel_noise`` on each axis."""
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt_s
+    Q1 = accel_noise * np.array([[dt_s**3 / 3, dt_s**2 / 2], [dt_s**2 / 2, dt_s]])
+    Q = np.zeros((4, 4))
+    Q[np.ix_([0, 2], [0, 2])] = Q1
+    Q[np.ix_([1, 3], [1, 3])] = Q1
+    return F, Q
+
+
 def hue_variance(ey_norm: float, params: FilterParams) -> float:
     """(10): 0.1 at the bottom of the image (close, trusted) to 1.1 at the top."""
     return params.hue_var_slope * (ey_norm + 1.0) + params.hue_var_offset
@@ -364,8 +378,11 @@ class TrackingFilter:
             1.0 / max(1, p.scatter_window),
             p.scatter_scale_max,
         )
-        #: how far back cycles are kept for a replay (ns; read every cycle)
+        #: how far back cycles are kept for a replay, how old a frame is past replaying, and
+        #: how long a detector may be silent and still count as listening (ns; read every cycle)
         self._history_ns = int((p.replay_window_s + p.cycle_s) * 1e9)
+        self._replay_ns = int(p.replay_window_s * 1e9)
+        self._listening_ns = p.solo_after_s * 1e9
         #: the newest capture time each source reported on (found or not): who is listening
         self.heard: dict[str, int] = {}
         self._fq: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # F, Q per cycle length
@@ -401,9 +418,8 @@ class TrackingFilter:
     # --- input ------------------------------------------------------------------------------
     def _beyond_replay_window(self, capture_ns: int) -> bool:
         """A frame this old is past replaying: a measurement of it would be discarded."""
-        return bool(self.history) and capture_ns <= self.history[-1].t_ns - int(
-            self.params.replay_window_s * 1e9
-        )
+        history = self.history
+        return bool(history) and capture_ns <= history[-1].t_ns - self._replay_ns
 
     def heard_from(self, source: str, capture_ns: int) -> None:
         """``source`` reported on the frame captured at ``capture_ns`` (a detection or none),
@@ -414,12 +430,12 @@ class TrackingFilter:
         detector's track waited for its corroboration for ever."""
         if self._beyond_replay_window(capture_ns):
             return
-        key = detector_of(source)
-        self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
+        key, heard = detector_of(source), self.heard
+        if capture_ns > heard.get(key, capture_ns - 1):
+            heard[key] = capture_ns
 
     def _both_listening(self, t_ns: int) -> bool:
-        window = self.params.solo_after_s * 1e9
-        heard = self.heard
+        window, heard = self._listening_ns, self.heard
         return (
             "hue" in heard
             and "nn" in heard
@@ -604,13 +620,7 @@ class TrackingFilter:
         cached = self._fq.get(dt)
         if cached is not None:
             return cached
-        q = self.params.accel_noise
-        F = np.eye(4)
-        F[0, 2] = F[1, 3] = dt
-        Q1 = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-        Q = np.zeros((4, 4))
-        Q[np.ix_([0, 2], [0, 2])] = Q1
-        Q[np.ix_([1, 3], [1, 3])] = Q1
+        F, Q = constant_velocity(dt, self.params.accel_noise)
         F.flags.writeable = Q.flags.writeable = False  # shared between cycles
         if len(self._fq) > 64:  # irregular cycles (replays, gaps): keep the cache small
             self._fq.clear()
@@ -762,11 +772,12 @@ class TrackingFilter:
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
             passed = []
+            confirmed = self.confirmed
             for c in cands:  # each candidate gated, and judged once the track is confirmed
                 ok = self._gate(c[0])
                 if ok:
                     passed.append(c)
-                if self.confirmed:
+                if confirmed:
                     self._judge(c[0].source, ok)
             self.counts["gated"] += len(cands) - len(passed)
             if (

@@ -211,33 +211,59 @@ def bench_nn_map(count: int) -> float:
     return float(r["map50"])
 
 
-def bench_fusion(cycles: int, repeats: int) -> dict[str, Any]:
+def bench_fusion(cycles: int, repeats: int, *, blocks: int = 10) -> dict[str, Any]:
+    """One fusion cycle (both sources fused, every heuristic, the replay bookkeeping) against
+    bare filterpy's predict + update of the filter it runs, fed as it feeds it: a 4-vector
+    state, the fusion's own F and Q for its 0.1 s cycle, one 2-D measurement and its R. Each of ``repeats`` runs times
+    ``cycles`` of each in ``blocks`` alternating blocks, so that the machine's drift (this VM's
+    speed wanders by 10-30 % from minute to minute) weighs on both alike.
+
+    Before stop 59 the baseline ran ``cycles`` of its own after the fusion's, on filterpy's
+    default column state: with a flat measurement its state broadcast to 4 x 2 from the first
+    update on, and its R was a new identity matrix scaled each cycle (np.eye: ~1.5 us of the
+    baseline's ~25 that was not filterpy's work). Same machine, same day: old 2.04-2.25x in
+    six runs, this 2.23-2.30x in eight."""
     from filterpy.kalman import ExtendedKalmanFilter
 
-    from swarmdock.services.fusion.filter import TrackingFilter
+    from swarmdock.services.fusion.filter import TrackingFilter, constant_velocity
+    from swarmdock.services.fusion.params import FilterParams
 
-    ours, base = [], []
+    p = FilterParams()
+    F, Q = constant_velocity(p.cycle_s, p.accel_noise)
     H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+    # the measurement's variance changes every cycle: R is made every cycle, as fusion makes it
+    z, eye2, var = np.array([0.1, -0.2]), np.eye(2), 0.05
+    per_block = max(1, cycles // blocks)
+    ours, base = [], []
     for _ in range(repeats):
-        f = TrackingFilter()
-        t0 = time.perf_counter()
-        for k in range(1, cycles + 1):
-            t = k * 100_000_000
-            f.add("hue", t - 1000, 0.1, -0.2)
-            f.add("nn", t - 1000, 0.12, -0.21)
-            f.step(t)
-        ours.append((time.perf_counter() - t0) / cycles * 1e6)
+        f = TrackingFilter(p)
         ekf = ExtendedKalmanFilter(4, 2)
-        ekf.F = np.eye(4)
-        ekf.Q = np.eye(4) * 1e-3
-        z = np.array([0.1, -0.2])
-        t0 = time.perf_counter()
-        for _k in range(cycles):
-            ekf.predict()
-            ekf.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=np.eye(2) * 0.1)
-        base.append((time.perf_counter() - t0) / cycles * 1e6)
+        ekf.x, ekf.P, ekf.F, ekf.Q = np.zeros(4), np.eye(4), F, Q
+        k, ours_s, base_s = 0, 0.0, 0.0
+        for _b in range(blocks):
+            t0 = time.perf_counter()
+            for _ in range(per_block):
+                k += 1
+                t = k * 100_000_000
+                f.add("hue", t - 1000, 0.1, -0.2)
+                f.add("nn", t - 1000, 0.12, -0.21)
+                f.step(t)
+            t1 = time.perf_counter()
+            for _ in range(per_block):
+                ekf.predict()
+                ekf.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=eye2 * var)
+            t2 = time.perf_counter()
+            ours_s, base_s = ours_s + (t1 - t0), base_s + (t2 - t1)
+        n = per_block * blocks
+        ours.append(ours_s / n * 1e6)
+        base.append(base_s / n * 1e6)
     return metric(
-        ours, "us/cycle", base, higher_is_better=False, note="both sources fused, all heuristics"
+        ours,
+        "us/cycle",
+        base,
+        higher_is_better=False,
+        note="both sources fused, all heuristics; baseline: bare filterpy predict + update of "
+        "the same filter, in alternating blocks",
     )
 
 
