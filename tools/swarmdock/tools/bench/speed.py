@@ -211,34 +211,48 @@ def bench_nn_map(count: int) -> float:
     return float(r["map50"])
 
 
+def bare_filter() -> tuple[Any, Callable[[], None]]:
+    """Bare filterpy running the filter fusion runs, fed as fusion feeds it (a 4-vector state,
+    the fusion's own F and Q for its cycle, one 2-D measurement and its R made each cycle): the
+    EKF and one cycle of it (predict + update). :func:`bench_fusion`'s baseline."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from swarmdock.services.fusion.filter import constant_velocity
+    from swarmdock.services.fusion.params import FilterParams
+
+    p = FilterParams()
+    ekf = ExtendedKalmanFilter(4, 2)
+    F, Q = constant_velocity(p.cycle_s, p.accel_noise)
+    ekf.x, ekf.P, ekf.F, ekf.Q = np.zeros(4), np.eye(4), F, Q
+    H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+    # the measurement's variance changes every cycle: R is made every cycle, as fusion makes it
+    z, eye2, var = np.array([0.1, -0.2]), np.eye(2), 0.05
+
+    def cycle() -> None:
+        ekf.predict()
+        ekf.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=eye2 * var)
+
+    return ekf, cycle
+
+
 def bench_fusion(cycles: int, repeats: int, *, blocks: int = 10) -> dict[str, Any]:
     """One fusion cycle (both sources fused, every heuristic, the replay bookkeeping) against
-    bare filterpy's predict + update of the filter it runs, fed as it feeds it: a 4-vector
-    state, the fusion's own F and Q for its 0.1 s cycle, one 2-D measurement and its R. Each of ``repeats`` runs times
-    ``cycles`` of each in ``blocks`` alternating blocks, so that the machine's drift (this VM's
-    speed wanders by 10-30 % from minute to minute) weighs on both alike.
+    :func:`bare_filter`'s predict + update. Each of ``repeats`` runs times ``cycles`` of each in
+    ``blocks`` alternating blocks, so that the machine's drift (this VM's speed wanders by
+    10-30 % from minute to minute) weighs on both alike.
 
     Before stop 59 the baseline ran ``cycles`` of its own after the fusion's, on filterpy's
     default column state: with a flat measurement its state broadcast to 4 x 2 from the first
     update on, and its R was a new identity matrix scaled each cycle (np.eye: ~1.5 us of the
     baseline's ~25 that was not filterpy's work). Same machine, same day: old 2.04-2.25x in
     six runs, this 2.23-2.30x in eight."""
-    from filterpy.kalman import ExtendedKalmanFilter
+    from swarmdock.services.fusion.filter import TrackingFilter
 
-    from swarmdock.services.fusion.filter import TrackingFilter, constant_velocity
-    from swarmdock.services.fusion.params import FilterParams
-
-    p = FilterParams()
-    F, Q = constant_velocity(p.cycle_s, p.accel_noise)
-    H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
-    # the measurement's variance changes every cycle: R is made every cycle, as fusion makes it
-    z, eye2, var = np.array([0.1, -0.2]), np.eye(2), 0.05
     per_block = max(1, cycles // blocks)
     ours, base = [], []
     for _ in range(repeats):
-        f = TrackingFilter(p)
-        ekf = ExtendedKalmanFilter(4, 2)
-        ekf.x, ekf.P, ekf.F, ekf.Q = np.zeros(4), np.eye(4), F, Q
+        f = TrackingFilter()
+        _ekf, bare_cycle = bare_filter()
         k, ours_s, base_s = 0, 0.0, 0.0
         for _b in range(blocks):
             t0 = time.perf_counter()
@@ -250,8 +264,7 @@ def bench_fusion(cycles: int, repeats: int, *, blocks: int = 10) -> dict[str, An
                 f.step(t)
             t1 = time.perf_counter()
             for _ in range(per_block):
-                ekf.predict()
-                ekf.update(z, HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=eye2 * var)
+                bare_cycle()
             t2 = time.perf_counter()
             ours_s, base_s = ours_s + (t1 - t0), base_s + (t2 - t1)
         n = per_block * blocks
