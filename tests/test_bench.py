@@ -152,6 +152,26 @@ def test_frame_to_command_pairs_each_frame_with_its_first_command_only() -> None
     assert lat_ns == pytest.approx([3.5, 3.0]) and before_ns == 0
 
 
+def test_the_fusion_benchmarks_baseline_is_the_filter_fusion_runs() -> None:
+    """Bare filterpy, as fusion_cycle_us compares with it, runs fusion's own filter: its state
+    stays a 4-vector that follows the measurement (before stop 59 it broadcast to 4 x 2 from
+    its first update), with the F and Q fusion's filter uses for its cycle."""
+    import numpy as np
+
+    from swarmdock.services.fusion.filter import TrackingFilter
+    from swarmdock.tools.bench.speed import bare_filter
+
+    ekf, cycle = bare_filter()
+    for _ in range(60):
+        cycle()
+    assert ekf.x.shape == (4,)
+    assert np.allclose(ekf.x[:2], [0.1, -0.2], atol=1e-6)
+    assert np.allclose(ekf.x[2:], 0.0, atol=1e-6)  # a target at rest
+    fusion = TrackingFilter()
+    F, Q = fusion._transition(round(fusion.params.cycle_s, 6))
+    assert np.array_equal(ekf.F, F) and np.array_equal(ekf.Q, Q)
+
+
 def test_monte_carlo_summary_bands() -> None:
     trials = [
         Trial(0, 1, "calm", 4.5, 0, "docked", 30.0, 0, ""),
