@@ -244,8 +244,8 @@ def bench_fusion(cycles: int, repeats: int, *, blocks: int = 10) -> dict[str, An
     Before stop 59 the baseline ran ``cycles`` of its own after the fusion's, on filterpy's
     default column state: with a flat measurement its state broadcast to 4 x 2 from the first
     update on, and its R was a new identity matrix scaled each cycle (np.eye: ~1.5 us of the
-    baseline's ~25 that was not filterpy's work). Same machine, same day: old 2.04-2.25x in
-    six runs, this 2.23-2.30x in eight."""
+    baseline's ~25 that was not filterpy's work). Four runs of each alternating: the old
+    2.06-2.10x, this 2.16-2.22x."""
     from swarmdock.services.fusion.filter import TrackingFilter
 
     per_block = max(1, cycles // blocks)
