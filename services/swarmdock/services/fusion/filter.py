@@ -430,9 +430,8 @@ class TrackingFilter:
         detector's track waited for its corroboration for ever."""
         if self._beyond_replay_window(capture_ns):
             return
-        key, heard = detector_of(source), self.heard
-        if capture_ns > heard.get(key, capture_ns - 1):
-            heard[key] = capture_ns
+        key = detector_of(source)
+        self.heard[key] = max(capture_ns, self.heard.get(key, capture_ns))
 
     def _both_listening(self, t_ns: int) -> bool:
         window, heard = self._listening_ns, self.heard
@@ -772,12 +771,11 @@ class TrackingFilter:
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
             passed = []
-            confirmed = self.confirmed
             for c in cands:  # each candidate gated, and judged once the track is confirmed
                 ok = self._gate(c[0])
                 if ok:
                     passed.append(c)
-                if confirmed:
+                if self.confirmed:
                     self._judge(c[0].source, ok)
             self.counts["gated"] += len(cands) - len(passed)
             if (
