@@ -217,14 +217,13 @@ def bare_filter() -> tuple[Any, Callable[[], None]]:
     EKF and one cycle of it (predict + update). :func:`bench_fusion`'s baseline."""
     from filterpy.kalman import ExtendedKalmanFilter
 
-    from swarmdock.services.fusion.filter import constant_velocity
+    from swarmdock.services.fusion.filter import H, constant_velocity
     from swarmdock.services.fusion.params import FilterParams
 
     p = FilterParams()
     ekf = ExtendedKalmanFilter(4, 2)
     F, Q = constant_velocity(p.cycle_s, p.accel_noise)
     ekf.x, ekf.P, ekf.F, ekf.Q = np.zeros(4), np.eye(4), F, Q
-    H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
     # the measurement's variance changes every cycle: R is made every cycle, as fusion makes it
     z, eye2, var = np.array([0.1, -0.2]), np.eye(2), 0.05
 
@@ -244,8 +243,7 @@ def bench_fusion(cycles: int, repeats: int, *, blocks: int = 10) -> dict[str, An
     Before stop 59 the baseline ran ``cycles`` of its own after the fusion's, on filterpy's
     default column state: with a flat measurement its state broadcast to 4 x 2 from the first
     update on, and its R was a new identity matrix scaled each cycle (np.eye: ~1.5 us of the
-    baseline's ~25 that was not filterpy's work). Four runs of each alternating: the old
-    2.06-2.10x, this 2.16-2.22x."""
+    baseline's ~25 that was not filterpy's work; figures: the speed record, "Stop 59")."""
     from swarmdock.services.fusion.filter import TrackingFilter
 
     per_block = max(1, cycles // blocks)
