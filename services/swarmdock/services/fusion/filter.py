@@ -323,6 +323,11 @@ class _Cycle:
     yaw_change_rad: float = 0.0
 
 
+#: a NamedTuple made without its generated ``__new__`` (a Python frame: 0.3 us a tuple, against
+#: 0.12), for the tuples made every cycle
+_new_tuple = tuple.__new__
+
+
 class Estimate(NamedTuple):  # a NamedTuple: made every cycle, a third the cost of a dataclass
     t_ns: int
     valid: bool
@@ -353,6 +358,7 @@ class TrackingFilter:
         self.ekf = ExtendedKalmanFilter(dim_x=4, dim_z=2)
         self.history: list[_Cycle] = []
         self.pending: list[Measurement] = []  # newer than the last cycle
+        self._pending_newest_ns = -1  # the newest capture time in it (-1: none)
         self.counts = {
             "ignored_pan_moving": 0,
             "discarded_too_late": 0,
@@ -457,10 +463,18 @@ class TrackingFilter:
         if pan_moving:
             self.counts["ignored_pan_moving"] += 1
             return "taken while the pan was moving"
-        self.heard_from(source, capture_ns)
-        meas = Measurement(source, capture_ns, ex_norm, ey_norm, score)
-        if not self.history or capture_ns > self.history[-1].t_ns:
+        history = self.history
+        last_ns = history[-1].t_ns if history else None
+        # heard_from, inline: every detection of every frame comes here
+        if last_ns is None or capture_ns > last_ns - self._replay_ns:
+            key, heard = "hue" if source == "ir" else source, self.heard
+            if capture_ns > heard.get(key, capture_ns - 1):
+                heard[key] = capture_ns
+        meas = _new_tuple(Measurement, (source, capture_ns, ex_norm, ey_norm, score))
+        if last_ns is None or capture_ns > last_ns:
             self.pending.append(meas)
+            if capture_ns > self._pending_newest_ns:
+                self._pending_newest_ns = capture_ns
             return ""
         # it belongs to a cycle already run: replay from there, if it is still in the window
         if self._beyond_replay_window(capture_ns) or capture_ns <= self.history[0].t_ns - int(
@@ -484,11 +498,13 @@ class TrackingFilter:
     def step(self, t_ns: int, *, yaw_change_rad: float = 0.0) -> Estimate:
         """Run the cycle ending at ``t_ns`` (capture timeline) with the pending measurements;
         ``yaw_change_rad``: the aPad's turn since the cycle before (clockwise, from the IMU)."""
-        mine = [m for m in self.pending if m.capture_ns <= t_ns]
-        if len(mine) == len(self.pending):  # all of them (nearly every cycle)
-            self.pending = []
+        mine = self.pending
+        if self._pending_newest_ns <= t_ns:  # all of them (nearly every cycle)
+            self.pending, self._pending_newest_ns = [], -1
         else:
+            mine = [m for m in mine if m.capture_ns <= t_ns]
             self.pending = [m for m in self.pending if m.capture_ns > t_ns]
+            self._pending_newest_ns = max(m.capture_ns for m in self.pending)
         cyc = _Cycle(t_ns, mine, yaw_change_rad=yaw_change_rad)
         history = self.history
         history.append(cyc)
@@ -551,7 +567,10 @@ class TrackingFilter:
         )
         if self.initialised:
             dt = max(1e-3, (cyc.t_ns - prev_t_ns) * 1e-9) if prev_t_ns is not None else p.cycle_s
-            self._predict(dt)
+            # _predict, inline with its cache's hit (every cycle)
+            ekf, dt = self.ekf, round(dt, 6)
+            ekf.F, ekf.Q = self._fq.get(dt) or self._transition(dt)
+            ekf.predict()
             if cyc.yaw_change_rad and self.geometry is not None:
                 self._turn(cyc.yaw_change_rad)
         if cyc.yaw_change_rad and self.geometry is not None and self.scatter:
@@ -570,7 +589,7 @@ class TrackingFilter:
             self.coast = 0
             seen = False
             for s in sources:
-                s = detector_of(s)
+                s = "hue" if s == "ir" else s  # detector_of, inline
                 seen = seen or s == p.prefer_on_disagreement
                 if s not in self.fused_sources:
                     self.fused_sources = self.fused_sources | {s}
@@ -582,7 +601,9 @@ class TrackingFilter:
                     self.preferred_scores = (total + preferred_score, n + 1)
             self.last_z = z
             self.last_measurement_ns = cyc.t_ns
-            if self.consecutive >= self.required_consecutive:
+            if self.consecutive >= (
+                p.consecutive_turbulent if self.turbulent else p.consecutive_calm
+            ):  # required_consecutive, inline
                 self.confirmed = True
         else:
             self.coast += 1
@@ -596,11 +617,6 @@ class TrackingFilter:
                 self.counts["flushes"] += 1
                 self._reset_state()
         return self._estimate(cyc)
-
-    def _predict(self, dt: float) -> None:
-        F, Q = self._transition(round(dt, 6))
-        self.ekf.F, self.ekf.Q = F, Q
-        self.ekf.predict()
 
     def _turn(self, yaw_rad: float) -> None:
         """Move the track (and the gate's centre) with the aPad's own turn: a cap the camera
@@ -625,15 +641,6 @@ class TrackingFilter:
             self._fq.clear()
         self._fq[dt] = (F, Q)
         return F, Q
-
-    def _variance(self, m: Measurement) -> float:
-        """The source's variance (SPEC (9) / (10)) divided by its measured reliability squared
-        and multiplied by its measured scatter's scale."""
-        p = self.params
-        base = p.zeta_nn if m.source == "nn" else hue_variance(m.ey_norm, p)
-        rel = max(p.reliability_floor, self.reliability.get(m.source, 1.0))
-        sc = self.scatter.get(m.source)
-        return base / rel**2 * (sc[8] if sc is not None else 1.0)
 
     def scatter_report(self) -> dict[str, dict[str, float]]:
         """Per source, its measured scatter (a std, normalised units) and the factor on its
@@ -706,6 +713,18 @@ class TrackingFilter:
             return None
         return mean
 
+    def _alone(self, t_ns: int) -> str:
+        """Why a track the detectors never agreed on is not valid ("": it is)."""
+        if self._needs_corroboration(t_ns):
+            return "seen by one detector alone while the preferred one sees nothing there"
+        weak = self._weak_alone(t_ns)
+        if weak is not None:
+            return (
+                f"seen by the {self.params.prefer_on_disagreement} detector alone at a mean "
+                f"score {weak:.2f}, under solo_min_score {self.params.solo_min_score:g}"
+            )
+        return ""
+
     def _preferred_lapsed(self, t_ns: int) -> bool:
         """While both detectors report, the preferred one last saw this track more than
         ``preferred_lapse_cycles`` ago, and it has looked at frames that far past its last
@@ -755,9 +774,23 @@ class TrackingFilter:
                     nn = m
             elif m.source in ("hue", "ir") and (hue is None or m.capture_ns > hue.capture_ns):
                 hue = m
-        cands = [(m, self._variance(m)) for m in (hue, nn) if m is not None]
-        if not cands:
+        if hue is None and nn is None:
             return None, 0.0, (), None
+        # each source's variance (SPEC (9) / (10)) divided by its measured reliability squared
+        # and multiplied by its measured scatter's scale (inline: twice a cycle)
+        floor, reliability, scatter = p.reliability_floor, self.reliability, self.scatter
+        cands: list[tuple[Measurement, float]] = []
+        for one in (hue, nn):
+            if one is not None:
+                if one.source == "nn":
+                    base = p.zeta_nn
+                else:
+                    base = p.hue_var_slope * (one.ey_norm + 1.0) + p.hue_var_offset
+                rel = reliability.get(one.source, 1.0)
+                if rel < floor:
+                    rel = floor
+                sc = scatter.get(one.source)
+                cands.append((one, base / rel**2 * (sc[8] if sc is not None else 1.0)))
         if (
             self.initialised
             and p.corroborate
@@ -770,14 +803,23 @@ class TrackingFilter:
             if not self._gate(cands[0][0]):
                 self._reset_state()  # and starts over where that one sees the target
         if self.initialised:
+            # each candidate gated and, once the track is confirmed, judged (_gate and _judge,
+            # inline: twice a cycle)
+            last_z, confirmed, rate = self.last_z, self.confirmed, p.reliability_rate
+            reach = p.gate_norm + p.gate_growth_norm * self.coast
             passed = []
-            for c in cands:  # each candidate gated, and judged once the track is confirmed
-                ok = self._gate(c[0])
+            for c in cands:
+                m = c[0]
+                ok = (
+                    last_z is None
+                    or math.hypot(m.ex_norm - last_z[0], m.ey_norm - last_z[1]) <= reach
+                )
                 if ok:
                     passed.append(c)
-                if self.confirmed:
-                    self._judge(c[0].source, ok)
-            self.counts["gated"] += len(cands) - len(passed)
+                if confirmed:
+                    reliability[m.source] = (1 - rate) * reliability.get(m.source, 1.0) + rate * ok
+            if len(passed) < len(cands):
+                self.counts["gated"] += len(cands) - len(passed)
             if (
                 not passed
                 and self._tentative_of_the_other()
@@ -798,14 +840,16 @@ class TrackingFilter:
                 cands = passed
         if len(cands) == 2:
             (h, vh), (n, vn) = cands
-            if self._disagree(h, n):
+            hx, hy, nx, ny = h.ex_norm, h.ey_norm, n.ex_norm, n.ey_norm
+            if math.hypot(hx - nx, hy - ny) > p.agree_max_norm:  # _disagree, inline
                 cands = self._prefer(cands)
             else:
                 self.corroborated = True
-                z, var = fuse((h.ex_norm, h.ey_norm), (n.ex_norm, n.ey_norm), vh, vn)
+                w = vh + vn  # fuse, inline: (11)-(14)
+                z = ((vh * nx + vn * hx) / w, (vh * ny + vn * hy) / w)
                 self._note_scatter(h, n)
                 preferred = n if p.prefer_on_disagreement == "nn" else h
-                return z, var, (h.source, "nn"), preferred.score
+                return z, vh * vn / w, (h.source, "nn"), preferred.score
         m, v = cands[0]
         self._note_scatter(m)
         own = detector_of(m.source) == p.prefer_on_disagreement
@@ -826,13 +870,8 @@ class TrackingFilter:
             reason = f"{self.consecutive}/{self.required_consecutive} detections in a row"
         elif self.coast > self.params.max_coast_cycles:
             reason = f"no detection for {self.coast} cycles"
-        elif self._needs_corroboration(cyc.t_ns):
-            reason = "seen by one detector alone while the preferred one sees nothing there"
-        elif (weak := self._weak_alone(cyc.t_ns)) is not None:
-            reason = (
-                f"seen by the {self.params.prefer_on_disagreement} detector alone at a mean "
-                f"score {weak:.2f}, under solo_min_score {self.params.solo_min_score:g}"
-            )
+        elif not self.corroborated and (alone := self._alone(cyc.t_ns)):
+            reason = alone
         elif self._preferred_lapsed(cyc.t_ns):
             reason = (
                 f"the preferred detector ({self.params.prefer_on_disagreement}) has not seen "
@@ -840,17 +879,20 @@ class TrackingFilter:
             )
         elif not (-1.0 <= ex <= 1.0 and -1.0 <= ey <= 1.0):
             reason = "estimate outside the image"
-        return Estimate(
-            cyc.t_ns,
-            reason == "",
-            min(1.0, max(-1.0, ex)),
-            min(1.0, max(-1.0, ey)),
-            vx,
-            vy,
-            P.item(0, 0),
-            P.item(1, 1),
-            cyc.sources,
-            self.consecutive,
-            min(since, 1e6),
-            reason,
+        return _new_tuple(
+            Estimate,
+            (
+                cyc.t_ns,
+                reason == "",
+                min(1.0, max(-1.0, ex)),
+                min(1.0, max(-1.0, ey)),
+                vx,
+                vy,
+                P.item(0, 0),
+                P.item(1, 1),
+                cyc.sources,
+                self.consecutive,
+                min(since, 1e6),
+                reason,
+            ),
         )
