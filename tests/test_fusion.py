@@ -401,6 +401,23 @@ def test_late_network_measurement_is_replayed_not_fused_as_current() -> None:
     assert not np.allclose(naive.ekf.x, on_time.ekf.x, atol=1e-4)
 
 
+def test_a_detection_captured_after_a_cycles_end_waits_for_the_next_cycle() -> None:
+    """A cycle takes the pending detections captured up to its end, and only those: one of a
+    frame captured after it (offered before the cycle ran) is fused by the cycle after."""
+    f = TrackingFilter()
+    feed(f, 3, hue=(0.1, 0.0))
+    f.add("hue", 4 * CYCLE - 5 * MS, 0.1, 0.0)
+    f.add("nn", 4 * CYCLE + 20 * MS, 0.12, 0.0)  # the next frame's, offered early
+    now = f.step(4 * CYCLE)
+    assert now.sources == ("hue",)
+    assert [m.source for m in f.pending] == ["nn"]
+    after = f.step(5 * CYCLE)
+    assert after.sources == ("nn",)
+    assert not f.pending
+    f.add("hue", 6 * CYCLE - 5 * MS, 0.1, 0.0)  # and pending's newest was reset with it
+    assert f.step(6 * CYCLE).sources == ("hue",)
+
+
 def test_measurements_older_than_the_replay_window_are_discarded() -> None:
     f = TrackingFilter()
     feed(f, 20)
