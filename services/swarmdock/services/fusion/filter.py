@@ -776,8 +776,9 @@ class TrackingFilter:
                 hue = m
         if hue is None and nn is None:
             return None, 0.0, (), None
-        # each source's variance (SPEC (9) / (10)) divided by its measured reliability squared
-        # and multiplied by its measured scatter's scale (inline: twice a cycle)
+        # each source's variance (SPEC (9), or (10) as hue_variance gives it) divided by its
+        # measured reliability squared and multiplied by its measured scatter's scale (inline:
+        # twice a cycle)
         floor, reliability, scatter = p.reliability_floor, self.reliability, self.scatter
         cands: list[tuple[Measurement, float]] = []
         for one in (hue, nn):
