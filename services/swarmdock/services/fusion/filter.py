@@ -67,7 +67,8 @@ def constant_velocity(
 
 
 def hue_variance(ey_norm: float, params: FilterParams) -> float:
-    """(10): 0.1 at the bottom of the image (close, trusted) to 1.1 at the top."""
+    """(10): 0.1 at the bottom of the image (close, trusted) to 1.1 at the top. The formula;
+    ``TrackingFilter._combine`` runs a copy of it inline (the tests hold the two to one)."""
     return params.hue_var_slope * (ey_norm + 1.0) + params.hue_var_offset
 
 
@@ -238,7 +239,9 @@ class AttitudeHistory:
 def fuse(
     hue: tuple[float, float], nn: tuple[float, float], zeta_hue: float, zeta_nn: float
 ) -> tuple[tuple[float, float], float]:
-    """(11)-(14): inverse-variance weighting of the two sources (same variance on x and y)."""
+    """(11)-(14): inverse-variance weighting of the two sources (same variance on x and y).
+    The formula; ``TrackingFilter._combine`` runs a copy of it inline (the tests hold the two
+    to one)."""
     w = zeta_hue + zeta_nn
     ex = (zeta_hue * nn[0] + zeta_nn * hue[0]) / w
     ey = (zeta_hue * nn[1] + zeta_nn * hue[1]) / w
