@@ -156,9 +156,35 @@ def test_the_hue_mask_is_the_papers_dense_clahe_mask() -> None:
         got, roi = det.mask(raw, m.Mounting.CW90)
         crop = raw[roi[1] : roi[3], roi[0] : roi[2]]
         h, s, v = cv2.split(cv2.cvtColor(crop, cv2.COLOR_BGR2HSV))
-        want = (det._red_lut[h] > 0) & (s >= p.sat_min) & (det._clahe.apply(v) >= p.val_min)
+        red = (h <= p.hue_low_max) | ((h >= p.hue_high_min) & (h <= 180))
+        want = red & (s >= p.sat_min) & (det._clahe.apply(v) >= p.val_min)
         assert np.array_equal(got > 0, want)
     assert cv2.countNonZero(got) * 16 > got.size  # the red half took the dense path
+
+
+@pytest.mark.parametrize(
+    ("low_max", "high_min", "sat_min"),
+    [(8, 168, 120), (8, 168, 0), (0, 180, 1), (180, 0, 50), (30, 10, 255), (179, 180, 0)],
+)
+def test_the_hue_mask_keeps_exactly_the_red_band_for_any_bounds(
+    low_max: int, high_min: int, sat_min: int
+) -> None:
+    """Red is hue <= hue_low_max or hue >= hue_high_min (up to 180), saturated: whatever the
+    bounds, crossing ones (everything red) and a zero saturation floor included."""
+    p = HueParams(
+        roi_mode="fixed",
+        roi_drop_top=0.0,
+        hue_low_max=low_max,
+        hue_high_min=high_min,
+        sat_min=sat_min,
+        val_min=0,
+    )
+    det = HueDetector(p)
+    raw = np.random.default_rng(low_max + high_min).integers(0, 256, (64, 80, 3), np.uint8)
+    got, roi = det.mask(raw, m.Mounting.UPRIGHT)
+    h, s, _ = cv2.split(cv2.cvtColor(raw[roi[1] : roi[3], roi[0] : roi[2]], cv2.COLOR_BGR2HSV))
+    want = ((h <= low_max) | ((h >= high_min) & (h <= 180))) & (s >= sat_min)
+    assert want.any() and np.array_equal(got > 0, want)
 
 
 def test_hue_detector_on_empty_water_and_on_flat_debris() -> None:

@@ -52,10 +52,10 @@ class HueDetector:
         self._clahe = cv2.createCLAHE(
             clipLimit=p.clahe_clip, tileGridSize=(p.clahe_tiles, p.clahe_tiles)
         )
-        # red: hue in [0, hue_low_max] or [hue_high_min, 180], as a table over the hue byte
-        hues = np.arange(256)
-        red = (hues <= p.hue_low_max) | ((hues >= p.hue_high_min) & (hues <= 180))
-        self._red_lut = np.where(red, 255, 0).astype(np.uint8)
+        # red: hue in [0, hue_low_max] or [hue_high_min, 180]; OpenCV's 8-bit hue is at most
+        # 180, so red is every hue but those strictly between (``_not_red``: one ``inRange``,
+        # half the time of a table lookup and the same mask)
+        self._not_red = (p.hue_low_max + 1, p.hue_high_min - 1)
         self._last_shape: tuple[int, int] = (-1, -1)
         self.horizon: Horizon | None = None  # of the last frame (horizon mode)
         # the learned selection's model (HueParams has checked that it loads) and the horizon
@@ -102,9 +102,12 @@ class HueDetector:
         # for a third of the time, and CLAHE (the dearest step) only at the red, saturated
         # pixels there are to keep (``clahe.clahe_at``), or over the whole ROI when they are many
         p = self.params
-        m = cv2.LUT(hch, self._red_lut)
-        if p.sat_min > 0:
-            cv2.bitwise_and(m, cv2.threshold(sch, p.sat_min - 1, 255, cv2.THRESH_BINARY)[1], m)
+        not_red = cv2.inRange(hch, *self._not_red)  # none when the bounds cross: all red
+        if p.sat_min > 0:  # saturated and not "not red" (a saturating subtraction: and-not)
+            m = cv2.threshold(sch, p.sat_min - 1, 255, cv2.THRESH_BINARY)[1]
+            cv2.subtract(m, not_red, m)
+        else:
+            m = cv2.bitwise_not(not_red)
         kept = cv2.countNonZero(m) if p.val_min > 0 else 0
         if kept > 0 and kept * 16 <= m.size:
             # few red, saturated pixels (water): CLAHE at those only, the same values
