@@ -21,6 +21,9 @@ from swarmdock.services.hue.scorer import (
     BlobScorer,
     ScorerError,
     ScorerFile,
+    mean_std_u8,
+    median_u8,
+    ring_median,
 )
 from swarmdock.tools import dataset
 from swarmdock.tools.evaluate import FrameResult, frame_metrics
@@ -50,6 +53,29 @@ def figures(params: HueParams, root: Path) -> dict[str, float]:
         d = det.detect(cv2.imread(str(s.image_path)), m.Mounting.UPRIGHT)
         results.append(FrameResult(s, [] if d is None else [(*d.box_raw_px, d.score)]))
     return frame_metrics(results, decision_threshold=0.0, bands=False)
+
+
+@pytest.mark.parametrize("side_px", [1, 7, 40, 63, 65, 180])
+def test_the_blob_statistics_are_numpys_bit_for_bit(side_px: int) -> None:
+    """The features' medians, mean and spread are numpy's exact values (the shipped scorer was
+    trained on them), for windows on either side of the histogram's switch from
+    ``np.bincount`` to OpenCV's ``calcHist`` (4096 pixels), on views of a larger plane."""
+    rng = np.random.default_rng(side_px)
+    plane = rng.integers(0, 256, (400, 420), np.uint8)
+    plane[::3] //= 4  # not uniform: the medians fall between values too
+    win = plane[11 : 11 + side_px, 17 : 17 + side_px + 1]  # a view, not contiguous
+    other = plane[300 : 300 + side_px, 5:9]
+    assert median_u8(win) == float(np.median(win))
+    assert median_u8(win, other) == float(np.median(np.concatenate([win.ravel(), other.ravel()])))
+    mean, std = mean_std_u8(win.ravel())
+    assert (mean, std) == (float(win.mean()), float(win.std()))
+    x, y, bw, bh = 60, 70, side_px, max(1, side_px // 2)
+    pad = max(2, (bw + bh) // 2)
+    around = np.ones(plane.shape, bool)
+    around[: max(0, y - pad)] = around[y + bh + pad :] = False
+    around[:, : max(0, x - pad)] = around[:, x + bw + pad :] = False
+    around[y : y + bh, x : x + bw] = False
+    assert ring_median(plane, (x, y, bw, bh)) == float(np.median(plane[around]))
 
 
 def test_the_shipped_scorer_loads_and_scores_probabilities() -> None:

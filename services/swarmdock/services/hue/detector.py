@@ -29,6 +29,7 @@ from swarmdock.services.hue.scorer import (
     MAX_CANDIDATES,
     Geometry,
     blob_features,
+    mean_std_u8,
     median_u8,
     ring_median,
     scorer_at,
@@ -260,49 +261,40 @@ class HueDetector:
         v = getattr(self, "_value", None)
         if v is None or v.shape[:2] != self._last_shape:
             return True  # IR mode or no value image: nothing to judge with
-        below, side, size = self._neck_strips(v, blob_roi, mounting)
-        if size < self.params.neck_min_width_px or below.size == 0 or side.size == 0:
+        below, sides, size = self._neck_strips(v, blob_roi, mounting)
+        if size < self.params.neck_min_width_px or below.size == 0 or _empty(sides):
             return True
-        return float(np.median(below)) < self.params.neck_darkness * float(np.median(side))
+        return median_u8(below) < self.params.neck_darkness * median_u8(*sides)
 
     def _neck_ratio(
         self, v: NDArray[np.uint8], blob_roi: tuple[int, int, int, int], mounting: Mounting
     ) -> float:
         """The median brightness just below the blob over the water's beside it (1: unknown)."""
-        below, side, _ = self._neck_strips(v, blob_roi, mounting)
-        if below.size == 0 or side.size == 0:
+        below, sides, _ = self._neck_strips(v, blob_roi, mounting)
+        if below.size == 0 or _empty(sides):
             return 1.0
-        return median_u8(below) / max(median_u8(side), 1.0)
+        return median_u8(below) / max(median_u8(*sides), 1.0)
 
     @staticmethod
     def _neck_strips(
         v: NDArray[np.uint8], blob_roi: tuple[int, int, int, int], mounting: Mounting
-    ) -> tuple[NDArray[np.uint8], NDArray[np.uint8], int]:
-        """The brightness just below the blob (upright), beside it, and the blob's width."""
+    ) -> tuple[NDArray[np.uint8], tuple[NDArray[np.uint8], NDArray[np.uint8]], int]:
+        """The brightness just below the blob (upright), the two strips beside it (views, not
+        copied: their medians are taken together), and the blob's width."""
         x, y, bw, bh = blob_roi
         # upright "below" is +raw x for CW90, -raw x for CCW90, +raw y when upright
         if mounting == Mounting.UPRIGHT:
             size, thick = bw, max(2, bh // 2)
             below = v[y + bh : y + bh + thick, x : x + bw]
-            side = np.concatenate(
-                [
-                    v[y : y + bh, max(0, x - size) : x].ravel(),
-                    v[y : y + bh, x + bw : x + bw + size].ravel(),
-                ]
-            )
+            sides = (v[y : y + bh, max(0, x - size) : x], v[y : y + bh, x + bw : x + bw + size])
         else:
             size, thick = bh, max(2, bw // 2)
             if mounting == Mounting.CW90:
                 below = v[y : y + bh, x + bw : x + bw + thick]
             else:
                 below = v[y : y + bh, max(0, x - thick) : x]
-            side = np.concatenate(
-                [
-                    v[max(0, y - size) : y, x : x + bw].ravel(),
-                    v[y + bh : y + bh + size, x : x + bw].ravel(),
-                ]
-            )
-        return below, side, size
+            sides = (v[max(0, y - size) : y, x : x + bw], v[y + bh : y + bh + size, x : x + bw])
+        return below, sides, size
 
     def _best_blob(
         self,
@@ -457,11 +449,8 @@ class HueDetector:
             # trained on these exact values, and its training is only reproduced from them
             sat_in = sat[y : y + bh, x : x + bw][inside]
             val_in = val[y : y + bh, x : x + bw][inside]
-            sat_mean, val_mean, val_std = (
-                float(sat_in.mean()),
-                float(val_in.mean()),
-                float(val_in.std()),
-            )
+            sat_mean = float(np.add.reduce(sat_in, dtype=np.float64) / sat_in.size)  # .mean()
+            val_mean, val_std = mean_std_u8(val_in)
             at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
             box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)
             base = (
@@ -536,6 +525,10 @@ def _components(m: NDArray[np.uint8]) -> Components | None:
     stats[:, cv2.CC_STAT_TOP] += by
     order = np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
     return Components(np.asarray(labels, np.int32), (bx, by), np.asarray(stats, np.int32), order)
+
+
+def _empty(windows: tuple[NDArray[np.uint8], ...]) -> bool:
+    return all(w.size == 0 for w in windows)
 
 
 def _reflection_of(cand: BlobDetection, other: BlobDetection) -> bool:

@@ -8,9 +8,10 @@ largest blobs is described by a few numbers the rules already look at, and a few
 logistic model, trained on our renderers' labelled frames (``swarmdock train-hue-scorer``),
 scores it. The best blob is the detection when its score reaches the model's threshold.
 
-Pure numpy: the model is a JSON file (:class:`ScorerFile`) of standardisation, weights and a
-threshold, so the hue service needs no learning library; the features are what the trainer
-and the detector both compute (:func:`blob_features`), one definition for both.
+Numpy (and OpenCV for a large window's histogram): the model is a JSON file
+(:class:`ScorerFile`) of standardisation, weights and a threshold, so the hue service needs no
+learning library; the features are what the trainer and the detector both compute
+(:func:`blob_features`), one definition for both.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -246,20 +248,50 @@ class Geometry:
     focal_max_widths: float
 
 
-def _histogram_median(hist: NDArray[np.int64]) -> float:
+def _histogram_median(hist: NDArray[Any]) -> float:
     """The median of the values a 256-bin histogram counts (``np.median``'s, exactly: the
     middle value, or the mean of the two middle ones)."""
-    n = int(hist.sum())
-    counts = np.cumsum(hist)
-    lo = int(np.searchsorted(counts, (n - 1) // 2, side="right"))
-    hi = int(np.searchsorted(counts, n // 2, side="right"))
-    return (lo + hi) / 2
+    counts = hist.cumsum()
+    n = int(counts[-1])
+    lo, hi = counts.searchsorted(((n - 1) // 2, n // 2), side="right")
+    return (int(lo) + int(hi)) / 2
 
 
-def median_u8(values: NDArray[np.uint8]) -> float:
-    """``np.median`` of 8-bit values, from their histogram (exact; a few times faster on the
-    small arrays a blob gives, where numpy's sort and overhead dominate)."""
-    return _histogram_median(np.bincount(values.ravel(), minlength=256))
+def mean_std_u8(values: NDArray[np.uint8]) -> tuple[float, float]:
+    """``values.mean()`` and ``values.std()`` of 8-bit values, bit for bit, with the sum taken
+    once: numpy's own steps for them (a float64 pairwise sum over the count; the squared
+    deviations from that mean summed the same way), without their Python wrappers, which
+    cost more than the arithmetic on a blob's pixels. The shipped scorer was trained on these
+    exact values."""
+    n = values.size
+    mean = np.add.reduce(values, dtype=np.float64) / n
+    dev = np.subtract(values, mean, dtype=np.float64)
+    return float(mean), float(np.sqrt(np.add.reduce(dev * dev) / n))
+
+
+def histogram_u8(window: NDArray[np.uint8]) -> NDArray[Any]:
+    """The 256-bin histogram of an 8-bit window (a 2-D slice of a plane, or a 1-D array). A
+    large one by OpenCV's ``calcHist``, which reads the slice in place where ``np.bincount``
+    needs a copy of it: a near cap's window of ~30 k pixels in a third of the time. A small
+    one by ``np.bincount``, whose call costs less. The same counts either way (float32 is
+    exact below 2**24)."""
+    if window.size <= _BINCOUNT_MAX_PX:
+        return np.bincount(window.ravel(), minlength=256)
+    return cv2.calcHist([window], [0], None, [256], [0, 256]).ravel()
+
+
+#: the window size up to which ``np.bincount`` is the faster histogram here (~3-4 k pixels)
+_BINCOUNT_MAX_PX = 4096
+
+
+def median_u8(window: NDArray[np.uint8], *more: NDArray[np.uint8]) -> float:
+    """``np.median`` of the 8-bit values of every window together, from their histogram
+    (exact; a few times faster on the arrays a blob gives, where numpy's sort and overhead
+    dominate)."""
+    hist = histogram_u8(window)
+    for w in more:
+        hist = hist + histogram_u8(w)
+    return _histogram_median(hist)
 
 
 def ring_median(plane: NDArray[np.uint8], box: tuple[int, int, int, int]) -> float:
@@ -271,9 +303,7 @@ def ring_median(plane: NDArray[np.uint8], box: tuple[int, int, int, int]) -> flo
     ya, yb = max(0, y - pad), min(plane.shape[0], y + bh + pad)
     xa, xb = max(0, x - pad), min(plane.shape[1], x + bw + pad)
     in_box = plane[y : y + bh, x : x + bw]
-    ring = np.bincount(plane[ya:yb, xa:xb].ravel(), minlength=256) - np.bincount(
-        in_box.ravel(), minlength=256
-    )
+    ring = histogram_u8(plane[ya:yb, xa:xb]) - histogram_u8(in_box)
     if not ring.any():
         return float(in_box.mean())
     return _histogram_median(ring)
