@@ -102,6 +102,32 @@ def test_the_horizon_is_found_where_the_camera_puts_it() -> None:
     assert below <= 1
 
 
+@pytest.mark.parametrize("blur_px", [0.0, 1.5, 3.2])
+def test_the_horizons_texture_check_filters_only_the_bands_rows_to_the_same_values(
+    blur_px: float,
+) -> None:
+    """The sky-above-smoother check filters only the rows near the line (and those its blur
+    reaches): the same texture values as the whole frame's, and ``np.median``'s medians bit for
+    bit, for lines through the middle, tilted, and at the frame's top and bottom edges."""
+    from swarmdock.edge.horizon import _median, _texture_bands
+
+    rng = np.random.default_rng(int(blur_px * 10))
+    for _ in range(40):
+        grey = rng.normal(100, 20, (120, 160)).astype(np.float32)
+        intercept, slope = float(rng.uniform(-20, 140)), float(rng.uniform(-0.35, 0.35))
+        smooth = cv2.GaussianBlur(grey, (0, 0), blur_px) if blur_px > 0 else grey
+        texture = np.abs(cv2.Laplacian(smooth, cv2.CV_32F))
+        rows = np.arange(120)[:, None] - (intercept + slope * np.arange(160))[None, :]
+        band = max(3.0, 0.12 * 120)
+        above, below = _texture_bands(grey, intercept, slope, blur_px)
+        assert np.array_equal(above, texture[(rows < -1.5) & (rows > -band)])
+        assert np.array_equal(below, texture[(rows > 1.5) & (rows < band)])
+        for values in (above, below, above[: max(0, above.size - 1)]):  # odd and even sizes
+            if values.size:
+                assert _median(values) == np.median(values)
+                assert _median(values).dtype == np.median(values).dtype
+
+
 def test_horizon_of_a_synthetic_tilted_edge_and_none_on_flat_grey() -> None:
     h, w = 480, 640
     yy, xx = np.mgrid[0:h, 0:w]

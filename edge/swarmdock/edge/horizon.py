@@ -7,11 +7,12 @@ horizontal edges and cancels glitter, caps and prongs); a line through the agree
 the horizon (roll tilts it). With too few agreeing strips (the camera looks down at water, fog,
 night) there is no estimate and callers fall back to their fixed settings.
 
-Pure numpy + OpenCV; ~0.9 ms on a 640x480 frame here (one core).
+Pure numpy + OpenCV; ~0.8 ms on a 640x480 frame here (one core).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal, TypeAlias
 
@@ -137,13 +138,40 @@ def estimate_horizon(
     y_mid = intercept + slope * sw / 2
     if y_mid > max_row_fraction * sh:
         return None
-    smooth = cv2.GaussianBlur(grey, (0, 0), texture_blur_px) if texture_blur_px > 0 else grey
-    texture = np.abs(cv2.Laplacian(smooth, cv2.CV_32F))
-    rows = np.arange(sh)[:, None] - (intercept + slope * np.arange(sw))[None, :]
-    band = max(3.0, 0.12 * sh)
-    above = texture[(rows < -1.5) & (rows > -band)]
-    below = texture[(rows > 1.5) & (rows < band)]
-    if above.size and below.size and np.median(above) > smoothness * np.median(below):
+    above, below = _texture_bands(grey, intercept, slope, texture_blur_px)
+    if above.size and below.size and _median(above) > smoothness * _median(below):
         return None
     y_centre = y_mid * factor
     return Horizon(y_centre_px=float(y_centre), slope=slope, width_px=w, agreeing=n)
+
+
+def _texture_bands(
+    grey: NDArray[np.float32], intercept: float, slope: float, texture_blur_px: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The texture (|Laplacian| after a ``texture_blur_px`` blur) of the pixels just above and
+    just below the line ``y = intercept + slope * x``, in bands of 12 % of the height, each in
+    row-major order. Only the rows near the line are filtered, with the rows the blur and the
+    Laplacian reach beyond them: the same values as the whole frame's, in a third of the time."""
+    sh, sw = grey.shape
+    band = max(3.0, 0.12 * sh)
+    line = intercept + slope * np.arange(sw)
+    lo = max(0, int(np.floor(line.min() - band)))
+    hi = min(sh, int(np.ceil(line.max() + band)) + 1)
+    if hi <= lo:  # the line and its bands lie outside the frame
+        return np.empty(0, np.float32), np.empty(0, np.float32)
+    reach = (int(math.ceil(4 * texture_blur_px)) + 1 if texture_blur_px > 0 else 0) + 2
+    a, b = max(0, lo - reach), min(sh, hi + reach)
+    part = grey[a:b]
+    smooth = cv2.GaussianBlur(part, (0, 0), texture_blur_px) if texture_blur_px > 0 else part
+    texture = np.abs(cv2.Laplacian(smooth, cv2.CV_32F))[lo - a : hi - a]
+    rows = np.arange(lo, hi)[:, None] - line[None, :]
+    return texture[(rows < -1.5) & (rows > -band)], texture[(rows > 1.5) & (rows < band)]
+
+
+def _median(values: NDArray[np.float32]) -> np.float32:
+    """``np.median`` of a 1-D float32 array without NaN, bit for bit (its partition around the
+    middle and the float32 mean of the middle one or two), without its Python overhead."""
+    k = values.size // 2
+    if values.size % 2:
+        return np.partition(values, k)[k]  # type: ignore[no-any-return]
+    return np.mean(np.partition(values, (k - 1, k))[k - 1 : k + 1])
