@@ -10,7 +10,8 @@ import sys
 def entry(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(
-            "usage: swarmdock bench {docking,all,render,swarm,memory,fusion,horizon,capture} [options]\n\n"
+            "usage: swarmdock bench "
+            "{docking,all,render,swarm,memory,fusion,horizon,capture,compare} [options]\n\n"
             "  docking   Monte Carlo docking attempts, all services in the loop\n"
             "  all       every speed figure beside its bare-library baseline\n"
             "  render    camera-twin rendering FPS and bare-physics speed-up\n"
@@ -18,7 +19,8 @@ def entry(argv: list[str]) -> int:
             "  memory    each service's resident memory by import and start-up step\n"
             "  fusion    fused track against the best detector on recorded approaches\n"
             "  horizon   the horizon estimate against our cameras' true horizons\n"
-            "  capture   capture -> detection latency on a recording, as the real aPad runs\n\n"
+            "  capture   capture -> detection latency on a recording, as the real aPad runs\n"
+            "  compare   this tree's speed against another revision's, in alternating pairs\n\n"
             "swarmdock bench <name> --help for each one's options."
         )
         return 0
@@ -43,6 +45,10 @@ def entry(argv: list[str]) -> int:
         from swarmdock.tools.bench import capture
 
         return capture.entry(rest)
+    if name == "compare":
+        from swarmdock.tools.bench import compare
+
+        return compare.entry(rest)
     if name == "memory":
         from swarmdock.tools.bench import memory
 
@@ -53,7 +59,7 @@ def entry(argv: list[str]) -> int:
         return speed.entry(name, rest)
     print(
         f"swarmdock bench: unknown benchmark {name!r} "
-        "(docking, all, render, swarm, memory, fusion, horizon, capture)",
+        "(docking, all, render, swarm, memory, fusion, horizon, capture, compare)",
         file=sys.stderr,
     )
     return 2
