@@ -11,7 +11,8 @@ REV's files come from ``git archive`` into a temporary folder (nothing in the ch
 this tree is the working tree as it is, uncommitted changes included. Each side runs in a
 Python process of its own with that tree's portions first on ``PYTHONPATH``, in the installed
 environment (both sides use the same third-party libraries); the kernel is timed by
-``compare_child.py``, this tree's. Lower is better for every kernel:
+``compare_child.py``, this tree's, which calls only what every revision since stop 45 has (an
+older one fails with its own error, exit 1). Lower is better for every kernel:
 
   hue      the hue detection of a twin frame, its horizon given as the camera sends it (us)
   horizon  the horizon estimate of a twin frame (us)
