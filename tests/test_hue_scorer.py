@@ -22,6 +22,7 @@ from swarmdock.services.hue.scorer import (
     ScorerError,
     ScorerFile,
     mean_std_u8,
+    mean_u8,
     median_u8,
     ring_median,
 )
@@ -69,6 +70,7 @@ def test_the_blob_statistics_are_numpys_bit_for_bit(side_px: int) -> None:
     assert median_u8(win, other) == float(np.median(np.concatenate([win.ravel(), other.ravel()])))
     mean, std = mean_std_u8(win.ravel())
     assert (mean, std) == (float(win.mean()), float(win.std()))
+    assert mean_u8(win.ravel()) == float(win.mean())
     x, y, bw, bh = 60, 70, side_px, max(1, side_px // 2)
     pad = max(2, (bw + bh) // 2)
     around = np.ones(plane.shape, bool)

@@ -30,6 +30,7 @@ from swarmdock.services.hue.scorer import (
     Geometry,
     blob_features,
     mean_std_u8,
+    mean_u8,
     median_u8,
     ring_median,
     scorer_at,
@@ -449,7 +450,7 @@ class HueDetector:
             # trained on these exact values, and its training is only reproduced from them
             sat_in = sat[y : y + bh, x : x + bw][inside]
             val_in = val[y : y + bh, x : x + bw][inside]
-            sat_mean = float(np.add.reduce(sat_in, dtype=np.float64) / sat_in.size)  # .mean()
+            sat_mean = mean_u8(sat_in)
             val_mean, val_std = mean_std_u8(val_in)
             at_edge = x == 0 or y == 0 or x + bw >= roi_w or y + bh >= roi_h
             box_up = imaging.raw_box_to_upright_px(cand.box_raw_px, w, h, mounting)

@@ -257,16 +257,28 @@ def _histogram_median(hist: NDArray[Any]) -> float:
     return (int(lo) + int(hi)) / 2
 
 
+def _mean(values: NDArray[np.uint8]) -> np.float64:
+    """numpy's own step for ``values.mean()``: a float64 pairwise sum over the count."""
+    return np.add.reduce(values, dtype=np.float64) / values.size  # type: ignore[no-any-return]
+
+
+def mean_u8(values: NDArray[np.uint8]) -> float:
+    """``values.mean()`` of 8-bit values, bit for bit, without its Python wrapper (which costs
+    more than the arithmetic on a blob's pixels)."""
+    return float(_mean(values))
+
+
 def mean_std_u8(values: NDArray[np.uint8]) -> tuple[float, float]:
     """``values.mean()`` and ``values.std()`` of 8-bit values, bit for bit, with the sum taken
-    once: numpy's own steps for them (a float64 pairwise sum over the count; the squared
-    deviations from that mean summed the same way), without their Python wrappers, which
-    cost more than the arithmetic on a blob's pixels. The shipped scorer was trained on these
-    exact values."""
-    n = values.size
-    mean = np.add.reduce(values, dtype=np.float64) / n
+    once: numpy's own steps for them (the mean; the squared deviations from it summed the same
+    way), without their Python wrappers. The shipped scorer was trained on these exact values."""
+    mean = _mean(values)
     dev = np.subtract(values, mean, dtype=np.float64)
-    return float(mean), float(np.sqrt(np.add.reduce(dev * dev) / n))
+    return float(mean), float(np.sqrt(np.add.reduce(dev * dev) / values.size))
+
+
+#: the window size up to which ``np.bincount`` is the faster histogram here (~3-4 k pixels)
+_BINCOUNT_MAX_PX = 4096
 
 
 def histogram_u8(window: NDArray[np.uint8]) -> NDArray[Any]:
@@ -278,10 +290,6 @@ def histogram_u8(window: NDArray[np.uint8]) -> NDArray[Any]:
     if window.size <= _BINCOUNT_MAX_PX:
         return np.bincount(window.ravel(), minlength=256)
     return cv2.calcHist([window], [0], None, [256], [0, 256]).ravel()
-
-
-#: the window size up to which ``np.bincount`` is the faster histogram here (~3-4 k pixels)
-_BINCOUNT_MAX_PX = 4096
 
 
 def median_u8(window: NDArray[np.uint8], *more: NDArray[np.uint8]) -> float:
